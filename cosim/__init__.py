@@ -1,0 +1,1 @@
+"""Co-simulation master over FMPy: slaves, algorithms, observers, scenarios, execution."""
