@@ -1,0 +1,120 @@
+"""Scenario data model shared by the scenario loader, the execution and the CLI.
+
+A :class:`Scenario` is plain data: it is produced (and fully validated for
+types, ranges and names) by :mod:`cosim.scenario` before any FMU is loaded, and
+consumed by :mod:`cosim.execution`. Nothing here touches FMI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Union
+
+Value = Union[float, int, bool, str]
+Algorithm = Literal["gauss-seidel", "jacobi"]
+Extrapolation = Literal["hold", "linear"]
+EventAction = Literal["set", "bias"]
+
+
+@dataclass(frozen=True)
+class VariableRef:
+    """One variable of one component instance, written ``"component.variable"``."""
+
+    component: str
+    variable: str
+
+    def __str__(self) -> str:
+        return f"{self.component}.{self.variable}"
+
+
+@dataclass
+class ComponentSpec:
+    """One FMU instance in the system.
+
+    Parameters
+    ----------
+    name : str
+        Instance name, unique in the scenario (``[A-Za-z_][A-Za-z0-9_]*``).
+    fmu : str
+        ``"builtin:AeroLoad"``, ``"builtin:RailExcitation"``, ``"builtin:ElevatorDynamics"``
+        or a path to any FMI 2.0 co-simulation FMU (relative paths are resolved
+        against the scenario file's folder).
+    parameters : dict
+        Start values applied before initialization (parameters or inputs).
+    step_multiple : int
+        The component steps every ``step_multiple`` base steps (multi-rate).
+    """
+
+    name: str
+    fmu: str
+    parameters: dict[str, Value] = field(default_factory=dict)
+    step_multiple: int = 1
+
+
+@dataclass
+class Connection:
+    """``source`` (an output) drives ``target`` (an input): ``target = factor*source + offset``."""
+
+    source: VariableRef
+    target: VariableRef
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass
+class Event:
+    """At ``time`` [s] set ``target`` to ``value`` or add ``value`` to it (``bias``)."""
+
+    time: float
+    target: VariableRef
+    action: EventAction
+    value: Value
+
+
+@dataclass
+class Experiment:
+    """Time grid and co-simulation algorithm.
+
+    ``step`` is the base communication step [s]; ``stop - start`` must be an
+    integer multiple of it. ``fixed_point`` enables fixed-point iteration of
+    algebraic loops (otherwise a direct-feedthrough cycle is refused).
+    """
+
+    start: float = 0.0
+    stop: float = 1.0
+    step: float = 1e-3
+    algorithm: Algorithm = "gauss-seidel"
+    extrapolation: Extrapolation = "hold"
+    fixed_point: bool = False
+    max_iterations: int = 20
+    tolerance: float = 1e-10
+
+
+@dataclass
+class OutputSpec:
+    """What the observers record: ``variables`` (empty = all outputs) every ``interval`` [s]
+    (``None`` = every base step)."""
+
+    variables: list[VariableRef] = field(default_factory=list)
+    interval: float | None = None
+
+
+@dataclass
+class Scenario:
+    """A validated co-simulation scenario (components in execution order)."""
+
+    name: str
+    components: list[ComponentSpec]
+    connections: list[Connection]
+    experiment: Experiment
+    outputs: OutputSpec = field(default_factory=OutputSpec)
+    events: list[Event] = field(default_factory=list)
+    source: Path | None = None
+
+    def component(self, name: str) -> ComponentSpec:
+        """Return the component called ``name`` (``KeyError`` if absent)."""
+        for comp in self.components:
+            if comp.name == name:
+                return comp
+        raise KeyError(name)
