@@ -1,0 +1,132 @@
+"""Monolithic runner: speed profile -> aero load -> rail excitation -> dynamics in one process.
+
+It is the reference the co-simulation is checked against (same components,
+same grid, same order: the sources are evaluated at ``t_{n+1}`` and the
+dynamics steps to ``t_{n+1}`` with them, which is what a Gauss--Seidel master
+stepping the sources first does) and the fast path for studies.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from components.aero import AERO_NAMES, AeroLoad
+from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
+from components.params import DEFAULT_PARAMS, ElevatorParams
+from components.profile import SpeedProfile, paper_profile
+from components.rail import EXCITATION_NAMES, RailExcitation, TimeRailExcitation
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+
+
+def time_grid(t_start: float, t_stop: float, dt: float) -> np.ndarray:
+    """Integer-indexed grid ``t_n = t_start + n dt`` : ndarray (N+1,) [s].
+
+    ``ValueError`` unless ``t_stop > t_start``, ``dt > 0`` and ``dt`` divides the interval.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    if not t_stop > t_start:
+        raise ValueError(f"t_stop ({t_stop}) must be > t_start ({t_start})")
+    steps = (t_stop - t_start) / dt
+    n = int(round(steps))
+    if abs(steps - n) > 1e-9 * max(1.0, steps):
+        raise ValueError(f"dt={dt} does not divide the interval [{t_start}, {t_stop}]")
+    return t_start + np.arange(n + 1) * dt
+
+
+@dataclass
+class MonolithicConfig:
+    """Everything a monolithic run needs.
+
+    Parameters
+    ----------
+    params : ElevatorParams
+        Structural parameters.
+    stiffness_mode : str
+        ``"fixed"``, ``"quasi_static"`` or ``"nonlinear"``.
+    dt : float [s]
+        Step (communication step of the equivalent co-simulation).
+    t_start, t_stop : float [s]
+        Time interval.
+    profile : SpeedProfile
+        Car travel curve.
+    aero : AeroLoad
+        Aerodynamic load model.
+    rail : RailExcitation
+        Rail irregularity source.
+    beta, gamma : float
+        Newmark parameters.
+    """
+
+    params: ElevatorParams = DEFAULT_PARAMS
+    stiffness_mode: str = "quasi_static"
+    dt: float = 1e-3
+    t_start: float = 0.0
+    t_stop: float = 22.0
+    profile: SpeedProfile = field(default_factory=paper_profile)
+    aero: AeroLoad = field(default_factory=AeroLoad)
+    rail: RailExcitation = field(default_factory=TimeRailExcitation)
+    beta: float = 0.25
+    gamma: float = 0.5
+
+
+def source_signals(config: MonolithicConfig, t: np.ndarray) -> dict[str, np.ndarray]:
+    """Profile, aero and rail signals on the grid ``t`` (N,): name -> ndarray (N,)."""
+    z, v, a = config.profile.evaluate(t)
+    loads = config.aero.loads(t, v)
+    e = config.rail.excitation_many(t, z)
+    signals = {"v": v, "z": z, "a_z": a}
+    signals.update({name: loads[:, i] for i, name in enumerate(AERO_NAMES)})
+    signals.update({name: e[:, i] for i, name in enumerate(EXCITATION_NAMES)})
+    return signals
+
+
+def run_monolithic(config: MonolithicConfig | None = None, progress: Progress | None = None) -> pd.DataFrame:
+    """Run the whole chain in one process.
+
+    Parameters
+    ----------
+    config : MonolithicConfig, optional
+        Defaults to the paper's time-varying case.
+    progress : callable, optional
+        ``progress(step, total)`` called every 1000 steps and at the end.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``time``, ``v``, ``z``, ``a_z``, the aero loads, ``e_1..e_12`` and the
+        dynamics outputs (``OUTPUT_NAMES``); one row per grid point, the first at ``t_start``.
+    """
+    config = config or MonolithicConfig()
+    t = time_grid(config.t_start, config.t_stop, config.dt)
+    sig = source_signals(config, t)
+    loads = np.column_stack([sig[n] for n in AERO_NAMES])
+    e = np.column_stack([sig[n] for n in EXCITATION_NAMES])
+    out = _integrate(config, t, loads, e, progress)
+    frame = pd.DataFrame({"time": t, **sig})
+    return pd.concat([frame, pd.DataFrame(out, columns=list(OUTPUT_NAMES))], axis=1)
+
+
+def _integrate(config: MonolithicConfig, t: np.ndarray, loads: np.ndarray, e: np.ndarray,
+               progress: Progress | None) -> np.ndarray:
+    """Step the dynamics through the precomputed inputs; returns outputs (N, N_OUTPUTS)."""
+    dyn = ElevatorDynamics(config.params, config.dt, config.stiffness_mode, config.beta, config.gamma)
+    dyn.initialize(loads[0], e[0], t0=float(t[0]))
+    out = np.empty((len(t), len(OUTPUT_NAMES)))
+    out[0] = dyn.outputs()
+    total = len(t) - 1
+    for n in range(1, len(t)):
+        dyn.step(loads[n], e[n])
+        out[n] = dyn.outputs()
+        if progress is not None and (n % 1000 == 0 or n == total):
+            progress(n, total)
+    log.debug("monolithic run: %d steps, mode %s", total, config.stiffness_mode)
+    return out
