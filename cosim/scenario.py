@@ -1,0 +1,1026 @@
+"""Scenario files: load (TOML), validate, override, and write back.
+
+Validation has two phases, both collecting every problem before raising one
+:class:`ScenarioError`:
+
+(a) :func:`load_scenario` / :func:`scenario_from_dict` check the data alone
+    (types, ranges, names, time grid, connection syntax) before any FMU is
+    touched;
+(b) :func:`validate_scenario` checks the scenario against each FMU's
+    ``modelDescription.xml`` (read, never instantiated): variables exist,
+    causalities and types of connections agree, units agree or are converted,
+    every input is driven at most once (unconnected inputs are a warning).
+
+The format is documented in ``docs/scenario-format.md``.
+"""
+
+from __future__ import annotations
+
+import copy
+import fnmatch
+import json
+import logging
+import math
+import re
+import sys
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from cosim import units
+from cosim.spec import (
+    ComponentSpec,
+    Connection,
+    Event,
+    Experiment,
+    OutputSpec,
+    Scenario,
+    Value,
+    VariableRef,
+)
+
+log = logging.getLogger(__name__)
+
+BUILTIN_PREFIX = "builtin:"
+ALGORITHMS = ("gauss-seidel", "jacobi")
+EXTRAPOLATIONS = ("hold", "linear")
+GRID_TOLERANCE = 1e-9
+
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_RANGE = re.compile(r"\{(-?\d+)\.\.(-?\d+)\}")
+_ARROW = "->"
+
+_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "outputs", "events"}
+_EXPERIMENT_KEYS = {
+    "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "tolerance",
+}
+_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters"}
+_CONNECTION_KEYS = {"from", "to", "factor", "offset"}
+_OUTPUT_KEYS = {"variables", "interval"}
+_EVENT_KEYS = {"time", "target", "set", "bias"}
+
+
+# --------------------------------------------------------------------------- errors
+
+
+@dataclass
+class Problem:
+    """One problem found in a scenario.
+
+    Parameters
+    ----------
+    key : str
+        Key path in the scenario, e.g. ``"components.dyn.step_multiple"`` or ``"connections[3]"``.
+    message : str
+        What is wrong.
+    line : int or None
+        1-based line in the scenario file, when it could be located.
+    """
+
+    key: str
+    message: str
+    line: int | None = None
+
+    def format(self, source: str | Path | None) -> str:
+        """Return ``file:line: key: message`` (parts omitted when unknown)."""
+        where = str(source) if source is not None else "<scenario>"
+        if self.line is not None:
+            where += f":{self.line}"
+        return f"{where}: {self.key}: {self.message}" if self.key else f"{where}: {self.message}"
+
+
+class ScenarioError(ValueError):
+    """A scenario is invalid; ``problems`` lists every problem found.
+
+    The message names the file, the key path and the line (when known) of each problem.
+    """
+
+    def __init__(self, problems: list[Problem], source: str | Path | None = None) -> None:
+        self.problems = list(problems)
+        self.source = source
+        lines = [p.format(source) for p in self.problems]
+        if len(lines) == 1:
+            text = lines[0]
+        else:
+            text = f"{len(lines)} problems in scenario:\n  " + "\n  ".join(lines)
+        super().__init__(text)
+
+
+class _Locator:
+    """Find the line of a key or value in the raw TOML text (tomllib gives no positions)."""
+
+    _HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?")
+
+    def __init__(self, text: str | None) -> None:
+        self.lines = text.splitlines() if text else []
+
+    def _headers(self) -> list[tuple[int, str, bool]]:
+        out = []
+        for i, raw in enumerate(self.lines):
+            m = self._HEADER.match(raw)
+            if m:
+                out.append((i, m.group(1).replace('"', "").replace(" ", ""), raw.lstrip().startswith("[[")))
+        return out
+
+    def _section_range(self, section: str | None, index: int | None) -> tuple[int, int, int | None]:
+        if section is None:
+            headers = self._headers()
+            return 0, headers[0][0] if headers else len(self.lines), None
+        headers = self._headers()
+        matches = [h for h in headers if h[1] == section]
+        if index is not None and any(h[2] for h in matches):
+            matches = [h for h in matches if h[2]]
+            hit = matches[index] if index < len(matches) else None
+        else:
+            hit = matches[0] if matches else None
+        if hit is None:
+            # Inline form ("section = ..."): search from that line to the end.
+            pattern = re.compile(rf'^\s*"?{re.escape(section)}"?\s*=')
+            for i, raw in enumerate(self.lines):
+                if pattern.match(raw):
+                    return i, len(self.lines), i
+            return 0, len(self.lines), None
+        start = hit[0]
+        end = len(self.lines)
+        for i, name, _ in headers:
+            if i > start and not name.startswith(section + "."):
+                end = i
+                break
+        return start, end, start
+
+    def line(
+        self,
+        section: str | None = None,
+        index: int | None = None,
+        key: str | None = None,
+        needle: str | None = None,
+    ) -> int | None:
+        """1-based line of ``key =`` (or of ``needle``) inside ``[section]`` / the index-th ``[[section]]``."""
+        if not self.lines:
+            return None
+        start, end, header = self._section_range(section, index)
+        if key is not None:
+            pattern = re.compile(rf'^\s*"?{re.escape(key)}"?\s*=')
+            for i in range(start, end):
+                if pattern.match(self.lines[i]):
+                    return i + 1
+        if needle is not None:
+            for i in range(start, end):
+                if needle in self.lines[i]:
+                    return i + 1
+            for i, raw in enumerate(self.lines):
+                if needle in raw:
+                    return i + 1
+        return header + 1 if header is not None else None
+
+
+class _Problems:
+    """Collects problems with their key path and line."""
+
+    def __init__(self, text: str | None) -> None:
+        self.items: list[Problem] = []
+        self.locate = _Locator(text)
+
+    def add(self, path: str, message: str, /, **where: Any) -> None:
+        self.items.append(Problem(path, message, self.locate.line(**where) if where else None))
+
+
+# --------------------------------------------------------------------------- phase (a)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and check (phase a, no FMU touched) a scenario TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.toml`` file.
+
+    Returns
+    -------
+    Scenario
+        With ``source`` set to the absolute file path.
+
+    Raises
+    ------
+    ScenarioError
+        For a TOML syntax error (with its line) or any data problem (all listed).
+    FileNotFoundError
+        If the file does not exist.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        line = getattr(exc, "lineno", None)
+        if line is None:
+            m = re.search(r"line (\d+)", str(exc))
+            line = int(m.group(1)) if m else None
+        raise ScenarioError([Problem("", f"TOML syntax error: {exc}", line)], path) from None
+    return scenario_from_dict(data, source=path.resolve(), text=text, display=path)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number(errs: _Problems, data: Mapping, key: str, path: str, where: dict, default: float | None = None,
+            required: bool = False) -> float | None:
+    if key not in data:
+        if required:
+            errs.add(path, "is required", **{k: v for k, v in where.items() if k != "key"})
+        return default
+    value = data[key]
+    if not _is_number(value) or not math.isfinite(value):
+        errs.add(path, f"must be a finite number, got {value!r}", **where)
+        return default
+    return float(value)
+
+
+def _is_multiple(value: float, step: float) -> bool:
+    n = value / step
+    return abs(n - round(n)) <= GRID_TOLERANCE * max(1.0, abs(n))
+
+
+def _unknown_keys(errs: _Problems, data: Mapping, allowed: set[str], prefix: str, where: dict) -> None:
+    for key in data:
+        if key not in allowed:
+            sep = "." if prefix else ""
+            errs.add(f"{prefix}{sep}{key}", f"unknown key (allowed: {', '.join(sorted(allowed))})",
+                     **dict(where, key=key))
+
+
+def _experiment(errs: _Problems, data: Any) -> Experiment:
+    if data is None:
+        errs.add("experiment", "is required ([experiment] with at least stop and step)")
+        return Experiment()
+    if not isinstance(data, dict):
+        errs.add("experiment", "must be a table", key="experiment")
+        return Experiment()
+    _unknown_keys(errs, data, _EXPERIMENT_KEYS, "experiment", {"section": "experiment"})
+
+    def w(k: str) -> dict:
+        return {"section": "experiment", "key": k}
+
+    start = _number(errs, data, "start", "experiment.start", w("start"), 0.0)
+    stop = _number(errs, data, "stop", "experiment.stop", w("stop"), required=True)
+    step = _number(errs, data, "step", "experiment.step", w("step"), required=True)
+    exp = Experiment()
+    exp.start = start if start is not None else 0.0
+    if step is not None and step <= 0:
+        errs.add("experiment.step", f"must be > 0, got {step!r}", **w("step"))
+        step = None
+    if stop is not None and stop <= exp.start:
+        errs.add("experiment.stop", f"must be greater than start ({exp.start!r}), got {stop!r}", **w("stop"))
+        stop = None
+    if stop is not None and step is not None and not _is_multiple(stop - exp.start, step):
+        errs.add("experiment.step",
+                 f"(stop - start)/step = {(stop - exp.start) / step!r} is not an integer: "
+                 f"step {step!r} does not divide the interval [{exp.start!r}, {stop!r}]", **w("step"))
+    exp.stop = stop if stop is not None else exp.stop
+    exp.step = step if step is not None else exp.step
+    for key, allowed in (("algorithm", ALGORITHMS), ("extrapolation", EXTRAPOLATIONS)):
+        if key in data:
+            if data[key] in allowed:
+                setattr(exp, key, data[key])
+            else:
+                errs.add(f"experiment.{key}", f"must be one of {', '.join(allowed)}, got {data[key]!r}", **w(key))
+    if "fixed_point" in data:
+        if isinstance(data["fixed_point"], bool):
+            exp.fixed_point = data["fixed_point"]
+        else:
+            errs.add("experiment.fixed_point", f"must be true or false, got {data['fixed_point']!r}",
+                     **w("fixed_point"))
+    if "max_iterations" in data:
+        value = data["max_iterations"]
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+            exp.max_iterations = value
+        else:
+            errs.add("experiment.max_iterations", f"must be an integer >= 1, got {value!r}", **w("max_iterations"))
+    tol = _number(errs, data, "tolerance", "experiment.tolerance", w("tolerance"), exp.tolerance)
+    if tol is not None and tol <= 0:
+        errs.add("experiment.tolerance", f"must be > 0, got {tol!r}", **w("tolerance"))
+    elif tol is not None:
+        exp.tolerance = tol
+    return exp
+
+
+def _scalar_ok(value: Any) -> bool:
+    return isinstance(value, (bool, int, str)) or (isinstance(value, float) and math.isfinite(value))
+
+
+def _component(errs: _Problems, data: Any, index: int, seen: set[str]) -> ComponentSpec | None:
+    where = {"section": "components", "index": index}
+    if not isinstance(data, dict):
+        errs.add(f"components[{index}]", "must be a table", **where)
+        return None
+    name = data.get("name")
+    valid_name = isinstance(name, str) and bool(_IDENT.match(name))
+    prefix = f"components.{name}" if valid_name and name not in seen else f"components[{index}]"
+    if not valid_name:
+        errs.add(f"components[{index}].name",
+                 f"must be an identifier ([A-Za-z_][A-Za-z0-9_]*), got {name!r}", **where, key="name")
+    elif name in seen:
+        errs.add(f"components[{index}].name", f"duplicate component name {name!r}", **where, key="name")
+    _unknown_keys(errs, data, _COMPONENT_KEYS, prefix, where)
+    fmu = data.get("fmu")
+    if not isinstance(fmu, str) or not fmu.strip():
+        errs.add(f"{prefix}.fmu", f"must be a non-empty string (\"builtin:Name\" or a path), got {fmu!r}",
+                 **where, key="fmu")
+        fmu = ""
+    elif fmu.startswith(BUILTIN_PREFIX) and not _IDENT.match(fmu[len(BUILTIN_PREFIX):]):
+        errs.add(f"{prefix}.fmu", f"builtin FMU name must be an identifier, got {fmu!r}", **where, key="fmu")
+    step_multiple = data.get("step_multiple", 1)
+    if not isinstance(step_multiple, int) or isinstance(step_multiple, bool) or step_multiple < 1:
+        errs.add(f"{prefix}.step_multiple", f"must be an integer >= 1, got {step_multiple!r}",
+                 **where, key="step_multiple")
+        step_multiple = 1
+    params = data.get("parameters", {})
+    if not isinstance(params, dict):
+        errs.add(f"{prefix}.parameters", "must be a table of variable = value", **where, key="parameters")
+        params = {}
+    clean: dict[str, Value] = {}
+    for pname, value in params.items():
+        if not _scalar_ok(value):
+            hint = " (quote dotted variable names: \"a.b\" = 1)" if isinstance(value, dict) else ""
+            errs.add(f"{prefix}.parameters.{pname}",
+                     f"must be a number, boolean or string, got {value!r}{hint}", **where, key=pname)
+            continue
+        clean[pname] = value
+    if valid_name:
+        seen.add(name)
+    if not valid_name:
+        return None
+    return ComponentSpec(name=name, fmu=fmu, parameters=clean, step_multiple=step_multiple)
+
+
+def _expand(text: str) -> list[str] | None:
+    """Expand one ``{a..b}`` range; ``None`` if the range is malformed."""
+    ranges = _RANGE.findall(text)
+    if not ranges:
+        return None if ("{" in text or "}" in text) else [text]
+    if len(ranges) > 1:
+        return None
+    lo, hi = int(ranges[0][0]), int(ranges[0][1])
+    if hi < lo:
+        return None
+    return [_RANGE.sub(str(i), text) for i in range(lo, hi + 1)]
+
+
+def _parse_ref(text: Any, components: set[str]) -> tuple[VariableRef | None, str | None]:
+    """Parse ``"comp.var"``; return (ref, error message)."""
+    if not isinstance(text, str):
+        return None, f"must be a string \"component.variable\", got {text!r}"
+    comp, dot, var = text.strip().partition(".")
+    if not dot or not var:
+        return None, f"{text!r} is not of the form \"component.variable\""
+    if not _IDENT.match(comp):
+        return None, f"{text!r}: component name {comp!r} is not an identifier"
+    if comp not in components:
+        return None, f"{text!r}: unknown component {comp!r} (components: {', '.join(sorted(components)) or 'none'})"
+    return VariableRef(comp, var), None
+
+
+def _raw_connections(errs: _Problems, data: Any) -> list[tuple[str, dict, Any, dict]]:
+    """Normalise the three connection forms to (key path, location, entry, fields)."""
+    out: list[tuple[str, dict, Any, dict]] = []
+    if isinstance(data, dict):
+        for src, tgt in data.items():
+            key = f"connections.{json.dumps(src)}"
+            where = {"section": "connections", "needle": json.dumps(src)}
+            targets = tgt if isinstance(tgt, list) else [tgt]
+            for t in targets:
+                out.append((key, where, src, {"from": src, "to": t}))
+    elif isinstance(data, list):
+        for i, entry in enumerate(data):
+            key = f"connections[{i}]"
+            if isinstance(entry, str):
+                where = {"section": "connections", "needle": entry}
+                src, arrow, tgt = entry.partition(_ARROW)
+                if not arrow:
+                    errs.add(key, f"{entry!r}: expected \"component.variable -> component.variable\"", **where)
+                    continue
+                out.append((key, where, entry, {"from": src.strip(), "to": tgt.strip()}))
+            elif isinstance(entry, dict):
+                needle = entry.get("from") if isinstance(entry.get("from"), str) else None
+                where = {"section": "connections", "index": i, "needle": needle}
+                _unknown_keys(errs, entry, _CONNECTION_KEYS, key, where)
+                if "from" not in entry or "to" not in entry:
+                    errs.add(key, "needs both 'from' and 'to'", **where)
+                    continue
+                out.append((key, where, entry, entry))
+            else:
+                errs.add(key, f"must be a string \"a.x -> b.y\" or a table {{from, to}}, got {entry!r}",
+                         section="connections")
+    elif data is not None:
+        errs.add("connections", "must be a table {\"a.x\" = \"b.y\"} or an array", key="connections")
+    return out
+
+
+def _connections(errs: _Problems, data: Any, components: set[str]) -> list[Connection]:
+    result: list[Connection] = []
+    for key, where, _entry, fields in _raw_connections(errs, data):
+        ok = True
+        coeffs = {}
+        for name, default in (("factor", 1.0), ("offset", 0.0)):
+            value = fields.get(name, default)
+            if not _is_number(value) or not math.isfinite(value):
+                errs.add(f"{key}.{name}", f"must be a finite number, got {value!r}", **where)
+                ok = False
+            coeffs[name] = float(value) if _is_number(value) else default
+        src_text, tgt_text = fields["from"], fields["to"]
+        if not isinstance(src_text, str) or not isinstance(tgt_text, str):
+            errs.add(key, f"endpoints must be strings, got {src_text!r} -> {tgt_text!r}", **where)
+            continue
+        srcs, tgts = _expand(src_text), _expand(tgt_text)
+        if srcs is None or tgts is None:
+            errs.add(key, f"malformed range in {src_text!r} -> {tgt_text!r} (use one {{a..b}} with a <= b)", **where)
+            continue
+        if len(srcs) != len(tgts):
+            errs.add(key, f"{src_text!r} expands to {len(srcs)} variables but {tgt_text!r} to {len(tgts)}", **where)
+            continue
+        for s, t in zip(srcs, tgts):
+            sref, serr = _parse_ref(s, components)
+            tref, terr = _parse_ref(t, components)
+            for err in (serr, terr):
+                if err:
+                    errs.add(key, err, **where)
+            if sref is not None and tref is not None and ok:
+                result.append(Connection(sref, tref, coeffs["factor"], coeffs["offset"]))
+    return result
+
+
+def _check_driven_once(errs: _Problems, connections: list[Connection]) -> None:
+    drivers: dict[VariableRef, VariableRef] = {}
+    for c in connections:
+        if c.target in drivers:
+            errs.add(f"connections[{c.source} -> {c.target}]",
+                     f"input {c.target} is driven twice (already by {drivers[c.target]})",
+                     section="connections", needle=str(c.source))
+        else:
+            drivers[c.target] = c.source
+
+
+def _outputs(errs: _Problems, data: Any, components: set[str], exp: Experiment) -> OutputSpec:
+    spec = OutputSpec()
+    if data is None:
+        return spec
+    if not isinstance(data, dict):
+        errs.add("outputs", "must be a table", key="outputs")
+        return spec
+    where = {"section": "outputs"}
+    _unknown_keys(errs, data, _OUTPUT_KEYS, "outputs", where)
+    names = data.get("variables", [])
+    if not isinstance(names, list):
+        errs.add("outputs.variables", "must be an array of \"component.variable\" (globs allowed)",
+                 **where, key="variables")
+        names = []
+    for i, name in enumerate(names):
+        if not isinstance(name, str) or "." not in name:
+            errs.add(f"outputs.variables[{i}]", f"must be \"component.variable\", got {name!r}",
+                     **where, key="variables")
+            continue
+        comp, _, var = name.partition(".")
+        matched = [c for c in sorted(components) if fnmatch.fnmatchcase(c, comp)]
+        if not matched or not var:
+            errs.add(f"outputs.variables[{i}]", f"{name!r}: no component matches {comp!r}", **where, needle=name)
+            continue
+        spec.variables.extend(VariableRef(c, var) for c in matched)
+    if "interval" in data:
+        interval = _number(errs, data, "interval", "outputs.interval", dict(where, key="interval"))
+        if interval is not None:
+            if interval <= 0:
+                errs.add("outputs.interval", f"must be > 0, got {interval!r}", **where, key="interval")
+            elif exp.step > 0 and not _is_multiple(interval, exp.step):
+                errs.add("outputs.interval", f"{interval!r} is not a multiple of experiment.step {exp.step!r}",
+                         **where, key="interval")
+            else:
+                spec.interval = interval
+    return spec
+
+
+def _events(errs: _Problems, data: Any, components: set[str], exp: Experiment) -> list[Event]:
+    if data is None:
+        return []
+    if not isinstance(data, list):
+        errs.add("events", "must be an array of tables ([[events]])", key="events")
+        return []
+    events: list[Event] = []
+    for i, entry in enumerate(data):
+        key = f"events[{i}]"
+        where = {"section": "events", "index": i}
+        if not isinstance(entry, dict):
+            errs.add(key, "must be a table {time, target, set|bias}", **where)
+            continue
+        _unknown_keys(errs, entry, _EVENT_KEYS, key, where)
+        time = _number(errs, entry, "time", f"{key}.time", dict(where, key="time"), required=True)
+        if time is not None and not (exp.start <= time <= exp.stop):
+            errs.add(f"{key}.time", f"{time!r} is outside the experiment [{exp.start!r}, {exp.stop!r}]",
+                     **where, key="time")
+            time = None
+        ref, err = _parse_ref(entry.get("target"), components)
+        if err:
+            errs.add(f"{key}.target", err, **where, key="target")
+        actions = [a for a in ("set", "bias") if a in entry]
+        if len(actions) != 1:
+            errs.add(key, "needs exactly one of 'set' or 'bias'", **where)
+            continue
+        action = actions[0]
+        value = entry[action]
+        if not _scalar_ok(value) or (action == "bias" and not _is_number(value)):
+            kind = "a number" if action == "bias" else "a number, boolean or string"
+            errs.add(f"{key}.{action}", f"must be {kind}, got {value!r}", **where, key=action)
+            continue
+        if time is not None and ref is not None:
+            events.append(Event(time=time, target=ref, action=action, value=value))
+    events.sort(key=lambda e: e.time)  # stable: same-time events keep file order
+    return events
+
+
+def scenario_from_dict(
+    data: Mapping[str, Any],
+    source: Path | None = None,
+    text: str | None = None,
+    display: str | Path | None = None,
+) -> Scenario:
+    """Build a :class:`Scenario` from parsed TOML data, checking it (phase a).
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed TOML document.
+    source : Path, optional
+        The scenario file (relative FMU paths resolve against its folder).
+    text : str, optional
+        The raw TOML text, used only to find line numbers for messages.
+    display : str or Path, optional
+        How to name the file in messages (default ``source``).
+
+    Raises
+    ------
+    ScenarioError
+        Listing every problem found.
+    """
+    errs = _Problems(text)
+    _unknown_keys(errs, data, _TOP_KEYS, "", {"section": None})
+    name = data.get("name", source.stem if source is not None else None)
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name or ""):
+        errs.add("name", f"must be a non-empty string of letters, digits, '_', '-', '.', got {name!r}",
+                 section=None, key="name")
+        name = "scenario"
+    if "description" in data and not isinstance(data["description"], str):
+        errs.add("description", "must be a string", section=None, key="description")
+    exp = _experiment(errs, data.get("experiment"))
+    raw_components = data.get("components")
+    components: list[ComponentSpec] = []
+    if not isinstance(raw_components, list) or not raw_components:
+        errs.add("components", "at least one [[components]] table is required", key="components")
+    else:
+        seen: set[str] = set()
+        for i, entry in enumerate(raw_components):
+            comp = _component(errs, entry, i, seen)
+            if comp is not None:
+                components.append(comp)
+    names = {c.name for c in components}
+    connections = _connections(errs, data.get("connections"), names)
+    _check_driven_once(errs, connections)
+    outputs = _outputs(errs, data.get("outputs"), names, exp)
+    events = _events(errs, data.get("events"), names, exp)
+    if errs.items:
+        raise ScenarioError(errs.items, display if display is not None else source)
+    return Scenario(name=name, components=components, connections=connections, experiment=exp,
+                    outputs=outputs, events=events, source=source)
+
+
+# --------------------------------------------------------------------------- FMU resolution
+
+
+FmuResolver = Callable[[str], Path]
+
+
+def resolve_fmu(scenario: Scenario, component: ComponentSpec, fmu_resolver: FmuResolver | None = None) -> Path:
+    """Path of a component's FMU file.
+
+    ``builtin:Name`` goes to ``fmu_resolver(name)`` if given, else to
+    ``fmus.build.builtin_fmu_path(name)`` (which builds it on demand); other
+    strings are paths, relative ones resolved against the scenario file's folder.
+    """
+    spec = component.fmu
+    if spec.startswith(BUILTIN_PREFIX):
+        name = spec[len(BUILTIN_PREFIX):]
+        if fmu_resolver is not None:
+            return Path(fmu_resolver(name))
+        from fmus.build import builtin_fmu_path  # lazy: building FMUs is another module's job
+
+        return Path(builtin_fmu_path(name))
+    path = Path(spec).expanduser()
+    if not path.is_absolute() and scenario.source is not None:
+        path = Path(scenario.source).parent / path
+    return path
+
+
+def read_description(path: Path) -> Any:
+    """``fmpy.read_model_description`` of an FMU (no extraction of binaries, no instantiation)."""
+    from fmpy import read_model_description
+
+    return read_model_description(str(path), validate=False)
+
+
+# --------------------------------------------------------------------------- phase (b)
+
+
+@dataclass
+class _Model:
+    md: Any
+    variables: dict[str, Any]
+    units: dict[str, units.UnitInfo]
+
+
+def _unit_of(var: Any) -> str:
+    if var.unit:
+        return var.unit
+    if var.declaredType is not None and getattr(var.declaredType, "unit", None):
+        return var.declaredType.unit
+    return ""
+
+
+def _kind(var: Any) -> str:
+    return "Integer" if var.type == "Enumeration" else var.type
+
+
+def _value_fits(var: Any, value: Value) -> bool:
+    kind = _kind(var)
+    if kind == "Real":
+        return _is_number(value)
+    if kind == "Integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "Boolean":
+        return isinstance(value, bool)
+    if kind == "String":
+        return isinstance(value, str)
+    return False
+
+
+@dataclass
+class _Checker:
+    scenario: Scenario
+    errs: _Problems
+    models: dict[str, _Model] = field(default_factory=dict)
+
+    def load(self, describe: Callable[[Path], Any], fmu_resolver: FmuResolver | None) -> None:
+        for comp in self.scenario.components:
+            key = f"components.{comp.name}.fmu"
+            where = {"section": "components", "index": self.scenario.components.index(comp), "key": "fmu"}
+            try:
+                path = resolve_fmu(self.scenario, comp, fmu_resolver)
+                if not path.is_file():
+                    self.errs.add(key, f"FMU file not found: {path}", **where)
+                    continue
+                md = describe(path)
+            except Exception as exc:  # any failure to read an FMU is a scenario problem here
+                self.errs.add(key, f"cannot read the FMU {comp.fmu!r}: {exc}", **where)
+                continue
+            if md.fmiVersion != "2.0" or md.coSimulation is None:
+                kinds = "co-simulation" if md.coSimulation is not None else "model exchange only"
+                self.errs.add(key, f"{comp.fmu!r} is FMI {md.fmiVersion} ({kinds}); "
+                                   "an FMI 2.0 co-simulation FMU is required", **where)
+                continue
+            variables = {v.name: v for v in md.modelVariables}
+            self.models[comp.name] = _Model(md, variables, units.unit_definitions_from_model(md))
+
+    def var(self, ref: VariableRef) -> Any:
+        model = self.models.get(ref.component)
+        return None if model is None else model.variables.get(ref.variable)
+
+    def parameters(self) -> None:
+        for index, comp in enumerate(self.scenario.components):
+            if comp.name not in self.models:
+                continue
+            for pname, value in comp.parameters.items():
+                key = f"components.{comp.name}.parameters.{pname}"
+                where = {"section": "components", "index": index, "key": pname}
+                var = self.models[comp.name].variables.get(pname)
+                if var is None:
+                    self.errs.add(key, f"{comp.fmu!r} has no variable {pname!r}", **where)
+                elif var.causality not in ("parameter", "input"):
+                    self.errs.add(key, f"{pname!r} is a {var.causality} variable; only parameters and inputs "
+                                       "can be given values", **where)
+                elif var.variability == "constant":
+                    self.errs.add(key, f"{pname!r} is a constant", **where)
+                elif not _value_fits(var, value):
+                    self.errs.add(key, f"{pname!r} is {var.type}, got {value!r}", **where)
+
+    def connection(self, conn: Connection) -> Connection:
+        key = f"connections[{conn.source} -> {conn.target}]"
+        where = {"section": "connections", "needle": conn.source.variable}
+        src, tgt = self.var(conn.source), self.var(conn.target)
+        missing = False
+        for ref, var in ((conn.source, src), (conn.target, tgt)):
+            if var is None and ref.component in self.models:
+                self.errs.add(key, f"component {ref.component!r} has no variable {ref.variable!r}", **where)
+                missing = True
+        if missing or src is None or tgt is None:
+            return conn
+        if src.causality != "output" or tgt.causality != "input":
+            kinds = f"{src.causality}-to-{tgt.causality}"
+            self.errs.add(key, f"{kinds} connection: a connection must go from an output to an input", **where)
+            return conn
+        if _kind(src) != _kind(tgt):
+            self.errs.add(key, f"type mismatch: {conn.source} is {src.type}, {conn.target} is {tgt.type}", **where)
+            return conn
+        return self._units(conn, src, tgt, key, where)
+
+    def _units(self, conn: Connection, src: Any, tgt: Any, key: str, where: dict) -> Connection:
+        su, tu = _unit_of(src), _unit_of(tgt)
+        if not su or not tu or su == tu or _kind(src) != "Real":
+            return conn
+        if conn.factor != 1.0 or conn.offset != 0.0:
+            log.info("%s: units %s -> %s, explicit factor/offset used as given", key, su, tu)
+            return conn
+        conv = units.conversion(su, tu, self.models[conn.source.component].units,
+                                self.models[conn.target.component].units)
+        if conv is None:
+            self.errs.add(key, f"unit mismatch: {conn.source} is [{su}], {conn.target} is [{tu}] "
+                               "and no conversion is known (give factor/offset explicitly)", **where)
+            return conn
+        log.info("%s: converting [%s] -> [%s] with factor %.12g, offset %.12g", key, su, tu, *conv)
+        return replace(conn, factor=conv[0], offset=conv[1])
+
+    def unconnected_inputs(self, connections: list[Connection]) -> None:
+        driven = {c.target for c in connections}
+        for comp in self.scenario.components:
+            model = self.models.get(comp.name)
+            if model is None:
+                continue
+            for var in model.variables.values():
+                ref = VariableRef(comp.name, var.name)
+                if var.causality == "input" and ref not in driven:
+                    how = "its parameter value" if var.name in comp.parameters else f"its start value {var.start!r}"
+                    log.warning("input %s is not connected; it keeps %s", ref, how)
+
+    def outputs(self) -> list[VariableRef]:
+        spec = self.scenario.outputs
+        if not spec.variables:
+            return [VariableRef(c.name, v.name) for c in self.scenario.components if c.name in self.models
+                    for v in self.models[c.name].md.modelVariables if v.causality == "output"]
+        result: list[VariableRef] = []
+        for ref in spec.variables:
+            model = self.models.get(ref.component)
+            if model is None:
+                continue
+            if any(ch in ref.variable for ch in "*?["):
+                names = [v.name for v in model.md.modelVariables
+                         if v.causality == "output" and fnmatch.fnmatchcase(v.name, ref.variable)]
+            else:
+                names = [ref.variable] if ref.variable in model.variables else []
+            if not names:
+                self.errs.add("outputs.variables", f"{ref} matches no variable of {ref.component!r}",
+                              section="outputs", needle=ref.variable)
+            result.extend(VariableRef(ref.component, n) for n in names if VariableRef(ref.component, n) not in result)
+        return result
+
+    def events(self) -> None:
+        for i, event in enumerate(self.scenario.events):
+            key = f"events[{i}]"
+            where = {"section": "events", "needle": str(event.target)}
+            var = self.var(event.target)
+            if event.target.component not in self.models:
+                continue
+            if var is None:
+                self.errs.add(key, f"component {event.target.component!r} has no variable {event.target.variable!r}",
+                              **where)
+            elif var.causality not in ("input", "parameter") or (
+                    var.causality == "parameter" and var.variability != "tunable"):
+                self.errs.add(key, f"{event.target} is a {var.variability} {var.causality}; events can only "
+                                   "change inputs and tunable parameters", **where)
+            elif not _value_fits(var, event.value) or (event.action == "bias" and _kind(var) not in ("Real", "Integer")):
+                self.errs.add(key, f"{event.target} is {var.type}, cannot {event.action} {event.value!r}", **where)
+
+
+def validate_scenario(
+    scenario: Scenario,
+    describe: Callable[[Path], Any] | None = None,
+    fmu_resolver: FmuResolver | None = None,
+    text: str | None = None,
+) -> Scenario:
+    """Check a scenario against its FMUs' modelDescriptions (phase b).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Output of :func:`load_scenario` (phase a already passed).
+    describe : callable, optional
+        ``describe(fmu_path) -> fmpy ModelDescription``; default
+        :func:`read_description` (reads ``modelDescription.xml`` only).
+    fmu_resolver : callable, optional
+        ``fmu_resolver(builtin_name) -> Path`` for ``builtin:`` FMUs.
+    text : str, optional
+        Raw TOML for line numbers (default: re-read ``scenario.source``).
+
+    Returns
+    -------
+    Scenario
+        A copy with unit conversions folded into connection factor/offset and
+        output globs expanded (empty output list -> every output variable).
+
+    Raises
+    ------
+    ScenarioError
+        Listing every problem found. Unconnected inputs are logged warnings.
+    """
+    if text is None and scenario.source is not None and Path(scenario.source).is_file():
+        text = Path(scenario.source).read_text(encoding="utf-8")
+    checker = _Checker(scenario, _Problems(text))
+    checker.load(describe or read_description, fmu_resolver)
+    checker.parameters()
+    connections = [checker.connection(c) for c in scenario.connections]
+    outputs = checker.outputs()
+    checker.events()
+    if checker.errs.items:
+        raise ScenarioError(checker.errs.items, scenario.source)
+    checker.unconnected_inputs(connections)
+    result = copy.deepcopy(scenario)
+    result.connections = connections
+    result.outputs = OutputSpec(variables=outputs, interval=scenario.outputs.interval)
+    return result
+
+
+def prepare_scenario(path: str | Path, overrides: Iterable[str] = (), **kwargs: Any) -> Scenario:
+    """Load, apply ``--set`` overrides and fully validate a scenario file (phases a and b)."""
+    scenario = load_scenario(path)
+    if overrides:
+        scenario = apply_overrides(scenario, overrides)
+    return validate_scenario(scenario, **kwargs)
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def parse_value(text: str) -> Value:
+    """Parse a ``--set`` value as a TOML value (``1e-3``, ``true``, ``"x"``); bare words become strings."""
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+    return value if _scalar_ok(value) else text
+
+
+def apply_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
+    """Return a copy of ``scenario`` with ``comp.var=value`` settings applied and re-checked.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    overrides : iterable of str
+        ``"component.variable=value"`` (a parameter or input start value) or
+        ``"experiment.field=value"`` (e.g. ``experiment.stop=2.0``). Values are
+        TOML literals; a bare word is a string.
+
+    Raises
+    ------
+    ScenarioError
+        For a malformed override, an unknown component or experiment field, or
+        any problem of the modified scenario (phase a).
+    """
+    data = scenario_to_dict(scenario)
+    problems: list[Problem] = []
+    comps = {c["name"]: c for c in data["components"]}
+    for item in overrides:
+        key = f"--set {item}"
+        target, eq, raw = item.partition("=")
+        comp, dot, var = target.strip().partition(".")
+        if not eq or not dot or not var:
+            problems.append(Problem(key, "expected component.variable=value"))
+            continue
+        value = parse_value(raw.strip())
+        if comp == "experiment" and comp not in comps:
+            if var not in _EXPERIMENT_KEYS:
+                problems.append(Problem(key, f"unknown experiment field {var!r}"))
+                continue
+            data["experiment"][var] = value
+        elif comp in comps:
+            comps[comp].setdefault("parameters", {})[var] = value
+        else:
+            problems.append(Problem(key, f"unknown component {comp!r} (components: {', '.join(comps)})"))
+    if problems:
+        raise ScenarioError(problems, scenario.source)
+    return scenario_from_dict(data, source=scenario.source)
+
+
+# --------------------------------------------------------------------------- writing back
+
+
+def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[str, Any]:
+    """The scenario as TOML-ready data (connections expanded, one table each).
+
+    Parameters
+    ----------
+    absolute_paths : bool
+        Write FMU paths absolute (for a scenario copy stored elsewhere).
+    """
+    exp = scenario.experiment
+    components = []
+    for comp in scenario.components:
+        fmu = comp.fmu
+        if absolute_paths and not fmu.startswith(BUILTIN_PREFIX):
+            fmu = str(resolve_fmu(scenario, comp).resolve())
+        entry: dict[str, Any] = {"name": comp.name, "fmu": fmu, "step_multiple": comp.step_multiple}
+        if comp.parameters:
+            entry["parameters"] = dict(comp.parameters)
+        components.append(entry)
+    data: dict[str, Any] = {
+        "name": scenario.name,
+        "experiment": {
+            "start": exp.start, "stop": exp.stop, "step": exp.step, "algorithm": exp.algorithm,
+            "extrapolation": exp.extrapolation, "fixed_point": exp.fixed_point,
+            "max_iterations": exp.max_iterations, "tolerance": exp.tolerance,
+        },
+        "components": components,
+        "connections": [
+            {"from": str(c.source), "to": str(c.target), "factor": c.factor, "offset": c.offset}
+            for c in scenario.connections
+        ],
+        "outputs": {"variables": [str(v) for v in scenario.outputs.variables]},
+        "events": [{"time": e.time, "target": str(e.target), e.action: e.value} for e in scenario.events],
+    }
+    if scenario.outputs.interval is not None:
+        data["outputs"]["interval"] = scenario.outputs.interval
+    return data
+
+
+def _toml_key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key, ensure_ascii=False)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, list):
+        if not value:
+            return "[]"
+        return "[\n" + "".join(f"    {_toml_value(v)},\n" for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def _toml_table(lines: list[str], header: str, table: Mapping[str, Any]) -> None:
+    lines.append(header)
+    subtables = []
+    for key, value in table.items():
+        if isinstance(value, dict):
+            subtables.append((key, value))
+        else:
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+    for key, value in subtables:
+        name = header.strip("[]")
+        lines.append("")
+        _toml_table(lines, f"[{name}.{_toml_key(key)}]", value)
+    lines.append("")
+
+
+def dumps_toml(data: Mapping[str, Any]) -> str:
+    """Write a document of scalars, arrays, tables and arrays of tables as TOML."""
+    lines: list[str] = []
+    tables = []
+    for key, value in data.items():
+        if isinstance(value, dict) or (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
+            tables.append((key, value))
+        else:
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+    lines.append("")
+    for key, value in tables:
+        if isinstance(value, dict):
+            _toml_table(lines, f"[{_toml_key(key)}]", value)
+        else:
+            for entry in value:
+                _toml_table(lines, f"[[{_toml_key(key)}]]", entry)
+    return "\n".join(lines)
+
+
+def resolved_scenario_toml(scenario: Scenario) -> str:
+    """The scenario fully expanded (connections, outputs, unit factors, absolute FMU paths) as TOML.
+
+    Loading the text back with :func:`load_scenario` gives an equal scenario
+    (up to ``source``).
+    """
+    header = f"# Resolved scenario {scenario.name!r}"
+    if scenario.source is not None:
+        header += f" from {scenario.source}"
+    return header + "\n" + dumps_toml(scenario_to_dict(scenario, absolute_paths=True))
