@@ -135,6 +135,12 @@ class ElevatorModel:
         return B
 
     @cached_property
+    def _AtA(self) -> np.ndarray:
+        # Symmetrized so that K and C are symmetric to the last bit (BLAS need not be).
+        S = self.A.T @ self.A
+        return 0.5 * (S + S.T)
+
+    @cached_property
     def M(self) -> np.ndarray:
         """Mass matrix ``M`` : ndarray (17, 17) [kg, kg.m2] (diagonal)."""
         p = self.params
@@ -143,12 +149,12 @@ class ElevatorModel:
     @cached_property
     def C(self) -> np.ndarray:
         """Damping matrix ``C = c_gf A^T A`` : ndarray (17, 17) [N.s/m]."""
-        return self.params.c_gf * self.A.T @ self.A
+        return self.params.c_gf * self._AtA
 
     @cached_property
     def K_s(self) -> np.ndarray:
         """Suspension stiffness ``k_s A^T A`` : ndarray (17, 17) [N/m] (no contact)."""
-        return self.params.k_s * self.A.T @ self.A
+        return self.params.k_s * self._AtA
 
     def K(self, k_c: np.ndarray) -> np.ndarray:
         """Stiffness matrix for contact stiffnesses ``k_c`` : ndarray (12,) [N/m] -> (17, 17) [N/m]."""
