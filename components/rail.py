@@ -1,0 +1,492 @@
+"""Guide-rail irregularity excitation ``e_1 ... e_12`` [m] of the 12 rollers.
+
+The paper (Qin & Yang 2021, Sec. 2.3) models the rail irregularity as zero-mean
+Gaussian white noise with standard deviation 0.6 mm, smoothed by a
+Savitzky-Golay filter because a roller touches the rail over a face, not a
+point. Its Eq. (1) feeds rollers 7-12 with the same six rail signals as
+rollers 1-6 (``e_7 = e_1, ..., e_12 = e_6``).
+
+The paper gives neither the sample interval nor the filter window; the
+defaults here are ASSUMED: ``sg_window = 21`` samples, ``sg_polyorder = 3``,
+1 ms samples in time mode, 5 mm samples in position mode.
+
+Filtering white noise of std ``sigma`` with FIR coefficients ``c`` gives std
+``sigma * sqrt(sum(c**2))`` (:func:`filtered_sigma_ratio`). For the defaults
+(21, 3) the ratio is 0.32795, so the std drops from 0.600 mm before to
+0.197 mm after filtering (window 11: ratio 0.4555 -> 0.273 mm; window 51:
+ratio 0.2101 -> 0.126 mm).
+
+Classes
+-------
+FilteredNoise
+    Infinite, reproducible, lazily generated filtered white noise on an
+    integer sample grid (one sequence per rail line).
+TimeRailExcitation
+    The paper's model: noise sampled in time, ``z`` ignored.
+PositionRailExcitation
+    A rail profile along the hoistway: the top rollers read it at
+    ``z + top_offset``, the bottom rollers at ``z + top_offset - shoe_spacing``,
+    so the excitation frequency scales with the car speed.
+MeasuredRailExcitation
+    A measured table against time or position (CSV).
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.signal import savgol_coeffs
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "EXCITATION_NAMES",
+    "RAIL_MODES",
+    "filtered_sigma_ratio",
+    "FilteredNoise",
+    "RailExcitation",
+    "TimeRailExcitation",
+    "PositionRailExcitation",
+    "MeasuredRailExcitation",
+    "make_rail",
+]
+
+EXCITATION_NAMES = tuple(f"e_{i}" for i in range(1, 13))
+RAIL_MODES = ("time", "position", "measured")
+N_LINES = 6
+# Seed-sequence offset so that negative block indices stay non-negative entropy.
+_BLOCK_OFFSET = 2**31
+# Grid coordinates this close to an integer are taken as that sample, so
+# queries on the integer time grid return the stored samples exactly.
+_SNAP_TOL = 1e-9
+
+
+def _check_sg(sg_window: int, sg_polyorder: int) -> None:
+    """ValueError naming the bad Savitzky-Golay parameter."""
+    if not isinstance(sg_polyorder, (int, np.integer)) or sg_polyorder < 0:
+        raise ValueError(f"sg_polyorder: must be an integer >= 0, got {sg_polyorder!r}")
+    if (not isinstance(sg_window, (int, np.integer)) or sg_window % 2 != 1
+            or sg_window <= sg_polyorder):
+        raise ValueError(
+            f"sg_window: must be an odd integer > sg_polyorder={sg_polyorder}, got {sg_window!r}")
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float, np.integer, np.floating))
+            and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+
+
+def filtered_sigma_ratio(sg_window: int = 21, sg_polyorder: int = 3) -> float:
+    """Std reduction of the Savitzky-Golay smoother on white noise.
+
+    Parameters
+    ----------
+    sg_window : int
+        Odd window length [samples].
+    sg_polyorder : int
+        Polynomial order, < ``sg_window``.
+
+    Returns
+    -------
+    float [-]
+        ``sqrt(sum(c**2))`` of the smoothing coefficients ``c``; 0.32795 for
+        the defaults (21, 3).
+    """
+    _check_sg(sg_window, sg_polyorder)
+    c = savgol_coeffs(sg_window, sg_polyorder)
+    return float(np.sqrt(np.sum(c**2)))
+
+
+class FilteredNoise:
+    """Savitzky-Golay-filtered Gaussian white noise on an integer grid.
+
+    Line ``j`` is an infinite raw sequence ``x_j[n]``, generated in blocks of
+    ``block`` samples: block ``b`` comes from
+    ``np.random.default_rng(np.random.SeedSequence([seed, j, b + 2**31]))``
+    ``.standard_normal(block) * sigma``. The filtered value is the exact FIR
+    smoother ``y_j[n] = sum_k c_k x_j[n - h + k]`` (``h = (sg_window-1)/2``)
+    of the infinite sequence, using the neighbouring blocks for the margins,
+    so a value does not depend on which samples were asked for before.
+
+    Parameters
+    ----------
+    sigma : float [m], >= 0
+        Std of the raw white noise.
+    seed : int, >= 0
+    sg_window : int
+        Odd filter window [samples], ``sg_polyorder < sg_window <= 2*block+1``.
+    sg_polyorder : int
+    n_lines : int
+        Number of independent sequences.
+    block : int
+        Samples per generated block.
+    cache_blocks : int
+        Filtered (and raw) blocks kept in a small LRU cache.
+    """
+
+    def __init__(self, sigma: float = 0.6e-3, seed: int = 0, sg_window: int = 21,
+                 sg_polyorder: int = 3, n_lines: int = N_LINES, block: int = 4096,
+                 cache_blocks: int = 16) -> None:
+        if not (isinstance(sigma, (int, float, np.integer, np.floating))
+                and math.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"sigma: must be a finite number >= 0, got {sigma!r}")
+        if not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+        for name, value in (("n_lines", n_lines), ("block", block), ("cache_blocks", cache_blocks)):
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+        _check_sg(sg_window, sg_polyorder)
+        if sg_window > 2 * block + 1:
+            raise ValueError(f"sg_window: must be <= 2*block+1 = {2 * block + 1}, got {sg_window}")
+        self.sigma = float(sigma)
+        self.seed = int(seed)
+        self.sg_window = int(sg_window)
+        self.sg_polyorder = int(sg_polyorder)
+        self.n_lines = int(n_lines)
+        self.block = int(block)
+        self.cache_blocks = int(cache_blocks)
+        self.coeffs = savgol_coeffs(self.sg_window, self.sg_polyorder, use="dot")
+        self._half = (self.sg_window - 1) // 2
+        self._raw_cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._filt_cache: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def _cached(self, cache: OrderedDict, b: int, make) -> np.ndarray:
+        """LRU lookup; the cache only saves work, results do not depend on it."""
+        if b in cache:
+            cache.move_to_end(b)
+            return cache[b]
+        arr = make(b)
+        cache[b] = arr
+        if len(cache) > self.cache_blocks:
+            cache.popitem(last=False)
+        return arr
+
+    def _make_raw(self, b: int) -> np.ndarray:
+        out = np.empty((self.n_lines, self.block))
+        for j in range(self.n_lines):
+            ss = np.random.SeedSequence([self.seed, j, b + _BLOCK_OFFSET])
+            out[j] = np.random.default_rng(ss).standard_normal(self.block) * self.sigma
+        return out
+
+    def _make_filtered(self, b: int) -> np.ndarray:
+        h = self._half
+        core = self.raw_block(b)
+        if h == 0:
+            return core * self.coeffs[0]
+        ext = np.concatenate([self.raw_block(b - 1)[:, -h:], core,
+                              self.raw_block(b + 1)[:, :h]], axis=1)
+        windows = np.lib.stride_tricks.sliding_window_view(ext, self.sg_window, axis=1)
+        return windows @ self.coeffs
+
+    def raw_block(self, b: int) -> np.ndarray:
+        """Raw noise of block ``b``: ndarray (n_lines, block) [m]."""
+        return self._cached(self._raw_cache, int(b), self._make_raw)
+
+    def filtered_block(self, b: int) -> np.ndarray:
+        """Filtered noise of block ``b``: ndarray (n_lines, block) [m]."""
+        return self._cached(self._filt_cache, int(b), self._make_filtered)
+
+    def _gather(self, n: ArrayLike, getter) -> np.ndarray:
+        n = np.asarray(n)
+        if n.size and not np.issubdtype(n.dtype, np.integer):
+            raise ValueError(f"n: sample indices must be integers, got dtype {n.dtype}")
+        flat = n.astype(np.int64).ravel()
+        b = np.floor_divide(flat, self.block)
+        off = flat - b * self.block
+        out = np.empty((self.n_lines, flat.size))
+        for bb in np.unique(b):
+            sel = b == bb
+            out[:, sel] = getter(int(bb))[:, off[sel]]
+        return out.reshape((self.n_lines,) + n.shape)
+
+    def raw_values(self, n: ArrayLike) -> np.ndarray:
+        """Unfiltered noise at integer samples ``n`` (...): ndarray (n_lines, ...) [m]."""
+        return self._gather(n, self.raw_block)
+
+    def values(self, n: ArrayLike) -> np.ndarray:
+        """Filtered noise at integer samples ``n`` (...): ndarray (n_lines, ...) [m]."""
+        return self._gather(n, self.filtered_block)
+
+    def interp(self, s: ArrayLike, spacing: float) -> np.ndarray:
+        """Filtered noise linearly interpolated between samples.
+
+        Parameters
+        ----------
+        s : array_like (...) [s] or [m]
+            Query coordinates; sample ``n`` sits at ``s = n * spacing``.
+        spacing : float [s] or [m], > 0
+
+        Returns
+        -------
+        ndarray (n_lines, ...) [m]
+        """
+        _check_positive("spacing", spacing)
+        s = np.asarray(s, dtype=float)
+        if not np.all(np.isfinite(s)):
+            raise ValueError("s: query coordinates must be finite")
+        u = s / spacing
+        r = np.rint(u)
+        u = np.where(np.abs(u - r) <= _SNAP_TOL * np.maximum(1.0, np.abs(r)), r, u)
+        n0 = np.floor(u).astype(np.int64)
+        frac = u - n0
+        both = self.values(np.stack([n0, n0 + 1]))
+        return both[:, 0] + frac * (both[:, 1] - both[:, 0])
+
+
+class RailExcitation:
+    """Base class: roller excitations ``e_1 ... e_12`` [m].
+
+    Subclasses implement :meth:`excitation_many`; results depend only on the
+    parameters and the query ``(t, z)``.
+    """
+
+    def excitation(self, t: float, z: float) -> np.ndarray:
+        """Excitation at one instant.
+
+        Parameters
+        ----------
+        t : float [s]
+        z : float [m]
+            Car centroid position.
+
+        Returns
+        -------
+        ndarray (12,) [m] in :data:`EXCITATION_NAMES` order.
+        """
+        return self.excitation_many(np.array([float(t)]), np.array([float(z)]))[0]
+
+    def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
+        """Excitation at many instants.
+
+        Parameters
+        ----------
+        t : array_like (n,) [s]
+        z : array_like (n,) [m]
+            Broadcast against ``t``.
+
+        Returns
+        -------
+        ndarray (n, 12) [m]
+        """
+        raise NotImplementedError
+
+    @staticmethod
+    def _tz(t: ArrayLike, z: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        t, z = np.broadcast_arrays(np.atleast_1d(np.asarray(t, dtype=float)),
+                                   np.atleast_1d(np.asarray(z, dtype=float)))
+        if t.ndim != 1:
+            raise ValueError(f"t, z: expected 1-D arrays, got shape {t.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(z))):
+            raise ValueError("t, z: must be finite")
+        return t, z
+
+
+class TimeRailExcitation(RailExcitation):
+    """The paper's excitation: filtered noise sampled in time.
+
+    Rollers 7-12 read the same six lines as rollers 1-6 (paper Eq. 1); the car
+    position is ignored.
+
+    Parameters
+    ----------
+    sigma : float [m]
+        Raw noise std (paper: 0.6 mm).
+    seed : int
+    sg_window, sg_polyorder : int
+        Savitzky-Golay window [samples] and order (assumed 21, 3).
+    sample_interval : float [s], > 0
+        Noise sample interval (assumed 1 ms).
+    """
+
+    def __init__(self, sigma: float = 0.6e-3, seed: int = 0, sg_window: int = 21,
+                 sg_polyorder: int = 3, sample_interval: float = 1e-3) -> None:
+        _check_positive("sample_interval", sample_interval)
+        self.noise = FilteredNoise(sigma, seed, sg_window, sg_polyorder)
+        self.sample_interval = float(sample_interval)
+
+    def excitation_many(self, t: ArrayLike, z: ArrayLike = 0.0) -> np.ndarray:
+        t, _ = self._tz(t, z)
+        e = self.noise.interp(t, self.sample_interval)  # (6, n)
+        return np.concatenate([e, e], axis=0).T
+
+
+class PositionRailExcitation(RailExcitation):
+    """Filtered-noise rail profile along the hoistway.
+
+    Rollers 1-6 read line ``j`` at height ``z + top_offset``, rollers 7-12 the
+    same line at ``(z - shoe_spacing) + top_offset``: the bottom rollers at car
+    position ``z`` see what the top rollers saw at ``z - shoe_spacing``, and
+    at speed ``v`` a rail wavelength ``L`` excites at ``v / L``.
+
+    Parameters
+    ----------
+    sigma : float [m]
+    seed : int
+    sg_window, sg_polyorder : int
+    sample_spacing : float [m], > 0
+        Rail profile sample spacing (assumed 5 mm).
+    shoe_spacing : float [m], > 0
+        Vertical distance between top and bottom guide shoes.
+    top_offset : float [m]
+        Height of the top shoes above the car centroid.
+    """
+
+    def __init__(self, sigma: float = 0.6e-3, seed: int = 0, sg_window: int = 21,
+                 sg_polyorder: int = 3, sample_spacing: float = 5e-3,
+                 shoe_spacing: float = 4.0, top_offset: float = 2.0) -> None:
+        _check_positive("sample_spacing", sample_spacing)
+        _check_positive("shoe_spacing", shoe_spacing)
+        _check_finite("top_offset", top_offset)
+        self.noise = FilteredNoise(sigma, seed, sg_window, sg_polyorder)
+        self.sample_spacing = float(sample_spacing)
+        self.shoe_spacing = float(shoe_spacing)
+        self.top_offset = float(top_offset)
+
+    def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
+        _, z = self._tz(t, z)
+        # same operation order as a top-roller query at z - shoe_spacing,
+        # so the delay identity holds bit for bit
+        heights = np.stack([z + self.top_offset, (z - self.shoe_spacing) + self.top_offset])
+        e = self.noise.interp(heights, self.sample_spacing)  # (6, 2, n)
+        return np.concatenate([e[:, 0], e[:, 1]], axis=0).T
+
+
+class MeasuredRailExcitation(RailExcitation):
+    """Excitation interpolated from a measured table.
+
+    Linear interpolation, end values held outside the table.
+
+    - ``E`` (n, 6), ``variable="time"``: rail lines vs time, rollers 7-12
+      repeat rollers 1-6 (as in the paper).
+    - ``E`` (n, 6), ``variable="position"``: rail lines vs height along the
+      hoistway, read at ``z + top_offset`` (rollers 1-6) and
+      ``(z - shoe_spacing) + top_offset`` (rollers 7-12).
+    - ``E`` (n, 12): per-roller records vs time or car position ``z``, used
+      as given (no offsets).
+
+    Parameters
+    ----------
+    x : array_like (n,) [s] or [m], strictly increasing
+    E : array_like (n, 6) or (n, 12) [m]
+    variable : {"time", "position"}
+    top_offset : float [m]
+    shoe_spacing : float [m], > 0
+    """
+
+    def __init__(self, x: ArrayLike, E: ArrayLike, variable: str = "time",
+                 top_offset: float = 2.0, shoe_spacing: float = 4.0) -> None:
+        x = np.asarray(x, dtype=float)
+        E = np.asarray(E, dtype=float)
+        if variable not in ("time", "position"):
+            raise ValueError(f"variable: expected 'time' or 'position', got {variable!r}")
+        if x.ndim != 1 or x.size < 1:
+            raise ValueError("x: expected a non-empty 1-D array")
+        if E.ndim != 2 or E.shape[0] != x.size or E.shape[1] not in (6, 12):
+            raise ValueError(f"E: expected shape ({x.size}, 6) or ({x.size}, 12), got {E.shape}")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(E))):
+            raise ValueError("x, E: values must be finite")
+        if np.any(np.diff(x) <= 0.0):
+            raise ValueError("x: must be strictly increasing")
+        _check_finite("top_offset", top_offset)
+        _check_positive("shoe_spacing", shoe_spacing)
+        self.x, self.E, self.variable = x, E, variable
+        self.top_offset = float(top_offset)
+        self.shoe_spacing = float(shoe_spacing)
+
+    @classmethod
+    def from_csv(cls, path: str | Path, top_offset: float = 2.0,
+                 shoe_spacing: float = 4.0) -> "MeasuredRailExcitation":
+        """Read a headed CSV: first column ``t`` [s] or ``z`` [m], then
+        ``e_1 ... e_6`` (rail lines) or ``e_1 ... e_12`` (per roller) [m]."""
+        import pandas as pd
+
+        path = Path(path)
+        try:
+            df = pd.read_csv(path, skipinitialspace=True)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: file not found") from None
+        cols = [str(c).strip() for c in df.columns]
+        df.columns = cols
+        if not cols or cols[0] not in ("t", "z"):
+            raise ValueError(f"{path}: first column must be 't' or 'z', got {cols[:1]}")
+        unknown = [c for c in cols[1:] if c not in EXCITATION_NAMES]
+        if unknown:
+            raise ValueError(f"{path}: unknown column(s) {unknown}")
+        n_cols = 12 if any(c in cols for c in EXCITATION_NAMES[6:]) else 6
+        for name in EXCITATION_NAMES[:n_cols]:
+            if name not in cols:
+                raise ValueError(f"{path}: missing column {name!r}")
+        try:
+            x = df[cols[0]].to_numpy(dtype=float)
+            E = df[list(EXCITATION_NAMES[:n_cols])].to_numpy(dtype=float)
+        except ValueError:
+            raise ValueError(f"{path}: non-numeric values in columns {cols}") from None
+        variable = "time" if cols[0] == "t" else "position"
+        try:
+            return cls(x, E, variable, top_offset=top_offset, shoe_spacing=shoe_spacing)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+    def _lookup(self, q: np.ndarray) -> np.ndarray:
+        """Table rows at ``q`` (m,): ndarray (m, k) [m]."""
+        return np.stack([np.interp(q, self.x, self.E[:, i]) for i in range(self.E.shape[1])],
+                        axis=-1)
+
+    def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
+        t, z = self._tz(t, z)
+        q = t if self.variable == "time" else z
+        if self.E.shape[1] == 12:
+            return self._lookup(q)
+        if self.variable == "time":
+            e = self._lookup(q)
+            return np.concatenate([e, e], axis=1)
+        top = self._lookup(z + self.top_offset)
+        bottom = self._lookup((z - self.shoe_spacing) + self.top_offset)
+        return np.concatenate([top, bottom], axis=1)
+
+
+def make_rail(mode: str, **params: Any) -> RailExcitation:
+    """Build a rail excitation from an FMU/scenario description.
+
+    Parameters
+    ----------
+    mode : {"time", "position", "measured"}
+    **params
+        Keyword arguments of :class:`TimeRailExcitation`,
+        :class:`PositionRailExcitation`, or for ``"measured"`` ``file`` plus
+        optional ``top_offset``, ``shoe_spacing``.
+
+    Returns
+    -------
+    RailExcitation
+    """
+    builders = {
+        "time": TimeRailExcitation,
+        "position": PositionRailExcitation,
+        "measured": MeasuredRailExcitation.from_csv,
+    }
+    if mode not in builders:
+        raise ValueError(f"mode: unknown rail mode {mode!r}, expected one of {RAIL_MODES}")
+    params = dict(params)
+    if mode == "measured":
+        if "file" not in params:
+            raise ValueError("file: required for rail mode 'measured'")
+        params["path"] = params.pop("file")
+    allowed = set(inspect.signature(builders[mode]).parameters)
+    extra = set(params) - allowed
+    if extra:
+        raise ValueError(f"params: unexpected parameter(s) {sorted(extra)} for rail mode {mode!r}")
+    return builders[mode](**params)
