@@ -1,0 +1,72 @@
+"""Monolithic runner: grid, columns, sources consistent with the components, determinism."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from components.aero import AERO_NAMES, AeroLoad
+from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
+from components.metrics import percent_change, response_statistics, stiffness_range
+from components.monolithic import MonolithicConfig, run_monolithic, time_grid
+from components.profile import paper_profile
+from components.rail import EXCITATION_NAMES, TimeRailExcitation
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return run_monolithic(MonolithicConfig(t_stop=1.0, stiffness_mode="quasi_static"))
+
+
+def test_time_grid_integer_indexed():
+    t = time_grid(0.0, 22.0, 1e-3)
+    assert len(t) == 22001 and t[-1] == 22.0 and t[7000] == 7000 * 1e-3
+    with pytest.raises(ValueError, match="divide"):
+        time_grid(0.0, 1.0, 0.3)
+    with pytest.raises(ValueError, match="t_stop"):
+        time_grid(1.0, 0.0, 0.1)
+
+
+def test_columns(short_run):
+    expected = ["time", "v", "z", "a_z", *AERO_NAMES, *EXCITATION_NAMES, *OUTPUT_NAMES]
+    assert list(short_run.columns) == expected
+    assert len(short_run) == 1001
+
+
+def test_sources_match_components(short_run):
+    t = short_run["time"].to_numpy()
+    z, v, a = paper_profile().evaluate(t)
+    np.testing.assert_array_equal(short_run["v"], v)
+    np.testing.assert_array_equal(short_run["F_hx"], AeroLoad().loads(t, v)[:, 0])
+    e = TimeRailExcitation().excitation_many(t, z)
+    np.testing.assert_array_equal(short_run[list(EXCITATION_NAMES)].to_numpy(), e)
+
+
+def test_dynamics_match_a_hand_loop(short_run):
+    # The runner is exactly: initialize with the t0 inputs, step with the inputs at t_{n+1}.
+    loads = short_run[list(AERO_NAMES)].to_numpy()
+    e = short_run[list(EXCITATION_NAMES)].to_numpy()
+    d = ElevatorDynamics(stiffness_mode="quasi_static")
+    d.initialize(loads[0], e[0])
+    out = [d.outputs()] + [d.step(loads[n], e[n]) and d.outputs() for n in range(1, len(loads))]
+    np.testing.assert_array_equal(np.array(out), short_run[list(OUTPUT_NAMES)].to_numpy())
+
+
+def test_deterministic_and_progress():
+    calls = []
+    cfg = MonolithicConfig(t_stop=2.0, stiffness_mode="fixed")
+    a = run_monolithic(cfg, progress=lambda n, total: calls.append((n, total)))
+    b = run_monolithic(cfg)
+    pd.testing.assert_frame_equal(a, b)
+    assert calls[-1] == (2000, 2000)
+
+
+def test_metrics(short_run):
+    stats = response_statistics(short_run)
+    x = short_run["a_cx"].to_numpy()
+    assert stats.loc["a_cx", "max_abs"] == np.max(np.abs(x))
+    assert stats.loc["a_cx", "rms"] == pytest.approx(np.sqrt(np.mean(x**2)))
+    np.testing.assert_allclose(percent_change(stats, 1.1 * stats), 10.0)
+    k_lo, k_hi = stiffness_range(short_run)
+    assert k_lo <= short_run["k_c3"].min() and k_hi >= short_run["k_c3"].max()
+    with pytest.raises(ValueError, match="dyn.a_cx"):
+        response_statistics(short_run, prefix="dyn.")
