@@ -1,0 +1,272 @@
+/*
+ * CfdSurrogate: an FMI 2.0 Co-Simulation FMU written in plain C, standing in
+ * for a user's own aerodynamic model (e.g. a surrogate fitted to CFD runs).
+ *
+ *   F_hx = 0.5 * C_hx(v) * rho * v^2 * area                     [N]
+ *
+ * C_hx(v) interpolates linearly in a five-point table at the fixed speeds
+ * V_TABLE (clamped outside); the five coefficients are tunable parameters
+ * C_hx_0 .. C_hx_4. The output is a direct algebraic function of the input,
+ * so it is valid as soon as v is set (direct feedthrough), in every mode.
+ *
+ * fail_at >= 0 makes doStep return fmi2Error once the communication point
+ * reaches it: a deterministic failure for testing hosts.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define GUID "{8c4e810f-3df3-4a00-8276-176fa3c9f001}"
+#define N_TABLE 5
+
+enum {
+    VR_RHO = 0, VR_AREA = 1, VR_C0 = 2, /* 2..6: C_hx_0..C_hx_4 */
+    VR_V = 7, VR_F_HX = 8, VR_C_HX = 9, VR_FAIL_AT = 10, N_REAL = 11
+};
+
+static const double V_TABLE[N_TABLE] = {0.0, 2.0, 4.0, 6.0, 8.0}; /* [m/s] */
+static const double C_DEFAULT[N_TABLE] = {1.20, 1.18, 1.16, 1.15, 1.14};
+
+typedef enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_TERMINATED, ST_ERROR } State;
+
+typedef struct {
+    double r[N_REAL];
+    double time;
+    State state;
+    char *name;
+    fmi2CallbackFunctions cb;
+    fmi2Boolean logging;
+} Model;
+
+static void logmsg(Model *m, fmi2Status status, const char *category, const char *msg) {
+    if (m->cb.logger && (m->logging || status >= fmi2Warning))
+        m->cb.logger(m->cb.componentEnvironment, m->name, status, category, "%s", msg);
+}
+
+static double coefficient(const Model *m, double v) {
+    double s = v < 0 ? -v : v; /* the table is symmetric in the direction of travel */
+    if (s <= V_TABLE[0]) return m->r[VR_C0];
+    for (int k = 1; k < N_TABLE; ++k) {
+        if (s <= V_TABLE[k]) {
+            double w = (s - V_TABLE[k - 1]) / (V_TABLE[k] - V_TABLE[k - 1]);
+            return (1.0 - w) * m->r[VR_C0 + k - 1] + w * m->r[VR_C0 + k];
+        }
+    }
+    return m->r[VR_C0 + N_TABLE - 1];
+}
+
+/* Outputs are recomputed whenever an input or parameter changes. */
+static void update(Model *m) {
+    double v = m->r[VR_V];
+    double c = coefficient(m, v);
+    m->r[VR_C_HX] = c;
+    m->r[VR_F_HX] = 0.5 * c * m->r[VR_RHO] * v * v * m->r[VR_AREA];
+}
+
+static void reset_values(Model *m) {
+    m->r[VR_RHO] = 1.225;
+    m->r[VR_AREA] = 3.8;
+    for (int k = 0; k < N_TABLE; ++k) m->r[VR_C0 + k] = C_DEFAULT[k];
+    m->r[VR_V] = 0.0;
+    m->r[VR_FAIL_AT] = -1.0;
+    m->time = 0.0;
+    update(m);
+}
+
+/* ---------------------------------------------------------------- common */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
+    (void)n; (void)cats;
+    ((Model *)c)->logging = loggingOn;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String resourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    (void)resourceLocation; (void)visible;
+    if (!functions) return NULL;
+    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, GUID) != 0) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "error",
+                              "CfdSurrogate: wrong FMU type or GUID");
+        return NULL;
+    }
+    Model *m = (Model *)calloc(1, sizeof(Model));
+    if (!m) return NULL;
+    const char *name = instanceName ? instanceName : "CfdSurrogate";
+    m->name = (char *)malloc(strlen(name) + 1);
+    if (!m->name) { free(m); return NULL; }
+    strcpy(m->name, name);
+    m->cb = *functions;
+    m->logging = loggingOn;
+    m->state = ST_INSTANTIATED;
+    reset_values(m);
+    return m;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!m) return;
+    free(m->name);
+    free(m);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stopDef, fmi2Real stop) {
+    (void)tolDef; (void)tol; (void)stopDef; (void)stop;
+    ((Model *)c)->time = start;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    ((Model *)c)->state = ST_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Model *m = (Model *)c;
+    update(m);
+    m->state = ST_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    ((Model *)c)->state = ST_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    Model *m = (Model *)c;
+    reset_values(m);
+    m->state = ST_INSTANTIATED;
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------- values */
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    Model *m = (Model *)c;
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= N_REAL) { logmsg(m, fmi2Error, "error", "GetReal: bad value reference"); return fmi2Error; }
+        value[i] = m->r[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    Model *m = (Model *)c;
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= N_REAL || vr[i] == VR_F_HX || vr[i] == VR_C_HX) {
+            logmsg(m, fmi2Error, "error", "SetReal: value reference is not settable");
+            return fmi2Error;
+        }
+        m->r[vr[i]] = value[i];
+    }
+    update(m);
+    return fmi2OK;
+}
+
+static fmi2Status no_vars(fmi2Component c, size_t nvr, const char *what) {
+    if (nvr == 0) return fmi2OK;
+    logmsg((Model *)c, fmi2Error, "error", what);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetInteger: no Integer variables");
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetBoolean: no Boolean variables");
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetString: no String variables");
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetInteger: no Integer variables");
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetBoolean: no Boolean variables");
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetString: no String variables");
+}
+
+/* ---------------------------------------------------------------- state (not supported) */
+
+static fmi2Status unsupported(fmi2Component c, const char *what) {
+    logmsg((Model *)c, fmi2Error, "error", what);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "GetFMUstate unsupported"); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { (void)s; return unsupported(c, "SetFMUstate unsupported"); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "FreeFMUstate unsupported"); }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
+    (void)s; (void)n; return unsupported(c, "SerializedFMUstateSize unsupported");
+}
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
+    (void)s; (void)b; (void)n; return unsupported(c, "SerializeFMUstate unsupported");
+}
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
+    (void)s; (void)b; (void)n; return unsupported(c, "DeSerializeFMUstate unsupported");
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
+    return unsupported(c, "GetDirectionalDerivative unsupported");
+}
+
+/* ---------------------------------------------------------------- co-simulation */
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)vr; (void)nvr; (void)order; (void)value;
+    return unsupported(c, "SetRealInputDerivatives unsupported");
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr; (void)nvr; (void)order; (void)value;
+    return unsupported(c, "GetRealOutputDerivatives unsupported");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
+    Model *m = (Model *)c;
+    (void)noSetPrior;
+    double fail_at = m->r[VR_FAIL_AT];
+    if (fail_at >= 0.0 && t + 0.5 * h >= fail_at) {
+        char msg[128];
+        snprintf(msg, sizeof msg, "CfdSurrogate: requested failure at t = %g s (fail_at = %g)", t, fail_at);
+        logmsg(m, fmi2Error, "error", msg);
+        m->state = ST_ERROR;
+        return fmi2Error;
+    }
+    m->time = t + h;
+    update(m);
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) { (void)c; return fmi2OK; }
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)c; (void)s; *value = fmi2OK; return fmi2OK;
+}
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    Model *m = (Model *)c;
+    if (s == fmi2LastSuccessfulTime) { *value = m->time; return fmi2OK; }
+    return fmi2Discard;
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)c; (void)s; (void)value; return fmi2Discard;
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    (void)c; (void)s; (void)value; return fmi2Discard;
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)c; (void)s; (void)value; return fmi2Discard;
+}

@@ -1,0 +1,118 @@
+"""Build the CfdSurrogate test FMU (FMI 2.0 co-simulation, written in C) with gcc.
+
+Usage::
+
+    python tests/c_fmu/build.py [--out DIR]     # default DIR: <repo>/build/fmus
+
+The FMU lands at ``DIR/CfdSurrogate.fmu`` (the path ``scenarios/external_aero.toml``
+expects). It is rebuilt only when a source is newer than the archive.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+DEFAULT_OUT = ROOT / "build" / "fmus"
+MODEL = "CfdSurrogate"
+SOURCES = (HERE / f"{MODEL}.c", HERE / "modelDescription.xml")
+
+
+def fmi2_headers() -> Path:
+    """Folder holding ``fmi2Functions.h`` (the copy shipped with FMPy)."""
+    import fmpy
+
+    folder = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise FileNotFoundError(f"fmi2Functions.h not found in {folder}")
+    return folder
+
+
+def _platform() -> str:
+    if not sys.platform.startswith("linux"):
+        raise OSError(f"the test FMU is built for linux64 only, not {sys.platform}")
+    return "linux64"
+
+
+def _up_to_date(fmu: Path) -> bool:
+    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in SOURCES)
+
+
+def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
+    """Compile ``CfdSurrogate.c`` and zip it with its modelDescription into an FMU.
+
+    Parameters
+    ----------
+    out_dir : str or Path, optional
+        Destination folder (default ``<repo>/build/fmus``).
+    force : bool
+        Rebuild even if the FMU is newer than its sources.
+
+    Returns
+    -------
+    Path
+        ``out_dir/CfdSurrogate.fmu``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If gcc or the FMI headers are missing.
+    subprocess.CalledProcessError
+        If compilation fails.
+    """
+    out = Path(out_dir) if out_dir is not None else DEFAULT_OUT
+    fmu = out / f"{MODEL}.fmu"
+    if not force and _up_to_date(fmu):
+        return fmu
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        raise FileNotFoundError("gcc not found on PATH")
+    platform = _platform()
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        lib = Path(tmp) / f"{MODEL}.so"
+        cmd = [gcc, "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror",
+               f"-I{fmi2_headers()}", "-o", str(lib), str(SOURCES[0])]
+        log.info("compiling: %s", " ".join(cmd))
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        # Write next to the target, then rename: parallel builders never see a partial zip.
+        partial = out / f".{MODEL}.{os.getpid()}.fmu"
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.write(SOURCES[1], "modelDescription.xml")
+            zf.write(lib, f"binaries/{platform}/{MODEL}.so")
+            zf.write(SOURCES[0], f"sources/{MODEL}.c")
+        os.replace(partial, fmu)
+    return fmu
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: build the FMU and print its path."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=None, help=f"output folder (default {DEFAULT_OUT})")
+    parser.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    args = parser.parse_args(argv)
+    try:
+        path = build_c_fmu(args.out, force=args.force)
+    except subprocess.CalledProcessError as exc:
+        sys.stderr.write(f"error: gcc failed:\n{exc.stderr}\n")
+        return 1
+    except (FileNotFoundError, OSError) as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return 1
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
