@@ -29,7 +29,7 @@ import numpy as np
 
 from components.contact import HertzLineContact
 from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
-from components.newmark import NewmarkState, NewmarkStepper
+from components.newmark import BlockSolver, NewmarkState, NewmarkStepper
 from components.params import DEFAULT_PARAMS, ElevatorParams
 
 log = logging.getLogger(__name__)
@@ -138,28 +138,27 @@ class ElevatorDynamics:
         dg[self._idx, self._idx] = k_t
         return g, dg
 
-    def static_contact_forces(self, aero: np.ndarray, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
+    def static_contact_forces(self, aero: np.ndarray, tol: float = 1e-9, max_iter: int = 50) -> np.ndarray:
         """Contact forces (12,) [N] of the static equilibrium under ``aero`` (5,), rail at rest.
 
-        Solves ``K_s q + g(q) = B aero`` by Newton's method (warm-started from
-        the previous solution, so one or two iterations per step).
+        Solves ``K_s q + g(q) = B aero`` by Newton's method until the force
+        residual is below ``tol`` [N]. Warm-started from the previous solution:
+        one iteration per step while the load changes smoothly, none while it holds.
         """
-        K_s, F = self.model.K_s, self.model.load(aero, np.zeros(N_ROLLER), np.zeros(N_ROLLER))
+        K_s = self.model.K_s
+        F = self.model.load(aero, np.zeros(N_ROLLER), np.zeros(N_ROLLER))
         q, e0 = self._q_static, np.zeros(N_ROLLER)
         for _ in range(max_iter):
             g_r, k_t, f = self.contacts.restoring(self.model.compression(q, e0))
-            J = K_s.copy()
-            J[self._idx, self._idx] += k_t
             r = F - K_s @ q
             r[N_CAR:] -= g_r
-            dq = np.linalg.solve(J, r)
-            q = q + dq
-            if np.max(np.abs(dq)) <= tol:
-                break
-        else:
-            raise RuntimeError("static contact equilibrium did not converge")
-        self._q_static = q
-        return self.contacts.restoring(self.model.compression(q, e0))[2]
+            if np.max(np.abs(r)) <= tol:
+                self._q_static = q
+                return f
+            J = K_s.copy()
+            J[self._idx, self._idx] += k_t
+            q = q + BlockSolver(J, N_CAR).solve(r)
+        raise RuntimeError(f"static contact equilibrium under aero loads {aero} did not converge")
 
     def _update_stiffness(self, aero: np.ndarray) -> None:
         if self.mode == "quasi_static":
