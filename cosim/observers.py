@@ -1,0 +1,188 @@
+"""Observers: read-only consumers of the values the algorithm already fetched.
+
+The execution calls, in this order, ``start(columns, n_points)`` once,
+``record(step_index, time, values)`` at every recorded grid point (``values``
+is a read-only float64 array of shape ``(len(columns),)`` that is reused for
+the next point: copy what you keep), and ``finish()`` once, also after a
+failure or Ctrl-C, so what was recorded up to then is kept.
+
+Observers never call the FMUs, so adding or removing one cannot change a run.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import os
+from pathlib import Path
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+import pandas as pd
+
+log = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class Observer(Protocol):
+    """What the execution calls; ``start`` and ``finish`` may be no-ops."""
+
+    def start(self, columns: Sequence[str], n_points: int) -> None: ...
+
+    def record(self, step_index: int, time: float, values: np.ndarray) -> None: ...
+
+    def finish(self) -> None: ...
+
+
+class TimeSeriesObserver:
+    """All recorded points in a preallocated ``(n_points, 1 + n_columns)`` float64 buffer.
+
+    Column 0 is time [s]; the others are the recorded variables in order.
+    :meth:`to_dataframe` returns only the rows recorded so far, so after a
+    failure it holds the partial run.
+    """
+
+    def __init__(self) -> None:
+        self.columns: list[str] = []
+        self._buf = np.empty((0, 1))
+        self._steps = np.empty(0, dtype=np.int64)
+        self._n = 0
+
+    def start(self, columns: Sequence[str], n_points: int) -> None:
+        self.columns = list(columns)
+        self._buf = np.empty((n_points, 1 + len(self.columns)))
+        self._steps = np.empty(n_points, dtype=np.int64)
+        self._n = 0
+
+    def record(self, step_index: int, time: float, values: np.ndarray) -> None:
+        row = self._buf[self._n]
+        row[0] = time
+        row[1:] = values
+        self._steps[self._n] = step_index
+        self._n += 1
+
+    def finish(self) -> None:
+        pass
+
+    @property
+    def n_recorded(self) -> int:
+        """Number of points recorded so far."""
+        return self._n
+
+    @property
+    def data(self) -> np.ndarray:
+        """View of the recorded rows, shape ``(n_recorded, 1 + n_columns)``."""
+        return self._buf[: self._n]
+
+    @property
+    def step_indices(self) -> np.ndarray:
+        """Base-step index of every recorded row, shape ``(n_recorded,)``."""
+        return self._steps[: self._n]
+
+    def to_dataframe(self) -> pd.DataFrame:
+        """Columns ``time`` then ``component.variable``, one row per recorded point."""
+        return pd.DataFrame(self.data.copy(), columns=["time", *self.columns])
+
+
+class LastValueObserver:
+    """Keeps only the latest recorded point (e.g. for a live display or a summary)."""
+
+    def __init__(self) -> None:
+        self.columns: list[str] = []
+        self.values = np.empty(0)
+        self.time: float | None = None
+        self.step_index: int | None = None
+
+    def start(self, columns: Sequence[str], n_points: int) -> None:
+        self.columns = list(columns)
+        self.values = np.full(len(self.columns), np.nan)
+
+    def record(self, step_index: int, time: float, values: np.ndarray) -> None:
+        self.values[:] = values
+        self.time = time
+        self.step_index = step_index
+
+    def finish(self) -> None:
+        pass
+
+    def as_dict(self) -> dict[str, float]:
+        """``{"component.variable": value}`` of the latest point."""
+        return dict(zip(self.columns, self.values.tolist()))
+
+
+class CSVObserver:
+    """Streams every ``decimation``-th recorded point to a CSV file.
+
+    Parameters
+    ----------
+    path : path-like
+        Output file (``.csv``); a ``.parquet`` suffix writes Parquet at
+        :meth:`finish` instead, if ``pyarrow`` is installed.
+    decimation : int
+        Write one of every ``decimation`` recorded points (the first always).
+    flush_every : int
+        Rows between flushes to disk, so a crash loses at most this many.
+
+    Notes
+    -----
+    Numbers are written with ``repr`` precision (17 significant digits), so a
+    CSV round trip reproduces the float64 values exactly.
+    """
+
+    def __init__(self, path: str | os.PathLike, decimation: int = 1, flush_every: int = 1000) -> None:
+        if int(decimation) < 1:
+            raise ValueError(f"decimation must be >= 1, got {decimation}")
+        self.path = Path(path)
+        self.decimation = int(decimation)
+        self.flush_every = max(1, int(flush_every))
+        self.parquet = self.path.suffix.lower() == ".parquet"
+        self._file: io.TextIOBase | None = None
+        self._count = 0
+        self._pending = 0
+        self._rows: list[np.ndarray] = []
+        self.columns: list[str] = []
+
+    def start(self, columns: Sequence[str], n_points: int) -> None:
+        self.columns = ["time", *columns]
+        self._count = 0
+        self._pending = 0
+        if self.parquet:
+            self._rows = []
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", newline="", encoding="utf-8")
+        csv.writer(self._file).writerow(self.columns)
+        self._file.flush()
+
+    def record(self, step_index: int, time: float, values: np.ndarray) -> None:
+        count = self._count
+        self._count += 1
+        if count % self.decimation:
+            return
+        if self.parquet:
+            self._rows.append(np.concatenate(([time], values)))
+            return
+        self._file.write(repr(float(time)) + "," + ",".join(map(repr, values.tolist())) + "\n")
+        self._pending += 1
+        if self._pending >= self.flush_every:
+            self._file.flush()
+            self._pending = 0
+
+    def finish(self) -> None:
+        if self.parquet:
+            self._write_parquet()
+            return
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def _write_parquet(self) -> None:
+        data = np.array(self._rows).reshape(len(self._rows), len(self.columns))
+        frame = pd.DataFrame(data, columns=self.columns)
+        try:
+            frame.to_parquet(self.path, index=False)
+        except ImportError:
+            fallback = self.path.with_suffix(".csv")
+            log.warning("pyarrow not installed: writing %s instead of %s", fallback, self.path)
+            frame.to_csv(fallback, index=False, float_format="%.17g")

@@ -1,0 +1,573 @@
+"""One FMI 2.0 co-simulation FMU instance over FMPy, as a context manager.
+
+:func:`describe` reads an FMU's modelDescription without instantiating it (for
+validation and dependency analysis); :class:`Slave` owns one instance's whole
+lifecycle: extract to a private temporary folder, instantiate, set up,
+initialize, step, terminate, free, and remove the folder, the latter steps
+even when an earlier one failed.
+
+The hot-loop functions (:meth:`Slave.get_real_into`, :meth:`Slave.set_real_from`,
+:meth:`Slave.do_step`) call the FMU's C functions directly with preallocated
+ctypes arrays: FMPy's list-based ``getReal``/``setReal`` build new ctypes
+arrays and lists on every call, which costs more than a simple FMU's step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import logging
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Iterable, Mapping, Sequence
+
+import fmpy
+import numpy as np
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+from .errors import FMUError, status_name
+
+log = logging.getLogger(__name__)
+
+FMI_OK, FMI_WARNING, FMI_DISCARD, FMI_ERROR, FMI_FATAL = range(5)
+_LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL)
+
+Value = float | int | bool | str
+
+
+# ----------------------------------------------------------------------------- description
+
+
+@dataclass(frozen=True)
+class VariableInfo:
+    """One scalar variable of an FMU, as declared in its modelDescription.
+
+    ``unit`` is the variable's own unit or, failing that, its declared type's.
+    ``dependencies`` is only meaningful for outputs: the names of the inputs the
+    output depends on directly (direct feedthrough); ``None`` for other causalities.
+    """
+
+    name: str
+    value_reference: int
+    type: str
+    causality: str
+    variability: str
+    initial: str | None = None
+    unit: str | None = None
+    start: str | None = None
+    description: str | None = None
+    dependencies: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class FMUDescription:
+    """What the master needs from one FMU's modelDescription.
+
+    Attributes
+    ----------
+    variables : dict of str to VariableInfo
+        In modelDescription order.
+    model_description : fmpy.model_description.ModelDescription
+        The full FMPy object, for anything not summarized here.
+    """
+
+    path: Path
+    model_name: str
+    guid: str
+    model_identifier: str
+    can_get_and_set_state: bool
+    can_handle_variable_step: bool
+    variables: dict[str, VariableInfo]
+    model_description: Any = field(repr=False, compare=False)
+
+    def with_causality(self, causality: str) -> list[VariableInfo]:
+        """Variables of one causality (``"input"``, ``"output"``, ``"parameter"``...)."""
+        return [v for v in self.variables.values() if v.causality == causality]
+
+    @property
+    def inputs(self) -> list[VariableInfo]:
+        return self.with_causality("input")
+
+    @property
+    def outputs(self) -> list[VariableInfo]:
+        return self.with_causality("output")
+
+    @property
+    def parameters(self) -> list[VariableInfo]:
+        return self.with_causality("parameter")
+
+
+def describe(fmu_path: str | os.PathLike) -> FMUDescription:
+    """Read an FMU's modelDescription without extracting or instantiating it.
+
+    Parameters
+    ----------
+    fmu_path : path-like
+        An ``.fmu`` archive (or an extracted FMU folder).
+
+    Returns
+    -------
+    FMUDescription
+        Cached per (path, modification time, size): describing the same
+        unchanged FMU again is free.
+
+    Raises
+    ------
+    FMUError
+        If the file is missing, unreadable, not FMI 2.0 or not co-simulation.
+    """
+    path = Path(fmu_path).resolve()
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise FMUError(f"cannot read FMU {path}: {exc}", function="describe") from exc
+    return _describe_cached(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
+    try:
+        md = fmpy.read_model_description(str(path), validate=False)
+    except Exception as exc:  # FMPy raises bare Exceptions for broken archives/XML
+        raise FMUError(f"cannot read modelDescription of {path}: {exc}", function="describe") from exc
+    if not str(md.fmiVersion).startswith("2."):
+        raise FMUError(f"{path} is FMI {md.fmiVersion}, only FMI 2.0 is supported", function="describe")
+    if md.coSimulation is None:
+        raise FMUError(f"{path} does not support co-simulation", function="describe")
+    inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
+    deps = _output_dependencies(md, inputs)
+    variables = {}
+    for v in md.modelVariables:
+        unit = v.unit if v.unit is not None else getattr(v.declaredType, "unit", None)
+        variables[v.name] = VariableInfo(
+            name=v.name,
+            value_reference=int(v.valueReference),
+            type=v.type,
+            causality=v.causality or "local",
+            variability=v.variability or "continuous",
+            initial=v.initial,
+            unit=unit,
+            start=v.start,
+            description=v.description,
+            dependencies=deps.get(v.name),
+        )
+    cs = md.coSimulation
+    return FMUDescription(
+        path=path,
+        model_name=md.modelName,
+        guid=md.guid,
+        model_identifier=cs.modelIdentifier,
+        can_get_and_set_state=bool(cs.canGetAndSetFMUstate),
+        can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize),
+        variables=variables,
+        model_description=md,
+    )
+
+
+def _output_dependencies(md: Any, inputs: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """Direct-feedthrough inputs of each output.
+
+    FMI 2.0: an ``Unknown`` without a ``dependencies`` attribute depends on all
+    inputs; an output missing from ``ModelStructure/Outputs`` (a non-conforming
+    FMU) is treated the same way, the safe assumption for loop detection.
+    """
+    input_set = set(inputs)
+    deps: dict[str, tuple[str, ...]] = {}
+    for unknown in md.outputs:
+        if unknown.dependencies is None:
+            deps[unknown.variable.name] = inputs
+        else:
+            deps[unknown.variable.name] = tuple(
+                d.name for d in unknown.dependencies if d.name in input_set
+            )
+    for v in md.modelVariables:
+        if v.causality == "output" and v.name not in deps:
+            deps[v.name] = inputs
+    return deps
+
+
+# ----------------------------------------------------------------------------- slave
+
+
+def real_array(n: int) -> ctypes.Array:
+    """A zeroed ``c_double`` array of length ``n`` (at least 1, so pointers are valid)."""
+    return (ctypes.c_double * max(n, 1))()
+
+
+def vr_array(refs: Sequence[int]) -> ctypes.Array:
+    """A ``c_uint`` array of value references."""
+    arr = (ctypes.c_uint * max(len(refs), 1))()
+    arr[: len(refs)] = list(refs)
+    return arr
+
+
+class Slave:
+    """One FMU instance; use as ``with Slave(path, "dyn") as s: ...``.
+
+    Parameters
+    ----------
+    fmu_path : path-like
+        The ``.fmu`` file.
+    name : str
+        Instance name (the scenario's component name), used in every message.
+    description : FMUDescription, optional
+        Reuse an already read description.
+    logging_on : bool
+        Ask the FMU to send its log messages (routed to the ``logging`` logger
+        ``cosim.fmu.<name>``; errors are also quoted in :class:`FMUError`).
+
+    Notes
+    -----
+    Life cycle: ``open`` (in ``__enter__``) extracts and instantiates;
+    ``close`` (in ``__exit__``) terminates if the instance was initialized and
+    is healthy, frees it unless it returned ``fmi2Fatal`` (after which FMI
+    forbids any call), unloads the library and deletes the extraction folder.
+    ``fmi2Warning`` is logged, not raised.
+    """
+
+    def __init__(
+        self,
+        fmu_path: str | os.PathLike,
+        name: str,
+        description: FMUDescription | None = None,
+        *,
+        logging_on: bool = True,
+    ) -> None:
+        self.path = Path(fmu_path)
+        self.name = name
+        self.description = description if description is not None else describe(self.path)
+        self.logging_on = logging_on
+        self.fmu: FMU2Slave | None = None
+        self.unzip_dir: Path | None = None
+        self.phase = "closed"
+        self.last_message = ""
+        self.time: float | None = None
+        self._log = logging.getLogger(f"cosim.fmu.{name}")
+        self._callbacks: fmi2CallbackFunctions | None = None
+        self._logger_ref: Any = None
+
+    # -- context management -------------------------------------------------------------
+
+    def __enter__(self) -> "Slave":
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def variables(self) -> dict[str, VariableInfo]:
+        """The FMU's variables by name (from the modelDescription)."""
+        return self.description.variables
+
+    def open(self) -> None:
+        """Extract the FMU into a fresh temporary folder and instantiate it."""
+        if self.phase != "closed":
+            return
+        self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"cosim_{self.name}_"))
+        try:
+            fmpy.extract(str(self.path), unzipdir=str(self.unzip_dir))
+            self.fmu = FMU2Slave(
+                guid=self.description.guid,
+                unzipDirectory=str(self.unzip_dir),
+                modelIdentifier=self.description.model_identifier,
+                instanceName=self.name,
+            )
+        except Exception as exc:
+            self._remove_dir()
+            raise FMUError(f"cannot load {self.path}: {exc}", instance=self.name, function="instantiate") from exc
+        self._callbacks = self._make_callbacks()
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+        except Exception as exc:
+            self._unload()
+            self._remove_dir()
+            raise FMUError(
+                self.last_message or str(exc), instance=self.name, function="instantiate"
+            ) from exc
+        self.phase = "instantiated"
+        fn = self.fmu.dll
+        # FMPy attaches argtypes/restype to these ctypes function objects; calling them
+        # directly skips FMPy's per-call wrapper and exception machinery.
+        self._component = self.fmu.component
+        self._do_step = fn.fmi2DoStep
+        self._get_real = fn.fmi2GetReal
+        self._set_real = fn.fmi2SetReal
+
+    def close(self) -> None:
+        """Terminate, free, unload and clean up; safe to call more than once."""
+        if self.fmu is None:
+            self._remove_dir()
+            return
+        try:
+            if self.phase in ("initializing", "running"):
+                status = self.fmu.dll.fmi2Terminate(self._component)
+                if status > FMI_WARNING:
+                    self._log.warning("fmi2Terminate returned %s", status_name(status))
+            if self.phase != "fatal":
+                self.fmu.dll.fmi2FreeInstance(self._component)
+        except Exception:  # never let cleanup hide the original failure
+            log.exception("%s: error while freeing the instance", self.name)
+        finally:
+            self._unload()
+            self._remove_dir()
+            self.phase = "closed"
+
+    def _unload(self) -> None:
+        if self.fmu is None:
+            return
+        try:
+            if self.phase != "fatal":
+                self.fmu.freeLibrary()
+        except Exception:
+            log.exception("%s: error while unloading the library", self.name)
+        self.fmu = None
+
+    def _remove_dir(self) -> None:
+        if self.unzip_dir is not None:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            self.unzip_dir = None
+
+    def _make_callbacks(self) -> fmi2CallbackFunctions:
+        def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+            text = message.decode("utf-8", "replace") if message else ""
+            if status >= FMI_WARNING:
+                self.last_message = text
+            level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
+            self._log.log(level, "%s", text)
+
+        cb = fmi2CallbackFunctions()
+        self._logger_ref = fmi2CallbackLoggerTYPE(logger)
+        cb.logger = self._logger_ref
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        try:
+            # formats printf-style varargs of C FMUs before they reach Python
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception:  # pragma: no cover - platform without FMPy's proxy library
+            log.debug("FMPy logger proxy unavailable; C FMU messages stay unformatted")
+        return cb
+
+    # -- status handling ----------------------------------------------------------------
+
+    def check(self, function: str, status: int, time: float | None = None) -> None:
+        """Raise :class:`FMUError` for a status worse than ``fmi2Warning``.
+
+        Parameters
+        ----------
+        function : str
+            FMI function without the ``fmi2`` prefix, for the message.
+        status : int
+            The returned ``fmi2Status``.
+        time : float, optional
+            Simulation time [s] for the message (defaults to the last step's end).
+        """
+        if status <= FMI_OK:
+            return
+        if status == FMI_WARNING:
+            self._log.warning("fmi2%s returned fmi2Warning%s", function[:1].upper() + function[1:],
+                              f": {self.last_message}" if self.last_message else "")
+            return
+        self.phase = "fatal" if status >= FMI_FATAL else "error"
+        raise FMUError(
+            self.last_message,
+            instance=self.name,
+            function=function,
+            status=status,
+            time=self.time if time is None else time,
+        )
+
+    def _call(self, function: str, *args: Any) -> None:
+        if self.fmu is None:
+            raise FMUError("instance is not open", instance=self.name, function=function)
+        status = getattr(self.fmu.dll, "fmi2" + function[:1].upper() + function[1:])(self._component, *args)
+        self.check(function, status)
+
+    # -- experiment phases --------------------------------------------------------------
+
+    def setup_experiment(self, start: float, stop: float | None = None, tolerance: float | None = None) -> None:
+        """``fmi2SetupExperiment`` with start [s], optional stop [s] and tolerance."""
+        self.time = start
+        self._call(
+            "setupExperiment",
+            tolerance is not None,
+            0.0 if tolerance is None else tolerance,
+            start,
+            stop is not None,
+            0.0 if stop is None else stop,
+        )
+
+    def enter_initialization_mode(self) -> None:
+        self._call("enterInitializationMode")
+        self.phase = "initializing"
+
+    def exit_initialization_mode(self) -> None:
+        self._call("exitInitializationMode")
+        self.phase = "running"
+
+    def do_step(self, t: float, h: float) -> None:
+        """One communication step from ``t`` [s] of size ``h`` [s]; raises on discard/error."""
+        status = self._do_step(self._component, t, h, 1)
+        if status:
+            self.check("doStep", status, t)
+        self.time = t + h
+
+    # -- typed access by name (setup, events; not the hot loop) -------------------------
+
+    def set_values(self, values: Mapping[str, Value]) -> None:
+        """Set variables by name, converting each value to the variable's FMI type.
+
+        Raises
+        ------
+        ValueError
+            Unknown variable or a value that does not convert to its type.
+        """
+        groups: dict[str, tuple[list[int], list[Any]]] = {}
+        for name, value in values.items():
+            info = self._info(name)
+            kind = _setter_kind(info.type)
+            refs, vals = groups.setdefault(kind, ([], []))
+            refs.append(info.value_reference)
+            vals.append(_convert(value, info, self.name))
+        for kind, (refs, vals) in groups.items():
+            n = len(refs)
+            if kind == "Real":
+                arr: Any = (ctypes.c_double * n)(*vals)
+            elif kind == "Integer":
+                arr = (ctypes.c_int * n)(*vals)
+            elif kind == "Boolean":
+                arr = (ctypes.c_int * n)(*(1 if v else 0 for v in vals))
+            else:
+                arr = (ctypes.c_char_p * n)(*(v.encode("utf-8") for v in vals))
+            self._call("set" + kind, vr_array(refs), n, arr)
+
+    def get_values(self, names: Iterable[str]) -> dict[str, Value]:
+        """Get variables by name as Python values of their FMI type."""
+        out: dict[str, Value] = {}
+        for name in names:
+            info = self._info(name)
+            kind = _setter_kind(info.type)
+            ref = vr_array([info.value_reference])
+            if kind == "Real":
+                buf: Any = (ctypes.c_double * 1)()
+            elif kind in ("Integer", "Boolean"):
+                buf = (ctypes.c_int * 1)()
+            else:
+                buf = (ctypes.c_char_p * 1)()
+            self._call("get" + kind, ref, 1, buf)
+            value = buf[0]
+            if kind == "Boolean":
+                value = bool(value)
+            elif kind == "String":
+                value = value.decode("utf-8") if value is not None else ""
+            out[name] = value
+        return out
+
+    def _info(self, name: str) -> VariableInfo:
+        try:
+            return self.description.variables[name]
+        except KeyError:
+            raise ValueError(f"{self.name} ({self.path.name}) has no variable {name!r}") from None
+
+    # -- batched Real access (hot loop) -------------------------------------------------
+
+    def real_refs(self, names: Sequence[str]) -> ctypes.Array:
+        """Resolve Real variable names once into a ``c_uint`` value-reference array."""
+        refs = []
+        for name in names:
+            info = self._info(name)
+            if info.type != "Real":
+                raise ValueError(f"{self.name}.{name} is {info.type}, not Real")
+            refs.append(info.value_reference)
+        return vr_array(refs)
+
+    def get_real_into(self, refs: ctypes.Array, n: int, out: Any) -> None:
+        """``fmi2GetReal`` of ``n`` references into ``out`` (a ctypes array or pointer)."""
+        status = self._get_real(self._component, refs, n, out)
+        if status:
+            self.check("getReal", status)
+
+    def set_real_from(self, refs: ctypes.Array, n: int, values: Any) -> None:
+        """``fmi2SetReal`` of ``n`` references from ``values`` (a ctypes array or pointer)."""
+        status = self._set_real(self._component, refs, n, values)
+        if status:
+            self.check("setReal", status)
+
+    def get_real(self, refs: ctypes.Array, out: np.ndarray | None = None) -> np.ndarray:
+        """Get Real values, shape ``(len(refs),)``; convenience over :meth:`get_real_into`."""
+        n = len(refs)
+        buf = real_array(n)
+        self.get_real_into(refs, n, buf)
+        values = np.frombuffer(buf, dtype=np.float64, count=n)
+        if out is None:
+            return values.copy()
+        out[:] = values
+        return out
+
+    def set_real(self, refs: ctypes.Array, values: Sequence[float] | np.ndarray) -> None:
+        """Set Real values, shape ``(len(refs),)``."""
+        n = len(refs)
+        buf = real_array(n)
+        np.frombuffer(buf, dtype=np.float64, count=n)[:] = values
+        self.set_real_from(refs, n, buf)
+
+    # -- FMU state (fixed-point iteration) ----------------------------------------------
+
+    def get_state(self) -> ctypes.c_void_p:
+        """``fmi2GetFMUstate``: a new state handle (free it with :meth:`free_state`)."""
+        state = ctypes.c_void_p()
+        self._call("getFMUstate", ctypes.byref(state))
+        return state
+
+    def set_state(self, state: ctypes.c_void_p) -> None:
+        self._call("setFMUstate", state)
+
+    def free_state(self, state: ctypes.c_void_p) -> None:
+        self._call("freeFMUstate", ctypes.byref(state))
+
+
+def _setter_kind(fmi_type: str) -> str:
+    if fmi_type in ("Real", "Float64", "Float32"):
+        return "Real"
+    if fmi_type in ("Integer", "Enumeration"):
+        return "Integer"
+    if fmi_type in ("Boolean", "String"):
+        return fmi_type
+    raise ValueError(f"unsupported FMI type {fmi_type}")
+
+
+def _convert(value: Value, info: VariableInfo, instance: str) -> Any:
+    kind = _setter_kind(info.type)
+    where = f"{instance}.{info.name} ({info.type})"
+    if kind == "String":
+        return str(value)
+    if kind == "Boolean":
+        if isinstance(value, (bool, np.bool_)) or value in (0, 1):
+            return bool(value)
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+        raise ValueError(f"{where}: {value!r} is not a Boolean")
+    if isinstance(value, bool) or isinstance(value, str):
+        raise ValueError(f"{where}: {value!r} is not a number")
+    if kind == "Integer":
+        if float(value) != int(value):
+            raise ValueError(f"{where}: {value!r} is not an integer")
+        return int(value)
+    return float(value)
