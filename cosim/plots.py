@@ -1,0 +1,81 @@
+"""Figures of a study, in the spirit of the seed paper's Figs. 9-18.
+
+Written with matplotlib's non-interactive Agg backend, so they work on a
+machine without a screen.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (backend must be chosen first)
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+RESPONSES = {
+    "a_cx": "X acceleration a_cx [m/s²]",
+    "a_cy": "Y acceleration a_cy [m/s²]",
+    "alpha_y": "angular acceleration about Y [rad/s²]",
+    "alpha_z": "angular acceleration about Z [rad/s²]",
+}
+
+
+def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum of ``x`` (n,) sampled at ``t`` (n,) [s]: (f [Hz], |X|)."""
+    dt = float(t[1] - t[0])
+    X = np.fft.rfft(x - np.mean(x))
+    return np.fft.rfftfreq(len(x), dt), 2.0 * np.abs(X) / len(x)
+
+
+def plot_contact(varying: pd.DataFrame, path: Path) -> Path:
+    """Contact force and stiffness of every roller vs time (paper Figs. 9-10).
+
+    The rail irregularity makes the raw contact forces a band tens of newtons
+    wide; a centred 0.5 s moving mean shows the aero-driven trend the paper plots.
+    """
+    fig, (ax_f, ax_k) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    dt = float(varying["time"].iloc[1] - varying["time"].iloc[0])
+    window = max(1, int(round(0.5 / dt)))
+    for i in range(1, 13):
+        trend = varying[f"f_c{i}"].rolling(window, center=True, min_periods=1).mean()
+        ax_f.plot(varying["time"], trend, lw=0.8, label=f"{i}")
+        ax_k.plot(varying["time"], varying[f"k_c{i}"], lw=0.8)
+    ax_f.set_ylabel("contact force f_c, 0.5 s mean [N]")
+    ax_f.legend(ncol=6, fontsize=7, title="roller")
+    ax_k.set_ylabel("contact stiffness k_c [N/m]")
+    ax_k.set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_response(fixed: pd.DataFrame, varying: pd.DataFrame, name: str, path: Path) -> Path:
+    """Time history and amplitude spectrum (0-5 Hz, log scale) of one response, both cases."""
+    fig, (ax_t, ax_f) = plt.subplots(2, 1, figsize=(9, 6))
+    for df, label in ((fixed, "fixed k_c"), (varying, "time-varying k_c")):
+        ax_t.plot(df["time"], df[name], lw=0.5, label=label)
+        f, amp = amplitude_spectrum(df["time"].to_numpy(), df[name].to_numpy())
+        keep = (f > 0) & (f <= 5.0)
+        ax_f.semilogy(f[keep], amp[keep], lw=0.7, label=label)
+    ax_t.set_xlabel("time [s]")
+    ax_t.set_ylabel(RESPONSES.get(name, name))
+    ax_t.legend(fontsize=8)
+    ax_f.set_xlabel("frequency [Hz]")
+    ax_f.set_ylabel("amplitude")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_study(fixed: pd.DataFrame, varying: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """Write all study figures as PNG into ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [plot_contact(varying, out_dir / "contact.png")]
+    paths += [plot_response(fixed, varying, name, out_dir / f"{name}.png") for name in RESPONSES]
+    return paths
