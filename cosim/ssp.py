@@ -1,0 +1,396 @@
+"""SSP 1.0 export and import of scenarios (libcosim-compatible).
+
+:func:`export_ssp` writes an archive holding ``SystemStructure.ssd`` and the
+FMUs under ``resources/``. What libcosim's SSP reader needs (learned from its
+``ssp_parser``):
+
+- the base step as ``DefaultExperiment/Annotations/Annotation[@type="com.opensimulationplatform"]
+  /osp:Algorithm/osp:FixedStepAlgorithm/@baseStepSize`` (otherwise the step
+  must be given to ``from_ssp_file``);
+- per-component step sizes as ``osp:StepSizeHint/@value`` [s];
+- parameter values as an ``ssv:ParameterSet`` with a ``name``, either inline in
+  ``ParameterBinding/ParameterValues`` (used here) or in a ``.ssv`` file;
+- ``ssc:LinearTransformation`` on a connection becomes a libcosim function.
+
+What SSP cannot say (Gauss-Seidel vs. Jacobi, extrapolation, outputs, events)
+goes into an ``org.elevator-cosim`` annotation that other tools ignore and
+:func:`import_ssp` reads back. libcosim always runs its fixed-step algorithm
+(all components step, then values are transferred): a Jacobi scheme.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Any, Iterable
+
+from cosim import units
+from cosim.scenario import (
+    Problem,
+    ScenarioError,
+    read_description,
+    resolve_fmu,
+    scenario_from_dict,
+)
+from cosim.spec import Scenario
+
+log = logging.getLogger(__name__)
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "https://opensimulationplatform.com/SSP/1.0",
+    "ec": "https://github.com/elevator-cosim/ssp/1.0",
+}
+OSP_ANNOTATION = "com.opensimulationplatform"
+OUR_ANNOTATION = "org.elevator-cosim"
+SSD_NAME = "SystemStructure.ssd"
+_TYPES = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+
+
+def _q(tag: str) -> str:
+    prefix, _, name = tag.partition(":")
+    return f"{{{NS[prefix]}}}{name}"
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+# --------------------------------------------------------------------------- export
+
+
+def _value_element(parent: ET.Element, tag: str, var_type: str, value: Any) -> None:
+    kind = _TYPES.get(var_type, "Real")
+    ET.SubElement(parent, _q(f"{tag}:{kind}"), value=_fmt(value))
+
+
+def _annotation(parent: ET.Element, tag: str, kind: str) -> ET.Element:
+    annotations = ET.SubElement(parent, _q(f"{tag}:Annotations"))
+    return ET.SubElement(annotations, _q("ssc:Annotation"), type=kind)
+
+
+def _connectors(comp_el: ET.Element, md: Any, bound: Iterable[str], used_units: set[str]) -> None:
+    bound = set(bound)
+    connectors = ET.SubElement(comp_el, _q("ssd:Connectors"))
+    for var in md.modelVariables:
+        kind = var.causality if var.causality in ("input", "output") else None
+        if kind is None and var.name in bound:
+            kind = "parameter"
+        if kind is None or var.type not in _TYPES:
+            continue
+        conn = ET.SubElement(connectors, _q("ssd:Connector"), name=var.name, kind=kind)
+        attrs = {}
+        unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
+        if var.type == "Real" and unit and units.lookup(unit) is not None:
+            attrs["unit"] = unit
+            used_units.add(unit)
+        ET.SubElement(conn, _q(f"ssc:{_TYPES[var.type]}"), **attrs)
+
+
+def _parameter_bindings(comp_el: ET.Element, md: Any, parameters: dict[str, Any]) -> None:
+    if not parameters:
+        return
+    types = {v.name: v.type for v in md.modelVariables}
+    binding = ET.SubElement(ET.SubElement(comp_el, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
+    values = ET.SubElement(binding, _q("ssd:ParameterValues"))
+    pset = ET.SubElement(values, _q("ssv:ParameterSet"), version="1.0", name="initialValues")
+    params = ET.SubElement(pset, _q("ssv:Parameters"))
+    for name, value in parameters.items():
+        param = ET.SubElement(params, _q("ssv:Parameter"), name=name)
+        _value_element(param, "ssv", types.get(name, "Real"), value)
+
+
+def _units_element(root: ET.Element, used: set[str]) -> None:
+    if not used:
+        return
+    units_el = ET.SubElement(root, _q("ssd:Units"))
+    for name in sorted(used):
+        info = units.lookup(name)
+        unit_el = ET.SubElement(units_el, _q("ssc:Unit"), name=name)
+        attrs = {b: str(e) for b, e in zip(units.BASE_UNITS, info.dims) if e}
+        if info.factor != 1.0:
+            attrs["factor"] = repr(info.factor)
+        if info.offset != 0.0:
+            attrs["offset"] = repr(info.offset)
+        ET.SubElement(unit_el, _q("ssc:BaseUnit"), **attrs)
+
+
+def _our_annotation(root: ET.Element, scenario: Scenario) -> None:
+    exp = scenario.experiment
+    ann = _annotation(root, "ssd", OUR_ANNOTATION)
+    el = ET.SubElement(ann, _q("ec:Scenario"), name=scenario.name, algorithm=exp.algorithm,
+                       extrapolation=exp.extrapolation, fixedPoint=_fmt(exp.fixed_point),
+                       maxIterations=str(exp.max_iterations), tolerance=repr(exp.tolerance))
+    outputs = ET.SubElement(el, _q("ec:Outputs"))
+    if scenario.outputs.interval is not None:
+        outputs.set("interval", repr(scenario.outputs.interval))
+    for ref in scenario.outputs.variables:
+        ET.SubElement(outputs, _q("ec:Variable"), name=str(ref))
+    events = ET.SubElement(el, _q("ec:Events"))
+    for ev in scenario.events:
+        kind = type(ev.value).__name__
+        ET.SubElement(events, _q("ec:Event"), time=repr(ev.time), target=str(ev.target), action=ev.action,
+                      value=_fmt(ev.value), type=kind)
+
+
+def system_structure(scenario: Scenario, descriptions: dict[str, Any]) -> ET.ElementTree:
+    """The ``SystemStructure.ssd`` tree of a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario.
+    descriptions : dict
+        Component name -> FMPy ``ModelDescription`` of its FMU.
+    """
+    exp = scenario.experiment
+    root = ET.Element(_q("ssd:SystemStructureDescription"), version="1.0", name=scenario.name)
+    system = ET.SubElement(root, _q("ssd:System"), name=scenario.name)
+    elements = ET.SubElement(system, _q("ssd:Elements"))
+    used_units: set[str] = set()
+    for comp in scenario.components:
+        md = descriptions[comp.name]
+        comp_el = ET.SubElement(elements, _q("ssd:Component"), name=comp.name,
+                                source=f"resources/{comp.name}.fmu", type="application/x-fmu-sharedlibrary")
+        _connectors(comp_el, md, comp.parameters, used_units)
+        _parameter_bindings(comp_el, md, comp.parameters)
+        if comp.step_multiple != 1:
+            ann = _annotation(comp_el, "ssd", OSP_ANNOTATION)
+            ET.SubElement(ann, _q("osp:StepSizeHint"), value=repr(exp.step * comp.step_multiple))
+    connections = ET.SubElement(system, _q("ssd:Connections"))
+    for c in scenario.connections:
+        conn = ET.SubElement(connections, _q("ssd:Connection"), startElement=c.source.component,
+                             startConnector=c.source.variable, endElement=c.target.component,
+                             endConnector=c.target.variable)
+        if c.factor != 1.0 or c.offset != 0.0:
+            ET.SubElement(conn, _q("ssc:LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
+    _units_element(root, used_units)
+    default = ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(exp.start), stopTime=repr(exp.stop))
+    algorithm = ET.SubElement(_annotation(default, "ssd", OSP_ANNOTATION), _q("osp:Algorithm"))
+    ET.SubElement(algorithm, _q("osp:FixedStepAlgorithm"), baseStepSize=repr(exp.step))
+    _our_annotation(root, scenario)
+    ET.indent(root)
+    return ET.ElementTree(root)
+
+
+def export_ssp(scenario: Scenario, out_path: str | Path) -> Path:
+    """Write ``scenario`` as an SSP 1.0 archive (``SystemStructure.ssd`` + ``resources/<component>.fmu``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario (its FMUs are resolved and copied; builtins are built if needed).
+    out_path : str or Path
+        The ``.ssp`` file to write (parents are created).
+
+    Returns
+    -------
+    Path
+        ``out_path``.
+    """
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    paths = {c.name: resolve_fmu(scenario, c) for c in scenario.components}
+    descriptions = {name: read_description(path) for name, path in paths.items()}
+    tree = system_structure(scenario, descriptions)
+    partial = out.with_name(f".{out.name}.partial")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr(SSD_NAME, ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
+        for name, path in paths.items():
+            # FMUs are already compressed; storing them saves time and nothing else.
+            zf.write(path, f"resources/{name}.fmu", compress_type=zipfile.ZIP_STORED)
+    partial.replace(out)
+    log.info("wrote %s (%d components)", out, len(paths))
+    return out
+
+
+# --------------------------------------------------------------------------- import
+
+
+def _attr_float(el: ET.Element | None, name: str, default: float | None = None) -> float | None:
+    if el is None or el.get(name) is None:
+        return default
+    return float(el.get(name))
+
+
+def _parse_value(el: ET.Element) -> Any:
+    kind = el.tag.rsplit("}", 1)[-1]
+    text = el.get("value")
+    if text is None:
+        raise ValueError(f"ssv:{kind} without a value")
+    if kind == "Real":
+        return float(text)
+    if kind in ("Integer", "Enumeration"):
+        return int(text)
+    if kind == "Boolean":
+        return text.strip().lower() in ("true", "1")
+    return text
+
+
+def _parameter_set(pset: ET.Element) -> dict[str, Any]:
+    values: dict[str, Any] = {}
+    for param in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
+        children = list(param)
+        if children:
+            values[param.get("name")] = _parse_value(children[0])
+    return values
+
+
+def _component_parameters(comp_el: ET.Element, base: Path) -> dict[str, Any]:
+    values: dict[str, Any] = {}
+    for binding in comp_el.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        source = binding.get("source")
+        if source:
+            pset = ET.parse(base / source).getroot()
+            if pset.tag != _q("ssv:ParameterSet"):
+                pset = pset.find("ssv:ParameterSet", NS)
+        else:
+            pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+        if pset is not None:
+            values.update(_parameter_set(pset))
+    return values
+
+
+def _osp(parent: ET.Element, path: str) -> ET.Element | None:
+    for ann in parent.iterfind("ssd:Annotations/ssc:Annotation", NS):
+        if ann.get("type") == OSP_ANNOTATION:
+            found = ann.find(path, NS)
+            if found is not None:
+                return found
+    return None
+
+
+def _ours(root: ET.Element) -> ET.Element | None:
+    for ann in root.iterfind("ssd:Annotations/ssc:Annotation", NS):
+        if ann.get("type") == OUR_ANNOTATION:
+            return ann.find("ec:Scenario", NS)
+    return None
+
+
+def _event_value(text: str, kind: str) -> Any:
+    if kind == "bool":
+        return text == "true"
+    if kind == "int":
+        return int(text)
+    if kind == "float":
+        return float(text)
+    return text
+
+
+def _apply_ours(data: dict[str, Any], el: ET.Element | None) -> None:
+    if el is None:
+        # Foreign SSP: libcosim's semantics (Jacobi), every output recorded.
+        data["experiment"]["algorithm"] = "jacobi"
+        return
+    exp = data["experiment"]
+    exp["algorithm"] = el.get("algorithm", "jacobi")
+    exp["extrapolation"] = el.get("extrapolation", "hold")
+    exp["fixed_point"] = el.get("fixedPoint", "false") == "true"
+    exp["max_iterations"] = int(el.get("maxIterations", "20"))
+    exp["tolerance"] = float(el.get("tolerance", "1e-10"))
+    if el.get("name"):
+        data["name"] = el.get("name")
+    outputs = el.find("ec:Outputs", NS)
+    if outputs is not None:
+        data["outputs"] = {"variables": [v.get("name") for v in outputs.iterfind("ec:Variable", NS)]}
+        if outputs.get("interval") is not None:
+            data["outputs"]["interval"] = float(outputs.get("interval"))
+    data["events"] = [
+        {"time": float(ev.get("time")), "target": ev.get("target"),
+         ev.get("action"): _event_value(ev.get("value"), ev.get("type", "float"))}
+        for ev in el.iterfind("ec:Events/ec:Event", NS)
+    ]
+
+
+def _ssd_path(path: Path, extract_dir: Path | None) -> Path:
+    if path.is_dir():
+        return path / SSD_NAME
+    if path.suffix.lower() == ".ssd":
+        return path
+    folder = extract_dir if extract_dir is not None else Path(tempfile.mkdtemp(prefix="elevator-cosim-ssp-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(path) as zf:
+        for member in zf.namelist():
+            target = (folder / member).resolve()
+            if not target.is_relative_to(folder.resolve()):
+                raise ValueError(f"{path}: archive member {member!r} points outside the archive")
+        zf.extractall(folder)
+    return folder / SSD_NAME
+
+
+def scenario_dict_from_ssd(ssd: Path) -> dict[str, Any]:
+    """Scenario data (as from TOML) of a ``SystemStructure.ssd``; FMU paths absolute."""
+    root = ET.parse(ssd).getroot()
+    base = ssd.parent
+    default = root.find("ssd:DefaultExperiment", NS)
+    step = _attr_float(_osp(default, "osp:Algorithm/osp:FixedStepAlgorithm") if default is not None else None,
+                       "baseStepSize")
+    if step is None:
+        raise ScenarioError([Problem("DefaultExperiment", "no osp:FixedStepAlgorithm baseStepSize annotation; "
+                                                           "the base step is unknown")], ssd)
+    experiment = {"start": _attr_float(default, "startTime", 0.0), "step": step}
+    stop = _attr_float(default, "stopTime")
+    if stop is not None:
+        experiment["stop"] = stop
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", root.get("name") or ssd.parent.name) or "ssp"
+    components = []
+    for comp_el in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
+        source = comp_el.get("source", "")
+        entry: dict[str, Any] = {"name": comp_el.get("name"), "fmu": str((base / source).resolve())}
+        hint = _attr_float(_osp(comp_el, "osp:StepSizeHint"), "value")
+        if hint is not None:
+            entry["step_multiple"] = max(1, int(round(hint / step)))
+        params = _component_parameters(comp_el, base)
+        if params:
+            entry["parameters"] = params
+        components.append(entry)
+    connections = []
+    for conn in root.iterfind("ssd:System/ssd:Connections/ssd:Connection", NS):
+        entry = {"from": f"{conn.get('startElement')}.{conn.get('startConnector')}",
+                 "to": f"{conn.get('endElement')}.{conn.get('endConnector')}"}
+        lt = conn.find("ssc:LinearTransformation", NS)
+        if lt is not None:
+            entry["factor"] = _attr_float(lt, "factor", 1.0)
+            entry["offset"] = _attr_float(lt, "offset", 0.0)
+        connections.append(entry)
+    data = {"name": name, "experiment": experiment, "components": components, "connections": connections}
+    _apply_ours(data, _ours(root))
+    return data
+
+
+def import_ssp(path: str | Path, extract_dir: str | Path | None = None) -> Scenario:
+    """Read an SSP (``.ssp`` archive, ``.ssd`` file or extracted folder) as a :class:`Scenario`.
+
+    Parameters
+    ----------
+    path : str or Path
+    extract_dir : str or Path, optional
+        Where to unpack an archive (default: a new temporary folder, left in
+        place because the scenario's FMU paths point into it).
+
+    Returns
+    -------
+    Scenario
+        Phase-a validated; component ``fmu`` fields are absolute paths.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such SSP: {path}")
+    ssd = _ssd_path(path, Path(extract_dir) if extract_dir is not None else None)
+    if not ssd.is_file():
+        raise ScenarioError([Problem("", f"no {SSD_NAME} in the SSP")], path)
+    data = scenario_dict_from_ssd(ssd)
+    return scenario_from_dict(data, source=ssd, display=path)
