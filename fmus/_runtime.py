@@ -1,0 +1,419 @@
+"""Shared FMI machinery of the three elevator FMUs (bundled into every FMU).
+
+Each FMU's slave script subclasses :class:`AdapterSlave`. At build time this
+module is copied into the FMU's ``resources`` under a module name unique to the
+FMU and its sources (``_elevcosim_<fmu>_<hash>_runtime``), so that FMUs from
+different builds never share Python modules in one process (pythonfmu defect 4).
+
+What lives here and why it is not in pythonfmu:
+
+* variables are declared once as :class:`VarSpec` (name, causality, type, unit,
+  start, description); the build reads the same specs to write units and
+  descriptions into the modelDescription;
+* every FMI callback is guarded: an exception never reaches the pythonfmu C
+  wrapper (which would report ``fmi2Fatal`` and release the Python instance
+  while the host still holds it); it is logged as an ``fmi2Error`` message and
+  ``doStep`` returns ``fmi2Discard``; the instance then refuses to step until
+  it is reset or a saved state is restored;
+* the complete FMU state (registered variables *and* the model's internal
+  arrays, step counters, ...) is captured by :meth:`AdapterSlave._get_fmu_state`
+  and pickled for ``fmi2SerializeFMUstate`` (pythonfmu defect 3);
+* the time grid is derived from the communication point,
+  ``n = round((t - t_start) / h)``, never accumulated.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import pickle
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+from urllib.parse import unquote, urlparse
+from urllib.request import url2pathname
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+BUILD_INFO_FILE = "elevcosim_build.json"
+"""Name of the build record written next to this module in the FMU resources."""
+
+STATE_FORMAT = 1
+"""Version of the pickled FMU-state layout (refused if it does not match)."""
+
+_CAUSALITIES = {
+    "parameter": Fmi2Causality.parameter,
+    "input": Fmi2Causality.input,
+    "output": Fmi2Causality.output,
+}
+_TYPES = {"Real": Real, "Integer": Integer, "String": String}
+
+
+@dataclass(frozen=True)
+class VarSpec:
+    """Declaration of one FMU variable (the public interface contract).
+
+    Parameters
+    ----------
+    name : str
+        FMI variable name.
+    causality : {"parameter", "input", "output"}
+    type : {"Real", "Integer", "String"}
+    start : float, int, str or None
+        Default of parameters and inputs; ``None`` for outputs.
+    unit : str or None
+        Unit symbol as used in the modelDescription (``"N.m"``, ``"m/s2"``);
+        ``None`` for Integer/String variables.
+    description : str
+        One-line description written into the modelDescription.
+    """
+
+    name: str
+    causality: str
+    type: str
+    start: Any
+    unit: Optional[str]
+    description: str
+
+
+def real_parameter(name: str, start: float, unit: str, description: str) -> VarSpec:
+    """Declare a fixed Real parameter."""
+    return VarSpec(name, "parameter", "Real", float(start), unit, description)
+
+
+def real_input(name: str, start: float, unit: str, description: str) -> VarSpec:
+    """Declare a continuous Real input."""
+    return VarSpec(name, "input", "Real", float(start), unit, description)
+
+
+def real_output(name: str, unit: str, description: str) -> VarSpec:
+    """Declare a continuous Real output (initial="calculated")."""
+    return VarSpec(name, "output", "Real", None, unit, description)
+
+
+def hash_sources(files: Iterable[tuple[str, bytes]], extra: str = "") -> str:
+    """SHA-256 over ``(relative name, content)`` pairs, order-independent.
+
+    Parameters
+    ----------
+    files : iterable of (str, bytes)
+        Relative file names (POSIX separators) and their contents.
+    extra : str
+        Further text mixed into the hash (e.g. the project version).
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    digest = hashlib.sha256()
+    for name, content in sorted(files):
+        digest.update(name.encode("utf-8") + b"\0")
+        digest.update(hashlib.sha256(content).digest())
+    digest.update(extra.encode("utf-8"))
+    return digest.hexdigest()
+
+
+def package_files(package_dir: Path) -> list[tuple[str, bytes]]:
+    """``(relative name, content)`` of every ``*.py`` file below ``package_dir``."""
+    return [
+        (path.relative_to(package_dir).as_posix(), path.read_bytes())
+        for path in sorted(package_dir.rglob("*.py"))
+        if "__pycache__" not in path.parts
+    ]
+
+
+def resource_dir_from_location(location: Optional[str]) -> Optional[Path]:
+    """Turn the resource location handed over by the C wrapper into a path.
+
+    The FMI host passes ``fmuResourceLocation`` as a percent-encoded file URI;
+    pythonfmu 0.7.0's wrapper strips ``file://`` and decodes only ``%20``.
+    Accept plain paths, partially decoded paths and full URIs.
+
+    Parameters
+    ----------
+    location : str or None
+        What pythonfmu passes as ``resources``.
+
+    Returns
+    -------
+    Path or None
+        An existing directory if one can be derived, else the best guess.
+    """
+    if not location:
+        return None
+    if location.startswith("file:"):
+        return Path(url2pathname(unquote(urlparse(location).path)))
+    candidate = Path(location)
+    if candidate.exists():
+        return candidate
+    decoded = Path(unquote(location))
+    return decoded if decoded.exists() else candidate
+
+
+def read_build_info(directory: Path) -> dict[str, Any]:
+    """The build record (version, hashes, module names) stored in ``directory``."""
+    path = directory / BUILD_INFO_FILE
+    if not path.is_file():
+        return {}
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def host_components_mismatch(build_info: Mapping[str, Any]) -> Optional[str]:
+    """Describe how the host's ``components`` (if imported) differs from the bundled one.
+
+    The FMU always runs its own bundled copy; the message only warns the user
+    that the host process mixes two versions of the physics.
+
+    Returns
+    -------
+    str or None
+        ``None`` if no ``components`` is imported or it equals the bundled one.
+    """
+    host = sys.modules.get("components")
+    if host is None or not build_info:
+        return None
+    host_version = getattr(host, "__version__", None)
+    host_file = getattr(host, "__file__", None)
+    host_hash = hash_sources(package_files(Path(host_file).parent)) if host_file else None
+    if host_version == build_info.get("version") and host_hash == build_info.get("components_hash"):
+        return None
+    return (
+        f"the host process has imported a different 'components' package "
+        f"(version {host_version}, hash {str(host_hash)[:12]}, from {host_file}) than the one "
+        f"bundled in this FMU (version {build_info.get('version')}, hash "
+        f"{str(build_info.get('components_hash'))[:12]}); the FMU uses its bundled copy"
+    )
+
+
+class StepError(RuntimeError):
+    """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
+
+
+class AdapterSlave(Fmi2Slave):
+    """pythonfmu slave with guarded callbacks, a fixed time grid and full state.
+
+    Subclasses define :meth:`variable_specs` and implement :meth:`_initialize`
+    (called in ``exitInitializationMode``), :meth:`_step` and, for internal
+    model state beyond the FMI variables, :meth:`_get_internal_state` /
+    :meth:`_set_internal_state`. Variable values live in ``self.values``
+    (a ``dict`` keyed by FMI name).
+    """
+
+    #: FMI model name = model identifier; overridden by subclasses.
+    FMU_NAME = "AdapterSlave"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        here = Path(__file__).resolve().parent
+        self.build_info = read_build_info(here)
+        self.resource_dir = resource_dir_from_location(self.resources) or here
+        self.values: dict[str, Any] = {}
+        self.t_start = 0.0
+        self.step_size: Optional[float] = None
+        self.initialized = False
+        self.failure: Optional[str] = None
+        for spec in self.variable_specs():
+            self._register(spec)
+        self._warn_on_foreign_components()
+
+    # ------------------------------------------------------------------ interface
+    @classmethod
+    def variable_specs(cls) -> Sequence[VarSpec]:
+        """The FMU's variables in value-reference order (overridden by subclasses)."""
+        return ()
+
+    @classmethod
+    def output_dependencies(cls) -> Mapping[str, Sequence[str]]:
+        """Output name -> inputs it is declared to depend on (ModelStructure/Outputs).
+
+        Default: none, since outputs change only in ``doStep``.
+        """
+        return {}
+
+    def _register(self, spec: VarSpec) -> None:
+        """Register ``spec`` with pythonfmu, backed by ``self.values[spec.name]``."""
+        self.values[spec.name] = spec.start
+        kwargs: dict[str, Any] = {
+            "causality": _CAUSALITIES[spec.causality],
+            "description": spec.description,
+            "getter": self._getter(spec.name),
+        }
+        if spec.causality == "output":
+            kwargs["variability"] = Fmi2Variability.continuous
+            kwargs["initial"] = Fmi2Initial.calculated
+            self.values[spec.name] = 0.0
+        elif spec.causality == "input":
+            kwargs["variability"] = Fmi2Variability.continuous
+            kwargs["setter"] = self._setter(spec.name, spec.type)
+        else:
+            kwargs["variability"] = Fmi2Variability.fixed
+            kwargs["initial"] = Fmi2Initial.exact
+            kwargs["setter"] = self._setter(spec.name, spec.type)
+        self.register_variable(_TYPES[spec.type](spec.name, **kwargs))
+
+    def _getter(self, name: str) -> Callable[[], Any]:
+        return lambda: self.values[name]
+
+    def _setter(self, name: str, type_name: str) -> Callable[[Any], None]:
+        convert = {"Real": float, "Integer": int, "String": str}[type_name]
+
+        def set_value(value: Any) -> None:
+            self.values[name] = convert(value)
+
+        return set_value
+
+    # ------------------------------------------------------------------ logging
+    def log_error(self, message: str) -> None:
+        """Log ``message`` through the FMI logger with status fmi2Error."""
+        self.log(message, Fmi2Status.error)
+
+    def log_warning(self, message: str) -> None:
+        """Log ``message`` through the FMI logger with status fmi2Warning."""
+        self.log(message, Fmi2Status.warning)
+
+    def _warn_on_foreign_components(self) -> None:
+        message = host_components_mismatch(self.build_info)
+        if message:
+            self.log_warning(f"{self.instance_name}: {message}")
+
+    def _guard(self, what: str, action: Callable[[], Any]) -> bool:
+        """Run ``action``; on any exception log it (fmi2Error) and mark the instance failed.
+
+        Returns
+        -------
+        bool
+            ``True`` if ``action`` completed.
+        """
+        try:
+            action()
+        except Exception as exc:  # every model error must reach the FMI log, not the C wrapper
+            self.failure = f"{what}: {type(exc).__name__}: {exc}"
+            self.log_error(f"{self.instance_name}: {self.failure}")
+            return False
+        return True
+
+    # ------------------------------------------------------------------ FMI callbacks
+    def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
+                         tolerance: Optional[float] = None) -> None:
+        self.t_start = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self.failure = None
+        self.initialized = self._guard("initialization failed", self._initialize)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failure is not None:
+            self.log_error(
+                f"{self.instance_name}: refusing doStep at t={current_time!r}: the instance is in "
+                f"an error state ({self.failure}); call fmi2Reset or restore a saved FMU state"
+            )
+            return False
+        if not self.initialized:
+            self.log_error(f"{self.instance_name}: doStep called before exitInitializationMode")
+            return False
+        return self._guard(
+            f"doStep(t={current_time!r}, h={step_size!r}) failed",
+            lambda: self._step(float(current_time), float(step_size)),
+        )
+
+    # ------------------------------------------------------------------ time grid
+    def step_end_time(self, current_time: float, step_size: float) -> float:
+        """End time of the step ``current_time -> current_time + step_size`` [s].
+
+        On the grid ``t_start + n h`` of the current step size (the normal case
+        of a fixed-step master) it is ``t_start + (n + 1) h`` with ``n`` derived
+        from the communication point, so time is never accumulated and equals
+        the monolithic grid bit for bit; off the grid (variable steps) it is
+        ``current_time + step_size``.
+        """
+        if not step_size > 0.0:
+            raise StepError(f"communication step size must be > 0, got {step_size!r}")
+        n = round((current_time - self.t_start) / step_size)
+        if n >= 0 and self.on_grid(current_time, n, step_size):
+            return self.t_start + (n + 1) * step_size
+        return current_time + step_size
+
+    def on_grid(self, current_time: float, n: int, step_size: float) -> bool:
+        """Whether ``current_time`` is ``t_start + n step_size`` up to rounding."""
+        return abs(self.t_start + n * step_size - current_time) <= 1e-9 * max(step_size, abs(current_time))
+
+    def step_index(self, current_time: float, step_size: float) -> int:
+        """Index ``n`` of the communication point ``t_start + n h`` (strict).
+
+        Raises
+        ------
+        StepError
+            If ``h <= 0`` or ``current_time`` is not on the grid.
+        """
+        if not step_size > 0.0:
+            raise StepError(f"communication step size must be > 0, got {step_size!r}")
+        n = round((current_time - self.t_start) / step_size)
+        if n < 0 or not self.on_grid(current_time, n, step_size):
+            raise StepError(
+                f"communication point t={current_time!r} is not on the grid t_start + n*h "
+                f"(t_start={self.t_start!r}, h={step_size!r})"
+            )
+        return n
+
+    # ------------------------------------------------------------------ subclass hooks
+    def _initialize(self) -> None:
+        """Build the model from the parameters and compute the outputs at ``t_start``."""
+
+    def _step(self, current_time: float, step_size: float) -> None:
+        """Advance from ``current_time`` by ``step_size``; set the outputs at the end."""
+        raise NotImplementedError
+
+    def _get_internal_state(self) -> dict[str, Any]:
+        """Model state beyond ``self.values`` (deep-copied, picklable)."""
+        return {}
+
+    def _set_internal_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what :meth:`_get_internal_state` returned (after ``self.values``)."""
+
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """Snapshot of everything needed to resume exactly (FMI ``fmi2GetFMUstate``)."""
+        internal = self._get_internal_state() if self.initialized else {}
+        return copy.deepcopy({
+            "format": STATE_FORMAT,
+            "fmu": self.FMU_NAME,
+            "source_hash": self.build_info.get("source_hash"),
+            "values": self.values,
+            "t_start": self.t_start,
+            "step_size": self.step_size,
+            "initialized": self.initialized,
+            "failure": self.failure,
+            "internal": internal,
+        })
+
+    def _set_fmu_state(self, state: Mapping[str, Any]) -> None:
+        """Restore a snapshot of :meth:`_get_fmu_state` (FMI ``fmi2SetFMUstate``)."""
+        self._guard("fmi2SetFMUstate failed", lambda: self._restore(state))
+
+    def _restore(self, state: Mapping[str, Any]) -> None:
+        if state.get("format") != STATE_FORMAT or state.get("fmu") != self.FMU_NAME:
+            raise StepError(
+                f"FMU state of {state.get('fmu')!r} (format {state.get('format')!r}) cannot be "
+                f"restored into {self.FMU_NAME!r} (format {STATE_FORMAT})"
+            )
+        snapshot = copy.deepcopy(dict(state))
+        self.values.update(snapshot["values"])
+        self.t_start = snapshot["t_start"]
+        self.step_size = snapshot["step_size"]
+        self.initialized = snapshot["initialized"]
+        self.failure = snapshot["failure"]
+        if self.initialized:
+            self._set_internal_state(snapshot["internal"])
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: Mapping[str, Any]) -> bytes:
+        # pickle keeps numpy arrays bit-exact (JSON, pythonfmu's default, cannot hold them)
+        return pickle.dumps(dict(state), protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        return pickle.loads(bytes(state))

@@ -1,0 +1,116 @@
+"""``AeroLoad`` FMU: speed profile and aerodynamic loads on the car (no inputs).
+
+Thin adapter over :mod:`components.profile` and :mod:`components.aero`: at the
+end of every communication step the FMU outputs the car kinematics
+``(v, z, a_z)`` and the loads ``(F_hx, F_hy, M_pm, M_ym, M_rm)`` at
+``t_start + (n + 1) h`` (the outputs after initialization are those at
+``t_start``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+
+from components.aero import AERO_NAMES, PAPER_COEFFICIENTS, AeroCoefficients, CoefficientTable
+from components.aero import AeroLoad as AeroModel
+from components.profile import PAPER_ACCEL, PAPER_V_PLATEAU, PROFILE_KINDS, make_profile, paper_profile
+from fmus._runtime import AdapterSlave, StepError, VarSpec, real_output, real_parameter
+
+_PAPER_DISTANCE = float(f"{paper_profile().final_state[0]:.12g}")  # [m], 75.6 m trip
+
+_OUTPUTS = (
+    real_output("v", "m/s", "car speed along the hoistway"),
+    real_output("z", "m", "car centroid position along the hoistway"),
+    real_output("a_z", "m/s2", "car acceleration along the hoistway"),
+    real_output("F_hx", "N", "aerodynamic horizontal force along X"),
+    real_output("F_hy", "N", "aerodynamic horizontal force along Y"),
+    real_output("M_pm", "N.m", "aerodynamic pitching moment (about Y, drives theta_y)"),
+    real_output("M_ym", "N.m", "aerodynamic yawing moment (about Z, drives theta_z)"),
+    real_output("M_rm", "N.m", "aerodynamic rolling moment (about X, drives theta_x)"),
+)
+
+
+def _parameters() -> tuple[VarSpec, ...]:
+    coeffs = PAPER_COEFFICIENTS
+    return (
+        real_parameter("rho", 1.225, "kg/m3", "air density"),
+        real_parameter("area", 3.8, "m2", "car cross-sectional area A"),
+        real_parameter("ref_length", 2.525, "m", "reference length l of the moments"),
+        real_parameter("C_hx", coeffs.C_hx, "1", "coefficient of F_hx (used when coefficient_file is empty)"),
+        real_parameter("C_hy", coeffs.C_hy, "1", "coefficient of F_hy (used when coefficient_file is empty)"),
+        real_parameter("C_pm", coeffs.C_pm, "1", "coefficient of M_pm (used when coefficient_file is empty)"),
+        real_parameter("C_ym", coeffs.C_ym, "1", "coefficient of M_ym (used when coefficient_file is empty)"),
+        real_parameter("C_rm", coeffs.C_rm, "1", "coefficient of M_rm (used when coefficient_file is empty)"),
+        VarSpec("profile", "parameter", "String", "paper", None,
+                "speed profile: 'paper' (22 s, 6.3 m/s), 'jerk_limited' (v_max, a_max, j_max, "
+                "distance) or 'table' (profile_file)"),
+        real_parameter("v_max", PAPER_V_PLATEAU, "m/s", "jerk_limited profile: speed limit"),
+        real_parameter("a_max", PAPER_ACCEL[0], "m/s2", "jerk_limited profile: acceleration limit"),
+        real_parameter("j_max", PAPER_ACCEL[1], "m/s3", "jerk_limited profile: jerk limit"),
+        real_parameter("distance", _PAPER_DISTANCE, "m", "jerk_limited profile: travel distance"),
+        VarSpec("profile_file", "parameter", "String", "", None,
+                "table profile: CSV with columns t [s], v [m/s] (absolute path, or relative to the "
+                "host's working directory)"),
+        VarSpec("coefficient_file", "parameter", "String", "", None,
+                "optional CSV of coefficients vs t [s] or v [m/s] (columns t|v, C_hx..C_rm); "
+                "empty = constant C_hx..C_rm"),
+    )
+
+
+class AeroLoad(AdapterSlave):
+    """FMI 2.0 co-simulation slave: speed profile -> aerodynamic loads."""
+
+    FMU_NAME = "AeroLoad"
+    description = "Speed profile and aerodynamic loads on a super high-speed elevator car (Qin & Yang 2021, Eq. 5)"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=22.0, step_size=1e-3)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.profile_model = None
+        self.aero_model = None
+
+    @classmethod
+    def variable_specs(cls) -> Sequence[VarSpec]:
+        return _parameters() + _OUTPUTS
+
+    def _build(self) -> None:
+        p = self.values
+        kind = p["profile"]
+        if kind not in PROFILE_KINDS:
+            raise StepError(f"profile must be one of {PROFILE_KINDS}, got {kind!r}")
+        if kind == "jerk_limited":
+            self.profile_model = make_profile(kind, v_max=p["v_max"], a_max=p["a_max"],
+                                              j_max=p["j_max"], distance=p["distance"])
+        elif kind == "table":
+            if not p["profile_file"]:
+                raise StepError("profile='table' needs profile_file")
+            self.profile_model = make_profile(kind, file=p["profile_file"])
+        else:
+            self.profile_model = make_profile(kind)
+        if p["coefficient_file"]:
+            coefficients = CoefficientTable.from_csv(p["coefficient_file"])
+        else:
+            coefficients = AeroCoefficients(*(p[name] for name in ("C_hx", "C_hy", "C_pm", "C_ym", "C_rm")))
+        self.aero_model = AeroModel(p["rho"], p["area"], p["ref_length"], coefficients)
+
+    def _evaluate(self, t: float) -> None:
+        """Set all outputs to their values at time ``t`` [s]."""
+        z, v, a = (float(x[0]) for x in self.profile_model.evaluate(np.array([t])))
+        loads = self.aero_model.loads(np.array([t]), np.array([v]))[0]
+        self.values.update(v=v, z=z, a_z=a)
+        self.values.update({name: float(value) for name, value in zip(AERO_NAMES, loads)})
+
+    def _initialize(self) -> None:
+        self._build()
+        self._evaluate(self.t_start)
+
+    def _step(self, current_time: float, step_size: float) -> None:
+        self.step_size = step_size
+        self._evaluate(self.step_end_time(current_time, step_size))
+
+    def _set_internal_state(self, state: dict[str, Any]) -> None:
+        # the models are pure functions of the parameters: rebuild them
+        self._build()

@@ -1,0 +1,493 @@
+"""Build the three FMUs with pythonfmu, self-contained and valid.
+
+``build_all()`` writes ``AeroLoad.fmu``, ``RailExcitation.fmu`` and
+``ElevatorDynamics.fmu``; ``builtin_fmu_path(name)`` returns an up-to-date FMU,
+building it when it is missing or stale (used for ``fmu = "builtin:AeroLoad"``).
+
+What the build adds to pythonfmu 0.7.0:
+
+* the ``components`` package and the shared runtime (:mod:`fmus._runtime`) are
+  bundled in ``resources`` under module names unique to the FMU and its
+  sources, ``_elevcosim_<fmu>_<hash>``, ``..._runtime``, ``..._components``
+  (imports rewritten at build time), so FMUs from different builds never
+  share modules in one process and the host needs only numpy/scipy/pandas
+  (defect 4);
+* ``resources/elevcosim_build.json`` and a ``VendorAnnotations`` record hold
+  the project version and the source hash (staleness check, host-mismatch
+  warning at instantiation);
+* a complete modelDescription (:mod:`fmus.modeldescription`, defect 1) with
+  ``canGetAndSetFMUstate`` / ``canSerializeFMUstate`` (defect 3);
+* ``wrapper_binary`` replaces pythonfmu's ``binaries/linux64/<model>.so``
+  (defect 2).
+
+Run ``python -m fmus.build [--out DIR] [--write-doc]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import re
+import shutil
+import sys
+import tempfile
+import zipfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Optional, Sequence
+
+from fmus._runtime import BUILD_INFO_FILE, hash_sources, package_files
+from fmus.modeldescription import complete_model_description
+
+log = logging.getLogger(__name__)
+
+BUILTIN_FMUS = ("AeroLoad", "RailExcitation", "ElevatorDynamics")
+
+FMUS_DIR = Path(__file__).resolve().parent
+COMPONENTS_DIR = FMUS_DIR.parent / "components"
+DOC_PATH = FMUS_DIR.parent / "docs" / "fmu-interface.md"
+
+#: FMU name -> (slave script in fmus/, CoSimulation capability flags)
+_FMU_SOURCES: dict[str, tuple[str, dict[str, bool]]] = {
+    "AeroLoad": ("aero_load.py", {"canHandleVariableCommunicationStepSize": True}),
+    "RailExcitation": ("rail_excitation.py", {"canHandleVariableCommunicationStepSize": True}),
+    "ElevatorDynamics": ("elevator_dynamics.py", {"canHandleVariableCommunicationStepSize": False}),
+}
+_COMMON_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+_PLATFORM_BINARY_DIR = "binaries/linux64"
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built."""
+
+
+# ---------------------------------------------------------------------- versions and hashes
+def project_version() -> str:
+    """The project version (``components.__version__``, same as ``pyproject.toml``)."""
+    text = (COMPONENTS_DIR / "__init__.py").read_text(encoding="utf-8")
+    match = re.search(r"^__version__\s*=\s*['\"]([^'\"]+)['\"]", text, re.M)
+    if match is None:
+        raise BuildError(f"no __version__ in {COMPONENTS_DIR / '__init__.py'}")
+    return match.group(1)
+
+
+def _pythonfmu_version() -> str:
+    from pythonfmu._version import __version__
+
+    return __version__
+
+
+def source_hash() -> str:
+    """Hash of the ``fmus/`` and ``components/`` sources, the project and pythonfmu versions."""
+    files = [(f"fmus/{name}", content) for name, content in package_files(FMUS_DIR)]
+    files += [(f"components/{name}", content) for name, content in package_files(COMPONENTS_DIR)]
+    return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
+
+
+def module_prefix(name: str, digest: str) -> str:
+    """Unique module name of FMU ``name`` built from sources with hash ``digest``."""
+    return f"_elevcosim_{name.lower()}_{digest[:12]}"
+
+
+# ---------------------------------------------------------------------- default locations
+def default_build_dir() -> Path:
+    """``<repo>/build/fmus`` in a checkout, else the user cache (``~/.cache/elevator-cosim/fmus``)."""
+    root = FMUS_DIR.parent
+    if (root / "pyproject.toml").is_file() and (root / ".git").exists():
+        return root / "build" / "fmus"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return cache / "elevator-cosim" / "fmus"
+
+
+def read_fmu_build_info(fmu: Path) -> dict[str, Any]:
+    """The build record stored in an FMU built here (``{}`` if absent or unreadable)."""
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            return json.loads(archive.read(f"resources/{BUILD_INFO_FILE}").decode("utf-8"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+        return {}
+
+
+def is_stale(fmu: Path, digest: Optional[str] = None) -> bool:
+    """Whether ``fmu`` is missing or was built from other sources than the current ones."""
+    if not Path(fmu).is_file():
+        return True
+    return read_fmu_build_info(Path(fmu)).get("source_hash") != (digest or source_hash())
+
+
+def builtin_fmu_path(name: str, build_dir: Optional[Path] = None) -> Path:
+    """Path of an up-to-date built-in FMU, building it if missing or stale.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_FMUS`.
+    build_dir : Path, optional
+        Defaults to :func:`default_build_dir`.
+
+    Returns
+    -------
+    Path
+        ``<build_dir>/<name>.fmu``.
+    """
+    _check_name(name)
+    build_dir = Path(build_dir) if build_dir is not None else default_build_dir()
+    fmu = build_dir / f"{name}.fmu"
+    if is_stale(fmu):
+        log.info("building %s into %s (missing or stale)", name, build_dir)
+        build_fmu(name, build_dir)
+    return fmu
+
+
+def build_all(out_dir: Optional[Path] = None, wrapper_binary: Optional[Path] = None) -> dict[str, Path]:
+    """Build all :data:`BUILTIN_FMUS` into ``out_dir``; returns name -> FMU path."""
+    return {name: build_fmu(name, out_dir, wrapper_binary) for name in BUILTIN_FMUS}
+
+
+def build_fmu(name: str, out_dir: Optional[Path] = None, wrapper_binary: Optional[Path] = None) -> Path:
+    """Build one built-in FMU.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_FMUS`.
+    out_dir : Path, optional
+        Destination folder (default :func:`default_build_dir`).
+    wrapper_binary : Path, optional
+        Shared library replacing pythonfmu's ``binaries/linux64/<name>.so``.
+
+    Returns
+    -------
+    Path
+        ``<out_dir>/<name>.fmu``, replaced atomically.
+    """
+    _check_name(name)
+    script, flags = _FMU_SOURCES[name]
+    digest = source_hash()
+    return build_python_fmu(
+        FMUS_DIR / script, name, Path(out_dir) if out_dir is not None else default_build_dir(),
+        helper_packages={"components": COMPONENTS_DIR}, digest=digest,
+        options={**_COMMON_OPTIONS, **flags}, wrapper_binary=wrapper_binary,
+    )
+
+
+def _check_name(name: str) -> None:
+    if name not in BUILTIN_FMUS:
+        raise ValueError(f"unknown built-in FMU {name!r}; expected one of {BUILTIN_FMUS}")
+
+
+# ---------------------------------------------------------------------- generic builder
+def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Mapping[str, Path],
+                     digest: Optional[str] = None, options: Optional[Mapping[str, bool]] = None,
+                     wrapper_binary: Optional[Path] = None) -> Path:
+    """Build an FMU from an :class:`~fmus._runtime.AdapterSlave` script with bundled helpers.
+
+    The script and every helper package are renamed to
+    ``<prefix>``, ``<prefix>_<package>`` (``<prefix>`` unique to ``name`` and
+    ``digest``) and their imports rewritten, as is ``fmus._runtime``.
+
+    Parameters
+    ----------
+    script : Path
+        Slave script defining exactly one most-derived ``AdapterSlave`` subclass named ``name``.
+    name : str
+        FMU model name (= class name = model identifier).
+    out_dir : Path
+        Destination folder; the FMU is ``<out_dir>/<name>.fmu``.
+    helper_packages : mapping
+        Import name -> package folder, bundled under unique names.
+    digest : str, optional
+        Source hash; default: hash of the script, the runtime and the helpers.
+    options : mapping, optional
+        pythonfmu CoSimulation flags (``canGetAndSetFMUstate`` ...).
+    wrapper_binary : Path, optional
+        Replacement for ``binaries/linux64/<name>.so``.
+
+    Returns
+    -------
+    Path
+    """
+    script = Path(script).resolve()
+    helpers = {pkg: Path(path).resolve() for pkg, path in helper_packages.items()}
+    if digest is None:
+        digest = _hash_inputs(script, helpers)
+    prefix = module_prefix(name, digest)
+    info = {
+        "fmu": name,
+        "version": project_version(),
+        "source_hash": digest,
+        "components_hash": hash_sources(package_files(helpers["components"])) if "components" in helpers else "",
+        "module_prefix": prefix,
+        "pythonfmu_version": _pythonfmu_version(),
+    }
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="elevcosim_build_") as tmp:
+        stage = Path(tmp) / "stage"
+        renames = _stage_sources(stage, script, prefix, helpers)
+        (stage / BUILD_INFO_FILE).write_text(json.dumps(info, indent=2, sort_keys=True), encoding="utf-8")
+        raw_fmu = Path(tmp) / f"{name}.fmu"
+        with _isolated_import(stage, prefix):
+            _run_pythonfmu(stage / f"{prefix}.py", raw_fmu, stage, dict(options or {}))
+            model_class = _model_class(prefix, name)
+            specs = list(model_class.variable_specs())
+            dependencies = dict(model_class.output_dependencies())
+        final = out_dir / f"{name}.fmu"
+        _postprocess(raw_fmu, final, name, specs, dependencies, info, wrapper_binary)
+    log.info("built %s (%s) with modules %s", final, digest[:12], sorted(renames.values()))
+    return final
+
+
+def _hash_inputs(script: Path, helpers: Mapping[str, Path]) -> str:
+    files = [("script.py", script.read_bytes()), ("runtime.py", (FMUS_DIR / "_runtime.py").read_bytes()),
+             ("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes())]
+    for pkg, path in sorted(helpers.items()):
+        files += [(f"{pkg}/{n}", c) for n, c in package_files(path)]
+    return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
+
+
+def _stage_sources(stage: Path, script: Path, prefix: str, helpers: Mapping[str, Path]) -> dict[str, str]:
+    """Copy script, runtime and helpers into ``stage`` under unique names; return the renames."""
+    renames = {"fmus._runtime": f"{prefix}_runtime"}
+    renames.update({pkg: f"{prefix}_{pkg}" for pkg in helpers})
+    stage.mkdir(parents=True)
+    _write_rewritten(script, stage / f"{prefix}.py", renames)
+    _write_rewritten(FMUS_DIR / "_runtime.py", stage / f"{prefix}_runtime.py", renames)
+    for pkg, path in helpers.items():
+        for rel, _ in package_files(path):
+            _write_rewritten(path / rel, stage / renames[pkg] / rel, renames)
+    return renames
+
+
+_IMPORT_RE = re.compile(r"^(?P<head>[ \t]*(?:from|import)[ \t]+)(?P<module>[A-Za-z_][\w.]*)(?P<tail>.*)$", re.M)
+
+
+def rewrite_imports(source: str, renames: Mapping[str, str]) -> str:
+    """Rewrite ``from X[.y] import ...`` / ``import X.y as z`` for every ``X`` in ``renames``.
+
+    Raises
+    ------
+    BuildError
+        For ``import X`` / ``import X.y`` without ``as`` (the bound name would change).
+    """
+    def replace(match: re.Match) -> str:
+        module, head, tail = match["module"], match["head"], match["tail"]
+        for old, new in renames.items():
+            if module == old or module.startswith(old + "."):
+                if head.strip().startswith("import") and " as " not in tail:
+                    raise BuildError(f"cannot bundle 'import {module}' without 'as': use 'from {module} import ...'")
+                return f"{head}{new}{module[len(old):]}{tail}"
+        return match.group(0)
+
+    return _IMPORT_RE.sub(replace, source)
+
+
+def _write_rewritten(src: Path, dest: Path, renames: Mapping[str, str]) -> None:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_text(rewrite_imports(src.read_text(encoding="utf-8"), renames), encoding="utf-8")
+
+
+@contextmanager
+def _isolated_import(stage: Path, prefix: str) -> Iterator[None]:
+    """Let pythonfmu import the staged modules, then forget them.
+
+    pythonfmu imports the script by module name and leaves it (and its path)
+    behind; a later FMU instance in this process must import the copies in
+    its own resources instead.
+    """
+    saved_path = list(sys.path)
+    try:
+        yield
+    finally:
+        sys.path[:] = [p for p in saved_path if p != str(stage)]
+        for module in [m for m in sys.modules if m == prefix or m.startswith(prefix + "_")]:
+            del sys.modules[module]
+
+
+def _run_pythonfmu(script: Path, dest: Path, stage: Path, options: dict[str, bool]) -> None:
+    from pythonfmu.builder import FmuBuilder
+
+    project_files = [p for p in stage.iterdir() if p != script]
+    try:
+        FmuBuilder.build_FMU(script, dest=dest, project_files=project_files, **options)
+    except Exception as exc:
+        raise BuildError(f"pythonfmu failed to build {script.name}: {exc}") from exc
+
+
+def _model_class(prefix: str, name: str) -> Any:
+    module = sys.modules.get(prefix)
+    model_class = getattr(module, name, None)
+    if model_class is None:
+        raise BuildError(f"the slave script defines no class {name!r}")
+    return model_class
+
+
+def _postprocess(raw_fmu: Path, final: Path, name: str, specs: Sequence[Any],
+                 dependencies: Mapping[str, Sequence[str]], info: Mapping[str, Any],
+                 wrapper_binary: Optional[Path]) -> None:
+    """Copy ``raw_fmu`` to ``final`` with the completed modelDescription (and wrapper)."""
+    binary = f"{_PLATFORM_BINARY_DIR}/{name}.so"
+    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+    with zipfile.ZipFile(raw_fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        names = src.namelist()
+        if wrapper_binary is not None and binary not in names:
+            raise BuildError(f"{raw_fmu.name} has no {binary} to replace")
+        for item in names:
+            data = src.read(item)
+            if item == "modelDescription.xml":
+                data = complete_model_description(data, specs, info, dependencies)
+            elif item == binary and wrapper_binary is not None:
+                data = Path(wrapper_binary).read_bytes()
+            dst.writestr(item, data)
+    os.replace(tmp, final)
+
+
+# ---------------------------------------------------------------------- interface documentation
+_DOC_HEADER = """\
+# FMU interface
+
+<!-- Generated by `python -m fmus.build --write-doc` from the built FMUs'
+modelDescription.xml; tests/test_fmu_build.py checks it is up to date. Do not edit. -->
+
+Three FMI 2.0 co-simulation FMUs, built with pythonfmu by
+`elevator-cosim build-fmus [--out DIR]` (or `fmus.build.build_all()`), default
+folder `build/fmus/` in a checkout. Each bundles the `components` package it
+runs in its `resources` under a module name unique to the FMU and its sources,
+so the host Python needs only numpy, scipy and pandas. A scenario refers to
+them as `fmu = "builtin:AeroLoad"` etc.; they are rebuilt when missing or when
+the hash of the `fmus/` + `components/` sources differs from the one recorded
+in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
+
+## Timing contract
+
+- Outputs at a communication point are the state at the end of the step just
+  taken; after `exitInitializationMode` they are the values at the start time.
+- Inputs set before `doStep(t, h)` are the values at the END of that step,
+  `t + h` (Newmark needs the loads at `t + h`). A Gauss-Seidel master that
+  steps the sources first (`AeroLoad`, set `RailExcitation.z`, `RailExcitation`,
+  set the `ElevatorDynamics` inputs, `ElevatorDynamics`) reproduces the
+  monolithic run (`components.monolithic.run_monolithic`) exactly.
+- `ElevatorDynamics` computes the consistent initial acceleration from the
+  inputs set before `exitInitializationMode`.
+- Time is derived from the communication point: `n = round((t - t_start)/h)`,
+  output time `t_start + (n + 1) h`; it is never accumulated.
+- `ElevatorDynamics`: Newmark step `dt = h / substeps`, fixed at the first
+  `doStep`; another `h` later, or a `doStep` at a point other than the FMU's
+  current time, is refused (`canHandleVariableCommunicationStepSize=false`).
+  With `substeps > 1` the inputs are interpolated linearly between the
+  previous and the new communication point. `AeroLoad` and `RailExcitation`
+  accept variable steps.
+- `ModelStructure`: outputs change only in `doStep`, so `AeroLoad` and
+  `ElevatorDynamics` outputs declare no dependencies (no direct feedthrough);
+  `RailExcitation` outputs declare a dependency on `z` (exact in position
+  mode, a safe superset otherwise) so that masters step the position source
+  first. All outputs are `InitialUnknowns` depending on all knowns.
+
+## Behaviour
+
+- Full FMU state get/set/serialize (`canGetAndSetFMUstate`,
+  `canSerializeFMUstate`): the Newmark state arrays, step counters, inputs of
+  the previous step and all variables; the serialized form is a pickle.
+- `fmi2Reset` gives a fresh instance; several instances in one process are
+  independent.
+- An error inside the model (invalid parameter, bad call sequence, failing
+  table lookup) is logged with status fmi2Error and the instance refuses to
+  step; `doStep` returns fmi2Discard because pythonfmu 0.7.0's wrapper can
+  only report fmi2OK, fmi2Discard or fmi2Fatal, and a Python exception reaching
+  it (fmi2Fatal) releases the Python instance the host still holds. Errors in
+  `exitInitializationMode` surface at the first `doStep`.
+- Instantiation logs a warning if the host process has imported a different
+  `components` (version or source hash) than the bundled one.
+- File parameters (`profile_file`, `coefficient_file`) are absolute paths or
+  relative to the host's working directory.
+- Known limitation of pythonfmu 0.7.0's wrapper: it decodes only `%20` in the
+  resource URI, so an FMU unpacked into a folder whose path contains `#`, `%`
+  or non-ASCII characters cannot find its resources and the host crashes in
+  `fmi2Instantiate` before any Python runs. Unpack into a plain path, or use
+  `fmus.build.uri_safe_unzipdir()` (a symlink in a plain temporary folder)
+  with FMPy. A replacement wrapper binary can be built in with
+  `build_fmu(..., wrapper_binary=...)`.
+"""
+
+
+def interface_markdown(fmu_paths: Optional[Mapping[str, Path]] = None) -> str:
+    """The interface documentation (docs/fmu-interface.md) generated from the modelDescriptions.
+
+    Parameters
+    ----------
+    fmu_paths : mapping, optional
+        FMU name -> path; default :func:`builtin_fmu_path` for every built-in FMU.
+
+    Returns
+    -------
+    str
+        Markdown with one table per FMU.
+    """
+    from fmpy import read_model_description
+
+    paths = dict(fmu_paths) if fmu_paths else {n: builtin_fmu_path(n) for n in BUILTIN_FMUS}
+    parts = [_DOC_HEADER]
+    for name in BUILTIN_FMUS:
+        md = read_model_description(str(paths[name]))
+        flags = md.coSimulation
+        parts.append(f"\n## {name}\n\n{md.description}\n\n"
+                     f"canHandleVariableCommunicationStepSize={str(flags.canHandleVariableCommunicationStepSize).lower()}, "
+                     f"canGetAndSetFMUstate={str(flags.canGetAndSetFMUstate).lower()}, "
+                     f"canSerializeFMUstate={str(flags.canSerializeFMUstate).lower()}\n\n"
+                     "| name | causality | type | unit | default | description |\n"
+                     "|---|---|---|---|---|---|\n")
+        for v in md.modelVariables:
+            start = "" if v.start is None else (f'"{v.start}"' if v.type == "String" else str(v.start))
+            description = (v.description or "").replace("|", "\\|")
+            parts.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit or ''} | {start} | {description} |\n")
+    return "".join(parts)
+
+
+def wrapper_decodes_correctly(path: Path) -> bool:
+    """Whether pythonfmu's wrapper turns the file URI of ``path`` back into ``path``.
+
+    Hosts pass ``Path.as_uri()`` (percent-encoded); the wrapper only strips
+    ``file://`` and replaces ``%20`` by a space.
+    """
+    from urllib.parse import quote
+
+    text = str(Path(path).resolve())
+    return quote(text, safe="/").replace("%20", " ") == text
+
+
+def uri_safe_unzipdir(unzipdir: Path) -> Path:
+    """A path to ``unzipdir`` whose file URI pythonfmu's wrapper decodes correctly.
+
+    pythonfmu 0.7.0 decodes only ``%20`` in ``fmuResourceLocation``; if
+    ``unzipdir`` has other characters that FMPy percent-encodes (``#``, ``%``,
+    non-ASCII ...), return a symlink to it in a fresh temporary folder
+    (the caller may delete it after ``freeInstance``), else ``unzipdir``.
+    """
+    unzipdir = Path(unzipdir).resolve()
+    if wrapper_decodes_correctly(unzipdir):
+        return unzipdir
+    link = Path(tempfile.mkdtemp(prefix="elevcosim_fmu_")) / "fmu"
+    link.symlink_to(unzipdir, target_is_directory=True)
+    return link
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``python -m fmus.build [--out DIR] [--write-doc]``."""
+    parser = argparse.ArgumentParser(description="Build the elevator-cosim FMUs.")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: build/fmus)")
+    parser.add_argument("--write-doc", action="store_true", help=f"regenerate {DOC_PATH}")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    paths = build_all(args.out)
+    for name, path in paths.items():
+        log.info("%s: %s", name, path)
+    if args.write_doc:
+        DOC_PATH.write_text(interface_markdown(paths), encoding="utf-8")
+        log.info("wrote %s", DOC_PATH)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,188 @@
+"""``ElevatorDynamics`` FMU: 17-DOF car--roller ride-vibration model (Newmark-beta).
+
+Thin adapter over :class:`components.dynamics.ElevatorDynamics`.
+
+Timing contract
+---------------
+* Inputs set before ``exitInitializationMode`` are the loads and excitations
+  at ``t_start``; initialization computes the consistent initial acceleration
+  from them, and the outputs are then those at ``t_start``.
+* Inputs set before ``doStep(t, h)`` are the values at the END of the step,
+  ``t + h`` (Newmark needs ``F(t + h)``); the outputs after it are the state
+  at ``t + h``. A Gauss--Seidel master that steps ``AeroLoad`` and
+  ``RailExcitation`` first therefore reproduces the monolithic run exactly.
+* The Newmark step is ``dt = h / substeps``, fixed by the first ``doStep``.
+  A later ``doStep`` with another ``h``, or at a communication point that is
+  not the FMU's current time, is refused (logged fmi2Error, doStep returns
+  fmi2Discard). With ``substeps > 1`` the inputs are interpolated linearly
+  between the previous and the new communication point.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+
+from components.aero import AERO_NAMES
+from components.dynamics import OUTPUT_NAMES, STIFFNESS_MODES
+from components.dynamics import ElevatorDynamics as DynamicsModel
+from components.params import DEFAULT_PARAMS, PARAM_INFO, ElevatorParams
+from components.rail import EXCITATION_NAMES
+from fmus._runtime import AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
+
+INPUT_NAMES = AERO_NAMES + EXCITATION_NAMES
+_INPUT_INFO = {
+    "F_hx": ("N", "aerodynamic force along X at the end of the step"),
+    "F_hy": ("N", "aerodynamic force along Y at the end of the step"),
+    "M_pm": ("N.m", "aerodynamic pitching moment (about Y) at the end of the step"),
+    "M_ym": ("N.m", "aerodynamic yawing moment (about Z) at the end of the step"),
+    "M_rm": ("N.m", "aerodynamic rolling moment (about X) at the end of the step"),
+}
+_CAR_OUTPUT_INFO = {
+    "a_cx": ("m/s2", "car lateral acceleration along X"),
+    "a_cy": ("m/s2", "car lateral acceleration along Y"),
+    "alpha_x": ("rad/s2", "car angular acceleration about X (roll)"),
+    "alpha_y": ("rad/s2", "car angular acceleration about Y (pitch)"),
+    "alpha_z": ("rad/s2", "car angular acceleration about Z (yaw)"),
+    "x_cf": ("m", "car displacement along X"),
+    "y_cf": ("m", "car displacement along Y"),
+    "theta_x": ("rad", "car rotation about X (roll)"),
+    "theta_y": ("rad", "car rotation about Y (pitch)"),
+    "theta_z": ("rad", "car rotation about Z (yaw)"),
+}
+#: provisional Newmark step [s] until the first doStep fixes it (= the default experiment step)
+_DEFAULT_STEP = 1e-3
+#: relative tolerance on a repeated communication step size
+_STEP_RTOL = 1e-12
+
+
+def _output_spec(name: str) -> VarSpec:
+    if name in _CAR_OUTPUT_INFO:
+        return real_output(name, *_CAR_OUTPUT_INFO[name])
+    roller = name[3:]
+    if name.startswith("f_c"):
+        return real_output(name, "N", f"contact force of roller {roller}")
+    return real_output(name, "N/m", f"contact stiffness of roller {roller}")
+
+
+def _input_spec(name: str) -> VarSpec:
+    if name in _INPUT_INFO:
+        return real_input(name, 0.0, *_INPUT_INFO[name])
+    return real_input(name, 0.0, "m", f"rail irregularity at roller {name[2:]} at the end of the step")
+
+
+def _parameters() -> tuple[VarSpec, ...]:
+    structural = tuple(
+        real_parameter(name, value, PARAM_INFO[name][0], f"{PARAM_INFO[name][1]} ({PARAM_INFO[name][2]})")
+        for name, value in DEFAULT_PARAMS.as_dict().items()
+    )
+    modes = ", ".join(f"{i} {name}" for i, name in enumerate(STIFFNESS_MODES))
+    return structural + (
+        real_parameter("beta", 0.25, "1", "Newmark beta (0.25: average acceleration)"),
+        real_parameter("gamma", 0.5, "1", "Newmark gamma"),
+        VarSpec("stiffness_mode", "parameter", "Integer", 1, None, f"contact stiffness model: {modes}"),
+        VarSpec("substeps", "parameter", "Integer", 1, None,
+                "Newmark steps per communication step (inputs interpolated linearly)"),
+    )
+
+
+class ElevatorDynamics(AdapterSlave):
+    """FMI 2.0 co-simulation slave: aero loads + rail excitation -> car vibration."""
+
+    FMU_NAME = "ElevatorDynamics"
+    description = ("17-DOF horizontal ride-vibration model of a super high-speed elevator car with "
+                   "Hertz roller contact, Newmark-beta integration (Qin & Yang 2021)")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=22.0, step_size=_DEFAULT_STEP)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.model: DynamicsModel | None = None
+        self.u_init = np.zeros(len(INPUT_NAMES))
+        self.u_prev = np.zeros(len(INPUT_NAMES))
+
+    @classmethod
+    def variable_specs(cls) -> Sequence[VarSpec]:
+        return (_parameters() + tuple(_input_spec(n) for n in INPUT_NAMES)
+                + tuple(_output_spec(n) for n in OUTPUT_NAMES))
+
+    # -- model construction ---------------------------------------------------------
+    def _inputs(self) -> np.ndarray:
+        """Current inputs (17,) in ``AERO_NAMES + EXCITATION_NAMES`` order."""
+        return np.array([self.values[name] for name in INPUT_NAMES], dtype=float)
+
+    def _substeps(self) -> int:
+        substeps = int(self.values["substeps"])
+        if substeps < 1:
+            raise StepError(f"substeps must be >= 1, got {substeps}")
+        return substeps
+
+    def _make_model(self, dt: float) -> DynamicsModel:
+        params = ElevatorParams(**{name: self.values[name] for name in DEFAULT_PARAMS.as_dict()})
+        return DynamicsModel(params, dt, int(self.values["stiffness_mode"]),
+                             self.values["beta"], self.values["gamma"])
+
+    def _start(self, dt: float) -> None:
+        """(Re)build the model with step ``dt`` and initialize it from the initial inputs."""
+        self.model = self._make_model(dt)
+        self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
+        self._publish()
+
+    def _publish(self) -> None:
+        self.values.update({name: float(v) for name, v in zip(OUTPUT_NAMES, self.model.outputs())})
+
+    # -- FMI hooks ------------------------------------------------------------------
+    def _initialize(self) -> None:
+        self._substeps()
+        self.u_init = self._inputs()
+        self.u_prev = self.u_init.copy()
+        # dt is unknown until the first doStep; the initial state does not depend on it
+        dt = _DEFAULT_STEP / self._substeps()
+        self._start(dt)
+
+    def _fix_step_size(self, step_size: float) -> None:
+        if self.step_size is None:
+            self.step_size = step_size
+            dt = step_size / self._substeps()
+            if dt != self.model.dt:
+                self._start(dt)
+        elif abs(step_size - self.step_size) > _STEP_RTOL * self.step_size:
+            raise StepError(
+                f"communication step size changed from {self.step_size!r} to {step_size!r}; the "
+                f"Newmark step is fixed at the first doStep (canHandleVariableCommunicationStepSize=false)"
+            )
+
+    def _step(self, current_time: float, step_size: float) -> None:
+        self._fix_step_size(step_size)
+        n = self.step_index(current_time, self.step_size)
+        substeps = self._substeps()
+        if n * substeps != self.model.n:
+            raise StepError(
+                f"doStep at t={current_time!r} but the FMU is at t={self.t_start + self.model.n * self.model.dt!r} "
+                f"(communication point {self.model.n // substeps}); restore a saved FMU state to go back"
+            )
+        u_new = self._inputs()
+        for k in range(1, substeps + 1):
+            # the last substep uses the new inputs exactly (no rounding of the interpolation)
+            u = u_new if k == substeps else self.u_prev + (u_new - self.u_prev) * (k / substeps)
+            self.model.step(u[:5], u[5:])
+        self.u_prev = u_new
+        self._publish()
+
+    def _get_internal_state(self) -> dict[str, Any]:
+        return {
+            "dt": self.model.dt,
+            "model": self.model.get_state(),
+            "u_init": self.u_init.copy(),
+            "u_prev": self.u_prev.copy(),
+        }
+
+    def _set_internal_state(self, state: dict[str, Any]) -> None:
+        self.model = self._make_model(state["dt"])
+        # initialize() builds the stepper; set_state then overwrites its whole state
+        self.u_init = np.array(state["u_init"], dtype=float)
+        self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
+        self.model.set_state(state["model"])
+        self.u_prev = np.array(state["u_prev"], dtype=float)
+        self._publish()

@@ -1,0 +1,103 @@
+"""``RailExcitation`` FMU: guide-rail irregularity ``e_1 ... e_12`` of the 12 rollers.
+
+Thin adapter over :mod:`components.rail`. The noise lives on its own grid
+(``sample_interval`` in time mode, ``sample_spacing`` in position mode) and is
+interpolated, so the excitation does not depend on the communication step.
+The output after ``doStep(t, h)`` is the excitation at ``t_start + (n + 1) h``
+for the car position ``z`` set before that ``doStep`` (the position at the end
+of the step, as produced by an ``AeroLoad`` stepped first).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+
+from components.params import DEFAULT_PARAMS
+from components.rail import EXCITATION_NAMES, RAIL_MODES, make_rail
+from fmus._runtime import AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
+
+_OUTPUTS = tuple(real_output(name, "m", f"rail irregularity at roller {i}")
+                 for i, name in enumerate(EXCITATION_NAMES, start=1))
+
+
+def _parameters() -> tuple[VarSpec, ...]:
+    return (
+        VarSpec("mode", "parameter", "String", "time", None,
+                "'time' (noise sampled in time, z ignored; paper), 'position' (rail profile along "
+                "the hoistway read at the car position z) or 'measured' (profile_file)"),
+        real_parameter("sigma", 0.6e-3, "m", "standard deviation of the raw white noise (before filtering)"),
+        VarSpec("seed", "parameter", "Integer", 0, None, "random seed of the noise"),
+        VarSpec("sg_window", "parameter", "Integer", 21, None,
+                "Savitzky-Golay filter window [samples] (odd, > sg_polyorder)"),
+        VarSpec("sg_polyorder", "parameter", "Integer", 3, None, "Savitzky-Golay polynomial order"),
+        real_parameter("sample_interval", 1e-3, "s", "time mode: noise sample interval"),
+        real_parameter("sample_spacing", 5e-3, "m", "position mode: rail profile sample spacing"),
+        real_parameter("shoe_spacing", DEFAULT_PARAMS.h_1 + DEFAULT_PARAMS.h_2, "m",
+                       "vertical distance between top and bottom guide shoes (h_1 + h_2)"),
+        real_parameter("top_offset", DEFAULT_PARAMS.h_1, "m",
+                       "height of the top guide shoes above the car centroid (h_1)"),
+        VarSpec("profile_file", "parameter", "String", "", None,
+                "measured mode: CSV with t [s] or z [m], then e_1..e_6 (rail lines) or e_1..e_12 "
+                "(per roller) [m]"),
+    )
+
+
+class RailExcitation(AdapterSlave):
+    """FMI 2.0 co-simulation slave: car position -> roller excitations."""
+
+    FMU_NAME = "RailExcitation"
+    description = "Guide-rail irregularity excitation of the 12 guide rollers (filtered white noise or measured)"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=22.0, step_size=1e-3)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.rail_model = None
+
+    @classmethod
+    def variable_specs(cls) -> Sequence[VarSpec]:
+        return _parameters() + (real_input("z", 0.0, "m", "car centroid position (used in position mode "
+                                           "and by position-based measured tables)"),) + _OUTPUTS
+
+    @classmethod
+    def output_dependencies(cls) -> dict[str, tuple[str, ...]]:
+        # e_i(t+h) is computed from the z set before doStep; declaring z (exact only in position
+        # mode, a superset otherwise) makes dependency-aware masters step the z source first
+        return {spec.name: ("z",) for spec in _OUTPUTS}
+
+    def _build(self) -> None:
+        p = self.values
+        mode = p["mode"]
+        if mode == "time":
+            self.rail_model = make_rail(mode, sigma=p["sigma"], seed=p["seed"], sg_window=p["sg_window"],
+                                        sg_polyorder=p["sg_polyorder"], sample_interval=p["sample_interval"])
+        elif mode == "position":
+            self.rail_model = make_rail(mode, sigma=p["sigma"], seed=p["seed"], sg_window=p["sg_window"],
+                                        sg_polyorder=p["sg_polyorder"], sample_spacing=p["sample_spacing"],
+                                        shoe_spacing=p["shoe_spacing"], top_offset=p["top_offset"])
+        elif mode == "measured":
+            if not p["profile_file"]:
+                raise StepError("mode='measured' needs profile_file")
+            self.rail_model = make_rail(mode, file=p["profile_file"], top_offset=p["top_offset"],
+                                        shoe_spacing=p["shoe_spacing"])
+        else:
+            raise StepError(f"mode must be one of {RAIL_MODES}, got {mode!r}")
+
+    def _evaluate(self, t: float) -> None:
+        """Set the outputs to the excitation at time ``t`` [s] and the current input ``z``."""
+        e = self.rail_model.excitation_many(np.array([t]), np.array([self.values["z"]]))[0]
+        self.values.update({name: float(value) for name, value in zip(EXCITATION_NAMES, e)})
+
+    def _initialize(self) -> None:
+        self._build()
+        self._evaluate(self.t_start)
+
+    def _step(self, current_time: float, step_size: float) -> None:
+        self.step_size = step_size
+        self._evaluate(self.step_end_time(current_time, step_size))
+
+    def _set_internal_state(self, state: dict[str, Any]) -> None:
+        # the excitation is a pure function of the parameters and (t, z): rebuild it
+        self._build()
