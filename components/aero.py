@@ -30,6 +30,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from components.tables import read_table
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -140,29 +142,13 @@ class CoefficientTable:
     def from_csv(cls, path: str | Path) -> "CoefficientTable":
         """Read a headed CSV: first column ``t`` [s] or ``v`` [m/s], then any
         subset of :data:`COEFFICIENT_NAMES` (missing ones are 0)."""
-        import pandas as pd
-
-        path = Path(path)
-        try:
-            df = pd.read_csv(path, skipinitialspace=True)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: file not found") from None
-        cols = [str(c).strip() for c in df.columns]
-        df.columns = cols
-        if not cols or cols[0] not in ("t", "v"):
-            first = cols[0] if cols else None
-            raise ValueError(f"{path}: first column must be 't' or 'v', got {first!r}")
-        unknown = [c for c in cols[1:] if c not in COEFFICIENT_NAMES]
-        if unknown:
-            raise ValueError(f"{path}: unknown column(s) {unknown}, expected {COEFFICIENT_NAMES}")
-        C = np.zeros((len(df), 5))
+        first, x, cols = read_table(path, first=("t", "v"), allowed=COEFFICIENT_NAMES)
+        C = np.zeros((len(x), 5))
         for i, name in enumerate(COEFFICIENT_NAMES):
-            if name in df.columns:
-                C[:, i] = _numeric(df[name], path, name)
-        x = _numeric(df[cols[0]], path, cols[0])
-        variable = "time" if cols[0] == "t" else "speed"
+            if name in cols:
+                C[:, i] = cols[name]
         try:
-            return cls(x, C, variable=variable)
+            return cls(x, C, variable="time" if first == "t" else "speed")
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
 
@@ -181,17 +167,6 @@ class CoefficientTable:
         t, v = np.broadcast_arrays(np.asarray(t, dtype=float), np.asarray(v, dtype=float))
         q = t if self.variable == "time" else v
         return np.stack([np.interp(q, self.x, self.C[:, i]) for i in range(5)], axis=-1)
-
-
-def _numeric(series, path: Path, name: str) -> np.ndarray:
-    """Column as float array; ValueError naming the file and column."""
-    try:
-        out = series.to_numpy(dtype=float)
-    except ValueError:
-        raise ValueError(f"{path}: column {name!r} is not numeric") from None
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"{path}: column {name!r} has missing or non-finite values")
-    return out
 
 
 class AeroLoad:

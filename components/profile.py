@@ -35,6 +35,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from components.tables import read_table
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -358,8 +360,8 @@ class TabulatedProfile(SpeedProfile):
     @classmethod
     def from_csv(cls, path: str | Path, z0: float = 0.0) -> "TabulatedProfile":
         """Read columns ``t`` [s] and ``v`` [m/s] from a CSV file with a header."""
-        t, v = _read_columns(path, ("t", "v"))
-        return cls(t, v, z0=z0)
+        _, t, cols = read_table(path, first=("t",), allowed=("v",), required=("v",))
+        return cls(t, cols["v"], z0=z0)
 
     @property
     def duration(self) -> float:
@@ -378,27 +380,6 @@ class TabulatedProfile(SpeedProfile):
         z = z + v * (t - tc)
         a = np.where((t >= self.t[0]) & (t < self.t[-1]), s, 0.0)
         return z, v, a
-
-
-def _read_columns(path: str | Path, columns: Sequence[str]) -> list[np.ndarray]:
-    """Float columns of a headed CSV; ValueError naming the file and column."""
-    import pandas as pd
-
-    path = Path(path)
-    try:
-        df = pd.read_csv(path, skipinitialspace=True)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: file not found") from None
-    df.columns = [str(c).strip() for c in df.columns]
-    out = []
-    for col in columns:
-        if col not in df.columns:
-            raise ValueError(f"{path}: missing column {col!r} (have {list(df.columns)})")
-        try:
-            out.append(df[col].to_numpy(dtype=float))
-        except ValueError:
-            raise ValueError(f"{path}: column {col!r} is not numeric") from None
-    return out
 
 
 def make_profile(kind: str, **params: Any) -> SpeedProfile:

@@ -44,6 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.signal import savgol_coeffs
 
+from components.tables import read_table
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -411,30 +413,13 @@ class MeasuredRailExcitation(RailExcitation):
                  shoe_spacing: float = 4.0) -> "MeasuredRailExcitation":
         """Read a headed CSV: first column ``t`` [s] or ``z`` [m], then
         ``e_1 ... e_6`` (rail lines) or ``e_1 ... e_12`` (per roller) [m]."""
-        import pandas as pd
-
-        path = Path(path)
-        try:
-            df = pd.read_csv(path, skipinitialspace=True)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: file not found") from None
-        cols = [str(c).strip() for c in df.columns]
-        df.columns = cols
-        if not cols or cols[0] not in ("t", "z"):
-            raise ValueError(f"{path}: first column must be 't' or 'z', got {cols[:1]}")
-        unknown = [c for c in cols[1:] if c not in EXCITATION_NAMES]
-        if unknown:
-            raise ValueError(f"{path}: unknown column(s) {unknown}")
+        first, x, cols = read_table(path, first=("t", "z"), allowed=EXCITATION_NAMES)
         n_cols = 12 if any(c in cols for c in EXCITATION_NAMES[6:]) else 6
-        for name in EXCITATION_NAMES[:n_cols]:
-            if name not in cols:
-                raise ValueError(f"{path}: missing column {name!r}")
-        try:
-            x = df[cols[0]].to_numpy(dtype=float)
-            E = df[list(EXCITATION_NAMES[:n_cols])].to_numpy(dtype=float)
-        except ValueError:
-            raise ValueError(f"{path}: non-numeric values in columns {cols}") from None
-        variable = "time" if cols[0] == "t" else "position"
+        missing = [name for name in EXCITATION_NAMES[:n_cols] if name not in cols]
+        if missing:
+            raise ValueError(f"{path}: missing column {missing[0]!r}")
+        E = np.column_stack([cols[name] for name in EXCITATION_NAMES[:n_cols]])
+        variable = "time" if first == "t" else "position"
         try:
             return cls(x, E, variable, top_offset=top_offset, shoe_spacing=shoe_spacing)
         except ValueError as exc:
