@@ -272,7 +272,13 @@ class FixedStepAlgorithm:
         """Initialization mode: propagate outputs to inputs until a fixed point, then exit.
 
         The slaves must be set up (``setupExperiment``, start values) but not
-        yet in initialization mode. Returns the number of propagation sweeps.
+        yet in initialization mode. Sweeps (transfer + fetch for every
+        component, in scenario order) repeat until the inputs stop changing;
+        the components then leave initialization mode in scenario order, each
+        with inputs from the already exited upstream components (some FMUs
+        compute outputs only on leaving), and the sweeps repeat once more, so
+        the first step starts from consistent values. Returns the total
+        number of sweeps.
 
         Raises
         ------
@@ -285,39 +291,41 @@ class FixedStepAlgorithm:
             c.slave.enter_initialization_mode()
         for i in range(len(comps)):
             self._fetch_all(i)
-        inputs = self.space[self.inputs_region]
-        previous = inputs.copy()
-        tol = self.experiment.tolerance
-        sweeps = 0
-        converged = inputs.size == 0
-        for sweeps in range(1, max(1, self.experiment.max_iterations) + 1):
-            for i in range(len(comps)):
-                self._transfer[i]()
-                self._fetch_all(i)
-            if sweeps > 1 and _close(inputs, previous, tol):
-                converged = True
-                break
-            previous[:] = inputs
-        if not converged and inputs.size:
-            worst = float(np.max(np.abs(inputs - previous)))
-            raise CosimError(
-                f"initialization did not reach a fixed point after {sweeps} sweeps "
-                f"(largest input change {worst:.3g}); check for an algebraic loop",
-                function="initialize",
-                time=self.start,
-            )
-        # Exit in scenario order, each with inputs from the already exited upstream
-        # components: some FMUs compute their outputs only when leaving init mode.
+        sweeps = self._propagate("initialization mode")
         for i, c in enumerate(comps):
             self._transfer[i]()
             c.slave.exit_initialization_mode()
             self._fetch_all(i)
+        sweeps += self._propagate("after initialization mode")
         for c in comps:
             c.last_n, c.prev_n = 0, -1
             if c.prev_out is not None:
                 c.prev_out[:] = self.space[c.out_slice]
         log.debug("initialized in %d sweep(s)", sweeps)
         return sweeps
+
+    def _propagate(self, phase: str) -> int:
+        """Gauss–Seidel sweeps of transfers until the inputs are unchanged (relative ``tolerance``)."""
+        inputs = self.space[self.inputs_region]
+        if inputs.size == 0:
+            return 0
+        previous = inputs.copy()
+        tol = self.experiment.tolerance
+        limit = max(2, self.experiment.max_iterations)
+        for sweep in range(1, limit + 1):
+            for i in range(len(self.components)):
+                self._transfer[i]()
+                self._fetch_all(i)
+            if sweep > 1 and _close(inputs, previous, tol):
+                return sweep
+            previous[:] = inputs
+        worst = float(np.max(np.abs(inputs - previous)))
+        raise CosimError(
+            f"initialization ({phase}) did not reach a fixed point after {limit} sweeps "
+            f"(largest input change {worst:.3g}); check for an algebraic loop",
+            function="initialize",
+            time=self.start,
+        )
 
     # -- stepping ------------------------------------------------------------------------
 

@@ -20,6 +20,7 @@ import logging
 import os
 import shutil
 import tempfile
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -253,8 +254,8 @@ class Slave:
         self.last_message = ""
         self.time: float | None = None
         self._log = logging.getLogger(f"cosim.fmu.{name}")
+        self.instance_name = name
         self._callbacks: fmi2CallbackFunctions | None = None
-        self._logger_ref: Any = None
 
     # -- context management -------------------------------------------------------------
 
@@ -279,6 +280,7 @@ class Slave:
         """Extract the FMU into a fresh temporary folder and instantiate it."""
         if self.phase != "closed":
             return
+        self.instance_name = _unique_instance_name(self.name)
         self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"cosim_{self.name}_"))
         try:
             fmpy.extract(str(self.path), unzipdir=str(self.unzip_dir))
@@ -286,15 +288,17 @@ class Slave:
                 guid=self.description.guid,
                 unzipDirectory=str(self.unzip_dir),
                 modelIdentifier=self.description.model_identifier,
-                instanceName=self.name,
+                instanceName=self.instance_name,
             )
         except Exception as exc:
             self._remove_dir()
             raise FMUError(f"cannot load {self.path}: {exc}", instance=self.name, function="instantiate") from exc
-        self._callbacks = self._make_callbacks()
+        self._callbacks = _shared_callbacks()
+        _REGISTRY[self.instance_name] = self
         try:
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
         except Exception as exc:
+            _REGISTRY.pop(self.instance_name, None)
             self._unload()
             self._remove_dir()
             raise FMUError(
@@ -324,6 +328,7 @@ class Slave:
         except Exception:  # never let cleanup hide the original failure
             log.exception("%s: error while freeing the instance", self.name)
         finally:
+            _REGISTRY.pop(self.instance_name, None)
             self._unload()
             self._remove_dir()
             self.phase = "closed"
@@ -343,27 +348,11 @@ class Slave:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
             self.unzip_dir = None
 
-    def _make_callbacks(self) -> fmi2CallbackFunctions:
-        def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-            text = message.decode("utf-8", "replace") if message else ""
-            if status >= FMI_WARNING:
-                self.last_message = text
-            level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
-            self._log.log(level, "%s", text)
-
-        cb = fmi2CallbackFunctions()
-        self._logger_ref = fmi2CallbackLoggerTYPE(logger)
-        cb.logger = self._logger_ref
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
-        try:
-            # formats printf-style varargs of C FMUs before they reach Python
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception:  # pragma: no cover - platform without FMPy's proxy library
-            log.debug("FMPy logger proxy unavailable; C FMU messages stay unformatted")
-        return cb
+    def _on_log(self, status: int, text: str) -> None:
+        if status >= FMI_WARNING:
+            self.last_message = text
+        level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
+        self._log.log(level, "%s", text)
 
     # -- status handling ----------------------------------------------------------------
 
@@ -541,6 +530,51 @@ class Slave:
 
     def free_state(self, state: ctypes.c_void_p) -> None:
         self._call("freeFMUstate", ctypes.byref(state))
+
+
+# FMPy's native logger proxy (which formats C varargs) keeps one logger per process,
+# so all slaves share one callbacks struct and messages are routed by instance name.
+_REGISTRY: "weakref.WeakValueDictionary[str, Slave]" = weakref.WeakValueDictionary()
+_CALLBACKS: list[fmi2CallbackFunctions] = []
+
+
+def _unique_instance_name(name: str) -> str:
+    if name not in _REGISTRY:
+        return name
+    k = 2
+    while f"{name}#{k}" in _REGISTRY:
+        k += 1
+    return f"{name}#{k}"
+
+
+def _log_message(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+    name = instance.decode("utf-8", "replace") if instance else ""
+    text = message.decode("utf-8", "replace") if message else ""
+    slave = _REGISTRY.get(name)
+    if slave is not None:
+        slave._on_log(status, text)
+    else:
+        level = _LOG_LEVELS[status] if 0 <= status < len(_LOG_LEVELS) else logging.ERROR
+        logging.getLogger(f"cosim.fmu.{name}").log(level, "%s", text)
+
+
+_LOGGER_FN = fmi2CallbackLoggerTYPE(_log_message)
+
+
+def _shared_callbacks() -> fmi2CallbackFunctions:
+    if not _CALLBACKS:
+        cb = fmi2CallbackFunctions()
+        cb.logger = _LOGGER_FN
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception:  # pragma: no cover - platform without FMPy's proxy library
+            log.debug("FMPy logger proxy unavailable; C FMU messages stay unformatted")
+        _CALLBACKS.append(cb)
+    return _CALLBACKS[0]
 
 
 def _setter_kind(fmi_type: str) -> str:
