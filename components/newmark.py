@@ -100,14 +100,16 @@ class BlockSolver:
         self._dinv = 1.0 / np.diag(K)[nb:]
         BD = self._B * self._dinv
         self._BD = BD
-        self._schur = sla.lu_factor(K[:nb, :nb] - BD @ self._B.T)
+        # An explicit inverse of the small Schur complement: solving is then two
+        # mat-vecs, far cheaper per call than scipy's LU wrappers at this size.
+        self._schur_inv = np.linalg.inv(K[:nb, :nb] - BD @ self._B.T)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solve ``K x = b`` for ``b`` : ndarray (n,)."""
         if self.n_block == 0:
             return sla.lu_solve(self._lu, b)
         nb = self.n_block
-        x1 = sla.lu_solve(self._schur, b[:nb] - self._BD @ b[nb:])
+        x1 = self._schur_inv @ (b[:nb] - self._BD @ b[nb:])
         x2 = self._dinv * (b[nb:] - self._B.T @ x1)
         return np.concatenate([x1, x2])
 
