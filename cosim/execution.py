@@ -33,6 +33,7 @@ Events
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import logging
 import os
 from dataclasses import dataclass
@@ -233,7 +234,20 @@ class Execution:
         return max(1, grid_steps(0.0, float(interval), self.experiment.step, "outputs.interval"))
 
     def _recorded_variables(self) -> list[VariableRef]:
-        wanted = list(self.scenario.outputs.variables)
+        """Recorded variables; ``*``/``?``/``[..]`` patterns expand against each FMU's variables."""
+        wanted = []
+        for ref in self.scenario.outputs.variables:
+            if not any(ch in ref.variable for ch in "*?["):
+                wanted.append(ref)
+                continue
+            desc = self.descriptions.get(ref.component)
+            if desc is None:
+                raise ValueError(f"output {ref}: no component {ref.component!r}")
+            matches = [VariableRef(ref.component, name) for name in desc.variables
+                       if fnmatch.fnmatchcase(name, ref.variable)]
+            if not matches:
+                raise ValueError(f"output {ref}: no variable of {ref.component} matches {ref.variable!r}")
+            wanted.extend(m for m in matches if m not in wanted)
         if not wanted:
             wanted = [
                 VariableRef(c.name, o.name)

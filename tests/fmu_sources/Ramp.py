@@ -17,7 +17,8 @@ class Ramp(Fmi2Slave):
         self.register_variable(Real("offset", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.tunable))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
-        self.register_variable(Integer("steps", causality=Fmi2Causality.output))
+        self.register_variable(Integer("steps", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete))
         self._t0 = 0.0
 
     def setup_experiment(self, start_time, stop_time, tolerance):
