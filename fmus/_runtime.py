@@ -189,6 +189,11 @@ def host_components_mismatch(build_info: Mapping[str, Any]) -> Optional[str]:
     )
 
 
+_HERE = Path(__file__).resolve().parent
+# read once at import: the unpack folder of the FMU that first imported this module may go away
+_BUILD_INFO = read_build_info(_HERE)
+
+
 class StepError(RuntimeError):
     """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
 
@@ -208,13 +213,14 @@ class AdapterSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        here = Path(__file__).resolve().parent
-        self.build_info = read_build_info(here)
-        self.resource_dir = resource_dir_from_location(self.resources) or here
+        self.build_info = dict(_BUILD_INFO)
+        self.resource_dir = resource_dir_from_location(self.resources) or _HERE
         self.values: dict[str, Any] = {}
         self.t_start = 0.0
         self.step_size: Optional[float] = None
+        self.phase = "instantiated"  # -> "initialization" -> "stepping"
         self.initialized = False
+        self.dirty = True  # parameters/inputs changed since the last initialization
         self.failure: Optional[str] = None
         for spec in self.variable_specs():
             self._register(spec)
@@ -240,7 +246,7 @@ class AdapterSlave(Fmi2Slave):
         kwargs: dict[str, Any] = {
             "causality": _CAUSALITIES[spec.causality],
             "description": spec.description,
-            "getter": self._getter(spec.name),
+            "getter": self._getter(spec.name, spec.causality == "output"),
         }
         if spec.causality == "output":
             kwargs["variability"] = Fmi2Variability.continuous
@@ -255,14 +261,25 @@ class AdapterSlave(Fmi2Slave):
             kwargs["setter"] = self._setter(spec.name, spec.type)
         self.register_variable(_TYPES[spec.type](spec.name, **kwargs))
 
-    def _getter(self, name: str) -> Callable[[], Any]:
-        return lambda: self.values[name]
+    def _getter(self, name: str, is_output: bool = False) -> Callable[[], Any]:
+        if not is_output:
+            return lambda: self.values[name]
+
+        def get_output() -> Any:
+            # in Initialization Mode outputs are initial unknowns: compute them from the
+            # current parameters and inputs, so masters can propagate initial values
+            if self.phase == "initialization" and self.dirty:
+                self._initialize_now(final=False)
+            return self.values[name]
+
+        return get_output
 
     def _setter(self, name: str, type_name: str) -> Callable[[Any], None]:
         convert = {"Real": float, "Integer": int, "String": str}[type_name]
 
         def set_value(value: Any) -> None:
             self.values[name] = convert(value)
+            self.dirty = True
 
         return set_value
 
@@ -280,8 +297,8 @@ class AdapterSlave(Fmi2Slave):
         if message:
             self.log_warning(f"{self.instance_name}: {message}")
 
-    def _guard(self, what: str, action: Callable[[], Any]) -> bool:
-        """Run ``action``; on any exception log it (fmi2Error) and mark the instance failed.
+    def _guard(self, what: str, action: Callable[[], Any], log: bool = True) -> bool:
+        """Run ``action``; on any exception mark the instance failed and log it (fmi2Error).
 
         Returns
         -------
@@ -292,18 +309,37 @@ class AdapterSlave(Fmi2Slave):
             action()
         except Exception as exc:  # every model error must reach the FMI log, not the C wrapper
             self.failure = f"{what}: {type(exc).__name__}: {exc}"
-            self.log_error(f"{self.instance_name}: {self.failure}")
+            if log:
+                self.log_error(f"{self.instance_name}: {self.failure}")
             return False
         return True
+
+    def _initialize_now(self, final: bool) -> None:
+        """(Re)initialize from the current parameters and inputs.
+
+        Failures while the master only probes initial outputs (``final=False``)
+        are not logged: a parameter may still be set before
+        ``exitInitializationMode``, where the failure is logged.
+        """
+        self.failure = None
+        self.initialized = self._guard("initialization failed", self._initialize, log=final)
+        self.dirty = False
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
                          tolerance: Optional[float] = None) -> None:
         self.t_start = float(start_time)
 
+    def enter_initialization_mode(self) -> None:
+        self.phase = "initialization"
+        self.dirty = True
+
     def exit_initialization_mode(self) -> None:
-        self.failure = None
-        self.initialized = self._guard("initialization failed", self._initialize)
+        if self.dirty or not self.initialized:
+            self._initialize_now(final=True)
+        elif self.failure is not None:
+            self.log_error(f"{self.instance_name}: {self.failure}")
+        self.phase = "stepping"
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
@@ -312,7 +348,7 @@ class AdapterSlave(Fmi2Slave):
                 f"an error state ({self.failure}); call fmi2Reset or restore a saved FMU state"
             )
             return False
-        if not self.initialized:
+        if self.phase != "stepping" or not self.initialized:
             self.log_error(f"{self.instance_name}: doStep called before exitInitializationMode")
             return False
         return self._guard(
@@ -385,7 +421,9 @@ class AdapterSlave(Fmi2Slave):
             "values": self.values,
             "t_start": self.t_start,
             "step_size": self.step_size,
+            "phase": self.phase,
             "initialized": self.initialized,
+            "dirty": self.dirty,
             "failure": self.failure,
             "internal": internal,
         })
@@ -404,7 +442,9 @@ class AdapterSlave(Fmi2Slave):
         self.values.update(snapshot["values"])
         self.t_start = snapshot["t_start"]
         self.step_size = snapshot["step_size"]
+        self.phase = snapshot["phase"]
         self.initialized = snapshot["initialized"]
+        self.dirty = snapshot["dirty"]
         self.failure = snapshot["failure"]
         if self.initialized:
             self._set_internal_state(snapshot["internal"])
