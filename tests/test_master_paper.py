@@ -1,0 +1,93 @@
+"""The master over our three FMUs against the monolithic runner (same steps).
+
+Gauss–Seidel in scenario order (sources first) must reproduce the monolithic
+run; Jacobi must equal the monolithic integrator fed with one-step delayed
+sources, and its distance to the monolithic run must shrink at first order.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "paper_timevarying.toml"
+
+
+def _paper(stop: float, step: float, algorithm: str):
+    scenario_mod = pytest.importorskip("cosim.scenario")
+    pytest.importorskip("fmus.build")
+    if not SCENARIO.exists():
+        pytest.skip("scenarios/paper_timevarying.toml not present")
+    sc = scenario_mod.load_scenario(SCENARIO)
+    sc.experiment = dataclasses.replace(sc.experiment, stop=stop, step=step, algorithm=algorithm)
+    return sc
+
+
+def _run(sc):
+    from cosim.execution import Execution
+
+    with Execution(sc) as ex:
+        return ex.run()
+
+
+def _mono_config(stop: float, step: float):
+    from components.monolithic import MonolithicConfig
+
+    return MonolithicConfig(stiffness_mode="quasi_static", dt=step, t_start=0.0, t_stop=stop)
+
+
+COLUMNS = ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z")
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+def test_gauss_seidel_reproduces_monolithic():
+    from components.monolithic import run_monolithic
+
+    stop, step = 1.0, 1e-3
+    df = _run(_paper(stop, step, "gauss-seidel"))
+    mono = run_monolithic(_mono_config(stop, step))
+    assert len(df) == len(mono)
+    for col in COLUMNS:
+        assert _rel(df[f"dyn.{col}"].to_numpy(), mono[col].to_numpy()) < 1e-9, col
+
+
+def test_jacobi_is_monolithic_with_one_step_delayed_sources():
+    from components import monolithic as m
+    from components.aero import AERO_NAMES
+    from components.rail import EXCITATION_NAMES
+
+    stop, step = 1.0, 1e-3
+    df = _run(_paper(stop, step, "jacobi"))
+    cfg = _mono_config(stop, step)
+    t = m.time_grid(cfg.t_start, cfg.t_stop, cfg.dt)
+    sig = m.source_signals(cfg, t)
+
+    def delayed(names):
+        x = np.column_stack([sig[n] for n in names])
+        return np.vstack([x[:1], x[:-1]])
+
+    out = m._integrate(cfg, t, delayed(AERO_NAMES), delayed(EXCITATION_NAMES), None)
+    for k, col in enumerate(m.OUTPUT_NAMES):
+        if col in COLUMNS:
+            assert _rel(df[f"dyn.{col}"].to_numpy(), out[:, k]) < 1e-9, col
+
+
+def test_jacobi_converges_at_first_order():
+    from components.monolithic import run_monolithic
+
+    stop = 1.0
+    errors = []
+    for step in (4e-3, 2e-3, 1e-3):
+        df = _run(_paper(stop, step, "jacobi"))
+        mono = run_monolithic(_mono_config(stop, step))
+        errors.append(_rel(df["dyn.a_cx"].to_numpy(), mono["a_cx"].to_numpy()))
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    assert all(1.6 < r < 2.5 for r in ratios), (errors, ratios)
