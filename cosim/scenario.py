@@ -158,9 +158,12 @@ class _Locator:
         section: str | None = None,
         index: int | None = None,
         key: str | None = None,
-        needle: str | None = None,
+        needle: str | tuple[str, ...] | None = None,
     ) -> int | None:
-        """1-based line of ``key =`` (or of ``needle``) inside ``[section]`` / the index-th ``[[section]]``."""
+        """1-based line of ``key =`` (or of ``needle``) inside ``[section]`` / the index-th ``[[section]]``.
+
+        ``needle`` may be several candidates, tried in order (most specific first).
+        """
         if not self.lines:
             return None
         start, end, header = self._section_range(section, index)
@@ -169,13 +172,12 @@ class _Locator:
             for i in range(start, end):
                 if pattern.match(self.lines[i]):
                     return i + 1
-        if needle is not None:
-            for i in range(start, end):
-                if needle in self.lines[i]:
-                    return i + 1
-            for i, raw in enumerate(self.lines):
-                if needle in raw:
-                    return i + 1
+        needles = (needle,) if isinstance(needle, str) else (needle or ())
+        for candidate in needles:
+            for rng in (range(start, end), range(len(self.lines))):
+                for i in rng:
+                    if candidate in self.lines[i]:
+                        return i + 1
         return header + 1 if header is not None else None
 
 
@@ -456,13 +458,20 @@ def _connections(errs: _Problems, data: Any, components: set[str]) -> list[Conne
     return result
 
 
+def _ref_needles(ref: VariableRef) -> tuple[str, ...]:
+    """Text that locates a (possibly range-expanded) variable in the TOML source."""
+    text = str(ref)
+    stem = re.sub(r"\d+$", "", text)
+    return (f'"{text}"', f"{text} ", f"{stem}{{", text)
+
+
 def _check_driven_once(errs: _Problems, connections: list[Connection]) -> None:
     drivers: dict[VariableRef, VariableRef] = {}
     for c in connections:
         if c.target in drivers:
             errs.add(f"connections[{c.source} -> {c.target}]",
                      f"input {c.target} is driven twice (already by {drivers[c.target]})",
-                     section="connections", needle=str(c.source))
+                     section="connections", needle=_ref_needles(c.source))
         else:
             drivers[c.target] = c.source
 
@@ -718,7 +727,7 @@ class _Checker:
 
     def connection(self, conn: Connection) -> Connection:
         key = f"connections[{conn.source} -> {conn.target}]"
-        where = {"section": "connections", "needle": conn.source.variable}
+        where = {"section": "connections", "needle": _ref_needles(conn.source)}
         src, tgt = self.var(conn.source), self.var(conn.target)
         missing = False
         for ref, var in ((conn.source, src), (conn.target, tgt)):
@@ -788,7 +797,7 @@ class _Checker:
     def events(self) -> None:
         for i, event in enumerate(self.scenario.events):
             key = f"events[{i}]"
-            where = {"section": "events", "needle": str(event.target)}
+            where = {"section": "events", "index": i, "needle": _ref_needles(event.target)}
             var = self.var(event.target)
             if event.target.component not in self.models:
                 continue

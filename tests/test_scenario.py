@@ -322,3 +322,18 @@ def test_relative_fmu_path_resolves_against_scenario(tmp_path, fake_fmus):
     text = BASE.replace('fmu = "builtin:Sink"', 'fmu = "fmus/Sink.fmu"')
     sc = check(tmp_path, fake_fmus, text)
     assert sc.component("dyn").fmu == "fmus/Sink.fmu"
+
+
+@pytest.mark.parametrize("old,new,expected", [
+    ('"aero.F_hx" = "dyn.F_hx"', '"aero.e_1" = "dyn.F_hx"', '"aero.e_1" = "dyn.F_hx"'),
+    ('"aero.e_{1..3}" = "dyn.e_{1..3}"', '"aero.e_{1..3}" = "dyn.e_{2..4}"', '"aero.e_{1..3}" = "dyn.e_{2..4}"'),
+    ('target = "aero.C_hx"', 'target = "aero.F_hx"', 'target = "aero.F_hx"'),
+])
+def test_phase_b_lines_point_at_the_entry(tmp_path, fake_fmus, old, new, expected):
+    # e_4 does not exist in Sink: the expanded connection is located through its range form.
+    path = write(tmp_path, BASE.replace(old, new, 1))
+    with pytest.raises(ScenarioError) as info:
+        validate_scenario(load_scenario(path), fmu_resolver=fake_fmus)
+    lines = path.read_text().splitlines()
+    problem = info.value.problems[0]
+    assert lines[problem.line - 1] == expected, str(info.value)
