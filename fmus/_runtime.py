@@ -41,6 +41,9 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 BUILD_INFO_FILE = "elevcosim_build.json"
 """Name of the build record written next to this module in the FMU resources."""
 
+STEP_RTOL = 1e-9
+"""Relative tolerance within which a communication step equals the reference step."""
+
 STATE_FORMAT = 1
 """Version of the pickled FMU-state layout (refused if it does not match)."""
 
@@ -146,7 +149,7 @@ def resource_dir_from_location(location: Optional[str]) -> Optional[Path]:
     if not location:
         return None
     if location.startswith("file:"):
-        return Path(url2pathname(unquote(urlparse(location).path)))
+        return Path(url2pathname(urlparse(location).path))
     candidate = Path(location)
     if candidate.exists():
         return candidate
@@ -360,17 +363,22 @@ class AdapterSlave(Fmi2Slave):
     def step_end_time(self, current_time: float, step_size: float) -> float:
         """End time of the step ``current_time -> current_time + step_size`` [s].
 
-        On the grid ``t_start + n h`` of the current step size (the normal case
-        of a fixed-step master) it is ``t_start + (n + 1) h`` with ``n`` derived
-        from the communication point, so time is never accumulated and equals
-        the monolithic grid bit for bit; off the grid (variable steps) it is
-        ``current_time + step_size``.
+        The first ``doStep`` fixes the reference step ``h``. A step of size ``h``
+        (to ``STEP_RTOL``: masters often pass ``t_{n+1} - t_n``) from a point on
+        the grid ``t_start + n h`` ends at ``t_start + (n + 1) h``, with ``n``
+        derived from the communication point: time is never accumulated and
+        equals the monolithic grid bit for bit. Other steps (variable-step
+        masters) end at ``current_time + step_size``.
         """
         if not step_size > 0.0:
             raise StepError(f"communication step size must be > 0, got {step_size!r}")
-        n = round((current_time - self.t_start) / step_size)
-        if n >= 0 and self.on_grid(current_time, n, step_size):
-            return self.t_start + (n + 1) * step_size
+        if self.step_size is None:
+            self.step_size = step_size
+        h = self.step_size
+        if abs(step_size - h) <= STEP_RTOL * h:
+            n = round((current_time - self.t_start) / h)
+            if n >= 0 and self.on_grid(current_time, n, h):
+                return self.t_start + (n + 1) * h
         return current_time + step_size
 
     def on_grid(self, current_time: float, n: int, step_size: float) -> bool:

@@ -30,7 +30,7 @@ from components.dynamics import OUTPUT_NAMES, STIFFNESS_MODES
 from components.dynamics import ElevatorDynamics as DynamicsModel
 from components.params import DEFAULT_PARAMS, PARAM_INFO, ElevatorParams
 from components.rail import EXCITATION_NAMES
-from fmus._runtime import AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
+from fmus._runtime import STEP_RTOL, AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
 
 INPUT_NAMES = AERO_NAMES + EXCITATION_NAMES
 _INPUT_INFO = {
@@ -54,8 +54,6 @@ _CAR_OUTPUT_INFO = {
 }
 #: provisional Newmark step [s] until the first doStep fixes it (= the default experiment step)
 _DEFAULT_STEP = 1e-3
-#: relative tolerance on a repeated communication step size
-_STEP_RTOL = 1e-12
 
 
 def _output_spec(name: str) -> VarSpec:
@@ -147,7 +145,7 @@ class ElevatorDynamics(AdapterSlave):
             dt = step_size / self._substeps()
             if dt != self.model.dt:
                 self._start(dt)
-        elif abs(step_size - self.step_size) > _STEP_RTOL * self.step_size:
+        elif abs(step_size - self.step_size) > STEP_RTOL * self.step_size:
             raise StepError(
                 f"communication step size changed from {self.step_size!r} to {step_size!r}; the "
                 f"Newmark step is fixed at the first doStep (canHandleVariableCommunicationStepSize=false)"

@@ -121,8 +121,9 @@ def _annotate_variables(variables: ET.Element, by_name: Mapping[str, VarSpec]) -
         if type_element is None:
             raise ModelDescriptionError(f"variable {name!r} is not of type {spec.type}")
         if spec.type == "Real" and type_element.get("start") is not None:
-            # shortest round-trip form: 0.0006, not pythonfmu's 0.0005999999999999999
-            type_element.set("start", repr(float(type_element.get("start"))))
+            # exact shortest round-trip form of the declared default: pythonfmu's %.16g
+            # writes 0.0005999999999999999 for 6e-4 and truncates 1/0.7 to 1.428571428571429
+            type_element.set("start", repr(float(spec.start)))
         if spec.unit is not None:
             if spec.unit not in UNITS:
                 raise ModelDescriptionError(f"variable {name!r}: unit {spec.unit!r} not in UNITS")

@@ -95,7 +95,6 @@ class RailExcitation(AdapterSlave):
         self._evaluate(self.t_start)
 
     def _step(self, current_time: float, step_size: float) -> None:
-        self.step_size = step_size
         self._evaluate(self.step_end_time(current_time, step_size))
 
     def _set_internal_state(self, state: dict[str, Any]) -> None:
