@@ -12,7 +12,8 @@ The bare loop is what a user would write with FMPy's own API (``setReal`` /
 step into a preallocated array; it initializes the same way as the master
 (parameters, init mode, outputs propagated in order, exit in order). Times
 cover initialization and stepping, not FMU extraction. One run of each,
-printed with ratios; also the largest difference between master and bare
+printed with ratios (``--repeat N`` keeps the fastest of N alternated runs,
+useful on a loaded machine); also the largest difference between master and bare
 loop results (should be 0: same calls, same order).
 """
 from __future__ import annotations
@@ -163,6 +164,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--stop", type=float, default=None, help="override experiment.stop [s]")
     parser.add_argument("--test-fmus", action="store_true", help="trivial test FMUs instead of ours")
     parser.add_argument("--no-monolithic", action="store_true")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="alternate master and bare runs this many times, report the fastest of each")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
 
@@ -176,9 +179,12 @@ def main(argv: list[str] | None = None) -> None:
         n_steps = grid_steps(sc.experiment.start, sc.experiment.stop, sc.experiment.step)
         print(f"scenario {sc.name}: {len(sc.components)} FMUs, {n_steps} steps of {sc.experiment.step} s")
 
-        t_master, frame = master(sc, resolver)
-        columns = list(frame.columns[1:])
-        t_bare, rec = bare_loop(sc, paths, columns)
+        t_master = t_bare = float("inf")
+        for _ in range(max(1, args.repeat)):
+            t, frame = master(sc, resolver)
+            t_master = min(t_master, t)
+            t, rec = bare_loop(sc, paths, list(frame.columns[1:]))
+            t_bare = min(t_bare, t)
         diff = float(np.max(np.abs(frame.to_numpy() - rec))) if rec.shape == frame.shape else float("nan")
         print(f"master          {t_master:8.3f} s  ({t_master / n_steps * 1e6:7.1f} us/step)")
         print(f"bare FMPy loop  {t_bare:8.3f} s  ({t_bare / n_steps * 1e6:7.1f} us/step)")

@@ -213,7 +213,8 @@ class FixedStepAlgorithm:
         n_in = len(c.inputs)
         if n_in == 0:
             return lambda: None
-        space, take, src_idx = self.space, np.take, c.src_idx
+        space, src_idx = self.space, c.src_idx
+        take = space.take  # the bound method skips numpy's Python-level np.take wrapper
         view = space[c.in_slice]
         refs = c.slave.real_refs(c.inputs)
         ptr = self._ptr(c.in_slice)
@@ -224,7 +225,7 @@ class FixedStepAlgorithm:
         multiply, add = np.multiply, np.add
 
         def transfer() -> None:
-            take(space, src_idx, out=view)
+            take(src_idx, out=view)
             if c.affine:
                 multiply(view, factor, out=view)
                 add(view, offset, out=view)
@@ -258,6 +259,7 @@ class FixedStepAlgorithm:
         self._slow = [i for i, c in enumerate(self.components) if c.multiple > 1]
         self._slow_linear = [i for i in self._slow if self.components[i].ext_slice is not None]
         self._single_rate = not self._slow
+        self._units = [self._make_unit(i) for i in range(len(self.components))]
 
     def _fetch_all(self, i: int) -> None:
         """Fetch outputs and, for a linearly extrapolated source, refresh its held copy."""
@@ -364,17 +366,28 @@ class FixedStepAlgorithm:
         else:
             self._step_gs(n)
 
+    def _make_unit(self, i: int):
+        """Closure: transfer, ``fmi2DoStep``, fetch for component ``i`` (single-rate fast path)."""
+        transfer, fetch = self._transfer[i], self._fetch[i]
+        slave = self.components[i].slave
+        do_step, handle = slave._do_step, slave._component
+
+        def unit(t: float, h: float) -> None:
+            transfer()
+            status = do_step(handle, t, h, 1)
+            if status:
+                slave.check("doStep", status, t)
+            slave.time = t + h
+            fetch()
+
+        return unit
+
     def _step_gs_single(self, n: int) -> None:
         t = self.start + n * self.step_size
         h = self.step_size
-        transfer, fetch = self._transfer, self._fetch
-        for i, c in enumerate(self.components):
-            transfer[i]()
-            c.slave.do_step(t, h)
-            fetch[i]()
-        # single rate: every component is at n + 1 now
-        for c in self.components:
-            c.last_n = n + 1
+        for unit in self._units:
+            unit(t, h)
+        # last_n/prev_n are only needed (and only kept) on the multi-rate/loop path
 
     def _step_gs(self, n: int) -> None:
         if self._slow_linear:

@@ -376,10 +376,11 @@ class Execution:
         extra_fetch = self._extra_fetchers(extras)
         observers = list(self.observers)
         start, step = alg.start, alg.step_size
+        take = space.take
 
         def record(n: int) -> None:
             if direct:
-                np.take(space, idx_arr, out=values)
+                take(idx_arr, out=values)
             else:
                 values[col_arr] = space[idx_arr]
                 for fetch in extra_fetch:
