@@ -258,7 +258,12 @@ def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], sho
             progress.close()
         wall = time.perf_counter() - t0
         write_results(results, out)
-        status = "ok" if error is None else f"failed: {_one_line(error)}"
+        if error is None:
+            status = "ok"
+        elif isinstance(error, KeyboardInterrupt):
+            status = "interrupted"
+        else:
+            status = f"failed: {_one_line(error)}"
         rows = 0 if results is None else len(results)
         manifest = build_manifest(scenario, path, wall, status, rows, overrides)
         (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")

@@ -244,3 +244,19 @@ def test_paper_command(tmp_path, capsys, builtin_fmus):
     assert code == 0, err
     assert "dyn.a_cx" in out and "ratio" in out
     assert (tmp_path / "paper_fixed" / "results.csv").is_file()
+
+
+def test_ctrl_c_exits_130_and_keeps_results(tmp_path, capsys, builtin_fmus, monkeypatch):
+    import cosim.cli as cli_module
+
+    def interrupt(self, step, total):
+        if step >= total // 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli_module._Progress, "__call__", interrupt)
+    code, _, err = cli(capsys, "run", str(SCENARIOS / "paper_fixed.toml"), "-o", str(tmp_path),
+                       "--set", "experiment.stop=0.2")
+    assert code == 130 and "interrupted" in err and "Traceback" not in err
+    df = pd.read_csv(tmp_path / "results.csv")
+    assert 0.05 < df["time"].iloc[-1] < 0.2
+    assert json.loads((tmp_path / "manifest.json").read_text())["status"] == "interrupted"

@@ -151,6 +151,7 @@ def test_run_ssp_equals_run_toml(tmp_path, builtin_fmus):
 
     sc = scenario("paper_timevarying")
     ssp = export_ssp(sc, tmp_path / "system.ssp")
+    assert main(["validate", str(ssp)]) == 0
     assert main(["run", str(ssp), "-o", str(tmp_path / "ssp"), "--no-progress"]) == 0
     assert main(["run", str(SCENARIOS / "paper_timevarying.toml"), "-o", str(tmp_path / "toml"), "--no-progress",
                  *sum((["--set", s] for s in SHORT), [])]) == 0
