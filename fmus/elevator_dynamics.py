@@ -97,6 +97,7 @@ class ElevatorDynamics(AdapterSlave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.model: DynamicsModel | None = None
+        self.model_key: tuple | None = None
         self.u_init = np.zeros(len(INPUT_NAMES))
         self.u_prev = np.zeros(len(INPUT_NAMES))
 
@@ -116,10 +117,17 @@ class ElevatorDynamics(AdapterSlave):
             raise StepError(f"substeps must be >= 1, got {substeps}")
         return substeps
 
+    def _model_key(self, dt: float) -> tuple:
+        """Everything the model is constructed from (a restored state may reuse the model)."""
+        names = tuple(DEFAULT_PARAMS.as_dict()) + ("beta", "gamma", "stiffness_mode")
+        return (dt,) + tuple(self.values[name] for name in names)
+
     def _make_model(self, dt: float) -> DynamicsModel:
         params = ElevatorParams(**{name: self.values[name] for name in DEFAULT_PARAMS.as_dict()})
-        return DynamicsModel(params, dt, int(self.values["stiffness_mode"]),
-                             self.values["beta"], self.values["gamma"])
+        model = DynamicsModel(params, dt, int(self.values["stiffness_mode"]),
+                              self.values["beta"], self.values["gamma"])
+        self.model_key = self._model_key(dt)
+        return model
 
     def _start(self, dt: float) -> None:
         """(Re)build the model with step ``dt`` and initialize it from the initial inputs."""
@@ -177,10 +185,12 @@ class ElevatorDynamics(AdapterSlave):
         }
 
     def _set_internal_state(self, state: dict[str, Any]) -> None:
-        self.model = self._make_model(state["dt"])
-        # initialize() builds the stepper; set_state then overwrites its whole state
         self.u_init = np.array(state["u_init"], dtype=float)
-        self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
+        if self.model is None or self.model_key != self._model_key(state["dt"]):
+            # rollback masters restore every step: rebuild only for another configuration;
+            # initialize() builds the stepper, set_state then overwrites its whole state
+            self.model = self._make_model(state["dt"])
+            self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
         self.model.set_state(state["model"])
         self.u_prev = np.array(state["u_prev"], dtype=float)
         self._publish()

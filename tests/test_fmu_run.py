@@ -343,3 +343,45 @@ def test_stock_wrapper_crashes_on_percent_encoded_unpack_dir(tmp_path: Path, fmu
         """)
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
     assert result.returncode != 0
+
+
+# ---------------------------------------------------------------------- tables and self-containment
+def test_table_files(tmp_path: Path, slaves) -> None:
+    profile = tmp_path / "profile.csv"
+    profile.write_text("t,v\n0,0\n1,2\n3,2\n4,0\n")
+    coefficients = tmp_path / "coefficients.csv"
+    coefficients.write_text("v,C_hx,C_ym\n0,1.0,0.0\n2,2.0,0.5\n")
+    aero = slaves("AeroLoad")
+    _start(aero, {"profile": "table", "profile_file": str(profile), "coefficient_file": str(coefficients)})
+    for n in range(20):
+        aero.fmu.doStep(n * 0.1, 0.1)
+    v, f_hx, m_ym = aero.get_real(["v", "F_hx", "M_ym"])
+    assert v == pytest.approx(2.0)
+    assert f_hx == pytest.approx(0.5 * 2.0 * 1.225 * 2.0**2 * 3.8)
+    assert m_ym == pytest.approx(0.5 * 0.5 * 1.225 * 2.0**2 * 3.8 * 2.525)
+    measured = tmp_path / "rail.csv"
+    measured.write_text("t," + ",".join(f"e_{i}" for i in range(1, 7)) + "\n"
+                        "0," + ",".join(["0"] * 6) + "\n1," + ",".join(str(i * 1e-3) for i in range(1, 7)) + "\n")
+    rail = slaves("RailExcitation", "measured")
+    _start(rail, {"mode": "measured", "profile_file": str(measured)})
+    rail.fmu.doStep(0.0, 0.5)
+    np.testing.assert_allclose(rail.get_real(EXCITATIONS), np.tile(0.5e-3 * np.arange(1, 7), 2), rtol=1e-12)
+
+
+def test_fmus_run_without_the_checkout_and_without_pandas(tmp_path: Path, fmu_paths: dict[str, Path]) -> None:
+    """The bundled components suffice: no checkout on sys.path, pandas not importable."""
+    script = textwrap.dedent(f"""\
+        import sys
+        sys.modules["pandas"] = None  # any 'import pandas' now fails
+        sys.path = [p for p in sys.path if p not in ("", {str(Path(build.__file__).parents[1])!r})]
+        from fmpy import simulate_fmu
+        for name, path in {dict((k, str(v)) for k, v in fmu_paths.items())!r}.items():
+            result = simulate_fmu(path, stop_time=0.05, step_size=1e-3)
+            assert len(result) == 51, name
+        assert "components" not in sys.modules
+        print("ok")
+        """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            cwd=tmp_path, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "ok"
