@@ -19,6 +19,7 @@ import functools
 import logging
 import os
 import shutil
+import sys
 import tempfile
 import weakref
 from dataclasses import dataclass, field
@@ -345,6 +346,7 @@ class Slave:
 
     def _remove_dir(self) -> None:
         if self.unzip_dir is not None:
+            _forget_python_imports(self.unzip_dir)
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
             self.unzip_dir = None
 
@@ -536,6 +538,27 @@ class Slave:
 # so all slaves share one callbacks struct and messages are routed by instance name.
 _REGISTRY: "weakref.WeakValueDictionary[str, Slave]" = weakref.WeakValueDictionary()
 _CALLBACKS: list[fmi2CallbackFunctions] = []
+
+
+def _forget_python_imports(folder: Path) -> None:
+    """Drop ``sys.path`` entries and ``sys.modules`` entries that live in ``folder``.
+
+    FMUs built with pythonfmu run in the host's interpreter and put their
+    ``resources`` folder first on ``sys.path``, importing their own copy of
+    ``pythonfmu`` and their model modules from it. Once the folder is deleted
+    those entries would shadow the host's packages with modules whose files
+    no longer exist (e.g. a later in-process pythonfmu build would use the
+    bundled copy, which has no binaries). Called only after the instance is freed.
+    """
+    prefixes = {str(folder), os.path.realpath(folder)}
+
+    def inside(path: str | None) -> bool:
+        return bool(path) and any(path == p or path.startswith(p + os.sep) for p in prefixes)
+
+    sys.path[:] = [p for p in sys.path if not inside(p)]
+    for name, module in list(sys.modules.items()):
+        if inside(getattr(module, "__file__", None)):
+            del sys.modules[name]
 
 
 def _unique_instance_name(name: str) -> str:

@@ -161,3 +161,43 @@ def test_time_series_observer_partial():
     obs.record(1, 0.5, np.array([3.0, 4.0]))
     df = obs.to_dataframe()
     assert list(df.columns) == ["time", "a.x", "b.y"] and df.shape == (2, 3)
+
+
+def test_fatal_status_stops_without_crash_and_keeps_rows(fmus):
+    sc = failing()
+    sc.components[1].parameters["raise_error"] = True
+    ex = Execution(sc, resolver_for(fmus))
+    with pytest.raises(FMUError) as info:
+        with ex:
+            dirs = [s.unzip_dir for s in ex.slaves.values()]
+            ex.run()
+    assert info.value.status == 4 and info.value.status_name == "fmi2Fatal"
+    assert "deliberate exception" in str(info.value)
+    assert len(ex.results()) == 7
+    assert not any(d.exists() for d in dirs)
+
+
+def test_parquet_observer_falls_back_to_csv_without_pyarrow(fmus, tmp_path):
+    sc = scenario([comp("r", "Ramp")], outputs=["r.y"], stop=0.5, step=0.1)
+    target = tmp_path / "r.parquet"
+    with Execution(sc, resolver_for(fmus), observers=[CSVObserver(target)]) as ex:
+        df = ex.run()
+    try:
+        import pyarrow  # noqa: F401
+
+        written = pd.read_parquet(target)
+    except ImportError:
+        written = pd.read_csv(target.with_suffix(".csv"))
+    np.testing.assert_array_equal(written.to_numpy(), df.to_numpy())
+
+
+def test_closing_forgets_python_imports_of_pythonfmu_fmus(fmus):
+    import sys
+
+    sc = scenario([comp("r", "Ramp")], stop=0.2, step=0.1)
+    ex = Execution(sc, resolver_for(fmus))
+    with ex:
+        folder = str(ex.slaves["r"].unzip_dir)
+        ex.run()
+    assert not [p for p in sys.path if p.startswith(folder)]
+    assert not [m for m in list(sys.modules.values()) if (getattr(m, "__file__", None) or "").startswith(folder)]

@@ -28,10 +28,27 @@ def _paper(stop: float, step: float, algorithm: str):
     return sc
 
 
-def _run(sc):
+@pytest.fixture(scope="module")
+def resolver(tmp_path_factory):
+    """Builds our FMUs into a private folder: the shared build folder may be
+    rebuilt by another process while these tests run."""
+    build = pytest.importorskip("fmus.build")
+    folder = tmp_path_factory.mktemp("paper_fmus")
+
+    def resolve(spec, scenario_dir):
+        from cosim.execution import default_fmu_resolver
+
+        if spec.startswith("builtin:"):
+            return build.builtin_fmu_path(spec.split(":", 1)[1], build_dir=folder)
+        return default_fmu_resolver(spec, scenario_dir)
+
+    return resolve
+
+
+def _run(sc, resolver):
     from cosim.execution import Execution
 
-    with Execution(sc) as ex:
+    with Execution(sc, resolver) as ex:
         return ex.run()
 
 
@@ -48,24 +65,24 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
 
-def test_gauss_seidel_reproduces_monolithic():
+def test_gauss_seidel_reproduces_monolithic(resolver):
     from components.monolithic import run_monolithic
 
     stop, step = 1.0, 1e-3
-    df = _run(_paper(stop, step, "gauss-seidel"))
+    df = _run(_paper(stop, step, "gauss-seidel"), resolver)
     mono = run_monolithic(_mono_config(stop, step))
     assert len(df) == len(mono)
     for col in COLUMNS:
         assert _rel(df[f"dyn.{col}"].to_numpy(), mono[col].to_numpy()) < 1e-9, col
 
 
-def test_jacobi_is_monolithic_with_one_step_delayed_sources():
+def test_jacobi_is_monolithic_with_one_step_delayed_sources(resolver):
     from components import monolithic as m
     from components.aero import AERO_NAMES
     from components.rail import EXCITATION_NAMES
 
     stop, step = 1.0, 1e-3
-    df = _run(_paper(stop, step, "jacobi"))
+    df = _run(_paper(stop, step, "jacobi"), resolver)
     cfg = _mono_config(stop, step)
     t = m.time_grid(cfg.t_start, cfg.t_stop, cfg.dt)
     sig = m.source_signals(cfg, t)
@@ -80,13 +97,13 @@ def test_jacobi_is_monolithic_with_one_step_delayed_sources():
             assert _rel(df[f"dyn.{col}"].to_numpy(), out[:, k]) < 1e-9, col
 
 
-def test_jacobi_converges_at_first_order():
+def test_jacobi_converges_at_first_order(resolver):
     from components.monolithic import run_monolithic
 
     stop = 1.0
     errors = []
     for step in (4e-3, 2e-3, 1e-3):
-        df = _run(_paper(stop, step, "jacobi"))
+        df = _run(_paper(stop, step, "jacobi"), resolver)
         mono = run_monolithic(_mono_config(stop, step))
         errors.append(_rel(df["dyn.a_cx"].to_numpy(), mono["a_cx"].to_numpy()))
     ratios = [errors[0] / errors[1], errors[1] / errors[2]]
