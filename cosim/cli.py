@@ -386,10 +386,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser of ``elevator-cosim``."""
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--debug", action="store_true", help="debug logging and tracebacks on errors")
-    parser = argparse.ArgumentParser(prog="elevator-cosim", parents=[common],
+    parser = argparse.ArgumentParser(prog="elevator-cosim",
                                      description="FMI 2.0 co-simulation of elevator horizontal ride vibration")
+    parser.add_argument("--debug", action="store_true", help="debug logging and tracebacks on errors")
+    # SUPPRESS: a subcommand's default must not overwrite "--debug" given before the subcommand.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="debug logging and tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def scenario_cmd(name: str, help_text: str) -> argparse.ArgumentParser:

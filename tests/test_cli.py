@@ -117,6 +117,8 @@ def test_debug_shows_the_exception(tmp_path):
     path.write_text(BASE.replace("step = 1e-3", "step = 0.0"))
     with pytest.raises(ScenarioError):
         main(["validate", str(path), "--debug"])
+    with pytest.raises(ScenarioError):
+        main(["--debug", "validate", str(path)])
 
 
 def test_subprocess_error_is_one_line_without_traceback(tmp_path):
