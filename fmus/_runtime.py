@@ -205,7 +205,8 @@ class AdapterSlave(Fmi2Slave):
     """pythonfmu slave with guarded callbacks, a fixed time grid and full state.
 
     Subclasses define :meth:`variable_specs` and implement :meth:`_initialize`
-    (called in ``exitInitializationMode``), :meth:`_step` and, for internal
+    (called in ``exitInitializationMode``, and in Initialization Mode when an
+    output is read after a change), :meth:`_step` and, for internal
     model state beyond the FMI variables, :meth:`_get_internal_state` /
     :meth:`_set_internal_state`. Variable values live in ``self.values``
     (a ``dict`` keyed by FMI name).
@@ -261,7 +262,7 @@ class AdapterSlave(Fmi2Slave):
         else:
             kwargs["variability"] = Fmi2Variability.fixed
             kwargs["initial"] = Fmi2Initial.exact
-            kwargs["setter"] = self._setter(spec.name, spec.type)
+            kwargs["setter"] = self._setter(spec.name, spec.type, fixed=True)
         self.register_variable(_TYPES[spec.type](spec.name, **kwargs))
 
     def _getter(self, name: str, is_output: bool = False) -> Callable[[], Any]:
@@ -277,14 +278,55 @@ class AdapterSlave(Fmi2Slave):
 
         return get_output
 
-    def _setter(self, name: str, type_name: str) -> Callable[[Any], None]:
+    def _setter(self, name: str, type_name: str, fixed: bool = False) -> Callable[[Any], None]:
         convert = {"Real": float, "Integer": int, "String": str}[type_name]
 
         def set_value(value: Any) -> None:
+            if fixed and self.phase == "stepping":
+                self.log_error(f"{self.instance_name}: parameter {name!r} is fixed after "
+                               f"initialization; fmi2Set{type_name} ignored")
+                return
             self.values[name] = convert(value)
             self.dirty = True
 
         return set_value
+
+    # pythonfmu raises TypeError/KeyError for a wrong type or value reference; an exception
+    # reaching the C wrapper releases this instance while the host still holds it, so the
+    # accessors log the error instead (getters return NaN / 0 / "" for the failed call)
+    def get_real(self, vrs: list[int]) -> list[float]:
+        return self._guarded_get("fmi2GetReal", super().get_real, vrs, float("nan"))
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return self._guarded_get("fmi2GetInteger", super().get_integer, vrs, 0)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._guarded_get("fmi2GetBoolean", super().get_boolean, vrs, False)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._guarded_get("fmi2GetString", super().get_string, vrs, "")
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        self._guard("fmi2SetReal failed", lambda: super(AdapterSlave, self).set_real(vrs, values))
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._guard("fmi2SetInteger failed", lambda: super(AdapterSlave, self).set_integer(vrs, values))
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._guard("fmi2SetBoolean failed", lambda: super(AdapterSlave, self).set_boolean(vrs, values))
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._guard("fmi2SetString failed", lambda: super(AdapterSlave, self).set_string(vrs, values))
+
+    def _guarded_get(self, what: str, getter: Callable[[list[int]], list], vrs: list[int],
+                     fallback: Any) -> list:
+        result: list = [fallback] * len(vrs)
+
+        def get() -> None:
+            result[:] = getter(vrs)
+
+        self._guard(f"{what} failed", get)
+        return result
 
     # ------------------------------------------------------------------ logging
     def log_error(self, message: str) -> None:

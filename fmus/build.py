@@ -30,7 +30,7 @@ import json
 import logging
 import os
 import re
-import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -188,6 +188,12 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
     ``<prefix>``, ``<prefix>_<package>`` (``<prefix>`` unique to ``name`` and
     ``digest``) and their imports rewritten, as is ``fmus._runtime``.
 
+    The build runs in a fresh interpreter: pythonfmu builds from the
+    ``pythonfmu`` package that is imported, and in a process that has loaded
+    a pythonfmu FMU that may be the copy in the FMU's (possibly deleted)
+    resources, without binaries; importing the slave script also must not
+    leave modules behind in the caller.
+
     Parameters
     ----------
     script : Path
@@ -209,6 +215,34 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
     -------
     Path
     """
+    request = {
+        "script": str(script), "name": name, "out_dir": str(out_dir),
+        "helper_packages": {pkg: str(path) for pkg, path in helper_packages.items()},
+        "digest": digest, "options": dict(options or {}),
+        "wrapper_binary": None if wrapper_binary is None else str(wrapper_binary),
+    }
+    code = ("import json, sys; sys.path.insert(0, sys.argv[1]); "
+            "from fmus.build import _build_request; print(_build_request(json.loads(sys.argv[2])))")
+    result = subprocess.run([sys.executable, "-c", code, str(FMUS_DIR.parent), json.dumps(request)],
+                            capture_output=True, text=True, cwd=FMUS_DIR.parent)
+    if result.returncode != 0:
+        raise BuildError(f"building {name} failed:\n{result.stderr.strip()[-4000:]}")
+    return Path(result.stdout.strip().splitlines()[-1])
+
+
+def _build_request(request: Mapping[str, Any]) -> str:
+    """Entry point of the build subprocess: build, return the FMU path."""
+    path = _build_python_fmu_here(
+        Path(request["script"]), request["name"], Path(request["out_dir"]),
+        {pkg: Path(p) for pkg, p in request["helper_packages"].items()}, request["digest"],
+        request["options"], None if request["wrapper_binary"] is None else Path(request["wrapper_binary"]))
+    return str(path)
+
+
+def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packages: Mapping[str, Path],
+                           digest: Optional[str] = None, options: Optional[Mapping[str, bool]] = None,
+                           wrapper_binary: Optional[Path] = None) -> Path:
+    """:func:`build_python_fmu` in this process (see there)."""
     script = Path(script).resolve()
     helpers = {pkg: Path(path).resolve() for pkg, path in helper_packages.items()}
     if digest is None:
@@ -309,6 +343,11 @@ def _isolated_import(stage: Path, prefix: str) -> Iterator[None]:
 def _run_pythonfmu(script: Path, dest: Path, stage: Path, options: dict[str, bool]) -> None:
     from pythonfmu.builder import FmuBuilder
 
+    if not FmuBuilder.has_binary():
+        import pythonfmu
+
+        raise BuildError(f"pythonfmu imported from {Path(pythonfmu.__file__).parent} has no wrapper "
+                         f"binary for this platform")
     project_files = [p for p in stage.iterdir() if p != script]
     try:
         FmuBuilder.build_FMU(script, dest=dest, project_files=project_files, **options)

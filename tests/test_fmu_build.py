@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
@@ -231,3 +233,25 @@ def test_interface_doc_is_up_to_date(fmu_paths: dict[str, Path]) -> None:
     expected = build.interface_markdown(fmu_paths)
     assert build.DOC_PATH.read_text(encoding="utf-8") == expected, (
         "docs/fmu-interface.md is stale: run `python -m fmus.build --write-doc`")
+
+
+def test_build_after_loading_an_fmu_whose_folder_is_gone(tmp_path: Path, fmu_paths: dict[str, Path]) -> None:
+    """The host imported pythonfmu from an FMU's (deleted) resources: the build must not use it."""
+    script = textwrap.dedent(f"""\
+        import shutil, sys, zipfile
+        sys.path.insert(0, {str(Path(build.__file__).parents[1])!r})
+        from fmpy import simulate_fmu, extract
+        unzipdir = str(extract({str(fmu_paths["AeroLoad"])!r}))
+        simulate_fmu(unzipdir, stop_time=0.01, step_size=1e-3)
+        import pythonfmu
+        assert pythonfmu.__file__.startswith(unzipdir), pythonfmu.__file__
+        shutil.rmtree(unzipdir)
+        from fmus.build import build_fmu
+        fmu = build_fmu("AeroLoad", {str(tmp_path)!r})
+        assert "binaries/linux64/AeroLoad.so" in zipfile.ZipFile(fmu).namelist()
+        print("ok")
+        """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            cwd=tmp_path, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().endswith("ok")

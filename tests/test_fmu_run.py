@@ -218,6 +218,29 @@ def test_do_step_before_initialization_is_an_error(slaves) -> None:
     assert any("before exitInitializationMode" in m for m in aero.errors())
 
 
+def test_wrong_value_reference_or_type_is_logged_not_fatal(slaves) -> None:
+    aero = slaves("AeroLoad")
+    _start(aero)
+    assert np.isnan(aero.fmu.getReal([9999])[0])
+    aero.fmu.getInteger([aero.vr["v"]])
+    assert any("fmi2GetReal failed" in m for m in aero.errors())
+    assert any("fmi2GetInteger failed" in m and "not of type Integer" in m for m in aero.errors())
+    with pytest.raises(FMICallException):
+        aero.fmu.doStep(0.0, 1e-3)  # the instance is in an error state until Reset
+    aero.fmu.reset()
+    _start(aero)
+    aero.fmu.doStep(0.0, 1e-3)
+
+
+def test_fixed_parameter_cannot_change_after_initialization(slaves) -> None:
+    dyn = slaves("ElevatorDynamics")
+    _start(dyn)
+    dyn.set({"m_cf": 1.0})
+    assert dyn.get_real(["m_cf"]) == [DEFAULT_PARAMS.m_cf]
+    assert any("'m_cf' is fixed" in m for m in dyn.errors())
+    dyn.fmu.doStep(0.0, 1e-3)
+
+
 # ---------------------------------------------------------------------- Reset, instances
 def test_reset_gives_a_fresh_run(slaves) -> None:
     dyn = slaves("ElevatorDynamics")
