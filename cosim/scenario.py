@@ -956,8 +956,9 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
             for c in scenario.connections
         ],
         "outputs": {"variables": [str(v) for v in scenario.outputs.variables]},
-        "events": [{"time": e.time, "target": str(e.target), e.action: e.value} for e in scenario.events],
     }
+    if scenario.events:
+        data["events"] = [{"time": e.time, "target": str(e.target), e.action: e.value} for e in scenario.events]
     if scenario.outputs.interval is not None:
         data["outputs"]["interval"] = scenario.outputs.interval
     return data
@@ -999,9 +1000,9 @@ def _toml_table(lines: list[str], header: str, table: Mapping[str, Any]) -> None
             lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
     for key, value in subtables:
         name = header.strip("[]")
-        lines.append("")
         _toml_table(lines, f"[{name}.{_toml_key(key)}]", value)
-    lines.append("")
+    if lines[-1]:
+        lines.append("")
 
 
 def dumps_toml(data: Mapping[str, Any]) -> str:

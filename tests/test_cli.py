@@ -262,3 +262,24 @@ def test_ctrl_c_exits_130_and_keeps_results(tmp_path, capsys, builtin_fmus, monk
     df = pd.read_csv(tmp_path / "results.csv")
     assert 0.05 < df["time"].iloc[-1] < 0.2
     assert json.loads((tmp_path / "manifest.json").read_text())["status"] == "interrupted"
+
+
+def test_documented_example_validates(tmp_path, capsys, builtin_fmus):
+    doc = (ROOT / "docs" / "scenario-format.md").read_text()
+    example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "example.toml"
+    path.write_text(example)
+    code, out, err = cli(capsys, "validate", str(path))
+    assert code == 0, err
+    assert "1 events" in out
+
+
+def test_resolved_scenario_reruns_identically(tmp_path, capsys, builtin_fmus, cfd_fmu):
+    first, second = tmp_path / "a", tmp_path / "b"
+    args = ["--set", "experiment.stop=0.1", "--no-progress"]
+    assert cli(capsys, "run", str(SCENARIOS / "external_aero.toml"), "-o", str(first), *args)[0] == 0
+    assert cli(capsys, "run", str(first / "scenario.toml"), "-o", str(second), "--no-progress")[0] == 0
+    pd.testing.assert_frame_equal(pd.read_csv(first / "results.csv"), pd.read_csv(second / "results.csv"),
+                                  check_exact=True)
+    assert (first / "scenario.toml").read_text().split("\n", 1)[1] == \
+        (second / "scenario.toml").read_text().split("\n", 1)[1]
