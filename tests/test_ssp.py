@@ -160,3 +160,23 @@ def test_run_ssp_equals_run_toml(tmp_path, builtin_fmus):
     a = pd.read_csv(tmp_path / "ssp" / "results.csv")
     b = pd.read_csv(tmp_path / "toml" / "results.csv")
     pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+@pytest.mark.parametrize("slow", [
+    "aero",
+    "rail",
+    pytest.param("dyn", marks=pytest.mark.xfail(
+        reason="multi-rate Jacobi: our master feeds a slow component the inputs at the base step where it "
+               "is stepped (end-aligned), libcosim those at its step start; 26% apart in a_cx at 0.5 s",
+        strict=False)),
+])
+def test_libcosim_multirate_step_size_hint(tmp_path, builtin_fmus, slow):
+    pytest.importorskip("libcosimpy")
+    sc = scenario("paper_timevarying")
+    sc.component(slow).step_multiple = 2
+    ssp = export_ssp(sc, tmp_path / "system.ssp")
+    cols = ["aero.F_hx", "rail.e_1", "dyn.a_cx"]
+    theirs = libcosim_run(ssp, cols, sc.experiment.stop)
+    slow_column = next(c for c in cols if c.startswith(slow + "."))
+    assert len(theirs[slow_column][0]) == 250  # libcosim honoured the StepSizeHint
+    compare(our_run(sc), theirs, cols)
