@@ -70,7 +70,6 @@ def bare_loop(scenario: Scenario, paths: dict[str, Path], columns: list[str]) ->
                     fmu.setString([v.valueReference], [str(value)])
         # wiring: per component, input refs and the (component, output) feeding each
         wiring = []
-        outs = {}
         for c in scenario.components:
             conns = [k for k in scenario.connections if k.target.component == c.name]
             in_vrs = [mds[c.name][k.target.variable].valueReference for k in conns]

@@ -52,7 +52,7 @@ from typing import Sequence
 import numpy as np
 
 from .errors import CosimError
-from .slave import Slave, real_array, vr_array
+from .slave import Slave, real_array
 from .spec import Experiment
 
 log = logging.getLogger(__name__)
