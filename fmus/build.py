@@ -394,7 +394,8 @@ Three FMI 2.0 co-simulation FMUs, built with pythonfmu by
 `elevator-cosim build-fmus [--out DIR]` (or `fmus.build.build_all()`), default
 folder `build/fmus/` in a checkout. Each bundles the `components` package it
 runs in its `resources` under a module name unique to the FMU and its sources,
-so the host Python needs only numpy, scipy and pandas. A scenario refers to
+so the host Python needs only numpy and scipy (pandas for the CSV table
+parameters). A scenario refers to
 them as `fmu = "builtin:AeroLoad"` etc.; they are rebuilt when missing or when
 the hash of the `fmus/` + `components/` sources differs from the one recorded
 in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
@@ -407,11 +408,17 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
   `t + h` (Newmark needs the loads at `t + h`). A Gauss-Seidel master that
   steps the sources first (`AeroLoad`, set `RailExcitation.z`, `RailExcitation`,
   set the `ElevatorDynamics` inputs, `ElevatorDynamics`) reproduces the
-  monolithic run (`components.monolithic.run_monolithic`) exactly.
+  monolithic run (`components.monolithic.run_monolithic`) exactly. A Jacobi
+  master (e.g. libcosim's fixed-step algorithm) feeds the values at `t`: a
+  one-step delay of the sources.
 - `ElevatorDynamics` computes the consistent initial acceleration from the
-  inputs set before `exitInitializationMode`.
-- Time is derived from the communication point: `n = round((t - t_start)/h)`,
-  output time `t_start + (n + 1) h`; it is never accumulated.
+  inputs set before `exitInitializationMode`. In Initialization Mode the
+  outputs can already be read (computed from the current parameters and
+  inputs), so masters can propagate initial values along connections.
+- Time is derived from the communication point: `n = round((t - t_start)/h)`
+  with `h` the step of the first `doStep`, output time `t_start + (n + 1) h`;
+  it is never accumulated (steps of `t_{n+1} - t_n` within 1e-9 relative
+  count as `h`).
 - `ElevatorDynamics`: Newmark step `dt = h / substeps`, fixed at the first
   `doStep`; another `h` later, or a `doStep` at a point other than the FMU's
   current time, is refused (`canHandleVariableCommunicationStepSize=false`).
@@ -435,8 +442,12 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
   table lookup) is logged with status fmi2Error and the instance refuses to
   step; `doStep` returns fmi2Discard because pythonfmu 0.7.0's wrapper can
   only report fmi2OK, fmi2Discard or fmi2Fatal, and a Python exception reaching
-  it (fmi2Fatal) releases the Python instance the host still holds. Errors in
-  `exitInitializationMode` surface at the first `doStep`.
+  it (fmi2Fatal) releases the Python instance the host still holds. An error
+  in `exitInitializationMode` is logged there and the first `doStep` is
+  refused; a wrong value reference or type in `fmi2Get*`/`fmi2Set*` is logged
+  the same way. `fmi2Reset` or restoring a saved state clears the error.
+- Parameters are `fixed`: setting one after initialization is logged as an
+  error and ignored.
 - Instantiation logs a warning if the host process has imported a different
   `components` (version or source hash) than the bundled one.
 - File parameters (`profile_file`, `coefficient_file`) are absolute paths or
