@@ -442,10 +442,16 @@ class _StderrHandler(logging.StreamHandler):
 
 def _configure_logging(debug: bool) -> None:
     root = logging.getLogger()
-    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+    handler = next((h for h in root.handlers if isinstance(h, _StderrHandler)), None)
+    if handler is None:
         handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("%(levelname)s: %(name)s: %(message)s"))
         root.addHandler(handler)
+    # Without --debug, errors reach the user once, as the final one-line message (the
+    # master puts the FMU's own last message into it); the log shows warnings only.
+    handler.filters.clear()
+    if not debug:
+        handler.addFilter(lambda record: record.levelno < logging.ERROR)
     root.setLevel(logging.DEBUG if debug else logging.WARNING)
 
 

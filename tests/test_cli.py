@@ -197,6 +197,7 @@ def test_failing_fmu_exits_1_and_keeps_results(tmp_path, capsys, builtin_fmus, c
     code, out, err = cli(capsys, "run", str(path), "-o", str(tmp_path / "out"), "--no-progress")
     assert code == 1
     assert "run failed" in err and "cfd" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and "requested failure at t = 0.3" in err
     df = pd.read_csv(tmp_path / "out" / "results.csv")
     assert 0.25 < df["time"].iloc[-1] < 0.3 + 1e-9
     assert df["cfd.F_hx"].iloc[-1] > 0
