@@ -188,11 +188,11 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
     ``<prefix>``, ``<prefix>_<package>`` (``<prefix>`` unique to ``name`` and
     ``digest``) and their imports rewritten, as is ``fmus._runtime``.
 
-    The build runs in a fresh interpreter: pythonfmu builds from the
-    ``pythonfmu`` package that is imported, and in a process that has loaded
-    a pythonfmu FMU that may be the copy in the FMU's (possibly deleted)
-    resources, without binaries; importing the slave script also must not
-    leave modules behind in the caller.
+    The build runs in a fresh interpreter, for two reasons: pythonfmu copies
+    its wrapper binary and sources from the ``pythonfmu`` package that is
+    imported, which in a process that has loaded a pythonfmu FMU can be the
+    copy in that FMU's resources (no binaries, maybe deleted); and importing
+    the slave script must not leave modules behind in the caller.
 
     Parameters
     ----------
@@ -435,7 +435,8 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
 
 - Full FMU state get/set/serialize (`canGetAndSetFMUstate`,
   `canSerializeFMUstate`): the Newmark state arrays, step counters, inputs of
-  the previous step and all variables; the serialized form is a pickle.
+  the previous step and all variables; the serialized form is a pickle (only
+  deserialize states you produced).
 - `fmi2Reset` gives a fresh instance; several instances in one process are
   independent.
 - An error inside the model (invalid parameter, bad call sequence, failing
