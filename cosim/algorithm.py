@@ -15,9 +15,11 @@ Gauss–Seidel
     ``t + h``). A source placed later (feedback) is seen with a one-step delay.
 
 Jacobi
-    All inputs of the components stepping now receive the values at ``t_n``,
-    then all step, then all outputs are fetched: every coupling has a one-step
-    delay and the components could run in parallel.
+    Every component receives its inputs at the start of its own step (the
+    values at ``t_n`` for a single-rate component, at the start of its macro
+    step for a slow one, as in libcosim), then all due components step, then
+    their outputs are fetched: every coupling has a one-step delay and the
+    components could run in parallel.
 
 Multi-rate
     A reader between a slow source's communication points sees the source's
@@ -416,9 +418,12 @@ class FixedStepAlgorithm:
     def _step_jacobi(self, n: int) -> None:
         if self._slow_linear:
             self._extrapolate(n)
+        # Inputs are sampled at the start of each component's own step (t_{last_n}),
+        # as libcosim does; for single-rate components that is simply t_n.
+        for i, c in enumerate(self.components):
+            if c.last_n == n:
+                self._transfer[i]()
         active = [i for i, c in enumerate(self.components) if self._active(c, n)]
-        for i in active:
-            self._transfer[i]()
         for i in active:
             c = self.components[i]
             t = self.start + c.last_n * self.step_size

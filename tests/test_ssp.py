@@ -165,10 +165,7 @@ def test_run_ssp_equals_run_toml(tmp_path, builtin_fmus):
 @pytest.mark.parametrize("slow", [
     "aero",
     "rail",
-    pytest.param("dyn", marks=pytest.mark.xfail(
-        reason="multi-rate Jacobi: our master feeds a slow component the inputs at the base step where it "
-               "is stepped (end-aligned), libcosim those at its step start; 26% apart in a_cx at 0.5 s",
-        strict=False)),
+    "dyn",
 ])
 def test_libcosim_multirate_step_size_hint(tmp_path, builtin_fmus, slow):
     pytest.importorskip("libcosimpy")
