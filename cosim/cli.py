@@ -486,7 +486,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             message = f"a required module is missing: {message}"
         sys.stderr.write(f"elevator-cosim: error: {message}\n")
         return _exit_code(exc)
+    except Exception as exc:  # noqa: BLE001 -- a CLI user gets one line, never a traceback
+        if args.debug:
+            raise
+        sys.stderr.write(f"elevator-cosim: internal error: {type(exc).__name__}: {_one_line(exc)} "
+                         "(run with --debug for the traceback)\n")
+        return 1
+
+
+def console_main() -> None:
+    """Console-script wrapper of :func:`main` that exits safely after loading FMUs."""
+    from cosim.hostexit import flush_and_exit
+
+    flush_and_exit(main())
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -284,3 +284,24 @@ def test_resolved_scenario_reruns_identically(tmp_path, capsys, builtin_fmus, cf
                                   check_exact=True)
     assert (first / "scenario.toml").read_text().split("\n", 1)[1] == \
         (second / "scenario.toml").read_text().split("\n", 1)[1]
+
+
+def test_unexpected_error_is_one_line_without_traceback(capsys, monkeypatch):
+    import cosim.cli as cli_module
+
+    def boom(args):
+        raise RuntimeError("Newmark Newton iteration did not converge\nat step 12")
+
+    build_parser = cli_module.build_parser  # subcommands bind their function at build time
+    monkeypatch.setattr(cli_module, "build_parser", lambda: _rebind(build_parser(), boom))
+    code, out, err = cli(capsys, "validate", "x.toml")
+    assert code == 1
+    assert err.count("\n") == 1 and "internal error: RuntimeError: Newmark Newton" in err
+    assert "Traceback" not in err
+
+
+def _rebind(parser, func):
+    for action in parser._subparsers._group_actions:
+        for sub in action.choices.values():
+            sub.set_defaults(func=func)
+    return parser

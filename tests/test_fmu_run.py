@@ -402,7 +402,11 @@ def test_fmus_run_without_the_checkout_and_without_pandas(tmp_path: Path, fmu_pa
             result = simulate_fmu(path, stop_time=0.05, step_size=1e-3)
             assert len(result) == 51, name
         assert "components" not in sys.modules
-        print("ok")
+        print("ok", flush=True)
+        # the checkout is off sys.path, so cosim.hostexit is not importable: skip the
+        # pythonfmu 0.7.0 exit-time double free the same way it does
+        import os
+        os._exit(0)
         """)
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             cwd=tmp_path, timeout=300)
