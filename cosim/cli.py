@@ -358,26 +358,51 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_paper(args: argparse.Namespace) -> int:
-    """``paper``: run both paper cases and compare their peak responses."""
-    root = Path(__file__).resolve().parents[1] / "scenarios"
+def _paper_cosim(args: argparse.Namespace) -> Any:
+    """Both paper scenarios through the master, with the usual run artefacts per case."""
+    from cosim.scenario import shipped_scenario
+    from cosim.study import PAPER_SCENARIOS, PaperStudy, strip_prefix
+
     overrides = [f"experiment.stop={args.stop!r}"] if args.stop is not None else []
     show = not args.no_progress and sys.stderr.isatty()
-    peaks: dict[str, dict[str, float]] = {}
-    for case in ("paper_fixed", "paper_timevarying"):
-        out = args.output / case
-        outcome = run_scenario(root / f"{case}.toml", out, overrides, show)
+    frames = {}
+    for mode, case in PAPER_SCENARIOS.items():
+        outcome = run_scenario(shipped_scenario(case), args.output / case, overrides, show)
         if outcome.error is not None:
             raise CliError(f"{case}: run failed: {_one_line(outcome.error)}", EXIT_RUN_FAILED)
-        df = outcome.results
-        peaks[case] = {c: float(df[c].abs().max()) for c in df.columns
-                       if c.rsplit(".", 1)[-1] in PEAK_VARIABLES}
-        print(f"{case}: {outcome.wall_time:.2f} s wall, results in {out}")
-    print(f"{'peak':<16}{'fixed':>14}{'time-varying':>14}{'ratio':>9}")
-    for col, fixed in peaks["paper_fixed"].items():
-        varying = peaks["paper_timevarying"].get(col, math.nan)
-        ratio = varying / fixed if fixed else math.nan
-        print(f"{col:<16}{fixed:>14.6g}{varying:>14.6g}{ratio:>9.4f}")
+        print(f"{case}: {outcome.wall_time:.2f} s wall, results in {args.output / case}")
+        frames[mode] = strip_prefix(outcome.results)
+    return PaperStudy(frames["fixed"], frames["quasi_static"])
+
+
+def _paper_monolithic(args: argparse.Namespace) -> Any:
+    """Both paper cases as monolithic runs of the components (the fast path)."""
+    from cosim.study import PAPER_SCENARIOS, PaperStudy, run_case
+
+    show = not args.no_progress and sys.stderr.isatty()
+    stop = 22.0 if args.stop is None else args.stop
+    frames = {}
+    for mode in PAPER_SCENARIOS:
+        progress = _Progress(show)
+        try:
+            frames[mode] = run_case(mode, "monolithic", t_stop=stop, progress=progress)
+        finally:
+            progress.close()
+    return PaperStudy(frames["fixed"], frames["quasi_static"])
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    """``paper``: the seed paper's fixed vs time-varying comparison, table and figures."""
+    from cosim.plots import plot_study
+    from cosim.study import paper_table
+
+    study = _paper_monolithic(args) if args.monolithic else _paper_cosim(args)
+    table = paper_table(study)
+    args.output.mkdir(parents=True, exist_ok=True)
+    table.to_csv(args.output / "paper_comparison.csv")
+    print(table.to_string(float_format=lambda x: f"{x:.4g}"))
+    figures = plot_study(study.fixed, study.varying, args.output / "figures")
+    print(f"table in {args.output / 'paper_comparison.csv'}; {len(figures)} figures in {args.output / 'figures'}")
     return EXIT_OK
 
 
@@ -417,9 +442,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build-fmus", parents=[common], help="build AeroLoad, RailExcitation, ElevatorDynamics")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the build folder)")
     p.set_defaults(func=cmd_build_fmus)
-    p = sub.add_parser("paper", parents=[common], help="run both paper cases and compare peaks")
+    p = sub.add_parser("paper", parents=[common], help="the paper's fixed vs time-varying comparison: table and figures")
     p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")
     p.add_argument("--stop", type=float, default=None, help="shorter stop time [s] for a quick look")
+    p.add_argument("--monolithic", action="store_true",
+                   help="fast path: the components in one process instead of the co-simulation")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)
     return parser

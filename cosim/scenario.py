@@ -1034,3 +1034,17 @@ def resolved_scenario_toml(scenario: Scenario) -> str:
     if scenario.source is not None:
         header += f" from {scenario.source}"
     return header + "\n" + dumps_toml(scenario_to_dict(scenario, absolute_paths=True))
+
+
+def shipped_scenario(name: str) -> Path:
+    """Path of a scenario shipped with the project, e.g. ``shipped_scenario("paper_fixed")``.
+
+    Looks in the checkout's ``scenarios/`` folder, then in the copy installed
+    as package data (``cosim/scenarios``); ``ValueError`` naming the scenario otherwise.
+    """
+    here = Path(__file__).resolve().parent
+    for folder in (here.parent / "scenarios", here / "scenarios"):
+        path = folder / f"{name}.toml"
+        if path.is_file():
+            return path
+    raise ValueError(f"no shipped scenario called {name!r}")

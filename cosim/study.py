@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Callable, Literal
 
 import pandas as pd
@@ -34,7 +33,8 @@ PAPER_FIGURES = {
     "max_abs_change_pct": {"a_cx": 16.97, "a_cy": 8.04, "alpha_y": 15.13},
 }
 LOADED_ROLLERS = (3, 6, 7, 10)
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+#: stiffness mode -> shipped scenario of that paper case
+PAPER_SCENARIOS = {"fixed": "paper_fixed", "quasi_static": "paper_timevarying"}
 
 
 @dataclass
@@ -93,10 +93,11 @@ def _run_monolithic(mode: str, t_stop: float, dt: float, C_hx: float | None,
 def _run_cosim(mode: str, t_stop: float, dt: float, C_hx: float | None,
                params_changes: dict, progress: Progress | None) -> pd.DataFrame:
     from cosim.execution import Execution
-    from cosim.scenario import apply_overrides, load_scenario
+    from cosim.scenario import apply_overrides, load_scenario, shipped_scenario
 
-    name = "paper_fixed.toml" if mode == "fixed" else "paper_timevarying.toml"
-    scenario = load_scenario(SCENARIO_DIR / name)
+    if mode not in PAPER_SCENARIOS:
+        raise ValueError(f"the co-simulation backend runs the paper cases {sorted(PAPER_SCENARIOS)}, not {mode!r}")
+    scenario = load_scenario(shipped_scenario(PAPER_SCENARIOS[mode]))
     overrides = [f"dyn.{k}={v}" for k, v in params_changes.items()]
     if C_hx is not None:
         overrides.append(f"aero.C_hx={C_hx}")
