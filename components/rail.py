@@ -44,9 +44,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.signal import savgol_coeffs
 
+from components.params import DEFAULT_PARAMS
 from components.tables import read_table
 
 logger = logging.getLogger(__name__)
+
+# Roller heights of the default car: top shoes h_1 above the centroid, bottom
+# shoes h_1 + h_2 below the top ones.
+_TOP_OFFSET = DEFAULT_PARAMS.h_1
+_SHOE_SPACING = DEFAULT_PARAMS.h_1 + DEFAULT_PARAMS.h_2
 
 __all__ = [
     "EXCITATION_NAMES",
@@ -348,7 +354,7 @@ class PositionRailExcitation(RailExcitation):
 
     def __init__(self, sigma: float = 0.6e-3, seed: int = 0, sg_window: int = 21,
                  sg_polyorder: int = 3, sample_spacing: float = 5e-3,
-                 shoe_spacing: float = 4.0, top_offset: float = 2.0) -> None:
+                 shoe_spacing: float = _SHOE_SPACING, top_offset: float = _TOP_OFFSET) -> None:
         _check_positive("sample_spacing", sample_spacing)
         _check_positive("shoe_spacing", shoe_spacing)
         _check_finite("top_offset", top_offset)
@@ -389,7 +395,7 @@ class MeasuredRailExcitation(RailExcitation):
     """
 
     def __init__(self, x: ArrayLike, E: ArrayLike, variable: str = "time",
-                 top_offset: float = 2.0, shoe_spacing: float = 4.0) -> None:
+                 top_offset: float = _TOP_OFFSET, shoe_spacing: float = _SHOE_SPACING) -> None:
         x = np.asarray(x, dtype=float)
         E = np.asarray(E, dtype=float)
         if variable not in ("time", "position"):
@@ -409,8 +415,8 @@ class MeasuredRailExcitation(RailExcitation):
         self.shoe_spacing = float(shoe_spacing)
 
     @classmethod
-    def from_csv(cls, path: str | Path, top_offset: float = 2.0,
-                 shoe_spacing: float = 4.0) -> "MeasuredRailExcitation":
+    def from_csv(cls, path: str | Path, top_offset: float = _TOP_OFFSET,
+                 shoe_spacing: float = _SHOE_SPACING) -> "MeasuredRailExcitation":
         """Read a headed CSV: first column ``t`` [s] or ``z`` [m], then
         ``e_1 ... e_6`` (rail lines) or ``e_1 ... e_12`` (per roller) [m]."""
         first, x, cols = read_table(path, first=("t", "z"), allowed=EXCITATION_NAMES)
