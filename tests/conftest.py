@@ -6,6 +6,8 @@
   would turn a green session red after every report was written.
 """
 
+import importlib.util
+import shutil
 import sys
 from pathlib import Path
 
@@ -16,6 +18,40 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 _session_status = {"code": 0}
+
+
+@pytest.fixture(scope="session")
+def fmu_paths(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The three FMUs, built once per session into a private folder."""
+    from fmus.build import BUILTIN_FMUS, builtin_fmu_path
+
+    folder = tmp_path_factory.getbasetemp() / "elevcosim_fmus"
+    return {name: builtin_fmu_path(name, folder) for name in BUILTIN_FMUS}
+
+
+@pytest.fixture(scope="session")
+def builtin_fmus() -> dict[str, Path]:
+    """The three FMUs where ``builtin:`` scenarios find them (built when missing or stale)."""
+    from fmus.build import BUILTIN_FMUS, builtin_fmu_path
+
+    return {name: builtin_fmu_path(name) for name in BUILTIN_FMUS}
+
+
+@pytest.fixture(scope="session")
+def c_fmu_builder():
+    """``tests/c_fmu/build.py`` as a module (tests/ is not a package); skips without gcc."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to build the C FMU")
+    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def cfd_fmu(c_fmu_builder) -> Path:
+    """CfdSurrogate.fmu built where scenarios/external_aero.toml expects it."""
+    return c_fmu_builder.build_c_fmu()
 
 
 def pytest_sessionfinish(session, exitstatus):

@@ -3,10 +3,8 @@ the run artefacts, failure handling, inspect/export-ssp/build-fmus/paper."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -22,22 +20,6 @@ from test_scenario import BASE, ERROR_CASES, PHASE_B_CASES, SINK_VARS, SRC_VARS,
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 SHIPPED = sorted(SCENARIOS.glob("*.toml"))
-
-
-@pytest.fixture(scope="session")
-def builtin_fmus() -> dict[str, Path]:
-    build = pytest.importorskip("fmus.build")
-    return {n: build.builtin_fmu_path(n) for n in ("AeroLoad", "RailExcitation", "ElevatorDynamics")}
-
-
-@pytest.fixture(scope="session")
-def cfd_fmu() -> Path:
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the C FMU")
-    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.build_c_fmu()
 
 
 def cli(capsys, *args: str) -> tuple[int, str, str]:

@@ -3,7 +3,6 @@ replacement for AeroLoad's F_hx in the master."""
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 from pathlib import Path
 
@@ -19,33 +18,13 @@ V_TABLE = np.array([0.0, 2.0, 4.0, 6.0, 8.0])
 C_DEFAULT = np.array([1.20, 1.18, 1.16, 1.15, 1.14])
 
 
-def load_c_fmu_builder():
-    """``tests/c_fmu/build.py`` as a module (tests/ is not a package)."""
-    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="session")
-def cfd_fmu() -> Path:
-    """CfdSurrogate.fmu built where scenarios/external_aero.toml expects it."""
-    return load_c_fmu_builder().build_c_fmu()
-
-
-@pytest.fixture(scope="session")
-def builtin_fmus() -> dict[str, Path]:
-    build = pytest.importorskip("fmus.build")
-    return {n: build.builtin_fmu_path(n) for n in ("AeroLoad", "RailExcitation", "ElevatorDynamics")}
-
-
 def closed_form(v: float, rho: float = 1.225, area: float = 3.8, table=C_DEFAULT) -> float:
     c = np.interp(abs(v), V_TABLE, table)
     return 0.5 * c * rho * v * v * area
 
 
-def test_builds_fresh_with_gcc(tmp_path):
-    fmu = load_c_fmu_builder().build_c_fmu(tmp_path, force=True)
+def test_builds_fresh_with_gcc(tmp_path, c_fmu_builder):
+    fmu = c_fmu_builder.build_c_fmu(tmp_path, force=True)
     import zipfile
 
     with zipfile.ZipFile(fmu) as zf:

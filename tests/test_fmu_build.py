@@ -21,13 +21,6 @@ from fmus.modeldescription import deterministic_guid
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="session")
-def fmu_paths(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The three FMUs, built once per session (shared by all test_fmu_* modules)."""
-    folder = tmp_path_factory.getbasetemp() / "elevcosim_fmus"
-    return {name: builtin_fmu_path(name, folder) for name in BUILTIN_FMUS}
-
-
 def _model_description(path: Path) -> ET.Element:
     with zipfile.ZipFile(path) as archive:
         return ET.fromstring(archive.read("modelDescription.xml"))

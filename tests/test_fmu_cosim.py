@@ -10,17 +10,10 @@ from fmpy import read_model_description
 
 from components.dynamics import OUTPUT_NAMES, STIFFNESS_MODES
 from components.monolithic import MonolithicConfig, run_monolithic
-from fmus.build import BUILTIN_FMUS, builtin_fmu_path
+from fmus.build import BUILTIN_FMUS
 from fmus.chain import AERO_OUTPUTS, EXCITATIONS, run_chain
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="session")
-def fmu_paths(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The three FMUs, built once per session (shared by all test_fmu_* modules)."""
-    folder = tmp_path_factory.getbasetemp() / "elevcosim_fmus"
-    return {name: builtin_fmu_path(name, folder) for name in BUILTIN_FMUS}
 
 
 def max_relative_difference(actual: np.ndarray, expected: np.ndarray) -> float:

@@ -19,18 +19,11 @@ from components.profile import paper_profile
 from components.rail import PositionRailExcitation, TimeRailExcitation
 from fmus import build
 from fmus._runtime import resource_dir_from_location
-from fmus.build import BUILTIN_FMUS, builtin_fmu_path
+from fmus.build import BUILTIN_FMUS
 from fmus.chain import AERO_OUTPUTS, EXCITATIONS, Slave, open_slave
 
 pytestmark = pytest.mark.slow
 DISCARD = 2
-
-
-@pytest.fixture(scope="session")
-def fmu_paths(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The three FMUs, built once per session (shared by all test_fmu_* modules)."""
-    folder = tmp_path_factory.getbasetemp() / "elevcosim_fmus"
-    return {name: builtin_fmu_path(name, folder) for name in BUILTIN_FMUS}
 
 
 @pytest.fixture

@@ -4,8 +4,6 @@ exported system matching our own (Jacobi) run of the same scenario."""
 from __future__ import annotations
 
 import copy
-import importlib.util
-import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -20,22 +18,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 SHORT = ["experiment.stop=0.5", "experiment.algorithm=jacobi"]
 COMPARED = ("aero.z", "aero.F_hx", "rail.e_1", "rail.e_12", "dyn.a_cx", "dyn.a_cy", "dyn.alpha_y", "dyn.k_c1")
-
-
-@pytest.fixture(scope="session")
-def builtin_fmus() -> dict[str, Path]:
-    build = pytest.importorskip("fmus.build")
-    return {n: build.builtin_fmu_path(n) for n in ("AeroLoad", "RailExcitation", "ElevatorDynamics")}
-
-
-@pytest.fixture(scope="session")
-def cfd_fmu() -> Path:
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the C FMU")
-    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.build_c_fmu()
 
 
 def scenario(name: str, overrides=SHORT):
