@@ -13,7 +13,6 @@ import datetime as _dt
 import hashlib
 import json
 import logging
-import math
 import platform
 import subprocess
 import sys

@@ -224,7 +224,7 @@ def test_resolved_toml_round_trips(tmp_path):
 
 def _md(name: str, variables: list[tuple], fmi: str = "2.0", cosim: bool = True) -> str:
     """A modelDescription.xml with ``variables`` = (name, causality, type, unit, start)."""
-    svs, outputs, initial = [], [], []
+    svs, outputs = [], []
     for i, (vname, causality, vtype, unit, start) in enumerate(variables, start=1):
         attrs = f' unit="{unit}"' if unit else ""
         variability = "continuous" if vtype == "Real" and causality in ("input", "output") else (
