@@ -1,16 +1,20 @@
-"""Ride-quality metrics of a run: the seed paper's Table 4 statistics and their changes.
+"""Ride-quality metrics of a run.
 
-The paper compares the mean, maximum and RMS of the car's horizontal
-accelerations ``a_cx``, ``a_cy`` [m/s2] and angular accelerations ``alpha_y``,
-``alpha_z`` [rad/s2] between the fixed and the time-varying contact
-stiffness. Peak-to-peak values (the ISO 18738-1 style A95 needs a 10 Hz
-weighting not applied here) are given too.
+* The seed paper's Table 4 statistics: mean of |x|, maximum |x| and RMS of the
+  car's horizontal accelerations ``a_cx``, ``a_cy`` [m/s2] and angular
+  accelerations ``alpha_y``, ``alpha_z`` [rad/s2], and their percent changes.
+* Lift ride quality in the manner of ISO 18738-1: horizontal accelerations
+  weighted with ISO 2631-1's ``W_d`` filter (:func:`wd_weighting`), then the
+  maximum and the A95 of the peak-to-peak values (:func:`peak_to_peak_values`;
+  a peak-to-peak value is the sum of the absolute peaks of two adjacent
+  half-cycles between zero crossings; A95 is the value 95 % of them stay below).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from scipy import signal
 
 RESPONSE_NAMES = ("a_cx", "a_cy", "alpha_y", "alpha_z")
 
@@ -57,3 +61,96 @@ def stiffness_range(df: pd.DataFrame, prefix: str = "") -> tuple[float, float]:
         raise ValueError(f"results have no column {missing[0]!r}")
     k = df[cols].to_numpy()
     return float(k.min()), float(k.max())
+
+
+#: ISO 2631-1 Annex A, W_d (horizontal, seated/standing): band limits f1, f2 [Hz],
+#: acceleration-velocity transition f3, f4 [Hz] and Q4.
+WD_PARAMETERS = {"f1": 0.4, "f2": 100.0, "f3": 2.0, "f4": 2.0, "Q4": 0.63}
+
+
+def wd_weighting(x: np.ndarray, fs: float) -> np.ndarray:
+    """ISO 2631-1 ``W_d`` frequency weighting of an acceleration record.
+
+    The analog weighting (band limiting x acceleration--velocity transition)
+    is mapped to a digital filter by the bilinear transform and run forward
+    (causal, like a measuring instrument).
+
+    Parameters
+    ----------
+    x : ndarray (n,) [m/s2]
+        Acceleration sampled at ``fs``.
+    fs : float [Hz]
+        Sampling rate; must exceed ``2 f2`` = 200 Hz.
+
+    Returns
+    -------
+    ndarray (n,) [m/s2]
+        Weighted acceleration.
+    """
+    p = WD_PARAMETERS
+    if not fs > 2.0 * p["f2"]:
+        raise ValueError(f"fs must be > {2 * p['f2']} Hz for the W_d band limit, got {fs}")
+    w1, w2, w3, w4 = (2 * np.pi * p[k] for k in ("f1", "f2", "f3", "f4"))
+    zeros = np.array([0.0, 0.0, -w3])
+    poles = np.concatenate([np.roots([1.0, np.sqrt(2) * w1, w1**2]), np.roots([1.0, np.sqrt(2) * w2, w2**2]),
+                            np.roots([1.0, w4 / p["Q4"], w4**2])])
+    gain = w2**2 * w4**2 / w3
+    sos = signal.zpk2sos(*signal.bilinear_zpk(zeros, poles, gain, fs))
+    return signal.sosfilt(sos, np.asarray(x, dtype=float))
+
+
+def peak_to_peak_values(x: np.ndarray) -> np.ndarray:
+    """Peak-to-peak values (m,) of ``x`` (n,): sums of adjacent half-cycle peaks.
+
+    A half-cycle is a run of samples of one sign between zero crossings; its
+    peak is its largest |x|. The first and last runs are cut by the record's
+    ends and are left out.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return np.zeros(0)
+    starts = np.flatnonzero(np.diff(np.signbit(x))) + 1
+    peaks = np.maximum.reduceat(np.abs(x), np.concatenate([[0], starts]))[1:-1]
+    return peaks[:-1] + peaks[1:]
+
+
+def ride_quality(df: pd.DataFrame, columns: tuple[str, ...] = ("a_cx", "a_cy"), prefix: str = "",
+                 window: tuple[float, float] | None = None) -> pd.DataFrame:
+    """ISO 18738-1 style horizontal ride quality of a run.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A run with a uniformly sampled ``time`` column [s] (>= 200 Hz).
+    columns : tuple of str
+        Horizontal accelerations [m/s2] without prefix.
+    prefix : str
+        Column prefix, e.g. ``"dyn."``.
+    window : (float, float), optional
+        Evaluation interval [s] (after weighting the whole record), e.g. the
+        constant-speed phase; default: the whole run.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index = column names; ``max_pp`` and ``a95_pp`` of the W_d-weighted
+        signal [m/s2], and the same in milli-g (``max_pp_mg``, ``a95_pp_mg``).
+    """
+    t = df["time"].to_numpy(dtype=float)
+    fs = 1.0 / float(t[1] - t[0])
+    keep = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
+    rows = {}
+    for name in columns:
+        col = prefix + name
+        if col not in df:
+            raise ValueError(f"results have no column {col!r}")
+        pp = peak_to_peak_values(wd_weighting(df[col].to_numpy(), fs)[keep])
+        max_pp = float(pp.max()) if pp.size else 0.0
+        a95 = float(np.percentile(pp, 95)) if pp.size else 0.0
+        rows[name] = {"max_pp": max_pp, "a95_pp": a95,
+                      "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N}
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+#: standard gravity [m/s2] (ride quality is usually quoted in milli-g)
+G_N = 9.80665

@@ -16,7 +16,7 @@ from typing import Callable, Literal
 import pandas as pd
 
 from components.aero import AeroCoefficients, AeroLoad
-from components.metrics import percent_change, response_statistics, stiffness_range
+from components.metrics import percent_change, response_statistics, ride_quality, stiffness_range
 from components.monolithic import MonolithicConfig, run_monolithic
 from components.params import DEFAULT_PARAMS
 
@@ -49,6 +49,8 @@ class PaperStudy:
         :func:`components.metrics.response_statistics` of each run.
     change : pandas.DataFrame
         Percent change varying vs fixed [%].
+    ride_fixed, ride_varying : pandas.DataFrame
+        :func:`components.metrics.ride_quality` (W_d-weighted peak-to-peak) of each run.
     """
 
     fixed: pd.DataFrame
@@ -56,11 +58,15 @@ class PaperStudy:
     stats_fixed: pd.DataFrame = field(init=False)
     stats_varying: pd.DataFrame = field(init=False)
     change: pd.DataFrame = field(init=False)
+    ride_fixed: pd.DataFrame = field(init=False)
+    ride_varying: pd.DataFrame = field(init=False)
 
     def __post_init__(self) -> None:
         self.stats_fixed = response_statistics(self.fixed)
         self.stats_varying = response_statistics(self.varying)
         self.change = percent_change(self.stats_fixed, self.stats_varying)
+        self.ride_fixed = ride_quality(self.fixed)
+        self.ride_varying = ride_quality(self.varying)
 
     @property
     def k_c_range(self) -> tuple[float, float]:
@@ -136,6 +142,13 @@ def paper_table(study: PaperStudy) -> pd.DataFrame:
         paper = PAPER_FIGURES["max_abs_change_pct"].get(name, float("nan"))
         rows.append((f"max |{name}| change [%]", float(study.change.loc[name, "max_abs"]), paper))
         rows.append((f"RMS {name} change [%]", float(study.change.loc[name, "rms"]), float("nan")))
+    ride_change = percent_change(study.ride_fixed, study.ride_varying)
+    for name in study.ride_varying.index:
+        rows.append((f"{name} W_d max p-p, time-varying [mg]", float(study.ride_varying.loc[name, "max_pp_mg"]),
+                     float("nan")))
+        rows.append((f"{name} W_d A95 p-p, time-varying [mg]", float(study.ride_varying.loc[name, "a95_pp_mg"]),
+                     float("nan")))
+        rows.append((f"{name} W_d A95 p-p change [%]", float(ride_change.loc[name, "a95_pp"]), float("nan")))
     return pd.DataFrame(rows, columns=["quantity", "this model", "paper"]).set_index("quantity")
 
 

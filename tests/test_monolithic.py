@@ -70,3 +70,34 @@ def test_metrics(short_run):
     assert k_lo <= short_run["k_c3"].min() and k_hi >= short_run["k_c3"].max()
     with pytest.raises(ValueError, match="dyn.a_cx"):
         response_statistics(short_run, prefix="dyn.")
+
+
+# ISO 2631-1 Table 3, W_d weighting factors (published values, not computed here).
+WD_TABLE = {0.5: 0.853, 1.0: 1.011, 2.0: 0.890, 4.0: 0.512, 8.0: 0.253, 16.0: 0.125}
+
+
+@pytest.mark.parametrize("f, weight", sorted(WD_TABLE.items()))
+def test_wd_weighting_matches_iso_table(f, weight):
+    from components.metrics import wd_weighting
+
+    fs = 1000.0
+    t = np.arange(int(60 * fs)) / fs
+    y = wd_weighting(np.sin(2 * np.pi * f * t), fs)
+    steady = y[len(y) // 2:]  # after the filter's transient
+    assert np.sqrt(2) * np.sqrt(np.mean(steady**2)) == pytest.approx(weight, rel=0.01)
+
+
+def test_peak_to_peak_of_sine_and_a95():
+    from components.metrics import peak_to_peak_values, ride_quality
+
+    t = np.arange(20000) * 1e-3
+    x = 0.3 * np.sin(2 * np.pi * 1.0 * t + 0.1)
+    pp = peak_to_peak_values(x)
+    np.testing.assert_allclose(pp, 0.6, rtol=1e-4)
+    assert len(pp) == 38  # 41 half-cycles in 20 s at 1 Hz, the 2 cut by the ends left out
+    df = pd.DataFrame({"time": t, "a_cx": x, "a_cy": 2 * x})
+    rq = ride_quality(df, window=(5.0, 20.0))
+    # W_d passes 1 Hz with gain 1.011; a_cy is twice a_cx
+    assert rq.loc["a_cx", "max_pp"] == pytest.approx(0.6 * 1.011, rel=0.01)
+    assert rq.loc["a_cy", "a95_pp"] == pytest.approx(2 * rq.loc["a_cx", "a95_pp"], rel=1e-9)
+    assert rq.loc["a_cx", "max_pp_mg"] == pytest.approx(1e3 * rq.loc["a_cx", "max_pp"] / 9.80665)
