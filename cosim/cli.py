@@ -405,6 +405,24 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``sweep PARAM V1 V2 ...``: the paper comparison over one parameter (monolithic path)."""
+    from cosim.plots import plot_sweep
+    from cosim.study import sweep
+
+    progress = _Progress(not args.no_progress and sys.stderr.isatty())
+    try:
+        frame = sweep(args.parameter, args.values, t_stop=args.stop, dt=args.step, progress=progress)
+    finally:
+        progress.close()
+    args.output.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(args.output / "sweep.csv")
+    figure = plot_sweep(frame, args.output / "sweep.png")
+    print(frame.to_string(float_format=lambda x: f"{x:.4g}"))
+    print(f"table in {args.output / 'sweep.csv'}, figure {figure}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- parser and main
 
 
@@ -441,6 +459,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build-fmus", parents=[common], help="build AeroLoad, RailExcitation, ElevatorDynamics")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the build folder)")
     p.set_defaults(func=cmd_build_fmus)
+    p = sub.add_parser("sweep", parents=[common],
+                       help="time-varying vs fixed stiffness over one parameter (C_hx or a dynamics parameter)")
+    p.add_argument("parameter", help="C_hx or an ElevatorDynamics structural parameter, e.g. F_pre, k_s")
+    p.add_argument("values", type=float, nargs="+", help="values to try")
+    p.add_argument("-o", "--output", type=Path, default=Path("results") / "sweep", help="output folder")
+    p.add_argument("--stop", type=float, default=22.0, help="stop time of each run [s]")
+    p.add_argument("--step", type=float, default=1e-3, help="time step [s]")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("paper", parents=[common], help="the paper's fixed vs time-varying comparison: table and figures")
     p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")
     p.add_argument("--stop", type=float, default=None, help="shorter stop time [s] for a quick look")

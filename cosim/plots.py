@@ -79,3 +79,22 @@ def plot_study(fixed: pd.DataFrame, varying: pd.DataFrame, out_dir: Path) -> lis
     paths = [plot_contact(varying, out_dir / "contact.png")]
     paths += [plot_response(fixed, varying, name, out_dir / f"{name}.png") for name in RESPONSES]
     return paths
+
+
+def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
+    """Percent change of the peak responses and the k_c range over a swept parameter."""
+    fig, (ax_c, ax_k) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    x = frame.index.to_numpy(dtype=float)
+    for col in (c for c in frame.columns if c.startswith("max_abs_change_pct_")):
+        ax_c.plot(x, frame[col], marker="o", label=col.removeprefix("max_abs_change_pct_"))
+    ax_c.set_ylabel("max |response| change [%]\n(time-varying vs fixed k_c)")
+    ax_c.legend(fontsize=8)
+    ax_k.fill_between(x, frame["k_c_min"], frame["k_c_max"], alpha=0.3)
+    ax_k.plot(x, frame["k_c_min"], marker="o")
+    ax_k.plot(x, frame["k_c_max"], marker="o")
+    ax_k.set_ylabel("k_c range [N/m]")
+    ax_k.set_xlabel(frame.index.name or "parameter")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

@@ -294,3 +294,16 @@ def _rebind(parser, func):
         for sub in action.choices.values():
             sub.set_defaults(func=func)
     return parser
+
+
+def test_sweep_command(tmp_path, capsys):
+    code, out, err = cli(capsys, "sweep", "F_pre", "30", "40", "-o", str(tmp_path), "--stop", "2",
+                         "--step", "2e-3", "--no-progress")
+    assert code == 0, err
+    frame = pd.read_csv(tmp_path / "sweep.csv", index_col=0)
+    assert list(frame.index) == [30.0, 40.0]
+    # a higher preload stiffens every contact (Hertz: k_c grows with F)
+    assert frame.loc[40.0, "k_c_min"] > frame.loc[30.0, "k_c_min"]
+    assert (tmp_path / "sweep.png").stat().st_size > 10_000
+    code, _, err = cli(capsys, "sweep", "mass", "1")
+    assert code == 2 and "unknown sweep parameter 'mass'" in err
