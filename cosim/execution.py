@@ -35,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import fnmatch
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -48,26 +47,13 @@ from .algorithm import ComponentPorts, FixedStepAlgorithm
 from .errors import CosimError
 from .graph import AlgebraicLoop, find_algebraic_loops
 from .observers import LastValueObserver, Observer, TimeSeriesObserver
+from .scenario import FmuResolver, default_fmu_resolver
 from .slave import FMUDescription, Slave, describe, real_array
 from .spec import Event, Scenario, VariableRef
 
 log = logging.getLogger(__name__)
 
-FMUResolver = Callable[[str, "Path | None"], Path]
 Progress = Callable[[int, int], None]
-
-
-def default_fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
-    """``"builtin:Name"`` -> ``fmus.build.builtin_fmu_path(Name)``; other strings are
-    paths, relative ones resolved against ``scenario_dir`` (else the working directory)."""
-    if fmu.startswith("builtin:"):
-        from fmus.build import builtin_fmu_path  # lazy: builds FMUs on demand
-
-        return Path(builtin_fmu_path(fmu.split(":", 1)[1]))
-    path = Path(os.path.expanduser(fmu))
-    if not path.is_absolute() and scenario_dir is not None:
-        path = Path(scenario_dir) / path
-    return path
 
 
 def grid_steps(start: float, stop: float, step: float, what: str = "stop - start") -> int:
@@ -132,7 +118,7 @@ class Execution:
     def __init__(
         self,
         scenario: Scenario,
-        fmu_resolver: FMUResolver | None = None,
+        fmu_resolver: FmuResolver | None = None,
         observers: Sequence[Observer] = (),
         *,
         logging_on: bool = True,

@@ -610,28 +610,29 @@ def scenario_from_dict(
 # --------------------------------------------------------------------------- FMU resolution
 
 
-FmuResolver = Callable[[str], Path]
+#: ``(fmu_string, scenario_dir) -> Path`` of an FMU file
+FmuResolver = Callable[[str, "Path | None"], Path]
+
+
+def default_fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
+    """``"builtin:Name"`` -> ``fmus.build.builtin_fmu_path(Name)`` (built on demand); other
+    strings are paths, relative ones resolved against ``scenario_dir`` (else the working directory)."""
+    if fmu.startswith(BUILTIN_PREFIX):
+        from fmus.build import (
+            builtin_fmu_path,  # lazy: building FMUs is another module's job
+        )
+
+        return Path(builtin_fmu_path(fmu[len(BUILTIN_PREFIX):]))
+    path = Path(fmu).expanduser()
+    if not path.is_absolute() and scenario_dir is not None:
+        path = Path(scenario_dir) / path
+    return path
 
 
 def resolve_fmu(scenario: Scenario, component: ComponentSpec, fmu_resolver: FmuResolver | None = None) -> Path:
-    """Path of a component's FMU file.
-
-    ``builtin:Name`` goes to ``fmu_resolver(name)`` if given, else to
-    ``fmus.build.builtin_fmu_path(name)`` (which builds it on demand); other
-    strings are paths, relative ones resolved against the scenario file's folder.
-    """
-    spec = component.fmu
-    if spec.startswith(BUILTIN_PREFIX):
-        name = spec[len(BUILTIN_PREFIX):]
-        if fmu_resolver is not None:
-            return Path(fmu_resolver(name))
-        from fmus.build import builtin_fmu_path  # lazy: building FMUs is another module's job
-
-        return Path(builtin_fmu_path(name))
-    path = Path(spec).expanduser()
-    if not path.is_absolute() and scenario.source is not None:
-        path = Path(scenario.source).parent / path
-    return path
+    """Path of a component's FMU file through ``fmu_resolver`` (default :func:`default_fmu_resolver`)."""
+    scenario_dir = Path(scenario.source).parent if scenario.source is not None else None
+    return Path((fmu_resolver or default_fmu_resolver)(component.fmu, scenario_dir))
 
 
 def read_description(path: Path) -> Any:
@@ -828,7 +829,7 @@ def validate_scenario(
         ``describe(fmu_path) -> fmpy ModelDescription``; default
         :func:`read_description` (reads ``modelDescription.xml`` only).
     fmu_resolver : callable, optional
-        ``fmu_resolver(builtin_name) -> Path`` for ``builtin:`` FMUs.
+        ``fmu_resolver(fmu_string, scenario_dir) -> Path``; default :func:`default_fmu_resolver`.
     text : str, optional
         Raw TOML for line numbers (default: re-read ``scenario.source``).
 

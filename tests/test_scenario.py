@@ -16,6 +16,7 @@ import pytest
 from cosim.scenario import (
     ScenarioError,
     apply_overrides,
+    default_fmu_resolver,
     load_scenario,
     resolved_scenario_toml,
     validate_scenario,
@@ -262,7 +263,13 @@ def fake_fmus(tmp_path):
             zf.writestr("modelDescription.xml", _md(name, variables))
     with zipfile.ZipFile(folder / "OldME.fmu", "w") as zf:
         zf.writestr("modelDescription.xml", _md("OldME", SRC_VARS, cosim=False))
-    return lambda name: folder / f"{name}.fmu"
+
+    def resolve(fmu, scenario_dir):
+        if fmu.startswith("builtin:"):
+            return folder / f"{fmu.removeprefix('builtin:')}.fmu"
+        return default_fmu_resolver(fmu, scenario_dir)
+
+    return resolve
 
 
 def check(tmp_path, fake_fmus, text: str):
