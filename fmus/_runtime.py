@@ -72,6 +72,9 @@ class VarSpec:
         ``None`` for Integer/String variables.
     description : str
         One-line description written into the modelDescription.
+    tunable : bool
+        Parameters only: may be changed between steps (variability ``tunable``);
+        the slave's :meth:`AdapterSlave._retune` applies the change before the next step.
     """
 
     name: str
@@ -80,11 +83,12 @@ class VarSpec:
     start: Any
     unit: Optional[str]
     description: str
+    tunable: bool = False
 
 
-def real_parameter(name: str, start: float, unit: str, description: str) -> VarSpec:
-    """Declare a fixed Real parameter."""
-    return VarSpec(name, "parameter", "Real", float(start), unit, description)
+def real_parameter(name: str, start: float, unit: str, description: str, tunable: bool = False) -> VarSpec:
+    """Declare a Real parameter (fixed, or tunable between steps)."""
+    return VarSpec(name, "parameter", "Real", float(start), unit, description, tunable)
 
 
 def real_input(name: str, start: float, unit: str, description: str) -> VarSpec:
@@ -225,6 +229,7 @@ class AdapterSlave(Fmi2Slave):
         self.phase = "instantiated"  # -> "initialization" -> "stepping"
         self.initialized = False
         self.dirty = True  # parameters/inputs changed since the last initialization
+        self.retuned = False  # tunable parameters set since the last doStep
         self.failure: Optional[str] = None
         for spec in self.variable_specs():
             self._register(spec)
@@ -260,9 +265,9 @@ class AdapterSlave(Fmi2Slave):
             kwargs["variability"] = Fmi2Variability.continuous
             kwargs["setter"] = self._setter(spec.name, spec.type)
         else:
-            kwargs["variability"] = Fmi2Variability.fixed
+            kwargs["variability"] = Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed
             kwargs["initial"] = Fmi2Initial.exact
-            kwargs["setter"] = self._setter(spec.name, spec.type, fixed=True)
+            kwargs["setter"] = self._setter(spec.name, spec.type, fixed=not spec.tunable, parameter=True)
         self.register_variable(_TYPES[spec.type](spec.name, **kwargs))
 
     def _getter(self, name: str, is_output: bool = False) -> Callable[[], Any]:
@@ -278,7 +283,8 @@ class AdapterSlave(Fmi2Slave):
 
         return get_output
 
-    def _setter(self, name: str, type_name: str, fixed: bool = False) -> Callable[[Any], None]:
+    def _setter(self, name: str, type_name: str, fixed: bool = False,
+                parameter: bool = False) -> Callable[[Any], None]:
         convert = {"Real": float, "Integer": int, "String": str}[type_name]
 
         def set_value(value: Any) -> None:
@@ -288,6 +294,8 @@ class AdapterSlave(Fmi2Slave):
                 return
             self.values[name] = convert(value)
             self.dirty = True
+            if parameter and self.phase == "stepping":
+                self.retuned = True  # a tunable parameter: applied before the next step
 
         return set_value
 
@@ -398,8 +406,17 @@ class AdapterSlave(Fmi2Slave):
             return False
         return self._guard(
             f"doStep(t={current_time!r}, h={step_size!r}) failed",
-            lambda: self._step(float(current_time), float(step_size)),
+            lambda: self._retune_and_step(float(current_time), float(step_size)),
         )
+
+    def _retune_and_step(self, current_time: float, step_size: float) -> None:
+        if self.retuned:
+            self._retune()
+            self.retuned = False
+        self._step(current_time, step_size)
+
+    def _retune(self) -> None:
+        """Apply tunable parameters set since the last step (subclasses with tunable ones override)."""
 
     # ------------------------------------------------------------------ time grid
     def step_end_time(self, current_time: float, step_size: float) -> float:

@@ -36,14 +36,19 @@ _OUTPUTS = (
 def _parameters() -> tuple[VarSpec, ...]:
     coeffs = PAPER_COEFFICIENTS
     return (
-        real_parameter("rho", 1.225, "kg/m3", "air density"),
-        real_parameter("area", 3.8, "m2", "car cross-sectional area A"),
-        real_parameter("ref_length", 2.525, "m", "reference length l of the moments"),
-        real_parameter("C_hx", coeffs.C_hx, "1", "coefficient of F_hx (used when coefficient_file is empty)"),
-        real_parameter("C_hy", coeffs.C_hy, "1", "coefficient of F_hy (used when coefficient_file is empty)"),
-        real_parameter("C_pm", coeffs.C_pm, "1", "coefficient of M_pm (used when coefficient_file is empty)"),
-        real_parameter("C_ym", coeffs.C_ym, "1", "coefficient of M_ym (used when coefficient_file is empty)"),
-        real_parameter("C_rm", coeffs.C_rm, "1", "coefficient of M_rm (used when coefficient_file is empty)"),
+        real_parameter("rho", 1.225, "kg/m3", "air density (tunable)", tunable=True),
+        real_parameter("area", 3.8, "m2", "car cross-sectional area A (tunable)", tunable=True),
+        real_parameter("ref_length", 2.525, "m", "reference length l of the moments (tunable)", tunable=True),
+        real_parameter("C_hx", coeffs.C_hx, "1", "coefficient of F_hx (used when coefficient_file is empty; tunable)",
+                       tunable=True),
+        real_parameter("C_hy", coeffs.C_hy, "1", "coefficient of F_hy (used when coefficient_file is empty; tunable)",
+                       tunable=True),
+        real_parameter("C_pm", coeffs.C_pm, "1", "coefficient of M_pm (used when coefficient_file is empty; tunable)",
+                       tunable=True),
+        real_parameter("C_ym", coeffs.C_ym, "1", "coefficient of M_ym (used when coefficient_file is empty; tunable)",
+                       tunable=True),
+        real_parameter("C_rm", coeffs.C_rm, "1", "coefficient of M_rm (used when coefficient_file is empty; tunable)",
+                       tunable=True),
         VarSpec("profile", "parameter", "String", "paper", None,
                 "speed profile: 'paper' (22 s, 6.3 m/s), 'jerk_limited' (v_max, a_max, j_max, "
                 "distance) or 'table' (profile_file)"),
@@ -95,6 +100,10 @@ class AeroLoad(AdapterSlave):
         else:
             coefficients = AeroCoefficients(*(p[name] for name in ("C_hx", "C_hy", "C_pm", "C_ym", "C_rm")))
         self.aero_model = AeroModel(p["rho"], p["area"], p["ref_length"], coefficients)
+
+    def _retune(self) -> None:
+        # rho, area, ref_length and the coefficients are tunable: the next step uses the new ones
+        self._build()
 
     def _evaluate(self, t: float) -> None:
         """Set all outputs to their values at time ``t`` [s]."""

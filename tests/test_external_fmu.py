@@ -106,3 +106,4 @@ def test_external_fmu_table_changes_the_force(cfd_fmu, builtin_fmus):
     v = ext["aero.v"].to_numpy()
     expected = [closed_form(x) for x in v]
     np.testing.assert_allclose(ext["cfd.F_hx"], expected, rtol=1e-13, atol=1e-300)
+

@@ -405,3 +405,19 @@ def test_fmus_run_without_the_checkout_and_without_pandas(tmp_path: Path, fmu_pa
                             cwd=tmp_path, timeout=300)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok"
+
+
+def test_aero_coefficients_are_tunable_between_steps(slaves) -> None:
+    aero = slaves("AeroLoad")
+    _start(aero)
+    h, forces = 0.01, []
+    for n in range(800):
+        if n == 500:
+            aero.set_real(["C_hx", "rho"], [2.4, 1.0])  # a retuned surrogate from t = 5 s on
+        aero.fmu.doStep(n * h, h)
+        forces.append(aero.get_real(["F_hx"])[0])
+    t = (np.arange(800) + 1) * h
+    v = paper_profile().velocity(t)
+    expected = np.where(t <= 5.0 + 1e-12, 0.5 * 1.2 * 1.225, 0.5 * 2.4 * 1.0) * v**2 * 3.8
+    np.testing.assert_allclose(forces, expected, rtol=1e-12, atol=1e-12)
+

@@ -108,3 +108,15 @@ def test_jacobi_converges_at_first_order(resolver):
         errors.append(_rel(df["dyn.a_cx"].to_numpy(), mono["a_cx"].to_numpy()))
     ratios = [errors[0] / errors[1], errors[1] / errors[2]]
     assert all(1.6 < r < 2.5 for r in ratios), (errors, ratios)
+
+
+def test_event_retunes_the_aero_coefficient(resolver):
+    from cosim.spec import Event, VariableRef
+
+    sc = _paper(2.0, 1e-3, "gauss-seidel")
+    sc.events = [Event(1.0, VariableRef("aero", "C_hx"), "set", 2.4)]  # a tunable parameter
+    df = _run(sc, resolver)
+    v, F = df["aero.v"].to_numpy(), df["aero.F_hx"].to_numpy()
+    # the event acts from the step starting at 1 s: F_hx(t > 1 s) uses the new coefficient
+    C = np.where(df["time"].to_numpy() > 1.0 + 1e-9, 2.4, 1.2)
+    np.testing.assert_allclose(F, 0.5 * C * 1.225 * v**2 * 3.8, rtol=1e-12)
