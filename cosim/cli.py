@@ -280,6 +280,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     outcome = run_scenario(Path(args.scenario), args.output, args.set or [], show)
     print(f"results in {outcome.out_dir} ({0 if outcome.results is None else len(outcome.results)} rows, "
           f"{outcome.wall_time:.3f} s wall)")
+    if not args.no_plot and outcome.results is not None:
+        from cosim.plots import plot_run
+
+        figure = plot_run(outcome.results, outcome.out_dir / "results.png")
+        if figure is not None:
+            print(f"  figure: {figure}")
     for line in outcome.summary:
         print("  " + line)
     if isinstance(outcome.error, KeyboardInterrupt):
@@ -447,6 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = scenario_cmd("run", "run a scenario and write results.csv, scenario.toml, manifest.json")
     p.add_argument("-o", "--output", type=Path, default=None, help="output folder (default results/<name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plot", action="store_true", help="do not draw results.png")
     p.set_defaults(func=cmd_run)
     scenario_cmd("validate", "check a scenario (data and FMU interfaces) without running it").set_defaults(
         func=cmd_validate)

@@ -98,3 +98,43 @@ def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+#: variable-name groups of a co-simulation result drawn by :func:`plot_run`, in order
+RUN_GROUPS = (
+    ("horizontal acceleration [m/s²]", ("a_cx", "a_cy")),
+    ("angular acceleration [rad/s²]", ("alpha_x", "alpha_y", "alpha_z")),
+    ("contact stiffness [N/m]", tuple(f"k_c{i}" for i in range(1, 13))),
+    ("contact force [N]", tuple(f"f_c{i}" for i in range(1, 13))),
+)
+
+
+def plot_run(df: pd.DataFrame, path: Path, max_panels: int = 6) -> Path | None:
+    """Time histories of a run's results (``time``, ``component.variable`` columns).
+
+    Our dynamics outputs are grouped (accelerations, stiffnesses, forces); for any
+    other system the first recorded variables get a panel each. Returns ``None``
+    when there is nothing to draw.
+    """
+    panels = []
+    for label, names in RUN_GROUPS:
+        cols = [c for c in df.columns if c.rsplit(".", 1)[-1] in names]
+        if cols:
+            panels.append((label, cols))
+    if not panels:
+        panels = [(c, [c]) for c in df.columns if c != "time"]
+    panels = panels[:max_panels]
+    if not panels or len(df) < 2:
+        return None
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.4 * len(panels)), sharex=True, squeeze=False)
+    for ax, (label, cols) in zip(axes[:, 0], panels):
+        for col in cols:
+            ax.plot(df["time"], df[col], lw=0.6, label=col)
+        ax.set_ylabel(label, fontsize=8)
+        if 1 < len(cols) <= 4:
+            ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -145,6 +145,7 @@ def test_run_writes_results_scenario_and_manifest(tmp_path, capsys, builtin_fmus
     assert dyn["sha256"] == hashlib.sha256(Path(dyn["path"]).read_bytes()).hexdigest()
     assert manifest["wall_time_s"] > 0
     assert "peak |dyn.a_cx|" in out and "k_c range" in out
+    assert (out_dir / "results.png").stat().st_size > 10_000 and "figure:" in out
 
 
 def test_run_default_output_dir(tmp_path, capsys, builtin_fmus, monkeypatch):

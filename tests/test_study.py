@@ -50,3 +50,16 @@ def test_strip_prefix():
     import pandas as pd
     df = pd.DataFrame({"time": [0.0], "dyn.a_cx": [1.0], "aero.v": [2.0]})
     assert list(strip_prefix(df).columns) == ["time", "a_cx", "v"]
+
+
+def test_plot_run_groups_and_fallback(tmp_path):
+    import pandas as pd
+
+    from cosim.plots import plot_run
+
+    t = np.linspace(0, 1, 50)
+    ours = pd.DataFrame({"time": t, "dyn.a_cx": np.sin(t), "dyn.k_c1": 1e5 + t, "aero.v": t})
+    assert plot_run(ours, tmp_path / "ours.png").stat().st_size > 5_000
+    other = pd.DataFrame({"time": t, "plant.y": t**2})
+    assert plot_run(other, tmp_path / "other.png") is not None
+    assert plot_run(pd.DataFrame({"time": t}), tmp_path / "none.png") is None
