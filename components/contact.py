@@ -122,12 +122,22 @@ class HertzLineContact:
         ndarray [N]
             Contact force, same shape as ``delta``.
         """
+        return self.force_and_tangent(delta)[0]
+
+    def force_and_tangent(self, delta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """``F(delta)`` [N] and ``dF/d delta`` [N/m] in one evaluation; both 0 on lift-off.
+
+        With ``F = c exp(1 + w)``, ``w = W_{-1}(-delta A / (e c))``, the log term is
+        ``ln(c/F) = -(1 + w)``, so the tangent ``A / ln(c/F)`` needs no further logarithm.
+        """
         delta = np.asarray(delta, dtype=float)
         y = delta * self._A / self.force_limit
         if np.any(y > 1.0):
             raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
         F = np.zeros_like(delta)
+        k_t = np.zeros_like(delta)
         touching = y > 0
         w = lambertw(-y[touching] / np.e, k=-1).real
         F[touching] = self.force_limit * np.exp(1.0 + w)
-        return F
+        k_t[touching] = self._A / -(1.0 + w)
+        return F, k_t

@@ -93,10 +93,7 @@ class ContactSet:
         f : ndarray (12,) [N]
             Contact forces.
         """
-        f = self.forces(compression)
-        k_t = np.zeros_like(f)
-        on = f > 0
-        k_t[on] = self.law.tangent_stiffness(f[on])
+        f, k_t = self.law.force_and_tangent(self.delta0 + compression)
         return self.facing * (f - self.F_pre), k_t, f
 
 
@@ -125,6 +122,7 @@ class ElevatorDynamics:
         self._stepper: NewmarkStepper | None = None
         self._e = np.zeros(N_ROLLER)
         self._q_static = np.zeros(N_DOF)
+        self._q_static_prev = np.zeros(N_DOF)
         self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
         self.f_c = np.full(N_ROLLER, self.contacts.F_pre)
 
@@ -147,13 +145,15 @@ class ElevatorDynamics:
         """
         K_s = self.model.K_s
         F = self.model.load(aero, np.zeros(N_ROLLER), np.zeros(N_ROLLER))
-        q, e0 = self._q_static, np.zeros(N_ROLLER)
+        e0 = np.zeros(N_ROLLER)
+        # linear predictor from the last two solutions: the load is smooth in time
+        q = 2.0 * self._q_static - self._q_static_prev
         for _ in range(max_iter):
             g_r, k_t, f = self.contacts.restoring(self.model.compression(q, e0))
             r = F - K_s @ q
             r[N_CAR:] -= g_r
             if np.max(np.abs(r)) <= tol:
-                self._q_static = q
+                self._q_static_prev, self._q_static = self._q_static, q
                 return f
             J = K_s.copy()
             J[self._idx, self._idx] += k_t
@@ -183,6 +183,7 @@ class ElevatorDynamics:
         """
         loads, e = self._check(loads, e)
         self._q_static = np.zeros(N_DOF)
+        self._q_static_prev = np.zeros(N_DOF)
         self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
         self._update_stiffness(loads)
         self._e = e
@@ -267,7 +268,7 @@ class ElevatorDynamics:
         return {
             "n": st.state.n, "q": st.state.q.copy(), "v": st.state.v.copy(), "a": st.state.a.copy(),
             "t0": st.t0, "k_c": self.k_c.copy(), "f_c": self.f_c.copy(), "e": self._e.copy(),
-            "q_static": self._q_static.copy(), "K": st.K.copy(),
+            "q_static": self._q_static.copy(), "q_static_prev": self._q_static_prev.copy(), "K": st.K.copy(),
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -281,3 +282,4 @@ class ElevatorDynamics:
         self.f_c = np.array(state["f_c"], float)
         self._e = np.array(state["e"], float)
         self._q_static = np.array(state["q_static"], float)
+        self._q_static_prev = np.array(state["q_static_prev"], float)

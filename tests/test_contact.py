@@ -65,3 +65,13 @@ def test_loss_of_contact(law):
     with pytest.raises(ValueError, match="F must be > 0"):
         law.deflection(np.array([1.0, -2.0]))
     np.testing.assert_array_equal(law.force_from_deflection(np.array([-1e-4, 0.0])), [0.0, 0.0])
+
+
+def test_force_and_tangent_consistent(law):
+    F = np.array([0.5, 40.0, 300.0])
+    f, k_t = law.force_and_tangent(law.deflection(F))
+    np.testing.assert_allclose(f, F, rtol=1e-10)
+    np.testing.assert_allclose(k_t, law.tangent_stiffness(F), rtol=1e-9)
+    f0, k0 = law.force_and_tangent(np.array([-1e-5, 0.0]))
+    np.testing.assert_array_equal(f0, 0.0)
+    np.testing.assert_array_equal(k0, 0.0)

@@ -51,8 +51,9 @@ def test_quasi_static_stiffness_follows_load():
     assert np.all(d.k_c[X_LOADED] > k0[X_LOADED])
     assert np.all(d.k_c[X_UNLOADED] < k0[X_UNLOADED])
     np.testing.assert_allclose(d.k_c[Y_ROLLERS], k0[Y_ROLLERS], rtol=1e-14)
+    # a second solve (another starting point) agrees to the solver's 1e-9 N force tolerance
     f = d.static_contact_forces(np.array([110.0, 0, 0, 0, 0]))
-    np.testing.assert_allclose(d.k_c, d.contacts.secant(f), rtol=1e-14)
+    np.testing.assert_allclose(d.k_c, d.contacts.secant(f), rtol=1e-10)
 
 
 def test_quasi_static_without_aero_equals_fixed():
