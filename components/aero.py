@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import astuple, dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Protocol
 
@@ -83,6 +84,11 @@ class AeroCoefficients:
 
     def as_array(self) -> np.ndarray:
         """Coefficients : ndarray (5,) [-] in :data:`COEFFICIENT_NAMES` order."""
+        return self._array.copy()
+
+    @cached_property
+    def _array(self) -> np.ndarray:
+        # computed once: astuple() is slow and at() runs every communication step in the FMU
         return np.array(astuple(self), dtype=float)
 
     def at(self, t: ArrayLike, v: ArrayLike) -> np.ndarray:
@@ -99,7 +105,7 @@ class AeroCoefficients:
             Broadcast shape of ``t`` and ``v`` plus the coefficient axis.
         """
         shape = np.broadcast_shapes(np.shape(t), np.shape(v))
-        return np.broadcast_to(self.as_array(), shape + (5,)).copy()
+        return np.broadcast_to(self._array, shape + (5,)).copy()
 
 
 PAPER_COEFFICIENTS = AeroCoefficients(C_hx=1.2)  # ASSUMED, see module docstring
