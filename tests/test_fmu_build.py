@@ -15,7 +15,7 @@ from fmpy.validation import validate_fmu
 
 from fmus import build
 from fmus.build import BUILTIN_FMUS, BuildError, builtin_fmu_path, rewrite_imports
-from fmus.chain import open_slave
+from fmu_chain import open_slave
 from fmus.modeldescription import deterministic_guid
 
 pytestmark = pytest.mark.slow

@@ -11,7 +11,7 @@ from fmpy import read_model_description
 from components.dynamics import OUTPUT_NAMES, STIFFNESS_MODES
 from components.monolithic import MonolithicConfig, run_monolithic
 from fmus.build import BUILTIN_FMUS
-from fmus.chain import AERO_OUTPUTS, EXCITATIONS, run_chain
+from fmu_chain import AERO_OUTPUTS, EXCITATIONS, run_chain
 
 pytestmark = pytest.mark.slow
 

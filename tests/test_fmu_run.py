@@ -20,7 +20,7 @@ from components.rail import PositionRailExcitation, TimeRailExcitation
 from fmus import build
 from fmus._runtime import resource_dir_from_location
 from fmus.build import BUILTIN_FMUS
-from fmus.chain import AERO_OUTPUTS, EXCITATIONS, Slave, open_slave
+from fmu_chain import AERO_OUTPUTS, EXCITATIONS, Slave, open_slave
 
 pytestmark = pytest.mark.slow
 DISCARD = 2

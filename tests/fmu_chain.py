@@ -1,4 +1,4 @@
-"""A minimal FMPy master for the three FMUs (reference loop for tests and other masters).
+"""A minimal FMPy master for the three FMUs: the hand-written reference loop of the FMU tests.
 
 :func:`run_chain` steps ``AeroLoad -> RailExcitation -> ElevatorDynamics``
 with a fixed communication step, either Gauss--Seidel (sources first, each
