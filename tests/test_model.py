@@ -81,3 +81,25 @@ def test_aero_load_mapping(model):
     # F_hx->x, F_hy->y, M_pm->theta_y, M_ym->theta_z, M_rm->theta_x
     np.testing.assert_array_equal(F[:N_CAR], [1.0, 2.0, 5.0, 3.0, 4.0])
     np.testing.assert_array_equal(F[N_CAR:], 0.0)
+
+
+def test_newmark_free_vibration_oscillates_at_the_eigenfrequency():
+    # Released from its lowest mode shape, the undamped 17-DOF model must oscillate at
+    # that mode's eigh frequency (Newmark's period error is O((w dt)^2), ~1e-6 here).
+    from components.newmark import NewmarkStepper
+
+    m = ElevatorModel()
+    K = m.K(np.full(12, KC))
+    w2, modes = sla.eigh(K, m.M)
+    period = 2 * np.pi / np.sqrt(w2[0])
+    dt = period / 2000
+    st = NewmarkStepper(m.M, np.zeros((17, 17)), K, dt, 1e-3 * modes[:, 0], np.zeros(17), np.zeros(17),
+                        n_block=N_CAR)
+    q = [st.state.q @ m.M @ modes[:, 0]]
+    for _ in range(int(3.2 * 2000)):
+        q.append(st.step(np.zeros(17)).q @ m.M @ modes[:, 0])
+    q = np.array(q)
+    crossings = np.flatnonzero(np.diff(np.signbit(q)))  # upward and downward zero crossings
+    t_cross = (crossings + q[crossings] / (q[crossings] - q[crossings + 1])) * dt
+    measured = 2 * np.mean(np.diff(t_cross))
+    assert measured == pytest.approx(period, rel=1e-5)
