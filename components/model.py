@@ -85,6 +85,9 @@ ROLLERS: tuple[RollerGeometry, ...] = (
 
 #: Aero load order -> car DOF it acts on: F_hx->x, F_hy->y, M_pm->theta_y, M_ym->theta_z, M_rm->theta_x.
 AERO_DOF = (0, 1, 3, 4, 2)
+# index arrays of the per-step hot path (load vector, stiffness update), built once
+_AERO_IDX = np.array(AERO_DOF)
+_ROLLER_IDX = np.arange(N_CAR, N_DOF)
 
 
 def attachment_row(roller: RollerGeometry, p: ElevatorParams) -> np.ndarray:
@@ -131,7 +134,7 @@ class ElevatorModel:
     def B(self) -> np.ndarray:
         """Aero load map ``B`` : ndarray (17, 5), columns in ``AERO_NAMES`` order."""
         B = np.zeros((N_DOF, 5))
-        B[list(AERO_DOF), range(5)] = 1.0
+        B[_AERO_IDX, range(5)] = 1.0
         return B
 
     @cached_property
@@ -159,8 +162,7 @@ class ElevatorModel:
     def K(self, k_c: np.ndarray) -> np.ndarray:
         """Stiffness matrix for contact stiffnesses ``k_c`` : ndarray (12,) [N/m] -> (17, 17) [N/m]."""
         K = self.K_s.copy()
-        idx = np.arange(N_CAR, N_DOF)
-        K[idx, idx] += k_c
+        K[_ROLLER_IDX, _ROLLER_IDX] += k_c
         return K
 
     def load(self, aero: np.ndarray, k_c: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -176,7 +178,7 @@ class ElevatorModel:
             Rail irregularity under each roller.
         """
         F = np.zeros(N_DOF)
-        F[list(AERO_DOF)] = aero
+        F[_AERO_IDX] = aero
         F[N_CAR:] = k_c * e
         return F
 
