@@ -17,6 +17,8 @@ import pandas as pd
 from scipy import signal
 
 RESPONSE_NAMES = ("a_cx", "a_cy", "alpha_y", "alpha_z")
+#: standard gravity [m/s2] (ride quality is usually quoted in milli-g)
+G_N = 9.80665
 
 
 def response_statistics(df: pd.DataFrame, columns: tuple[str, ...] = RESPONSE_NAMES,
@@ -151,6 +153,3 @@ def ride_quality(df: pd.DataFrame, columns: tuple[str, ...] = ("a_cx", "a_cy"), 
                       "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N}
     return pd.DataFrame.from_dict(rows, orient="index")
 
-
-#: standard gravity [m/s2] (ride quality is usually quoted in milli-g)
-G_N = 9.80665
