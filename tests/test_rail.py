@@ -68,7 +68,9 @@ def test_matches_scipy_savgol_filter_interior(window, order):
     filt = noise.values(n)
     h = window // 2
     ref = savgol_filter(raw, window, order, axis=1)
-    np.testing.assert_allclose(filt[:, h:-h], ref[:, h:-h], rtol=1e-10, atol=1e-18)
+    # near-zero samples differ by rounding only: the absolute floor scales with the signal
+    np.testing.assert_allclose(filt[:, h:-h], ref[:, h:-h], rtol=1e-10,
+                               atol=1e-12 * np.abs(ref).max())
 
 
 def test_filtered_sigma_ratio_closed_forms():
