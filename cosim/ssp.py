@@ -1,8 +1,9 @@
-"""SSP 1.0 export and import of scenarios (libcosim-compatible).
+"""SSP 1.0 export and import of scenarios, readable by libcosim and OMSimulator.
 
 :func:`export_ssp` writes an archive holding ``SystemStructure.ssd`` and the
-FMUs under ``resources/``. What libcosim's SSP reader needs (learned from its
-``ssp_parser``):
+FMUs under ``resources/``. What each tool needs of it:
+
+libcosim (learned from its ``ssp_parser``):
 
 - the base step as ``DefaultExperiment/Annotations/Annotation[@type="com.opensimulationplatform"]
   /osp:Algorithm/osp:FixedStepAlgorithm/@baseStepSize`` (otherwise the step
@@ -12,10 +13,28 @@ FMUs under ``resources/``. What libcosim's SSP reader needs (learned from its
   ``ParameterBinding/ParameterValues`` (used here) or in a ``.ssv`` file;
 - ``ssc:LinearTransformation`` on a connection becomes a libcosim function.
 
+OMSimulator 3.0 (learned from its ``Model``/``System``/``Connector`` importers,
+which match prefixed tag names literally, so the prefixes ``ssd``, ``ssc``,
+``ssv`` and ``oms`` are part of the contract):
+
+- the system must carry ``Annotations/Annotation[@type="org.openmodelica"]/
+  oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster`` (its
+  ``oms-ma`` master, a Jacobi scheme) as the *first* annotation, otherwise
+  the system has no type ("[NewSystem] internal error");
+- the SSD's top level may hold only ``System``, ``Units``, ``Enumerations`` and
+  ``DefaultExperiment`` (anything else: "wrong xml schema detected");
+- connectors may not be ``ssc:String`` (it cannot import them);
+- the system needs a name of its own: the SSD's name is its model name;
+- names must be identifiers (``[A-Za-z_][A-Za-z0-9_]*``);
+- it ignores ``osp:StepSizeHint``, ``ssc:LinearTransformation`` (it converts
+  only by connector units) and ``ssv:String`` parameter values: the export
+  warns when a scenario depends on them.
+
 What SSP cannot say (Gauss-Seidel vs. Jacobi, extrapolation, outputs, events)
-goes into an ``org.elevator-cosim`` annotation that other tools ignore and
-:func:`import_ssp` reads back. libcosim always runs its fixed-step algorithm
-(all components step, then values are transferred): a Jacobi scheme.
+goes into an ``org.elevator-cosim`` annotation on the system, after
+OMSimulator's, that other tools ignore and :func:`import_ssp` reads back.
+libcosim and OMSimulator both run fixed-step Jacobi (all components step,
+then values are transferred).
 """
 
 from __future__ import annotations
@@ -46,10 +65,16 @@ NS = {
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "https://opensimulationplatform.com/SSP/1.0",
     "ec": "https://github.com/elevator-cosim/ssp/1.0",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 OSP_ANNOTATION = "com.opensimulationplatform"
+OMS_ANNOTATION = "org.openmodelica"
 OUR_ANNOTATION = "org.elevator-cosim"
 SSD_NAME = "SystemStructure.ssd"
+SYSTEM_NAME = "root"  # OMSimulator's convention; it must differ from the SSD's (model) name
+OMS_MASTER = "oms-ma"  # OMSimulator's fixed-step master algorithm
+OMS_RELATIVE_TOLERANCE = 1e-4  # unused by oms-ma; written because OMSimulator's own export does
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _TYPES = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
 
 for _prefix, _uri in NS.items():
@@ -83,13 +108,15 @@ def _annotation(parent: ET.Element, tag: str, kind: str) -> ET.Element:
 
 
 def _connectors(comp_el: ET.Element, md: Any, bound: Iterable[str], used_units: set[str]) -> None:
+    # No String connectors: OMSimulator cannot import them, and no connection
+    # of ours carries a string (String parameters are still bound by value).
     bound = set(bound)
     connectors = ET.SubElement(comp_el, _q("ssd:Connectors"))
     for var in md.modelVariables:
         kind = var.causality if var.causality in ("input", "output") else None
         if kind is None and var.name in bound:
             kind = "parameter"
-        if kind is None or var.type not in _TYPES:
+        if kind is None or var.type not in _TYPES or var.type == "String":
             continue
         conn = ET.SubElement(connectors, _q("ssd:Connector"), name=var.name, kind=kind)
         attrs = {}
@@ -128,9 +155,9 @@ def _units_element(root: ET.Element, used: set[str]) -> None:
         ET.SubElement(unit_el, _q("ssc:BaseUnit"), **attrs)
 
 
-def _our_annotation(root: ET.Element, scenario: Scenario) -> None:
+def _our_annotation(annotations: ET.Element, scenario: Scenario) -> None:
     exp = scenario.experiment
-    ann = _annotation(root, "ssd", OUR_ANNOTATION)
+    ann = ET.SubElement(annotations, _q("ssc:Annotation"), type=OUR_ANNOTATION)
     el = ET.SubElement(ann, _q("ec:Scenario"), name=scenario.name, algorithm=exp.algorithm,
                        extrapolation=exp.extrapolation, fixedPoint=_fmt(exp.fixed_point),
                        maxIterations=str(exp.max_iterations), tolerance=repr(exp.tolerance))
@@ -146,6 +173,46 @@ def _our_annotation(root: ET.Element, scenario: Scenario) -> None:
                       value=_fmt(ev.value), type=kind)
 
 
+def _system_annotations(system: ET.Element, scenario: Scenario) -> None:
+    """OMSimulator's master first (it reads only the first annotation), then ours."""
+    annotations = ET.SubElement(system, _q("ssd:Annotations"))
+    oms = ET.SubElement(annotations, _q("ssc:Annotation"), type=OMS_ANNOTATION)
+    info = ET.SubElement(ET.SubElement(oms, _q("oms:Annotations")), _q("oms:SimulationInformation"))
+    ET.SubElement(info, _q("oms:FixedStepMaster"), description=OMS_MASTER,
+                  stepSize=repr(scenario.experiment.step), relativeTolerance=repr(OMS_RELATIVE_TOLERANCE))
+    _our_annotation(annotations, scenario)
+
+
+def _model_name(name: str) -> str:
+    """``name`` as an identifier (OMSimulator's model name); not :data:`SYSTEM_NAME`."""
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    if not _IDENT.fullmatch(ident):
+        ident = f"_{ident}"
+    return f"{ident}_model" if ident == SYSTEM_NAME else ident
+
+
+def _warn_foreign_semantics(scenario: Scenario, descriptions: dict[str, Any]) -> None:
+    """Log what libcosim or OMSimulator will run differently from ``elevator-cosim run``."""
+    exp = scenario.experiment
+    if exp.algorithm != "jacobi":
+        log.warning("%s: algorithm %r is kept for `elevator-cosim run`; libcosim and OMSimulator step "
+                    "every SSP Jacobi-style", scenario.name, exp.algorithm)
+    for comp in scenario.components:
+        if comp.step_multiple != 1:
+            log.warning("%s: step_multiple %d written as osp:StepSizeHint; OMSimulator ignores it and steps "
+                        "it at the base step", comp.name, comp.step_multiple)
+        types = {v.name: v.type for v in descriptions[comp.name].modelVariables}
+        strings = [n for n in comp.parameters if types.get(n) == "String"]
+        if strings:
+            log.warning("%s: String parameters %s are written as ssv:String; OMSimulator does not apply them "
+                        "(the FMU keeps its start values there)", comp.name, ", ".join(strings))
+    if any(c.factor != 1.0 or c.offset != 0.0 for c in scenario.connections):
+        log.warning("%s: connection factors/offsets are written as ssc:LinearTransformation; OMSimulator "
+                    "ignores it (it converts by connector units only)", scenario.name)
+    if scenario.events:
+        log.warning("%s: events are kept for `elevator-cosim run` only; other tools ignore them", scenario.name)
+
+
 def system_structure(scenario: Scenario, descriptions: dict[str, Any]) -> ET.ElementTree:
     """The ``SystemStructure.ssd`` tree of a scenario.
 
@@ -157,8 +224,12 @@ def system_structure(scenario: Scenario, descriptions: dict[str, Any]) -> ET.Ele
         Component name -> FMPy ``ModelDescription`` of its FMU.
     """
     exp = scenario.experiment
-    root = ET.Element(_q("ssd:SystemStructureDescription"), version="1.0", name=scenario.name)
-    system = ET.SubElement(root, _q("ssd:System"), name=scenario.name)
+    bad = [c.name for c in scenario.components if not _IDENT.fullmatch(c.name)]
+    if bad:
+        raise ValueError(f"components: names {bad} are not identifiers ([A-Za-z_][A-Za-z0-9_]*), "
+                         "which SSP tools such as OMSimulator require")
+    root = ET.Element(_q("ssd:SystemStructureDescription"), version="1.0", name=_model_name(scenario.name))
+    system = ET.SubElement(root, _q("ssd:System"), name=SYSTEM_NAME)
     elements = ET.SubElement(system, _q("ssd:Elements"))
     used_units: set[str] = set()
     for comp in scenario.components:
@@ -177,11 +248,11 @@ def system_structure(scenario: Scenario, descriptions: dict[str, Any]) -> ET.Ele
                              endConnector=c.target.variable)
         if c.factor != 1.0 or c.offset != 0.0:
             ET.SubElement(conn, _q("ssc:LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
+    _system_annotations(system, scenario)
     _units_element(root, used_units)
     default = ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(exp.start), stopTime=repr(exp.stop))
     algorithm = ET.SubElement(_annotation(default, "ssd", OSP_ANNOTATION), _q("osp:Algorithm"))
     ET.SubElement(algorithm, _q("osp:FixedStepAlgorithm"), baseStepSize=repr(exp.step))
-    _our_annotation(root, scenario)
     ET.indent(root)
     return ET.ElementTree(root)
 
@@ -206,6 +277,7 @@ def export_ssp(scenario: Scenario, out_path: str | Path) -> Path:
     paths = {c.name: resolve_fmu(scenario, c) for c in scenario.components}
     descriptions = {name: read_description(path) for name, path in paths.items()}
     tree = system_structure(scenario, descriptions)
+    _warn_foreign_semantics(scenario, descriptions)
     partial = out.with_name(f".{out.name}.partial")
     with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr(SSD_NAME, ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
@@ -274,9 +346,11 @@ def _osp(parent: ET.Element, path: str) -> ET.Element | None:
 
 
 def _ours(root: ET.Element) -> ET.Element | None:
-    for ann in root.iterfind("ssd:Annotations/ssc:Annotation", NS):
-        if ann.get("type") == OUR_ANNOTATION:
-            return ann.find("ec:Scenario", NS)
+    # On the system since OMSimulator support; at the SSD's top level in older exports.
+    for path in ("ssd:System/ssd:Annotations/ssc:Annotation", "ssd:Annotations/ssc:Annotation"):
+        for ann in root.iterfind(path, NS):
+            if ann.get("type") == OUR_ANNOTATION:
+                return ann.find("ec:Scenario", NS)
     return None
 
 
