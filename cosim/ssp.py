@@ -127,7 +127,19 @@ def _connectors(comp_el: ET.Element, md: Any, bound: Iterable[str], used_units: 
         ET.SubElement(conn, _q(f"ssc:{_TYPES[var.type]}"), **attrs)
 
 
+def _string_starts(md: Any, parameters: dict[str, Any]) -> dict[str, str]:
+    """The String parameters of ``parameters`` that equal their FMU start value.
+
+    Binding them changes nothing, and OMSimulator cannot read ``ssv:String``
+    (an error per value), so they are kept in our annotation instead.
+    """
+    starts = {v.name: v.start for v in md.modelVariables if v.type == "String"}
+    return {n: v for n, v in parameters.items() if n in starts and str(v) == (starts[n] or "")}
+
+
 def _parameter_bindings(comp_el: ET.Element, md: Any, parameters: dict[str, Any]) -> None:
+    skipped = _string_starts(md, parameters)
+    parameters = {n: v for n, v in parameters.items() if n not in skipped}
     if not parameters:
         return
     types = {v.name: v.type for v in md.modelVariables}
@@ -155,7 +167,7 @@ def _units_element(root: ET.Element, used: set[str]) -> None:
         ET.SubElement(unit_el, _q("ssc:BaseUnit"), **attrs)
 
 
-def _our_annotation(annotations: ET.Element, scenario: Scenario) -> None:
+def _our_annotation(annotations: ET.Element, scenario: Scenario, descriptions: dict[str, Any]) -> None:
     exp = scenario.experiment
     ann = ET.SubElement(annotations, _q("ssc:Annotation"), type=OUR_ANNOTATION)
     el = ET.SubElement(ann, _q("ec:Scenario"), name=scenario.name, algorithm=exp.algorithm,
@@ -171,16 +183,20 @@ def _our_annotation(annotations: ET.Element, scenario: Scenario) -> None:
         kind = type(ev.value).__name__
         ET.SubElement(events, _q("ec:Event"), time=repr(ev.time), target=str(ev.target), action=ev.action,
                       value=_fmt(ev.value), type=kind)
+    starts = ET.SubElement(el, _q("ec:StartValueParameters"))
+    for comp in scenario.components:
+        for name, value in _string_starts(descriptions[comp.name], comp.parameters).items():
+            ET.SubElement(starts, _q("ec:Parameter"), component=comp.name, name=name, value=value)
 
 
-def _system_annotations(system: ET.Element, scenario: Scenario) -> None:
+def _system_annotations(system: ET.Element, scenario: Scenario, descriptions: dict[str, Any]) -> None:
     """OMSimulator's master first (it reads only the first annotation), then ours."""
     annotations = ET.SubElement(system, _q("ssd:Annotations"))
     oms = ET.SubElement(annotations, _q("ssc:Annotation"), type=OMS_ANNOTATION)
     info = ET.SubElement(ET.SubElement(oms, _q("oms:Annotations")), _q("oms:SimulationInformation"))
     ET.SubElement(info, _q("oms:FixedStepMaster"), description=OMS_MASTER,
                   stepSize=repr(scenario.experiment.step), relativeTolerance=repr(OMS_RELATIVE_TOLERANCE))
-    _our_annotation(annotations, scenario)
+    _our_annotation(annotations, scenario, descriptions)
 
 
 def _model_name(name: str) -> str:
@@ -201,8 +217,10 @@ def _warn_foreign_semantics(scenario: Scenario, descriptions: dict[str, Any]) ->
         if comp.step_multiple != 1:
             log.warning("%s: step_multiple %d written as osp:StepSizeHint; OMSimulator ignores it and steps "
                         "it at the base step", comp.name, comp.step_multiple)
-        types = {v.name: v.type for v in descriptions[comp.name].modelVariables}
-        strings = [n for n in comp.parameters if types.get(n) == "String"]
+        md = descriptions[comp.name]
+        types = {v.name: v.type for v in md.modelVariables}
+        starts = _string_starts(md, comp.parameters)
+        strings = [n for n in comp.parameters if types.get(n) == "String" and n not in starts]
         if strings:
             log.warning("%s: String parameters %s are written as ssv:String; OMSimulator does not apply them "
                         "(the FMU keeps its start values there)", comp.name, ", ".join(strings))
@@ -248,7 +266,7 @@ def system_structure(scenario: Scenario, descriptions: dict[str, Any]) -> ET.Ele
                              endConnector=c.target.variable)
         if c.factor != 1.0 or c.offset != 0.0:
             ET.SubElement(conn, _q("ssc:LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
-    _system_annotations(system, scenario)
+    _system_annotations(system, scenario, descriptions)
     _units_element(root, used_units)
     default = ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(exp.start), stopTime=repr(exp.stop))
     algorithm = ET.SubElement(_annotation(default, "ssd", OSP_ANNOTATION), _q("osp:Algorithm"))
@@ -382,6 +400,10 @@ def _apply_ours(data: dict[str, Any], el: ET.Element | None) -> None:
         data["outputs"] = {"variables": [v.get("name") for v in outputs.iterfind("ec:Variable", NS)]}
         if outputs.get("interval") is not None:
             data["outputs"]["interval"] = float(outputs.get("interval"))
+    for par in el.iterfind("ec:StartValueParameters/ec:Parameter", NS):
+        comp = next((c for c in data["components"] if c["name"] == par.get("component")), None)
+        if comp is not None:
+            comp.setdefault("parameters", {})[par.get("name")] = par.get("value")
     data["events"] = [
         {"time": float(ev.get("time")), "target": ev.get("target"),
          ev.get("action"): _event_value(ev.get("value"), ev.get("type", "float"))}

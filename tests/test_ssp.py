@@ -4,6 +4,7 @@ exported system matching our own (Jacobi) run of the same scenario."""
 from __future__ import annotations
 
 import copy
+import re
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -84,6 +85,78 @@ def test_archive_structure(tmp_path, builtin_fmus):
     assert float(root.find("ssd:DefaultExperiment", NS).get("stopTime")) == 0.5
 
 
+def test_ssd_structure_omsimulator_imports(tmp_path, builtin_fmus):
+    """What OMSimulator 3.0's importer needs (issue 10 item 6), checked on the XML alone."""
+    sc = scenario("paper_timevarying")
+    with zipfile.ZipFile(export_ssp(sc, tmp_path / "system.ssp")) as zf:
+        text = zf.read("SystemStructure.ssd").decode()
+    root = ET.fromstring(text)
+    # It matches prefixed names literally: the prefixes are part of the contract.
+    for prefix in ("ssd", "ssc", "ssv", "oms"):
+        assert f'xmlns:{prefix}="{NS[prefix]}"' in text
+    system = root.find("ssd:System", NS)
+    # (a) its fixed-step master on the system, as the first annotation (the only one it reads)
+    first = system.find("ssd:Annotations/ssc:Annotation", NS)
+    assert first.get("type") == "org.openmodelica"
+    master = first.find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == sc.experiment.step
+    # (b) no String connectors (AeroLoad's and RailExcitation's String parameters are bound ones)
+    kinds = [c[0].tag.rsplit("}", 1)[1] for c in system.iterfind("ssd:Elements/ssd:Component/ssd:Connectors/"
+                                                                 "ssd:Connector", NS)]
+    assert kinds and "String" not in kinds
+    # ... and no ssv:String it would reject: String parameters at their start value stay in our annotation
+    assert not system.findall(".//ssv:String", NS)
+    # (c) only what it accepts at the top level; our annotation kept on the system, after its own
+    assert [el.tag.rsplit("}", 1)[1] for el in root] == ["System", "Units", "DefaultExperiment"]
+    ours = system.findall("ssd:Annotations/ssc:Annotation", NS)[1]
+    assert ours.get("type") == "org.elevator-cosim" and ours.find("ec:Scenario", NS).get("name") == sc.name
+    # (d) a system name of its own, and identifiers throughout
+    assert system.get("name") != root.get("name")
+    names = [root.get("name"), system.get("name")] + [c.get("name") for c in system.iterfind(".//ssd:Component", NS)]
+    assert all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n) for n in names)
+
+
+def test_ssd_model_name_is_an_identifier(tmp_path, builtin_fmus):
+    sc = scenario("paper_timevarying")
+    sc.name = "paper-run.2"
+    ssp = export_ssp(sc, tmp_path / "system.ssp")
+    with zipfile.ZipFile(ssp) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    assert root.get("name") == "paper_run_2"
+    assert import_ssp(ssp, extract_dir=tmp_path / "x").name == "paper-run.2"
+
+
+def test_export_warns_what_other_tools_run_differently(tmp_path, builtin_fmus, caplog):
+    sc = scenario("paper_timevarying", ["experiment.stop=0.5", "aero.profile=jerk_limited"])
+    sc.components[1].step_multiple = 2
+    sc.connections[0].factor = 2.0
+    export_ssp(sc, tmp_path / "system.ssp")
+    text = caplog.text
+    assert "gauss-seidel" in text and "StepSizeHint" in text and "LinearTransformation" in text
+    assert "String parameters profile" in text  # not at its start value: OMSimulator cannot apply it
+    with zipfile.ZipFile(tmp_path / "system.ssp") as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    assert root.find(".//ssv:Parameter[@name='profile']/ssv:String", NS).get("value") == "jerk_limited"
+
+
+def test_import_reads_our_annotation_at_the_top_level_too(tmp_path, builtin_fmus):
+    """SSPs exported before OMSimulator support carry it at the SSD's top level."""
+    sc = scenario("paper_timevarying")
+    ssp = export_ssp(sc, tmp_path / "system.ssp")
+    with zipfile.ZipFile(ssp) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    system = root.find("ssd:System", NS)
+    annotations = system.find("ssd:Annotations", NS)
+    ours = annotations.findall("ssc:Annotation", NS)[1]
+    annotations.remove(ours)
+    ET.SubElement(root, f"{{{NS['ssd']}}}Annotations").append(ours)
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "SystemStructure.ssd").write_bytes(ET.tostring(root))
+    back = import_ssp(old / "SystemStructure.ssd")
+    assert back.name == sc.name and back.experiment.algorithm == "jacobi" and back.outputs == sc.outputs
+
+
 def test_import_round_trip(tmp_path, builtin_fmus):
     sc = scenario("paper_timevarying", ["experiment.stop=0.5", "dyn.substeps=2"])
     sc.components[1].step_multiple = 2
@@ -95,6 +168,7 @@ def test_import_round_trip(tmp_path, builtin_fmus):
     assert back.connections == sc.connections
     assert back.outputs == sc.outputs
     for a, b in zip(back.components, sc.components):
+        # String parameters at their start value (aero.profile, rail.mode) come back from our annotation
         assert (a.name, a.parameters, a.step_multiple) == (b.name, b.parameters, b.step_multiple)
         assert Path(a.fmu) == (tmp_path / "x" / "resources" / f"{a.name}.fmu").resolve()
     validate_scenario(back)
