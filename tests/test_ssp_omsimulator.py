@@ -8,7 +8,12 @@ each test runs once per way found and is skipped when there is none.
 Algorithm correspondence: OMSimulator's fixed-step master ``oms-ma`` (the
 ``oms:FixedStepMaster`` our export writes, input extrapolation off by default)
 steps every component from t_k to t_k+1, then transfers all outputs to inputs:
-Jacobi, like our ``algorithm = "jacobi"``. At each time it records a row before
+Jacobi, like our ``algorithm = "jacobi"``, with one difference: it transfers
+along its dependency graph (the FMUs' ModelStructure), so a component with
+direct feedthrough passes a new input on at the same communication point,
+where our Jacobi and libcosim's add one step of delay per such link. Runs are
+equal when no connected output depends directly on a connected input (the
+paper scenario); see the external_aero test. At each time it records a row before
 and a row after that transfer; our master records outputs after the step and
 before the transfer, so the first row at each time is compared. Tolerance:
 1e-9 of each column's largest magnitude, as for libcosim (the runs are the
@@ -218,7 +223,7 @@ def test_external_c_fmu_feedthrough_resolved_by_omsimulator(way, our_fmus_instan
     """aero.v -> cfd (direct feedthrough v -> F_hx) -> dyn: OMSimulator transfers along its
     dependency graph, so dyn gets F_hx of the *new* speed at the same communication point,
     one step earlier than our Jacobi (and libcosim). The sources agree exactly; the car's
-    response differs by that delay only (its size measured: 3e-4 of max |a_cx|)."""
+    response differs by that delay only (measured over 0.5 s: 4.8e-7 of max |a_cx|)."""
     ours, theirs = _paper_run(way, "external_aero", tmp_path)
     compare(ours, theirs, ["aero.v", "cfd.F_hx"])
     with pytest.raises(AssertionError):
@@ -226,4 +231,4 @@ def test_external_c_fmu_feedthrough_resolved_by_omsimulator(way, our_fmus_instan
     key = next(k for k in theirs if k.endswith("root.dyn.a_cx"))
     first = np.r_[True, np.diff(theirs["time"]) > 0]
     expected = ours["dyn.a_cx"].to_numpy()
-    assert np.abs(theirs[key][first] - expected).max() < 1e-3 * np.abs(expected).max()
+    assert np.abs(theirs[key][first] - expected).max() < 1e-5 * np.abs(expected).max()
