@@ -41,8 +41,11 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 BUILD_INFO_FILE = "elevcosim_build.json"
 """Name of the build record written next to this module in the FMU resources."""
 
-STEP_RTOL = 1e-9
-"""Relative tolerance within which a communication step equals the reference step."""
+STEP_RTOL = 1e-6
+"""Relative tolerance within which a communication step equals the reference step.
+
+Hosts that accumulate time (OMSimulator: ``t += h``) pass a last step shortened by the
+accumulated rounding: ``4e-9 h`` at the end of the paper's 22 s ride at 1 ms."""
 
 STATE_FORMAT = 1
 """Version of the pickled FMU-state layout (refused if it does not match)."""

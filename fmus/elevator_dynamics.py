@@ -160,6 +160,8 @@ class ElevatorDynamics(AdapterSlave):
             )
 
     def _step(self, current_time: float, step_size: float) -> None:
+        if self.step_size is not None and step_size <= STEP_RTOL * self.step_size:
+            return  # a sliver of a host's accumulated time (OMSimulator: t += h) before the stop time
         self._fix_step_size(step_size)
         n = self.step_index(current_time, self.step_size)
         substeps = self._substeps()
