@@ -113,11 +113,19 @@ def read_mat(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _first_rows(mat: dict[str, np.ndarray], ours) -> np.ndarray:
+    """Mask of OMSimulator's first row at each of our times; a sliver step (see the rounding
+    test) adds no time of its own."""
+    ours_t = ours["time"].to_numpy()
+    index = np.rint((mat["time"] - ours_t[0]) / (ours_t[1] - ours_t[0]))
+    return np.r_[True, np.diff(index) > 0]
+
+
 def compare(ours, mat: dict[str, np.ndarray], columns: list[str]) -> float:
     """Check OMSimulator's first row at each time against our run; return the worst relative error."""
     t = mat["time"]
-    first = np.r_[True, np.diff(t) > 0]
     ours_t = ours["time"].to_numpy()
+    first = _first_rows(mat, ours)
     np.testing.assert_allclose(t[first], ours_t, rtol=0, atol=1e-9 * ours_t[-1])
     worst = 0.0
     for col in columns:
@@ -165,9 +173,11 @@ def our_fmus_instantiate(way, builtin_fmus, tmp_path_factory) -> None:
     try:
         run_omsimulator(way, ssp, sc.experiment.stop, sc.experiment.step, folder)
     except RuntimeError as exc:
-        lines = [ln for ln in str(exc).splitlines() if "fail" in ln.lower() or "error" in ln.lower()]
+        if "fmi2Instantiate() failed" not in str(exc):
+            raise  # anything else is a failure of ours, not the known limit
+        lines = [ln.strip() for ln in str(exc).splitlines() if "failed" in ln]
         pytest.skip("our Python FMUs do not instantiate in OMSimulator yet (issue 10, their C wrapper): "
-                    + " | ".join(lines[:3]))
+                    + " | ".join(lines[:2]))
 
 
 def test_c_fmu_ssp_parameters(way, cfd_fmu, tmp_path):
@@ -205,8 +215,8 @@ def test_reference_fmus_ssp_like_us(way, tmp_path):
 PAPER_COLUMNS = ["aero.z", "aero.F_hx", "rail.e_1", "rail.e_12", "dyn.a_cx", "dyn.a_cy", "dyn.alpha_y", "dyn.k_c1"]
 
 
-def _paper_run(way, name, tmp_path):
-    sc = validate_scenario(apply_overrides(load_scenario(SCENARIOS / f"{name}.toml"), ["experiment.stop=0.5"]))
+def _paper_run(way, name, tmp_path, stop=0.5):
+    sc = validate_scenario(apply_overrides(load_scenario(SCENARIOS / f"{name}.toml"), [f"experiment.stop={stop}"]))
     ssp = export_ssp(sc, tmp_path / f"{name}.ssp")
     mat, output = run_omsimulator(way, ssp, sc.experiment.stop, sc.experiment.step, tmp_path)
     assert "Unknown ParameterBinding-type" not in output  # no ssv:String left for it to reject
@@ -214,8 +224,9 @@ def _paper_run(way, name, tmp_path):
 
 
 def test_paper_ssp_like_us(way, our_fmus_instantiate, tmp_path):
-    """The paper ride (0.5 s) exported and run in OMSimulator equals our Jacobi run."""
-    ours, theirs = _paper_run(way, "paper_timevarying", tmp_path)
+    """The paper ride exported and run in OMSimulator equals our Jacobi run. To 1.2 s: there
+    OMSimulator's accumulated time ends 2e-14 s short, so it adds a sliver step."""
+    ours, theirs = _paper_run(way, "paper_timevarying", tmp_path, stop=1.2)
     compare(ours, theirs, PAPER_COLUMNS)
 
 
@@ -228,7 +239,38 @@ def test_external_c_fmu_feedthrough_resolved_by_omsimulator(way, our_fmus_instan
     compare(ours, theirs, ["aero.v", "cfd.F_hx"])
     with pytest.raises(AssertionError):
         compare(ours, theirs, ["dyn.a_cx"])
-    key = next(k for k in theirs if k.endswith("root.dyn.a_cx"))
-    first = np.r_[True, np.diff(theirs["time"]) > 0]
     expected = ours["dyn.a_cx"].to_numpy()
-    assert np.abs(theirs[key][first] - expected).max() < 1e-5 * np.abs(expected).max()
+    difference = theirs[next(k for k in theirs if k.endswith("root.dyn.a_cx"))][_first_rows(theirs, ours)] - expected
+    assert np.abs(difference).max() < 1e-5 * np.abs(expected).max()
+
+
+def test_dynamics_fmu_takes_omsimulator_time_rounding(builtin_fmus):
+    """OMSimulator's master accumulates time (t += h, clipped to the stop time): the last step
+    comes shortened by the rounding (4e-9 h at the paper's 22 s) or a sliver step (~1e-15 s)
+    follows it. ElevatorDynamics, whose Newmark step is fixed, takes both; a real change of
+    the step is still refused. (No OMSimulator needed.)"""
+    from fmpy.fmi1 import FMICallException
+
+    from fmu_chain import open_slave
+
+    h = 1e-3
+    slave = open_slave(builtin_fmus["ElevatorDynamics"], "dyn")
+    try:
+        fmu = slave.fmu
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        slave.set_real(["e_1"], [1e-4])
+        t = 0.0
+        for _ in range(3):
+            fmu.doStep(t, h)
+            t += h
+        fmu.doStep(t, h * (1 - 4e-9))
+        t += h * (1 - 4e-9)
+        after = slave.get_real(["a_cx", "a_cy"])
+        fmu.doStep(t, 1e-15)
+        assert slave.get_real(["a_cx", "a_cy"]) == after  # a sliver integrates nothing
+        with pytest.raises(FMICallException):
+            fmu.doStep(t, 1.5 * h)
+    finally:
+        slave.close()
