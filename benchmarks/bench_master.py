@@ -36,7 +36,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 import fmpy  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
-from cosim.execution import Execution, default_fmu_resolver, grid_steps  # noqa: E402
+from cosim.execution import Execution, grid_steps  # noqa: E402
+from cosim.system import resolve_system  # noqa: E402
+from elevator_cosim.resolver import fmu_resolver as default_fmu_resolver  # noqa: E402
 from cosim.spec import Scenario  # noqa: E402
 
 
@@ -131,7 +133,7 @@ def bare_loop(scenario: Scenario, paths: dict[str, Path], columns: list[str]) ->
 
 
 def master(scenario: Scenario, resolver) -> tuple[float, "object"]:
-    with Execution(scenario, resolver) as ex:  # extraction/instantiation not timed
+    with Execution(resolve_system(scenario, resolver)) as ex:  # extraction/instantiation not timed
         t0 = time.perf_counter()
         frame = ex.run()
         return time.perf_counter() - t0, frame

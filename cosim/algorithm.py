@@ -34,7 +34,7 @@ Algebraic loops (``fixed_point``)
     ``canGetAndSetFMUstate`` is iterated every base step (Gauss–Seidel
     sweeps over the loop's components, restoring their saved states between
     sweeps) until the loop's inputs change by less than ``tolerance``
-    (relative); otherwise the loop runs with the ordinary one-step delay and a
+    (relative, see :func:`residual`); otherwise the loop runs with the ordinary one-step delay and a
     warning is logged (see :class:`cosim.execution.Execution`).
 
 Buffers
@@ -46,35 +46,32 @@ Buffers
 
 from __future__ import annotations
 
-import ctypes
 import logging
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from .errors import CosimError
-from .slave import Slave, real_array
+from .simulator import Simulator
 from .spec import Experiment
 
 log = logging.getLogger(__name__)
 
-_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
-
-@dataclass
-class ComponentPorts:
-    """Wiring of one component, resolved by the execution.
+@dataclass(frozen=True)
+class ComponentWiring:
+    """Immutable wiring of one component (from the :class:`~cosim.system.ResolvedSystem`).
 
     Attributes
     ----------
-    outputs : list of str
-        Real outputs fetched after every step of this component.
-    inputs : list of str
-        Connected Real inputs, each driven by exactly one source.
-    sources : list of (str, str)
+    outputs, output_refs : tuple
+        Real outputs fetched after every step of this component, and their value references.
+    inputs, input_refs : tuple
+        Connected Real inputs (each driven by exactly one source) and their value references.
+    sources : tuple of (str, str)
         ``(component, output)`` driving each input, same length as ``inputs``.
-    factor, offset : ndarray, shape (len(inputs),)
+    factor, offset : tuple of float
         ``input = factor * source + offset``.
     loop : int or None
         Index of the algebraic loop this component belongs to if that loop is
@@ -82,33 +79,55 @@ class ComponentPorts:
     """
 
     name: str
-    slave: Slave
     multiple: int = 1
-    outputs: list[str] = field(default_factory=list)
-    inputs: list[str] = field(default_factory=list)
-    sources: list[tuple[str, str]] = field(default_factory=list)
-    factor: np.ndarray = field(default_factory=lambda: np.ones(0))
-    offset: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    outputs: tuple[str, ...] = ()
+    output_refs: tuple[int, ...] = ()
+    inputs: tuple[str, ...] = ()
+    input_refs: tuple[int, ...] = ()
+    sources: tuple[tuple[str, str], ...] = ()
+    factor: tuple[float, ...] = ()
+    offset: tuple[float, ...] = ()
     loop: int | None = None
 
-    # filled in by FixedStepAlgorithm
-    out_slice: slice = field(default_factory=lambda: slice(0, 0))
+
+@dataclass
+class _Runtime:
+    """Mutable per-component state of one run: buffer slices, bound calls, connection coefficients."""
+
+    wiring: ComponentWiring
+    sim: Simulator
+    out_slice: slice
+    in_slice: slice
     ext_slice: slice | None = None
-    in_slice: slice = field(default_factory=lambda: slice(0, 0))
     src_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    factor: np.ndarray = field(default_factory=lambda: np.ones(0))
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(0))
     affine: bool = False
     last_n: int = 0
     prev_n: int = -1
     prev_out: np.ndarray | None = None
+    transfer: Callable[[], None] = lambda: None
+    fetch: Callable[[], None] = lambda: None
+    step: Callable[[float, float], None] = lambda t, h: None
+
+    @property
+    def name(self) -> str:
+        return self.wiring.name
+
+    @property
+    def multiple(self) -> int:
+        return self.wiring.multiple
 
 
 class FixedStepAlgorithm:
-    """Steps a set of initialized-together slaves on a fixed base grid.
+    """Steps a set of initialized-together simulators on a fixed base grid.
 
     Parameters
     ----------
-    components : sequence of ComponentPorts
-        In scenario (Gauss–Seidel) order; their slaves must be open.
+    wiring : sequence of ComponentWiring
+        In scenario (Gauss–Seidel) order.
+    simulators : mapping of str to Simulator
+        One open simulator per component name (set up, not yet initialized).
     experiment : Experiment
         Grid (``start``, ``step``), ``algorithm``, ``extrapolation``,
         ``max_iterations``, ``tolerance``.
@@ -116,67 +135,70 @@ class FixedStepAlgorithm:
         Number of base steps (``(stop - start) / step``).
     """
 
-    def __init__(self, components: Sequence[ComponentPorts], experiment: Experiment, n_steps: int) -> None:
-        self.components = list(components)
+    def __init__(self, wiring: Sequence[ComponentWiring], simulators: Mapping[str, Simulator],
+                 experiment: Experiment, n_steps: int) -> None:
+        self.wiring = tuple(wiring)
         self.experiment = experiment
         self.n_steps = int(n_steps)
         self.start = float(experiment.start)
         self.step_size = float(experiment.step)
         self.jacobi = experiment.algorithm == "jacobi"
         self.linear = experiment.extrapolation == "linear"
-        self._layout()
+        self._layout(simulators)
         self._loops = self._group_loops()
+        self._bind()
 
     # -- layout -----------------------------------------------------------------------
 
-    def _layout(self) -> None:
-        comps = self.components
+    def _layout(self, simulators: Mapping[str, Simulator]) -> None:
         pos = 0
         out_index: dict[tuple[str, str], int] = {}
-        for c in comps:
-            c.out_slice = slice(pos, pos + len(c.outputs))
-            for k, name in enumerate(c.outputs):
-                out_index[(c.name, name)] = pos + k
-            pos += len(c.outputs)
-        self.n_outputs = pos
+        runtimes = []
+        for w in self.wiring:
+            rt = _Runtime(w, simulators[w.name], slice(pos, pos + len(w.outputs)), slice(0, 0))
+            for k, name in enumerate(w.outputs):
+                out_index[(w.name, name)] = pos + k
+            pos += len(w.outputs)
+            runtimes.append(rt)
         ext_index: dict[tuple[str, str], int] = {}
-        for c in comps:
-            if self.linear and c.multiple > 1 and c.outputs:
-                c.ext_slice = slice(pos, pos + len(c.outputs))
-                for k, name in enumerate(c.outputs):
-                    ext_index[(c.name, name)] = pos + k
-                pos += len(c.outputs)
-                c.prev_out = np.zeros(len(c.outputs))
-        for c in comps:
-            c.in_slice = slice(pos, pos + len(c.inputs))
-            pos += len(c.inputs)
-        self.inputs_region = slice(min((c.in_slice.start for c in comps), default=pos), pos)
-        self._space_c = real_array(pos)
-        self.space = np.frombuffer(self._space_c, dtype=np.float64, count=max(pos, 1))
+        for rt in runtimes:
+            if self.linear and rt.multiple > 1 and rt.wiring.outputs:
+                rt.ext_slice = slice(pos, pos + len(rt.wiring.outputs))
+                for k, name in enumerate(rt.wiring.outputs):
+                    ext_index[(rt.name, name)] = pos + k
+                pos += len(rt.wiring.outputs)
+                rt.prev_out = np.zeros(len(rt.wiring.outputs))
+        for rt in runtimes:
+            rt.in_slice = slice(pos, pos + len(rt.wiring.inputs))
+            pos += len(rt.wiring.inputs)
+        self.inputs_region = slice(min((rt.in_slice.start for rt in runtimes), default=pos), pos)
+        self._space = np.zeros(max(pos, 1))
         self.out_index = out_index
-        self._base = ctypes.addressof(self._space_c)
-        for c in comps:
-            if len(c.sources) != len(c.inputs):
-                raise ValueError(f"{c.name}: {len(c.inputs)} inputs but {len(c.sources)} sources")
+        for rt in runtimes:
+            w = rt.wiring
+            if len(w.sources) != len(w.inputs):
+                raise ValueError(f"{w.name}: {len(w.inputs)} inputs but {len(w.sources)} sources")
             try:
-                c.src_idx = np.array(
-                    [ext_index.get(s, out_index[s]) for s in c.sources], dtype=np.intp
-                )
+                rt.src_idx = np.array([ext_index.get(s, out_index[s]) for s in w.sources], dtype=np.intp)
             except KeyError as exc:
-                raise ValueError(f"{c.name}: source {exc.args[0]} is not a fetched output") from None
-            c.factor = np.asarray(c.factor, dtype=np.float64).copy()
-            c.offset = np.asarray(c.offset, dtype=np.float64).copy()
-            c.affine = bool(np.any(c.factor != 1.0) or np.any(c.offset != 0.0))
-            c.last_n, c.prev_n = 0, -1
+                raise ValueError(f"{w.name}: source {exc.args[0]} is not a fetched output") from None
+            rt.factor = np.array(w.factor, dtype=np.float64).reshape(len(w.inputs))
+            rt.offset = np.array(w.offset, dtype=np.float64).reshape(len(w.inputs))
+            rt.affine = bool(np.any(rt.factor != 1.0) or np.any(rt.offset != 0.0))
+        self._rt = runtimes
 
-    def _ptr(self, sl: slice) -> ctypes._Pointer:
-        return ctypes.cast(self._base + 8 * sl.start, _DOUBLE_P)
+    @property
+    def space(self) -> np.ndarray:
+        """The value space (fetched outputs, held copies, inputs); read-only view."""
+        view = self._space.view()
+        view.flags.writeable = False
+        return view
 
     def input_index(self, component: str, variable: str) -> int | None:
         """Position of a connected input in :attr:`space`, or ``None``."""
-        for c in self.components:
-            if c.name == component and variable in c.inputs:
-                return c.in_slice.start + c.inputs.index(variable)
+        for rt in self._rt:
+            if rt.name == component and variable in rt.wiring.inputs:
+                return rt.in_slice.start + rt.wiring.inputs.index(variable)
         return None
 
     def output_index(self, component: str, variable: str) -> int | None:
@@ -189,93 +211,68 @@ class FixedStepAlgorithm:
 
     # -- connection edits (events) -----------------------------------------------------
 
-    def _locate_input(self, component: str, variable: str) -> tuple[ComponentPorts, int]:
-        for c in self.components:
-            if c.name == component and variable in c.inputs:
-                return c, c.inputs.index(variable)
+    def _locate_input(self, component: str, variable: str) -> tuple[_Runtime, int]:
+        for rt in self._rt:
+            if rt.name == component and variable in rt.wiring.inputs:
+                return rt, rt.wiring.inputs.index(variable)
         raise KeyError(f"{component}.{variable}")
 
     def override_input(self, component: str, variable: str, value: float) -> None:
         """Replace a connected input's transferred value by a constant from now on."""
-        c, k = self._locate_input(component, variable)
-        c.factor[k] = 0.0
-        c.offset[k] = float(value)
-        c.affine = True
+        rt, k = self._locate_input(component, variable)
+        rt.factor[k] = 0.0
+        rt.offset[k] = float(value)
+        rt.affine = True
 
     def bias_input(self, component: str, variable: str, value: float) -> None:
         """Add ``value`` to a connected input's transferred value from now on."""
-        c, k = self._locate_input(component, variable)
-        c.offset[k] += float(value)
-        c.affine = True
+        rt, k = self._locate_input(component, variable)
+        rt.offset[k] += float(value)
+        rt.affine = True
 
-    # -- steppers ------------------------------------------------------------------------
+    # -- bound calls ---------------------------------------------------------------------
 
-    def _make_transfer(self, c: ComponentPorts):
-        """Closure: gather sources, apply factor/offset, ``fmi2SetReal`` (no-op without inputs)."""
-        n_in = len(c.inputs)
-        if n_in == 0:
+    def _make_transfer(self, rt: _Runtime) -> Callable[[], None]:
+        """Closure: gather sources, apply factor/offset, write the inputs (no-op without inputs)."""
+        if not rt.wiring.inputs:
             return lambda: None
-        space, src_idx = self.space, c.src_idx
+        space, src_idx = self._space, rt.src_idx
         take = space.take  # the bound method skips numpy's Python-level np.take wrapper
-        view = space[c.in_slice]
-        refs = c.slave.real_refs(c.inputs)
-        ptr = self._ptr(c.in_slice)
-        slave = c.slave
-        set_real = slave._set_real
-        handle = slave._component
-        factor, offset = c.factor, c.offset
+        view = space[rt.in_slice]
+        write = rt.sim.real_writer(rt.wiring.input_refs, view)
+        factor, offset = rt.factor, rt.offset
         multiply, add = np.multiply, np.add
 
         def transfer() -> None:
             take(src_idx, out=view)
-            if c.affine:
+            if rt.affine:
                 multiply(view, factor, out=view)
                 add(view, offset, out=view)
-            status = set_real(handle, refs, n_in, ptr)
-            if status:
-                slave.check("setReal", status)
+            write()
 
         return transfer
 
-    def _make_fetch(self, c: ComponentPorts):
-        """Closure: ``fmi2GetReal`` of the component's outputs into the value space."""
-        n_out = len(c.outputs)
-        if n_out == 0:
-            return lambda: None
-        refs = c.slave.real_refs(c.outputs)
-        ptr = self._ptr(c.out_slice)
-        slave = c.slave
-        get_real = slave._get_real
-        handle = slave._component
+    def _bind(self) -> None:
+        for rt in self._rt:
+            rt.transfer = self._make_transfer(rt)
+            rt.fetch = rt.sim.real_reader(rt.wiring.output_refs, self._space[rt.out_slice])
+            rt.step = rt.sim.stepper()
+        self._slow_linear = [rt for rt in self._rt if rt.multiple > 1 and rt.ext_slice is not None]
+        self._single_rate = all(rt.multiple == 1 for rt in self._rt)
+        self._units = [self._make_unit(rt) for rt in self._rt]
 
-        def fetch() -> None:
-            status = get_real(handle, refs, n_out, ptr)
-            if status:
-                slave.check("getReal", status)
-
-        return fetch
-
-    def _prepare(self) -> None:
-        self._transfer = [self._make_transfer(c) for c in self.components]
-        self._fetch = [self._make_fetch(c) for c in self.components]
-        self._slow = [i for i, c in enumerate(self.components) if c.multiple > 1]
-        self._slow_linear = [i for i in self._slow if self.components[i].ext_slice is not None]
-        self._single_rate = not self._slow
-        self._units = [self._make_unit(i) for i in range(len(self.components))]
-
-    def _fetch_all(self, i: int) -> None:
+    def _fetch_all(self, rt: _Runtime) -> None:
         """Fetch outputs and, for a linearly extrapolated source, refresh its held copy."""
-        self._fetch[i]()
-        c = self.components[i]
-        if c.ext_slice is not None:
-            self.space[c.ext_slice] = self.space[c.out_slice]
+        rt.fetch()
+        if rt.ext_slice is not None:
+            self._space[rt.ext_slice] = self._space[rt.out_slice]
 
     # -- initialization -------------------------------------------------------------------
 
     def initialize(self) -> int:
         """Initialization mode: propagate outputs to inputs until a fixed point, then exit.
 
-        The slaves must be set up (``setupExperiment``, start values) but not
+        The simulators must be set up (``setupExperiment``, start values) but not
         yet in initialization mode. Sweeps (transfer + fetch for every
         component, in scenario order) repeat until the inputs stop changing;
         the components then leave initialization mode in scenario order, each
@@ -289,77 +286,77 @@ class FixedStepAlgorithm:
         CosimError
             When the inputs still change after ``max_iterations`` sweeps.
         """
-        self._prepare()
-        comps = self.components
-        for c in comps:
-            c.slave.enter_initialization_mode()
-        for i in range(len(comps)):
-            self._fetch_all(i)
+        for rt in self._rt:
+            rt.sim.enter_initialization_mode()
+        for rt in self._rt:
+            self._fetch_all(rt)
         sweeps = self._propagate("initialization mode")
-        for i, c in enumerate(comps):
-            self._transfer[i]()
-            c.slave.exit_initialization_mode()
-            self._fetch_all(i)
+        for rt in self._rt:
+            rt.transfer()
+            rt.sim.exit_initialization_mode()
+            self._fetch_all(rt)
         sweeps += self._propagate("after initialization mode")
-        for c in comps:
-            c.last_n, c.prev_n = 0, -1
-            if c.prev_out is not None:
-                c.prev_out[:] = self.space[c.out_slice]
+        for rt in self._rt:
+            rt.last_n, rt.prev_n = 0, -1
+            if rt.prev_out is not None:
+                rt.prev_out[:] = self._space[rt.out_slice]
         log.debug("initialized in %d sweep(s)", sweeps)
         return sweeps
 
     def _propagate(self, phase: str) -> int:
-        """Gauss–Seidel sweeps of transfers until the inputs are unchanged (relative ``tolerance``)."""
-        inputs = self.space[self.inputs_region]
+        """Gauss–Seidel sweeps of transfers until the inputs are unchanged (see :func:`residual`)."""
+        inputs = self._space[self.inputs_region]
         if inputs.size == 0:
             return 0
         previous = inputs.copy()
         tol = self.experiment.tolerance
         limit = max(2, self.experiment.max_iterations)
+        change = float("inf")
         for sweep in range(1, limit + 1):
-            for i in range(len(self.components)):
-                self._transfer[i]()
-                self._fetch_all(i)
-            if sweep > 1 and _close(inputs, previous, tol):
-                return sweep
+            for rt in self._rt:
+                rt.transfer()
+                self._fetch_all(rt)
+            if sweep > 1:
+                change = residual(inputs, previous)
+                if change <= tol:
+                    return sweep
             previous[:] = inputs
-        worst = float(np.max(np.abs(inputs - previous)))
         raise CosimError(
             f"initialization ({phase}) did not reach a fixed point after {limit} sweeps "
-            f"(largest input change {worst:.3g}); check for an algebraic loop",
+            f"(relative input change {change:.3g} > tolerance {tol:g}); check for an algebraic loop "
+            "or raise experiment.max_iterations",
             function="initialize",
             time=self.start,
         )
 
     # -- stepping ------------------------------------------------------------------------
 
-    def _active(self, c: ComponentPorts, n: int) -> bool:
-        m = c.multiple
+    def _active(self, rt: _Runtime, n: int) -> bool:
+        m = rt.multiple
         return m == 1 or (n + 1) % m == 0 or n == self.n_steps - 1
 
     def _extrapolate(self, tau: int) -> None:
         """Write each slow linear source's value at grid index ``tau`` into its ext slice."""
-        space = self.space
-        for i in self._slow_linear:
-            c = self.components[i]
-            if c.prev_n < 0 or c.last_n == tau:
-                space[c.ext_slice] = space[c.out_slice]
+        space = self._space
+        for rt in self._slow_linear:
+            if rt.prev_n < 0 or rt.last_n == tau:
+                space[rt.ext_slice] = space[rt.out_slice]
             else:
-                r = (tau - c.last_n) / (c.last_n - c.prev_n)
-                out = space[c.out_slice]
-                space[c.ext_slice] = out + r * (out - c.prev_out)
+                r = (tau - rt.last_n) / (rt.last_n - rt.prev_n)
+                out = space[rt.out_slice]
+                space[rt.ext_slice] = out + r * (out - rt.prev_out)
 
-    def _begin_slow_step(self, c: ComponentPorts) -> None:
-        if c.prev_out is not None:
-            c.prev_out[:] = self.space[c.out_slice]
+    def _begin_slow_step(self, rt: _Runtime) -> None:
+        if rt.prev_out is not None:
+            rt.prev_out[:] = self._space[rt.out_slice]
 
     def step(self, n: int) -> None:
         """Advance every component due at base step ``n`` (from ``t_n`` to ``t_{n+1}``).
 
         Raises
         ------
-        FMUError
-            A get/set/doStep call failed (names component, function, status, time).
+        CosimError
+            A read/write/step call failed (names component, function, status, time).
         """
         if self.jacobi:
             self._step_jacobi(n)
@@ -368,18 +365,13 @@ class FixedStepAlgorithm:
         else:
             self._step_gs(n)
 
-    def _make_unit(self, i: int):
-        """Closure: transfer, ``fmi2DoStep``, fetch for component ``i`` (single-rate fast path)."""
-        transfer, fetch = self._transfer[i], self._fetch[i]
-        slave = self.components[i].slave
-        do_step, handle = slave._do_step, slave._component
+    def _make_unit(self, rt: _Runtime) -> Callable[[float, float], None]:
+        """Closure: transfer, step, fetch for one component (single-rate fast path)."""
+        transfer, step, fetch = rt.transfer, rt.step, rt.fetch
 
         def unit(t: float, h: float) -> None:
             transfer()
-            status = do_step(handle, t, h, 1)
-            if status:
-                slave.check("doStep", status, t)
-            slave.time = t + h
+            step(t, h)
             fetch()
 
         return unit
@@ -395,105 +387,101 @@ class FixedStepAlgorithm:
         if self._slow_linear:
             self._extrapolate(n + 1)
         done_loops: set[int] = set()
-        for i, c in enumerate(self.components):
-            if not self._active(c, n):
+        for rt in self._rt:
+            if not self._active(rt, n):
                 continue
-            if c.loop is not None:
-                if c.loop not in done_loops:
-                    done_loops.add(c.loop)
-                    self._step_loop(c.loop, n)
+            loop = rt.wiring.loop
+            if loop is not None:
+                if loop not in done_loops:
+                    done_loops.add(loop)
+                    self._step_loop(loop, n)
                 continue
-            self._advance(i, c, n, transfer=True)
-
-    def _advance(self, i: int, c: ComponentPorts, n: int, transfer: bool) -> None:
-        t = self.start + c.last_n * self.step_size
-        h = (n + 1 - c.last_n) * self.step_size
-        if transfer:
-            self._transfer[i]()
-        self._begin_slow_step(c)
-        c.slave.do_step(t, h)
-        self._fetch_all(i)
-        c.prev_n, c.last_n = c.last_n, n + 1
+            t = self.start + rt.last_n * self.step_size
+            h = (n + 1 - rt.last_n) * self.step_size
+            rt.transfer()
+            self._begin_slow_step(rt)
+            rt.step(t, h)
+            self._fetch_all(rt)
+            rt.prev_n, rt.last_n = rt.last_n, n + 1
 
     def _step_jacobi(self, n: int) -> None:
         if self._slow_linear:
             self._extrapolate(n)
         # Inputs are sampled at the start of each component's own step (t_{last_n}),
         # as libcosim does; for single-rate components that is simply t_n.
-        for i, c in enumerate(self.components):
-            if c.last_n == n:
-                self._transfer[i]()
-        active = [i for i, c in enumerate(self.components) if self._active(c, n)]
-        for i in active:
-            c = self.components[i]
-            t = self.start + c.last_n * self.step_size
-            h = (n + 1 - c.last_n) * self.step_size
-            self._begin_slow_step(c)
-            c.slave.do_step(t, h)
-        for i in active:
-            c = self.components[i]
-            self._fetch_all(i)
-            c.prev_n, c.last_n = c.last_n, n + 1
+        for rt in self._rt:
+            if rt.last_n == n:
+                rt.transfer()
+        active = [rt for rt in self._rt if self._active(rt, n)]
+        for rt in active:
+            t = self.start + rt.last_n * self.step_size
+            h = (n + 1 - rt.last_n) * self.step_size
+            self._begin_slow_step(rt)
+            rt.step(t, h)
+        for rt in active:
+            self._fetch_all(rt)
+            rt.prev_n, rt.last_n = rt.last_n, n + 1
 
     # -- algebraic loops -----------------------------------------------------------------
 
-    def _group_loops(self) -> dict[int, list[int]]:
-        groups: dict[int, list[int]] = {}
-        for i, c in enumerate(self.components):
-            if c.loop is not None:
-                groups.setdefault(c.loop, []).append(i)
+    def _group_loops(self) -> dict[int, list[_Runtime]]:
+        groups: dict[int, list[_Runtime]] = {}
+        for rt in self._rt:
+            if rt.wiring.loop is not None:
+                groups.setdefault(rt.wiring.loop, []).append(rt)
         for members in groups.values():
-            multiples = {self.components[i].multiple for i in members}
-            if len(multiples) > 1:
-                names = ", ".join(self.components[i].name for i in members)
+            if len({rt.multiple for rt in members}) > 1:
+                names = ", ".join(rt.name for rt in members)
                 raise ValueError(f"components of one algebraic loop ({names}) need the same step_multiple")
         return groups
 
     def _step_loop(self, loop: int, n: int) -> None:
         """Gauss–Seidel sweeps over one loop's components, rolling back between sweeps."""
-        members = self._loops[loop]
-        comps = [self.components[i] for i in members]
-        views = [self.space[c.in_slice] for c in comps]
+        comps = self._loops[loop]
+        views = [self._space[rt.in_slice] for rt in comps]
         previous = np.concatenate(views)
         current = previous.copy()
-        states = [c.slave.get_state() for c in comps]
-        last = [(c.last_n, c.prev_n) for c in comps]
+        states = [rt.sim.get_state() for rt in comps]
+        last = [(rt.last_n, rt.prev_n) for rt in comps]
         tol = self.experiment.tolerance
-        for c in comps:
-            self._begin_slow_step(c)
+        change = float("inf")
+        for rt in comps:
+            self._begin_slow_step(rt)
         try:
             for sweep in range(1, max(2, self.experiment.max_iterations) + 1):
-                for i, c in zip(members, comps):
-                    t = self.start + c.last_n * self.step_size
-                    h = (n + 1 - c.last_n) * self.step_size
-                    self._transfer[i]()
-                    status = c.slave._do_step(c.slave._component, t, h, 0)
-                    if status:
-                        c.slave.check("doStep", status, t)
-                    c.slave.time = t + h
-                    self._fetch_all(i)
+                for rt in comps:
+                    t = self.start + rt.last_n * self.step_size
+                    h = (n + 1 - rt.last_n) * self.step_size
+                    rt.transfer()
+                    rt.sim.do_step(t, h, no_set_prior=False)
+                    self._fetch_all(rt)
                 np.concatenate(views, out=current)
-                if sweep > 1 and _close(current, previous, tol):
-                    for c in comps:
-                        c.prev_n, c.last_n = c.last_n, n + 1
-                    return
+                if sweep > 1:
+                    change = residual(current, previous)
+                    if change <= tol:
+                        for rt in comps:
+                            rt.prev_n, rt.last_n = rt.last_n, n + 1
+                        return
                 previous[:] = current
-                for c, s, (ln, pn) in zip(comps, states, last):
-                    c.slave.set_state(s)
-                    c.last_n, c.prev_n = ln, pn
-            names = ", ".join(c.name for c in comps)
+                for rt, s, (ln, pn) in zip(comps, states, last):
+                    rt.sim.set_state(s)
+                    rt.last_n, rt.prev_n = ln, pn
+            names = ", ".join(rt.name for rt in comps)
             raise CosimError(
                 f"fixed-point iteration of the loop through {names} did not converge in "
-                f"{self.experiment.max_iterations} sweeps",
+                f"{self.experiment.max_iterations} sweeps (relative input change {change:.3g} > "
+                f"tolerance {tol:g})",
                 function="doStep",
                 time=self.time(n),
             )
         finally:
-            for c, s in zip(comps, states):
-                if c.slave.phase not in ("error", "fatal"):
-                    c.slave.free_state(s)
+            for rt, s in zip(comps, states):
+                if rt.sim.healthy:
+                    rt.sim.free_state(s)
 
 
-def _close(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
-    """``|a - b| <= tol * (1 + |a|)`` elementwise (relative with an absolute floor)."""
-    return bool(np.all(np.abs(a - b) <= tol * (1.0 + np.abs(a))))
+def residual(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest relative change ``max |a - b| / (1 + |a|)`` between two sweeps' inputs."""
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.abs(a - b) / (1.0 + np.abs(a))))

@@ -1,14 +1,14 @@
-"""An execution: one scenario's slaves, algorithm, events and observers.
+"""An execution: one resolved system's simulators, algorithm, event manipulator and observers.
 
 Typical use::
 
-    with Execution(scenario) as ex:
+    system = resolve_system(load_scenario("s.toml"))
+    with Execution(system) as ex:
         frame = ex.run(progress=callback)
 
-``Execution(...)`` reads every FMU's modelDescription and checks the wiring
-(names, causalities, types, one driver per input, algebraic loops) without
-instantiating anything; entering the context extracts and instantiates the
-FMUs; :meth:`Execution.run` initializes and steps; leaving the context
+``Execution`` takes only a :class:`~cosim.system.ResolvedSystem` (every check
+is done when that is built); entering the context extracts and instantiates
+the FMUs; :meth:`Execution.run` initializes and steps; leaving the context
 terminates and frees every instance and deletes the extraction folders, also
 after an error.
 
@@ -17,43 +17,59 @@ Failures
     :class:`~cosim.errors.FMUError` naming component, function, status and
     time; the rows recorded until then stay in every observer
     (:attr:`Execution.time_series`, the CSV file) and are attached to the
-    exception as ``results``. Ctrl-C (``KeyboardInterrupt``) stops the same way
-    and is re-raised.
+    exception as ``results``.
+
+Interrupts
+    While :meth:`Execution.run` runs in the main thread, Ctrl-C (SIGINT) only
+    sets a flag: an FMU call in progress (a Python FMU runs in this very
+    interpreter) completes, the run stops after the current step and
+    :class:`Interrupted` (a ``KeyboardInterrupt``) is raised with the rows so
+    far. A second Ctrl-C interrupts at once.
 
 Events
-    An event at time ``te`` acts at base step ``k = round((te - start)/step)``,
-    before that step's transfers, so it affects the step from ``t_k`` to
+    :class:`EventManipulator` applies each compiled event before the
+    transfers of its base step ``k``, so it affects the step from ``t_k`` to
     ``t_{k+1}`` (with our FMUs' contract: the inputs at ``t_{k+1}`` on). On a
     connected Real input, ``set`` replaces the connection's value by the
     constant and ``bias`` adds to the connection's offset, both for the rest of
     the run. On anything else (a parameter, an unconnected input) the value is
-    set on the FMU; ``bias`` adds to its current value.
+    set on the simulator; ``bias`` adds to its current value.
 """
 
 from __future__ import annotations
 
 import contextlib
-import fnmatch
 import logging
-from dataclasses import dataclass
-from pathlib import Path
+import signal
+import threading
 from types import TracebackType
-from typing import Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
 
-from .algorithm import ComponentPorts, FixedStepAlgorithm
+from .algorithm import ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
-from .graph import AlgebraicLoop, find_algebraic_loops
 from .observers import LastValueObserver, Observer, TimeSeriesObserver
-from .scenario import FmuResolver, default_fmu_resolver
-from .slave import FMUDescription, Slave, describe, real_array
-from .spec import Event, Scenario, VariableRef
+from .simulator import Simulator
+from .slave import Slave
+from .spec import VariableRef
+from .system import CompiledEvent, ResolvedComponent, ResolvedSystem
 
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
+#: ``factory(component, logging_on) -> Simulator``; default opens a :class:`~cosim.slave.Slave`
+SimulatorFactory = Callable[[ResolvedComponent, bool], Simulator]
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a run cleanly after a completed step; ``results`` holds the rows so far."""
+
+    def __init__(self, time: float | None = None) -> None:
+        super().__init__(f"interrupted at t={time:.6g} s" if time is not None else "interrupted")
+        self.time = time
+        self.results: Any = None
 
 
 def grid_steps(start: float, stop: float, step: float, what: str = "stop - start") -> int:
@@ -75,192 +91,142 @@ def grid_steps(start: float, stop: float, step: float, what: str = "stop - start
     return int(n)
 
 
-def scenario_loops(scenario: Scenario, descriptions: dict[str, FMUDescription]) -> list[AlgebraicLoop]:
-    """Algebraic loops of a scenario given each component's FMU description."""
-    feedthrough = {
-        c.name: {o.name: o.dependencies or () for o in descriptions[c.name].outputs}
-        for c in scenario.components
-    }
-    edges = [(str(k.source), str(k.target)) for k in scenario.connections]
-    return find_algebraic_loops(feedthrough, edges, [c.name for c in scenario.components])
+def wiring_of(system: ResolvedSystem) -> tuple[ComponentWiring, ...]:
+    """The algorithm's immutable wiring: fetched outputs, connected inputs, coefficients."""
+    recorded = {(v.component, v.variable) for v in system.columns}
+    sources = {(k.source.component, k.source.variable) for k in system.connections}
+    out = []
+    for comp in system.components:
+        variables = comp.variables
+        outputs = tuple(o.name for o in comp.description.outputs
+                        if o.type == "Real" and ((comp.name, o.name) in sources or (comp.name, o.name) in recorded))
+        conns = [k for k in system.connections if k.target.component == comp.name]
+        out.append(ComponentWiring(
+            name=comp.name,
+            multiple=comp.step_multiple,
+            outputs=outputs,
+            output_refs=tuple(variables[o].value_reference for o in outputs),
+            inputs=tuple(k.target.variable for k in conns),
+            input_refs=tuple(variables[k.target.variable].value_reference for k in conns),
+            sources=tuple((k.source.component, k.source.variable) for k in conns),
+            factor=tuple(k.factor for k in conns),
+            offset=tuple(k.offset for k in conns),
+            loop=comp.loop,
+        ))
+    return tuple(out)
 
 
-@dataclass
-class _CompiledEvent:
-    step: int
-    event: Event
+def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
+    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`."""
+    return Slave(component.path, component.name, component.description, logging_on=logging_on)
+
+
+class EventManipulator:
+    """Applies compiled events before the transfers of their base step (libcosim's manipulator)."""
+
+    def __init__(self, events: Sequence[CompiledEvent], algorithm: FixedStepAlgorithm,
+                 simulators: dict[str, Simulator]) -> None:
+        self.events = list(events)
+        self.algorithm = algorithm
+        self.simulators = simulators
+        self._pos = 0
+
+    @property
+    def next_step(self) -> int:
+        """Base step of the next pending event, ``-1`` when none is left."""
+        return self.events[self._pos].step if self._pos < len(self.events) else -1
+
+    def apply(self, n: int) -> None:
+        """Apply every event of base step ``n``."""
+        while self._pos < len(self.events) and self.events[self._pos].step == n:
+            self._apply(self.events[self._pos])
+            self._pos += 1
+
+    def _apply(self, ev: CompiledEvent) -> None:
+        ref = ev.target
+        if ev.on_connection:
+            if ev.action == "set":
+                self.algorithm.override_input(ref.component, ref.variable, float(ev.value))
+            else:
+                self.algorithm.bias_input(ref.component, ref.variable, float(ev.value))
+        else:
+            sim = self.simulators[ref.component]
+            value = ev.value
+            if ev.action == "bias":
+                current = sim.get_values([ref.variable])[ref.variable]
+                value = current + value
+            sim.set_values({ref.variable: value})
+        log.info("event at t=%g s: %s %s %s", ev.time, ev.action, ref, ev.value)
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[threading.Event]:
+    """Turn the first SIGINT into a flag (yielded); the second raises ``KeyboardInterrupt``.
+
+    Outside the main thread (signal handlers cannot be installed) the flag is
+    never set and Ctrl-C behaves as usual.
+    """
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if flag.is_set():
+            raise KeyboardInterrupt
+        flag.set()
+        log.warning("interrupt: stopping after the current step (Ctrl-C again to abort at once)")
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class Execution:
-    """Runs one :class:`~cosim.spec.Scenario`.
+    """Runs one :class:`~cosim.system.ResolvedSystem`.
 
     Parameters
     ----------
-    scenario : Scenario
-        Validated scenario (components in execution order).
-    fmu_resolver : callable, optional
-        ``(fmu_string, scenario_dir) -> Path``; default :func:`default_fmu_resolver`.
+    system : ResolvedSystem
+        From :func:`cosim.system.resolve_system`; never modified.
     observers : sequence of Observer, optional
         Extra observers (a :class:`TimeSeriesObserver` and a
         :class:`LastValueObserver` are always attached).
     logging_on : bool
         Forward FMU log messages to ``logging``.
-
-    Raises
-    ------
-    ValueError
-        Wiring errors, a time grid that does not divide, or an algebraic loop
-        without ``experiment.fixed_point`` (the message names the cycle).
-    FMUError
-        An FMU that cannot be read.
+    simulator_factory : callable, optional
+        ``factory(component, logging_on) -> Simulator`` (default: an FMU :class:`~cosim.slave.Slave`).
     """
 
     def __init__(
         self,
-        scenario: Scenario,
-        fmu_resolver: FmuResolver | None = None,
+        system: ResolvedSystem,
         observers: Sequence[Observer] = (),
         *,
         logging_on: bool = True,
+        simulator_factory: SimulatorFactory | None = None,
     ) -> None:
-        self.scenario = scenario
-        self.experiment = scenario.experiment
-        resolver = fmu_resolver or default_fmu_resolver
-        scenario_dir = Path(scenario.source).parent if scenario.source else None
-        self.fmu_paths = {c.name: Path(resolver(c.fmu, scenario_dir)) for c in scenario.components}
-        self.descriptions = {name: describe(p) for name, p in self.fmu_paths.items()}
-        exp = self.experiment
-        self.n_steps = grid_steps(exp.start, exp.stop, exp.step)
-        for c in scenario.components:
-            if int(c.step_multiple) < 1:
-                raise ValueError(f"components.{c.name}.step_multiple must be >= 1, got {c.step_multiple}")
-        self.decimation = self._decimation()
-        self.n_points = self.n_steps // self.decimation + 1
-        self._check_wiring()
-        self.loops = scenario_loops(scenario, self.descriptions)
-        self._loop_of = self._plan_loops()
-        self.columns = [str(v) for v in self._recorded_variables()]
-        self.events = self._compile_events()
+        if not isinstance(system, ResolvedSystem):
+            raise TypeError("Execution runs a ResolvedSystem: build it with cosim.system.resolve_system(scenario)")
+        self.system = system
+        self.experiment = system.experiment
+        self.n_steps = system.n_steps
+        self.decimation = system.decimation
+        self.n_points = system.n_points
+        self.loops = system.loops
+        self.columns = [str(v) for v in system.columns]
         self.time_series = TimeSeriesObserver()
         self.last_values = LastValueObserver()
         self.observers: list[Observer] = [self.time_series, self.last_values, *observers]
         self.logging_on = logging_on
-        self.slaves: dict[str, Slave] = {}
+        self.factory = simulator_factory or open_slave
+        self.slaves: dict[str, Simulator] = {}
         self.algorithm: FixedStepAlgorithm | None = None
         self._stack: contextlib.ExitStack | None = None
         self._initialized = False
         self._finished = False
-
-    # -- checks ---------------------------------------------------------------------------
-
-    def _var(self, ref: VariableRef, what: str):
-        desc = self.descriptions.get(ref.component)
-        if desc is None:
-            raise ValueError(f"{what} {ref}: no component {ref.component!r}")
-        info = desc.variables.get(ref.variable)
-        if info is None:
-            raise ValueError(f"{what} {ref}: {ref.component} ({desc.path.name}) has no variable {ref.variable!r}")
-        return info
-
-    def _check_wiring(self) -> None:
-        driven: dict[VariableRef, VariableRef] = {}
-        for k in self.scenario.connections:
-            src = self._var(k.source, "connection source")
-            dst = self._var(k.target, "connection target")
-            if src.causality != "output":
-                raise ValueError(f"connection {k.source} -> {k.target}: source is a {src.causality}, not an output")
-            if dst.causality != "input":
-                raise ValueError(f"connection {k.source} -> {k.target}: target is a {dst.causality}, not an input")
-            if src.type != "Real" or dst.type != "Real":
-                raise ValueError(
-                    f"connection {k.source} -> {k.target}: only Real connections are supported "
-                    f"({src.type} -> {dst.type})"
-                )
-            if k.target in driven:
-                raise ValueError(f"input {k.target} is driven twice (by {driven[k.target]} and {k.source})")
-            driven[k.target] = k.source
-        for comp in self.scenario.components:
-            for name in comp.parameters:
-                self._var(VariableRef(comp.name, name), "parameter")
-
-    def _plan_loops(self) -> dict[str, int]:
-        """Which components get per-step fixed-point iteration (loop index by name)."""
-        if not self.loops:
-            return {}
-        if not self.experiment.fixed_point:
-            names = "; ".join(str(lp) for lp in self.loops)
-            raise ValueError(
-                f"algebraic loop (direct feedthrough cycle): {names}. Break it, or set "
-                "experiment.fixed_point = true to iterate it"
-            )
-        loop_of: dict[str, int] = {}
-        for index, lp in enumerate(self.loops):
-            stateless = [c for c in lp.components if not self.descriptions[c].can_get_and_set_state]
-            if self.experiment.algorithm != "gauss-seidel" or stateless:
-                why = (
-                    f"{', '.join(stateless)} cannot get/set FMU state"
-                    if stateless
-                    else "per-step iteration needs gauss-seidel"
-                )
-                log.warning(
-                    "algebraic loop %s is iterated at initialization only (%s); during stepping it "
-                    "runs with the ordinary one-step delay",
-                    lp,
-                    why,
-                )
-                continue
-            for c in lp.components:
-                loop_of[c] = index
-        return loop_of
-
-    def _decimation(self) -> int:
-        interval = self.scenario.outputs.interval
-        if interval is None:
-            return 1
-        return max(1, grid_steps(0.0, float(interval), self.experiment.step, "outputs.interval"))
-
-    def _recorded_variables(self) -> list[VariableRef]:
-        """Recorded variables; ``*``/``?``/``[..]`` patterns expand against each FMU's variables."""
-        wanted = []
-        for ref in self.scenario.outputs.variables:
-            if not any(ch in ref.variable for ch in "*?["):
-                wanted.append(ref)
-                continue
-            desc = self.descriptions.get(ref.component)
-            if desc is None:
-                raise ValueError(f"output {ref}: no component {ref.component!r}")
-            matches = [VariableRef(ref.component, name) for name in desc.variables
-                       if fnmatch.fnmatchcase(name, ref.variable)]
-            if not matches:
-                raise ValueError(f"output {ref}: no variable of {ref.component} matches {ref.variable!r}")
-            wanted.extend(m for m in matches if m not in wanted)
-        if not wanted:
-            wanted = [
-                VariableRef(c.name, o.name)
-                for c in self.scenario.components
-                for o in self.descriptions[c.name].outputs
-                if o.type != "String"
-            ]
-        for ref in wanted:
-            info = self._var(ref, "output")
-            if info.type == "String":
-                raise ValueError(f"output {ref}: String variables cannot be recorded")
-        return wanted
-
-    def _compile_events(self) -> list[_CompiledEvent]:
-        exp = self.experiment
-        out = []
-        for ev in self.scenario.events:
-            info = self._var(ev.target, "event target")
-            if ev.action == "bias" and info.type not in ("Real", "Integer"):
-                raise ValueError(f"event at t={ev.time}: cannot bias {info.type} variable {ev.target}")
-            k = int(round((ev.time - exp.start) / exp.step))
-            if k < 0 or k >= self.n_steps:
-                log.warning("event at t=%g s on %s is outside the run and ignored", ev.time, ev.target)
-                continue
-            out.append(_CompiledEvent(k, ev))
-        out.sort(key=lambda e: e.step)
-        return out
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -268,12 +234,8 @@ class Execution:
         self.open()
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         self.close()
 
     def add_observer(self, observer: Observer) -> None:
@@ -281,22 +243,22 @@ class Execution:
         self.observers.append(observer)
 
     def open(self) -> None:
-        """Extract and instantiate every FMU, set up the experiment, apply parameters."""
+        """Instantiate every simulator, set up the experiment, apply start values."""
         if self._stack is not None:
             return
         stack = contextlib.ExitStack()
         self._stack = stack
         exp = self.experiment
         try:
-            for comp in self.scenario.components:
-                slave = Slave(self.fmu_paths[comp.name], comp.name, self.descriptions[comp.name],
-                              logging_on=self.logging_on)
-                stack.enter_context(slave)
-                self.slaves[comp.name] = slave
-                slave.setup_experiment(exp.start, exp.stop)
+            for comp in self.system.components:
+                sim = self.factory(comp, self.logging_on)
+                if hasattr(sim, "__enter__"):
+                    stack.enter_context(sim)
+                self.slaves[comp.name] = sim
+                sim.setup_experiment(exp.start, exp.stop)
                 if comp.parameters:
-                    slave.set_values(comp.parameters)
-            self.algorithm = FixedStepAlgorithm(self._ports(), exp, self.n_steps)
+                    sim.set_values(dict(comp.parameters))
+            self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps)
         except BaseException:
             self.close()
             raise
@@ -308,46 +270,17 @@ class Execution:
             stack.close()
         self.slaves = {}
 
-    def _ports(self) -> list[ComponentPorts]:
-        recorded = {(v.component, v.variable) for v in map(_parse_ref, self.columns)}
-        sources = {(k.source.component, k.source.variable) for k in self.scenario.connections}
-        ports = []
-        for comp in self.scenario.components:
-            desc = self.descriptions[comp.name]
-            outputs = [
-                o.name
-                for o in desc.outputs
-                if o.type == "Real" and ((comp.name, o.name) in sources or (comp.name, o.name) in recorded)
-            ]
-            conns = [k for k in self.scenario.connections if k.target.component == comp.name]
-            ports.append(
-                ComponentPorts(
-                    name=comp.name,
-                    slave=self.slaves[comp.name],
-                    multiple=int(comp.step_multiple),
-                    outputs=outputs,
-                    inputs=[k.target.variable for k in conns],
-                    sources=[(k.source.component, k.source.variable) for k in conns],
-                    factor=np.array([k.factor for k in conns], dtype=np.float64),
-                    offset=np.array([k.offset for k in conns], dtype=np.float64),
-                    loop=self._loop_of.get(comp.name),
-                )
-            )
-        return ports
-
     # -- recording ----------------------------------------------------------------------
 
     def _make_recorder(self) -> Callable[[int], None]:
         """Closure recording grid point ``n`` into all observers from already fetched values."""
         alg = self.algorithm
         space = alg.space
-        n_cols = len(self.columns)
-        values = np.zeros(n_cols)
+        values = np.zeros(len(self.columns))
         readonly = values.view()
         readonly.flags.writeable = False
         space_cols, space_idx, extras = [], [], []
-        for col, name in enumerate(self.columns):
-            ref = _parse_ref(name)
+        for col, ref in enumerate(self.system.columns):
             idx = alg.output_index(ref.component, ref.variable)
             if idx is None:
                 idx = alg.input_index(ref.component, ref.variable)
@@ -358,7 +291,7 @@ class Execution:
                 space_idx.append(idx)
         idx_arr = np.array(space_idx, dtype=np.intp)
         col_arr = np.array(space_cols, dtype=np.intp)
-        direct = not extras and np.array_equal(col_arr, np.arange(n_cols))
+        direct = not extras and np.array_equal(col_arr, np.arange(len(self.columns)))
         extra_fetch = self._extra_fetchers(extras)
         observers = list(self.observers)
         start, step = alg.start, alg.step_size
@@ -378,56 +311,37 @@ class Execution:
         return record
 
     def _extra_fetchers(self, extras: list[tuple[int, VariableRef]]) -> list[Callable[[np.ndarray], None]]:
-        """Per-slave getters for recorded variables the algorithm does not fetch anyway."""
+        """Per-simulator getters for recorded variables the algorithm does not fetch anyway."""
         by_comp: dict[str, list[tuple[int, VariableRef]]] = {}
         for col, ref in extras:
             by_comp.setdefault(ref.component, []).append((col, ref))
         fetchers = []
         for comp, items in by_comp.items():
-            slave = self.slaves[comp]
-            real = [(c, r) for c, r in items if slave.variables[r.variable].type == "Real"]
-            other = [(c, r) for c, r in items if slave.variables[r.variable].type != "Real"]
+            sim = self.slaves[comp]
+            variables = self.system.component(comp).variables
+            real = [(c, r) for c, r in items if variables[r.variable].type == "Real"]
+            other = [(c, r) for c, r in items if variables[r.variable].type != "Real"]
             if real:
-                refs = slave.real_refs([r.variable for _, r in real])
+                buf = np.zeros(len(real))
+                read = sim.real_reader([variables[r.variable].value_reference for _, r in real], buf)
                 cols = np.array([c for c, _ in real], dtype=np.intp)
-                buf = real_array(len(real))
-                view = np.frombuffer(buf, dtype=np.float64, count=len(real))
 
-                def fetch_real(values, slave=slave, refs=refs, cols=cols, buf=buf, view=view, n=len(real)):
-                    slave.get_real_into(refs, n, buf)
-                    values[cols] = view
+                def fetch_real(values: np.ndarray, read=read, cols=cols, buf=buf) -> None:
+                    read()
+                    values[cols] = buf
 
                 fetchers.append(fetch_real)
             if other:
                 names = [r.variable for _, r in other]
                 cols_o = [c for c, _ in other]
 
-                def fetch_other(values, slave=slave, names=names, cols=cols_o):
-                    got = slave.get_values(names)
+                def fetch_other(values: np.ndarray, sim=sim, names=names, cols=cols_o) -> None:
+                    got = sim.get_values(names)
                     for c, name in zip(cols, names):
                         values[c] = float(got[name])
 
                 fetchers.append(fetch_other)
         return fetchers
-
-    # -- events ---------------------------------------------------------------------------
-
-    def _apply_event(self, ev: Event) -> None:
-        alg = self.algorithm
-        ref = ev.target
-        slave = self.slaves[ref.component]
-        info = slave.variables[ref.variable]
-        if alg.input_index(ref.component, ref.variable) is not None:
-            if ev.action == "set":
-                alg.override_input(ref.component, ref.variable, float(ev.value))
-            else:
-                alg.bias_input(ref.component, ref.variable, float(ev.value))
-        elif ev.action == "set":
-            slave.set_values({ref.variable: ev.value})
-        else:
-            current = slave.get_values([ref.variable])[ref.variable]
-            slave.set_values({ref.variable: current + (int(ev.value) if info.type == "Integer" else float(ev.value))})
-        log.info("event at t=%g s: %s %s %s", ev.time, ev.action, ref, ev.value)
 
     # -- run ------------------------------------------------------------------------------
 
@@ -450,7 +364,8 @@ class Execution:
         Parameters
         ----------
         progress : callable, optional
-            ``progress(step, total)`` called about 200 times per run and at the end.
+            ``progress(step, total)`` called once before the first step (``step = 0``),
+            about 200 times per run and at the end.
 
         Returns
         -------
@@ -461,6 +376,8 @@ class Execution:
         ------
         CosimError
             On any FMU failure; ``exc.results`` holds the partial DataFrame.
+        Interrupted
+            After Ctrl-C, at the end of the step in progress; ``exc.results`` likewise.
         """
         if self._finished:
             raise RuntimeError("an Execution runs once; create a new one")
@@ -470,15 +387,18 @@ class Execution:
         for obs in self.observers:
             obs.start(self.columns, self.n_points)
         try:
-            self.initialize()
-            self._loop(progress)
-        except CosimError as exc:
+            with deferred_interrupts() as stop:
+                if progress is not None:
+                    progress(0, self.n_steps)
+                self.initialize()
+                self._loop(progress, stop)
+        except (CosimError, KeyboardInterrupt) as exc:
             exc.results = self.results()
-            log.error("run stopped: %s", exc)
-            raise
-        except KeyboardInterrupt:
-            log.warning("run interrupted at t=%g s; results so far are kept",
-                        self.last_values.time if self.last_values.time is not None else self.experiment.start)
+            if isinstance(exc, KeyboardInterrupt):
+                log.warning("run interrupted at t=%g s; results so far are kept",
+                            self.last_values.time if self.last_values.time is not None else self.experiment.start)
+            else:
+                log.error("run stopped: %s", exc)
             raise
         finally:
             self._finished = True
@@ -489,38 +409,30 @@ class Execution:
                     log.exception("observer %r failed to finish", obs)
         return self.results()
 
-    def _loop(self, progress: Progress | None) -> None:
+    def _loop(self, progress: Progress | None, stop: threading.Event) -> None:
         alg = self.algorithm
         record = self._make_recorder()
+        if stop.is_set():
+            raise Interrupted(alg.start)
         record(0)
         n_steps, dec = self.n_steps, self.decimation
         stride = max(1, n_steps // 200)
-        events = self.events
-        next_event = events[0].step if events else -1
-        ev_pos = 0
+        events = EventManipulator(self.system.events, alg, self.slaves)
+        next_event = events.next_step
         step = alg.step
+        stopped = stop.is_set
         for n in range(n_steps):
             if n == next_event:
-                while ev_pos < len(events) and events[ev_pos].step == n:
-                    self._apply_event(events[ev_pos].event)
-                    ev_pos += 1
-                next_event = events[ev_pos].step if ev_pos < len(events) else -1
+                events.apply(n)
+                next_event = events.next_step
             step(n)
             m = n + 1
             if m % dec == 0:
                 record(m)
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
+            if stopped() and m < n_steps:
+                raise Interrupted(alg.time(m))
 
 
-def _parse_ref(text: str) -> VariableRef:
-    comp, var = text.split(".", 1)
-    return VariableRef(comp, var)
-
-
-__all__ = [
-    "Execution",
-    "default_fmu_resolver",
-    "grid_steps",
-    "scenario_loops",
-]
+__all__ = ["EventManipulator", "Execution", "Interrupted", "deferred_interrupts", "grid_steps", "wiring_of"]

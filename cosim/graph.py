@@ -69,51 +69,26 @@ def build_graph(
 
 
 def strongly_connected(graph: Mapping[str, Sequence[str]]) -> list[list[str]]:
-    """Tarjan's strongly connected components (iterative, no recursion limit)."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    on_stack: set[str] = set()
-    stack: list[str] = []
-    result: list[list[str]] = []
-    counter = 0
-    for root in graph:
-        if root in index:
-            continue
-        work = [(root, iter(graph.get(root, ())))]
-        index[root] = low[root] = counter
-        counter += 1
-        stack.append(root)
-        on_stack.add(root)
-        while work:
-            node, successors = work[-1]
-            advanced = False
-            for succ in successors:
-                if succ not in index:
-                    index[succ] = low[succ] = counter
-                    counter += 1
-                    stack.append(succ)
-                    on_stack.add(succ)
-                    work.append((succ, iter(graph.get(succ, ()))))
-                    advanced = True
-                    break
-                if succ in on_stack:
-                    low[node] = min(low[node], index[succ])
-            if advanced:
-                continue
-            work.pop()
-            if work:
-                parent = work[-1][0]
-                low[parent] = min(low[parent], low[node])
-            if low[node] == index[node]:
-                scc = []
-                while True:
-                    w = stack.pop()
-                    on_stack.discard(w)
-                    scc.append(w)
-                    if w == node:
-                        break
-                result.append(scc)
-    return result
+    """Strongly connected components (``scipy.sparse.csgraph``), each in node insertion order."""
+    import numpy as np
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    nodes = list(graph)
+    for succs in graph.values():
+        nodes.extend(s for s in succs if s not in graph)
+    index = {n: i for i, n in enumerate(dict.fromkeys(nodes))}
+    rows = [index[a] for a, succs in graph.items() for _ in succs]
+    cols = [index[b] for succs in graph.values() for b in succs]
+    n = len(index)
+    if n == 0:
+        return []
+    matrix = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    _, labels = connected_components(matrix, directed=True, connection="strong")
+    groups: dict[int, list[str]] = {}
+    for node, i in index.items():
+        groups.setdefault(int(labels[i]), []).append(node)
+    return list(groups.values())
 
 
 def _cycle_in(graph: Mapping[str, Sequence[str]], members: set[str], start: str) -> list[str]:
@@ -154,8 +129,6 @@ def find_algebraic_loops(
     component_order : sequence of str
         Scenario order, used to start each reported cycle at the first
         component's output and to order ``components``.
-    outputs : iterable of str
-        Unused; kept so callers can pass the output set for future filtering.
 
     Returns
     -------

@@ -6,24 +6,23 @@ Validation has two phases, both collecting every problem before raising one
 (a) :func:`load_scenario` / :func:`scenario_from_dict` check the data alone
     (types, ranges, names, time grid, connection syntax) before any FMU is
     touched;
-(b) :func:`validate_scenario` checks the scenario against each FMU's
-    ``modelDescription.xml`` (read, never instantiated): variables exist,
-    causalities and types of connections agree, units agree or are converted,
-    every input is driven at most once (unconnected inputs are a warning).
+(b) :func:`cosim.system.resolve_system` checks the scenario against each FMU's
+    ``modelDescription.xml`` (read, never instantiated) and the run's limits,
+    and returns the frozen :class:`~cosim.system.ResolvedSystem` a run takes.
 
 The format is documented in ``docs/scenario-format.md``.
 """
 
 from __future__ import annotations
 
-import copy
 import fnmatch
+import functools
 import json
 import logging
 import math
 import re
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
@@ -32,7 +31,6 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from cosim import units
 from cosim.spec import (
     ComponentSpec,
     Connection,
@@ -46,7 +44,6 @@ from cosim.spec import (
 
 log = logging.getLogger(__name__)
 
-BUILTIN_PREFIX = "builtin:"
 ALGORITHMS = ("gauss-seidel", "jacobi")
 EXTRAPOLATIONS = ("hold", "linear")
 GRID_TOLERANCE = 1e-9
@@ -181,7 +178,7 @@ class _Locator:
         return header + 1 if header is not None else None
 
 
-class _Problems:
+class Problems:
     """Collects problems with their key path and line."""
 
     def __init__(self, text: str | None) -> None:
@@ -216,7 +213,12 @@ def load_scenario(path: str | Path) -> Scenario:
         If the file does not exist.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError([Problem("", f"not a TOML text file (byte {exc.start} is not UTF-8)")], path) from None
+    except IsADirectoryError:
+        raise ScenarioError([Problem("", "is a folder, not a scenario file")], path) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -232,7 +234,7 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _number(errs: _Problems, data: Mapping, key: str, path: str, where: dict, default: float | None = None,
+def _number(errs: Problems, data: Mapping, key: str, path: str, where: dict, default: float | None = None,
             required: bool = False) -> float | None:
     if key not in data:
         if required:
@@ -250,7 +252,7 @@ def _is_multiple(value: float, step: float) -> bool:
     return abs(n - round(n)) <= GRID_TOLERANCE * max(1.0, abs(n))
 
 
-def _unknown_keys(errs: _Problems, data: Mapping, allowed: set[str], prefix: str, where: dict) -> None:
+def _unknown_keys(errs: Problems, data: Mapping, allowed: set[str], prefix: str, where: dict) -> None:
     for key in data:
         if key not in allowed:
             sep = "." if prefix else ""
@@ -258,7 +260,7 @@ def _unknown_keys(errs: _Problems, data: Mapping, allowed: set[str], prefix: str
                      **dict(where, key=key))
 
 
-def _experiment(errs: _Problems, data: Any) -> Experiment:
+def _experiment(errs: Problems, data: Any) -> Experiment:
     if data is None:
         errs.add("experiment", "is required ([experiment] with at least stop and step)")
         return Experiment()
@@ -317,7 +319,7 @@ def _scalar_ok(value: Any) -> bool:
     return isinstance(value, (bool, int, str)) or (isinstance(value, float) and math.isfinite(value))
 
 
-def _component(errs: _Problems, data: Any, index: int, seen: set[str]) -> ComponentSpec | None:
+def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> ComponentSpec | None:
     where = {"section": "components", "index": index}
     if not isinstance(data, dict):
         errs.add(f"components[{index}]", "must be a table", **where)
@@ -336,8 +338,9 @@ def _component(errs: _Problems, data: Any, index: int, seen: set[str]) -> Compon
         errs.add(f"{prefix}.fmu", f"must be a non-empty string (\"builtin:Name\" or a path), got {fmu!r}",
                  **where, key="fmu")
         fmu = ""
-    elif fmu.startswith(BUILTIN_PREFIX) and not _IDENT.match(fmu[len(BUILTIN_PREFIX):]):
-        errs.add(f"{prefix}.fmu", f"builtin FMU name must be an identifier, got {fmu!r}", **where, key="fmu")
+    elif fmu_scheme(fmu) is not None and not _IDENT.match(fmu_scheme(fmu)[1]):
+        errs.add(f"{prefix}.fmu", f"the name after {fmu_scheme(fmu)[0]!r}: must be an identifier, got {fmu!r}",
+                 **where, key="fmu")
     step_multiple = data.get("step_multiple", 1)
     if not isinstance(step_multiple, int) or isinstance(step_multiple, bool) or step_multiple < 1:
         errs.add(f"{prefix}.step_multiple", f"must be an integer >= 1, got {step_multiple!r}",
@@ -389,7 +392,7 @@ def _parse_ref(text: Any, components: set[str]) -> tuple[VariableRef | None, str
     return VariableRef(comp, var), None
 
 
-def _raw_connections(errs: _Problems, data: Any) -> list[tuple[str, dict, Any, dict]]:
+def _raw_connections(errs: Problems, data: Any) -> list[tuple[str, dict, Any, dict]]:
     """Normalise the three connection forms to (key path, location, entry, fields)."""
     out: list[tuple[str, dict, Any, dict]] = []
     if isinstance(data, dict):
@@ -425,7 +428,7 @@ def _raw_connections(errs: _Problems, data: Any) -> list[tuple[str, dict, Any, d
     return out
 
 
-def _connections(errs: _Problems, data: Any, components: set[str]) -> list[Connection]:
+def _connections(errs: Problems, data: Any, components: set[str]) -> list[Connection]:
     result: list[Connection] = []
     for key, where, _entry, fields in _raw_connections(errs, data):
         ok = True
@@ -458,25 +461,25 @@ def _connections(errs: _Problems, data: Any, components: set[str]) -> list[Conne
     return result
 
 
-def _ref_needles(ref: VariableRef) -> tuple[str, ...]:
+def ref_needles(ref: VariableRef) -> tuple[str, ...]:
     """Text that locates a (possibly range-expanded) variable in the TOML source."""
     text = str(ref)
     stem = re.sub(r"\d+$", "", text)
     return (f'"{text}"', f"{text} ", f"{stem}{{", text)
 
 
-def _check_driven_once(errs: _Problems, connections: list[Connection]) -> None:
+def _check_driven_once(errs: Problems, connections: list[Connection]) -> None:
     drivers: dict[VariableRef, VariableRef] = {}
     for c in connections:
         if c.target in drivers:
             errs.add(f"connections[{c.source} -> {c.target}]",
                      f"input {c.target} is driven twice (already by {drivers[c.target]})",
-                     section="connections", needle=_ref_needles(c.source))
+                     section="connections", needle=ref_needles(c.source))
         else:
             drivers[c.target] = c.source
 
 
-def _outputs(errs: _Problems, data: Any, components: set[str], exp: Experiment) -> OutputSpec:
+def _outputs(errs: Problems, data: Any, components: set[str], exp: Experiment) -> OutputSpec:
     spec = OutputSpec()
     if data is None:
         return spec
@@ -514,7 +517,7 @@ def _outputs(errs: _Problems, data: Any, components: set[str], exp: Experiment) 
     return spec
 
 
-def _events(errs: _Problems, data: Any, components: set[str], exp: Experiment) -> list[Event]:
+def _events(errs: Problems, data: Any, components: set[str], exp: Experiment) -> list[Event]:
     if data is None:
         return []
     if not isinstance(data, list):
@@ -576,7 +579,7 @@ def scenario_from_dict(
     ScenarioError
         Listing every problem found.
     """
-    errs = _Problems(text)
+    errs = Problems(text)
     _unknown_keys(errs, data, _TOP_KEYS, "", {"section": None})
     name = data.get("name", source.stem if source is not None else None)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name or ""):
@@ -597,6 +600,9 @@ def scenario_from_dict(
             if comp is not None:
                 components.append(comp)
     names = {c.name for c in components}
+    if any(p.key == "components" or p.key.endswith("].name") for p in errs.items):
+        # a bad or duplicate component name would make every reference to it a follow-on error
+        raise ScenarioError(errs.items, display if display is not None else source)
     connections = _connections(errs, data.get("connections"), names)
     _check_driven_once(errs, connections)
     outputs = _outputs(errs, data.get("outputs"), names, exp)
@@ -613,16 +619,41 @@ def scenario_from_dict(
 #: ``(fmu_string, scenario_dir) -> Path`` of an FMU file
 FmuResolver = Callable[[str, "Path | None"], Path]
 
+#: entry-point group of FMU name schemes: ``name = "module:function"``, ``function(rest) -> Path``
+SCHEME_GROUP = "cosim.fmu_schemes"
+_SCHEME = re.compile(r"([A-Za-z][A-Za-z0-9_+-]+):(?![/\\])(.*)\Z")
+
+
+def fmu_scheme(fmu: str) -> tuple[str, str] | None:
+    """``("builtin", "AeroLoad")`` for ``"builtin:AeroLoad"``; ``None`` for a path."""
+    m = _SCHEME.match(fmu)
+    return (m.group(1), m.group(2)) if m else None
+
+
+@functools.lru_cache(maxsize=None)
+def _scheme_resolvers() -> dict[str, Any]:
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep for ep in entry_points(group=SCHEME_GROUP)}
+
 
 def default_fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
-    """``"builtin:Name"`` -> ``fmus.build.builtin_fmu_path(Name)`` (built on demand); other
-    strings are paths, relative ones resolved against ``scenario_dir`` (else the working directory)."""
-    if fmu.startswith(BUILTIN_PREFIX):
-        from fmus.build import (
-            builtin_fmu_path,  # lazy: building FMUs is another module's job
-        )
+    """A path (relative ones against ``scenario_dir``, else the working directory), or
+    ``scheme:name`` handed to the resolver an installed package registers under the
+    entry-point group :data:`SCHEME_GROUP` (the elevator application registers ``builtin``).
 
-        return Path(builtin_fmu_path(fmu[len(BUILTIN_PREFIX):]))
+    Raises
+    ------
+    ValueError
+        For a scheme nobody registered.
+    """
+    scheme = fmu_scheme(fmu)
+    if scheme is not None:
+        entry = _scheme_resolvers().get(scheme[0])
+        if entry is None:
+            known = ", ".join(sorted(_scheme_resolvers())) or "none installed"
+            raise ValueError(f"no FMU resolver for {scheme[0]!r}: (known schemes: {known})")
+        return Path(entry.load()(scheme[1]))
     path = Path(fmu).expanduser()
     if not path.is_absolute() and scenario_dir is not None:
         path = Path(scenario_dir) / path
@@ -636,229 +667,22 @@ def resolve_fmu(scenario: Scenario, component: ComponentSpec, fmu_resolver: FmuR
 
 
 def read_description(path: Path) -> Any:
-    """``fmpy.read_model_description`` of an FMU (no extraction of binaries, no instantiation)."""
-    from fmpy import read_model_description
+    """FMPy's ``ModelDescription`` of an FMU, through the master's one reader (:func:`cosim.description.describe`)."""
+    from cosim.description import describe
 
-    return read_model_description(str(path), validate=False)
-
-
-# --------------------------------------------------------------------------- phase (b)
+    return describe(path).model_description
 
 
-@dataclass
-class _Model:
-    md: Any
-    variables: dict[str, Any]
-    units: dict[str, units.UnitInfo]
+def validate_scenario(scenario: Scenario, fmu_resolver: FmuResolver | None = None, text: str | None = None,
+                      **kwargs: Any) -> Scenario:
+    """Phase (b) through :func:`cosim.system.resolve_system`; returns the resolved scenario.
 
-
-def _unit_of(var: Any) -> str:
-    if var.unit:
-        return var.unit
-    if var.declaredType is not None and getattr(var.declaredType, "unit", None):
-        return var.declaredType.unit
-    return ""
-
-
-def _kind(var: Any) -> str:
-    return "Integer" if var.type == "Enumeration" else var.type
-
-
-def _value_fits(var: Any, value: Value) -> bool:
-    kind = _kind(var)
-    if kind == "Real":
-        return _is_number(value)
-    if kind == "Integer":
-        return isinstance(value, int) and not isinstance(value, bool)
-    if kind == "Boolean":
-        return isinstance(value, bool)
-    if kind == "String":
-        return isinstance(value, str)
-    return False
-
-
-@dataclass
-class _Checker:
-    scenario: Scenario
-    errs: _Problems
-    models: dict[str, _Model] = field(default_factory=dict)
-
-    def load(self, describe: Callable[[Path], Any], fmu_resolver: FmuResolver | None) -> None:
-        for comp in self.scenario.components:
-            key = f"components.{comp.name}.fmu"
-            where = {"section": "components", "index": self.scenario.components.index(comp), "key": "fmu"}
-            try:
-                path = resolve_fmu(self.scenario, comp, fmu_resolver)
-                if not path.is_file():
-                    self.errs.add(key, f"FMU file not found: {path}", **where)
-                    continue
-                md = describe(path)
-            except Exception as exc:  # any failure to read an FMU is a scenario problem here
-                self.errs.add(key, f"cannot read the FMU {comp.fmu!r}: {exc}", **where)
-                continue
-            if md.fmiVersion != "2.0" or md.coSimulation is None:
-                kinds = "co-simulation" if md.coSimulation is not None else "model exchange only"
-                self.errs.add(key, f"{comp.fmu!r} is FMI {md.fmiVersion} ({kinds}); "
-                                   "an FMI 2.0 co-simulation FMU is required", **where)
-                continue
-            variables = {v.name: v for v in md.modelVariables}
-            self.models[comp.name] = _Model(md, variables, units.unit_definitions_from_model(md))
-
-    def var(self, ref: VariableRef) -> Any:
-        model = self.models.get(ref.component)
-        return None if model is None else model.variables.get(ref.variable)
-
-    def parameters(self) -> None:
-        for index, comp in enumerate(self.scenario.components):
-            if comp.name not in self.models:
-                continue
-            for pname, value in comp.parameters.items():
-                key = f"components.{comp.name}.parameters.{pname}"
-                where = {"section": "components", "index": index, "key": pname}
-                var = self.models[comp.name].variables.get(pname)
-                if var is None:
-                    self.errs.add(key, f"{comp.fmu!r} has no variable {pname!r}", **where)
-                elif var.causality not in ("parameter", "input"):
-                    self.errs.add(key, f"{pname!r} is a {var.causality} variable; only parameters and inputs "
-                                       "can be given values", **where)
-                elif var.variability == "constant":
-                    self.errs.add(key, f"{pname!r} is a constant", **where)
-                elif not _value_fits(var, value):
-                    self.errs.add(key, f"{pname!r} is {var.type}, got {value!r}", **where)
-
-    def connection(self, conn: Connection) -> Connection:
-        key = f"connections[{conn.source} -> {conn.target}]"
-        where = {"section": "connections", "needle": _ref_needles(conn.source)}
-        src, tgt = self.var(conn.source), self.var(conn.target)
-        missing = False
-        for ref, var in ((conn.source, src), (conn.target, tgt)):
-            if var is None and ref.component in self.models:
-                self.errs.add(key, f"component {ref.component!r} has no variable {ref.variable!r}", **where)
-                missing = True
-        if missing or src is None or tgt is None:
-            return conn
-        if src.causality != "output" or tgt.causality != "input":
-            kinds = f"{src.causality}-to-{tgt.causality}"
-            self.errs.add(key, f"{kinds} connection: a connection must go from an output to an input", **where)
-            return conn
-        if _kind(src) != _kind(tgt):
-            self.errs.add(key, f"type mismatch: {conn.source} is {src.type}, {conn.target} is {tgt.type}", **where)
-            return conn
-        return self._units(conn, src, tgt, key, where)
-
-    def _units(self, conn: Connection, src: Any, tgt: Any, key: str, where: dict) -> Connection:
-        su, tu = _unit_of(src), _unit_of(tgt)
-        if not su or not tu or su == tu or _kind(src) != "Real":
-            return conn
-        if conn.factor != 1.0 or conn.offset != 0.0:
-            log.info("%s: units %s -> %s, explicit factor/offset used as given", key, su, tu)
-            return conn
-        conv = units.conversion(su, tu, self.models[conn.source.component].units,
-                                self.models[conn.target.component].units)
-        if conv is None:
-            self.errs.add(key, f"unit mismatch: {conn.source} is [{su}], {conn.target} is [{tu}] "
-                               "and no conversion is known (give factor/offset explicitly)", **where)
-            return conn
-        log.info("%s: converting [%s] -> [%s] with factor %.12g, offset %.12g", key, su, tu, *conv)
-        return replace(conn, factor=conv[0], offset=conv[1])
-
-    def unconnected_inputs(self, connections: list[Connection]) -> None:
-        driven = {c.target for c in connections}
-        for comp in self.scenario.components:
-            model = self.models.get(comp.name)
-            if model is None:
-                continue
-            for var in model.variables.values():
-                ref = VariableRef(comp.name, var.name)
-                if var.causality == "input" and ref not in driven:
-                    how = "its parameter value" if var.name in comp.parameters else f"its start value {var.start!r}"
-                    log.warning("input %s is not connected; it keeps %s", ref, how)
-
-    def outputs(self) -> list[VariableRef]:
-        spec = self.scenario.outputs
-        if not spec.variables:
-            return [VariableRef(c.name, v.name) for c in self.scenario.components if c.name in self.models
-                    for v in self.models[c.name].md.modelVariables if v.causality == "output"]
-        result: list[VariableRef] = []
-        for ref in spec.variables:
-            model = self.models.get(ref.component)
-            if model is None:
-                continue
-            if any(ch in ref.variable for ch in "*?["):
-                names = [v.name for v in model.md.modelVariables
-                         if v.causality == "output" and fnmatch.fnmatchcase(v.name, ref.variable)]
-            else:
-                names = [ref.variable] if ref.variable in model.variables else []
-            if not names:
-                self.errs.add("outputs.variables", f"{ref} matches no variable of {ref.component!r}",
-                              section="outputs", needle=ref.variable)
-            result.extend(VariableRef(ref.component, n) for n in names if VariableRef(ref.component, n) not in result)
-        return result
-
-    def events(self) -> None:
-        for i, event in enumerate(self.scenario.events):
-            key = f"events[{i}]"
-            where = {"section": "events", "index": i, "needle": _ref_needles(event.target)}
-            var = self.var(event.target)
-            if event.target.component not in self.models:
-                continue
-            if var is None:
-                self.errs.add(key, f"component {event.target.component!r} has no variable {event.target.variable!r}",
-                              **where)
-            elif var.causality not in ("input", "parameter") or (
-                    var.causality == "parameter" and var.variability != "tunable"):
-                self.errs.add(key, f"{event.target} is a {var.variability} {var.causality}; events can only "
-                                   "change inputs and tunable parameters", **where)
-            elif not _value_fits(var, event.value) or (event.action == "bias" and _kind(var) not in ("Real", "Integer")):
-                self.errs.add(key, f"{event.target} is {var.type}, cannot {event.action} {event.value!r}", **where)
-
-
-def validate_scenario(
-    scenario: Scenario,
-    describe: Callable[[Path], Any] | None = None,
-    fmu_resolver: FmuResolver | None = None,
-    text: str | None = None,
-) -> Scenario:
-    """Check a scenario against its FMUs' modelDescriptions (phase b).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Output of :func:`load_scenario` (phase a already passed).
-    describe : callable, optional
-        ``describe(fmu_path) -> fmpy ModelDescription``; default
-        :func:`read_description` (reads ``modelDescription.xml`` only).
-    fmu_resolver : callable, optional
-        ``fmu_resolver(fmu_string, scenario_dir) -> Path``; default :func:`default_fmu_resolver`.
-    text : str, optional
-        Raw TOML for line numbers (default: re-read ``scenario.source``).
-
-    Returns
-    -------
-    Scenario
-        A copy with unit conversions folded into connection factor/offset and
-        output globs expanded (empty output list -> every output variable).
-
-    Raises
-    ------
-    ScenarioError
-        Listing every problem found. Unconnected inputs are logged warnings.
+    Kept for callers that want the scenario data; runs take the
+    :class:`~cosim.system.ResolvedSystem` itself.
     """
-    if text is None and scenario.source is not None and Path(scenario.source).is_file():
-        text = Path(scenario.source).read_text(encoding="utf-8")
-    checker = _Checker(scenario, _Problems(text))
-    checker.load(describe or read_description, fmu_resolver)
-    checker.parameters()
-    connections = [checker.connection(c) for c in scenario.connections]
-    outputs = checker.outputs()
-    checker.events()
-    if checker.errs.items:
-        raise ScenarioError(checker.errs.items, scenario.source)
-    checker.unconnected_inputs(connections)
-    result = copy.deepcopy(scenario)
-    result.connections = connections
-    result.outputs = OutputSpec(variables=outputs, interval=scenario.outputs.interval)
-    return result
+    from cosim.system import resolve_system
+
+    return resolve_system(scenario, fmu_resolver, text=text, **kwargs).scenario
 
 
 def prepare_scenario(path: str | Path, overrides: Iterable[str] = (), **kwargs: Any) -> Scenario:
@@ -938,7 +762,7 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
     components = []
     for comp in scenario.components:
         fmu = comp.fmu
-        if absolute_paths and not fmu.startswith(BUILTIN_PREFIX):
+        if absolute_paths and fmu_scheme(fmu) is None:
             fmu = str(resolve_fmu(scenario, comp).resolve())
         entry: dict[str, Any] = {"name": comp.name, "fmu": fmu, "step_multiple": comp.step_multiple}
         if comp.parameters:
@@ -1037,15 +861,3 @@ def resolved_scenario_toml(scenario: Scenario) -> str:
     return header + "\n" + dumps_toml(scenario_to_dict(scenario, absolute_paths=True))
 
 
-def shipped_scenario(name: str) -> Path:
-    """Path of a scenario shipped with the project, e.g. ``shipped_scenario("paper_fixed")``.
-
-    Looks in the checkout's ``scenarios/`` folder, then in the copy installed
-    as package data (``cosim/scenarios``); ``ValueError`` naming the scenario otherwise.
-    """
-    here = Path(__file__).resolve().parent
-    for folder in (here.parent / "scenarios", here / "scenarios"):
-        path = folder / f"{name}.toml"
-        if path.is_file():
-            return path
-    raise ValueError(f"no shipped scenario called {name!r}")

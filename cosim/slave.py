@@ -1,31 +1,30 @@
 """One FMI 2.0 co-simulation FMU instance over FMPy, as a context manager.
 
-:func:`describe` reads an FMU's modelDescription without instantiating it (for
-validation and dependency analysis); :class:`Slave` owns one instance's whole
-lifecycle: extract to a private temporary folder, instantiate, set up,
-initialize, step, terminate, free, and remove the folder, the latter steps
-even when an earlier one failed.
+:class:`Slave` owns one instance's whole lifecycle: extract to a private
+temporary folder, instantiate, set up, initialize, step, terminate, free, and
+remove the folder, the latter steps even when an earlier one failed. It
+implements :class:`cosim.simulator.Simulator`, the interface the algorithm uses.
 
-The hot-loop functions (:meth:`Slave.get_real_into`, :meth:`Slave.set_real_from`,
-:meth:`Slave.do_step`) call the FMU's C functions directly with preallocated
-ctypes arrays: FMPy's list-based ``getReal``/``setReal`` build new ctypes
-arrays and lists on every call, which costs more than a simple FMU's step.
+The hot path (:meth:`Slave.real_reader`, :meth:`Slave.real_writer`,
+:meth:`Slave.stepper`) binds the FMU's C functions once to preallocated
+buffers and checks each returned status once, here: FMPy's list-based
+``getReal``/``setReal`` build new ctypes arrays and lists on every call, which
+costs more than a simple FMU's step. The modelDescription is read by
+:func:`cosim.description.describe` (re-exported here).
 """
 
 from __future__ import annotations
 
 import ctypes
-import functools
 import logging
 import os
 import shutil
 import sys
 import tempfile
 import weakref
-from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import fmpy
 import numpy as np
@@ -37,6 +36,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from .description import FMUDescription, VariableInfo, describe
 from .errors import FMUError, status_name
 
 log = logging.getLogger(__name__)
@@ -45,157 +45,6 @@ FMI_OK, FMI_WARNING, FMI_DISCARD, FMI_ERROR, FMI_FATAL = range(5)
 _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL)
 
 Value = float | int | bool | str
-
-
-# ----------------------------------------------------------------------------- description
-
-
-@dataclass(frozen=True)
-class VariableInfo:
-    """One scalar variable of an FMU, as declared in its modelDescription.
-
-    ``unit`` is the variable's own unit or, failing that, its declared type's.
-    ``dependencies`` is only meaningful for outputs: the names of the inputs the
-    output depends on directly (direct feedthrough); ``None`` for other causalities.
-    """
-
-    name: str
-    value_reference: int
-    type: str
-    causality: str
-    variability: str
-    initial: str | None = None
-    unit: str | None = None
-    start: str | None = None
-    description: str | None = None
-    dependencies: tuple[str, ...] | None = None
-
-
-@dataclass(frozen=True)
-class FMUDescription:
-    """What the master needs from one FMU's modelDescription.
-
-    Attributes
-    ----------
-    variables : dict of str to VariableInfo
-        In modelDescription order.
-    model_description : fmpy.model_description.ModelDescription
-        The full FMPy object, for anything not summarized here.
-    """
-
-    path: Path
-    model_name: str
-    guid: str
-    model_identifier: str
-    can_get_and_set_state: bool
-    can_handle_variable_step: bool
-    variables: dict[str, VariableInfo]
-    model_description: Any = field(repr=False, compare=False)
-
-    def with_causality(self, causality: str) -> list[VariableInfo]:
-        """Variables of one causality (``"input"``, ``"output"``, ``"parameter"``...)."""
-        return [v for v in self.variables.values() if v.causality == causality]
-
-    @property
-    def inputs(self) -> list[VariableInfo]:
-        return self.with_causality("input")
-
-    @property
-    def outputs(self) -> list[VariableInfo]:
-        return self.with_causality("output")
-
-    @property
-    def parameters(self) -> list[VariableInfo]:
-        return self.with_causality("parameter")
-
-
-def describe(fmu_path: str | os.PathLike) -> FMUDescription:
-    """Read an FMU's modelDescription without extracting or instantiating it.
-
-    Parameters
-    ----------
-    fmu_path : path-like
-        An ``.fmu`` archive (or an extracted FMU folder).
-
-    Returns
-    -------
-    FMUDescription
-        Cached per (path, modification time, size): describing the same
-        unchanged FMU again is free.
-
-    Raises
-    ------
-    FMUError
-        If the file is missing, unreadable, not FMI 2.0 or not co-simulation.
-    """
-    path = Path(fmu_path).resolve()
-    try:
-        st = path.stat()
-    except OSError as exc:
-        raise FMUError(f"cannot read FMU {path}: {exc}", function="describe") from exc
-    return _describe_cached(path, st.st_mtime_ns, st.st_size)
-
-
-@functools.lru_cache(maxsize=64)
-def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
-    try:
-        md = fmpy.read_model_description(str(path), validate=False)
-    except Exception as exc:  # FMPy raises bare Exceptions for broken archives/XML
-        raise FMUError(f"cannot read modelDescription of {path}: {exc}", function="describe") from exc
-    if not str(md.fmiVersion).startswith("2."):
-        raise FMUError(f"{path} is FMI {md.fmiVersion}, only FMI 2.0 is supported", function="describe")
-    if md.coSimulation is None:
-        raise FMUError(f"{path} does not support co-simulation", function="describe")
-    inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
-    deps = _output_dependencies(md, inputs)
-    variables = {}
-    for v in md.modelVariables:
-        unit = v.unit if v.unit is not None else getattr(v.declaredType, "unit", None)
-        variables[v.name] = VariableInfo(
-            name=v.name,
-            value_reference=int(v.valueReference),
-            type=v.type,
-            causality=v.causality or "local",
-            variability=v.variability or "continuous",
-            initial=v.initial,
-            unit=unit,
-            start=v.start,
-            description=v.description,
-            dependencies=deps.get(v.name),
-        )
-    cs = md.coSimulation
-    return FMUDescription(
-        path=path,
-        model_name=md.modelName,
-        guid=md.guid,
-        model_identifier=cs.modelIdentifier,
-        can_get_and_set_state=bool(cs.canGetAndSetFMUstate),
-        can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize),
-        variables=variables,
-        model_description=md,
-    )
-
-
-def _output_dependencies(md: Any, inputs: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
-    """Direct-feedthrough inputs of each output.
-
-    FMI 2.0: an ``Unknown`` without a ``dependencies`` attribute depends on all
-    inputs; an output missing from ``ModelStructure/Outputs`` (a non-conforming
-    FMU) is treated the same way, the safe assumption for loop detection.
-    """
-    input_set = set(inputs)
-    deps: dict[str, tuple[str, ...]] = {}
-    for unknown in md.outputs:
-        if unknown.dependencies is None:
-            deps[unknown.variable.name] = inputs
-        else:
-            deps[unknown.variable.name] = tuple(
-                d.name for d in unknown.dependencies if d.name in input_set
-            )
-    for v in md.modelVariables:
-        if v.causality == "output" and v.name not in deps:
-            deps[v.name] = inputs
-    return deps
 
 
 # ----------------------------------------------------------------------------- slave
@@ -413,12 +262,69 @@ class Slave:
         self._call("exitInitializationMode")
         self.phase = "running"
 
-    def do_step(self, t: float, h: float) -> None:
-        """One communication step from ``t`` [s] of size ``h`` [s]; raises on discard/error."""
-        status = self._do_step(self._component, t, h, 1)
+    def do_step(self, t: float, h: float, no_set_prior: bool = True) -> None:
+        """One communication step from ``t`` [s] of size ``h`` [s]; raises on discard/error.
+
+        ``no_set_prior=False`` tells the FMU a state may be restored before the
+        next step (fixed-point iteration).
+        """
+        status = self._do_step(self._component, t, h, 1 if no_set_prior else 0)
         if status:
             self.check("doStep", status, t)
         self.time = t + h
+
+    @property
+    def healthy(self) -> bool:
+        """False after an FMI call returned ``fmi2Error`` or ``fmi2Fatal``."""
+        return self.phase not in ("error", "fatal")
+
+    @property
+    def can_get_and_set_state(self) -> bool:
+        return self.description.can_get_and_set_state
+
+    # -- hot path: bound closures, one status check each --------------------------------
+
+    def stepper(self) -> Callable[[float, float], None]:
+        """``step(t, h)``: ``fmi2DoStep`` bound once (the algorithm's per-step call)."""
+        do_step, handle, check = self._do_step, self._component, self.check
+
+        def step(t: float, h: float) -> None:
+            status = do_step(handle, t, h, 1)
+            if status:
+                check("doStep", status, t)
+            self.time = t + h
+
+        return step
+
+    def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
+        """``read()``: ``fmi2GetReal`` of value references ``refs`` into ``out``.
+
+        ``out`` is a C-contiguous float64 array of shape ``(len(refs),)`` (e.g. a
+        view into the algorithm's value space); it must outlive the closure.
+        """
+        return self._bind_real(self._get_real, "getReal", refs, out)
+
+    def real_writer(self, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
+        """``write()``: ``fmi2SetReal`` of value references ``refs`` from ``values`` (as :meth:`real_reader`)."""
+        return self._bind_real(self._set_real, "setReal", refs, values)
+
+    def _bind_real(self, function: Any, name: str, refs: Sequence[int], buffer: np.ndarray) -> Callable[[], None]:
+        n = len(refs)
+        if n == 0:
+            return _nothing
+        if buffer.dtype != np.float64 or not buffer.flags.c_contiguous or buffer.shape != (n,):
+            raise ValueError(f"{self.name}: {name} buffer must be contiguous float64 of shape ({n},)")
+        vrs = vr_array(refs)
+        ptr = buffer.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        handle, check = self._component, self.check
+
+        def call() -> None:
+            status = function(handle, vrs, n, ptr)
+            if status:
+                check(name, status)
+
+        call.buffer = buffer  # keep the memory the pointer refers to alive
+        return call
 
     # -- typed access by name (setup, events; not the hot loop) -------------------------
 
@@ -532,6 +438,10 @@ class Slave:
 
     def free_state(self, state: ctypes.c_void_p) -> None:
         self._call("freeFMUstate", ctypes.byref(state))
+
+
+def _nothing() -> None:
+    return None
 
 
 # FMPy's native logger proxy (which formats C varargs) keeps one logger per process,

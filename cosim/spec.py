@@ -78,7 +78,10 @@ class Experiment:
 
     ``step`` is the base communication step [s]; ``stop - start`` must be an
     integer multiple of it. ``fixed_point`` enables fixed-point iteration of
-    algebraic loops (otherwise a direct-feedthrough cycle is refused).
+    algebraic loops (otherwise a direct-feedthrough cycle is refused); it stops
+    when every input of the loop changes by at most ``tolerance * (1 + |u|)``,
+    and fails after ``max_iterations`` sweeps (a cap against divergence: a
+    contraction of gain 0.5 needs about 30).
     """
 
     start: float = 0.0
@@ -87,8 +90,8 @@ class Experiment:
     algorithm: Algorithm = "gauss-seidel"
     extrapolation: Extrapolation = "hold"
     fixed_point: bool = False
-    max_iterations: int = 20
-    tolerance: float = 1e-10
+    max_iterations: int = 100
+    tolerance: float = 1e-9
 
 
 @dataclass

@@ -75,6 +75,14 @@ class VarSpec:
     tunable : bool
         Parameters only: may be changed between steps (variability ``tunable``);
         the slave's :meth:`AdapterSlave._retune` applies the change before the next step.
+    min, max : float or int, optional
+        Declared range (inclusive), written as the FMI ``min``/``max`` attributes.
+    choices : tuple of str
+        String variables: the allowed values (FMI 2.0 cannot declare them; written
+        as a ``org.elevator-cosim.constraints`` annotation the master checks).
+    rules : tuple of (str, str)
+        ``(test, message)``: relations with other parameters that must hold,
+        e.g. ``("sg_window % 2 == 1", "must be odd")`` (same annotation).
     """
 
     name: str
@@ -84,11 +92,16 @@ class VarSpec:
     unit: Optional[str]
     description: str
     tunable: bool = False
+    min: Optional[float] = None
+    max: Optional[float] = None
+    choices: tuple = ()
+    rules: tuple = ()
 
 
-def real_parameter(name: str, start: float, unit: str, description: str, tunable: bool = False) -> VarSpec:
-    """Declare a Real parameter (fixed, or tunable between steps)."""
-    return VarSpec(name, "parameter", "Real", float(start), unit, description, tunable)
+def real_parameter(name: str, start: float, unit: str, description: str, tunable: bool = False,
+                   **bounds: Any) -> VarSpec:
+    """Declare a Real parameter (fixed, or tunable between steps); ``bounds``: ``min``, ``max``, ``rules``."""
+    return VarSpec(name, "parameter", "Real", float(start), unit, description, tunable, **bounds)
 
 
 def real_input(name: str, start: float, unit: str, description: str) -> VarSpec:

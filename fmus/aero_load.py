@@ -33,12 +33,17 @@ _OUTPUTS = (
 )
 
 
+def _jerk_limited_positive(name: str) -> tuple[tuple[str, str], ...]:
+    return ((f"profile != 'jerk_limited' or {name} > 0", "must be > 0 for the jerk_limited profile"),)
+
+
 def _parameters() -> tuple[VarSpec, ...]:
     coeffs = PAPER_COEFFICIENTS
     return (
-        real_parameter("rho", 1.225, "kg/m3", "air density (tunable)", tunable=True),
-        real_parameter("area", 3.8, "m2", "car cross-sectional area A (tunable)", tunable=True),
-        real_parameter("ref_length", 2.525, "m", "reference length l of the moments (tunable)", tunable=True),
+        real_parameter("rho", 1.225, "kg/m3", "air density (tunable)", tunable=True, min=0.0),
+        real_parameter("area", 3.8, "m2", "car cross-sectional area A (tunable)", tunable=True, min=0.0),
+        real_parameter("ref_length", 2.525, "m", "reference length l of the moments (tunable)", tunable=True,
+                       min=0.0),
         real_parameter("C_hx", coeffs.C_hx, "1", "coefficient of F_hx (used when coefficient_file is empty; tunable)",
                        tunable=True),
         real_parameter("C_hy", coeffs.C_hy, "1", "coefficient of F_hy (used when coefficient_file is empty; tunable)",
@@ -51,11 +56,15 @@ def _parameters() -> tuple[VarSpec, ...]:
                        tunable=True),
         VarSpec("profile", "parameter", "String", "paper", None,
                 "speed profile: 'paper' (22 s, 6.3 m/s), 'jerk_limited' (v_max, a_max, j_max, "
-                "distance) or 'table' (profile_file)"),
-        real_parameter("v_max", PAPER_V_PLATEAU, "m/s", "jerk_limited profile: speed limit"),
-        real_parameter("a_max", PAPER_ACCEL[0], "m/s2", "jerk_limited profile: acceleration limit"),
-        real_parameter("j_max", PAPER_ACCEL[1], "m/s3", "jerk_limited profile: jerk limit"),
-        real_parameter("distance", _PAPER_DISTANCE, "m", "jerk_limited profile: travel distance"),
+                "distance) or 'table' (profile_file)", choices=PROFILE_KINDS),
+        real_parameter("v_max", PAPER_V_PLATEAU, "m/s", "jerk_limited profile: speed limit", min=0.0,
+                       rules=_jerk_limited_positive("v_max")),
+        real_parameter("a_max", PAPER_ACCEL[0], "m/s2", "jerk_limited profile: acceleration limit", min=0.0,
+                       rules=_jerk_limited_positive("a_max")),
+        real_parameter("j_max", PAPER_ACCEL[1], "m/s3", "jerk_limited profile: jerk limit", min=0.0,
+                       rules=_jerk_limited_positive("j_max")),
+        real_parameter("distance", _PAPER_DISTANCE, "m", "jerk_limited profile: travel distance", min=0.0,
+                       rules=_jerk_limited_positive("distance")),
         VarSpec("profile_file", "parameter", "String", "", None,
                 "table profile: CSV with columns t [s], v [m/s] (absolute path, or relative to the "
                 "host's working directory)"),

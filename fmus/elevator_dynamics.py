@@ -71,18 +71,27 @@ def _input_spec(name: str) -> VarSpec:
     return real_input(name, 0.0, "m", f"rail irregularity at roller {name[2:]} at the end of the step")
 
 
+def _structural_bounds(name: str) -> dict[str, Any]:
+    """Declared ranges of the structural parameters (as checked by ``ElevatorParams``)."""
+    if name == "nu_r":
+        return {"min": 0.0, "max": 0.5, "rules": (("nu_r < 0.5", "Poisson's ratio must be < 0.5"),)}
+    return {"min": 0.0, "rules": ((f"{name} > 0", "must be > 0"),)}
+
+
 def _parameters() -> tuple[VarSpec, ...]:
     structural = tuple(
-        real_parameter(name, value, PARAM_INFO[name][0], f"{PARAM_INFO[name][1]} ({PARAM_INFO[name][2]})")
+        real_parameter(name, value, PARAM_INFO[name][0], f"{PARAM_INFO[name][1]} ({PARAM_INFO[name][2]})",
+                       **_structural_bounds(name))
         for name, value in DEFAULT_PARAMS.as_dict().items()
     )
     modes = ", ".join(f"{i} {name}" for i, name in enumerate(STIFFNESS_MODES))
     return structural + (
-        real_parameter("beta", 0.25, "1", "Newmark beta (0.25: average acceleration)"),
-        real_parameter("gamma", 0.5, "1", "Newmark gamma"),
-        VarSpec("stiffness_mode", "parameter", "Integer", 1, None, f"contact stiffness model: {modes}"),
+        real_parameter("beta", 0.25, "1", "Newmark beta (0.25: average acceleration)", min=0.0, max=0.5),
+        real_parameter("gamma", 0.5, "1", "Newmark gamma", min=0.0, max=1.0),
+        VarSpec("stiffness_mode", "parameter", "Integer", 1, None, f"contact stiffness model: {modes}", min=0,
+                max=len(STIFFNESS_MODES) - 1),
         VarSpec("substeps", "parameter", "Integer", 1, None,
-                "Newmark steps per communication step (inputs interpolated linearly)"),
+                "Newmark steps per communication step (inputs interpolated linearly)", min=1),
     )
 
 

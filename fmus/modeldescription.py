@@ -7,7 +7,10 @@ pythonfmu emits no units, no ``ModelStructure/InitialUnknowns`` and no
 
 * ``UnitDefinitions`` with SI base-unit exponents for every unit used, and a
   ``unit`` attribute on every Real variable that has one;
-* a description on every variable;
+* a description on every variable; the declared ``min``/``max``; for what
+  FMI 2.0 cannot declare (a String's allowed values, rules between
+  parameters) an ``Annotations/Tool name="org.elevator-cosim.constraints"``
+  element holding one ``Constraints`` element with ``Choice`` and ``Rule`` children;
 * ``ModelStructure/Outputs``: every output with its ``dependencies`` on
   inputs. Outputs of these FMUs change only in ``doStep`` (they are the state
   at the end of the step; inputs set before ``doStep`` are used inside it), so
@@ -30,6 +33,8 @@ from typing import Any, Mapping, Sequence
 from fmus._runtime import VarSpec
 
 TOOL_NAME = "elevator-cosim"
+#: tool name of the per-variable constraint annotations (read by ``cosim.description``)
+CONSTRAINTS_TOOL = "org.elevator-cosim.constraints"
 _GUID_NAMESPACE = uuid.UUID("6f1c4f8e-5b0e-4f55-9a53-3f1d2c7d0e11")
 
 #: unit symbol -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
@@ -128,10 +133,37 @@ def _annotate_variables(variables: ET.Element, by_name: Mapping[str, VarSpec]) -
             if spec.unit not in UNITS:
                 raise ModelDescriptionError(f"variable {name!r}: unit {spec.unit!r} not in UNITS")
             type_element.set("unit", spec.unit)
+        _set_bounds(type_element, spec)
+        _constraints(element, spec)
     missing = sorted(set(by_name) - set(index))
     if missing:
         raise ModelDescriptionError(f"declared but not registered: {missing}")
     return index
+
+
+def _set_bounds(type_element: ET.Element, spec: VarSpec) -> None:
+    """FMI ``min``/``max`` attributes (declared range, inclusive)."""
+    for attr in ("min", "max"):
+        value = getattr(spec, attr)
+        if value is None:
+            continue
+        if spec.type not in ("Real", "Integer"):
+            raise ModelDescriptionError(f"variable {spec.name!r}: {attr} on a {spec.type} variable")
+        type_element.set(attr, repr(float(value)) if spec.type == "Real" else str(int(value)))
+
+
+def _constraints(element: ET.Element, spec: VarSpec) -> None:
+    """Allowed String values and parameter rules, as a per-variable annotation (FMI 2.0 has no field)."""
+    if not spec.choices and not spec.rules:
+        return
+    annotations = ET.SubElement(element, "Annotations")
+    tool = ET.SubElement(annotations, "Tool", name=CONSTRAINTS_TOOL)
+    # the FMI 2.0 schema allows one child element under Tool
+    constraints = ET.SubElement(tool, "Constraints")
+    for value in spec.choices:
+        ET.SubElement(constraints, "Choice", value=str(value))
+    for test, message in spec.rules:
+        ET.SubElement(constraints, "Rule", test=test, message=message)
 
 
 def _set_header(root: ET.Element, info: Mapping[str, Any]) -> None:

@@ -54,6 +54,16 @@ def cfd_fmu(c_fmu_builder) -> Path:
     return c_fmu_builder.build_c_fmu()
 
 
+#: fixtures that build FMUs: a test using one is marked ``slow`` (``pytest -m "not slow"`` skips it)
+_BUILDING_FIXTURES = {"fmu_paths", "builtin_fmus", "c_fmu_builder", "cfd_fmu"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if _BUILDING_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+
+
 def pytest_sessionfinish(session, exitstatus):
     _session_status["code"] = int(exitstatus)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from cosim.cli import main
+from elevator_cosim.cli import main
 from cosim.scenario import ScenarioError, load_scenario
 from test_scenario import BASE, ERROR_CASES, PHASE_B_CASES, SINK_VARS, SRC_VARS, _md
 
@@ -107,14 +107,14 @@ def test_subprocess_error_is_one_line_without_traceback(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(BASE.replace("step_multiple = 2", "step_multiple = 0"))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "validate", str(path)], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "elevator_cosim.cli", "validate", str(path)], capture_output=True,
                           text=True, env=env, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     line = path.read_text().splitlines().index("step_multiple = 0") + 1
     assert len(lines) == 1 and f"bad.toml:{line}: components.dyn.step_multiple" in lines[0]
     assert "Traceback" not in proc.stderr
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "missing.toml"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "elevator_cosim.cli", "run", "missing.toml"], capture_output=True,
                           text=True, env=env, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
 
@@ -217,8 +217,8 @@ def test_export_ssp(tmp_path, capsys, builtin_fmus):
         assert "SystemStructure.ssd" in zf.namelist()
 
 
+@pytest.mark.slow
 def test_build_fmus(tmp_path, capsys):
-    pytest.importorskip("fmus.build")
     code, out, err = cli(capsys, "build-fmus", "--out", str(tmp_path))
     assert code == 0, err
     assert {p.name for p in tmp_path.glob("*.fmu")} == {"AeroLoad.fmu", "RailExcitation.fmu",
@@ -240,7 +240,7 @@ def test_paper_command_cosim_equals_monolithic(tmp_path, capsys, builtin_fmus):
 
 
 def test_ctrl_c_exits_130_and_keeps_results(tmp_path, capsys, builtin_fmus, monkeypatch):
-    import cosim.cli as cli_module
+    import elevator_cosim.cli as cli_module
 
     def interrupt(self, step, total):
         if step >= total // 2:
@@ -277,7 +277,7 @@ def test_resolved_scenario_reruns_identically(tmp_path, capsys, builtin_fmus, cf
 
 
 def test_unexpected_error_is_one_line_without_traceback(capsys, monkeypatch):
-    import cosim.cli as cli_module
+    import elevator_cosim.cli as cli_module
 
     def boom(args):
         raise RuntimeError("Newmark Newton iteration did not converge\nat step 12")
@@ -285,8 +285,9 @@ def test_unexpected_error_is_one_line_without_traceback(capsys, monkeypatch):
     build_parser = cli_module.build_parser  # subcommands bind their function at build time
     monkeypatch.setattr(cli_module, "build_parser", lambda: _rebind(build_parser(), boom))
     code, out, err = cli(capsys, "validate", "x.toml")
-    assert code == 1
+    assert code == 3
     assert err.count("\n") == 1 and "internal error: RuntimeError: Newmark Newton" in err
+    assert "please report" in err
     assert "Traceback" not in err
 
 
@@ -297,6 +298,7 @@ def _rebind(parser, func):
     return parser
 
 
+@pytest.mark.slow
 def test_sweep_command(tmp_path, capsys):
     code, out, err = cli(capsys, "sweep", "F_pre", "30", "40", "-o", str(tmp_path), "--stop", "2",
                          "--step", "2e-3", "--no-progress")
@@ -308,3 +310,106 @@ def test_sweep_command(tmp_path, capsys):
     assert (tmp_path / "sweep.png").stat().st_size > 10_000
     code, _, err = cli(capsys, "sweep", "mass", "1")
     assert code == 2 and "unknown sweep parameter 'mass'" in err
+
+
+# ----------------------------------------------------------------------------- the broken-scenario corpus
+
+BROKEN = sorted((ROOT / "tests" / "broken").glob("*.toml"))
+
+
+def _expectation(path: Path) -> tuple[str, bool]:
+    lines = path.read_text().splitlines()
+    return lines[0].removeprefix("# expect: "), "# builtin" in lines[:3]
+
+
+@pytest.fixture
+def corpus_dir(tmp_path) -> Path:
+    """tmp/ with description-only fake FMUs in fmus/ and a non-FMU file fmus/NotAnFmu.fmu."""
+    from fmu_sources.fake import fake_fmus
+
+    fake_fmus(tmp_path / "fmus")
+    (tmp_path / "fmus" / "NotAnFmu.fmu").write_text("not a zip archive")
+    return tmp_path
+
+
+def _refused_alike(capsys, path: Path, out_dir: Path, words: str) -> None:
+    messages = []
+    for args in (["validate", str(path)], ["run", str(path), "-o", str(out_dir), "--no-progress"]):
+        code, out, err = cli(capsys, *args)
+        assert code == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        assert words in lines[0] and str(path) in lines[0], lines[0]
+        assert "Traceback" not in err and out == ""
+        messages.append(lines[0])
+    assert messages[0] == messages[1]  # validate is exactly what run checks before its first step
+    assert not out_dir.exists()
+
+
+@pytest.mark.parametrize("path", [p for p in BROKEN if not _expectation(p)[1]], ids=lambda p: p.stem)
+def test_broken_scenario_refused_by_validate_and_run_alike(capsys, corpus_dir, path):
+    words, _ = _expectation(path)
+    target = corpus_dir / path.name
+    target.write_text(path.read_text())
+    _refused_alike(capsys, target, corpus_dir / "out", words)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p in BROKEN if _expectation(p)[1]], ids=lambda p: p.stem)
+def test_broken_builtin_scenario_refused_by_validate_and_run_alike(capsys, tmp_path, builtin_fmus, path):
+    words, _ = _expectation(path)
+    _refused_alike(capsys, path, tmp_path / "out", words)
+
+
+def test_binary_scenario_names_the_file(capsys, tmp_path):
+    path = tmp_path / "image.toml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
+    _refused_alike(capsys, path, tmp_path / "out", "not a TOML text file")
+
+
+def test_time_limit_refuses_a_long_run(capsys, corpus_dir):
+    path = corpus_dir / "long.toml"
+    path.write_text('name = "long"\n[experiment]\nstop = 1e4\nstep = 1e-3\n[outputs]\ninterval = 1.0\n'
+                    '[[components]]\nname = "r"\nfmu = "fmus/Ramp.fmu"\n')
+    code, out, err = cli(capsys, "validate", str(path))
+    assert code == 0 and "roughly" in out  # the estimate is printed
+    for args in (["validate", str(path)], ["run", str(path), "-o", str(corpus_dir / "out")]):
+        code, _, err = cli(capsys, *args, "--time-limit", "60")
+        assert code == 2 and "longer than the limit of 60 s" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("option", ["-o", "--out"])
+def test_output_path_on_a_file_exits_2(capsys, corpus_dir, option):
+    a_file = corpus_dir / "file.txt"
+    a_file.write_text("x")
+    scenario = corpus_dir / "ok.toml"
+    scenario.write_text('name = "ok"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "r"\n'
+                        'fmu = "fmus/Ramp.fmu"\n')
+    args = ["run", str(scenario), "-o", str(a_file)] if option == "-o" else ["build-fmus", "--out", str(a_file)]
+    code, out, err = cli(capsys, *args)
+    assert code == 2 and "is a file, not a folder" in err and len(err.strip().splitlines()) == 1
+    assert a_file.read_text() == "x"
+
+
+def test_run_refuses_a_folder_that_holds_no_run(capsys, corpus_dir):
+    scenario = corpus_dir / "ok.toml"
+    scenario.write_text('name = "ok"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "r"\n'
+                        'fmu = "fmus/Ramp.fmu"\n')
+    (corpus_dir / "mine").mkdir()
+    (corpus_dir / "mine" / "notes.txt").write_text("keep me")
+    code, _, err = cli(capsys, "run", str(scenario), "-o", str(corpus_dir / "mine"))
+    assert code == 2 and "holds no earlier run" in err
+    assert (corpus_dir / "mine" / "notes.txt").read_text() == "keep me"
+
+
+def test_inspect_a_non_fmu_exits_2(capsys, corpus_dir):
+    code, out, err = cli(capsys, "inspect", str(corpus_dir / "fmus" / "NotAnFmu.fmu"))
+    assert code == 2 and "not an FMU" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_inspect_shows_declared_ranges(capsys, builtin_fmus):
+    code, out, _ = cli(capsys, "inspect", str(builtin_fmus["RailExcitation"]))
+    assert code == 0
+    assert "{time, position, measured}" in next(line for line in out.splitlines() if line.startswith("mode "))
+    assert "[1, ]" in next(line for line in out.splitlines() if line.startswith("sg_window "))

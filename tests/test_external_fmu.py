@@ -80,10 +80,12 @@ def test_external_scenario_validates(cfd_fmu, builtin_fmus):
 
 def run(path: Path, overrides: list[str]):
     from cosim.execution import Execution
-    from cosim.scenario import apply_overrides, load_scenario, validate_scenario
+    from cosim.scenario import apply_overrides, load_scenario
+    from cosim.system import resolve_system
+    from elevator_cosim.resolver import fmu_resolver
 
-    sc = validate_scenario(apply_overrides(load_scenario(path), overrides))
-    with Execution(sc) as ex:
+    system = resolve_system(apply_overrides(load_scenario(path), overrides), fmu_resolver)
+    with Execution(system) as ex:
         return ex.run()
 
 

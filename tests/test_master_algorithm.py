@@ -1,4 +1,5 @@
-"""Master algorithms on small pythonfmu FMUs with closed-form answers."""
+"""Master algorithms with closed-form answers, on the pure-Python fake slaves (fast tier) and on
+the same models built as pythonfmu FMUs (``slow``)."""
 from __future__ import annotations
 
 import logging
@@ -7,19 +8,18 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from cosim.execution import Execution
+from cosim.scenario import ScenarioError
 from cosim.spec import Event
-from fmu_sources.helpers import comp, conn, get_fmus, ref, resolver_for, scenario
+from fmu_sources.helpers import comp, conn, make_backend, ref, scenario
 
 
-@pytest.fixture(scope="session")
-def fmus(tmp_path_factory):
-    return get_fmus(tmp_path_factory.mktemp("master_fmus"))
+@pytest.fixture(scope="module", params=["fake", pytest.param("fmu", marks=pytest.mark.slow)])
+def fmus(request, tmp_path_factory):
+    return make_backend(request.param, tmp_path_factory)
 
 
-def run(fmus, sc):
-    with Execution(sc, resolver_for(fmus)) as ex:
-        return ex.run()
+def run(backend, sc):
+    return backend.run(sc)
 
 
 def chain(algorithm, **kw):
@@ -156,8 +156,8 @@ def loop(**kw):
 
 
 def test_algebraic_loop_refused_with_cycle_named(fmus):
-    with pytest.raises(ValueError, match=r"s\.y -> g\.u -> g\.y -> s\.u2 -> s\.y"):
-        Execution(loop(), resolver_for(fmus))
+    with pytest.raises(ScenarioError, match=r"s\.y -> g\.u -> g\.y -> s\.u2 -> s\.y"):
+        fmus.system(loop())
 
 
 def test_algebraic_loop_iterated_every_step(fmus):
@@ -166,7 +166,7 @@ def test_algebraic_loop_iterated_every_step(fmus):
 
 
 def test_algebraic_loop_fixed_point_at_init_only(fmus, caplog):
-    with caplog.at_level(logging.WARNING, logger="cosim.execution"):
+    with caplog.at_level(logging.WARNING, logger="cosim.system"):
         df = run(fmus, loop(fixed_point=True, algorithm="jacobi", tolerance=1e-12, max_iterations=50))
     assert "initialization only" in caplog.text
     assert df["s.y"].iloc[0] == pytest.approx(1.0 / 0.9, rel=1e-10)

@@ -8,6 +8,8 @@ import pytest
 from cosim.errors import CosimError, FMUError
 from cosim.execution import Execution, grid_steps
 from cosim.observers import CSVObserver, LastValueObserver, TimeSeriesObserver
+from cosim.scenario import ScenarioError
+from cosim.system import resolve_system
 from fmu_sources.helpers import comp, conn, get_fmus, resolver_for, scenario
 
 
@@ -24,9 +26,10 @@ def failing(**kw):
     )
 
 
+@pytest.mark.slow
 def test_failing_fmu_names_component_function_status_time_and_keeps_rows(fmus, tmp_path):
     csv_path = tmp_path / "out" / "results.csv"
-    ex = Execution(failing(), resolver_for(fmus), observers=[CSVObserver(csv_path)])
+    ex = Execution(resolve_system(failing(), resolver_for(fmus)), observers=[CSVObserver(csv_path)])
     with pytest.raises(FMUError) as info:
         with ex:
             ex.run()
@@ -43,16 +46,17 @@ def test_failing_fmu_names_component_function_status_time_and_keeps_rows(fmus, t
     np.testing.assert_array_equal(on_disk.to_numpy(), partial.to_numpy())
 
 
+@pytest.mark.slow
 def test_observers_do_not_change_results(fmus, tmp_path):
     sc = scenario(
         [comp("l1", "Lag", a=1.0, b=1.0, x0=1.0), comp("l2", "Lag", a=0.0, b=-1.0)],
         [conn("l2.x", "l1.u"), conn("l1.x", "l2.u")], stop=1.0, step=0.01,
     )
-    with Execution(sc, resolver_for(fmus)) as ex:
+    with Execution(resolve_system(sc, resolver_for(fmus))) as ex:
         plain = ex.run()
     csv_path = tmp_path / "r.csv"
     last = LastValueObserver()
-    with Execution(sc, resolver_for(fmus), observers=[CSVObserver(csv_path, decimation=7), last]) as ex:
+    with Execution(resolve_system(sc, resolver_for(fmus)), observers=[CSVObserver(csv_path, decimation=7), last]) as ex:
         observed = ex.run()
     pd.testing.assert_frame_equal(plain, observed, check_exact=True)
     on_disk = pd.read_csv(csv_path)
@@ -61,9 +65,10 @@ def test_observers_do_not_change_results(fmus, tmp_path):
     assert last.as_dict()["l1.x"] == plain["l1.x"].iloc[-1]
 
 
+@pytest.mark.slow
 def test_context_manager_frees_and_removes_temp_dirs(fmus):
     sc = failing()
-    ex = Execution(sc, resolver_for(fmus))
+    ex = Execution(resolve_system(sc, resolver_for(fmus)))
     with ex:
         dirs = [s.unzip_dir for s in ex.slaves.values()]
         assert all(d.is_dir() for d in dirs)
@@ -73,13 +78,15 @@ def test_context_manager_frees_and_removes_temp_dirs(fmus):
     assert ex.slaves == {}
 
 
+@pytest.mark.slow
 def test_run_without_context_manager_cleans_up(fmus):
     sc = scenario([comp("r", "Ramp")], stop=0.3, step=0.1)
-    ex = Execution(sc, resolver_for(fmus))
+    ex = Execution(resolve_system(sc, resolver_for(fmus)))
     df = ex.run()
     assert len(df) == 4 and ex.slaves == {}
 
 
+@pytest.mark.slow
 def test_keyboard_interrupt_keeps_results(fmus, tmp_path):
     sc = scenario([comp("r", "Ramp"), comp("g", "Gain")], [conn("r.y", "g.u")], stop=10.0, step=0.01)
     csv_path = tmp_path / "r.csv"
@@ -88,7 +95,7 @@ def test_keyboard_interrupt_keeps_results(fmus, tmp_path):
         if step >= 300:
             raise KeyboardInterrupt
 
-    ex = Execution(sc, resolver_for(fmus), observers=[CSVObserver(csv_path)])
+    ex = Execution(resolve_system(sc, resolver_for(fmus)), observers=[CSVObserver(csv_path)])
     with pytest.raises(KeyboardInterrupt):
         with ex:
             ex.run(progress=progress)
@@ -97,20 +104,22 @@ def test_keyboard_interrupt_keeps_results(fmus, tmp_path):
     np.testing.assert_array_equal(pd.read_csv(csv_path).to_numpy(), partial.to_numpy())
 
 
+@pytest.mark.slow
 def test_progress_reaches_total(fmus):
     calls = []
     sc = scenario([comp("r", "Ramp")], stop=1.0, step=0.001)
-    with Execution(sc, resolver_for(fmus)) as ex:
+    with Execution(resolve_system(sc, resolver_for(fmus))) as ex:
         ex.run(progress=lambda s, n: calls.append((s, n)))
     assert calls[-1] == (1000, 1000) and len(calls) <= 201
 
 
+@pytest.mark.slow
 def test_output_interval_and_non_real_variables(fmus):
     sc = scenario(
         [comp("r", "Ramp", slope=2.0), comp("g", "Gain", k=3.0)], [conn("r.y", "g.u")],
         outputs=["g.y", "r.steps", "g.k", "g.u"], interval=0.25, stop=1.0, step=0.05,
     )
-    with Execution(sc, resolver_for(fmus)) as ex:
+    with Execution(resolve_system(sc, resolver_for(fmus))) as ex:
         df = ex.run()
     assert list(df.columns) == ["time", "g.y", "r.steps", "g.k", "g.u"]
     np.testing.assert_allclose(df["time"], [0, 0.25, 0.5, 0.75, 1.0])
@@ -124,19 +133,22 @@ def test_output_interval_and_non_real_variables(fmus):
     "kw, message",
     [
         (dict(connections=[conn("r.y", "g.nope")]), "has no variable 'nope'"),
-        (dict(connections=[conn("r.y", "g.y")]), "not an input"),
-        (dict(connections=[conn("g.u", "r.y")]), "not an output"),
+        (dict(connections=[conn("r.y", "g.y")]), "output-to-output"),
+        (dict(connections=[conn("g.u", "r.y")]), "input-to-output"),
         (dict(connections=[conn("r.y", "g.u"), conn("r.y", "g.u")]), "driven twice"),
         (dict(parameters={"zz": 1.0}), "has no variable 'zz'"),
-        (dict(stop=1.05), "not an integer multiple"),
+        (dict(stop=1.05), "is not an integer"),
     ],
 )
-def test_wiring_errors(fmus, kw, message):
+def test_wiring_errors(tmp_path, kw, message):
+    from fmu_sources.fake import fake_fmus
+
+    fmus = fake_fmus(tmp_path)
     params = kw.pop("parameters", {})
     sc = scenario([comp("r", "Ramp", **params), comp("g", "Gain")], kw.pop("connections", []),
                   stop=kw.pop("stop", 1.0), step=0.1)
-    with pytest.raises(ValueError, match=message):
-        Execution(sc, resolver_for(fmus))
+    with pytest.raises(ScenarioError, match=message):
+        resolve_system(sc, resolver_for(fmus))
 
 
 def test_grid_steps():
@@ -163,10 +175,11 @@ def test_time_series_observer_partial():
     assert list(df.columns) == ["time", "a.x", "b.y"] and df.shape == (2, 3)
 
 
+@pytest.mark.slow
 def test_fatal_status_stops_without_crash_and_keeps_rows(fmus):
     sc = failing()
     sc.components[1].parameters["raise_error"] = True
-    ex = Execution(sc, resolver_for(fmus))
+    ex = Execution(resolve_system(sc, resolver_for(fmus)))
     with pytest.raises(FMUError) as info:
         with ex:
             dirs = [s.unzip_dir for s in ex.slaves.values()]
@@ -177,10 +190,11 @@ def test_fatal_status_stops_without_crash_and_keeps_rows(fmus):
     assert not any(d.exists() for d in dirs)
 
 
+@pytest.mark.slow
 def test_parquet_observer_falls_back_to_csv_without_pyarrow(fmus, tmp_path):
     sc = scenario([comp("r", "Ramp")], outputs=["r.y"], stop=0.5, step=0.1)
     target = tmp_path / "r.parquet"
-    with Execution(sc, resolver_for(fmus), observers=[CSVObserver(target)]) as ex:
+    with Execution(resolve_system(sc, resolver_for(fmus)), observers=[CSVObserver(target)]) as ex:
         df = ex.run()
     try:
         import pyarrow  # noqa: F401
@@ -191,13 +205,97 @@ def test_parquet_observer_falls_back_to_csv_without_pyarrow(fmus, tmp_path):
     np.testing.assert_array_equal(written.to_numpy(), df.to_numpy())
 
 
+@pytest.mark.slow
 def test_closing_forgets_python_imports_of_pythonfmu_fmus(fmus):
     import sys
 
     sc = scenario([comp("r", "Ramp")], stop=0.2, step=0.1)
-    ex = Execution(sc, resolver_for(fmus))
+    ex = Execution(resolve_system(sc, resolver_for(fmus)))
     with ex:
         folder = str(ex.slaves["r"].unzip_dir)
         ex.run()
     assert not [p for p in sys.path if p.startswith(folder)]
     assert not [m for m in list(sys.modules.values()) if (getattr(m, "__file__", None) or "").startswith(folder)]
+
+
+# ----------------------------------------------------------------------------- fake-slave tier: interrupts, loops
+
+
+@pytest.fixture(scope="module")
+def fake(tmp_path_factory):
+    from fmu_sources.helpers import make_backend
+
+    return make_backend("fake", tmp_path_factory)
+
+
+def _chain(stop=1.0):
+    return scenario([comp("r", "Ramp"), comp("g", "Gain", k=2.0)], [conn("r.y", "g.u")], stop=stop, step=0.1)
+
+
+def test_interrupt_inside_a_step_stops_after_that_step(fake, tmp_path):
+    from cosim.execution import Interrupted
+    from fmu_sources.fake import fake_factory
+
+    csv_path = tmp_path / "r.csv"
+    ex = fake.execution(_chain(), observers=[CSVObserver(csv_path)], factory=fake_factory({"g": 0.5}))
+    with pytest.raises(Interrupted) as info:
+        ex.run()
+    # SIGINT arrived inside g's step from 0.5 to 0.6: that step completes, its row is kept, the run stops
+    assert info.value.time == pytest.approx(0.6)
+    partial = info.value.results
+    np.testing.assert_allclose(partial["time"], 0.1 * np.arange(7))
+    np.testing.assert_allclose(partial["g.y"], 2 * partial["time"], rtol=1e-14)
+    np.testing.assert_array_equal(pd.read_csv(csv_path).to_numpy(), partial.to_numpy())
+    assert isinstance(info.value, KeyboardInterrupt)
+
+
+def test_interrupt_before_the_first_step(fake, monkeypatch):
+    import signal
+
+    from cosim.execution import Interrupted
+    from fmu_sources.fake import FakeSlave
+
+    def exit_init(self):
+        if self.name == "r":
+            signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(FakeSlave, "exit_initialization_mode", exit_init)
+    with pytest.raises(Interrupted) as info:
+        fake.run(_chain())
+    assert len(info.value.results) == 0
+
+
+def test_signal_handler_is_restored_after_a_run(fake):
+    import signal
+
+    before = signal.getsignal(signal.SIGINT)
+    fake.run(_chain(stop=0.2))
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def gain_loop(k=0.5, **kw):
+    """s.y = r.y + g.y, g.y = k s.y: s.y = r.y / (1 - k); a contraction of gain k."""
+    return scenario(
+        [comp("r", "Ramp", offset=1.0), comp("s", "Sum"), comp("g", "Gain", k=k)],
+        [conn("r.y", "s.u1"), conn("s.y", "g.u"), conn("g.y", "s.u2")],
+        outputs=["s.y"], stop=0.5, step=0.1, fixed_point=True, **kw,
+    )
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_loop_gain_one_half_converges_with_the_defaults(fake, algorithm):
+    df = fake.run(gain_loop(algorithm=algorithm))
+    np.testing.assert_allclose(df["s.y"].iloc[0], 2.0, rtol=1e-8)
+    if algorithm == "gauss-seidel":  # iterated every step
+        np.testing.assert_allclose(df["s.y"], 2.0 * (1.0 + df["time"]), rtol=1e-8)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_fixed_point_reports_the_true_residual(fake, algorithm):
+    import re
+
+    with pytest.raises(CosimError) as info:
+        fake.run(gain_loop(algorithm=algorithm, max_iterations=4, tolerance=1e-12))
+    change = float(re.search(r"relative input change (\S+) >", str(info.value)).group(1))
+    # each sweep halves the error of a gain-0.5 loop: after a few sweeps the change is small but not 0
+    assert 1e-4 < change < 0.5, str(info.value)

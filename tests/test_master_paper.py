@@ -19,11 +19,9 @@ SCENARIO = ROOT / "scenarios" / "paper_timevarying.toml"
 
 
 def _paper(stop: float, step: float, algorithm: str):
-    scenario_mod = pytest.importorskip("cosim.scenario")
-    pytest.importorskip("fmus.build")
-    if not SCENARIO.exists():
-        pytest.skip("scenarios/paper_timevarying.toml not present")
-    sc = scenario_mod.load_scenario(SCENARIO)
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(SCENARIO)
     sc.experiment = dataclasses.replace(sc.experiment, stop=stop, step=step, algorithm=algorithm)
     return sc
 
@@ -32,11 +30,12 @@ def _paper(stop: float, step: float, algorithm: str):
 def resolver(tmp_path_factory):
     """Builds our FMUs into a private folder: the shared build folder may be
     rebuilt by another process while these tests run."""
-    build = pytest.importorskip("fmus.build")
+    from fmus import build
+
     folder = tmp_path_factory.mktemp("paper_fmus")
 
     def resolve(spec, scenario_dir):
-        from cosim.execution import default_fmu_resolver
+        from cosim.scenario import default_fmu_resolver
 
         if spec.startswith("builtin:"):
             return build.builtin_fmu_path(spec.split(":", 1)[1], build_dir=folder)
@@ -47,8 +46,9 @@ def resolver(tmp_path_factory):
 
 def _run(sc, resolver):
     from cosim.execution import Execution
+    from cosim.system import resolve_system
 
-    with Execution(sc, resolver) as ex:
+    with Execution(resolve_system(sc, resolver)) as ex:
         return ex.run()
 
 

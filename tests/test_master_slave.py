@@ -15,6 +15,7 @@ def fmus(tmp_path_factory):
     return get_fmus(tmp_path_factory.mktemp("master_fmus"))
 
 
+@pytest.mark.slow
 def test_describe_reads_variables_and_dependencies(fmus):
     d = describe(fmus["Sum"])
     assert [v.name for v in d.inputs] == ["u1", "u2"]
@@ -30,6 +31,7 @@ def test_describe_missing_file(tmp_path):
         describe(tmp_path / "nope.fmu")
 
 
+@pytest.mark.slow
 def test_slave_lifecycle_and_batched_real_access(fmus):
     with Slave(fmus["Gain"], "g") as s:
         folder = s.unzip_dir
@@ -47,6 +49,7 @@ def test_slave_lifecycle_and_batched_real_access(fmus):
     assert s.phase == "closed"
 
 
+@pytest.mark.slow
 def test_typed_setting_rejects_bad_values(fmus):
     with Slave(fmus["Gain"], "g") as s:
         with pytest.raises(ValueError, match=r"g\.k \(Real\)"):
@@ -57,6 +60,7 @@ def test_typed_setting_rejects_bad_values(fmus):
             Slave.real_refs(Slave(fmus["Ramp"], "r"), ["steps"])
 
 
+@pytest.mark.slow
 def test_failed_do_step_raises_fmu_error_and_still_frees(fmus):
     with Slave(fmus["FailAfter"], "f") as s:
         folder = s.unzip_dir
@@ -71,6 +75,7 @@ def test_failed_do_step_raises_fmu_error_and_still_frees(fmus):
     assert not folder.exists()
 
 
+@pytest.mark.slow
 def test_state_round_trip(fmus):
     with Slave(fmus["Lag"], "l") as s:
         s.setup_experiment(0.0)

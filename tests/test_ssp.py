@@ -29,9 +29,11 @@ def our_run(sc):
     from cosim.execution import Execution
     from cosim.spec import OutputSpec
 
+    from cosim.system import resolve_system
+
     sc = copy.deepcopy(sc)
     sc.outputs = OutputSpec()
-    with Execution(sc) as ex:
+    with Execution(resolve_system(sc)) as ex:
         return ex.run()
 
 
@@ -129,7 +131,7 @@ def test_libcosim_runs_external_c_fmu_ssp_like_us(tmp_path, builtin_fmus, cfd_fm
 
 
 def test_run_ssp_equals_run_toml(tmp_path, builtin_fmus):
-    from cosim.cli import main
+    from elevator_cosim.cli import main
 
     sc = scenario("paper_timevarying")
     ssp = export_ssp(sc, tmp_path / "system.ssp")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cosim.plots import amplitude_spectrum, plot_study
-from cosim.study import paper_study, paper_table, strip_prefix, sweep
+from elevator_cosim.plots import amplitude_spectrum, plot_study
+from elevator_cosim.study import paper_study, paper_table, strip_prefix, sweep
 
 
 @pytest.fixture(scope="module")
@@ -12,6 +12,7 @@ def study():
     return paper_study(t_stop=8.0, dt=2e-3)
 
 
+@pytest.mark.slow
 def test_time_varying_stiffness_rises_on_loaded_rollers(study):
     # By 8 s the car is at 6.3 m/s: the loaded rollers' k_c is up, the unloaded down.
     k0 = study.fixed["k_c3"].iloc[0]
@@ -21,11 +22,13 @@ def test_time_varying_stiffness_rises_on_loaded_rollers(study):
     assert table.loc["k_c max [N/m]", "this model"] == study.k_c_range[1]
 
 
+@pytest.mark.slow
 def test_y_response_unchanged_without_y_loads(study):
     # Only F_hx acts: the y-rollers keep k_c(F_pre), so a_cy is the same in both runs.
     np.testing.assert_allclose(study.varying["a_cy"], study.fixed["a_cy"], rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_sweep_zero_aero_gives_no_change():
     frame = sweep("C_hx", [0.0, 1.2], t_stop=2.0, dt=2e-3)
     assert list(frame.index) == [0.0, 1.2]
@@ -41,6 +44,7 @@ def test_amplitude_spectrum_of_a_sine():
     assert amp.max() == pytest.approx(0.3, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_plots_written(study, tmp_path):
     paths = plot_study(study.fixed, study.varying, tmp_path)
     assert len(paths) == 5 and all(p.stat().st_size > 10_000 for p in paths)
@@ -55,7 +59,7 @@ def test_strip_prefix():
 def test_plot_run_groups_and_fallback(tmp_path):
     import pandas as pd
 
-    from cosim.plots import plot_run
+    from elevator_cosim.plots import plot_run
 
     t = np.linspace(0, 1, 50)
     ours = pd.DataFrame({"time": t, "dyn.a_cx": np.sin(t), "dyn.k_c1": 1e5 + t, "aero.v": t})

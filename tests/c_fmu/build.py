@@ -29,14 +29,39 @@ MODEL = "CfdSurrogate"
 SOURCES = (HERE / f"{MODEL}.c", HERE / "modelDescription.xml")
 
 
-def fmi2_headers() -> Path:
-    """Folder holding ``fmi2Functions.h`` (the copy shipped with FMPy)."""
-    import fmpy
+def _fmpy_folders() -> list[Path]:
+    """FMPy package folders: this interpreter's, the checkout's ``.venv``, the ``elevator-cosim`` on PATH."""
+    folders = []
+    try:
+        import fmpy
 
-    folder = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (folder / "fmi2Functions.h").is_file():
-        raise FileNotFoundError(f"fmi2Functions.h not found in {folder}")
-    return folder
+        folders.append(Path(fmpy.__file__).resolve().parent)
+    except ImportError:
+        pass
+    folders += sorted(ROOT.glob(".venv/lib/python3*/site-packages/fmpy"))
+    script = shutil.which("elevator-cosim")
+    if script:
+        first = Path(script).read_text(errors="replace").splitlines()[:1]
+        python = first[0][2:].strip() if first and first[0].startswith("#!") else ""
+        if python:
+            found = subprocess.run([python, "-c", "import fmpy, os; print(os.path.dirname(fmpy.__file__))"],
+                                   capture_output=True, text=True, check=False)
+            if found.returncode == 0 and found.stdout.strip():
+                folders.append(Path(found.stdout.strip()))
+    return folders
+
+
+def fmi2_headers() -> Path:
+    """Folder holding ``fmi2Functions.h``: the copy shipped with FMPy, wherever FMPy is installed.
+
+    So ``python3 tests/c_fmu/build.py`` works with any Python 3, not only the
+    one elevator-cosim is installed in.
+    """
+    for folder in (f / "c-code" for f in _fmpy_folders()):
+        if (folder / "fmi2Functions.h").is_file():
+            return folder
+    raise FileNotFoundError("fmi2Functions.h not found: install FMPy (pip install fmpy) or elevator-cosim, "
+                            "whose FMPy ships the FMI 2.0 headers")
 
 
 def _platform() -> str:

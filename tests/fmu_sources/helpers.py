@@ -55,3 +55,35 @@ def resolver_for(fmus: dict[str, Path]):
     def resolve(spec: str, scenario_dir):
         return fmus[spec.split(":", 1)[1]]
     return resolve
+
+
+class Backend:
+    """Runs the master on the built test FMUs (``"fmu"``) or on the pure-Python fakes (``"fake"``)."""
+
+    def __init__(self, kind: str, fmus: dict[str, Path], factory=None) -> None:
+        self.kind = kind
+        self.fmus = fmus
+        self.factory = factory
+
+    def system(self, sc: Scenario, **kw):
+        from cosim.system import resolve_system
+
+        return resolve_system(sc, resolver_for(self.fmus), **kw)
+
+    def execution(self, sc: Scenario, observers=(), **kw):
+        from cosim.execution import Execution
+
+        factory = kw.pop("factory", self.factory)
+        return Execution(self.system(sc), observers, simulator_factory=factory, **kw)
+
+    def run(self, sc: Scenario):
+        with self.execution(sc) as ex:
+            return ex.run()
+
+
+def make_backend(kind: str, tmp_path_factory) -> Backend:
+    if kind == "fake":
+        from fmu_sources.fake import fake_factory, fake_fmus
+
+        return Backend("fake", fake_fmus(tmp_path_factory.mktemp("fake_fmus")), fake_factory())
+    return Backend("fmu", get_fmus(tmp_path_factory.mktemp("master_fmus")))

@@ -100,40 +100,79 @@ def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
     return Path(path)
 
 
-#: variable-name groups of a co-simulation result drawn by :func:`plot_run`, in order
-RUN_GROUPS = (
-    ("horizontal acceleration [m/s²]", ("a_cx", "a_cy")),
-    ("angular acceleration [rad/s²]", ("alpha_x", "alpha_y", "alpha_z")),
-    ("contact stiffness [N/m]", tuple(f"k_c{i}" for i in range(1, 13))),
-    ("contact force [N]", tuple(f"f_c{i}" for i in range(1, 13))),
-)
+#: responses of our dynamics drawn one panel each by :func:`plot_run`
+RUN_RESPONSES = ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z")
+#: roller groups of :func:`plot_run` (3/6/7/10 carry the F_hx load, see the README)
+ROLLER_GROUPS = ((3, 6, 7, 10), (1, 4, 9, 12), (2, 5, 8, 11))
+#: window of the moving mean of the contact forces and stiffnesses [s]
+TREND_WINDOW = 0.5
+_UNITS = {"a_cx": "m/s²", "a_cy": "m/s²", "alpha_x": "rad/s²", "alpha_y": "rad/s²", "alpha_z": "rad/s²"}
 
 
-def plot_run(df: pd.DataFrame, path: Path, max_panels: int = 6) -> Path | None:
+def _short(col: str) -> str:
+    return col.rsplit(".", 1)[-1]
+
+
+def _trend(df: pd.DataFrame, col: str) -> pd.Series:
+    t = df["time"].to_numpy()
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    window = max(1, int(round(TREND_WINDOW / dt)))
+    return df[col].rolling(window, center=True, min_periods=1).mean()
+
+
+def _run_panels(df: pd.DataFrame) -> tuple[list, list]:
+    """(left, right) panels: ``(label, [(column, legend label)], smoothed)``."""
+    by_short = {_short(c): c for c in df.columns if c != "time"}
+    left = [(f"{name} [{_UNITS[name]}]", [(by_short[name], None)], False)
+            for name in RUN_RESPONSES if name in by_short]
+    right = []
+    for prefix, what in (("f_c", "contact force f_c [N]"), ("k_c", "contact stiffness k_c [N/m]")):
+        for group in ROLLER_GROUPS:
+            cols = [(by_short[f"{prefix}{i}"], f"roller {i}") for i in group if f"{prefix}{i}" in by_short]
+            if cols:
+                label = f"{what}, rollers {'/'.join(map(str, group))}, {TREND_WINDOW:g} s mean"
+                right.append((label, cols, True))
+    if not left and not right:
+        left = [(c, [(c, None)], False) for c in df.columns if c != "time"][:8]
+    return left, right
+
+
+def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
     """Time histories of a run's results (``time``, ``component.variable`` columns).
 
-    Our dynamics outputs are grouped (accelerations, stiffnesses, forces); for any
-    other system the first recorded variables get a panel each. Returns ``None``
-    when there is nothing to draw.
+    Our dynamics: one panel per response (a_cx, a_cy, alpha_x, alpha_y, alpha_z) on
+    the left; on the right the contact forces and stiffnesses of the roller groups
+    3/6/7/10, 1/4/9/12 and 2/5/8/11 as 0.5 s moving means (the raw traces are a band
+    the rail irregularity makes tens of newtons wide), with legends. Any other system:
+    the first 8 recorded variables, one panel each. Returns ``None`` when there is
+    nothing to draw.
     """
-    panels = []
-    for label, names in RUN_GROUPS:
-        cols = [c for c in df.columns if c.rsplit(".", 1)[-1] in names]
-        if cols:
-            panels.append((label, cols))
-    if not panels:
-        panels = [(c, [c]) for c in df.columns if c != "time"]
-    panels = panels[:max_panels]
-    if not panels or len(df) < 2:
+    if len(df) < 2:
         return None
-    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.4 * len(panels)), sharex=True, squeeze=False)
-    for ax, (label, cols) in zip(axes[:, 0], panels):
-        for col in cols:
-            ax.plot(df["time"], df[col], lw=0.6, label=col)
-        ax.set_ylabel(label, fontsize=8)
-        if 1 < len(cols) <= 4:
-            ax.legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("time [s]")
+    left, right = _run_panels(df)
+    if not left and not right:
+        return None
+    columns = [c for c in (left, right) if c]
+    rows = max(len(c) for c in columns)
+    fig, axes = plt.subplots(rows, len(columns), figsize=(7.5 * len(columns), 2.1 * rows + 0.6),
+                             sharex=True, squeeze=False)
+    for j, panels in enumerate(columns):
+        for i in range(rows):
+            ax = axes[i, j]
+            if i >= len(panels):
+                ax.set_visible(False)
+                continue
+            label, cols, smoothed = panels[i]
+            for col, legend in cols:
+                y = _trend(df, col) if smoothed else df[col]
+                ax.plot(df["time"], y, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
+            ax.set_title(label, fontsize=8, loc="left")
+            ax.tick_params(labelsize=7)
+            if len(cols) > 1:
+                ax.legend(fontsize=6, loc="upper left", ncol=len(cols))
+        last = min(len(panels), rows) - 1
+        axes[last, j].set_xlabel("time [s]", fontsize=8)
+        axes[last, j].xaxis.set_tick_params(labelbottom=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

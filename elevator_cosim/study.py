@@ -10,7 +10,7 @@ paper's. :func:`sweep` repeats the comparison over one parameter.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable, Literal
 
 import pandas as pd
@@ -99,17 +99,20 @@ def _run_monolithic(mode: str, t_stop: float, dt: float, C_hx: float | None,
 def _run_cosim(mode: str, t_stop: float, dt: float, C_hx: float | None,
                params_changes: dict, progress: Progress | None) -> pd.DataFrame:
     from cosim.execution import Execution
-    from cosim.scenario import apply_overrides, load_scenario, shipped_scenario
+    from cosim.scenario import load_scenario
+    from cosim.system import resolve_system
+    from elevator_cosim.resolver import fmu_resolver, shipped_scenario
 
     if mode not in PAPER_SCENARIOS:
         raise ValueError(f"the co-simulation backend runs the paper cases {sorted(PAPER_SCENARIOS)}, not {mode!r}")
-    scenario = load_scenario(shipped_scenario(PAPER_SCENARIOS[mode]))
-    overrides = [f"dyn.{k}={v}" for k, v in params_changes.items()]
+    overrides = [f"dyn.{k}={v!r}" for k, v in params_changes.items()]
     if C_hx is not None:
-        overrides.append(f"aero.C_hx={C_hx}")
-    scenario = apply_overrides(scenario, overrides)
-    scenario.experiment = replace(scenario.experiment, stop=t_stop, step=dt)
-    with Execution(scenario) as execution:
+        overrides.append(f"aero.C_hx={C_hx!r}")
+    overrides += [f"experiment.stop={t_stop!r}", f"experiment.step={dt!r}"]
+    # every change goes through the one validation path: a new ResolvedSystem
+    system = resolve_system(load_scenario(shipped_scenario(PAPER_SCENARIOS[mode])), fmu_resolver)
+    system = system.with_overrides(overrides)
+    with Execution(system) as execution:
         return strip_prefix(execution.run(progress=progress))
 
 

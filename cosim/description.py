@@ -1,0 +1,296 @@
+"""The master's one reader of an FMU's ``modelDescription.xml``.
+
+:func:`describe` reads an FMU (an ``.fmu`` archive or an extracted folder)
+without extracting binaries or instantiating anything, and returns an
+:class:`FMUDescription`: what validation, dependency analysis, the slaves
+and ``inspect`` need, from one parse (FMPy's) plus the optional
+per-variable annotations of this project (see below).
+
+Declared ranges
+    ``min``/``max`` (the variable's own, else its declared type's) and
+    enumeration items are standard FMI 2.0 and are checked against scenario
+    values by :mod:`cosim.system`.
+
+What FMI 2.0 cannot declare
+    A String variable's allowed values, or a rule between parameters (a
+    Savitzky-Golay window must be odd and larger than the polynomial order).
+    An FMU may declare them in the standard per-variable ``Annotations``
+    element, under the tool name :data:`ANNOTATION_TOOL`::
+
+        <ScalarVariable name="mode" ...>
+          <String start="time"/>
+          <Annotations>
+            <Tool name="org.elevator-cosim.constraints">
+              <Constraints>
+                <Choice value="time"/><Choice value="position"/>
+                <Rule test="sg_window % 2 == 1" message="must be odd"/>
+              </Constraints>
+            </Tool>
+          </Annotations>
+        </ScalarVariable>
+
+    Other FMI tools ignore the annotation; this master checks it before a run
+    (a ``Rule`` is a Python-like expression over the FMU's parameter names,
+    evaluated by :func:`cosim.rules.evaluate`).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import units
+from .errors import FMUError
+
+#: Tool name of the per-variable constraint annotations this master reads.
+ANNOTATION_TOOL = "org.elevator-cosim.constraints"
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A declared relation between parameters: ``test`` must be true (``message`` says why)."""
+
+    test: str
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class VariableInfo:
+    """One scalar variable of an FMU, as declared in its modelDescription.
+
+    ``unit`` is the variable's own unit or, failing that, its declared type's;
+    ``min``/``max`` likewise (as floats). ``items`` maps enumeration item names to
+    their values (Enumeration variables). ``dependencies`` is only meaningful for
+    outputs: the names of the inputs the output depends on directly; ``None`` for
+    other causalities. ``choices`` and ``rules`` come from the project annotation.
+    """
+
+    name: str
+    value_reference: int
+    type: str
+    causality: str
+    variability: str
+    initial: str | None = None
+    unit: str | None = None
+    start: str | None = None
+    description: str | None = None
+    dependencies: tuple[str, ...] | None = None
+    min: float | None = None
+    max: float | None = None
+    items: tuple[tuple[str, int], ...] = ()
+    choices: tuple[str, ...] = ()
+    rules: tuple[Rule, ...] = ()
+    line: int | None = None
+
+    @property
+    def kind(self) -> str:
+        """FMI access type: Enumeration variables are read and written as Integer."""
+        return "Integer" if self.type == "Enumeration" else self.type
+
+    @property
+    def typed_start(self) -> Any:
+        """``start`` converted to the variable's Python type (``None`` if absent)."""
+        if self.start is None:
+            return None
+        try:
+            if self.kind == "Real":
+                return float(self.start)
+            if self.kind == "Integer":
+                return int(self.start)
+            if self.kind == "Boolean":
+                return self.start in ("true", "1")
+        except ValueError:
+            return self.start
+        return self.start
+
+
+@dataclass(frozen=True)
+class FMUDescription:
+    """What the master needs from one FMU's modelDescription.
+
+    Attributes
+    ----------
+    variables : dict of str to VariableInfo
+        In modelDescription order.
+    unit_definitions : dict of str to units.UnitInfo
+        The FMU's ``UnitDefinitions`` with a ``BaseUnit``.
+    model_description : fmpy.model_description.ModelDescription
+        The full FMPy object, for anything not summarized here.
+    """
+
+    path: Path
+    fmi_version: str
+    model_name: str
+    guid: str
+    model_identifier: str
+    can_get_and_set_state: bool
+    can_handle_variable_step: bool
+    variables: dict[str, VariableInfo]
+    unit_definitions: dict[str, units.UnitInfo] = field(default_factory=dict)
+    model_description: Any = field(default=None, repr=False, compare=False)
+
+    def with_causality(self, causality: str) -> list[VariableInfo]:
+        """Variables of one causality (``"input"``, ``"output"``, ``"parameter"``...)."""
+        return [v for v in self.variables.values() if v.causality == causality]
+
+    @property
+    def inputs(self) -> list[VariableInfo]:
+        return self.with_causality("input")
+
+    @property
+    def outputs(self) -> list[VariableInfo]:
+        return self.with_causality("output")
+
+    @property
+    def parameters(self) -> list[VariableInfo]:
+        return self.with_causality("parameter")
+
+
+def describe(fmu_path: str | os.PathLike) -> FMUDescription:
+    """Read an FMU's modelDescription without extracting or instantiating it.
+
+    Parameters
+    ----------
+    fmu_path : path-like
+        An ``.fmu`` archive (or an extracted FMU folder).
+
+    Returns
+    -------
+    FMUDescription
+        Cached per (path, modification time, size): describing the same
+        unchanged FMU again is free.
+
+    Raises
+    ------
+    FMUError
+        If the file is missing, not an FMU, not FMI 2.0 or not co-simulation
+        (``function`` is ``"describe"``; the message names the file).
+    """
+    path = Path(fmu_path).resolve()
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise FMUError(f"cannot read FMU {path}: {exc.strerror or exc}", function="describe") from None
+    return _describe_cached(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
+    import fmpy
+
+    try:
+        md = fmpy.read_model_description(str(path), validate=False)
+    except Exception as exc:  # FMPy raises bare Exceptions (BadZipFile, XML errors, KeyError)
+        what = "not an FMU (no zip archive)" if isinstance(exc, zipfile.BadZipFile) else str(exc)
+        raise FMUError(f"cannot read modelDescription of {path}: {what}", function="describe") from None
+    if not str(md.fmiVersion).startswith("2."):
+        raise FMUError(f"{path} is FMI {md.fmiVersion}; an FMI 2.0 co-simulation FMU is required",
+                       function="describe")
+    if md.coSimulation is None:
+        raise FMUError(f"{path} is model exchange only; an FMI 2.0 co-simulation FMU is required",
+                       function="describe")
+    annotations = _annotations(path)
+    inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
+    deps = _output_dependencies(md, inputs)
+    variables = {v.name: _variable(v, deps.get(v.name), annotations.get(v.name, ((), ())))
+                 for v in md.modelVariables}
+    cs = md.coSimulation
+    return FMUDescription(
+        path=path,
+        fmi_version=str(md.fmiVersion),
+        model_name=md.modelName,
+        guid=md.guid,
+        model_identifier=cs.modelIdentifier,
+        can_get_and_set_state=bool(cs.canGetAndSetFMUstate),
+        can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize),
+        variables=variables,
+        unit_definitions=units.unit_definitions_from_model(md),
+        model_description=md,
+    )
+
+
+def _float(text: Any) -> float | None:
+    try:
+        return None if text is None else float(text)
+    except ValueError:
+        return None
+
+
+def _variable(v: Any, dependencies: tuple[str, ...] | None,
+              annotation: tuple[tuple[str, ...], tuple[Rule, ...]]) -> VariableInfo:
+    declared = v.declaredType
+    unit = v.unit if v.unit is not None else getattr(declared, "unit", None)
+    vmin = v.min if v.min is not None else getattr(declared, "min", None)
+    vmax = v.max if v.max is not None else getattr(declared, "max", None)
+    items = tuple((item.name, int(item.value)) for item in getattr(declared, "items", None) or ())
+    return VariableInfo(
+        name=v.name,
+        value_reference=int(v.valueReference),
+        type=v.type,
+        causality=v.causality or "local",
+        variability=v.variability or "continuous",
+        initial=v.initial,
+        unit=unit,
+        start=v.start,
+        description=v.description,
+        dependencies=dependencies,
+        min=_float(vmin),
+        max=_float(vmax),
+        items=items,
+        choices=annotation[0],
+        rules=annotation[1],
+        line=getattr(v, "sourceline", None),
+    )
+
+
+def _output_dependencies(md: Any, inputs: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """Direct-feedthrough inputs of each output.
+
+    FMI 2.0: an ``Unknown`` without a ``dependencies`` attribute depends on all
+    inputs; an output missing from ``ModelStructure/Outputs`` (a non-conforming
+    FMU) is treated the same way, the safe assumption for loop detection.
+    """
+    input_set = set(inputs)
+    deps: dict[str, tuple[str, ...]] = {}
+    for unknown in md.outputs:
+        if unknown.dependencies is None:
+            deps[unknown.variable.name] = inputs
+        else:
+            deps[unknown.variable.name] = tuple(d.name for d in unknown.dependencies if d.name in input_set)
+    for v in md.modelVariables:
+        if v.causality == "output" and v.name not in deps:
+            deps[v.name] = inputs
+    return deps
+
+
+def _model_description_xml(path: Path) -> bytes | None:
+    if path.is_dir():
+        file = path / "modelDescription.xml"
+        return file.read_bytes() if file.is_file() else None
+    with zipfile.ZipFile(path) as archive:
+        return archive.read("modelDescription.xml")
+
+
+def _annotations(path: Path) -> dict[str, tuple[tuple[str, ...], tuple[Rule, ...]]]:
+    """``{variable: (choices, rules)}`` from the :data:`ANNOTATION_TOOL` annotations."""
+    try:
+        data = _model_description_xml(path)
+        root = ET.fromstring(data) if data else None
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return {}
+    out: dict[str, tuple[tuple[str, ...], tuple[Rule, ...]]] = {}
+    if root is None:
+        return out
+    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+        tool = sv.find(f"Annotations/Tool[@name='{ANNOTATION_TOOL}']")
+        if tool is None:
+            continue
+        choices = tuple(c.get("value", "") for c in tool.iterfind(".//Choice"))
+        rules = tuple(Rule(r.get("test", "True"), r.get("message", "")) for r in tool.iterfind(".//Rule"))
+        out[sv.get("name", "")] = (choices, rules)
+    return out

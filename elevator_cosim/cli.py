@@ -1,0 +1,755 @@
+"""``elevator-cosim`` command line: run, validate, export-ssp, inspect, build-fmus, paper, sweep.
+
+Failure policy (the README's "Exit codes")
+    0 success; 2 bad input, one line naming the file, key or option; 1 a run
+    that failed (the results up to the failure and a manifest saying "failed"
+    are kept); 130 interrupted (Ctrl-C; the rows so far are kept); 3 an internal
+    error (a bug: one line, "please report"). ``--debug`` shows the traceback.
+
+A run writes into a fresh hidden folder beside the output folder and moves it
+into place when it ends (ok, failed or interrupted), so a folder never mixes
+two runs, and a run refused before its first step leaves the old one as it was.
+
+Adding a subcommand
+    Write ``configure(parser)`` (add its arguments) and ``handler(args) -> int``,
+    and register them with :func:`command` -- in this module or in a module
+    listed in :data:`COMMAND_MODULES` (imported when the parser is built)::
+
+        @command("ride-quality", "ISO 2631 ride quality of a results.csv", configure=_ride_args)
+        def cmd_ride_quality(args): ...
+
+    Raise :class:`CliError` (or ``ValueError``/``ScenarioError``) for bad input;
+    the policy above applies to every command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+log = logging.getLogger(__name__)
+
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+PACKAGES = ("numpy", "scipy", "pandas", "fmpy", "pythonfmu", "elevator-cosim")
+PEAK_VARIABLES = ("a_cx", "a_cy", "alpha_y")
+#: modules that register further subcommands with :func:`command` (imported by :func:`build_parser`)
+COMMAND_MODULES: tuple[str, ...] = ()
+#: runs estimated longer than this [s] announce their estimate before the progress bar
+ANNOUNCE_AFTER = 5.0
+REPORT_URL = "https://github.com/elevator-cosim/elevator-cosim/issues"
+
+
+class CliError(Exception):
+    """A user-facing failure: ``message`` is printed, ``code`` is the exit status."""
+
+    def __init__(self, message: str, code: int = EXIT_BAD_INPUT) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+# --------------------------------------------------------------------------- command registry
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: name, help line, ``configure(parser)`` and ``handler(args) -> int``."""
+
+    name: str
+    help: str
+    handler: Callable[[argparse.Namespace], int]
+    configure: Callable[[argparse.ArgumentParser], None] | None = None
+
+
+COMMANDS: dict[str, Command] = {}
+
+
+def command(name: str, help_text: str, configure: Callable[[argparse.ArgumentParser], None] | None = None):
+    """Decorator registering ``handler(args) -> int`` as subcommand ``name`` (see the module docstring)."""
+
+    def register(handler: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+        COMMANDS[name] = Command(name, help_text, handler, configure)
+        return handler
+
+    return register
+
+
+# --------------------------------------------------------------------------- scenario loading
+
+
+def _limits(args: argparse.Namespace) -> Any:
+    from cosim.system import Limits
+
+    limit = getattr(args, "time_limit", None)
+    return Limits(max_seconds=limit if limit else None)
+
+
+@contextlib.contextmanager
+def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = None) -> Iterator[Any]:
+    """Load (``.toml``, or ``.ssp`` extracted to a temp dir), override and resolve a scenario.
+
+    Yields
+    ------
+    ResolvedSystem
+        Every check ``run`` makes before its first step has passed. For an
+        ``.ssp`` the extracted FMUs live until the block exits.
+    """
+    from cosim.scenario import apply_overrides, load_scenario
+    from cosim.system import resolve_system
+    from elevator_cosim.resolver import fmu_resolver
+
+    path = Path(path)
+    if not path.exists():
+        raise CliError(f"no such scenario file: {path}")
+    with contextlib.ExitStack() as stack:
+        if path.suffix.lower() == ".ssp":
+            from cosim.ssp import import_ssp
+
+            folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="elevator-cosim-ssp-"))
+            scenario = import_ssp(path, extract_dir=Path(folder))
+        else:
+            scenario = load_scenario(path)
+        if overrides:
+            scenario = apply_overrides(scenario, overrides)
+        yield resolve_system(scenario, fmu_resolver, limits=limits)
+
+
+# --------------------------------------------------------------------------- run artefacts
+
+
+def sha256_of(path: Path) -> str:
+    """Hex SHA-256 of a file, read in chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of the packages that decide a run's numbers."""
+    from importlib import metadata
+
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    if versions["elevator-cosim"] is None:
+        versions["elevator-cosim"] = _checkout_version()
+    return versions
+
+
+def _checkout_version() -> str | None:
+    """Version from pyproject.toml when running from a checkout that is not installed."""
+    from cosim.scenario import tomllib
+
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    try:
+        return tomllib.loads(pyproject.read_text())["project"]["version"] + "+checkout"
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _fmu_records(system: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Per component: FMU path and hash; and every seed-like parameter (set or default)."""
+    fmus: dict[str, Any] = {}
+    seeds: dict[str, Any] = {}
+    for comp in system.components:
+        path = comp.path.resolve()
+        fmus[comp.name] = {"fmu": comp.fmu, "path": str(path),
+                           "sha256": sha256_of(path) if path.is_file() else None}
+        values = dict(comp.parameters)
+        for var in comp.description.parameters:
+            if "seed" in var.name.lower():
+                seeds[f"{comp.name}.{var.name}"] = values.get(var.name, var.typed_start)
+    return fmus, seeds
+
+
+def build_manifest(system: Any, source: Path, wall_time: float, status: str, rows: int,
+                   overrides: Sequence[str]) -> dict[str, Any]:
+    """The manifest.json content of a run (see ``docs/scenario-format.md``)."""
+    fmus, seeds = _fmu_records(system)
+    exp = system.experiment
+    return {
+        "scenario": system.name,
+        "source": str(Path(source).resolve()),
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "status": status,
+        "wall_time_s": round(wall_time, 6),
+        "rows": rows,
+        "experiment": {"start": exp.start, "stop": exp.stop, "step": exp.step, "algorithm": exp.algorithm,
+                       "extrapolation": exp.extrapolation, "steps": system.n_steps},
+        "estimate": {"memory_bytes": system.estimate.memory_bytes, "seconds": system.estimate.seconds},
+        "overrides": list(overrides),
+        "fmus": fmus,
+        "seeds": seeds,
+        "versions": package_versions(),
+        "platform": platform.platform(),
+    }
+
+
+def write_results(df: Any, out_dir: Path) -> Path:
+    """Write ``results.csv`` with ``time`` first, then ``component.variable`` columns."""
+    path = out_dir / "results.csv"
+    if df is None:
+        return path
+    cols = ["time"] + [c for c in df.columns if c != "time"]
+    df[cols].to_csv(path, index=False)
+    return path
+
+
+def summarize(df: Any) -> list[str]:
+    """Short text summary: peaks of the ride quantities, range of k_c, else min/max per column."""
+    if df is None or len(df) == 0:
+        return ["no results recorded"]
+    cols = [c for c in df.columns if c != "time"]
+    lines = []
+    for short in PEAK_VARIABLES:
+        for col in (c for c in cols if c.rsplit(".", 1)[-1] == short):
+            i = df[col].abs().to_numpy().argmax()
+            lines.append(f"peak |{col}| = {abs(df[col].iloc[i]):.6g} at t = {df['time'].iloc[i]:.6g} s")
+    kc = [c for c in cols if c.rsplit(".", 1)[-1].startswith("k_c")]
+    if kc:
+        values = df[kc].to_numpy()
+        lines.append(f"k_c range over {len(kc)} rollers: [{values.min():.6g}, {values.max():.6g}] N/m")
+    if not lines:
+        for col in cols[:12]:
+            lines.append(f"{col}: min {df[col].min():.6g}, max {df[col].max():.6g}")
+        if len(cols) > 12:
+            lines.append(f"... and {len(cols) - 12} more columns")
+    return lines
+
+
+# --------------------------------------------------------------------------- output folders
+
+
+def check_output_folder(out: Path, option: str = "-o") -> None:
+    """Refuse (exit 2) an output path that is a file, or a non-empty folder that holds no earlier run."""
+    if out.exists() and not out.is_dir():
+        raise CliError(f"{option} {out}: is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").is_file():
+        raise CliError(f"{option} {out}: the folder exists and holds no earlier run (no manifest.json); "
+                       "choose a new or empty folder")
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise CliError(f"{option} {out}: cannot create a folder under {parent}")
+
+
+@contextlib.contextmanager
+def fresh_folder(out: Path) -> Iterator[Path]:
+    """Yield a new hidden folder beside ``out``; on exit (also after an error) it replaces ``out``.
+
+    The previous content of ``out`` is removed only once the new folder is in
+    place; if the process dies first, ``out`` is untouched and the hidden
+    ``.<name>.partial-*`` folder remains.
+    """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        yield staging
+    finally:
+        old = None
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}-{time.monotonic_ns()}")
+            out.rename(old)
+        staging.rename(out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- run
+
+
+@dataclass
+class RunOutcome:
+    """What one ``run`` produced."""
+
+    out_dir: Path
+    results: Any
+    wall_time: float
+    error: BaseException | None = None
+    summary: list[str] = field(default_factory=list)
+    figure: Path | None = None
+
+
+class _Progress:
+    """``progress(step, total)`` callback drawing a tqdm bar on stderr from the first call on."""
+
+    def __init__(self, enabled: bool, estimate: float | None = None) -> None:
+        self.bar = None
+        self.enabled = enabled
+        self.estimate = estimate
+
+    def __call__(self, step: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            desc = f"run (estimate {self.estimate:.0f} s)" if self.estimate and self.estimate > ANNOUNCE_AFTER else "run"
+            self.bar = tqdm(total=total, unit="step", file=sys.stderr, dynamic_ncols=True, leave=False,
+                            desc=desc, mininterval=0.5)
+        self.bar.update(step - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def execute(system: Any, progress: Callable[[int, int], None] | None) -> tuple[Any, BaseException | None]:
+    """Run through :class:`cosim.execution.Execution`; return (results, error or None).
+
+    A failed or interrupted run returns the partial results attached to the
+    exception (``exc.results``) so they can still be written.
+    """
+    from cosim.errors import CosimError
+    from cosim.execution import Execution
+
+    try:
+        with Execution(system) as execution:
+            try:
+                return execution.run(progress=progress), None
+            except (CosimError, KeyboardInterrupt) as exc:
+                partial = getattr(exc, "results", None)
+                return (execution.results() if partial is None else partial), exc
+    except (CosimError, KeyboardInterrupt) as exc:  # failed or interrupted before the first step
+        return getattr(exc, "results", None), exc
+
+
+def _status(error: BaseException | None) -> str:
+    if error is None:
+        return "ok"
+    if isinstance(error, KeyboardInterrupt):
+        return "interrupted"
+    return f"failed: {_one_line(error)}"
+
+
+def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], show_progress: bool,
+               plot: bool = False) -> RunOutcome:
+    """Run a resolved system into a fresh folder that then replaces ``out``.
+
+    Writes ``scenario.toml`` (resolved), ``results.csv``, ``manifest.json`` and, with
+    ``plot``, ``results.png``; a failed or interrupted run keeps what it recorded.
+    """
+    from cosim.scenario import resolved_scenario_toml
+
+    check_output_folder(out)
+    estimate = system.estimate.seconds
+    if show_progress and estimate > ANNOUNCE_AFTER:
+        sys.stderr.write(f"elevator-cosim: {system.estimate}\n")
+    figure = None
+    with fresh_folder(out) as folder:
+        (folder / "scenario.toml").write_text(resolved_scenario_toml(system.scenario), encoding="utf-8")
+        progress = _Progress(show_progress, estimate)
+        progress(0, system.n_steps)  # the bar appears before the FMUs are loaded
+        t0 = time.perf_counter()
+        try:
+            results, error = execute(system, progress)
+        finally:
+            progress.close()
+        wall = time.perf_counter() - t0
+        write_results(results, folder)
+        rows = 0 if results is None else len(results)
+        manifest = build_manifest(system, source, wall, _status(error), rows, overrides)
+        (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+        if plot and results is not None:
+            from elevator_cosim.plots import plot_run
+
+            figure = plot_run(results, folder / "results.png")
+    if figure is not None:
+        figure = out / figure.name
+    return RunOutcome(out, results, wall, error, summarize(results), figure)
+
+
+def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,
+                 plot: bool = False, limits: Any = None) -> RunOutcome:
+    """Load, resolve, run and write the artefacts of one scenario file (see :func:`run_system`)."""
+    with open_system(path, overrides, limits) as system:
+        out = out_dir if out_dir is not None else Path("results") / system.name
+        return run_system(system, path, out, overrides, show_progress, plot)
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    text = str(exc).strip() or type(exc).__name__
+    return " ".join(text.split())
+
+
+def _show_progress(args: argparse.Namespace) -> bool:
+    return not getattr(args, "no_progress", False) and sys.stderr.isatty()
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario .toml (or .ssp)")
+    p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE",
+                   help="override a parameter (or experiment.FIELD); repeatable")
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="refuse a run whose estimated wall time is longer")
+
+
+def _run_args(p: argparse.ArgumentParser) -> None:
+    _scenario_args(p)
+    p.add_argument("-o", "--output", type=Path, default=None, help="output folder (default results/<name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plot", action="store_true", help="do not draw results.png")
+
+
+@command("run", "run a scenario and write results.csv, results.png, scenario.toml, manifest.json",
+         configure=_run_args)
+def cmd_run(args: argparse.Namespace) -> int:
+    """``run SCENARIO``."""
+    outcome = run_scenario(Path(args.scenario), args.output, args.set or [], _show_progress(args),
+                           plot=not args.no_plot, limits=_limits(args))
+    rows = 0 if outcome.results is None else len(outcome.results)
+    print(f"results in {outcome.out_dir} ({rows} rows, {outcome.wall_time:.3f} s wall)")
+    if outcome.figure is not None:
+        print(f"  figure: {outcome.figure}")
+    for line in outcome.summary:
+        print("  " + line)
+    if isinstance(outcome.error, KeyboardInterrupt):
+        raise CliError(f"interrupted; the {rows} rows so far are in {outcome.out_dir}", EXIT_INTERRUPTED)
+    if outcome.error is not None:
+        raise CliError(f"run failed: {_one_line(outcome.error)} (results up to the failure are in "
+                       f"{outcome.out_dir})", EXIT_RUN_FAILED) from outcome.error
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- other commands
+
+
+@command("validate", "check a scenario (data, FMU interfaces, parameter ranges, size) without running it",
+         configure=_scenario_args)
+def cmd_validate(args: argparse.Namespace) -> int:
+    """``validate SCENARIO``: every check ``run`` makes before its first step."""
+    with open_system(Path(args.scenario), args.set or [], _limits(args)) as system:
+        exp = system.experiment
+        print(f"OK: {system.name}: {len(system.components)} components, {len(system.connections)} connections, "
+              f"{system.n_steps} steps of {exp.step:g} s ({exp.algorithm}), {len(system.columns)} outputs, "
+              f"{len(system.events)} events")
+        print(f"  estimate: {system.estimate}")
+    return EXIT_OK
+
+
+def _export_args(p: argparse.ArgumentParser) -> None:
+    _scenario_args(p)
+    p.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
+
+
+@command("export-ssp", "write the scenario as an SSP 1.0 archive with its FMUs", configure=_export_args)
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    """``export-ssp SCENARIO -o system.ssp``."""
+    from cosim.ssp import export_ssp
+
+    if args.output.is_dir():
+        raise CliError(f"-o {args.output}: is a folder; give the .ssp file to write")
+    with open_system(Path(args.scenario), args.set or [], _limits(args)) as system:
+        scenario = system.scenario
+        for comp in scenario.components:  # FMUs as resolved here (builtin: ones already built)
+            comp.fmu = str(system.component(comp.name).path)
+        path = export_ssp(scenario, args.output)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _range(var: Any) -> str:
+    if var.items:
+        return "{" + ", ".join(f"{n}={v}" for n, v in var.items) + "}"
+    if var.choices:
+        return "{" + ", ".join(var.choices) + "}"
+    if var.min is None and var.max is None:
+        return ""
+    lo = "" if var.min is None else f"{var.min:g}"
+    hi = "" if var.max is None else f"{var.max:g}"
+    return f"[{lo}, {hi}]"
+
+
+def inspect_lines(fmu: Path) -> list[str]:
+    """Header and variable table of an FMU's modelDescription (through :func:`cosim.description.describe`)."""
+    from cosim.description import describe
+
+    desc = describe(fmu)
+    md = desc.model_description
+    kinds = [k for k, v in (("co-simulation", md.coSimulation), ("model exchange", md.modelExchange)) if v]
+    lines = [f"{md.modelName}  (FMI {md.fmiVersion}, {', '.join(kinds) or 'no interface'})",
+             f"  guid {md.guid}; generated by {md.generationTool or 'unknown tool'}"]
+    if md.description:
+        lines.append(f"  {md.description}")
+    header = ("name", "causality", "variability", "type", "unit", "start", "range", "description")
+    rows = [header]
+    for v in desc.variables.values():
+        rows.append((v.name, v.causality, v.variability, v.type, v.unit or "",
+                     "" if v.start is None else str(v.start), _range(v), v.description or ""))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header) - 1)]
+    for row in rows:
+        lines.append("  ".join(cell.ljust(w) for cell, w in zip(row[:-1], widths)) + "  " + row[-1])
+    return lines
+
+
+def _inspect_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("fmu", help="an .fmu file, or builtin:NAME")
+
+
+@command("inspect", "list the variables of an FMU (causality, units, defaults, declared ranges)",
+         configure=_inspect_args)
+def cmd_inspect(args: argparse.Namespace) -> int:
+    """``inspect FMU``."""
+    from cosim.errors import FMUError
+
+    from cosim.scenario import fmu_scheme
+    from elevator_cosim.resolver import fmu_resolver
+
+    path = fmu_resolver(args.fmu, Path.cwd()) if fmu_scheme(args.fmu) else Path(args.fmu)
+    if not path.exists():
+        raise CliError(f"no such FMU: {path}")
+    try:
+        lines = inspect_lines(path)
+    except FMUError as exc:
+        raise CliError(exc.detail) from exc
+    for line in lines:
+        print(line)
+    return EXIT_OK
+
+
+def _build_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: where builtin: FMUs are read)")
+
+
+@command("build-fmus", "build AeroLoad, RailExcitation, ElevatorDynamics (prints the folder)",
+         configure=_build_args)
+def cmd_build_fmus(args: argparse.Namespace) -> int:
+    """``build-fmus [--out DIR]``."""
+    from fmus.build import build_all
+    from elevator_cosim.resolver import build_dir
+
+    out = args.out if args.out is not None else build_dir()
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out}: is a file, not a folder")
+    sys.stderr.write(f"elevator-cosim: building the FMUs into {out}\n")
+    result = build_all(out)
+    print(f"FMUs in {out}")
+    for path in (result.values() if isinstance(result, dict) else (result or [])):
+        print(f"  {path}")
+    return EXIT_OK
+
+
+def _paper_cosim(args: argparse.Namespace) -> Any:
+    """Both paper scenarios through the master, with the usual run artefacts per case."""
+    from elevator_cosim.resolver import shipped_scenario
+    from elevator_cosim.study import PAPER_SCENARIOS, PaperStudy, strip_prefix
+
+    overrides = [f"experiment.stop={args.stop!r}"] if args.stop is not None else []
+    show = _show_progress(args)
+    frames = {}
+    for mode, case in PAPER_SCENARIOS.items():
+        outcome = run_scenario(shipped_scenario(case), args.output / case, overrides, show)
+        if isinstance(outcome.error, KeyboardInterrupt):
+            raise CliError(f"{case}: interrupted; the rows so far are in {args.output / case}", EXIT_INTERRUPTED)
+        if outcome.error is not None:
+            raise CliError(f"{case}: run failed: {_one_line(outcome.error)}", EXIT_RUN_FAILED)
+        print(f"{case}: {outcome.wall_time:.2f} s wall, results in {args.output / case}")
+        frames[mode] = strip_prefix(outcome.results)
+    return PaperStudy(frames["fixed"], frames["quasi_static"])
+
+
+def _paper_monolithic(args: argparse.Namespace) -> Any:
+    """Both paper cases as monolithic runs of the components (the fast path)."""
+    from elevator_cosim.study import PAPER_SCENARIOS, PaperStudy, run_case
+
+    stop = 22.0 if args.stop is None else args.stop
+    frames = {}
+    for mode in PAPER_SCENARIOS:
+        progress = _Progress(_show_progress(args))
+        try:
+            frames[mode] = run_case(mode, "monolithic", t_stop=stop, progress=progress)
+        finally:
+            progress.close()
+    return PaperStudy(frames["fixed"], frames["quasi_static"])
+
+
+def _paper_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")
+    p.add_argument("--stop", type=float, default=None, help="shorter stop time [s] for a quick look")
+    p.add_argument("--monolithic", action="store_true",
+                   help="fast path: the components in one process instead of the co-simulation")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+@command("paper", "the paper's fixed vs time-varying comparison: table and figures", configure=_paper_args)
+def cmd_paper(args: argparse.Namespace) -> int:
+    """``paper``: the seed paper's fixed vs time-varying comparison, table and figures."""
+    from elevator_cosim.plots import plot_study
+    from elevator_cosim.study import paper_table
+
+    if args.output.exists() and not args.output.is_dir():
+        raise CliError(f"-o {args.output}: is a file, not a folder")
+    study = _paper_monolithic(args) if args.monolithic else _paper_cosim(args)
+    table = paper_table(study)
+    args.output.mkdir(parents=True, exist_ok=True)
+    table.to_csv(args.output / "paper_comparison.csv")
+    print(table.to_string(float_format=lambda x: f"{x:.4g}"))
+    figures = plot_study(study.fixed, study.varying, args.output / "figures")
+    print(f"table in {args.output / 'paper_comparison.csv'}; {len(figures)} figures in {args.output / 'figures'}")
+    return EXIT_OK
+
+
+def _sweep_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("parameter", help="C_hx or an ElevatorDynamics structural parameter, e.g. F_pre, k_s")
+    p.add_argument("values", type=float, nargs="+", help="values to try")
+    p.add_argument("-o", "--output", type=Path, default=Path("results") / "sweep", help="output folder")
+    p.add_argument("--stop", type=float, default=22.0, help="stop time of each run [s]")
+    p.add_argument("--step", type=float, default=1e-3, help="time step [s]")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+@command("sweep", "time-varying vs fixed stiffness over one parameter (C_hx or a dynamics parameter)",
+         configure=_sweep_args)
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``sweep PARAM V1 V2 ...``: the paper comparison over one parameter (monolithic path)."""
+    from elevator_cosim.plots import plot_sweep
+    from elevator_cosim.study import sweep
+
+    if args.output.exists() and not args.output.is_dir():
+        raise CliError(f"-o {args.output}: is a file, not a folder")
+    progress = _Progress(_show_progress(args))
+    try:
+        frame = sweep(args.parameter, args.values, t_stop=args.stop, dt=args.step, progress=progress)
+    finally:
+        progress.close()
+    args.output.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(args.output / "sweep.csv")
+    figure = plot_sweep(frame, args.output / "sweep.png")
+    print(frame.to_string(float_format=lambda x: f"{x:.4g}"))
+    print(f"table in {args.output / 'sweep.csv'}, figure {figure}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- parser and main
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``elevator-cosim`` (every registered :class:`Command`)."""
+    import importlib
+
+    for module in COMMAND_MODULES:
+        importlib.import_module(module)
+    parser = argparse.ArgumentParser(prog="elevator-cosim",
+                                     description="FMI 2.0 co-simulation of elevator horizontal ride vibration")
+    parser.add_argument("--debug", action="store_true", help="debug logging and tracebacks on errors")
+    # SUPPRESS: a subcommand's default must not overwrite "--debug" given before the subcommand.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="debug logging and tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for cmd in COMMANDS.values():
+        p = sub.add_parser(cmd.name, parents=[common], help=cmd.help, description=cmd.help)
+        if cmd.configure is not None:
+            cmd.configure(p)
+        p.set_defaults(func=cmd.handler)
+    return parser
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is at emit time (it may be replaced after setup)."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property  # type: ignore[override]
+    def stream(self) -> Any:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value: Any) -> None:
+        pass
+
+
+def _configure_logging(debug: bool) -> None:
+    root = logging.getLogger()
+    handler = next((h for h in root.handlers if isinstance(h, _StderrHandler)), None)
+    if handler is None:
+        handler = _StderrHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s: %(name)s: %(message)s"))
+        root.addHandler(handler)
+    # Without --debug, errors reach the user once, as the final one-line message (the
+    # master puts the FMU's own last message into it); the log shows warnings only.
+    handler.filters.clear()
+    if not debug:
+        handler.addFilter(lambda record: record.levelno < logging.ERROR)
+    root.setLevel(logging.DEBUG if debug else logging.WARNING)
+
+
+def _exit_code(exc: BaseException) -> int:
+    from cosim.errors import CosimError
+
+    if isinstance(exc, CliError):
+        return exc.code
+    if isinstance(exc, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    if isinstance(exc, (CosimError, subprocess.CalledProcessError)):
+        return EXIT_RUN_FAILED
+    return EXIT_BAD_INPUT
+
+
+def _announce_builds() -> None:
+    from elevator_cosim import resolver
+
+    resolver.notify = lambda message: sys.stderr.write(f"elevator-cosim: {message}\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``elevator-cosim`` console script; returns the exit status (see the module doc)."""
+    from cosim.errors import CosimError
+    from cosim.scenario import ScenarioError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _configure_logging(args.debug)
+    _announce_builds()
+    try:
+        return args.func(args)
+    except (CliError, ScenarioError, CosimError, OSError, ValueError, ImportError,
+            subprocess.CalledProcessError, KeyboardInterrupt) as exc:
+        if args.debug:
+            raise
+        message = str(exc) if isinstance(exc, ScenarioError) else _one_line(exc)
+        if isinstance(exc, ImportError):
+            message = f"a required module is missing: {message}"
+        elif isinstance(exc, KeyboardInterrupt) and not isinstance(exc, CliError):
+            message = "interrupted"
+        sys.stderr.write(f"elevator-cosim: error: {message}\n")
+        return _exit_code(exc)
+    except Exception as exc:  # noqa: BLE001 -- a CLI user gets one line, never a traceback
+        if args.debug:
+            raise
+        sys.stderr.write(f"elevator-cosim: internal error: {type(exc).__name__}: {_one_line(exc)} "
+                         f"-- please report it ({REPORT_URL}) with the output of --debug\n")
+        return EXIT_INTERNAL
+
+
+def console_main() -> None:
+    """Console-script wrapper of :func:`main` that exits safely after loading FMUs."""
+    from cosim.hostexit import flush_and_exit
+
+    flush_and_exit(main())
+
+
+if __name__ == "__main__":
+    console_main()

@@ -1,0 +1,85 @@
+"""Where the elevator application finds its FMUs and scenarios.
+
+``builtin:Name`` names one of this project's FMUs (``AeroLoad``,
+``RailExcitation``, ``ElevatorDynamics``); :func:`builtin_fmu` builds it on
+first use (or when its sources changed) into :func:`fmus.build.default_build_dir`
+and says so through :data:`notify`. The generic master reaches this through the
+``cosim.fmu_schemes`` entry point (``builtin = "elevator_cosim.resolver:builtin_fmu"``);
+:func:`fmu_resolver` is the same as an explicit ``FmuResolver``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Callable
+
+from cosim.scenario import default_fmu_resolver, fmu_scheme
+
+log = logging.getLogger(__name__)
+
+BUILTIN = "builtin"
+#: called with one line before a built-in FMU is built (the CLI prints it to stderr)
+notify: Callable[[str], None] = log.info
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def build_dir() -> Path:
+    """The folder ``builtin:`` FMUs are built into and read from."""
+    from fmus.build import default_build_dir
+
+    return Path(default_build_dir())
+
+
+def builtin_fmu(name: str) -> Path:
+    """Path of the up-to-date built-in FMU ``name``, building it first if needed.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not a built-in FMU.
+    """
+    from fmus.build import BUILTIN_FMUS, builtin_fmu_path, is_stale
+
+    if name not in BUILTIN_FMUS:
+        raise ValueError(f"no built-in FMU {name!r} (built-in: {', '.join(BUILTIN_FMUS)})")
+    folder = build_dir()
+    target = folder / f"{name}.fmu"
+    if not is_stale(target):
+        return target
+    notify(f"building the built-in FMU {name} into {folder} (first use or sources changed; about 10 s)")
+    t0 = time.perf_counter()
+    path = Path(builtin_fmu_path(name, folder))
+    log.info("built %s in %.1f s", path, time.perf_counter() - t0)
+    return path
+
+
+def fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
+    """``builtin:Name`` -> :func:`builtin_fmu`; anything else as :func:`cosim.scenario.default_fmu_resolver`."""
+    scheme = fmu_scheme(fmu)
+    if scheme is not None and scheme[0] == BUILTIN:
+        return builtin_fmu(scheme[1])
+    return default_fmu_resolver(fmu, scenario_dir)
+
+
+def scenario_folders() -> tuple[Path, ...]:
+    """The checkout's ``scenarios/`` folder, then the copy installed as package data."""
+    return (_PACKAGE.parent / "scenarios", _PACKAGE / "scenarios")
+
+
+def shipped_scenario(name: str) -> Path:
+    """Path of a scenario shipped with the project, e.g. ``shipped_scenario("paper_fixed")``.
+
+    Raises
+    ------
+    ValueError
+        Naming the scenario and the shipped ones.
+    """
+    for folder in scenario_folders():
+        path = folder / f"{name}.toml"
+        if path.is_file():
+            return path
+    known = sorted({p.stem for folder in scenario_folders() if folder.is_dir() for p in folder.glob("*.toml")})
+    raise ValueError(f"no shipped scenario called {name!r} (shipped: {', '.join(known) or 'none'})")
