@@ -164,8 +164,13 @@ def deferred_interrupts() -> Iterator[threading.Event]:
     """Turn the first SIGINT into a flag (yielded); the second raises ``KeyboardInterrupt``.
 
     Outside the main thread (signal handlers cannot be installed) the flag is
-    never set and Ctrl-C behaves as usual.
+    never set and Ctrl-C behaves as usual. Nested uses share the outer flag, so
+    a Ctrl-C that arrives while an application prepares a run stops that run.
     """
+    global _ACTIVE_FLAG
+    if _ACTIVE_FLAG is not None:
+        yield _ACTIVE_FLAG
+        return
     flag = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield flag
@@ -178,10 +183,15 @@ def deferred_interrupts() -> Iterator[threading.Event]:
         log.warning("interrupt: stopping after the current step (Ctrl-C again to abort at once)")
 
     previous = signal.signal(signal.SIGINT, handler)
+    _ACTIVE_FLAG = flag
     try:
         yield flag
     finally:
+        _ACTIVE_FLAG = None
         signal.signal(signal.SIGINT, previous)
+
+
+_ACTIVE_FLAG: threading.Event | None = None
 
 
 class Execution:

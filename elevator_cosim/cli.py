@@ -254,24 +254,34 @@ def check_output_folder(out: Path, option: str = "-o") -> None:
 
 @contextlib.contextmanager
 def fresh_folder(out: Path) -> Iterator[Path]:
-    """Yield a new hidden folder beside ``out``; on exit (also after an error) it replaces ``out``.
+    """Yield a new hidden folder beside ``out``; on exit it replaces ``out``.
 
     The previous content of ``out`` is removed only once the new folder is in
-    place; if the process dies first, ``out`` is untouched and the hidden
-    ``.<name>.partial-*`` folder remains.
+    place. If the block raises before it wrote a ``manifest.json``, the new
+    folder is discarded and ``out`` stays as it was; if the process dies, ``out``
+    is untouched and a hidden ``.<name>.partial-*`` folder remains.
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     try:
         yield staging
-    finally:
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}-{time.monotonic_ns()}")
-            out.rename(old)
-        staging.rename(out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        if not (staging / "manifest.json").is_file():
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        _publish(staging, out)
+        raise
+    _publish(staging, out)
+
+
+def _publish(staging: Path, out: Path) -> None:
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}-{time.monotonic_ns()}")
+        out.rename(old)
+    staging.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------- run
@@ -350,12 +360,15 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
     """
     from cosim.scenario import resolved_scenario_toml
 
+    from cosim.execution import deferred_interrupts
+
     check_output_folder(out)
     estimate = system.estimate.seconds
     if show_progress and estimate > ANNOUNCE_AFTER:
         sys.stderr.write(f"elevator-cosim: {system.estimate}\n")
     figure = None
-    with fresh_folder(out) as folder:
+    # Ctrl-C while the artefacts are written waits until they are complete
+    with deferred_interrupts() as late_interrupt, fresh_folder(out) as folder:
         (folder / "scenario.toml").write_text(resolved_scenario_toml(system.scenario), encoding="utf-8")
         progress = _Progress(show_progress, estimate)
         progress(0, system.n_steps)  # the bar appears before the FMUs are loaded
@@ -375,6 +388,9 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
             figure = plot_run(results, folder / "results.png")
     if figure is not None:
         figure = out / figure.name
+    if late_interrupt.is_set() and error is None:
+        raise CliError(f"interrupted after the run had completed; its results are complete in {out}",
+                       EXIT_INTERRUPTED)
     return RunOutcome(out, results, wall, error, summarize(results), figure)
 
 
@@ -746,9 +762,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def console_main() -> None:
     """Console-script wrapper of :func:`main` that exits safely after loading FMUs."""
+    try:
+        code = main()
+    except KeyboardInterrupt:  # Ctrl-C before main's own handling (imports, argument parsing)
+        sys.stderr.write("elevator-cosim: error: interrupted\n")
+        code = EXIT_INTERRUPTED
     from cosim.hostexit import flush_and_exit
 
-    flush_and_exit(main())
+    flush_and_exit(code)
 
 
 if __name__ == "__main__":

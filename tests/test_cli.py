@@ -413,3 +413,100 @@ def test_inspect_shows_declared_ranges(capsys, builtin_fmus):
     assert code == 0
     assert "{time, position, measured}" in next(line for line in out.splitlines() if line.startswith("mode "))
     assert "[1, ]" in next(line for line in out.splitlines() if line.startswith("sg_window "))
+
+
+# ----------------------------------------------------------------------------- failure policy: folders, Ctrl-C
+
+
+def test_refused_run_leaves_the_previous_folder_as_it_was(tmp_path, capsys, builtin_fmus):
+    out_dir = tmp_path / "out"
+    good = ["run", str(SCENARIOS / "paper_fixed.toml"), "-o", str(out_dir), "--no-progress", "--no-plot",
+            "--set", "experiment.stop=0.02"]
+    assert cli(capsys, *good)[0] == 0
+    before = {p.name: p.read_bytes() for p in out_dir.iterdir()}
+    for bad in (["--set", "dyn.stiffness_mode=7"], ["--set", "rail.mode=timee"], ["--set", "experiment.stop=1e9"]):
+        code, _, err = cli(capsys, *good, *bad)
+        assert code == 2, err
+        assert {p.name: p.read_bytes() for p in out_dir.iterdir()} == before
+    assert json.loads(before["manifest.json"])["status"] == "ok"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]  # no staging folder left
+
+
+def test_rerun_replaces_the_folder_completely(tmp_path, capsys, builtin_fmus):
+    out_dir = tmp_path / "out"
+    args = ["run", str(SCENARIOS / "paper_fixed.toml"), "-o", str(out_dir), "--no-progress",
+            "--set", "experiment.stop=0.02"]
+    assert cli(capsys, *args)[0] == 0 and (out_dir / "results.png").is_file()
+    assert cli(capsys, *args, "--no-plot")[0] == 0
+    assert not (out_dir / "results.png").exists()  # nothing of the first run is left
+
+
+def test_ctrl_c_during_validation_exits_130_and_touches_nothing(tmp_path, capsys, corpus_dir, monkeypatch):
+    import signal
+
+    import cosim.system
+
+    scenario = corpus_dir / "ok.toml"
+    scenario.write_text('name = "ok"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "r"\n'
+                        'fmu = "fmus/Ramp.fmu"\n')
+    real = cosim.system.resolve_system
+
+    def interrupted(*args, **kwargs):
+        signal.raise_signal(signal.SIGINT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cosim.system, "resolve_system", interrupted)
+    code, out, err = cli(capsys, "run", str(scenario), "-o", str(corpus_dir / "out"))
+    assert code == 130 and err.strip() == "elevator-cosim: error: interrupted"
+    assert not (corpus_dir / "out").exists()
+
+
+def test_ctrl_c_while_writing_results_completes_them(tmp_path, capsys, builtin_fmus, monkeypatch):
+    import signal
+
+    import elevator_cosim.cli as cli_module
+
+    real = cli_module.write_results
+
+    def interrupted(df, folder):
+        signal.raise_signal(signal.SIGINT)
+        return real(df, folder)
+
+    monkeypatch.setattr(cli_module, "write_results", interrupted)
+    code, _, err = cli(capsys, "run", str(SCENARIOS / "paper_fixed.toml"), "-o", str(tmp_path / "out"),
+                       "--no-progress", "--set", "experiment.stop=0.05")
+    assert code == 130 and "results are complete" in err
+    assert len(pd.read_csv(tmp_path / "out" / "results.csv")) == 51
+    assert json.loads((tmp_path / "out" / "manifest.json").read_text())["status"] == "ok"
+
+
+def _spawn_run(tmp_path: Path, stop: str) -> tuple[subprocess.Popen, Path]:
+    out_dir = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "elevator_cosim.cli", "run", str(SCENARIOS / "paper_fixed.toml"),
+                             "-o", str(out_dir), "--no-plot", "--set", f"experiment.stop={stop}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    return proc, out_dir
+
+
+@pytest.mark.parametrize("moment", ["loading", "stepping"])
+def test_ctrl_c_in_a_subprocess_exits_130_with_the_rows_so_far(tmp_path, builtin_fmus, moment):
+    """SIGINT to a real CLI process: while it loads, and while it steps (mostly inside an FMU call)."""
+    import signal
+    import time
+
+    proc, out_dir = _spawn_run(tmp_path, "60.0")  # far longer than the test waits
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".out.partial-*/scenario.toml")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.0 if moment == "loading" else 8.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "fmi2Fatal" not in err and "Traceback" not in err
+    manifest = json.loads((out_dir / "manifest.json").read_text())
+    assert manifest["status"] == "interrupted"
+    rows = len(pd.read_csv(out_dir / "results.csv"))
+    assert rows == manifest["rows"] and rows < 60001
+    if moment == "stepping":
+        assert rows > 10
