@@ -510,3 +510,21 @@ def test_ctrl_c_in_a_subprocess_exits_130_with_the_rows_so_far(tmp_path, builtin
     assert rows == manifest["rows"] and rows < 60001
     if moment == "stepping":
         assert rows > 10
+
+
+def test_cli_says_when_and_where_it_builds_a_builtin_fmu(tmp_path, capsys, monkeypatch):
+    import fmus.build
+
+    import elevator_cosim.resolver as resolver
+
+    built = []
+    monkeypatch.setattr(resolver, "build_dir", lambda: tmp_path / "fmus")
+    monkeypatch.setattr(fmus.build, "is_stale", lambda path, digest=None: True)
+    monkeypatch.setattr(fmus.build, "builtin_fmu_path", lambda name, folder: built.append(name) or folder / name)
+    path = tmp_path / "s.toml"
+    path.write_text('name = "b"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "a"\n'
+                    'fmu = "builtin:AeroLoad"\n')
+    code, _, err = cli(capsys, "validate", str(path))
+    assert built == ["AeroLoad"]
+    assert f"building the built-in FMU AeroLoad into {tmp_path / 'fmus'}" in err
+    assert code == 2  # the monkeypatched build produced no FMU: refused, naming the file

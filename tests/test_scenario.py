@@ -344,3 +344,38 @@ def test_phase_b_lines_point_at_the_entry(tmp_path, fake_fmus, old, new, expecte
     lines = path.read_text().splitlines()
     problem = info.value.problems[0]
     assert lines[problem.line - 1] == expected, str(info.value)
+
+
+# ----------------------------------------------------------------------------- package boundaries
+
+
+def test_the_master_imports_neither_the_physics_nor_the_fmus_nor_the_application():
+    import subprocess
+    import sys
+
+    code = ("import sys, cosim.scenario, cosim.system, cosim.execution, cosim.ssp, cosim.slave, cosim.description;"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('components', 'fmus', 'elevator_cosim'));"
+            "print(bad); sys.exit(1 if bad else 0)")
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_unknown_fmu_scheme_is_a_scenario_problem(tmp_path):
+    from cosim.system import resolve_system
+
+    text = BASE.replace('fmu = "builtin:Sink"', 'fmu = "nosuchscheme:Sink"')
+    with pytest.raises(ScenarioError, match="no FMU resolver for 'nosuchscheme'"):
+        resolve_system(load_scenario(write(tmp_path, text)))
+
+
+def test_overrides_give_a_new_checked_system(tmp_path, fake_fmus):
+    from cosim.system import resolve_system
+
+    system = resolve_system(load_scenario(write(tmp_path, BASE)), fake_fmus)
+    shorter = system.with_experiment(stop=0.5)
+    assert shorter.n_steps == 500 and system.n_steps == 1000
+    with pytest.raises(ScenarioError, match="has no variable 'C_hz'"):
+        system.with_overrides(["aero.C_hz=1.0"])
+    with pytest.raises(AttributeError):
+        system.n_steps = 3  # frozen
