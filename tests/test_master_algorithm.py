@@ -72,7 +72,12 @@ def oscillator_error(fmus, algorithm, step):
     )
     df = run(fmus, sc)
     A = np.array([[-1.0, 1.0], [-1.0, 0.0]])
-    exact = np.array([expm(A * t) @ [1.0, 0.0] for t in df["time"]])
+    # exp(A t) x0 for every t at once (A has distinct eigenvalues); one expm checks the diagonalization
+    w, V = np.linalg.eig(A)
+    c = np.linalg.solve(V, [1.0, 0.0])
+    t = df["time"].to_numpy()
+    exact = np.real((V[None, :, :] * (c * np.exp(np.outer(t, w)))[:, None, :]).sum(axis=2))
+    np.testing.assert_allclose(exact[-1], expm(A * t[-1]) @ [1.0, 0.0], rtol=1e-12)
     return float(np.max(np.abs(df[["l1.x", "l2.x"]].to_numpy() - exact)))
 
 
