@@ -7,6 +7,7 @@ modelDescription.xml), so they need neither built FMUs nor a compiler.
 from __future__ import annotations
 
 import logging
+import re
 import textwrap
 import zipfile
 from pathlib import Path
@@ -379,3 +380,74 @@ def test_overrides_give_a_new_checked_system(tmp_path, fake_fmus):
         system.with_overrides(["aero.C_hz=1.0"])
     with pytest.raises(AttributeError):
         system.n_steps = 3  # frozen
+
+
+# ----------------------------------------------------------------------------- declared ranges
+
+
+_RANGED = """<?xml version="1.0"?>
+<fmiModelDescription fmiVersion="2.0" modelName="Ranged" guid="r">
+  <CoSimulation modelIdentifier="Ranged"/>
+  <TypeDefinitions>
+    <SimpleType name="Mode"><Enumeration><Item name="off" value="0"/><Item name="on" value="3"/></Enumeration>
+    </SimpleType>
+  </TypeDefinitions>
+  <ModelVariables>
+    <ScalarVariable name="mass" valueReference="1" causality="parameter" variability="fixed" initial="exact">
+      <Real start="1.0" min="0.0" max="10.0" unit="kg"/></ScalarVariable>
+    <ScalarVariable name="mode" valueReference="2" causality="parameter" variability="fixed" initial="exact">
+      <Enumeration declaredType="Mode" start="0"/></ScalarVariable>
+    <ScalarVariable name="window" valueReference="3" causality="parameter" variability="fixed" initial="exact">
+      <Integer start="5"/>
+      <Annotations><Tool name="org.elevator-cosim.constraints"><Constraints>
+        <Rule test="window % 2 == 1" message="must be odd"/><Rule test="window &gt; order" message="must exceed order"/>
+      </Constraints></Tool></Annotations></ScalarVariable>
+    <ScalarVariable name="order" valueReference="4" causality="parameter" variability="fixed" initial="exact">
+      <Integer start="2"/></ScalarVariable>
+    <ScalarVariable name="kind" valueReference="5" causality="parameter" variability="fixed" initial="exact">
+      <String start="a"/>
+      <Annotations><Tool name="org.elevator-cosim.constraints"><Constraints>
+        <Choice value="a"/><Choice value="b"/></Constraints></Tool></Annotations></ScalarVariable>
+    <ScalarVariable name="y" valueReference="6" causality="output" variability="continuous"><Real/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="6" dependencies=""/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def _ranged(tmp_path, parameters: str):
+    from cosim.system import resolve_system
+
+    with zipfile.ZipFile(tmp_path / "Ranged.fmu", "w") as zf:
+        zf.writestr("modelDescription.xml", _RANGED)
+    path = write(tmp_path, f'name = "r"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "c"\n'
+                           f'fmu = "Ranged.fmu"\n[components.parameters]\n{parameters}\n')
+    return resolve_system(load_scenario(path))
+
+
+@pytest.mark.parametrize("parameters, words", [
+    ("mass = -1.0", "below its declared minimum 0 (range [0, 10] kg)"),
+    ("mass = 11.0", "above its declared maximum 10"),
+    ("mode = 1", "must be an item of its enumeration (off = 0, on = 3)"),
+    ('mode = "dim"', "enumeration of off, on"),
+    ("window = 4", "window = 4: must be odd"),
+    ("window = 3\norder = 3", "window = 3: must exceed order"),
+    ('kind = "c"', "kind must be one of 'a', 'b', got 'c'"),
+])
+def test_declared_ranges_are_checked(tmp_path, parameters, words):
+    with pytest.raises(ScenarioError, match=re.escape(words)):
+        _ranged(tmp_path, parameters)
+
+
+def test_enumeration_items_by_name(tmp_path):
+    system = _ranged(tmp_path, 'mode = "on"\nwindow = 7\nkind = "b"')
+    assert dict(system.component("c").parameters) == {"mode": 3, "window": 7, "kind": "b"}
+
+
+@pytest.mark.parametrize("test", ["__import__('os').system('true')", "x.real > 0", "[1][0]", "open('f')"])
+def test_rules_evaluate_nothing_but_arithmetic(test):
+    from cosim.rules import RuleError, evaluate
+
+    with pytest.raises(RuleError):
+        evaluate(test, {"x": 1})
+    assert evaluate("0 < x <= 2 and not x == 3 or abs(x) > 9", {"x": 1})
