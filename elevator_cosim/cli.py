@@ -19,7 +19,10 @@ Adding a subcommand
         def cmd_ride_quality(args): ...
 
     Raise :class:`CliError` (or ``ValueError``/``ScenarioError``) for bad input;
-    the policy above applies to every command.
+    the policy above applies to every command. Registering a name again
+    replaces the earlier command (modules in :data:`COMMAND_MODULES` load last).
+    Helpers for commands: :func:`open_system`, :func:`run_scenario`,
+    :func:`run_system`, :class:`_Progress` via :func:`progress_bar`.
 """
 
 from __future__ import annotations
@@ -323,6 +326,11 @@ class _Progress:
             self.bar.close()
 
 
+def progress_bar(args: argparse.Namespace, estimate: float | None = None) -> "_Progress":
+    """A ``progress(step, total)`` callback honouring ``--no-progress`` and a terminal on stderr."""
+    return _Progress(_show_progress(args), estimate)
+
+
 def execute(system: Any, progress: Callable[[int, int], None] | None) -> tuple[Any, BaseException | None]:
     """Run through :class:`cosim.execution.Execution`; return (results, error or None).
 
@@ -486,15 +494,20 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
 
 def _range(var: Any) -> str:
+    """Declared range of a variable for ``inspect``: ``[0, 10]``, ``{a, b}``, ``+ 2 rules``."""
     if var.items:
-        return "{" + ", ".join(f"{n}={v}" for n, v in var.items) + "}"
-    if var.choices:
-        return "{" + ", ".join(var.choices) + "}"
-    if var.min is None and var.max is None:
-        return ""
-    lo = "" if var.min is None else f"{var.min:g}"
-    hi = "" if var.max is None else f"{var.max:g}"
-    return f"[{lo}, {hi}]"
+        text = "{" + ", ".join(f"{n}={v}" for n, v in var.items) + "}"
+    elif var.choices:
+        text = "{" + ", ".join(var.choices) + "}"
+    elif var.min is None and var.max is None:
+        text = ""
+    else:
+        lo = "(-inf" if var.min is None else f"[{var.min:g}"
+        hi = "inf)" if var.max is None else f"{var.max:g}]"
+        text = f"{lo}, {hi}"
+    if var.rules:
+        text += f" + {len(var.rules)} rule{'s' if len(var.rules) > 1 else ''}"
+    return text.strip()
 
 
 def inspect_lines(fmu: Path) -> list[str]:
@@ -521,6 +534,7 @@ def inspect_lines(fmu: Path) -> list[str]:
 
 def _inspect_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("fmu", help="an .fmu file, or builtin:NAME")
+    p.add_argument("--fmpy", action="store_true", help="FMPy's own summary (fmpy.dump) after the table")
 
 
 @command("inspect", "list the variables of an FMU (causality, units, defaults, declared ranges)",
@@ -541,6 +555,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         raise CliError(exc.detail) from exc
     for line in lines:
         print(line)
+    if args.fmpy:
+        import fmpy
+
+        sys.stdout.flush()
+        fmpy.dump(str(path))
     return EXIT_OK
 
 
