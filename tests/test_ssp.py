@@ -29,7 +29,6 @@ def our_run(sc):
     """Our master's run of ``sc``, recording every output."""
     from cosim.execution import Execution
     from cosim.spec import OutputSpec
-
     from cosim.system import resolve_system
 
     sc = copy.deepcopy(sc)

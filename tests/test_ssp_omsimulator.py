@@ -141,11 +141,12 @@ def our_run(sc):
     """Our master's Jacobi run of ``sc``, recording every output."""
     from cosim.execution import Execution
     from cosim.spec import OutputSpec
+    from cosim.system import resolve_system
 
     sc = copy.deepcopy(sc)
     sc.experiment.algorithm = "jacobi"
     sc.outputs = OutputSpec()
-    with Execution(sc) as ex:
+    with Execution(resolve_system(sc)) as ex:
         return ex.run()
 
 
