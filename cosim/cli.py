@@ -555,10 +555,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def console_main() -> None:
-    """Console-script wrapper of :func:`main` that exits safely after loading FMUs."""
-    from cosim.hostexit import flush_and_exit
-
-    flush_and_exit(main())
+    """Console-script wrapper of :func:`main`."""
+    sys.exit(main())
 
 
 if __name__ == "__main__":

@@ -10,11 +10,10 @@ What lives here and why it is not in pythonfmu:
 * variables are declared once as :class:`VarSpec` (name, causality, type, unit,
   start, description); the build reads the same specs to write units and
   descriptions into the modelDescription;
-* every FMI callback is guarded: an exception never reaches the pythonfmu C
-  wrapper (which would report ``fmi2Fatal`` and release the Python instance
-  while the host still holds it); it is logged as an ``fmi2Error`` message and
-  ``doStep`` returns ``fmi2Discard``; the instance then refuses to step until
-  it is reset or a saved state is restored;
+* every FMI callback is guarded: a model exception is recorded and re-raised
+  as :class:`FmiCallError` with a complete message, which the wrapper's bridge
+  (:mod:`fmus._bridge`) logs and returns as ``fmi2Error``; the instance then
+  refuses to step until it is reset or a saved state is restored;
 * the complete FMU state (registered variables *and* the model's internal
   arrays, step counters, ...) is captured by :meth:`AdapterSlave._get_fmu_state`
   and pickled for ``fmi2SerializeFMUstate`` (pythonfmu defect 3);
@@ -205,6 +204,15 @@ class StepError(RuntimeError):
     """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
 
 
+class FmiCallError(RuntimeError):
+    """A failed FMI call; the message is complete (the bridge prefixes the instance name).
+
+    The wrapper's bridge returns :attr:`fmi_status` for it and logs its text once.
+    """
+
+    fmi_status = 3  # fmi2Error
+
+
 class AdapterSlave(Fmi2Slave):
     """pythonfmu slave with guarded callbacks, a fixed time grid and full state.
 
@@ -299,9 +307,8 @@ class AdapterSlave(Fmi2Slave):
 
         return set_value
 
-    # pythonfmu raises TypeError/KeyError for a wrong type or value reference; an exception
-    # reaching the C wrapper releases this instance while the host still holds it, so the
-    # accessors log the error instead (getters return NaN / 0 / "" for the failed call)
+    # pythonfmu raises TypeError/KeyError for a wrong type or value reference: the call
+    # gives fmi2Error with the message, and the instance refuses to step until Reset
     def get_real(self, vrs: list[int]) -> list[float]:
         return self._guarded_get("fmi2GetReal", super().get_real, vrs, float("nan"))
 
@@ -351,19 +358,22 @@ class AdapterSlave(Fmi2Slave):
             self.log_warning(f"{self.instance_name}: {message}")
 
     def _guard(self, what: str, action: Callable[[], Any], log: bool = True) -> bool:
-        """Run ``action``; on any exception mark the instance failed and log it (fmi2Error).
+        """Run ``action``; on any exception mark the instance failed.
+
+        With ``log`` the failure is raised as :class:`FmiCallError` (the call gives
+        fmi2Error and its message reaches the host's logger), else only recorded.
 
         Returns
         -------
         bool
-            ``True`` if ``action`` completed.
+            ``True`` if ``action`` completed (``False`` only without ``log``).
         """
         try:
             action()
-        except Exception as exc:  # every model error must reach the FMI log, not the C wrapper
+        except Exception as exc:  # every model error must reach the FMI log with its message
             self.failure = f"{what}: {type(exc).__name__}: {exc}"
             if log:
-                self.log_error(f"{self.instance_name}: {self.failure}")
+                raise FmiCallError(self.failure) from exc
             return False
         return True
 
@@ -375,8 +385,9 @@ class AdapterSlave(Fmi2Slave):
         ``exitInitializationMode``, where the failure is logged.
         """
         self.failure = None
-        self.initialized = self._guard("initialization failed", self._initialize, log=final)
+        self.initialized = False
         self.dirty = False
+        self.initialized = self._guard("initialization failed", self._initialize, log=final)
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
@@ -388,22 +399,19 @@ class AdapterSlave(Fmi2Slave):
         self.dirty = True
 
     def exit_initialization_mode(self) -> None:
+        self.phase = "stepping"
         if self.dirty or not self.initialized:
             self._initialize_now(final=True)
         elif self.failure is not None:
-            self.log_error(f"{self.instance_name}: {self.failure}")
-        self.phase = "stepping"
+            raise FmiCallError(self.failure)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
-            self.log_error(
-                f"{self.instance_name}: refusing doStep at t={current_time!r}: the instance is in "
-                f"an error state ({self.failure}); call fmi2Reset or restore a saved FMU state"
-            )
-            return False
+            raise FmiCallError(
+                f"refusing doStep at t={current_time!r}: the instance is in an error state "
+                f"({self.failure}); call fmi2Reset or restore a saved FMU state")
         if self.phase != "stepping" or not self.initialized:
-            self.log_error(f"{self.instance_name}: doStep called before exitInitializationMode")
-            return False
+            raise FmiCallError("doStep called before exitInitializationMode")
         return self._guard(
             f"doStep(t={current_time!r}, h={step_size!r}) failed",
             lambda: self._retune_and_step(float(current_time), float(step_size)),

@@ -17,8 +17,12 @@ What the build adds to pythonfmu 0.7.0:
   warning at instantiation);
 * a complete modelDescription (:mod:`fmus.modeldescription`, defect 1) with
   ``canGetAndSetFMUstate`` / ``canSerializeFMUstate`` (defect 3);
-* ``wrapper_binary`` replaces pythonfmu's ``binaries/linux64/<model>.so``
-  (defect 2).
+* our own wrapper binary (:mod:`fmus.wrapper`, C source compiled here with the
+  system C compiler) instead of pythonfmu's ``binaries/linux64/<model>.so``
+  (defect 2): it loads in any FMI host, C or Python; ``wrapper_binary=`` uses
+  an already compiled one;
+* reproducible archives: the same sources and build environment give
+  byte-identical FMUs (fixed member order and timestamps, no generation date).
 
 Run ``python -m fmus.build [--out DIR] [--write-doc]``.
 """
@@ -38,8 +42,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Optional, Sequence
 
+from fmus import wrapper
 from fmus._runtime import BUILD_INFO_FILE, hash_sources, package_files
 from fmus.modeldescription import complete_model_description
+from fmus.wrapper import BuildError
 
 log = logging.getLogger(__name__)
 
@@ -56,11 +62,8 @@ _FMU_SOURCES: dict[str, tuple[str, dict[str, bool]]] = {
     "ElevatorDynamics": ("elevator_dynamics.py", {"canHandleVariableCommunicationStepSize": False}),
 }
 _COMMON_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
-_PLATFORM_BINARY_DIR = "binaries/linux64"
-
-
-class BuildError(RuntimeError):
-    """An FMU could not be built."""
+#: packages the built-in FMUs import (checked at instantiation: a missing one is one clear line)
+REQUIRED_PACKAGES = ("numpy", "scipy")
 
 
 # ---------------------------------------------------------------------- versions and hashes
@@ -83,6 +86,7 @@ def source_hash() -> str:
     """Hash of the ``fmus/`` and ``components/`` sources, the project and pythonfmu versions."""
     files = [(f"fmus/{name}", content) for name, content in package_files(FMUS_DIR)]
     files += [(f"components/{name}", content) for name, content in package_files(COMPONENTS_DIR)]
+    files.append(("fmus/wrapper/elevcosim_fmi2.c", wrapper.C_SOURCE.read_bytes()))
     return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
 
 
@@ -156,7 +160,7 @@ def build_fmu(name: str, out_dir: Optional[Path] = None, wrapper_binary: Optiona
     out_dir : Path, optional
         Destination folder (default :func:`default_build_dir`).
     wrapper_binary : Path, optional
-        Shared library replacing pythonfmu's ``binaries/linux64/<name>.so``.
+        An already compiled :mod:`fmus.wrapper` binary (default: compile it).
 
     Returns
     -------
@@ -209,7 +213,8 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
     options : mapping, optional
         pythonfmu CoSimulation flags (``canGetAndSetFMUstate`` ...).
     wrapper_binary : Path, optional
-        Replacement for ``binaries/linux64/<name>.so``.
+        An already compiled :mod:`fmus.wrapper` binary (default: compile it with the
+        system C compiler; a missing compiler is a :class:`BuildError`).
 
     Returns
     -------
@@ -263,20 +268,25 @@ def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packag
         renames = _stage_sources(stage, script, prefix, helpers)
         (stage / BUILD_INFO_FILE).write_text(json.dumps(info, indent=2, sort_keys=True), encoding="utf-8")
         raw_fmu = Path(tmp) / f"{name}.fmu"
+        binary = Path(wrapper_binary) if wrapper_binary is not None else \
+            wrapper.compile_wrapper(Path(tmp) / "wrapper.so")
         with _isolated_import(stage, prefix):
             _run_pythonfmu(stage / f"{prefix}.py", raw_fmu, stage, dict(options or {}))
             model_class = _model_class(prefix, name)
             specs = list(model_class.variable_specs())
             dependencies = dict(model_class.output_dependencies())
+        record = wrapper.python_record(name, prefix, name, REQUIRED_PACKAGES if "components" in helpers else (),
+                                       sorted({prefix, *renames.values()}))
         final = out_dir / f"{name}.fmu"
-        _postprocess(raw_fmu, final, name, specs, dependencies, info, wrapper_binary)
+        _postprocess(raw_fmu, final, specs, dependencies, info, wrapper.wrapper_files(record, binary))
     log.info("built %s (%s) with modules %s", final, digest[:12], sorted(renames.values()))
     return final
 
 
 def _hash_inputs(script: Path, helpers: Mapping[str, Path]) -> str:
     files = [("script.py", script.read_bytes()), ("runtime.py", (FMUS_DIR / "_runtime.py").read_bytes()),
-             ("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes())]
+             ("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes()),
+             ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes())]
     for pkg, path in sorted(helpers.items()):
         files += [(f"{pkg}/{n}", c) for n, c in package_files(path)]
     return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
@@ -343,11 +353,7 @@ def _isolated_import(stage: Path, prefix: str) -> Iterator[None]:
 def _run_pythonfmu(script: Path, dest: Path, stage: Path, options: dict[str, bool]) -> None:
     from pythonfmu.builder import FmuBuilder
 
-    if not FmuBuilder.has_binary():
-        import pythonfmu
-
-        raise BuildError(f"pythonfmu imported from {Path(pythonfmu.__file__).parent} has no wrapper "
-                         f"binary for this platform")
+    # pythonfmu's own binaries are dropped afterwards (fmus.wrapper replaces them)
     project_files = [p for p in stage.iterdir() if p != script]
     try:
         FmuBuilder.build_FMU(script, dest=dest, project_files=project_files, **options)
@@ -363,24 +369,22 @@ def _model_class(prefix: str, name: str) -> Any:
     return model_class
 
 
-def _postprocess(raw_fmu: Path, final: Path, name: str, specs: Sequence[Any],
-                 dependencies: Mapping[str, Sequence[str]], info: Mapping[str, Any],
-                 wrapper_binary: Optional[Path]) -> None:
-    """Copy ``raw_fmu`` to ``final`` with the completed modelDescription (and wrapper)."""
-    binary = f"{_PLATFORM_BINARY_DIR}/{name}.so"
-    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
-    with zipfile.ZipFile(raw_fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-        names = src.namelist()
-        if wrapper_binary is not None and binary not in names:
-            raise BuildError(f"{raw_fmu.name} has no {binary} to replace")
-        for item in names:
-            data = src.read(item)
-            if item == "modelDescription.xml":
-                data = complete_model_description(data, specs, info, dependencies)
-            elif item == binary and wrapper_binary is not None:
-                data = Path(wrapper_binary).read_bytes()
-            dst.writestr(item, data)
-    os.replace(tmp, final)
+_GENERATION_DATE = re.compile(rb'\s+generationDateAndTime="[^"]*"')
+
+
+def _postprocess(raw_fmu: Path, final: Path, specs: Sequence[Any], dependencies: Mapping[str, Sequence[str]],
+                 info: Mapping[str, Any], wrapper_members: Mapping[str, bytes]) -> None:
+    """Write ``final``: ``raw_fmu`` with the completed modelDescription and our wrapper.
+
+    pythonfmu's binaries (all platforms: ours is linux64 only) are dropped; the
+    generation date is removed (optional in FMI 2.0) so the archive is reproducible.
+    """
+    members = wrapper.read_members(raw_fmu)
+    xml = complete_model_description(members["modelDescription.xml"], specs, info, dependencies)
+    members["modelDescription.xml"] = _GENERATION_DATE.sub(b"", xml, count=1)
+    members = {item: data for item, data in members.items() if not item.startswith("binaries/")}
+    members.update(wrapper_members)
+    wrapper.write_zip(final, members)
 
 
 # ---------------------------------------------------------------------- interface documentation
@@ -440,26 +444,31 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
 - `fmi2Reset` gives a fresh instance; several instances in one process are
   independent.
 - An error inside the model (invalid parameter, bad call sequence, failing
-  table lookup) is logged with status fmi2Error and the instance refuses to
-  step; `doStep` returns fmi2Discard because pythonfmu 0.7.0's wrapper can
-  only report fmi2OK, fmi2Discard or fmi2Fatal, and a Python exception reaching
-  it (fmi2Fatal) releases the Python instance the host still holds. An error
-  in `exitInitializationMode` is logged there and the first `doStep` is
-  refused; a wrong value reference or type in `fmi2Get*`/`fmi2Set*` is logged
-  the same way. `fmi2Reset` or restoring a saved state clears the error.
+  table lookup, any Python exception) makes that call return fmi2Error and
+  logs one fmi2Error message with the Python message; the instance then
+  refuses to step (fmi2Error) until `fmi2Reset` or restoring a saved state.
+  An invalid parameter is reported by `exitInitializationMode`; a wrong value
+  reference or type by that `fmi2Get*`/`fmi2Set*`. fmi2Fatal only if the
+  instance is unusable (`fmi2Reset` could not create a new model object).
+  Warnings and errors always reach the host's logger; status-OK messages only
+  with debug logging on. Python `logging` records of the FMU's modules reach
+  it too, during the call that made them.
 - Parameters are `fixed`: setting one after initialization is logged as an
   error and ignored.
 - Instantiation logs a warning if the host process has imported a different
   `components` (version or source hash) than the bundled one.
 - File parameters (`profile_file`, `coefficient_file`) are absolute paths or
   relative to the host's working directory.
-- Known limitation of pythonfmu 0.7.0's wrapper: it decodes only `%20` in the
-  resource URI, so an FMU unpacked into a folder whose path contains `#`, `%`
-  or non-ASCII characters cannot find its resources and the host crashes in
-  `fmi2Instantiate` before any Python runs. Unpack into a plain path, or use
-  `fmus.build.uri_safe_unzipdir()` (a symlink in a plain temporary folder)
-  with FMPy. A replacement wrapper binary can be built in with
-  `build_fmu(..., wrapper_binary=...)`.
+- The binary (`binaries/linux64/<name>.so`) is our own C wrapper
+  (`fmus/wrapper/`), not pythonfmu's: it loads in C hosts (it does not link
+  libpython: it uses the host's Python, or starts the one recorded in
+  `resources/elevcosim_python.json`), takes the GIL around every call (hosts
+  may step instances from several threads), never finalizes Python, and
+  decodes the resource URI per RFC 3986 (spaces, `#`, `%`, non-ASCII).
+  A missing libpython, numpy or scipy makes `fmi2Instantiate` return NULL
+  after one fmi2Error message naming what is missing and how to fix it.
+  Environment overrides for C hosts: `ELEVCOSIM_LIBPYTHON`,
+  `ELEVCOSIM_PYTHONHOME`, `ELEVCOSIM_SITE_PACKAGES` (see the README).
 """
 
 
@@ -494,34 +503,6 @@ def interface_markdown(fmu_paths: Optional[Mapping[str, Path]] = None) -> str:
             description = (v.description or "").replace("|", "\\|")
             parts.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit or ''} | {start} | {description} |\n")
     return "".join(parts)
-
-
-def wrapper_decodes_correctly(path: Path) -> bool:
-    """Whether pythonfmu's wrapper turns the file URI of ``path`` back into ``path``.
-
-    Hosts pass ``Path.as_uri()`` (percent-encoded); the wrapper only strips
-    ``file://`` and replaces ``%20`` by a space.
-    """
-    from urllib.parse import quote
-
-    text = str(Path(path).resolve())
-    return quote(text, safe="/").replace("%20", " ") == text
-
-
-def uri_safe_unzipdir(unzipdir: Path) -> Path:
-    """A path to ``unzipdir`` whose file URI pythonfmu's wrapper decodes correctly.
-
-    pythonfmu 0.7.0 decodes only ``%20`` in ``fmuResourceLocation``; if
-    ``unzipdir`` has other characters that FMPy percent-encodes (``#``, ``%``,
-    non-ASCII ...), return a symlink to it in a fresh temporary folder
-    (the caller may delete it after ``freeInstance``), else ``unzipdir``.
-    """
-    unzipdir = Path(unzipdir).resolve()
-    if wrapper_decodes_correctly(unzipdir):
-        return unzipdir
-    link = Path(tempfile.mkdtemp(prefix="elevcosim_fmu_")) / "fmu"
-    link.symlink_to(unzipdir, target_is_directory=True)
-    return link
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -243,8 +243,6 @@ def test_build_after_loading_an_fmu_whose_folder_is_gone(tmp_path: Path, fmu_pat
         fmu = build_fmu("AeroLoad", {str(tmp_path)!r})
         assert "binaries/linux64/AeroLoad.so" in zipfile.ZipFile(fmu).namelist()
         print("ok", flush=True)
-        from cosim.hostexit import flush_and_exit
-        flush_and_exit(0)  # pythonfmu 0.7.0 may abort at exit otherwise
         """)
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             cwd=tmp_path, timeout=300)

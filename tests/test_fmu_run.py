@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -23,7 +24,7 @@ from fmus.build import BUILTIN_FMUS
 from fmu_chain import AERO_OUTPUTS, EXCITATIONS, Slave, open_slave
 
 pytestmark = pytest.mark.slow
-DISCARD = 2
+ERROR = 3
 
 
 @pytest.fixture
@@ -176,13 +177,19 @@ def test_declared_start_values_are_the_instance_values(fmu_paths: dict[str, Path
     ("ElevatorDynamics", {"m_cf": -1.0}, "m_cf must be > 0"),
     ("ElevatorDynamics", {"stiffness_mode": 7}, "stiffness_mode"),
 ])
-def test_model_error_is_logged_and_step_discarded(slaves, name: str, parameters: dict, message: str) -> None:
+def test_model_error_gives_fmi2error_with_the_message(slaves, name: str, parameters: dict, message: str) -> None:
     slave = slaves(name)
-    _start(slave, parameters)
+    slave.fmu.setupExperiment(startTime=0.0)
+    slave.fmu.enterInitializationMode()
+    slave.set(parameters)
     with pytest.raises(FMICallException) as info:
-        slave.fmu.doStep(0.0, 1e-3)
-    assert info.value.status == DISCARD
-    assert any(message in m for m in slave.errors()), slave.messages
+        slave.fmu.exitInitializationMode()
+    assert info.value.status == ERROR
+    assert sum(message in m for m in slave.errors()) == 1, slave.messages
+    with pytest.raises(FMICallException) as info:
+        slave.fmu.doStep(0.0, 1e-3)  # refused until Reset
+    assert info.value.status == ERROR
+    assert any("error state" in m and message in m for m in slave.errors()), slave.messages
     # the instance survives: Reset gives a fresh, working instance
     slave.fmu.reset()
     _start(slave)
@@ -211,11 +218,14 @@ def test_do_step_before_initialization_is_an_error(slaves) -> None:
     assert any("before exitInitializationMode" in m for m in aero.errors())
 
 
-def test_wrong_value_reference_or_type_is_logged_not_fatal(slaves) -> None:
+def test_wrong_value_reference_or_type_is_an_error_not_fatal(slaves) -> None:
     aero = slaves("AeroLoad")
     _start(aero)
-    assert np.isnan(aero.fmu.getReal([9999])[0])
-    aero.fmu.getInteger([aero.vr["v"]])
+    with pytest.raises(FMICallException) as info:
+        aero.fmu.getReal([9999])
+    assert info.value.status == ERROR
+    with pytest.raises(FMICallException):
+        aero.fmu.getInteger([aero.vr["v"]])
     assert any("fmi2GetReal failed" in m for m in aero.errors())
     assert any("fmi2GetInteger failed" in m and "not of type Integer" in m for m in aero.errors())
     with pytest.raises(FMICallException):
@@ -326,39 +336,26 @@ def test_resource_location_decoding() -> None:
 WEIRD = "we#ird %20 dïr"
 
 
-def test_wrapper_uri_decoding_predicate(tmp_path: Path) -> None:
-    assert build.wrapper_decodes_correctly(tmp_path / "plain dir")
-    assert not build.wrapper_decodes_correctly(tmp_path / WEIRD)
-
-
-def test_unpack_dir_with_hash_percent_and_non_ascii(tmp_path: Path, fmu_paths: dict[str, Path], slaves) -> None:
-    """FMPy extracting into ``we#ird %20 dïr`` works through :func:`uri_safe_unzipdir`."""
-    unzipdir = Path(extract(str(fmu_paths["AeroLoad"]), str(tmp_path / WEIRD)))
-    aero = slaves("AeroLoad", "weird", unzipdir=build.uri_safe_unzipdir(unzipdir))
+@pytest.mark.parametrize("folder", [WEIRD, "a b", "100%", "ü/#x", "sp ace#hash%25pct"])
+def test_unpack_dir_with_spaces_hash_percent_and_non_ascii(tmp_path: Path, fmu_paths: dict[str, Path], slaves,
+                                                          folder: str) -> None:
+    """The wrapper decodes the percent-encoded resource URI FMPy passes (RFC 3986)."""
+    unzipdir = Path(extract(str(fmu_paths["AeroLoad"]), str(tmp_path / folder)))
+    aero = slaves("AeroLoad", "weird", unzipdir=unzipdir)
     _start(aero)
     aero.fmu.doStep(0.0, 1.0)
     assert aero.get_real(["v"])[0] == pytest.approx(float(paper_profile().evaluate(np.array([1.0]))[1][0]))
-    assert build.uri_safe_unzipdir(tmp_path) == tmp_path.resolve()
 
 
-def test_stock_wrapper_crashes_on_percent_encoded_unpack_dir(tmp_path: Path, fmu_paths: dict[str, Path]) -> None:
-    """Root cause of defect 5, kept visible: the wrapper decodes only %20 in the resource URI.
-
-    It then reads ``<undecoded path>/slavemodule.txt``, finds no module and
-    dereferences a null class in ``fmi2Instantiate`` (before any Python runs),
-    so only the host side can avoid it. If this starts passing, update the
-    limitation in docs/fmu-interface.md.
-    """
-    unzipdir = extract(str(fmu_paths["AeroLoad"]), str(tmp_path / WEIRD))
-    script = textwrap.dedent(f"""\
-        from fmpy import read_model_description
-        from fmpy.fmi2 import FMU2Slave
-        md = read_model_description({str(fmu_paths["AeroLoad"])!r})
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory={unzipdir!r}, modelIdentifier="AeroLoad")
-        fmu.instantiate()
-        """)
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
-    assert result.returncode != 0
+def test_tmpdir_with_odd_characters_in_a_fresh_process(tmp_path: Path, fmu_paths: dict[str, Path]) -> None:
+    """FMPy's own temporary unpack folder under a TMPDIR with ``#``, ``%``, space and ``ü``."""
+    tmpdir = tmp_path / WEIRD
+    tmpdir.mkdir()
+    script = f"from fmpy import simulate_fmu; print(len(simulate_fmu({str(fmu_paths['AeroLoad'])!r}, stop_time=0.01)))"
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "TMPDIR": str(tmpdir)})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split()[-1] == "11"
 
 
 # ---------------------------------------------------------------------- tables and self-containment
@@ -396,10 +393,6 @@ def test_fmus_run_without_the_checkout_and_without_pandas(tmp_path: Path, fmu_pa
             assert len(result) == 51, name
         assert "components" not in sys.modules
         print("ok", flush=True)
-        # the checkout is off sys.path, so cosim.hostexit is not importable: skip the
-        # pythonfmu 0.7.0 exit-time double free the same way it does
-        import os
-        os._exit(0)
         """)
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             cwd=tmp_path, timeout=300)

@@ -163,7 +163,7 @@ def test_time_series_observer_partial():
     assert list(df.columns) == ["time", "a.x", "b.y"] and df.shape == (2, 3)
 
 
-def test_fatal_status_stops_without_crash_and_keeps_rows(fmus):
+def test_exception_in_do_step_stops_with_fmi2error_and_keeps_rows(fmus):
     sc = failing()
     sc.components[1].parameters["raise_error"] = True
     ex = Execution(sc, resolver_for(fmus))
@@ -171,7 +171,7 @@ def test_fatal_status_stops_without_crash_and_keeps_rows(fmus):
         with ex:
             dirs = [s.unzip_dir for s in ex.slaves.values()]
             ex.run()
-    assert info.value.status == 4 and info.value.status_name == "fmi2Fatal"
+    assert info.value.status == 3 and info.value.status_name == "fmi2Error"
     assert "deliberate exception" in str(info.value)
     assert len(ex.results()) == 7
     assert not any(d.exists() for d in dirs)

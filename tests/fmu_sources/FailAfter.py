@@ -1,7 +1,7 @@
 """Test FMU: y = u (feedthrough); doStep fails once t > t_fail.
 
 ``raise_error = False``: do_step returns False (pythonfmu reports fmi2Discard).
-``raise_error = True``: do_step raises (pythonfmu 0.7.0 reports fmi2Fatal).
+``raise_error = True``: do_step raises (our wrapper reports fmi2Error with the message).
 """
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status

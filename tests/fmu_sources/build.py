@@ -4,6 +4,9 @@ pythonfmu 0.7.0 writes ``<Unknown index=".."/>`` without ``dependencies``, which
 FMI 2.0 reads as "depends on all inputs"; we patch the real direct
 dependencies in, so the master's loop detection sees what the models do.
 
+pythonfmu's wrapper binary is then replaced by ours (``fmus.wrapper.install_wrapper``),
+as in the built-in FMUs.
+
 Run as a script (``python build.py OUTDIR``) in a subprocess: the pythonfmu
 builder imports each script, which must not happen in the test process that
 later loads the FMUs (module-name collisions).
@@ -18,6 +21,7 @@ import zipfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[1]))
 
 #: name -> (script, builder options, {output: [inputs it depends on directly]})
 FMUS = {
@@ -53,15 +57,19 @@ def build_all(dest: Path) -> dict[str, Path]:
     """Build every test FMU into ``dest``; returns ``{name: path}``."""
     from pythonfmu.builder import FmuBuilder
 
+    from fmus.wrapper import compile_wrapper, install_wrapper
+
     dest.mkdir(parents=True, exist_ok=True)
     paths = {}
-    for name, (script, options, deps) in FMUS.items():
-        with tempfile.TemporaryDirectory() as tmp:
-            src = Path(tmp) / script
-            shutil.copy2(HERE / script, src)
-            fmu = FmuBuilder.build_FMU(src, dest=dest, **options)
-        patch_dependencies(Path(fmu), deps)
-        paths[name] = Path(fmu)
+    with tempfile.TemporaryDirectory() as binaries:
+        binary = compile_wrapper(Path(binaries) / "wrapper.so")
+        for name, (script, options, deps) in FMUS.items():
+            with tempfile.TemporaryDirectory() as tmp:
+                src = Path(tmp) / script
+                shutil.copy2(HERE / script, src)
+                fmu = FmuBuilder.build_FMU(src, dest=dest, **options)
+            patch_dependencies(Path(fmu), deps)
+            paths[name] = install_wrapper(Path(fmu), binary=binary)
     return paths
 
 

@@ -1,0 +1,415 @@
+"""Python side of the FMU wrapper binary (``fmus/wrapper/elevcosim_fmi2.c``).
+
+Bundled into every FMU's ``resources`` under a name unique to its source
+(``_elevcosim_bridge_<hash>``, recorded in ``resources/elevcosim_python.json``).
+The C wrapper imports it with the GIL held and calls :func:`instantiate`, then
+one method of the returned :class:`Instance` per FMI call. Arrays arrive as
+addresses (integers) and are read and written here with ctypes, so
+``fmi2GetReal`` with n references is one call into Python.
+
+It works with any pythonfmu slave class (``Fmi2Slave`` API: ``do_step``,
+``get_real(vrs)``, ``_get_fmu_state`` ...). Status rules:
+
+* an exception in a slave callback gives ``fmi2Error`` and one log line with
+  the Python message (an exception carrying ``fmi_status`` sets that status
+  and its text is the whole message); ``do_step`` returning false gives
+  ``fmi2Discard`` (pythonfmu's convention);
+* ``fmi2Fatal`` only when the instance is unusable (``fmi2Reset`` could not
+  create a new slave object);
+* messages the slave queued with ``self.log(...)`` and ``logging`` records of
+  the FMU's own modules reach the host's logger during the call that made
+  them; status ``fmi2OK`` messages only with debug logging on.
+
+Only the standard library is imported here, so a missing numpy or scipy is
+reported by :func:`instantiate` as one line instead of a traceback.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import inspect
+import json
+import logging
+import os
+import sys
+import threading
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+RECORD_FILE = "elevcosim_python.json"
+"""Build record read by the C wrapper and by this module (in ``resources``)."""
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+_CATEGORIES = {OK: "logAll", WARNING: "logStatusWarning", DISCARD: "logStatusDiscard",
+               ERROR: "logStatusError", FATAL: "logStatusFatal"}
+_LOG_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)
+_U32, _F64, _INT = ctypes.c_uint32, ctypes.c_double, ctypes.c_int
+
+_active = threading.local()  # .host: the HostLog of the FMI call running in this thread
+_prepared_interpreter = False
+_hooked_loggers: set[str] = set()
+
+
+# ---------------------------------------------------------------------- logging to the host
+class HostLog:
+    """The host's FMI logger for one instance (through the C wrapper's ``bridge_log``)."""
+
+    def __init__(self, address: int, component: int, instance_name: str, logging_on: bool) -> None:
+        self._function = _LOG_FUNCTION(address)
+        self._component = component
+        self.instance_name = instance_name
+        self.logging_on = logging_on
+
+    def emit(self, status: int, message: str, category: Optional[str] = None) -> None:
+        """Send ``message``; status-OK messages only with debug logging on."""
+        if status == OK and not self.logging_on:
+            return
+        self._function(self._component, int(status), (category or _CATEGORIES.get(status, "logAll")).encode(),
+                       message.encode("utf-8", "replace"))
+
+    def close(self) -> None:
+        """Forget the C component: later messages are dropped, not sent to freed memory."""
+        self._function = lambda *args: None
+
+
+class _HostHandler(logging.Handler):
+    """Routes ``logging`` records of the FMU's modules to the host's logger of the running call."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        host = getattr(_active, "host", None)
+        if host is None:  # outside an FMI call: behave as if the record propagated
+            logging.getLogger().handle(record)
+            return
+        status = ERROR if record.levelno >= logging.ERROR else WARNING if record.levelno >= logging.WARNING else OK
+        try:
+            host.emit(status, f"{host.instance_name}: {record.name}: {record.getMessage()}")
+        except Exception:  # a logging handler must never raise into the model
+            self.handleError(record)
+
+
+def _hook_loggers(names: list[str], logging_on: bool) -> None:
+    for name in names:
+        logger = logging.getLogger(name)
+        if name not in _hooked_loggers:
+            logger.addHandler(_HostHandler())
+            logger.propagate = False
+            logger.setLevel(logging.INFO)
+            _hooked_loggers.add(name)
+        if logging_on:
+            logger.setLevel(logging.DEBUG)
+
+
+# ---------------------------------------------------------------------- finding the packages
+def read_record(resources: Path) -> dict[str, Any]:
+    """The wrapper's build record in ``resources``."""
+    return json.loads((resources / RECORD_FILE).read_text(encoding="utf-8"))
+
+
+def _prepare_interpreter(record: dict[str, Any]) -> None:
+    """In an interpreter the C wrapper started: use the build environment's site-packages.
+
+    ``ELEVCOSIM_SITE_PACKAGES`` (``os.pathsep``-separated) replaces the recorded
+    folders. Like a venv without system site-packages, the base installation's
+    site-packages are dropped when the record says the build environment was isolated.
+    """
+    global _prepared_interpreter
+    if _prepared_interpreter:
+        return
+    _prepared_interpreter = True
+    import site
+
+    if not hasattr(sys, "argv"):
+        sys.argv = [""]
+    override = os.environ.get("ELEVCOSIM_SITE_PACKAGES")
+    folders = [p for p in override.split(os.pathsep) if p] if override else list(record.get("site_packages", []))
+    if override or record.get("isolated", False):
+        base = set(site.getsitepackages()) | {site.getusersitepackages()}
+        sys.path[:] = [p for p in sys.path if p not in base]
+    before = list(sys.path)
+    for folder in folders:
+        site.addsitedir(folder)
+    added = [p for p in sys.path if p not in before]
+    sys.path[:] = added + before
+
+
+def missing_requirement(record: dict[str, Any], embedded: bool) -> Optional[str]:
+    """One line naming the first required package that cannot be imported, or ``None``."""
+    fmu = record.get("model_identifier", "FMU")
+    for package in record.get("requires", []):
+        try:
+            importlib.import_module(package)
+        except Exception as exc:  # ImportError, or a broken binary extension
+            reason = f"{type(exc).__name__}: {exc}"
+            version = ".".join(map(str, sys.version_info[:3]))
+            if embedded:
+                where = os.environ.get("ELEVCOSIM_SITE_PACKAGES") or os.pathsep.join(record.get("site_packages", []))
+                return (f"{fmu}: Python package '{package}' is not importable ({reason}) from {where or '(none)'} "
+                        f"with Python {version} at {sys.base_prefix}: install it there "
+                        f"(`python{sys.version_info[0]}.{sys.version_info[1]} -m pip install {package}` in that "
+                        f"environment) or set ELEVCOSIM_SITE_PACKAGES to the site-packages of an environment "
+                        f"that has it")
+            return (f"{fmu}: Python package '{package}' is not importable in this host's Python "
+                    f"({sys.executable}, Python {version}): {reason}; install it "
+                    f"(`{sys.executable} -m pip install {package}`)")
+    return None
+
+
+def _slave_class(resources: Path, record: dict[str, Any]) -> type:
+    """Import the slave module named by pythonfmu's ``slavemodule.txt``; return its slave class."""
+    module_name = record.get("slave_module") or (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
+    module = importlib.import_module(module_name)
+    named = getattr(module, record.get("slave_class") or "", None)
+    if inspect.isclass(named):
+        return named
+    from pythonfmu import Fmi2Slave
+
+    # pythonfmu's rule: the non-abstract Fmi2Slave subclass with the longest MRO
+    candidates = [obj for _, obj in inspect.getmembers(module, inspect.isclass)
+                  if issubclass(obj, Fmi2Slave) and not inspect.isabstract(obj)]
+    if not candidates:
+        raise ImportError(f"module {module_name} defines no Fmi2Slave subclass")
+    return max(candidates, key=lambda cls: len(inspect.getmro(cls)))
+
+
+def _remove_path_entry(entry: str) -> None:
+    try:
+        sys.path.remove(entry)
+    except ValueError:
+        pass
+
+
+def instantiate(resources: str, instance_name: str, guid: str, location: str, visible: int,
+                logging_on: int, log_address: int, component: int, embedded: int) -> Optional["Instance"]:
+    """``fmi2Instantiate``: the bridge object, or ``None`` after logging one line why not.
+
+    ``resources`` was put first on ``sys.path`` by the C wrapper; it is removed
+    again once the FMU's top-level modules are imported (their submodules are
+    found through the packages' own paths), so the host's ``sys.path`` is unchanged.
+    """
+    host = HostLog(log_address, component, instance_name, bool(logging_on))
+    fmu = "FMU"
+    try:
+        folder = Path(resources)
+        record = read_record(folder)
+        fmu = record.get("model_identifier", fmu)
+        if embedded:
+            _prepare_interpreter(record)
+        problem = missing_requirement(record, bool(embedded))
+        if problem:
+            host.emit(ERROR, problem)
+            return None
+        slave_class = _slave_class(folder, record)
+        _hook_loggers(list(record.get("log_modules", [])) + [slave_class.__module__], bool(logging_on))
+        return Instance(slave_class, folder, instance_name, bool(visible), host)
+    except Exception as exc:
+        host.emit(ERROR, f"{instance_name}: cannot instantiate {fmu}: {type(exc).__name__}: {exc}")
+        return None
+    finally:
+        _remove_path_entry(resources)
+
+
+# ---------------------------------------------------------------------- one instance
+class _State:
+    """An FMU state handed to the host (always truthy; the C side holds a reference)."""
+
+    __slots__ = ("value", "blob")
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+        self.blob: Optional[bytes] = None
+
+
+class Instance:
+    """One FMU instance: a pythonfmu slave object and the host's logger."""
+
+    def __init__(self, slave_class: type, resources: Path, instance_name: str, visible: bool,
+                 host: HostLog) -> None:
+        self.slave_class = slave_class
+        self.resources = resources
+        self.name = instance_name
+        self.visible = visible
+        self.host = host
+        self.slave: Any = None
+        self._strings: list[bytes] = []  # fmi2GetString results, valid until the next call
+        self._new_slave()
+
+    def _new_slave(self) -> None:
+        _active.host = self.host
+        try:
+            self.slave = self.slave_class(instance_name=self.name, resources=str(self.resources),
+                                          visible=self.visible)
+        finally:
+            _active.host = None
+        self._drain()
+
+    # ------------------------------------------------------------------ plumbing
+    def _drain(self) -> None:
+        """Forward the messages the slave queued with ``self.log(...)``."""
+        queue = getattr(self.slave, "log_queue", None)
+        if not queue:
+            return
+        messages = list(queue)
+        queue.clear()
+        for message in messages:
+            self.host.emit(int(message.status), str(message.msg), message.category)
+
+    def _failed(self, function: str, exc: BaseException) -> int:
+        status = getattr(exc, "fmi_status", None)
+        if status is None:
+            status, text = ERROR, f"{self.name}: {function} failed: {type(exc).__name__}: {exc}"
+        else:
+            text = f"{self.name}: {exc}"
+        self.host.emit(status, text)
+        return int(status)
+
+    def _run(self, function: str, action: Callable[[], Any]) -> int:
+        _active.host = self.host
+        try:
+            action()
+            status = OK
+        except Exception as exc:
+            status = self._failed(function, exc)
+        finally:
+            _active.host = None
+        self._drain()
+        return status
+
+    # ------------------------------------------------------------------ life cycle
+    def setup_experiment(self, tolerance_defined: int, tolerance: float, start: float,
+                         stop_defined: int, stop: float) -> int:
+        return self._run("fmi2SetupExperiment", lambda: self.slave.setup_experiment(
+            start, stop if stop_defined else None, tolerance if tolerance_defined else None))
+
+    def enter_initialization_mode(self) -> int:
+        return self._run("fmi2EnterInitializationMode", lambda: self.slave.enter_initialization_mode())
+
+    def exit_initialization_mode(self) -> int:
+        return self._run("fmi2ExitInitializationMode", lambda: self.slave.exit_initialization_mode())
+
+    def terminate(self) -> int:
+        return self._run("fmi2Terminate", lambda: self.slave.terminate())
+
+    def reset(self) -> int:
+        status = self._run("fmi2Reset", self._new_slave)
+        if status != OK:
+            self.slave = None
+            self.host.emit(FATAL, f"{self.name}: fmi2Reset could not create a new model instance; "
+                                  f"the instance is unusable (free it)")
+            return FATAL
+        return OK
+
+    def free(self) -> int:
+        self._drain()
+        self.slave = None
+        self._strings = []
+        self.host.close()
+        return OK
+
+    def set_debug_logging(self, logging_on: int, n_categories: int, categories: int) -> int:
+        self.host.logging_on = bool(logging_on)
+        return OK
+
+    def do_step(self, current_time: float, step_size: float) -> int:
+        _active.host = self.host
+        try:
+            status = OK if self.slave.do_step(current_time, step_size) else DISCARD
+        except Exception as exc:
+            status = self._failed(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)
+        _active.host = None
+        if self.slave is not None and self.slave.log_queue:
+            self._drain()
+        return status
+
+    # ------------------------------------------------------------------ values (hot path)
+    def get_real(self, vr: int, n: int, value: int) -> int:
+        _active.host = self.host
+        try:
+            (_F64 * n).from_address(value)[:] = self.slave.get_real((_U32 * n).from_address(vr)[:])
+            status = OK
+        except Exception as exc:
+            status = self._failed("fmi2GetReal", exc)
+        _active.host = None
+        if self.slave is not None and self.slave.log_queue:
+            self._drain()
+        return status
+
+    def set_real(self, vr: int, n: int, value: int) -> int:
+        _active.host = self.host
+        try:
+            self.slave.set_real((_U32 * n).from_address(vr)[:], (_F64 * n).from_address(value)[:])
+            status = OK
+        except Exception as exc:
+            status = self._failed("fmi2SetReal", exc)
+        _active.host = None
+        if self.slave is not None and self.slave.log_queue:
+            self._drain()
+        return status
+
+    def get_integer(self, vr: int, n: int, value: int) -> int:
+        return self._run("fmi2GetInteger", lambda: _write(_INT, n, value, [
+            int(x) for x in self.slave.get_integer((_U32 * n).from_address(vr)[:])]))
+
+    def set_integer(self, vr: int, n: int, value: int) -> int:
+        return self._run("fmi2SetInteger", lambda: self.slave.set_integer(
+            (_U32 * n).from_address(vr)[:], (_INT * n).from_address(value)[:]))
+
+    def get_boolean(self, vr: int, n: int, value: int) -> int:
+        return self._run("fmi2GetBoolean", lambda: _write(_INT, n, value, [
+            1 if x else 0 for x in self.slave.get_boolean((_U32 * n).from_address(vr)[:])]))
+
+    def set_boolean(self, vr: int, n: int, value: int) -> int:
+        return self._run("fmi2SetBoolean", lambda: self.slave.set_boolean(
+            (_U32 * n).from_address(vr)[:], [bool(x) for x in (_INT * n).from_address(value)[:]]))
+
+    def get_string(self, vr: int, n: int, value: int) -> int:
+        def get() -> None:
+            encoded = [str(s).encode("utf-8") for s in self.slave.get_string((_U32 * n).from_address(vr)[:])]
+            if len(encoded) != n:
+                raise ValueError(f"{len(encoded)} values for {n} references")
+            self._strings = encoded  # the host may read the pointers until the next call
+            pointers = (ctypes.c_char_p * n).from_address(value)
+            for i, data in enumerate(encoded):
+                pointers[i] = data
+
+        return self._run("fmi2GetString", get)
+
+    def set_string(self, vr: int, n: int, value: int) -> int:
+        return self._run("fmi2SetString", lambda: self.slave.set_string(
+            (_U32 * n).from_address(vr)[:],
+            [b.decode("utf-8") if b is not None else "" for b in (ctypes.c_char_p * n).from_address(value)[:]]))
+
+    # ------------------------------------------------------------------ FMU state
+    def get_state(self) -> Optional[_State]:
+        box: list = []
+        status = self._run("fmi2GetFMUstate", lambda: box.append(_State(self.slave._get_fmu_state())))
+        return box[0] if status == OK else None
+
+    def set_state(self, state: _State) -> int:
+        return self._run("fmi2SetFMUstate", lambda: self.slave._set_fmu_state(state.value))
+
+    def serialized_size(self, state: _State) -> int:
+        def size() -> None:
+            state.blob = bytes(self.slave_class._fmu_state_to_bytes(state.value))
+
+        return len(state.blob) if self._run("fmi2SerializedFMUstateSize", size) == OK else -1
+
+    def serialize(self, state: _State, address: int, size: int) -> int:
+        def write() -> None:
+            blob = state.blob if state.blob is not None else bytes(self.slave_class._fmu_state_to_bytes(state.value))
+            if size < len(blob):
+                raise ValueError(f"buffer of {size} bytes for a state of {len(blob)} bytes "
+                                 f"(call fmi2SerializedFMUstateSize first)")
+            ctypes.memmove(address, blob, len(blob))
+
+        return self._run("fmi2SerializeFMUstate", write)
+
+    def deserialize(self, address: int, size: int) -> Optional[_State]:
+        box: list = []
+        status = self._run("fmi2DeSerializeFMUstate", lambda: box.append(
+            _State(self.slave_class._fmu_state_from_bytes(ctypes.string_at(address, size)))))
+        return box[0] if status == OK else None
+
+
+def _write(ctype: Any, n: int, address: int, values: list) -> None:
+    (ctype * n).from_address(address)[:] = values
