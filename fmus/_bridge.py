@@ -48,6 +48,7 @@ _U32, _F64, _INT = ctypes.c_uint32, ctypes.c_double, ctypes.c_int
 
 _active = threading.local()  # .host: the HostLog of the FMI call running in this thread
 _prepared_interpreter = False
+_prepare_lock = threading.Lock()
 _hooked_loggers: set[str] = set()
 
 
@@ -114,9 +115,13 @@ def _prepare_interpreter(record: dict[str, Any]) -> None:
     site-packages are dropped when the record says the build environment was isolated.
     """
     global _prepared_interpreter
-    if _prepared_interpreter:
-        return
-    _prepared_interpreter = True
+    with _prepare_lock:  # two host threads may instantiate at once
+        if not _prepared_interpreter:
+            _use_site_packages(record)
+            _prepared_interpreter = True
+
+
+def _use_site_packages(record: dict[str, Any]) -> None:
     import site
 
     if not hasattr(sys, "argv"):

@@ -1,0 +1,333 @@
+/*
+ * A minimal FMI 2.0 co-simulation host in C, as a C tool would load our FMUs
+ * (tests/test_c_host.py compiles and runs it). No Python anywhere in it.
+ *
+ *   fmi2_host run     STEPS DIR...   every FMU (unpacked in DIR) in this one process, two
+ *                                    instances each, the whole FMI 2.0 CS sequence, then a
+ *                                    second instantiation, then dlclose
+ *   fmi2_host threads STEPS DIR      two host threads stepping two instances at once
+ *   fmi2_host missing DIR            expects fmi2Instantiate to return NULL
+ *
+ * Every log message is printed as "LOG <status> <instance>: <message>". Exit 0 on
+ * success; a failing check prints "FAIL ..." and exits 1.
+ * HOST_URI=short passes the resource location as file:/path instead of file:///path.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define MAX_VARS 256
+
+typedef struct {
+    void *lib;
+    char dir[4096], id[256], guid[256], uri[16384];
+    fmi2ValueReference in[MAX_VARS], out[MAX_VARS];
+    size_t n_in, n_out;
+    fmi2InstantiateTYPE *instantiate;
+    fmi2FreeInstanceTYPE *free_instance;
+    fmi2SetupExperimentTYPE *setup;
+    fmi2EnterInitializationModeTYPE *enter_init;
+    fmi2ExitInitializationModeTYPE *exit_init;
+    fmi2TerminateTYPE *terminate;
+    fmi2ResetTYPE *reset;
+    fmi2GetRealTYPE *get_real;
+    fmi2SetRealTYPE *set_real;
+    fmi2DoStepTYPE *do_step;
+    fmi2GetFMUstateTYPE *get_state;
+    fmi2SetFMUstateTYPE *set_state;
+    fmi2FreeFMUstateTYPE *free_state;
+    fmi2SerializedFMUstateSizeTYPE *state_size;
+    fmi2SerializeFMUstateTYPE *serialize;
+    fmi2DeSerializeFMUstateTYPE *deserialize;
+} Fmu;
+
+static pthread_mutex_t print_lock = PTHREAD_MUTEX_INITIALIZER;
+static int n_errors_logged = 0;
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    char text[8192];
+    va_list args;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message, args);
+    va_end(args);
+    (void)env; (void)category;
+    pthread_mutex_lock(&print_lock);
+    if (status >= fmi2Error) ++n_errors_logged;
+    printf("LOG %d %s: %s\n", (int)status, name ? name : "", text);
+    fflush(stdout);
+    pthread_mutex_unlock(&print_lock);
+}
+
+static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+
+static void fail(const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    printf("FAIL ");
+    vprintf(fmt, args);
+    printf("\n");
+    va_end(args);
+    exit(1);
+}
+
+#define CHECK(call) do { fmi2Status s_ = (call); if (s_ > fmi2Warning) fail("%s -> %d", #call, (int)s_); } while (0)
+
+static char *slurp(const char *path) {
+    FILE *f = fopen(path, "rb");
+    if (!f) fail("cannot open %s", path);
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    char *buf = malloc((size_t)n + 1);
+    if (fread(buf, 1, (size_t)n, f) != (size_t)n) fail("cannot read %s", path);
+    buf[n] = '\0';
+    fclose(f);
+    return buf;
+}
+
+static int attribute(const char *start, const char *end, const char *name, char *out, size_t size) {
+    char pattern[64];
+    snprintf(pattern, sizeof pattern, " %s=\"", name);
+    const char *p = strstr(start, pattern);
+    if (!p || p > end) return 0;
+    p += strlen(pattern);
+    const char *q = strchr(p, '"');
+    size_t n = (size_t)(q - p) < size - 1 ? (size_t)(q - p) : size - 1;
+    memcpy(out, p, n);
+    out[n] = '\0';
+    return 1;
+}
+
+/* file:///percent/encoded/path/resources (RFC 3986: unreserved and '/' stay) */
+static void file_uri(const char *dir, char *out, size_t size) {
+    const char *hex = "0123456789ABCDEF";
+    const char *env = getenv("HOST_URI");
+    size_t o = (size_t)snprintf(out, size, "%s", env && strcmp(env, "short") == 0 ? "file:" : "file://");
+    char path[8192];
+    snprintf(path, sizeof path, "%s/resources", dir);
+    for (const unsigned char *p = (const unsigned char *)path; *p && o + 4 < size; ++p) {
+        if ((*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z') || (*p >= '0' && *p <= '9') ||
+            strchr("-._~/", *p)) {
+            out[o++] = (char)*p;
+        } else {
+            out[o++] = '%'; out[o++] = hex[*p >> 4]; out[o++] = hex[*p & 15];
+        }
+    }
+    out[o] = '\0';
+}
+
+static void *symbol(Fmu *f, const char *name) {
+    void *s = dlsym(f->lib, name);
+    if (!s) fail("%s: no symbol %s", f->id, name);
+    return s;
+}
+
+static void load(Fmu *f, const char *dir) {
+    memset(f, 0, sizeof *f);
+    snprintf(f->dir, sizeof f->dir, "%s", dir);
+    char path[8192];
+    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    char *xml = slurp(path);
+    const char *root = strstr(xml, "<fmiModelDescription");
+    if (!root || !attribute(root, root + strlen(root), "guid", f->guid, sizeof f->guid)) fail("no guid");
+    const char *cs = strstr(xml, "<CoSimulation");
+    if (!cs || !attribute(cs, cs + strlen(cs), "modelIdentifier", f->id, sizeof f->id)) fail("no id");
+    for (const char *v = strstr(xml, "<ScalarVariable"); v; v = strstr(v + 1, "<ScalarVariable")) {
+        const char *end = strstr(v, "</ScalarVariable>");
+        char vr[32], causality[32] = "local";
+        if (!end || !attribute(v, end, "valueReference", vr, sizeof vr)) continue;
+        attribute(v, end, "causality", causality, sizeof causality);
+        const char *type = strchr(v + 1, '<');
+        if (strncmp(type, "<Real", 5) != 0) continue;
+        if (strcmp(causality, "input") == 0 && f->n_in < MAX_VARS) f->in[f->n_in++] = (fmi2ValueReference)atol(vr);
+        if (strcmp(causality, "output") == 0 && f->n_out < MAX_VARS) f->out[f->n_out++] = (fmi2ValueReference)atol(vr);
+    }
+    free(xml);
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, f->id);
+    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib) fail("dlopen %s: %s", path, dlerror());
+    file_uri(dir, f->uri, sizeof f->uri);
+    f->instantiate = (fmi2InstantiateTYPE *)symbol(f, "fmi2Instantiate");
+    f->free_instance = (fmi2FreeInstanceTYPE *)symbol(f, "fmi2FreeInstance");
+    f->setup = (fmi2SetupExperimentTYPE *)symbol(f, "fmi2SetupExperiment");
+    f->enter_init = (fmi2EnterInitializationModeTYPE *)symbol(f, "fmi2EnterInitializationMode");
+    f->exit_init = (fmi2ExitInitializationModeTYPE *)symbol(f, "fmi2ExitInitializationMode");
+    f->terminate = (fmi2TerminateTYPE *)symbol(f, "fmi2Terminate");
+    f->reset = (fmi2ResetTYPE *)symbol(f, "fmi2Reset");
+    f->get_real = (fmi2GetRealTYPE *)symbol(f, "fmi2GetReal");
+    f->set_real = (fmi2SetRealTYPE *)symbol(f, "fmi2SetReal");
+    f->do_step = (fmi2DoStepTYPE *)symbol(f, "fmi2DoStep");
+    f->get_state = (fmi2GetFMUstateTYPE *)symbol(f, "fmi2GetFMUstate");
+    f->set_state = (fmi2SetFMUstateTYPE *)symbol(f, "fmi2SetFMUstate");
+    f->free_state = (fmi2FreeFMUstateTYPE *)symbol(f, "fmi2FreeFMUstate");
+    f->state_size = (fmi2SerializedFMUstateSizeTYPE *)symbol(f, "fmi2SerializedFMUstateSize");
+    f->serialize = (fmi2SerializeFMUstateTYPE *)symbol(f, "fmi2SerializeFMUstate");
+    f->deserialize = (fmi2DeSerializeFMUstateTYPE *)symbol(f, "fmi2DeSerializeFMUstate");
+}
+
+typedef struct {
+    Fmu *fmu;
+    fmi2Component c;
+    int n;           /* next step index */
+    double h;
+    double out[MAX_VARS];
+} Instance;
+
+static fmi2Component instantiate(Fmu *f, const char *name) {
+    fmi2Component c = f->instantiate(name, fmi2CoSimulation, f->guid, f->uri, &callbacks, fmi2False, fmi2False);
+    if (!c) fail("%s: fmi2Instantiate(%s) returned NULL", f->id, f->uri);
+    return c;
+}
+
+static void start(Instance *in, Fmu *f, const char *name) {
+    in->fmu = f;
+    in->n = 0;
+    in->h = 1e-3;
+    in->c = instantiate(f, name);
+    CHECK(f->setup(in->c, fmi2False, 0.0, 0.0, fmi2True, 1.0));
+    CHECK(f->enter_init(in->c));
+    double zeros[MAX_VARS] = {0};
+    if (f->n_in) CHECK(f->set_real(in->c, f->in, f->n_in, zeros));
+    if (f->n_out) CHECK(f->get_real(in->c, f->out, f->n_out, in->out));
+    CHECK(f->exit_init(in->c));
+}
+
+/* one step with deterministic inputs; outputs into in->out */
+static void step(Instance *in) {
+    Fmu *f = in->fmu;
+    double u[MAX_VARS];
+    for (size_t i = 0; i < f->n_in; ++i) u[i] = 1e-5 * sin(0.1 * in->n + (double)i);
+    if (f->n_in) CHECK(f->set_real(in->c, f->in, f->n_in, u));
+    CHECK(f->do_step(in->c, in->n * in->h, in->h, fmi2True));
+    if (f->n_out) CHECK(f->get_real(in->c, f->out, f->n_out, in->out));
+    for (size_t i = 0; i < f->n_out; ++i)
+        if (!isfinite(in->out[i])) fail("%s: output %u not finite", f->id, (unsigned)f->out[i]);
+    ++in->n;
+}
+
+static void run_steps(Instance *in, int steps, double *trace) {
+    for (int k = 0; k < steps; ++k) {
+        step(in);
+        if (trace) memcpy(trace + (size_t)k * in->fmu->n_out, in->out, in->fmu->n_out * sizeof(double));
+    }
+}
+
+static void same(const double *a, const double *b, size_t n, const char *what) {
+    if (memcmp(a, b, n * sizeof(double)) != 0) fail("%s: traces differ", what);
+}
+
+/* get/set/serialize/deserialize/free FMU state: resuming from it repeats the run exactly */
+static void check_state(Instance *in, int steps) {
+    Fmu *f = in->fmu;
+    size_t n = (size_t)steps * (f->n_out ? f->n_out : 1);
+    double *first = calloc(n, sizeof(double)), *again = calloc(n, sizeof(double));
+    fmi2FMUstate state = NULL, copy = NULL;
+    int n0 = in->n;
+    CHECK(f->get_state(in->c, &state));
+    run_steps(in, steps, first);
+    CHECK(f->set_state(in->c, state));
+    in->n = n0;
+    run_steps(in, steps, again);
+    same(first, again, n, "set FMU state");
+    size_t size = 0;
+    CHECK(f->state_size(in->c, state, &size));
+    fmi2Byte *bytes = malloc(size);
+    CHECK(f->serialize(in->c, state, bytes, size));
+    CHECK(f->deserialize(in->c, bytes, size, &copy));
+    free(bytes);
+    CHECK(f->set_state(in->c, copy));
+    in->n = n0;
+    run_steps(in, steps, again);
+    same(first, again, n, "deserialized FMU state");
+    CHECK(f->free_state(in->c, &state));
+    CHECK(f->free_state(in->c, &copy));
+    if (state || copy) fail("fmi2FreeFMUstate did not reset the pointer");
+    free(first);
+    free(again);
+}
+
+static void finish(Instance *in) {
+    CHECK(in->fmu->terminate(in->c));
+    in->fmu->free_instance(in->c);
+    in->c = NULL;
+}
+
+static int cmd_run(int steps, int n, char **dirs) {
+    Fmu *fmus = calloc((size_t)n, sizeof(Fmu));
+    Instance *a = calloc((size_t)n, sizeof(Instance)), *b = calloc((size_t)n, sizeof(Instance));
+    for (int i = 0; i < n; ++i) {
+        load(&fmus[i], dirs[i]);
+        start(&a[i], &fmus[i], "first");
+        start(&b[i], &fmus[i], "second");
+    }
+    for (int k = 0; k < steps; ++k)  /* all instances of all FMUs, interleaved */
+        for (int i = 0; i < n; ++i) { step(&a[i]); step(&b[i]); }
+    for (int i = 0; i < n; ++i) {
+        same(a[i].out, b[i].out, fmus[i].n_out, "two instances of one FMU");
+        check_state(&a[i], 5);
+        CHECK(fmus[i].reset(b[i].c));
+        finish(&a[i]);
+        finish(&b[i]);
+        start(&a[i], &fmus[i], "again"); /* instantiate again after freeing */
+        run_steps(&a[i], 3, NULL);
+        finish(&a[i]);
+        printf("OK %s %zu inputs %zu outputs\n", fmus[i].id, fmus[i].n_in, fmus[i].n_out);
+    }
+    for (int i = 0; i < n; ++i)
+        if (dlclose(fmus[i].lib) != 0) fail("dlclose: %s", dlerror());
+    free(fmus); free(a); free(b);
+    return 0;
+}
+
+typedef struct { Fmu *fmu; int steps; const char *name; double out[MAX_VARS]; } Job;
+
+static void *thread_main(void *arg) {
+    Job *job = arg;
+    Instance in;
+    start(&in, job->fmu, job->name);
+    run_steps(&in, job->steps, NULL);
+    memcpy(job->out, in.out, sizeof in.out);
+    finish(&in);
+    return NULL;
+}
+
+static int cmd_threads(int steps, const char *dir) {
+    Fmu f;
+    load(&f, dir);
+    Job jobs[2] = {{&f, steps, "thread1", {0}}, {&f, steps, "thread2", {0}}};
+    pthread_t threads[2];
+    for (int i = 0; i < 2; ++i)
+        if (pthread_create(&threads[i], NULL, thread_main, &jobs[i]) != 0) fail("pthread_create");
+    for (int i = 0; i < 2; ++i) pthread_join(threads[i], NULL);
+    same(jobs[0].out, jobs[1].out, f.n_out, "two threads");
+    printf("OK %s threads\n", f.id);
+    dlclose(f.lib);
+    return 0;
+}
+
+static int cmd_missing(const char *dir) {
+    Fmu f;
+    load(&f, dir);
+    fmi2Component c = f.instantiate("probe", fmi2CoSimulation, f.guid, f.uri, &callbacks, fmi2False, fmi2False);
+    if (c != NULL) fail("fmi2Instantiate succeeded");
+    printf("NULL %d\n", n_errors_logged);
+    dlclose(f.lib);
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    setvbuf(stdout, NULL, _IOLBF, 0);
+    if (argc >= 4 && strcmp(argv[1], "run") == 0) return cmd_run(atoi(argv[2]), argc - 3, argv + 3);
+    if (argc == 4 && strcmp(argv[1], "threads") == 0) return cmd_threads(atoi(argv[2]), argv[3]);
+    if (argc == 3 && strcmp(argv[1], "missing") == 0) return cmd_missing(argv[2]);
+    fprintf(stderr, "usage: %s run STEPS DIR... | threads STEPS DIR | missing DIR\n", argv[0]);
+    return 2;
+}
