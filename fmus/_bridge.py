@@ -4,8 +4,13 @@ Bundled into every FMU's ``resources`` under a name unique to its source
 (``_elevcosim_bridge_<hash>``, recorded in ``resources/elevcosim_python.json``).
 The C wrapper imports it with the GIL held and calls :func:`instantiate`, then
 one method of the returned :class:`Instance` per FMI call. Arrays arrive as
-addresses (integers) and are read and written here with ctypes, so
-``fmi2GetReal`` with n references is one call into Python.
+addresses (integers) and are read and written here with ctypes; Real values
+cross as one tuple, so ``fmi2GetReal`` with n references is one call into
+Python. The C side gives each reference list it sees a key; the accessors for
+a list are prepared once per key (:meth:`Instance.get_real`): a slave may
+provide them itself (``real_reader(vrs)`` / ``real_writer(vrs)``, see
+:class:`fmus._runtime.AdapterSlave`), else they are built from pythonfmu's
+variable getters and setters.
 
 It works with any pythonfmu slave class (``Fmi2Slave`` API: ``do_step``,
 ``get_real(vrs)``, ``_get_fmu_state`` ...). Status rules:
@@ -31,6 +36,7 @@ import importlib
 import inspect
 import json
 import logging
+import operator
 import os
 import sys
 import threading
@@ -237,9 +243,13 @@ class Instance:
         self.host = host
         self.slave: Any = None
         self._strings: list[bytes] = []  # fmi2GetString results, valid until the next call
+        self._readers: dict[int, Callable[[], tuple]] = {}  # key of a reference list -> accessor
+        self._writers: dict[int, Callable[[tuple], None]] = {}
         self._new_slave()
 
     def _new_slave(self) -> None:
+        self._readers.clear()
+        self._writers.clear()
         _active.host = self.host
         try:
             self.slave = self.slave_class(instance_name=self.name, resources=str(self.resources),
@@ -327,22 +337,30 @@ class Instance:
         return status
 
     # ------------------------------------------------------------------ values (hot path)
-    def get_real(self, vr: int, n: int, value: int) -> int:
+    def get_real(self, key: int, vr: int, n: int) -> tuple:
+        """``fmi2GetReal``: the n values, or ``()`` after logging an error."""
         _active.host = self.host
         try:
-            (_F64 * n).from_address(value)[:] = self.slave.get_real((_U32 * n).from_address(vr)[:])
-            status = OK
+            reader = self._readers.get(key)
+            if reader is None:
+                reader = self._reader((_U32 * n).from_address(vr)[:], key)
+            values = reader()
         except Exception as exc:
-            status = self._failed("fmi2GetReal", exc)
+            self._failed("fmi2GetReal", exc)
+            values = ()
         _active.host = None
         if self.slave is not None and self.slave.log_queue:
             self._drain()
-        return status
+        return values
 
-    def set_real(self, vr: int, n: int, value: int) -> int:
+    def set_real(self, key: int, vr: int, n: int, values: tuple) -> int:
+        """``fmi2SetReal`` of the n ``values``."""
         _active.host = self.host
         try:
-            self.slave.set_real((_U32 * n).from_address(vr)[:], (_F64 * n).from_address(value)[:])
+            writer = self._writers.get(key)
+            if writer is None:
+                writer = self._writer((_U32 * n).from_address(vr)[:], key)
+            writer(values)
             status = OK
         except Exception as exc:
             status = self._failed("fmi2SetReal", exc)
@@ -350,6 +368,25 @@ class Instance:
         if self.slave is not None and self.slave.log_queue:
             self._drain()
         return status
+
+    def _reader(self, vrs: list[int], key: int) -> Callable[[], tuple]:
+        """Accessor of the values of ``vrs``, cached under ``key`` if the list is valid."""
+        slave = self.slave
+        reader = _variable_access(slave, vrs, "real_reader", _generic_reader)
+        if reader is None:  # invalid list: pythonfmu's get_real raises with its message, every time
+            return lambda: tuple(slave.get_real(vrs))
+        if key >= 0:
+            self._readers[key] = reader
+        return reader
+
+    def _writer(self, vrs: list[int], key: int) -> Callable[[tuple], None]:
+        slave = self.slave
+        writer = _variable_access(slave, vrs, "real_writer", _generic_writer)
+        if writer is None:
+            return lambda values: slave.set_real(vrs, list(values))
+        if key >= 0:
+            self._writers[key] = writer
+        return writer
 
     def get_integer(self, vr: int, n: int, value: int) -> int:
         return self._run("fmi2GetInteger", lambda: _write(_INT, n, value, [
@@ -414,6 +451,67 @@ class Instance:
         status = self._run("fmi2DeSerializeFMUstate", lambda: box.append(
             _State(self.slave_class._fmu_state_from_bytes(ctypes.string_at(address, size)))))
         return box[0] if status == OK else None
+
+
+def _real_variables(slave: Any, vrs: list[int]) -> Optional[list]:
+    """pythonfmu's variables of ``vrs`` if all exist and are Real, else ``None``."""
+    from pythonfmu.variables import Real
+
+    variables = [slave.vars.get(vr) for vr in vrs]
+    return variables if all(isinstance(v, Real) for v in variables) else None
+
+
+def _variable_access(slave: Any, vrs: list[int], protocol: str, generic: Callable) -> Optional[Callable]:
+    """The slave's own accessor (``real_reader``/``real_writer``) or a generic one; ``None`` if invalid.
+
+    The generic accessors replace pythonfmu's ``get_real``/``set_real`` only where
+    the slave class does not override them.
+    """
+    own = getattr(slave, protocol, None)
+    if own is not None:
+        return own(vrs)
+    from pythonfmu import Fmi2Slave
+
+    method = "get_real" if protocol == "real_reader" else "set_real"
+    if getattr(type(slave), method) is not getattr(Fmi2Slave, method):
+        return None
+    variables = _real_variables(slave, vrs)
+    return None if variables is None else generic(slave, variables)
+
+
+def _is_default(accessor: Any, slave: Any) -> bool:  # noqa: ARG001
+    """Whether ``accessor`` is pythonfmu's default getattr/setattr on the slave itself."""
+    return getattr(accessor, "__qualname__", "") == "Fmi2Slave.register_variable.<locals>.<lambda>"
+
+
+def _generic_reader(slave: Any, variables: list) -> Callable[[], tuple]:
+    plain = [v.local_name for v in variables if "." not in v.name and _is_default(v.getter, slave)]
+    # the C side converts each value with PyFloat_AsDouble (float(), as pythonfmu does)
+    if len(plain) == len(variables):  # all plain attributes: one C-level attrgetter
+        get = operator.attrgetter(*plain)
+        if len(plain) == 1:
+            return lambda: (get(slave),)
+        return lambda: get(slave)
+    getters = [v.getter for v in variables]
+    return lambda: tuple([g() for g in getters])
+
+
+def _generic_writer(slave: Any, variables: list) -> Callable[[tuple], None]:
+    names = [v.local_name for v in variables]
+    cls = type(slave)
+    if all("." not in v.name and _is_default(v.setter, slave) and not hasattr(cls, v.local_name)
+           for v in variables):  # plain instance attributes: one dict update
+        attributes = slave.__dict__
+        return lambda values: attributes.update(zip(names, values))
+    setters = [v.setter for v in variables]
+    if any(s is None for s in setters):
+        raise TypeError(f"variables {[v.name for v in variables if v.setter is None]} cannot be set")
+
+    def write(values: tuple) -> None:
+        for setter, value in zip(setters, values):
+            setter(value)
+
+    return write
 
 
 def _write(ctype: Any, n: int, address: int, values: list) -> None:

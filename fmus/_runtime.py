@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import operator
 import pickle
 import sys
 from dataclasses import dataclass
@@ -239,6 +240,7 @@ class AdapterSlave(Fmi2Slave):
         self.dirty = True  # parameters/inputs changed since the last initialization
         self.retuned = False  # tunable parameters set since the last doStep
         self.failure: Optional[str] = None
+        self._causality: dict[str, str] = {}
         for spec in self.variable_specs():
             self._register(spec)
         self._warn_on_foreign_components()
@@ -260,6 +262,7 @@ class AdapterSlave(Fmi2Slave):
     def _register(self, spec: VarSpec) -> None:
         """Register ``spec`` with pythonfmu, backed by ``self.values[spec.name]``."""
         self.values[spec.name] = spec.start
+        self._causality[spec.name] = spec.causality
         kwargs: dict[str, Any] = {
             "causality": _CAUSALITIES[spec.causality],
             "description": spec.description,
@@ -306,6 +309,53 @@ class AdapterSlave(Fmi2Slave):
                 self.retuned = True  # a tunable parameter: applied before the next step
 
         return set_value
+
+    # fast Real access for the wrapper's bridge (fmus._bridge): one accessor per list of
+    # value references, prepared once; None for an invalid list (the guarded path reports it)
+    def real_reader(self, vrs: Sequence[int]) -> Optional[Callable[[], tuple]]:
+        """Accessor returning the values of the Real variables ``vrs`` as a tuple."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        get = operator.itemgetter(*names) if len(names) > 1 else (lambda d, key=names[0]: (d[key],))
+        values = self.values
+        has_output = any(self._causality[name] == "output" for name in names)
+
+        def read() -> tuple:
+            if has_output and self.phase == "initialization" and self.dirty:
+                self._initialize_now(final=False)  # as the output getters do
+            return get(values)
+
+        return read
+
+    def real_writer(self, vrs: Sequence[int]) -> Optional[Callable[[tuple], None]]:
+        """Accessor setting the Real variables ``vrs`` from a tuple of floats."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        if all(self._causality[name] == "input" for name in names):
+            values = self.values
+
+            def write_inputs(new: tuple) -> None:
+                values.update(zip(names, new))
+                self.dirty = True
+
+            return write_inputs
+        setters = [self.vars[vr].setter for vr in vrs]
+        if any(setter is None for setter in setters):
+            return None
+
+        def write(new: tuple) -> None:
+            for setter, value in zip(setters, new):
+                setter(value)
+
+        return write
+
+    def _real_names(self, vrs: Sequence[int]) -> Optional[list[str]]:
+        variables = [self.vars.get(vr) for vr in vrs]
+        if not all(isinstance(v, Real) for v in variables):
+            return None
+        return [v.name for v in variables]
 
     # pythonfmu raises TypeError/KeyError for a wrong type or value reference: the call
     # gives fmi2Error with the message, and the instance refuses to step until Reset

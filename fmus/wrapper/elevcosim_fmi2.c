@@ -4,9 +4,11 @@
  * It replaces pythonfmu's C++ wrapper. The C side stays thin: it finds or starts a
  * Python interpreter, then forwards every FMI call, with the GIL held, to one method
  * of a Python bridge object (the module named in resources/elevcosim_python.json,
- * bundled into the FMU). Arrays cross as addresses (integers) that the bridge reads
- * and writes with ctypes, so fmi2GetReal/fmi2SetReal with n references are one
- * call into Python.
+ * bundled into the FMU). fmi2GetReal/fmi2SetReal with n references are one call into
+ * Python: the values cross as one tuple, and the reference list as a small integer key
+ * (the C side remembers the last few lists it saw, so the bridge reads a list and
+ * prepares its accessors once, not on every step). Other arrays cross as addresses
+ * (integers) that the bridge reads and writes with ctypes.
  *
  * Embedding rules (why the code looks the way it does):
  *  - libpython is never linked: the binary must dlopen in hosts that have no Python.
@@ -64,6 +66,13 @@ static struct {
     void (*DecRef)(PyObject *);
     PyObject *(*ErrOccurred)(void);
     void (*ErrPrint)(void);
+    void (*ErrClear)(void);
+    PyObject *(*TupleNew)(ptrdiff_t);
+    int (*TupleSetItem)(PyObject *, ptrdiff_t, PyObject *);
+    ptrdiff_t (*TupleSize)(PyObject *);
+    PyObject *(*TupleGetItem)(PyObject *, ptrdiff_t);
+    PyObject *(*FloatFromDouble)(double);
+    double (*FloatAsDouble)(PyObject *);
 } py;
 
 static pthread_mutex_t init_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -87,12 +96,48 @@ static const char *const METHOD_NAMES[N_METHODS] = {
     "get_state", "set_state", "serialized_size", "serialize", "deserialize", "set_debug_logging",
 };
 
+/* The last few value-reference lists of fmi2GetReal / fmi2SetReal, each with a key
+ * unique within the instance: the bridge caches its accessors per key. */
+#define N_SLOTS 8
+typedef struct {
+    size_t n;
+    fmi2ValueReference *vr;
+    long long key;
+} Slot;
+typedef struct {
+    Slot slot[N_SLOTS];
+    int next;
+} VrCache;
+
 typedef struct {
     char *name;
     fmi2CallbackFunctions cb;
     PyObject *bridge;              /* the Python instance object */
     PyObject *method[N_METHODS];   /* its bound methods, looked up once */
+    VrCache get_cache, set_cache;
+    long long last_key;
 } Component;
+
+static long long vr_key(Component *c, VrCache *cache, const fmi2ValueReference vr[], size_t n) {
+    for (int i = 0; i < N_SLOTS; ++i) {
+        Slot *s = &cache->slot[i];
+        if (s->vr != NULL && s->n == n && memcmp(s->vr, vr, n * sizeof *vr) == 0) return s->key;
+    }
+    Slot *s = &cache->slot[cache->next];
+    cache->next = (cache->next + 1) % N_SLOTS;
+    fmi2ValueReference *copy = malloc(n * sizeof *vr);
+    if (copy == NULL) return -1; /* the bridge then reads the list every time */
+    memcpy(copy, vr, n * sizeof *vr);
+    free(s->vr);
+    s->vr = copy;
+    s->n = n;
+    s->key = ++c->last_key;
+    return s->key;
+}
+
+static void free_cache(VrCache *cache) {
+    for (int i = 0; i < N_SLOTS; ++i) free(cache->slot[i].vr);
+}
 
 /* Forward a message to the host's logger; the text is passed as a format without
  * arguments, so every '%' is doubled. Called from Python too (see bridge.py). */
@@ -313,6 +358,13 @@ static int resolve_api(void *lib, const char **missing) {
     RESOLVE(DecRef, "Py_DecRef")
     RESOLVE(ErrOccurred, "PyErr_Occurred")
     RESOLVE(ErrPrint, "PyErr_Print")
+    RESOLVE(ErrClear, "PyErr_Clear")
+    RESOLVE(TupleNew, "PyTuple_New")
+    RESOLVE(TupleSetItem, "PyTuple_SetItem")
+    RESOLVE(TupleSize, "PyTuple_Size")
+    RESOLVE(TupleGetItem, "PyTuple_GetItem")
+    RESOLVE(FloatFromDouble, "PyFloat_FromDouble")
+    RESOLVE(FloatAsDouble, "PyFloat_AsDouble")
 #undef RESOLVE
     /* deprecated since 3.11, still exported; optional (PYTHONHOME works without it) */
     *(void **)(&py.SetPythonHome) = dlsym(lib, "Py_SetPythonHome");
@@ -450,6 +502,8 @@ static void free_component(Component *c) {
             if (c->method[i]) py.DecRef(c->method[i]);
         py.DecRef(c->bridge);
     }
+    free_cache(&c->get_cache);
+    free_cache(&c->set_cache);
     free(c->name);
     free(c);
 }
@@ -608,8 +662,36 @@ static fmi2Status transfer(fmi2Component component, int method, const fmi2ValueR
     END
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    return transfer(c, M_GET_REAL, vr, nvr, value, "fmi2GetReal");
+/* The hot path: bridge.get_real(key, vr address, n) returns a tuple of n floats
+ * (an empty one after logging an error). */
+fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                       fmi2Real value[]) {
+    BEGIN("fmi2GetReal")
+    status = fmi2OK;
+    if (nvr != 0 && (vr == NULL || value == NULL)) {
+        host_log(c, fmi2Error, "logStatusError", "fmi2GetReal: NULL value reference or value array");
+        status = fmi2Error;
+    } else if (nvr != 0) {
+        PyObject *r = call(c->method[M_GET_REAL], "(LKn)", vr_key(c, &c->get_cache, vr, nvr),
+                           (unsigned long long)(uintptr_t)vr, (ptrdiff_t)nvr);
+        if (r == NULL) {
+            status = escaped(c, fname);
+        } else {
+            if (py.TupleSize(r) != (ptrdiff_t)nvr) {
+                if (py.ErrOccurred()) py.ErrClear();
+                status = fmi2Error; /* the bridge logged why */
+            } else {
+                for (size_t i = 0; i < nvr; ++i) value[i] = py.FloatAsDouble(py.TupleGetItem(r, (ptrdiff_t)i));
+                if (py.ErrOccurred()) {
+                    py.ErrClear();
+                    host_log(c, fmi2Error, "logStatusError", "fmi2GetReal: a value is not a number");
+                    status = fmi2Error;
+                }
+            }
+            py.DecRef(r);
+        }
+    }
+    END
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
     return transfer(c, M_GET_INTEGER, vr, nvr, value, "fmi2GetInteger");
@@ -620,8 +702,30 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
     return transfer(c, M_GET_STRING, vr, nvr, value, "fmi2GetString");
 }
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    return transfer(c, M_SET_REAL, vr, nvr, value, "fmi2SetReal");
+/* bridge.set_real(key, vr address, n, tuple of n floats) -> status */
+fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
+                       const fmi2Real value[]) {
+    BEGIN("fmi2SetReal")
+    status = fmi2OK;
+    if (nvr != 0 && (vr == NULL || value == NULL)) {
+        host_log(c, fmi2Error, "logStatusError", "fmi2SetReal: NULL value reference or value array");
+        status = fmi2Error;
+    } else if (nvr != 0) {
+        PyObject *values = py.TupleNew((ptrdiff_t)nvr);
+        for (size_t i = 0; values != NULL && i < nvr; ++i) {
+            PyObject *x = py.FloatFromDouble(value[i]);
+            if (x == NULL || py.TupleSetItem(values, (ptrdiff_t)i, x) != 0) { /* SetItem steals x */
+                py.DecRef(values);
+                values = NULL;
+            }
+        }
+        if (values == NULL)
+            status = escaped(c, fname);
+        else
+            status = to_status(c, call(c->method[M_SET_REAL], "(LKnN)", vr_key(c, &c->set_cache, vr, nvr),
+                                       (unsigned long long)(uintptr_t)vr, (ptrdiff_t)nvr, values), fname);
+    }
+    END
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
