@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -248,3 +249,53 @@ def test_build_after_loading_an_fmu_whose_folder_is_gone(tmp_path: Path, fmu_pat
                             cwd=tmp_path, timeout=300)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().endswith("ok")
+
+
+# ---------------------------------------------------------------------- wrapper binary, reproducibility
+def test_same_sources_give_byte_identical_fmus(tmp_path: Path, fmu_paths: dict[str, Path]) -> None:
+    """Fixed member order and timestamps, no generation date, a deterministic compile."""
+    again = build.build_fmu("AeroLoad", tmp_path / "again")
+    assert again.read_bytes() == fmu_paths["AeroLoad"].read_bytes()
+    with zipfile.ZipFile(again) as archive:
+        infos = archive.infolist()
+        assert {i.date_time for i in infos} == {(1980, 1, 1, 0, 0, 0)}
+        assert infos[0].filename == "modelDescription.xml"
+        assert [i.filename for i in infos[1:]] == sorted(i.filename for i in infos[1:])
+        assert b"generationDateAndTime" not in archive.read("modelDescription.xml")
+
+
+@pytest.mark.parametrize("name", BUILTIN_FMUS)
+def test_fmus_carry_our_wrapper_and_its_record(fmu_paths: dict[str, Path], name: str) -> None:
+    import json
+
+    from fmus import wrapper
+
+    with zipfile.ZipFile(fmu_paths[name]) as archive:
+        names = archive.namelist()
+        record = json.loads(archive.read(f"resources/{wrapper.RECORD_FILE}"))
+        binary = archive.read(f"binaries/linux64/{name}.so")
+    assert [n for n in names if n.startswith("binaries/")] == [f"binaries/linux64/{name}.so"]
+    assert f"resources/{record['bridge_module']}.py" in names
+    assert record["model_identifier"] == name and record["requires"] == ["numpy", "scipy"]
+    assert record["python_version"] == f"{sys.version_info[0]}.{sys.version_info[1]}"
+
+@pytest.mark.skipif(shutil.which("readelf") is None, reason="readelf (binutils) is not installed")
+def test_wrapper_binary_does_not_link_libpython(fmu_paths: dict[str, Path], tmp_path: Path) -> None:
+    with zipfile.ZipFile(fmu_paths["AeroLoad"]) as archive:
+        archive.extract("binaries/linux64/AeroLoad.so", tmp_path)
+    dynamic = subprocess.run(["readelf", "-d", str(tmp_path / "binaries/linux64/AeroLoad.so")],
+                             capture_output=True, text=True, check=True).stdout
+    needed = [line for line in dynamic.splitlines() if "(NEEDED)" in line]
+    assert needed and not any("libpython" in line for line in needed), needed
+
+
+def test_missing_c_compiler_is_one_clear_build_error(tmp_path: Path, monkeypatch) -> None:
+    from fmus import wrapper
+
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
+    with pytest.raises(BuildError, match=r"no C compiler found.*apt-get install gcc"):
+        wrapper.compile_wrapper(tmp_path / "w.so")
+    monkeypatch.setenv("CC", str(tmp_path / "not-a-compiler"))
+    with pytest.raises(BuildError, match="apt-get install gcc"):
+        wrapper.compile_wrapper(tmp_path / "w.so")
