@@ -19,7 +19,6 @@ import functools
 import logging
 import os
 import shutil
-import sys
 import tempfile
 import weakref
 from dataclasses import dataclass, field
@@ -541,24 +540,10 @@ _CALLBACKS: list[fmi2CallbackFunctions] = []
 
 
 def _forget_python_imports(folder: Path) -> None:
-    """Drop ``sys.path`` entries and ``sys.modules`` entries that live in ``folder``.
+    """Drop ``sys.path``/``sys.modules`` entries in ``folder`` (see :mod:`fmus.pythonfmu_host`)."""
+    from fmus.pythonfmu_host import forget_fmu_modules
 
-    FMUs built with pythonfmu run in the host's interpreter and put their
-    ``resources`` folder first on ``sys.path``, importing their own copy of
-    ``pythonfmu`` and their model modules from it. Once the folder is deleted
-    those entries would shadow the host's packages with modules whose files
-    no longer exist (e.g. a later in-process pythonfmu build would use the
-    bundled copy, which has no binaries). Called only after the instance is freed.
-    """
-    prefixes = {str(folder), os.path.realpath(folder)}
-
-    def inside(path: str | None) -> bool:
-        return bool(path) and any(path == p or path.startswith(p + os.sep) for p in prefixes)
-
-    sys.path[:] = [p for p in sys.path if not inside(p)]
-    for name, module in list(sys.modules.items()):
-        if inside(getattr(module, "__file__", None)):
-            del sys.modules[name]
+    forget_fmu_modules(folder)
 
 
 def _unique_instance_name(name: str) -> str:
