@@ -209,3 +209,20 @@ def test_missing_package_in_a_python_host_is_one_error_line_in_fmpys_output(fmu_
     assert "ElevatorDynamics: Python package 'scipy' is not importable in this host's Python" in errors[0]
     assert f"{sys.executable} -m pip install scipy" in errors[0]
     assert "raised: Failed to instantiate model" in result.stdout
+
+
+def test_other_python_version_gives_null_and_one_line(c_host: Path, unpacked: dict[str, Path],
+                                                      tmp_path: Path) -> None:
+    """An FMU whose recorded packages are for another Python minor version than the libpython."""
+    import json
+
+    copy = tmp_path / "AeroLoad"
+    shutil.copytree(unpacked["AeroLoad"], copy)
+    record_file = copy / "resources" / "elevcosim_python.json"
+    record = json.loads(record_file.read_text())
+    record["python_version"] = "3.99"
+    record_file.write_text(json.dumps(record))
+    line = _one_error_line(_run(c_host, "missing", str(copy)))
+    running = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    assert f"is Python {running} but the FMU's packages are for Python 3.99" in line
+    assert "ELEVCOSIM_LIBPYTHON" in line and "ELEVCOSIM_SITE_PACKAGES" in line
