@@ -40,7 +40,7 @@ PLATFORM_DIR = "binaries/linux64"
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 """Timestamp of every archive member (the earliest a zip can hold): reproducible FMUs."""
 
-CFLAGS = ("-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+CFLAGS = ("-std=c99", "-D_POSIX_C_SOURCE=200809L", "-pedantic", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-s", "-Wl,--build-id=none", "-frandom-seed=elevcosim_fmi2")
 LIBS = ("-ldl", "-lpthread")
 

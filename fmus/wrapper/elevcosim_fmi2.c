@@ -389,8 +389,9 @@ static void major_minor(const char *version, char *out, size_t size) {
 static int start_python(const char *record, const char *fmu, char *why, size_t size) {
     const char *missing = NULL;
     void *global = dlopen(NULL, RTLD_NOW);
-    void *probe = global ? dlsym(global, "Py_IsInitialized") : NULL;
-    if (probe != NULL && ((int (*)(void))probe)()) {
+    int (*probe)(void) = NULL;
+    if (global) *(void **)(&probe) = dlsym(global, "Py_IsInitialized"); /* the POSIX idiom */
+    if (probe != NULL && probe()) {
         /* a Python host (FMPy, libcosimpy ...): use its interpreter */
         if (!resolve_api(global, &missing)) {
             snprintf(why, size, "%s: the host's Python lacks the C-API function %s", fmu, missing);
@@ -749,24 +750,22 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     END
 }
 
-/* An FMU state is a Python object; the C side holds one reference to it. */
+/* An FMU state is a Python object; the C side holds one reference to it. A new
+ * snapshot replaces *state (FMI 2.0: a non-NULL *state is overwritten). */
+static fmi2Status keep_state(Component *c, PyObject *snapshot, fmi2FMUstate *state, const char *function) {
+    if (snapshot == NULL) return escaped(c, function);
+    if (py.ObjectIsTrue(snapshot) != 1) { /* None: the bridge logged why */
+        py.DecRef(snapshot);
+        return fmi2Error;
+    }
+    if (*state != NULL) py.DecRef((PyObject *)*state);
+    *state = (fmi2FMUstate)snapshot;
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component component, fmi2FMUstate *state) {
     BEGIN("fmi2GetFMUstate")
-    if (state == NULL) {
-        status = fmi2Error;
-    } else {
-        PyObject *snapshot = call(c->method[M_GET_STATE], "()");
-        if (snapshot == NULL) {
-            status = escaped(c, fname);
-        } else if (py.ObjectIsTrue(snapshot) != 1) { /* None: the bridge logged why */
-            py.DecRef(snapshot);
-            status = fmi2Error;
-        } else {
-            if (*state != NULL) py.DecRef((PyObject *)*state);
-            *state = (fmi2FMUstate)snapshot;
-            status = fmi2OK;
-        }
-    }
+    status = state == NULL ? fmi2Error : keep_state(c, call(c->method[M_GET_STATE], "()"), state, fname);
     END
 }
 
@@ -820,22 +819,11 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate state, fm
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte bytes[], size_t size,
                                    fmi2FMUstate *state) {
     BEGIN("fmi2DeSerializeFMUstate")
-    if (state == NULL || bytes == NULL) {
+    if (state == NULL || bytes == NULL)
         status = fmi2Error;
-    } else {
-        PyObject *snapshot = call(c->method[M_DESERIALIZE], "(Kn)", (unsigned long long)(uintptr_t)bytes,
-                                  (ptrdiff_t)size);
-        if (snapshot == NULL) {
-            status = escaped(c, fname);
-        } else if (py.ObjectIsTrue(snapshot) != 1) {
-            py.DecRef(snapshot);
-            status = fmi2Error;
-        } else {
-            if (*state != NULL) py.DecRef((PyObject *)*state);
-            *state = (fmi2FMUstate)snapshot;
-            status = fmi2OK;
-        }
-    }
+    else
+        status = keep_state(c, call(c->method[M_DESERIALIZE], "(Kn)", (unsigned long long)(uintptr_t)bytes,
+                                    (ptrdiff_t)size), state, fname);
     END
 }
 
@@ -867,23 +855,13 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep"); }
 
 /* doStep is synchronous: there is no pending status to report */
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)c; (void)s; (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    (void)c; (void)s; (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c; (void)s; (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c; (void)s; (void)value;
-    return fmi2Discard;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c; (void)s; (void)value;
-    return fmi2Discard;
-}
+#define STATUS_QUERY(function, type)                                              \
+    fmi2Status function(fmi2Component c, const fmi2StatusKind s, type *value) {  \
+        (void)c; (void)s; (void)value;                                            \
+        return fmi2Discard;                                                       \
+    }
+STATUS_QUERY(fmi2GetStatus, fmi2Status)
+STATUS_QUERY(fmi2GetRealStatus, fmi2Real)
+STATUS_QUERY(fmi2GetIntegerStatus, fmi2Integer)
+STATUS_QUERY(fmi2GetBooleanStatus, fmi2Boolean)
+STATUS_QUERY(fmi2GetStringStatus, fmi2String)
