@@ -86,7 +86,9 @@ class _HostHandler(logging.Handler):
     def emit(self, record: logging.LogRecord) -> None:
         host = getattr(_active, "host", None)
         if host is None:  # outside an FMI call: behave as if the record propagated
-            logging.getLogger().handle(record)
+            root = logging.getLogger()
+            if root.isEnabledFor(record.levelno):
+                root.handle(record)
             return
         status = ERROR if record.levelno >= logging.ERROR else WARNING if record.levelno >= logging.WARNING else OK
         try:
