@@ -206,6 +206,10 @@ def instantiate(resources: str, instance_name: str, guid: str, location: str, vi
         folder = Path(resources)
         record = read_record(folder)
         fmu = record.get("model_identifier", fmu)
+        if record.get("guid") and guid != record["guid"]:
+            host.emit(ERROR, f"{instance_name}: GUID {guid!r} does not match this FMU ({fmu}, {record['guid']}): "
+                             f"the host passed another FMU's modelDescription")
+            return None
         if embedded:
             _prepare_interpreter(record)
         problem = missing_requirement(record, bool(embedded))

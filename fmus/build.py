@@ -278,7 +278,7 @@ def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packag
         record = wrapper.python_record(name, prefix, name, REQUIRED_PACKAGES if "components" in helpers else (),
                                        sorted({prefix, *renames.values()}))
         final = out_dir / f"{name}.fmu"
-        _postprocess(raw_fmu, final, specs, dependencies, info, wrapper.wrapper_files(record, binary))
+        _postprocess(raw_fmu, final, specs, dependencies, info, record, binary)
     log.info("built %s (%s) with modules %s", final, digest[:12], sorted(renames.values()))
     return final
 
@@ -373,7 +373,7 @@ _GENERATION_DATE = re.compile(rb'\s+generationDateAndTime="[^"]*"')
 
 
 def _postprocess(raw_fmu: Path, final: Path, specs: Sequence[Any], dependencies: Mapping[str, Sequence[str]],
-                 info: Mapping[str, Any], wrapper_members: Mapping[str, bytes]) -> None:
+                 info: Mapping[str, Any], record: Mapping[str, Any], binary: Path) -> None:
     """Write ``final``: ``raw_fmu`` with the completed modelDescription and our wrapper.
 
     pythonfmu's binaries (all platforms: ours is linux64 only) are dropped; the
@@ -383,7 +383,7 @@ def _postprocess(raw_fmu: Path, final: Path, specs: Sequence[Any], dependencies:
     xml = complete_model_description(members["modelDescription.xml"], specs, info, dependencies)
     members["modelDescription.xml"] = _GENERATION_DATE.sub(b"", xml, count=1)
     members = {item: data for item, data in members.items() if not item.startswith("binaries/")}
-    members.update(wrapper_members)
+    members.update(wrapper.wrapper_files(record, binary, members["modelDescription.xml"]))
     wrapper.write_zip(final, members)
 
 

@@ -414,3 +414,22 @@ def test_aero_coefficients_are_tunable_between_steps(slaves) -> None:
     expected = np.where(t <= 5.0 + 1e-12, 0.5 * 1.2 * 1.225, 0.5 * 2.4 * 1.0) * v**2 * 3.8
     np.testing.assert_allclose(forces, expected, rtol=1e-12, atol=1e-12)
 
+
+
+def test_wrong_guid_gives_no_instance_and_one_error_line(fmu_paths: dict[str, Path], tmp_path: Path) -> None:
+    from fmpy.fmi2 import FMU2Slave
+
+    messages = []
+    slave = open_slave(fmu_paths["AeroLoad"], "ok")  # the right GUID works
+    slave.close()
+    unzipdir = extract(str(fmu_paths["AeroLoad"]), str(tmp_path / "AeroLoad"))
+    fmu = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=unzipdir,
+                    modelIdentifier="AeroLoad", instanceName="wrong")
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append((status, msg)))
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate(callbacks=callbacks)
+    assert len(messages) == 1 and messages[0][0] == ERROR and b"does not match this FMU" in messages[0][1]
+    fmu.freeLibrary()

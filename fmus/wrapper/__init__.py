@@ -177,8 +177,13 @@ def python_record(model_identifier: str, slave_module: str, slave_class: str,
     }
 
 
-def wrapper_files(record: Mapping[str, Any], binary: Path) -> dict[str, bytes]:
-    """Archive members the wrapper adds or replaces, for an FMU with ``record``."""
+def wrapper_files(record: Mapping[str, Any], binary: Path, model_description: bytes) -> dict[str, bytes]:
+    """Archive members the wrapper adds or replaces, for an FMU with ``record``.
+
+    The GUID of ``model_description`` goes into the record: ``fmi2Instantiate``
+    refuses another one (a host mixing up FMUs).
+    """
+    record = {**record, "guid": _guid(model_description)}
     return {
         f"{PLATFORM_DIR}/{record['model_identifier']}.so": Path(binary).read_bytes(),
         f"resources/{record['bridge_module']}.py": BRIDGE_SOURCE.read_bytes(),
@@ -211,6 +216,12 @@ def read_members(fmu: Path) -> dict[str, bytes]:
     with zipfile.ZipFile(fmu) as archive:
         return {item.filename: archive.read(item) for item in archive.infolist()
                 if not item.is_dir() and "__pycache__/" not in item.filename}
+
+
+def _guid(model_description: bytes) -> str:
+    import xml.etree.ElementTree as ET
+
+    return ET.fromstring(model_description).get("guid", "")
 
 
 def _model_identifier(members: Mapping[str, bytes]) -> str:
@@ -248,6 +259,6 @@ def install_wrapper(fmu: Path, requires: Iterable[str] = (), binary: Optional[Pa
     with tempfile.TemporaryDirectory(prefix="elevcosim_wrap_") as tmp:
         binary = Path(binary) if binary is not None else compile_wrapper(Path(tmp) / "wrapper.so")
         members = {name: data for name, data in members.items() if not name.startswith("binaries/")}
-        members.update(wrapper_files(record, binary))
+        members.update(wrapper_files(record, binary, members["modelDescription.xml"]))
     write_zip(fmu, members)
     return fmu
