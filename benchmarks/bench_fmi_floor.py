@@ -29,7 +29,6 @@ import json
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
@@ -123,7 +122,6 @@ def time_bare(paths: dict[str, Path], steps: int, raw: bool = False) -> float:
     ``raw``: the C functions called directly with preallocated ctypes arrays (no
     FMPy list conversions): what remains is the FMI calls themselves.
     """
-    import ctypes
     import shutil
 
     import fmpy
