@@ -156,16 +156,65 @@ CHATTY = textwrap.dedent('''\
     ''')
 
 
-@pytest.fixture(scope="session")
-def chatty_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Chatty.fmu: built by pythonfmu, then fitted with our wrapper (:func:`fmus.wrapper.install_wrapper`)."""
-    folder = tmp_path_factory.mktemp("chatty")
-    (folder / "Chatty.py").write_text(CHATTY)
+FRAGILE = textwrap.dedent('''\
+    """Test FMU whose model object can be created only once per process (fmi2Reset cannot renew it)."""
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+    class Fragile(Fmi2Slave):
+        created = 0
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            Fragile.created += 1
+            if Fragile.created > 1 and kwargs["instance_name"] != "dummyInstance":
+                raise RuntimeError("cannot create a second model object")
+            self.y = 0.0
+            self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+        def do_step(self, current_time, step_size):
+            return True
+    ''')
+
+
+def _pythonfmu_fmu(folder: Path, name: str, source: str) -> Path:
+    """``name``.fmu built by pythonfmu from ``source``, then fitted with our wrapper."""
+    (folder / f"{name}.py").write_text(source)
     code = ("import sys; from pythonfmu.builder import FmuBuilder; from fmus.wrapper import install_wrapper; "
             "print(install_wrapper(FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2])))")
-    out = subprocess.run([sys.executable, "-c", code, str(folder / "Chatty.py"), str(folder / "out")],
+    out = subprocess.run([sys.executable, "-c", code, str(folder / f"{name}.py"), str(folder / "out")],
                          capture_output=True, text=True, cwd=ROOT, check=True)
     return Path(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="session")
+def chatty_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Chatty.fmu, a pythonfmu slave fitted with our wrapper (:func:`fmus.wrapper.install_wrapper`)."""
+    return _pythonfmu_fmu(tmp_path_factory.mktemp("chatty"), "Chatty", CHATTY)
+
+
+def test_fatal_only_when_the_instance_is_unusable(tmp_path: Path) -> None:
+    """fmi2Reset that cannot create a new model object is fmi2Fatal; later calls are refused."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu = _pythonfmu_fmu(tmp_path, "Fragile", FRAGILE)
+    md = read_model_description(str(fmu))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu), str(tmp_path / "x")),
+                      modelIdentifier="Fragile", instanceName="fragile")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    slave.doStep(0.0, 0.1)
+    with pytest.raises(FMICallException) as info:
+        slave.reset()
+    assert info.value.status == 4
+    with pytest.raises(FMICallException) as info:
+        slave.doStep(0.1, 0.1)
+    assert info.value.status == 3
+    slave.freeInstance()
 
 
 def test_python_log_record_reaches_the_c_hosts_logger(c_host: Path, chatty_fmu: Path, tmp_path: Path) -> None:
