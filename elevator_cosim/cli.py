@@ -780,15 +780,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def console_main() -> None:
-    """Console-script wrapper of :func:`main` that exits safely after loading FMUs."""
+    """Console-script wrapper of :func:`main`: its exit code, Ctrl-C before ``main`` as 130."""
     try:
         code = main()
     except KeyboardInterrupt:  # Ctrl-C before main's own handling (imports, argument parsing)
         sys.stderr.write("elevator-cosim: error: interrupted\n")
         code = EXIT_INTERRUPTED
-    from cosim.hostexit import flush_and_exit
-
-    flush_and_exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

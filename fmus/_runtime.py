@@ -10,11 +10,10 @@ What lives here and why it is not in pythonfmu:
 * variables are declared once as :class:`VarSpec` (name, causality, type, unit,
   start, description); the build reads the same specs to write units and
   descriptions into the modelDescription;
-* every FMI callback is guarded: an exception never reaches the pythonfmu C
-  wrapper (which would report ``fmi2Fatal`` and release the Python instance
-  while the host still holds it); it is logged as an ``fmi2Error`` message and
-  ``doStep`` returns ``fmi2Discard``; the instance then refuses to step until
-  it is reset or a saved state is restored;
+* every FMI callback is guarded: a model exception is recorded and re-raised
+  as :class:`FmiCallError` with a complete message, which the wrapper's bridge
+  (:mod:`fmus._bridge`) logs and returns as ``fmi2Error``; the instance then
+  refuses to step until it is reset or a saved state is restored;
 * the complete FMU state (registered variables *and* the model's internal
   arrays, step counters, ...) is captured by :meth:`AdapterSlave._get_fmu_state`
   and pickled for ``fmi2SerializeFMUstate`` (pythonfmu defect 3);
@@ -27,6 +26,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import operator
 import pickle
 import sys
 from dataclasses import dataclass
@@ -221,6 +221,15 @@ class StepError(RuntimeError):
     """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
 
 
+class FmiCallError(RuntimeError):
+    """A failed FMI call; the message is complete (the bridge prefixes the instance name).
+
+    The wrapper's bridge returns :attr:`fmi_status` for it and logs its text once.
+    """
+
+    fmi_status = 3  # fmi2Error
+
+
 class AdapterSlave(Fmi2Slave):
     """pythonfmu slave with guarded callbacks, a fixed time grid and full state.
 
@@ -247,6 +256,7 @@ class AdapterSlave(Fmi2Slave):
         self.dirty = True  # parameters/inputs changed since the last initialization
         self.retuned = False  # tunable parameters set since the last doStep
         self.failure: Optional[str] = None
+        self._causality: dict[str, str] = {}
         for spec in self.variable_specs():
             self._register(spec)
         self._warn_on_foreign_components()
@@ -268,6 +278,7 @@ class AdapterSlave(Fmi2Slave):
     def _register(self, spec: VarSpec) -> None:
         """Register ``spec`` with pythonfmu, backed by ``self.values[spec.name]``."""
         self.values[spec.name] = spec.start
+        self._causality[spec.name] = spec.causality
         kwargs: dict[str, Any] = {
             "causality": _CAUSALITIES[spec.causality],
             "description": spec.description,
@@ -315,9 +326,55 @@ class AdapterSlave(Fmi2Slave):
 
         return set_value
 
-    # pythonfmu raises TypeError/KeyError for a wrong type or value reference; an exception
-    # reaching the C wrapper releases this instance while the host still holds it, so the
-    # accessors log the error instead (getters return NaN / 0 / "" for the failed call)
+    # fast Real access for the wrapper's bridge (fmus._bridge): one accessor per list of
+    # value references, prepared once; None for an invalid list (the guarded path reports it)
+    def real_reader(self, vrs: Sequence[int]) -> Optional[Callable[[], tuple]]:
+        """Accessor returning the values of the Real variables ``vrs`` as a tuple."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        get = operator.itemgetter(*names) if len(names) > 1 else (lambda d, key=names[0]: (d[key],))
+        values = self.values
+        has_output = any(self._causality[name] == "output" for name in names)
+
+        def read() -> tuple:
+            if has_output and self.phase == "initialization" and self.dirty:
+                self._initialize_now(final=False)  # as the output getters do
+            return get(values)
+
+        return read
+
+    def real_writer(self, vrs: Sequence[int]) -> Optional[Callable[[tuple], None]]:
+        """Accessor setting the Real variables ``vrs`` from a tuple of floats."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        if all(self._causality[name] == "input" for name in names):
+            values = self.values
+
+            def write_inputs(new: tuple) -> None:
+                values.update(zip(names, new))
+                self.dirty = True
+
+            return write_inputs
+        setters = [self.vars[vr].setter for vr in vrs]
+        if any(setter is None for setter in setters):
+            return None
+
+        def write(new: tuple) -> None:
+            for setter, value in zip(setters, new):
+                setter(value)
+
+        return write
+
+    def _real_names(self, vrs: Sequence[int]) -> Optional[list[str]]:
+        variables = [self.vars.get(vr) for vr in vrs]
+        if not all(isinstance(v, Real) for v in variables):
+            return None
+        return [v.name for v in variables]
+
+    # pythonfmu raises TypeError/KeyError for a wrong type or value reference: the call
+    # gives fmi2Error with the message, and the instance refuses to step until Reset
     def get_real(self, vrs: list[int]) -> list[float]:
         return self._guarded_get("fmi2GetReal", super().get_real, vrs, float("nan"))
 
@@ -367,19 +424,22 @@ class AdapterSlave(Fmi2Slave):
             self.log_warning(f"{self.instance_name}: {message}")
 
     def _guard(self, what: str, action: Callable[[], Any], log: bool = True) -> bool:
-        """Run ``action``; on any exception mark the instance failed and log it (fmi2Error).
+        """Run ``action``; on any exception mark the instance failed.
+
+        With ``log`` the failure is raised as :class:`FmiCallError` (the call gives
+        fmi2Error and its message reaches the host's logger), else only recorded.
 
         Returns
         -------
         bool
-            ``True`` if ``action`` completed.
+            ``True`` if ``action`` completed (``False`` only without ``log``).
         """
         try:
             action()
-        except Exception as exc:  # every model error must reach the FMI log, not the C wrapper
+        except Exception as exc:  # every model error must reach the FMI log with its message
             self.failure = f"{what}: {type(exc).__name__}: {exc}"
             if log:
-                self.log_error(f"{self.instance_name}: {self.failure}")
+                raise FmiCallError(self.failure) from exc
             return False
         return True
 
@@ -391,8 +451,9 @@ class AdapterSlave(Fmi2Slave):
         ``exitInitializationMode``, where the failure is logged.
         """
         self.failure = None
-        self.initialized = self._guard("initialization failed", self._initialize, log=final)
+        self.initialized = False
         self.dirty = False
+        self.initialized = self._guard("initialization failed", self._initialize, log=final)
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
@@ -404,22 +465,19 @@ class AdapterSlave(Fmi2Slave):
         self.dirty = True
 
     def exit_initialization_mode(self) -> None:
+        self.phase = "stepping"
         if self.dirty or not self.initialized:
             self._initialize_now(final=True)
         elif self.failure is not None:
-            self.log_error(f"{self.instance_name}: {self.failure}")
-        self.phase = "stepping"
+            raise FmiCallError(self.failure)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
-            self.log_error(
-                f"{self.instance_name}: refusing doStep at t={current_time!r}: the instance is in "
-                f"an error state ({self.failure}); call fmi2Reset or restore a saved FMU state"
-            )
-            return False
+            raise FmiCallError(
+                f"refusing doStep at t={current_time!r}: the instance is in an error state "
+                f"({self.failure}); call fmi2Reset or restore a saved FMU state")
         if self.phase != "stepping" or not self.initialized:
-            self.log_error(f"{self.instance_name}: doStep called before exitInitializationMode")
-            return False
+            raise FmiCallError("doStep called before exitInitializationMode")
         return self._guard(
             f"doStep(t={current_time!r}, h={step_size!r}) failed",
             lambda: self._retune_and_step(float(current_time), float(step_size)),
