@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from components.contact import HertzLineContact
-from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
+from components.model import DEFAULT_VARIANT, N_CAR, N_DOF, N_ROLLER, ElevatorModel, ModelVariant
 from components.newmark import BlockSolver, NewmarkState, NewmarkStepper
 from components.params import DEFAULT_PARAMS, ElevatorParams
 
@@ -110,11 +110,14 @@ class ElevatorDynamics:
         ``"fixed"`` (0), ``"quasi_static"`` (1) or ``"nonlinear"`` (2).
     beta, gamma : float
         Newmark parameters (average acceleration by default).
+    variant : ModelVariant
+        The paper's printed excitation signs / matrices instead of the Lagrangian ones.
     """
 
     def __init__(self, params: ElevatorParams = DEFAULT_PARAMS, dt: float = 1e-3,
-                 stiffness_mode: str | int = "fixed", beta: float = 0.25, gamma: float = 0.5) -> None:
-        self.model = ElevatorModel(params)
+                 stiffness_mode: str | int = "fixed", beta: float = 0.25, gamma: float = 0.5,
+                 variant: ModelVariant = DEFAULT_VARIANT) -> None:
+        self.model = ElevatorModel(params, variant)
         self.contacts = ContactSet(self.model)
         self.mode = stiffness_mode_name(stiffness_mode)
         self.dt, self.beta, self.gamma = float(dt), float(beta), float(gamma)

@@ -3,8 +3,8 @@
 * The seed paper's Table 4 statistics: mean of |x|, maximum |x| and RMS of the
   car's horizontal accelerations ``a_cx``, ``a_cy`` [m/s2] and angular
   accelerations ``alpha_y``, ``alpha_z`` [rad/s2], and their percent changes.
-* Lift ride quality in the manner of ISO 18738-1: horizontal accelerations
-  weighted with ISO 2631-1's ``W_d`` filter (:func:`wd_weighting`), then the
+* Lift ride quality in the manner of ISO 18738-1: horizontal (vertical) accelerations
+  weighted with ISO 2631-1's ``W_d`` (``W_k``) filter (:func:`iso2631_weighting`), then the
   maximum and the A95 of the peak-to-peak values (:func:`peak_to_peak_values`;
   a peak-to-peak value is the sum of the absolute peaks of two adjacent
   half-cycles between zero crossings; A95 is the value 95 % of them stay below).
@@ -68,14 +68,52 @@ def stiffness_range(df: pd.DataFrame, prefix: str = "") -> tuple[float, float]:
 #: ISO 2631-1 Annex A, W_d (horizontal, seated/standing): band limits f1, f2 [Hz],
 #: acceleration-velocity transition f3, f4 [Hz] and Q4.
 WD_PARAMETERS = {"f1": 0.4, "f2": 100.0, "f3": 2.0, "f4": 2.0, "Q4": 0.63}
+#: ISO 2631-1 Annex A, W_k (vertical): as W_d plus the upward step f5, Q5, f6, Q6.
+WK_PARAMETERS = {"f1": 0.4, "f2": 100.0, "f3": 12.5, "f4": 12.5, "Q4": 0.63,
+                 "f5": 2.37, "Q5": 0.91, "f6": 3.35, "Q6": 0.91}
+WEIGHTINGS = {"Wd": WD_PARAMETERS, "Wk": WK_PARAMETERS}
+#: ISO 18738-1 weighting per axis: W_d horizontal, W_k vertical.
+AXIS_WEIGHTING = {"horizontal": "Wd", "vertical": "Wk"}
 
 
-def wd_weighting(x: np.ndarray, fs: float) -> np.ndarray:
-    """ISO 2631-1 ``W_d`` frequency weighting of an acceleration record.
+def _quadratic_roots(w: float, Q: float) -> np.ndarray:
+    return np.roots([1.0, w / Q, w**2])
 
-    The analog weighting (band limiting x acceleration--velocity transition)
-    is mapped to a digital filter by the bilinear transform and run forward
-    (causal, like a measuring instrument).
+
+def weighting_zpk(name: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """Analog zeros, poles [rad/s] and gain of an ISO 2631-1 weighting (band limiting included).
+
+    ``H = H_h H_l H_t H_s``: 2nd-order Butterworth high pass ``f1`` and low pass
+    ``f2``, acceleration--velocity transition ``(1 + s/w3) / (1 + s/(Q4 w4) + (s/w4)^2)``
+    and, for W_k, the upward step ``(s^2 + s w5/Q5 + w5^2) / (s^2 + s w6/Q6 + w6^2)`` (gain
+    (f5/f6)^2 = 0.5 below f5, 1 above f6, as the standard's Table 3 has it).
+    """
+    if name not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {sorted(WEIGHTINGS)}, got {name!r}")
+    p = {k: (2 * np.pi * v if k.startswith("f") else v) for k, v in WEIGHTINGS[name].items()}
+    w1, w2, w3, w4 = p["f1"], p["f2"], p["f3"], p["f4"]
+    zeros = [np.zeros(2), np.array([-w3])]
+    poles = [_quadratic_roots(w1, 1 / np.sqrt(2)), _quadratic_roots(w2, 1 / np.sqrt(2)),
+             _quadratic_roots(w4, p["Q4"])]
+    gain = w2**2 * w4**2 / w3
+    if "f5" in p:
+        zeros.append(_quadratic_roots(p["f5"], p["Q5"]))
+        poles.append(_quadratic_roots(p["f6"], p["Q6"]))
+    return np.concatenate(zeros), np.concatenate(poles), float(gain)
+
+
+def weighting_magnitude(name: str, f: np.ndarray) -> np.ndarray:
+    """|H(j 2 pi f)| of the analog weighting ``name`` at frequencies ``f`` (n,) [Hz]."""
+    z, p, k = weighting_zpk(name)
+    _, h = signal.freqs_zpk(z, p, k, worN=2 * np.pi * np.asarray(f, dtype=float))
+    return np.abs(h)
+
+
+def iso2631_weighting(x: np.ndarray, fs: float, name: str = "Wd") -> np.ndarray:
+    """ISO 2631-1 frequency weighting ``name`` (``"Wd"`` or ``"Wk"``) of an acceleration record.
+
+    The analog weighting is mapped to a digital filter by the bilinear transform
+    and run forward (causal, like a measuring instrument).
 
     Parameters
     ----------
@@ -83,22 +121,30 @@ def wd_weighting(x: np.ndarray, fs: float) -> np.ndarray:
         Acceleration sampled at ``fs``.
     fs : float [Hz]
         Sampling rate; must exceed ``2 f2`` = 200 Hz.
+    name : str
+        ``"Wd"`` (horizontal) or ``"Wk"`` (vertical).
 
     Returns
     -------
     ndarray (n,) [m/s2]
         Weighted acceleration.
     """
-    p = WD_PARAMETERS
-    if not fs > 2.0 * p["f2"]:
-        raise ValueError(f"fs must be > {2 * p['f2']} Hz for the W_d band limit, got {fs}")
-    w1, w2, w3, w4 = (2 * np.pi * p[k] for k in ("f1", "f2", "f3", "f4"))
-    zeros = np.array([0.0, 0.0, -w3])
-    poles = np.concatenate([np.roots([1.0, np.sqrt(2) * w1, w1**2]), np.roots([1.0, np.sqrt(2) * w2, w2**2]),
-                            np.roots([1.0, w4 / p["Q4"], w4**2])])
-    gain = w2**2 * w4**2 / w3
+    zeros, poles, gain = weighting_zpk(name)
+    f2 = WEIGHTINGS[name]["f2"]
+    if not fs > 2.0 * f2:
+        raise ValueError(f"fs must be > {2 * f2} Hz for the {name} band limit, got {fs}")
     sos = signal.zpk2sos(*signal.bilinear_zpk(zeros, poles, gain, fs))
     return signal.sosfilt(sos, np.asarray(x, dtype=float))
+
+
+def wd_weighting(x: np.ndarray, fs: float) -> np.ndarray:
+    """ISO 2631-1 ``W_d`` weighting (horizontal) of ``x`` (n,) [m/s2] at ``fs`` [Hz]; see :func:`iso2631_weighting`."""
+    return iso2631_weighting(x, fs, "Wd")
+
+
+def wk_weighting(x: np.ndarray, fs: float) -> np.ndarray:
+    """ISO 2631-1 ``W_k`` weighting (vertical) of ``x`` (n,) [m/s2] at ``fs`` [Hz]; see :func:`iso2631_weighting`."""
+    return iso2631_weighting(x, fs, "Wk")
 
 
 def peak_to_peak_values(x: np.ndarray) -> np.ndarray:
@@ -117,7 +163,7 @@ def peak_to_peak_values(x: np.ndarray) -> np.ndarray:
 
 
 def ride_quality(df: pd.DataFrame, columns: tuple[str, ...] = ("a_cx", "a_cy"), prefix: str = "",
-                 window: tuple[float, float] | None = None) -> pd.DataFrame:
+                 window: tuple[float, float] | None = None, weighting: str = "Wd") -> pd.DataFrame:
     """ISO 18738-1 style horizontal ride quality of a run.
 
     Parameters
@@ -131,6 +177,8 @@ def ride_quality(df: pd.DataFrame, columns: tuple[str, ...] = ("a_cx", "a_cy"), 
     window : (float, float), optional
         Evaluation interval [s] (after weighting the whole record), e.g. the
         constant-speed phase; default: the whole run.
+    weighting : str
+        ``"Wd"`` (horizontal, default) or ``"Wk"`` (vertical).
 
     Returns
     -------
@@ -138,18 +186,74 @@ def ride_quality(df: pd.DataFrame, columns: tuple[str, ...] = ("a_cx", "a_cy"), 
         Index = column names; ``max_pp`` and ``a95_pp`` of the W_d-weighted
         signal [m/s2], and the same in milli-g (``max_pp_mg``, ``a95_pp_mg``).
     """
+    if "time" not in df:
+        raise ValueError("results have no column 'time'")
     t = df["time"].to_numpy(dtype=float)
-    fs = 1.0 / float(t[1] - t[0])
-    keep = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
     rows = {}
     for name in columns:
         col = prefix + name
         if col not in df:
             raise ValueError(f"results have no column {col!r}")
-        pp = peak_to_peak_values(wd_weighting(df[col].to_numpy(), fs)[keep])
-        max_pp = float(pp.max()) if pp.size else 0.0
-        a95 = float(np.percentile(pp, 95)) if pp.size else 0.0
-        rows[name] = {"max_pp": max_pp, "a95_pp": a95,
-                      "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N}
+        rows[name] = peak_to_peak_summary(t, df[col].to_numpy(dtype=float), weighting, window)
     return pd.DataFrame.from_dict(rows, orient="index")
 
+
+def sample_rate(t: np.ndarray) -> float:
+    """Sampling rate [Hz] of a uniform time column ``t`` (n,) [s]; ``ValueError`` if not uniform."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 3:
+        raise ValueError("time: need at least 3 samples")
+    dt = np.diff(t)
+    if not np.all(dt > 0) or np.ptp(dt) > 1e-6 * dt.mean():
+        raise ValueError("time: must be uniformly sampled and increasing")
+    return 1.0 / float(dt.mean())
+
+
+def peak_to_peak_summary(t: np.ndarray, x: np.ndarray, weighting: str = "Wd",
+                         window: tuple[float, float] | None = None) -> dict[str, float]:
+    """Weighted max and A95 peak-to-peak of ``x`` (n,) [m/s2] sampled at ``t`` (n,) [s].
+
+    The whole record is weighted first (the filter's transient stays at the start),
+    then the ``window`` [s] is cut. Returns ``max_pp``, ``a95_pp`` [m/s2] and
+    ``max_pp_mg``, ``a95_pp_mg`` [milli-g].
+    """
+    t = np.asarray(t, dtype=float)
+    keep = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
+    pp = peak_to_peak_values(iso2631_weighting(x, sample_rate(t), weighting)[keep])
+    max_pp = float(pp.max()) if pp.size else 0.0
+    a95 = float(np.percentile(pp, 95)) if pp.size else 0.0
+    return {"max_pp": max_pp, "a95_pp": a95, "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N}
+
+
+def constant_speed_window(t: np.ndarray, v: np.ndarray, rtol: float = 0.005) -> tuple[float, float] | None:
+    """Longest interval [s] where |v| stays within ``rtol`` of its maximum; ``None`` if the car never moves."""
+    t, speed = np.asarray(t, dtype=float), np.abs(np.asarray(v, dtype=float))
+    if speed.size == 0 or speed.max() <= 0:
+        return None
+    near = speed >= (1.0 - rtol) * speed.max()
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], near.astype(int), [0]])))
+    starts, stops = edges[::2], edges[1::2] - 1
+    i = int(np.argmax(t[stops] - t[starts]))
+    return float(t[starts[i]]), float(t[stops[i]])
+
+
+
+def ensemble_summary(values: np.ndarray, confidence: float = 0.95) -> dict[str, float]:
+    """Mean, sd, 5/50/95 % percentiles and the ``confidence`` interval of the mean of ``values`` (n,).
+
+    The interval is Student's t, ``mean +- t_{n-1} sd / sqrt(n)``; NaN values
+    (failed runs) are left out and counted in ``n``'s absence. With fewer than
+    two values the sd and interval are NaN.
+    """
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    n = x.size
+    out = {"n": float(n), "mean": float(x.mean()) if n else np.nan,
+           "sd": float(x.std(ddof=1)) if n > 1 else np.nan}
+    for q in (5, 50, 95):
+        out[f"p{q}"] = float(np.percentile(x, q)) if n else np.nan
+    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * out["sd"] / np.sqrt(n)) if n > 1 else np.nan
+    out["ci_low"], out["ci_high"] = out["mean"] - half, out["mean"] + half
+    return out

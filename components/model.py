@@ -25,11 +25,16 @@ preloaded equilibrium; the contact force of roller ``i`` is
 ``f_i = F_pre + s_i k_c,i (q_i - e_i)``, with the facing ``s_i = +1`` for rollers
 whose contact a positive displacement compresses (2, 3, 6, 7, 8, 10) and
 ``-1`` for the others (1, 4, 5, 9, 11, 12), so ``+F_hx`` loads 3/6/7/10.
+
+Paper variants (:class:`ModelVariant`) reproduce what the paper prints where it
+differs from its own Lagrangian: the excitation signs of its force vector
+``F_12`` (:data:`PRINTED_EXCITATION_SIGNS`) and its K/C entries with their
+typos (:func:`printed_typos`). Both default to the Lagrangian.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -90,6 +95,91 @@ _AERO_IDX = np.array(AERO_DOF)
 _ROLLER_IDX = np.arange(N_CAR, N_DOF)
 
 
+EXCITATION_SIGN_VARIANTS = ("potential", "printed")
+MATRIX_VARIANTS = ("lagrangian", "printed")
+#: Signs of ``k_c,i e_i`` in the paper's printed force vector F_12 (Sec. 2.1), rollers 1..12;
+#: the potential of its Appendix A4 gives +1 for every roller.
+PRINTED_EXCITATION_SIGNS = np.array([-1, +1, -1, +1, -1, -1, +1, +1, -1, +1, -1, -1], dtype=float)
+
+
+@dataclass(frozen=True)
+class ModelVariant:
+    """Which of the paper's printed forms the model uses where they differ from its Lagrangian.
+
+    Attributes
+    ----------
+    excitation_signs : str
+        ``"potential"`` (default: ``+k_c,i e_i`` for every roller, from Appendix A4)
+        or ``"printed"`` (the signs of the printed F_12, :data:`PRINTED_EXCITATION_SIGNS`).
+    matrices : str
+        ``"lagrangian"`` (default) or ``"printed"``: K and C with the printed
+        entries that differ from the Lagrangian (:func:`printed_typos`).
+    """
+
+    excitation_signs: str = "potential"
+    matrices: str = "lagrangian"
+
+    def __post_init__(self) -> None:
+        if self.excitation_signs not in EXCITATION_SIGN_VARIANTS:
+            raise ValueError(f"excitation_signs must be one of {EXCITATION_SIGN_VARIANTS}, "
+                             f"got {self.excitation_signs!r}")
+        if self.matrices not in MATRIX_VARIANTS:
+            raise ValueError(f"matrices must be one of {MATRIX_VARIANTS}, got {self.matrices!r}")
+
+    @classmethod
+    def from_codes(cls, excitation_signs: int, matrices: int) -> "ModelVariant":
+        """Variant from the FMU's Integer codes (0 = default, 1 = printed)."""
+        def pick(names: tuple[str, ...], code: int, what: str) -> str:
+            if int(code) != code or not 0 <= int(code) < len(names):
+                raise ValueError(f"{what} must be 0..{len(names) - 1}, got {code!r}")
+            return names[int(code)]
+        return cls(pick(EXCITATION_SIGN_VARIANTS, excitation_signs, "excitation_signs"),
+                   pick(MATRIX_VARIANTS, matrices, "matrices"))
+
+    @property
+    def codes(self) -> tuple[int, int]:
+        """``(excitation_signs, matrices)`` as the FMU's Integer codes."""
+        return (EXCITATION_SIGN_VARIANTS.index(self.excitation_signs), MATRIX_VARIANTS.index(self.matrices))
+
+
+DEFAULT_VARIANT = ModelVariant()
+
+
+def printed_typos(p: ElevatorParams) -> tuple[dict[tuple[int, int], float], dict[tuple[int, int], float]]:
+    """Entries of the paper's printed K_s and C (0-based, 17 x 17) that differ from the Lagrangian.
+
+    Printed (Sec. 2.1) vs derived from Appendix A4/A5 (rows/columns 1-based as in the paper):
+
+    * ``K11(2,5) = -k_s`` (y_cf -- theta_z) with ``K11(5,2) = 0``; the Lagrangian has 0 for both;
+    * ``K11(5,5) = 8 k_s w_g`` instead of ``8 k_s w_g^2``;
+    * ``C11(5,5) = 8 c_gf w_g`` instead of ``8 c_gf w_g^2``;
+    * ``C12(5,12) = -c_gf w_g`` (theta_z -- x12) instead of ``+c_gf w_g``; the paper
+      defines ``C21 = C12^T``, so the twin ``C21(12,5)`` flips too.
+
+    Printed entries that cannot be entered as a matrix are left at the Lagrangian
+    value: row 1 of K12 and of C12 has 11 entries for 12 rollers, row 4 of C11 six
+    entries for five columns and rows 2-4 of C12 nine (the text we have may have
+    lost entries in extraction).
+
+    Returns
+    -------
+    K_s, C : dict (row, col) -> value [N/m, N.s/m]
+        The printed values of the differing entries.
+    """
+    ks, c, wg = p.k_s, p.c_gf, p.w_g
+    theta_z, y_cf, x12 = 4, 1, N_CAR + 11
+    K_s = {(y_cf, theta_z): -ks, (theta_z, theta_z): 8 * ks * wg}
+    C = {(theta_z, theta_z): 8 * c * wg, (theta_z, x12): -c * wg, (x12, theta_z): -c * wg}
+    return K_s, C
+
+
+def _with_entries(A: np.ndarray, entries: dict[tuple[int, int], float]) -> np.ndarray:
+    A = A.copy()
+    for (i, j), value in entries.items():
+        A[i, j] = value
+    return A
+
+
 def attachment_row(roller: RollerGeometry, p: ElevatorParams) -> np.ndarray:
     """Kinematic row ``G_i`` (5,) mapping car DOFs to the attachment displacement [m]."""
     h = p.h_1 if roller.level == "top" else -p.h_2
@@ -106,9 +196,19 @@ class ElevatorModel:
     ----------
     params : ElevatorParams
         Structural parameters.
+    variant : ModelVariant
+        Lagrangian (default) or the paper's printed excitation signs / matrices.
     """
 
     params: ElevatorParams = DEFAULT_PARAMS
+    variant: ModelVariant = field(default=DEFAULT_VARIANT)
+
+    @cached_property
+    def excitation_signs(self) -> np.ndarray:
+        """Sign of each roller's ``k_c,i e_i`` in the load vector : ndarray (12,) of +-1."""
+        if self.variant.excitation_signs == "printed":
+            return PRINTED_EXCITATION_SIGNS.copy()
+        return np.ones(N_ROLLER)
 
     @cached_property
     def facing(self) -> np.ndarray:
@@ -151,13 +251,19 @@ class ElevatorModel:
 
     @cached_property
     def C(self) -> np.ndarray:
-        """Damping matrix ``C = c_gf A^T A`` : ndarray (17, 17) [N.s/m]."""
-        return self.params.c_gf * self._AtA
+        """Damping matrix ``C = c_gf A^T A`` : ndarray (17, 17) [N.s/m] (printed entries for that variant)."""
+        C = self.params.c_gf * self._AtA
+        if self.variant.matrices == "printed":
+            C = _with_entries(C, printed_typos(self.params)[1])
+        return C
 
     @cached_property
     def K_s(self) -> np.ndarray:
-        """Suspension stiffness ``k_s A^T A`` : ndarray (17, 17) [N/m] (no contact)."""
-        return self.params.k_s * self._AtA
+        """Suspension stiffness ``k_s A^T A`` : ndarray (17, 17) [N/m] (no contact; printed entries for that variant)."""
+        K_s = self.params.k_s * self._AtA
+        if self.variant.matrices == "printed":
+            K_s = _with_entries(K_s, printed_typos(self.params)[0])
+        return K_s
 
     def K(self, k_c: np.ndarray) -> np.ndarray:
         """Stiffness matrix for contact stiffnesses ``k_c`` : ndarray (12,) [N/m] -> (17, 17) [N/m]."""
@@ -166,7 +272,9 @@ class ElevatorModel:
         return K
 
     def load(self, aero: np.ndarray, k_c: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """External load vector ``F = B aero + P^T (k_c e)`` : ndarray (17,).
+        """External load vector ``F = B aero + P^T (k_c s_e e)`` : ndarray (17,).
+
+        ``s_e`` are the :attr:`excitation_signs` (all +1 unless the printed variant).
 
         Parameters
         ----------
@@ -179,9 +287,18 @@ class ElevatorModel:
         """
         F = np.zeros(N_DOF)
         F[_AERO_IDX] = aero
-        F[N_CAR:] = k_c * e
+        F[N_CAR:] = k_c * self._signed(e)
         return F
 
     def compression(self, q: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """Change of contact compression ``s_i (q_i - e_i)`` : ndarray (12,) [m]."""
-        return self.facing * (q[N_CAR:] - e)
+        """Change of contact compression ``s_i (q_i - s_e,i e_i)`` : ndarray (12,) [m].
+
+        The printed excitation signs act as a rail irregularity ``s_e,i e_i``, so the
+        contact force stays consistent with the load vector of that variant.
+        """
+        return self.facing * (q[N_CAR:] - self._signed(e))
+
+    def _signed(self, e: np.ndarray) -> np.ndarray:
+        if self.variant.excitation_signs == "printed":
+            return self.excitation_signs * e
+        return e

@@ -17,6 +17,7 @@ import pandas as pd
 
 from components.aero import AERO_NAMES, AeroLoad
 from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
+from components.model import ModelVariant
 from components.params import DEFAULT_PARAMS, ElevatorParams
 from components.profile import SpeedProfile, paper_profile
 from components.rail import EXCITATION_NAMES, RailExcitation, TimeRailExcitation
@@ -64,6 +65,8 @@ class MonolithicConfig:
         Rail irregularity source.
     beta, gamma : float
         Newmark parameters.
+    variant : ModelVariant
+        Paper variant of the dynamics (printed excitation signs / matrices).
     """
 
     params: ElevatorParams = DEFAULT_PARAMS
@@ -76,6 +79,7 @@ class MonolithicConfig:
     rail: RailExcitation = field(default_factory=TimeRailExcitation)
     beta: float = 0.25
     gamma: float = 0.5
+    variant: ModelVariant = field(default_factory=ModelVariant)
 
 
 def source_signals(config: MonolithicConfig, t: np.ndarray) -> dict[str, np.ndarray]:
@@ -118,7 +122,8 @@ def run_monolithic(config: MonolithicConfig | None = None, progress: Progress | 
 def _integrate(config: MonolithicConfig, t: np.ndarray, loads: np.ndarray, e: np.ndarray,
                progress: Progress | None) -> np.ndarray:
     """Step the dynamics through the precomputed inputs; returns outputs (N, N_OUTPUTS)."""
-    dyn = ElevatorDynamics(config.params, config.dt, config.stiffness_mode, config.beta, config.gamma)
+    dyn = ElevatorDynamics(config.params, config.dt, config.stiffness_mode, config.beta, config.gamma,
+                           variant=config.variant)
     dyn.initialize(loads[0], e[0], t0=float(t[0]))
     out = np.empty((len(t), len(OUTPUT_NAMES)))
     out[0] = dyn.outputs()

@@ -28,6 +28,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from components.aero import AERO_NAMES
 from components.dynamics import OUTPUT_NAMES, STIFFNESS_MODES
 from components.dynamics import ElevatorDynamics as DynamicsModel
+from components.model import EXCITATION_SIGN_VARIANTS, MATRIX_VARIANTS, ModelVariant
 from components.params import DEFAULT_PARAMS, PARAM_INFO, ElevatorParams
 from components.rail import EXCITATION_NAMES
 from fmus._runtime import STEP_RTOL, AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
@@ -83,7 +84,15 @@ def _parameters() -> tuple[VarSpec, ...]:
         VarSpec("stiffness_mode", "parameter", "Integer", 1, None, f"contact stiffness model: {modes}"),
         VarSpec("substeps", "parameter", "Integer", 1, None,
                 "Newmark steps per communication step (inputs interpolated linearly)"),
+        VarSpec("excitation_signs", "parameter", "Integer", 0, None,
+                "paper variant, signs of k_c e in the load: " + _codes(EXCITATION_SIGN_VARIANTS)),
+        VarSpec("matrices", "parameter", "Integer", 0, None,
+                "paper variant, K and C: " + _codes(MATRIX_VARIANTS) + " (the paper's typos)"),
     )
+
+
+def _codes(names: Sequence[str]) -> str:
+    return ", ".join(f"{i} {name}" for i, name in enumerate(names))
 
 
 class ElevatorDynamics(AdapterSlave):
@@ -119,13 +128,17 @@ class ElevatorDynamics(AdapterSlave):
 
     def _model_key(self, dt: float) -> tuple:
         """Everything the model is constructed from (a restored state may reuse the model)."""
-        names = tuple(DEFAULT_PARAMS.as_dict()) + ("beta", "gamma", "stiffness_mode")
+        names = tuple(DEFAULT_PARAMS.as_dict()) + ("beta", "gamma", "stiffness_mode", "excitation_signs", "matrices")
         return (dt,) + tuple(self.values[name] for name in names)
 
     def _make_model(self, dt: float) -> DynamicsModel:
         params = ElevatorParams(**{name: self.values[name] for name in DEFAULT_PARAMS.as_dict()})
+        try:
+            variant = ModelVariant.from_codes(self.values["excitation_signs"], self.values["matrices"])
+        except ValueError as exc:
+            raise StepError(str(exc)) from exc
         model = DynamicsModel(params, dt, int(self.values["stiffness_mode"]),
-                              self.values["beta"], self.values["gamma"])
+                              self.values["beta"], self.values["gamma"], variant=variant)
         self.model_key = self._model_key(dt)
         return model
 

@@ -1,0 +1,96 @@
+"""Paper variants of the dynamics: printed excitation signs and printed matrices; the k_c calibration."""
+
+import numpy as np
+import pytest
+
+from components.dynamics import ElevatorDynamics
+from components.model import (N_CAR, N_DOF, PRINTED_EXCITATION_SIGNS, ElevatorModel, ModelVariant,
+                              printed_typos)
+from components.monolithic import MonolithicConfig, run_monolithic
+from components.params import (CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, PAPER_K_C_PRELOAD,
+                               calibrate_to_paper)
+
+RNG = np.random.default_rng(3)
+K_C = np.linspace(1.2e5, 1.4e5, 12)
+E = RNG.normal(0.0, 2e-4, 12)
+AERO = np.array([150.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def _models(**variant):
+    return ElevatorModel(DEFAULT_PARAMS), ElevatorModel(DEFAULT_PARAMS, ModelVariant(**variant))
+
+
+def test_printed_signs_flip_exactly_the_printed_rollers():
+    ours, printed = _models(excitation_signs="printed")
+    F0, F1 = ours.load(AERO, K_C, E), printed.load(AERO, K_C, E)
+    flipped = np.flatnonzero(PRINTED_EXCITATION_SIGNS < 0)
+    np.testing.assert_array_equal(flipped + 1, [1, 3, 5, 6, 9, 11, 12])  # the paper's minus signs
+    np.testing.assert_array_equal(F1[:N_CAR], F0[:N_CAR])
+    np.testing.assert_array_equal(F1[N_CAR + flipped], -F0[N_CAR + flipped])
+    kept = np.setdiff1d(np.arange(12), flipped)
+    np.testing.assert_array_equal(F1[N_CAR + kept], F0[N_CAR + kept])
+    # matrices untouched; the compression sees the same signed irregularity as the load
+    np.testing.assert_array_equal(printed.K(K_C), ours.K(K_C))
+    np.testing.assert_array_equal(printed.C, ours.C)
+    q = RNG.normal(0.0, 1e-4, N_DOF)
+    np.testing.assert_allclose(printed.compression(q, E), ours.compression(q, PRINTED_EXCITATION_SIGNS * E))
+
+
+def test_printed_matrices_differ_exactly_at_the_typos():
+    ours, printed = _models(matrices="printed")
+    p = DEFAULT_PARAMS
+    dK = printed.K(K_C) - ours.K(K_C)
+    dC = printed.C - ours.C
+    assert sorted(zip(*np.nonzero(dK))) == [(1, 4), (4, 4)]
+    assert sorted(zip(*np.nonzero(dC))) == [(4, 4), (4, 16), (16, 4)]
+    assert printed.K(K_C)[1, 4] == -p.k_s and printed.K(K_C)[4, 1] == 0.0
+    assert printed.K(K_C)[4, 4] == pytest.approx(8 * p.k_s * p.w_g)
+    assert ours.K(K_C)[4, 4] == pytest.approx(8 * p.k_s * p.w_g**2)
+    assert printed.C[4, 4] == pytest.approx(8 * p.c_gf * p.w_g)
+    assert printed.C[4, 16] == pytest.approx(-ours.C[4, 16]) == pytest.approx(-p.c_gf * p.w_g)
+    np.testing.assert_array_equal(printed.load(AERO, K_C, E), ours.load(AERO, K_C, E))
+    K_s, C = printed_typos(p)
+    assert set(K_s) == {(1, 4), (4, 4)} and set(C) == {(4, 4), (4, 16), (16, 4)}
+
+
+def test_variant_validation_and_codes():
+    with pytest.raises(ValueError, match="excitation_signs"):
+        ModelVariant(excitation_signs="flipped")
+    with pytest.raises(ValueError, match="matrices"):
+        ModelVariant.from_codes(0, 2)
+    v = ModelVariant.from_codes(1, 1)
+    assert v == ModelVariant("printed", "printed") and v.codes == (1, 1)
+
+
+def test_printed_signs_change_alpha_y_not_a_cy_mechanism():
+    base = dict(t_stop=1.0, dt=2e-3, stiffness_mode="fixed")
+    ours = run_monolithic(MonolithicConfig(**base))
+    printed = run_monolithic(MonolithicConfig(**base, variant=ModelVariant(excitation_signs="printed")))
+    assert not np.allclose(ours["alpha_y"], printed["alpha_y"])
+    # the printed signs act like flipping e on those rollers: f_c stays F_pre + s k_c (q - s_e e)
+    dyn = ElevatorDynamics(DEFAULT_PARAMS, 2e-3, "fixed", variant=ModelVariant(excitation_signs="printed"))
+    e = printed[[f"e_{i}" for i in range(1, 13)]].to_numpy()
+    assert np.isfinite(e).all() and dyn.model.excitation_signs[0] == -1
+
+
+def test_calibration_reproduces_the_paper_preload_stiffness_and_increase():
+    cal = calibrate_to_paper()
+    assert cal.k_c_preload == pytest.approx(PAPER_K_C_PRELOAD, rel=1e-9)
+    assert PAPER_K_C_PRELOAD == pytest.approx(1.3346e5, rel=1e-4)
+    assert cal.k_c_max / cal.k_c_preload == pytest.approx(1.052, rel=1e-9)
+    # the unloaded rollers soften more than the loaded stiffen (Eq. 4): the paper's -4.3 % is out of reach
+    assert cal.k_c_min / cal.k_c_preload - 1 < -0.043
+    # the shipped rounded constants are this calibration
+    assert CALIBRATED_PARAMS.E_r == pytest.approx(cal.params.E_r, rel=1e-4)
+    assert CALIBRATED_C_HX == pytest.approx(cal.C_hx, rel=1e-4)
+
+
+def test_calibrated_run_reaches_the_paper_range():
+    from components.aero import AeroCoefficients, AeroLoad
+
+    cfg = MonolithicConfig(params=CALIBRATED_PARAMS, aero=AeroLoad(coefficients=AeroCoefficients(C_hx=CALIBRATED_C_HX)),
+                           t_start=7.0, t_stop=9.0, dt=5e-3)
+    df = run_monolithic(cfg)
+    k = df[[f"k_c{i}" for i in range(1, 13)]].to_numpy()
+    assert k.max() == pytest.approx(1.404e5, rel=1e-4)
+    assert df[[f"k_c{i}" for i in (3, 6, 7, 10)]].to_numpy().max() == k.max()
