@@ -225,8 +225,13 @@ def peak_to_peak_summary(t: np.ndarray, x: np.ndarray, weighting: str = "Wd",
     return {"max_pp": max_pp, "a95_pp": a95, "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N}
 
 
-def constant_speed_window(t: np.ndarray, v: np.ndarray, rtol: float = 0.005) -> tuple[float, float] | None:
-    """Longest interval [s] where |v| stays within ``rtol`` of its maximum; ``None`` if the car never moves."""
+def constant_speed_window(t: np.ndarray, v: np.ndarray, rtol: float = 0.005,
+                          min_duration: float = 0.5) -> tuple[float, float] | None:
+    """Longest interval [s] where |v| stays within ``rtol`` of its maximum.
+
+    ``None`` if the car never moves or the interval is shorter than ``min_duration`` [s]
+    (a record that ends while the car still accelerates has no constant-speed phase).
+    """
     t, speed = np.asarray(t, dtype=float), np.abs(np.asarray(v, dtype=float))
     if speed.size == 0 or speed.max() <= 0:
         return None
@@ -234,6 +239,8 @@ def constant_speed_window(t: np.ndarray, v: np.ndarray, rtol: float = 0.005) -> 
     edges = np.flatnonzero(np.diff(np.concatenate([[0], near.astype(int), [0]])))
     starts, stops = edges[::2], edges[1::2] - 1
     i = int(np.argmax(t[stops] - t[starts]))
+    if t[stops[i]] - t[starts[i]] < min_duration:
+        return None
     return float(t[starts[i]]), float(t[stops[i]])
 
 

@@ -1,4 +1,4 @@
-"""``elevator-cosim`` command line: run, validate, export-ssp, inspect, build-fmus, paper.
+"""``elevator-cosim`` command line: run, validate, export-ssp, inspect, build-fmus, paper, sweep, ride-quality.
 
 Every expected failure ends in one line on stderr and an exit code: 2 for bad
 input (scenario, file, value), 1 for a failed run (results up to the failure
@@ -363,72 +363,6 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _paper_cosim(args: argparse.Namespace) -> Any:
-    """Both paper scenarios through the master, with the usual run artefacts per case."""
-    from cosim.scenario import shipped_scenario
-    from cosim.study import PAPER_SCENARIOS, PaperStudy, strip_prefix
-
-    overrides = [f"experiment.stop={args.stop!r}"] if args.stop is not None else []
-    show = not args.no_progress and sys.stderr.isatty()
-    frames = {}
-    for mode, case in PAPER_SCENARIOS.items():
-        outcome = run_scenario(shipped_scenario(case), args.output / case, overrides, show)
-        if outcome.error is not None:
-            raise CliError(f"{case}: run failed: {_one_line(outcome.error)}", EXIT_RUN_FAILED)
-        print(f"{case}: {outcome.wall_time:.2f} s wall, results in {args.output / case}")
-        frames[mode] = strip_prefix(outcome.results)
-    return PaperStudy(frames["fixed"], frames["quasi_static"])
-
-
-def _paper_monolithic(args: argparse.Namespace) -> Any:
-    """Both paper cases as monolithic runs of the components (the fast path)."""
-    from cosim.study import PAPER_SCENARIOS, PaperStudy, run_case
-
-    show = not args.no_progress and sys.stderr.isatty()
-    stop = 22.0 if args.stop is None else args.stop
-    frames = {}
-    for mode in PAPER_SCENARIOS:
-        progress = _Progress(show)
-        try:
-            frames[mode] = run_case(mode, "monolithic", t_stop=stop, progress=progress)
-        finally:
-            progress.close()
-    return PaperStudy(frames["fixed"], frames["quasi_static"])
-
-
-def cmd_paper(args: argparse.Namespace) -> int:
-    """``paper``: the seed paper's fixed vs time-varying comparison, table and figures."""
-    from cosim.plots import plot_study
-    from cosim.study import paper_table
-
-    study = _paper_monolithic(args) if args.monolithic else _paper_cosim(args)
-    table = paper_table(study)
-    args.output.mkdir(parents=True, exist_ok=True)
-    table.to_csv(args.output / "paper_comparison.csv")
-    print(table.to_string(float_format=lambda x: f"{x:.4g}"))
-    figures = plot_study(study.fixed, study.varying, args.output / "figures")
-    print(f"table in {args.output / 'paper_comparison.csv'}; {len(figures)} figures in {args.output / 'figures'}")
-    return EXIT_OK
-
-
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """``sweep PARAM V1 V2 ...``: the paper comparison over one parameter (monolithic path)."""
-    from cosim.plots import plot_sweep
-    from cosim.study import sweep
-
-    progress = _Progress(not args.no_progress and sys.stderr.isatty())
-    try:
-        frame = sweep(args.parameter, args.values, t_stop=args.stop, dt=args.step, progress=progress)
-    finally:
-        progress.close()
-    args.output.mkdir(parents=True, exist_ok=True)
-    frame.to_csv(args.output / "sweep.csv")
-    figure = plot_sweep(frame, args.output / "sweep.png")
-    print(frame.to_string(float_format=lambda x: f"{x:.4g}"))
-    print(f"table in {args.output / 'sweep.csv'}, figure {figure}")
-    return EXIT_OK
-
-
 # --------------------------------------------------------------------------- parser and main
 
 
@@ -466,22 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build-fmus", parents=[common], help="build AeroLoad, RailExcitation, ElevatorDynamics")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the build folder)")
     p.set_defaults(func=cmd_build_fmus)
-    p = sub.add_parser("sweep", parents=[common],
-                       help="time-varying vs fixed stiffness over one parameter (C_hx or a dynamics parameter)")
-    p.add_argument("parameter", help="C_hx or an ElevatorDynamics structural parameter, e.g. F_pre, k_s")
-    p.add_argument("values", type=float, nargs="+", help="values to try")
-    p.add_argument("-o", "--output", type=Path, default=Path("results") / "sweep", help="output folder")
-    p.add_argument("--stop", type=float, default=22.0, help="stop time of each run [s]")
-    p.add_argument("--step", type=float, default=1e-3, help="time step [s]")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_sweep)
-    p = sub.add_parser("paper", parents=[common], help="the paper's fixed vs time-varying comparison: table and figures")
-    p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")
-    p.add_argument("--stop", type=float, default=None, help="shorter stop time [s] for a quick look")
-    p.add_argument("--monolithic", action="store_true",
-                   help="fast path: the components in one process instead of the co-simulation")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_paper)
+    # study commands (elevator_cosim): paper ensemble, sweeps on the run engine, ride quality of any CSV
+    from elevator_cosim.commands import add_paper_parser, add_sweep_parser
+    from elevator_cosim.ride_quality import add_ride_quality_parser
+
+    for add in (add_paper_parser, add_sweep_parser, add_ride_quality_parser):
+        add(sub, [common])
     return parser
 
 

@@ -1,0 +1,234 @@
+"""The ``paper`` and ``sweep`` subcommands (argparse registration + handler pairs).
+
+``add_paper_parser(subparsers)`` / ``cmd_paper(args)`` and ``add_sweep_parser`` /
+``cmd_sweep``; the main CLI registers them. Handlers return the exit status and
+raise ``ValueError`` / ``FileNotFoundError`` for bad input (the CLI turns them
+into one line and exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import pandas as pd
+
+log = logging.getLogger(__name__)
+
+EXIT_OK, EXIT_RUN_FAILED = 0, 1
+
+
+class RunProgress:
+    """``progress(done, total)`` drawing a tqdm bar of runs on stderr (only on a terminal unless forced)."""
+
+    def __init__(self, enabled: bool, unit: str = "run") -> None:
+        self.enabled, self.unit, self.bar = enabled, unit, None
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit=self.unit, file=sys.stderr, dynamic_ncols=True)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _add_engine_options(p: argparse.ArgumentParser) -> None:
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="run on a Dask LocalCluster of N worker processes")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on a running Dask cluster, e.g. tcp://host:8786")
+    p.add_argument("--resume", action="store_true", help="keep finished runs of runs.csv, run only what is missing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _versions() -> dict[str, Any]:
+    from cosim.cli import package_versions
+
+    versions = package_versions()
+    for name in ("dask", "distributed", "pyarrow"):
+        try:
+            from importlib import metadata
+
+            versions[name] = metadata.version(name)
+        except Exception:  # noqa: BLE001 -- optional packages
+            versions[name] = None
+    return versions
+
+
+def write_parquet(frame: pd.DataFrame, path: Path) -> Path | None:
+    """``frame`` as Parquet when pyarrow is installed; ``None`` otherwise."""
+    try:
+        frame.to_parquet(path, index=False)
+    except ImportError:
+        log.info("pyarrow not installed: no %s", path.name)
+        return None
+    return path
+
+
+# --------------------------------------------------------------------------- paper
+
+
+def add_paper_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser] = ()) -> None:
+    """Register ``paper`` (the ensemble comparison with the paper)."""
+    from elevator_cosim.paper_study import DESIGNS, VARIANTS
+
+    p = subparsers.add_parser(
+        "paper", parents=list(parents),
+        help="the paper's fixed vs time-varying comparison over an ensemble of rail realisations: "
+             "runs.csv, summary.csv, report.md with figures")
+    p.add_argument("--seeds", default="0:10", help="rail seeds A:B (B excluded), A-B or a list (default 0:10)")
+    p.add_argument("--design", choices=DESIGNS, default="both",
+                   help="paired (same seed), unpaired (fixed seed s, time-varying seed s+N) or both (default, "
+                        "plus the fixed-vs-fixed null comparison)")
+    p.add_argument("--variant", action="append", choices=list(VARIANTS), default=None,
+                   help="model variant; repeatable (default: all)")
+    p.add_argument("--monolithic", action="store_true", help="batched in-process runs instead of co-simulations")
+    p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")
+    p.add_argument("--stop", type=float, default=22.0, help="ride duration [s] (default the paper's 22 s)")
+    p.add_argument("--step", type=float, default=1e-3, help="time step [s]")
+    p.add_argument("--no-figures", action="store_true", help="no recorded time histories in the report")
+    _add_engine_options(p)
+    p.set_defaults(func=cmd_paper)
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    """``paper``: run the ensemble (resumable), then write summary, report and manifest."""
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim.engine import Engine, RunStore
+    from elevator_cosim.report import write_report
+
+    seeds = ps.parse_seeds(args.seeds)
+    plan = ps.StudyPlan(args.variant or list(ps.VARIANTS), seeds, args.design, args.stop, args.step)
+    out: Path = args.output
+    out.mkdir(parents=True, exist_ok=True)
+    store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
+    engine = Engine(args.workers, args.scheduler)
+    backend = "monolithic (batched runner)" if args.monolithic else f"co-simulation, {engine.description}"
+    progress = RunProgress(not args.no_progress and sys.stderr.isatty())
+    t0 = time.perf_counter()
+    try:
+        if args.monolithic:
+            ps.run_monolithic_study(plan, store, progress)
+        else:
+            with engine:
+                ps.run_cosim_study(plan, store, engine, progress)
+    finally:
+        progress.close()
+    runs_wall = time.perf_counter() - t0
+    runs = store.frame()
+    wanted = {(v, str(s), c) for v, c, s in plan.runs}
+    runs = runs[[(v, str(s), c) in wanted for v, s, c in runs[list(ps.KEY_COLUMNS)].itertuples(index=False)]]
+    parquet = write_parquet(runs, out / "runs.parquet")
+    changes = ps.pair_changes(runs, seeds, args.design)
+    changes.to_csv(out / "changes.csv", index=False)
+    summary = ps.summarize(changes)
+    summary.to_csv(out / "summary.csv", index=False)
+    frames = None
+    if not args.no_figures:
+        frames = ps.recorded_pair(plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
+    failed = runs[runs["error"].fillna("").astype(str) != ""]
+    manifest = {
+        "command": "paper", "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "seeds": seeds, "seeds_text": args.seeds, "design": args.design, "variants": list(plan.variants),
+        "t_stop": args.stop, "dt": args.step, "backend": backend, "resume": args.resume,
+        "runs": len(runs), "failed": len(failed), "wall_time_s": round(time.perf_counter() - t0, 3),
+        "runs_wall_time_s": round(runs_wall, 3), "files": ["runs.csv"] + (["runs.parquet"] if parquet else [])
+        + ["changes.csv", "summary.csv", "report.md", "figures/"], "versions": _versions(),
+    }
+    report = write_report(out, manifest, runs, changes, summary, frames,
+                          f"variant {plan.variants[0]}, seed {seeds[0]}")
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    _print_summary(summary)
+    print(f"{len(runs)} runs ({len(failed)} failed) in {out}: runs.csv, summary.csv, {report.name}, manifest.json")
+    if len(failed):
+        print(f"failed runs (rows with their error in runs.csv): {len(failed)}; rerun with --resume", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    return EXIT_OK
+
+
+def _print_summary(summary: pd.DataFrame) -> None:
+    rows = summary[summary["statistic"] == "max_abs"]
+    cols = ["variant", "design", "signal", "n", "mean", "ci_low", "ci_high", "sd", "paper"]
+    print("% change of max |.|, time-varying vs fixed (ensemble mean, 95 % CI):")
+    print(rows[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+def add_sweep_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser] = ()) -> None:
+    """Register ``sweep SWEEP.toml`` and the classic ``sweep PARAM V1 V2 ...``."""
+    p = subparsers.add_parser(
+        "sweep", parents=list(parents),
+        help="a sweep file (base scenario, varied parameters, metrics) or PARAM V1 V2 ... (the paper's "
+             "fixed vs time-varying comparison over one parameter), on the run engine")
+    p.add_argument("target", help="a sweep .toml, or C_hx / an ElevatorDynamics structural parameter")
+    p.add_argument("values", type=float, nargs="*", help="values of PARAM (classic form)")
+    p.add_argument("-o", "--output", type=Path, default=Path("results") / "sweep", help="output folder")
+    p.add_argument("--stop", type=float, default=22.0, help="stop time of each run [s] (classic form)")
+    p.add_argument("--step", type=float, default=1e-3, help="time step [s] (classic form)")
+    _add_engine_options(p)
+    p.set_defaults(func=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``sweep``: every combination on the engine, one row per run in runs.csv as it finishes."""
+    from elevator_cosim import sweep as sw
+    from elevator_cosim.engine import Engine, RunStore, pending, run_specs
+
+    classic = not args.target.endswith(".toml")
+    if classic:
+        if not args.values:
+            raise ValueError(f"sweep {args.target}: give the values to try (or a sweep .toml file)")
+        sweep = sw.parameter_sweep(args.target, args.values, args.stop, args.step)
+    else:
+        if args.values:
+            raise ValueError("a sweep file takes no values")
+        sweep = sw.load_sweep(args.target)
+    specs = sweep.specs()
+    out: Path = args.output
+    out.mkdir(parents=True, exist_ok=True)
+    store = RunStore(out / "runs.csv", list(sweep.varied), specs[0].metric_columns(), resume=args.resume)
+    todo = pending(specs, store)
+    progress = RunProgress(not args.no_progress and sys.stderr.isatty())
+    t0 = time.perf_counter()
+    engine = Engine(args.workers, args.scheduler)
+    try:
+        with engine:
+            for _ in run_specs(todo, engine, store, progress):
+                pass
+    finally:
+        progress.close()
+    runs = store.frame()
+    write_parquet(runs, out / "runs.parquet")
+    failed = int((runs["error"].fillna("").astype(str) != "").sum())
+    manifest = {"command": "sweep", "target": args.target, "scenario": str(sweep.scenario),
+                "fixed": list(sweep.fixed), "varied": sweep.varied, "combine": sweep.combine,
+                "runs": len(runs), "ran_now": len(todo), "failed": failed, "engine": engine.description,
+                "wall_time_s": round(time.perf_counter() - t0, 3), "versions": _versions()}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2, default=str) + "\n", encoding="utf-8")
+    if classic:
+        from cosim.plots import plot_sweep
+
+        frame = sw.comparison_table(runs, next(iter(sweep.varied)))
+        frame.to_csv(out / "sweep.csv")
+        if len(frame):
+            plot_sweep(frame, out / "sweep.png")
+        print(frame.to_string(float_format=lambda x: f"{x:.4g}"))
+    else:
+        print(runs.drop(columns=["wall_time_s"]).to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    print(f"{len(runs)} runs ({failed} failed, {len(todo)} run now) in {out / 'runs.csv'}")
+    return EXIT_RUN_FAILED if failed else EXIT_OK

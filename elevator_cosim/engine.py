@@ -1,0 +1,342 @@
+"""Run engine for ensembles and sweeps of any scenario: in-process or on Dask distributed.
+
+A run is a :class:`RunSpec` (a scenario file, ``--set``-style overrides, the
+labels that identify it in the results, the metrics to keep). :func:`run_one`
+executes one spec through the master and returns a flat row; a failure becomes a
+row with its ``error`` text, never an exception, so one bad run does not stop the
+others. :class:`Engine` maps specs over a backend:
+
+* no workers, no scheduler: in this process, one run after the other;
+* ``workers=N``: a ``distributed.LocalCluster`` of N single-threaded worker
+  processes (pythonfmu FMUs run Python under the GIL: threads would not help);
+* ``scheduler="tcp://host:8786"``: a running cluster (``dask scheduler`` and
+  ``dask worker`` started by the user; the workers need this package installed).
+
+Rows arrive as runs finish; :class:`RunStore` appends each one to a CSV at once
+and, with ``resume``, reports which keys are already done (failed runs count as
+missing and run again).
+
+:func:`run_one` is the only place that touches the master (``cosim``): it
+resolves FMUs through a per-process cache, so each worker builds or locates the
+FMUs once and reuses the files across all its runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from components.metrics import RESPONSE_NAMES, constant_speed_window, peak_to_peak_summary
+
+log = logging.getLogger(__name__)
+
+STATISTICS = ("max_abs", "rms", "mean_abs")
+KNOWN_STATISTICS = ("max_abs", "rms", "mean_abs", "peak_to_peak", "min", "max", "mean")
+#: per-run ride-quality figures [milli-g]: W_d-weighted max / A95 peak-to-peak, whole run and constant speed
+RIDE_FIGURES = ("wd_max_pp_mg", "wd_a95_pp_mg", "wd_max_pp_mg_const", "wd_a95_pp_mg_const")
+Progress = Callable[[int, int], None]
+
+
+def _stat(x: np.ndarray, name: str) -> float:
+    if name == "max_abs":
+        return float(np.max(np.abs(x)))
+    if name == "rms":
+        return float(np.sqrt(np.mean(x * x)))
+    if name == "mean_abs":
+        return float(np.mean(np.abs(x)))
+    if name == "peak_to_peak":
+        return float(np.ptp(x))
+    if name in ("min", "max", "mean"):
+        return float(getattr(np, name)(x))
+    raise ValueError(f"unknown statistic {name!r} (known: {', '.join(KNOWN_STATISTICS)})")
+
+
+def find_column(df: pd.DataFrame, name: str) -> str:
+    """The column ``name`` of a results table, or the one whose ``component.`` suffix is ``name``."""
+    if name in df.columns:
+        return name
+    matches = [c for c in df.columns if c.rsplit(".", 1)[-1] == name]
+    if len(matches) != 1:
+        raise ValueError(f"results have {'no' if not matches else 'several'} column(s) {name!r}"
+                         + (f": {matches}" if matches else ""))
+    return matches[0]
+
+
+def signal_statistics(df: pd.DataFrame, signals: Sequence[str], statistics: Sequence[str] = STATISTICS,
+                      ride: Sequence[str] = (), speed: str | None = None) -> dict[str, float]:
+    """``{"<signal>.<stat>": value}`` of a recorded run, plus W_d ride figures of the ``ride`` signals.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Results with a ``time`` column [s].
+    signals : sequence of str
+        Column names (or their part after ``component.``).
+    statistics : sequence of str
+        Of ``max_abs``, ``rms``, ``mean_abs``, ``peak_to_peak``.
+    ride : sequence of str
+        Horizontal accelerations [m/s2] for :data:`RIDE_FIGURES`.
+    speed : str, optional
+        Speed column [m/s] giving the constant-speed window of the ``_const`` figures.
+    """
+    row: dict[str, float] = {}
+    for name in signals:
+        x = df[find_column(df, name)].to_numpy(dtype=float)
+        for stat in statistics:
+            row[f"{name}.{stat}"] = _stat(x, stat)
+    if ride:
+        t = df["time"].to_numpy(dtype=float)
+        window = constant_speed_window(t, df[find_column(df, speed)].to_numpy()) if speed else None
+        for name in ride:
+            x = df[find_column(df, name)].to_numpy(dtype=float)
+            row.update(ride_figures(t, x, name, window))
+    return row
+
+
+def ride_figures(t: np.ndarray, x: np.ndarray, name: str, window: tuple[float, float] | None) -> dict[str, float]:
+    """:data:`RIDE_FIGURES` of one horizontal acceleration ``x`` (n,) [m/s2] as ``{"<name>.<figure>": mg}``."""
+    whole = peak_to_peak_summary(t, x, "Wd")
+    const = peak_to_peak_summary(t, x, "Wd", window) if window else {"max_pp_mg": math.nan, "a95_pp_mg": math.nan}
+    return {f"{name}.wd_max_pp_mg": whole["max_pp_mg"], f"{name}.wd_a95_pp_mg": whole["a95_pp_mg"],
+            f"{name}.wd_max_pp_mg_const": const["max_pp_mg"], f"{name}.wd_a95_pp_mg_const": const["a95_pp_mg"]}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a scenario.
+
+    Attributes
+    ----------
+    labels : tuple of (str, value)
+        What identifies the run in the results (e.g. ``(("seed", 3), ("case", "fixed"))``).
+    scenario : str
+        Scenario ``.toml`` path.
+    overrides : tuple of str
+        ``comp.var=value`` / ``experiment.field=value`` settings.
+    signals, statistics : tuple of str
+        Metrics kept: ``<signal>.<stat>`` columns.
+    ride : tuple of str
+        Horizontal accelerations for the W_d ride figures; ``speed`` the speed column.
+    record : bool
+        Also return the recorded DataFrame (for figures); not written to the CSV.
+    """
+
+    labels: tuple[tuple[str, Any], ...]
+    scenario: str
+    overrides: tuple[str, ...] = ()
+    signals: tuple[str, ...] = RESPONSE_NAMES
+    statistics: tuple[str, ...] = STATISTICS
+    ride: tuple[str, ...] = ()
+    speed: str | None = None
+    record: bool = False
+
+    @property
+    def key(self) -> tuple:
+        """Label values, in label order (the resume key)."""
+        return tuple(str(v) for _, v in self.labels)
+
+    def metric_columns(self) -> list[str]:
+        """The metric columns a successful run of this spec fills."""
+        cols = [f"{s}.{stat}" for s in self.signals for stat in self.statistics]
+        return cols + [f"{s}.{fig}" for s in self.ride for fig in RIDE_FIGURES]
+
+
+@dataclass
+class RunResult:
+    """A finished run: its flat ``row`` (labels, metrics, ``error``, ``wall_time_s``) and optional ``frame``."""
+
+    row: dict[str, Any]
+    frame: pd.DataFrame | None = None
+
+
+@functools.lru_cache(maxsize=None)
+def _cached_fmu(fmu: str, scenario_dir: str | None) -> Path:
+    # one resolution (and, for builtin FMUs, one build) per worker process and FMU
+    from cosim.scenario import default_fmu_resolver
+
+    return Path(default_fmu_resolver(fmu, None if scenario_dir is None else Path(scenario_dir)))
+
+
+def cached_fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
+    """:func:`cosim.scenario.default_fmu_resolver` memoized per process."""
+    return _cached_fmu(fmu, None if scenario_dir is None else str(scenario_dir))
+
+
+def simulate(scenario: str | Path, overrides: Sequence[str] = ()) -> pd.DataFrame:
+    """Run one scenario with overrides through the master; the recorded DataFrame.
+
+    The single entry point of this package into ``cosim`` (scenario loading,
+    validation and execution).
+    """
+    from cosim.execution import Execution
+    from cosim.scenario import prepare_scenario
+
+    prepared = prepare_scenario(scenario, list(overrides), fmu_resolver=cached_fmu_resolver)
+    with Execution(prepared, fmu_resolver=cached_fmu_resolver) as execution:
+        return execution.run()
+
+
+def run_one(spec: RunSpec) -> RunResult:
+    """Run ``spec``; a failure is returned as a row whose ``error`` says what went wrong."""
+    row: dict[str, Any] = dict(spec.labels)
+    t0 = time.perf_counter()
+    frame = None
+    try:
+        frame = simulate(spec.scenario, spec.overrides)
+        row.update(signal_statistics(frame, spec.signals, spec.statistics, spec.ride, spec.speed))
+        row["error"] = ""
+    except Exception as exc:  # noqa: BLE001 -- a failed run is a result row, not the end of the ensemble
+        log.warning("run %s failed: %s", spec.key, exc)
+        row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    row["wall_time_s"] = round(time.perf_counter() - t0, 6)
+    return RunResult(row, frame if spec.record else None)
+
+
+class Engine:
+    """Maps a function over items, in-process or on Dask distributed; a context manager.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Start a ``LocalCluster`` of that many single-threaded worker processes.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``).
+    """
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None) -> None:
+        if workers is not None and scheduler is not None:
+            raise ValueError("give either workers or scheduler, not both")
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers, self.scheduler = workers, scheduler
+        self.client: Any = None
+        self._cluster: Any = None
+
+    @property
+    def description(self) -> str:
+        """Where the runs go, for manifests and messages."""
+        if self.scheduler:
+            return f"dask scheduler {self.scheduler}"
+        if self.workers:
+            return f"dask LocalCluster, {self.workers} worker processes"
+        return "in-process"
+
+    def __enter__(self) -> "Engine":
+        if self.scheduler or self.workers:
+            from distributed import Client, LocalCluster
+
+            if self.scheduler:
+                self.client = Client(self.scheduler)
+            else:
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None)
+                self.client = Client(self._cluster)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self.client = self._cluster = None
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        """``fn(item)`` for every item, yielded as each finishes (any order on a cluster)."""
+        if self.client is None:
+            for item in items:
+                yield fn(item)
+            return
+        from distributed import as_completed
+
+        futures = self.client.map(fn, list(items), pure=False)
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            self.client.cancel(futures)
+
+
+def run_specs(specs: Sequence[RunSpec], engine: Engine, store: "RunStore | None" = None,
+              progress: Progress | None = None) -> Iterator[RunResult]:
+    """Run ``specs`` on ``engine``, appending each row to ``store`` as it finishes."""
+    total = len(specs)
+    if progress is not None:
+        progress(0, total)
+    for done, result in enumerate(engine.map(run_one, specs), start=1):
+        if store is not None:
+            store.append(result.row)
+        if progress is not None:
+            progress(done, total)
+        yield result
+
+
+@dataclass
+class RunStore:
+    """A results CSV written one row at a time.
+
+    Parameters
+    ----------
+    path : Path
+        The CSV file.
+    key_columns : sequence of str
+        Label columns identifying a run.
+    metric_columns : sequence of str
+        Metric columns (empty for failed runs).
+    resume : bool
+        Keep the existing file and its successful rows; else start a new file.
+    """
+
+    path: Path
+    key_columns: Sequence[str]
+    metric_columns: Sequence[str]
+    resume: bool = False
+    columns: list[str] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+        self.columns = [*self.key_columns, *self.metric_columns, "error", "wall_time_s"]
+        if self.resume and self.path.exists():
+            old = self.frame()
+            missing = [c for c in self.key_columns if c not in old.columns]
+            if missing:
+                raise ValueError(f"cannot resume {self.path}: it has no column {missing[0]!r}")
+            # failed rows are dropped, so they run again; the file is rewritten in our column order
+            kept = old[old["error"].fillna("").astype(str) == ""] if "error" in old else old
+            self._write_header()
+            kept.reindex(columns=self.columns).to_csv(self.path, mode="a", header=False, index=False)
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._write_header()
+
+    def _write_header(self) -> None:
+        with open(self.path, "w", newline="", encoding="utf-8") as fh:
+            csv.writer(fh).writerow(self.columns)
+
+    def done_keys(self) -> set[tuple]:
+        """Keys (label values as strings) of the runs already in the file."""
+        df = self.frame()
+        return {tuple(str(v) for v in row) for row in df[list(self.key_columns)].itertuples(index=False)}
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        """Append one run's row (missing columns left empty) and flush it to disk."""
+        with open(self.path, "a", newline="", encoding="utf-8") as fh:
+            csv.DictWriter(fh, self.columns, extrasaction="ignore").writerow(dict(row))
+
+    def frame(self) -> pd.DataFrame:
+        """The file as a DataFrame (``error`` as text)."""
+        return pd.read_csv(self.path, dtype={"error": str}, keep_default_na=True)
+
+
+def pending(specs: Iterable[RunSpec], store: RunStore) -> list[RunSpec]:
+    """The specs whose key is not yet in ``store``."""
+    done = store.done_keys()
+    return [s for s in specs if s.key not in done]

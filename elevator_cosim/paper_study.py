@@ -1,0 +1,337 @@
+"""The paper's comparison (Qin & Yang 2021, Table 4) as an ensemble study over rail realisations.
+
+The paper compares one run at fixed contact stiffness with one at time-varying
+stiffness and reports the change of the peak responses. One random rail
+realisation per case makes that change noisy, so here every case runs for an
+ensemble of seeds, in one of these designs (``N`` seeds ``A .. A+N-1``):
+
+``paired``
+    both cases with the same seed ``s`` (same excitation): the change isolates the stiffness;
+``unpaired``
+    ``fixed`` with seed ``s``, ``time_varying`` with seed ``s + N`` (each its own excitation, as
+    two independent runs would be);
+``both`` (default)
+    both of the above, plus the null comparison ``fixed_vs_fixed`` (``fixed`` seed ``s`` vs seed ``s + N``):
+    the change an unpaired comparison shows with no stiffness change at all.
+
+Each :class:`PaperVariant` is one set of modelling choices (ours, the paper's
+printed signs or matrices, the calibrated k_c, all printed). Runs go through the
+batched monolithic runner (``monolithic=True``) or as co-simulations of the
+shipped scenarios on :mod:`elevator_cosim.engine` (in-process or Dask).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from components.aero import PAPER_COEFFICIENTS, AeroCoefficients, AeroLoad
+from components.metrics import RESPONSE_NAMES, ensemble_summary
+from components.model import DEFAULT_VARIANT, ModelVariant
+from components.monolithic import MonolithicConfig
+from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
+from components.profile import paper_profile
+from elevator_cosim.engine import RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs
+
+# The single import point of the batched ensemble runner (fast-physics issue); the
+# stand-in has the same signature and results until it is merged.
+try:
+    from components.ensemble import run_ensemble  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - depends on the merge state
+    from elevator_cosim.ensemble_standin import run_ensemble
+
+log = logging.getLogger(__name__)
+
+#: case -> stiffness mode of the dynamics
+CASES = {"fixed": "fixed", "time_varying": "quasi_static"}
+#: case -> shipped scenario of the co-simulation path
+CASE_SCENARIOS = {"fixed": "paper_fixed", "time_varying": "paper_timevarying"}
+DESIGNS = ("paired", "unpaired", "both")
+#: the paper's % change of max |.|, time-varying vs fixed (Sec. 4.3 and Conclusions); a_z not given
+PAPER_MAX_ABS_CHANGE = {"a_cx": 16.97, "a_cy": 8.04, "alpha_y": 15.13}
+RIDE_SIGNALS = ("a_cx", "a_cy")
+KEY_COLUMNS = ("variant", "seed", "case")
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class PaperVariant:
+    """One set of modelling choices for the comparison.
+
+    Attributes
+    ----------
+    name, description : str
+    model : ModelVariant
+        Excitation signs and matrices (ours or the paper's printed ones).
+    calibrated : bool
+        Use :data:`~components.params.CALIBRATED_PARAMS` and ``CALIBRATED_C_HX``
+        (k_c fitted to the paper's range) instead of the assumed defaults.
+    """
+
+    name: str
+    description: str
+    model: ModelVariant = DEFAULT_VARIANT
+    calibrated: bool = False
+
+    @property
+    def params(self) -> ElevatorParams:
+        """Structural parameters of the variant."""
+        return CALIBRATED_PARAMS if self.calibrated else DEFAULT_PARAMS
+
+    @property
+    def C_hx(self) -> float:
+        """Aero force coefficient of the variant."""
+        return CALIBRATED_C_HX if self.calibrated else PAPER_COEFFICIENTS.C_hx
+
+    def config(self, t_stop: float, dt: float) -> MonolithicConfig:
+        """Monolithic configuration of the variant (stiffness mode and seed set per run)."""
+        return MonolithicConfig(params=self.params, dt=dt, t_stop=t_stop, variant=self.model,
+                                aero=AeroLoad(coefficients=AeroCoefficients(C_hx=self.C_hx)))
+
+    def overrides(self) -> list[str]:
+        """Scenario overrides turning the shipped paper scenarios into this variant."""
+        signs, matrices = self.model.codes
+        out = [f"dyn.excitation_signs={signs}", f"dyn.matrices={matrices}", f"aero.C_hx={self.C_hx!r}"]
+        out += [f"dyn.{k}={v!r}" for k, v in self.params.as_dict().items() if v != DEFAULT_PARAMS.as_dict()[k]]
+        return out
+
+
+VARIANTS: dict[str, PaperVariant] = {v.name: v for v in (
+    PaperVariant("ours", "matrices from the Lagrangian, +k_c e for every roller (from the potential), "
+                         "assumed parameters"),
+    PaperVariant("printed_signs", "as ours, with the excitation signs of the paper's printed F_12",
+                 ModelVariant(excitation_signs="printed")),
+    PaperVariant("printed_matrices", "as ours, with the paper's printed K and C (typos included)",
+                 ModelVariant(matrices="printed")),
+    PaperVariant("calibrated", "as ours, with E_r and C_hx calibrated to the paper's k_c(F_pre) and +5.2 %",
+                 calibrated=True),
+    PaperVariant("literal", "the paper as printed: printed signs and matrices on the calibrated set",
+                 ModelVariant("printed", "printed"), calibrated=True),
+)}
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"A:B"`` (A inclusive, B exclusive), ``"A-B"`` inclusive or ``"1,4,9"`` -> list of seeds >= 0."""
+    text = text.strip()
+    try:
+        if ":" in text:
+            a, b = (int(x) for x in text.split(":"))
+            seeds = list(range(a, b))
+        elif "-" in text[1:]:
+            a, b = (int(x) for x in text.split("-"))
+            seeds = list(range(a, b + 1))
+        else:
+            seeds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--seeds: expected A:B, A-B or a comma list of integers, got {text!r}") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds: need distinct seeds >= 0, got {text!r}")
+    return seeds
+
+
+def comparison_pairs(seeds: Sequence[int], design: str) -> dict[str, list[tuple[tuple[str, int], tuple[str, int]]]]:
+    """The (reference run, compared run) pairs of each comparison, runs as ``(case, seed)``.
+
+    Unpaired comparisons take seed ``s + N`` (``N`` = number of seeds, offset past
+    the largest seed so that no seed is reused) for the compared run.
+    """
+    if design not in DESIGNS:
+        raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
+    seeds = [int(s) for s in seeds]
+    offset = max(len(seeds), max(seeds) - min(seeds) + 1)
+    out: dict[str, list] = {}
+    if design in ("paired", "both"):
+        out["paired"] = [(("fixed", s), ("time_varying", s)) for s in seeds]
+    if design in ("unpaired", "both"):
+        out["unpaired"] = [(("fixed", s), ("time_varying", s + offset)) for s in seeds]
+    if design == "both":
+        out["fixed_vs_fixed"] = [(("fixed", s), ("fixed", s + offset)) for s in seeds]
+    return out
+
+
+def required_runs(seeds: Sequence[int], design: str) -> list[tuple[str, int]]:
+    """Every ``(case, seed)`` the design needs, each once, fixed first then by seed."""
+    runs = {run for pairs in comparison_pairs(seeds, design).values() for pair in pairs for run in pair}
+    return sorted(runs, key=lambda r: (list(CASES).index(r[0]), r[1]))
+
+
+def metric_columns() -> list[str]:
+    """Per-run metric columns of ``runs.csv``."""
+    cols = [f"{s}.{stat}" for s in RESPONSE_NAMES for stat in STATISTICS]
+    return cols + [f"{s}.{fig}" for s in RIDE_SIGNALS for fig in RIDE_FIGURES]
+
+
+# --------------------------------------------------------------------------- running
+
+
+@dataclass
+class StudyPlan:
+    """What to run: variants, seeds, design, the ride and where results go."""
+
+    variants: Sequence[str]
+    seeds: Sequence[int]
+    design: str = "both"
+    t_stop: float = 22.0
+    dt: float = 1e-3
+    runs: list[tuple[str, str, int]] = field(init=False)
+
+    def __post_init__(self) -> None:
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown:
+            raise ValueError(f"unknown variant {unknown[0]!r} (known: {', '.join(VARIANTS)})")
+        self.runs = [(v, case, seed) for v in self.variants for case, seed in required_runs(self.seeds, self.design)]
+
+
+def _key(variant: str, seed: int, case: str) -> tuple:
+    return (str(variant), str(seed), str(case))
+
+
+def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | None = None) -> None:
+    """Run the plan's missing runs with the batched monolithic runner, appending rows to ``store``."""
+    done = store.done_keys()
+    todo = [(v, c, s) for v, c, s in plan.runs if _key(v, s, c) not in done]
+    total, count = len(todo), 0
+    if progress is not None:
+        progress(0, total)
+    for variant in plan.variants:
+        config = VARIANTS[variant].config(plan.t_stop, plan.dt)
+        for case, mode in CASES.items():
+            seeds = [s for v, c, s in todo if v == variant and c == case]
+            if not seeds:
+                continue
+            for row in _monolithic_rows(config, variant, case, mode, seeds):
+                store.append(row)
+                count += 1
+                if progress is not None:
+                    progress(count, total)
+
+
+def _monolithic_rows(config: MonolithicConfig, variant: str, case: str, mode: str,
+                     seeds: Sequence[int]) -> list[dict[str, Any]]:
+    import time
+
+    t0 = time.perf_counter()
+    try:
+        result = run_ensemble(config, seeds, (mode,), signals=RESPONSE_NAMES, statistics=STATISTICS, record=True)
+    except Exception as exc:  # noqa: BLE001 -- the batch fails as rows; other batches go on
+        log.warning("monolithic batch %s/%s failed: %s", variant, case, exc)
+        error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        return [{"variant": variant, "seed": s, "case": case, "error": error} for s in seeds]
+    wall = (time.perf_counter() - t0) / len(seeds)
+    t = result.time
+    _, v, _ = config.profile.evaluate(t)
+    from components.metrics import constant_speed_window
+
+    window = constant_speed_window(t, v)
+    rows = []
+    for i, rec in enumerate(result.stats.to_dict("records")):
+        row = {"variant": variant, "seed": int(rec["seed"]), "case": case}
+        row.update({k: rec[k] for k in rec if "." in k})
+        for name in RIDE_SIGNALS:
+            row.update(ride_figures(t, result.series[0, i, :, RESPONSE_NAMES.index(name)], name, window))
+        row.update(error="", wall_time_s=round(wall, 6))
+        rows.append(row)
+    return rows
+
+
+def cosim_specs(plan: StudyPlan, record: Iterable[tuple[str, str, int]] = ()) -> list[RunSpec]:
+    """One :class:`RunSpec` per run of the plan: the shipped paper scenario of its case, variant overrides."""
+    from cosim.scenario import shipped_scenario
+
+    record = set(record)
+    specs = []
+    for variant, case, seed in plan.runs:
+        overrides = VARIANTS[variant].overrides() + [f"rail.seed={seed}", f"experiment.stop={plan.t_stop!r}",
+                                                     f"experiment.step={plan.dt!r}"]
+        specs.append(RunSpec(labels=(("variant", variant), ("seed", seed), ("case", case)),
+                             scenario=str(shipped_scenario(CASE_SCENARIOS[case])), overrides=tuple(overrides),
+                             signals=RESPONSE_NAMES, statistics=STATISTICS, ride=RIDE_SIGNALS, speed="v",
+                             record=(variant, case, seed) in record))
+    return specs
+
+
+def run_cosim_study(plan: StudyPlan, store: RunStore, engine: Engine, progress: Progress | None = None) -> None:
+    """Run the plan's missing runs as co-simulations on ``engine``, appending rows to ``store`` as they finish."""
+    for _ in run_specs(pending(cosim_specs(plan), store), engine, store, progress):
+        pass
+
+
+def recorded_pair(variant: str, seed: int, t_stop: float, dt: float, monolithic: bool) -> dict[str, pd.DataFrame]:
+    """Full time series of both cases for one seed (the report's figures), unprefixed columns."""
+    from components.monolithic import run_monolithic
+    from elevator_cosim.ensemble_standin import with_seed
+
+    config = VARIANTS[variant].config(t_stop, dt)
+    if monolithic:
+        return {case: run_monolithic(replace(config, stiffness_mode=mode, rail=with_seed(config.rail, seed)))
+                for case, mode in CASES.items()}
+    from cosim.study import strip_prefix
+    from elevator_cosim.engine import simulate
+
+    plan = StudyPlan([variant], [seed], "paired", t_stop, dt)
+    return {spec.labels[2][1]: strip_prefix(simulate(spec.scenario, spec.overrides)) for spec in cosim_specs(plan)}
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def pair_changes(runs: pd.DataFrame, seeds: Sequence[int], design: str) -> pd.DataFrame:
+    """% change of every metric for every comparison pair.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``variant``, ``design`` (paired / unpaired / fixed_vs_fixed), ``seed_ref``,
+        ``seed_other`` and one column per metric: ``100 (other - ref) / ref`` [%].
+        A pair with a failed or missing run has NaN metrics.
+    """
+    metrics = [c for c in metric_columns() if c in runs.columns]
+    ok = runs[runs["error"].fillna("").astype(str) == ""] if "error" in runs else runs
+    table = ok.drop_duplicates(list(KEY_COLUMNS), keep="last").set_index(list(KEY_COLUMNS))
+    rows = []
+    for variant in dict.fromkeys(runs["variant"]):
+        for name, pairs in comparison_pairs(seeds, design).items():
+            for (case_r, seed_r), (case_o, seed_o) in pairs:
+                row = {"variant": variant, "design": name, "seed_ref": seed_r, "seed_other": seed_o}
+                try:
+                    ref = table.loc[(variant, seed_r, case_r), metrics].astype(float)
+                    other = table.loc[(variant, seed_o, case_o), metrics].astype(float)
+                    row.update((100.0 * (other - ref) / ref).to_dict())
+                except KeyError:
+                    row.update({m: math.nan for m in metrics})
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def summarize(changes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
+    """Ensemble statistics of the % changes per variant, design, signal and statistic, beside the paper.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``variant, design, signal, statistic, n, mean, sd, p5, p50, p95,
+        ci_low, ci_high, paper`` (``paper``: the paper's value for max_abs, else NaN) [%].
+    """
+    metrics = [c for c in changes.columns if "." in c]
+    rows = []
+    for (variant, design), group in changes.groupby(["variant", "design"], sort=False):
+        for metric in metrics:
+            signal, stat = metric.split(".", 1)
+            row = {"variant": variant, "design": design, "signal": signal, "statistic": stat}
+            row.update(ensemble_summary(group[metric].to_numpy(), confidence))
+            row["paper"] = PAPER_MAX_ABS_CHANGE.get(signal, math.nan) if stat == "max_abs" else math.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def ride_summary(runs: pd.DataFrame) -> pd.DataFrame:
+    """Mean and sd over seeds of the per-run W_d ride figures [mg], per variant and case."""
+    cols = [c for c in runs.columns if ".wd_" in c]
+    ok = runs[runs["error"].fillna("").astype(str) == ""] if "error" in runs else runs
+    out = ok.groupby(["variant", "case"], sort=False)[cols].agg(["mean", "std"])
+    return out
