@@ -225,18 +225,7 @@ def test_build_fmus(tmp_path, capsys):
                                                        "ElevatorDynamics.fmu"}
 
 
-def test_paper_command_cosim_equals_monolithic(tmp_path, capsys, builtin_fmus):
-    tables = {}
-    for flags in ([], ["--monolithic"]):
-        out_dir = tmp_path / ("mono" if flags else "cosim")
-        code, out, err = cli(capsys, "paper", "-o", str(out_dir), "--stop", "1.0", "--no-progress", *flags)
-        assert code == 0, err
-        assert "max |alpha_y| change [%]" in out and "16.97" in out  # the paper's figure beside ours
-        assert len(list((out_dir / "figures").glob("*.png"))) == 5
-        tables[bool(flags)] = pd.read_csv(out_dir / "paper_comparison.csv", index_col=0)
-    assert (tmp_path / "cosim" / "paper_fixed" / "results.csv").is_file()
-    # Gauss-Seidel co-simulation reproduces the monolithic run, so the study does too.
-    pd.testing.assert_frame_equal(tables[False], tables[True], rtol=1e-7)
+# The paper command (ensemble study) is tested in test_paper_study.py and test_engine.py.
 
 
 def test_ctrl_c_exits_130_and_keeps_results(tmp_path, capsys, builtin_fmus, monkeypatch):
