@@ -57,3 +57,32 @@ def test_ensemble_summary():
     half = 3.182446305284263 * s["sd"] / 2  # t_{0.975, 3}
     assert s["ci_high"] - s["mean"] == pytest.approx(half)
     assert np.isnan(ensemble_summary(np.array([1.0]))["sd"])
+
+
+def test_ride_quality_command(tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from cosim.cli import main
+
+    t = np.arange(22001) * 1e-3
+    v = np.interp(t, [0, 7, 9, 22], [0, 6.3, 6.3, 0])
+    x = 0.05 * np.sin(2 * np.pi * 1.0 * t) * (1 + (abs(v - 6.3) < 1e-9))  # doubled at constant speed
+    path = tmp_path / "measured.csv"
+    pd.DataFrame({"time": t, "acc_x": x, "acc_z": 0.2 * np.sin(2 * np.pi * 5.0 * t), "speed": v}).to_csv(path, index=False)
+    out = tmp_path / "rq.json"
+    assert main(["ride-quality", str(path), "--signal", "acc_x", "--speed", "speed", "-o", str(out)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report == json.loads(out.read_text()) and report["weighting"].startswith("W_d")
+    whole = report["signals"]["acc_x"]["whole_run"]["max_peak_to_peak"]
+    const = report["signals"]["acc_x"]["constant_speed"]["a95_peak_to_peak"]
+    assert whole["mg"] == pytest.approx(1e3 * whole["m/s2"] / 9.80665)
+    assert const["m/s2"] == pytest.approx(0.2 * 1.011, rel=0.02)  # W_d passes 1 Hz at 1.011
+    assert report["constant_speed_window_s"][0] == pytest.approx(7.0, abs=0.1)
+    assert main(["ride-quality", str(path), "--signal", "acc_z", "--axis", "vertical"]) == 0
+    vertical = json.loads(capsys.readouterr().out)
+    assert vertical["weighting"].startswith("W_k") and "constant_speed" not in vertical["signals"]["acc_z"]
+    assert vertical["signals"]["acc_z"]["whole_run"]["max_peak_to_peak"]["m/s2"] == pytest.approx(0.4 * 1.039, rel=0.02)
+    assert main(["ride-quality", str(path), "--signal", "acc_y"]) == 2
+    assert "no column 'acc_y'" in capsys.readouterr().err
