@@ -22,6 +22,7 @@ from components.aero import AeroCoefficients, AeroLoad  # noqa: E402
 from components.dynamics import ElevatorDynamics  # noqa: E402
 from components.metrics import RESPONSE_NAMES, constant_speed_window  # noqa: E402
 from components.params import PAPER_K_C_MAX, PAPER_K_C_MIN, PAPER_K_C_PRELOAD, PAPER_PEAK_SPEED  # noqa: E402
+from cosim.plots import amplitude_spectrum  # noqa: E402
 from elevator_cosim.paper_study import PAPER_MAX_ABS_CHANGE, VARIANTS, PaperVariant  # noqa: E402
 
 #: roller groups of the paper's Figs. 9-10: loaded by +F_hx, unloaded, y-rollers
@@ -128,12 +129,6 @@ def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided amplitude spectrum of ``x`` (n,) sampled at ``t`` (n,) [s]: (f [Hz], |X|)."""
-    X = np.fft.rfft(x - np.mean(x))
-    return np.fft.rfftfreq(len(x), float(t[1] - t[0])), 2.0 * np.abs(X) / len(x)
 
 
 def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> Path:
