@@ -94,3 +94,17 @@ def test_calibrated_run_reaches_the_paper_range():
     k = df[[f"k_c{i}" for i in range(1, 13)]].to_numpy()
     assert k.max() == pytest.approx(1.404e5, rel=1e-4)
     assert df[[f"k_c{i}" for i in (3, 6, 7, 10)]].to_numpy().max() == k.max()
+
+
+@pytest.mark.parametrize("variant", ["calibrated", "literal"])
+@pytest.mark.parametrize("case", ["fixed", "timevarying"])
+def test_variant_scenarios_match_the_study_variants(variant, case):
+    from cosim.scenario import load_scenario, shipped_scenario
+    from elevator_cosim.paper_study import VARIANTS
+
+    sc = load_scenario(shipped_scenario(f"paper_{variant}_{case}"))
+    params = {c.name: c.parameters for c in sc.components}
+    v = VARIANTS[variant]
+    assert params["aero"]["C_hx"] == v.C_hx and params["dyn"]["E_r"] == v.params.E_r
+    assert (params["dyn"].get("excitation_signs", 0), params["dyn"].get("matrices", 0)) == v.model.codes
+    assert params["dyn"]["stiffness_mode"] == (0 if case == "fixed" else 1)
