@@ -148,3 +148,19 @@ def test_paper_command_cosim_equals_monolithic(tmp_path, capsys, builtin_fmus):
         runs[bool(flags)] = pd.read_csv(out / "runs.csv").drop(columns="wall_time_s")
     pd.testing.assert_frame_equal(runs[False], runs[True], rtol=1e-9)
     capsys.readouterr()
+
+
+@pytest.mark.slow
+def test_scheduler_address_of_a_running_cluster(builtin_fmus):
+    from distributed import LocalCluster
+
+    specs = [_spec(s) for s in (5, 6)]
+    local = [r.row for r in run_specs(specs, Engine())]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with Engine(scheduler=cluster.scheduler_address) as engine:
+            assert cluster.scheduler_address in engine.description
+            remote = sorted((r.row for r in run_specs(specs, engine)), key=lambda r: r["seed"])
+    for mine, theirs in zip(local, remote):
+        assert theirs["error"] == "" and theirs["a_cx.max_abs"] == mine["a_cx.max_abs"]
+    with pytest.raises(ValueError, match="either workers or scheduler"):
+        Engine(workers=2, scheduler="tcp://localhost:8786")
