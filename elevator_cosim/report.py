@@ -228,7 +228,7 @@ def write_report(out_dir: Path, manifest: Mapping[str, Any], runs: pd.DataFrame,
         lines += [f"### {v}: {VARIANTS[v].description}", ""] + table4(summary, v) + [""]
         hist = plot_histograms(changes, v, fig_dir / f"hist_{v}.png")
         lines += [f"![histograms {v}](figures/{hist.name})", ""]
-        lines += ["RMS and mean |·| (paired / unpaired means in summary.csv):", ""] + table4(summary, v, "rms") + [""]
+        lines += ["% change of the RMS (mean |·| in summary.csv):", ""] + table4(summary, v, "rms") + [""]
     lines += ["## Ride quality (ISO 18738-1 style, W_d per ISO 2631-1, milli-g)", "",
               "Ensemble mean ± sd over the seeds of each case; the constant-speed window is where |v| stays "
               "within 0.5 % of its maximum (7–9 s in the paper profile). The paper gives no ride-quality "
