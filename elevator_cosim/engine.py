@@ -234,6 +234,11 @@ class Engine:
         if self.scheduler or self.workers:
             from distributed import Client, LocalCluster
 
+            # distributed logs every worker start/stop at INFO; follow the application's level
+            if logging.getLogger().getEffectiveLevel() > logging.DEBUG:
+                for name in ("distributed", "tornado"):
+                    logging.getLogger(name).setLevel(logging.WARNING)
+
             if self.scheduler:
                 self.client = Client(self.scheduler)
             else:
