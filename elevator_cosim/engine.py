@@ -254,18 +254,28 @@ class Engine:
             self._cluster.close()
         self.client = self._cluster = None
 
-    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
-        """``fn(item)`` for every item, yielded as each finishes (any order on a cluster)."""
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[Any, Any]]:
+        """``(item, fn(item))`` for every item, yielded as each finishes (any order on a cluster).
+
+        When the task itself is lost (a worker process died, e.g. an FMU crashed it),
+        the result is the exception instead, so the other items go on.
+        """
+        items = list(items)
         if self.client is None:
             for item in items:
-                yield fn(item)
+                yield item, fn(item)
             return
         from distributed import as_completed
 
-        futures = self.client.map(fn, list(items), pure=False)
+        futures = self.client.map(fn, items, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
         try:
             for future in as_completed(futures):
-                yield future.result()
+                try:
+                    result = future.result()
+                except Exception as exc:  # noqa: BLE001 -- a lost task is one failed item
+                    result = exc
+                yield items[index[future.key]], result
         finally:
             self.client.cancel(futures)
 
@@ -276,7 +286,10 @@ def run_specs(specs: Sequence[RunSpec], engine: Engine, store: "RunStore | None"
     total = len(specs)
     if progress is not None:
         progress(0, total)
-    for done, result in enumerate(engine.map(run_one, specs), start=1):
+    for done, (spec, result) in enumerate(engine.map(run_one, specs), start=1):
+        if isinstance(result, BaseException):
+            error = f"task lost: {type(result).__name__}: {' '.join(str(result).split())}"
+            result = RunResult({**dict(spec.labels), "error": error})
         if store is not None:
             store.append(result.row)
         if progress is not None:

@@ -164,3 +164,15 @@ def test_scheduler_address_of_a_running_cluster(builtin_fmus):
         assert theirs["error"] == "" and theirs["a_cx.max_abs"] == mine["a_cx.max_abs"]
     with pytest.raises(ValueError, match="either workers or scheduler"):
         Engine(workers=2, scheduler="tcp://localhost:8786")
+
+
+def test_lost_task_becomes_an_error_row(monkeypatch):
+    class FakeEngine(Engine):
+        def map(self, fn, items):
+            for item in items:
+                yield item, (RuntimeError("worker died") if item.key == ("1",) else fn(item))
+
+    specs = [_spec(0, scenario="missing.toml"), _spec(1)]
+    rows = [r.row for r in run_specs(specs, FakeEngine())]
+    assert rows[1] == {"seed": 1, "error": "task lost: RuntimeError: worker died"}
+    assert "missing.toml" in rows[0]["error"]
