@@ -24,18 +24,17 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable, Sequence
 
-import numpy as np
 import pandas as pd
 
 from components.aero import PAPER_COEFFICIENTS, AeroCoefficients, AeroLoad
-from components.metrics import RESPONSE_NAMES, ensemble_summary
+from components.metrics import RESPONSE_NAMES, constant_speed_window, ensemble_summary
 from components.model import DEFAULT_VARIANT, ModelVariant
 from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
-from components.profile import paper_profile
 from elevator_cosim.engine import RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs
 
 # The single import point of the batched ensemble runner (fast-physics issue); the
@@ -213,8 +212,6 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
 
 def _monolithic_rows(config: MonolithicConfig, variant: str, case: str, mode: str,
                      seeds: Sequence[int]) -> list[dict[str, Any]]:
-    import time
-
     t0 = time.perf_counter()
     try:
         result = run_ensemble(config, seeds, (mode,), signals=RESPONSE_NAMES, statistics=STATISTICS, record=True)
@@ -225,8 +222,6 @@ def _monolithic_rows(config: MonolithicConfig, variant: str, case: str, mode: st
     wall = (time.perf_counter() - t0) / len(seeds)
     t = result.time
     _, v, _ = config.profile.evaluate(t)
-    from components.metrics import constant_speed_window
-
     window = constant_speed_window(t, v)
     rows = []
     for i, rec in enumerate(result.stats.to_dict("records")):
@@ -327,11 +322,3 @@ def summarize(changes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
             row["paper"] = PAPER_MAX_ABS_CHANGE.get(signal, math.nan) if stat == "max_abs" else math.nan
             rows.append(row)
     return pd.DataFrame(rows)
-
-
-def ride_summary(runs: pd.DataFrame) -> pd.DataFrame:
-    """Mean and sd over seeds of the per-run W_d ride figures [mg], per variant and case."""
-    cols = [c for c in runs.columns if ".wd_" in c]
-    ok = runs[runs["error"].fillna("").astype(str) == ""] if "error" in runs else runs
-    out = ok.groupby(["variant", "case"], sort=False)[cols].agg(["mean", "std"])
-    return out
