@@ -1,4 +1,4 @@
-"""``elevator-cosim`` command line: run, validate, export-ssp, inspect, build-fmus, paper, sweep.
+"""``elevator-cosim`` command line: run, validate, export-ssp, inspect, build-fmus, paper, sweep, ride-quality.
 
 Failure policy (the README's "Exit codes")
     0 success; 2 bad input, one line naming the file, key or option; 1 a run
@@ -50,7 +50,7 @@ EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1
 PACKAGES = ("numpy", "scipy", "pandas", "fmpy", "pythonfmu", "elevator-cosim")
 PEAK_VARIABLES = ("a_cx", "a_cy", "alpha_y")
 #: modules that register further subcommands with :func:`command` (imported by :func:`build_parser`)
-COMMAND_MODULES: tuple[str, ...] = ()
+COMMAND_MODULES: tuple[str, ...] = ("elevator_cosim.commands", "elevator_cosim.ride_quality")
 #: runs estimated longer than this [s] announce their estimate before the progress bar
 ANNOUNCE_AFTER = 5.0
 REPORT_URL = "https://github.com/elevator-cosim/elevator-cosim/issues"
@@ -582,97 +582,6 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     print(f"FMUs in {out}")
     for path in (result.values() if isinstance(result, dict) else (result or [])):
         print(f"  {path}")
-    return EXIT_OK
-
-
-def _paper_cosim(args: argparse.Namespace) -> Any:
-    """Both paper scenarios through the master, with the usual run artefacts per case."""
-    from elevator_cosim.resolver import shipped_scenario
-    from elevator_cosim.study import PAPER_SCENARIOS, PaperStudy, strip_prefix
-
-    overrides = [f"experiment.stop={args.stop!r}"] if args.stop is not None else []
-    show = _show_progress(args)
-    frames = {}
-    for mode, case in PAPER_SCENARIOS.items():
-        outcome = run_scenario(shipped_scenario(case), args.output / case, overrides, show)
-        if isinstance(outcome.error, KeyboardInterrupt):
-            raise CliError(f"{case}: interrupted; the rows so far are in {args.output / case}", EXIT_INTERRUPTED)
-        if outcome.error is not None:
-            raise CliError(f"{case}: run failed: {_one_line(outcome.error)}", EXIT_RUN_FAILED)
-        print(f"{case}: {outcome.wall_time:.2f} s wall, results in {args.output / case}")
-        frames[mode] = strip_prefix(outcome.results)
-    return PaperStudy(frames["fixed"], frames["quasi_static"])
-
-
-def _paper_monolithic(args: argparse.Namespace) -> Any:
-    """Both paper cases as monolithic runs of the components (the fast path)."""
-    from elevator_cosim.study import PAPER_SCENARIOS, PaperStudy, run_case
-
-    stop = 22.0 if args.stop is None else args.stop
-    frames = {}
-    for mode in PAPER_SCENARIOS:
-        progress = _Progress(_show_progress(args))
-        try:
-            frames[mode] = run_case(mode, "monolithic", t_stop=stop, progress=progress)
-        finally:
-            progress.close()
-    return PaperStudy(frames["fixed"], frames["quasi_static"])
-
-
-def _paper_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")
-    p.add_argument("--stop", type=float, default=None, help="shorter stop time [s] for a quick look")
-    p.add_argument("--monolithic", action="store_true",
-                   help="fast path: the components in one process instead of the co-simulation")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-@command("paper", "the paper's fixed vs time-varying comparison: table and figures", configure=_paper_args)
-def cmd_paper(args: argparse.Namespace) -> int:
-    """``paper``: the seed paper's fixed vs time-varying comparison, table and figures."""
-    from elevator_cosim.plots import plot_study
-    from elevator_cosim.study import paper_table
-
-    if args.output.exists() and not args.output.is_dir():
-        raise CliError(f"-o {args.output}: is a file, not a folder")
-    study = _paper_monolithic(args) if args.monolithic else _paper_cosim(args)
-    table = paper_table(study)
-    args.output.mkdir(parents=True, exist_ok=True)
-    table.to_csv(args.output / "paper_comparison.csv")
-    print(table.to_string(float_format=lambda x: f"{x:.4g}"))
-    figures = plot_study(study.fixed, study.varying, args.output / "figures")
-    print(f"table in {args.output / 'paper_comparison.csv'}; {len(figures)} figures in {args.output / 'figures'}")
-    return EXIT_OK
-
-
-def _sweep_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("parameter", help="C_hx or an ElevatorDynamics structural parameter, e.g. F_pre, k_s")
-    p.add_argument("values", type=float, nargs="+", help="values to try")
-    p.add_argument("-o", "--output", type=Path, default=Path("results") / "sweep", help="output folder")
-    p.add_argument("--stop", type=float, default=22.0, help="stop time of each run [s]")
-    p.add_argument("--step", type=float, default=1e-3, help="time step [s]")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-@command("sweep", "time-varying vs fixed stiffness over one parameter (C_hx or a dynamics parameter)",
-         configure=_sweep_args)
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """``sweep PARAM V1 V2 ...``: the paper comparison over one parameter (monolithic path)."""
-    from elevator_cosim.plots import plot_sweep
-    from elevator_cosim.study import sweep
-
-    if args.output.exists() and not args.output.is_dir():
-        raise CliError(f"-o {args.output}: is a file, not a folder")
-    progress = _Progress(_show_progress(args))
-    try:
-        frame = sweep(args.parameter, args.values, t_stop=args.stop, dt=args.step, progress=progress)
-    finally:
-        progress.close()
-    args.output.mkdir(parents=True, exist_ok=True)
-    frame.to_csv(args.output / "sweep.csv")
-    figure = plot_sweep(frame, args.output / "sweep.png")
-    print(frame.to_string(float_format=lambda x: f"{x:.4g}"))
-    print(f"table in {args.output / 'sweep.csv'}, figure {figure}")
     return EXIT_OK
 
 
