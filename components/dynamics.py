@@ -29,8 +29,10 @@ import numpy as np
 
 from components.contact import HertzLineContact
 from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
-from components.newmark import BlockSolver, NewmarkState, NewmarkStepper
+from components.newmark import BlockSolver, NewmarkCoefficients, NewmarkState, NewmarkStepper
 from components.params import DEFAULT_PARAMS, ElevatorParams
+from components.statics import CondensedStatics
+from components.transition import N_STATE, NewmarkTransition
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +77,8 @@ class ContactSet:
         return self.law.force_from_deflection(self.delta0 + compression)
 
     def secant(self, f: np.ndarray) -> np.ndarray:
-        """Secant stiffness (12,) [N/m]; 0 for rollers that lost contact."""
+        """Secant stiffness (..., 12) [N/m]; 0 for rollers that lost contact."""
+        f = np.asarray(f, dtype=float)
         k = np.zeros_like(f)
         on = f > 0
         k[on] = self.law.secant_stiffness(f[on])
@@ -100,6 +103,14 @@ class ContactSet:
 class ElevatorDynamics:
     """Car--roller dynamics of the 17-DOF model, stepped with Newmark-beta.
 
+    The linear modes (``fixed``, ``quasi_static``) step in transition-matrix form
+    (:class:`~components.transition.NewmarkTransition`: one matrix-vector product
+    per step, plus a roller-diagonal correction when ``k_c`` changes) and solve the
+    quasi-static equilibrium condensed to the car's 5 DOFs
+    (:class:`~components.statics.CondensedStatics`), warm-started from the last
+    two steps. The nonlinear mode uses :class:`~components.newmark.NewmarkStepper`
+    with Newton iterations.
+
     Parameters
     ----------
     params : ElevatorParams
@@ -118,13 +129,41 @@ class ElevatorDynamics:
         self.contacts = ContactSet(self.model)
         self.mode = stiffness_mode_name(stiffness_mode)
         self.dt, self.beta, self.gamma = float(dt), float(beta), float(gamma)
+        self.coeffs = NewmarkCoefficients(self.dt, self.beta, self.gamma)
         self._idx = np.arange(N_CAR, N_DOF)
         self._stepper: NewmarkStepper | None = None
+        self._transition: NewmarkTransition | None = None
+        self._statics: CondensedStatics | None = None
+        self._started = False
         self._e = np.zeros(N_ROLLER)
         self._q_static = np.zeros(N_DOF)
         self._q_static_prev = np.zeros(N_DOF)
         self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
         self.f_c = np.full(N_ROLLER, self.contacts.F_pre)
+        # linear modes: state [q, v, a] and the step input buffer [X_n, aero, e]
+        self._xu = np.zeros(N_STATE + 17)
+        self._n = 0
+        self._t0 = 0.0
+        self._c: np.ndarray | None = None  # stiffness factor of the transition (None: k_ref)
+        self._sweeps = 0
+        self._aero_last: list[float] | None = None
+        # quasi-static solution (q_c (5,), f (12,)) at the last two steps: ((q_n, q_n-1), (f_n, f_n-1))
+        self._static = ((np.zeros(N_CAR),) * 2, (np.full(N_ROLLER, self.contacts.F_pre),) * 2)
+        self._X = self._xu[:N_STATE].copy()  # the current state; a fresh array every step
+
+    @property
+    def transition(self) -> NewmarkTransition:
+        """Transition matrices of the linear modes (built on first use)."""
+        if self._transition is None:
+            self._transition = NewmarkTransition(self.model, self.coeffs, np.full(N_ROLLER, self.contacts.k_pre))
+        return self._transition
+
+    @property
+    def statics(self) -> CondensedStatics:
+        """The condensed quasi-static contact solver."""
+        if self._statics is None:
+            self._statics = CondensedStatics(self.model, self.contacts.law, self.contacts.F_pre)
+        return self._statics
 
     # -- contact laws -------------------------------------------------------------
     def _internal_force(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,14 +178,20 @@ class ElevatorDynamics:
     def static_contact_forces(self, aero: np.ndarray, tol: float = 1e-9, max_iter: int = 50) -> np.ndarray:
         """Contact forces (12,) [N] of the static equilibrium under ``aero`` (5,), rail at rest.
 
-        Solves ``K_s q + g(q) = B aero`` by Newton's method until the force
-        residual is below ``tol`` [N]. Warm-started from the previous solution:
-        one iteration per step while the load changes smoothly, none while it holds.
+        Condensed Newton (:class:`~components.statics.CondensedStatics`) from the
+        linearized solution; where a contact is lost it falls back to Newton on the
+        full 17-DOF model with the lift-off law, to a force residual of ``tol`` [N].
         """
+        try:
+            return self.statics.solve(np.asarray(aero, dtype=float), max_iter=max_iter)[1]
+        except ValueError:
+            return self._static_full(np.asarray(aero, dtype=float), tol, max_iter)
+
+    def _static_full(self, aero: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
+        """Static equilibrium on the full model (handles lift-off: ``f = 0``)."""
         K_s = self.model.K_s
         F = self.model.load(aero, np.zeros(N_ROLLER), np.zeros(N_ROLLER))
         e0 = np.zeros(N_ROLLER)
-        # linear predictor from the last two solutions: the load is smooth in time
         q = 2.0 * self._q_static - self._q_static_prev
         for _ in range(max_iter):
             g_r, k_t, f = self.contacts.restoring(self.model.compression(q, e0))
@@ -160,15 +205,54 @@ class ElevatorDynamics:
             q = q + BlockSolver(J, N_CAR).solve(r)
         raise RuntimeError(f"static contact equilibrium under aero loads {aero} did not converge")
 
+    def _track_static(self, aero: np.ndarray) -> np.ndarray:
+        """Quasi-static contact forces (12,) at the next step, warm-started (linear predictor)."""
+        (q1, q0), (f1, f0) = self._static
+        st = self.statics
+        q, f = 2.0 * q1 - q0, 2.0 * f1 - f0
+        try:
+            for _ in range(50):
+                if min(f.tolist()) <= 0.0:
+                    raise ValueError("contact lost")
+                q, f, size = st.newton_step1(aero, q, f)
+                if size <= 1e-4:
+                    break
+            else:
+                raise RuntimeError("quasi-static tracking did not converge")
+            if min(f.tolist()) <= 0.0:
+                raise ValueError("contact lost")
+        except (ValueError, RuntimeError, np.linalg.LinAlgError):
+            f = self.static_contact_forces(aero)
+            q = np.zeros(N_CAR)
+            if min(f.tolist()) > 0.0:
+                q = st.solve(aero)[0]
+        self._static = ((q, q1), (f, f1))
+        return f
+
+    def _set_quasi_static(self, aero: np.ndarray, first: bool = False) -> None:
+        """k_c and the transition factor for the quasi-static state under ``aero``."""
+        key = aero.tolist()
+        if key == self._aero_last:
+            return
+        self._aero_last = key
+        if first:
+            f = self.static_contact_forces(aero)
+            q = self.statics.solve(aero)[0] if min(f.tolist()) > 0.0 else np.zeros(N_CAR)
+            self._static = ((q, q), (f, f))
+        else:
+            f = self._track_static(aero)
+        if min(f.tolist()) <= 0.0:
+            log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
+            self.k_c = self.contacts.secant(f)
+        else:
+            self.k_c = self.contacts.law._A / (1.0 + (self.statics.log_c - np.log(f)))
+        tr = self.transition
+        self._c = tr.stiffness_factor(self.k_c)
+        self._sweeps = tr.sweeps(self._c)
+
     def _update_stiffness(self, aero: np.ndarray) -> None:
         if self.mode == "quasi_static":
-            f_static = self.static_contact_forces(aero)
-            if np.any(f_static <= 0):
-                log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f_static <= 0) + 1))
-            self.k_c = self.contacts.secant(f_static)
-
-    def _linear_load(self, aero: np.ndarray, e: np.ndarray) -> np.ndarray:
-        return self.model.load(aero, self.k_c, e)
+            self._set_quasi_static(aero)
 
     # -- public stepping ------------------------------------------------------------
     def initialize(self, loads: np.ndarray, e: np.ndarray, t0: float = 0.0) -> None:
@@ -185,41 +269,57 @@ class ElevatorDynamics:
         self._q_static = np.zeros(N_DOF)
         self._q_static_prev = np.zeros(N_DOF)
         self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
-        self._update_stiffness(loads)
+        self._c, self._sweeps, self._aero_last = None, 0, None
         self._e = e
+        self._t0, self._n, self._started = float(t0), 0, True
         zero = np.zeros(N_DOF)
         if self.mode == "nonlinear":
-            self._stepper = NewmarkStepper(self.model.M, self.model.C, self.model.K_s, self.dt, zero, zero,
-                                           self.model.load(loads, np.zeros(N_ROLLER), e), self.beta,
-                                           self.gamma, t0, N_CAR, self._internal_force)
+            self._stepper = NewmarkStepper(self.model.M, self.model.C, self.model.K_s, self.dt, q0=zero, v0=zero,
+                                           F0=self.model.load(loads, np.zeros(N_ROLLER), e), beta=self.beta,
+                                           gamma=self.gamma, t0=t0, n_block=N_CAR,
+                                           internal_force=self._internal_force)
         else:
-            self._stepper = NewmarkStepper(self.model.M, self.model.C, self.model.K(self.k_c), self.dt, zero,
-                                           zero, self._linear_load(loads, e), self.beta, self.gamma, t0, N_CAR)
+            if self.mode == "quasi_static":
+                self._set_quasi_static(loads, first=True)
+            self._X = self.transition.initial_state(loads, e, self.k_c)
+            self._xu[:N_STATE] = self._X
         self._update_contact_outputs()
 
     def step(self, loads_next: np.ndarray, e_next: np.ndarray) -> NewmarkState:
         """Advance one step ``dt`` with the loads (5,) and excitation (12,) at ``t + dt``."""
-        stepper = self._require_stepper()
+        self._require_started()
         loads_next, e_next = self._check(loads_next, e_next)
         self._e = e_next
         if self.mode == "nonlinear":
-            state = stepper.step(self.model.load(loads_next, np.zeros(N_ROLLER), e_next))
-        elif self.mode == "quasi_static":
-            self._update_stiffness(loads_next)
-            state = stepper.step(self._linear_load(loads_next, e_next), self.model.K(self.k_c))
+            self._stepper.step(self.model.load(loads_next, np.zeros(N_ROLLER), e_next))
         else:
-            state = stepper.step(self._linear_load(loads_next, e_next))
+            if self.mode == "quasi_static":
+                self._set_quasi_static(loads_next)
+            xu = self._xu
+            xu[N_STATE:N_STATE + 5] = loads_next
+            xu[N_STATE + 5:] = e_next
+            self._X = X = self.transition.step(xu, self._c, self._sweeps)
+            xu[:N_STATE] = X
+            self._n += 1
         self._update_contact_outputs()
-        return state
+        return self.state
 
     def _update_contact_outputs(self) -> None:
-        q = self._require_stepper().state.q
+        q = self._stepper.state.q if self.mode == "nonlinear" else self._X[:N_DOF]
         comp = self.model.compression(q, self._e)
         if self.mode == "nonlinear":
             self.f_c = self.contacts.forces(comp)
             self.k_c = self.contacts.secant(self.f_c)
         else:
             self.f_c = self.contacts.F_pre + self.k_c * comp
+
+    def set_contact_stiffness(self, k_c: np.ndarray) -> None:
+        """Fixed mode: use the contact stiffness ``k_c`` (12,) [N/m] from the next step on."""
+        if self.mode != "fixed":
+            raise ValueError(f"set_contact_stiffness needs stiffness_mode 'fixed', not {self.mode!r}")
+        self.k_c = np.array(k_c, dtype=float)
+        self._c = self.transition.stiffness_factor(self.k_c)
+        self._sweeps = self.transition.sweeps(self._c)
 
     @staticmethod
     def _check(loads: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -228,29 +328,33 @@ class ElevatorDynamics:
             raise ValueError(f"loads must have shape (5,), got {loads.shape}")
         if e.shape != (N_ROLLER,):
             raise ValueError(f"e must have shape (12,), got {e.shape}")
-        if not (np.all(np.isfinite(loads)) and np.all(np.isfinite(e))):
+        if not np.isfinite(loads @ loads + e @ e):
             raise ValueError("loads and e must be finite")
         return loads, e
 
-    def _require_stepper(self) -> NewmarkStepper:
-        if self._stepper is None:
+    def _require_started(self) -> None:
+        if not self._started:
             raise RuntimeError("ElevatorDynamics.initialize() must be called before stepping")
-        return self._stepper
 
     @property
     def n(self) -> int:
         """Step index since :meth:`initialize`."""
-        return self._require_stepper().n
+        self._require_started()
+        return self._stepper.n if self.mode == "nonlinear" else self._n
 
     @property
     def t(self) -> float:
         """Time ``t0 + n dt`` [s]."""
-        return self._require_stepper().t
+        return self._t0 + self.n * self.dt
 
     @property
     def state(self) -> NewmarkState:
         """Current Newmark state (q, v, a : ndarray (17,))."""
-        return self._require_stepper().state
+        self._require_started()
+        if self.mode == "nonlinear":
+            return self._stepper.state
+        X = self._X  # never written after its step: views are safe
+        return NewmarkState(self._n, X[:N_DOF], X[N_DOF:2 * N_DOF], X[2 * N_DOF:N_STATE])
 
     def outputs(self) -> np.ndarray:
         """Outputs (``N_OUTPUTS``,) in :data:`OUTPUT_NAMES` order.
@@ -258,28 +362,47 @@ class ElevatorDynamics:
         Car accelerations [m/s2, rad/s2], car displacements [m, rad], contact forces [N]
         and contact stiffnesses [N/m].
         """
-        s = self.state
-        return np.concatenate([s.a[:N_CAR], s.q[:N_CAR], self.f_c, self.k_c])
+        if self.mode == "nonlinear":
+            s = self.state
+            return np.concatenate([s.a[:N_CAR], s.q[:N_CAR], self.f_c, self.k_c])
+        X = self._X
+        return np.concatenate([X[2 * N_DOF:2 * N_DOF + N_CAR], X[:N_CAR], self.f_c, self.k_c])
 
     # -- state save/restore -----------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
         """Everything needed to resume exactly (plain numpy arrays and scalars)."""
-        st = self._require_stepper()
-        return {
-            "n": st.state.n, "q": st.state.q.copy(), "v": st.state.v.copy(), "a": st.state.a.copy(),
-            "t0": st.t0, "k_c": self.k_c.copy(), "f_c": self.f_c.copy(), "e": self._e.copy(),
-            "q_static": self._q_static.copy(), "q_static_prev": self._q_static_prev.copy(), "K": st.K.copy(),
-        }
+        self._require_started()
+        state: dict[str, Any] = {"mode": self.mode, "k_c": self.k_c.copy(), "f_c": self.f_c.copy(),
+                                 "e": self._e.copy()}
+        if self.mode == "nonlinear":
+            st = self._stepper
+            state.update(n=st.state.n, q=st.state.q.copy(), v=st.state.v.copy(), a=st.state.a.copy(), t0=st.t0)
+        else:
+            state.update(n=self._n, t0=self._t0, X=self._xu[:N_STATE].copy(),
+                         c=None if self._c is None else self._c.copy(), sweeps=self._sweeps,
+                         aero_last=None if self._aero_last is None else list(self._aero_last),
+                         static_q=np.array(self._static[0]), static_f=np.array(self._static[1]))
+        return state
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a state produced by :meth:`get_state` of an identically configured instance."""
-        st = self._require_stepper()
-        st.t0 = float(state["t0"])
-        st._set_stiffness(np.array(state["K"], dtype=float))
-        st.state = NewmarkState(int(state["n"]), np.array(state["q"], float), np.array(state["v"], float),
-                                np.array(state["a"], float))
+        self._require_started()
+        if state.get("mode") != self.mode:
+            raise ValueError(f"state of stiffness_mode {state.get('mode')!r} cannot be restored into {self.mode!r}")
         self.k_c = np.array(state["k_c"], float)
         self.f_c = np.array(state["f_c"], float)
         self._e = np.array(state["e"], float)
-        self._q_static = np.array(state["q_static"], float)
-        self._q_static_prev = np.array(state["q_static_prev"], float)
+        if self.mode == "nonlinear":
+            st = self._stepper
+            st.t0 = float(state["t0"])
+            st.state = NewmarkState(int(state["n"]), np.array(state["q"], float), np.array(state["v"], float),
+                                    np.array(state["a"], float))
+            return
+        self._n, self._t0 = int(state["n"]), float(state["t0"])
+        self._X = np.array(state["X"], float)
+        self._xu[:N_STATE] = self._X
+        self._c = None if state["c"] is None else np.array(state["c"], float)
+        self._sweeps = int(state["sweeps"])
+        self._aero_last = None if state["aero_last"] is None else list(state["aero_last"])
+        q, f = np.array(state["static_q"], float), np.array(state["static_f"], float)
+        self._static = ((q[0], q[1]), (f[0], f[1]))

@@ -201,10 +201,10 @@ class NewmarkStepper:
         Mass, damping and (initial) stiffness matrices.
     dt : float [s]
         Step size.
-    q0, v0 : ndarray (n,)
-        Initial displacement and velocity.
-    F0 : ndarray (n,)
-        Load at ``t0`` (gives the consistent initial acceleration).
+    q0, v0 : ndarray (n,), optional
+        Initial displacement and velocity (default: 0). Keyword-only, like all that follow.
+    F0 : ndarray (n,), optional
+        Load at ``t0`` (gives the consistent initial acceleration; default: 0).
     beta, gamma : float
         Newmark parameters (average acceleration by default: unconditionally stable, 2nd order).
     t0 : float [s]
@@ -215,21 +215,29 @@ class NewmarkStepper:
         Nonlinear restoring force ``q -> (g, dg/dq)``; enables Newton iterations.
     """
 
-    def __init__(self, M: np.ndarray, C: np.ndarray, K: np.ndarray, dt: float, q0: np.ndarray,
-                 v0: np.ndarray, F0: np.ndarray, beta: float = 0.25, gamma: float = 0.5,
-                 t0: float = 0.0, n_block: int = 0, internal_force: InternalForce | None = None) -> None:
+    def __init__(self, M: np.ndarray, C: np.ndarray, K: np.ndarray, dt: float, *,
+                 q0: np.ndarray | None = None, v0: np.ndarray | None = None, F0: np.ndarray | None = None,
+                 beta: float = 0.25, gamma: float = 0.5, t0: float = 0.0, n_block: int = 0,
+                 internal_force: InternalForce | None = None) -> None:
         self.M, self.C = np.asarray(M, float), np.asarray(C, float)
         self.coeffs = NewmarkCoefficients(dt, beta, gamma)
         self.t0 = float(t0)
         self.n_block = n_block
         self.internal_force = internal_force
         self.newton_iterations = 0
-        self._set_stiffness(np.asarray(K, float))
-        q0, v0 = np.array(q0, float), np.array(v0, float)
+        self.set_stiffness(K)
+        n = self.M.shape[0]
+        q0 = np.zeros(n) if q0 is None else np.array(q0, float)
+        v0 = np.zeros(n) if v0 is None else np.array(v0, float)
+        F0 = np.zeros(n) if F0 is None else np.asarray(F0, float)
         g0 = None if internal_force is None else internal_force(q0)[0]
         self.state = NewmarkState(0, q0, v0, initial_acceleration(self.M, self.C, self.K, q0, v0, F0, g0))
 
-    def _set_stiffness(self, K: np.ndarray) -> None:
+    def set_stiffness(self, K: np.ndarray) -> None:
+        """Use the stiffness ``K`` (n, n) from the next step on (re-factors the effective matrix)."""
+        K = np.asarray(K, dtype=float)
+        if K.shape != self.M.shape:
+            raise ValueError(f"K must have shape {self.M.shape}, got {K.shape}")
         self.K = K
         if self.internal_force is None:
             self._solver = BlockSolver(self.coeffs.effective(self.M, self.C, K), self.n_block)
@@ -251,7 +259,7 @@ class NewmarkStepper:
         otherwise the cached factorization is reused.
         """
         if K_next is not None:
-            self._set_stiffness(K_next)
+            self.set_stiffness(K_next)
         if self.internal_force is None:
             self.state = newmark_step(self.state, F_next, self.M, self.C, self.coeffs, self._solver.solve)
         else:

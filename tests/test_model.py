@@ -93,8 +93,7 @@ def test_newmark_free_vibration_oscillates_at_the_eigenfrequency():
     w2, modes = sla.eigh(K, m.M)
     period = 2 * np.pi / np.sqrt(w2[0])
     dt = period / 2000
-    st = NewmarkStepper(m.M, np.zeros((17, 17)), K, dt, 1e-3 * modes[:, 0], np.zeros(17), np.zeros(17),
-                        n_block=N_CAR)
+    st = NewmarkStepper(m.M, np.zeros((17, 17)), K, dt, q0=1e-3 * modes[:, 0], n_block=N_CAR)
     q = [st.state.q @ m.M @ modes[:, 0]]
     for _ in range(int(3.2 * 2000)):
         q.append(st.step(np.zeros(17)).q @ m.M @ modes[:, 0])

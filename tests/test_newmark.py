@@ -12,7 +12,7 @@ W = np.sqrt(K1 / M1)
 
 
 def sdof(dt, c=0.0, q0=1.0, v0=0.0, force=lambda t: 0.0, **kw):
-    return NewmarkStepper([[M1]], [[c]], [[K1]], dt, [q0], [v0], [force(0.0)], **kw)
+    return NewmarkStepper([[M1]], [[c]], [[K1]], dt, q0=[q0], v0=[v0], F0=[force(0.0)], **kw)
 
 
 def run(stepper, t_end, force=lambda t: 0.0):
@@ -86,7 +86,7 @@ def test_energy_conserved_17dof_undamped():
     K = model.K(np.full(12, 1.29e5))
     q0 = np.zeros(17)
     q0[:5] = [1e-3, -2e-3, 1e-4, 3e-4, -2e-4]
-    st = NewmarkStepper(model.M, np.zeros((17, 17)), K, 1e-3, q0, np.zeros(17), np.zeros(17), n_block=N_CAR)
+    st = NewmarkStepper(model.M, np.zeros((17, 17)), K, 1e-3, q0=q0, n_block=N_CAR)
     E0 = energy(model, K, st.state)
     drift = max(abs(energy(model, K, st.step(np.zeros(17))) - E0) for _ in range(3000))
     assert drift < 1e-10 * E0
@@ -121,7 +121,7 @@ def test_newton_duffing_against_reference():
                     rtol=1e-12, atol=1e-14, dense_output=True)
     errors = []
     for dt in (2e-3, 1e-3):
-        st = NewmarkStepper([[M1]], [[0.0]], [[K1]], dt, [0.05], [0.0], [0.0], internal_force=g)
+        st = NewmarkStepper([[M1]], [[0.0]], [[K1]], dt, q0=[0.05], v0=[0.0], F0=[0.0], internal_force=g)
         q = run(st, 0.5)
         errors.append(np.max(np.abs(q - ref.sol(np.arange(len(q)) * dt)[0])))
     assert np.log2(errors[0] / errors[1]) == pytest.approx(2.0, abs=0.15)
@@ -130,3 +130,18 @@ def test_newton_duffing_against_reference():
 def test_invalid_coefficients():
     with pytest.raises(ValueError, match="dt"):
         sdof(0.0)
+
+
+def test_set_stiffness_refactors_and_checks_shape():
+    # from q = 0 the initial acceleration does not depend on K: changing K at once
+    # must give exactly the oscillator built with the new K
+    changed = sdof(1e-3, q0=0.0, v0=1.0)
+    changed.set_stiffness([[4 * K1]])
+    direct = NewmarkStepper([[M1]], [[0.0]], [[4 * K1]], 1e-3, q0=[0.0], v0=[1.0], F0=[0.0])
+    np.testing.assert_array_equal(run(changed, 0.5), run(direct, 0.5))
+    t = np.arange(501) * 1e-3
+    np.testing.assert_allclose(run(sdof(1e-3, q0=0.0, v0=1.0), 0.5), np.sin(W * t) / W, atol=1e-4)
+    with pytest.raises(ValueError, match="shape"):
+        changed.set_stiffness(np.eye(2))
+    with pytest.raises(TypeError):
+        NewmarkStepper([[M1]], [[0.0]], [[K1]], 1e-3, [1.0])  # initial values are keyword-only

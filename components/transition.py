@@ -1,0 +1,173 @@
+"""Newmark-beta of the linear 17-DOF model in transition-matrix form (the fast path).
+
+For a fixed contact stiffness ``k_ref`` a Newmark step is a linear map of the
+state ``X = [q, v, a]`` (51,) and the inputs ``u = [aero (5), e (12)]`` at the
+end of the step::
+
+    X_{n+1} = T0 @ [X_n; u_{n+1}]                      T0 : (51, 68)
+
+one matrix-vector product per step instead of a factorization, a solve and a
+dozen vector updates. Time-varying contact stiffness ``k = k_ref + D``
+(quasi-static mode) only changes the roller diagonal of the effective matrix and
+the excitation load; both act as an extra roller force ``y = D (E e - q_r)``
+(``E`` the excitation gain of :meth:`ElevatorModel.load`, ``q_r`` the new roller
+displacements), so::
+
+    X_{n+1} = X0 + Y @ y,   (I + D H) y = D (E e - q_r0)
+
+with ``X0 = T0 @ [X_n; u]``, ``q_r0`` its roller part, ``Y`` (51, 12) the
+response to a unit roller force and ``H = P Y_q`` (12, 12). ``H`` is diagonal
+up to a tiny coupling through the car (``|H_off| / h ~ 1e-5`` at 1 ms), so the
+roller-diagonal part is solved exactly and the coupling by a few fixed-point
+sweeps whose number follows from the contraction factor (to round-off).
+
+Every function takes a leading batch axis: states ``(..., 51)``, inputs
+``(..., 17)``; one run and an ensemble of runs share the code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
+from components.newmark import NewmarkCoefficients
+
+N_STATE = 3 * N_DOF
+N_INPUT = 5 + N_ROLLER
+#: relative error target of the roller-coupling correction (itself a few % of the state)
+_SWEEP_TOL = 1e-13
+_MAX_SWEEPS = 60
+
+_Q = slice(0, N_DOF)
+_V = slice(N_DOF, 2 * N_DOF)
+_A = slice(2 * N_DOF, 3 * N_DOF)
+_QR = slice(N_CAR, N_DOF)
+
+
+def load_maps(model: ElevatorModel, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear maps of :meth:`ElevatorModel.load` probed column by column.
+
+    Returns
+    -------
+    B_aero : ndarray (17, 5)
+        Load per unit aero input.
+    B_e : ndarray (17, 12)
+        Load per unit excitation at stiffness ``k`` (12,) [N/m].
+    gain : ndarray (12,)
+        Roller load per unit ``k e``: ``F_r = gain * k * e`` (+1 for every roller by default).
+    """
+    z5, z12 = np.zeros(5), np.zeros(N_ROLLER)
+    B_aero = np.column_stack([model.load(np.eye(5)[j], z12, z12) for j in range(5)])
+    B_e = np.column_stack([model.load(z5, k, np.eye(N_ROLLER)[j]) for j in range(N_ROLLER)])
+    gain = model.load(z5, np.ones(N_ROLLER), np.ones(N_ROLLER))[N_CAR:]
+    return B_aero, B_e, gain
+
+
+class NewmarkTransition:
+    """Transition matrices of the linear Newmark step around the stiffness ``k_ref``.
+
+    Parameters
+    ----------
+    model : ElevatorModel
+        Mass, damping and suspension stiffness, and the load map.
+    coeffs : NewmarkCoefficients
+        Step and Newmark parameters.
+    k_ref : ndarray (12,) [N/m]
+        Contact stiffness of ``T0`` (the fixed mode's).
+
+    Attributes
+    ----------
+    T0 : ndarray (51, 68)
+        ``X_{n+1} = T0 @ [X_n; u_{n+1}]`` at ``k_ref``.
+    Y : ndarray (51, 12)
+        Response of ``X_{n+1}`` to a unit extra roller force [per N].
+    h, H_off : ndarray (12,), (12, 12)
+        Diagonal and off-diagonal part of ``H`` (roller displacement per roller force) [m/N].
+    gain : ndarray (12,)
+        Excitation gain of the load.
+    """
+
+    def __init__(self, model: ElevatorModel, coeffs: NewmarkCoefficients, k_ref: np.ndarray) -> None:
+        self.model, self.coeffs = model, coeffs
+        self.k_ref = np.array(k_ref, dtype=float)
+        M, C = model.M, model.C
+        b, g, dt = coeffs.beta, coeffs.gamma, coeffs.dt
+        a0, a1 = coeffs.a0, coeffs.a1
+        K_eff = coeffs.effective(M, C, model.K(self.k_ref))
+        B_aero, B_e, self.gain = load_maps(model, self.k_ref)
+        self.B_aero = B_aero
+        # rhs = W @ [q, v, a, aero, e]: the history terms of NewmarkCoefficients.history
+        W = np.hstack([a0 * M + a1 * C, M / (b * dt) + (g / b - 1.0) * C,
+                       (0.5 / b - 1.0) * M + dt * (0.5 * g / b - 1.0) * C, B_aero, B_e])
+        rhs_maps = np.hstack([W, np.eye(N_DOF)[:, N_CAR:]])  # last 12 columns: extra roller force
+        sol = np.linalg.solve(K_eff, rhs_maps)
+        Tq, Yq = sol[:, :N_STATE + N_INPUT], sol[:, N_STATE + N_INPUT:]
+        sel = np.eye(N_STATE, N_STATE + N_INPUT)
+        Ta = a0 * (Tq - sel[_Q]) - sel[_V] / (b * dt) - (0.5 / b - 1.0) * sel[_A]
+        Tv = sel[_V] + dt * (1.0 - g) * sel[_A] + dt * g * Ta
+        self.T0 = np.ascontiguousarray(np.vstack([Tq, Tv, Ta]))
+        self.Y = np.ascontiguousarray(np.vstack([Yq, dt * g * a0 * Yq, a0 * Yq]))
+        H = Yq[N_CAR:]
+        self.h = np.diag(H).copy()
+        self.H_off = H - np.diag(self.h)
+        self._H_off_norm = float(np.max(np.sum(np.abs(self.H_off), axis=1)))
+        # transposed copies for row-major batches: X (B, 51) = xu (B, 68) @ T0t
+        self.T0t = np.ascontiguousarray(self.T0.T)
+        self.Yt = np.ascontiguousarray(self.Y.T)
+        self.H_off_t = np.ascontiguousarray(self.H_off.T)
+
+    # -- stiffness changes ---------------------------------------------------------
+    def stiffness_factor(self, k: np.ndarray) -> np.ndarray:
+        """``c = D / (1 + D h)`` (..., 12) for stiffness ``k`` (..., 12) [N/m], ``D = k - k_ref``."""
+        D = np.asarray(k, dtype=float) - self.k_ref
+        return D / (1.0 + D * self.h)
+
+    def sweeps(self, c: np.ndarray) -> int:
+        """Fixed-point sweeps for the roller coupling to reach round-off for factors ``c``."""
+        rho = float(c @ c) ** 0.5 * self._H_off_norm  # 2-norm >= max |c|
+        if rho == 0.0:
+            return 0
+        if rho >= 0.5:
+            raise ValueError(f"contact stiffness change too large for the transition form (rho={rho:.3g})")
+        # the error of the correction after s sweeps is rho**(s + 1) of it
+        return min(_MAX_SWEEPS, max(1, math.ceil(math.log(_SWEEP_TOL) / math.log(rho)) - 1))
+
+    # -- stepping ---------------------------------------------------------------------
+    def step(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1) -> np.ndarray:
+        """One step for ``xu = [X_n, u_{n+1}]`` (68,) -> ``X_{n+1}`` (51,).
+
+        ``c`` (12,) from :meth:`stiffness_factor` gives the step at the stiffness it
+        was computed for (``None``: at ``k_ref``).
+        """
+        X = self.T0 @ xu
+        if c is not None:
+            y1 = c * (self.gain * xu[N_STATE + 5:] - X[_QR])
+            y = y1
+            for _ in range(n_sweeps):
+                y = y1 - c * (self.H_off @ y)
+            X += self.Y @ y
+        return X
+
+    def step_batch(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1,
+                   out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`step` for a batch ``xu`` (B, 68) -> (B, 51); ``c`` (12,) or (B, 12)."""
+        X = np.matmul(xu, self.T0t, out=out)
+        if c is not None:
+            y1 = c * (self.gain * xu[:, N_STATE + 5:] - X[:, _QR])
+            y = y1
+            for _ in range(n_sweeps):
+                y = y1 - c * (y @ self.H_off_t)
+            X += y @ self.Yt
+        return X
+
+    def initial_state(self, aero: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Rest state ``[q=0, v=0, a]`` (..., 51) with ``a = M^-1 F`` for aero (..., 5), e (..., 12)."""
+        aero, e = np.asarray(aero, float), np.asarray(e, float)
+        shape = np.broadcast_shapes(aero.shape[:-1], e.shape[:-1], np.shape(k)[:-1])
+        X = np.zeros(shape + (N_STATE,))
+        F = np.broadcast_to(aero @ self.B_aero.T, shape + (N_DOF,)).copy()
+        F[..., N_CAR:] += self.gain * k * e
+        X[..., _A] = F / np.diag(self.model.M)
+        return X
