@@ -31,7 +31,7 @@ from components.contact import HertzLineContact
 from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
 from components.newmark import BlockSolver, NewmarkCoefficients, NewmarkState, NewmarkStepper
 from components.params import DEFAULT_PARAMS, ElevatorParams
-from components.statics import CondensedStatics
+from components.statics import CondensedStatics, StaticTracker
 from components.transition import N_STATE, NewmarkTransition
 
 log = logging.getLogger(__name__)
@@ -147,8 +147,7 @@ class ElevatorDynamics:
         self._c: np.ndarray | None = None  # stiffness factor of the transition (None: k_ref)
         self._sweeps = 0
         self._aero_last: list[float] | None = None
-        # quasi-static solution (q_c (5,), f (12,)) at the last two steps: ((q_n, q_n-1), (f_n, f_n-1))
-        self._static = ((np.zeros(N_CAR),) * 2, (np.full(N_ROLLER, self.contacts.F_pre),) * 2)
+        self._tracker: StaticTracker | None = None
         self._X = self._xu[:N_STATE].copy()  # the current state; a fresh array every step
 
     @property
@@ -206,27 +205,25 @@ class ElevatorDynamics:
         raise RuntimeError(f"static contact equilibrium under aero loads {aero} did not converge")
 
     def _track_static(self, aero: np.ndarray) -> np.ndarray:
-        """Quasi-static contact forces (12,) at the next step, warm-started (linear predictor)."""
-        (q1, q0), (f1, f0) = self._static
-        st = self.statics
-        q, f = 2.0 * q1 - q0, 2.0 * f1 - f0
-        try:
-            for _ in range(50):
-                if min(f.tolist()) <= 0.0:
-                    raise ValueError("contact lost")
-                q, f, size = st.newton_step1(aero, q, f)
-                if size <= 1e-4:
-                    break
-            else:
-                raise RuntimeError("quasi-static tracking did not converge")
-            if min(f.tolist()) <= 0.0:
-                raise ValueError("contact lost")
-        except (ValueError, RuntimeError, np.linalg.LinAlgError):
-            f = self.static_contact_forces(aero)
-            q = np.zeros(N_CAR)
-            if min(f.tolist()) > 0.0:
-                q = st.solve(aero)[0]
-        self._static = ((q, q1), (f, f1))
+        """Quasi-static contact forces (12,) at the next step (warm-started chord iterations)."""
+        tracker = self._tracker
+        if tracker is not None:
+            try:
+                return tracker.solve(aero)[N_CAR:]
+            except (ValueError, RuntimeError, np.linalg.LinAlgError):
+                pass
+        return self._restart_static(aero)
+
+    def _restart_static(self, aero: np.ndarray) -> np.ndarray:
+        """Solve from scratch; track from this solution while every contact holds."""
+        f = self.static_contact_forces(aero)
+        if min(f.tolist()) > 0.0:
+            q, f = self.statics.solve(aero)
+            if self._tracker is None:
+                self._tracker = StaticTracker(self.statics)
+            self._tracker.reset(np.concatenate([q, f]))
+        else:
+            self._tracker = None
         return f
 
     def _set_quasi_static(self, aero: np.ndarray, first: bool = False) -> None:
@@ -235,12 +232,7 @@ class ElevatorDynamics:
         if key == self._aero_last:
             return
         self._aero_last = key
-        if first:
-            f = self.static_contact_forces(aero)
-            q = self.statics.solve(aero)[0] if min(f.tolist()) > 0.0 else np.zeros(N_CAR)
-            self._static = ((q, q), (f, f))
-        else:
-            f = self._track_static(aero)
+        f = self._restart_static(aero) if first else self._track_static(aero)
         if min(f.tolist()) <= 0.0:
             log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
             self.k_c = self.contacts.secant(f)
@@ -381,7 +373,7 @@ class ElevatorDynamics:
             state.update(n=self._n, t0=self._t0, X=self._xu[:N_STATE].copy(),
                          c=None if self._c is None else self._c.copy(), sweeps=self._sweeps,
                          aero_last=None if self._aero_last is None else list(self._aero_last),
-                         static_q=np.array(self._static[0]), static_f=np.array(self._static[1]))
+                         static=None if self._tracker is None else self._tracker.get_state())
         return state
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -404,5 +396,9 @@ class ElevatorDynamics:
         self._c = None if state["c"] is None else np.array(state["c"], float)
         self._sweeps = int(state["sweeps"])
         self._aero_last = None if state["aero_last"] is None else list(state["aero_last"])
-        q, f = np.array(state["static_q"], float), np.array(state["static_f"], float)
-        self._static = ((q[0], q[1]), (f[0], f[1]))
+        if state["static"] is None:
+            self._tracker = None
+        else:
+            if self._tracker is None:
+                self._tracker = StaticTracker(self.statics)
+            self._tracker.set_state(state["static"])

@@ -121,7 +121,7 @@ class CondensedStatics:
         """Static contact forces for aero (..., 5): ``(q_c (..., 5), f (..., 12))`` [m, N].
 
         Newton from ``start`` (default: the linearized solution) until a correction
-        is below 1e-4 N, after which the error is far below 1e-9 N. ``ValueError`` if a
+        is below 1e-4 N (the error is then ~1e-11 N), and one step more (round-off). ``ValueError`` if a
         contact is lost (``f <= 0``; the caller falls back to the full model).
         """
         aero = np.asarray(aero, dtype=float)
@@ -131,7 +131,96 @@ class CondensedStatics:
                 raise ValueError("quasi-static contact force outside (0, force_limit): contact lost")
             q, f, size = self.newton_step(aero, q, f)
             if size <= _SMALL_CORRECTION:
+                q, f, _ = self.newton_step(aero, q, f)  # quadratic convergence: now at round-off
                 if np.any(f <= 0.0):
                     raise ValueError("quasi-static contact lost")
                 return q, f
         raise RuntimeError(f"quasi-static contact equilibrium did not converge in {max_iter} iterations")
+
+
+class StaticTracker:
+    """Quasi-static contact forces along a run, one load at a time (the FMU's path).
+
+    The load changes little from step to step, so each solution starts from a
+    quadratic extrapolation of the last three and is corrected by chord
+    iterations, ``x <- P @ [x, f ln f, aero, 1]`` (one matrix-vector product:
+    the only nonlinearity of the condensed equations is ``f ln f``), with the
+    Jacobian of a recent solution. The Jacobian is refreshed when a step needs
+    more than two iterations, so the contraction stays ~1e-4 and the accepted
+    solution is within ~1e-12 N of the root.
+
+    Parameters
+    ----------
+    statics : CondensedStatics
+        The condensed equations.
+    """
+
+    #: accept once a chord correction is below this [N, m]: the remaining error is ~1e-4 of it
+    ACCEPT = 1e-7
+
+    def __init__(self, statics: CondensedStatics) -> None:
+        self.statics = st = statics
+        n = N_CAR + st.Gs.shape[0]
+        self._n = n
+        self._buf = np.zeros(n + st.Gs.shape[0] + 6)
+        self._buf[-1] = 1.0
+        self._lin = np.block([[-st.S0, st.Gs.T], [st.Gs, np.diag(st.inv_A * (1.0 + st.log_c) + st.K_rr_inv)]])
+        self._b_aero = np.vstack([st.B_c, np.zeros((st.Gs.shape[0], 5))])
+        self._b0 = np.concatenate([-st._r1_const, -st._r2_const])
+        self._P: np.ndarray | None = None
+        self.history: list[np.ndarray] = []
+        self.refreshes = 0
+
+    def reset(self, x: np.ndarray) -> None:
+        """Start tracking from the solution ``x = [q_c, f]`` (17,)."""
+        self.history = [x, x, x]
+        self._refresh(x)
+
+    def get_state(self) -> dict:
+        """History and chord matrix (restoring them resumes bit for bit)."""
+        return {"history": np.array(self.history), "P": self._P.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state`."""
+        self.history = [np.array(x, float) for x in state["history"]]
+        self._P = np.array(state["P"], float)
+
+    def _refresh(self, x: np.ndarray) -> None:
+        st, n = self.statics, self._n
+        f = x[N_CAR:]
+        N = np.zeros((n, f.size))
+        N[N_CAR:] = st.inv_A * np.eye(f.size)
+        J = self._lin.copy()
+        J[N_CAR:, N_CAR:] -= np.diag(st.inv_A * (1.0 + np.log(f)))  # d(inv_A f ln f)/df
+        Jinv = np.linalg.inv(J)
+        self._P = np.hstack([np.eye(n) - Jinv @ self._lin, Jinv @ N, -Jinv @ self._b_aero,
+                             -(Jinv @ self._b0)[:, None]])
+        self.refreshes += 1
+
+    def solve(self, aero: np.ndarray, max_iter: int = 30) -> np.ndarray:
+        """``x = [q_c (5), f (12)]`` of the equilibrium under ``aero`` (5,); appends it to the history.
+
+        ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost).
+        """
+        x2, x1, x0 = self.history
+        x = 3.0 * (x0 - x1) + x2
+        buf, n = self._buf, self._n
+        buf[-6:-1] = aero
+        m = x.size - N_CAR
+        for it in range(max_iter):
+            f = x[N_CAR:]
+            if min(f.tolist()) <= 0.0:
+                raise ValueError("quasi-static contact lost")
+            buf[:n] = x
+            np.multiply(f, np.log(f), out=buf[n:n + m])
+            x_new = self._P @ buf
+            d = x_new - x
+            x = x_new
+            if float(d @ d) <= self.ACCEPT**2:
+                break
+            if it >= 1:
+                self._refresh(x)
+        else:
+            raise RuntimeError(f"quasi-static equilibrium did not converge in {max_iter} iterations")
+        self.history = [x1, x0, x]
+        return x
