@@ -21,6 +21,60 @@ RESPONSE_NAMES = ("a_cx", "a_cy", "alpha_y", "alpha_z")
 G_N = 9.80665
 
 
+#: Whole-run statistics of a signal x (one definition for single runs and ensembles):
+#: ``max_abs = max |x|``, ``rms = sqrt(mean x^2)``, ``mean_abs = mean |x|``, ``peak_to_peak = max x - min x``.
+STATISTICS = ("max_abs", "rms", "mean_abs", "peak_to_peak")
+
+
+class RunningStatistics:
+    """:data:`STATISTICS` accumulated over blocks of samples (time on the first axis).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Shape of one sample (e.g. ``(n_runs, n_signals)``).
+    """
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.count = 0
+        self._max = np.full(shape, -np.inf)
+        self._min = np.full(shape, np.inf)
+        self._max_abs = np.zeros(shape)
+        self._sum_abs = np.zeros(shape)
+        self._sum_sq = np.zeros(shape)
+
+    def update(self, x: np.ndarray) -> None:
+        """Add samples ``x`` : ndarray (n, *shape)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape[0] == 0:
+            return
+        ax = np.abs(x)
+        np.maximum(self._max, x.max(axis=0), out=self._max)
+        np.minimum(self._min, x.min(axis=0), out=self._min)
+        np.maximum(self._max_abs, ax.max(axis=0), out=self._max_abs)
+        self._sum_abs += ax.sum(axis=0)
+        self._sum_sq += np.einsum("i...,i...->...", x, x)
+        self.count += x.shape[0]
+
+    def result(self, names: tuple[str, ...] = STATISTICS) -> dict[str, np.ndarray]:
+        """Statistic name -> ndarray (*shape); ``ValueError`` for unknown names or no samples."""
+        unknown = [n for n in names if n not in STATISTICS]
+        if unknown:
+            raise ValueError(f"statistics: unknown {unknown[0]!r}, expected some of {STATISTICS}")
+        if self.count == 0:
+            raise ValueError("statistics of an empty record")
+        values = {"max_abs": self._max_abs, "rms": np.sqrt(self._sum_sq / self.count),
+                  "mean_abs": self._sum_abs / self.count, "peak_to_peak": self._max - self._min}
+        return {n: values[n].copy() for n in names}
+
+
+def signal_statistics(x: np.ndarray, names: tuple[str, ...] = STATISTICS) -> dict[str, np.ndarray]:
+    """:data:`STATISTICS` of ``x`` (n, ...) over its first (time) axis."""
+    acc = RunningStatistics(np.shape(x)[1:])
+    acc.update(x)
+    return acc.result(names)
+
+
 def response_statistics(df: pd.DataFrame, columns: tuple[str, ...] = RESPONSE_NAMES,
                         prefix: str = "") -> pd.DataFrame:
     """Mean of |x|, max |x|, RMS and peak-to-peak of each response column.
@@ -39,15 +93,12 @@ def response_statistics(df: pd.DataFrame, columns: tuple[str, ...] = RESPONSE_NA
     pandas.DataFrame
         Index = response names, columns ``mean_abs, max_abs, rms, peak_to_peak``.
     """
-    rows = {}
-    for name in columns:
-        col = prefix + name
-        if col not in df:
-            raise ValueError(f"results have no column {col!r}")
-        x = df[col].to_numpy(dtype=float)
-        rows[name] = {"mean_abs": np.mean(np.abs(x)), "max_abs": np.max(np.abs(x)),
-                      "rms": np.sqrt(np.mean(x * x)), "peak_to_peak": np.ptp(x)}
-    return pd.DataFrame.from_dict(rows, orient="index")
+    missing = [prefix + name for name in columns if prefix + name not in df]
+    if missing:
+        raise ValueError(f"results have no column {missing[0]!r}")
+    x = df[[prefix + name for name in columns]].to_numpy(dtype=float)
+    stats = signal_statistics(x, ("mean_abs", "max_abs", "rms", "peak_to_peak"))
+    return pd.DataFrame(stats, index=list(columns))
 
 
 def percent_change(reference: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:

@@ -17,9 +17,11 @@ import pandas as pd
 
 from components.aero import AERO_NAMES, AeroLoad
 from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
+from components.model import N_CAR, N_DOF
 from components.params import DEFAULT_PARAMS, ElevatorParams
 from components.profile import SpeedProfile, paper_profile
 from components.rail import EXCITATION_NAMES, RailExcitation, TimeRailExcitation
+from components.transition import N_STATE, integrate
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +99,7 @@ def run_monolithic(config: MonolithicConfig | None = None, progress: Progress | 
     config : MonolithicConfig, optional
         Defaults to the paper's time-varying case.
     progress : callable, optional
-        ``progress(step, total)`` called every 1000 steps and at the end.
+        ``progress(step, total)`` called as the run advances (every block of steps) and at the end.
 
     Returns
     -------
@@ -117,8 +119,55 @@ def run_monolithic(config: MonolithicConfig | None = None, progress: Progress | 
 
 def _integrate(config: MonolithicConfig, t: np.ndarray, loads: np.ndarray, e: np.ndarray,
                progress: Progress | None) -> np.ndarray:
-    """Step the dynamics through the precomputed inputs; returns outputs (N, N_OUTPUTS)."""
+    """Step the dynamics through the precomputed inputs; returns outputs (N, N_OUTPUTS).
+
+    The linear modes run the transition-matrix integrator (:func:`components.transition.integrate`)
+    with ``k_c(t)`` of the whole ride solved at once; the nonlinear mode steps
+    :class:`ElevatorDynamics`.
+    """
     dyn = ElevatorDynamics(config.params, config.dt, config.stiffness_mode, config.beta, config.gamma)
+    if dyn.mode == "nonlinear":
+        return _integrate_stepwise(dyn, t, loads, e, progress)
+    k = contact_stiffness(dyn, loads)
+    tr = dyn.transition
+    X = np.empty((len(t), N_STATE))
+    total = len(t) - 1
+
+    def sink(n0: int, Xb: np.ndarray, _e: np.ndarray) -> None:
+        X[n0:n0 + len(Xb)] = Xb[:, 0]
+        if progress is not None and n0 > 0:
+            progress(n0 + len(Xb) - 1, total)
+
+    c = None if dyn.mode == "fixed" else tr.stiffness_factor(k)
+    integrate(tr, tr.initial_state(loads[0], e[0], k[0])[None], loads, lambda n0, n1: e[n0:n1, None, :],
+              c, sink=sink)
+    log.debug("monolithic run: %d steps, mode %s", total, config.stiffness_mode)
+    return linear_outputs(dyn, X, e, k)
+
+
+def contact_stiffness(dyn: ElevatorDynamics, loads: np.ndarray) -> np.ndarray:
+    """Contact stiffness ``k_c`` (N, 12) [N/m] of the linear modes at every step for aero loads (N, 5)."""
+    if dyn.mode == "fixed":
+        return np.broadcast_to(dyn.transition.k_ref, (len(loads), len(dyn.transition.k_ref))).copy()
+    unique, index = np.unique(loads, axis=0, return_inverse=True)
+    try:
+        f = dyn.statics.solve(unique)[1]
+    except ValueError:  # a contact is lost somewhere: the full model, step by step
+        log.warning("quasi-static contact lost during the run; solving the full model step by step")
+        f = np.array([dyn.static_contact_forces(a) for a in unique])
+    return dyn.contacts.secant(f)[index.reshape(-1)]
+
+
+def linear_outputs(dyn: ElevatorDynamics, X: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Dynamics outputs (..., N_OUTPUTS) from states X (..., 51), excitation e (..., 12), stiffness k."""
+    comp = dyn.model.facing * (X[..., N_CAR:N_DOF] - e)
+    f_c = dyn.contacts.F_pre + k * comp
+    k_c = np.broadcast_to(k, f_c.shape)
+    return np.concatenate([X[..., 2 * N_DOF:2 * N_DOF + N_CAR], X[..., :N_CAR], f_c, k_c], axis=-1)
+
+
+def _integrate_stepwise(dyn: ElevatorDynamics, t: np.ndarray, loads: np.ndarray, e: np.ndarray,
+                        progress: Progress | None) -> np.ndarray:
     dyn.initialize(loads[0], e[0], t0=float(t[0]))
     out = np.empty((len(t), len(OUTPUT_NAMES)))
     out[0] = dyn.outputs()
@@ -128,5 +177,4 @@ def _integrate(config: MonolithicConfig, t: np.ndarray, loads: np.ndarray, e: np
         out[n] = dyn.outputs()
         if progress is not None and (n % 1000 == 0 or n == total):
             progress(n, total)
-    log.debug("monolithic run: %d steps, mode %s", total, config.stiffness_mode)
     return out

@@ -276,6 +276,13 @@ class RailExcitation:
         """
         return self.excitation_many(np.array([float(t)]), np.array([float(z)]))[0]
 
+    def with_seed(self, seed: int, cache_blocks: int | None = None) -> "RailExcitation":
+        """The same excitation with another random ``seed`` (``ValueError`` if it has none).
+
+        ``cache_blocks`` bounds the noise blocks kept in memory (ensembles hold many).
+        """
+        raise ValueError(f"seed: {type(self).__name__} has no random seed")
+
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         """Excitation at many instants.
 
@@ -325,6 +332,13 @@ class TimeRailExcitation(RailExcitation):
         self.noise = FilteredNoise(sigma, seed, sg_window, sg_polyorder)
         self.sample_interval = float(sample_interval)
 
+    def with_seed(self, seed: int, cache_blocks: int | None = None) -> "TimeRailExcitation":
+        n = self.noise
+        other = TimeRailExcitation(n.sigma, seed, n.sg_window, n.sg_polyorder, self.sample_interval)
+        if cache_blocks is not None:
+            other.noise.cache_blocks = int(cache_blocks)
+        return other
+
     def excitation_many(self, t: ArrayLike, z: ArrayLike = 0.0) -> np.ndarray:
         t, _ = self._tz(t, z)
         e = self.noise.interp(t, self.sample_interval)  # (6, n)
@@ -362,6 +376,14 @@ class PositionRailExcitation(RailExcitation):
         self.sample_spacing = float(sample_spacing)
         self.shoe_spacing = float(shoe_spacing)
         self.top_offset = float(top_offset)
+
+    def with_seed(self, seed: int, cache_blocks: int | None = None) -> "PositionRailExcitation":
+        n = self.noise
+        other = PositionRailExcitation(n.sigma, seed, n.sg_window, n.sg_polyorder, self.sample_spacing,
+                                       self.shoe_spacing, self.top_offset)
+        if cache_blocks is not None:
+            other.noise.cache_blocks = int(cache_blocks)
+        return other
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         _, z = self._tz(t, z)

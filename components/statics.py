@@ -69,6 +69,7 @@ class CondensedStatics:
         self._r2_const = self.delta0 + self.F_pre * self.K_rr_inv
         self._r1_const = self.F_pre * self.Gs.sum(axis=0)
         self._has_S0 = bool(np.any(self.S0 != 0.0))
+        self._G2 = np.einsum("ri,rj->rij", self.Gs, self.Gs).reshape(self.Gs.shape[0], N_CAR * N_CAR)
 
     def initial_guess(self, aero: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linearized solution ``(q_c (..., 5), f (..., 12))`` for aero (..., 5)."""
@@ -83,9 +84,9 @@ class CondensedStatics:
         r2 = f * self.inv_A * (1.0 + L) - self.delta0 + (f - self.F_pre) * self.K_rr_inv + q @ self.Gs.T
         winv = 1.0 / (L * self.inv_A + self.K_rr_inv)
         r1 = aero @ self.B_c.T - q @ self.S0.T + (f - self.F_pre) @ self.Gs
-        Gw = self.Gs * winv[..., :, None]                       # (..., 12, 5)
-        J = self.S0 + self.Gs.T @ Gw
-        rhs = r1 - np.matmul(r2[..., None, :], Gw)[..., 0, :]
+        # J = S0 + Gs^T diag(winv) Gs as one product with the rows' outer products (12, 25)
+        J = self.S0 + (winv @ self._G2).reshape(winv.shape[:-1] + (N_CAR, N_CAR))
+        rhs = r1 - (r2 * winv) @ self.Gs
         if J.ndim == 2:
             _, dq, info = lapack.dposv(J, rhs)
             if info != 0:

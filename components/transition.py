@@ -28,6 +28,7 @@ Every function takes a leading batch axis: states ``(..., 51)``, inputs
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -117,12 +118,24 @@ class NewmarkTransition:
         self.T0t = np.ascontiguousarray(self.T0.T)
         self.Yt = np.ascontiguousarray(self.Y.T)
         self.H_off_t = np.ascontiguousarray(self.H_off.T)
+        # [X0, d] = xu @ T0d_t with d = gain * e - q_r0, the driver of the stiffness correction
+        D = np.zeros((N_ROLLER, N_STATE + N_INPUT))
+        D[:, N_STATE + 5:] = np.diag(self.gain)
+        self.T0d_t = np.ascontiguousarray(np.vstack([self.T0, D - self.T0[_QR]]).T)
 
     # -- stiffness changes ---------------------------------------------------------
     def stiffness_factor(self, k: np.ndarray) -> np.ndarray:
         """``c = D / (1 + D h)`` (..., 12) for stiffness ``k`` (..., 12) [N/m], ``D = k - k_ref``."""
         D = np.asarray(k, dtype=float) - self.k_ref
         return D / (1.0 + D * self.h)
+
+    def correction_matrices(self, c: np.ndarray, n_sweeps: int) -> np.ndarray:
+        """``W`` (..., 12, 12) with ``y = W @ d`` the roller correction of :meth:`step` (``d = gain e - q_r0``)."""
+        cd = c[..., :, None] * np.eye(N_ROLLER)
+        W = cd
+        for _ in range(n_sweeps):
+            W = cd - c[..., :, None] * (self.H_off @ W)
+        return W
 
     def sweeps(self, c: np.ndarray) -> int:
         """Fixed-point sweeps for the roller coupling to reach round-off for factors ``c``."""
@@ -171,3 +184,64 @@ class NewmarkTransition:
         F[..., N_CAR:] += self.gain * k * e
         X[..., _A] = F / np.diag(self.model.M)
         return X
+
+
+def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
+              excitation: Callable[[int, int], np.ndarray], c: np.ndarray | None = None,
+              c_rows: slice = slice(None), sink: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
+              block: int = 2048) -> np.ndarray:
+    """Step a batch of runs through the grid, in blocks of steps.
+
+    Parameters
+    ----------
+    tr : NewmarkTransition
+        The step.
+    X0 : ndarray (B, 51)
+        States at step 0.
+    aero : ndarray (N+1, 5)
+        Aero loads at every step, shared by the batch.
+    excitation : callable
+        ``excitation(n0, n1) -> ndarray (n1 - n0, B, 12)``: rail inputs of steps ``n0 .. n1-1``.
+    c : ndarray (N+1, 12), optional
+        Stiffness factors (:meth:`NewmarkTransition.stiffness_factor`) of every step for
+        the rows ``c_rows`` (quasi-static runs); the other rows step at ``k_ref``.
+    sink : callable, optional
+        ``sink(n0, X (nb, B, 51), e (nb, B, 12))`` receives the states and excitations of steps
+        ``n0 .. n0+nb-1`` (step 0 first, in its own call).
+    block : int
+        Steps per block (bounds the memory: ``block * B * 68`` floats).
+
+    Returns
+    -------
+    ndarray (B, 51)
+        States at step N.
+    """
+    n_total = aero.shape[0] - 1
+    B = X0.shape[0]
+    sweeps = 0 if c is None else tr.sweeps(c[np.argmax(np.einsum("ij,ij->i", c, c))])  # the largest change
+    X = np.array(X0, dtype=float)
+    if sink is not None:
+        sink(0, X[None], excitation(0, 1))
+    buf = np.empty((block + 1, B, N_STATE + N_INPUT))
+    T0d_t, Yt = tr.T0d_t, tr.Yt
+    for n0 in range(1, n_total + 1, block):
+        n1 = min(n0 + block, n_total + 1)
+        nb = n1 - n0
+        e = excitation(n0, n1)
+        buf[:nb, :, N_STATE:N_STATE + 5] = aero[n0:n1, None, :]
+        buf[:nb, :, N_STATE + 5:] = e
+        buf[0, :, :N_STATE] = X
+        if c is None:
+            for i in range(nb):
+                buf[i + 1, :, :N_STATE] = buf[i] @ tr.T0t
+        else:
+            Wt = np.swapaxes(tr.correction_matrices(c[n0:n1], sweeps), -1, -2).copy()
+            for i in range(nb):
+                Xd = buf[i] @ T0d_t
+                X = Xd[:, :N_STATE]
+                X[c_rows] += (Xd[c_rows, N_STATE:] @ Wt[i]) @ Yt
+                buf[i + 1, :, :N_STATE] = X
+        X = buf[nb, :, :N_STATE].copy()
+        if sink is not None:
+            sink(n0, buf[1:nb + 1, :, :N_STATE], e)
+    return X

@@ -41,14 +41,20 @@ def test_sources_match_components(short_run):
     np.testing.assert_array_equal(short_run[list(EXCITATION_NAMES)].to_numpy(), e)
 
 
-def test_dynamics_match_a_hand_loop(short_run):
-    # The runner is exactly: initialize with the t0 inputs, step with the inputs at t_{n+1}.
-    loads = short_run[list(AERO_NAMES)].to_numpy()
-    e = short_run[list(EXCITATION_NAMES)].to_numpy()
-    d = ElevatorDynamics(stiffness_mode="quasi_static")
+@pytest.mark.parametrize("mode", ["fixed", "quasi_static"])
+def test_dynamics_match_a_hand_loop(mode):
+    # The runner is: initialize with the t0 inputs, step with the inputs at t_{n+1}. It solves
+    # k_c(t) for the whole ride at once and steps in blocks; the step-by-step path (the FMU's)
+    # tracks k_c with warm starts: both agree to round-off.
+    run = run_monolithic(MonolithicConfig(t_stop=1.0, stiffness_mode=mode))
+    loads = run[list(AERO_NAMES)].to_numpy()
+    e = run[list(EXCITATION_NAMES)].to_numpy()
+    d = ElevatorDynamics(stiffness_mode=mode)
     d.initialize(loads[0], e[0])
     out = [d.outputs()] + [d.step(loads[n], e[n]) and d.outputs() for n in range(1, len(loads))]
-    np.testing.assert_array_equal(np.array(out), short_run[list(OUTPUT_NAMES)].to_numpy())
+    ref = run[list(OUTPUT_NAMES)].to_numpy()
+    scale = np.max(np.abs(ref), axis=0)
+    assert np.max(np.abs(np.array(out) - ref) / scale) < 1e-12
 
 
 def test_deterministic_and_progress():
