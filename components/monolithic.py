@@ -21,7 +21,7 @@ from components.model import N_CAR, N_DOF
 from components.params import DEFAULT_PARAMS, ElevatorParams
 from components.profile import SpeedProfile, paper_profile
 from components.rail import EXCITATION_NAMES, RailExcitation, TimeRailExcitation
-from components.transition import N_STATE, integrate
+from components.transition import N_STATE, integrate, single_threaded_blas
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,8 @@ def run_monolithic(config: MonolithicConfig | None = None, progress: Progress | 
     sig = source_signals(config, t)
     loads = np.column_stack([sig[n] for n in AERO_NAMES])
     e = np.column_stack([sig[n] for n in EXCITATION_NAMES])
-    out = _integrate(config, t, loads, e, progress)
+    with single_threaded_blas():
+        out = _integrate(config, t, loads, e, progress)
     frame = pd.DataFrame({"time": t, **sig})
     return pd.concat([frame, pd.DataFrame(out, columns=list(OUTPUT_NAMES))], axis=1)
 

@@ -215,9 +215,15 @@ class FilteredNoise:
         b = np.floor_divide(flat, self.block)
         off = flat - b * self.block
         out = np.empty((self.n_lines, flat.size))
-        for bb in np.unique(b):
-            sel = b == bb
-            out[:, sel] = getter(int(bb))[:, off[sel]]
+        if flat.size:
+            lo, hi = int(b.min()), int(b.max())
+            if lo == hi:
+                out[:] = getter(lo)[:, off]
+            else:
+                for bb in (np.unique(b) if hi - lo > 8 else range(lo, hi + 1)):
+                    sel = b == bb
+                    if sel.any():
+                        out[:, sel] = getter(int(bb))[:, off[sel]]
         return out.reshape((self.n_lines,) + n.shape)
 
     def raw_values(self, n: ArrayLike) -> np.ndarray:
@@ -276,6 +282,9 @@ class RailExcitation:
         """
         return self.excitation_many(np.array([float(t)]), np.array([float(z)]))[0]
 
+    #: whether the excitation depends on the car position ``z`` (else on time only)
+    depends_on_z = True
+
     def with_seed(self, seed: int, cache_blocks: int | None = None) -> "RailExcitation":
         """The same excitation with another random ``seed`` (``ValueError`` if it has none).
 
@@ -331,6 +340,8 @@ class TimeRailExcitation(RailExcitation):
         _check_positive("sample_interval", sample_interval)
         self.noise = FilteredNoise(sigma, seed, sg_window, sg_polyorder)
         self.sample_interval = float(sample_interval)
+
+    depends_on_z = False
 
     def with_seed(self, seed: int, cache_blocks: int | None = None) -> "TimeRailExcitation":
         n = self.noise
@@ -433,6 +444,7 @@ class MeasuredRailExcitation(RailExcitation):
         _check_finite("top_offset", top_offset)
         _check_positive("shoe_spacing", shoe_spacing)
         self.x, self.E, self.variable = x, E, variable
+        self.depends_on_z = variable == "position"
         self.top_offset = float(top_offset)
         self.shoe_spacing = float(shoe_spacing)
 

@@ -28,7 +28,8 @@ Every function takes a leading batch axis: states ``(..., 51)``, inputs
 from __future__ import annotations
 
 import math
-from typing import Callable
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -186,6 +187,24 @@ class NewmarkTransition:
         return X
 
 
+@contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Limit BLAS to one thread (with threadpoolctl, when installed).
+
+    The matrix products of the stepping are small (at most ~512 x 68 x 63): threads
+    gain little on them and, on a loaded machine, spin-wait: OpenBLAS with 2 threads
+    ran the ensemble 8x slower than with 1 on our shared 2-core machine. Parallelism
+    across cores belongs to processes (one ensemble chunk each).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: the FMUs bundle components/ and need only numpy and scipy
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
 def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
               excitation: Callable[[int, int], np.ndarray], c: np.ndarray | None = None,
               c_rows: slice = slice(None), sink: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
@@ -204,7 +223,8 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
         ``excitation(n0, n1) -> ndarray (n1 - n0, B, 12)``: rail inputs of steps ``n0 .. n1-1``.
     c : ndarray (N+1, 12), optional
         Stiffness factors (:meth:`NewmarkTransition.stiffness_factor`) of every step for
-        the rows ``c_rows`` (quasi-static runs); the other rows step at ``k_ref``.
+        the rows ``c_rows`` (quasi-static runs, the last rows of the batch); the rows
+        before them step at ``k_ref``.
     sink : callable, optional
         ``sink(n0, X (nb, B, 51), e (nb, B, 12))`` receives the states and excitations of steps
         ``n0 .. n0+nb-1`` (step 0 first, in its own call).
@@ -223,7 +243,7 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     if sink is not None:
         sink(0, X[None], excitation(0, 1))
     buf = np.empty((block + 1, B, N_STATE + N_INPUT))
-    T0d_t, Yt = tr.T0d_t, tr.Yt
+    T0t, T0d_t, Yt = tr.T0t, tr.T0d_t, tr.Yt
     for n0 in range(1, n_total + 1, block):
         n1 = min(n0 + block, n_total + 1)
         nb = n1 - n0
@@ -233,14 +253,18 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
         buf[0, :, :N_STATE] = X
         if c is None:
             for i in range(nb):
-                buf[i + 1, :, :N_STATE] = buf[i] @ tr.T0t
+                buf[i + 1, :, :N_STATE] = buf[i] @ T0t
         else:
             Wt = np.swapaxes(tr.correction_matrices(c[n0:n1], sweeps), -1, -2).copy()
+            fixed_rows = slice(0, c_rows.indices(B)[0])  # the rows before c_rows step at k_ref
+            has_fixed = c_rows.indices(B)[0] > 0
             for i in range(nb):
-                Xd = buf[i] @ T0d_t
+                if has_fixed:
+                    buf[i + 1, fixed_rows, :N_STATE] = buf[i, fixed_rows] @ T0t
+                Xd = buf[i, c_rows] @ T0d_t
                 X = Xd[:, :N_STATE]
-                X[c_rows] += (Xd[c_rows, N_STATE:] @ Wt[i]) @ Yt
-                buf[i + 1, :, :N_STATE] = X
+                X += (Xd[:, N_STATE:] @ Wt[i]) @ Yt
+                buf[i + 1, c_rows, :N_STATE] = X
         X = buf[nb, :, :N_STATE].copy()
         if sink is not None:
             sink(n0, buf[1:nb + 1, :, :N_STATE], e)

@@ -15,6 +15,7 @@ import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
 
 from components.aero import AERO_NAMES, PAPER_COEFFICIENTS, AeroCoefficients, CoefficientTable
+from components.gridcache import GridBlockCache
 from components.aero import AeroLoad as AeroModel
 from components.profile import PAPER_ACCEL, PAPER_V_PLATEAU, PROFILE_KINDS, make_profile, paper_profile
 from fmus._runtime import AdapterSlave, StepError, VarSpec, real_output, real_parameter
@@ -31,6 +32,9 @@ _OUTPUTS = (
     real_output("M_ym", "N.m", "aerodynamic yawing moment (about Z, drives theta_z)"),
     real_output("M_rm", "N.m", "aerodynamic rolling moment (about X, drives theta_x)"),
 )
+
+
+_OUTPUT_NAMES = tuple(spec.name for spec in _OUTPUTS)
 
 
 def _parameters() -> tuple[VarSpec, ...]:
@@ -76,6 +80,7 @@ class AeroLoad(AdapterSlave):
         super().__init__(**kwargs)
         self.profile_model = None
         self.aero_model = None
+        self.cache: GridBlockCache | None = None
 
     @classmethod
     def variable_specs(cls) -> Sequence[VarSpec]:
@@ -100,17 +105,25 @@ class AeroLoad(AdapterSlave):
         else:
             coefficients = AeroCoefficients(*(p[name] for name in ("C_hx", "C_hy", "C_pm", "C_ym", "C_rm")))
         self.aero_model = AeroModel(p["rho"], p["area"], p["ref_length"], coefficients)
+        self.cache = None  # rebuilt on the first step (the step size is known then)
 
     def _retune(self) -> None:
         # rho, area, ref_length and the coefficients are tunable: the next step uses the new ones
         self._build()
 
+    def _outputs_at(self, t: np.ndarray) -> np.ndarray:
+        """Outputs (m, 8) at times ``t`` (m,) [s] in ``_OUTPUT_NAMES`` order."""
+        z, v, a = self.profile_model.evaluate(t)
+        return np.column_stack([v, z, a, self.aero_model.loads(t, v)])
+
     def _evaluate(self, t: float) -> None:
         """Set all outputs to their values at time ``t`` [s]."""
-        z, v, a = (float(x[0]) for x in self.profile_model.evaluate(np.array([t])))
-        loads = self.aero_model.loads(np.array([t]), np.array([v]))[0]
-        self.values.update(v=v, z=z, a_z=a)
-        self.values.update({name: float(value) for name, value in zip(AERO_NAMES, loads)})
+        if self.cache is None and self.step_size is not None:
+            self.cache = GridBlockCache(self._outputs_at, self.t_start, self.step_size)
+        row = None if self.cache is None else self.cache.at(t)
+        if row is None:  # off the grid (or before the first step): evaluate this point alone
+            row = self._outputs_at(np.array([t]))[0].tolist()
+        self.values.update(zip(_OUTPUT_NAMES, row))
 
     def _initialize(self) -> None:
         self._build()

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
 
+from components.gridcache import GridBlockCache
 from components.params import DEFAULT_PARAMS
 from components.rail import EXCITATION_NAMES, RAIL_MODES, make_rail
 from fmus._runtime import AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
@@ -55,6 +56,7 @@ class RailExcitation(AdapterSlave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.rail_model = None
+        self.cache: GridBlockCache | None = None
 
     @classmethod
     def variable_specs(cls) -> Sequence[VarSpec]:
@@ -84,11 +86,18 @@ class RailExcitation(AdapterSlave):
                                         shoe_spacing=p["shoe_spacing"])
         else:
             raise StepError(f"mode must be one of {RAIL_MODES}, got {mode!r}")
+        self.cache = None
 
     def _evaluate(self, t: float) -> None:
         """Set the outputs to the excitation at time ``t`` [s] and the current input ``z``."""
-        e = self.rail_model.excitation_many(np.array([t]), np.array([self.values["z"]]))[0]
-        self.values.update({name: float(value) for name, value in zip(EXCITATION_NAMES, e)})
+        if self.cache is None and self.step_size is not None and not self.rail_model.depends_on_z:
+            model = self.rail_model
+            self.cache = GridBlockCache(lambda times: model.excitation_many(times, 0.0), self.t_start,
+                                        self.step_size)
+        row = None if self.cache is None else self.cache.at(t)
+        if row is None:  # position-dependent, off the grid or before the first step
+            row = self.rail_model.excitation_many(np.array([t]), np.array([self.values["z"]]))[0].tolist()
+        self.values.update(zip(EXCITATION_NAMES, row))
 
     def _initialize(self) -> None:
         self._build()

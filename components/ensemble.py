@@ -1,0 +1,250 @@
+"""Batched ensemble runner: many rides of the monolithic model in one vectorized Newmark loop.
+
+Runs differ only by the seed of the rail excitation (the seed of ``config.rail``
+is replaced by each seed in turn) and by the stiffness mode. In the linear
+modes every run shares the step's transition matrix: ``fixed`` runs share
+``T0``; ``quasi_static`` runs share ``k_c(t)`` too, because the quasi-static
+stiffness depends on the aero load only, which is the same for every seed
+(one condensed Newton for the whole ride serves them all). So the state is a
+batch ``(runs, 51)`` and a step is one matrix product for all runs. The modes
+are *paired*: run ``(seed, fixed)`` and ``(seed, quasi_static)`` see the same
+excitation, generated once.
+
+Memory stays bounded: seeds are processed in chunks, the excitation is
+generated a block of steps at a time, and statistics are accumulated block by
+block (:class:`components.metrics.RunningStatistics`); whole time series
+``(modes, seeds, steps, signals)`` are kept only with ``record=True``.
+
+The ``nonlinear`` mode has no shared matrix (Newton per run); it falls back to
+one :func:`components.monolithic.run_monolithic` per seed (same statistics).
+
+Each run equals its single run ``run_monolithic(replace(config, stiffness_mode=m,
+rail=config.rail.with_seed(s)))`` to round-off (the batch changes only the order
+of floating-point sums in the matrix products).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from components.dynamics import OUTPUT_NAMES, ElevatorDynamics, stiffness_mode_name
+from components.metrics import STATISTICS, RunningStatistics
+from components.model import N_CAR, N_DOF, N_ROLLER
+from components.monolithic import MonolithicConfig, contact_stiffness, run_monolithic, time_grid
+from components.transition import N_INPUT, N_STATE, integrate, single_threaded_blas
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+#: rows (runs) per batch: large enough for efficient matrix products, small enough for memory
+MAX_ROWS = 512
+#: floats per integration block buffer (block * rows * 68), ~32 MB
+_BUF_FLOATS = 4_000_000
+#: steps of excitation generated at a time for a chunk of seeds
+_EXCITATION_BLOCK = 2048
+
+
+@dataclass(frozen=True)
+class EnsembleResult:
+    """Statistics (and optionally the time series) of an ensemble.
+
+    Attributes
+    ----------
+    stats : pandas.DataFrame
+        One row per (seed, stiffness_mode), in the order seeds x modes (seed-major):
+        columns ``seed``, ``stiffness_mode`` and ``<signal>.<stat>``.
+    time : ndarray (n_steps+1,) [s]
+        The grid.
+    series : ndarray (n_modes, n_seeds, n_steps+1, n_signals) or None
+        The signals, only with ``record=True``.
+    """
+
+    stats: pd.DataFrame
+    time: np.ndarray
+    series: np.ndarray | None = None
+
+
+def _output_index(names: Sequence[str]) -> list[int]:
+    unknown = [n for n in names if n not in OUTPUT_NAMES]
+    if unknown:
+        raise ValueError(f"signals: unknown signal {unknown[0]!r}, expected names of OUTPUT_NAMES")
+    return [OUTPUT_NAMES.index(n) for n in names]
+
+
+def signal_values(dyn: ElevatorDynamics, index: Sequence[int], X: np.ndarray, e: np.ndarray,
+                  k: np.ndarray) -> np.ndarray:
+    """Dynamics outputs ``OUTPUT_NAMES[index]`` (..., n) of states X (..., 51), excitation e (..., 12), k (..., 12).
+
+    Computes only what is asked (the same formulas as :func:`components.monolithic.linear_outputs`).
+    """
+    cols = []
+    for j in index:
+        if j < N_CAR:                      # car accelerations
+            cols.append(X[..., 2 * N_DOF + j])
+        elif j < 2 * N_CAR:                # car displacements
+            cols.append(X[..., j - N_CAR])
+        elif j < 2 * N_CAR + N_ROLLER:     # contact forces
+            r = j - 2 * N_CAR
+            comp = dyn.model.facing[r] * (X[..., N_CAR + r] - e[..., r])
+            cols.append(dyn.contacts.F_pre + np.broadcast_to(k[..., r], comp.shape) * comp)
+        else:                              # contact stiffnesses
+            r = j - 2 * N_CAR - N_ROLLER
+            cols.append(np.broadcast_to(k[..., r], X.shape[:-1]))
+    return np.stack(cols, axis=-1)
+
+
+class _ChunkExcitation:
+    """Excitation of a chunk of seeds, generated ``_EXCITATION_BLOCK`` steps at a time.
+
+    ``(n0, n1) -> ndarray (n1 - n0, repeat * n_seeds, 12)``: the seeds' excitations, repeated
+    for each mode of the batch (paired runs).
+    """
+
+    def __init__(self, rails: list, t: np.ndarray, z: np.ndarray, repeat: int) -> None:
+        self.rails, self.t, self.z, self.repeat = rails, t, z, repeat
+        self._n0, self._e = 0, np.zeros((0, len(rails), N_ROLLER))
+
+    def __call__(self, n0: int, n1: int) -> np.ndarray:
+        if not (self._n0 <= n0 and n1 <= self._n0 + len(self._e)):
+            m1 = min(len(self.t), max(n1, n0 + _EXCITATION_BLOCK))
+            t, z = self.t[n0:m1], self.z[n0:m1]
+            self._e = np.stack([rail.excitation_many(t, z) for rail in self.rails], axis=1)
+            self._n0 = n0
+        e = self._e[n0 - self._n0:n1 - self._n0]
+        return np.tile(e, (1, self.repeat, 1)) if self.repeat > 1 else e
+
+
+def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
+                 stiffness_modes: Sequence[str] = ("fixed", "quasi_static"), *,
+                 signals: Sequence[str] = ("a_cx", "a_cy", "alpha_y", "alpha_z"),
+                 statistics: Sequence[str] = ("max_abs", "rms", "mean_abs"),
+                 record: bool = False, progress: Progress | None = None) -> EnsembleResult:
+    """Run every (seed, stiffness mode) of the monolithic model, batched.
+
+    Parameters
+    ----------
+    config : MonolithicConfig
+        The ride; ``config.stiffness_mode`` is ignored (see ``stiffness_modes``) and the
+        seed of ``config.rail`` is replaced by each of ``seeds``.
+    seeds : sequence of int
+        Rail excitation seeds (a rail without a seed raises ``ValueError``).
+    stiffness_modes : sequence of str
+        Any of ``"fixed"``, ``"quasi_static"`` (batched) and ``"nonlinear"`` (one run at a time).
+    signals : sequence of str
+        Dynamics outputs (:data:`components.dynamics.OUTPUT_NAMES`) to evaluate.
+    statistics : sequence of str
+        Whole-run statistics of :data:`components.metrics.STATISTICS`.
+    record : bool
+        Keep the signals' time series (memory ``modes x seeds x steps x signals``).
+    progress : callable, optional
+        ``progress(done, total)`` in run-steps (runs x steps), as the work advances.
+
+    Returns
+    -------
+    EnsembleResult
+    """
+    modes = [stiffness_mode_name(m) for m in stiffness_modes]
+    if len(set(modes)) != len(modes) or not modes:
+        raise ValueError(f"stiffness_modes: expected distinct modes, got {list(stiffness_modes)!r}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds: expected at least one seed")
+    index = _output_index(signals)
+    bad = [s for s in statistics if s not in STATISTICS]
+    if bad:
+        raise ValueError(f"statistics: unknown statistic {bad[0]!r}, expected some of {STATISTICS}")
+    rails = [config.rail.with_seed(s, cache_blocks=3) for s in seeds]  # ValueError without a seed
+    t = time_grid(config.t_start, config.t_stop, config.dt)
+    n_steps = len(t) - 1
+    total = len(modes) * len(seeds) * n_steps
+    done = [0]
+
+    def advance(run_steps: int) -> None:
+        done[0] += run_steps
+        if progress is not None:
+            progress(done[0], total)
+
+    stats = {m: np.zeros((len(seeds), len(index), len(statistics))) for m in modes}
+    series = np.zeros((len(modes), len(seeds), len(t), len(index))) if record else None
+    linear = [m for m in modes if m != "nonlinear"]
+    if linear:
+        with single_threaded_blas():
+            _run_linear(config, t, rails, linear, index, statistics, stats,
+                        None if series is None else {m: series[modes.index(m)] for m in linear}, advance)
+    if "nonlinear" in modes:
+        _run_stepwise(config, seeds, index, statistics, stats["nonlinear"],
+                      None if series is None else series[modes.index("nonlinear")], advance)
+    return EnsembleResult(_stats_frame(seeds, modes, signals, statistics, stats), t, series)
+
+
+def _stats_frame(seeds: list[int], modes: list[str], signals: Sequence[str], statistics: Sequence[str],
+                 stats: dict[str, np.ndarray]) -> pd.DataFrame:
+    rows = {"seed": np.repeat(seeds, len(modes)), "stiffness_mode": np.tile(modes, len(seeds))}
+    for i, sig in enumerate(signals):
+        for j, st in enumerate(statistics):
+            rows[f"{sig}.{st}"] = np.stack([stats[m][:, i, j] for m in modes], axis=1).reshape(-1)
+    return pd.DataFrame(rows)
+
+
+def _run_linear(config: MonolithicConfig, t: np.ndarray, rails: list, modes: list[str], index: list[int],
+                statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
+                advance: Callable[[int], None]) -> None:
+    """The linear modes, all seeds, in chunks of at most ``MAX_ROWS`` runs (paired across modes)."""
+    z, v, _ = config.profile.evaluate(t)
+    loads = config.aero.loads(t, v)
+    dyn = {m: ElevatorDynamics(config.params, config.dt, m, config.beta, config.gamma) for m in modes}
+    tr = dyn[modes[0]].transition
+    k = {m: contact_stiffness(dyn[m], loads) for m in modes}
+    qs = "quasi_static" in modes
+    c = tr.stiffness_factor(k["quasi_static"]) if qs else None
+    # rows of a batch: modes[0] seeds..., modes[1] seeds...; the quasi-static ones are the last block
+    order = sorted(modes, key=lambda m: m == "quasi_static")
+    chunk = max(1, MAX_ROWS // len(order))
+    for s0 in range(0, len(rails), chunk):
+        s1 = min(s0 + chunk, len(rails))
+        S = s1 - s0
+        exc = _ChunkExcitation(rails[s0:s1], t, z, len(order))
+        e0 = exc(0, 1)[0]
+        X0 = np.concatenate([tr.initial_state(loads[0], e0[i * S:(i + 1) * S], k[m][0])
+                             for i, m in enumerate(order)])
+        acc = {m: RunningStatistics((S, len(index))) for m in order}
+
+        def sink(n0: int, Xb: np.ndarray, eb: np.ndarray, s0: int = s0, S: int = S, acc: dict = acc) -> None:
+            for i, m in enumerate(order):
+                rows = slice(i * S, (i + 1) * S)
+                kb = k[m][n0:n0 + len(Xb), None, :]
+                values = signal_values(dyn[m], index, Xb[:, rows], eb[:, rows], kb)
+                acc[m].update(values)
+                if series is not None:
+                    series[m][s0:s0 + S, n0:n0 + len(Xb)] = np.swapaxes(values, 0, 1)
+            if n0 > 0:
+                advance(len(Xb) * len(order) * S)
+
+        block = max(8, min(1024, _BUF_FLOATS // (len(order) * S * (N_STATE + N_INPUT))))
+        integrate(tr, X0, loads, exc, c, slice((len(order) - 1) * S, None) if qs else slice(None),
+                  sink=sink, block=block)
+        for m in order:
+            res = acc[m].result(tuple(statistics))
+            stats[m][s0:s1] = np.stack([res[st] for st in statistics], axis=-1)
+        log.debug("ensemble: seeds %d..%d of %d done (%s)", s0, s1 - 1, len(rails), ", ".join(order))
+
+
+def _run_stepwise(config: MonolithicConfig, seeds: list[int], index: list[int], statistics: Sequence[str],
+                  stats: np.ndarray, series: np.ndarray | None, advance: Callable[[int], None]) -> None:
+    """Fallback for the nonlinear mode: one monolithic run per seed."""
+    names = [OUTPUT_NAMES[j] for j in index]
+    for i, seed in enumerate(seeds):
+        run = run_monolithic(replace(config, stiffness_mode="nonlinear", rail=config.rail.with_seed(seed)))
+        values = run[names].to_numpy()
+        acc = RunningStatistics((len(names),))
+        acc.update(values)
+        res = acc.result(tuple(statistics))
+        stats[i] = np.stack([res[st] for st in statistics], axis=-1)
+        if series is not None:
+            series[i] = values
+        advance(len(values) - 1)

@@ -1,0 +1,95 @@
+"""Batched ensemble runner: every run equals its single monolithic run; layout; bad input."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from components.ensemble import EnsembleResult, run_ensemble
+from components.metrics import signal_statistics
+from components.monolithic import MonolithicConfig, run_monolithic
+from components.rail import MeasuredRailExcitation, PositionRailExcitation
+
+SIGNALS = ("a_cx", "a_cy", "alpha_y", "alpha_z", "f_c3", "k_c3")
+SEEDS = (0, 3, 11)
+
+
+@pytest.fixture(scope="module")
+def config():
+    return MonolithicConfig(t_stop=1.5)
+
+
+@pytest.fixture(scope="module")
+def ensemble(config) -> EnsembleResult:
+    return run_ensemble(config, SEEDS, signals=SIGNALS, statistics=("max_abs", "rms", "mean_abs", "peak_to_peak"),
+                        record=True)
+
+
+def single(config, seed, mode):
+    return run_monolithic(replace(config, stiffness_mode=mode, rail=config.rail.with_seed(seed)))
+
+
+@pytest.mark.parametrize("mode_index, mode", [(0, "fixed"), (1, "quasi_static")])
+def test_each_run_equals_its_single_run(config, ensemble, mode_index, mode):
+    for i, seed in enumerate(SEEDS):
+        ref = single(config, seed, mode)[list(SIGNALS)].to_numpy()
+        got = ensemble.series[mode_index, i]
+        assert np.max(np.abs(got - ref) / np.max(np.abs(ref), axis=0)) <= 1e-12
+        row = ensemble.stats[(ensemble.stats.seed == seed) & (ensemble.stats.stiffness_mode == mode)]
+        assert len(row) == 1
+        expected = signal_statistics(ref)
+        for j, sig in enumerate(SIGNALS):
+            for stat, value in expected.items():
+                assert row[f"{sig}.{stat}"].iloc[0] == pytest.approx(value[j], rel=1e-12, abs=1e-300)
+
+
+def test_layout(config, ensemble):
+    st = ensemble.stats
+    assert list(st.columns[:2]) == ["seed", "stiffness_mode"]
+    assert "a_cx.max_abs" in st and "k_c3.peak_to_peak" in st
+    assert st.seed.tolist() == [s for s in SEEDS for _ in range(2)]
+    assert st.stiffness_mode.tolist() == ["fixed", "quasi_static"] * len(SEEDS)
+    assert ensemble.time.shape == (1501,) and ensemble.time[-1] == 1.5
+    assert ensemble.series.shape == (2, len(SEEDS), 1501, len(SIGNALS))
+    # paired runs: the fixed run keeps k_c, the quasi-static one follows the aero load
+    assert st["k_c3.peak_to_peak"].iloc[0] == 0.0 and st["k_c3.peak_to_peak"].iloc[1] > 0.0
+
+
+def test_seeds_differ_and_series_only_when_asked(config):
+    calls = []
+    res = run_ensemble(config, [1, 2], ["quasi_static"], progress=lambda d, t: calls.append((d, t)))
+    assert res.series is None
+    assert res.stats["a_cx.max_abs"].iloc[0] != res.stats["a_cx.max_abs"].iloc[1]
+    assert calls[-1] == (2 * 1500, 2 * 1500)
+
+
+def test_small_chunks_give_the_same_rows(config, ensemble, monkeypatch):
+    import components.ensemble as ens
+
+    monkeypatch.setattr(ens, "MAX_ROWS", 2)  # one seed (two paired runs) per batch
+    res = run_ensemble(config, SEEDS, signals=SIGNALS, statistics=("max_abs", "rms", "mean_abs", "peak_to_peak"))
+    cols = [c for c in res.stats.columns if "." in c]
+    np.testing.assert_allclose(res.stats[cols].to_numpy(), ensemble.stats[cols].to_numpy(), rtol=1e-12)
+
+
+def test_position_rail_and_nonlinear_fallback():
+    cfg = MonolithicConfig(t_stop=0.3, rail=PositionRailExcitation(seed=0))
+    res = run_ensemble(cfg, [4], ["nonlinear", "quasi_static"], signals=("a_cx",), statistics=("max_abs",),
+                       record=True)
+    for j, mode in enumerate(("nonlinear", "quasi_static")):
+        ref = single(cfg, 4, mode)["a_cx"].to_numpy()
+        np.testing.assert_allclose(res.series[j, 0, :, 0], ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_bad_input_is_named(config, tmp_path):
+    with pytest.raises(ValueError, match="signals"):
+        run_ensemble(config, [0], signals=("a_cz",))
+    with pytest.raises(ValueError, match="statistics"):
+        run_ensemble(config, [0], statistics=("median",))
+    with pytest.raises(ValueError, match="stiffness_mode"):
+        run_ensemble(config, [0], ["stiff"])
+    with pytest.raises(ValueError, match="seeds"):
+        run_ensemble(config, [])
+    measured = MeasuredRailExcitation([0.0, 1.0], np.zeros((2, 6)))
+    with pytest.raises(ValueError, match="seed"):
+        run_ensemble(replace(config, rail=measured), [0])
