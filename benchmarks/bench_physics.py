@@ -24,8 +24,8 @@ import os
 import platform
 import sys
 import tempfile
+import threading
 import time
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -104,14 +104,47 @@ def fmu_dostep_costs(paths: dict[str, Path], mono, stop: float, step: float) -> 
     return costs
 
 
+def _rss_mb() -> float:
+    """Resident set size of this process [MB] (Linux /proc; 0 elsewhere)."""
+    try:
+        return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, AttributeError):
+        return 0.0
+
+
+class PeakRSS:
+    """Peak resident memory above the start [MB], sampled every 5 ms by a thread.
+
+    (tracemalloc would slow the many small NumPy allocations of a stepping loop several-fold.)
+    """
+
+    def __enter__(self) -> "PeakRSS":
+        self.base = self.peak = _rss_mb()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.wait(0.005):
+            self.peak = max(self.peak, _rss_mb())
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, _rss_mb())
+
+    @property
+    def increase(self) -> float:
+        return self.peak - self.base
+
+
 def ensemble_row(n_seeds: int, stop: float) -> tuple[float, float, float]:
-    """(seconds, runs per second, peak traced memory [MB]) of ``n_seeds`` x 2 paired runs."""
+    """(seconds, runs per second, peak memory increase [MB]) of ``n_seeds`` x 2 paired runs."""
     cfg = MonolithicConfig(t_stop=stop)
-    tracemalloc.start()
-    seconds, _ = timed(run_ensemble, cfg, range(n_seeds))
-    peak = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
-    return seconds, 2 * n_seeds / seconds, peak
+    with PeakRSS() as mem:
+        seconds, _ = timed(run_ensemble, cfg, range(n_seeds))
+    return seconds, 2 * n_seeds / seconds, mem.increase
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -176,7 +209,7 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"  doStep alone, {name:33s} {results['doStep.' + name] * 1e6:19.1f} us")
         print(f"max |master - monolithic| / max |monolithic| (a_cx, a_cy, alpha_y): {results['master_vs_mono']:.2e}")
     print(f"max |straightforward - monolithic| / max (car accelerations): {loop_diff:.2e}")
-    print(f"\n{'ensemble (seeds x 2 paired modes)':36s} {'seconds':>9s} {'runs/s':>8s} {'peak MB':>8s}")
+    print(f"\n{'ensemble (seeds x 2 paired modes)':36s} {'seconds':>9s} {'runs/s':>8s} {'+RSS MB':>8s}")
     for n, sec, rate, peak in ens:
         print(f"{n:6d} seeds x 2 {'':22s} {sec:9.2f} {rate:8.1f} {peak:8.1f}")
     if args.markdown:
@@ -193,7 +226,7 @@ def print_markdown(results: dict, table, ens, n_steps: int, stop: float, t_loop:
     if "master" in results:
         for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics"):
             print(f"| doStep alone, {name} | | {results['doStep.' + name] * 1e6:.1f} µs | |")
-    print("\n| ensemble, seeds × 2 paired modes | time | runs/s | peak memory |\n|---|---|---|---|")
+    print("\n| ensemble, seeds × 2 paired modes | time | runs/s | peak memory (RSS increase) |\n|---|---|---|---|")
     for n, sec, rate, peak in ens:
         print(f"| {n} | {sec:.2f} s | {rate:.1f} | {peak:.0f} MB |")
 

@@ -23,6 +23,7 @@ of the step (Newmark needs ``F(t + dt)``).
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import numpy as np
@@ -140,6 +141,7 @@ class ElevatorDynamics:
         self._q_static_prev = np.zeros(N_DOF)
         self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
         self.f_c = np.full(N_ROLLER, self.contacts.F_pre)
+        self._ks = self.k_c * self.model.facing
         # linear modes: state [q, v, a] and the step input buffer [X_n, aero, e]
         self._xu = np.zeros(N_STATE + 17)
         self._n = 0
@@ -236,11 +238,12 @@ class ElevatorDynamics:
         if min(f.tolist()) <= 0.0:
             log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
             self.k_c = self.contacts.secant(f)
-        else:
-            self.k_c = self.contacts.law._A / (1.0 + (self.statics.log_c - np.log(f)))
+        else:  # the secant A / (1 + ln(c/f)) of HertzLineContact, without its argument checks
+            self.k_c = self.contacts.law._A / (self.statics.log_c + 1.0 - np.log(f))
         tr = self.transition
         self._c = tr.stiffness_factor(self.k_c)
         self._sweeps = tr.sweeps(self._c)
+        self._ks = self.k_c * self.model.facing
 
     def _update_stiffness(self, aero: np.ndarray) -> None:
         if self.mode == "quasi_static":
@@ -261,6 +264,7 @@ class ElevatorDynamics:
         self._q_static = np.zeros(N_DOF)
         self._q_static_prev = np.zeros(N_DOF)
         self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
+        self._ks = self.k_c * self.model.facing
         self._c, self._sweeps, self._aero_last = None, 0, None
         self._e = e
         self._t0, self._n, self._started = float(t0), 0, True
@@ -279,6 +283,11 @@ class ElevatorDynamics:
 
     def step(self, loads_next: np.ndarray, e_next: np.ndarray) -> NewmarkState:
         """Advance one step ``dt`` with the loads (5,) and excitation (12,) at ``t + dt``."""
+        self.advance(loads_next, e_next)
+        return self.state
+
+    def advance(self, loads_next: np.ndarray, e_next: np.ndarray) -> None:
+        """:meth:`step` without building the returned state (the FMU's per-step call)."""
         self._require_started()
         loads_next, e_next = self._check(loads_next, e_next)
         self._e = e_next
@@ -294,33 +303,35 @@ class ElevatorDynamics:
             xu[:N_STATE] = X
             self._n += 1
         self._update_contact_outputs()
-        return self.state
 
     def _update_contact_outputs(self) -> None:
-        q = self._stepper.state.q if self.mode == "nonlinear" else self._X[:N_DOF]
-        comp = self.model.compression(q, self._e)
         if self.mode == "nonlinear":
-            self.f_c = self.contacts.forces(comp)
+            self.f_c = self.contacts.forces(self.model.compression(self._stepper.state.q, self._e))
             self.k_c = self.contacts.secant(self.f_c)
-        else:
-            self.f_c = self.contacts.F_pre + self.k_c * comp
+        else:  # F_pre + k_c s (q_r - e), with ks = k_c s kept with k_c
+            self.f_c = (self._X[N_CAR:N_DOF] - self._e) * self._ks + self.contacts.F_pre
 
     def set_contact_stiffness(self, k_c: np.ndarray) -> None:
         """Fixed mode: use the contact stiffness ``k_c`` (12,) [N/m] from the next step on."""
         if self.mode != "fixed":
             raise ValueError(f"set_contact_stiffness needs stiffness_mode 'fixed', not {self.mode!r}")
         self.k_c = np.array(k_c, dtype=float)
+        self._ks = self.k_c * self.model.facing
         self._c = self.transition.stiffness_factor(self.k_c)
         self._sweeps = self.transition.sweeps(self._c)
 
     @staticmethod
     def _check(loads: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        loads, e = np.asarray(loads, dtype=float), np.asarray(e, dtype=float)
+        if type(loads) is not np.ndarray or loads.dtype != np.float64:
+            loads = np.asarray(loads, dtype=float)
+        if type(e) is not np.ndarray or e.dtype != np.float64:
+            e = np.asarray(e, dtype=float)
         if loads.shape != (5,):
             raise ValueError(f"loads must have shape (5,), got {loads.shape}")
         if e.shape != (N_ROLLER,):
             raise ValueError(f"e must have shape (12,), got {e.shape}")
-        if not np.isfinite(loads @ loads + e @ e):
+        # one reduction for both (|x| < 1e150 keeps the squares finite)
+        if not math.isfinite(float(np.dot(loads, loads)) + float(np.dot(e, e))):
             raise ValueError("loads and e must be finite")
         return loads, e
 
@@ -382,6 +393,7 @@ class ElevatorDynamics:
         if state.get("mode") != self.mode:
             raise ValueError(f"state of stiffness_mode {state.get('mode')!r} cannot be restored into {self.mode!r}")
         self.k_c = np.array(state["k_c"], float)
+        self._ks = self.k_c * self.model.facing
         self.f_c = np.array(state["f_c"], float)
         self._e = np.array(state["e"], float)
         if self.mode == "nonlinear":

@@ -122,13 +122,14 @@ class NewmarkTransition:
         # [X0, d] = xu @ T0d_t with d = gain * e - q_r0, the driver of the stiffness correction
         D = np.zeros((N_ROLLER, N_STATE + N_INPUT))
         D[:, N_STATE + 5:] = np.diag(self.gain)
-        self.T0d_t = np.ascontiguousarray(np.vstack([self.T0, D - self.T0[_QR]]).T)
+        self.T0d = np.vstack([self.T0, D - self.T0[_QR]])
+        self.T0d_t = np.ascontiguousarray(self.T0d.T)
 
     # -- stiffness changes ---------------------------------------------------------
     def stiffness_factor(self, k: np.ndarray) -> np.ndarray:
         """``c = D / (1 + D h)`` (..., 12) for stiffness ``k`` (..., 12) [N/m], ``D = k - k_ref``."""
         D = np.asarray(k, dtype=float) - self.k_ref
-        return D / (1.0 + D * self.h)
+        return D / (D * self.h + 1.0)
 
     def correction_matrices(self, c: np.ndarray, n_sweeps: int) -> np.ndarray:
         """``W`` (..., 12, 12) with ``y = W @ d`` the roller correction of :meth:`step` (``d = gain e - q_r0``)."""
@@ -155,13 +156,15 @@ class NewmarkTransition:
         ``c`` (12,) from :meth:`stiffness_factor` gives the step at the stiffness it
         was computed for (``None``: at ``k_ref``).
         """
-        X = self.T0 @ xu
-        if c is not None:
-            y1 = c * (self.gain * xu[N_STATE + 5:] - X[_QR])
-            y = y1
-            for _ in range(n_sweeps):
-                y = y1 - c * (self.H_off @ y)
-            X += self.Y @ y
+        if c is None:
+            return self.T0 @ xu
+        Xd = self.T0d @ xu  # [X0, d = gain e - q_r0]
+        y1 = c * Xd[N_STATE:]
+        y = y1
+        for _ in range(n_sweeps):
+            y = y1 - c * (self.H_off @ y)
+        X = Xd[:N_STATE]
+        X += self.Y @ y
         return X
 
     def step_batch(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1,

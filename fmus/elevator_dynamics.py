@@ -20,6 +20,7 @@ Timing contract
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import Any, Sequence
 
 import numpy as np
@@ -33,6 +34,7 @@ from components.rail import EXCITATION_NAMES
 from fmus._runtime import STEP_RTOL, AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
 
 INPUT_NAMES = AERO_NAMES + EXCITATION_NAMES
+_GET_INPUTS = itemgetter(*INPUT_NAMES)
 _INPUT_INFO = {
     "F_hx": ("N", "aerodynamic force along X at the end of the step"),
     "F_hy": ("N", "aerodynamic force along Y at the end of the step"),
@@ -109,7 +111,7 @@ class ElevatorDynamics(AdapterSlave):
     # -- model construction ---------------------------------------------------------
     def _inputs(self) -> np.ndarray:
         """Current inputs (17,) in ``AERO_NAMES + EXCITATION_NAMES`` order."""
-        return np.array([self.values[name] for name in INPUT_NAMES], dtype=float)
+        return np.array(_GET_INPUTS(self.values), dtype=float)
 
     def _substeps(self) -> int:
         substeps = int(self.values["substeps"])
@@ -136,7 +138,7 @@ class ElevatorDynamics(AdapterSlave):
         self._publish()
 
     def _publish(self) -> None:
-        self.values.update({name: float(v) for name, v in zip(OUTPUT_NAMES, self.model.outputs())})
+        self.values.update(zip(OUTPUT_NAMES, self.model.outputs().tolist()))
 
     # -- FMI hooks ------------------------------------------------------------------
     def _initialize(self) -> None:
@@ -169,10 +171,10 @@ class ElevatorDynamics(AdapterSlave):
                 f"(communication point {self.model.n // substeps}); restore a saved FMU state to go back"
             )
         u_new = self._inputs()
-        for k in range(1, substeps + 1):
-            # the last substep uses the new inputs exactly (no rounding of the interpolation)
-            u = u_new if k == substeps else self.u_prev + (u_new - self.u_prev) * (k / substeps)
-            self.model.step(u[:5], u[5:])
+        for k in range(1, substeps):
+            u = self.u_prev + (u_new - self.u_prev) * (k / substeps)
+            self.model.advance(u[:5], u[5:])
+        self.model.advance(u_new[:5], u_new[5:])  # the last substep uses the new inputs exactly
         self.u_prev = u_new
         self._publish()
 
