@@ -123,7 +123,7 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
                  stiffness_modes: Sequence[str] = ("fixed", "quasi_static"), *,
                  signals: Sequence[str] = ("a_cx", "a_cy", "alpha_y", "alpha_z"),
                  statistics: Sequence[str] = ("max_abs", "rms", "mean_abs"),
-                 record: bool = False, progress: Progress | None = None) -> EnsembleResult:
+                 record: bool = False, progress: Progress | None = None, workers: int = 1) -> EnsembleResult:
     """Run every (seed, stiffness mode) of the monolithic model, batched.
 
     Parameters
@@ -143,6 +143,9 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
         Keep the signals' time series (memory ``modes x seeds x steps x signals``).
     progress : callable, optional
         ``progress(done, total)`` in run-steps (runs x steps), as the work advances.
+    workers : int
+        Processes for the linear modes (seeds split between them; 1: this process). An
+        extension of the issue-9 contract; results equal the one-process run to round-off.
 
     Returns
     -------
@@ -158,7 +161,7 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     bad = [s for s in statistics if s not in STATISTICS]
     if bad:
         raise ValueError(f"statistics: unknown statistic {bad[0]!r}, expected some of {STATISTICS}")
-    rails = [config.rail.with_seed(s, cache_blocks=3) for s in seeds]  # ValueError without a seed
+    config.rail.with_seed(seeds[0])  # ValueError for a rail without a seed, before any work
     t = time_grid(config.t_start, config.t_stop, config.dt)
     n_steps = len(t) - 1
     total = len(modes) * len(seeds) * n_steps
@@ -172,9 +175,13 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     stats = {m: np.zeros((len(seeds), len(index), len(statistics))) for m in modes}
     series = np.zeros((len(modes), len(seeds), len(t), len(index))) if record else None
     linear = [m for m in modes if m != "nonlinear"]
-    if linear:
+    if linear and workers > 1 and len(seeds) > 1:
+        _run_linear_parallel(config, t, seeds, linear, index, statistics, stats,
+                             None if series is None else {m: series[modes.index(m)] for m in linear},
+                             advance, workers)
+    elif linear:
         with single_threaded_blas():
-            _run_linear(config, t, rails, linear, index, statistics, stats,
+            _run_linear(config, t, seeds, linear, index, statistics, stats,
                         None if series is None else {m: series[modes.index(m)] for m in linear}, advance)
     if "nonlinear" in modes:
         _run_stepwise(config, seeds, index, statistics, stats["nonlinear"],
@@ -191,7 +198,7 @@ def _stats_frame(seeds: list[int], modes: list[str], signals: Sequence[str], sta
     return pd.DataFrame(rows)
 
 
-def _run_linear(config: MonolithicConfig, t: np.ndarray, rails: list, modes: list[str], index: list[int],
+def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
                 statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
                 advance: Callable[[int], None]) -> None:
     """The linear modes, all seeds, in chunks of at most ``MAX_ROWS`` runs (paired across modes)."""
@@ -205,10 +212,11 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, rails: list, modes: lis
     # rows of a batch: modes[0] seeds..., modes[1] seeds...; the quasi-static ones are the last block
     order = sorted(modes, key=lambda m: m == "quasi_static")
     chunk = max(1, MAX_ROWS // len(order))
-    for s0 in range(0, len(rails), chunk):
-        s1 = min(s0 + chunk, len(rails))
+    for s0 in range(0, len(seeds), chunk):
+        s1 = min(s0 + chunk, len(seeds))
         S = s1 - s0
-        exc = _ChunkExcitation(rails[s0:s1], t, z, len(order))
+        # the chunk's rails only: each holds a few noise blocks while the chunk runs
+        exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for s in seeds[s0:s1]], t, z, len(order))
         e0 = exc(0, 1)[0]
         X0 = np.concatenate([tr.initial_state(loads[0], e0[i * S:(i + 1) * S], k[m][0])
                              for i, m in enumerate(order)])
@@ -231,7 +239,38 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, rails: list, modes: lis
         for m in order:
             res = acc[m].result(tuple(statistics))
             stats[m][s0:s1] = np.stack([res[st] for st in statistics], axis=-1)
-        log.debug("ensemble: seeds %d..%d of %d done (%s)", s0, s1 - 1, len(rails), ", ".join(order))
+        log.debug("ensemble: seeds %d..%d of %d done (%s)", s0, s1 - 1, len(seeds), ", ".join(order))
+
+
+def _linear_worker(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
+                   statistics: Sequence[str], record: bool) -> tuple[dict, dict | None]:
+    """One process's share of :func:`_run_linear` (module level: picklable)."""
+    stats = {m: np.zeros((len(seeds), len(index), len(statistics))) for m in modes}
+    series = {m: np.zeros((len(seeds), len(t), len(index))) for m in modes} if record else None
+    with single_threaded_blas():
+        _run_linear(config, t, seeds, modes, index, statistics, stats, series, lambda _n: None)
+    return stats, series
+
+
+def _run_linear_parallel(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str],
+                         index: list[int], statistics: Sequence[str], stats: dict[str, np.ndarray],
+                         series: dict | None, advance: Callable[[int], None], workers: int) -> None:
+    """:func:`_run_linear` with the seeds split over ``workers`` processes."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    parts = [p for p in np.array_split(np.arange(len(seeds)), min(workers, len(seeds))) if len(p)]
+    n_steps = len(t) - 1
+    with ProcessPoolExecutor(len(parts), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [(p, pool.submit(_linear_worker, config, t, [seeds[i] for i in p], modes, index,
+                                   tuple(statistics), series is not None)) for p in parts]
+        for p, fut in futures:
+            part_stats, part_series = fut.result()
+            for m in modes:
+                stats[m][p] = part_stats[m]
+                if series is not None:
+                    series[m][p] = part_series[m]
+            advance(len(p) * len(modes) * n_steps)
 
 
 def _run_stepwise(config: MonolithicConfig, seeds: list[int], index: list[int], statistics: Sequence[str],

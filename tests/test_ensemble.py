@@ -93,3 +93,12 @@ def test_bad_input_is_named(config, tmp_path):
     measured = MeasuredRailExcitation([0.0, 1.0], np.zeros((2, 6)))
     with pytest.raises(ValueError, match="seed"):
         run_ensemble(replace(config, rail=measured), [0])
+
+
+def test_two_workers_give_the_same_rows(config, ensemble):
+    res = run_ensemble(config, SEEDS, signals=SIGNALS, statistics=("max_abs", "rms", "mean_abs", "peak_to_peak"),
+                       record=True, workers=2)
+    cols = [c for c in res.stats.columns if "." in c]
+    assert res.stats.seed.tolist() == ensemble.stats.seed.tolist()
+    np.testing.assert_allclose(res.stats[cols].to_numpy(), ensemble.stats[cols].to_numpy(), rtol=1e-12)
+    np.testing.assert_allclose(res.series, ensemble.series, rtol=0, atol=1e-12 * np.abs(ensemble.series).max())

@@ -1,0 +1,30 @@
+"""Smoke test of the physics benchmark (``--quick``): it runs and reports, no timing assertion."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_bench():
+    spec = importlib.util.spec_from_file_location("bench_physics", ROOT / "benchmarks" / "bench_physics.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quick_without_fmus(capsys):
+    results = load_bench().main(["--quick", "--no-fmus", "--markdown"])
+    out = capsys.readouterr().out
+    assert "straightforward NumPy loop" in out and "| ensemble" in out
+    assert results["monolithic"] > 0 and [row[0] for row in results["ensemble"]] == [1, 2]
+
+
+@pytest.mark.slow
+def test_quick_with_fmus(capsys, builtin_fmus):
+    results = load_bench().main(["--quick"])
+    assert results["master_vs_mono"] < 1e-9  # Gauss-Seidel master = monolithic run
+    assert set(k for k in results if k.startswith("doStep.")) == {
+        "doStep.AeroLoad", "doStep.RailExcitation", "doStep.ElevatorDynamics"}
