@@ -183,9 +183,11 @@ def main(argv: list[str] | None = None) -> dict:
         t_master, frame = bench_master.master(sc, default_fmu_resolver)
         rel = max(float(np.max(np.abs(frame[f"dyn.{c}"].to_numpy() - mono[c].to_numpy()))
                         / np.max(np.abs(mono[c].to_numpy()))) for c in ("a_cx", "a_cy", "alpha_y"))
-        with tempfile.TemporaryDirectory() as tmp:
-            floor_sc, floor_resolver = bench_master.test_fmu_scenario(stop, Path(tmp))
-            t_floor, _ = bench_master.master(floor_sc, floor_resolver)
+        # a folder that outlives this call: the test-FMU helper caches the paths per process
+        floor_dir = Path(tempfile.gettempdir()) / "elevcosim-bench-test-fmus"
+        floor_dir.mkdir(exist_ok=True)
+        floor_sc, floor_resolver = bench_master.test_fmu_scenario(stop, floor_dir)
+        t_floor, _ = bench_master.master(floor_sc, floor_resolver)
         scenario_dir = Path(sc.source).parent if sc.source else None
         paths = {c.fmu.split(":", 1)[1]: Path(default_fmu_resolver(c.fmu, scenario_dir)) for c in sc.components}
         costs = fmu_dostep_costs(paths, mono, stop, step)
