@@ -156,7 +156,9 @@ class ElevatorDynamics:
     def transition(self) -> NewmarkTransition:
         """Transition matrices of the linear modes (built on first use)."""
         if self._transition is None:
-            self._transition = NewmarkTransition(self.model, self.coeffs, np.full(N_ROLLER, self.contacts.k_pre))
+            tr = NewmarkTransition(self.model, self.coeffs, np.full(N_ROLLER, self.contacts.k_pre))
+            self._transition = tr
+            self._k_ref, self._h, self._facing = tr.k_ref.tolist(), tr.h.tolist(), self.model.facing.tolist()
         return self._transition
 
     @property
@@ -235,15 +237,31 @@ class ElevatorDynamics:
             return
         self._aero_last = key
         f = self._restart_static(aero) if first else self._track_static(aero)
-        if min(f.tolist()) <= 0.0:
+        fl = f.tolist()
+        tr = self.transition
+        if min(fl) <= 0.0:
             log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
             self.k_c = self.contacts.secant(f)
-        else:  # the secant A / (1 + ln(c/f)) of HertzLineContact, without its argument checks
-            self.k_c = self.contacts.law._A / (self.statics.log_c + 1.0 - np.log(f))
-        tr = self.transition
-        self._c = tr.stiffness_factor(self.k_c)
+            self._c = tr.stiffness_factor(self.k_c)
+            self._ks = self.k_c * self.model.facing
+        else:
+            self._stiffness_from_forces(fl)
         self._sweeps = tr.sweeps(self._c)
-        self._ks = self.k_c * self.model.facing
+
+    def _stiffness_from_forces(self, f: list[float]) -> None:
+        """k_c, the transition factor c and k_c s from contact forces f > 0 (12 Python floats).
+
+        The same formulas as ``HertzLineContact.secant_stiffness`` (``A / (1 + ln(c_lim/f))``) and
+        ``NewmarkTransition.stiffness_factor`` (``D / (D h + 1)``, ``D = k - k_ref``), element by
+        element in Python: on 12 numbers that is a few microseconds less than a chain of small
+        NumPy calls (this runs every step in the FMU).
+        """
+        A, L1, log = self.contacts.law._A, self.statics.log_c + 1.0, math.log
+        k = [A / (L1 - log(fi)) for fi in f]
+        D = [ki - kr for ki, kr in zip(k, self._k_ref)]
+        self.k_c = np.array(k)
+        self._c = np.array([Di / (Di * hi + 1.0) for Di, hi in zip(D, self._h)])
+        self._ks = np.array([ki * si for ki, si in zip(k, self._facing)])
 
     def _update_stiffness(self, aero: np.ndarray) -> None:
         if self.mode == "quasi_static":

@@ -107,3 +107,21 @@ def test_peak_to_peak_of_sine_and_a95():
     assert rq.loc["a_cx", "max_pp"] == pytest.approx(0.6 * 1.011, rel=0.01)
     assert rq.loc["a_cy", "a95_pp"] == pytest.approx(2 * rq.loc["a_cx", "a95_pp"], rel=1e-9)
     assert rq.loc["a_cx", "max_pp_mg"] == pytest.approx(1e3 * rq.loc["a_cx", "max_pp"] / 9.80665)
+
+
+def test_quasi_static_lift_off_step_path_equals_runner(caplog):
+    # a huge aero force unloads rollers 1/4/9/12 to zero: k_c = 0 there, both paths agree
+    from components.aero import AeroCoefficients
+
+    cfg = MonolithicConfig(t_stop=1.0, aero=AeroLoad(coefficients=AeroCoefficients(C_hx=400.0)))
+    run = run_monolithic(cfg)
+    k = run[[f"k_c{i}" for i in range(1, 13)]].to_numpy()
+    assert k.min() == 0.0 and np.all(k[:, [1, 4, 7, 10]] > 0)
+    loads, e = run[list(AERO_NAMES)].to_numpy(), run[list(EXCITATION_NAMES)].to_numpy()
+    d = ElevatorDynamics(stiffness_mode="quasi_static")
+    d.initialize(loads[0], e[0])
+    out = [d.outputs()] + [d.step(loads[n], e[n]) and d.outputs() for n in range(1, len(loads))]
+    ref = run[list(OUTPUT_NAMES)].to_numpy()
+    scale = np.max(np.abs(ref), axis=0)
+    scale[scale == 0] = 1.0
+    assert np.max(np.abs(np.array(out) - ref) / scale) < 1e-9  # the lift-off fallback solves to 1e-9 N
