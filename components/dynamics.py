@@ -263,10 +263,6 @@ class ElevatorDynamics:
         self._c = np.array([Di / (Di * hi + 1.0) for Di, hi in zip(D, self._h)])
         self._ks = np.array([ki * si for ki, si in zip(k, self._facing)])
 
-    def _update_stiffness(self, aero: np.ndarray) -> None:
-        if self.mode == "quasi_static":
-            self._set_quasi_static(aero)
-
     # -- public stepping ------------------------------------------------------------
     def initialize(self, loads: np.ndarray, e: np.ndarray, t0: float = 0.0) -> None:
         """Start at rest (preloaded equilibrium) at ``t0`` [s] with consistent acceleration.

@@ -21,8 +21,9 @@ up to a tiny coupling through the car (``|H_off| / h ~ 1e-5`` at 1 ms), so the
 roller-diagonal part is solved exactly and the coupling by a few fixed-point
 sweeps whose number follows from the contraction factor (to round-off).
 
-Every function takes a leading batch axis: states ``(..., 51)``, inputs
-``(..., 17)``; one run and an ensemble of runs share the code.
+:func:`integrate` steps a batch of runs (states ``(B, 51)``): the monolithic
+runner (``B = 1``) and the ensemble runner share it; :meth:`NewmarkTransition.step`
+is the one-run step of the FMU path (the same matrices).
 """
 
 from __future__ import annotations
@@ -165,18 +166,6 @@ class NewmarkTransition:
             y = y1 - c * (self.H_off @ y)
         X = Xd[:N_STATE]
         X += self.Y @ y
-        return X
-
-    def step_batch(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1,
-                   out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`step` for a batch ``xu`` (B, 68) -> (B, 51); ``c`` (12,) or (B, 12)."""
-        X = np.matmul(xu, self.T0t, out=out)
-        if c is not None:
-            y1 = c * (self.gain * xu[:, N_STATE + 5:] - X[:, _QR])
-            y = y1
-            for _ in range(n_sweeps):
-                y = y1 - c * (y @ self.H_off_t)
-            X += y @ self.Yt
         return X
 
     def initial_state(self, aero: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
