@@ -70,10 +70,12 @@ def fmu_dostep_costs(paths: dict[str, Path], mono, stop: float, step: float) -> 
     from fmpy.fmi2 import FMU2Slave
 
     n_steps = int(round(stop / step))
-    feeds = {"AeroLoad": [], "RailExcitation": ["z"], "ElevatorDynamics": list(AERO_NAMES + EXCITATION_NAMES)}
-    params = {"ElevatorDynamics": {"stiffness_mode": 1}}
+    dyn_inputs = list(AERO_NAMES + EXCITATION_NAMES)
+    cases = {"AeroLoad": ("AeroLoad", [], {}), "RailExcitation": ("RailExcitation", ["z"], {}),
+             "ElevatorDynamics": ("ElevatorDynamics", dyn_inputs, {"stiffness_mode": 1}),
+             "ElevatorDynamics (fixed)": ("ElevatorDynamics", dyn_inputs, {"stiffness_mode": 0})}
     costs = {}
-    for name, inputs in feeds.items():
+    for label, (name, inputs, params) in cases.items():
         md = fmpy.read_model_description(str(paths[name]), validate=False)
         vr = {v.name: v.valueReference for v in md.modelVariables}
         unzipped = fmpy.extract(str(paths[name]))
@@ -82,7 +84,7 @@ def fmu_dostep_costs(paths: dict[str, Path], mono, stop: float, step: float) -> 
         fmu.instantiate()
         try:
             fmu.setupExperiment(startTime=0.0, stopTime=stop)
-            for p, value in params.get(name, {}).items():
+            for p, value in params.items():
                 fmu.setInteger([vr[p]], [value])
             fmu.enterInitializationMode()
             in_vrs = [vr[i] for i in inputs]
@@ -100,7 +102,7 @@ def fmu_dostep_costs(paths: dict[str, Path], mono, stop: float, step: float) -> 
             fmu.terminate()
         finally:
             fmu.freeInstance()
-        costs[name] = spent / n_steps
+        costs[label] = spent / n_steps
     return costs
 
 
@@ -207,7 +209,7 @@ def main(argv: list[str] | None = None) -> dict:
     for label, sec in table:
         print(f"{label:48s} {sec:9.3f} {sec * us:8.1f} us {sec / t_loop:8.3f}")
     if "master" in results:
-        for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics"):
+        for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics", "ElevatorDynamics (fixed)"):
             print(f"  doStep alone, {name:33s} {results['doStep.' + name] * 1e6:19.1f} us")
         print(f"max |master - monolithic| / max |monolithic| (a_cx, a_cy, alpha_y): {results['master_vs_mono']:.2e}")
     print(f"max |straightforward - monolithic| / max (car accelerations): {loop_diff:.2e}")
@@ -226,7 +228,7 @@ def print_markdown(results: dict, table, ens, n_steps: int, stop: float, t_loop:
     for label, sec in table:
         print(f"| {label} | {sec:.2f} s | {sec * us:.1f} µs | {sec / t_loop:.3f} |")
     if "master" in results:
-        for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics"):
+        for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics", "ElevatorDynamics (fixed)"):
             print(f"| doStep alone, {name} | | {results['doStep.' + name] * 1e6:.1f} µs | |")
     print("\n| ensemble, seeds × 2 paired modes | time | runs/s | peak memory (RSS increase) |\n|---|---|---|---|")
     for n, sec, rate, peak in ens:

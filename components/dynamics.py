@@ -300,10 +300,15 @@ class ElevatorDynamics:
         self.advance(loads_next, e_next)
         return self.state
 
-    def advance(self, loads_next: np.ndarray, e_next: np.ndarray) -> None:
-        """:meth:`step` without building the returned state (the FMU's per-step call)."""
+    def advance(self, loads_next: np.ndarray, e_next: np.ndarray, check: bool = True) -> None:
+        """:meth:`step` without building the returned state (the FMU's per-step call).
+
+        ``check=False`` skips the input checks: only for float arrays of the right shapes
+        whose finiteness the caller has checked (the FMU checks its inputs itself).
+        """
         self._require_started()
-        loads_next, e_next = self._check(loads_next, e_next)
+        if check:
+            loads_next, e_next = self._check(loads_next, e_next)
         self._e = e_next
         if self.mode == "nonlinear":
             self._stepper.step(self.model.load(loads_next, np.zeros(N_ROLLER), e_next))

@@ -20,6 +20,7 @@ Timing contract
 
 from __future__ import annotations
 
+import math
 from operator import itemgetter
 from typing import Any, Sequence
 
@@ -110,8 +111,12 @@ class ElevatorDynamics(AdapterSlave):
 
     # -- model construction ---------------------------------------------------------
     def _inputs(self) -> np.ndarray:
-        """Current inputs (17,) in ``AERO_NAMES + EXCITATION_NAMES`` order."""
-        return np.array(_GET_INPUTS(self.values), dtype=float)
+        """Current inputs (17,) in ``AERO_NAMES + EXCITATION_NAMES`` order (``StepError`` if not finite)."""
+        values = _GET_INPUTS(self.values)
+        if not math.isfinite(sum(values)):
+            bad = [name for name, x in zip(INPUT_NAMES, values) if not math.isfinite(x)]
+            raise StepError(f"inputs must be finite: {', '.join(bad) or 'their sum overflows'}")
+        return np.array(values, dtype=float)
 
     def _substeps(self) -> int:
         substeps = int(self.values["substeps"])
@@ -173,8 +178,8 @@ class ElevatorDynamics(AdapterSlave):
         u_new = self._inputs()
         for k in range(1, substeps):
             u = self.u_prev + (u_new - self.u_prev) * (k / substeps)
-            self.model.advance(u[:5], u[5:])
-        self.model.advance(u_new[:5], u_new[5:])  # the last substep uses the new inputs exactly
+            self.model.advance(u[:5], u[5:], check=False)
+        self.model.advance(u_new[:5], u_new[5:], check=False)  # the last substep: the new inputs exactly
         self.u_prev = u_new
         self._publish()
 

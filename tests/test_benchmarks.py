@@ -27,4 +27,4 @@ def test_quick_with_fmus(capsys, builtin_fmus):
     results = load_bench().main(["--quick"])
     assert results["master_vs_mono"] < 1e-9  # Gauss-Seidel master = monolithic run
     assert set(k for k in results if k.startswith("doStep.")) == {
-        "doStep.AeroLoad", "doStep.RailExcitation", "doStep.ElevatorDynamics"}
+        "doStep.AeroLoad", "doStep.RailExcitation", "doStep.ElevatorDynamics", "doStep.ElevatorDynamics (fixed)"}
