@@ -150,6 +150,7 @@ class ElevatorDynamics:
         self._sweeps = 0
         self._aero_last: list[float] | None = None
         self._tracker: StaticTracker | None = None
+        self._fixed_matrix: np.ndarray | None = None
         self._X = self._xu[:N_STATE].copy()  # the current state; a fresh array every step
 
     @property
@@ -318,10 +319,28 @@ class ElevatorDynamics:
             xu = self._xu
             xu[N_STATE:N_STATE + 5] = loads_next
             xu[N_STATE + 5:] = e_next
+            if self._c is None:  # at k_ref: the state and the contact forces from one product
+                out = self._fixed_map @ xu
+                self._X = X = out[:N_STATE]
+                self.f_c = out[N_STATE:] + self.contacts.F_pre
+                xu[:N_STATE] = X
+                self._n += 1
+                return
             self._X = X = self.transition.step(xu, self._c, self._sweeps)
             xu[:N_STATE] = X
             self._n += 1
         self._update_contact_outputs()
+
+    @property
+    def _fixed_map(self) -> np.ndarray:
+        """``[T0; diag(k_ref s) (T0_qr - E_e)]`` (63, 68): X_{n+1} and ``f_c - F_pre`` at ``k_ref``."""
+        if self._fixed_matrix is None:
+            tr = self.transition
+            sel_e = np.zeros((N_ROLLER, tr.T0.shape[1]))
+            sel_e[:, N_STATE + 5:] = np.eye(N_ROLLER)
+            ks = (tr.k_ref * self.model.facing)[:, None]
+            self._fixed_matrix = np.vstack([tr.T0, ks * (tr.T0[N_CAR:N_DOF] - sel_e)])
+        return self._fixed_matrix
 
     def _update_contact_outputs(self) -> None:
         if self.mode == "nonlinear":
