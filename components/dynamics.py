@@ -157,9 +157,7 @@ class ElevatorDynamics:
     def transition(self) -> NewmarkTransition:
         """Transition matrices of the linear modes (built on first use)."""
         if self._transition is None:
-            tr = NewmarkTransition(self.model, self.coeffs, np.full(N_ROLLER, self.contacts.k_pre))
-            self._transition = tr
-            self._k_ref, self._h, self._facing = tr.k_ref.tolist(), tr.h.tolist(), self.model.facing.tolist()
+            self._transition = NewmarkTransition(self.model, self.coeffs, np.full(N_ROLLER, self.contacts.k_pre))
         return self._transition
 
     @property
@@ -246,23 +244,19 @@ class ElevatorDynamics:
             self._c = tr.stiffness_factor(self.k_c)
             self._ks = self.k_c * self.model.facing
         else:
-            self._stiffness_from_forces(fl)
+            self._stiffness_from_forces(f)
         self._sweeps = tr.sweeps(self._c)
 
-    def _stiffness_from_forces(self, f: list[float]) -> None:
-        """k_c, the transition factor c and k_c s from contact forces f > 0 (12 Python floats).
+    def _stiffness_from_forces(self, f: np.ndarray) -> None:
+        """k_c, the transition factor c and k_c s from contact forces f > 0 (12,) [N].
 
-        The same formulas as ``HertzLineContact.secant_stiffness`` (``A / (1 + ln(c_lim/f))``) and
-        ``NewmarkTransition.stiffness_factor`` (``D / (D h + 1)``, ``D = k - k_ref``), element by
-        element in Python: on 12 numbers that is a few microseconds less than a chain of small
-        NumPy calls (this runs every step in the FMU).
+        The secant of ``HertzLineContact.secant_stiffness``, ``A / (1 + ln(c_lim/f))``, without
+        its argument checks (this runs every step in the FMU).
         """
-        A, L1, log = self.contacts.law._A, self.statics.log_c + 1.0, math.log
-        k = [A / (L1 - log(fi)) for fi in f]
-        D = [ki - kr for ki, kr in zip(k, self._k_ref)]
-        self.k_c = np.array(k)
-        self._c = np.array([Di / (Di * hi + 1.0) for Di, hi in zip(D, self._h)])
-        self._ks = np.array([ki * si for ki, si in zip(k, self._facing)])
+        k = self.contacts.law._A / ((self.statics.log_c + 1.0) - np.log(f))
+        self.k_c = k
+        self._c = self.transition.stiffness_factor(k)
+        self._ks = k * self.model.facing
 
     # -- public stepping ------------------------------------------------------------
     def initialize(self, loads: np.ndarray, e: np.ndarray, t0: float = 0.0) -> None:

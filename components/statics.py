@@ -17,8 +17,6 @@ are batch axes: one call solves every step of a ride.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.linalg import lapack
 
@@ -210,13 +208,12 @@ class StaticTracker:
         buf, n = self._buf, self._n
         buf[-6:-1] = aero
         m = x.size - N_CAR
-        log = math.log
         for it in range(max_iter):
-            fl = x[N_CAR:].tolist()
-            if min(fl) <= 0.0:
+            f = x[N_CAR:]
+            if min(f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
             buf[:n] = x
-            buf[n:n + m] = [fi * log(fi) for fi in fl]  # 12 numbers: cheaper than two NumPy calls
+            np.multiply(f, np.log(f), out=buf[n:n + m])
             x_new = self._P @ buf
             d = x_new - x
             x = x_new
