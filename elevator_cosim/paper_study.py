@@ -37,12 +37,7 @@ from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
 from elevator_cosim.engine import RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs
 
-# The single import point of the batched ensemble runner (fast-physics issue); the
-# stand-in has the same signature and results until it is merged.
-try:
-    from components.ensemble import run_ensemble  # type: ignore[import-not-found]
-except ImportError:  # pragma: no cover - depends on the merge state
-    from elevator_cosim.ensemble_standin import run_ensemble
+from components.ensemble import run_ensemble
 
 log = logging.getLogger(__name__)
 
@@ -259,11 +254,10 @@ def run_cosim_study(plan: StudyPlan, store: RunStore, engine: Engine, progress: 
 def recorded_pair(variant: str, seed: int, t_stop: float, dt: float, monolithic: bool) -> dict[str, pd.DataFrame]:
     """Full time series of both cases for one seed (the report's figures), unprefixed columns."""
     from components.monolithic import run_monolithic
-    from elevator_cosim.ensemble_standin import with_seed
 
     config = VARIANTS[variant].config(t_stop, dt)
     if monolithic:
-        return {case: run_monolithic(replace(config, stiffness_mode=mode, rail=with_seed(config.rail, seed)))
+        return {case: run_monolithic(replace(config, stiffness_mode=mode, rail=config.rail.with_seed(seed)))
                 for case, mode in CASES.items()}
     from elevator_cosim.study import strip_prefix
     from elevator_cosim.engine import simulate

@@ -10,7 +10,7 @@ import pytest
 from components.monolithic import run_monolithic
 from elevator_cosim import paper_study as ps
 from elevator_cosim.engine import RunStore
-from elevator_cosim.ensemble_standin import run_ensemble, with_seed
+from components.ensemble import run_ensemble
 
 T_STOP, DT = 1.0, 2e-3
 
@@ -39,20 +39,23 @@ def test_parse_seeds():
             ps.parse_seeds(bad)
 
 
-def test_standin_ensemble_equals_single_runs_row_by_row():
+def test_batched_ensemble_of_a_variant_equals_single_runs():
+    # the printed-signs variant must reach the batched runner's fast path
     config = ps.VARIANTS["printed_signs"].config(T_STOP, DT)
-    result = run_ensemble(config, [0, 2], ("fixed", "quasi_static"), record=True)
-    assert list(result.stats[["seed", "stiffness_mode"]].itertuples(index=False, name=None)) == [
-        (0, "fixed"), (2, "fixed"), (0, "quasi_static"), (2, "quasi_static")]
-    for i, row in result.stats.iterrows():
-        df = run_monolithic(replace(config, stiffness_mode=row["stiffness_mode"],
-                                    rail=with_seed(config.rail, int(row["seed"]))))
+    seeds, modes = [0, 2], ("fixed", "quasi_static")
+    result = run_ensemble(config, seeds, modes, record=True)
+    assert sorted(result.stats[["seed", "stiffness_mode"]].itertuples(index=False, name=None)) == sorted(
+        (s, m) for s in seeds for m in modes)
+    for _, row in result.stats.iterrows():
+        seed, mode = int(row["seed"]), row["stiffness_mode"]
+        df = run_monolithic(replace(config, stiffness_mode=mode, rail=config.rail.with_seed(seed)))
         for name in ("a_cx", "alpha_y"):
             x = df[name].to_numpy()
-            assert row[f"{name}.max_abs"] == np.max(np.abs(x))
+            assert row[f"{name}.max_abs"] == pytest.approx(np.max(np.abs(x)), rel=1e-12)
             assert row[f"{name}.rms"] == pytest.approx(np.sqrt(np.mean(x * x)), rel=1e-12)
-        mode, seed = divmod(i, 2)
-        np.testing.assert_array_equal(result.series[mode, seed, :, 0], df["a_cx"].to_numpy())
+        a_cx = df["a_cx"].to_numpy()
+        np.testing.assert_allclose(result.series[modes.index(mode), seeds.index(seed), :, 0], a_cx,
+                                   rtol=0, atol=1e-12 * np.abs(a_cx).max())
 
 
 def test_study_rows_equal_single_runs(tmp_path):
@@ -63,8 +66,8 @@ def test_study_rows_equal_single_runs(tmp_path):
     assert len(runs) == 4 and (runs["error"].isna()).all()
     config = ps.VARIANTS["ours"].config(T_STOP, DT)
     for row in runs.itertuples(index=False):
-        df = run_monolithic(replace(config, stiffness_mode=ps.CASES[row.case], rail=with_seed(config.rail, row.seed)))
-        assert getattr(row, "_3") == pytest.approx(np.max(np.abs(df["a_cx"])), rel=1e-14)  # a_cx.max_abs
+        df = run_monolithic(replace(config, stiffness_mode=ps.CASES[row.case], rail=config.rail.with_seed(row.seed)))
+        assert getattr(row, "_3") == pytest.approx(np.max(np.abs(df["a_cx"])), rel=1e-12)  # a_cx.max_abs
 
 
 def test_resume_runs_only_what_is_missing(tmp_path, monkeypatch):
