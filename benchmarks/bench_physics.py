@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> dict:
         import bench_master
 
         sc = bench_master.paper_scenario(stop)
-        from cosim.execution import default_fmu_resolver
+        from elevator_cosim.resolver import fmu_resolver as default_fmu_resolver
 
         t_master, frame = bench_master.master(sc, default_fmu_resolver)
         rel = max(float(np.max(np.abs(frame[f"dyn.{c}"].to_numpy() - mono[c].to_numpy()))

@@ -52,7 +52,7 @@ from .algorithm import ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
 from .observers import LastValueObserver, Observer, TimeSeriesObserver
 from .simulator import Simulator
-from .slave import Slave
+from .slave import Slave, reclaim_logger
 from .spec import VariableRef
 from .system import CompiledEvent, ResolvedComponent, ResolvedSystem
 
@@ -394,6 +394,7 @@ class Execution:
         if self._stack is None:
             with self:
                 return self.run(progress)
+        reclaim_logger()  # code run since instantiation may have taken FMPy's logger proxy over
         for obs in self.observers:
             obs.start(self.columns, self.n_points)
         try:

@@ -495,19 +495,36 @@ _LOGGER_FN = fmi2CallbackLoggerTYPE(_log_message)
 
 
 def _shared_callbacks() -> fmi2CallbackFunctions:
+    """The one callbacks struct of all slaves, with FMPy's formatting proxy (re)installed."""
     if not _CALLBACKS:
         cb = fmi2CallbackFunctions()
-        cb.logger = _LOGGER_FN
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception:  # pragma: no cover - platform without FMPy's proxy library
-            log.debug("FMPy logger proxy unavailable; C FMU messages stay unformatted")
         _CALLBACKS.append(cb)
+    reclaim_logger()
     return _CALLBACKS[0]
+
+
+def reclaim_logger() -> None:
+    """Point FMPy's process-wide logger proxy back at our callback.
+
+    FMPy's proxy keeps ONE Python callback per process: every ``FMU2Slave``
+    that FMPy itself instantiates later takes it over, and once that object is
+    garbage collected a C FMU's next log message jumps into freed memory
+    (seen as a segfault in ``logMessage``). Called at every instantiation and
+    before a run's first step, so our slaves always log through a callback
+    that lives as long as the process.
+    """
+    if not _CALLBACKS:
+        return
+    cb = _CALLBACKS[0]
+    cb.logger = _LOGGER_FN  # the proxy takes over whatever cb.logger is: never itself
+    try:
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:  # pragma: no cover - platform without FMPy's proxy library
+        log.debug("FMPy logger proxy unavailable; C FMU messages stay unformatted")
 
 
 def _setter_kind(fmi_type: str) -> str:

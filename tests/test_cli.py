@@ -484,7 +484,7 @@ def test_ctrl_c_in_a_subprocess_exits_130_with_the_rows_so_far(tmp_path, builtin
     import signal
     import time
 
-    proc, out_dir = _spawn_run(tmp_path, "60.0")  # far longer than the test waits
+    proc, out_dir = _spawn_run(tmp_path, "600.0")  # far longer than the test waits
     deadline = time.monotonic() + 60
     while not list(tmp_path.glob(".out.partial-*/scenario.toml")) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -496,7 +496,7 @@ def test_ctrl_c_in_a_subprocess_exits_130_with_the_rows_so_far(tmp_path, builtin
     manifest = json.loads((out_dir / "manifest.json").read_text())
     assert manifest["status"] == "interrupted"
     rows = len(pd.read_csv(out_dir / "results.csv"))
-    assert rows == manifest["rows"] and rows < 60001
+    assert rows == manifest["rows"] and rows < 600001
     if moment == "stepping":
         assert rows > 10
 

@@ -109,3 +109,54 @@ def test_external_fmu_table_changes_the_force(cfd_fmu, builtin_fmus):
     expected = [closed_form(x) for x in v]
     np.testing.assert_allclose(ext["cfd.F_hx"], expected, rtol=1e-13, atol=1e-300)
 
+
+
+_FOREIGN_LOGGER_SCRIPT = r'''
+import gc, sys
+from pathlib import Path
+from fmpy import simulate_fmu
+from cosim.errors import CosimError
+from cosim.execution import Execution
+from cosim.scenario import scenario_from_dict
+from cosim.system import resolve_system
+
+cfd = sys.argv[1]
+
+def foreign_fmpy_slave():
+    """fmpy.simulate_fmu with a logger takes FMPy's process-wide logger proxy, whose callback dies with the call."""
+    simulate_fmu(cfd, stop_time=0.002, step_size=1e-3, logger=lambda *args: None)
+    gc.collect()
+    # new callbacks reuse the freed closure memory the proxy still points at: a dangling
+    # proxy now sends the C FMU's messages into these (or into garbage)
+    from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+    HIJACK.extend(fmi2CallbackLoggerTYPE(lambda *args: None) for _ in range(64))
+
+HIJACK = []
+
+system = resolve_system(scenario_from_dict({
+    "name": "foreign_logger", "experiment": {"start": 0.0, "stop": 0.01, "step": 1e-3},
+    "components": [{"name": "cfd", "fmu": cfd, "parameters": {"fail_at": 0.005}}], "connections": []}))
+if sys.argv[2] == "before":
+    foreign_fmpy_slave()
+with Execution(system) as ex:
+    if sys.argv[2] == "during":
+        foreign_fmpy_slave()
+    try:
+        ex.run()
+    except CosimError as exc:
+        print("failed as asked:", exc)
+'''
+
+
+@pytest.mark.parametrize("when", ["before", "during"])
+def test_fmpy_simulate_with_a_logger_in_the_same_process_does_not_break_our_logger(tmp_path, cfd_fmu, when):
+    """A C FMU's log message after fmpy.simulate_fmu(logger=...) ran in the process (FMPy's proxy has one global logger)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "foreign.py"
+    script.write_text(_FOREIGN_LOGGER_SCRIPT)
+    proc = subprocess.run([sys.executable, str(script), str(cfd_fmu), when], capture_output=True, text=True,
+                          cwd=ROOT, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "requested failure at t = 0.005" in proc.stdout
