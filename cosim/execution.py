@@ -207,7 +207,8 @@ class Execution:
     logging_on : bool
         Forward FMU log messages to ``logging``.
     simulator_factory : callable, optional
-        ``factory(component, logging_on) -> Simulator`` (default: an FMU :class:`~cosim.slave.Slave`).
+        ``factory(component, logging_on) -> Simulator`` (default: an FMU :class:`~cosim.slave.Slave`;
+        a :class:`cosim.pool.SlavePool` reuses reset instances across executions).
     """
 
     def __init__(
@@ -231,7 +232,7 @@ class Execution:
         self.last_values = LastValueObserver()
         self.observers: list[Observer] = [self.time_series, self.last_values, *observers]
         self.logging_on = logging_on
-        self.factory = simulator_factory or open_slave
+        self.factory = simulator_factory if simulator_factory is not None else open_slave
         self.slaves: dict[str, Simulator] = {}
         self.algorithm: FixedStepAlgorithm | None = None
         self._stack: contextlib.ExitStack | None = None
@@ -246,7 +247,7 @@ class Execution:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        self.close()
+        self.close(exc)
 
     def add_observer(self, observer: Observer) -> None:
         """Attach another observer (before :meth:`run`)."""
@@ -269,15 +270,22 @@ class Execution:
                 if comp.parameters:
                     sim.set_values(dict(comp.parameters))
             self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps)
-        except BaseException:
-            self.close()
+        except BaseException as exc:
+            self.close(exc)
             raise
 
-    def close(self) -> None:
-        """Terminate and free every instance and delete extraction folders (idempotent)."""
+    def close(self, exc: BaseException | None = None) -> None:
+        """Terminate and free every instance and delete extraction folders (idempotent).
+
+        ``exc``, the exception ending the run if any, is passed to each
+        simulator's ``__exit__`` (a pooled one decides from it whether it may be reused).
+        """
         stack, self._stack = self._stack, None
         if stack is not None:
-            stack.close()
+            if exc is None:
+                stack.close()
+            else:
+                stack.__exit__(type(exc), exc, exc.__traceback__)
         self.slaves = {}
 
     # -- recording ----------------------------------------------------------------------

@@ -163,6 +163,30 @@ class Slave:
         self._get_real = fn.fmi2GetReal
         self._set_real = fn.fmi2SetReal
 
+    def reset(self) -> None:
+        """Make the open instance as after instantiation, for another run (:class:`cosim.pool.SlavePool`).
+
+        ``fmi2Terminate`` if the instance was initialized, then ``fmi2Reset``;
+        start values are the FMU's defaults again, so the next run sets up the
+        experiment and its parameters as on a fresh instance.
+
+        Raises
+        ------
+        FMUError
+            The instance is not open or failed before (FMI forbids reusing it), or
+            ``fmi2Terminate``/``fmi2Reset`` returned a status worse than warning
+            (the instance is then marked unhealthy; close it).
+        """
+        if self.fmu is None or not self.healthy:
+            raise FMUError(f"cannot reset an instance that is {self.phase}", instance=self.name, function="reset")
+        if self.phase in ("initializing", "running"):
+            self._call("terminate")
+            self.phase = "terminated"
+        self._call("reset")
+        self.phase = "instantiated"
+        self.time = None
+        self.last_message = ""
+
     def close(self) -> None:
         """Terminate, free, unload and clean up; safe to call more than once."""
         if self.fmu is None:

@@ -16,17 +16,23 @@ Rows arrive as runs finish; :class:`RunStore` appends each one to a CSV at once
 and, with ``resume``, reports which keys are already done (failed runs count as
 missing and run again).
 
-:func:`run_one` is the only place that touches the master (``cosim``): it
+:func:`simulate` is the only place that touches the master (``cosim``): it
 resolves FMUs through a per-process cache, so each worker builds or locates the
-FMUs once and reuses the files across all its runs.
+FMUs once, and it takes the FMU instances from the process's
+:class:`cosim.pool.SlavePool` (:func:`worker_pool`): each worker (and the
+in-process engine) unpacks and instantiates one FMU set per system layout and
+reuses it, reset with ``fmi2Reset``, across all its runs. An instance that
+failed, or an FMU that cannot reset, is replaced by a fresh one.
 """
 
 from __future__ import annotations
 
+import atexit
 import csv
 import functools
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,11 +177,47 @@ def cached_fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
     return _cached_fmu(fmu, None if scenario_dir is None else str(scenario_dir))
 
 
-def simulate(scenario: str | Path, overrides: Sequence[str] = ()) -> pd.DataFrame:
+_POOL: Any = None
+_POOL_LOCK = threading.Lock()
+_WORKER_POOL = object()  # simulate()'s default: this process's pool
+
+
+def worker_pool() -> Any:
+    """This process's :class:`cosim.pool.SlavePool` (created on first use, closed at exit)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            from cosim.pool import SlavePool
+
+            _POOL = SlavePool()
+            atexit.register(close_worker_pool)
+        return _POOL
+
+
+def close_worker_pool() -> None:
+    """Close this process's pool and its idle FMU instances (a later run opens a new pool)."""
+    global _POOL
+    with _POOL_LOCK:
+        pool, _POOL = _POOL, None
+    if pool is not None:
+        pool.close()
+
+
+def simulate(scenario: str | Path, overrides: Sequence[str] = (), pool: Any = _WORKER_POOL) -> pd.DataFrame:
     """Run one scenario with overrides through the master; the recorded DataFrame.
 
     The single entry point of this package into ``cosim`` (scenario loading,
     validation and execution).
+
+    Parameters
+    ----------
+    scenario : path
+        Scenario ``.toml`` file.
+    overrides : sequence of str
+        ``comp.var=value`` / ``experiment.field=value`` settings.
+    pool : cosim.pool.SlavePool or None, optional
+        Where FMU instances come from: by default this process's :func:`worker_pool`;
+        ``None`` opens fresh instances for this run only.
     """
     from cosim.execution import Execution
     from cosim.scenario import apply_overrides, load_scenario
@@ -184,7 +226,8 @@ def simulate(scenario: str | Path, overrides: Sequence[str] = ()) -> pd.DataFram
     loaded = load_scenario(scenario)
     if overrides:
         loaded = apply_overrides(loaded, list(overrides))
-    with Execution(resolve_system(loaded, cached_fmu_resolver)) as execution:
+    factory = worker_pool() if pool is _WORKER_POOL else pool
+    with Execution(resolve_system(loaded, cached_fmu_resolver), simulator_factory=factory) as execution:
         return execution.run()
 
 
@@ -251,6 +294,14 @@ class Engine:
         return self
 
     def __exit__(self, *exc: Any) -> None:
+        # free the FMU instances each worker (or this process) kept for reuse
+        if self.client is not None:
+            try:
+                self.client.run(close_worker_pool)
+            except Exception:  # noqa: BLE001 -- workers gone already: their atexit hook did it
+                log.debug("could not close the workers' slave pools", exc_info=True)
+        else:
+            close_worker_pool()
         if self.client is not None:
             self.client.close()
         if self._cluster is not None:

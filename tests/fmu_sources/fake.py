@@ -150,6 +150,14 @@ class FakeSlave:
     def __exit__(self, *exc: Any) -> None:
         self.phase = "closed"
 
+    def reset(self) -> None:
+        """``fmi2Reset``: the start values again, as after instantiation (refused after a failure)."""
+        if not self.healthy:
+            raise FMUError("cannot reset a failed instance", instance=self.name, function="reset", status=3)
+        self.values = {v[0]: v[4] for v in self.model.variables}
+        self.phase = "instantiated"
+        self.t0 = self.time = 0.0
+
     @property
     def healthy(self) -> bool:
         return self.phase not in ("error", "fatal")
