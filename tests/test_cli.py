@@ -103,6 +103,7 @@ def test_debug_shows_the_exception(tmp_path):
         main(["--debug", "validate", str(path)])
 
 
+@pytest.mark.slow  # two fresh interpreters importing the CLI (~2 s each)
 def test_subprocess_error_is_one_line_without_traceback(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(BASE.replace("step_multiple = 2", "step_multiple = 0"))

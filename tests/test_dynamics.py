@@ -13,8 +13,14 @@ Y_ROLLERS = [1, 4, 7, 10]
 OUT = {n: i for i, n in enumerate(OUTPUT_NAMES)}
 
 
-def settle(mode, F_hx, t_end=80.0, dt=1e-2):
-    """Ramp F_hx in smoothly over 5 s, then hold until the car is at rest."""
+def settle(mode, F_hx, t_end=80.0, dt=4e-2):
+    """Ramp F_hx in smoothly over 5 s, then hold until the car is at rest.
+
+    The transient decays in time, not in steps, and the average-acceleration
+    Newmark step is unconditionally stable with the exact static limit, so a
+    coarse step reaches the same rest state (balance to ~1e-15 at 4e-2 s and at
+    1e-2 s) at a quarter of the cost.
+    """
     d = ElevatorDynamics(dt=dt, stiffness_mode=mode)
     d.initialize(np.zeros(5), np.zeros(12))
     for n in range(1, int(round(t_end / dt)) + 1):

@@ -95,6 +95,7 @@ def test_bad_input_is_named(config, tmp_path):
         run_ensemble(replace(config, rail=measured), [0])
 
 
+@pytest.mark.slow  # starts a 2-process Dask LocalCluster (~5 s)
 def test_two_workers_give_the_same_rows(config, ensemble):
     res = run_ensemble(config, SEEDS, signals=SIGNALS, statistics=("max_abs", "rms", "mean_abs", "peak_to_peak"),
                        record=True, workers=2)

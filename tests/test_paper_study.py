@@ -118,6 +118,7 @@ def test_summary_statistics_of_changes():
     assert row["ci_low"] < 15.0 < row["ci_high"]
 
 
+@pytest.mark.slow  # 16 runs and 7 report figures (~6 s, mostly matplotlib layout)
 def test_paper_command_monolithic_writes_runs_summary_report(tmp_path, capsys):
     from elevator_cosim.cli import main
 
