@@ -128,3 +128,21 @@ def test_engine_simulate_through_the_pool_equals_fresh_instances(builtin_fmus):
     for a, b in zip(fresh, pooled):
         pd.testing.assert_frame_equal(a, b, check_exact=True)
     assert not fresh[0].equals(fresh[1])
+
+
+def test_a_clean_interrupt_reuses_and_an_abrupt_exit_does_not(fakes):
+    from cosim.execution import Interrupted
+    from cosim.system import resolve_system
+
+    system = resolve_system(lag_chain(), resolver_for(fakes))
+    with SlavePool(fake_factory({"lag": 0.3})) as pool:
+        with pytest.raises(Interrupted):  # Ctrl-C inside lag's doStep: a clean stop after that step
+            with Execution(system, simulator_factory=pool) as ex:
+                ex.run()
+        assert pool.n_idle == 2 and pool.stats["discarded"] == 0
+        pd.testing.assert_frame_equal(run(fakes, lag_chain(), pool), run(fakes, lag_chain(), fake_factory()),
+                                      check_exact=True)
+        with pytest.raises(KeyboardInterrupt):  # not a clean stop: the instances' state is unknown
+            with Execution(system, simulator_factory=pool) as ex:
+                raise KeyboardInterrupt
+        assert pool.n_idle == 0 and pool.stats["discarded"] == 2
