@@ -146,3 +146,18 @@ def test_a_clean_interrupt_reuses_and_an_abrupt_exit_does_not(fakes):
             with Execution(system, simulator_factory=pool) as ex:
                 raise KeyboardInterrupt
         assert pool.n_idle == 0 and pool.stats["discarded"] == 2
+
+
+def test_external_c_fmu_is_reused_with_equal_results(builtin_fmus, cfd_fmu):
+    """An external C FMU (its own fmi2Reset) next to ours: pooled runs equal fresh runs."""
+    from elevator_cosim import engine
+
+    scenario_file = ROOT / "scenarios" / "external_aero.toml"
+    runs = [("rail.seed=1",), ("rail.seed=2",)]
+    short = ("experiment.stop=0.1", "experiment.step=2e-3")
+    fresh = [engine.simulate(scenario_file, short + r, pool=None) for r in runs]
+    with SlavePool() as pool:
+        pooled = [engine.simulate(scenario_file, short + r, pool=pool) for r in runs]
+        assert pool.stats["reused"] == pool.stats["opened"] == 4
+    for a, b in zip(fresh, pooled):
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
