@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy import signal
 
 RESPONSE_NAMES = ("a_cx", "a_cy", "alpha_y", "alpha_z")
 #: standard gravity [m/s2] (ride quality is usually quoted in milli-g)
@@ -155,6 +154,8 @@ def weighting_zpk(name: str) -> tuple[np.ndarray, np.ndarray, float]:
 
 def weighting_magnitude(name: str, f: np.ndarray) -> np.ndarray:
     """|H(j 2 pi f)| of the analog weighting ``name`` at frequencies ``f`` (n,) [Hz]."""
+    from scipy import signal  # ~1 s to import: only where a weighting is computed (CLI start-up)
+
     z, p, k = weighting_zpk(name)
     _, h = signal.freqs_zpk(z, p, k, worN=2 * np.pi * np.asarray(f, dtype=float))
     return np.abs(h)
@@ -184,6 +185,8 @@ def iso2631_weighting(x: np.ndarray, fs: float, name: str = "Wd") -> np.ndarray:
     f2 = WEIGHTINGS[name]["f2"]
     if not fs > 2.0 * f2:
         raise ValueError(f"fs must be > {2 * f2} Hz for the {name} band limit, got {fs}")
+    from scipy import signal  # ~1 s to import: only where a weighting is computed (CLI start-up)
+
     sos = signal.zpk2sos(*signal.bilinear_zpk(zeros, poles, gain, fs))
     return signal.sosfilt(sos, np.asarray(x, dtype=float))
 
