@@ -154,6 +154,7 @@ class ElevatorDynamics:
         self._aero_last: list[float] | None = None
         self._tracker: StaticTracker | None = None
         self._fixed_matrix: np.ndarray | None = None
+        self._secant_consts: tuple | None = None  # constants of _stiffness_from_forces
         self._X = self._xu[:N_STATE].copy()  # the current state; a fresh array every step
 
     @property
@@ -256,10 +257,17 @@ class ElevatorDynamics:
         The secant of ``HertzLineContact.secant_stiffness``, ``A / (1 + ln(c_lim/f))``, without
         its argument checks (this runs every step in the FMU).
         """
-        k = self.contacts.law._A / ((self.statics.log_c + 1.0) - np.log(f))
+        consts = self._secant_consts
+        if consts is None:
+            tr = self.transition
+            consts = self._secant_consts = (self.contacts.law._A, self.statics.log_c + 1.0, tr.k_ref, tr.h,
+                                            self.model.facing)
+        A, log_c1, k_ref, h, facing = consts
+        k = A / (log_c1 - np.log(f))
         self.k_c = k
-        self._c = self.transition.stiffness_factor(k)
-        self._ks = k * self.model.facing
+        D = k - k_ref  # NewmarkTransition.stiffness_factor, inlined
+        self._c = D / (D * h + 1.0)
+        self._ks = k * facing
 
     # -- public stepping ------------------------------------------------------------
     def initialize(self, loads: np.ndarray, e: np.ndarray, t0: float = 0.0) -> None:
@@ -327,6 +335,31 @@ class ElevatorDynamics:
             xu[:N_STATE] = X
             self._n += 1
         self._update_contact_outputs()
+
+    def advance_inputs(self, u: np.ndarray) -> None:
+        """:meth:`advance` from ``u = [loads (5), e (12)]`` (17,) at ``t + dt``, unchecked.
+
+        The FMU's per-step call: ``u`` is a float64 array of finite values that the
+        caller does not modify afterwards (``e`` is kept as a view of it).
+        """
+        if self.mode == "nonlinear" or not self._started:
+            self.advance(u[:5], u[5:], check=False)
+            return
+        self._e = e = u[5:]
+        if self.mode == "quasi_static":
+            self._set_quasi_static(u[:5])
+        xu = self._xu
+        xu[N_STATE:] = u
+        c = self._c
+        if c is None:  # at k_ref: the state and the contact forces from one product
+            out = self._fixed_map @ xu
+            self._X = X = out[:N_STATE]
+            self.f_c = out[N_STATE:] + self.contacts.F_pre
+        else:
+            self._X = X = self.transition.step(xu, c, self._sweeps)
+            self.f_c = (X[N_CAR:N_DOF] - e) * self._ks + self.contacts.F_pre
+        xu[:N_STATE] = X
+        self._n += 1
 
     @property
     def _fixed_map(self) -> np.ndarray:

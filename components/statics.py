@@ -206,14 +206,16 @@ class StaticTracker:
         x2, x1, x0 = self.history
         x = 3.0 * (x0 - x1) + x2
         buf, n = self._buf, self._n
-        buf[-6:-1] = aero
         m = x.size - N_CAR
+        buf_x, buf_flnf = buf[:n], buf[n:n + m]
+        buf[-6:-1] = aero
+        multiply, log = np.multiply, np.log
         for it in range(max_iter):
             f = x[N_CAR:]
             if min(f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
-            buf[:n] = x
-            np.multiply(f, np.log(f), out=buf[n:n + m])
+            buf_x[:] = x
+            multiply(f, log(f), out=buf_flnf)
             x_new = self._P @ buf
             d = x_new - x
             x = x_new

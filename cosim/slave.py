@@ -159,9 +159,7 @@ class Slave:
         # FMPy attaches argtypes/restype to these ctypes function objects; calling them
         # directly skips FMPy's per-call wrapper and exception machinery.
         self._component = self.fmu.component
-        self._do_step = fn.fmi2DoStep
-        self._get_real = fn.fmi2GetReal
-        self._set_real = fn.fmi2SetReal
+        self._do_step, self._get_real, self._set_real = _hot_functions(fn, self.unzip_dir)
 
     def close(self) -> None:
         """Terminate, free, unload and clean up; safe to call more than once."""
@@ -438,6 +436,30 @@ class Slave:
 
     def free_state(self, state: ctypes.c_void_p) -> None:
         self._call("freeFMUstate", ctypes.byref(state))
+
+
+_PYTHON_WRAPPER_RECORD = "elevcosim_python.json"  # resources/ of FMUs with our Python wrapper (fmus/wrapper)
+
+
+def _hot_functions(dll: Any, unzip_dir: Path) -> list[Any]:
+    """``fmi2DoStep``, ``fmi2GetReal``, ``fmi2SetReal`` of ``dll`` (FMPy's, with argtypes).
+
+    ctypes releases the GIL around every foreign call, and our Python wrapper takes
+    it straight back (``PyGILState_Ensure``). For an FMU with that wrapper the three
+    are called through a ``PyDLL`` handle, which keeps the GIL held: the same calls
+    without the round trip. Other FMUs (C code) keep the GIL released.
+    """
+    names = ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal")
+    plain = [getattr(dll, name) for name in names]
+    if not (unzip_dir / "resources" / _PYTHON_WRAPPER_RECORD).is_file():
+        return plain
+    held = ctypes.PyDLL(dll._name, handle=dll._handle)
+    functions = []
+    for function, name in zip(plain, names):
+        bound = getattr(held, name)
+        bound.argtypes, bound.restype = function.argtypes, function.restype
+        functions.append(bound)
+    return functions
 
 
 def _nothing() -> None:

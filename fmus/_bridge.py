@@ -375,6 +375,59 @@ class Instance:
             self._drain()
         return status
 
+    def real_access(self, setter: int, vr: int, n: int) -> Optional[Callable]:
+        """The C side's accessor for one Real reference list, or ``None`` (use ``get_real``/``set_real``).
+
+        ``get()`` returns the n values as a tuple (``()`` after logging an error);
+        ``set(*values)`` returns the status. The C wrapper keeps it per list, calls it
+        without arguments to parse, and drops it at ``fmi2Reset`` (a new slave object).
+        """
+        try:
+            vrs = (_U32 * n).from_address(vr)[:]
+            if setter:
+                access = _variable_access(self.slave, vrs, "real_writer", _generic_writer)
+            else:
+                access = _variable_access(self.slave, vrs, "real_reader", _generic_reader)
+        except Exception:  # an invalid list: the generic path reports it, every call
+            return None
+        if access is None:
+            return None
+        return self._guarded_writer(access) if setter else self._guarded_reader(access)
+
+    def _guarded_reader(self, reader: Callable[[], tuple]) -> Callable[[], tuple]:
+        active, host, slave, failed, drain = _active, self.host, self.slave, self._failed, self._drain
+
+        def get() -> tuple:
+            active.host = host
+            try:
+                values = reader()
+            except Exception as exc:
+                failed("fmi2GetReal", exc)
+                values = ()
+            active.host = None
+            if slave.log_queue:
+                drain()
+            return values
+
+        return get
+
+    def _guarded_writer(self, writer: Callable[[tuple], None]) -> Callable[..., int]:
+        active, host, slave, failed, drain = _active, self.host, self.slave, self._failed, self._drain
+
+        def set_(*values: float) -> int:
+            active.host = host
+            try:
+                writer(values)
+                status = OK
+            except Exception as exc:
+                status = failed("fmi2SetReal", exc)
+            active.host = None
+            if slave.log_queue:
+                drain()
+            return status
+
+        return set_
+
     def _reader(self, vrs: list[int], key: int) -> Callable[[], tuple]:
         """Accessor of the values of ``vrs``, cached under ``key`` if the list is valid."""
         slave = self.slave

@@ -478,16 +478,16 @@ class AdapterSlave(Fmi2Slave):
                 f"({self.failure}); call fmi2Reset or restore a saved FMU state")
         if self.phase != "stepping" or not self.initialized:
             raise FmiCallError("doStep called before exitInitializationMode")
-        return self._guard(
-            f"doStep(t={current_time!r}, h={step_size!r}) failed",
-            lambda: self._retune_and_step(float(current_time), float(step_size)),
-        )
-
-    def _retune_and_step(self, current_time: float, step_size: float) -> None:
-        if self.retuned:
-            self._retune()
-            self.retuned = False
-        self._step(current_time, step_size)
+        # _guard inlined: the per-step call builds its failure message only on failure
+        try:
+            if self.retuned:
+                self._retune()
+                self.retuned = False
+            self._step(float(current_time), float(step_size))
+        except Exception as exc:  # every model error must reach the FMI log with its message
+            self.failure = f"doStep(t={current_time!r}, h={step_size!r}) failed: {type(exc).__name__}: {exc}"
+            raise FmiCallError(self.failure) from exc
+        return True
 
     def _retune(self) -> None:
         """Apply tunable parameters set since the last step (subclasses with tunable ones override)."""

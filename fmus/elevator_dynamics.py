@@ -202,10 +202,10 @@ class ElevatorDynamics(AdapterSlave):
                 f"(communication point {self.model.n // substeps}); restore a saved FMU state to go back"
             )
         u_new = self._inputs()
+        model = self.model
         for k in range(1, substeps):
-            u = self.u_prev + (u_new - self.u_prev) * (k / substeps)
-            self.model.advance(u[:5], u[5:], check=False)
-        self.model.advance(u_new[:5], u_new[5:], check=False)  # the last substep: the new inputs exactly
+            model.advance_inputs(self.u_prev + (u_new - self.u_prev) * (k / substeps))
+        model.advance_inputs(u_new)  # the last substep: the new inputs exactly
         self.u_prev = u_new
         self._publish()
 

@@ -86,7 +86,7 @@ enum {
     M_GET_REAL, M_GET_INTEGER, M_GET_BOOLEAN, M_GET_STRING,
     M_SET_REAL, M_SET_INTEGER, M_SET_BOOLEAN, M_SET_STRING,
     M_GET_STATE, M_SET_STATE, M_STATE_SIZE, M_SERIALIZE, M_DESERIALIZE, M_DEBUG_LOGGING,
-    N_METHODS
+    M_REAL_ACCESS, N_METHODS
 };
 static const char *const METHOD_NAMES[N_METHODS] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate",
@@ -94,15 +94,20 @@ static const char *const METHOD_NAMES[N_METHODS] = {
     "get_real", "get_integer", "get_boolean", "get_string",
     "set_real", "set_integer", "set_boolean", "set_string",
     "get_state", "set_state", "serialized_size", "serialize", "deserialize", "set_debug_logging",
+    "real_access",
 };
 
 /* The last few value-reference lists of fmi2GetReal / fmi2SetReal, each with a key
- * unique within the instance: the bridge caches its accessors per key. */
+ * unique within the instance: the bridge caches its accessors per key. A slot also
+ * holds the bridge's accessor callable for its list (bridge.real_access), asked for
+ * once: get() -> tuple, set(*values) -> status; called with no argument parsing. */
 #define N_SLOTS 8
 typedef struct {
     size_t n;
     fmi2ValueReference *vr;
     long long key;
+    PyObject *access; /* NULL: none (not asked yet, or the bridge declined: see asked) */
+    int asked;
 } Slot;
 typedef struct {
     Slot slot[N_SLOTS];
@@ -118,25 +123,41 @@ typedef struct {
     long long last_key;
 } Component;
 
-static long long vr_key(Component *c, VrCache *cache, const fmi2ValueReference vr[], size_t n) {
+static void forget_access(Slot *s) { /* with the GIL */
+    if (s->access != NULL) py.DecRef(s->access);
+    s->access = NULL;
+    s->asked = 0;
+}
+
+/* The slot of a reference list (NULL if out of memory: the bridge then reads the list
+ * every time); the most recent one is checked first (a master alternates few lists). */
+static Slot *vr_slot(Component *c, VrCache *cache, const fmi2ValueReference vr[], size_t n) {
     for (int i = 0; i < N_SLOTS; ++i) {
         Slot *s = &cache->slot[i];
-        if (s->vr != NULL && s->n == n && memcmp(s->vr, vr, n * sizeof *vr) == 0) return s->key;
+        if (s->vr != NULL && s->n == n && memcmp(s->vr, vr, n * sizeof *vr) == 0) return s;
     }
     Slot *s = &cache->slot[cache->next];
-    cache->next = (cache->next + 1) % N_SLOTS;
     fmi2ValueReference *copy = malloc(n * sizeof *vr);
-    if (copy == NULL) return -1; /* the bridge then reads the list every time */
+    if (copy == NULL) return NULL;
+    cache->next = (cache->next + 1) % N_SLOTS;
     memcpy(copy, vr, n * sizeof *vr);
     free(s->vr);
+    forget_access(s);
     s->vr = copy;
     s->n = n;
     s->key = ++c->last_key;
-    return s->key;
+    return s;
 }
 
-static void free_cache(VrCache *cache) {
-    for (int i = 0; i < N_SLOTS; ++i) free(cache->slot[i].vr);
+static void forget_accessors(VrCache *cache) {
+    for (int i = 0; i < N_SLOTS; ++i) forget_access(&cache->slot[i]);
+}
+
+static void free_cache(VrCache *cache) { /* with the GIL */
+    for (int i = 0; i < N_SLOTS; ++i) {
+        free(cache->slot[i].vr);
+        forget_access(&cache->slot[i]);
+    }
 }
 
 /* Forward a message to the host's logger; the text is passed as a format without
@@ -646,7 +667,14 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return simple(c, M_EXIT_INIT, "fmi2ExitInitializationMode");
 }
 fmi2Status fmi2Terminate(fmi2Component c) { return simple(c, M_TERMINATE, "fmi2Terminate"); }
-fmi2Status fmi2Reset(fmi2Component c) { return simple(c, M_RESET, "fmi2Reset"); }
+fmi2Status fmi2Reset(fmi2Component component) {
+    BEGIN("fmi2Reset")
+    /* the accessors belong to the slave object that fmi2Reset replaces */
+    forget_accessors(&c->get_cache);
+    forget_accessors(&c->set_cache);
+    status = to_status(c, call(c->method[M_RESET], "()"), fname);
+    END
+}
 
 static fmi2Status transfer(fmi2Component component, int method, const fmi2ValueReference vr[],
                            size_t nvr, const void *value, const char *function) {
@@ -663,8 +691,27 @@ static fmi2Status transfer(fmi2Component component, int method, const fmi2ValueR
     END
 }
 
-/* The hot path: bridge.get_real(key, vr address, n) returns a tuple of n floats
- * (an empty one after logging an error). */
+/* The slot's accessor, asked for once (bridge.real_access(setter, vr address, n)
+ * returns a callable, or None for a list the generic path must handle). */
+static PyObject *slot_access(Component *c, Slot *s, int setter, const fmi2ValueReference vr[], size_t n) {
+    if (s == NULL) return NULL;
+    if (!s->asked) {
+        s->asked = 1;
+        PyObject *a = call(c->method[M_REAL_ACCESS], "(iKn)", setter, (unsigned long long)(uintptr_t)vr,
+                           (ptrdiff_t)n);
+        if (a == NULL) {
+            py.ErrClear(); /* the generic path reports any problem with the list */
+        } else if (py.ObjectIsTrue(a) == 1) {
+            s->access = a;
+        } else {
+            py.DecRef(a);
+        }
+    }
+    return s->access;
+}
+
+/* The hot path: the slot's accessor get() (or bridge.get_real(key, vr address, n))
+ * returns a tuple of n floats (an empty one after logging an error). */
 fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
     BEGIN("fmi2GetReal")
@@ -673,8 +720,11 @@ fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], s
         host_log(c, fmi2Error, "logStatusError", "fmi2GetReal: NULL value reference or value array");
         status = fmi2Error;
     } else if (nvr != 0) {
-        PyObject *r = call(c->method[M_GET_REAL], "(LKn)", vr_key(c, &c->get_cache, vr, nvr),
-                           (unsigned long long)(uintptr_t)vr, (ptrdiff_t)nvr);
+        Slot *s = vr_slot(c, &c->get_cache, vr, nvr);
+        PyObject *get = slot_access(c, s, 0, vr, nvr);
+        PyObject *r = get != NULL ? py.CallObject(get, NULL)
+                                  : call(c->method[M_GET_REAL], "(LKn)", s ? s->key : -1LL,
+                                         (unsigned long long)(uintptr_t)vr, (ptrdiff_t)nvr);
         if (r == NULL) {
             status = escaped(c, fname);
         } else {
@@ -703,7 +753,8 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
     return transfer(c, M_GET_STRING, vr, nvr, value, "fmi2GetString");
 }
-/* bridge.set_real(key, vr address, n, tuple of n floats) -> status */
+/* set(*values) of the slot's accessor (values: the tuple of n floats, passed as the
+ * argument tuple itself), or bridge.set_real(key, vr address, n, values) -> status */
 fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
     BEGIN("fmi2SetReal")
@@ -720,11 +771,17 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
                 values = NULL;
             }
         }
-        if (values == NULL)
+        Slot *s = values != NULL ? vr_slot(c, &c->set_cache, vr, nvr) : NULL;
+        PyObject *set = slot_access(c, s, 1, vr, nvr);
+        if (values == NULL) {
             status = escaped(c, fname);
-        else
-            status = to_status(c, call(c->method[M_SET_REAL], "(LKnN)", vr_key(c, &c->set_cache, vr, nvr),
+        } else if (set != NULL) {
+            status = to_status(c, py.CallObject(set, values), fname);
+            py.DecRef(values);
+        } else {
+            status = to_status(c, call(c->method[M_SET_REAL], "(LKnN)", s ? s->key : -1LL,
                                        (unsigned long long)(uintptr_t)vr, (ptrdiff_t)nvr, values), fname);
+        }
     }
     END
 }
@@ -745,8 +802,20 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     BEGIN("fmi2DoStep")
     (void)noSetFMUStatePriorToCurrentPoint;
-    status = to_status(c, call(c->method[M_DO_STEP], "(dd)", currentCommunicationPoint,
-                               communicationStepSize), fname);
+    /* the argument tuple built directly (no format parsing: this is the per-step call) */
+    PyObject *args = py.TupleNew(2), *t = py.FloatFromDouble(currentCommunicationPoint),
+             *h = py.FloatFromDouble(communicationStepSize);
+    if (args == NULL || t == NULL || h == NULL) {
+        if (args) py.DecRef(args);
+        if (t) py.DecRef(t);
+        if (h) py.DecRef(h);
+        status = escaped(c, fname);
+    } else {
+        py.TupleSetItem(args, 0, t); /* steals t, h */
+        py.TupleSetItem(args, 1, h);
+        status = to_status(c, py.CallObject(c->method[M_DO_STEP], args), fname);
+        py.DecRef(args);
+    }
     END
 }
 
