@@ -307,7 +307,7 @@ class ElevatorDynamics:
         return self.state
 
     def advance(self, loads_next: np.ndarray, e_next: np.ndarray, check: bool = True) -> None:
-        """:meth:`step` without building the returned state (the FMU's per-step call).
+        """:meth:`step` without building the returned state (see also :meth:`advance_inputs`).
 
         ``check=False`` skips the input checks: only for float arrays of the right shapes
         whose finiteness the caller has checked (the FMU checks its inputs itself).
@@ -318,23 +318,14 @@ class ElevatorDynamics:
         self._e = e_next
         if self.mode == "nonlinear":
             self._stepper.step(self.model.load(loads_next, np.zeros(N_ROLLER), e_next))
-        else:
-            if self.mode == "quasi_static":
-                self._set_quasi_static(loads_next)
-            xu = self._xu
-            xu[N_STATE:N_STATE + 5] = loads_next
-            xu[N_STATE + 5:] = e_next
-            if self._c is None:  # at k_ref: the state and the contact forces from one product
-                out = self._fixed_map @ xu
-                self._X = X = out[:N_STATE]
-                self.f_c = out[N_STATE:] + self.contacts.F_pre
-                xu[:N_STATE] = X
-                self._n += 1
-                return
-            self._X = X = self.transition.step(xu, self._c, self._sweeps)
-            xu[:N_STATE] = X
-            self._n += 1
-        self._update_contact_outputs()
+            self._update_contact_outputs()
+            return
+        if self.mode == "quasi_static":
+            self._set_quasi_static(loads_next)
+        xu = self._xu
+        xu[N_STATE:N_STATE + 5] = loads_next
+        xu[N_STATE + 5:] = e_next
+        self._step_linear(e_next)
 
     def advance_inputs(self, u: np.ndarray) -> None:
         """:meth:`advance` from ``u = [loads (5), e (12)]`` (17,) at ``t + dt``, unchecked.
@@ -348,14 +339,18 @@ class ElevatorDynamics:
         self._e = e = u[5:]
         if self.mode == "quasi_static":
             self._set_quasi_static(u[:5])
+        self._xu[N_STATE:] = u  # one write for loads and excitation
+        self._step_linear(e)
+
+    def _step_linear(self, e: np.ndarray) -> None:
+        """Linear modes: step from ``xu = [X_n, u_{n+1}]``; state and contact forces at ``t + dt``."""
         xu = self._xu
-        xu[N_STATE:] = u
         c = self._c
         if c is None:  # at k_ref: the state and the contact forces from one product
             out = self._fixed_map @ xu
             self._X = X = out[:N_STATE]
             self.f_c = out[N_STATE:] + self.contacts.F_pre
-        else:
+        else:  # F_pre + k_c s (q_r - e), as _update_contact_outputs
             self._X = X = self.transition.step(xu, c, self._sweeps)
             self.f_c = (X[N_CAR:N_DOF] - e) * self._ks + self.contacts.F_pre
         xu[:N_STATE] = X
