@@ -154,6 +154,7 @@ class ElevatorDynamics:
         self._aero_last: list[float] | None = None
         self._tracker: StaticTracker | None = None
         self._fixed_matrix: np.ndarray | None = None
+        self._secant_consts: tuple | None = None  # constants of _stiffness_from_forces
         self._X = self._xu[:N_STATE].copy()  # the current state; a fresh array every step
 
     @property
@@ -256,10 +257,17 @@ class ElevatorDynamics:
         The secant of ``HertzLineContact.secant_stiffness``, ``A / (1 + ln(c_lim/f))``, without
         its argument checks (this runs every step in the FMU).
         """
-        k = self.contacts.law._A / ((self.statics.log_c + 1.0) - np.log(f))
+        consts = self._secant_consts
+        if consts is None:
+            tr = self.transition
+            consts = self._secant_consts = (self.contacts.law._A, self.statics.log_c + 1.0, tr.k_ref, tr.h,
+                                            self.model.facing)
+        A, log_c1, k_ref, h, facing = consts
+        k = A / (log_c1 - np.log(f))
         self.k_c = k
-        self._c = self.transition.stiffness_factor(k)
-        self._ks = k * self.model.facing
+        D = k - k_ref  # NewmarkTransition.stiffness_factor, inlined
+        self._c = D / (D * h + 1.0)
+        self._ks = k * facing
 
     # -- public stepping ------------------------------------------------------------
     def initialize(self, loads: np.ndarray, e: np.ndarray, t0: float = 0.0) -> None:
@@ -299,7 +307,7 @@ class ElevatorDynamics:
         return self.state
 
     def advance(self, loads_next: np.ndarray, e_next: np.ndarray, check: bool = True) -> None:
-        """:meth:`step` without building the returned state (the FMU's per-step call).
+        """:meth:`step` without building the returned state (see also :meth:`advance_inputs`).
 
         ``check=False`` skips the input checks: only for float arrays of the right shapes
         whose finiteness the caller has checked (the FMU checks its inputs itself).
@@ -310,23 +318,43 @@ class ElevatorDynamics:
         self._e = e_next
         if self.mode == "nonlinear":
             self._stepper.step(self.model.load(loads_next, np.zeros(N_ROLLER), e_next))
-        else:
-            if self.mode == "quasi_static":
-                self._set_quasi_static(loads_next)
-            xu = self._xu
-            xu[N_STATE:N_STATE + 5] = loads_next
-            xu[N_STATE + 5:] = e_next
-            if self._c is None:  # at k_ref: the state and the contact forces from one product
-                out = self._fixed_map @ xu
-                self._X = X = out[:N_STATE]
-                self.f_c = out[N_STATE:] + self.contacts.F_pre
-                xu[:N_STATE] = X
-                self._n += 1
-                return
-            self._X = X = self.transition.step(xu, self._c, self._sweeps)
-            xu[:N_STATE] = X
-            self._n += 1
-        self._update_contact_outputs()
+            self._update_contact_outputs()
+            return
+        if self.mode == "quasi_static":
+            self._set_quasi_static(loads_next)
+        xu = self._xu
+        xu[N_STATE:N_STATE + 5] = loads_next
+        xu[N_STATE + 5:] = e_next
+        self._step_linear(e_next)
+
+    def advance_inputs(self, u: np.ndarray) -> None:
+        """:meth:`advance` from ``u = [loads (5), e (12)]`` (17,) at ``t + dt``, unchecked.
+
+        The FMU's per-step call: ``u`` is a float64 array of finite values that the
+        caller does not modify afterwards (``e`` is kept as a view of it).
+        """
+        if self.mode == "nonlinear" or not self._started:
+            self.advance(u[:5], u[5:], check=False)
+            return
+        self._e = e = u[5:]
+        if self.mode == "quasi_static":
+            self._set_quasi_static(u[:5])
+        self._xu[N_STATE:] = u  # one write for loads and excitation
+        self._step_linear(e)
+
+    def _step_linear(self, e: np.ndarray) -> None:
+        """Linear modes: step from ``xu = [X_n, u_{n+1}]``; state and contact forces at ``t + dt``."""
+        xu = self._xu
+        c = self._c
+        if c is None:  # at k_ref: the state and the contact forces from one product
+            out = self._fixed_map @ xu
+            self._X = X = out[:N_STATE]
+            self.f_c = out[N_STATE:] + self.contacts.F_pre
+        else:  # F_pre + k_c s (q_r - e), as _update_contact_outputs
+            self._X = X = self.transition.step(xu, c, self._sweeps)
+            self.f_c = (X[N_CAR:N_DOF] - e) * self._ks + self.contacts.F_pre
+        xu[:N_STATE] = X
+        self._n += 1
 
     @property
     def _fixed_map(self) -> np.ndarray:
