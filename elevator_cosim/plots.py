@@ -15,12 +15,25 @@ import matplotlib.pyplot as plt  # noqa: E402  (backend must be chosen first)
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from elevator_cosim.study import ROLLER_GROUPS  # noqa: E402
+
 RESPONSES = {
     "a_cx": "X acceleration a_cx [m/s²]",
     "a_cy": "Y acceleration a_cy [m/s²]",
     "alpha_y": "angular acceleration about Y [rad/s²]",
     "alpha_z": "angular acceleration about Z [rad/s²]",
 }
+
+#: window of the moving mean of the contact forces and stiffnesses [s]
+TREND_WINDOW = 0.5
+
+
+def moving_mean(df: pd.DataFrame, col: str) -> pd.Series:
+    """Centred :data:`TREND_WINDOW` moving mean of ``df[col]`` on its (uniform) ``time`` grid."""
+    t = df["time"].to_numpy()
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    window = max(1, int(round(TREND_WINDOW / dt)))
+    return df[col].rolling(window, center=True, min_periods=1).mean()
 
 
 def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -37,11 +50,8 @@ def plot_contact(varying: pd.DataFrame, path: Path) -> Path:
     wide; a centred 0.5 s moving mean shows the aero-driven trend the paper plots.
     """
     fig, (ax_f, ax_k) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    dt = float(varying["time"].iloc[1] - varying["time"].iloc[0])
-    window = max(1, int(round(0.5 / dt)))
     for i in range(1, 13):
-        trend = varying[f"f_c{i}"].rolling(window, center=True, min_periods=1).mean()
-        ax_f.plot(varying["time"], trend, lw=0.8, label=f"{i}")
+        ax_f.plot(varying["time"], moving_mean(varying, f"f_c{i}"), lw=0.8, label=f"{i}")
         ax_k.plot(varying["time"], varying[f"k_c{i}"], lw=0.8)
     ax_f.set_ylabel("contact force f_c, 0.5 s mean [N]")
     ax_f.legend(ncol=6, fontsize=7, title="roller")
@@ -102,22 +112,11 @@ def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
 
 #: responses of our dynamics drawn one panel each by :func:`plot_run`
 RUN_RESPONSES = ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z")
-#: roller groups of :func:`plot_run` (3/6/7/10 carry the F_hx load, see the README)
-ROLLER_GROUPS = ((3, 6, 7, 10), (1, 4, 9, 12), (2, 5, 8, 11))
-#: window of the moving mean of the contact forces and stiffnesses [s]
-TREND_WINDOW = 0.5
 _UNITS = {"a_cx": "m/s²", "a_cy": "m/s²", "alpha_x": "rad/s²", "alpha_y": "rad/s²", "alpha_z": "rad/s²"}
 
 
 def _short(col: str) -> str:
     return col.rsplit(".", 1)[-1]
-
-
-def _trend(df: pd.DataFrame, col: str) -> pd.Series:
-    t = df["time"].to_numpy()
-    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
-    window = max(1, int(round(TREND_WINDOW / dt)))
-    return df[col].rolling(window, center=True, min_periods=1).mean()
 
 
 def _run_panels(df: pd.DataFrame) -> tuple[list, list]:
@@ -127,7 +126,7 @@ def _run_panels(df: pd.DataFrame) -> tuple[list, list]:
             for name in RUN_RESPONSES if name in by_short]
     right = []
     for prefix, what in (("f_c", "contact force f_c [N]"), ("k_c", "contact stiffness k_c [N/m]")):
-        for group in ROLLER_GROUPS:
+        for group in ROLLER_GROUPS.values():
             cols = [(by_short[f"{prefix}{i}"], f"roller {i}") for i in group if f"{prefix}{i}" in by_short]
             if cols:
                 label = f"{what}, rollers {'/'.join(map(str, group))}, {TREND_WINDOW:g} s mean"
@@ -164,7 +163,7 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
                 continue
             label, cols, smoothed = panels[i]
             for col, legend in cols:
-                y = _trend(df, col) if smoothed else df[col]
+                y = moving_mean(df, col) if smoothed else df[col]
                 ax.plot(df["time"], y, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
             ax.set_title(label, fontsize=8, loc="left")
             ax.tick_params(labelsize=7)

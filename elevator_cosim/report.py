@@ -22,12 +22,10 @@ from components.aero import AeroCoefficients, AeroLoad  # noqa: E402
 from components.dynamics import ElevatorDynamics  # noqa: E402
 from components.metrics import RESPONSE_NAMES, constant_speed_window  # noqa: E402
 from components.params import PAPER_K_C_MAX, PAPER_K_C_MIN, PAPER_K_C_PRELOAD, PAPER_PEAK_SPEED  # noqa: E402
-from elevator_cosim.plots import amplitude_spectrum  # noqa: E402
+from elevator_cosim.plots import amplitude_spectrum, moving_mean  # noqa: E402
 from elevator_cosim.paper_study import PAPER_MAX_ABS_CHANGE, VARIANTS, PaperVariant  # noqa: E402
+from elevator_cosim.study import ROLLER_GROUPS  # noqa: E402
 
-#: roller groups of the paper's Figs. 9-10: loaded by +F_hx, unloaded, y-rollers
-ROLLER_GROUPS = {"loaded 3/6/7/10": (3, 6, 7, 10), "unloaded 1/4/9/12": (1, 4, 9, 12),
-                 "y-rollers 2/5/8/11": (2, 5, 8, 11)}
 LABELS = {"a_cx": "a_cx [m/s²]", "a_cy": "a_cy [m/s²]", "alpha_y": "α_y [rad/s²]", "alpha_z": "α_z [rad/s²]"}
 DESIGN_TEXT = {
     "paired": "paired (both cases with seed s)",
@@ -109,13 +107,12 @@ def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
 def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     """Contact force (0.5 s mean) and k_c of every roller, one column per roller group (Figs. 9-10)."""
     t = varying["time"].to_numpy()
-    window = max(1, int(round(0.5 / float(t[1] - t[0]))))
     # one y scale per row: the y-rollers' flat k_c then reads as flat, not as rounding noise
     fig, axes = plt.subplots(2, 3, figsize=(14, 6.5), sharex=True, sharey="row")
     for j, (group, rollers) in enumerate(ROLLER_GROUPS.items()):
         for i in rollers:
             style = "-" if i <= 6 else "--"  # top shoes solid, bottom dashed
-            axes[0, j].plot(t, varying[f"f_c{i}"].rolling(window, center=True, min_periods=1).mean(), style,
+            axes[0, j].plot(t, moving_mean(varying, f"f_c{i}"), style,
                             lw=1, label=f"roller {i} ({'top' if i <= 6 else 'bottom'})")
             axes[1, j].plot(t, varying[f"k_c{i}"], style, lw=1, label=f"roller {i}")
         axes[0, j].set_title(group)
