@@ -36,6 +36,8 @@ class GridBlockCache:
         self.t_start, self.step, self.block = float(t_start), float(step), int(block)
         self._n0 = 0
         self._rows: list[list[float]] = []
+        self._last_i = -1  # index in _rows of the row returned last (-1: none)
+        self._last_t = float("nan")  # its grid time
 
     def at(self, t: float) -> list[float] | None:
         """The row at ``t`` [s] as Python floats, or ``None`` if ``t`` is not a grid point."""
@@ -47,4 +49,21 @@ class GridBlockCache:
             self._n0, i = n, 0
             times = self.t_start + np.arange(n, n + self.block) * self.step
             self._rows = np.asarray(self.evaluate(times), dtype=float).tolist()
+        self._last_i, self._last_t = i, t
+        return self._rows[i]
+
+    def following(self, t: float, h: float) -> list[float] | None:
+        """The row at ``t + h`` when ``t`` is the grid point returned last and ``h`` the grid step.
+
+        The per-step call of a source FMU (a master stepping the grid in order):
+        two comparisons and an index instead of :meth:`at`'s grid arithmetic.
+        ``None`` otherwise, or at the end of the block; then use :meth:`at`.
+        """
+        if t != self._last_t or h != self.step:
+            return None
+        i = self._last_i + 1
+        if i >= len(self._rows):
+            return None
+        self._last_i = i
+        self._last_t = self.t_start + (self._n0 + i) * self.step
         return self._rows[i]

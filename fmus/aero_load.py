@@ -15,10 +15,10 @@ import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
 
 from components.aero import AERO_NAMES, PAPER_COEFFICIENTS, AeroCoefficients, CoefficientTable
-from components.gridcache import GridBlockCache
 from components.aero import AeroLoad as AeroModel
 from components.profile import PAPER_ACCEL, PAPER_V_PLATEAU, PROFILE_KINDS, make_profile, paper_profile
-from fmus._runtime import AdapterSlave, StepError, VarSpec, real_output, real_parameter
+from fmus._runtime import StepError, VarSpec, real_output, real_parameter
+from fmus._source import GridSourceSlave
 
 _PAPER_DISTANCE = float(f"{paper_profile().final_state[0]:.12g}")  # [m], 75.6 m trip
 
@@ -78,10 +78,11 @@ def _parameters() -> tuple[VarSpec, ...]:
     )
 
 
-class AeroLoad(AdapterSlave):
+class AeroLoad(GridSourceSlave):
     """FMI 2.0 co-simulation slave: speed profile -> aerodynamic loads."""
 
     FMU_NAME = "AeroLoad"
+    OUTPUT_NAMES = _OUTPUT_NAMES
     description = "Speed profile and aerodynamic loads on a super high-speed elevator car (Qin & Yang 2021, Eq. 5)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=22.0, step_size=1e-3)
 
@@ -89,7 +90,6 @@ class AeroLoad(AdapterSlave):
         super().__init__(**kwargs)
         self.profile_model = None
         self.aero_model = None
-        self.cache: GridBlockCache | None = None
 
     @classmethod
     def variable_specs(cls) -> Sequence[VarSpec]:
@@ -114,33 +114,14 @@ class AeroLoad(AdapterSlave):
         else:
             coefficients = AeroCoefficients(*(p[name] for name in ("C_hx", "C_hy", "C_pm", "C_ym", "C_rm")))
         self.aero_model = AeroModel(p["rho"], p["area"], p["ref_length"], coefficients)
-        self.cache = None  # rebuilt on the first step (the step size is known then)
-
-    def _retune(self) -> None:
-        # rho, area, ref_length and the coefficients are tunable: the next step uses the new ones
-        self._build()
 
     def _outputs_at(self, t: np.ndarray) -> np.ndarray:
         """Outputs (m, 8) at times ``t`` (m,) [s] in ``_OUTPUT_NAMES`` order."""
         z, v, a = self.profile_model.evaluate(t)
         return np.column_stack([v, z, a, self.aero_model.loads(t, v)])
 
-    def _evaluate(self, t: float) -> None:
-        """Set all outputs to their values at time ``t`` [s]."""
-        if self.cache is None and self.step_size is not None:
-            self.cache = GridBlockCache(self._outputs_at, self.t_start, self.step_size)
-        row = None if self.cache is None else self.cache.at(t)
-        if row is None:  # off the grid (or before the first step): evaluate this point alone
-            row = self._outputs_at(np.array([t]))[0].tolist()
-        self.values.update(zip(_OUTPUT_NAMES, row))
+    def _grid_rows(self):
+        return self._outputs_at
 
-    def _initialize(self) -> None:
-        self._build()
-        self._evaluate(self.t_start)
-
-    def _step(self, current_time: float, step_size: float) -> None:
-        self._evaluate(self.step_end_time(current_time, step_size))
-
-    def _set_internal_state(self, state: dict[str, Any]) -> None:
-        # the models are pure functions of the parameters: rebuild them
-        self._build()
+    def _point(self, t: float) -> list[float]:
+        return self._outputs_at(np.array([t]))[0].tolist()

@@ -6,9 +6,9 @@ building it when it is missing or stale (used for ``fmu = "builtin:AeroLoad"``).
 
 What the build adds to pythonfmu 0.7.0:
 
-* the ``components`` package and the shared runtime (:mod:`fmus._runtime`) are
+* the ``components`` package and the shared runtime (:mod:`fmus._runtime`, :mod:`fmus._source`) are
   bundled in ``resources`` under module names unique to the FMU and its
-  sources, ``_elevcosim_<fmu>_<hash>``, ``..._runtime``, ``..._components``
+  sources, ``_elevcosim_<fmu>_<hash>``, ``..._runtime``, ``..._source``, ``..._components``
   (imports rewritten at build time), so FMUs from different builds never
   share modules in one process and the host needs only numpy/scipy/pandas
   (defect 4);
@@ -190,7 +190,7 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
 
     The script and every helper package are renamed to
     ``<prefix>``, ``<prefix>_<package>`` (``<prefix>`` unique to ``name`` and
-    ``digest``) and their imports rewritten, as is ``fmus._runtime``.
+    ``digest``) and their imports rewritten, as are the modules of :data:`RUNTIME_MODULES`.
 
     The build runs in a fresh interpreter, for two reasons: pythonfmu copies
     its wrapper binary and sources from the ``pythonfmu`` package that is
@@ -283,9 +283,14 @@ def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packag
     return final
 
 
+#: modules of ``fmus`` bundled into every FMU (renamed ``<prefix><name>``): the slave runtime
+RUNTIME_MODULES = ("_runtime", "_source")
+
+
 def _hash_inputs(script: Path, helpers: Mapping[str, Path]) -> str:
-    files = [("script.py", script.read_bytes()), ("runtime.py", (FMUS_DIR / "_runtime.py").read_bytes()),
-             ("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes()),
+    files = [("script.py", script.read_bytes())]
+    files += [(f"{name[1:]}.py", (FMUS_DIR / f"{name}.py").read_bytes()) for name in RUNTIME_MODULES]
+    files += [("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes()),
              ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes())]
     for pkg, path in sorted(helpers.items()):
         files += [(f"{pkg}/{n}", c) for n, c in package_files(path)]
@@ -294,11 +299,12 @@ def _hash_inputs(script: Path, helpers: Mapping[str, Path]) -> str:
 
 def _stage_sources(stage: Path, script: Path, prefix: str, helpers: Mapping[str, Path]) -> dict[str, str]:
     """Copy script, runtime and helpers into ``stage`` under unique names; return the renames."""
-    renames = {"fmus._runtime": f"{prefix}_runtime"}
+    renames = {f"fmus.{name}": f"{prefix}{name}" for name in RUNTIME_MODULES}
     renames.update({pkg: f"{prefix}_{pkg}" for pkg in helpers})
     stage.mkdir(parents=True)
     _write_rewritten(script, stage / f"{prefix}.py", renames)
-    _write_rewritten(FMUS_DIR / "_runtime.py", stage / f"{prefix}_runtime.py", renames)
+    for name in RUNTIME_MODULES:
+        _write_rewritten(FMUS_DIR / f"{name}.py", stage / f"{prefix}{name}.py", renames)
     for pkg, path in helpers.items():
         for rel, _ in package_files(path):
             _write_rewritten(path / rel, stage / renames[pkg] / rel, renames)

@@ -15,10 +15,10 @@ from typing import Any, Sequence
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
 
-from components.gridcache import GridBlockCache
 from components.params import DEFAULT_PARAMS
 from components.rail import EXCITATION_NAMES, RAIL_MODES, make_rail
-from fmus._runtime import AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
+from fmus._runtime import StepError, VarSpec, real_input, real_output, real_parameter
+from fmus._source import GridSourceSlave
 
 _OUTPUTS = tuple(real_output(name, "m", f"rail irregularity at roller {i}")
                  for i, name in enumerate(EXCITATION_NAMES, start=1))
@@ -51,17 +51,17 @@ def _parameters() -> tuple[VarSpec, ...]:
     )
 
 
-class RailExcitation(AdapterSlave):
+class RailExcitation(GridSourceSlave):
     """FMI 2.0 co-simulation slave: car position -> roller excitations."""
 
     FMU_NAME = "RailExcitation"
+    OUTPUT_NAMES = EXCITATION_NAMES
     description = "Guide-rail irregularity excitation of the 12 guide rollers (filtered white noise or measured)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=22.0, step_size=1e-3)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.rail_model = None
-        self.cache: GridBlockCache | None = None
 
     @classmethod
     def variable_specs(cls) -> Sequence[VarSpec]:
@@ -91,26 +91,12 @@ class RailExcitation(AdapterSlave):
                                         shoe_spacing=p["shoe_spacing"])
         else:
             raise StepError(f"mode must be one of {RAIL_MODES}, got {mode!r}")
-        self.cache = None
 
-    def _evaluate(self, t: float) -> None:
-        """Set the outputs to the excitation at time ``t`` [s] and the current input ``z``."""
-        if self.cache is None and self.step_size is not None and not self.rail_model.depends_on_z:
-            model = self.rail_model
-            self.cache = GridBlockCache(lambda times: model.excitation_many(times, 0.0), self.t_start,
-                                        self.step_size)
-        row = None if self.cache is None else self.cache.at(t)
-        if row is None:  # position-dependent, off the grid or before the first step
-            row = self.rail_model.excitation_many(np.array([t]), np.array([self.values["z"]]))[0].tolist()
-        self.values.update(zip(EXCITATION_NAMES, row))
+    def _grid_rows(self):
+        model = self.rail_model
+        if model.depends_on_z:
+            return None
+        return lambda times: model.excitation_many(times, 0.0)
 
-    def _initialize(self) -> None:
-        self._build()
-        self._evaluate(self.t_start)
-
-    def _step(self, current_time: float, step_size: float) -> None:
-        self._evaluate(self.step_end_time(current_time, step_size))
-
-    def _set_internal_state(self, state: dict[str, Any]) -> None:
-        # the excitation is a pure function of the parameters and (t, z): rebuild it
-        self._build()
+    def _point(self, t: float) -> list[float]:
+        return self.rail_model.excitation_many(np.array([t]), np.array([self.values["z"]]))[0].tolist()
