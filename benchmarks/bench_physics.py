@@ -58,6 +58,13 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, load average {load}"
 
 
+#: issue 8's doStep budgets [us], set when the straightforward loop cost 48 us/step: compared
+#: here as ratios to the loop measured in the same run (budget / 48 us)
+BUDGETS_US = {"AeroLoad": 3.0, "RailExcitation": 3.0, "ElevatorDynamics": 15.0, "ElevatorDynamics (fixed)": 10.0}
+BUDGET_LOOP_US = 48.0
+DOSTEP_ROWS = tuple(BUDGETS_US)
+
+
 def timed(fn, *args, **kwargs):
     t0 = time.perf_counter()
     out = fn(*args, **kwargs)
@@ -209,8 +216,12 @@ def main(argv: list[str] | None = None) -> dict:
     for label, sec in table:
         print(f"{label:48s} {sec:9.3f} {sec * us:8.1f} us {sec / t_loop:8.3f}")
     if "master" in results:
-        for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics", "ElevatorDynamics (fixed)"):
-            print(f"  doStep alone, {name:33s} {results['doStep.' + name] * 1e6:19.1f} us")
+        loop_step = t_loop / n_steps
+        print(f"  {'doStep alone (FMPy FMU2Slave.doStep)':46s} {'':9s} {'':10s} {'/ loop':>8s} {'budget':>7s}")
+        for name in DOSTEP_ROWS:
+            cost = results["doStep." + name]
+            print(f"  {name:46s} {'':9s} {cost * 1e6:7.1f} us {cost / loop_step:8.3f} "
+                  f"{BUDGETS_US[name] / BUDGET_LOOP_US:7.3f}")
         print(f"max |master - monolithic| / max |monolithic| (a_cx, a_cy, alpha_y): {results['master_vs_mono']:.2e}")
     print(f"max |straightforward - monolithic| / max (car accelerations): {loop_diff:.2e}")
     print(f"\n{'ensemble (seeds x 2 paired modes)':36s} {'seconds':>9s} {'runs/s':>8s} {'+RSS MB':>8s}")
@@ -228,8 +239,10 @@ def print_markdown(results: dict, table, ens, n_steps: int, stop: float, t_loop:
     for label, sec in table:
         print(f"| {label} | {sec:.2f} s | {sec * us:.1f} µs | {sec / t_loop:.3f} |")
     if "master" in results:
-        for name in ("AeroLoad", "RailExcitation", "ElevatorDynamics", "ElevatorDynamics (fixed)"):
-            print(f"| doStep alone, {name} | | {results['doStep.' + name] * 1e6:.1f} µs | |")
+        for name in DOSTEP_ROWS:
+            cost = results["doStep." + name]
+            print(f"| doStep alone, {name} (budget {BUDGETS_US[name] / BUDGET_LOOP_US:.3f}) | | "
+                  f"{cost * 1e6:.1f} µs | {cost * n_steps / t_loop:.3f} |")
     print("\n| ensemble, seeds × 2 paired modes | time | runs/s | peak memory (RSS increase) |\n|---|---|---|---|")
     for n, sec, rate, peak in ens:
         print(f"| {n} | {sec:.2f} s | {rate:.1f} | {peak:.0f} MB |")
