@@ -15,11 +15,13 @@ import logging
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
-import pandas as pd
 
 from elevator_cosim.cli import command
+
+if TYPE_CHECKING:  # pandas costs ~0.4 s at start-up; commands import it when they run
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -85,13 +87,13 @@ def write_parquet(frame: pd.DataFrame, path: Path) -> Path | None:
 
 def _paper_args(p: argparse.ArgumentParser) -> None:
     """Arguments of ``paper`` (the ensemble comparison with the paper)."""
-    from elevator_cosim.paper_study import DESIGNS, VARIANTS
+    from elevator_cosim.choices import DESIGNS, VARIANT_NAMES
 
     p.add_argument("--seeds", default="0:10", help="rail seeds A:B (B excluded), A-B or a list (default 0:10)")
     p.add_argument("--design", choices=DESIGNS, default="both",
                    help="paired (same seed), unpaired (fixed seed s, time-varying seed s+N) or both (default, "
                         "plus the fixed-vs-fixed null comparison)")
-    p.add_argument("--variant", action="append", choices=list(VARIANTS), default=None,
+    p.add_argument("--variant", action="append", choices=list(VARIANT_NAMES), default=None,
                    help="model variant; repeatable (default: all)")
     p.add_argument("--monolithic", action="store_true", help="batched in-process runs instead of co-simulations")
     p.add_argument("-o", "--output", type=Path, default=Path("results") / "paper", help="output folder")

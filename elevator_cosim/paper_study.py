@@ -35,6 +35,7 @@ from components.metrics import RESPONSE_NAMES, constant_speed_window, ensemble_s
 from components.model import DEFAULT_VARIANT, ModelVariant
 from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
+from elevator_cosim.choices import DESIGNS  # noqa: F401 (re-exported: the designs' names)
 from elevator_cosim.engine import RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs
 
 from components.ensemble import run_ensemble
@@ -45,7 +46,6 @@ log = logging.getLogger(__name__)
 CASES = {"fixed": "fixed", "time_varying": "quasi_static"}
 #: case -> shipped scenario of the co-simulation path
 CASE_SCENARIOS = {"fixed": "paper_fixed", "time_varying": "paper_timevarying"}
-DESIGNS = ("paired", "unpaired", "both")
 #: the paper's % change of max |.|, time-varying vs fixed (Sec. 4.3 and Conclusions); a_z not given
 PAPER_MAX_ABS_CHANGE = {"a_cx": 16.97, "a_cy": 8.04, "alpha_y": 15.13}
 RIDE_SIGNALS = ("a_cx", "a_cy")

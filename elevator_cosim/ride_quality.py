@@ -11,12 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
-import pandas as pd
-
-from components.metrics import AXIS_WEIGHTING, constant_speed_window, peak_to_peak_summary
+from elevator_cosim.choices import AXES
 from elevator_cosim.cli import command
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def ride_quality_report(df: pd.DataFrame, signals: Sequence[str], axis: str = "horizontal",
@@ -33,6 +34,8 @@ def ride_quality_report(df: pd.DataFrame, signals: Sequence[str], axis: str = "h
     speed : str, optional
         Speed column [m/s]; adds the constant-speed window.
     """
+    from components.metrics import AXIS_WEIGHTING, constant_speed_window, peak_to_peak_summary
+
     if axis not in AXIS_WEIGHTING:
         raise ValueError(f"--axis must be one of {sorted(AXIS_WEIGHTING)}, got {axis!r}")
     if "time" not in df:
@@ -67,7 +70,7 @@ def _ride_quality_args(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ride-quality RESULTS.csv --signal COL ... [--axis] [--speed COL] [-o FILE]``."""
     p.add_argument("results", type=Path, help="a CSV with a 'time' column [s], e.g. results.csv or a measurement")
     p.add_argument("--signal", action="append", required=True, metavar="COL", help="acceleration column [m/s2]; repeatable")
-    p.add_argument("--axis", choices=sorted(AXIS_WEIGHTING), default="horizontal",
+    p.add_argument("--axis", choices=AXES, default="horizontal",
                    help="horizontal: W_d (default); vertical: W_k")
     p.add_argument("--speed", metavar="COL", default=None, help="speed column [m/s]: adds the constant-speed window")
     p.add_argument("-o", "--output", type=Path, default=None, help="also write the JSON to this file")
@@ -79,6 +82,8 @@ def cmd_ride_quality(args: argparse.Namespace) -> int:
     """``ride-quality``: print (and optionally write) the JSON."""
     if not args.results.exists():
         raise FileNotFoundError(f"no such results file: {args.results}")
+    import pandas as pd
+
     report = ride_quality_report(pd.read_csv(args.results), args.signal, args.axis, args.speed)
     report["source"] = str(args.results)
     text = json.dumps(report, indent=2)

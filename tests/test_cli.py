@@ -518,3 +518,13 @@ def test_cli_says_when_and_where_it_builds_a_builtin_fmu(tmp_path, capsys, monke
     assert built == ["AeroLoad"]
     assert f"building the built-in FMU AeroLoad into {tmp_path / 'fmus'}" in err
     assert code == 2  # the monkeypatched build produced no FMU: refused, naming the file
+
+
+def test_parser_choices_name_what_the_study_modules_define() -> None:
+    """The light names offered by the parser (fast --help) agree with their definitions."""
+    from components.metrics import AXIS_WEIGHTING
+    from elevator_cosim import choices, paper_study
+
+    assert choices.VARIANT_NAMES == tuple(paper_study.VARIANTS)
+    assert choices.AXES == tuple(sorted(AXIS_WEIGHTING))
+    assert paper_study.DESIGNS is choices.DESIGNS
