@@ -42,6 +42,13 @@ Buffers
     the extrapolated values of slow sources and every connected input. FMI
     get/set calls read and write it directly through ctypes pointers, and a
     transfer is one ``numpy.take`` per component.
+
+Compiled kernel
+    Single-rate Gauss–Seidel or Jacobi without iterated loops, over simulators
+    that expose their FMI functions (:meth:`cosim.slave.Slave.c_functions`),
+    can step whole blocks in C (:meth:`FixedStepAlgorithm.step_kernel`,
+    :mod:`cosim.kernel`): the same FMI calls in the same order on the same
+    value space, so the results are bit-identical to the Python loop.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from . import kernel as _kernel
 from .errors import CosimError
 from .simulator import Simulator
 from .spec import Experiment
@@ -421,6 +429,64 @@ class FixedStepAlgorithm:
         for rt in active:
             self._fetch_all(rt)
             rt.prev_n, rt.last_n = rt.last_n, n + 1
+
+    # -- compiled kernel -----------------------------------------------------------------
+
+    def step_kernel(self, record_index: np.ndarray, decimation: int, **options) -> "_kernel.StepKernel":
+        """A compiled loop over this algorithm's components (see :mod:`cosim.kernel`).
+
+        Parameters
+        ----------
+        record_index : ndarray (n_columns,) int
+            Positions in :attr:`space` of the recorded columns.
+        decimation : int
+            Record after every step ``n`` with ``(n + 1) % decimation == 0``.
+        **options
+            ``stop_flag``, ``timing``, ``block`` of :class:`cosim.kernel.StepKernel`.
+
+        Raises
+        ------
+        KernelUnavailable
+            Multi-rate, iterated loops, a simulator without C functions, or no compiler.
+        """
+        if not self._single_rate:
+            raise _kernel.KernelUnavailable("multi-rate components (step_multiple > 1)")
+        if self._loops:
+            raise _kernel.KernelUnavailable("algebraic loops iterated at every step")
+        units = []
+        for rt in self._rt:
+            functions = getattr(rt.sim, "c_functions", lambda: None)()
+            if functions is None:
+                raise _kernel.KernelUnavailable(f"{rt.name} is not an FMU slave with C functions")
+            units.append(_kernel.KernelUnit(
+                name=rt.name, functions=functions, input_refs=rt.wiring.input_refs,
+                output_refs=rt.wiring.output_refs, src_idx=rt.src_idx, factor=rt.factor, offset=rt.offset,
+                in_values=self._space[rt.in_slice], out_values=self._space[rt.out_slice],
+                affine=lambda rt=rt: rt.affine,
+            ))
+        lib = _kernel.library()
+        if lib is None:
+            raise _kernel.KernelUnavailable("the kernel could not be compiled (see the log)")
+        return _kernel.StepKernel(lib, units, self._program(), self._space, self.start, self.step_size,
+                                  record_index, decimation, **options)
+
+    def _program(self) -> list[tuple[int, int]]:
+        """One base step as kernel operations, in the order :meth:`step` makes the calls."""
+        k = _kernel
+        # no call for a component without inputs (outputs), as the Python closures
+        sets = [[(k.SET, i)] if rt.wiring.inputs else [] for i, rt in enumerate(self._rt)]
+        steps = [[(k.STEP, i)] for i in range(len(self._rt))]
+        gets = [[(k.GET, i)] if rt.wiring.outputs else [] for i, rt in enumerate(self._rt)]
+        if self.jacobi:
+            return [op for group in (sets, steps, gets) for ops in group for op in ops]
+        return [op for unit in zip(sets, steps, gets) for ops in unit for op in ops]
+
+    def step_block(self, kernel: "_kernel.StepKernel", n0: int, n1: int, emit: "_kernel.Emit") -> int:
+        """Steps ``n0`` .. ``n1 - 1`` with ``kernel``; returns the next step (see :meth:`StepKernel.run`)."""
+        n = kernel.run(n0, n1, emit)
+        for rt in self._rt:  # the Python path's bookkeeping, as if it had made these steps
+            rt.prev_n, rt.last_n = n - 1, n
+        return n
 
     # -- algebraic loops -----------------------------------------------------------------
 

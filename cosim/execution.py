@@ -24,7 +24,18 @@ Interrupts
     sets a flag: an FMU call in progress (a Python FMU runs in this very
     interpreter) completes, the run stops after the current step and
     :class:`Interrupted` (a ``KeyboardInterrupt``) is raised with the rows so
-    far. A second Ctrl-C interrupts at once.
+    far. A second Ctrl-C interrupts at once. (With the compiled kernel and FMUs
+    that never run Python, the flag is seen at the end of the block in progress,
+    at most :data:`cosim.kernel.BLOCK_STEPS` steps later.)
+
+Compiled kernel
+    When it applies (single-rate Gauss–Seidel or Jacobi without iterated loops,
+    FMU slaves, every recorded column a fetched output or a connected input),
+    the steps run in blocks through :mod:`cosim.kernel`, with results
+    bit-identical to the Python loop. Blocks end before every event step, at
+    every progress report and after :data:`cosim.kernel.BLOCK_STEPS` steps.
+    ``Execution(..., kernel=False)`` or ``ELEVCOSIM_KERNEL=0`` keep the Python
+    loop; :attr:`Execution.kernel_used` tells which one ran.
 
 Events
     :class:`EventManipulator` applies each compiled event before the
@@ -39,7 +50,9 @@ Events
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
+import os
 import signal
 import threading
 from types import TracebackType
@@ -48,9 +61,10 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
+from . import kernel as _kernel
 from .algorithm import ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
-from .observers import LastValueObserver, Observer, TimeSeriesObserver
+from .observers import LastValueObserver, Observer, TimeSeriesObserver, record_rows
 from .simulator import Simulator
 from .slave import Slave, reclaim_logger
 from .spec import VariableRef
@@ -159,6 +173,22 @@ class EventManipulator:
         log.info("event at t=%g s: %s %s %s", ev.time, ev.action, ref, ev.value)
 
 
+class StopFlag(threading.Event):
+    """A ``threading.Event`` mirrored in a C ``int32`` (:attr:`c_flag`) that the step kernel polls."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.c_flag = ctypes.c_int32(0)
+
+    def set(self) -> None:
+        self.c_flag.value = 1
+        super().set()
+
+    def clear(self) -> None:
+        self.c_flag.value = 0
+        super().clear()
+
+
 @contextlib.contextmanager
 def deferred_interrupts() -> Iterator[threading.Event]:
     """Turn the first SIGINT into a flag (yielded); the second raises ``KeyboardInterrupt``.
@@ -171,7 +201,7 @@ def deferred_interrupts() -> Iterator[threading.Event]:
     if _ACTIVE_FLAG is not None:
         yield _ACTIVE_FLAG
         return
-    flag = threading.Event()
+    flag = StopFlag()
     if threading.current_thread() is not threading.main_thread():
         yield flag
         return
@@ -191,7 +221,7 @@ def deferred_interrupts() -> Iterator[threading.Event]:
         signal.signal(signal.SIGINT, previous)
 
 
-_ACTIVE_FLAG: threading.Event | None = None
+_ACTIVE_FLAG: StopFlag | None = None
 
 
 class Execution:
@@ -209,6 +239,19 @@ class Execution:
     simulator_factory : callable, optional
         ``factory(component, logging_on) -> Simulator`` (default: an FMU :class:`~cosim.slave.Slave`;
         a :class:`cosim.pool.SlavePool` reuses reset instances across executions).
+    kernel : bool
+        Step with the compiled kernel when it applies (see the module docstring);
+        ``ELEVCOSIM_KERNEL=0`` in the environment also turns it off.
+    timings : bool
+        With the kernel, measure the seconds each component spends in its FMI
+        calls (:meth:`timings`; costs two clock reads per call).
+
+    Attributes
+    ----------
+    kernel_used : bool
+        Whether the last :meth:`run` stepped with the compiled kernel.
+    kernel_reason : str or None
+        Why it did not (``None`` when it did or before a run).
     """
 
     def __init__(
@@ -218,6 +261,8 @@ class Execution:
         *,
         logging_on: bool = True,
         simulator_factory: SimulatorFactory | None = None,
+        kernel: bool = True,
+        timings: bool = False,
     ) -> None:
         if not isinstance(system, ResolvedSystem):
             raise TypeError("Execution runs a ResolvedSystem: build it with cosim.system.resolve_system(scenario)")
@@ -238,6 +283,11 @@ class Execution:
         self._stack: contextlib.ExitStack | None = None
         self._initialized = False
         self._finished = False
+        self.use_kernel = bool(kernel)
+        self.measure_timings = bool(timings)
+        self.kernel_used = False
+        self.kernel_reason: str | None = None
+        self._kernel: _kernel.StepKernel | None = None
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -290,13 +340,9 @@ class Execution:
 
     # -- recording ----------------------------------------------------------------------
 
-    def _make_recorder(self) -> Callable[[int], None]:
-        """Closure recording grid point ``n`` into all observers from already fetched values."""
+    def _record_layout(self) -> tuple[np.ndarray, np.ndarray, list[tuple[int, VariableRef]]]:
+        """Recorded columns found in the value space (column numbers, positions) and the others."""
         alg = self.algorithm
-        space = alg.space
-        values = np.zeros(len(self.columns))
-        readonly = values.view()
-        readonly.flags.writeable = False
         space_cols, space_idx, extras = [], [], []
         for col, ref in enumerate(self.system.columns):
             idx = alg.output_index(ref.component, ref.variable)
@@ -307,8 +353,16 @@ class Execution:
             else:
                 space_cols.append(col)
                 space_idx.append(idx)
-        idx_arr = np.array(space_idx, dtype=np.intp)
-        col_arr = np.array(space_cols, dtype=np.intp)
+        return np.array(space_cols, dtype=np.intp), np.array(space_idx, dtype=np.intp), extras
+
+    def _make_recorder(self) -> Callable[[int], None]:
+        """Closure recording grid point ``n`` into all observers from already fetched values."""
+        alg = self.algorithm
+        space = alg.space
+        values = np.zeros(len(self.columns))
+        readonly = values.view()
+        readonly.flags.writeable = False
+        col_arr, idx_arr, extras = self._record_layout()
         direct = not extras and np.array_equal(col_arr, np.arange(len(self.columns)))
         extra_fetch = self._extra_fetchers(extras)
         observers = list(self.observers)
@@ -327,6 +381,18 @@ class Execution:
                 obs.record(n, t, readonly)
 
         return record
+
+    def _make_block_recorder(self) -> "_kernel.Emit":
+        """``emit(steps, values)``: rows of a kernel block to every observer (``record_block`` or per row)."""
+        observers = list(self.observers)
+        start, step = self.algorithm.start, self.algorithm.step_size
+
+        def emit(steps: np.ndarray, values: np.ndarray) -> None:
+            times = start + steps * step  # the Python recorder's float operations, elementwise
+            for obs in observers:
+                record_rows(obs, steps, times, values)
+
+        return emit
 
     def _extra_fetchers(self, extras: list[tuple[int, VariableRef]]) -> list[Callable[[np.ndarray], None]]:
         """Per-simulator getters for recorded variables the algorithm does not fetch anyway."""
@@ -428,12 +494,54 @@ class Execution:
                     log.exception("observer %r failed to finish", obs)
         return self.results()
 
+    def timings(self) -> dict[str, dict[str, float]]:
+        """Seconds each component spent in its FMI calls, measured from C by the kernel.
+
+        Returns
+        -------
+        dict
+            ``{component: {"setReal": s, "doStep": s, "getReal": s, "steps": n}}``
+            (see :meth:`cosim.kernel.StepKernel.timings`); empty unless the run used
+            the kernel and the execution was created with ``timings=True``.
+        """
+        if self._kernel is None or not self.measure_timings:
+            return {}
+        return self._kernel.timings()
+
+    def _step_kernel(self, stop: threading.Event) -> "_kernel.StepKernel | None":
+        """The compiled kernel for this run, or ``None`` (with :attr:`kernel_reason`)."""
+        reason = None
+        if not self.use_kernel:
+            reason = "disabled (kernel=False)"
+        elif not _kernel.enabled_by_environment():
+            reason = f"disabled ({_kernel.ENV_SWITCH}={os.environ.get(_kernel.ENV_SWITCH)})"
+        else:
+            _, idx, extras = self._record_layout()
+            if extras:
+                reason = f"recorded variable {extras[0][1]} is not a fetched Real output or connected input"
+            else:
+                try:
+                    return self.algorithm.step_kernel(
+                        idx, self.decimation, stop_flag=getattr(stop, "c_flag", None),
+                        timing=self.measure_timings)
+                except _kernel.KernelUnavailable as exc:
+                    reason = str(exc)
+        self.kernel_reason = reason
+        log.debug("stepping in Python: %s", reason)
+        return None
+
     def _loop(self, progress: Progress | None, stop: threading.Event) -> None:
         alg = self.algorithm
         record = self._make_recorder()
         if stop.is_set():
             raise Interrupted(alg.start)
         record(0)
+        kernel = self._step_kernel(stop)
+        self._kernel = kernel
+        self.kernel_used = kernel is not None
+        if kernel is not None:
+            self._loop_kernel(kernel, progress, stop)
+            return
         n_steps, dec = self.n_steps, self.decimation
         stride = max(1, n_steps // 200)
         events = EventManipulator(self.system.events, alg, self.slaves)
@@ -453,5 +561,27 @@ class Execution:
             if stopped() and m < n_steps:
                 raise Interrupted(alg.time(m))
 
+    def _loop_kernel(self, kernel: "_kernel.StepKernel", progress: Progress | None,
+                     stop: threading.Event) -> None:
+        """:meth:`_loop` in blocks: each ends before an event step, at a progress report or after ``kernel.block``."""
+        alg = self.algorithm
+        emit = self._make_block_recorder()
+        n_steps = self.n_steps
+        stride = max(1, n_steps // 200) if progress is not None else n_steps
+        events = EventManipulator(self.system.events, alg, self.slaves)
+        n = 0
+        while n < n_steps:
+            if n == events.next_step:
+                events.apply(n)
+            end = min(n_steps, n + kernel.block, (n // stride + 1) * stride)
+            if events.next_step > n:
+                end = min(end, events.next_step)
+            n = alg.step_block(kernel, n, end, emit)
+            if progress is not None and (n % stride == 0 or n == n_steps):
+                progress(n, n_steps)
+            if stop.is_set() and n < n_steps:
+                raise Interrupted(alg.time(n))
 
-__all__ = ["EventManipulator", "Execution", "Interrupted", "deferred_interrupts", "grid_steps", "wiring_of"]
+
+__all__ = ["EventManipulator", "Execution", "Interrupted", "StopFlag", "deferred_interrupts", "grid_steps",
+           "wiring_of"]

@@ -6,6 +6,12 @@ is a read-only float64 array of shape ``(len(columns),)`` that is reused for
 the next point: copy what you keep), and ``finish()`` once, also after a
 failure or Ctrl-C, so what was recorded up to then is kept.
 
+An observer may also implement ``record_block(step_indices, times, values)``
+(shapes ``(m,)``, ``(m,)``, ``(m, len(columns))``, read-only, reused): the
+compiled step kernel hands over a block of points at once, and calls
+``record`` row by row for an observer without it (:func:`record_rows`).
+Either way an observer sees the same points with the same values.
+
 Observers never call the FMUs, so adding or removing one cannot change a run.
 """
 
@@ -35,6 +41,24 @@ class Observer(Protocol):
     def finish(self) -> None: ...
 
 
+def record_rows(observer: Observer, step_indices: np.ndarray, times: np.ndarray, values: np.ndarray) -> None:
+    """Give ``observer`` a block of points: its ``record_block`` if it has one, else ``record`` per row.
+
+    Parameters
+    ----------
+    step_indices : ndarray (m,) int
+    times : ndarray (m,) [s]
+    values : ndarray (m, n_columns)
+    """
+    block = getattr(observer, "record_block", None)
+    if block is not None:
+        block(step_indices, times, values)
+        return
+    record = observer.record
+    for n, t, row in zip(step_indices.tolist(), times.tolist(), values):
+        record(n, t, row)
+
+
 class TimeSeriesObserver:
     """All recorded points in a preallocated ``(n_points, 1 + n_columns)`` float64 buffer.
 
@@ -61,6 +85,14 @@ class TimeSeriesObserver:
         row[1:] = values
         self._steps[self._n] = step_index
         self._n += 1
+
+    def record_block(self, step_indices: np.ndarray, times: np.ndarray, values: np.ndarray) -> None:
+        n, m = self._n, len(step_indices)
+        rows = self._buf[n:n + m]
+        rows[:, 0] = times
+        rows[:, 1:] = values
+        self._steps[n:n + m] = step_indices
+        self._n += m
 
     def finish(self) -> None:
         pass
@@ -102,6 +134,10 @@ class LastValueObserver:
         self.values[:] = values
         self.time = time
         self.step_index = step_index
+
+    def record_block(self, step_indices: np.ndarray, times: np.ndarray, values: np.ndarray) -> None:
+        if len(step_indices):
+            self.record(int(step_indices[-1]), float(times[-1]), values[-1])
 
     def finish(self) -> None:
         pass
@@ -165,6 +201,23 @@ class CSVObserver:
             return
         self._file.write(repr(float(time)) + "," + ",".join(map(repr, values.tolist())) + "\n")
         self._pending += 1
+        if self._pending >= self.flush_every:
+            self._file.flush()
+            self._pending = 0
+
+    def record_block(self, step_indices: np.ndarray, times: np.ndarray, values: np.ndarray) -> None:
+        count = self._count
+        self._count += len(step_indices)
+        keep = np.flatnonzero((count + np.arange(len(step_indices))) % self.decimation == 0)
+        if not len(keep):
+            return
+        if self.parquet:
+            self._rows.extend(np.column_stack((times[keep], values[keep])))
+            return
+        lines = "".join(repr(t) + "," + ",".join(map(repr, row)) + "\n"
+                        for t, row in zip(times[keep].tolist(), values[keep].tolist()))
+        self._file.write(lines)
+        self._pending += len(keep)
         if self._pending >= self.flush_every:
             self._file.flush()
             self._pending = 0

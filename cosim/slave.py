@@ -22,6 +22,7 @@ import shutil
 import sys
 import tempfile
 import weakref
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Callable, Iterable, Mapping, Sequence
@@ -106,6 +107,7 @@ class Slave:
         self._log = logging.getLogger(f"cosim.fmu.{name}")
         self.instance_name = name
         self._callbacks: fmi2CallbackFunctions | None = None
+        self._python_fmu = False
 
     # -- context management -------------------------------------------------------------
 
@@ -160,6 +162,7 @@ class Slave:
         # directly skips FMPy's per-call wrapper and exception machinery.
         self._component = self.fmu.component
         self._do_step, self._get_real, self._set_real = _hot_functions(fn, self.unzip_dir)
+        self._python_fmu = _runs_python(self.unzip_dir)
 
     def reset(self) -> None:
         """Make the open instance as after instantiation, for another run (:class:`cosim.pool.SlavePool`).
@@ -348,6 +351,18 @@ class Slave:
         call.buffer = buffer  # keep the memory the pointer refers to alive
         return call
 
+    def c_functions(self) -> "CFunctions | None":
+        """This instance's ``fmi2Component`` and hot FMI function addresses, for a compiled
+        loop (:mod:`cosim.kernel`); ``None`` unless the instance is open and healthy."""
+        if self.fmu is None or not self.healthy or not self._component:
+            return None
+
+        def address(function: Any) -> int:
+            return ctypes.cast(function, ctypes.c_void_p).value
+
+        return CFunctions(self._component, address(self._do_step), address(self._get_real),
+                          address(self._set_real), self._python_fmu, self)
+
     # -- typed access by name (setup, events; not the hot loop) -------------------------
 
     def set_values(self, values: Mapping[str, Value]) -> None:
@@ -462,7 +477,36 @@ class Slave:
         self._call("freeFMUstate", ctypes.byref(state))
 
 
+@dataclass(frozen=True)
+class CFunctions:
+    """What a C loop needs to drive one instance (see :meth:`Slave.c_functions`).
+
+    Attributes
+    ----------
+    component : int
+        The ``fmi2Component`` pointer.
+    do_step, get_real, set_real : int
+        Addresses of ``fmi2DoStep``, ``fmi2GetReal``, ``fmi2SetReal``.
+    python : bool
+        The FMU runs Python code in this interpreter (our wrapper): each call takes the GIL.
+    slave : Slave
+        The instance, for its status check and its ``time``.
+    """
+
+    component: int
+    do_step: int
+    get_real: int
+    set_real: int
+    python: bool
+    slave: "Slave"
+
+
 _PYTHON_WRAPPER_RECORD = "elevcosim_python.json"  # resources/ of FMUs with our Python wrapper (fmus/wrapper)
+
+
+def _runs_python(unzip_dir: Path) -> bool:
+    """Whether the extracted FMU has our Python wrapper (its calls run in this interpreter)."""
+    return (unzip_dir / "resources" / _PYTHON_WRAPPER_RECORD).is_file()
 
 
 def _hot_functions(dll: Any, unzip_dir: Path) -> list[Any]:
@@ -475,7 +519,7 @@ def _hot_functions(dll: Any, unzip_dir: Path) -> list[Any]:
     """
     names = ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal")
     plain = [getattr(dll, name) for name in names]
-    if not (unzip_dir / "resources" / _PYTHON_WRAPPER_RECORD).is_file():
+    if not _runs_python(unzip_dir):
         return plain
     held = ctypes.PyDLL(dll._name, handle=dll._handle)
     functions = []

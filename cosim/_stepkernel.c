@@ -1,0 +1,176 @@
+/*
+ * elevator-cosim step kernel: the master's fixed-step loop over FMI 2.0 co-simulation
+ * slaves, for a block of base steps, in C.
+ *
+ * The Python master (cosim/algorithm.py, cosim/execution.py) lays out a "value space"
+ * (float64: fetched outputs, then connected inputs), resolves every slave's
+ * fmi2SetReal / fmi2DoStep / fmi2GetReal and describes one base step as a small
+ * program of operations (cosim/kernel.py builds it):
+ *
+ *   SET c     inputs of component c gathered from the space (input = source * factor
+ *             + offset when the connection is affine), then fmi2SetReal
+ *   STEP c    fmi2DoStep(t_n, h), t_n = start + n * h (never accumulated)
+ *   GET c     fmi2GetReal of c's outputs into its slice of the space
+ *   RECORD    if (n + 1) % decimation == 0, the recorded columns into the next row
+ *
+ * Gauss-Seidel is SET/STEP/GET per component in order; Jacobi all SETs, all STEPs,
+ * all GETs. sk_run returns at the first FMI call that does not return fmi2OK (the
+ * Python side turns the status into a warning or an exception with the slave's own
+ * status check, then resumes after that call for a warning), when the interrupt
+ * flag is set at the end of a step, or at the end of the block.
+ *
+ * Exactness: the arithmetic is the Python path's, operation for operation (a
+ * multiply then an add, each rounded: the build uses -ffp-contract=off so no fused
+ * multiply-add changes a result). Plain C99 + POSIX clock_gettime; no Python.h.
+ */
+#include <stddef.h>
+#include <stdint.h>
+#include <time.h>
+
+typedef unsigned int sk_vr; /* fmi2ValueReference */
+typedef int (*sk_set_real_fn)(void *, const sk_vr *, size_t, const double *);
+typedef int (*sk_get_real_fn)(void *, const sk_vr *, size_t, double *);
+typedef int (*sk_do_step_fn)(void *, double, double, int);
+
+enum { SK_SET = 0, SK_STEP = 1, SK_GET = 2, SK_RECORD = 3 };
+enum { SK_DONE = 0, SK_FMI_STATUS = 1, SK_STOPPED = 2 };
+
+/* Mirrored by cosim.kernel._Component (ctypes): keep the two in step. */
+typedef struct {
+    void *component;
+    sk_do_step_fn do_step;
+    sk_get_real_fn get_real;
+    sk_set_real_fn set_real;
+    const sk_vr *in_refs;
+    const int64_t *src_idx;  /* into space */
+    const double *factor;
+    const double *offset;
+    double *in_values;       /* the component's inputs slice of space */
+    const sk_vr *out_refs;
+    double *out_values;      /* the component's outputs slice of space */
+    int64_t n_in;
+    int64_t n_out;
+    int64_t affine;          /* nonzero: apply factor and offset */
+    double seconds[3];       /* accumulated when timing: SET (with the gather), STEP, GET */
+    int64_t calls[3];
+} sk_component;
+
+typedef struct {
+    int32_t kind;
+    int32_t comp;
+} sk_op;
+
+/* Mirrored by cosim.kernel._Plan. */
+typedef struct {
+    sk_component *comps;
+    const sk_op *ops;
+    int64_t n_ops;
+    double start;
+    double h;
+    const double *space;
+    const int64_t *rec_idx;
+    int64_t n_rec;
+    int64_t decimation;
+    double *rows;            /* (max_rows, n_rec), C order */
+    int64_t max_rows;
+    const volatile int32_t *stop; /* set by the SIGINT handler: return after this step */
+    int64_t timing;
+} sk_plan;
+
+typedef struct {
+    int64_t step;   /* SK_FMI_STATUS: the step of the failing call; else the next step to do */
+    int64_t op;     /* SK_FMI_STATUS: index of the failing operation; else -1 */
+    int64_t status; /* SK_FMI_STATUS: what the FMI function returned */
+    int64_t rows;   /* rows written to plan->rows by this call */
+} sk_result;
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int set_inputs(const sk_plan *p, sk_component *c) {
+    const double *space = p->space;
+    double *in = c->in_values;
+    const int64_t *src = c->src_idx;
+    if (c->affine) {
+        for (int64_t k = 0; k < c->n_in; ++k) {
+            double x = space[src[k]] * c->factor[k]; /* rounded, as numpy.multiply */
+            in[k] = x + c->offset[k];                /* then rounded again, as numpy.add */
+        }
+    } else {
+        for (int64_t k = 0; k < c->n_in; ++k) in[k] = space[src[k]];
+    }
+    return c->set_real(c->component, c->in_refs, (size_t)c->n_in, in);
+}
+
+static int run_op(const sk_plan *p, sk_op op, double t) {
+    sk_component *c = &p->comps[op.comp];
+    double t0 = p->timing ? now() : 0.0;
+    int status;
+    switch (op.kind) {
+    case SK_SET:
+        status = set_inputs(p, c);
+        break;
+    case SK_STEP:
+        status = c->do_step(c->component, t, p->h, 1);
+        break;
+    default:
+        status = c->get_real(c->component, c->out_refs, (size_t)c->n_out, c->out_values);
+        break;
+    }
+    if (p->timing) {
+        c->seconds[op.kind] += now() - t0;
+        c->calls[op.kind] += 1;
+    }
+    return status;
+}
+
+/* Steps n0 .. n1-1 (at most max_rows of them), starting step n0 at operation op0. */
+int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) {
+    int64_t rows = 0;
+    if (n1 - n0 > p->max_rows) n1 = n0 + p->max_rows; /* at most one row per step */
+    r->op = -1;
+    r->status = 0;
+    for (int64_t n = n0; n < n1; ++n) {
+        const double t = p->start + (double)n * p->h;
+        for (int64_t k = n == n0 ? op0 : 0; k < p->n_ops; ++k) {
+            const sk_op op = p->ops[k];
+            if (op.kind == SK_RECORD) {
+                if ((n + 1) % p->decimation == 0) {
+                    double *row = p->rows + rows * p->n_rec;
+                    for (int64_t j = 0; j < p->n_rec; ++j) row[j] = p->space[p->rec_idx[j]];
+                    ++rows;
+                }
+                continue;
+            }
+            int status = run_op(p, op, t);
+            if (status != 0) {
+                r->step = n;
+                r->op = k;
+                r->status = status;
+                r->rows = rows;
+                return SK_FMI_STATUS;
+            }
+        }
+        if (p->stop != NULL && *p->stop) {
+            r->step = n + 1;
+            r->rows = rows;
+            return SK_STOPPED;
+        }
+    }
+    r->step = n1;
+    r->rows = rows;
+    return SK_DONE;
+}
+
+/* The size of the structs, so the Python side can check its mirror. */
+int64_t sk_sizeof(int which) {
+    switch (which) {
+    case 0: return (int64_t)sizeof(sk_component);
+    case 1: return (int64_t)sizeof(sk_op);
+    case 2: return (int64_t)sizeof(sk_plan);
+    default: return (int64_t)sizeof(sk_result);
+    }
+}

@@ -1,0 +1,457 @@
+"""The compiled step kernel: the master's fixed-step loop for a block of steps, in C.
+
+:mod:`cosim.algorithm` steps each component through Python closures over
+ctypes: a few microseconds of interpreter and ctypes work per FMI call, more
+than a simple FMU's whole step. For the common case (single-rate
+Gauss–Seidel or Jacobi, Real connections, FMU slaves), :class:`StepKernel`
+runs the same calls in the same order from C (``_stepkernel.c``): one ctypes
+call per block of steps, which sets the inputs (with the connections'
+factor and offset), steps, gets the outputs into the algorithm's value space
+and copies the recorded columns into a row buffer.
+
+The C source is compiled on first use with the system C compiler (``$CC``,
+``cc`` or ``gcc``) into a per-user cache (``$ELEVCOSIM_KERNEL_CACHE``, else
+``$XDG_CACHE_HOME/elevator-cosim/kernel`` or ``~/.cache/elevator-cosim/kernel``),
+named by the hash of source, compiler and flags, so a changed source is
+rebuilt and concurrent processes (Dask workers) never see a half-written
+library. Without a compiler, or when compiling fails, :func:`library` returns
+``None`` (logged once) and the master keeps its Python loop. ``ELEVCOSIM_KERNEL=0``
+turns the kernel off (as does ``Execution(..., kernel=False)``).
+
+Results are bit-identical to the Python loop: same FMI calls, same order, the
+same float64 operations (the build disables fused multiply-add contraction).
+
+GIL
+    The kernel is called through :class:`ctypes.CDLL`, which releases the GIL
+    for the block; each call into a Python FMU (our wrapper) takes it with
+    ``PyGILState_Ensure`` and gives it back, so other Python threads (a progress
+    bar, a Dask worker's heartbeat) run between FMI calls even with C FMUs that
+    never enter Python. When every FMU is a Python FMU, the block is called
+    through :class:`ctypes.PyDLL` instead (GIL held: ``PyGILState_Ensure`` is
+    then a counter increment); the interpreter still hands the GIL to other
+    threads every switch interval while the FMUs' Python code runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).resolve().with_name("_stepkernel.c")
+ENV_SWITCH = "ELEVCOSIM_KERNEL"
+ENV_CACHE = "ELEVCOSIM_KERNEL_CACHE"
+CFLAGS = ("-std=c99", "-D_POSIX_C_SOURCE=199309L", "-O2", "-fPIC", "-shared", "-ffp-contract=off",
+          "-fno-fast-math", "-Wall", "-Wextra")
+
+#: longest block of steps per kernel call: Ctrl-C, progress and other threads wait at most this long
+BLOCK_STEPS = 256
+
+SET, STEP, GET, RECORD = range(4)
+FUNCTIONS = ("setReal", "doStep", "getReal")
+_DONE, _FMI_STATUS, _STOPPED = range(3)
+
+
+class KernelUnavailable(RuntimeError):
+    """The kernel cannot run this execution (the message says why); the Python loop runs it."""
+
+
+def enabled_by_environment() -> bool:
+    """False when ``ELEVCOSIM_KERNEL`` is ``0``, ``false``, ``no`` or ``off``."""
+    return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+# ----------------------------------------------------------------------------- the library
+
+
+class _Component(ctypes.Structure):
+    _fields_ = [
+        ("component", ctypes.c_void_p),
+        ("do_step", ctypes.c_void_p),
+        ("get_real", ctypes.c_void_p),
+        ("set_real", ctypes.c_void_p),
+        ("in_refs", ctypes.c_void_p),
+        ("src_idx", ctypes.c_void_p),
+        ("factor", ctypes.c_void_p),
+        ("offset", ctypes.c_void_p),
+        ("in_values", ctypes.c_void_p),
+        ("out_refs", ctypes.c_void_p),
+        ("out_values", ctypes.c_void_p),
+        ("n_in", ctypes.c_int64),
+        ("n_out", ctypes.c_int64),
+        ("affine", ctypes.c_int64),
+        ("seconds", ctypes.c_double * 3),
+        ("calls", ctypes.c_int64 * 3),
+    ]
+
+
+class _Op(ctypes.Structure):
+    _fields_ = [("kind", ctypes.c_int32), ("comp", ctypes.c_int32)]
+
+
+class _Plan(ctypes.Structure):
+    _fields_ = [
+        ("comps", ctypes.c_void_p),
+        ("ops", ctypes.c_void_p),
+        ("n_ops", ctypes.c_int64),
+        ("start", ctypes.c_double),
+        ("h", ctypes.c_double),
+        ("space", ctypes.c_void_p),
+        ("rec_idx", ctypes.c_void_p),
+        ("n_rec", ctypes.c_int64),
+        ("decimation", ctypes.c_int64),
+        ("rows", ctypes.c_void_p),
+        ("max_rows", ctypes.c_int64),
+        ("stop", ctypes.c_void_p),
+        ("timing", ctypes.c_int64),
+    ]
+
+
+class _Result(ctypes.Structure):
+    _fields_ = [("step", ctypes.c_int64), ("op", ctypes.c_int64), ("status", ctypes.c_int64),
+                ("rows", ctypes.c_int64)]
+
+
+@dataclass(frozen=True)
+class Library:
+    """The loaded kernel: ``run`` releases the GIL, ``run_held`` keeps it (see the module's *GIL*)."""
+
+    path: Path
+    run: Any
+    run_held: Any
+
+
+_LOCK = threading.Lock()
+_LIBRARY: list[Library | None] = []  # empty: not tried yet
+
+
+def library() -> Library | None:
+    """The compiled kernel, built on first use; ``None`` if it cannot be built (logged once)."""
+    with _LOCK:
+        if not _LIBRARY:
+            try:
+                _LIBRARY.append(_load(build()))
+            except KernelUnavailable as exc:
+                log.info("compiled step kernel unavailable, the master steps in Python: %s", exc)
+                _LIBRARY.append(None)
+        return _LIBRARY[0]
+
+
+def reset_library() -> None:
+    """Forget the loaded (or failed) kernel, so the next :func:`library` tries again (tests)."""
+    with _LOCK:
+        _LIBRARY.clear()
+
+
+def c_compiler() -> str:
+    """``$CC``, else ``cc``, else ``gcc``, else the compiler Python was built with, if installed.
+
+    Raises
+    ------
+    KernelUnavailable
+        If none is installed.
+    """
+    import sysconfig
+
+    candidates = [os.environ.get("CC"), "cc", "gcc", (sysconfig.get_config_var("CC") or "").split(" ")[0]]
+    for name in filter(None, candidates):
+        found = shutil.which(name)
+        if found:
+            return found
+    raise KernelUnavailable("no C compiler (set CC, or install one: Debian/Ubuntu `apt-get install gcc`)")
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are kept (see the module docstring)."""
+    override = os.environ.get(ENV_CACHE)
+    if override:
+        return Path(override)
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "elevator-cosim" / "kernel"
+
+
+def build() -> Path:
+    """The kernel's shared library for the current source, compiled if not cached.
+
+    Raises
+    ------
+    KernelUnavailable
+        No compiler, not Linux/macOS, or the compilation failed.
+    """
+    if not sys.platform.startswith(("linux", "darwin")):
+        raise KernelUnavailable(f"not built on {sys.platform}")
+    compiler = c_compiler()
+    source = SOURCE.read_bytes()
+    key = hashlib.sha256(b"\0".join([source, compiler.encode(), " ".join(CFLAGS).encode(),
+                                     sys.platform.encode()])).hexdigest()[:16]
+    name = f"stepkernel-{key}.so"
+    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"elevator-cosim-{os.getuid()}" / "kernel"):
+        target = folder / name
+        if target.is_file():
+            return target
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(folder, os.W_OK):
+            return _compile(compiler, target)
+    raise KernelUnavailable(f"no writable cache folder for the compiled kernel ({cache_dir()})")
+
+
+def _compile(compiler: str, target: Path) -> Path:
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    command = [compiler, *CFLAGS, str(SOURCE), "-o", str(tmp)]
+    try:
+        result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise KernelUnavailable(f"cannot run {compiler}: {exc}") from exc
+    if result.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise KernelUnavailable(f"compiling {SOURCE.name} failed: {result.stderr.strip()[-2000:]}")
+    if result.stderr.strip():
+        log.debug("compiler messages for %s:\n%s", SOURCE.name, result.stderr.strip())
+    os.replace(tmp, target)  # atomic: a concurrent process sees the old file or the new one
+    log.debug("compiled the step kernel into %s", target)
+    return target
+
+
+def _load(path: Path) -> Library:
+    try:
+        free, held = ctypes.CDLL(str(path)), ctypes.PyDLL(str(path))
+    except OSError as exc:
+        raise KernelUnavailable(f"cannot load {path}: {exc}") from exc
+    sizeof = free.sk_sizeof
+    sizeof.restype, sizeof.argtypes = ctypes.c_int64, [ctypes.c_int]
+    for which, struct in enumerate((_Component, _Op, _Plan, _Result)):
+        if sizeof(which) != ctypes.sizeof(struct):
+            raise KernelUnavailable(f"{path.name}: struct {struct.__name__} does not match the C source")
+    functions = []
+    for dll in (free, held):
+        run = dll.sk_run
+        run.restype = ctypes.c_int
+        run.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p]
+        functions.append(run)
+    return Library(path, *functions)
+
+
+# ----------------------------------------------------------------------------- a kernel run
+
+
+@dataclass
+class KernelUnit:
+    """One component as the kernel sees it (built by :meth:`cosim.algorithm.FixedStepAlgorithm.step_kernel`).
+
+    Attributes
+    ----------
+    name : str
+        Component name.
+    functions : cosim.slave.CFunctions
+        The slave's component pointer and FMI function addresses.
+    input_refs, output_refs : sequence of int
+        Value references of the connected inputs and the fetched outputs.
+    src_idx : ndarray (n_in,) int
+        Source of each input in the value space.
+    factor, offset : ndarray (n_in,) float64
+        The connections' coefficients; edited in place by events.
+    in_values, out_values : ndarray float64
+        Views of the value space (inputs, outputs) the FMI calls read and write.
+    affine : callable
+        ``affine() -> bool``: whether the factor/offset apply now.
+    """
+
+    name: str
+    functions: Any
+    input_refs: Sequence[int]
+    output_refs: Sequence[int]
+    src_idx: np.ndarray
+    factor: np.ndarray
+    offset: np.ndarray
+    in_values: np.ndarray
+    out_values: np.ndarray
+    affine: Callable[[], bool]
+
+
+Emit = Callable[[np.ndarray, np.ndarray], None]
+"""``emit(step_indices (m,) int64, values (m, n_columns) float64)``: rows recorded by a block."""
+
+
+class StepKernel:
+    """A compiled loop over ``units`` for one run; see :meth:`run`.
+
+    Parameters
+    ----------
+    lib : Library
+    units : sequence of KernelUnit
+    program : sequence of (kind, unit index)
+        One base step's operations (``SET``, ``STEP``, ``GET``); ``RECORD`` is appended.
+    space : ndarray float64
+        The algorithm's value space (``units`` hold views into it).
+    start, step : float
+        The base grid, ``t_n = start + n * step`` [s].
+    record_index : ndarray (n_columns,) int
+        Recorded columns' positions in ``space``.
+    decimation : int
+        A row for every step ``n`` with ``(n + 1) % decimation == 0``.
+    stop_flag : ctypes.c_int32, optional
+        Nonzero makes the kernel return at the end of the step in progress.
+    timing : bool
+        Accumulate seconds per component and FMI function (see :meth:`timings`).
+    block : int
+        Most steps per :meth:`run` (the row buffer's length).
+    hold_gil : bool, optional
+        Call the block with the GIL held (:class:`ctypes.PyDLL`) or released
+        (:class:`ctypes.CDLL`); default: held iff every FMU runs Python (module docstring).
+    """
+
+    def __init__(self, lib: Library, units: Sequence[KernelUnit], program: Sequence[tuple[int, int]],
+                 space: np.ndarray, start: float, step: float, record_index: np.ndarray, decimation: int,
+                 *, stop_flag: ctypes.c_int32 | None = None, timing: bool = False,
+                 block: int = BLOCK_STEPS, hold_gil: bool | None = None) -> None:
+        if space.dtype != np.float64 or not space.flags.c_contiguous:
+            raise ValueError("the value space must be contiguous float64")
+        self.units = list(units)
+        self.start, self.step = float(start), float(step)
+        self.decimation = int(decimation)
+        self.block = int(block)
+        self._keep: list[Any] = [space]  # everything the C side points to
+        self._comps = (_Component * max(1, len(self.units)))()
+        for k, unit in enumerate(self.units):
+            self._fill(self._comps[k], unit)
+        ops = [*program, (RECORD, 0)]
+        self._program = ops
+        self._ops = (_Op * len(ops))(*(_Op(kind, comp) for kind, comp in ops))
+        rec = self._hold(np.ascontiguousarray(record_index, dtype=np.int64))
+        self.rows = np.zeros((self.block, len(rec)))
+        self._stop = stop_flag if stop_flag is not None else ctypes.c_int32(0)
+        self._plan = _Plan(
+            comps=ctypes.addressof(self._comps), ops=ctypes.addressof(self._ops), n_ops=len(ops),
+            start=self.start, h=self.step, space=space.ctypes.data, rec_idx=rec.ctypes.data, n_rec=len(rec),
+            decimation=self.decimation, rows=self.rows.ctypes.data, max_rows=self.block,
+            stop=ctypes.addressof(self._stop), timing=1 if timing else 0,
+        )
+        self._result = _Result()
+        if hold_gil is None:
+            hold_gil = all(getattr(u.functions, "python", False) for u in self.units)
+        self.holds_gil = bool(hold_gil)
+        self._run = lib.run_held if self.holds_gil else lib.run
+        self._plan_ref, self._result_ref = ctypes.byref(self._plan), ctypes.byref(self._result)
+
+    def _hold(self, array: np.ndarray) -> np.ndarray:
+        self._keep.append(array)
+        return array
+
+    def _refs(self, refs: Sequence[int]) -> int:
+        arr = (ctypes.c_uint * max(1, len(refs)))(*refs)
+        self._keep.append(arr)
+        return ctypes.addressof(arr)
+
+    def _fill(self, c: _Component, unit: KernelUnit) -> None:
+        f = unit.functions
+        for array in (unit.factor, unit.offset, unit.in_values, unit.out_values):
+            if array.dtype != np.float64 or not array.flags.c_contiguous:
+                raise ValueError(f"{unit.name}: kernel buffers must be contiguous float64")
+        src = self._hold(np.ascontiguousarray(unit.src_idx, dtype=np.int64))
+        c.component, c.do_step, c.get_real, c.set_real = f.component, f.do_step, f.get_real, f.set_real
+        c.in_refs, c.out_refs = self._refs(unit.input_refs), self._refs(unit.output_refs)
+        c.src_idx, c.factor, c.offset = src.ctypes.data, unit.factor.ctypes.data, unit.offset.ctypes.data
+        c.in_values, c.out_values = unit.in_values.ctypes.data, unit.out_values.ctypes.data
+        c.n_in, c.n_out = len(unit.input_refs), len(unit.output_refs)
+        c.affine = 1 if unit.affine() else 0
+        self._keep.extend([unit.factor, unit.offset, unit.in_values, unit.out_values])
+
+    # -- running ---------------------------------------------------------------------------
+
+    def run(self, n0: int, n1: int, emit: Emit) -> int:
+        """Steps ``n0`` .. ``n1 - 1`` (at most :attr:`block` of them); returns the next step.
+
+        Recorded rows go to ``emit`` before anything is raised. The returned step
+        is ``n1`` unless the stop flag was set (then the step after the one in
+        progress) or the block was longer than :attr:`block`.
+
+        Raises
+        ------
+        CosimError
+            An FMI call returned worse than ``fmi2Warning`` (raised by the
+            slave's own status check, as on the Python path; a warning is
+            logged there and the run goes on).
+        """
+        for c, unit in zip(self._comps, self.units):
+            c.affine = 1 if unit.affine() else 0  # events may have changed the coefficients
+        n, op = n0, 0
+        while True:
+            code = self._run(self._plan_ref, n, op, n1, self._result_ref)
+            r = self._result
+            self._emit(n, r.step, r.rows, emit)
+            if code != _FMI_STATUS:
+                self._advance_time(r.step)
+                return r.step
+            n, op = r.step, r.op
+            self._check(n, op, r.status)  # raises unless a warning
+            op += 1
+
+    def _emit(self, n0: int, end: int, count: int, emit: Emit) -> None:
+        """Hand the rows of steps ``m`` in ``(n0, end]`` with ``m % decimation == 0`` to ``emit``."""
+        dec = self.decimation
+        first = (n0 // dec + 1) * dec
+        steps = np.arange(first, end + 1, dec, dtype=np.int64)
+        if len(steps) != count:  # pragma: no cover - a kernel bug, never user input
+            raise RuntimeError(f"step kernel wrote {count} rows for steps {n0}..{end}, expected {len(steps)}")
+        if count:
+            rows = self.rows[:count].view()
+            rows.flags.writeable = False  # observers copy what they keep: the buffer is reused
+            emit(steps, rows)
+
+    def _advance_time(self, n: int) -> None:
+        """Each slave's ``time`` as the Python stepper leaves it after step ``n - 1``."""
+        if n <= 0:
+            return
+        t = self.start + (n - 1) * self.step
+        for unit in self.units:
+            unit.functions.slave.time = t + self.step
+
+    def _check(self, n: int, op: int, status: int) -> None:
+        """Let the failing call's slave judge ``status`` with the Python path's message and time."""
+        kind, comp = self._program[op]
+        stepped = {c for k, c in self._program[:op] if k == STEP}
+        t = self.start + n * self.step
+        for k, unit in enumerate(self.units):
+            if k in stepped:
+                unit.functions.slave.time = t + self.step
+            elif n > 0:
+                unit.functions.slave.time = self.start + (n - 1) * self.step + self.step
+        slave = self.units[comp].functions.slave
+        slave.check(FUNCTIONS[kind], int(status), t if kind == STEP else None)
+
+    def timings(self) -> dict[str, dict[str, float]]:
+        """Seconds spent in each component's FMI calls (zeros unless built with ``timing=True``).
+
+        Returns
+        -------
+        dict
+            ``{component: {"setReal": s, "doStep": s, "getReal": s, "steps": n}}``; ``setReal``
+            includes gathering the inputs from the value space. Measured around each call
+            from C with ``clock_gettime(CLOCK_MONOTONIC)``.
+        """
+        out = {}
+        for c, unit in zip(self._comps, self.units):
+            entry = {name: float(c.seconds[k]) for k, name in enumerate(FUNCTIONS)}
+            entry["steps"] = int(c.calls[STEP])
+            out[unit.name] = entry
+        return out
+
+
+__all__ = ["BLOCK_STEPS", "KernelUnavailable", "KernelUnit", "Library", "StepKernel", "build", "cache_dir",
+           "c_compiler", "enabled_by_environment", "library", "reset_library"]
