@@ -38,13 +38,13 @@ import ctypes
 import hashlib
 import logging
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from shutil import which as _which
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -168,7 +168,7 @@ def c_compiler() -> str:
 
     candidates = [os.environ.get("CC"), "cc", "gcc", (sysconfig.get_config_var("CC") or "").split(" ")[0]]
     for name in filter(None, candidates):
-        found = shutil.which(name)
+        found = _which(name)
         if found:
             return found
     raise KernelUnavailable("no C compiler (set CC, or install one: Debian/Ubuntu `apt-get install gcc`)")
@@ -181,6 +181,11 @@ def cache_dir() -> Path:
         return Path(override)
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     return base / "elevator-cosim" / "kernel"
+
+
+def _fallback_dir() -> Path:
+    """A per-user folder under the temporary directory, when the cache is not writable."""
+    return Path(tempfile.gettempdir()) / f"elevator-cosim-{os.getuid()}" / "kernel"
 
 
 def build() -> Path:
@@ -198,7 +203,7 @@ def build() -> Path:
     key = hashlib.sha256(b"\0".join([source, compiler.encode(), " ".join(CFLAGS).encode(),
                                      sys.platform.encode()])).hexdigest()[:16]
     name = f"stepkernel-{key}.so"
-    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"elevator-cosim-{os.getuid()}" / "kernel"):
+    for folder in (cache_dir(), _fallback_dir()):
         target = folder / name
         if target.is_file():
             return target
