@@ -7,7 +7,9 @@ outputs). The master (``cosim.execution.Execution``, Gauss–Seidel) moves the
 paper scenario's 18 connections each step (z, 5 loads, 12 excitations) and
 records 19 columns (time + the 18 connected sources; the same count as the
 paper scenario's F_hx, v, z and the car outputs). Everything the master times
-is FMI traffic: what remains when the physics costs nothing.
+is FMI traffic: what remains when the physics costs nothing. The master runs
+twice: with its compiled step kernel (``cosim.kernel``: the loop in C, one
+ctypes call per block of steps) and with its Python loop (``kernel=False``).
 
 Each FMU is built twice from the same script: with pythonfmu 0.7.0's own wrapper
 binary ("stock") and with ours (``fmus.wrapper.install_wrapper``). Both variants
@@ -97,17 +99,21 @@ def scenario(steps: int):
     )
 
 
-def time_master(paths: dict[str, Path], steps: int) -> float:
+def time_master(paths: dict[str, Path], steps: int, kernel: bool = True) -> float:
+    """Seconds of ``Execution.run`` (initialization and stepping), with or without the compiled kernel."""
     from cosim.execution import Execution
     from cosim.system import resolve_system
 
     def resolve(spec: str, scenario_dir):
         return paths[spec.split(":", 1)[1]]
 
-    with Execution(resolve_system(scenario(steps), resolve)) as ex:
+    with Execution(resolve_system(scenario(steps), resolve), kernel=kernel) as ex:
         t0 = time.perf_counter()
         ex.run()
-        return time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
+    if ex.kernel_used != kernel:
+        sys.exit(f"the master did not use the kernel: {ex.kernel_reason}")
+    return elapsed
 
 
 def time_bare(paths: dict[str, Path], steps: int, raw: bool = False) -> float:
@@ -195,9 +201,10 @@ def _raw_loop(src, rail, dyn, src_out, rail_in, rail_out, dyn_in, steps: int) ->
 def child(paths_json: str, steps: int, repeat: int) -> None:
     paths = {k: Path(v) for k, v in json.loads(paths_json).items()}
     master = min(time_master(paths, steps) for _ in range(repeat))
+    python = min(time_master(paths, steps, kernel=False) for _ in range(repeat))
     bare = min(time_bare(paths, steps) for _ in range(repeat))
     raw = min(time_bare(paths, steps, raw=True) for _ in range(repeat))
-    print(json.dumps({"master": master, "bare": bare, "raw": raw}), flush=True)
+    print(json.dumps({"master": master, "python": python, "bare": bare, "raw": raw}), flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -228,11 +235,15 @@ def main(argv: list[str] | None = None) -> None:
             results[variant] = json.loads(lines[-1])
             note = f"  (child exit status {run.returncode} after reporting)" if run.returncode else ""
             r = {k: v / args.steps * 1e6 for k, v in results[variant].items()}
-            print(f"{variant:5s}  master {r['master']:7.2f} us/step   bare FMPy loop {r['bare']:7.2f} us/step   "
+            print(f"{variant:5s}  master (kernel) {r['master']:7.2f} us/step   master (Python loop) "
+                  f"{r['python']:7.2f} us/step   bare FMPy loop {r['bare']:7.2f} us/step   "
                   f"raw FMI calls {r['raw']:7.2f} us/step{note}")
-        for kind in ("master", "bare", "raw"):
+        for kind in ("master", "python", "bare", "raw"):
             ratio = results["ours"][kind] / results["stock"][kind]
             print(f"ours / stock ({kind:6s}) {ratio:6.3f}")
+        ours = results["ours"]
+        print(f"ours: master kernel / Python loop {ours['master'] / ours['python']:6.3f}   "
+              f"kernel / raw FMI calls {ours['master'] / ours['raw']:6.3f}")
         print(f"target: master with our wrapper <= 8 us/step -> "
               f"{results['ours']['master'] / args.steps * 1e6:.2f} us/step")
 

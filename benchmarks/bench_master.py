@@ -14,7 +14,9 @@ step into a preallocated array; it initializes the same way as the master
 cover initialization and stepping, not FMU extraction. One run of each,
 printed with ratios (``--repeat N`` keeps the fastest of N alternated runs,
 useful on a loaded machine); also the largest difference between master and bare
-loop results (should be 0: same calls, same order).
+loop results (should be 0: same calls, same order). The master runs with its
+compiled step kernel (``cosim.kernel``) and with its Python loop
+(``Execution(..., kernel=False)``), side by side; their results must be identical.
 """
 from __future__ import annotations
 
@@ -132,11 +134,14 @@ def bare_loop(scenario: Scenario, paths: dict[str, Path], columns: list[str]) ->
             shutil.rmtree(d, ignore_errors=True)
 
 
-def master(scenario: Scenario, resolver) -> tuple[float, "object"]:
-    with Execution(resolve_system(scenario, resolver)) as ex:  # extraction/instantiation not timed
+def master(scenario: Scenario, resolver, kernel: bool = True) -> tuple[float, "object"]:
+    with Execution(resolve_system(scenario, resolver), kernel=kernel) as ex:  # extraction/instantiation not timed
         t0 = time.perf_counter()
         frame = ex.run()
-        return time.perf_counter() - t0, frame
+        elapsed = time.perf_counter() - t0
+    if ex.kernel_used != kernel:
+        print(f"note: the master's compiled kernel was not used: {ex.kernel_reason}")
+    return elapsed, frame
 
 
 def paper_scenario(stop: float | None) -> Scenario:
@@ -180,16 +185,21 @@ def main(argv: list[str] | None = None) -> None:
         n_steps = grid_steps(sc.experiment.start, sc.experiment.stop, sc.experiment.step)
         print(f"scenario {sc.name}: {len(sc.components)} FMUs, {n_steps} steps of {sc.experiment.step} s")
 
-        t_master = t_bare = float("inf")
+        t_master = t_python = t_bare = float("inf")
         for _ in range(max(1, args.repeat)):
             t, frame = master(sc, resolver)
             t_master = min(t_master, t)
+            t, frame_py = master(sc, resolver, kernel=False)
+            t_python = min(t_python, t)
             t, rec = bare_loop(sc, paths, list(frame.columns[1:]))
             t_bare = min(t_bare, t)
         diff = float(np.max(np.abs(frame.to_numpy() - rec))) if rec.shape == frame.shape else float("nan")
-        print(f"master          {t_master:8.3f} s  ({t_master / n_steps * 1e6:7.1f} us/step)")
-        print(f"bare FMPy loop  {t_bare:8.3f} s  ({t_bare / n_steps * 1e6:7.1f} us/step)")
-        print(f"master / bare   {t_master / t_bare:8.3f}   (target <= 1.25); max |master - bare| = {diff:.3g}")
+        same = frame.equals(frame_py)
+        print(f"master (kernel)       {t_master:8.3f} s  ({t_master / n_steps * 1e6:7.1f} us/step)")
+        print(f"master (Python loop)  {t_python:8.3f} s  ({t_python / n_steps * 1e6:7.1f} us/step)")
+        print(f"bare FMPy loop        {t_bare:8.3f} s  ({t_bare / n_steps * 1e6:7.1f} us/step)")
+        print(f"kernel / Python loop  {t_master / t_python:8.3f}   results identical: {same}")
+        print(f"master / bare         {t_master / t_bare:8.3f}   (target <= 1.25); max |master - bare| = {diff:.3g}")
 
         if not args.test_fmus and not args.no_monolithic:
             from components.monolithic import MonolithicConfig, run_monolithic
@@ -198,8 +208,8 @@ def main(argv: list[str] | None = None) -> None:
             t0 = time.perf_counter()
             mono = run_monolithic(cfg)
             t_mono = time.perf_counter() - t0
-            print(f"monolithic      {t_mono:8.3f} s  ({t_mono / n_steps * 1e6:7.1f} us/step)")
-            print(f"master / mono   {t_master / t_mono:8.3f}")
+            print(f"monolithic            {t_mono:8.3f} s  ({t_mono / n_steps * 1e6:7.1f} us/step)")
+            print(f"master / mono         {t_master / t_mono:8.3f}")
             for col in ("a_cx", "a_cy"):
                 if f"dyn.{col}" in frame:
                     a, b = frame[f"dyn.{col}"].to_numpy(), mono[col].to_numpy()
