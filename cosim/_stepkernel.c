@@ -11,7 +11,10 @@
  *             + offset when the connection is affine), then fmi2SetReal
  *   STEP c    fmi2DoStep(t_n, h), t_n = start + n * h (never accumulated)
  *   GET c     fmi2GetReal of c's outputs into its slice of the space
- *   RECORD    if (n + 1) % decimation == 0, the recorded columns into the next row
+ *   READ r    on a recording step, the FMI getter of read r (fmi2GetReal, fmi2GetInteger or
+ *             fmi2GetBoolean) for recorded variables that are not in the space
+ *   RECORD    on a recording step ((n + 1) % decimation == 0), the recorded columns
+ *             (from the space, or from the reads) into the next row
  *
  * Gauss-Seidel is SET/STEP/GET per component in order; Jacobi all SETs, all STEPs,
  * all GETs. sk_run returns at the first FMI call that does not return fmi2OK (the
@@ -31,8 +34,10 @@ typedef unsigned int sk_vr; /* fmi2ValueReference */
 typedef int (*sk_set_real_fn)(void *, const sk_vr *, size_t, const double *);
 typedef int (*sk_get_real_fn)(void *, const sk_vr *, size_t, double *);
 typedef int (*sk_do_step_fn)(void *, double, double, int);
+typedef int (*sk_get_int_fn)(void *, const sk_vr *, size_t, int *); /* fmi2GetInteger, fmi2GetBoolean */
 
-enum { SK_SET = 0, SK_STEP = 1, SK_GET = 2, SK_RECORD = 3 };
+enum { SK_SET = 0, SK_STEP = 1, SK_GET = 2, SK_RECORD = 3, SK_READ = 4 };
+enum { SK_REAL = 0, SK_INTEGER = 1, SK_BOOLEAN = 2 };
 enum { SK_DONE = 0, SK_FMI_STATUS = 1, SK_STOPPED = 2 };
 
 /* Mirrored by cosim.kernel._Component (ctypes): keep the two in step. */
@@ -55,9 +60,20 @@ typedef struct {
     int64_t calls[3];
 } sk_component;
 
+/* Mirrored by cosim.kernel._Read: recorded variables read only on recording steps. */
+typedef struct {
+    void *component;
+    void *get;               /* fmi2GetReal, fmi2GetInteger or fmi2GetBoolean */
+    int64_t type;            /* SK_REAL, SK_INTEGER, SK_BOOLEAN */
+    const sk_vr *refs;
+    int64_t n;
+    int32_t *scratch;        /* n ints for SK_INTEGER / SK_BOOLEAN */
+    double *values;          /* n doubles: the record's extra columns */
+} sk_read;
+
 typedef struct {
     int32_t kind;
-    int32_t comp;
+    int32_t comp;            /* component index; for SK_READ the read's index */
 } sk_op;
 
 /* Mirrored by cosim.kernel._Plan. */
@@ -68,8 +84,10 @@ typedef struct {
     double start;
     double h;
     const double *space;
-    const int64_t *rec_idx;
+    const int64_t *rec_idx;  /* >= 0: index into space; < 0: -1 - index into extra */
     int64_t n_rec;
+    sk_read *reads;
+    const double *extra;     /* the reads' values, contiguous */
     int64_t decimation;
     double *rows;            /* (max_rows, n_rec), C order */
     int64_t max_rows;
@@ -127,6 +145,23 @@ static int run_op(const sk_plan *p, sk_op op, double t) {
     return status;
 }
 
+static int read_values(const sk_read *rd) {
+    if (rd->type == SK_REAL) return ((sk_get_real_fn)rd->get)(rd->component, rd->refs, (size_t)rd->n, rd->values);
+    int status = ((sk_get_int_fn)rd->get)(rd->component, rd->refs, (size_t)rd->n, rd->scratch);
+    for (int64_t k = 0; k < rd->n; ++k) {
+        int v = rd->scratch[k];
+        rd->values[k] = rd->type == SK_BOOLEAN ? (v ? 1.0 : 0.0) : (double)v;
+    }
+    return status;
+}
+
+static void record_row(const sk_plan *p, double *row) {
+    for (int64_t j = 0; j < p->n_rec; ++j) {
+        int64_t i = p->rec_idx[j];
+        row[j] = i >= 0 ? p->space[i] : p->extra[-1 - i];
+    }
+}
+
 /* Steps n0 .. n1-1 (at most max_rows of them), starting step n0 at operation op0. */
 int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) {
     int64_t rows = 0;
@@ -137,15 +172,18 @@ int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) 
         const double t = p->start + (double)n * p->h;
         for (int64_t k = n == n0 ? op0 : 0; k < p->n_ops; ++k) {
             const sk_op op = p->ops[k];
-            if (op.kind == SK_RECORD) {
-                if ((n + 1) % p->decimation == 0) {
-                    double *row = p->rows + rows * p->n_rec;
-                    for (int64_t j = 0; j < p->n_rec; ++j) row[j] = p->space[p->rec_idx[j]];
+            int status;
+            if (op.kind >= SK_RECORD) {
+                if ((n + 1) % p->decimation != 0) continue;
+                if (op.kind == SK_RECORD) {
+                    record_row(p, p->rows + rows * p->n_rec);
                     ++rows;
+                    continue;
                 }
-                continue;
+                status = read_values(&p->reads[op.comp]);
+            } else {
+                status = run_op(p, op, t);
             }
-            int status = run_op(p, op, t);
             if (status != 0) {
                 r->step = n;
                 r->op = k;
@@ -171,6 +209,7 @@ int64_t sk_sizeof(int which) {
     case 0: return (int64_t)sizeof(sk_component);
     case 1: return (int64_t)sizeof(sk_op);
     case 2: return (int64_t)sizeof(sk_plan);
-    default: return (int64_t)sizeof(sk_result);
+    case 3: return (int64_t)sizeof(sk_result);
+    default: return (int64_t)sizeof(sk_read);
     }
 }

@@ -30,7 +30,7 @@ Interrupts
 
 Compiled kernel
     When it applies (single-rate Gauss–Seidel or Jacobi without iterated loops,
-    FMU slaves, every recorded column a fetched output or a connected input),
+    FMU slaves),
     the steps run in blocks through :mod:`cosim.kernel`, with results
     bit-identical to the Python loop. Blocks end before every event step, at
     every progress report and after :data:`cosim.kernel.BLOCK_STEPS` steps.
@@ -394,17 +394,25 @@ class Execution:
 
         return emit
 
-    def _extra_fetchers(self, extras: list[tuple[int, VariableRef]]) -> list[Callable[[np.ndarray], None]]:
-        """Per-simulator getters for recorded variables the algorithm does not fetch anyway."""
+    def _extra_groups(self, extras: list[tuple[int, VariableRef]]) -> list[tuple[str, list, list]]:
+        """Extra recorded columns by component: ``(component, [(col, ref)] Real, [(col, ref)] others)``."""
         by_comp: dict[str, list[tuple[int, VariableRef]]] = {}
         for col, ref in extras:
             by_comp.setdefault(ref.component, []).append((col, ref))
-        fetchers = []
+        groups = []
         for comp, items in by_comp.items():
-            sim = self.slaves[comp]
             variables = self.system.component(comp).variables
             real = [(c, r) for c, r in items if variables[r.variable].type == "Real"]
             other = [(c, r) for c, r in items if variables[r.variable].type != "Real"]
+            groups.append((comp, real, other))
+        return groups
+
+    def _extra_fetchers(self, extras: list[tuple[int, VariableRef]]) -> list[Callable[[np.ndarray], None]]:
+        """Per-simulator getters for recorded variables the algorithm does not fetch anyway."""
+        fetchers = []
+        for comp, real, other in self._extra_groups(extras):
+            sim = self.slaves[comp]
+            variables = self.system.component(comp).variables
             if real:
                 buf = np.zeros(len(real))
                 read = sim.real_reader([variables[r.variable].value_reference for _, r in real], buf)
@@ -426,6 +434,38 @@ class Execution:
 
                 fetchers.append(fetch_other)
         return fetchers
+
+    def _kernel_reads(self, extras: list[tuple[int, VariableRef]],
+                      record_index: np.ndarray) -> list["_kernel.KernelRead"]:
+        """The extra columns as kernel reads, in the order of :meth:`_extra_fetchers`' calls.
+
+        Fills the extra columns' entries of ``record_index`` (``-1 - position`` in the reads' values).
+
+        Raises
+        ------
+        KernelUnavailable
+            A simulator without C functions, or a variable type the kernel cannot read.
+        """
+        reads, pos = [], 0
+        for comp, real, other in self._extra_groups(extras):
+            functions = getattr(self.slaves[comp], "c_functions", lambda: None)()
+            if functions is None:
+                raise _kernel.KernelUnavailable(f"{comp} is not an FMU slave with C functions")
+            variables = self.system.component(comp).variables
+            calls = [("Real", real)] if real else []
+            for col, ref in other:  # get_values: one call per variable
+                kind = {"Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}.get(
+                    variables[ref.variable].type)
+                if kind is None:
+                    raise _kernel.KernelUnavailable(f"recorded {ref} is a {variables[ref.variable].type}")
+                calls.append((kind, [(col, ref)]))
+            for kind, items in calls:
+                reads.append(_kernel.KernelRead(comp, kind, [variables[r.variable].value_reference
+                                                             for _, r in items], functions))
+                for col, _ in items:
+                    record_index[col] = -1 - pos
+                    pos += 1
+        return reads
 
     # -- run ------------------------------------------------------------------------------
 
@@ -516,16 +556,16 @@ class Execution:
         elif not _kernel.enabled_by_environment():
             reason = f"disabled ({_kernel.ENV_SWITCH}={os.environ.get(_kernel.ENV_SWITCH)})"
         else:
-            _, idx, extras = self._record_layout()
-            if extras:
-                reason = f"recorded variable {extras[0][1]} is not a fetched Real output or connected input"
-            else:
-                try:
-                    return self.algorithm.step_kernel(
-                        idx, self.decimation, stop_flag=getattr(stop, "c_flag", None),
-                        timing=self.measure_timings)
-                except _kernel.KernelUnavailable as exc:
-                    reason = str(exc)
+            cols, idx, extras = self._record_layout()
+            record_index = np.zeros(len(self.columns), dtype=np.int64)
+            record_index[cols] = idx
+            try:
+                reads = self._kernel_reads(extras, record_index)
+                return self.algorithm.step_kernel(
+                    record_index, self.decimation, stop_flag=getattr(stop, "c_flag", None),
+                    timing=self.measure_timings, reads=reads)
+            except _kernel.KernelUnavailable as exc:
+                reason = str(exc)
         self.kernel_reason = reason
         log.debug("stepping in Python: %s", reason)
         return None

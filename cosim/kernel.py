@@ -60,8 +60,9 @@ CFLAGS = ("-std=c99", "-D_POSIX_C_SOURCE=199309L", "-O2", "-fPIC", "-shared", "-
 #: longest block of steps per kernel call: Ctrl-C, progress and other threads wait at most this long
 BLOCK_STEPS = 256
 
-SET, STEP, GET, RECORD = range(4)
+SET, STEP, GET, RECORD, READ = range(5)
 FUNCTIONS = ("setReal", "doStep", "getReal")
+READ_TYPES = ("Real", "Integer", "Boolean")
 _DONE, _FMI_STATUS, _STOPPED = range(3)
 
 
@@ -98,6 +99,18 @@ class _Component(ctypes.Structure):
     ]
 
 
+class _Read(ctypes.Structure):
+    _fields_ = [
+        ("component", ctypes.c_void_p),
+        ("get", ctypes.c_void_p),
+        ("type", ctypes.c_int64),
+        ("refs", ctypes.c_void_p),
+        ("n", ctypes.c_int64),
+        ("scratch", ctypes.c_void_p),
+        ("values", ctypes.c_void_p),
+    ]
+
+
 class _Op(ctypes.Structure):
     _fields_ = [("kind", ctypes.c_int32), ("comp", ctypes.c_int32)]
 
@@ -112,6 +125,8 @@ class _Plan(ctypes.Structure):
         ("space", ctypes.c_void_p),
         ("rec_idx", ctypes.c_void_p),
         ("n_rec", ctypes.c_int64),
+        ("reads", ctypes.c_void_p),
+        ("extra", ctypes.c_void_p),
         ("decimation", ctypes.c_int64),
         ("rows", ctypes.c_void_p),
         ("max_rows", ctypes.c_int64),
@@ -240,7 +255,7 @@ def _load(path: Path) -> Library:
         raise KernelUnavailable(f"cannot load {path}: {exc}") from exc
     sizeof = free.sk_sizeof
     sizeof.restype, sizeof.argtypes = ctypes.c_int64, [ctypes.c_int]
-    for which, struct in enumerate((_Component, _Op, _Plan, _Result)):
+    for which, struct in enumerate((_Component, _Op, _Plan, _Result, _Read)):
         if sizeof(which) != ctypes.sizeof(struct):
             raise KernelUnavailable(f"{path.name}: struct {struct.__name__} does not match the C source")
     functions = []
@@ -289,6 +304,32 @@ class KernelUnit:
     affine: Callable[[], bool]
 
 
+@dataclass(frozen=True)
+class KernelRead:
+    """Recorded variables of one component that are not in the value space, read on recording steps.
+
+    Attributes
+    ----------
+    name : str
+        Component name.
+    type : {"Real", "Integer", "Boolean"}
+        Which FMI getter; Integer and Boolean values are recorded as float64.
+    refs : sequence of int
+        Value references, in one call.
+    functions : cosim.slave.CFunctions
+    """
+
+    name: str
+    type: str
+    refs: Sequence[int]
+    functions: Any
+
+    def address(self) -> int:
+        """The getter's address (0: unknown)."""
+        f = self.functions
+        return {"Real": f.get_real, "Integer": f.get_integer, "Boolean": f.get_boolean}[self.type]
+
+
 Emit = Callable[[np.ndarray, np.ndarray], None]
 """``emit(step_indices (m,) int64, values (m, n_columns) float64)``: rows recorded by a block."""
 
@@ -307,13 +348,16 @@ class StepKernel:
     start, step : float
         The base grid, ``t_n = start + n * step`` [s].
     record_index : ndarray (n_columns,) int
-        Recorded columns' positions in ``space``.
+        Recorded columns' positions in ``space`` (``i >= 0``), or ``-1 - j`` for the
+        ``j``-th value of ``reads`` (their values concatenated in order).
     decimation : int
         A row for every step ``n`` with ``(n + 1) % decimation == 0``.
     stop_flag : ctypes.c_int32, optional
         Nonzero makes the kernel return at the end of the step in progress.
     timing : bool
         Accumulate seconds per component and FMI function (see :meth:`timings`).
+    reads : sequence of KernelRead
+        Getter calls made on recording steps only, in this order, after the step.
     block : int
         Most steps per :meth:`run` (the row buffer's length).
     hold_gil : bool, optional
@@ -324,7 +368,8 @@ class StepKernel:
     def __init__(self, lib: Library, units: Sequence[KernelUnit], program: Sequence[tuple[int, int]],
                  space: np.ndarray, start: float, step: float, record_index: np.ndarray, decimation: int,
                  *, stop_flag: ctypes.c_int32 | None = None, timing: bool = False,
-                 block: int = BLOCK_STEPS, hold_gil: bool | None = None) -> None:
+                 reads: Sequence[KernelRead] = (), block: int = BLOCK_STEPS,
+                 hold_gil: bool | None = None) -> None:
         if space.dtype != np.float64 or not space.flags.c_contiguous:
             raise ValueError("the value space must be contiguous float64")
         self.units = list(units)
@@ -335,15 +380,21 @@ class StepKernel:
         self._comps = (_Component * max(1, len(self.units)))()
         for k, unit in enumerate(self.units):
             self._fill(self._comps[k], unit)
-        ops = [*program, (RECORD, 0)]
+        self.reads = list(reads)
+        self._reads, extra = self._fill_reads(self.reads)
+        ops = [*program, *((READ, j) for j in range(len(self.reads))), (RECORD, 0)]
         self._program = ops
         self._ops = (_Op * len(ops))(*(_Op(kind, comp) for kind, comp in ops))
         rec = self._hold(np.ascontiguousarray(record_index, dtype=np.int64))
+        n_extra = sum(len(r.refs) for r in self.reads)
+        if len(rec) and (rec.max() >= len(space) or -1 - rec.min() >= n_extra):
+            raise ValueError("record_index points outside the value space or the reads")
         self.rows = np.zeros((self.block, len(rec)))
         self._stop = stop_flag if stop_flag is not None else ctypes.c_int32(0)
         self._plan = _Plan(
             comps=ctypes.addressof(self._comps), ops=ctypes.addressof(self._ops), n_ops=len(ops),
             start=self.start, h=self.step, space=space.ctypes.data, rec_idx=rec.ctypes.data, n_rec=len(rec),
+            reads=ctypes.addressof(self._reads), extra=extra.ctypes.data,
             decimation=self.decimation, rows=self.rows.ctypes.data, max_rows=self.block,
             stop=ctypes.addressof(self._stop), timing=1 if timing else 0,
         )
@@ -353,6 +404,21 @@ class StepKernel:
         self.holds_gil = bool(hold_gil)
         self._run = lib.run_held if self.holds_gil else lib.run
         self._plan_ref, self._result_ref = ctypes.byref(self._plan), ctypes.byref(self._result)
+
+    def _fill_reads(self, reads: Sequence[KernelRead]) -> tuple[ctypes.Array, np.ndarray]:
+        extra = self._hold(np.zeros(max(1, sum(len(r.refs) for r in reads))))
+        structs = (_Read * max(1, len(reads)))()
+        pos = 0
+        for rd, read in zip(structs, reads):
+            if read.type not in READ_TYPES or not read.address():
+                raise KernelUnavailable(f"{read.name}: no FMI getter for recorded {read.type} variables")
+            n = len(read.refs)
+            scratch = self._hold(np.zeros(max(1, n), dtype=np.int32))
+            rd.component, rd.get, rd.type = read.functions.component, read.address(), READ_TYPES.index(read.type)
+            rd.refs, rd.n, rd.scratch = self._refs(read.refs), n, scratch.ctypes.data
+            rd.values = extra.ctypes.data + 8 * pos
+            pos += n
+        return structs, extra
 
     def _hold(self, array: np.ndarray) -> np.ndarray:
         self._keep.append(array)
@@ -430,15 +496,23 @@ class StepKernel:
     def _check(self, n: int, op: int, status: int) -> None:
         """Let the failing call's slave judge ``status`` with the Python path's message and time."""
         kind, comp = self._program[op]
-        stepped = {c for k, c in self._program[:op] if k == STEP}
+        if kind == READ:
+            read = self.reads[comp]
+            self._set_times(n, {c for k, c in self._program if k == STEP})
+            read.functions.slave.check("get" + read.type, int(status))
+            return
+        self._set_times(n, {c for k, c in self._program[:op] if k == STEP})
+        slave = self.units[comp].functions.slave
+        slave.check(FUNCTIONS[kind], int(status), self.start + n * self.step if kind == STEP else None)
+
+    def _set_times(self, n: int, stepped: set[int]) -> None:
+        """Slaves' ``time`` during step ``n``: its end for the ``stepped`` units, else its start."""
         t = self.start + n * self.step
         for k, unit in enumerate(self.units):
             if k in stepped:
                 unit.functions.slave.time = t + self.step
             elif n > 0:
                 unit.functions.slave.time = self.start + (n - 1) * self.step + self.step
-        slave = self.units[comp].functions.slave
-        slave.check(FUNCTIONS[kind], int(status), t if kind == STEP else None)
 
     def timings(self) -> dict[str, dict[str, float]]:
         """Seconds spent in each component's FMI calls (zeros unless built with ``timing=True``).
@@ -458,5 +532,5 @@ class StepKernel:
         return out
 
 
-__all__ = ["BLOCK_STEPS", "KernelUnavailable", "KernelUnit", "Library", "StepKernel", "build", "cache_dir",
+__all__ = ["BLOCK_STEPS", "KernelRead", "KernelUnavailable", "KernelUnit", "Library", "StepKernel", "build", "cache_dir",
            "c_compiler", "enabled_by_environment", "library", "reset_library"]

@@ -108,6 +108,8 @@ class Slave:
         self.instance_name = name
         self._callbacks: fmi2CallbackFunctions | None = None
         self._python_fmu = False
+        self._get_integer: Any = None
+        self._get_boolean: Any = None
 
     # -- context management -------------------------------------------------------------
 
@@ -163,6 +165,7 @@ class Slave:
         self._component = self.fmu.component
         self._do_step, self._get_real, self._set_real = _hot_functions(fn, self.unzip_dir)
         self._python_fmu = _runs_python(self.unzip_dir)
+        self._get_integer, self._get_boolean = fn.fmi2GetInteger, fn.fmi2GetBoolean
 
     def reset(self) -> None:
         """Make the open instance as after instantiation, for another run (:class:`cosim.pool.SlavePool`).
@@ -358,10 +361,11 @@ class Slave:
             return None
 
         def address(function: Any) -> int:
-            return ctypes.cast(function, ctypes.c_void_p).value
+            return ctypes.cast(function, ctypes.c_void_p).value if function is not None else 0
 
         return CFunctions(self._component, address(self._do_step), address(self._get_real),
-                          address(self._set_real), self._python_fmu, self)
+                          address(self._set_real), self._python_fmu, self,
+                          address(self._get_integer), address(self._get_boolean))
 
     # -- typed access by name (setup, events; not the hot loop) -------------------------
 
@@ -491,6 +495,8 @@ class CFunctions:
         The FMU runs Python code in this interpreter (our wrapper): each call takes the GIL.
     slave : Slave
         The instance, for its status check and its ``time``.
+    get_integer, get_boolean : int
+        Addresses of ``fmi2GetInteger``, ``fmi2GetBoolean`` (0 if unknown).
     """
 
     component: int
@@ -499,6 +505,8 @@ class CFunctions:
     set_real: int
     python: bool
     slave: "Slave"
+    get_integer: int = 0
+    get_boolean: int = 0
 
 
 _PYTHON_WRAPPER_RECORD = "elevcosim_python.json"  # resources/ of FMUs with our Python wrapper (fmus/wrapper)

@@ -328,10 +328,32 @@ def test_failing_fmu_keeps_rows_and_names_the_call(fmus, tmp_path):
     assert len(frames[True]) == 52 and disk[True] == disk[False]
 
 
-def test_non_real_recorded_output_falls_back(fmus):
-    with Execution(resolve_system(_chain(outputs=["r.y", "r.steps"]), resolver_for(fmus))) as ex:
-        ex.run()
-    assert not ex.kernel_used and "r.steps" in ex.kernel_reason
+def test_recorded_variables_outside_the_space(fmus):
+    """Integer and Boolean outputs, Real parameters: read by the kernel on recording steps only."""
+    sc = _chain(outputs=["r.y", "r.steps", "g.k", "f.raise_error", "l.x", "f.t_fail"], interval=0.003)
+    sc.components.append(comp("f", "FailAfter", t_fail=100.0))
+    sc.connections.append(conn("l.x", "f.u"))
+    (py, _), (ck, ex) = _both(sc, fmus)
+    pd.testing.assert_frame_equal(py, ck, check_exact=True)
+    assert ck["r.steps"].iloc[-1] == 1299 and ck["f.t_fail"].iloc[-1] == 100.0
+    assert [r.type for r in ex._kernel.reads] == ["Integer", "Real", "Real", "Boolean"]  # as the Python calls
+
+
+def test_a_failing_read_keeps_the_rows_before():
+    calls: list = []
+    sims = {w.name: CallbackSlave(w.name, calls, {"b": {("getReal", 30): 3}}.get(w.name)) for w in _fake_wiring()}
+    alg = FixedStepAlgorithm(_fake_wiring(), sims, Experiment(stop=4.0, step=0.1), 40)
+    alg.initialize()
+    read = K.KernelRead("b", "Real", [1], sims["b"].c_functions())
+    kernel = alg.step_kernel(np.array([0, -1]), 2, reads=[read])
+    rows = []
+    with pytest.raises(FMUError) as info:
+        alg.step_block(kernel, 0, 40, lambda idx, v: rows.extend(zip(idx.tolist(), v.tolist())))
+    # b's getReal: 3 calls in initialization, then per step one fetch, plus the read on even steps
+    assert (info.value.instance, info.value.function, info.value.status) == ("b", "getReal", 3)
+    assert [m for m, _ in rows] == list(range(2, 2 * len(rows) + 1, 2)) and rows
+    read_values = [c[2][0] for c in calls if c[:2] == ("b", "getReal") and len(c[2]) == 1]
+    assert [v[1] for _, v in rows] == read_values[:len(rows)] and len(read_values) == len(rows) + 1
 
 
 def test_environment_switch(fmus, monkeypatch):
