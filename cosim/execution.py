@@ -30,10 +30,11 @@ Interrupts
 
 Compiled kernel
     When it applies (single-rate Gauss–Seidel or Jacobi without iterated loops,
-    FMU slaves),
-    the steps run in blocks through :mod:`cosim.kernel`, with results
-    bit-identical to the Python loop. Blocks end before every event step, at
-    every progress report and after :data:`cosim.kernel.BLOCK_STEPS` steps.
+    every simulator an FMU slave), the steps run in blocks through
+    :mod:`cosim.kernel`, with results bit-identical to the Python loop. Blocks
+    end before every event step, at every progress report and after
+    :data:`cosim.kernel.BLOCK_STEPS` steps; observers get each block's rows
+    (``record_block``, see :mod:`cosim.observers`) before any error is raised.
     ``Execution(..., kernel=False)`` or ``ELEVCOSIM_KERNEL=0`` keep the Python
     loop; :attr:`Execution.kernel_used` tells which one ran.
 
