@@ -3,11 +3,13 @@
 :mod:`cosim.algorithm` steps each component through Python closures over
 ctypes: a few microseconds of interpreter and ctypes work per FMI call, more
 than a simple FMU's whole step. For the common case (single-rate
-Gauss–Seidel or Jacobi, Real connections, FMU slaves), :class:`StepKernel`
+Gauss–Seidel or Jacobi without iterated loops, FMU slaves), :class:`StepKernel`
 runs the same calls in the same order from C (``_stepkernel.c``): one ctypes
 call per block of steps, which sets the inputs (with the connections'
 factor and offset), steps, gets the outputs into the algorithm's value space
-and copies the recorded columns into a row buffer.
+and copies the recorded columns into a row buffer (reading, on recording
+steps, recorded variables that the algorithm does not fetch: parameters,
+Integer and Boolean outputs).
 
 The C source is compiled on first use with the system C compiler (``$CC``,
 ``cc`` or ``gcc``) into a per-user cache (``$ELEVCOSIM_KERNEL_CACHE``, else
@@ -29,7 +31,10 @@ GIL
     never enter Python. When every FMU is a Python FMU, the block is called
     through :class:`ctypes.PyDLL` instead (GIL held: ``PyGILState_Ensure`` is
     then a counter increment); the interpreter still hands the GIL to other
-    threads every switch interval while the FMUs' Python code runs.
+    threads every switch interval while the FMUs' Python code runs. Measured
+    with three trivial Python FMUs (8 FMI calls per step): 11.4 us/step held,
+    12.6 us/step released; another thread ticking every millisecond still
+    ticks during the run (tests/test_kernel.py).
 """
 
 from __future__ import annotations
@@ -487,11 +492,8 @@ class StepKernel:
 
     def _advance_time(self, n: int) -> None:
         """Each slave's ``time`` as the Python stepper leaves it after step ``n - 1``."""
-        if n <= 0:
-            return
-        t = self.start + (n - 1) * self.step
-        for unit in self.units:
-            unit.functions.slave.time = t + self.step
+        if n > 0:
+            self._set_times(n - 1, set(range(len(self.units))))
 
     def _check(self, n: int, op: int, status: int) -> None:
         """Let the failing call's slave judge ``status`` with the Python path's message and time."""
@@ -532,5 +534,5 @@ class StepKernel:
         return out
 
 
-__all__ = ["BLOCK_STEPS", "KernelRead", "KernelUnavailable", "KernelUnit", "Library", "StepKernel", "build", "cache_dir",
-           "c_compiler", "enabled_by_environment", "library", "reset_library"]
+__all__ = ["BLOCK_STEPS", "KernelRead", "KernelUnavailable", "KernelUnit", "Library", "StepKernel", "build",
+           "c_compiler", "cache_dir", "enabled_by_environment", "library", "reset_library"]

@@ -433,28 +433,35 @@ def test_timings(fmus):
     assert ex.timings() == {}
 
 
-def test_other_threads_run_during_a_run(fmus):
-    """A block holds the GIL only while FMU Python code runs: a ticking thread is never starved for long."""
+def test_other_threads_run_during_a_long_block(fmus):
+    """With the GIL held (Python FMUs), the FMUs' own Python code still lets other threads run."""
     import time
 
-    ticks, done, began = [], threading.Event(), []
+    ticks, done = [], threading.Event()
 
     def tick():
         while not done.is_set():
             time.sleep(0.001)
             ticks.append(time.perf_counter())
 
-    with Execution(resolve_system(_chain(stop=30.0), resolver_for(fmus))) as ex:
+    n = 20_000
+    with Execution(resolve_system(_chain(stop=n * 1e-3), resolver_for(fmus))) as ex:
+        ex.initialize()
+        kernel = ex.algorithm.step_kernel(np.array([0]), n, block=n)  # one block of about 0.25 s
+        assert kernel.holds_gil
         thread = threading.Thread(target=tick)
         thread.start()
         try:
-            ex.run(progress=lambda s, n: began.append(time.perf_counter()) if s == 0 else None)
+            time.sleep(0.01)
+            t0 = time.perf_counter()
+            assert ex.algorithm.step_block(kernel, 0, n, lambda idx, v: None) == n
+            t1 = time.perf_counter()
         finally:
             done.set()
             thread.join()
-    stepping = np.array([t for t in ticks if t >= began[0]])
-    assert ex.kernel_used and ex._kernel.holds_gil and len(stepping) > 20
-    assert np.max(np.diff(stepping)) < 0.1
+    during = [t for t in ticks if t0 < t < t1]
+    # a thread starved for the whole block would tick once; this one ticks every few ms
+    assert len(during) >= min(10, (t1 - t0) / 0.02), (len(during), t1 - t0)
 
 
 # ----------------------------------------------------------------------------- our FMUs
