@@ -164,7 +164,7 @@ def library() -> Library | None:
         if not _LIBRARY:
             try:
                 _LIBRARY.append(_load(build()))
-            except KernelUnavailable as exc:
+            except (KernelUnavailable, OSError) as exc:  # OSError: e.g. a cache folder gone read-only
                 log.info("compiled step kernel unavailable, the master steps in Python: %s", exc)
                 _LIBRARY.append(None)
         return _LIBRARY[0]
@@ -219,11 +219,18 @@ def build() -> Path:
     if not sys.platform.startswith(("linux", "darwin")):
         raise KernelUnavailable(f"not built on {sys.platform}")
     compiler = c_compiler()
-    source = SOURCE.read_bytes()
+    try:
+        source = SOURCE.read_bytes()
+    except OSError as exc:
+        raise KernelUnavailable(f"kernel source missing: {exc}") from exc
     key = hashlib.sha256(b"\0".join([source, compiler.encode(), " ".join(CFLAGS).encode(),
                                      sys.platform.encode()])).hexdigest()[:16]
     name = f"stepkernel-{key}.so"
-    for folder in (cache_dir(), _fallback_dir()):
+    try:
+        folders = [cache_dir()]
+    except (KeyError, RuntimeError):  # no home directory (some containers)
+        folders = []
+    for folder in (*folders, _fallback_dir()):
         target = folder / name
         if target.is_file():
             return target
@@ -233,7 +240,7 @@ def build() -> Path:
             continue
         if os.access(folder, os.W_OK):
             return _compile(compiler, target)
-    raise KernelUnavailable(f"no writable cache folder for the compiled kernel ({cache_dir()})")
+    raise KernelUnavailable(f"no writable cache folder for the compiled kernel ({', '.join(map(str, folders))})")
 
 
 def _compile(compiler: str, target: Path) -> Path:
