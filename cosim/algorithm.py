@@ -438,11 +438,13 @@ class FixedStepAlgorithm:
         Parameters
         ----------
         record_index : ndarray (n_columns,) int
-            Positions in :attr:`space` of the recorded columns.
+            Positions in :attr:`space` of the recorded columns (``-1 - j``: the
+            ``j``-th value of the ``reads`` option).
         decimation : int
             Record after every step ``n`` with ``(n + 1) % decimation == 0``.
         **options
-            ``stop_flag``, ``timing``, ``block`` of :class:`cosim.kernel.StepKernel`.
+            ``stop_flag``, ``timing``, ``reads``, ``block``, ``hold_gil`` of
+            :class:`cosim.kernel.StepKernel`.
 
         Raises
         ------
