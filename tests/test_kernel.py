@@ -12,7 +12,7 @@ import ctypes
 import dataclasses
 import logging
 import os
-import signal
+import subprocess
 import threading
 from pathlib import Path
 
@@ -405,20 +405,34 @@ def test_cached_library_is_reused(monkeypatch, tmp_path):
     assert first.parent == tmp_path and not list(tmp_path.glob(".*.tmp"))
 
 
-def test_sigint_during_a_block_stops_after_that_step(fmus):
+def test_sigint_during_a_block_stops_after_that_step(fmus, monkeypatch):
     sc = _chain(stop=200.0, outputs=["r.y", "l.x"])
+    blocks = []
+    run = K.StepKernel.run
+
+    def spy(self, n0, n1, emit):
+        blocks.append((n1, run(self, n0, n1, emit)))
+        return blocks[-1][1]
+
+    monkeypatch.setattr(K.StepKernel, "run", spy)
+
+    killers = []
 
     def progress(step, total):
-        if step == 0:
-            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
+        if step == 0:  # from another process, as a terminal's Ctrl-C (a thread here would need the GIL)
+            killers.append(subprocess.Popen(["sh", "-c", f"sleep 0.3; kill -INT {os.getpid()}"]))
 
     with Execution(resolve_system(sc, resolver_for(fmus))) as ex:
         with pytest.raises(Interrupted) as info:
             ex.run(progress=progress)
+    killers[0].wait(10)
     assert ex.kernel_used
     rows = info.value.results
     m = len(rows) - 1
     assert 0 < m < 200_000 and info.value.time == pytest.approx(m * 1e-3)
+    # only the last block may end early: where the handler, run inside an FMU's Python code,
+    # set the kernel's flag (unless the signal came between two blocks)
+    assert blocks[-1][1] == m and all(r == a for a, r in blocks[:-1])
     np.testing.assert_allclose(rows["r.y"], 0.7 * rows["time"], rtol=1e-12)
 
 
