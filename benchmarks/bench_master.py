@@ -144,12 +144,15 @@ def master(scenario: Scenario, resolver, kernel: bool = True) -> tuple[float, "o
     return elapsed, frame
 
 
-def fmi_call_costs(scenario: Scenario, resolver) -> dict[str, dict[str, float]]:
-    """Per component, microseconds per step in setReal / doStep / getReal, timed from C by the kernel."""
+def fmi_call_costs(scenario: Scenario, resolver) -> tuple[dict[str, dict[str, float]], float]:
+    """Per component, microseconds per step in setReal / doStep / getReal, timed from C by the kernel,
+    and the microseconds per step of that run."""
     with Execution(resolve_system(scenario, resolver), timings=True) as ex:
+        t0 = time.perf_counter()
         ex.run()
+        per_step = (time.perf_counter() - t0) / max(1, ex.n_steps) * 1e6
     return {name: {k: t[k] / max(1, t["steps"]) * 1e6 for k in ("setReal", "doStep", "getReal")}
-            for name, t in ex.timings().items()}
+            for name, t in ex.timings().items()}, per_step
 
 
 def paper_scenario(stop: float | None) -> Scenario:
@@ -208,12 +211,12 @@ def main(argv: list[str] | None = None) -> None:
         print(f"bare FMPy loop        {t_bare:8.3f} s  ({t_bare / n_steps * 1e6:7.1f} us/step)")
         print(f"kernel / Python loop  {t_master / t_python:8.3f}   results identical: {same}")
         print(f"master / bare         {t_master / t_bare:8.3f}   (target <= 1.25); max |master - bare| = {diff:.3g}")
-        costs = fmi_call_costs(sc, resolver)
+        costs, per_step = fmi_call_costs(sc, resolver)
         for name, c in costs.items():
             print(f"  {name:12s} FMI calls timed from C: setReal {c['setReal']:6.2f}  doStep {c['doStep']:7.2f}  "
                   f"getReal {c['getReal']:6.2f} us/step")
         in_calls = sum(sum(c.values()) for c in costs.values())
-        print(f"  master outside the FMI calls: {t_master / n_steps * 1e6 - in_calls:6.2f} us/step")
+        print(f"  in that run: {per_step:.2f} us/step, of which outside the FMI calls {per_step - in_calls:.2f}")
 
         if not args.test_fmus and not args.no_monolithic:
             from components.monolithic import MonolithicConfig, run_monolithic
