@@ -155,10 +155,11 @@ def fmi_call_costs(scenario: Scenario, resolver) -> tuple[dict[str, dict[str, fl
             for name, t in ex.timings().items()}, per_step
 
 
-def paper_scenario(stop: float | None) -> Scenario:
+def paper_scenario(stop: float | None, name: str = "paper_timevarying") -> Scenario:
+    """A shipped scenario (``scenarios/<name>.toml``), optionally shortened to ``stop`` [s]."""
     from cosim.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "paper_timevarying.toml")
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
     if stop is not None:
         sc.experiment = dataclasses.replace(sc.experiment, stop=stop)
     return sc

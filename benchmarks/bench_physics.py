@@ -113,6 +113,25 @@ def fmu_dostep_costs(paths: dict[str, Path], mono, stop: float, step: float) -> 
     return costs
 
 
+def c_host_dostep_costs(bench_master, stop: float) -> dict[str, float]:
+    """Seconds per doStep of each FMU in the paper scenarios, timed from C by the master's kernel.
+
+    What a C/C++ FMI host pays per doStep (no ctypes or FMPy wrapper in the way).
+    Empty when the kernel is unavailable (no C compiler).
+    """
+    from elevator_cosim.resolver import fmu_resolver
+
+    costs = {}
+    for scenario, suffix in (("paper_timevarying", ""), ("paper_fixed", " (fixed)")):
+        sc = bench_master.paper_scenario(stop, scenario)
+        per_call, _ = bench_master.fmi_call_costs(sc, fmu_resolver)
+        names = {"aero": "AeroLoad", "rail": "RailExcitation", "dyn": "ElevatorDynamics"}
+        for comp, calls in per_call.items():
+            if comp in names and (suffix == "" or comp == "dyn"):
+                costs[names[comp] + suffix] = calls["doStep"] * 1e-6
+    return costs
+
+
 def _rss_mb() -> float:
     """Resident set size of this process [MB] (Linux /proc; 0 elsewhere)."""
     try:
@@ -190,6 +209,7 @@ def main(argv: list[str] | None = None) -> dict:
         from elevator_cosim.resolver import fmu_resolver as default_fmu_resolver
 
         t_master, frame = bench_master.master(sc, default_fmu_resolver)
+        t_master_py, _ = bench_master.master(sc, default_fmu_resolver, kernel=False)
         rel = max(float(np.max(np.abs(frame[f"dyn.{c}"].to_numpy() - mono[c].to_numpy()))
                         / np.max(np.abs(mono[c].to_numpy()))) for c in ("a_cx", "a_cy", "alpha_y"))
         # a folder that outlives this call: the test-FMU helper caches the paths per process
@@ -200,8 +220,9 @@ def main(argv: list[str] | None = None) -> dict:
         scenario_dir = Path(sc.source).parent if sc.source else None
         paths = {c.fmu.split(":", 1)[1]: Path(default_fmu_resolver(c.fmu, scenario_dir)) for c in sc.components}
         costs = fmu_dostep_costs(paths, mono, stop, step)
-        results.update(master=t_master, floor=t_floor, master_vs_mono=rel,
-                       **{f"doStep.{n}": c for n, c in costs.items()})
+        results.update(master=t_master, master_python=t_master_py, floor=t_floor, master_vs_mono=rel,
+                       **{f"doStep.{n}": c for n, c in costs.items()},
+                       **{f"doStepC.{n}": c for n, c in c_host_dostep_costs(bench_master, stop).items()})
     ens = [(n, *ensemble_row(n, stop)) for n in seeds]
     results["ensemble"] = ens
 
@@ -210,6 +231,7 @@ def main(argv: list[str] | None = None) -> dict:
     table = []
     if "master" in results:
         table += [("master, our three FMUs (quasi-static)", results["master"]),
+                  ("master, same, Python loop (ELEVCOSIM_KERNEL=0)", results["master_python"]),
                   ("master, three trivial FMUs (the FMI floor)", results["floor"])]
     table += [("monolithic runner, quasi-static", t_mono), ("monolithic runner, fixed", t_mono_fixed),
               ("straightforward NumPy loop (solve 17x17 per step)", t_loop)]
@@ -217,10 +239,10 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{label:48s} {sec:9.3f} {sec * us:8.1f} us {sec / t_loop:8.3f}")
     if "master" in results:
         loop_step = t_loop / n_steps
-        print(f"  {'doStep alone (FMPy FMU2Slave.doStep)':46s} {'':9s} {'':10s} {'/ loop':>8s} {'budget':>7s}")
+        print(f"  {'doStep of one FMU':30s} {'FMPy alone':>12s} {'from C':>10s} {'/ loop':>8s} {'budget':>7s}")
         for name in DOSTEP_ROWS:
-            cost = results["doStep." + name]
-            print(f"  {name:46s} {'':9s} {cost * 1e6:7.1f} us {cost / loop_step:8.3f} "
+            fmpy_cost, c_cost = results["doStep." + name], results.get("doStepC." + name, float("nan"))
+            print(f"  {name:30s} {fmpy_cost * 1e6:9.1f} us {c_cost * 1e6:7.1f} us {c_cost / loop_step:8.3f} "
                   f"{BUDGETS_US[name] / BUDGET_LOOP_US:7.3f}")
         print(f"max |master - monolithic| / max |monolithic| (a_cx, a_cy, alpha_y): {results['master_vs_mono']:.2e}")
     print(f"max |straightforward - monolithic| / max (car accelerations): {loop_diff:.2e}")
@@ -239,10 +261,12 @@ def print_markdown(results: dict, table, ens, n_steps: int, stop: float, t_loop:
     for label, sec in table:
         print(f"| {label} | {sec:.2f} s | {sec * us:.1f} µs | {sec / t_loop:.3f} |")
     if "master" in results:
+        print("\n| doStep of one FMU | FMPy `doStep` alone | from C (master's kernel, paper ride) | "
+              "ratio to the loop (from C) | issue 8's budget as a ratio |\n|---|---|---|---|---|")
         for name in DOSTEP_ROWS:
-            cost = results["doStep." + name]
-            print(f"| doStep alone, {name} (budget {BUDGETS_US[name] / BUDGET_LOOP_US:.3f}) | | "
-                  f"{cost * 1e6:.1f} µs | {cost * n_steps / t_loop:.3f} |")
+            fmpy_cost, c_cost = results["doStep." + name], results.get("doStepC." + name, float("nan"))
+            print(f"| {name} | {fmpy_cost * 1e6:.1f} µs | {c_cost * 1e6:.1f} µs | {c_cost * n_steps / t_loop:.3f} | "
+                  f"{BUDGETS_US[name] / BUDGET_LOOP_US:.3f} |")
     print("\n| ensemble, seeds × 2 paired modes | time | runs/s | peak memory (RSS increase) |\n|---|---|---|---|")
     for n, sec, rate, peak in ens:
         print(f"| {n} | {sec:.2f} s | {rate:.1f} | {peak:.0f} MB |")
