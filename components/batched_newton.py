@@ -391,7 +391,7 @@ class BatchedNonlinearDynamics:
         self.contacts = BatchedContactForce(dyn, self.n_runs, self.exact)
         self._zero = np.zeros(N_ROLLER)
         self.stepper: BatchedNewmarkStepper | None = None
-        self.f_c = np.full((self.n_runs, N_ROLLER), dyn.contacts.F_pre)
+        self._f_c: np.ndarray | None = None  # contact forces of the current state, when asked
 
     def _load(self, loads: np.ndarray) -> np.ndarray:
         """The load (17,) of the aero loads (5,): the excitation acts through the compression only."""
@@ -406,7 +406,7 @@ class BatchedNonlinearDynamics:
         self.stepper = BatchedNewmarkStepper(d.model.M, d.model.C, d.model.K_s, d.dt, self.contacts, q0=zero,
                                              v0=zero, F0=self._load(loads), beta=d.beta, gamma=d.gamma, t0=t0,
                                              n_block=N_CAR, exact=self.exact)
-        self._update_forces()
+        self._f_c = None
 
     def step(self, loads_next: np.ndarray, e_next: np.ndarray) -> NewmarkState:
         """Advance every run one step with aero loads (5,) and excitations (B, 12) at ``t + dt``."""
@@ -414,7 +414,7 @@ class BatchedNonlinearDynamics:
             raise RuntimeError("BatchedNonlinearDynamics.initialize() must be called before stepping")
         self.contacts.set_excitation(self._check_e(e_next))
         state = self.stepper.step(self._load(loads_next))
-        self._update_forces()
+        self._f_c = None
         return state
 
     def _check_e(self, e: np.ndarray) -> np.ndarray:
@@ -423,9 +423,12 @@ class BatchedNonlinearDynamics:
             raise ValueError(f"e: expected shape ({self.n_runs}, {N_ROLLER}), got {e.shape}")
         return e
 
-    def _update_forces(self) -> None:
-        rows = slice(None)
-        self.f_c = self.contacts.evaluate(self.stepper.state.q[:, N_CAR:], rows)[0]
+    @property
+    def f_c(self) -> np.ndarray:
+        """Contact forces (B, 12) [N] of the current state (evaluated on first use; 0 on lift-off)."""
+        if self._f_c is None:
+            self._f_c = self.contacts.evaluate(self.state.q[:, N_CAR:], slice(None))[0]
+        return self._f_c
 
     @property
     def state(self) -> NewmarkState:

@@ -15,27 +15,33 @@ generated a block of steps at a time, and statistics are accumulated block by
 block (:class:`components.metrics.RunningStatistics`); whole time series
 ``(modes, seeds, steps, signals)`` are kept only with ``record=True``.
 
-The ``nonlinear`` mode has no shared matrix (Newton per run); it falls back to
-one :func:`components.monolithic.run_monolithic` per seed (same statistics).
+The ``nonlinear`` mode has no shared matrix: its runs step together through
+the batched Newmark-Newton of :mod:`components.batched_newton` (per step, Newton
+iterations on the batch with the tangent condensed to one 5x5 system per run and
+per-run convergence masks), a chunk of seeds at a time, with the same streamed
+excitation and statistics. Its runs see the same excitation as the other modes'
+runs of the same seed (each seed's rail is deterministic).
 
 Each run equals its single run ``run_monolithic(replace(config, stiffness_mode=m,
 rail=config.rail.with_seed(s)))`` to round-off (the batch changes only the order
-of floating-point sums in the matrix products).
+of floating-point sums in the matrix products); nonlinear runs are bit-identical
+to it (``nonlinear_exact=True``, the default).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
 
+from components.batched_newton import BatchedNonlinearDynamics
 from components.dynamics import OUTPUT_NAMES, ElevatorDynamics, stiffness_mode_name
 from components.metrics import STATISTICS, RunningStatistics
 from components.model import N_CAR, N_DOF, N_ROLLER
-from components.monolithic import MonolithicConfig, contact_stiffness, run_monolithic, time_grid
+from components.monolithic import MonolithicConfig, contact_stiffness, time_grid
 from components.transition import N_INPUT, N_STATE, integrate, single_threaded_blas
 
 log = logging.getLogger(__name__)
@@ -47,6 +53,8 @@ MAX_ROWS = 512
 _BUF_FLOATS = 4_000_000
 #: steps of excitation generated at a time for a chunk of seeds
 _EXCITATION_BLOCK = 2048
+#: runs per batch of the nonlinear mode (its step cost per run flattens out beyond this)
+MAX_NONLINEAR_ROWS = 256
 
 
 @dataclass(frozen=True)
@@ -123,7 +131,8 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
                  stiffness_modes: Sequence[str] = ("fixed", "quasi_static"), *,
                  signals: Sequence[str] = ("a_cx", "a_cy", "alpha_y", "alpha_z"),
                  statistics: Sequence[str] = ("max_abs", "rms", "mean_abs"),
-                 record: bool = False, progress: Progress | None = None, workers: int = 1) -> EnsembleResult:
+                 record: bool = False, progress: Progress | None = None, workers: int = 1,
+                 nonlinear_exact: bool = True) -> EnsembleResult:
     """Run every (seed, stiffness mode) of the monolithic model, batched.
 
     Parameters
@@ -134,7 +143,7 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     seeds : sequence of int
         Rail excitation seeds (a rail without a seed raises ``ValueError``).
     stiffness_modes : sequence of str
-        Any of ``"fixed"``, ``"quasi_static"`` (batched) and ``"nonlinear"`` (one run at a time).
+        Any of ``"fixed"``, ``"quasi_static"`` and ``"nonlinear"`` (all batched).
     signals : sequence of str
         Dynamics outputs (:data:`components.dynamics.OUTPUT_NAMES`) to evaluate.
     statistics : sequence of str
@@ -146,6 +155,11 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     workers : int
         Processes for the linear modes (seeds split between them; 1: this process). An
         extension of the issue-9 contract; results equal the one-process run to round-off.
+    nonlinear_exact : bool
+        Nonlinear mode: ``True`` makes every run bit-identical to its single run (the
+        single run's per-run products and Lambert-W contact law); ``False`` uses faster
+        whole-batch arithmetic (~1.5-2x from 100 seeds on), equal to round-off, which the
+        contact law's sensitivity near lift-off grows to ~1e-11 relative over a ride.
 
     Returns
     -------
@@ -184,8 +198,9 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
             _run_linear(config, t, seeds, linear, index, statistics, stats,
                         None if series is None else {m: series[modes.index(m)] for m in linear}, advance)
     if "nonlinear" in modes:
-        _run_stepwise(config, seeds, index, statistics, stats["nonlinear"],
-                      None if series is None else series[modes.index("nonlinear")], advance)
+        with single_threaded_blas():
+            _run_nonlinear(config, t, seeds, index, statistics, stats["nonlinear"],
+                           None if series is None else series[modes.index("nonlinear")], advance, nonlinear_exact)
     return EnsembleResult(_stats_frame(seeds, modes, signals, statistics, stats), t, series)
 
 
@@ -274,17 +289,38 @@ def _run_linear_parallel(config: MonolithicConfig, t: np.ndarray, seeds: list[in
             advance(len(p) * len(modes) * n_steps)
 
 
-def _run_stepwise(config: MonolithicConfig, seeds: list[int], index: list[int], statistics: Sequence[str],
-                  stats: np.ndarray, series: np.ndarray | None, advance: Callable[[int], None]) -> None:
-    """Fallback for the nonlinear mode: one monolithic run per seed."""
-    names = [OUTPUT_NAMES[j] for j in index]
-    for i, seed in enumerate(seeds):
-        run = run_monolithic(replace(config, stiffness_mode="nonlinear", rail=config.rail.with_seed(seed)))
-        values = run[names].to_numpy()
-        acc = RunningStatistics((len(names),))
-        acc.update(values)
-        res = acc.result(tuple(statistics))
-        stats[i] = np.stack([res[st] for st in statistics], axis=-1)
+def _run_nonlinear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], index: list[int],
+                   statistics: Sequence[str], stats: np.ndarray, series: np.ndarray | None,
+                   advance: Callable[[int], None], exact: bool) -> None:
+    """The nonlinear mode, all seeds, in chunks of at most ``MAX_NONLINEAR_ROWS`` runs (batched Newton)."""
+    z, v, _ = config.profile.evaluate(t)
+    loads = config.aero.loads(t, v)
+    dyn = ElevatorDynamics(config.params, config.dt, "nonlinear", config.beta, config.gamma, variant=config.variant)
+    n_total = len(t) - 1
+    for s0 in range(0, len(seeds), MAX_NONLINEAR_ROWS):
+        s1 = min(s0 + MAX_NONLINEAR_ROWS, len(seeds))
+        S = s1 - s0
+        exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for s in seeds[s0:s1]], t, z, 1)
+        batch = BatchedNonlinearDynamics(dyn, S, exact)
+        acc = RunningStatistics((S, len(index)))
+        batch.initialize(loads[0], exc(0, 1)[0], t0=float(t[0]))
+        first = np.stack([batch.output(j) for j in index], axis=-1)[None]
+        acc.update(first)
         if series is not None:
-            series[i] = values
-        advance(len(values) - 1)
+            series[s0:s1, 0] = first[0]
+        for n0 in range(1, n_total + 1, _EXCITATION_BLOCK):
+            n1 = min(n0 + _EXCITATION_BLOCK, n_total + 1)
+            e = exc(n0, n1)
+            values = np.empty((n1 - n0, S, len(index)))
+            for i in range(n1 - n0):
+                batch.step(loads[n0 + i], e[i])
+                for k, j in enumerate(index):
+                    values[i, :, k] = batch.output(j)
+            acc.update(values)
+            if series is not None:
+                series[s0:s1, n0:n1] = np.swapaxes(values, 0, 1)
+            advance((n1 - n0) * S)
+        res = acc.result(tuple(statistics))
+        stats[s0:s1] = np.stack([res[st] for st in statistics], axis=-1)
+        log.debug("ensemble: nonlinear seeds %d..%d of %d done (%.2f Newton iterations per step and run)",
+                  s0, s1 - 1, len(seeds), batch.stepper.newton_iterations.sum() / max(1, S * n_total))

@@ -72,7 +72,7 @@ def test_small_chunks_give_the_same_rows(config, ensemble, monkeypatch):
     np.testing.assert_allclose(res.stats[cols].to_numpy(), ensemble.stats[cols].to_numpy(), rtol=1e-12)
 
 
-def test_position_rail_and_nonlinear_fallback():
+def test_position_rail_nonlinear_and_quasi_static():
     cfg = MonolithicConfig(t_stop=0.3, rail=PositionRailExcitation(seed=0))
     res = run_ensemble(cfg, [4], ["nonlinear", "quasi_static"], signals=("a_cx",), statistics=("max_abs",),
                        record=True)
