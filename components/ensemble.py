@@ -54,7 +54,7 @@ _BUF_FLOATS = 4_000_000
 #: steps of excitation generated at a time for a chunk of seeds
 _EXCITATION_BLOCK = 2048
 #: runs per batch of the nonlinear mode (its step cost per run flattens out beyond this)
-MAX_NONLINEAR_ROWS = 256
+MAX_NONLINEAR_ROWS = 512
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,7 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     progress : callable, optional
         ``progress(done, total)`` in run-steps (runs x steps), as the work advances.
     workers : int
-        Processes for the linear modes (seeds split between them; 1: this process). An
+        Processes (seeds split between them, every mode; 1: this process). An
         extension of the issue-9 contract; results equal the one-process run to round-off.
     nonlinear_exact : bool
         Nonlinear mode: ``True`` makes every run bit-identical to its single run (the
@@ -188,19 +188,11 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
 
     stats = {m: np.zeros((len(seeds), len(index), len(statistics))) for m in modes}
     series = np.zeros((len(modes), len(seeds), len(t), len(index))) if record else None
-    linear = [m for m in modes if m != "nonlinear"]
-    if linear and workers > 1 and len(seeds) > 1:
-        _run_linear_parallel(config, t, seeds, linear, index, statistics, stats,
-                             None if series is None else {m: series[modes.index(m)] for m in linear},
-                             advance, workers)
-    elif linear:
-        with single_threaded_blas():
-            _run_linear(config, t, seeds, linear, index, statistics, stats,
-                        None if series is None else {m: series[modes.index(m)] for m in linear}, advance)
-    if "nonlinear" in modes:
-        with single_threaded_blas():
-            _run_nonlinear(config, t, seeds, index, statistics, stats["nonlinear"],
-                           None if series is None else series[modes.index("nonlinear")], advance, nonlinear_exact)
+    by_mode = None if series is None else {m: series[i] for i, m in enumerate(modes)}
+    if workers > 1 and len(seeds) > 1:
+        _run_parallel(config, t, seeds, modes, index, statistics, stats, by_mode, advance, workers, nonlinear_exact)
+    else:
+        _run_modes(config, t, seeds, modes, index, statistics, stats, by_mode, advance, nonlinear_exact)
     return EnsembleResult(_stats_frame(seeds, modes, signals, statistics, stats), t, series)
 
 
@@ -258,28 +250,40 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
         log.debug("ensemble: seeds %d..%d of %d done (%s)", s0, s1 - 1, len(seeds), ", ".join(order))
 
 
-def _linear_worker(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
-                   statistics: Sequence[str], record: bool) -> tuple[dict, dict | None]:
-    """One process's share of :func:`_run_linear` (module level: picklable)."""
+def _run_modes(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
+               statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
+               advance: Callable[[int], None], nonlinear_exact: bool) -> None:
+    """Every mode for ``seeds`` in this process: the linear ones together, then the nonlinear one."""
+    linear = [m for m in modes if m != "nonlinear"]
+    with single_threaded_blas():
+        if linear:
+            _run_linear(config, t, seeds, linear, index, statistics, stats, series, advance)
+        if "nonlinear" in modes:
+            _run_nonlinear(config, t, seeds, index, statistics, stats["nonlinear"],
+                           None if series is None else series["nonlinear"], advance, nonlinear_exact)
+
+
+def _worker(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
+            statistics: Sequence[str], record: bool, nonlinear_exact: bool) -> tuple[dict, dict | None]:
+    """One process's share of :func:`_run_modes` (module level: picklable)."""
     stats = {m: np.zeros((len(seeds), len(index), len(statistics))) for m in modes}
     series = {m: np.zeros((len(seeds), len(t), len(index))) for m in modes} if record else None
-    with single_threaded_blas():
-        _run_linear(config, t, seeds, modes, index, statistics, stats, series, lambda _n: None)
+    _run_modes(config, t, seeds, modes, index, statistics, stats, series, lambda _n: None, nonlinear_exact)
     return stats, series
 
 
-def _run_linear_parallel(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str],
-                         index: list[int], statistics: Sequence[str], stats: dict[str, np.ndarray],
-                         series: dict | None, advance: Callable[[int], None], workers: int) -> None:
-    """:func:`_run_linear` with the seeds split over ``workers`` processes."""
+def _run_parallel(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str],
+                  index: list[int], statistics: Sequence[str], stats: dict[str, np.ndarray],
+                  series: dict | None, advance: Callable[[int], None], workers: int, nonlinear_exact: bool) -> None:
+    """:func:`_run_modes` with the seeds split over ``workers`` processes."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     parts = [p for p in np.array_split(np.arange(len(seeds)), min(workers, len(seeds))) if len(p)]
     n_steps = len(t) - 1
     with ProcessPoolExecutor(len(parts), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [(p, pool.submit(_linear_worker, config, t, [seeds[i] for i in p], modes, index,
-                                   tuple(statistics), series is not None)) for p in parts]
+        futures = [(p, pool.submit(_worker, config, t, [seeds[i] for i in p], modes, index,
+                                   tuple(statistics), series is not None, nonlinear_exact)) for p in parts]
         for p, fut in futures:
             part_stats, part_series = fut.result()
             for m in modes:

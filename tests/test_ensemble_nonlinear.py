@@ -228,3 +228,14 @@ def test_memory_is_bounded_without_record(monkeypatch):
     assert long - peak(0.4) < grown / 4
     # ... unless the series are asked for
     assert peak(1.4, record=True) - long > 0.9 * len(seeds) * 1401 * len(OUTPUT_NAMES) * 8
+
+
+@pytest.mark.slow  # starts 2 processes
+def test_two_workers_give_the_same_nonlinear_runs(rough, ensemble):
+    res = run_ensemble(rough, SEEDS, ["fixed", "nonlinear"], signals=SIGNALS, statistics=STATS, record=True,
+                       workers=2)
+    np.testing.assert_array_equal(res.series[1], ensemble.series[1])
+    cols = [c for c in res.stats.columns if "." in c]
+    nl = ensemble.stats.stiffness_mode == "nonlinear"
+    np.testing.assert_array_equal(res.stats[nl][cols].to_numpy(), ensemble.stats[nl][cols].to_numpy())
+    np.testing.assert_allclose(res.stats[cols].to_numpy(), ensemble.stats[cols].to_numpy(), rtol=1e-12)
