@@ -2,9 +2,13 @@
 co-simulation path in-process and on a Dask LocalCluster, measured in one run.
 
     python benchmarks/bench_paper_ensemble.py --seeds 0:10 [--workers 2] [--stop 22] [--skip-cosim]
+    python benchmarks/bench_paper_ensemble.py --nonlinear 10 100 [--stop 1] [--fallback-seeds 10]
 
 Prints the wall time per run of each path and their ratios; ratios matter more than seconds
-on a shared machine.
+on a shared machine. ``--nonlinear`` instead times the nonlinear stiffness mode: the batched
+Newmark-Newton of ``run_ensemble`` (bit-identical arithmetic, and ``nonlinear_exact=False``)
+against one ``run_monolithic`` per seed (the runner's former fallback; its cost per run does not
+depend on the ensemble size, so it is measured on at most ``--fallback-seeds`` seeds).
 """
 
 from __future__ import annotations
@@ -14,6 +18,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from dataclasses import replace
+
+from components.ensemble import run_ensemble
+from components.monolithic import MonolithicConfig, run_monolithic
+from components.transition import single_threaded_blas
 from elevator_cosim import paper_study as ps
 from elevator_cosim.engine import Engine, RunStore
 
@@ -30,6 +39,34 @@ def _timed(label: str, plan: ps.StudyPlan, run) -> float:
     return per_run
 
 
+def _runs_per_second(n_runs: int, work) -> float:
+    t0 = time.perf_counter()
+    work()
+    return n_runs / (time.perf_counter() - t0)
+
+
+def nonlinear_rows(sizes: list[int], stop: float, fallback_seeds: int) -> dict[str, float]:
+    """Runs per second of the nonlinear mode: per-seed single runs vs the batched ensemble."""
+    cfg = MonolithicConfig(t_stop=stop)
+    k = max(1, min(fallback_seeds, max(sizes)))
+
+    def singles() -> None:
+        with single_threaded_blas():
+            for s in range(k):
+                run_monolithic(replace(cfg, stiffness_mode="nonlinear", rail=cfg.rail.with_seed(s)))
+
+    rates = {"single runs": _runs_per_second(k, singles)}
+    print(f"nonlinear mode, {stop:g} s ride ({round(stop / cfg.dt)} steps)")
+    print(f"{'one run_monolithic per seed (measured on ' + str(k) + ')':48s} {rates['single runs']:9.2f} runs/s")
+    for n in sizes:
+        for exact in (True, False):
+            label = f"run_ensemble {n} seeds" + ("" if exact else ", nonlinear_exact=False")
+            rate = _runs_per_second(n, lambda: run_ensemble(cfg, range(n), ["nonlinear"], nonlinear_exact=exact))
+            rates[label] = rate
+            print(f"{label:48s} {rate:9.2f} runs/s  {rate / rates['single runs']:7.1f}x")
+    return rates
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", default="0:10")
@@ -37,7 +74,14 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--variant", default="ours")
     parser.add_argument("--skip-cosim", action="store_true")
+    parser.add_argument("--nonlinear", type=int, nargs="+", metavar="N",
+                        help="time the nonlinear mode for ensembles of N seeds instead (ride: --stop)")
+    parser.add_argument("--fallback-seeds", type=int, default=10,
+                        help="seeds of the per-seed single-run reference (--nonlinear)")
     args = parser.parse_args()
+    if args.nonlinear:
+        nonlinear_rows(args.nonlinear, args.stop, args.fallback_seeds)
+        return
     plan = ps.StudyPlan([args.variant], ps.parse_seeds(args.seeds), "paired", args.stop, 1e-3)
     mono = _timed("monolithic (batched runner)", plan, ps.run_monolithic_study)
     if args.skip_cosim:
@@ -51,7 +95,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    from cosim.hostexit import flush_and_exit
-
     main()
-    flush_and_exit(0)

@@ -43,64 +43,62 @@ from components.newmark import NewmarkCoefficients, NewmarkState
 #: diagonal-block DOFs of runs ``rows`` and its (diagonal) tangent.
 BatchRestoring = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
-#: relative force correction [1] after which the deflection Newton of :func:`hertz_force` stops:
-#: its error is then ~ correction**2 / (2 ln(c/F)), far below round-off
-_FORCE_RTOL = 1e-9
-_FORCE_MAX_ITER = 8
+#: relative force correction [1] after which the Halley iteration of :func:`hertz_force` stops:
+#: its error is then below ~correction**3, under round-off
+_FORCE_RTOL = 1e-6
+_FORCE_MAX_ITER = 6
 
 
 def hertz_force(law: HertzLineContact, delta: np.ndarray, guess: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Contact force ``F(delta)`` [N] and tangent ``dF/d delta`` [N/m]; both 0 where ``delta <= 0``.
 
-    :meth:`HertzLineContact.force_and_tangent` to round-off. Newton on
-    ``delta(F) = F/A (1 + ln(c/F))`` (concave and increasing in ``F``) from ``guess``;
-    entries without a positive guess, or whose iteration leaves ``(0, c)`` or does
-    not settle in a few steps, take the Lambert-W closed form.
+    :meth:`HertzLineContact.force_and_tangent` to round-off. Halley's iteration on
+    ``phi(F) = F/A (1 + ln(c/F)) = delta`` (``phi' = ln(c/F)/A``, ``phi'' = -1/(A F)``)
+    from ``guess``; entries without a guess in ``(0, c)``, or whose iteration does not
+    settle in a few steps, take the Lambert-W closed form.
 
     Parameters
     ----------
     law : HertzLineContact
         The contact law.
-    delta : ndarray (...) [m]
+    delta : ndarray (b, m) [m]
         Compressions.
-    guess : ndarray (...) [N], optional
-        Starting forces (e.g. a tangent extrapolation of the last evaluation).
+    guess : ndarray (b, m) [N], optional
+        Starting forces (e.g. a tangent extrapolation of the last evaluation); none: the closed form.
 
     Returns
     -------
-    F, k_t : ndarray (...) [N], [N/m]
+    F, k_t : ndarray (b, m) [N], [N/m]
     """
     A, c = law._A, law.force_limit
+    if guess is None:
+        return law.force_and_tangent(delta)
     if np.any(delta * A > c):
         raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
     touching = delta > 0.0
-    if guess is None:
-        return law.force_and_tangent(delta)
+    valid = touching & (guess > 0.0) & (guess < c)
     log_c, inv_A = float(np.log(c)), 1.0 / A
-    F = np.where(touching & (guess > 0.0) & (guess < c), guess, 0.0)
-    warm = F > 0.0
-    ok = np.zeros_like(touching)
-    if warm.any():
-        Fw, dw = F[warm], delta[warm]
+    # entries without a valid guess iterate on a dummy problem solved by F = 1 N
+    F = np.where(valid, guess, 1.0)
+    target = np.where(valid, delta, inv_A * (1.0 + log_c))
+    with np.errstate(invalid="ignore", divide="ignore"):
         for _ in range(_FORCE_MAX_ITER):
-            L = log_c - np.log(Fw)
-            dF = (dw - Fw * inv_A * (1.0 + L)) * (A / L)
-            Fw = Fw + dF
-            if not np.all(Fw > 0.0):
-                break  # left the domain: those go to the closed form below
-            if np.all(np.abs(dF) <= _FORCE_RTOL * Fw):
+            L = log_c - np.log(F)
+            r = F * inv_A * (1.0 + L) - target
+            # Halley: dF = -2 r phi' / (2 phi'^2 - r phi''), times A^2
+            dF = (-2.0 * A) * r * L / (2.0 * L * L + r * A / F)
+            F = F + dF
+            small = np.abs(dF) <= _FORCE_RTOL * F
+            if small.all():
                 break
-        good = (Fw > 0.0) & (Fw < c) & (np.abs(dF) <= _FORCE_RTOL * np.abs(Fw))
-        F[warm] = np.where(good, Fw, 0.0)
-        ok[warm] = good
-    cold = touching & ~ok
-    k_t = np.zeros_like(F)
+        good = valid & small & (F > 0.0) & (F < c)
+        k_t = A / (log_c - np.log(F))
+    cold = touching & ~good
     if cold.any():
         F[cold], k_t[cold] = law.force_and_tangent(delta[cold])
-    if ok.any():
-        k_t[ok] = A / (log_c - np.log(F[ok]))
-    F[~touching] = 0.0
+    off = ~touching
+    F[off], k_t[off] = 0.0, 0.0
     return F, k_t
 
 
