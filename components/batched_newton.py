@@ -13,13 +13,23 @@ It reproduces the single-run stepper run by run: the same predictor
 ``q + dt v + dt^2/2 a`` as initial guess, the same full Newton update, the same
 stopping rule (``max |dq| <= tol`` after the update, per run) and cap. A run that
 has converged is frozen while the others iterate (a convergence mask), so every
-run takes exactly the iterations it takes alone; only the order of floating-point
-sums differs (batched matrix products, ``solve`` instead of an explicit inverse).
+run takes exactly the iterations it takes alone.
 
-The contact law is inverted (:func:`hertz_force`) by Newton on the explicit
-deflection ``delta(F)``, warm-started from the run's previous evaluation, with
-the Lambert-W closed form of :meth:`HertzLineContact.force_and_tangent` as cold
-start and fallback: the same force to round-off, ~10x cheaper than ``lambertw``.
+Two arithmetics (``exact``):
+
+``True`` (default)
+    Bit-identical to the single run: the products are BLAS matrix-vector products
+    run by run (a stacked ``matmul``, :func:`_mv`), the Schur complement is inverted
+    explicitly as :class:`~components.newmark.BlockSolver` does, and the contact law
+    is the Lambert-W closed form (:meth:`HertzLineContact.force_and_tangent`).
+    Anything less cannot promise 1e-12: Newmark's ``a = a0 (q_{n+1} - q_n) - ...``
+    turns a one-ulp difference in ``q`` into ~1e-12 of ``a`` (``a0 |q| / |a| ~ 1e4``),
+    and the secant ``k_c`` near lift-off is ill-conditioned.
+``False``
+    Whole-batch matrix products, one batched ``solve``, and the contact law inverted
+    by :func:`hertz_force` (Halley's iteration on the explicit ``delta(F)``,
+    warm-started from the run's previous evaluation): equal to round-off per step,
+    ~2x faster from a few hundred runs per batch.
 
 Pieces, scipy-style: the pure kernel :func:`newmark_step_newton_batch`, the
 stepper :class:`BatchedNewmarkStepper` (state and ``step()``), the contact force
@@ -326,7 +336,7 @@ class BatchedContactForce:
         Batch size.
     exact : bool
         ``True``: the Lambert-W law of the single run (bit-identical); ``False``: the
-        warm-started :func:`hertz_force` (the same to round-off, ~10x cheaper).
+        warm-started :func:`hertz_force` (the same to round-off, ~5x cheaper for 512 runs).
     """
 
     def __init__(self, dyn: ElevatorDynamics, n_runs: int, exact: bool = True) -> None:

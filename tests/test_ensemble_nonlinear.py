@@ -13,7 +13,8 @@ from components.ensemble import run_ensemble
 from components.metrics import signal_statistics
 from components.monolithic import MonolithicConfig, run_monolithic, time_grid
 from components.newmark import BlockSolver, NewmarkStepper
-from components.rail import TimeRailExcitation
+from components.model import ModelVariant
+from components.rail import PositionRailExcitation, TimeRailExcitation
 
 SIGNALS = ("a_cx", "a_cy", "alpha_y", "alpha_z", "theta_y", "f_c3", "f_c5", "k_c3")
 SEEDS = (0, 3, 11)
@@ -59,6 +60,14 @@ def test_each_nonlinear_run_is_its_single_run(ensemble, refs):
             for stat in STATS:
                 assert row[f"{sig}.{stat}"].iloc[0] == pytest.approx(expected[stat][j], rel=1e-12, abs=1e-300)
     assert lifted > 100  # the case exercises lift-off (f = 0, k_t = 0)
+
+
+def test_printed_variant_and_position_rail_are_bit_identical_too():
+    cfg = MonolithicConfig(t_stop=0.25, variant=ModelVariant("printed", "printed"),
+                           rail=PositionRailExcitation(sigma=1.2e-3, seed=0))
+    res = run_ensemble(cfg, [2, 5], ["nonlinear"], signals=SIGNALS, statistics=("rms",), record=True)
+    for i, seed in enumerate((2, 5)):
+        np.testing.assert_array_equal(res.series[0, i], single(cfg, seed)[list(SIGNALS)].to_numpy())
 
 
 def test_paired_modes_share_the_excitation(rough, ensemble):
