@@ -43,6 +43,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from scipy.special import lambertw
 
 from components.contact import HertzLineContact
 from components.dynamics import ElevatorDynamics
@@ -109,6 +110,22 @@ def hertz_force(law: HertzLineContact, delta: np.ndarray, guess: np.ndarray | No
         F[cold], k_t[cold] = law.force_and_tangent(delta[cold])
     off = ~touching
     F[off], k_t[off] = 0.0, 0.0
+    return F, k_t
+
+
+def _closed_form(law: HertzLineContact, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`HertzLineContact.force_and_tangent` (the same operations on every entry, so the
+    same bits) without its masked gathers: ``lambertw`` runs on the whole array and lifted-off
+    entries are zeroed afterwards."""
+    A, c = law._A, law.force_limit
+    y = delta * A / c
+    if np.any(y > 1.0):
+        raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
+    with np.errstate(all="ignore"):  # W_{-1} of the lifted-off entries' arguments (>= 0) is discarded
+        w = lambertw(-y / np.e, k=-1).real
+        touching = y > 0
+        F = np.where(touching, c * np.exp(1.0 + w), 0.0)
+        k_t = np.where(touching, A / -(1.0 + w), 0.0)
     return F, k_t
 
 
@@ -363,7 +380,7 @@ class BatchedContactForce:
         """Contact forces and tangents (b, 12) at roller displacements ``q_r`` of runs ``rows``."""
         delta = self.deflection(q_r, rows)
         if self.exact:
-            return self.law.force_and_tangent(delta)
+            return _closed_form(self.law, delta)
         guess = self._F[rows] + self._k_t[rows] * (delta - self._delta[rows])
         F, k_t = hertz_force(self.law, delta, guess)
         self._delta[rows], self._F[rows], self._k_t[rows] = delta, F, k_t
