@@ -53,8 +53,9 @@ MAX_ROWS = 512
 _BUF_FLOATS = 4_000_000
 #: steps of excitation generated at a time for a chunk of seeds
 _EXCITATION_BLOCK = 2048
-#: runs per batch of the nonlinear mode (its step cost per run flattens out beyond this)
-MAX_NONLINEAR_ROWS = 512
+#: runs per batch of the nonlinear mode: its step cost per run flattens out (-8 % at 512) while the
+#: chunk's rail caches and excitation block (~0.6 MB per run) grow
+MAX_NONLINEAR_ROWS = 256
 
 
 @dataclass(frozen=True)
