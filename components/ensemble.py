@@ -158,9 +158,10 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
         extension of the issue-9 contract; results equal the one-process run to round-off.
     nonlinear_exact : bool
         Nonlinear mode: ``True`` makes every run bit-identical to its single run (the
-        single run's per-run products and Lambert-W contact law); ``False`` uses faster
-        whole-batch arithmetic (~1.5-2x from 100 seeds on), equal to round-off, which the
-        contact law's sensitivity near lift-off grows to ~1e-11 relative over a ride.
+        single run's per-run products and Lambert-W contact law); ``False`` uses whole-batch
+        arithmetic (:mod:`components.batched_newton`): ~1.3x faster per run at 100 seeds,
+        ~1.6x at 256, slower below ~50; equal to round-off per step, which Newmark's
+        acceleration update amplifies to ~5e-12 relative after 1 s (more near lift-off).
 
     Returns
     -------
