@@ -33,7 +33,7 @@ from components.model import DEFAULT_VARIANT, N_CAR, N_DOF, N_ROLLER, ElevatorMo
 from components.newmark import BlockSolver, NewmarkCoefficients, NewmarkState, NewmarkStepper
 from components.params import DEFAULT_PARAMS, ElevatorParams
 from components.statics import CondensedStatics, StaticTracker
-from components.transition import N_STATE, NewmarkTransition
+from components.transition import N_INPUT, N_STATE, NewmarkTransition
 
 log = logging.getLogger(__name__)
 
@@ -106,11 +106,11 @@ class ElevatorDynamics:
 
     The linear modes (``fixed``, ``quasi_static``) step in transition-matrix form
     (:class:`~components.transition.NewmarkTransition`: one matrix-vector product
-    per step, plus a roller-diagonal correction when ``k_c`` changes) and solve the
-    quasi-static equilibrium condensed to the car's 5 DOFs
-    (:class:`~components.statics.CondensedStatics`), warm-started from the last
-    two steps. The nonlinear mode uses :class:`~components.newmark.NewmarkStepper`
-    with Newton iterations.
+    per step, plus a roller-diagonal correction when ``k_c`` differs from the
+    preload's) and track the quasi-static equilibrium condensed to the car's 5
+    DOFs (:class:`~components.statics.StaticTracker`: one more product per step).
+    The nonlinear mode uses :class:`~components.newmark.NewmarkStepper` with
+    Newton iterations.
 
     Parameters
     ----------
@@ -142,20 +142,31 @@ class ElevatorDynamics:
         self._e = np.zeros(N_ROLLER)
         self._q_static = np.zeros(N_DOF)
         self._q_static_prev = np.zeros(N_DOF)
-        self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
-        self.f_c = np.full(N_ROLLER, self.contacts.F_pre)
-        self._ks = self.k_c * self.model.facing
-        # linear modes: state [q, v, a] and the step input buffer [X_n, aero, e]
-        self._xu = np.zeros(N_STATE + 17)
         self._n = 0
         self._t0 = 0.0
+        # linear modes: a step is z[:63] = map @ z[12:] on z = [d (12) | X (51) | u (17)], with
+        # X = [q, v, a] and u = [aero, e] at the end of the step; d = gain e - q_r0 drives the
+        # correction for k_c != k_ref (the transition's T0d with its rows swapped)
+        self._z = np.zeros(N_ROLLER + N_STATE + N_INPUT)
+        self._rows, self._cols = self._z[:N_ROLLER + N_STATE], self._z[N_ROLLER:]
+        self._d = self._z[:N_ROLLER]
+        self._X = self._z[N_ROLLER:N_ROLLER + N_STATE]
+        self._u = self._z[N_ROLLER + N_STATE:]
+        self._q_r = self._X[N_CAR:N_DOF]
+        self._e_in = self._u[5:]
+        self._car_a, self._car_q = self._X[2 * N_DOF:2 * N_DOF + N_CAR], self._X[:N_CAR]
+        self._y1, self._y, self._hy = np.zeros(N_ROLLER), np.zeros(N_ROLLER), np.zeros(N_ROLLER)
+        self._ratio = np.zeros(2 * N_ROLLER)  # numerator and denominator of c (quasi-static)
+        self._map: np.ndarray | None = None
         self._c: np.ndarray | None = None  # stiffness factor of the transition (None: k_ref)
         self._sweeps = 0
         self._aero_last: list[float] | None = None
         self._tracker: StaticTracker | None = None
-        self._fixed_matrix: np.ndarray | None = None
-        self._secant_consts: tuple | None = None  # constants of _stiffness_from_forces
-        self._X = self._xu[:N_STATE].copy()  # the current state; a fresh array every step
+        # contact stiffness: an array, or None while it follows the tracker's ln f (computed when read)
+        self._k: np.ndarray | None = np.full(N_ROLLER, self.contacts.k_pre)
+        self._k_read: np.ndarray | None = None
+        self._f_read: np.ndarray | None = None  # f_c of the current step once computed
+        self._f_nonlinear = np.full(N_ROLLER, self.contacts.F_pre)
 
     @property
     def transition(self) -> NewmarkTransition:
@@ -211,63 +222,116 @@ class ElevatorDynamics:
             q = q + BlockSolver(J, N_CAR).solve(r)
         raise RuntimeError(f"static contact equilibrium under aero loads {aero} did not converge")
 
-    def _track_static(self, aero: np.ndarray) -> np.ndarray:
-        """Quasi-static contact forces (12,) at the next step (warm-started chord iterations)."""
-        tracker = self._tracker
-        if tracker is not None:
-            try:
-                return tracker.solve(aero)[N_CAR:]
-            except (ValueError, RuntimeError, np.linalg.LinAlgError):
-                pass
-        return self._restart_static(aero)
-
-    def _restart_static(self, aero: np.ndarray) -> np.ndarray:
-        """Solve from scratch; track from this solution while every contact holds."""
+    # -- quasi-static stiffness -------------------------------------------------------
+    def _restart_static(self, aero: np.ndarray) -> None:
+        """Solve from scratch; track from this solution while every contact holds (else k_c fixed here)."""
         f = self.static_contact_forces(aero)
         if min(f.tolist()) > 0.0:
-            q, f = self.statics.solve(aero)
-            if self._tracker is None:
-                self._tracker = StaticTracker(self.statics)
-            self._tracker.reset(np.concatenate([q, f]))
+            try:
+                f = self.statics.solve(aero)[1]  # the tracker starts from the condensed solution
+            except ValueError:  # no condensed start in contact (next to lift-off): keep the full one
+                pass
+            else:
+                if self._tracker is None:
+                    self._tracker = StaticTracker(self.statics)
+                self._tracker.reset(f)
+                self._tracker.aero[:] = aero
+                self._factor_from_log(self._tracker.log_f[:2 * N_ROLLER])
+                return
         else:
-            self._tracker = None
-        return f
-
-    def _set_quasi_static(self, aero: np.ndarray, first: bool = False) -> None:
-        """k_c and the transition factor for the quasi-static state under ``aero``."""
-        key = aero.tolist()
-        if key == self._aero_last:
-            return
-        self._aero_last = key
-        f = self._restart_static(aero) if first else self._track_static(aero)
-        fl = f.tolist()
-        tr = self.transition
-        if min(fl) <= 0.0:
             log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
-            self.k_c = self.contacts.secant(f)
-            self._c = tr.stiffness_factor(self.k_c)
-            self._ks = self.k_c * self.model.facing
-        else:
-            self._stiffness_from_forces(f)
-        self._sweeps = tr.sweeps(self._c)
+        self._tracker = None
+        self._set_stiffness(self.contacts.secant(f))
 
-    def _stiffness_from_forces(self, f: np.ndarray) -> None:
-        """k_c, the transition factor c and k_c s from contact forces f > 0 (12,) [N].
+    def _quasi_static_factor(self) -> None:
+        """k_c and the transition factor c under the aero load in the input buffer."""
+        tracker = self._tracker
+        if tracker is not None:
+            tracker.aero[:] = self._u[:5]
+            try:
+                self._factor_from_log(tracker.track())
+                return
+            except (ValueError, RuntimeError, np.linalg.LinAlgError):
+                pass  # contact lost or no convergence: solve from scratch
+        aero = self._u[:5].copy()
+        key = aero.tolist()
+        if key != self._aero_last or self._tracker is not None:
+            self._aero_last = key
+            self._restart_static(aero)
 
-        The secant of ``HertzLineContact.secant_stiffness``, ``A / (1 + ln(c_lim/f))``, without
-        its argument checks (this runs every step in the FMU).
+    @property
+    def _ratio_coefs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(a, b)`` (24,) with ``[num, den] = a ln[f, f] + b`` and ``c = num / den``.
+
+        ``k = A / (L - ln f)`` (``HertzLineContact.secant_stiffness``, ``L = 1 + ln c_lim``) in
+        ``c = D / (1 + D h)``, ``D = k - k_ref``: ``c = (k_ref ln f + A - k_ref L) /
+        ((h k_ref - 1) ln f + h (A - k_ref L) + L)``.
         """
-        consts = self._secant_consts
-        if consts is None:
+        coefs = getattr(self, "_ratio_cache", None)
+        if coefs is None:
             tr = self.transition
-            consts = self._secant_consts = (self.contacts.law._A, self.statics.log_c + 1.0, tr.k_ref, tr.h,
-                                            self.model.facing)
-        A, log_c1, k_ref, h, facing = consts
-        k = A / (log_c1 - np.log(f))
-        self.k_c = k
-        D = k - k_ref  # NewmarkTransition.stiffness_factor, inlined
-        self._c = D / (D * h + 1.0)
-        self._ks = k * facing
+            A, L, k_ref, h = self.contacts.law._A, self.statics.log_c + 1.0, tr.k_ref, tr.h
+            alpha = A - k_ref * L
+            coefs = self._ratio_cache = (np.concatenate([k_ref, h * k_ref - 1.0]),
+                                         np.concatenate([alpha, h * alpha + L]))
+        return coefs
+
+    def _factor_from_log(self, log_ff: np.ndarray) -> None:
+        """The transition factor c (12,) from ``ln [f, f]`` (24,) of contact forces f > 0 [N].
+
+        k_c follows the tracker (computed when read).
+        """
+        a, b = self._ratio_coefs
+        ratio = self._ratio
+        np.multiply(a, log_ff, out=ratio)
+        ratio += b
+        if self._c is None or self._k is not None:
+            self._c = np.zeros(N_ROLLER)
+            self._map = self._correction_map
+        np.divide(ratio[:N_ROLLER], ratio[N_ROLLER:], out=self._c)
+        self._k = None
+        self._sweeps = self.transition.sweeps_for_norm2(self._c.dot(self._c))
+
+    def _set_stiffness(self, k: np.ndarray) -> None:
+        """Step with the contact stiffness ``k`` (12,) [N/m] (``None`` factor at ``k_ref``)."""
+        tr = self.transition
+        self._k = np.array(k, dtype=float)
+        if np.array_equal(self._k, tr.k_ref):
+            self._c, self._sweeps = None, 0
+        else:
+            self._c = tr.stiffness_factor(self._k)
+            self._sweeps = tr.sweeps(self._c)
+        self._map = self._correction_map
+
+    @property
+    def _correction_map(self) -> np.ndarray:
+        """``[gain E_e - T0_qr; T0]`` (63, 68): ``[d, X0]`` from ``[X_n, u_{n+1}]`` (the step's one product)."""
+        m = getattr(self, "_map_cache", None)
+        if m is None:
+            T0d = self.transition.T0d
+            m = self._map_cache = np.ascontiguousarray(np.vstack([T0d[N_STATE:], T0d[:N_STATE]]))
+        return m
+
+    # -- contact outputs ------------------------------------------------------------
+    @property
+    def k_c(self) -> np.ndarray:
+        """Contact stiffness (12,) [N/m] at the current step (0 for rollers without contact)."""
+        if self.mode == "nonlinear":
+            return self.contacts.secant(self._f_nonlinear)
+        if self._k is not None:
+            return self._k
+        if self._k_read is None:  # quasi-static: the secant of the tracked forces
+            self._k_read = self.contacts.law._A / (self.statics.log_c + 1.0 - self._tracker.log_f[N_ROLLER:2 * N_ROLLER])
+        return self._k_read
+
+    @property
+    def f_c(self) -> np.ndarray:
+        """Contact forces (12,) [N] at the current step: ``F_pre + k_c s (q_r - e)`` (linear modes)."""
+        if self.mode == "nonlinear":
+            return self._f_nonlinear
+        if self._f_read is None:
+            self._f_read = self.contacts.F_pre + self.k_c * (self.model.facing * (self._q_r - self._e_in))
+        return self._f_read
 
     # -- public stepping ------------------------------------------------------------
     def initialize(self, loads: np.ndarray, e: np.ndarray, t0: float = 0.0) -> None:
@@ -283,23 +347,23 @@ class ElevatorDynamics:
         loads, e = self._check(loads, e)
         self._q_static = np.zeros(N_DOF)
         self._q_static_prev = np.zeros(N_DOF)
-        self.k_c = np.full(N_ROLLER, self.contacts.k_pre)
-        self._ks = self.k_c * self.model.facing
-        self._c, self._sweeps, self._aero_last = None, 0, None
+        self._aero_last = None
         self._e = e
         self._t0, self._n, self._started = float(t0), 0, True
+        self._k_read = self._f_read = None
         zero = np.zeros(N_DOF)
         if self.mode == "nonlinear":
             self._stepper = NewmarkStepper(self.model.M, self.model.C, self.model.K_s, self.dt, q0=zero, v0=zero,
                                            F0=self.model.load(loads, np.zeros(N_ROLLER), e), beta=self.beta,
                                            gamma=self.gamma, t0=t0, n_block=N_CAR,
                                            internal_force=self._internal_force)
-        else:
-            if self.mode == "quasi_static":
-                self._set_quasi_static(loads, first=True)
-            self._X = self.transition.initial_state(loads, e, self.k_c)
-            self._xu[:N_STATE] = self._X
-        self._update_contact_outputs()
+            self._update_nonlinear_outputs()
+            return
+        self._set_stiffness(np.full(N_ROLLER, self.contacts.k_pre))
+        self._u[:5], self._u[5:] = loads, e
+        if self.mode == "quasi_static":
+            self._restart_static(loads)
+        self._X[:] = self.transition.initial_state(loads, e, self.k_c)
 
     def step(self, loads_next: np.ndarray, e_next: np.ndarray) -> NewmarkState:
         """Advance one step ``dt`` with the loads (5,) and excitation (12,) at ``t + dt``."""
@@ -315,73 +379,53 @@ class ElevatorDynamics:
         self._require_started()
         if check:
             loads_next, e_next = self._check(loads_next, e_next)
-        self._e = e_next
         if self.mode == "nonlinear":
+            self._e = e_next
             self._stepper.step(self.model.load(loads_next, np.zeros(N_ROLLER), e_next))
-            self._update_contact_outputs()
+            self._update_nonlinear_outputs()
             return
-        if self.mode == "quasi_static":
-            self._set_quasi_static(loads_next)
-        xu = self._xu
-        xu[N_STATE:N_STATE + 5] = loads_next
-        xu[N_STATE + 5:] = e_next
-        self._step_linear(e_next)
+        u = self._u
+        u[:5], u[5:] = loads_next, e_next
+        self._step_linear()
 
     def advance_inputs(self, u: np.ndarray) -> None:
         """:meth:`advance` from ``u = [loads (5), e (12)]`` (17,) at ``t + dt``, unchecked.
 
-        The FMU's per-step call: ``u`` is a float64 array of finite values that the
-        caller does not modify afterwards (``e`` is kept as a view of it).
+        The FMU's per-step call: ``u`` is a float64 array of finite values (copied).
         """
         if self.mode == "nonlinear" or not self._started:
-            self.advance(u[:5], u[5:], check=False)
+            self.advance(u[:5], u[5:].copy(), check=False)
             return
-        self._e = e = u[5:]
-        if self.mode == "quasi_static":
-            self._set_quasi_static(u[:5])
-        self._xu[N_STATE:] = u  # one write for loads and excitation
-        self._step_linear(e)
+        self._u[:] = u  # one write for loads and excitation
+        self._step_linear()
 
-    def _step_linear(self, e: np.ndarray) -> None:
-        """Linear modes: step from ``xu = [X_n, u_{n+1}]``; state and contact forces at ``t + dt``."""
-        xu = self._xu
+    def _step_linear(self) -> None:
+        """Linear modes: step ``z = [d, X_n, u_{n+1}]`` to ``X_{n+1}``."""
+        if self.mode == "quasi_static":
+            self._quasi_static_factor()
+        self._map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
         c = self._c
-        if c is None:  # at k_ref: the state and the contact forces from one product
-            out = self._fixed_map @ xu
-            self._X = X = out[:N_STATE]
-            self.f_c = out[N_STATE:] + self.contacts.F_pre
-        else:  # F_pre + k_c s (q_r - e), as _update_contact_outputs
-            self._X = X = self.transition.step(xu, c, self._sweeps)
-            self.f_c = (X[N_CAR:N_DOF] - e) * self._ks + self.contacts.F_pre
-        xu[:N_STATE] = X
+        if c is not None:  # the roller correction y = D (gain e - q_r) (module docstring of transition)
+            y1, y, hy = self._y1, self._y, self._hy
+            np.multiply(c, self._d, out=y1)
+            y_k, H_off = y1, self.transition.H_off
+            for _ in range(self._sweeps):
+                H_off.dot(y_k, hy)
+                np.multiply(c, hy, out=hy)
+                y_k = np.subtract(y1, hy, out=y)
+            self._X += self.transition.Y.dot(y_k)
+        self._k_read = self._f_read = None
         self._n += 1
 
-    @property
-    def _fixed_map(self) -> np.ndarray:
-        """``[T0; diag(k_ref s) (T0_qr - E_e)]`` (63, 68): X_{n+1} and ``f_c - F_pre`` at ``k_ref``."""
-        if self._fixed_matrix is None:
-            tr = self.transition
-            sel_e = np.zeros((N_ROLLER, tr.T0.shape[1]))
-            sel_e[:, N_STATE + 5:] = np.eye(N_ROLLER)
-            ks = (tr.k_ref * self.model.facing)[:, None]
-            self._fixed_matrix = np.vstack([tr.T0, ks * (tr.T0[N_CAR:N_DOF] - sel_e)])
-        return self._fixed_matrix
-
-    def _update_contact_outputs(self) -> None:
-        if self.mode == "nonlinear":
-            self.f_c = self.contacts.forces(self.model.compression(self._stepper.state.q, self._e))
-            self.k_c = self.contacts.secant(self.f_c)
-        else:  # F_pre + k_c s (q_r - e), with ks = k_c s kept with k_c
-            self.f_c = (self._X[N_CAR:N_DOF] - self._e) * self._ks + self.contacts.F_pre
+    def _update_nonlinear_outputs(self) -> None:
+        self._f_nonlinear = self.contacts.forces(self.model.compression(self._stepper.state.q, self._e))
 
     def set_contact_stiffness(self, k_c: np.ndarray) -> None:
         """Fixed mode: use the contact stiffness ``k_c`` (12,) [N/m] from the next step on."""
         if self.mode != "fixed":
             raise ValueError(f"set_contact_stiffness needs stiffness_mode 'fixed', not {self.mode!r}")
-        self.k_c = np.array(k_c, dtype=float)
-        self._ks = self.k_c * self.model.facing
-        self._c = self.transition.stiffness_factor(self.k_c)
-        self._sweeps = self.transition.sweeps(self._c)
+        self._set_stiffness(k_c)
+        self._f_read = None
 
     @staticmethod
     def _check(loads: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -415,12 +459,19 @@ class ElevatorDynamics:
 
     @property
     def state(self) -> NewmarkState:
-        """Current Newmark state (q, v, a : ndarray (17,))."""
+        """Current Newmark state (q, v, a : ndarray (17,), copies)."""
         self._require_started()
         if self.mode == "nonlinear":
             return self._stepper.state
-        X = self._X  # never written after its step: views are safe
+        X = self._X.copy()
         return NewmarkState(self._n, X[:N_DOF], X[N_DOF:2 * N_DOF], X[2 * N_DOF:N_STATE])
+
+    def car_outputs(self) -> list[float]:
+        """The first 10 outputs (car accelerations and displacements), as floats."""
+        if self.mode == "nonlinear":
+            s = self._stepper.state
+            return s.a[:N_CAR].tolist() + s.q[:N_CAR].tolist()
+        return self._car_a.tolist() + self._car_q.tolist()
 
     def outputs(self) -> np.ndarray:
         """Outputs (``N_OUTPUTS``,) in :data:`OUTPUT_NAMES` order.
@@ -431,20 +482,20 @@ class ElevatorDynamics:
         if self.mode == "nonlinear":
             s = self.state
             return np.concatenate([s.a[:N_CAR], s.q[:N_CAR], self.f_c, self.k_c])
-        X = self._X
-        return np.concatenate([X[2 * N_DOF:2 * N_DOF + N_CAR], X[:N_CAR], self.f_c, self.k_c])
+        return np.concatenate([self._car_a, self._car_q, self.f_c, self.k_c])
 
     # -- state save/restore -----------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
         """Everything needed to resume exactly (plain numpy arrays and scalars)."""
         self._require_started()
-        state: dict[str, Any] = {"mode": self.mode, "k_c": self.k_c.copy(), "f_c": self.f_c.copy(),
-                                 "e": self._e.copy()}
+        state: dict[str, Any] = {"mode": self.mode}
         if self.mode == "nonlinear":
             st = self._stepper
-            state.update(n=st.state.n, q=st.state.q.copy(), v=st.state.v.copy(), a=st.state.a.copy(), t0=st.t0)
+            state.update(n=st.state.n, q=st.state.q.copy(), v=st.state.v.copy(), a=st.state.a.copy(), t0=st.t0,
+                         e=self._e.copy(), f_c=self._f_nonlinear.copy())
         else:
-            state.update(n=self._n, t0=self._t0, X=self._xu[:N_STATE].copy(),
+            state.update(n=self._n, t0=self._t0, z=self._z.copy(),
+                         k=None if self._k is None else self._k.copy(),
                          c=None if self._c is None else self._c.copy(), sweeps=self._sweeps,
                          aero_last=None if self._aero_last is None else list(self._aero_last),
                          static=None if self._tracker is None else self._tracker.get_state())
@@ -455,22 +506,25 @@ class ElevatorDynamics:
         self._require_started()
         if state.get("mode") != self.mode:
             raise ValueError(f"state of stiffness_mode {state.get('mode')!r} cannot be restored into {self.mode!r}")
-        self.k_c = np.array(state["k_c"], float)
-        self._ks = self.k_c * self.model.facing
-        self.f_c = np.array(state["f_c"], float)
-        self._e = np.array(state["e"], float)
         if self.mode == "nonlinear":
+            self._e = np.array(state["e"], float)
+            self._f_nonlinear = np.array(state["f_c"], float)
             st = self._stepper
             st.t0 = float(state["t0"])
             st.state = NewmarkState(int(state["n"]), np.array(state["q"], float), np.array(state["v"], float),
                                     np.array(state["a"], float))
             return
         self._n, self._t0 = int(state["n"]), float(state["t0"])
-        self._X = np.array(state["X"], float)
-        self._xu[:N_STATE] = self._X
-        self._c = None if state["c"] is None else np.array(state["c"], float)
+        self._z[:] = state["z"]
+        self._k = None if state["k"] is None else np.array(state["k"], float)
+        if state["c"] is None:
+            self._c = None
+        else:
+            self._c = np.array(state["c"], float)
+        self._map = self._correction_map
         self._sweeps = int(state["sweeps"])
         self._aero_last = None if state["aero_last"] is None else list(state["aero_last"])
+        self._k_read = self._f_read = None
         if state["static"] is None:
             self._tracker = None
         else:

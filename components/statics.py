@@ -144,11 +144,21 @@ class StaticTracker:
 
     The load changes little from step to step, so each solution starts from a
     quadratic extrapolation of the last three and is corrected by chord
-    iterations, ``x <- P @ [x, f ln f, aero, 1]`` (one matrix-vector product:
-    the only nonlinearity of the condensed equations is ``f ln f``), with the
-    Jacobian of a recent solution. The Jacobian is refreshed when a step needs
-    more than two iterations, so the contraction stays ~1e-4 and the accepted
-    solution is within ~1e-12 N of the root.
+    iterations ``f <- P @ [f, f ln f, aero, 1]`` (the only nonlinearity of the
+    condensed equations is ``f ln f``; the car displacements are linear in the
+    forces and drop out), with the Jacobian of a recent solution. The Jacobian
+    is refreshed when a step needs more than two iterations, so the contraction
+    stays ~1e-4 and the accepted solution is within ~1e-12 N of the root.
+
+    A step is one matrix-vector product on the buffer :attr:`buf`, laid out so
+    that its result lands where the next step reads it::
+
+        [d (12) | f_prev | f_dup | f | f_guess | g = f_guess ln f_guess | aero (5) | 1]
+
+    The product writes ``[d, f_prev, f_dup, f, f_guess]`` (``d = f - f_guess``,
+    ``f_dup = f``) from ``[f_prev, f_dup, f, f_guess, g, aero, 1]``; one ``log``
+    of ``[f_dup, f, f_guess]`` then gives ``ln f`` twice (for the caller's
+    stiffness map, see :meth:`track`) and ``g`` of the next step.
 
     Parameters
     ----------
@@ -156,74 +166,122 @@ class StaticTracker:
         The condensed equations.
     """
 
-    #: accept once a chord correction is below this [N, m]: the remaining error is ~1e-4 of it
+    #: accept once a chord correction is below this [N]: the remaining error is ~1e-4 of it
     ACCEPT = 1e-7
 
     def __init__(self, statics: CondensedStatics) -> None:
         self.statics = st = statics
-        n = N_CAR + st.Gs.shape[0]
-        self._n = n
-        self._buf = np.zeros(n + st.Gs.shape[0] + 6)
-        self._buf[-1] = 1.0
+        m = self._m = st.Gs.shape[0]
+        n = N_CAR + m
         self._lin = np.block([[-st.S0, st.Gs.T], [st.Gs, np.diag(st.inv_A * (1.0 + st.log_c) + st.K_rr_inv)]])
-        self._b_aero = np.vstack([st.B_c, np.zeros((st.Gs.shape[0], 5))])
+        self._b_aero = np.vstack([st.B_c, np.zeros((m, 5))])
         self._b0 = np.concatenate([-st._r1_const, -st._r2_const])
-        self._P: np.ndarray | None = None
-        self.history: list[np.ndarray] = []
+        self._N = np.zeros((n, m))
+        self._N[N_CAR:] = st.inv_A * np.eye(m)
+        self.buf = np.zeros(6 * m + 6)
+        self.buf[-1] = 1.0
+        self.aero = self.buf[6 * m:6 * m + 5]
+        self.log_f = np.zeros(3 * m)  # ln [f_dup, f, f_guess]
+        self._rows, self._cols = self.buf[:5 * m], self.buf[m:]
+        self._d, self._f, self._f_guess = self.buf[:m], self.buf[3 * m:4 * m], self.buf[4 * m:5 * m]
+        self._positive = self.buf[3 * m:5 * m]
+        self._logged = self.buf[2 * m:5 * m]
+        self._g = self.buf[5 * m:6 * m]
+        self._P: np.ndarray | None = None  # chord map (m, 2m + 6) on [f, f ln f, aero, 1]
+        self._R: np.ndarray | None = None  # the buffer step (5m, 5m + 6)
         self.refreshes = 0
 
-    def reset(self, x: np.ndarray) -> None:
-        """Start tracking from the solution ``x = [q_c, f]`` (17,)."""
-        self.history = [x, x, x]
-        self._refresh(x)
+    @property
+    def f(self) -> np.ndarray:
+        """The last accepted contact forces (12,) [N] (a view: copy to keep)."""
+        return self._f
+
+    def reset(self, f: np.ndarray) -> None:
+        """Start tracking from the solution ``f`` (12,) [N] (all > 0)."""
+        m = self._m
+        for k in range(1, 5):
+            self.buf[k * m:(k + 1) * m] = f
+        self._refresh(np.asarray(f, dtype=float))
+        self._finish()
 
     def get_state(self) -> dict:
-        """History and chord matrix (restoring them resumes bit for bit)."""
-        return {"history": np.array(self.history), "P": self._P.copy()}
+        """Buffer, logarithms and chord matrix (restoring them resumes bit for bit)."""
+        return {"buf": self.buf.copy(), "log_f": self.log_f.copy(), "P": self._P.copy()}
 
     def set_state(self, state: dict) -> None:
         """Restore :meth:`get_state`."""
-        self.history = [np.array(x, float) for x in state["history"]]
-        self._P = np.array(state["P"], float)
+        self.buf[:] = state["buf"]
+        self.log_f[:] = state["log_f"]
+        self._set_chord(np.array(state["P"], float))
 
-    def _refresh(self, x: np.ndarray) -> None:
-        st, n = self.statics, self._n
-        f = x[N_CAR:]
-        N = np.zeros((n, f.size))
-        N[N_CAR:] = st.inv_A * np.eye(f.size)
+    def _refresh(self, f: np.ndarray) -> None:
+        """Chord map with the Jacobian at ``f`` (12,)."""
+        st, m = self.statics, self._m
         J = self._lin.copy()
         J[N_CAR:, N_CAR:] -= np.diag(st.inv_A * (1.0 + np.log(f)))  # d(inv_A f ln f)/df
         Jinv = np.linalg.inv(J)
-        self._P = np.hstack([np.eye(n) - Jinv @ self._lin, Jinv @ N, -Jinv @ self._b_aero,
-                             -(Jinv @ self._b0)[:, None]])
+        P = np.hstack([np.eye(N_CAR + m) - Jinv @ self._lin, Jinv @ self._N, -Jinv @ self._b_aero,
+                       -(Jinv @ self._b0)[:, None]])
+        # the f-rows do not depend on the car displacements (the equations are linear in them)
+        self._set_chord(P[N_CAR:, N_CAR:])
         self.refreshes += 1
 
-    def solve(self, aero: np.ndarray, max_iter: int = 30) -> np.ndarray:
-        """``x = [q_c (5), f (12)]`` of the equilibrium under ``aero`` (5,); appends it to the history.
+    def _set_chord(self, P: np.ndarray) -> None:
+        """The buffer step for the chord map ``P`` (m, 2m + 6)."""
+        m = self._m
+        eye = np.eye(m)
+        R = np.zeros((5 * m, 5 * m + 6))
+        # columns: f_prev 0:m, f_dup m:2m, f 2m:3m, f_guess 3m:4m, g 4m:5m, aero, 1
+        new = np.zeros((m, 5 * m + 6))
+        new[:, 3 * m:] = P
+        R[:m] = new
+        R[:m, 3 * m:4 * m] -= eye                         # d = f_new - f_guess
+        R[m:2 * m, 2 * m:3 * m] = eye                     # f_prev <- f
+        R[2 * m:3 * m] = new                              # f_dup <- f_new
+        R[3 * m:4 * m] = new                              # f <- f_new
+        R[4 * m:] = 3.0 * new                             # f_guess <- 3 f_new - 3 f + f_prev
+        R[4 * m:, 2 * m:3 * m] -= 3.0 * eye
+        R[4 * m:, :m] += eye
+        self._P, self._R = P, R
 
-        ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost).
+    def _finish(self) -> None:
+        """``ln [f_dup, f, f_guess]`` and the next ``g``; ``ValueError`` if a contact force is not positive."""
+        if min(self._positive.tolist()) <= 0.0:
+            if min(self._f.tolist()) <= 0.0:
+                raise ValueError("quasi-static contact lost")
+            self._f_guess[:] = self._f  # near lift-off: no extrapolation across f = 0
+        np.log(self._logged, out=self.log_f)
+        np.multiply(self._f_guess, self.log_f[2 * self._m:], out=self._g)
+
+    def track(self) -> np.ndarray:
+        """Advance to the load in :attr:`aero`; returns ``ln [f, f]`` (24,) (a view, valid until the next call).
+
+        ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost),
+        ``RuntimeError`` without convergence.
         """
-        x2, x1, x0 = self.history
-        x = 3.0 * (x0 - x1) + x2
-        buf, n = self._buf, self._n
-        m = x.size - N_CAR
-        buf_x, buf_flnf = buf[:n], buf[n:n + m]
-        buf[-6:-1] = aero
-        multiply, log = np.multiply, np.log
-        for it in range(max_iter):
-            f = x[N_CAR:]
+        self._R.dot(self._cols, self._rows)  # the output overlaps the input: numpy buffers it
+        d = self._d
+        if d.dot(d) > self.ACCEPT**2:
+            self._iterate()
+        self._finish()
+        return self.log_f[:2 * self._m]
+
+    def _iterate(self, max_iter: int = 30) -> None:
+        """More chord iterations on the step's first iterate (refreshing the Jacobian)."""
+        m = self._m
+        f = self._f.copy()
+        aero1 = self.buf[6 * m:]
+        for it in range(1, max_iter):
             if min(f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
-            buf_x[:] = x
-            multiply(f, log(f), out=buf_flnf)
-            x_new = self._P @ buf
-            d = x_new - x
-            x = x_new
+            f_new = self._P @ np.concatenate([f, f * np.log(f), aero1])
+            d = f_new - f
+            f = f_new
             if float(d @ d) <= self.ACCEPT**2:
                 break
-            if it >= 1:
-                self._refresh(x)
+            self._refresh(f)
         else:
             raise RuntimeError(f"quasi-static equilibrium did not converge in {max_iter} iterations")
-        self.history = [x1, x0, x]
-        return x
+        self._f_guess += 3.0 * (f - self._f)  # the extrapolation from the accepted solution
+        self.buf[2 * m:3 * m] = f
+        self._f[:] = f

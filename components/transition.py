@@ -28,7 +28,6 @@ is the one-run step of the FMU path (the same matrices).
 
 from __future__ import annotations
 
-import math
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
@@ -42,6 +41,8 @@ N_INPUT = 5 + N_ROLLER
 #: relative error target of the roller-coupling correction (itself a few % of the state)
 _SWEEP_TOL = 1e-13
 _MAX_SWEEPS = 60
+#: rho**2 up to which s = 1, 2, ... sweeps reach _SWEEP_TOL (rho**(s + 1) <= _SWEEP_TOL)
+_SWEEP_RHO2 = tuple(_SWEEP_TOL ** (2.0 / (s + 1)) for s in range(1, _MAX_SWEEPS))
 
 _Q = slice(0, N_DOF)
 _V = slice(N_DOF, 2 * N_DOF)
@@ -142,13 +143,20 @@ class NewmarkTransition:
 
     def sweeps(self, c: np.ndarray) -> int:
         """Fixed-point sweeps for the roller coupling to reach round-off for factors ``c``."""
-        rho = float(c @ c) ** 0.5 * self._H_off_norm  # 2-norm >= max |c|
-        if rho == 0.0:
+        return self.sweeps_for_norm2(float(c.dot(c)))
+
+    def sweeps_for_norm2(self, cc: float) -> int:
+        """:meth:`sweeps` from ``cc = c @ c`` (the one-run step's path: no array call)."""
+        rho2 = cc * self._H_off_norm**2  # rho = |c|_2 |H_off|_inf >= max |c| |H_off|_inf
+        if rho2 == 0.0:
             return 0
-        if rho >= 0.5:
-            raise ValueError(f"contact stiffness change too large for the transition form (rho={rho:.3g})")
+        if rho2 >= 0.25:
+            raise ValueError(f"contact stiffness change too large for the transition form (rho={rho2**0.5:.3g})")
         # the error of the correction after s sweeps is rho**(s + 1) of it
-        return min(_MAX_SWEEPS, max(1, math.ceil(math.log(_SWEEP_TOL) / math.log(rho)) - 1))
+        for s, bound in enumerate(_SWEEP_RHO2, start=1):
+            if rho2 <= bound:
+                return s
+        return _MAX_SWEEPS
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1) -> np.ndarray:
