@@ -101,6 +101,44 @@ class ContactSet:
         return self.facing * (f - self.F_pre), k_t, f
 
 
+# The linear modes' step buffer: [y | d | X | u | tracker's remaining entries]
+_Y = slice(0, N_ROLLER)
+_D = slice(N_ROLLER, 2 * N_ROLLER)
+_X = slice(2 * N_ROLLER, 2 * N_ROLLER + N_STATE)
+_U = slice(_X.stop, _X.stop + N_INPUT)
+_TRACKER_SKIP = N_ROLLER  # the tracker's buffer starts at aero; e is skipped
+_Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 6 * N_ROLLER
+
+
+class _LinearConstants:
+    """Matrices and constants of the linear modes' one-run step (``ElevatorDynamics._step_linear``).
+
+    The stiffness factor ``c = D / (1 + D h)`` of the transition, ``D = k - k_ref`` with the
+    secant ``k = A / (L - ln f)`` (``HertzLineContact.secant_stiffness``, ``L = 1 + ln c_lim``),
+    is ``c = (a_n ln f + b_n) / (a_d ln f + b_d)`` with ``a_n = k_ref``, ``b_n = A - k_ref L``,
+    ``a_d = h k_ref - 1``, ``b_d = h b_n + L``; so ``c = rho ln(sigma_n f) / ln(sigma_d f)`` with
+    ``rho = a_n / a_d`` and ``sigma = exp(b / a)``: one division of two logarithms the tracker
+    provides. The step works with ``c / rho`` and absorbs ``rho`` into ``d`` and ``H_off``.
+    """
+
+    def __init__(self, dyn: "ElevatorDynamics") -> None:
+        tr, law = dyn.transition, dyn.contacts.law
+        A, L, k_ref, h = law._A, dyn.statics.log_c + 1.0, tr.k_ref, tr.h
+        a_n, b_n = k_ref, A - k_ref * L
+        a_d, b_d = h * k_ref - 1.0, h * b_n + L
+        self.rho = a_n / a_d
+        self.rho_max2 = float(np.max(self.rho**2))
+        self.sigma = (np.exp(b_n / a_n), np.exp(b_d / a_d))
+        self.A = A
+        self.L_k = L + np.log(self.sigma[0])  # k = A / (L_k - ln(sigma_n f))
+        T0d = tr.T0d  # [T0; gain E_e - T0_qr]
+        self.map = np.ascontiguousarray(np.vstack([self.rho[:, None] * T0d[N_STATE:], T0d[:N_STATE]]))
+        # y <- (c / rho) (d - rho H_off y) as one product on [y, d]
+        self.G = np.ascontiguousarray(np.hstack([-self.rho[:, None] * tr.H_off, np.eye(N_ROLLER)]))
+        self.Y = tr.Y
+        self.sweeps_for_norm2 = tr.sweeps_for_norm2
+
+
 class ElevatorDynamics:
     """Car--roller dynamics of the 17-DOF model, stepped with Newmark-beta.
 
@@ -144,21 +182,18 @@ class ElevatorDynamics:
         self._q_static_prev = np.zeros(N_DOF)
         self._n = 0
         self._t0 = 0.0
-        # linear modes: a step is z[:63] = map @ z[12:] on z = [d (12) | X (51) | u (17)], with
-        # X = [q, v, a] and u = [aero, e] at the end of the step; d = gain e - q_r0 drives the
-        # correction for k_c != k_ref (the transition's T0d with its rows swapped)
-        self._z = np.zeros(N_ROLLER + N_STATE + N_INPUT)
-        self._rows, self._cols = self._z[:N_ROLLER + N_STATE], self._z[N_ROLLER:]
-        self._d = self._z[:N_ROLLER]
-        self._X = self._z[N_ROLLER:N_ROLLER + N_STATE]
-        self._u = self._z[N_ROLLER + N_STATE:]
-        self._q_r = self._X[N_CAR:N_DOF]
-        self._e_in = self._u[5:]
+        # linear modes: one buffer z = [y | d | X | u | tracker] (see _LAYOUT); a step is the product
+        # z[d, X] = map @ z[X, u] with X = [q, v, a] and u = [aero, e] at the end of the step,
+        # d = rho (gain e - q_r0) driving the correction y for k_c != k_ref, and the tracker's
+        # product on z[u, tracker] (its aero is ours)
+        self._z = np.zeros(_Z_SIZE)
+        self._rows, self._cols = self._z[_D.start:_X.stop], self._z[_X.start:_U.stop]
+        self._y, self._yd = self._z[_Y], self._z[_Y.start:_D.stop]
+        self._d, self._X, self._u = self._z[_D], self._z[_X], self._z[_U]
+        self._q_r, self._e_in = self._X[N_CAR:N_DOF], self._u[5:]
         self._car_a, self._car_q = self._X[2 * N_DOF:2 * N_DOF + N_CAR], self._X[:N_CAR]
-        self._y1, self._y, self._hy = np.zeros(N_ROLLER), np.zeros(N_ROLLER), np.zeros(N_ROLLER)
-        self._ratio = np.zeros(2 * N_ROLLER)  # numerator and denominator of c (quasi-static)
-        self._map: np.ndarray | None = None
-        self._c: np.ndarray | None = None  # stiffness factor of the transition (None: k_ref)
+        self._hy = np.zeros(N_ROLLER)
+        self._c: np.ndarray | None = None  # scaled stiffness factor c / rho of the transition (None: k_ref)
         self._sweeps = 0
         self._aero_last: list[float] | None = None
         self._tracker: StaticTracker | None = None
@@ -167,6 +202,7 @@ class ElevatorDynamics:
         self._k_read: np.ndarray | None = None
         self._f_read: np.ndarray | None = None  # f_c of the current step once computed
         self._f_nonlinear = np.full(N_ROLLER, self.contacts.F_pre)
+        self._consts: _LinearConstants | None = None
 
     @property
     def transition(self) -> NewmarkTransition:
@@ -223,6 +259,12 @@ class ElevatorDynamics:
         raise RuntimeError(f"static contact equilibrium under aero loads {aero} did not converge")
 
     # -- quasi-static stiffness -------------------------------------------------------
+    @property
+    def _lin(self) -> _LinearConstants:
+        if self._consts is None:
+            self._consts = _LinearConstants(self)
+        return self._consts
+
     def _restart_static(self, aero: np.ndarray) -> None:
         """Solve from scratch; track from this solution while every contact holds (else k_c fixed here)."""
         f = self.static_contact_forces(aero)
@@ -233,10 +275,10 @@ class ElevatorDynamics:
                 pass
             else:
                 if self._tracker is None:
-                    self._tracker = StaticTracker(self.statics)
+                    self._tracker = StaticTracker(self.statics, self._lin.sigma, self._z[_U.start:],
+                                                  _TRACKER_SKIP)
                 self._tracker.reset(f)
-                self._tracker.aero[:] = aero
-                self._factor_from_log(self._tracker.log_f[:2 * N_ROLLER])
+                self._factor_from_tracker()
                 return
         else:
             log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
@@ -244,73 +286,42 @@ class ElevatorDynamics:
         self._set_stiffness(self.contacts.secant(f))
 
     def _quasi_static_factor(self) -> None:
-        """k_c and the transition factor c under the aero load in the input buffer."""
+        """k_c and the transition factor under the aero load in the input buffer."""
         tracker = self._tracker
         if tracker is not None:
-            tracker.aero[:] = self._u[:5]
             try:
-                self._factor_from_log(tracker.track())
-                return
+                tracker.track()
             except (ValueError, RuntimeError, np.linalg.LinAlgError):
                 pass  # contact lost or no convergence: solve from scratch
+            else:
+                self._factor_from_tracker()
+                return
         aero = self._u[:5].copy()
         key = aero.tolist()
         if key != self._aero_last or self._tracker is not None:
             self._aero_last = key
             self._restart_static(aero)
 
-    @property
-    def _ratio_coefs(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(a, b)`` (24,) with ``[num, den] = a ln[f, f] + b`` and ``c = num / den``.
-
-        ``k = A / (L - ln f)`` (``HertzLineContact.secant_stiffness``, ``L = 1 + ln c_lim``) in
-        ``c = D / (1 + D h)``, ``D = k - k_ref``: ``c = (k_ref ln f + A - k_ref L) /
-        ((h k_ref - 1) ln f + h (A - k_ref L) + L)``.
-        """
-        coefs = getattr(self, "_ratio_cache", None)
-        if coefs is None:
-            tr = self.transition
-            A, L, k_ref, h = self.contacts.law._A, self.statics.log_c + 1.0, tr.k_ref, tr.h
-            alpha = A - k_ref * L
-            coefs = self._ratio_cache = (np.concatenate([k_ref, h * k_ref - 1.0]),
-                                         np.concatenate([alpha, h * alpha + L]))
-        return coefs
-
-    def _factor_from_log(self, log_ff: np.ndarray) -> None:
-        """The transition factor c (12,) from ``ln [f, f]`` (24,) of contact forces f > 0 [N].
-
-        k_c follows the tracker (computed when read).
-        """
-        a, b = self._ratio_coefs
-        ratio = self._ratio
-        np.multiply(a, log_ff, out=ratio)
-        ratio += b
+    def _factor_from_tracker(self) -> None:
+        """The scaled transition factor ``c / rho`` from the tracker's logarithms (k_c follows when read)."""
+        logs = self._tracker.log_scaled
         if self._c is None or self._k is not None:
             self._c = np.zeros(N_ROLLER)
-            self._map = self._correction_map
-        np.divide(ratio[:N_ROLLER], ratio[N_ROLLER:], out=self._c)
+        c = np.divide(logs[:N_ROLLER], logs[N_ROLLER:], out=self._c)
         self._k = None
-        self._sweeps = self.transition.sweeps_for_norm2(self._c.dot(self._c))
+        lin = self._lin
+        self._sweeps = lin.sweeps_for_norm2(c.dot(c) * lin.rho_max2)
 
     def _set_stiffness(self, k: np.ndarray) -> None:
-        """Step with the contact stiffness ``k`` (12,) [N/m] (``None`` factor at ``k_ref``)."""
+        """Step with the contact stiffness ``k`` (12,) [N/m] (no correction at ``k_ref``)."""
         tr = self.transition
         self._k = np.array(k, dtype=float)
         if np.array_equal(self._k, tr.k_ref):
             self._c, self._sweeps = None, 0
         else:
-            self._c = tr.stiffness_factor(self._k)
-            self._sweeps = tr.sweeps(self._c)
-        self._map = self._correction_map
-
-    @property
-    def _correction_map(self) -> np.ndarray:
-        """``[gain E_e - T0_qr; T0]`` (63, 68): ``[d, X0]`` from ``[X_n, u_{n+1}]`` (the step's one product)."""
-        m = getattr(self, "_map_cache", None)
-        if m is None:
-            T0d = self.transition.T0d
-            m = self._map_cache = np.ascontiguousarray(np.vstack([T0d[N_STATE:], T0d[:N_STATE]]))
-        return m
+            c = tr.stiffness_factor(self._k)
+            self._sweeps = tr.sweeps(c)
+            self._c = c / self._lin.rho
 
     # -- contact outputs ------------------------------------------------------------
     @property
@@ -321,7 +332,8 @@ class ElevatorDynamics:
         if self._k is not None:
             return self._k
         if self._k_read is None:  # quasi-static: the secant of the tracked forces
-            self._k_read = self.contacts.law._A / (self.statics.log_c + 1.0 - self._tracker.log_f[N_ROLLER:2 * N_ROLLER])
+            lin = self._lin
+            self._k_read = lin.A / (lin.L_k - self._tracker.log_scaled[:N_ROLLER])
         return self._k_read
 
     @property
@@ -400,20 +412,19 @@ class ElevatorDynamics:
         self._step_linear()
 
     def _step_linear(self) -> None:
-        """Linear modes: step ``z = [d, X_n, u_{n+1}]`` to ``X_{n+1}``."""
+        """Linear modes: step ``z = [y, d, X_n, u_{n+1}]`` to ``X_{n+1}``."""
         if self.mode == "quasi_static":
             self._quasi_static_factor()
-        self._map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
+        lin = self._lin
+        lin.map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
         c = self._c
-        if c is not None:  # the roller correction y = D (gain e - q_r) (module docstring of transition)
-            y1, y, hy = self._y1, self._y, self._hy
-            np.multiply(c, self._d, out=y1)
-            y_k, H_off = y1, self.transition.H_off
+        if c is not None:  # the roller correction (module docstring of components.transition)
+            y, yd, hy, G = self._y, self._yd, self._hy, lin.G
+            np.multiply(c, self._d, out=y)
             for _ in range(self._sweeps):
-                H_off.dot(y_k, hy)
-                np.multiply(c, hy, out=hy)
-                y_k = np.subtract(y1, hy, out=y)
-            self._X += self.transition.Y.dot(y_k)
+                G.dot(yd, hy)  # d - rho H_off y
+                np.multiply(c, hy, out=y)
+            self._X += lin.Y.dot(y)
         self._k_read = self._f_read = None
         self._n += 1
 
@@ -521,7 +532,6 @@ class ElevatorDynamics:
             self._c = None
         else:
             self._c = np.array(state["c"], float)
-        self._map = self._correction_map
         self._sweeps = int(state["sweeps"])
         self._aero_last = None if state["aero_last"] is None else list(state["aero_last"])
         self._k_read = self._f_read = None

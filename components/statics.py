@@ -150,26 +150,35 @@ class StaticTracker:
     is refreshed when a step needs more than two iterations, so the contraction
     stays ~1e-4 and the accepted solution is within ~1e-12 N of the root.
 
-    A step is one matrix-vector product on the buffer :attr:`buf`, laid out so
-    that its result lands where the next step reads it::
+    A step is one matrix-vector product on the buffer ``buf``, laid out so that
+    its result lands where the next step reads it::
 
-        [d (12) | f_prev | f_dup | f | f_guess | g = f_guess ln f_guess | aero (5) | 1]
+        [aero (5) | skip | 1 | f_prev | f | g | f_guess | s_1 f | s_2 f ...]     (12 each)
 
-    The product writes ``[d, f_prev, f_dup, f, f_guess]`` (``d = f - f_guess``,
-    ``f_dup = f``) from ``[f_prev, f_dup, f, f_guess, g, aero, 1]``; one ``log``
-    of ``[f_dup, f, f_guess]`` then gives ``ln f`` twice (for the caller's
-    stiffness map, see :meth:`track`) and ``g`` of the next step.
+    The product reads ``[aero .. f_guess]`` with ``g = f_guess ln f_guess`` and
+    writes ``[f_prev, f, d, f_guess, s_1 f, ...]`` (``d = f - f_guess`` lands in
+    the slot of ``g``), and one ``log`` of ``[f_guess, s_1 f, ...]`` gives the
+    next ``g`` and :attr:`log_scaled`: a caller's functions affine in ``ln f``,
+    ``a ln f + b = a ln(f e^(b/a))``, at the price of one multiplication.
 
     Parameters
     ----------
     statics : CondensedStatics
         The condensed equations.
+    scales : sequence of ndarray (12,)
+        Positive factors ``s_k`` of the forces whose logarithms :attr:`log_scaled` holds.
+    buf : ndarray, optional
+        The buffer (a view into the caller's array: the ``skip`` entries after
+        ``aero`` are the caller's, unused here); by default its own.
+    skip : int
+        Entries between ``aero`` and ``1`` in ``buf``.
     """
 
     #: accept once a chord correction is below this [N]: the remaining error is ~1e-4 of it
     ACCEPT = 1e-7
 
-    def __init__(self, statics: CondensedStatics) -> None:
+    def __init__(self, statics: CondensedStatics, scales: tuple[np.ndarray, ...] = (),
+                 buf: np.ndarray | None = None, skip: int = 0) -> None:
         self.statics = st = statics
         m = self._m = st.Gs.shape[0]
         n = N_CAR + m
@@ -178,17 +187,24 @@ class StaticTracker:
         self._b0 = np.concatenate([-st._r1_const, -st._r2_const])
         self._N = np.zeros((n, m))
         self._N[N_CAR:] = st.inv_A * np.eye(m)
-        self.buf = np.zeros(6 * m + 6)
-        self.buf[-1] = 1.0
-        self.aero = self.buf[6 * m:6 * m + 5]
-        self.log_f = np.zeros(3 * m)  # ln [f_dup, f, f_guess]
-        self._rows, self._cols = self.buf[:5 * m], self.buf[m:]
-        self._d, self._f, self._f_guess = self.buf[:m], self.buf[3 * m:4 * m], self.buf[4 * m:5 * m]
-        self._positive = self.buf[3 * m:5 * m]
-        self._logged = self.buf[2 * m:5 * m]
-        self._g = self.buf[5 * m:6 * m]
+        self._scales = [np.asarray(s, dtype=float) for s in scales]
+        o = self._o = 5 + skip + 1  # offset of f_prev
+        size = o + (4 + len(scales)) * m
+        self.buf = np.zeros(size) if buf is None else buf
+        if self.buf.shape != (size,):
+            raise ValueError(f"buf must have shape ({size},), got {self.buf.shape}")
+        self.buf[o - 1] = 1.0
+        self.aero = self.buf[:5]
+        self.log_f = np.zeros((1 + len(scales)) * m)  # ln [f_guess, s_1 f, ...]
+        self.log_scaled = self.log_f[m:]
+        self._cols, self._rows = self.buf[:o + 4 * m], self.buf[o:]
+        self._f = self.buf[o + m:o + 2 * m]
+        self._g = self._d = self.buf[o + 2 * m:o + 3 * m]
+        self._f_guess = self.buf[o + 3 * m:o + 4 * m]
+        self._logged = self.buf[o + 3 * m:]
+        self._scaled = [self.buf[o + (4 + k) * m:o + (5 + k) * m] for k in range(len(scales))]
         self._P: np.ndarray | None = None  # chord map (m, 2m + 6) on [f, f ln f, aero, 1]
-        self._R: np.ndarray | None = None  # the buffer step (5m, 5m + 6)
+        self._R: np.ndarray | None = None  # the buffer step
         self.refreshes = 0
 
     @property
@@ -198,10 +214,13 @@ class StaticTracker:
 
     def reset(self, f: np.ndarray) -> None:
         """Start tracking from the solution ``f`` (12,) [N] (all > 0)."""
-        m = self._m
-        for k in range(1, 5):
-            self.buf[k * m:(k + 1) * m] = f
-        self._refresh(np.asarray(f, dtype=float))
+        f = np.asarray(f, dtype=float)
+        o, m = self._o, self._m
+        self.buf[o:o + 2 * m] = np.concatenate([f, f])
+        self._f_guess[:] = f
+        for s, view in zip(self._scales, self._scaled):
+            view[:] = s * f
+        self._refresh(f)
         self._finish()
 
     def get_state(self) -> dict:
@@ -227,34 +246,35 @@ class StaticTracker:
         self.refreshes += 1
 
     def _set_chord(self, P: np.ndarray) -> None:
-        """The buffer step for the chord map ``P`` (m, 2m + 6)."""
-        m = self._m
+        """The buffer step for the chord map ``P`` (m, 2m + 6) on ``[f, f ln f, aero, 1]``."""
+        o, m = self._o, self._m
         eye = np.eye(m)
-        R = np.zeros((5 * m, 5 * m + 6))
-        # columns: f_prev 0:m, f_dup m:2m, f 2m:3m, f_guess 3m:4m, g 4m:5m, aero, 1
-        new = np.zeros((m, 5 * m + 6))
-        new[:, 3 * m:] = P
-        R[:m] = new
-        R[:m, 3 * m:4 * m] -= eye                         # d = f_new - f_guess
-        R[m:2 * m, 2 * m:3 * m] = eye                     # f_prev <- f
-        R[2 * m:3 * m] = new                              # f_dup <- f_new
-        R[3 * m:4 * m] = new                              # f <- f_new
-        R[4 * m:] = 3.0 * new                             # f_guess <- 3 f_new - 3 f + f_prev
-        R[4 * m:, 2 * m:3 * m] -= 3.0 * eye
-        R[4 * m:, :m] += eye
+        f_prev, f, g, f_guess = (slice(o + k * m, o + (k + 1) * m) for k in range(4))
+        new = np.zeros((m, o + 4 * m))  # f_new = P @ [f_guess, g, aero, 1]
+        new[:, f_guess], new[:, g], new[:, :5], new[:, o - 1] = P[:, :m], P[:, m:2 * m], P[:, 2 * m:-1], P[:, -1]
+        R = np.zeros((self.buf.size - o, o + 4 * m))
+        R[:m, f] = eye                                    # f_prev <- f
+        R[m:2 * m] = new                                  # f <- f_new
+        R[2 * m:3 * m] = new                              # d = f_new - f_guess
+        R[2 * m:3 * m, f_guess] -= eye
+        R[3 * m:4 * m] = 3.0 * new                        # f_guess <- 3 f_new - 3 f + f_prev
+        R[3 * m:4 * m, f] -= 3.0 * eye
+        R[3 * m:4 * m, f_prev] += eye
+        for k, s in enumerate(self._scales):              # s_k f_new
+            R[(4 + k) * m:(5 + k) * m] = s[:, None] * new
         self._P, self._R = P, R
 
     def _finish(self) -> None:
-        """``ln [f_dup, f, f_guess]`` and the next ``g``; ``ValueError`` if a contact force is not positive."""
-        if min(self._positive.tolist()) <= 0.0:
+        """The logarithms and the next ``g``; ``ValueError`` if a contact force is not positive."""
+        if min(self._logged.tolist()) <= 0.0:
             if min(self._f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
             self._f_guess[:] = self._f  # near lift-off: no extrapolation across f = 0
         np.log(self._logged, out=self.log_f)
-        np.multiply(self._f_guess, self.log_f[2 * self._m:], out=self._g)
+        np.multiply(self._f_guess, self.log_f[:self._m], out=self._g)
 
-    def track(self) -> np.ndarray:
-        """Advance to the load in :attr:`aero`; returns ``ln [f, f]`` (24,) (a view, valid until the next call).
+    def track(self) -> None:
+        """Advance to the load in :attr:`aero`: :attr:`f` and :attr:`log_scaled` at the new load.
 
         ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost),
         ``RuntimeError`` without convergence.
@@ -264,14 +284,12 @@ class StaticTracker:
         if d.dot(d) > self.ACCEPT**2:
             self._iterate()
         self._finish()
-        return self.log_f[:2 * self._m]
 
     def _iterate(self, max_iter: int = 30) -> None:
         """More chord iterations on the step's first iterate (refreshing the Jacobian)."""
-        m = self._m
         f = self._f.copy()
-        aero1 = self.buf[6 * m:]
-        for it in range(1, max_iter):
+        aero1 = np.append(self.aero, 1.0)
+        for _ in range(1, max_iter):
             if min(f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
             f_new = self._P @ np.concatenate([f, f * np.log(f), aero1])
@@ -283,5 +301,6 @@ class StaticTracker:
         else:
             raise RuntimeError(f"quasi-static equilibrium did not converge in {max_iter} iterations")
         self._f_guess += 3.0 * (f - self._f)  # the extrapolation from the accepted solution
-        self.buf[2 * m:3 * m] = f
         self._f[:] = f
+        for s, view in zip(self._scales, self._scaled):
+            view[:] = s * f
