@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from operator import itemgetter
-from typing import Any, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
@@ -109,34 +109,161 @@ def _codes(names: Sequence[str]) -> str:
     return ", ".join(f"{i} {name}" for i, name in enumerate(names))
 
 
+def _getter(keys: Sequence[Any]) -> Callable[[Any], tuple]:
+    """``itemgetter`` that always returns a tuple."""
+    if len(keys) == 1:
+        return lambda values, key=keys[0]: (values[key],)
+    return itemgetter(*keys)
+
+
+_INPUT_INDEX = {name: i for i, name in enumerate(INPUT_NAMES)}
+_OUTPUT_INDEX = {name: i for i, name in enumerate(OUTPUT_NAMES)}
+_N_CAR_OUTPUTS = 10  # a_cx .. theta_z: what a master reads every step
+
+
 class ElevatorDynamics(AdapterSlave):
-    """FMI 2.0 co-simulation slave: aero loads + rail excitation -> car vibration."""
+    """FMI 2.0 co-simulation slave: aero loads + rail excitation -> car vibration.
+
+    Fast value access (the wrapper's bridge asks :meth:`real_writer` /
+    :meth:`real_reader` once per value-reference list): inputs go into the input
+    buffer ``u`` (17,) and outputs are computed from the model when read.
+    ``self.values`` stays the one view of every variable: reading it (any
+    access, pythonfmu's getters and setters, FMU state) first brings it up to
+    date with the buffer and the model, and while no fast write is pending it
+    is the inputs' master copy (``doStep`` reads it).
+    """
 
     FMU_NAME = "ElevatorDynamics"
     description = ("17-DOF horizontal ride-vibration model of a super high-speed elevator car with "
                    "Hertz roller contact, Newmark-beta integration (Qin & Yang 2021)")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=22.0, step_size=_DEFAULT_STEP)
 
+    # class defaults: AdapterSlave.__init__ fills self.values before ours runs
+    _inputs_ahead = False  # fast writes in u that self.values does not have yet
+    _outputs_behind = False  # self.values lacks the model's current outputs
+    _check_inputs = False  # a fast write may have brought a non-finite input
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.model: DynamicsModel | None = None
         self.model_key: tuple | None = None
+        self.u = np.zeros(len(INPUT_NAMES))
         self.u_init = np.zeros(len(INPUT_NAMES))
         self.u_prev = np.zeros(len(INPUT_NAMES))
+        self._n_sub = 1  # substeps, fixed at initialization
+        self._n_comm = 0  # communication steps done since the start
+        self._t_expected = 0.0  # the communication point of the next doStep
+        self._out_list: list[float] | None = None  # outputs of the current step once computed
+
+    @property
+    def values(self) -> dict[str, Any]:
+        """Variable values by FMI name (up to date with the input buffer and the model)."""
+        if self._inputs_ahead or self._outputs_behind:
+            self._sync_values()
+        return self._values
+
+    @values.setter
+    def values(self, values: dict[str, Any]) -> None:
+        self._values = values
+
+    def _sync_values(self) -> None:
+        values = self._values
+        if self._inputs_ahead:
+            self._inputs_ahead = False
+            values.update(zip(INPUT_NAMES, self.u.tolist()))
+        if self._outputs_behind:
+            self._outputs_behind = False
+            values.update(zip(OUTPUT_NAMES, self._outputs()))
+
+    def _outputs(self) -> list[float]:
+        """The model's outputs (``N_OUTPUTS``) in :data:`OUTPUT_NAMES` order."""
+        if self._out_list is None:
+            self._out_list = self.model.outputs().tolist()
+        return self._out_list
 
     @classmethod
     def variable_specs(cls) -> Sequence[VarSpec]:
         return (_parameters() + tuple(_input_spec(n) for n in INPUT_NAMES)
                 + tuple(_output_spec(n) for n in OUTPUT_NAMES))
 
+    # -- fast value access (fmus._bridge) ---------------------------------------------
+    def real_writer(self, vrs: Sequence[int]) -> Optional[Callable[[tuple], None]]:
+        """Inputs straight into ``u``; any other list through the variables' setters."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        if not all(name in _INPUT_INDEX for name in names):
+            return super().real_writer(vrs)  # its setters go through self.values
+        u = self.u
+        index = [_INPUT_INDEX[name] for name in names]
+        target: Any = slice(None) if index == list(range(len(INPUT_NAMES))) else np.array(index)
+
+        def write_inputs(new: tuple) -> None:
+            if not self._inputs_ahead:  # self.values holds the inputs: start from them
+                self._load_inputs()
+            u[target] = new
+            self.dirty = True
+            if not math.isfinite(sum(new)):
+                self._check_inputs = True
+
+        return write_inputs
+
+    def real_reader(self, vrs: Sequence[int]) -> Optional[Callable[[], tuple]]:
+        """Outputs from the model when read; lists with other variables through ``self.values``."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        has_output = any(name in _OUTPUT_INDEX for name in names)
+        if not all(name in _OUTPUT_INDEX for name in names):
+            get_named = _getter(names)
+
+            def read_values() -> tuple:
+                if has_output and self.phase == "initialization" and self.dirty:
+                    self._initialize_now(final=False)  # as the output getters do
+                return get_named(self.values)
+
+            return read_values
+        get_named = _getter(names)
+        get = _getter([_OUTPUT_INDEX[name] for name in names])
+        car = names == list(OUTPUT_NAMES[:_N_CAR_OUTPUTS])
+
+        def read() -> tuple:
+            if self.phase == "initialization" and self.dirty:
+                self._initialize_now(final=False)  # as the output getters do
+            if not self._outputs_behind:  # no model output newer than self.values
+                return get_named(self._values)
+            if car:
+                return tuple(self.model.car_outputs())
+            return get(self._outputs())
+
+        return read
+
+    def _load_inputs(self) -> None:
+        """``u`` from ``self.values`` (when no fast write is pending)."""
+        self.u[:] = _GET_INPUTS(self._values)
+        self._inputs_ahead = True
+        self._check_inputs = True
+
     # -- model construction ---------------------------------------------------------
     def _inputs(self) -> np.ndarray:
-        """Current inputs (17,) in ``AERO_NAMES + EXCITATION_NAMES`` order (``StepError`` if not finite)."""
-        values = _GET_INPUTS(self.values)
+        """Current inputs (17,) in ``AERO_NAMES + EXCITATION_NAMES`` order (``StepError`` if not finite).
+
+        ``u`` itself after fast writes (do not keep it), else a new array.
+        """
+        if self._inputs_ahead:
+            if self._check_inputs:
+                self._raise_unless_finite(self.u.tolist())
+                self._check_inputs = False
+            return self.u
+        values = _GET_INPUTS(self._values)
+        self._raise_unless_finite(values)
+        return np.array(values, dtype=float)
+
+    @staticmethod
+    def _raise_unless_finite(values: Sequence[float]) -> None:
         if not math.isfinite(sum(values)):
             bad = [name for name, x in zip(INPUT_NAMES, values) if not math.isfinite(x)]
             raise StepError(f"inputs must be finite: {', '.join(bad) or 'their sum overflows'}")
-        return np.array(values, dtype=float)
 
     def _substeps(self) -> int:
         substeps = int(self.values["substeps"])
@@ -164,24 +291,28 @@ class ElevatorDynamics(AdapterSlave):
         """(Re)build the model with step ``dt`` and initialize it from the initial inputs."""
         self.model = self._make_model(dt)
         self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
+        self._n_comm = 0
         self._publish()
 
     def _publish(self) -> None:
-        self.values.update(zip(OUTPUT_NAMES, self.model.outputs().tolist()))
+        """The model's outputs are the current ones (computed when read)."""
+        self._out_list = None
+        self._outputs_behind = True
+        self._t_expected = self.t_start + self._n_comm * self.step_size if self.step_size else self.t_start
 
     # -- FMI hooks ------------------------------------------------------------------
     def _initialize(self) -> None:
-        self._substeps()
-        self.u_init = self._inputs()
+        self._n_sub = self._substeps()
+        self.u_init = self._inputs().copy()
         self.u_prev = self.u_init.copy()
         # dt is unknown until the first doStep; the initial state does not depend on it
-        dt = _DEFAULT_STEP / self._substeps()
+        dt = _DEFAULT_STEP / self._n_sub
         self._start(dt)
 
     def _fix_step_size(self, step_size: float) -> None:
         if self.step_size is None:
             self.step_size = step_size
-            dt = step_size / self._substeps()
+            dt = step_size / self._n_sub
             if dt != self.model.dt:
                 self._start(dt)
         elif abs(step_size - self.step_size) > STEP_RTOL * self.step_size:
@@ -191,23 +322,35 @@ class ElevatorDynamics(AdapterSlave):
             )
 
     def _step(self, current_time: float, step_size: float) -> None:
+        if (step_size == self.step_size and self._n_sub == 1
+                and abs(current_time - self._t_expected) <= 1e-9 * max(step_size, abs(current_time))):
+            # the next grid point with the fixed step and one substep: what _checked_step checks
+            self.model.advance_inputs(self._inputs())
+        elif self._checked_step(current_time, step_size):
+            return
+        self._n_comm += 1
+        self._publish()
+
+    def _checked_step(self, current_time: float, step_size: float) -> bool:
+        """The step from any communication point (``True``: nothing to do)."""
         if self.step_size is not None and step_size <= STEP_RTOL * self.step_size:
-            return  # a sliver of a host's accumulated time (OMSimulator: t += h) before the stop time
+            return True  # a sliver of a host's accumulated time (OMSimulator: t += h) before the stop time
         self._fix_step_size(step_size)
         n = self.step_index(current_time, self.step_size)
-        substeps = self._substeps()
+        substeps = self._n_sub
         if n * substeps != self.model.n:
             raise StepError(
                 f"doStep at t={current_time!r} but the FMU is at t={self.t_start + self.model.n * self.model.dt!r} "
                 f"(communication point {self.model.n // substeps}); restore a saved FMU state to go back"
             )
-        u_new = self._inputs()
+        u_new = self._inputs().copy()
         model = self.model
         for k in range(1, substeps):
             model.advance_inputs(self.u_prev + (u_new - self.u_prev) * (k / substeps))
         model.advance_inputs(u_new)  # the last substep: the new inputs exactly
         self.u_prev = u_new
-        self._publish()
+        self._n_comm = n
+        return False
 
     def _get_internal_state(self) -> dict[str, Any]:
         return {
@@ -215,6 +358,8 @@ class ElevatorDynamics(AdapterSlave):
             "model": self.model.get_state(),
             "u_init": self.u_init.copy(),
             "u_prev": self.u_prev.copy(),
+            "n_sub": self._n_sub,
+            "n_comm": self._n_comm,
         }
 
     def _set_internal_state(self, state: dict[str, Any]) -> None:
@@ -226,4 +371,5 @@ class ElevatorDynamics(AdapterSlave):
             self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
         self.model.set_state(state["model"])
         self.u_prev = np.array(state["u_prev"], dtype=float)
+        self._n_sub, self._n_comm = int(state["n_sub"]), int(state["n_comm"])
         self._publish()
