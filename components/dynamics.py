@@ -110,6 +110,17 @@ _TRACKER_SKIP = N_ROLLER  # the tracker's buffer starts at aero; e is skipped
 _Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 6 * N_ROLLER
 
 
+def _cc_bound(tr: NewmarkTransition, sweeps: int, rho_max2: float) -> float:
+    """Largest ``|c / rho|^2`` for which :meth:`NewmarkTransition.sweeps` gives at most ``sweeps``."""
+    lo, hi = 0.0, 1.0
+    while tr.sweeps_for_norm2(hi * rho_max2) <= sweeps:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(60):  # bisection to a relative 1e-18
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if tr.sweeps_for_norm2(mid * rho_max2) <= sweeps else (lo, mid)
+    return lo
+
+
 class _LinearConstants:
     """Matrices and constants of the linear modes' one-run step (``ElevatorDynamics._step_linear``).
 
@@ -137,6 +148,9 @@ class _LinearConstants:
         self.G = np.ascontiguousarray(np.hstack([-self.rho[:, None] * tr.H_off, np.eye(N_ROLLER)]))
         self.Y = tr.Y
         self.sweeps_for_norm2 = tr.sweeps_for_norm2
+        # |c / rho|^2 up to which 1 and 2 sweeps reach round-off (the quasi-static steps' usual cases)
+        self.cc_one_sweep = _cc_bound(tr, 1, self.rho_max2)
+        self.cc_two_sweeps = _cc_bound(tr, 2, self.rho_max2)
 
 
 class ElevatorDynamics:
@@ -309,8 +323,13 @@ class ElevatorDynamics:
             self._c = np.zeros(N_ROLLER)
         c = np.divide(logs[:N_ROLLER], logs[N_ROLLER:], out=self._c)
         self._k = None
-        lin = self._lin
-        self._sweeps = lin.sweeps_for_norm2(c.dot(c) * lin.rho_max2)
+        cc, lin = c.dot(c), self._consts
+        if cc <= lin.cc_one_sweep:
+            self._sweeps = 1
+        elif cc <= lin.cc_two_sweeps:
+            self._sweeps = 2
+        else:
+            self._sweeps = lin.sweeps_for_norm2(cc * lin.rho_max2)
 
     def _set_stiffness(self, k: np.ndarray) -> None:
         """Step with the contact stiffness ``k`` (12,) [N/m] (no correction at ``k_ref``)."""
@@ -371,6 +390,8 @@ class ElevatorDynamics:
                                            internal_force=self._internal_force)
             self._update_nonlinear_outputs()
             return
+        if self._consts is None:
+            self._consts = _LinearConstants(self)
         self._set_stiffness(np.full(N_ROLLER, self.contacts.k_pre))
         self._u[:5], self._u[5:] = loads, e
         if self.mode == "quasi_static":
@@ -415,7 +436,7 @@ class ElevatorDynamics:
         """Linear modes: step ``z = [y, d, X_n, u_{n+1}]`` to ``X_{n+1}``."""
         if self.mode == "quasi_static":
             self._quasi_static_factor()
-        lin = self._lin
+        lin = self._consts
         lin.map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
         c = self._c
         if c is not None:  # the roller correction (module docstring of components.transition)

@@ -197,11 +197,14 @@ class StaticTracker:
         self.aero = self.buf[:5]
         self.log_f = np.zeros((1 + len(scales)) * m)  # ln [f_guess, s_1 f, ...]
         self.log_scaled = self.log_f[m:]
+        self._log_guess = self.log_f[:m]
+        self._accept2 = self.ACCEPT**2
         self._cols, self._rows = self.buf[:o + 4 * m], self.buf[o:]
         self._f = self.buf[o + m:o + 2 * m]
         self._g = self._d = self.buf[o + 2 * m:o + 3 * m]
         self._f_guess = self.buf[o + 3 * m:o + 4 * m]
         self._logged = self.buf[o + 3 * m:]
+        self._positive = self.buf[o + 3 * m:o + (5 if scales else 4) * m]
         self._scaled = [self.buf[o + (4 + k) * m:o + (5 + k) * m] for k in range(len(scales))]
         self._P: np.ndarray | None = None  # chord map (m, 2m + 6) on [f, f ln f, aero, 1]
         self._R: np.ndarray | None = None  # the buffer step
@@ -266,12 +269,12 @@ class StaticTracker:
 
     def _finish(self) -> None:
         """The logarithms and the next ``g``; ``ValueError`` if a contact force is not positive."""
-        if min(self._logged.tolist()) <= 0.0:
+        if min(self._logged.tolist()) <= 0.0 or min(self._f.tolist()) <= 0.0:
             if min(self._f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
             self._f_guess[:] = self._f  # near lift-off: no extrapolation across f = 0
         np.log(self._logged, out=self.log_f)
-        np.multiply(self._f_guess, self.log_f[:self._m], out=self._g)
+        np.multiply(self._f_guess, self._log_guess, out=self._g)
 
     def track(self) -> None:
         """Advance to the load in :attr:`aero`: :attr:`f` and :attr:`log_scaled` at the new load.
@@ -281,9 +284,13 @@ class StaticTracker:
         """
         self._R.dot(self._cols, self._rows)  # the output overlaps the input: numpy buffers it
         d = self._d
-        if d.dot(d) > self.ACCEPT**2:
+        if d.dot(d) > self._accept2:
             self._iterate()
-        self._finish()
+        if min(self._positive.tolist()) <= 0.0:  # f_guess or f (s_k > 0)
+            self._finish()  # raises or drops the extrapolation
+            return
+        np.log(self._logged, out=self.log_f)  # _finish, inlined: this runs every step in the FMU
+        np.multiply(self._f_guess, self._log_guess, out=self._g)
 
     def _iterate(self, max_iter: int = 30) -> None:
         """More chord iterations on the step's first iterate (refreshing the Jacobian)."""

@@ -21,6 +21,7 @@ Timing contract
 from __future__ import annotations
 
 import math
+import struct
 from operator import itemgetter
 from typing import Any, Callable, Optional, Sequence
 
@@ -196,12 +197,23 @@ class ElevatorDynamics(AdapterSlave):
             return super().real_writer(vrs)  # its setters go through self.values
         u = self.u
         index = [_INPUT_INDEX[name] for name in names]
-        target: Any = slice(None) if index == list(range(len(INPUT_NAMES))) else np.array(index)
+        if index == list(range(len(INPUT_NAMES))):  # all inputs in order: packed into u's memory
+            pack, n = struct.Struct(f"={len(index)}d").pack_into, len(index)
+
+            def store(new: tuple) -> None:
+                if len(new) != n:
+                    raise ValueError(f"{n} values expected, got {len(new)}")
+                pack(u, 0, *new)
+        else:
+            target = np.array(index)
+
+            def store(new: tuple) -> None:
+                u[target] = new
 
         def write_inputs(new: tuple) -> None:
             if not self._inputs_ahead:  # self.values holds the inputs: start from them
                 self._load_inputs()
-            u[target] = new
+            store(new)
             self.dirty = True
             if not math.isfinite(sum(new)):
                 self._check_inputs = True
