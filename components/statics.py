@@ -174,8 +174,8 @@ class StaticTracker:
         Entries between ``aero`` and ``1`` in ``buf``.
     """
 
-    #: accept once a chord correction is below this [N]: the remaining error is ~1e-4 of it
-    ACCEPT = 1e-7
+    #: accept once a chord correction is below this [N]: the remaining error is ~1e-4..1e-2 of it
+    ACCEPT = 1e-8
 
     def __init__(self, statics: CondensedStatics, scales: tuple[np.ndarray, ...] = (),
                  buf: np.ndarray | None = None, skip: int = 0) -> None:
