@@ -319,7 +319,7 @@ class ElevatorDynamics:
     def _factor_from_tracker(self) -> None:
         """The scaled transition factor ``c / rho`` from the tracker's logarithms (k_c follows when read)."""
         logs = self._tracker.log_scaled
-        if self._c is None or self._k is not None:
+        if self._c is None:
             self._c = np.zeros(N_ROLLER)
         c = np.divide(logs[:N_ROLLER], logs[N_ROLLER:], out=self._c)
         self._k = None

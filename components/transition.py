@@ -23,7 +23,8 @@ sweeps whose number follows from the contraction factor (to round-off).
 
 :func:`integrate` steps a batch of runs (states ``(B, 51)``): the monolithic
 runner (``B = 1``) and the ensemble runner share it; :meth:`NewmarkTransition.step`
-is the one-run step of the FMU path (the same matrices).
+is a one-run step, and :class:`components.dynamics.ElevatorDynamics` (the FMU's
+path) steps the same matrices on one buffer (``T0d`` with its rows swapped).
 """
 
 from __future__ import annotations
@@ -38,8 +39,9 @@ from components.newmark import NewmarkCoefficients
 
 N_STATE = 3 * N_DOF
 N_INPUT = 5 + N_ROLLER
-#: relative error target of the roller-coupling correction (itself a few % of the state)
-_SWEEP_TOL = 1e-13
+#: relative error target of the roller-coupling correction (itself a few % of the state, so
+#: ~1e-14 of it: the transition form's own round-off against the monolithic run)
+_SWEEP_TOL = 1e-12
 _MAX_SWEEPS = 60
 #: rho**2 up to which s = 1, 2, ... sweeps reach _SWEEP_TOL (rho**(s + 1) <= _SWEEP_TOL)
 _SWEEP_RHO2 = tuple(_SWEEP_TOL ** (2.0 / (s + 1)) for s in range(1, _MAX_SWEEPS))
