@@ -370,8 +370,6 @@ class ElevatorDynamics(AdapterSlave):
             "model": self.model.get_state(),
             "u_init": self.u_init.copy(),
             "u_prev": self.u_prev.copy(),
-            "n_sub": self._n_sub,
-            "n_comm": self._n_comm,
         }
 
     def _set_internal_state(self, state: dict[str, Any]) -> None:
@@ -383,5 +381,6 @@ class ElevatorDynamics(AdapterSlave):
             self.model.initialize(self.u_init[:5], self.u_init[5:], t0=self.t_start)
         self.model.set_state(state["model"])
         self.u_prev = np.array(state["u_prev"], dtype=float)
-        self._n_sub, self._n_comm = int(state["n_sub"]), int(state["n_comm"])
+        self._n_sub = self._substeps()  # a fixed parameter, restored with self.values
+        self._n_comm = self.model.n // self._n_sub
         self._publish()
