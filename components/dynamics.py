@@ -101,7 +101,8 @@ class ContactSet:
         return self.facing * (f - self.F_pre), k_t, f
 
 
-# The linear modes' step buffer: [y | d | X | u | tracker's remaining entries]
+# The linear modes' step buffer: [y | d | X0 | u | tracker's remaining entries]; the state is
+# X = X0 + Y y (X0 before the roller correction y, which the next step's product applies)
 _Y = slice(0, N_ROLLER)
 _D = slice(N_ROLLER, 2 * N_ROLLER)
 _X = slice(2 * N_ROLLER, 2 * N_ROLLER + N_STATE)
@@ -143,7 +144,14 @@ class _LinearConstants:
         self.A = A
         self.L_k = L + np.log(self.sigma[0])  # k = A / (L_k - ln(sigma_n f))
         T0d = tr.T0d  # [T0; gain E_e - T0_qr]
+        # [d, X0] of the next step from [X, u] (no correction pending) or from [y, d, X0, u] (X = X0 + Y y)
         self.map = np.ascontiguousarray(np.vstack([self.rho[:, None] * T0d[N_STATE:], T0d[:N_STATE]]))
+        self.map_y = np.ascontiguousarray(np.hstack([self.map[:, :N_STATE] @ tr.Y, np.zeros((len(self.map), N_ROLLER)),
+                                                     self.map]))
+        # X = X0 + Y y from [y, d, X0], and the rows of it the outputs read
+        self.X_map = np.hstack([tr.Y, np.zeros((N_STATE, N_ROLLER)), np.eye(N_STATE)])
+        self.car_map = np.ascontiguousarray(self.X_map[np.r_[2 * N_DOF:2 * N_DOF + N_CAR, 0:N_CAR]])
+        self.q_r_map = np.ascontiguousarray(self.X_map[N_CAR:N_DOF])
         # y <- (c / rho) (d - rho H_off y) as one product on [y, d]
         self.G = np.ascontiguousarray(np.hstack([-self.rho[:, None] * tr.H_off, np.eye(N_ROLLER)]))
         self.Y = tr.Y
@@ -202,10 +210,11 @@ class ElevatorDynamics:
         # product on z[u, tracker] (its aero is ours)
         self._z = np.zeros(_Z_SIZE)
         self._rows, self._cols = self._z[_D.start:_X.stop], self._z[_X.start:_U.stop]
+        self._cols_y = self._z[:_U.stop]
         self._y, self._yd = self._z[_Y], self._z[_Y.start:_D.stop]
-        self._d, self._X, self._u = self._z[_D], self._z[_X], self._z[_U]
-        self._q_r, self._e_in = self._X[N_CAR:N_DOF], self._u[5:]
-        self._car_a, self._car_q = self._X[2 * N_DOF:2 * N_DOF + N_CAR], self._X[:N_CAR]
+        self._d, self._X0, self._u = self._z[_D], self._z[_X], self._z[_U]
+        self._state_src = self._z[:_X.stop]  # [y, d, X0]
+        self._e_in = self._u[5:]
         self._hy = np.zeros(N_ROLLER)
         self._c: np.ndarray | None = None  # scaled stiffness factor c / rho of the transition (None: k_ref)
         self._sweeps = 0
@@ -334,6 +343,9 @@ class ElevatorDynamics:
     def _set_stiffness(self, k: np.ndarray) -> None:
         """Step with the contact stiffness ``k`` (12,) [N/m] (no correction at ``k_ref``)."""
         tr = self.transition
+        if self._c is not None:  # apply the pending correction: X0 = X, y = 0
+            self._X0[:] = self._consts.X_map.dot(self._state_src)
+            self._y[:] = 0.0
         self._k = np.array(k, dtype=float)
         if np.array_equal(self._k, tr.k_ref):
             self._c, self._sweeps = None, 0
@@ -361,7 +373,8 @@ class ElevatorDynamics:
         if self.mode == "nonlinear":
             return self._f_nonlinear
         if self._f_read is None:
-            self._f_read = self.contacts.F_pre + self.k_c * (self.model.facing * (self._q_r - self._e_in))
+            q_r = self._consts.q_r_map.dot(self._state_src)
+            self._f_read = self.contacts.F_pre + self.k_c * (self.model.facing * (q_r - self._e_in))
         return self._f_read
 
     # -- public stepping ------------------------------------------------------------
@@ -396,7 +409,7 @@ class ElevatorDynamics:
         self._u[:5], self._u[5:] = loads, e
         if self.mode == "quasi_static":
             self._restart_static(loads)
-        self._X[:] = self.transition.initial_state(loads, e, self.k_c)
+        self._X0[:] = self.transition.initial_state(loads, e, self.k_c)
 
     def step(self, loads_next: np.ndarray, e_next: np.ndarray) -> NewmarkState:
         """Advance one step ``dt`` with the loads (5,) and excitation (12,) at ``t + dt``."""
@@ -437,15 +450,16 @@ class ElevatorDynamics:
         if self.mode == "quasi_static":
             self._quasi_static_factor()
         lin = self._consts
-        lin.map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
         c = self._c
-        if c is not None:  # the roller correction (module docstring of components.transition)
+        if c is None:  # no correction (y = 0)
+            lin.map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
+        else:  # the roller correction y (module docstring of components.transition)
+            lin.map_y.dot(self._cols_y, self._rows)  # applies the last step's y
             y, yd, hy, G = self._y, self._yd, self._hy, lin.G
             np.multiply(c, self._d, out=y)
             for _ in range(self._sweeps):
                 G.dot(yd, hy)  # d - rho H_off y
                 np.multiply(c, hy, out=y)
-            self._X += lin.Y.dot(y)
         self._k_read = self._f_read = None
         self._n += 1
 
@@ -495,7 +509,7 @@ class ElevatorDynamics:
         self._require_started()
         if self.mode == "nonlinear":
             return self._stepper.state
-        X = self._X.copy()
+        X = self._consts.X_map.dot(self._state_src)
         return NewmarkState(self._n, X[:N_DOF], X[N_DOF:2 * N_DOF], X[2 * N_DOF:N_STATE])
 
     def car_outputs(self) -> list[float]:
@@ -503,7 +517,10 @@ class ElevatorDynamics:
         if self.mode == "nonlinear":
             s = self._stepper.state
             return s.a[:N_CAR].tolist() + s.q[:N_CAR].tolist()
-        return self._car_a.tolist() + self._car_q.tolist()
+        if self._c is None:  # no correction pending: X = X0
+            X0 = self._X0
+            return X0[2 * N_DOF:2 * N_DOF + N_CAR].tolist() + X0[:N_CAR].tolist()
+        return self._consts.car_map.dot(self._state_src).tolist()
 
     def outputs(self) -> np.ndarray:
         """Outputs (``N_OUTPUTS``,) in :data:`OUTPUT_NAMES` order.
@@ -514,7 +531,7 @@ class ElevatorDynamics:
         if self.mode == "nonlinear":
             s = self.state
             return np.concatenate([s.a[:N_CAR], s.q[:N_CAR], self.f_c, self.k_c])
-        return np.concatenate([self._car_a, self._car_q, self.f_c, self.k_c])
+        return np.concatenate([self._consts.car_map.dot(self._state_src), self.f_c, self.k_c])
 
     # -- state save/restore -----------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
