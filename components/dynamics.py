@@ -108,7 +108,7 @@ _D = slice(N_ROLLER, 2 * N_ROLLER)
 _X = slice(2 * N_ROLLER, 2 * N_ROLLER + N_STATE)
 _U = slice(_X.stop, _X.stop + N_INPUT)
 _TRACKER_SKIP = N_ROLLER  # the tracker's buffer starts at aero; e is skipped
-_Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 6 * N_ROLLER
+_Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 8 * N_ROLLER
 
 
 def _cc_bound(tr: NewmarkTransition, sweeps: int, rho_max2: float) -> float:
@@ -298,10 +298,11 @@ class ElevatorDynamics:
                 pass
             else:
                 if self._tracker is None:
-                    self._tracker = StaticTracker(self.statics, self._lin.sigma, self._z[_U.start:],
-                                                  _TRACKER_SKIP)
+                    lin = self._lin
+                    self._tracker = StaticTracker(self.statics, lin.sigma, self._z[_U.start:], _TRACKER_SKIP,
+                                                  weight=lin.cc_one_sweep**0.5 / StaticTracker.ACCEPT)
                 self._tracker.reset(f)
-                self._factor_from_tracker()
+                self._factor_from_tracker()  # the reset's check is 0: one sweep or as c needs
                 return
         else:
             log.warning("quasi-static contact lost on rollers %s", list(np.flatnonzero(f <= 0) + 1))
@@ -313,12 +314,11 @@ class ElevatorDynamics:
         tracker = self._tracker
         if tracker is not None:
             try:
-                tracker.track()
-            except (ValueError, RuntimeError, np.linalg.LinAlgError):
-                pass  # contact lost or no convergence: solve from scratch
-            else:
+                tracker.advance()
                 self._factor_from_tracker()
                 return
+            except (ValueError, RuntimeError, np.linalg.LinAlgError):
+                pass  # contact lost or no convergence: solve from scratch
         aero = self._u[:5].copy()
         key = aero.tolist()
         if key != self._aero_last or self._tracker is not None:
@@ -326,19 +326,24 @@ class ElevatorDynamics:
             self._restart_static(aero)
 
     def _factor_from_tracker(self) -> None:
-        """The scaled transition factor ``c / rho`` from the tracker's logarithms (k_c follows when read)."""
-        logs = self._tracker.log_scaled
-        if self._c is None:
-            self._c = np.zeros(N_ROLLER)
-        c = np.divide(logs[:N_ROLLER], logs[N_ROLLER:], out=self._c)
+        """The scaled transition factor ``c / rho`` from the tracker's first iterate (k_c follows when read).
+
+        ``c`` goes to the tracker's spare entries: one dot product of ``[w d, c]`` tells
+        that the iterate is accepted and one correction sweep suffices (the usual case).
+        """
+        tracker, lin = self._tracker, self._consts
+        logs = tracker.log_scaled
+        self._c = c = np.divide(logs[:N_ROLLER], logs[N_ROLLER:], out=tracker.spare)
         self._k = None
-        cc, lin = c.dot(c), self._consts
-        if cc <= lin.cc_one_sweep:
+        check = tracker.check
+        if check.dot(check) <= lin.cc_one_sweep:
             self._sweeps = 1
-        elif cc <= lin.cc_two_sweeps:
-            self._sweeps = 2
-        else:
-            self._sweeps = lin.sweeps_for_norm2(cc * lin.rho_max2)
+            return
+        if not tracker.converged():
+            tracker.refine()
+            np.divide(logs[:N_ROLLER], logs[N_ROLLER:], out=c)
+        cc = c.dot(c)
+        self._sweeps = 1 if cc <= lin.cc_one_sweep else lin.sweeps_for_norm2(cc * lin.rho_max2)
 
     def _set_stiffness(self, k: np.ndarray) -> None:
         """Step with the contact stiffness ``k`` (12,) [N/m] (no correction at ``k_ref``)."""

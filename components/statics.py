@@ -153,13 +153,15 @@ class StaticTracker:
     A step is one matrix-vector product on the buffer ``buf``, laid out so that
     its result lands where the next step reads it::
 
-        [aero (5) | skip | 1 | f_prev | f | g | f_guess | s_1 f | s_2 f ...]     (12 each)
+        [aero (5) | skip | 1 | f_prev | f | g | f_guess | s_1 f ... | w d | spare]     (12 each)
 
     The product reads ``[aero .. f_guess]`` with ``g = f_guess ln f_guess`` and
-    writes ``[f_prev, f, d, f_guess, s_1 f, ...]`` (``d = f - f_guess`` lands in
-    the slot of ``g``), and one ``log`` of ``[f_guess, s_1 f, ...]`` gives the
-    next ``g`` and :attr:`log_scaled`: a caller's functions affine in ``ln f``,
-    ``a ln f + b = a ln(f e^(b/a))``, at the price of one multiplication.
+    writes ``[f_prev, f, ., f_guess, s_1 f, ..., w d]`` (``d = f - f_guess``, the
+    correction, weighted by ``w``), and one ``log`` of ``[f_guess, s_1 f, ...]``
+    gives the next ``g`` and :attr:`log_scaled`: a caller's functions affine in
+    ``ln f``, ``a ln f + b = a ln(f e^(b/a))``, at the price of one
+    multiplication. The ``spare`` entries after ``w d`` are the caller's: one dot
+    product of :attr:`check` tests the convergence and the caller's own bound.
 
     Parameters
     ----------
@@ -172,13 +174,15 @@ class StaticTracker:
         ``aero`` are the caller's, unused here); by default its own.
     skip : int
         Entries between ``aero`` and ``1`` in ``buf``.
+    weight : float
+        ``w``, the weight of the correction in :attr:`check`.
     """
 
     #: accept once a chord correction is below this [N]: the remaining error is ~1e-4..1e-2 of it
     ACCEPT = 1e-8
 
     def __init__(self, statics: CondensedStatics, scales: tuple[np.ndarray, ...] = (),
-                 buf: np.ndarray | None = None, skip: int = 0) -> None:
+                 buf: np.ndarray | None = None, skip: int = 0, weight: float = 1.0) -> None:
         self.statics = st = statics
         m = self._m = st.Gs.shape[0]
         n = N_CAR + m
@@ -189,7 +193,8 @@ class StaticTracker:
         self._N[N_CAR:] = st.inv_A * np.eye(m)
         self._scales = [np.asarray(s, dtype=float) for s in scales]
         o = self._o = 5 + skip + 1  # offset of f_prev
-        size = o + (4 + len(scales)) * m
+        n_rows = (6 + len(scales)) * m  # f_prev .. spare
+        size = o + n_rows
         self.buf = np.zeros(size) if buf is None else buf
         if self.buf.shape != (size,):
             raise ValueError(f"buf must have shape ({size},), got {self.buf.shape}")
@@ -198,14 +203,19 @@ class StaticTracker:
         self.log_f = np.zeros((1 + len(scales)) * m)  # ln [f_guess, s_1 f, ...]
         self.log_scaled = self.log_f[m:]
         self._log_guess = self.log_f[:m]
-        self._accept2 = self.ACCEPT**2
-        self._cols, self._rows = self.buf[:o + 4 * m], self.buf[o:]
+        self._weight = float(weight)
+        self._accept2 = (self._weight * self.ACCEPT)**2
+        end_scaled = o + (4 + len(scales)) * m
+        self._cols, self._rows = self.buf[:o + 4 * m], self.buf[o:end_scaled + m]
         self._f = self.buf[o + m:o + 2 * m]
-        self._g = self._d = self.buf[o + 2 * m:o + 3 * m]
+        self._g = self.buf[o + 2 * m:o + 3 * m]
         self._f_guess = self.buf[o + 3 * m:o + 4 * m]
-        self._logged = self.buf[o + 3 * m:]
+        self._logged = self.buf[o + 3 * m:end_scaled]
         self._positive = self.buf[o + 3 * m:o + (5 if scales else 4) * m]
         self._scaled = [self.buf[o + (4 + k) * m:o + (5 + k) * m] for k in range(len(scales))]
+        self._d = self.buf[end_scaled:end_scaled + m]
+        self.spare = self.buf[end_scaled + m:]
+        self.check = self.buf[end_scaled:]  # [w d, spare]
         self._P: np.ndarray | None = None  # chord map (m, 2m + 6) on [f, f ln f, aero, 1]
         self._R: np.ndarray | None = None  # the buffer step
         self.refreshes = 0
@@ -223,6 +233,7 @@ class StaticTracker:
         self._f_guess[:] = f
         for s, view in zip(self._scales, self._scaled):
             view[:] = s * f
+        self._d[:] = 0.0  # converged
         self._refresh(f)
         self._finish()
 
@@ -255,17 +266,18 @@ class StaticTracker:
         f_prev, f, g, f_guess = (slice(o + k * m, o + (k + 1) * m) for k in range(4))
         new = np.zeros((m, o + 4 * m))  # f_new = P @ [f_guess, g, aero, 1]
         new[:, f_guess], new[:, g], new[:, :5], new[:, o - 1] = P[:, :m], P[:, m:2 * m], P[:, 2 * m:-1], P[:, -1]
-        R = np.zeros((self.buf.size - o, o + 4 * m))
+        n_scaled = len(self._scales)
+        R = np.zeros(((5 + n_scaled) * m, o + 4 * m))
         R[:m, f] = eye                                    # f_prev <- f
         R[m:2 * m] = new                                  # f <- f_new
-        R[2 * m:3 * m] = new                              # d = f_new - f_guess
-        R[2 * m:3 * m, f_guess] -= eye
         R[3 * m:4 * m] = 3.0 * new                        # f_guess <- 3 f_new - 3 f + f_prev
         R[3 * m:4 * m, f] -= 3.0 * eye
         R[3 * m:4 * m, f_prev] += eye
         for k, s in enumerate(self._scales):              # s_k f_new
             R[(4 + k) * m:(5 + k) * m] = s[:, None] * new
-        self._P, self._R = P, R
+        R[-m:] = self._weight * new                       # w d = w (f_new - f_guess)
+        R[-m:, f_guess] -= self._weight * eye
+        self._P, self._R = P, R  # (the rows of g are zero: g follows from the log)
 
     def _finish(self) -> None:
         """The logarithms and the next ``g``; ``ValueError`` if a contact force is not positive."""
@@ -282,15 +294,32 @@ class StaticTracker:
         ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost),
         ``RuntimeError`` without convergence.
         """
+        self.advance()
+        if not self.converged():
+            self.refine()
+
+    def advance(self) -> None:
+        """The step's first chord iterate (one product), its logarithms and the next ``g``.
+
+        Accepted if :meth:`converged` (one dot product; :attr:`check` tests it
+        together with the caller's bound), else :meth:`refine`.
+        """
         self._R.dot(self._cols, self._rows)  # the output overlaps the input: numpy buffers it
-        d = self._d
-        if d.dot(d) > self._accept2:
-            self._iterate()
         if min(self._positive.tolist()) <= 0.0:  # f_guess or f (s_k > 0)
             self._finish()  # raises or drops the extrapolation
             return
         np.log(self._logged, out=self.log_f)  # _finish, inlined: this runs every step in the FMU
         np.multiply(self._f_guess, self._log_guess, out=self._g)
+
+    def converged(self) -> bool:
+        """Whether the last iterate's correction is below :attr:`ACCEPT`."""
+        d = self._d
+        return bool(d.dot(d) <= self._accept2)
+
+    def refine(self) -> None:
+        """Iterate the step to convergence (after :meth:`advance`)."""
+        self._iterate()
+        self._finish()
 
     def _iterate(self, max_iter: int = 30) -> None:
         """More chord iterations on the step's first iterate (refreshing the Jacobian)."""
