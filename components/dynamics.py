@@ -226,6 +226,9 @@ class ElevatorDynamics:
         self._f_read: np.ndarray | None = None  # f_c of the current step once computed
         self._f_nonlinear = np.full(N_ROLLER, self.contacts.F_pre)
         self._consts: _LinearConstants | None = None
+        self._hot: tuple = ()  # the correction step's arrays (bound once)
+        self._tracked: tuple = ()  # the tracker's ln(s_n f), ln(s_d f), c and check (bound once)
+        self._quasi_static = self.mode == "quasi_static"
 
     @property
     def transition(self) -> NewmarkTransition:
@@ -282,11 +285,21 @@ class ElevatorDynamics:
         raise RuntimeError(f"static contact equilibrium under aero loads {aero} did not converge")
 
     # -- quasi-static stiffness -------------------------------------------------------
-    @property
-    def _lin(self) -> _LinearConstants:
+    def _constants(self) -> _LinearConstants:
+        """The linear modes' step constants (built on first use, with the step's bound arrays)."""
         if self._consts is None:
-            self._consts = _LinearConstants(self)
+            lin = self._consts = _LinearConstants(self)
+            self._hot = (lin.map_y, self._cols_y, self._rows, self._y, self._yd, self._hy, lin.G, self._d)
         return self._consts
+
+    def _new_tracker(self) -> StaticTracker:
+        """The tracker on the step buffer (its aero is ours, its spare entries hold c)."""
+        lin = self._constants()
+        tracker = self._tracker = StaticTracker(self.statics, lin.sigma, self._z[_U.start:], _TRACKER_SKIP,
+                                                weight=lin.cc_one_sweep**0.5 / StaticTracker.ACCEPT)
+        logs = tracker.log_scaled
+        self._tracked = (logs[:N_ROLLER], logs[N_ROLLER:], tracker.spare, tracker.check)
+        return tracker
 
     def _restart_static(self, aero: np.ndarray) -> None:
         """Solve from scratch; track from this solution while every contact holds (else k_c fixed here)."""
@@ -297,11 +310,8 @@ class ElevatorDynamics:
             except ValueError:  # no condensed start in contact (next to lift-off): keep the full one
                 pass
             else:
-                if self._tracker is None:
-                    lin = self._lin
-                    self._tracker = StaticTracker(self.statics, lin.sigma, self._z[_U.start:], _TRACKER_SKIP,
-                                                  weight=lin.cc_one_sweep**0.5 / StaticTracker.ACCEPT)
-                self._tracker.reset(f)
+                tracker = self._tracker if self._tracker is not None else self._new_tracker()
+                tracker.reset(f)
                 self._factor_from_tracker()  # the reset's check is 0: one sweep or as c needs
                 return
         else:
@@ -315,7 +325,12 @@ class ElevatorDynamics:
         if tracker is not None:
             try:
                 tracker.advance()
-                self._factor_from_tracker()
+                log_n, log_d, c, check = self._tracked
+                np.divide(log_n, log_d, out=c)  # _factor_from_tracker's usual case, inlined
+                if check.dot(check) <= self._consts.cc_one_sweep:
+                    self._c, self._k, self._sweeps = c, None, 1
+                else:
+                    self._factor_from_tracker()
                 return
             except (ValueError, RuntimeError, np.linalg.LinAlgError):
                 pass  # contact lost or no convergence: solve from scratch
@@ -357,7 +372,7 @@ class ElevatorDynamics:
         else:
             c = tr.stiffness_factor(self._k)
             self._sweeps = tr.sweeps(c)
-            self._c = c / self._lin.rho
+            self._c = c / self._constants().rho
 
     # -- contact outputs ------------------------------------------------------------
     @property
@@ -368,7 +383,7 @@ class ElevatorDynamics:
         if self._k is not None:
             return self._k
         if self._k_read is None:  # quasi-static: the secant of the tracked forces
-            lin = self._lin
+            lin = self._constants()
             self._k_read = lin.A / (lin.L_k - self._tracker.log_scaled[:N_ROLLER])
         return self._k_read
 
@@ -408,8 +423,7 @@ class ElevatorDynamics:
                                            internal_force=self._internal_force)
             self._update_nonlinear_outputs()
             return
-        if self._consts is None:
-            self._consts = _LinearConstants(self)
+        self._constants()
         self._set_stiffness(np.full(N_ROLLER, self.contacts.k_pre))
         self._u[:5], self._u[5:] = loads, e
         if self.mode == "quasi_static":
@@ -451,17 +465,16 @@ class ElevatorDynamics:
         self._step_linear()
 
     def _step_linear(self) -> None:
-        """Linear modes: step ``z = [y, d, X_n, u_{n+1}]`` to ``X_{n+1}``."""
-        if self.mode == "quasi_static":
+        """Linear modes: step ``z = [y, d, X0, u_{n+1}]`` to the next ``[y, d, X0]``."""
+        if self._quasi_static:
             self._quasi_static_factor()
-        lin = self._consts
         c = self._c
         if c is None:  # no correction (y = 0)
-            lin.map.dot(self._cols, self._rows)  # [d, X0]; the output overlaps the input: numpy buffers it
+            self._consts.map.dot(self._cols, self._rows)  # [d, X0]; output overlapping input: numpy buffers it
         else:  # the roller correction y (module docstring of components.transition)
-            lin.map_y.dot(self._cols_y, self._rows)  # applies the last step's y
-            y, yd, hy, G = self._y, self._yd, self._hy, lin.G
-            np.multiply(c, self._d, out=y)
+            map_y, cols_y, rows, y, yd, hy, G, d = self._hot
+            map_y.dot(cols_y, rows)  # applies the last step's y
+            np.multiply(c, d, out=y)
             for _ in range(self._sweeps):
                 G.dot(yd, hy)  # d - rho H_off y
                 np.multiply(c, hy, out=y)
@@ -581,6 +594,5 @@ class ElevatorDynamics:
         if state["static"] is None:
             self._tracker = None
         else:
-            if self._tracker is None:
-                self._tracker = StaticTracker(self.statics)
-            self._tracker.set_state(state["static"])
+            tracker = self._tracker if self._tracker is not None else self._new_tracker()
+            tracker.set_state(state["static"])

@@ -218,6 +218,7 @@ class StaticTracker:
         self.check = self.buf[end_scaled:]  # [w d, spare]
         self._P: np.ndarray | None = None  # chord map (m, 2m + 6) on [f, f ln f, aero, 1]
         self._R: np.ndarray | None = None  # the buffer step
+        self._hot: tuple = ()
         self.refreshes = 0
 
     @property
@@ -278,6 +279,8 @@ class StaticTracker:
         R[-m:] = self._weight * new                       # w d = w (f_new - f_guess)
         R[-m:, f_guess] -= self._weight * eye
         self._P, self._R = P, R  # (the rows of g are zero: g follows from the log)
+        self._hot = (R, self._cols, self._rows, self._positive, self._logged, self.log_f, self._f_guess,
+                     self._log_guess, self._g)
 
     def _finish(self) -> None:
         """The logarithms and the next ``g``; ``ValueError`` if a contact force is not positive."""
@@ -304,12 +307,13 @@ class StaticTracker:
         Accepted if :meth:`converged` (one dot product; :attr:`check` tests it
         together with the caller's bound), else :meth:`refine`.
         """
-        self._R.dot(self._cols, self._rows)  # the output overlaps the input: numpy buffers it
-        if min(self._positive.tolist()) <= 0.0:  # f_guess or f (s_k > 0)
+        R, cols, rows, positive, logged, log_f, f_guess, log_guess, g = self._hot  # bound once: every step
+        R.dot(cols, rows)  # the output overlaps the input: numpy buffers it
+        if min(positive.tolist()) <= 0.0:  # f_guess or f (s_k > 0)
             self._finish()  # raises or drops the extrapolation
             return
-        np.log(self._logged, out=self.log_f)  # _finish, inlined: this runs every step in the FMU
-        np.multiply(self._f_guess, self._log_guess, out=self._g)
+        np.log(logged, out=log_f)  # _finish, inlined
+        np.multiply(f_guess, log_guess, out=g)
 
     def converged(self) -> bool:
         """Whether the last iterate's correction is below :attr:`ACCEPT`."""

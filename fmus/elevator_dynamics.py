@@ -154,6 +154,7 @@ class ElevatorDynamics(AdapterSlave):
         self._n_sub = 1  # substeps, fixed at initialization
         self._n_comm = 0  # communication steps done since the start
         self._t_expected = 0.0  # the communication point of the next doStep
+        self._t_tolerance = 0.0
         self._out_list: list[float] | None = None  # outputs of the current step once computed
 
     @property
@@ -310,7 +311,8 @@ class ElevatorDynamics(AdapterSlave):
         """The model's outputs are the current ones (computed when read)."""
         self._out_list = None
         self._outputs_behind = True
-        self._t_expected = self.t_start + self._n_comm * self.step_size if self.step_size else self.t_start
+        t = self._t_expected = self.t_start + self._n_comm * self.step_size if self.step_size else self.t_start
+        self._t_tolerance = 1e-9 * max(self.step_size or 0.0, abs(t))  # as AdapterSlave.on_grid
 
     # -- FMI hooks ------------------------------------------------------------------
     def _initialize(self) -> None:
@@ -335,9 +337,9 @@ class ElevatorDynamics(AdapterSlave):
 
     def _step(self, current_time: float, step_size: float) -> None:
         if (step_size == self.step_size and self._n_sub == 1
-                and abs(current_time - self._t_expected) <= 1e-9 * max(step_size, abs(current_time))):
+                and abs(current_time - self._t_expected) <= self._t_tolerance):
             # the next grid point with the fixed step and one substep: what _checked_step checks
-            self.model.advance_inputs(self._inputs())
+            self.model.advance_inputs(self.u if self._inputs_ahead and not self._check_inputs else self._inputs())
         elif self._checked_step(current_time, step_size):
             return
         self._n_comm += 1
