@@ -108,7 +108,7 @@ _D = slice(N_ROLLER, 2 * N_ROLLER)
 _X = slice(2 * N_ROLLER, 2 * N_ROLLER + N_STATE)
 _U = slice(_X.stop, _X.stop + N_INPUT)
 _TRACKER_SKIP = N_ROLLER  # the tracker's buffer starts at aero; e is skipped
-_Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 8 * N_ROLLER
+_Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 9 * N_ROLLER  # StaticTracker: 5 slots, 2 scaled, d, spare
 
 
 def _cc_bound(tr: NewmarkTransition, sweeps: int, rho_max2: float) -> float:

@@ -139,24 +139,30 @@ class CondensedStatics:
         raise RuntimeError(f"quasi-static contact equilibrium did not converge in {max_iter} iterations")
 
 
+# StaticTracker's buffer slots (12 entries each) after [aero, skip, 1]
+_SLOT_F3, _SLOT_F2, _SLOT_F, _SLOT_G, _SLOT_GUESS, _SLOT_SCALED = range(6)
+
+
 class StaticTracker:
     """Quasi-static contact forces along a run, one load at a time (the FMU's path).
 
     The load changes little from step to step, so each solution starts from a
-    quadratic extrapolation of the last three and is corrected by chord
+    cubic extrapolation of the last four and is corrected by chord
     iterations ``f <- P @ [f, f ln f, aero, 1]`` (the only nonlinearity of the
     condensed equations is ``f ln f``; the car displacements are linear in the
     forces and drop out), with the Jacobian of a recent solution. The Jacobian
-    is refreshed when a step needs more than two iterations, so the contraction
-    stays ~1e-4 and the accepted solution is within ~1e-12 N of the root.
+    is refreshed when a step needs more than one iteration, so the contraction
+    stays small and the accepted solution is within ~1e-12 N of the root on a
+    smooth ride (~1e-10 N on a fast 0.4 s ramp to 150 N).
 
     A step is one matrix-vector product on the buffer ``buf``, laid out so that
     its result lands where the next step reads it::
 
-        [aero (5) | skip | 1 | f_prev | f | g | f_guess | s_1 f ... | w d | spare]     (12 each)
+        [aero (5) | skip | 1 | f_3 | f_2 | f | g | f_guess | s_1 f ... | w d | spare]     (12 each)
 
-    The product reads ``[aero .. f_guess]`` with ``g = f_guess ln f_guess`` and
-    writes ``[f_prev, f, ., f_guess, s_1 f, ..., w d]`` (``d = f - f_guess``, the
+    The product reads ``[aero .. f_guess]`` with ``g = f_guess ln f_guess`` and the
+    forces ``f_3, f_2`` of the steps before, and writes ``[f_3, f_2, f, ., f_guess,
+    s_1 f, ..., w d]`` (``d = f - f_guess``, the
     correction, weighted by ``w``), and one ``log`` of ``[f_guess, s_1 f, ...]``
     gives the next ``g`` and :attr:`log_scaled`: a caller's functions affine in
     ``ln f``, ``a ln f + b = a ln(f e^(b/a))``, at the price of one
@@ -192,9 +198,8 @@ class StaticTracker:
         self._N = np.zeros((n, m))
         self._N[N_CAR:] = st.inv_A * np.eye(m)
         self._scales = [np.asarray(s, dtype=float) for s in scales]
-        o = self._o = 5 + skip + 1  # offset of f_prev
-        n_rows = (6 + len(scales)) * m  # f_prev .. spare
-        size = o + n_rows
+        o = self._o = 5 + skip + 1  # offset of f_3
+        size = o + (_SLOT_SCALED + len(scales) + 2) * m  # f_3 .. spare
         self.buf = np.zeros(size) if buf is None else buf
         if self.buf.shape != (size,):
             raise ValueError(f"buf must have shape ({size},), got {self.buf.shape}")
@@ -205,14 +210,13 @@ class StaticTracker:
         self._log_guess = self.log_f[:m]
         self._weight = float(weight)
         self._accept2 = (self._weight * self.ACCEPT)**2
-        end_scaled = o + (4 + len(scales)) * m
-        self._cols, self._rows = self.buf[:o + 4 * m], self.buf[o:end_scaled + m]
-        self._f = self.buf[o + m:o + 2 * m]
-        self._g = self.buf[o + 2 * m:o + 3 * m]
-        self._f_guess = self.buf[o + 3 * m:o + 4 * m]
-        self._logged = self.buf[o + 3 * m:end_scaled]
-        self._positive = self.buf[o + 3 * m:o + (5 if scales else 4) * m]
-        self._scaled = [self.buf[o + (4 + k) * m:o + (5 + k) * m] for k in range(len(scales))]
+        slot = self._slot
+        end_scaled = slot(_SLOT_SCALED + len(scales)).start
+        self._cols, self._rows = self.buf[:slot(_SLOT_GUESS).stop], self.buf[o:end_scaled + m]
+        self._f, self._g, self._f_guess = self.buf[slot(_SLOT_F)], self.buf[slot(_SLOT_G)], self.buf[slot(_SLOT_GUESS)]
+        self._logged = self.buf[slot(_SLOT_GUESS).start:end_scaled]
+        self._positive = self.buf[slot(_SLOT_GUESS).start:slot(_SLOT_GUESS + (2 if scales else 1)).start]
+        self._scaled = [self.buf[slot(_SLOT_SCALED + k)] for k in range(len(scales))]
         self._d = self.buf[end_scaled:end_scaled + m]
         self.spare = self.buf[end_scaled + m:]
         self.check = self.buf[end_scaled:]  # [w d, spare]
@@ -220,6 +224,10 @@ class StaticTracker:
         self._R: np.ndarray | None = None  # the buffer step
         self._hot: tuple = ()
         self.refreshes = 0
+
+    def _slot(self, k: int) -> slice:
+        """The 12 entries of slot ``k`` (``_SLOT_*``) in ``buf``."""
+        return slice(self._o + k * self._m, self._o + (k + 1) * self._m)
 
     @property
     def f(self) -> np.ndarray:
@@ -229,9 +237,8 @@ class StaticTracker:
     def reset(self, f: np.ndarray) -> None:
         """Start tracking from the solution ``f`` (12,) [N] (all > 0)."""
         f = np.asarray(f, dtype=float)
-        o, m = self._o, self._m
-        self.buf[o:o + 2 * m] = np.concatenate([f, f])
-        self._f_guess[:] = f
+        for k in (_SLOT_F3, _SLOT_F2, _SLOT_F, _SLOT_GUESS):
+            self.buf[self._slot(k)] = f
         for s, view in zip(self._scales, self._scaled):
             view[:] = s * f
         self._d[:] = 0.0  # converged
@@ -262,20 +269,26 @@ class StaticTracker:
 
     def _set_chord(self, P: np.ndarray) -> None:
         """The buffer step for the chord map ``P`` (m, 2m + 6) on ``[f, f ln f, aero, 1]``."""
-        o, m = self._o, self._m
+        o, m, slot = self._o, self._m, self._slot
         eye = np.eye(m)
-        f_prev, f, g, f_guess = (slice(o + k * m, o + (k + 1) * m) for k in range(4))
-        new = np.zeros((m, o + 4 * m))  # f_new = P @ [f_guess, g, aero, 1]
+        f3, f2, f, g, f_guess = (slot(k) for k in (_SLOT_F3, _SLOT_F2, _SLOT_F, _SLOT_G, _SLOT_GUESS))
+        new = np.zeros((m, slot(_SLOT_GUESS).stop))  # f_new = P @ [f_guess, g, aero, 1]
         new[:, f_guess], new[:, g], new[:, :5], new[:, o - 1] = P[:, :m], P[:, m:2 * m], P[:, 2 * m:-1], P[:, -1]
         n_scaled = len(self._scales)
-        R = np.zeros(((5 + n_scaled) * m, o + 4 * m))
-        R[:m, f] = eye                                    # f_prev <- f
-        R[m:2 * m] = new                                  # f <- f_new
-        R[3 * m:4 * m] = 3.0 * new                        # f_guess <- 3 f_new - 3 f + f_prev
-        R[3 * m:4 * m, f] -= 3.0 * eye
-        R[3 * m:4 * m, f_prev] += eye
+        R = np.zeros(((_SLOT_SCALED + n_scaled + 1) * m, new.shape[1]))
+
+        def rows(k: int) -> slice:
+            return slice((k - _SLOT_F3) * m, (k - _SLOT_F3 + 1) * m)
+
+        R[rows(_SLOT_F3), f2] = eye                       # f_3 <- f_2
+        R[rows(_SLOT_F2), f] = eye                        # f_2 <- f
+        R[rows(_SLOT_F)] = new                            # f <- f_new
+        R[rows(_SLOT_GUESS)] = 4.0 * new                  # f_guess <- 4 f_new - 6 f + 4 f_2 - f_3
+        R[rows(_SLOT_GUESS), f] -= 6.0 * eye
+        R[rows(_SLOT_GUESS), f2] += 4.0 * eye
+        R[rows(_SLOT_GUESS), f3] -= eye
         for k, s in enumerate(self._scales):              # s_k f_new
-            R[(4 + k) * m:(5 + k) * m] = s[:, None] * new
+            R[rows(_SLOT_SCALED + k)] = s[:, None] * new
         R[-m:] = self._weight * new                       # w d = w (f_new - f_guess)
         R[-m:, f_guess] -= self._weight * eye
         self._P, self._R = P, R  # (the rows of g are zero: g follows from the log)
@@ -326,9 +339,11 @@ class StaticTracker:
         self._finish()
 
     def _iterate(self, max_iter: int = 30) -> None:
-        """More chord iterations on the step's first iterate (refreshing the Jacobian)."""
+        """More chord iterations on the step's first iterate, with the Jacobian there."""
         f = self._f.copy()
         aero1 = np.append(self.aero, 1.0)
+        if min(f.tolist()) > 0.0:
+            self._refresh(f)  # the step needs a second iteration: the Jacobian has aged
         for _ in range(1, max_iter):
             if min(f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
@@ -340,7 +355,7 @@ class StaticTracker:
             self._refresh(f)
         else:
             raise RuntimeError(f"quasi-static equilibrium did not converge in {max_iter} iterations")
-        self._f_guess += 3.0 * (f - self._f)  # the extrapolation from the accepted solution
+        self._f_guess += 4.0 * (f - self._f)  # the extrapolation from the accepted solution
         self._f[:] = f
         for s, view in zip(self._scales, self._scaled):
             view[:] = s * f

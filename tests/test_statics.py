@@ -35,7 +35,7 @@ def test_tracker_follows_the_root(statics):
         tracker.aero[:] = a
         tracker.track()
         # Newton itself is accurate to ~1e-11 N here (conditioning of the force split)
-        np.testing.assert_allclose(tracker.f, statics.solve(a)[1], rtol=0, atol=1e-10)  # a fast ramp: 400 steps
+        np.testing.assert_allclose(tracker.f, statics.solve(a)[1], rtol=0, atol=1e-9)  # a fast ramp: 0.4 s at 1 ms
     assert residual(statics, aero[-1], tracker.f) < 1e-9
     assert tracker.refreshes < len(aero) // 4  # mostly one product per step, the Jacobian kept
 
@@ -68,6 +68,22 @@ def test_tracker_state_round_trip(statics):
         tracker.aero[:] = a
         tracker.track()
         np.testing.assert_array_equal(tracker.f, f)
+
+
+def test_tracker_on_the_paper_ride_is_the_newton_solution(statics):
+    from components.aero import AeroLoad
+    from components.profile import paper_profile
+
+    t = np.arange(0, 22001) * 1e-3
+    _, v, _ = paper_profile().evaluate(t)
+    aero = AeroLoad().loads(t, v)
+    tracker = StaticTracker(statics)
+    tracker.reset(statics.solve(aero[0])[1])
+    for n in range(1, len(t)):
+        tracker.aero[:] = aero[n]
+        tracker.track()
+        if n % 1000 == 0:
+            np.testing.assert_allclose(tracker.f, statics.solve(aero[n])[1], rtol=0, atol=1e-12)
 
 
 def test_tracker_reports_lost_contact(statics):
