@@ -111,17 +111,6 @@ _TRACKER_SKIP = N_ROLLER  # the tracker's buffer starts at aero; e is skipped
 _Z_SIZE = _U.start + 5 + _TRACKER_SKIP + 1 + 9 * N_ROLLER  # StaticTracker: 5 slots, 2 scaled, d, spare
 
 
-def _cc_bound(tr: NewmarkTransition, sweeps: int, rho_max2: float) -> float:
-    """Largest ``|c / rho|^2`` for which :meth:`NewmarkTransition.sweeps` gives at most ``sweeps``."""
-    lo, hi = 0.0, 1.0
-    while tr.sweeps_for_norm2(hi * rho_max2) <= sweeps:
-        lo, hi = hi, 2.0 * hi
-    for _ in range(60):  # bisection to a relative 1e-18
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if tr.sweeps_for_norm2(mid * rho_max2) <= sweeps else (lo, mid)
-    return lo
-
-
 class _LinearConstants:
     """Matrices and constants of the linear modes' one-run step (``ElevatorDynamics._step_linear``).
 
@@ -156,9 +145,8 @@ class _LinearConstants:
         self.G = np.ascontiguousarray(np.hstack([-self.rho[:, None] * tr.H_off, np.eye(N_ROLLER)]))
         self.Y = tr.Y
         self.sweeps_for_norm2 = tr.sweeps_for_norm2
-        # |c / rho|^2 up to which 1 and 2 sweeps reach round-off (the quasi-static steps' usual cases)
-        self.cc_one_sweep = _cc_bound(tr, 1, self.rho_max2)
-        self.cc_two_sweeps = _cc_bound(tr, 2, self.rho_max2)
+        # |c / rho|^2 up to which one sweep reaches round-off (|c| <= max|rho| |c / rho|)
+        self.cc_one_sweep = tr.norm2_for_sweeps(1) / self.rho_max2
 
 
 class ElevatorDynamics:
@@ -168,9 +156,13 @@ class ElevatorDynamics:
     (:class:`~components.transition.NewmarkTransition`: one matrix-vector product
     per step, plus a roller-diagonal correction when ``k_c`` differs from the
     preload's) and track the quasi-static equilibrium condensed to the car's 5
-    DOFs (:class:`~components.statics.StaticTracker`: one more product per step).
-    The nonlinear mode uses :class:`~components.newmark.NewmarkStepper` with
-    Newton iterations.
+    DOFs (:class:`~components.statics.StaticTracker`: one more product and one
+    ``log`` per step). Both work on one buffer, laid out so that each product's
+    result lands where the next one reads it (the per-call cost of NumPy, not the
+    flops, dominates at this size): a quasi-static step is about ten NumPy calls,
+    a fixed one a copy and a product. ``k_c``, ``f_c`` and the outputs are
+    computed when read. The nonlinear mode uses
+    :class:`~components.newmark.NewmarkStepper` with Newton iterations.
 
     Parameters
     ----------

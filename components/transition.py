@@ -160,6 +160,10 @@ class NewmarkTransition:
                 return s
         return _MAX_SWEEPS
 
+    def norm2_for_sweeps(self, sweeps: int) -> float:
+        """Largest ``c @ c`` for which :meth:`sweeps` gives at most ``sweeps`` (>= 1)."""
+        return _SWEEP_RHO2[sweeps - 1] / self._H_off_norm**2
+
     # -- stepping ---------------------------------------------------------------------
     def step(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1) -> np.ndarray:
         """One step for ``xu = [X_n, u_{n+1}]`` (68,) -> ``X_{n+1}`` (51,).
