@@ -221,6 +221,7 @@ class ElevatorDynamics:
         self._hot: tuple = ()  # the correction step's arrays (bound once)
         self._tracked: tuple = ()  # the tracker's ln(s_n f), ln(s_d f), c and check (bound once)
         self._quasi_static = self.mode == "quasi_static"
+        self._linear_started = False  # initialized in a linear mode
 
     @property
     def transition(self) -> NewmarkTransition:
@@ -406,6 +407,7 @@ class ElevatorDynamics:
         self._aero_last = None
         self._e = e
         self._t0, self._n, self._started = float(t0), 0, True
+        self._linear_started = self.mode != "nonlinear"
         self._k_read = self._f_read = None
         zero = np.zeros(N_DOF)
         if self.mode == "nonlinear":
@@ -450,7 +452,7 @@ class ElevatorDynamics:
 
         The FMU's per-step call: ``u`` is a float64 array of finite values (copied).
         """
-        if self.mode == "nonlinear" or not self._started:
+        if not self._linear_started:
             self.advance(u[:5], u[5:].copy(), check=False)
             return
         self._u[:] = u  # one write for loads and excitation
