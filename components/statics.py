@@ -139,91 +139,223 @@ class CondensedStatics:
         raise RuntimeError(f"quasi-static contact equilibrium did not converge in {max_iter} iterations")
 
 
+# StaticTracker's buffer slots (12 entries each) after [aero, skip, 1]
+_SLOT_F3, _SLOT_F2, _SLOT_F, _SLOT_G, _SLOT_GUESS, _SLOT_SCALED = range(6)
+
+
 class StaticTracker:
     """Quasi-static contact forces along a run, one load at a time (the FMU's path).
 
     The load changes little from step to step, so each solution starts from a
-    quadratic extrapolation of the last three and is corrected by chord
-    iterations, ``x <- P @ [x, f ln f, aero, 1]`` (one matrix-vector product:
-    the only nonlinearity of the condensed equations is ``f ln f``), with the
-    Jacobian of a recent solution. The Jacobian is refreshed when a step needs
-    more than two iterations, so the contraction stays ~1e-4 and the accepted
-    solution is within ~1e-12 N of the root.
+    cubic extrapolation of the last four and is corrected by chord
+    iterations ``f <- P @ [f, f ln f, aero, 1]`` (the only nonlinearity of the
+    condensed equations is ``f ln f``; the car displacements are linear in the
+    forces and drop out), with the Jacobian of a recent solution. The Jacobian
+    is refreshed when a step needs more than one iteration, so the contraction
+    stays small and the accepted solution is within ~1e-12 N of the root on a
+    smooth ride (~1e-10 N on a fast 0.4 s ramp to 150 N).
+
+    A step is one matrix-vector product on the buffer ``buf``, laid out so that
+    its result lands where the next step reads it::
+
+        [aero (5) | skip | 1 | f_3 | f_2 | f | g | f_guess | s_1 f ... | w d | spare]     (12 each)
+
+    The product reads ``[aero .. f_guess]`` with ``g = f_guess ln f_guess`` and the
+    forces ``f_3, f_2`` of the steps before, and writes ``[f_3, f_2, f, ., f_guess,
+    s_1 f, ..., w d]`` (``d = f - f_guess``, the
+    correction, weighted by ``w``), and one ``log`` of ``[f_guess, s_1 f, ...]``
+    gives the next ``g`` and :attr:`log_scaled`: a caller's functions affine in
+    ``ln f``, ``a ln f + b = a ln(f e^(b/a))``, at the price of one
+    multiplication. The ``spare`` entries after ``w d`` are the caller's: one dot
+    product of :attr:`check` tests the convergence and the caller's own bound.
 
     Parameters
     ----------
     statics : CondensedStatics
         The condensed equations.
+    scales : sequence of ndarray (12,)
+        Positive factors ``s_k`` of the forces whose logarithms :attr:`log_scaled` holds.
+    buf : ndarray, optional
+        The buffer (a view into the caller's array: the ``skip`` entries after
+        ``aero`` are the caller's, unused here); by default its own.
+    skip : int
+        Entries between ``aero`` and ``1`` in ``buf``.
+    weight : float
+        ``w``, the weight of the correction in :attr:`check`.
     """
 
-    #: accept once a chord correction is below this [N, m]: the remaining error is ~1e-4 of it
-    ACCEPT = 1e-7
+    #: accept once a chord correction is below this [N]: the remaining error is ~1e-4..1e-2 of it
+    ACCEPT = 1e-8
 
-    def __init__(self, statics: CondensedStatics) -> None:
+    def __init__(self, statics: CondensedStatics, scales: tuple[np.ndarray, ...] = (),
+                 buf: np.ndarray | None = None, skip: int = 0, weight: float = 1.0) -> None:
         self.statics = st = statics
-        n = N_CAR + st.Gs.shape[0]
-        self._n = n
-        self._buf = np.zeros(n + st.Gs.shape[0] + 6)
-        self._buf[-1] = 1.0
+        m = self._m = st.Gs.shape[0]
+        n = N_CAR + m
         self._lin = np.block([[-st.S0, st.Gs.T], [st.Gs, np.diag(st.inv_A * (1.0 + st.log_c) + st.K_rr_inv)]])
-        self._b_aero = np.vstack([st.B_c, np.zeros((st.Gs.shape[0], 5))])
+        self._b_aero = np.vstack([st.B_c, np.zeros((m, 5))])
         self._b0 = np.concatenate([-st._r1_const, -st._r2_const])
-        self._P: np.ndarray | None = None
-        self.history: list[np.ndarray] = []
+        self._N = np.zeros((n, m))
+        self._N[N_CAR:] = st.inv_A * np.eye(m)
+        self._scales = [np.asarray(s, dtype=float) for s in scales]
+        o = self._o = 5 + skip + 1  # offset of f_3
+        size = o + (_SLOT_SCALED + len(scales) + 2) * m  # f_3 .. spare
+        self.buf = np.zeros(size) if buf is None else buf
+        if self.buf.shape != (size,):
+            raise ValueError(f"buf must have shape ({size},), got {self.buf.shape}")
+        self.buf[o - 1] = 1.0
+        self.aero = self.buf[:5]
+        self.log_f = np.zeros((1 + len(scales)) * m)  # ln [f_guess, s_1 f, ...]
+        self.log_scaled = self.log_f[m:]
+        self._log_guess = self.log_f[:m]
+        self._weight = float(weight)
+        self._accept2 = (self._weight * self.ACCEPT)**2
+        slot = self._slot
+        end_scaled = slot(_SLOT_SCALED + len(scales)).start
+        self._cols, self._rows = self.buf[:slot(_SLOT_GUESS).stop], self.buf[o:end_scaled + m]
+        self._f, self._g, self._f_guess = self.buf[slot(_SLOT_F)], self.buf[slot(_SLOT_G)], self.buf[slot(_SLOT_GUESS)]
+        self._logged = self.buf[slot(_SLOT_GUESS).start:end_scaled]
+        self._positive = self.buf[slot(_SLOT_GUESS).start:slot(_SLOT_GUESS + (2 if scales else 1)).start]
+        self._scaled = [self.buf[slot(_SLOT_SCALED + k)] for k in range(len(scales))]
+        self._d = self.buf[end_scaled:end_scaled + m]
+        self.spare = self.buf[end_scaled + m:]
+        self.check = self.buf[end_scaled:]  # [w d, spare]
+        self._P: np.ndarray | None = None  # chord map (m, 2m + 6) on [f, f ln f, aero, 1]
+        self._R: np.ndarray | None = None  # the buffer step
+        self._hot: tuple = ()
         self.refreshes = 0
 
-    def reset(self, x: np.ndarray) -> None:
-        """Start tracking from the solution ``x = [q_c, f]`` (17,)."""
-        self.history = [x, x, x]
-        self._refresh(x)
+    def _slot(self, k: int) -> slice:
+        """The 12 entries of slot ``k`` (``_SLOT_*``) in ``buf``."""
+        return slice(self._o + k * self._m, self._o + (k + 1) * self._m)
+
+    @property
+    def f(self) -> np.ndarray:
+        """The last accepted contact forces (12,) [N] (a view: copy to keep)."""
+        return self._f
+
+    def reset(self, f: np.ndarray) -> None:
+        """Start tracking from the solution ``f`` (12,) [N] (all > 0)."""
+        f = np.asarray(f, dtype=float)
+        for k in (_SLOT_F3, _SLOT_F2, _SLOT_F, _SLOT_GUESS):
+            self.buf[self._slot(k)] = f
+        for s, view in zip(self._scales, self._scaled):
+            view[:] = s * f
+        self._d[:] = 0.0  # converged
+        self._refresh(f)
+        self._finish()
 
     def get_state(self) -> dict:
-        """History and chord matrix (restoring them resumes bit for bit)."""
-        return {"history": np.array(self.history), "P": self._P.copy()}
+        """Buffer, logarithms and chord matrix (restoring them resumes bit for bit)."""
+        return {"buf": self.buf.copy(), "log_f": self.log_f.copy(), "P": self._P.copy()}
 
     def set_state(self, state: dict) -> None:
         """Restore :meth:`get_state`."""
-        self.history = [np.array(x, float) for x in state["history"]]
-        self._P = np.array(state["P"], float)
+        self.buf[:] = state["buf"]
+        self.log_f[:] = state["log_f"]
+        self._set_chord(np.array(state["P"], float))
 
-    def _refresh(self, x: np.ndarray) -> None:
-        st, n = self.statics, self._n
-        f = x[N_CAR:]
-        N = np.zeros((n, f.size))
-        N[N_CAR:] = st.inv_A * np.eye(f.size)
+    def _refresh(self, f: np.ndarray) -> None:
+        """Chord map with the Jacobian at ``f`` (12,)."""
+        st, m = self.statics, self._m
         J = self._lin.copy()
         J[N_CAR:, N_CAR:] -= np.diag(st.inv_A * (1.0 + np.log(f)))  # d(inv_A f ln f)/df
         Jinv = np.linalg.inv(J)
-        self._P = np.hstack([np.eye(n) - Jinv @ self._lin, Jinv @ N, -Jinv @ self._b_aero,
-                             -(Jinv @ self._b0)[:, None]])
+        P = np.hstack([np.eye(N_CAR + m) - Jinv @ self._lin, Jinv @ self._N, -Jinv @ self._b_aero,
+                       -(Jinv @ self._b0)[:, None]])
+        # the f-rows do not depend on the car displacements (the equations are linear in them)
+        self._set_chord(P[N_CAR:, N_CAR:])
         self.refreshes += 1
 
-    def solve(self, aero: np.ndarray, max_iter: int = 30) -> np.ndarray:
-        """``x = [q_c (5), f (12)]`` of the equilibrium under ``aero`` (5,); appends it to the history.
+    def _set_chord(self, P: np.ndarray) -> None:
+        """The buffer step for the chord map ``P`` (m, 2m + 6) on ``[f, f ln f, aero, 1]``."""
+        o, m, slot = self._o, self._m, self._slot
+        eye = np.eye(m)
+        f3, f2, f, g, f_guess = (slot(k) for k in (_SLOT_F3, _SLOT_F2, _SLOT_F, _SLOT_G, _SLOT_GUESS))
+        new = np.zeros((m, slot(_SLOT_GUESS).stop))  # f_new = P @ [f_guess, g, aero, 1]
+        new[:, f_guess], new[:, g], new[:, :5], new[:, o - 1] = P[:, :m], P[:, m:2 * m], P[:, 2 * m:-1], P[:, -1]
+        n_scaled = len(self._scales)
+        R = np.zeros(((_SLOT_SCALED + n_scaled + 1) * m, new.shape[1]))
 
-        ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost).
+        def rows(k: int) -> slice:
+            return slice((k - _SLOT_F3) * m, (k - _SLOT_F3 + 1) * m)
+
+        R[rows(_SLOT_F3), f2] = eye                       # f_3 <- f_2
+        R[rows(_SLOT_F2), f] = eye                        # f_2 <- f
+        R[rows(_SLOT_F)] = new                            # f <- f_new
+        R[rows(_SLOT_GUESS)] = 4.0 * new                  # f_guess <- 4 f_new - 6 f + 4 f_2 - f_3
+        R[rows(_SLOT_GUESS), f] -= 6.0 * eye
+        R[rows(_SLOT_GUESS), f2] += 4.0 * eye
+        R[rows(_SLOT_GUESS), f3] -= eye
+        for k, s in enumerate(self._scales):              # s_k f_new
+            R[rows(_SLOT_SCALED + k)] = s[:, None] * new
+        R[-m:] = self._weight * new                       # w d = w (f_new - f_guess)
+        R[-m:, f_guess] -= self._weight * eye
+        self._P, self._R = P, R  # (the rows of g are zero: g follows from the log)
+        self._hot = (R, self._cols, self._rows, self._positive, self._logged, self.log_f, self._f_guess,
+                     self._log_guess, self._g)
+
+    def _finish(self) -> None:
+        """The logarithms and the next ``g``; ``ValueError`` if a contact force is not positive."""
+        if min(self._logged.tolist()) <= 0.0 or min(self._f.tolist()) <= 0.0:
+            if min(self._f.tolist()) <= 0.0:
+                raise ValueError("quasi-static contact lost")
+            self._f_guess[:] = self._f  # near lift-off: no extrapolation across f = 0
+        np.log(self._logged, out=self.log_f)
+        np.multiply(self._f_guess, self._log_guess, out=self._g)
+
+    def track(self) -> None:
+        """Advance to the load in :attr:`aero`: :attr:`f` and :attr:`log_scaled` at the new load.
+
+        ``ValueError`` if a contact force leaves ``(0, force_limit)`` (contact lost),
+        ``RuntimeError`` without convergence.
         """
-        x2, x1, x0 = self.history
-        x = 3.0 * (x0 - x1) + x2
-        buf, n = self._buf, self._n
-        m = x.size - N_CAR
-        buf_x, buf_flnf = buf[:n], buf[n:n + m]
-        buf[-6:-1] = aero
-        multiply, log = np.multiply, np.log
-        for it in range(max_iter):
-            f = x[N_CAR:]
+        self.advance()
+        if not self.converged():
+            self.refine()
+
+    def advance(self) -> None:
+        """The step's first chord iterate (one product), its logarithms and the next ``g``.
+
+        Accepted if :meth:`converged` (one dot product; :attr:`check` tests it
+        together with the caller's bound), else :meth:`refine`.
+        """
+        R, cols, rows, positive, logged, log_f, f_guess, log_guess, g = self._hot  # bound once: every step
+        R.dot(cols, rows)  # the output overlaps the input: numpy buffers it
+        if min(positive.tolist()) <= 0.0:  # f_guess or f (s_k > 0)
+            self._finish()  # raises or drops the extrapolation
+            return
+        np.log(logged, out=log_f)  # _finish, inlined
+        np.multiply(f_guess, log_guess, out=g)
+
+    def converged(self) -> bool:
+        """Whether the last iterate's correction is below :attr:`ACCEPT`."""
+        d = self._d
+        return bool(d.dot(d) <= self._accept2)
+
+    def refine(self) -> None:
+        """Iterate the step to convergence (after :meth:`advance`)."""
+        self._iterate()
+        self._finish()
+
+    def _iterate(self, max_iter: int = 30) -> None:
+        """More chord iterations on the step's first iterate, with the Jacobian there."""
+        f = self._f.copy()
+        aero1 = np.append(self.aero, 1.0)
+        if min(f.tolist()) > 0.0:
+            self._refresh(f)  # the step needs a second iteration: the Jacobian has aged
+        for _ in range(1, max_iter):
             if min(f.tolist()) <= 0.0:
                 raise ValueError("quasi-static contact lost")
-            buf_x[:] = x
-            multiply(f, log(f), out=buf_flnf)
-            x_new = self._P @ buf
-            d = x_new - x
-            x = x_new
+            f_new = self._P @ np.concatenate([f, f * np.log(f), aero1])
+            d = f_new - f
+            f = f_new
             if float(d @ d) <= self.ACCEPT**2:
                 break
-            if it >= 1:
-                self._refresh(x)
+            self._refresh(f)
         else:
             raise RuntimeError(f"quasi-static equilibrium did not converge in {max_iter} iterations")
-        self.history = [x1, x0, x]
-        return x
+        self._f_guess += 4.0 * (f - self._f)  # the extrapolation from the accepted solution
+        self._f[:] = f
+        for s, view in zip(self._scales, self._scaled):
+            view[:] = s * f
