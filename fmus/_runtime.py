@@ -217,6 +217,13 @@ _HERE = Path(__file__).resolve().parent
 _BUILD_INFO = read_build_info(_HERE)
 
 
+def tuple_getter(keys: Sequence[Any]) -> Callable[[Any], tuple]:
+    """``operator.itemgetter(*keys)`` that returns a tuple for one key too."""
+    if len(keys) == 1:
+        return lambda values, key=keys[0]: (values[key],)
+    return operator.itemgetter(*keys)
+
+
 class StepError(RuntimeError):
     """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
 
@@ -333,7 +340,7 @@ class AdapterSlave(Fmi2Slave):
         names = self._real_names(vrs)
         if names is None:
             return None
-        get = operator.itemgetter(*names) if len(names) > 1 else (lambda d, key=names[0]: (d[key],))
+        get = tuple_getter(names)
         values = self.values
         has_output = any(self._causality[name] == "output" for name in names)
 

@@ -10,12 +10,12 @@ about as much as the FMU's own work.
 
 from __future__ import annotations
 
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
 from components.gridcache import GridBlockCache
-from fmus._runtime import AdapterSlave
+from fmus._runtime import AdapterSlave, tuple_getter
 
 Rows = Callable[[np.ndarray], np.ndarray]
 
@@ -31,10 +31,51 @@ class GridSourceSlave(AdapterSlave):
 
     #: output names in the column order of :meth:`_grid_rows` and :meth:`_point`
     OUTPUT_NAMES: Sequence[str] = ()
+    # class default: AdapterSlave.__init__ fills self.values before ours runs
+    _outputs_behind = False  # self._row holds outputs newer than self.values
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.cache: Optional[GridBlockCache] = None
+        self._row: Sequence[float] = ()
+
+    # ------------------------------------------------------------------ outputs
+    # A step only keeps its row (a dict update of 8-12 names costs as much as the rest
+    # of the step); self.values, the one view of every variable, catches up when read.
+    @property
+    def values(self) -> dict[str, Any]:
+        """Variable values by FMI name (up to date with the last step's outputs)."""
+        if self._outputs_behind:
+            self._outputs_behind = False
+            self._values.update(zip(self.OUTPUT_NAMES, self._row))
+        return self._values
+
+    @values.setter
+    def values(self, values: dict[str, Any]) -> None:
+        self._values = values
+
+    def _publish(self, row: Sequence[float]) -> None:
+        self._row = row
+        self._outputs_behind = True
+
+    def real_reader(self, vrs: Sequence[int]) -> Optional[Callable[[], tuple]]:
+        """Accessor of the Real variables ``vrs``: outputs from the last row, the rest from ``self.values``."""
+        names = self._real_names(vrs)
+        if names is None:
+            return None
+        columns = list(self.OUTPUT_NAMES)
+        has_output = any(name in columns for name in names)
+        from_values = tuple_getter(names)
+        from_row = tuple_getter([columns.index(n) for n in names]) if all(n in columns for n in names) else None
+
+        def read() -> tuple:
+            if has_output and self.phase == "initialization" and self.dirty:
+                self._initialize_now(final=False)  # as the output getters do
+            if from_row is not None and self._outputs_behind:
+                return from_row(self._row)
+            return from_values(self.values)
+
+        return read
 
     # ------------------------------------------------------------------ subclass hooks
     def _build(self) -> None:
@@ -63,7 +104,7 @@ class GridSourceSlave(AdapterSlave):
         row = None if self.cache is None else self.cache.at(t)
         if row is None:  # off the grid, before the first step, or input-dependent
             row = self._point(t)
-        self.values.update(zip(self.OUTPUT_NAMES, row))
+        self._publish(row)
 
     def _initialize(self) -> None:
         self._rebuild()
@@ -75,7 +116,7 @@ class GridSourceSlave(AdapterSlave):
         if row is None:
             self._evaluate(self.step_end_time(current_time, step_size))
         else:
-            self.values.update(zip(self.OUTPUT_NAMES, row))
+            self._publish(row)
 
     def _retune(self) -> None:
         # tunable parameters change the function: the next step evaluates the new one

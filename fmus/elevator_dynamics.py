@@ -34,7 +34,8 @@ from components.dynamics import ElevatorDynamics as DynamicsModel
 from components.model import EXCITATION_SIGN_VARIANTS, MATRIX_VARIANTS, ModelVariant
 from components.params import DEFAULT_PARAMS, PARAM_INFO, ElevatorParams
 from components.rail import EXCITATION_NAMES
-from fmus._runtime import STEP_RTOL, AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter
+from fmus._runtime import (STEP_RTOL, AdapterSlave, StepError, VarSpec, real_input, real_output, real_parameter,
+                           tuple_getter)
 
 INPUT_NAMES = AERO_NAMES + EXCITATION_NAMES
 _GET_INPUTS = itemgetter(*INPUT_NAMES)
@@ -108,13 +109,6 @@ def _parameters() -> tuple[VarSpec, ...]:
 
 def _codes(names: Sequence[str]) -> str:
     return ", ".join(f"{i} {name}" for i, name in enumerate(names))
-
-
-def _getter(keys: Sequence[Any]) -> Callable[[Any], tuple]:
-    """``itemgetter`` that always returns a tuple."""
-    if len(keys) == 1:
-        return lambda values, key=keys[0]: (values[key],)
-    return itemgetter(*keys)
 
 
 _INPUT_INDEX = {name: i for i, name in enumerate(INPUT_NAMES)}
@@ -228,7 +222,7 @@ class ElevatorDynamics(AdapterSlave):
             return None
         has_output = any(name in _OUTPUT_INDEX for name in names)
         if not all(name in _OUTPUT_INDEX for name in names):
-            get_named = _getter(names)
+            get_named = tuple_getter(names)
 
             def read_values() -> tuple:
                 if has_output and self.phase == "initialization" and self.dirty:
@@ -236,8 +230,8 @@ class ElevatorDynamics(AdapterSlave):
                 return get_named(self.values)
 
             return read_values
-        get_named = _getter(names)
-        get = _getter([_OUTPUT_INDEX[name] for name in names])
+        get_named = tuple_getter(names)
+        get = tuple_getter([_OUTPUT_INDEX[name] for name in names])
         car = names == list(OUTPUT_NAMES[:_N_CAR_OUTPUTS])
 
         def read() -> tuple:
