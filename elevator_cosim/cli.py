@@ -184,8 +184,11 @@ def _fmu_records(system: Any) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def build_manifest(system: Any, source: Path, wall_time: float, status: str, rows: int,
-                   overrides: Sequence[str]) -> dict[str, Any]:
-    """The manifest.json content of a run (see ``docs/scenario-format.md``)."""
+                   overrides: Sequence[str], loop: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The manifest.json content of a run (see ``docs/scenario-format.md``).
+
+    ``loop``: the master's step loop (``step_kernel``, ``reason``), as :func:`execute` reports it.
+    """
     fmus, seeds = _fmu_records(system)
     exp = system.experiment
     return {
@@ -199,6 +202,7 @@ def build_manifest(system: Any, source: Path, wall_time: float, status: str, row
                        "extrapolation": exp.extrapolation, "steps": system.n_steps},
         "estimate": {"memory_bytes": system.estimate.memory_bytes, "seconds": system.estimate.seconds},
         "overrides": list(overrides),
+        "master_loop": dict(loop or {}),
         "fmus": fmus,
         "seeds": seeds,
         "versions": package_versions(),
@@ -331,15 +335,18 @@ def progress_bar(args: argparse.Namespace, estimate: float | None = None) -> "_P
     return _Progress(_show_progress(args), estimate)
 
 
-def execute(system: Any, progress: Callable[[int, int], None] | None) -> tuple[Any, BaseException | None]:
+def execute(system: Any, progress: Callable[[int, int], None] | None,
+            loop: dict[str, Any] | None = None) -> tuple[Any, BaseException | None]:
     """Run through :class:`cosim.execution.Execution`; return (results, error or None).
 
     A failed or interrupted run returns the partial results attached to the
-    exception (``exc.results``) so they can still be written.
+    exception (``exc.results``) so they can still be written. ``loop``, if given,
+    receives which step loop ran (``step_kernel``: bool, ``reason``: why not).
     """
     from cosim.errors import CosimError
     from cosim.execution import Execution
 
+    execution = None
     try:
         with Execution(system) as execution:
             try:
@@ -349,6 +356,9 @@ def execute(system: Any, progress: Callable[[int, int], None] | None) -> tuple[A
                 return (execution.results() if partial is None else partial), exc
     except (CosimError, KeyboardInterrupt) as exc:  # failed or interrupted before the first step
         return getattr(exc, "results", None), exc
+    finally:
+        if loop is not None and execution is not None:
+            loop.update(step_kernel=execution.kernel_used, reason=execution.kernel_reason)
 
 
 def _status(error: BaseException | None) -> str:
@@ -382,13 +392,14 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         progress(0, system.n_steps)  # the bar appears before the FMUs are loaded
         t0 = time.perf_counter()
         try:
-            results, error = execute(system, progress)
+            loop: dict[str, Any] = {}
+            results, error = execute(system, progress, loop)
         finally:
             progress.close()
         wall = time.perf_counter() - t0
         write_results(results, folder)
         rows = 0 if results is None else len(results)
-        manifest = build_manifest(system, source, wall, _status(error), rows, overrides)
+        manifest = build_manifest(system, source, wall, _status(error), rows, overrides, loop)
         (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
         if plot and results is not None:
             from elevator_cosim.plots import plot_run

@@ -145,6 +145,9 @@ def test_run_writes_results_scenario_and_manifest(tmp_path, capsys, builtin_fmus
     dyn = manifest["fmus"]["dyn"]
     assert dyn["sha256"] == hashlib.sha256(Path(dyn["path"]).read_bytes()).hexdigest()
     assert manifest["wall_time_s"] > 0
+    from cosim import kernel
+
+    assert manifest["master_loop"]["step_kernel"] is (kernel.enabled_by_environment() and kernel.library() is not None)
     assert "peak |dyn.a_cx|" in out and "k_c range" in out
     assert (out_dir / "results.png").stat().st_size > 10_000 and "figure:" in out
 
