@@ -199,11 +199,7 @@ class CSVObserver:
         if self.parquet:
             self._rows.append(np.concatenate(([time], values)))
             return
-        self._file.write(repr(float(time)) + "," + ",".join(map(repr, values.tolist())) + "\n")
-        self._pending += 1
-        if self._pending >= self.flush_every:
-            self._file.flush()
-            self._pending = 0
+        self._write_lines([float(time)], [values.tolist()])
 
     def record_block(self, step_indices: np.ndarray, times: np.ndarray, values: np.ndarray) -> None:
         count = self._count
@@ -214,10 +210,12 @@ class CSVObserver:
         if self.parquet:
             self._rows.extend(np.column_stack((times[keep], values[keep])))
             return
-        lines = "".join(repr(t) + "," + ",".join(map(repr, row)) + "\n"
-                        for t, row in zip(times[keep].tolist(), values[keep].tolist()))
-        self._file.write(lines)
-        self._pending += len(keep)
+        self._write_lines(times[keep].tolist(), values[keep].tolist())
+
+    def _write_lines(self, times: list[float], rows: list[list[float]]) -> None:
+        """CSV lines ``time, values...`` (``repr`` precision), flushed every ``flush_every`` rows."""
+        self._file.write("".join(repr(t) + "," + ",".join(map(repr, row)) + "\n" for t, row in zip(times, rows)))
+        self._pending += len(rows)
         if self._pending >= self.flush_every:
             self._file.flush()
             self._pending = 0
