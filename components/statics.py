@@ -63,12 +63,9 @@ class CondensedStatics:
         J0 = self.S0 + self.Gs.T @ (self.Gs / w1[:, None])
         self._lin_q = np.linalg.solve(J0, self.B_c)            # q_c per unit aero (5, 5)
         self._lin_f = -(self.Gs @ self._lin_q) / w1[:, None]     # f - F_pre per unit aero (12, 5)
-        # constants of the one-run Newton step (newton_step1)
-        self._GsT = np.ascontiguousarray(self.Gs.T)
-        self._r2_lin = self.inv_A + self.K_rr_inv
+        # constant terms of the residuals r1, r2 (the tracker's affine part)
         self._r2_const = self.delta0 + self.F_pre * self.K_rr_inv
         self._r1_const = self.F_pre * self.Gs.sum(axis=0)
-        self._has_S0 = bool(np.any(self.S0 != 0.0))
         self._G2 = np.einsum("ri,rj->rij", self.Gs, self.Gs).reshape(self.Gs.shape[0], N_CAR * N_CAR)
 
     def initial_guess(self, aero: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,26 +92,6 @@ class CondensedStatics:
             dq = np.linalg.solve(J, rhs[..., None])[..., 0]
         df = -(r2 + dq @ self.Gs.T) * winv
         size = float(max(np.max(np.abs(df)), np.max(np.abs(r1))))
-        return q + dq, f + df, size
-
-    def newton_step1(self, aero: np.ndarray, q: np.ndarray, f: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, float]:
-        """:meth:`newton_step` for one state (aero (5,), q (5,), f (12,)), with fewer NumPy calls."""
-        t = (self.log_c - np.log(f)) * self.inv_A
-        r2 = f * (t + self._r2_lin) - self._r2_const + self.Gs @ q
-        winv = 1.0 / (t + self.K_rr_inv)
-        r1 = self.B_c @ aero - self._r1_const + f @ self.Gs
-        if self._has_S0:
-            r1 -= self.S0 @ q
-        Gw = self.Gs * winv[:, None]
-        J = self._GsT @ Gw
-        if self._has_S0:
-            J += self.S0
-        _, dq, info = lapack.dposv(J, r1 - r2 @ Gw)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"quasi-static Jacobian not positive definite (info={info})")
-        df = (r2 + self.Gs @ dq) * -winv
-        size = max(float(df @ df), float(r1 @ r1)) ** 0.5
         return q + dq, f + df, size
 
     def solve(self, aero: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None = None,

@@ -22,9 +22,9 @@ roller-diagonal part is solved exactly and the coupling by a few fixed-point
 sweeps whose number follows from the contraction factor (to round-off).
 
 :func:`integrate` steps a batch of runs (states ``(B, 51)``): the monolithic
-runner (``B = 1``) and the ensemble runner share it; :meth:`NewmarkTransition.step`
-is a one-run step, and :class:`components.dynamics.ElevatorDynamics` (the FMU's
-path) steps the same matrices on one buffer (``T0d`` with its rows swapped).
+runner (``B = 1``) and the ensemble runner share it; :class:`components.dynamics.ElevatorDynamics`
+(the FMU's path) steps the same matrices for one run on one buffer (``T0d`` with its
+rows swapped).
 """
 
 from __future__ import annotations
@@ -163,24 +163,6 @@ class NewmarkTransition:
     def norm2_for_sweeps(self, sweeps: int) -> float:
         """Largest ``c @ c`` for which :meth:`sweeps` gives at most ``sweeps`` (>= 1)."""
         return _SWEEP_RHO2[sweeps - 1] / self._H_off_norm**2
-
-    # -- stepping ---------------------------------------------------------------------
-    def step(self, xu: np.ndarray, c: np.ndarray | None = None, n_sweeps: int = 1) -> np.ndarray:
-        """One step for ``xu = [X_n, u_{n+1}]`` (68,) -> ``X_{n+1}`` (51,).
-
-        ``c`` (12,) from :meth:`stiffness_factor` gives the step at the stiffness it
-        was computed for (``None``: at ``k_ref``).
-        """
-        if c is None:
-            return self.T0 @ xu
-        Xd = self.T0d @ xu  # [X0, d = gain e - q_r0]
-        y1 = c * Xd[N_STATE:]
-        y = y1
-        for _ in range(n_sweeps):
-            y = y1 - c * (self.H_off @ y)
-        X = Xd[:N_STATE]
-        X += self.Y @ y
-        return X
 
     def initial_state(self, aero: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Rest state ``[q=0, v=0, a]`` (..., 51) with ``a = M^-1 F`` for aero (..., 5), e (..., 12)."""
