@@ -28,6 +28,13 @@ RESPONSES = {
 TREND_WINDOW = 0.5
 
 
+def save_figure(fig: "plt.Figure", path: Path, dpi: int = 120) -> None:
+    """Lay out ``fig``, write it to ``path`` (PNG) and close it (figures are never shown)."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
 def moving_mean(df: pd.DataFrame, col: str) -> pd.Series:
     """Centred :data:`TREND_WINDOW` moving mean of ``df[col]`` on its (uniform) ``time`` grid."""
     t = df["time"].to_numpy()
@@ -57,9 +64,7 @@ def plot_contact(varying: pd.DataFrame, path: Path) -> Path:
     ax_f.legend(ncol=6, fontsize=7, title="roller")
     ax_k.set_ylabel("contact stiffness k_c [N/m]")
     ax_k.set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -76,9 +81,7 @@ def plot_response(fixed: pd.DataFrame, varying: pd.DataFrame, name: str, path: P
     ax_t.legend(fontsize=8)
     ax_f.set_xlabel("frequency [Hz]")
     ax_f.set_ylabel("amplitude")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -104,9 +107,7 @@ def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
     ax_k.plot(x, frame["k_c_max"], marker="o")
     ax_k.set_ylabel("k_c range [N/m]")
     ax_k.set_xlabel(frame.index.name or "parameter")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
     return Path(path)
 
 
@@ -172,7 +173,5 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
         last = min(len(panels), rows) - 1
         axes[last, j].set_xlabel("time [s]", fontsize=8)
         axes[last, j].xaxis.set_tick_params(labelbottom=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return Path(path)

@@ -22,7 +22,7 @@ from components.aero import AeroCoefficients, AeroLoad  # noqa: E402
 from components.dynamics import ElevatorDynamics  # noqa: E402
 from components.metrics import RESPONSE_NAMES, constant_speed_window  # noqa: E402
 from components.params import PAPER_K_C_MAX, PAPER_K_C_MIN, PAPER_K_C_PRELOAD, PAPER_PEAK_SPEED  # noqa: E402
-from elevator_cosim.plots import amplitude_spectrum, moving_mean  # noqa: E402
+from elevator_cosim.plots import amplitude_spectrum, moving_mean, save_figure  # noqa: E402
 from elevator_cosim.paper_study import PAPER_MAX_ABS_CHANGE, VARIANTS, PaperVariant  # noqa: E402
 from elevator_cosim.study import ROLLER_GROUPS  # noqa: E402
 
@@ -98,9 +98,7 @@ def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
     axes[0].set_ylabel("pairs")
     axes[0].legend(fontsize=7)
     fig.suptitle(f"variant {variant}: % change of the peak response over the ensemble")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -122,9 +120,7 @@ def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     axes[0, 0].set_ylabel("contact force f_c, 0.5 s mean [N]")
     axes[1, 0].set_ylabel("contact stiffness k_c [N/m]")
     axes[1, 0].ticklabel_format(axis="y", useOffset=False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -144,9 +140,7 @@ def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> 
     ax_f.set_ylabel("amplitude (log scale)")
     ax_f.set_xlim(0, 5)
     ax_f.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
