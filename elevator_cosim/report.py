@@ -246,7 +246,7 @@ def write_report(out_dir: Path, manifest: Mapping[str, Any], runs: pd.DataFrame,
               "* assumed (ours): all structural parameters except F_pre (Table 3 is lost), C_hx = 1.2, the "
               "Savitzky–Golay window 21 / order 3 at 1 ms, the jerk phases of the profile (README table).",
               "* calibrated: E_r and C_hx of the `calibrated` and `literal` variants "
-              "(components.params.calibrate_to_paper).",
+              "(components.calibration.calibrate_to_paper).",
               "* printed: the `printed_signs` / `printed_matrices` variants use the paper's printed F_12 signs "
               "and K/C entries (README lists each).",
               "* computed: every % change, CI, ride figure and k_c value above.", ""]

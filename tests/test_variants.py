@@ -7,8 +7,8 @@ from components.dynamics import ElevatorDynamics
 from components.model import (N_CAR, N_DOF, PRINTED_EXCITATION_SIGNS, ElevatorModel, ModelVariant,
                               printed_typos)
 from components.monolithic import MonolithicConfig, run_monolithic
-from components.params import (CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, PAPER_K_C_PRELOAD,
-                               calibrate_to_paper)
+from components.calibration import calibrate_to_paper
+from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, PAPER_K_C_PRELOAD
 
 RNG = np.random.default_rng(3)
 K_C = np.linspace(1.2e5, 1.4e5, 12)
