@@ -42,10 +42,11 @@ def test_sources_match_components(short_run):
 
 
 @pytest.mark.parametrize("mode", ["fixed", "quasi_static"])
-def test_dynamics_match_a_hand_loop(mode):
+def test_block_runner_equals_the_step_by_step_path(mode):
     # The runner is: initialize with the t0 inputs, step with the inputs at t_{n+1}. It solves
     # k_c(t) for the whole ride at once and steps in blocks; the step-by-step path (the FMU's)
-    # tracks k_c with warm starts: both agree to round-off.
+    # tracks k_c with warm starts: both agree to round-off. Both step the transition matrices
+    # (test_transition checks those against the plain NewmarkStepper).
     run = run_monolithic(MonolithicConfig(t_stop=1.0, stiffness_mode=mode))
     loads = run[list(AERO_NAMES)].to_numpy()
     e = run[list(EXCITATION_NAMES)].to_numpy()
