@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from components.ensemble import EnsembleResult, run_ensemble
-from components.metrics import signal_statistics
 from components.monolithic import MonolithicConfig, run_monolithic
 from components.rail import MeasuredRailExcitation, PositionRailExcitation
+from numpy_statistics import direct_statistics
 
 SIGNALS = ("a_cx", "a_cy", "alpha_y", "alpha_z", "f_c3", "k_c3")
 SEEDS = (0, 3, 11)
+STATS = ("max_abs", "rms", "mean_abs", "peak_to_peak")
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +22,7 @@ def config():
 
 @pytest.fixture(scope="module")
 def ensemble(config) -> EnsembleResult:
-    return run_ensemble(config, SEEDS, signals=SIGNALS, statistics=("max_abs", "rms", "mean_abs", "peak_to_peak"),
-                        record=True)
+    return run_ensemble(config, SEEDS, signals=SIGNALS, statistics=STATS, record=True)
 
 
 def single(config, seed, mode):
@@ -37,7 +37,8 @@ def test_each_run_equals_its_single_run(config, ensemble, mode_index, mode):
         assert np.max(np.abs(got - ref) / np.max(np.abs(ref), axis=0)) <= 1e-12
         row = ensemble.stats[(ensemble.stats.seed == seed) & (ensemble.stats.stiffness_mode == mode)]
         assert len(row) == 1
-        expected = signal_statistics(ref)
+        expected = direct_statistics(ref)
+        assert set(expected) == set(STATS)
         for j, sig in enumerate(SIGNALS):
             for stat, value in expected.items():
                 assert row[f"{sig}.{stat}"].iloc[0] == pytest.approx(value[j], rel=1e-12, abs=1e-300)

@@ -5,16 +5,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from components.batched_newton import (BatchedNewmarkStepper, BatchedNonlinearDynamics, CondensedTangent,
                                        hertz_force)
 from components.dynamics import ElevatorDynamics
 from components.ensemble import run_ensemble
-from components.metrics import signal_statistics
 from components.monolithic import MonolithicConfig, run_monolithic, time_grid
 from components.newmark import BlockSolver, NewmarkStepper
 from components.model import ModelVariant
+from components.params import DEFAULT_PARAMS
 from components.rail import PositionRailExcitation, TimeRailExcitation
+from numpy_statistics import direct_statistics
 
 SIGNALS = ("a_cx", "a_cy", "alpha_y", "alpha_z", "theta_y", "f_c3", "f_c5", "k_c3")
 SEEDS = (0, 3, 11)
@@ -55,7 +57,7 @@ def test_each_nonlinear_run_is_its_single_run(ensemble, refs):
         np.testing.assert_array_equal(got, ref)  # the default arithmetic is the single run's, bit for bit
         lifted += int(np.sum(refs[seed][[f"f_c{r}" for r in range(1, 13)]].to_numpy() == 0.0))
         row = ensemble.stats[(ensemble.stats.seed == seed) & (ensemble.stats.stiffness_mode == "nonlinear")]
-        expected = signal_statistics(ref)
+        expected = direct_statistics(ref)
         for j, sig in enumerate(SIGNALS):
             for stat in STATS:
                 assert row[f"{sig}.{stat}"].iloc[0] == pytest.approx(expected[stat][j], rel=1e-12, abs=1e-300)
@@ -183,14 +185,31 @@ def test_condensed_tangent_needs_the_block_form():
         CondensedTangent(K, 2)
 
 
-def test_hertz_force_equals_the_closed_form():
+def eq3_force_and_tangent(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Independent reference: ``F`` solving Eq. 3, ``delta = F / (pi E* l) (1 + ln(pi E* l^3 / (R F)))``,
+    by bracketing (``brentq``) from the default parameters, and ``dF/d delta = 1 / (d delta / dF)``."""
+    p = DEFAULT_PARAMS
+    E_star = p.E_r / (1.0 - p.nu_r**2)
+    A, c = np.pi * E_star * p.l_g, np.pi * E_star * p.l_g**3 / p.R_g
+    F = np.array([brentq(lambda f: f / A * (1.0 + np.log(c / f)) - d, 1e-300, c, xtol=1e-300,
+                         rtol=4 * np.finfo(float).eps, maxiter=500) if d > 0 else 0.0 for d in delta])
+    k_t = np.zeros_like(F)
+    k_t[F > 0] = A / np.log(c / F[F > 0])
+    return F, k_t
+
+
+def test_hertz_force_and_its_closed_form_solve_eq_3():
     law = ElevatorDynamics().contacts.law
-    delta = np.concatenate([np.linspace(-1e-4, 2e-3, 400), [0.0]])
-    F, k_t = law.force_and_tangent(delta)
+    delta = np.concatenate([np.linspace(-1e-4, 2e-3, 400), [0.0, 1e-9]])
+    F_ref, k_ref = eq3_force_and_tangent(delta)
+    F, k_t = law.force_and_tangent(delta)  # Lambert W
+    np.testing.assert_allclose(F, F_ref, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(k_t, k_ref, rtol=1e-14, atol=0)
     for guess in (F * (1 + 1e-4), F * 0.7 + 1.0, np.full_like(F, 40.0), np.zeros_like(F)):
-        got_F, got_k = hertz_force(law, delta, guess)
-        np.testing.assert_allclose(got_F, F, rtol=2e-15, atol=0)
-        np.testing.assert_allclose(got_k, k_t, rtol=1e-14, atol=0)
+        got_F, got_k = hertz_force(law, delta, guess)  # Halley's iteration, or the closed form without a guess
+        np.testing.assert_allclose(got_F, F_ref, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(got_k, k_ref, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(got_F, F, rtol=2e-15, atol=0)  # the closed form to round-off
         assert np.all(got_F[delta <= 0] == 0.0) and np.all(got_k[delta <= 0] == 0.0)
     with pytest.raises(ValueError, match="validity"):
         hertz_force(law, np.array([1.0]), np.array([40.0]))
