@@ -155,13 +155,14 @@ def test_scheduler_address_of_a_running_cluster(builtin_fmus):
     from distributed import LocalCluster
 
     specs = [_spec(s) for s in (5, 6)]
-    local = [r.row for r in run_specs(specs, Engine())]
+    local = sorted((r.row for r in run_specs(specs, Engine())), key=lambda r: r["seed"])
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         with Engine(scheduler=cluster.scheduler_address) as engine:
             assert cluster.scheduler_address in engine.description
             remote = sorted((r.row for r in run_specs(specs, engine)), key=lambda r: r["seed"])
-    for mine, theirs in zip(local, remote):
-        assert theirs["error"] == "" and theirs["a_cx.max_abs"] == mine["a_cx.max_abs"]
+    assert [r["seed"] for r in local] == [r["seed"] for r in remote] == [5, 6]
+    for mine, theirs in zip(local, remote, strict=True):
+        assert mine["error"] == theirs["error"] == "" and theirs["a_cx.max_abs"] == mine["a_cx.max_abs"]
     with pytest.raises(ValueError, match="either workers or scheduler"):
         Engine(workers=2, scheduler="tcp://localhost:8786")
 

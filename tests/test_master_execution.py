@@ -191,18 +191,24 @@ def test_exception_in_do_step_stops_with_fmi2error_and_keeps_rows(fmus):
 
 
 @pytest.mark.slow
-def test_parquet_observer_falls_back_to_csv_without_pyarrow(fmus, tmp_path):
+def test_parquet_observer_falls_back_to_csv_without_pyarrow(fmus, tmp_path, monkeypatch, caplog):
+    import sys
+
     sc = scenario([comp("r", "Ramp")], outputs=["r.y"], stop=0.5, step=0.1)
     target = tmp_path / "r.parquet"
-    with Execution(resolve_system(sc, resolver_for(fmus)), observers=[CSVObserver(target)]) as ex:
-        df = ex.run()
-    try:
-        import pyarrow  # noqa: F401
-
-        written = pd.read_parquet(target)
-    except ImportError:
-        written = pd.read_csv(target.with_suffix(".csv"))
+    # the [test] extra installs pyarrow: hide it (and pandas' other engine) so the fallback runs
+    for engine in ("pyarrow", "fastparquet"):
+        monkeypatch.setitem(sys.modules, engine, None)
+    with pytest.raises(ImportError):
+        pd.DataFrame({"x": [1.0]}).to_parquet(tmp_path / "probe.parquet")
+    with caplog.at_level("WARNING", logger="cosim.observers"):
+        with Execution(resolve_system(sc, resolver_for(fmus)), observers=[CSVObserver(target)]) as ex:
+            df = ex.run()
+    assert not target.exists()
+    written = pd.read_csv(target.with_suffix(".csv"))
+    assert list(written.columns) == list(df.columns) and len(written) == len(df) == 6
     np.testing.assert_array_equal(written.to_numpy(), df.to_numpy())
+    assert any("pyarrow not installed" in r.getMessage() for r in caplog.records)
 
 
 @pytest.mark.slow

@@ -90,9 +90,8 @@ def test_tracker_reports_lost_contact(statics):
     tracker = StaticTracker(statics)
     tracker.reset(statics.solve(np.zeros(5))[1])
     tracker.aero[:] = [1e5, 0, 0, 0, 0]  # unloads rollers far past zero force
-    with pytest.raises((ValueError, RuntimeError)):
-        for _ in range(3):
-            tracker.track()
+    with pytest.raises(ValueError, match="quasi-static contact lost"):
+        tracker.track()  # in the step that loses contact, not a non-convergence later
 
 
 def test_condensed_solution_balances_the_car(statics):
