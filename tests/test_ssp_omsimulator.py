@@ -19,9 +19,9 @@ before the transfer, so the first row at each time is compared. Tolerance:
 1e-9 of each column's largest magnitude, as for libcosim (the runs are the
 same arithmetic; OMSimulator's time is t += h, ours k*h, so rounding may differ).
 
-Our Python FMUs cannot instantiate in a C host until their own wrapper binary
-lands (issue 10): the tests using them probe that once and skip with the
-reason until it works.
+Our FMUs carry their own C wrapper (issue 10) and instantiate in C hosts: the
+tests using them probe that once per way and fail, with OMSimulator's message,
+if it regresses.
 """
 
 from __future__ import annotations
@@ -165,7 +165,7 @@ def way(request) -> str:
 
 @pytest.fixture(scope="module")
 def our_fmus_instantiate(way, builtin_fmus, tmp_path_factory) -> None:
-    """Skip unless our Python FMUs instantiate in OMSimulator (probed once per way)."""
+    """Fail unless our FMUs instantiate in OMSimulator (probed once per way; a regression, not a skip)."""
     sc = validate_scenario(scenario_from_dict({
         "name": "probe", "experiment": {"start": 0.0, "stop": 2e-3, "step": 1e-3, "algorithm": "jacobi"},
         "components": [{"name": "aero", "fmu": "builtin:AeroLoad"}], "connections": []}))
@@ -175,10 +175,13 @@ def our_fmus_instantiate(way, builtin_fmus, tmp_path_factory) -> None:
         run_omsimulator(way, ssp, sc.experiment.stop, sc.experiment.step, folder)
     except RuntimeError as exc:
         if "fmi2Instantiate() failed" not in str(exc):
-            raise  # anything else is a failure of ours, not the known limit
-        lines = [ln.strip() for ln in str(exc).splitlines() if "failed" in ln]
-        pytest.skip("our Python FMUs do not instantiate in OMSimulator yet (issue 10, their C wrapper): "
-                    + " | ".join(lines[:2]))
+            raise
+        message = str(exc)
+    else:
+        return
+    lines = [ln.strip() for ln in message.splitlines() if "failed" in ln]
+    pytest.fail("our FMUs no longer instantiate in OMSimulator (they do with their C wrapper, issue 10): "
+                + " | ".join(lines[:2]), pytrace=False)
 
 
 def test_c_fmu_ssp_parameters(way, cfd_fmu, tmp_path):
