@@ -207,6 +207,8 @@ class ElevatorDynamics:
         self._d, self._X0, self._u = self._z[_D], self._z[_X], self._z[_U]
         self._state_src = self._z[:_X.stop]  # [y, d, X0]
         self._e_in = self._u[5:]
+        # the printed excitation signs act as a rail s_e e on the contact force too (ElevatorModel.compression)
+        self._e_signs = None if self.model.variant.excitation_signs == "potential" else self.model.excitation_signs
         self._hy = np.zeros(N_ROLLER)
         self._c: np.ndarray | None = None  # scaled stiffness factor c / rho of the transition (None: k_ref)
         self._sweeps = 0
@@ -382,12 +384,13 @@ class ElevatorDynamics:
 
     @property
     def f_c(self) -> np.ndarray:
-        """Contact forces (12,) [N] at the current step: ``F_pre + k_c s (q_r - e)`` (linear modes)."""
+        """Contact forces (12,) [N] at the current step: ``F_pre + k_c s (q_r - s_e e)`` (linear modes)."""
         if self.mode == "nonlinear":
             return self._f_nonlinear
         if self._f_read is None:
             q_r = self._consts.q_r_map.dot(self._state_src)
-            self._f_read = self.contacts.F_pre + self.k_c * (self.model.facing * (q_r - self._e_in))
+            e = self._e_in if self._e_signs is None else self._e_signs * self._e_in
+            self._f_read = self.contacts.F_pre + self.k_c * (self.model.facing * (q_r - e))
         return self._f_read
 
     # -- public stepping ------------------------------------------------------------

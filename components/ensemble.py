@@ -99,7 +99,7 @@ def signal_values(dyn: ElevatorDynamics, index: Sequence[int], X: np.ndarray, e:
             cols.append(X[..., j - N_CAR])
         elif j < 2 * N_CAR + N_ROLLER:     # contact forces
             r = j - 2 * N_CAR
-            comp = dyn.model.facing[r] * (X[..., N_CAR + r] - e[..., r])
+            comp = dyn.model.facing[r] * (X[..., N_CAR + r] - dyn.model.excitation_signs[r] * e[..., r])
             cols.append(dyn.contacts.F_pre + np.broadcast_to(k[..., r], comp.shape) * comp)
         else:                              # contact stiffnesses
             r = j - 2 * N_CAR - N_ROLLER

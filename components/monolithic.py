@@ -165,7 +165,7 @@ def contact_stiffness(dyn: ElevatorDynamics, loads: np.ndarray) -> np.ndarray:
 
 def linear_outputs(dyn: ElevatorDynamics, X: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Dynamics outputs (..., N_OUTPUTS) from states X (..., 51), excitation e (..., 12), stiffness k."""
-    comp = dyn.model.facing * (X[..., N_CAR:N_DOF] - e)
+    comp = dyn.model.facing * (X[..., N_CAR:N_DOF] - dyn.model.excitation_signs * e)  # as ElevatorModel.compression
     f_c = dyn.contacts.F_pre + k * comp
     k_c = np.broadcast_to(k, f_c.shape)
     return np.concatenate([X[..., 2 * N_DOF:2 * N_DOF + N_CAR], X[..., :N_CAR], f_c, k_c], axis=-1)
