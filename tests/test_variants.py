@@ -3,12 +3,15 @@
 import numpy as np
 import pytest
 
-from components.dynamics import ElevatorDynamics
+from components.aero import AERO_NAMES
+from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
+from components.ensemble import run_ensemble
 from components.model import (N_CAR, N_DOF, PRINTED_EXCITATION_SIGNS, ElevatorModel, ModelVariant,
                               printed_typos)
 from components.monolithic import MonolithicConfig, run_monolithic
 from components.calibration import calibrate_to_paper
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, PAPER_K_C_PRELOAD
+from components.rail import EXCITATION_NAMES, TimeRailExcitation
 
 RNG = np.random.default_rng(3)
 K_C = np.linspace(1.2e5, 1.4e5, 12)
@@ -62,15 +65,51 @@ def test_variant_validation_and_codes():
     assert v == ModelVariant("printed", "printed") and v.codes == (1, 1)
 
 
+class FlippedRail:
+    """The rail ``s_e e`` (e of ``rail``, flipped under the rollers the paper prints with a minus sign)."""
+
+    def __init__(self, rail) -> None:
+        self.rail = rail
+
+    def excitation_many(self, t, z):
+        return self.rail.excitation_many(t, z) * PRINTED_EXCITATION_SIGNS
+
+
 def test_printed_signs_change_alpha_y_not_a_cy_mechanism():
-    base = dict(t_stop=1.0, dt=2e-3, stiffness_mode="fixed")
-    ours = run_monolithic(MonolithicConfig(**base))
-    printed = run_monolithic(MonolithicConfig(**base, variant=ModelVariant(excitation_signs="printed")))
-    assert not np.allclose(ours["alpha_y"], printed["alpha_y"])
-    # the printed signs act like flipping e on those rollers: f_c stays F_pre + s k_c (q - s_e e)
-    dyn = ElevatorDynamics(DEFAULT_PARAMS, 2e-3, "fixed", variant=ModelVariant(excitation_signs="printed"))
-    e = printed[[f"e_{i}" for i in range(1, 13)]].to_numpy()
-    assert np.isfinite(e).all() and dyn.model.excitation_signs[0] == -1
+    base = dict(t_stop=1.0, dt=2e-3)
+    printed = ModelVariant(excitation_signs="printed")
+    runs = {(v, mode): run_monolithic(MonolithicConfig(**base, stiffness_mode=mode, variant=v))
+            for v in (ModelVariant(), printed) for mode in ("fixed", "quasi_static")}
+    assert not np.allclose(runs[ModelVariant(), "fixed"]["alpha_y"], runs[printed, "fixed"]["alpha_y"])
+    # the mechanism: the printed signs act as a flipped rail, on every output (load and contact force alike)
+    for mode in ("fixed", "quasi_static"):
+        flipped = run_monolithic(MonolithicConfig(**base, stiffness_mode=mode, rail=FlippedRail(TimeRailExcitation())))
+        ref = flipped[list(OUTPUT_NAMES)].to_numpy()
+        np.testing.assert_allclose(runs[printed, mode][list(OUTPUT_NAMES)].to_numpy(), ref, rtol=0,
+                                   atol=1e-12 * np.abs(ref).max())
+    # not an a_cy mechanism: an F_hx-only load leaves the y-rollers at F_pre, so the time-varying k_c
+    # does not reach a_cy, with either signs; it does reach alpha_y (x-rollers: far above round-off
+    # even in this first second, where the speed and so the k_c change are small)
+    for v in (ModelVariant(), printed):
+        fixed, varying = runs[v, "fixed"], runs[v, "quasi_static"]
+        np.testing.assert_allclose(varying["a_cy"], fixed["a_cy"], rtol=0, atol=1e-12 * np.abs(fixed["a_cy"]).max())
+        assert np.abs(varying["alpha_y"] - fixed["alpha_y"]).max() > 1e-5 * np.abs(fixed["alpha_y"]).max()
+
+
+@pytest.mark.parametrize("mode", ["fixed", "quasi_static"])
+def test_printed_signs_reach_the_contact_force_on_every_path(mode):
+    # the FMU's step-by-step path and the ensemble compute f_c like the monolithic runner
+    cfg = MonolithicConfig(t_stop=0.3, dt=2e-3, stiffness_mode=mode, variant=ModelVariant("printed", "printed"))
+    run = run_monolithic(cfg)
+    names = [f"f_c{i}" for i in range(1, 13)]
+    dyn = ElevatorDynamics(cfg.params, cfg.dt, mode, variant=cfg.variant)
+    loads, e = run[list(AERO_NAMES)].to_numpy(), run[list(EXCITATION_NAMES)].to_numpy()
+    dyn.initialize(loads[0], e[0])
+    steps = [dyn.f_c.copy()] + [dyn.step(loads[n], e[n]) and dyn.f_c.copy() for n in range(1, len(loads))]
+    ref = run[names].to_numpy()
+    np.testing.assert_allclose(np.array(steps), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    ens = run_ensemble(cfg, [0], [mode], signals=tuple(names), statistics=("rms",), record=True)  # seed 0: cfg's rail
+    np.testing.assert_allclose(ens.series[0, 0], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
 def test_calibration_reproduces_the_paper_preload_stiffness_and_increase():
