@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from components.aero import AERO_NAMES
 from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
@@ -112,26 +113,62 @@ def test_printed_signs_reach_the_contact_force_on_every_path(mode):
     np.testing.assert_allclose(ens.series[0, 0], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
-def test_calibration_reproduces_the_paper_preload_stiffness_and_increase():
+def test_calibration_solver_hits_its_two_targets_and_the_shipped_constants_are_its_result():
+    # k_c(F_pre) and the +5.2 % are what brentq solves for: this checks the solver and the constants
     cal = calibrate_to_paper()
     assert cal.k_c_preload == pytest.approx(PAPER_K_C_PRELOAD, rel=1e-9)
     assert PAPER_K_C_PRELOAD == pytest.approx(1.3346e5, rel=1e-4)
     assert cal.k_c_max / cal.k_c_preload == pytest.approx(1.052, rel=1e-9)
-    # the unloaded rollers soften more than the loaded stiffen (Eq. 4): the paper's -4.3 % is out of reach
+    # not a target: the unloaded rollers soften more than the loaded stiffen (Eq. 4), the paper's -4.3 % is out of reach
     assert cal.k_c_min / cal.k_c_preload - 1 < -0.043
     # the shipped rounded constants are this calibration
     assert CALIBRATED_PARAMS.E_r == pytest.approx(cal.params.E_r, rel=1e-4)
     assert CALIBRATED_C_HX == pytest.approx(cal.C_hx, rel=1e-4)
 
 
-def test_calibrated_run_reaches_the_paper_range():
+def eq3_deflection(p, f):
+    """Tyre compression [m] at contact force f [N] (Eq. 3, from the parameters)."""
+    E_star = p.E_r / (1.0 - p.nu_r**2)
+    return f / (np.pi * E_star * p.l_g) * (1.0 + np.log(np.pi * E_star * p.l_g**3 / (p.R_g * f)))
+
+
+def statics_k_c(p, F_hx: float) -> np.ndarray:
+    """k_c (12,) [N/m] under an F_hx-only load, solved without the model's matrices.
+
+    The car is statically determinate for the x-roller pairs (one attachment, facings +-1: rollers
+    3|1, 6|4, 7|9, 10|12): the net pair loads P balance F_hx, with no moment about the centroid, so
+    ``P = F_hx h_2 / (2 (h_1 + h_2))`` at the top, ``F_hx h_1 / (2 (h_1 + h_2))`` at the bottom. In
+    a pair, tyre and suspension spring in series keep the attachment common:
+    ``phi(f+) + phi(f-) = 2 phi(F_pre)``, ``phi(f) = delta(f) + f / k_s``, with ``f+ - f- = P``.
+    The y-rollers carry no load: F_pre.
+    """
+    def phi(f):
+        return eq3_deflection(p, f) + f / p.k_s
+
+    f = np.full(12, p.F_pre)
+    for P, (loaded, unloaded) in [(F_hx * p.h_2 / (2 * (p.h_1 + p.h_2)), (3, 1)),
+                                  (F_hx * p.h_2 / (2 * (p.h_1 + p.h_2)), (6, 4)),
+                                  (F_hx * p.h_1 / (2 * (p.h_1 + p.h_2)), (7, 9)),
+                                  (F_hx * p.h_1 / (2 * (p.h_1 + p.h_2)), (10, 12))]:
+        f_minus = brentq(lambda x: phi(x + P) + phi(x) - 2 * phi(p.F_pre), 1e-9, p.F_pre, xtol=1e-14, rtol=1e-15)
+        f[unloaded - 1], f[loaded - 1] = f_minus, f_minus + P
+    return f / eq3_deflection(p, f)  # secant stiffness
+
+
+def test_calibrated_run_reaches_the_paper_range_and_follows_the_statics_at_other_speeds():
     from components.aero import AeroCoefficients, AeroLoad
 
     cfg = MonolithicConfig(params=CALIBRATED_PARAMS, aero=AeroLoad(coefficients=AeroCoefficients(C_hx=CALIBRATED_C_HX)),
-                           t_start=7.0, t_stop=9.0, dt=5e-3)
+                           t_start=4.0, t_stop=9.0, dt=5e-3)
     df = run_monolithic(cfg)
     k = df[[f"k_c{i}" for i in range(1, 13)]].to_numpy()
-    assert k.max() == pytest.approx(1.404e5, rel=1e-4)
+    assert k.max() == pytest.approx(1.404e5, rel=1e-4)  # the fit, at the 6.3 m/s plateau
+    # what the fit does not force: every roller's k_c at the speeds below the plateau, y-rollers included
+    rows = np.arange(0, len(df), 50)
+    assert df["v"].iloc[rows].min() < 4.0 and df["v"].iloc[rows].max() == pytest.approx(6.3)
+    expected = np.array([statics_k_c(CALIBRATED_PARAMS, F) for F in df["F_hx"].iloc[rows]])
+    np.testing.assert_allclose(k[rows], expected, rtol=1e-9)
+    assert np.all(k[:, [1, 4, 7, 10]] == k[0, 1])  # y-rollers: F_pre throughout
     assert df[[f"k_c{i}" for i in (3, 6, 7, 10)]].to_numpy().max() == k.max()
 
 
