@@ -229,6 +229,7 @@ def test_c_functions_of_a_slave():
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
+    """The test FMUs, built once: every test using them is marked slow (conftest's rule for building fixtures)."""
     return get_fmus(tmp_path_factory.mktemp("kernel_fmus"))
 
 
@@ -250,6 +251,7 @@ def _chain(**kw):
         outputs=kw.pop("outputs", ["r.y", "g.y", "l.x", "g.u"]), **{"stop": 1.3, "step": 1e-3, **kw})
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_test_fmus_bit_identical(fmus, algorithm):
     (py, _), (ck, _) = _both(_chain(algorithm=algorithm), fmus)
@@ -257,6 +259,7 @@ def test_test_fmus_bit_identical(fmus, algorithm):
     assert len(ck) == 1301
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_decimation_and_csv(fmus, tmp_path):
     paths = iter([tmp_path / "py.csv", tmp_path / "ck.csv", tmp_path / "py.parquet", tmp_path / "ck.parquet"])
     (py, _), (ck, _) = _both(_chain(interval=0.007), fmus,
@@ -266,6 +269,7 @@ def test_decimation_and_csv(fmus, tmp_path):
     assert (tmp_path / "py.csv").read_text() == (tmp_path / "ck.csv").read_text()
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_events_on_connections_and_parameters(fmus):
     events = [Event(0.25, VariableRef("g", "u"), "bias", 0.5), Event(0.5, VariableRef("g", "k"), "set", -1.0),
               Event(0.5, VariableRef("l", "u"), "set", 3.0), Event(0.9, VariableRef("g", "u"), "set", 0.125)]
@@ -274,6 +278,7 @@ def test_events_on_connections_and_parameters(fmus):
     assert ck["g.u"].iloc[-1] == 0.125
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_progress_calls_are_the_same(fmus):
     calls = {False: [], True: []}
     for use in (False, True):
@@ -299,6 +304,7 @@ class RowObserver:
         pass
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_observer_without_record_block_gets_every_row(fmus):
     observers = [RowObserver(), RowObserver()]
     (py, ex_py), (ck, ex_ck) = _both(_chain(interval=0.002), fmus, observers=lambda: [observers.pop(0)])
@@ -306,6 +312,7 @@ def test_observer_without_record_block_gets_every_row(fmus):
     assert a == b and len(b) == 651 and isinstance(b[1][0], int) and isinstance(b[1][1], float)
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_failing_fmu_keeps_rows_and_names_the_call(fmus, tmp_path):
     sc = scenario(
         [comp("r", "Ramp"), comp("f", "FailAfter", t_fail=0.5), comp("g", "Gain", k=2.0)],
@@ -328,6 +335,7 @@ def test_failing_fmu_keeps_rows_and_names_the_call(fmus, tmp_path):
     assert len(frames[True]) == 52 and disk[True] == disk[False]
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_recorded_variables_outside_the_space(fmus):
     """Integer and Boolean outputs, Real parameters: read by the kernel on recording steps only."""
     sc = _chain(outputs=["r.y", "r.steps", "g.k", "f.raise_error", "l.x", "f.t_fail"], interval=0.003)
@@ -356,6 +364,7 @@ def test_a_failing_read_keeps_the_rows_before():
     assert [v[1] for _, v in rows] == read_values[:len(rows)] and len(read_values) == len(rows) + 1
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_environment_switch(fmus, monkeypatch):
     monkeypatch.setenv(K.ENV_SWITCH, "0")
     with Execution(resolve_system(_chain(stop=0.1), resolver_for(fmus))) as ex:
@@ -363,6 +372,7 @@ def test_environment_switch(fmus, monkeypatch):
     assert not ex.kernel_used and K.ENV_SWITCH in ex.kernel_reason
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_no_compiler_falls_back_with_one_log_line(fmus, monkeypatch, tmp_path, caplog):
     monkeypatch.setenv(K.ENV_CACHE, str(tmp_path / "cache"))  # nothing compiled there yet
     monkeypatch.setenv("CC", "")
@@ -405,6 +415,7 @@ def test_cached_library_is_reused(monkeypatch, tmp_path):
     assert first.parent == tmp_path and not list(tmp_path.glob(".*.tmp"))
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_sigint_during_a_block_stops_after_that_step(fmus, monkeypatch):
     sc = _chain(stop=200.0, outputs=["r.y", "l.x"])
     blocks = []
@@ -436,6 +447,7 @@ def test_sigint_during_a_block_stops_after_that_step(fmus, monkeypatch):
     np.testing.assert_allclose(rows["r.y"], 0.7 * rows["time"], rtol=1e-12)
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_timings(fmus):
     with Execution(resolve_system(_chain(stop=0.2), resolver_for(fmus)), timings=True) as ex:
         ex.run()
@@ -447,6 +459,7 @@ def test_timings(fmus):
     assert ex.timings() == {}
 
 
+@pytest.mark.slow  # fmus builds the test FMUs
 def test_other_threads_run_during_a_long_block(fmus):
     """With the GIL held (Python FMUs), the FMUs' own Python code still lets other threads run."""
     import time
