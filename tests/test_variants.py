@@ -5,12 +5,12 @@ import pytest
 from scipy.optimize import brentq
 
 from components.aero import AERO_NAMES
+from components.calibration import calibrate_to_paper
 from components.dynamics import OUTPUT_NAMES, ElevatorDynamics
 from components.ensemble import run_ensemble
 from components.model import (N_CAR, N_DOF, PRINTED_EXCITATION_SIGNS, ElevatorModel, ModelVariant,
                               printed_typos)
 from components.monolithic import MonolithicConfig, run_monolithic
-from components.calibration import calibrate_to_paper
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, PAPER_K_C_PRELOAD
 from components.rail import EXCITATION_NAMES, TimeRailExcitation
 
@@ -146,10 +146,8 @@ def statics_k_c(p, F_hx: float) -> np.ndarray:
         return eq3_deflection(p, f) + f / p.k_s
 
     f = np.full(12, p.F_pre)
-    for P, (loaded, unloaded) in [(F_hx * p.h_2 / (2 * (p.h_1 + p.h_2)), (3, 1)),
-                                  (F_hx * p.h_2 / (2 * (p.h_1 + p.h_2)), (6, 4)),
-                                  (F_hx * p.h_1 / (2 * (p.h_1 + p.h_2)), (7, 9)),
-                                  (F_hx * p.h_1 / (2 * (p.h_1 + p.h_2)), (10, 12))]:
+    top, bottom = F_hx * p.h_2 / (2 * (p.h_1 + p.h_2)), F_hx * p.h_1 / (2 * (p.h_1 + p.h_2))
+    for P, loaded, unloaded in [(top, 3, 1), (top, 6, 4), (bottom, 7, 9), (bottom, 10, 12)]:
         f_minus = brentq(lambda x: phi(x + P) + phi(x) - 2 * phi(p.F_pre), 1e-9, p.F_pre, xtol=1e-14, rtol=1e-15)
         f[unloaded - 1], f[loaded - 1] = f_minus, f_minus + P
     return f / eq3_deflection(p, f)  # secant stiffness
