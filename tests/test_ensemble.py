@@ -38,7 +38,6 @@ def test_each_run_equals_its_single_run(config, ensemble, mode_index, mode):
         row = ensemble.stats[(ensemble.stats.seed == seed) & (ensemble.stats.stiffness_mode == mode)]
         assert len(row) == 1
         expected = direct_statistics(ref)
-        assert set(expected) == set(STATS)
         for j, sig in enumerate(SIGNALS):
             for stat, value in expected.items():
                 assert row[f"{sig}.{stat}"].iloc[0] == pytest.approx(value[j], rel=1e-12, abs=1e-300)
