@@ -8,9 +8,11 @@
  * program of operations (cosim/kernel.py builds it):
  *
  *   SET c     inputs of component c gathered from the space (input = source * factor
- *             + offset when the connection is affine), then fmi2SetReal
+ *             + offset when the connection is affine), then fmi2SetReal (and fmi2SetInteger,
+ *             fmi2SetBoolean for c's Integer and Boolean inputs, which follow its Real ones)
  *   STEP c    fmi2DoStep(t_n, h), t_n = start + n * h (never accumulated)
- *   GET c     fmi2GetReal of c's outputs into its slice of the space
+ *   GET c     fmi2GetReal of c's outputs into its slice of the space (then fmi2GetInteger,
+ *             fmi2GetBoolean; their values are stored as exact doubles, Boolean 0.0 / 1.0)
  *   READ r    on a recording step, the FMI getter of read r (fmi2GetReal, fmi2GetInteger or
  *             fmi2GetBoolean) for recorded variables that are not in the space
  *   RECORD    on a recording step ((n + 1) % decimation == 0), the recorded columns
@@ -35,10 +37,12 @@ typedef int (*sk_set_real_fn)(void *, const sk_vr *, size_t, const double *);
 typedef int (*sk_get_real_fn)(void *, const sk_vr *, size_t, double *);
 typedef int (*sk_do_step_fn)(void *, double, double, int);
 typedef int (*sk_get_int_fn)(void *, const sk_vr *, size_t, int *); /* fmi2GetInteger, fmi2GetBoolean */
+typedef int (*sk_set_int_fn)(void *, const sk_vr *, size_t, const int *); /* fmi2SetInteger, fmi2SetBoolean */
 
 enum { SK_SET = 0, SK_STEP = 1, SK_GET = 2, SK_RECORD = 3, SK_READ = 4 };
 enum { SK_REAL = 0, SK_INTEGER = 1, SK_BOOLEAN = 2 };
 enum { SK_DONE = 0, SK_FMI_STATUS = 1, SK_STOPPED = 2 };
+enum { SK_WARNING = 1 }; /* fmi2Warning: the Python side logs it and the call sequence goes on */
 
 /* Mirrored by cosim.kernel._Component (ctypes): keep the two in step. */
 typedef struct {
@@ -58,6 +62,15 @@ typedef struct {
     int64_t affine;          /* nonzero: apply factor and offset */
     double seconds[3];       /* accumulated when timing: SET (with the gather), STEP, GET */
     int64_t calls[3];
+    /* Integer and Boolean ports: the last n_in_int + n_in_bool inputs and n_out_int + n_out_bool
+       outputs (Integer first), moved through scratch ints */
+    sk_set_int_fn set_integer;
+    sk_set_int_fn set_boolean;
+    sk_get_int_fn get_integer;
+    sk_get_int_fn get_boolean;
+    int64_t n_in_int, n_in_bool, n_out_int, n_out_bool;
+    int32_t *scratch;        /* max(n_in, n_out) ints */
+    int64_t failed;          /* the typed call whose status was returned: SK_REAL, SK_INTEGER, SK_BOOLEAN */
 } sk_component;
 
 /* Mirrored by cosim.kernel._Read: recorded variables read only on recording steps. */
@@ -108,6 +121,50 @@ static double now(void) {
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* fmi2SetInteger / fmi2SetBoolean of n values of in (exact integers; Boolean: nonzero). */
+static int put_ints(sk_component *c, sk_set_int_fn set, const sk_vr *refs, const double *in, int64_t n, int boolean) {
+    for (int64_t k = 0; k < n; ++k) c->scratch[k] = boolean ? in[k] != 0.0 : (int32_t)in[k];
+    return set(c->component, refs, (size_t)n, c->scratch);
+}
+
+/* fmi2GetInteger / fmi2GetBoolean of n values into out (as doubles; Boolean 0.0 / 1.0). */
+static int take_ints(sk_component *c, sk_get_int_fn get, const sk_vr *refs, double *out, int64_t n, int boolean) {
+    int status = get(c->component, refs, (size_t)n, c->scratch);
+    for (int64_t k = 0; k < n; ++k) out[k] = boolean ? (c->scratch[k] != 0 ? 1.0 : 0.0) : (double)c->scratch[k];
+    return status;
+}
+
+/* The Real call, then the Integer and Boolean ones (each only if it has values), as the Python
+   loop makes them: stop at the first status worse than a warning, else return the worst. */
+static int typed_calls(sk_component *c, int setting, const sk_vr *refs, double *values, int64_t n,
+                       int64_t n_int, int64_t n_bool) {
+    const int64_t n_real = n - n_int - n_bool;
+    const int64_t count[3] = {n_real, n_int, n_bool};
+    int worst = 0;
+    int64_t pos = 0;
+    c->failed = SK_REAL;
+    for (int kind = SK_REAL; kind <= SK_BOOLEAN; ++kind) {
+        int status;
+        if (count[kind] == 0) continue;
+        if (kind == SK_REAL)
+            status = setting ? c->set_real(c->component, refs, (size_t)n_real, values)
+                             : c->get_real(c->component, refs, (size_t)n_real, values);
+        else if (setting)
+            status = put_ints(c, kind == SK_INTEGER ? c->set_integer : c->set_boolean, refs + pos, values + pos,
+                              count[kind], kind == SK_BOOLEAN);
+        else
+            status = take_ints(c, kind == SK_INTEGER ? c->get_integer : c->get_boolean, refs + pos, values + pos,
+                               count[kind], kind == SK_BOOLEAN);
+        pos += count[kind];
+        if (status > worst) {
+            worst = status;
+            c->failed = kind;
+        }
+        if (status > SK_WARNING) break;
+    }
+    return worst;
+}
+
 static int set_inputs(const sk_plan *p, sk_component *c) {
     const double *space = p->space;
     double *in = c->in_values;
@@ -120,7 +177,8 @@ static int set_inputs(const sk_plan *p, sk_component *c) {
     } else {
         for (int64_t k = 0; k < c->n_in; ++k) in[k] = space[src[k]];
     }
-    return c->set_real(c->component, c->in_refs, (size_t)c->n_in, in);
+    if (c->n_in_int == 0 && c->n_in_bool == 0) return c->set_real(c->component, c->in_refs, (size_t)c->n_in, in);
+    return typed_calls(c, 1, c->in_refs, in, c->n_in, c->n_in_int, c->n_in_bool);
 }
 
 static int run_op(const sk_plan *p, sk_op op, double t) {
@@ -135,7 +193,10 @@ static int run_op(const sk_plan *p, sk_op op, double t) {
         status = c->do_step(c->component, t, p->h, 1);
         break;
     default:
-        status = c->get_real(c->component, c->out_refs, (size_t)c->n_out, c->out_values);
+        if (c->n_out_int == 0 && c->n_out_bool == 0)
+            status = c->get_real(c->component, c->out_refs, (size_t)c->n_out, c->out_values);
+        else
+            status = typed_calls(c, 0, c->out_refs, c->out_values, c->n_out, c->n_out_int, c->n_out_bool);
         break;
     }
     if (p->timing) {

@@ -33,7 +33,7 @@ Algebraic loops (``fixed_point``)
     During stepping, a loop whose components all support
     ``canGetAndSetFMUstate`` is iterated every base step (Gauss–Seidel
     sweeps over the loop's components, restoring their saved states between
-    sweeps) until the loop's inputs change by less than ``tolerance``
+    sweeps) until the loop's inputs change by less than ``fixed_point_tolerance``
     (relative, see :func:`residual`); otherwise the loop runs with the ordinary one-step delay and a
     warning is logged (see :class:`cosim.execution.Execution`).
 
@@ -74,9 +74,14 @@ class ComponentWiring:
     Attributes
     ----------
     outputs, output_refs : tuple
-        Real outputs fetched after every step of this component, and their value references.
+        Outputs fetched after every step of this component, and their value references.
     inputs, input_refs : tuple
-        Connected Real inputs (each driven by exactly one source) and their value references.
+        Connected inputs (each driven by exactly one source) and their value references.
+    output_kinds, input_kinds : tuple of str
+        FMI access type of each output / input: ``"Real"``, ``"Integer"`` (also
+        Enumeration) or ``"Boolean"``, Real ones first, then Integer, then Boolean
+        (empty: all Real). Their values live in the float64 value space as exact
+        numbers (Boolean 0.0 / 1.0).
     sources : tuple of (str, str)
         ``(component, output)`` driving each input, same length as ``inputs``.
     factor, offset : tuple of float
@@ -96,6 +101,31 @@ class ComponentWiring:
     factor: tuple[float, ...] = ()
     offset: tuple[float, ...] = ()
     loop: int | None = None
+    output_kinds: tuple[str, ...] = ()
+    input_kinds: tuple[str, ...] = ()
+
+    def kind_counts(self, which: str) -> dict[str, int]:
+        """``{"Real": n, "Integer": n, "Boolean": n}`` of the ``"inputs"`` or ``"outputs"``."""
+        names, kinds = (self.inputs, self.input_kinds) if which == "inputs" else (self.outputs, self.output_kinds)
+        kinds = kinds or ("Real",) * len(names)
+        return {k: kinds.count(k) for k in KINDS}
+
+
+#: the FMI access types the step loop moves, in the order they sit in a component's slices
+KINDS = ("Real", "Integer", "Boolean")
+
+
+def kind_groups(counts: Mapping[str, int], refs: Sequence[int]) -> list[tuple[str, slice, tuple[int, ...]]]:
+    """``(kind, slice, refs)`` of each non-empty kind's contiguous run (see :data:`KINDS`)."""
+    out, pos = [], 0
+    for kind in KINDS:
+        n = counts.get(kind, 0)
+        if n:
+            out.append((kind, slice(pos, pos + n), tuple(refs[pos:pos + n])))
+        pos += n
+    if pos != len(refs):
+        raise ValueError(f"{len(refs)} value references but {pos} typed ports")
+    return out
 
 
 @dataclass
@@ -138,7 +168,7 @@ class FixedStepAlgorithm:
         One open simulator per component name (set up, not yet initialized).
     experiment : Experiment
         Grid (``start``, ``step``), ``algorithm``, ``extrapolation``,
-        ``max_iterations``, ``tolerance``.
+        ``max_iterations``, ``fixed_point_tolerance``.
     n_steps : int
         Number of base steps (``(stop - start) / step``).
     """
@@ -247,7 +277,7 @@ class FixedStepAlgorithm:
         space, src_idx = self._space, rt.src_idx
         take = space.take  # the bound method skips numpy's Python-level np.take wrapper
         view = space[rt.in_slice]
-        write = rt.sim.real_writer(rt.wiring.input_refs, view)
+        write = _typed_calls(rt.sim, "writer", rt.wiring.kind_counts("inputs"), rt.wiring.input_refs, view)
         factor, offset = rt.factor, rt.offset
         multiply, add = np.multiply, np.add
 
@@ -263,7 +293,8 @@ class FixedStepAlgorithm:
     def _bind(self) -> None:
         for rt in self._rt:
             rt.transfer = self._make_transfer(rt)
-            rt.fetch = rt.sim.real_reader(rt.wiring.output_refs, self._space[rt.out_slice])
+            rt.fetch = _typed_calls(rt.sim, "reader", rt.wiring.kind_counts("outputs"), rt.wiring.output_refs,
+                                    self._space[rt.out_slice])
             rt.step = rt.sim.stepper()
         self._slow_linear = [rt for rt in self._rt if rt.multiple > 1 and rt.ext_slice is not None]
         self._single_rate = all(rt.multiple == 1 for rt in self._rt)
@@ -277,7 +308,7 @@ class FixedStepAlgorithm:
 
     # -- initialization -------------------------------------------------------------------
 
-    def initialize(self) -> int:
+    def initialize(self, after_exit: Callable[[str], None] | None = None) -> int:
         """Initialization mode: propagate outputs to inputs until a fixed point, then exit.
 
         The simulators must be set up (``setupExperiment``, start values) but not
@@ -302,6 +333,8 @@ class FixedStepAlgorithm:
         for rt in self._rt:
             rt.transfer()
             rt.sim.exit_initialization_mode()
+            if after_exit is not None:
+                after_exit(rt.name)
             self._fetch_all(rt)
         sweeps += self._propagate("after initialization mode")
         for rt in self._rt:
@@ -317,7 +350,7 @@ class FixedStepAlgorithm:
         if inputs.size == 0:
             return 0
         previous = inputs.copy()
-        tol = self.experiment.tolerance
+        tol = self.experiment.fixed_point_tolerance
         limit = max(2, self.experiment.max_iterations)
         change = float("inf")
         for sweep in range(1, limit + 1):
@@ -331,7 +364,7 @@ class FixedStepAlgorithm:
             previous[:] = inputs
         raise CosimError(
             f"initialization ({phase}) did not reach a fixed point after {limit} sweeps "
-            f"(relative input change {change:.3g} > tolerance {tol:g}); check for an algebraic loop "
+            f"(relative input change {change:.3g} > fixed_point_tolerance {tol:g}); check for an algebraic loop "
             "or raise experiment.max_iterations",
             function="initialize",
             time=self.start,
@@ -465,6 +498,7 @@ class FixedStepAlgorithm:
                 output_refs=rt.wiring.output_refs, src_idx=rt.src_idx, factor=rt.factor, offset=rt.offset,
                 in_values=self._space[rt.in_slice], out_values=self._space[rt.out_slice],
                 affine=lambda rt=rt: rt.affine,
+                input_kinds=rt.wiring.kind_counts("inputs"), output_kinds=rt.wiring.kind_counts("outputs"),
             ))
         lib = _kernel.library()
         if lib is None:
@@ -511,7 +545,7 @@ class FixedStepAlgorithm:
         current = previous.copy()
         states = [rt.sim.get_state() for rt in comps]
         last = [(rt.last_n, rt.prev_n) for rt in comps]
-        tol = self.experiment.tolerance
+        tol = self.experiment.fixed_point_tolerance
         change = float("inf")
         for rt in comps:
             self._begin_slow_step(rt)
@@ -538,7 +572,7 @@ class FixedStepAlgorithm:
             raise CosimError(
                 f"fixed-point iteration of the loop through {names} did not converge in "
                 f"{self.experiment.max_iterations} sweeps (relative input change {change:.3g} > "
-                f"tolerance {tol:g})",
+                f"fixed_point_tolerance {tol:g})",
                 function="doStep",
                 time=self.time(n),
             )
@@ -546,6 +580,27 @@ class FixedStepAlgorithm:
             for rt, s in zip(comps, states):
                 if rt.sim.healthy:
                     rt.sim.free_state(s)
+
+
+def _typed_calls(sim: Simulator, role: str, counts: Mapping[str, int], refs: Sequence[int],
+                 view: np.ndarray) -> Callable[[], None]:
+    """One closure making the ``reader``/``writer`` call of each kind over its part of ``view``.
+
+    All Real (the common case): the simulator's ``real_reader``/``real_writer`` itself.
+    """
+    groups = kind_groups(counts, refs)
+    if len(groups) <= 1 and counts.get("Real", 0) == len(refs):
+        return getattr(sim, f"real_{role}")(refs, view)
+    typed = getattr(sim, f"value_{role}", None)
+    if typed is None:
+        raise ValueError(f"{sim.name}: the simulator moves only Real values (no value_{role})")
+    calls = [typed(kind, group_refs, view[part]) for kind, part, group_refs in groups]
+
+    def call() -> None:
+        for c in calls:
+            c()
+
+    return call
 
 
 def residual(a: np.ndarray, b: np.ndarray) -> float:

@@ -119,6 +119,9 @@ class FMUDescription:
         In modelDescription order.
     unit_definitions : dict of str to units.UnitInfo
         The FMU's ``UnitDefinitions`` with a ``BaseUnit``.
+    default_tolerance : float or None
+        ``DefaultExperiment/@tolerance`` (the FMU's suggested relative tolerance of its
+        internal solver), ``None`` if not declared.
     model_description : fmpy.model_description.ModelDescription
         The full FMPy object, for anything not summarized here.
     """
@@ -132,6 +135,7 @@ class FMUDescription:
     can_handle_variable_step: bool
     variables: dict[str, VariableInfo]
     unit_definitions: dict[str, units.UnitInfo] = field(default_factory=dict)
+    default_tolerance: float | None = None
     model_description: Any = field(default=None, repr=False, compare=False)
 
     def with_causality(self, causality: str) -> list[VariableInfo]:
@@ -210,6 +214,7 @@ def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
         can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize),
         variables=variables,
         unit_definitions=units.unit_definitions_from_model(md),
+        default_tolerance=_positive_float(getattr(md.defaultExperiment, "tolerance", None)),
         model_description=md,
     )
 
@@ -219,6 +224,11 @@ def _float(text: Any) -> float | None:
         return None if text is None else float(text)
     except ValueError:
         return None
+
+
+def _positive_float(text: Any) -> float | None:
+    value = _float(text)
+    return value if value is not None and value > 0 else None
 
 
 def _variable(v: Any, dependencies: tuple[str, ...] | None,

@@ -63,7 +63,7 @@ import numpy as np
 import pandas as pd
 
 from . import kernel as _kernel
-from .algorithm import ComponentWiring, FixedStepAlgorithm
+from .algorithm import KINDS, ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
 from .observers import LastValueObserver, Observer, TimeSeriesObserver, record_rows
 from .simulator import Simulator
@@ -107,28 +107,43 @@ def grid_steps(start: float, stop: float, step: float, what: str = "stop - start
 
 
 def wiring_of(system: ResolvedSystem) -> tuple[ComponentWiring, ...]:
-    """The algorithm's immutable wiring: fetched outputs, connected inputs, coefficients."""
+    """The algorithm's immutable wiring: fetched outputs, connected inputs, coefficients.
+
+    Fetched are the outputs that drive a connection (Real, Integer, Enumeration,
+    Boolean) and the recorded Real outputs (other recorded variables are read on
+    recording steps only); each component's outputs and inputs are ordered Real,
+    then Integer, then Boolean (:data:`cosim.algorithm.KINDS`), each in
+    modelDescription / connection order.
+    """
     recorded = {(v.component, v.variable) for v in system.columns}
     sources = {(k.source.component, k.source.variable) for k in system.connections}
     out = []
     for comp in system.components:
         variables = comp.variables
-        outputs = tuple(o.name for o in comp.description.outputs
-                        if o.type == "Real" and ((comp.name, o.name) in sources or (comp.name, o.name) in recorded))
-        conns = [k for k in system.connections if k.target.component == comp.name]
+        outputs = _by_kind([o for o in comp.description.outputs if (comp.name, o.name) in sources or (
+            o.kind == "Real" and (comp.name, o.name) in recorded)], lambda o: o.kind)
+        conns = _by_kind([k for k in system.connections if k.target.component == comp.name],
+                         lambda k: variables[k.target.variable].kind)
         out.append(ComponentWiring(
             name=comp.name,
             multiple=comp.step_multiple,
-            outputs=outputs,
-            output_refs=tuple(variables[o].value_reference for o in outputs),
+            outputs=tuple(o.name for o in outputs),
+            output_refs=tuple(o.value_reference for o in outputs),
             inputs=tuple(k.target.variable for k in conns),
             input_refs=tuple(variables[k.target.variable].value_reference for k in conns),
             sources=tuple((k.source.component, k.source.variable) for k in conns),
             factor=tuple(k.factor for k in conns),
             offset=tuple(k.offset for k in conns),
             loop=comp.loop,
+            output_kinds=tuple(o.kind for o in outputs),
+            input_kinds=tuple(variables[k.target.variable].kind for k in conns),
         ))
     return tuple(out)
+
+
+def _by_kind(items: list, kind: Callable[[Any], str]) -> list:
+    """``items`` stably sorted by their FMI access type in :data:`cosim.algorithm.KINDS` order."""
+    return sorted(items, key=lambda item: KINDS.index(kind(item)))
 
 
 def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
@@ -317,7 +332,7 @@ class Execution:
                 if hasattr(sim, "__enter__"):
                     stack.enter_context(sim)
                 self.slaves[comp.name] = sim
-                sim.setup_experiment(exp.start, exp.stop)
+                sim.setup_experiment(exp.start, exp.stop, comp.tolerance)
                 if comp.parameters:
                     sim.set_values(dict(comp.parameters))
             self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps)
@@ -476,8 +491,14 @@ class Execution:
             return
         if self.algorithm is None:
             self.open()
-        self.algorithm.initialize()
+        self.algorithm.initialize(self._set_restarts)
         self._initialized = True
+
+    def _set_restarts(self, name: str) -> None:
+        """Unconnected inputs' start values again, after ``fmi2ExitInitializationMode`` (as FMPy does)."""
+        values = dict(self.system.component(name).restarts)
+        if values:
+            self.slaves[name].set_values(values)
 
     def results(self) -> pd.DataFrame:
         """Everything recorded so far: ``time`` then ``component.variable`` columns."""

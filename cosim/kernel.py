@@ -47,10 +47,10 @@ import subprocess
 import sys
 import tempfile
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from shutil import which as _which
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -101,6 +101,16 @@ class _Component(ctypes.Structure):
         ("affine", ctypes.c_int64),
         ("seconds", ctypes.c_double * 3),
         ("calls", ctypes.c_int64 * 3),
+        ("set_integer", ctypes.c_void_p),
+        ("set_boolean", ctypes.c_void_p),
+        ("get_integer", ctypes.c_void_p),
+        ("get_boolean", ctypes.c_void_p),
+        ("n_in_int", ctypes.c_int64),
+        ("n_in_bool", ctypes.c_int64),
+        ("n_out_int", ctypes.c_int64),
+        ("n_out_bool", ctypes.c_int64),
+        ("scratch", ctypes.c_void_p),
+        ("failed", ctypes.c_int64),
     ]
 
 
@@ -302,6 +312,9 @@ class KernelUnit:
         Views of the value space (inputs, outputs) the FMI calls read and write.
     affine : callable
         ``affine() -> bool``: whether the factor/offset apply now.
+    input_kinds, output_kinds : mapping of str to int
+        How many inputs / outputs are ``"Real"``, ``"Integer"``, ``"Boolean"`` (in that
+        order in the refs and buffers); empty: all Real.
     """
 
     name: str
@@ -314,6 +327,8 @@ class KernelUnit:
     in_values: np.ndarray
     out_values: np.ndarray
     affine: Callable[[], bool]
+    input_kinds: Mapping[str, int] = field(default_factory=dict)
+    output_kinds: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -454,6 +469,24 @@ class StepKernel:
         c.n_in, c.n_out = len(unit.input_refs), len(unit.output_refs)
         c.affine = 1 if unit.affine() else 0
         self._keep.extend([unit.factor, unit.offset, unit.in_values, unit.out_values])
+        self._fill_typed(c, unit)
+
+    def _fill_typed(self, c: _Component, unit: KernelUnit) -> None:
+        """The Integer / Boolean ports' counts, FMI functions and scratch ints."""
+        f = unit.functions
+        counts = {"n_in_int": unit.input_kinds.get("Integer", 0), "n_in_bool": unit.input_kinds.get("Boolean", 0),
+                  "n_out_int": unit.output_kinds.get("Integer", 0), "n_out_bool": unit.output_kinds.get("Boolean", 0)}
+        needs = {"set_integer": counts["n_in_int"], "set_boolean": counts["n_in_bool"],
+                 "get_integer": counts["n_out_int"], "get_boolean": counts["n_out_bool"]}
+        for name, n in needs.items():
+            address = getattr(f, name, 0)
+            if n and not address:
+                raise KernelUnavailable(f"{unit.name}: no address of fmi2{name.title().replace('_', '')}")
+            setattr(c, name, address or 0)
+        for name, n in counts.items():
+            setattr(c, name, n)
+        scratch = self._hold(np.zeros(max(1, len(unit.input_refs), len(unit.output_refs)), dtype=np.int32))
+        c.scratch = scratch.ctypes.data
 
     # -- running ---------------------------------------------------------------------------
 
@@ -512,7 +545,10 @@ class StepKernel:
             return
         self._set_times(n, {c for k, c in self._program[:op] if k == STEP})
         slave = self.units[comp].functions.slave
-        slave.check(FUNCTIONS[kind], int(status), self.start + n * self.step if kind == STEP else None)
+        function = FUNCTIONS[kind]
+        if kind != STEP:  # which of the typed calls returned the status
+            function = function[:3] + READ_TYPES[self._comps[comp].failed]
+        slave.check(function, int(status), self.start + n * self.step if kind == STEP else None)
 
     def _set_times(self, n: int, stepped: set[int]) -> None:
         """Slaves' ``time`` during step ``n``: its end for the ``stepped`` units, else its start."""

@@ -31,6 +31,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
+import tomli_w
+
 from cosim.spec import (
     ComponentSpec,
     Connection,
@@ -38,7 +40,9 @@ from cosim.spec import (
     Experiment,
     OutputSpec,
     Scenario,
+    PATTERN_KINDS,
     Value,
+    VariablePattern,
     VariableRef,
 )
 
@@ -50,13 +54,17 @@ GRID_TOLERANCE = 1e-9
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _RANGE = re.compile(r"\{(-?\d+)\.\.(-?\d+)\}")
+#: name prefixes: ``range:`` (connections and outputs), ``glob:`` and ``re:`` (outputs); see docs/scenario-format.md
+NAME_PREFIXES = ("range", *PATTERN_KINDS)
 _ARROW = "->"
+_GLOB_CHARS = set("*?[")
 
 _TOP_KEYS = {"name", "description", "experiment", "components", "connections", "outputs", "events"}
 _EXPERIMENT_KEYS = {
-    "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "tolerance",
+    "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "fixed_point_tolerance",
+    "tolerance",  # deprecated name of fixed_point_tolerance
 }
-_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters"}
+_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters", "tolerance"}
 _CONNECTION_KEYS = {"from", "to", "factor", "offset"}
 _OUTPUT_KEYS = {"variables", "interval"}
 _EVENT_KEYS = {"time", "target", "set", "bias"}
@@ -307,12 +315,29 @@ def _experiment(errs: Problems, data: Any) -> Experiment:
             exp.max_iterations = value
         else:
             errs.add("experiment.max_iterations", f"must be an integer >= 1, got {value!r}", **w("max_iterations"))
-    tol = _number(errs, data, "tolerance", "experiment.tolerance", w("tolerance"), exp.tolerance)
-    if tol is not None and tol <= 0:
-        errs.add("experiment.tolerance", f"must be > 0, got {tol!r}", **w("tolerance"))
-    elif tol is not None:
-        exp.tolerance = tol
+    key = "fixed_point_tolerance"
+    if "tolerance" in data:
+        if key in data:
+            errs.add("experiment.tolerance", "is the deprecated name of fixed_point_tolerance; give only one",
+                     **w("tolerance"))
+        else:
+            log.warning("experiment.tolerance is deprecated: call it experiment.fixed_point_tolerance (the FMUs' "
+                        "solver tolerance is [[components]] tolerance)")
+            key = "tolerance"
+    tol = _positive(errs, data, key, f"experiment.{key}", w(key), exp.fixed_point_tolerance)
+    if tol is not None:
+        exp.fixed_point_tolerance = tol
     return exp
+
+
+def _positive(errs: Problems, data: Mapping, key: str, path: str, where: dict,
+              default: float | None) -> float | None:
+    """``data[key]`` as a number > 0 (``default`` when absent or bad, the problem recorded)."""
+    value = _number(errs, data, key, path, where, default)
+    if value is not None and value <= 0:
+        errs.add(path, f"must be > 0, got {value!r}", **where)
+        return default
+    return value
 
 
 def _scalar_ok(value: Any) -> bool:
@@ -358,24 +383,44 @@ def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> Compone
                      f"must be a number, boolean or string, got {value!r}{hint}", **where, key=pname)
             continue
         clean[pname] = value
+    tolerance = _positive(errs, data, "tolerance", f"{prefix}.tolerance", dict(where, key="tolerance"), None)
     if valid_name:
         seen.add(name)
     if not valid_name:
         return None
-    return ComponentSpec(name=name, fmu=fmu, parameters=clean, step_multiple=step_multiple)
+    return ComponentSpec(name=name, fmu=fmu, parameters=clean, step_multiple=step_multiple, tolerance=tolerance)
 
 
 def _expand(text: str) -> list[str] | None:
     """Expand one ``{a..b}`` range; ``None`` if the range is malformed."""
     ranges = _RANGE.findall(text)
-    if not ranges:
-        return None if ("{" in text or "}" in text) else [text]
-    if len(ranges) > 1:
+    if len(ranges) != 1:
         return None
     lo, hi = int(ranges[0][0]), int(ranges[0][1])
     if hi < lo:
         return None
     return [_RANGE.sub(str(i), text) for i in range(lo, hi + 1)]
+
+
+def split_prefix(text: str) -> tuple[str | None, str]:
+    """``("glob", "dyn.f_c*")`` for ``"glob:dyn.f_c*"``; ``(None, text)`` for a literal name.
+
+    A name starts with its component, an identifier, so a ``word:`` prefix never
+    collides with a variable name (FMI structured names may hold ``[ ] . ' * ?``
+    and spaces, never before the component's dot).
+    """
+    head, colon, rest = text.partition(":")
+    if colon and head in NAME_PREFIXES and "." not in head:
+        return head, rest
+    return None, text
+
+
+def _endpoints(text: str) -> list[str] | None:
+    """One connection endpoint: ``[text]`` if literal, its range expanded for ``range:``."""
+    kind, rest = split_prefix(text)
+    if kind is None:
+        return [text]
+    return _expand(rest) if kind == "range" else None
 
 
 def _parse_ref(text: Any, components: set[str]) -> tuple[VariableRef | None, str | None]:
@@ -443,9 +488,10 @@ def _connections(errs: Problems, data: Any, components: set[str]) -> list[Connec
         if not isinstance(src_text, str) or not isinstance(tgt_text, str):
             errs.add(key, f"endpoints must be strings, got {src_text!r} -> {tgt_text!r}", **where)
             continue
-        srcs, tgts = _expand(src_text), _expand(tgt_text)
+        srcs, tgts = _endpoints(src_text), _endpoints(tgt_text)
         if srcs is None or tgts is None:
-            errs.add(key, f"malformed range in {src_text!r} -> {tgt_text!r} (use one {{a..b}} with a <= b)", **where)
+            errs.add(key, f"bad pattern in {src_text!r} -> {tgt_text!r} (connections take literal names or "
+                          "\"range:comp.x_{a..b}\" with one {a..b}, a <= b)", **where)
             continue
         if len(srcs) != len(tgts):
             errs.add(key, f"{src_text!r} expands to {len(srcs)} variables but {tgt_text!r} to {len(tgts)}", **where)
@@ -490,20 +536,13 @@ def _outputs(errs: Problems, data: Any, components: set[str], exp: Experiment) -
     _unknown_keys(errs, data, _OUTPUT_KEYS, "outputs", where)
     names = data.get("variables", [])
     if not isinstance(names, list):
-        errs.add("outputs.variables", "must be an array of \"component.variable\" (globs allowed)",
+        errs.add("outputs.variables", "must be an array of \"component.variable\" (patterns: \"glob:comp.x*\", \"re:comp.x.*\")",
                  **where, key="variables")
         names = []
     for i, name in enumerate(names):
-        if not isinstance(name, str) or "." not in name:
-            errs.add(f"outputs.variables[{i}]", f"must be \"component.variable\", got {name!r}",
-                     **where, key="variables")
-            continue
-        comp, _, var = name.partition(".")
-        matched = [c for c in sorted(components) if fnmatch.fnmatchcase(c, comp)]
-        if not matched or not var:
-            errs.add(f"outputs.variables[{i}]", f"{name!r}: no component matches {comp!r}", **where, needle=name)
-            continue
-        spec.variables.extend(VariableRef(c, var) for c in matched)
+        problem = _output_name(spec.variables, name, components)
+        if problem:
+            errs.add(f"outputs.variables[{i}]", problem, **where, needle=name if isinstance(name, str) else None)
     if "interval" in data:
         interval = _number(errs, data, "interval", "outputs.interval", dict(where, key="interval"))
         if interval is not None:
@@ -515,6 +554,38 @@ def _outputs(errs: Problems, data: Any, components: set[str], exp: Experiment) -
             else:
                 spec.interval = interval
     return spec
+
+
+def _output_name(out: list, name: Any, components: set[str]) -> str | None:
+    """Append the references or patterns of one ``outputs.variables`` entry to ``out``; else say why not."""
+    if not isinstance(name, str) or "." not in name:
+        return f"must be \"component.variable\", got {name!r}"
+    kind, text = split_prefix(name)
+    comp, _, var = text.partition(".")
+    if kind == "glob":
+        matched = [c for c in sorted(components) if fnmatch.fnmatchcase(c, comp)]
+        if not matched or not var:
+            return f"{name!r}: no component matches {comp!r}"
+        out.extend(VariablePattern("glob", c, var) for c in matched)
+        return None
+    if kind == "range":
+        expanded = _expand(text)
+        if expanded is None:
+            return f"{name!r}: a range needs one {{a..b}} with a <= b"
+    else:
+        expanded = [text]
+    if comp not in components or not var:
+        hint = f" (patterns need a prefix: \"glob:{text}\")" if set(comp) & _GLOB_CHARS else ""
+        return f"{name!r}: unknown component {comp!r} (components: {', '.join(sorted(components))}){hint}"
+    if kind == "re":
+        try:
+            re.compile(var)
+        except re.error as exc:
+            return f"{name!r}: bad regular expression: {exc}"
+        out.append(VariablePattern("re", comp, var))
+        return None
+    out.extend(VariableRef(comp, e.partition(".")[2]) for e in expanded)
+    return None
 
 
 def _events(errs: Problems, data: Any, components: set[str], exp: Experiment) -> list[Event]:
@@ -673,26 +744,6 @@ def read_description(path: Path) -> Any:
     return describe(path).model_description
 
 
-def validate_scenario(scenario: Scenario, fmu_resolver: FmuResolver | None = None, text: str | None = None,
-                      **kwargs: Any) -> Scenario:
-    """Phase (b) through :func:`cosim.system.resolve_system`; returns the resolved scenario.
-
-    Kept for callers that want the scenario data; runs take the
-    :class:`~cosim.system.ResolvedSystem` itself.
-    """
-    from cosim.system import resolve_system
-
-    return resolve_system(scenario, fmu_resolver, text=text, **kwargs).scenario
-
-
-def prepare_scenario(path: str | Path, overrides: Iterable[str] = (), **kwargs: Any) -> Scenario:
-    """Load, apply ``--set`` overrides and fully validate a scenario file (phases a and b)."""
-    scenario = load_scenario(path)
-    if overrides:
-        scenario = apply_overrides(scenario, overrides)
-    return validate_scenario(scenario, **kwargs)
-
-
 # --------------------------------------------------------------------------- overrides
 
 
@@ -765,6 +816,8 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
         if absolute_paths and fmu_scheme(fmu) is None:
             fmu = str(resolve_fmu(scenario, comp).resolve())
         entry: dict[str, Any] = {"name": comp.name, "fmu": fmu, "step_multiple": comp.step_multiple}
+        if comp.tolerance is not None:
+            entry["tolerance"] = comp.tolerance
         if comp.parameters:
             entry["parameters"] = dict(comp.parameters)
         components.append(entry)
@@ -773,7 +826,7 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
         "experiment": {
             "start": exp.start, "stop": exp.stop, "step": exp.step, "algorithm": exp.algorithm,
             "extrapolation": exp.extrapolation, "fixed_point": exp.fixed_point,
-            "max_iterations": exp.max_iterations, "tolerance": exp.tolerance,
+            "max_iterations": exp.max_iterations, "fixed_point_tolerance": exp.fixed_point_tolerance,
         },
         "components": components,
         "connections": [
@@ -789,66 +842,6 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
     return data
 
 
-def _toml_key(key: str) -> str:
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key, ensure_ascii=False)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, list):
-        if not value:
-            return "[]"
-        return "[\n" + "".join(f"    {_toml_value(v)},\n" for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def _toml_table(lines: list[str], header: str, table: Mapping[str, Any]) -> None:
-    lines.append(header)
-    subtables = []
-    for key, value in table.items():
-        if isinstance(value, dict):
-            subtables.append((key, value))
-        else:
-            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
-    for key, value in subtables:
-        name = header.strip("[]")
-        _toml_table(lines, f"[{name}.{_toml_key(key)}]", value)
-    if lines[-1]:
-        lines.append("")
-
-
-def dumps_toml(data: Mapping[str, Any]) -> str:
-    """Write a document of scalars, arrays, tables and arrays of tables as TOML."""
-    lines: list[str] = []
-    tables = []
-    for key, value in data.items():
-        if isinstance(value, dict) or (isinstance(value, list) and value and all(isinstance(v, dict) for v in value)):
-            tables.append((key, value))
-        else:
-            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
-    lines.append("")
-    for key, value in tables:
-        if isinstance(value, dict):
-            _toml_table(lines, f"[{_toml_key(key)}]", value)
-        else:
-            for entry in value:
-                _toml_table(lines, f"[[{_toml_key(key)}]]", entry)
-    return "\n".join(lines)
-
-
 def resolved_scenario_toml(scenario: Scenario) -> str:
     """The scenario fully expanded (connections, outputs, unit factors, absolute FMU paths) as TOML.
 
@@ -858,6 +851,6 @@ def resolved_scenario_toml(scenario: Scenario) -> str:
     header = f"# Resolved scenario {scenario.name!r}"
     if scenario.source is not None:
         header += f" from {scenario.source}"
-    return header + "\n" + dumps_toml(scenario_to_dict(scenario, absolute_paths=True))
+    return header + "\n" + tomli_w.dumps(scenario_to_dict(scenario, absolute_paths=True))
 
 

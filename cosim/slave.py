@@ -110,6 +110,8 @@ class Slave:
         self._python_fmu = False
         self._get_integer: Any = None
         self._get_boolean: Any = None
+        self._set_integer: Any = None
+        self._set_boolean: Any = None
 
     # -- context management -------------------------------------------------------------
 
@@ -166,6 +168,7 @@ class Slave:
         self._do_step, self._get_real, self._set_real = _hot_functions(fn, self.unzip_dir)
         self._python_fmu = _runs_python(self.unzip_dir)
         self._get_integer, self._get_boolean = fn.fmi2GetInteger, fn.fmi2GetBoolean
+        self._set_integer, self._set_boolean = fn.fmi2SetInteger, fn.fmi2SetBoolean
 
     def reset(self) -> None:
         """Make the open instance as after instantiation, for another run (:class:`cosim.pool.SlavePool`).
@@ -354,6 +357,64 @@ class Slave:
         call.buffer = buffer  # keep the memory the pointer refers to alive
         return call
 
+    def value_reader(self, kind: str, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
+        """``read()``: ``fmi2Get<kind>`` of ``refs`` into the float64 array ``out`` (as :meth:`real_reader`).
+
+        ``kind`` is ``"Real"``, ``"Integer"`` (also Enumeration) or ``"Boolean"``; Integer values
+        land as exact float64 numbers, Boolean ones as 0.0 / 1.0.
+        """
+        if kind == "Real":
+            return self.real_reader(refs, out)
+        return self._bind_ints(kind, refs, out, reading=True)
+
+    def value_writer(self, kind: str, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
+        """``write()``: ``fmi2Set<kind>`` of ``refs`` from the float64 array ``values``.
+
+        Integer values are truncated to ``int`` (the master only moves whole numbers
+        there); a Boolean is ``values != 0``.
+        """
+        if kind == "Real":
+            return self.real_writer(refs, values)
+        return self._bind_ints(kind, refs, values, reading=False)
+
+    def _bind_ints(self, kind: str, refs: Sequence[int], buffer: np.ndarray, reading: bool) -> Callable[[], None]:
+        if kind not in ("Integer", "Boolean"):
+            raise ValueError(f"{self.name}: no {kind} access in the step loop")
+        n = len(refs)
+        name = ("get" if reading else "set") + kind
+        if n == 0:
+            return _nothing
+        if buffer.dtype != np.float64 or not buffer.flags.c_contiguous or buffer.shape != (n,):
+            raise ValueError(f"{self.name}: {name} buffer must be contiguous float64 of shape ({n},)")
+        function = {"getInteger": self._get_integer, "getBoolean": self._get_boolean,
+                    "setInteger": self._set_integer, "setBoolean": self._set_boolean}[name]
+        vrs, scratch = vr_array(refs), (ctypes.c_int * n)()
+        ints = np.frombuffer(scratch, dtype=np.intc)
+        handle, check, boolean = self._component, self.check, kind == "Boolean"
+        not_equal = np.not_equal
+
+        def read() -> None:
+            status = function(handle, vrs, n, scratch)
+            if status:
+                check(name, status)
+            if boolean:
+                not_equal(ints, 0, out=buffer)
+            else:
+                buffer[:] = ints
+
+        def write() -> None:
+            if boolean:
+                not_equal(buffer, 0.0, out=ints)
+            else:
+                ints[:] = buffer
+            status = function(handle, vrs, n, scratch)
+            if status:
+                check(name, status)
+
+        call = read if reading else write
+        call.buffer = buffer  # keep the memory alive, as _bind_real
+        return call
+
     def c_functions(self) -> "CFunctions | None":
         """This instance's ``fmi2Component`` and hot FMI function addresses, for a compiled
         loop (:mod:`cosim.kernel`); ``None`` unless the instance is open and healthy."""
@@ -365,7 +426,8 @@ class Slave:
 
         return CFunctions(self._component, address(self._do_step), address(self._get_real),
                           address(self._set_real), self._python_fmu, self,
-                          address(self._get_integer), address(self._get_boolean))
+                          address(self._get_integer), address(self._get_boolean),
+                          address(self._set_integer), address(self._set_boolean))
 
     # -- typed access by name (setup, events; not the hot loop) -------------------------
 
@@ -495,8 +557,9 @@ class CFunctions:
         The FMU runs Python code in this interpreter (our wrapper): each call takes the GIL.
     slave : Slave
         The instance, for its status check and its ``time``.
-    get_integer, get_boolean : int
-        Addresses of ``fmi2GetInteger``, ``fmi2GetBoolean`` (0 if unknown).
+    get_integer, get_boolean, set_integer, set_boolean : int
+        Addresses of ``fmi2GetInteger``, ``fmi2GetBoolean``, ``fmi2SetInteger``,
+        ``fmi2SetBoolean`` (0 if unknown).
     """
 
     component: int
@@ -507,6 +570,8 @@ class CFunctions:
     slave: "Slave"
     get_integer: int = 0
     get_boolean: int = 0
+    set_integer: int = 0
+    set_boolean: int = 0
 
 
 _PYTHON_WRAPPER_RECORD = "elevcosim_python.json"  # resources/ of FMUs with our Python wrapper (fmus/wrapper)

@@ -7,6 +7,7 @@ consumed by :mod:`cosim.execution`. Nothing here touches FMI.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Union
@@ -28,6 +29,26 @@ class VariableRef:
         return f"{self.component}.{self.variable}"
 
 
+#: prefixes of name patterns in ``[outputs] variables`` (a name without one is literal)
+PATTERN_KINDS = ("glob", "re")
+
+
+@dataclass(frozen=True)
+class VariablePattern:
+    """Recorded variables of one component chosen by a pattern, written ``"glob:comp.pat"`` / ``"re:comp.regex"``.
+
+    ``kind`` is ``"glob"`` (:func:`fnmatch.fnmatchcase`) or ``"re"`` (:func:`re.fullmatch`);
+    the pattern applies to the variable name only (the component is already resolved).
+    """
+
+    kind: str
+    component: str
+    pattern: str
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.component}.{self.pattern}"
+
+
 @dataclass
 class ComponentSpec:
     """One FMU instance in the system.
@@ -41,15 +62,20 @@ class ComponentSpec:
         or a path to any FMI 2.0 co-simulation FMU (relative paths are resolved
         against the scenario file's folder).
     parameters : dict
-        Start values applied before initialization (parameters or inputs).
+        Start values applied before initialization (parameters or inputs); values of
+        unconnected inputs are set again after ``fmi2ExitInitializationMode``.
     step_multiple : int
         The component steps every ``step_multiple`` base steps (multi-rate).
+    tolerance : float or None
+        Relative tolerance passed to ``fmi2SetupExperiment`` (an FMU's internal
+        solver); ``None``: the FMU's ``DefaultExperiment`` tolerance, if it declares one.
     """
 
     name: str
     fmu: str
     parameters: dict[str, Value] = field(default_factory=dict)
     step_multiple: int = 1
+    tolerance: float | None = None
 
 
 @dataclass
@@ -79,9 +105,11 @@ class Experiment:
     ``step`` is the base communication step [s]; ``stop - start`` must be an
     integer multiple of it. ``fixed_point`` enables fixed-point iteration of
     algebraic loops (otherwise a direct-feedthrough cycle is refused); it stops
-    when every input of the loop changes by at most ``tolerance * (1 + |u|)``,
+    when every input of the loop changes by at most ``fixed_point_tolerance * (1 + |u|)``,
     and fails after ``max_iterations`` sweeps (a cap against divergence: a
-    contraction of gain 0.5 needs about 30).
+    contraction of gain 0.5 needs about 30). (``fixed_point_tolerance`` was called
+    ``tolerance`` before; the FMUs' solver tolerance is per component,
+    :attr:`ComponentSpec.tolerance`.)
     """
 
     start: float = 0.0
@@ -91,15 +119,23 @@ class Experiment:
     extrapolation: Extrapolation = "hold"
     fixed_point: bool = False
     max_iterations: int = 100
-    tolerance: float = 1e-9
+    fixed_point_tolerance: float = 1e-9
+
+    @property
+    def tolerance(self) -> float:
+        """Deprecated name of :attr:`fixed_point_tolerance`."""
+        warnings.warn("Experiment.tolerance is now Experiment.fixed_point_tolerance", DeprecationWarning,
+                      stacklevel=2)
+        return self.fixed_point_tolerance
 
 
 @dataclass
 class OutputSpec:
     """What the observers record: ``variables`` (empty = all outputs) every ``interval`` [s]
-    (``None`` = every base step)."""
+    (``None`` = every base step). Patterns are expanded against the FMUs by
+    :func:`cosim.system.resolve_system`; a resolved scenario holds names only."""
 
-    variables: list[VariableRef] = field(default_factory=list)
+    variables: list[VariableRef | VariablePattern] = field(default_factory=list)
     interval: float | None = None
 
 

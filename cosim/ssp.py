@@ -172,7 +172,7 @@ def _our_annotation(annotations: ET.Element, scenario: Scenario, descriptions: d
     ann = ET.SubElement(annotations, _q("ssc:Annotation"), type=OUR_ANNOTATION)
     el = ET.SubElement(ann, _q("ec:Scenario"), name=scenario.name, algorithm=exp.algorithm,
                        extrapolation=exp.extrapolation, fixedPoint=_fmt(exp.fixed_point),
-                       maxIterations=str(exp.max_iterations), tolerance=repr(exp.tolerance))
+                       maxIterations=str(exp.max_iterations), tolerance=repr(exp.fixed_point_tolerance))
     outputs = ET.SubElement(el, _q("ec:Outputs"))
     if scenario.outputs.interval is not None:
         outputs.set("interval", repr(scenario.outputs.interval))
@@ -392,7 +392,7 @@ def _apply_ours(data: dict[str, Any], el: ET.Element | None) -> None:
     exp["extrapolation"] = el.get("extrapolation", "hold")
     exp["fixed_point"] = el.get("fixedPoint", "false") == "true"
     exp["max_iterations"] = int(el.get("maxIterations", "20"))
-    exp["tolerance"] = float(el.get("tolerance", "1e-10"))
+    exp["fixed_point_tolerance"] = float(el.get("tolerance", "1e-10"))
     if el.get("name"):
         data["name"] = el.get("name")
     outputs = el.find("ec:Outputs", NS)

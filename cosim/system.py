@@ -32,6 +32,7 @@ import fnmatch
 import logging
 import math
 import os
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -46,16 +47,18 @@ from .scenario import (
     ScenarioError,
     apply_overrides,
     default_fmu_resolver,
+    load_scenario,
     ref_needles,
     resolve_fmu,
     scenario_from_dict,
     scenario_to_dict,
 )
-from .spec import Connection, EventAction, OutputSpec, Scenario, Value, VariableRef
+from .spec import Connection, EventAction, OutputSpec, Scenario, Value, VariablePattern, VariableRef
 
 log = logging.getLogger(__name__)
 
 _GLOB = set("*?[")
+_RANGE_TEXT = re.compile(r"\{-?\d+\.\.-?\d+\}")
 #: rough cost of one doStep of one component [s] (pythonfmu FMUs: 10-200 us); for the estimate only
 DEFAULT_STEP_COST = 1.5e-4
 
@@ -65,7 +68,13 @@ DEFAULT_STEP_COST = 1.5e-4
 
 @dataclass(frozen=True)
 class ResolvedComponent:
-    """One FMU instance: where its FMU is, what it declares, its start values."""
+    """One FMU instance: where its FMU is, what it declares, its start values.
+
+    ``tolerance`` is what ``fmi2SetupExperiment`` receives: the scenario's
+    ``tolerance`` for this component, else the FMU's ``DefaultExperiment``
+    tolerance, else ``None`` (none passed). ``restarts`` are the start values of
+    unconnected inputs, set again after ``fmi2ExitInitializationMode``.
+    """
 
     name: str
     fmu: str
@@ -74,6 +83,8 @@ class ResolvedComponent:
     step_multiple: int
     parameters: tuple[tuple[str, Value], ...]
     loop: int | None = None
+    tolerance: float | None = None
+    restarts: tuple[tuple[str, Value], ...] = ()
 
     @property
     def variables(self) -> dict[str, VariableInfo]:
@@ -276,13 +287,41 @@ def resolve_system(
     resolved = copy.deepcopy(scenario)
     resolved.connections = [Connection(c.source, c.target, c.factor, c.offset) for c in connections]
     resolved.outputs = OutputSpec(variables=list(columns), interval=scenario.outputs.interval)
+    driven = {c.target for c in connections}
     components = tuple(
         ResolvedComponent(c.name, c.fmu, checker.paths[c.name], checker.models[c.name], int(c.step_multiple),
-                          tuple(parameters[c.name].items()), loop_of.get(c.name))
+                          tuple(parameters[c.name].items()), loop_of.get(c.name),
+                          c.tolerance if c.tolerance is not None else checker.models[c.name].default_tolerance,
+                          _restarts(c.name, parameters[c.name], checker.models[c.name], driven))
         for c in scenario.components
     )
     return ResolvedSystem(resolved, components, tuple(connections), tuple(columns), tuple(events), tuple(loops),
                           n_steps, decimation, estimate, resolver, limits)
+
+
+def validate_scenario(scenario: Scenario, fmu_resolver: FmuResolver | None = None, text: str | None = None,
+                      **kwargs: Any) -> Scenario:
+    """Phase (b) through :func:`resolve_system`; returns the resolved scenario.
+
+    For callers that want the scenario data; runs take the :class:`ResolvedSystem` itself.
+    (Moved here from :mod:`cosim.scenario`, which no longer imports this module.)
+    """
+    return resolve_system(scenario, fmu_resolver, text=text, **kwargs).scenario
+
+
+def prepare_scenario(path: str | Path, overrides: Iterable[str] = (), **kwargs: Any) -> Scenario:
+    """Load, apply ``--set`` overrides and fully validate a scenario file (phases a and b)."""
+    scenario = load_scenario(path)
+    if overrides:
+        scenario = apply_overrides(scenario, overrides)
+    return validate_scenario(scenario, **kwargs)
+
+
+def _restarts(name: str, values: Mapping[str, Value], model: FMUDescription,
+              driven: set[VariableRef]) -> tuple[tuple[str, Value], ...]:
+    """The start values of ``name``'s unconnected inputs (set again after initialization)."""
+    return tuple((k, v) for k, v in values.items()
+                 if model.variables[k].causality == "input" and VariableRef(name, k) not in driven)
 
 
 def _grid(scenario: Scenario) -> tuple[int, int]:
@@ -336,6 +375,15 @@ def _duration(seconds: float) -> str:
 # --------------------------------------------------------------------------- checks
 
 
+def _pattern_hint(variable: str, text: str) -> str:
+    """A hint for a name that is no variable but looks like an unprefixed pattern."""
+    if _RANGE_TEXT.search(variable):
+        return f" (a range needs the prefix: \"range:{text}\")"
+    if _GLOB & set(variable):
+        return f" (a pattern needs a prefix: \"glob:{text}\")"
+    return ""
+
+
 def _fits(var: VariableInfo, value: Value) -> bool:
     kind = var.kind
     if kind == "Real":
@@ -345,6 +393,22 @@ def _fits(var: VariableInfo, value: Value) -> bool:
     if kind == "Boolean":
         return isinstance(value, bool)
     return kind == "String" and isinstance(value, str)
+
+
+#: FMI types a connection may carry (SSP 1.0: same type, Integer and Enumeration interchangeable)
+CONNECTABLE = ("Real", "Integer", "Boolean")
+
+
+def _type_problem(conn: Connection | ResolvedConnection, src: VariableInfo, tgt: VariableInfo) -> str | None:
+    """Why a connection between these two variables is refused, or ``None`` (SSP 1.0's rules)."""
+    ends = f"{conn.source} ({src.type}) -> {conn.target} ({tgt.type})"
+    if src.kind != tgt.kind:
+        return f"type mismatch: {ends}; a connection joins variables of one type (Integer and Enumeration mix)"
+    if src.kind not in CONNECTABLE:
+        return f"{src.type} connections are not supported: {ends} (Real, Integer, Enumeration, Boolean are)"
+    if src.kind != "Real" and (conn.factor != 1.0 or conn.offset != 0.0):
+        return f"factor/offset apply to Real connections only: {ends}"
+    return None
 
 
 def _range_problem(var: VariableInfo, value: Value) -> str | None:
@@ -479,7 +543,8 @@ class _Checker:
         missing = False
         for ref, var in ((conn.source, src), (conn.target, tgt)):
             if var is None and ref.component in self.models:
-                self.errs.add(key, f"component {ref.component!r} has no variable {ref.variable!r}", **where)
+                self.errs.add(key, f"component {ref.component!r} has no variable {ref.variable!r}"
+                              + _pattern_hint(ref.variable, str(ref)), **where)
                 missing = True
         if missing or src is None or tgt is None:
             return resolved
@@ -487,11 +552,11 @@ class _Checker:
             self.errs.add(key, f"{src.causality}-to-{tgt.causality} connection: a connection must go from an "
                                "output to an input", **where)
             return resolved
-        if src.kind != tgt.kind:
-            self.errs.add(key, f"type mismatch: {conn.source} is {src.type}, {conn.target} is {tgt.type}", **where)
+        problem = _type_problem(conn, src, tgt)
+        if problem:
+            self.errs.add(key, problem, **where)
             return resolved
         if src.kind != "Real":
-            self.errs.add(key, f"{src.type} connections are not supported (only Real)", **where)
             return resolved
         return self._units(resolved, src, tgt, key, where)
 
@@ -530,21 +595,41 @@ class _Checker:
             model = self.models.get(ref.component)
             if model is None:
                 continue
-            if _GLOB & set(ref.variable):
-                names = [v.name for v in model.outputs
-                         if v.type != "String" and fnmatch.fnmatchcase(v.name, ref.variable)]
-            else:
-                var = model.variables.get(ref.variable)
-                names = [] if var is None else [var.name]
-                if var is not None and var.type == "String":
-                    self.errs.add("outputs.variables", f"{ref} is a String; only numbers can be recorded",
-                                  section="outputs", needle=ref.variable)
-                    continue
+            where = {"section": "outputs", "needle": str(ref) if isinstance(ref, VariablePattern) else ref.variable}
+            names = self._output_names(model, ref, where)
+            if names is None:
+                continue
             if not names:
-                self.errs.add("outputs.variables", f"{ref} matches no variable of {ref.component!r}",
-                              section="outputs", needle=ref.variable)
+                self.errs.add("outputs.variables", f"{ref} matches no variable of {ref.component!r}", **where)
             result.extend(r for r in (VariableRef(ref.component, n) for n in names) if r not in result)
         return result
+
+    def _output_names(self, model: FMUDescription, ref: VariableRef | VariablePattern,
+                      where: dict) -> list[str] | None:
+        """Variable names one ``outputs.variables`` entry stands for (``None``: a problem was recorded).
+
+        A literal name means that variable, of any causality; a pattern matches the outputs.
+        """
+        if isinstance(ref, VariablePattern):
+            match = (re.compile(ref.pattern).fullmatch if ref.kind == "re"
+                     else lambda n: fnmatch.fnmatchcase(n, ref.pattern))
+            return [v.name for v in model.outputs if v.type != "String" and match(v.name)]
+        var = model.variables.get(ref.variable)
+        if var is None:
+            if _GLOB & set(ref.variable):
+                legacy = [v.name for v in model.outputs
+                          if v.type != "String" and fnmatch.fnmatchcase(v.name, ref.variable)]
+                if legacy:
+                    log.warning("outputs.variables: %r is not a variable name; read as the pattern \"glob:%s\" "
+                                "(deprecated: write the prefix)", str(ref), ref)
+                    return legacy
+            self.errs.add("outputs.variables", f"{ref} matches no variable of {ref.component!r}"
+                          + _pattern_hint(ref.variable, str(ref)), **where)
+            return None
+        if var.type == "String":
+            self.errs.add("outputs.variables", f"{ref} is a String; only numbers can be recorded", **where)
+            return None
+        return [var.name]
 
     def events(self, connections: list[ResolvedConnection]) -> list[CompiledEvent]:
         exp = self.scenario.experiment

@@ -71,7 +71,8 @@ def test_fail_at_makes_dostep_fail(cfd_fmu):
 
 
 def test_external_scenario_validates(cfd_fmu, builtin_fmus):
-    from cosim.scenario import load_scenario, validate_scenario
+    from cosim.scenario import load_scenario
+    from cosim.system import validate_scenario
 
     sc = validate_scenario(load_scenario(SCENARIOS / "external_aero.toml"))
     assert sc.component("cfd").fmu == "../build/fmus/CfdSurrogate.fmu"

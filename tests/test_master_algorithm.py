@@ -166,13 +166,13 @@ def test_algebraic_loop_refused_with_cycle_named(fmus):
 
 
 def test_algebraic_loop_iterated_every_step(fmus):
-    df = run(fmus, loop(fixed_point=True, tolerance=1e-12, max_iterations=50))
+    df = run(fmus, loop(fixed_point=True, fixed_point_tolerance=1e-12, max_iterations=50))
     np.testing.assert_allclose(df["s.y"], (1.0 + df["time"]) / 0.9, rtol=1e-10)
 
 
 def test_algebraic_loop_fixed_point_at_init_only(fmus, caplog):
     with caplog.at_level(logging.WARNING, logger="cosim.system"):
-        df = run(fmus, loop(fixed_point=True, algorithm="jacobi", tolerance=1e-12, max_iterations=50))
+        df = run(fmus, loop(fixed_point=True, algorithm="jacobi", fixed_point_tolerance=1e-12, max_iterations=50))
     assert "initialization only" in caplog.text
     assert df["s.y"].iloc[0] == pytest.approx(1.0 / 0.9, rel=1e-10)
 
@@ -181,4 +181,4 @@ def test_init_fixed_point_not_converging_is_reported(fmus):
     from cosim.errors import CosimError
 
     with pytest.raises(CosimError, match="fixed point"):
-        run(fmus, loop(fixed_point=True, algorithm="jacobi", tolerance=1e-12, max_iterations=3))
+        run(fmus, loop(fixed_point=True, algorithm="jacobi", fixed_point_tolerance=1e-12, max_iterations=3))

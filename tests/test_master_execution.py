@@ -295,7 +295,7 @@ def test_fixed_point_reports_the_true_residual(fake, algorithm):
     import re
 
     with pytest.raises(CosimError) as info:
-        fake.run(gain_loop(algorithm=algorithm, max_iterations=4, tolerance=1e-12))
+        fake.run(gain_loop(algorithm=algorithm, max_iterations=4, fixed_point_tolerance=1e-12))
     change = float(re.search(r"relative input change (\S+) >", str(info.value)).group(1))
     # each sweep halves the error of a gain-0.5 loop: after a few sweeps the change is small but not 0
     assert 1e-4 < change < 0.5, str(info.value)

@@ -20,8 +20,8 @@ from cosim.scenario import (
     default_fmu_resolver,
     load_scenario,
     resolved_scenario_toml,
-    validate_scenario,
 )
+from cosim.system import validate_scenario
 from cosim.spec import VariableRef
 
 BASE = """\
@@ -47,10 +47,10 @@ step_multiple = 2
 
 [connections]
 "aero.F_hx" = "dyn.F_hx"
-"aero.e_{1..3}" = "dyn.e_{1..3}"
+"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"
 
 [outputs]
-variables = ["dyn.a_*"]
+variables = ["glob:dyn.a_*"]
 interval = 0.01
 
 [[events]]
@@ -88,9 +88,9 @@ def test_base_loads_and_expands(tmp_path):
 
 
 def test_arrow_and_table_connection_forms(tmp_path):
-    text = BASE.replace('[connections]\n"aero.F_hx" = "dyn.F_hx"\n"aero.e_{1..3}" = "dyn.e_{1..3}"\n', "")
+    text = BASE.replace('[connections]\n"aero.F_hx" = "dyn.F_hx"\n"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"\n', "")
     text = text.replace('name = "demo"\n', 'name = "demo"\nconnections = [\n  "aero.F_hx -> dyn.F_hx",\n'
-                        '  { from = "aero.e_{1..3}", to = "dyn.e_{1..3}", factor = 2.0, offset = 0.5 },\n]\n')
+                        '  { from = "range:aero.e_{1..3}", to = "range:dyn.e_{1..3}", factor = 2.0, offset = 0.5 },\n]\n')
     sc = load_scenario(write(tmp_path, text))
     assert len(sc.connections) == 4
     assert sc.connections[3].factor == 2.0 and sc.connections[3].offset == 0.5
@@ -114,15 +114,15 @@ ERROR_CASES = [
     ('step_multiple = 2', 'step_multiple = 2\nstepmultiple = 2', "components.dyn.stepmultiple", "unknown key"),
     ('"aero.F_hx" = "dyn.F_hx"', '"aero.F_hx" = "dynF_hx"', 'connections."aero.F_hx"', "component.variable"),
     ('"aero.F_hx" = "dyn.F_hx"', '"aero.F_hx" = "body.F_hx"', 'connections."aero.F_hx"', "unknown component"),
-    ('"aero.e_{1..3}" = "dyn.e_{1..3}"', '"aero.e_{1..3}" = "dyn.e_{1..4}"', 'connections."aero.e_{1..3}"',
+    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{1..3}" = "range:dyn.e_{1..4}"', 'connections."range:aero.e_{1..3}"',
      "expands to 3"),
-    ('"aero.e_{1..3}" = "dyn.e_{1..3}"', '"aero.e_{3..1}" = "dyn.e_{3..1}"', 'connections."aero.e_{3..1}"',
-     "malformed range"),
-    ('"aero.e_{1..3}" = "dyn.e_{1..3}"', '"aero.e_{1..3}" = "dyn.e_{1..3}"\n"aero.G" = "dyn.F_hx"',
+    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{3..1}" = "range:dyn.e_{3..1}"', 'connections."range:aero.e_{3..1}"',
+     "bad pattern"),
+    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"\n"aero.G" = "dyn.F_hx"',
      "connections[aero.G -> dyn.F_hx]", "driven twice"),
     ('interval = 0.01', 'interval = 0.0105', "outputs.interval", "not a multiple"),
     ('interval = 0.01', 'interval = -0.01', "outputs.interval", "> 0"),
-    ('variables = ["dyn.a_*"]', 'variables = ["dyn"]', "outputs.variables[0]", "component.variable"),
+    ('variables = ["glob:dyn.a_*"]', 'variables = ["dyn"]', "outputs.variables[0]", "component.variable"),
     ('time = 0.5', 'time = 1.5', "events[0].time", "outside the experiment"),
     ('time = 0.5', 'time = -0.5', "events[0].time", "outside the experiment"),
     ('set = 1.5', 'set = 1.5\nbias = 0.1', "events[0]", "exactly one of"),
@@ -287,7 +287,7 @@ def test_phase_b_ok_expands_outputs_and_warns_unconnected(tmp_path, fake_fmus, c
 
 
 def test_phase_b_empty_outputs_means_all(tmp_path, fake_fmus):
-    sc = check(tmp_path, fake_fmus, BASE.replace('variables = ["dyn.a_*"]', "variables = []"))
+    sc = check(tmp_path, fake_fmus, BASE.replace('variables = ["glob:dyn.a_*"]', "variables = []"))
     names = [str(v) for v in sc.outputs.variables]
     assert "aero.F_hx" in names and "dyn.x_cf" in names and "dyn.F_hx" not in names
 
@@ -313,7 +313,7 @@ PHASE_B_CASES = [
     ('fmu = "builtin:Sink"', 'fmu = "builtin:Nope"', "FMU file not found"),
     ('fmu = "builtin:Sink"', 'fmu = "builtin:OldME"', "co-simulation FMU is required"),
     ('target = "aero.C_hx"', 'target = "aero.F_hx"', "events can only change"),
-    ('variables = ["dyn.a_*"]', 'variables = ["dyn.b_*"]', "matches no variable"),
+    ('variables = ["glob:dyn.a_*"]', 'variables = ["glob:dyn.b_*"]', "matches no variable"),
 ]
 
 
@@ -334,7 +334,7 @@ def test_relative_fmu_path_resolves_against_scenario(tmp_path, fake_fmus):
 
 @pytest.mark.parametrize("old,new,expected", [
     ('"aero.F_hx" = "dyn.F_hx"', '"aero.e_1" = "dyn.F_hx"', '"aero.e_1" = "dyn.F_hx"'),
-    ('"aero.e_{1..3}" = "dyn.e_{1..3}"', '"aero.e_{1..3}" = "dyn.e_{2..4}"', '"aero.e_{1..3}" = "dyn.e_{2..4}"'),
+    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{1..3}" = "range:dyn.e_{2..4}"', '"range:aero.e_{1..3}" = "range:dyn.e_{2..4}"'),
     ('target = "aero.C_hx"', 'target = "aero.F_hx"', 'target = "aero.F_hx"'),
 ])
 def test_phase_b_lines_point_at_the_entry(tmp_path, fake_fmus, old, new, expected):

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.scenario import apply_overrides, load_scenario, validate_scenario
+from cosim.scenario import apply_overrides, load_scenario
+from cosim.system import validate_scenario
 from cosim.ssp import NS, export_ssp, import_ssp
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.scenario import apply_overrides, load_scenario, scenario_from_dict, validate_scenario
+from cosim.scenario import apply_overrides, load_scenario, scenario_from_dict
+from cosim.system import validate_scenario
 from cosim.ssp import export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
