@@ -187,6 +187,9 @@ def _our_annotation(annotations: ET.Element, scenario: Scenario, descriptions: d
     for comp in scenario.components:
         for name, value in _string_starts(descriptions[comp.name], comp.parameters).items():
             ET.SubElement(starts, _q("ec:Parameter"), component=comp.name, name=name, value=value)
+    for comp in scenario.components:  # the FMUs' solver tolerance, where the scenario sets it
+        if comp.tolerance is not None:
+            ET.SubElement(el, _q("ec:Tolerance"), component=comp.name, value=repr(comp.tolerance))
 
 
 def _system_annotations(system: ET.Element, scenario: Scenario, descriptions: dict[str, Any]) -> None:
@@ -404,6 +407,10 @@ def _apply_ours(data: dict[str, Any], el: ET.Element | None) -> None:
         comp = next((c for c in data["components"] if c["name"] == par.get("component")), None)
         if comp is not None:
             comp.setdefault("parameters", {})[par.get("name")] = par.get("value")
+    for tol in el.iterfind("ec:Tolerance", NS):
+        comp = next((c for c in data["components"] if c["name"] == tol.get("component")), None)
+        if comp is not None:
+            comp["tolerance"] = float(tol.get("value"))
     data["events"] = [
         {"time": float(ev.get("time")), "target": ev.get("target"),
          ev.get("action"): _event_value(ev.get("value"), ev.get("type", "float"))}

@@ -287,6 +287,8 @@ def resolve_system(
     resolved = copy.deepcopy(scenario)
     resolved.connections = [Connection(c.source, c.target, c.factor, c.offset) for c in connections]
     resolved.outputs = OutputSpec(variables=list(columns), interval=scenario.outputs.interval)
+    for comp in resolved.components:  # enumeration item names as their values (what an SSP can carry)
+        comp.parameters = dict(parameters[comp.name])
     driven = {c.target for c in connections}
     components = tuple(
         ResolvedComponent(c.name, c.fmu, checker.paths[c.name], checker.models[c.name], int(c.step_multiple),

@@ -1,11 +1,12 @@
-"""Build the CfdSurrogate test FMU (FMI 2.0 co-simulation, written in C) with gcc.
+"""Build the C test FMUs (FMI 2.0 co-simulation, written in C) with gcc.
 
 Usage::
 
-    python tests/c_fmu/build.py [--out DIR]     # default DIR: <repo>/build/fmus
+    python tests/c_fmu/build.py [--out DIR] [--model NAME]    # default DIR: <repo>/build/fmus
 
-The FMU lands at ``DIR/CfdSurrogate.fmu`` (the path ``scenarios/external_aero.toml``
-expects). It is rebuilt only when a source is newer than the archive.
+The FMU lands at ``DIR/<NAME>.fmu`` (``CfdSurrogate.fmu`` by default, the path
+``scenarios/external_aero.toml`` expects; ``TypedPorts.fmu`` is the other one). It
+is rebuilt only when a source is newer than the archive.
 """
 
 from __future__ import annotations
@@ -26,7 +27,12 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 DEFAULT_OUT = ROOT / "build" / "fmus"
 MODEL = "CfdSurrogate"
-SOURCES = (HERE / f"{MODEL}.c", HERE / "modelDescription.xml")
+#: per model: its C source and its modelDescription
+MODELS = {
+    "CfdSurrogate": (HERE / "CfdSurrogate.c", HERE / "modelDescription.xml"),
+    "TypedPorts": (HERE / "TypedPorts.c", HERE / "TypedPorts.xml"),
+}
+SOURCES = MODELS[MODEL]
 
 
 def _fmpy_folders() -> list[Path]:
@@ -70,12 +76,12 @@ def _platform() -> str:
     return "linux64"
 
 
-def _up_to_date(fmu: Path) -> bool:
-    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in SOURCES)
+def _up_to_date(fmu: Path, sources: tuple[Path, Path]) -> bool:
+    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in sources)
 
 
-def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
-    """Compile ``CfdSurrogate.c`` and zip it with its modelDescription into an FMU.
+def build_c_fmu(out_dir: str | Path | None = None, force: bool = False, model: str = MODEL) -> Path:
+    """Compile ``<model>.c`` and zip it with its modelDescription into an FMU.
 
     Parameters
     ----------
@@ -83,11 +89,13 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
         Destination folder (default ``<repo>/build/fmus``).
     force : bool
         Rebuild even if the FMU is newer than its sources.
+    model : str
+        A key of :data:`MODELS`.
 
     Returns
     -------
     Path
-        ``out_dir/CfdSurrogate.fmu``.
+        ``out_dir/<model>.fmu``.
 
     Raises
     ------
@@ -97,8 +105,9 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
         If compilation fails.
     """
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT
-    fmu = out / f"{MODEL}.fmu"
-    if not force and _up_to_date(fmu):
+    sources = MODELS[model]
+    fmu = out / f"{model}.fmu"
+    if not force and _up_to_date(fmu, sources):
         return fmu
     gcc = shutil.which("gcc")
     if gcc is None:
@@ -106,17 +115,17 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
     platform = _platform()
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        lib = Path(tmp) / f"{MODEL}.so"
+        lib = Path(tmp) / f"{model}.so"
         cmd = [gcc, "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror",
-               f"-I{fmi2_headers()}", "-o", str(lib), str(SOURCES[0])]
+               f"-I{fmi2_headers()}", "-o", str(lib), str(sources[0])]
         log.info("compiling: %s", " ".join(cmd))
         subprocess.run(cmd, check=True, capture_output=True, text=True)
         # Write next to the target, then rename: parallel builders never see a partial zip.
-        partial = out / f".{MODEL}.{os.getpid()}.fmu"
+        partial = out / f".{model}.{os.getpid()}.fmu"
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.write(SOURCES[1], "modelDescription.xml")
-            zf.write(lib, f"binaries/{platform}/{MODEL}.so")
-            zf.write(SOURCES[0], f"sources/{MODEL}.c")
+            zf.write(sources[1], "modelDescription.xml")
+            zf.write(lib, f"binaries/{platform}/{model}.so")
+            zf.write(sources[0], f"sources/{model}.c")
         os.replace(partial, fmu)
     return fmu
 
@@ -126,9 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help=f"output folder (default {DEFAULT_OUT})")
     parser.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    parser.add_argument("--model", choices=sorted(MODELS), default=MODEL, help=f"which FMU (default {MODEL})")
     args = parser.parse_args(argv)
     try:
-        path = build_c_fmu(args.out, force=args.force)
+        path = build_c_fmu(args.out, force=args.force, model=args.model)
     except subprocess.CalledProcessError as exc:
         sys.stderr.write(f"error: gcc failed:\n{exc.stderr}\n")
         return 1
