@@ -104,6 +104,12 @@ class ComponentWiring:
     output_kinds: tuple[str, ...] = ()
     input_kinds: tuple[str, ...] = ()
 
+    def __post_init__(self) -> None:
+        for names, kinds in ((self.outputs, self.output_kinds), (self.inputs, self.input_kinds)):
+            if kinds and (len(kinds) != len(names) or list(kinds) != sorted(kinds, key=KINDS.index)):
+                raise ValueError(f"{self.name}: port kinds {kinds} must name every port, Real, then Integer, "
+                                 "then Boolean")
+
     def kind_counts(self, which: str) -> dict[str, int]:
         """``{"Real": n, "Integer": n, "Boolean": n}`` of the ``"inputs"`` or ``"outputs"``."""
         names, kinds = (self.inputs, self.input_kinds) if which == "inputs" else (self.outputs, self.output_kinds)
@@ -144,6 +150,7 @@ class _Runtime:
     last_n: int = 0
     prev_n: int = -1
     prev_out: np.ndarray | None = None
+    n_real_out: int = 0
     transfer: Callable[[], None] = lambda: None
     fetch: Callable[[], None] = lambda: None
     step: Callable[[float, float], None] = lambda t, h: None
@@ -206,6 +213,7 @@ class FixedStepAlgorithm:
                     ext_index[(rt.name, name)] = pos + k
                 pos += len(rt.wiring.outputs)
                 rt.prev_out = np.zeros(len(rt.wiring.outputs))
+                rt.n_real_out = rt.wiring.kind_counts("outputs")["Real"]
         for rt in runtimes:
             rt.in_slice = slice(pos, pos + len(rt.wiring.inputs))
             pos += len(rt.wiring.inputs)
@@ -386,6 +394,8 @@ class FixedStepAlgorithm:
                 r = (tau - rt.last_n) / (rt.last_n - rt.prev_n)
                 out = space[rt.out_slice]
                 space[rt.ext_slice] = out + r * (out - rt.prev_out)
+                if rt.n_real_out < len(rt.wiring.outputs):  # Integer and Boolean values are held
+                    space[rt.ext_slice][rt.n_real_out:] = out[rt.n_real_out:]
 
     def _begin_slow_step(self, rt: _Runtime) -> None:
         if rt.prev_out is not None:

@@ -379,3 +379,18 @@ def test_typed_columns_are_numbers_in_the_csv(tmp_path, typed_fmu):
         assert list(back.columns) == ["time", *COLUMNS]
         assert all(pd.api.types.is_float_dtype(back[c]) for c in COLUMNS)
         pd.testing.assert_frame_equal(back, frame, check_exact=True)
+
+
+def test_slow_integer_sources_are_held_under_linear_extrapolation(tmp_path, typed_fmu):
+    def frame(extrapolation: str) -> pd.DataFrame:
+        text = scenario_text(typed_fmu, extra=f'extrapolation = "{extrapolation}"')
+        text = text.replace('name = "p"\n', 'name = "p"\nstep_multiple = 2\n')
+        system = resolve(tmp_path, text)
+        ours, ex = run(system, kernel=True)
+        assert not ex.kernel_used and "multi-rate" in ex.kernel_reason
+        return ours
+
+    held, linear = frame("hold"), frame("linear")
+    for column in ("c.u_int", "c.u_bool", "c.y_enum"):
+        assert np.array_equal(linear[column], held[column]), column
+        assert np.array_equal(linear[column], np.round(linear[column]))
