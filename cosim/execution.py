@@ -42,7 +42,7 @@ Events
     :class:`EventManipulator` applies each compiled event before the
     transfers of its base step ``k``, so it affects the step from ``t_k`` to
     ``t_{k+1}`` (with our FMUs' contract: the inputs at ``t_{k+1}`` on). On a
-    connected Real input, ``set`` replaces the connection's value by the
+    connected input (Real, Integer or Boolean), ``set`` replaces the connection's value by the
     constant and ``bias`` adds to the connection's offset, both for the rest of
     the run. On anything else (a parameter, an unconnected input) the value is
     set on the simulator; ``bias`` adds to its current value.

@@ -6,7 +6,8 @@ than a simple FMU's whole step. For the common case (single-rate
 Gauss–Seidel or Jacobi without iterated loops, FMU slaves), :class:`StepKernel`
 runs the same calls in the same order from C (``_stepkernel.c``): one ctypes
 call per block of steps, which sets the inputs (with the connections'
-factor and offset), steps, gets the outputs into the algorithm's value space
+factor and offset; Real, then Integer and Boolean ones through ``fmi2SetInteger`` /
+``fmi2SetBoolean``), steps, gets the outputs into the algorithm's value space
 and copies the recorded columns into a row buffer (reading, on recording
 steps, recorded variables that the algorithm does not fetch: parameters,
 Integer and Boolean outputs).

@@ -11,10 +11,11 @@ every problem into one :class:`~cosim.scenario.ScenarioError`:
 * parameters exist, are parameters or inputs, fit their type, lie inside the
   declared ``min``/``max``, name an enumeration item or a declared choice, and
   satisfy the FMU's declared rules (:mod:`cosim.rules`);
-* connections go from a Real output to a Real input; units agree or are folded
-  into the connection's factor/offset;
-* recorded outputs exist (``*?[]`` patterns match the component's outputs,
-  an exact name any non-String variable);
+* connections go from an output to an input of one type (Real, Integer or
+  Enumeration, Boolean: SSP 1.0's rules; factor/offset only for Real); Real units
+  agree or are folded into the connection's factor/offset;
+* recorded variables exist (a name is literal and may be any non-String
+  variable; ``glob:``/``re:`` patterns match the component's outputs);
 * events target inputs or tunable parameters with values of their type, and are
   compiled to base-step indices;
 * the direct-feedthrough graph has no algebraic loop unless
