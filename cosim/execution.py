@@ -141,6 +141,23 @@ def wiring_of(system: ResolvedSystem) -> tuple[ComponentWiring, ...]:
     return tuple(out)
 
 
+def _by_access(items: list[tuple[int, VariableRef]], variables: dict) -> list[tuple[str, list]]:
+    """Recorded non-Real columns grouped by FMI access type (``Integer`` then ``Boolean``), one call each.
+
+    Raises
+    ------
+    KernelUnavailable
+        For a type no getter moves (the resolved system never records Strings).
+    """
+    groups: dict[str, list] = {}
+    for col, ref in items:
+        kind = variables[ref.variable].kind
+        if kind not in KINDS:
+            raise _kernel.KernelUnavailable(f"recorded {ref} is a {variables[ref.variable].type}")
+        groups.setdefault(kind, []).append((col, ref))
+    return [(k, groups[k]) for k in KINDS if k in groups]
+
+
 def _by_kind(items: list, kind: Callable[[Any], str]) -> list:
     """``items`` stably sorted by their FMI access type in :data:`cosim.algorithm.KINDS` order."""
     return sorted(items, key=lambda item: KINDS.index(kind(item)))
@@ -429,27 +446,33 @@ class Execution:
         for comp, real, other in self._extra_groups(extras):
             sim = self.slaves[comp]
             variables = self.system.component(comp).variables
-            if real:
-                buf = np.zeros(len(real))
-                read = sim.real_reader([variables[r.variable].value_reference for _, r in real], buf)
-                cols = np.array([c for c, _ in real], dtype=np.intp)
-
-                def fetch_real(values: np.ndarray, read=read, cols=cols, buf=buf) -> None:
-                    read()
-                    values[cols] = buf
-
-                fetchers.append(fetch_real)
-            if other:
-                names = [r.variable for _, r in other]
-                cols_o = [c for c, _ in other]
-
-                def fetch_other(values: np.ndarray, sim=sim, names=names, cols=cols_o) -> None:
-                    got = sim.get_values(names)
-                    for c, name in zip(cols, names):
-                        values[c] = float(got[name])
-
-                fetchers.append(fetch_other)
+            for kind, items in ([("Real", real)] if real else []) + _by_access(other, variables):
+                fetchers.append(self._typed_fetch(sim, kind, items, variables))
         return fetchers
+
+    @staticmethod
+    def _typed_fetch(sim: Simulator, kind: str, items: list[tuple[int, VariableRef]],
+                     variables: dict) -> Callable[[np.ndarray], None]:
+        """One getter call for recorded variables of one kind (Integer, Boolean without ``value_reader``: per name)."""
+        cols = np.array([c for c, _ in items], dtype=np.intp)
+        reader = sim.real_reader if kind == "Real" else getattr(sim, "value_reader", None)
+        if reader is not None:
+            buf = np.zeros(len(items))
+            refs = [variables[r.variable].value_reference for _, r in items]
+            read = reader(refs, buf) if kind == "Real" else reader(kind, refs, buf)
+
+            def fetch(values: np.ndarray) -> None:
+                read()
+                values[cols] = buf
+
+            return fetch
+        names = [r.variable for _, r in items]
+
+        def fetch_by_name(values: np.ndarray) -> None:
+            got = sim.get_values(names)
+            values[cols] = [float(got[name]) for name in names]
+
+        return fetch_by_name
 
     def _kernel_reads(self, extras: list[tuple[int, VariableRef]],
                       record_index: np.ndarray) -> list["_kernel.KernelRead"]:
@@ -468,13 +491,7 @@ class Execution:
             if functions is None:
                 raise _kernel.KernelUnavailable(f"{comp} is not an FMU slave with C functions")
             variables = self.system.component(comp).variables
-            calls = [("Real", real)] if real else []
-            for col, ref in other:  # get_values: one call per variable
-                kind = {"Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}.get(
-                    variables[ref.variable].type)
-                if kind is None:
-                    raise _kernel.KernelUnavailable(f"recorded {ref} is a {variables[ref.variable].type}")
-                calls.append((kind, [(col, ref)]))
+            calls = ([("Real", real)] if real else []) + _by_access(other, variables)
             for kind, items in calls:
                 reads.append(_kernel.KernelRead(comp, kind, [variables[r.variable].value_reference
                                                              for _, r in items], functions))

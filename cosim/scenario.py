@@ -785,6 +785,9 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
             continue
         value = parse_value(raw.strip())
         if comp == "experiment" and comp not in comps:
+            if var == "tolerance":
+                log.warning("--set experiment.tolerance is deprecated: use experiment.fixed_point_tolerance")
+                var = "fixed_point_tolerance"
             if var not in _EXPERIMENT_KEYS:
                 problems.append(Problem(key, f"unknown experiment field {var!r}"))
                 continue

@@ -167,6 +167,9 @@ def test_fixed_point_tolerance_has_its_own_name(tmp_path, md_fmu, caplog):
     assert system.experiment.fixed_point_tolerance == 1e-7
     assert "experiment.tolerance is deprecated" in caplog.text
     assert "fixed_point_tolerance = 1e-07" in resolved_scenario_toml(system.scenario)
+    assert system.with_overrides(["experiment.tolerance=1e-8"]).experiment.fixed_point_tolerance == 1e-8
+    with pytest.raises(ScenarioError, match="deprecated name of fixed_point_tolerance"):
+        resolve(tmp_path, scenario_text(md_fmu, extra="tolerance = 1e-7\nfixed_point_tolerance = 1e-6"))
 
 
 def test_unconnected_inputs_with_values_are_set_again_after_initialization(tmp_path, md_fmu):

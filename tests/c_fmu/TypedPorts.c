@@ -162,62 +162,33 @@ static fmi2Status bad(Model *m, const char *what) {
     return fmi2Error;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    Model *m = (Model *)c;
-    for (size_t k = 0; k < nvr; ++k) {
-        if (vr[k] >= N_REAL) return bad(m, "GetReal: bad value reference");
-        value[k] = m->r[vr[k]];
+/* fmi2Get<Type> / fmi2Set<Type> over one of the value arrays; setting recomputes the outputs */
+#define ACCESSORS(Type, ctype, array, count, settable, convert)                                            \
+    fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, ctype value[]) {   \
+        Model *m = (Model *)c;                                                                             \
+        for (size_t k = 0; k < nvr; ++k) {                                                                 \
+            if (vr[k] >= count) return bad(m, "Get" #Type ": bad value reference");                       \
+            value[k] = m->array[vr[k]];                                                                    \
+        }                                                                                                  \
+        return fmi2OK;                                                                                     \
+    }                                                                                                      \
+    fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,                   \
+                             const ctype value[]) {                                                        \
+        Model *m = (Model *)c;                                                                             \
+        for (size_t k = 0; k < nvr; ++k) {                                                                 \
+            if (vr[k] >= count || !settable[vr[k]]) return bad(m, "Set" #Type ": not settable");          \
+            m->array[vr[k]] = convert(value[k]);                                                           \
+        }                                                                                                  \
+        update(m);                                                                                         \
+        return fmi2OK;                                                                                     \
     }
-    return fmi2OK;
-}
 
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    Model *m = (Model *)c;
-    for (size_t k = 0; k < nvr; ++k) {
-        if (vr[k] >= N_REAL || !REAL_SETTABLE[vr[k]]) return bad(m, "SetReal: value reference is not settable");
-        m->r[vr[k]] = value[k];
-    }
-    update(m);
-    return fmi2OK;
-}
+#define AS_IS(x) (x)
+#define AS_BOOLEAN(x) ((x) ? fmi2True : fmi2False)
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    Model *m = (Model *)c;
-    for (size_t k = 0; k < nvr; ++k) {
-        if (vr[k] >= N_INT) return bad(m, "GetInteger: bad value reference");
-        value[k] = m->i[vr[k]];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    Model *m = (Model *)c;
-    for (size_t k = 0; k < nvr; ++k) {
-        if (vr[k] >= N_INT || !INT_SETTABLE[vr[k]]) return bad(m, "SetInteger: value reference is not settable");
-        m->i[vr[k]] = value[k];
-    }
-    update(m);
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    Model *m = (Model *)c;
-    for (size_t k = 0; k < nvr; ++k) {
-        if (vr[k] >= N_BOOL) return bad(m, "GetBoolean: bad value reference");
-        value[k] = m->b[vr[k]];
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    Model *m = (Model *)c;
-    for (size_t k = 0; k < nvr; ++k) {
-        if (vr[k] >= N_BOOL || !BOOL_SETTABLE[vr[k]]) return bad(m, "SetBoolean: value reference is not settable");
-        m->b[vr[k]] = value[k] ? fmi2True : fmi2False;
-    }
-    update(m);
-    return fmi2OK;
-}
+ACCESSORS(Real, fmi2Real, r, N_REAL, REAL_SETTABLE, AS_IS)
+ACCESSORS(Integer, fmi2Integer, i, N_INT, INT_SETTABLE, AS_IS)
+ACCESSORS(Boolean, fmi2Boolean, b, N_BOOL, BOOL_SETTABLE, AS_BOOLEAN)
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
     Model *m = (Model *)c;
