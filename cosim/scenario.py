@@ -536,8 +536,8 @@ def _outputs(errs: Problems, data: Any, components: set[str], exp: Experiment) -
     _unknown_keys(errs, data, _OUTPUT_KEYS, "outputs", where)
     names = data.get("variables", [])
     if not isinstance(names, list):
-        errs.add("outputs.variables", "must be an array of \"component.variable\" (patterns: \"glob:comp.x*\", \"re:comp.x.*\")",
-                 **where, key="variables")
+        errs.add("outputs.variables", "must be an array of \"component.variable\" names (patterns: "
+                 "\"glob:comp.x*\", \"re:comp.x.*\")", **where, key="variables")
         names = []
     for i, name in enumerate(names):
         problem = _output_name(spec.variables, name, components)

@@ -24,6 +24,7 @@ from cosim.scenario import (
 from cosim.system import validate_scenario
 from cosim.spec import VariableRef
 
+RANGE = '"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"'
 BASE = """\
 name = "demo"
 
@@ -88,7 +89,7 @@ def test_base_loads_and_expands(tmp_path):
 
 
 def test_arrow_and_table_connection_forms(tmp_path):
-    text = BASE.replace('[connections]\n"aero.F_hx" = "dyn.F_hx"\n"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"\n', "")
+    text = BASE.replace(f'[connections]\n"aero.F_hx" = "dyn.F_hx"\n{RANGE}\n', "")
     text = text.replace('name = "demo"\n', 'name = "demo"\nconnections = [\n  "aero.F_hx -> dyn.F_hx",\n'
                         '  { from = "range:aero.e_{1..3}", to = "range:dyn.e_{1..3}", factor = 2.0, offset = 0.5 },\n]\n')
     sc = load_scenario(write(tmp_path, text))
@@ -114,12 +115,9 @@ ERROR_CASES = [
     ('step_multiple = 2', 'step_multiple = 2\nstepmultiple = 2', "components.dyn.stepmultiple", "unknown key"),
     ('"aero.F_hx" = "dyn.F_hx"', '"aero.F_hx" = "dynF_hx"', 'connections."aero.F_hx"', "component.variable"),
     ('"aero.F_hx" = "dyn.F_hx"', '"aero.F_hx" = "body.F_hx"', 'connections."aero.F_hx"', "unknown component"),
-    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{1..3}" = "range:dyn.e_{1..4}"', 'connections."range:aero.e_{1..3}"',
-     "expands to 3"),
-    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{3..1}" = "range:dyn.e_{3..1}"', 'connections."range:aero.e_{3..1}"',
-     "bad pattern"),
-    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"\n"aero.G" = "dyn.F_hx"',
-     "connections[aero.G -> dyn.F_hx]", "driven twice"),
+    (RANGE, RANGE.replace("dyn.e_{1..3}", "dyn.e_{1..4}"), 'connections."range:aero.e_{1..3}"', "expands to 3"),
+    (RANGE, RANGE.replace("{1..3}", "{3..1}"), 'connections."range:aero.e_{3..1}"', "bad pattern"),
+    (RANGE, RANGE + '\n"aero.G" = "dyn.F_hx"', "connections[aero.G -> dyn.F_hx]", "driven twice"),
     ('interval = 0.01', 'interval = 0.0105', "outputs.interval", "not a multiple"),
     ('interval = 0.01', 'interval = -0.01', "outputs.interval", "> 0"),
     ('variables = ["glob:dyn.a_*"]', 'variables = ["dyn"]', "outputs.variables[0]", "component.variable"),
@@ -334,7 +332,7 @@ def test_relative_fmu_path_resolves_against_scenario(tmp_path, fake_fmus):
 
 @pytest.mark.parametrize("old,new,expected", [
     ('"aero.F_hx" = "dyn.F_hx"', '"aero.e_1" = "dyn.F_hx"', '"aero.e_1" = "dyn.F_hx"'),
-    ('"range:aero.e_{1..3}" = "range:dyn.e_{1..3}"', '"range:aero.e_{1..3}" = "range:dyn.e_{2..4}"', '"range:aero.e_{1..3}" = "range:dyn.e_{2..4}"'),
+    (RANGE, RANGE.replace("dyn.e_{1..3}", "dyn.e_{2..4}"), RANGE.replace("dyn.e_{1..3}", "dyn.e_{2..4}")),
     ('target = "aero.C_hx"', 'target = "aero.F_hx"', 'target = "aero.F_hx"'),
 ])
 def test_phase_b_lines_point_at_the_entry(tmp_path, fake_fmus, old, new, expected):
