@@ -397,3 +397,16 @@ def test_slow_integer_sources_are_held_under_linear_extrapolation(tmp_path, type
     for column in ("c.u_int", "c.u_bool", "c.y_enum"):
         assert np.array_equal(linear[column], held[column]), column
         assert np.array_equal(linear[column], np.round(linear[column]))
+
+
+@pytest.mark.skipif(K.library() is None, reason="no C compiler for the step kernel")
+def test_the_kernel_says_which_typed_function_it_lacks():
+    from cosim.slave import CFunctions
+
+    space = np.zeros(2)
+    functions = CFunctions(component=1, do_step=1, get_real=1, set_real=1, python=False, slave=None)
+    unit = K.KernelUnit("c", functions, input_refs=[0], output_refs=[], src_idx=np.zeros(1, dtype=np.int64),
+                        factor=np.ones(1), offset=np.zeros(1), in_values=space[1:2], out_values=space[0:0],
+                        affine=lambda: False, input_kinds={"Integer": 1})
+    with pytest.raises(K.KernelUnavailable, match="c: no address of fmi2SetInteger"):
+        K.StepKernel(K.library(), [unit], [(K.SET, 0)], space, 0.0, 0.1, np.zeros(0, dtype=np.int64), 1)
