@@ -655,10 +655,13 @@ class _Checker:
                                    "change inputs and tunable parameters", **where)
                 continue
             numeric = var.kind in ("Real", "Integer")
-            if not _fits(var, event.value) or (event.action == "bias" and not numeric):
+            value = event.value
+            if var.items and isinstance(value, str) and event.action == "set":
+                value = dict(var.items).get(value, value)  # an enumeration item by name
+            if not _fits(var, value) or (event.action == "bias" and not numeric):
                 self.errs.add(key, f"{event.target} is {var.type}, cannot {event.action} {event.value!r}", **where)
                 continue
-            if event.action == "set" and (problem := _range_problem(var, event.value)):
+            if event.action == "set" and (problem := _range_problem(var, value)):
                 self.errs.add(key, problem, **where)
                 continue
             step = int(round((event.time - exp.start) / exp.step))
@@ -666,7 +669,7 @@ class _Checker:
                 log.warning("event at t=%g s on %s is at the end of the run and has no effect",
                             event.time, event.target)
                 continue
-            out.append(CompiledEvent(step, event.time, event.target, event.action, event.value,
+            out.append(CompiledEvent(step, event.time, event.target, event.action, value,
                                      event.target in connected))
         out.sort(key=lambda e: e.step)
         return out

@@ -277,6 +277,29 @@ class PlainLoop:
         return pd.DataFrame(rows, columns=["time", *columns])
 
 
+EVENTS = """
+[[events]]
+time = 0.3
+target = "p.u_int"
+bias = 4
+
+[[events]]
+time = 0.5
+target = "c.u_int"
+set = 7
+
+[[events]]
+time = 0.6
+target = "c.u_bool"
+set = false
+
+[[events]]
+time = 0.7
+target = "c.u_enum"
+set = "High"
+"""
+
+
 STARTS = {"p.u_int": 3, "p.u_enum": 2, "p.u_bool": True, "p.a.b[1].c": 0.25, "p.gain": 2.0,
           "c.held": 0.5, "c.label": "hello"}
 
@@ -292,27 +315,12 @@ def test_typed_system_equals_a_plain_fmpy_loop_in_both_master_loops(tmp_path, ty
 
 
 def test_events_on_typed_inputs_equal_the_plain_loop(tmp_path, typed_fmu):
-    events = """
-[[events]]
-time = 0.3
-target = "p.u_int"
-bias = 4
-
-[[events]]
-time = 0.5
-target = "c.u_int"
-set = 7
-
-[[events]]
-time = 0.6
-target = "c.u_bool"
-set = false
-"""
-    system = resolve(tmp_path, scenario_text(typed_fmu, events=events))
+    system = resolve(tmp_path, scenario_text(typed_fmu, events=EVENTS))
     ours = run_both(system)
     plain = PlainLoop(typed_fmu, tmp_path, {"p": DEFAULT_TOLERANCE, "c": DEFAULT_TOLERANCE})
     reference = plain.run(STARTS, CONNECTIONS, COLUMNS, 10, 0.1,
-                          events={3: {"p.u_int": 3 + 4}, 5: {"c.u_int": 7}, 6: {"c.u_bool": False}})
+                          events={3: {"p.u_int": 3 + 4}, 5: {"c.u_int": 7}, 6: {"c.u_bool": False},
+                                  7: {"c.u_enum": 3}})
     pd.testing.assert_frame_equal(ours.drop(columns="time"), reference.drop(columns="time"), check_exact=True)
     assert (ours["c.u_int"].iloc[6:] == 7).all()
 
@@ -360,7 +368,7 @@ def test_string_parameter_as_simulate_fmu(tmp_path, typed_fmu):
 def test_what_we_write_gives_the_same_run(tmp_path, typed_fmu):
     from cosim.ssp import export_ssp, import_ssp
 
-    first = resolve(tmp_path, scenario_text(typed_fmu, c_extra="tolerance = 1e-7"))
+    first = resolve(tmp_path, scenario_text(typed_fmu, c_extra="tolerance = 1e-7", events=EVENTS))
     frame = run_both(first)
     assert (frame["c.tol"] == 1e-7).all()
     again = resolve_system(load_scenario(write(tmp_path, resolved_scenario_toml(first.scenario), "again.toml")))
