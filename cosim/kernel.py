@@ -567,7 +567,8 @@ class StepKernel:
         -------
         dict
             ``{component: {"setReal": s, "doStep": s, "getReal": s, "steps": n}}``; ``setReal``
-            includes gathering the inputs from the value space. Measured around each call
+            includes gathering the inputs from the value space; with Integer or Boolean
+            ports ``setReal`` / ``getReal`` include their setters / getters too. Measured around each call
             from C with ``clock_gettime(CLOCK_MONOTONIC)``.
         """
         out = {}
