@@ -18,6 +18,7 @@
 
 #include "fmi2Functions.h"
 
+#define MODEL_NAME "CfdSurrogate"
 #define GUID "{8c4e810f-3df3-4a00-8276-176fa3c9f001}"
 #define N_TABLE 5
 
@@ -39,11 +40,6 @@ typedef struct {
     fmi2CallbackFunctions cb;
     fmi2Boolean logging;
 } Model;
-
-static void logmsg(Model *m, fmi2Status status, const char *category, const char *msg) {
-    if (m->cb.logger && (m->logging || status >= fmi2Warning))
-        m->cb.logger(m->cb.componentEnvironment, m->name, status, category, "%s", msg);
-}
 
 static double coefficient(const Model *m, double v) {
     double s = v < 0 ? -v : v; /* the table is symmetric in the direction of travel */
@@ -75,40 +71,7 @@ static void reset_values(Model *m) {
     update(m);
 }
 
-/* ---------------------------------------------------------------- common */
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
-    (void)n; (void)cats;
-    ((Model *)c)->logging = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String resourceLocation, const fmi2CallbackFunctions *functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)resourceLocation; (void)visible;
-    if (!functions) return NULL;
-    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "error",
-                              "CfdSurrogate: wrong FMU type or GUID");
-        return NULL;
-    }
-    Model *m = (Model *)calloc(1, sizeof(Model));
-    if (!m) return NULL;
-    const char *name = instanceName ? instanceName : "CfdSurrogate";
-    m->name = (char *)malloc(strlen(name) + 1);
-    if (!m->name) { free(m); return NULL; }
-    strcpy(m->name, name);
-    m->cb = *functions;
-    m->logging = loggingOn;
-    m->state = ST_INSTANTIATED;
-    reset_values(m);
-    return m;
-}
+#include "fmi2_common.h"
 
 void fmi2FreeInstance(fmi2Component c) {
     Model *m = (Model *)c;
@@ -153,7 +116,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     Model *m = (Model *)c;
     for (size_t i = 0; i < nvr; ++i) {
-        if (vr[i] >= N_REAL) { logmsg(m, fmi2Error, "error", "GetReal: bad value reference"); return fmi2Error; }
+        if (vr[i] >= N_REAL) { logmsg(m, fmi2Error, "GetReal: bad value reference"); return fmi2Error; }
         value[i] = m->r[vr[i]];
     }
     return fmi2OK;
@@ -163,7 +126,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     Model *m = (Model *)c;
     for (size_t i = 0; i < nvr; ++i) {
         if (vr[i] >= N_REAL || vr[i] == VR_F_HX || vr[i] == VR_C_HX) {
-            logmsg(m, fmi2Error, "error", "SetReal: value reference is not settable");
+            logmsg(m, fmi2Error, "SetReal: value reference is not settable");
             return fmi2Error;
         }
         m->r[vr[i]] = value[i];
@@ -174,7 +137,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 static fmi2Status no_vars(fmi2Component c, size_t nvr, const char *what) {
     if (nvr == 0) return fmi2OK;
-    logmsg((Model *)c, fmi2Error, "error", what);
+    logmsg((Model *)c, fmi2Error, what);
     return fmi2Error;
 }
 
@@ -197,43 +160,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     (void)vr; (void)v; return no_vars(c, nvr, "SetString: no String variables");
 }
 
-/* ---------------------------------------------------------------- state (not supported) */
-
-static fmi2Status unsupported(fmi2Component c, const char *what) {
-    logmsg((Model *)c, fmi2Error, "error", what);
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "GetFMUstate unsupported"); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { (void)s; return unsupported(c, "SetFMUstate unsupported"); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "FreeFMUstate unsupported"); }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    (void)s; (void)n; return unsupported(c, "SerializedFMUstateSize unsupported");
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    (void)s; (void)b; (void)n; return unsupported(c, "SerializeFMUstate unsupported");
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    (void)s; (void)b; (void)n; return unsupported(c, "DeSerializeFMUstate unsupported");
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    return unsupported(c, "GetDirectionalDerivative unsupported");
-}
-
 /* ---------------------------------------------------------------- co-simulation */
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return unsupported(c, "SetRealInputDerivatives unsupported");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return unsupported(c, "GetRealOutputDerivatives unsupported");
-}
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
     Model *m = (Model *)c;
@@ -242,31 +169,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     if (fail_at >= 0.0 && t + 0.5 * h >= fail_at) {
         char msg[128];
         snprintf(msg, sizeof msg, "CfdSurrogate: requested failure at t = %g s (fail_at = %g)", t, fail_at);
-        logmsg(m, fmi2Error, "error", msg);
+        logmsg(m, fmi2Error, msg);
         m->state = ST_ERROR;
         return fmi2Error;
     }
     m->time = t + h;
     update(m);
     return fmi2OK;
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) { (void)c; return fmi2OK; }
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)c; (void)s; *value = fmi2OK; return fmi2OK;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Model *m = (Model *)c;
-    if (s == fmi2LastSuccessfulTime) { *value = m->time; return fmi2OK; }
-    return fmi2Discard;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c; (void)s; (void)value; return fmi2Discard;
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c; (void)s; (void)value; return fmi2Discard;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c; (void)s; (void)value; return fmi2Discard;
 }

@@ -26,6 +26,7 @@
 
 #include "fmi2Functions.h"
 
+#define MODEL_NAME "TypedPorts"
 #define GUID "{5f0d3c1e-7a0b-4f6e-9d51-7e9ed0a70001}"
 
 enum { R_ABC = 0, R_HELD, R_GAIN, R_X1, R_DERX, R_QUOTED, R_TOL, R_HELD_OUT, N_REAL };
@@ -48,11 +49,6 @@ typedef struct {
     fmi2CallbackFunctions cb;
     fmi2Boolean logging;
 } Model;
-
-static void logmsg(Model *m, fmi2Status status, const char *msg) {
-    if (m->cb.logger && (m->logging || status >= fmi2Warning))
-        m->cb.logger(m->cb.componentEnvironment, m->name, status, status >= fmi2Warning ? "error" : "info", "%s", msg);
-}
 
 static void update(Model *m) {
     int count = m->i[I_COUNT];
@@ -87,39 +83,7 @@ static void reset_values(Model *m) {
     update(m);
 }
 
-/* ---------------------------------------------------------------- common */
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
-    (void)n; (void)cats;
-    ((Model *)c)->logging = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String resourceLocation, const fmi2CallbackFunctions *functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)resourceLocation; (void)visible;
-    if (!functions) return NULL;
-    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "error",
-                              "TypedPorts: wrong FMU type or GUID");
-        return NULL;
-    }
-    Model *m = (Model *)calloc(1, sizeof(Model));
-    if (!m) return NULL;
-    const char *name = instanceName ? instanceName : "TypedPorts";
-    m->name = (char *)malloc(strlen(name) + 1);
-    if (!m->name) { free(m); return NULL; }
-    strcpy(m->name, name);
-    m->cb = *functions;
-    m->logging = loggingOn;
-    reset_values(m);
-    return m;
-}
+#include "fmi2_common.h"
 
 void fmi2FreeInstance(fmi2Component c) {
     Model *m = (Model *)c;
@@ -209,38 +173,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-/* ---------------------------------------------------------------- state (not supported) */
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return bad(c, "GetFMUstate unsupported"); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { (void)s; return bad(c, "SetFMUstate unsupported"); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return bad(c, "FreeFMUstate unsupported"); }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    (void)s; (void)n; return bad(c, "SerializedFMUstateSize unsupported");
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    (void)s; (void)b; (void)n; return bad(c, "SerializeFMUstate unsupported");
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    (void)s; (void)b; (void)n; return bad(c, "DeSerializeFMUstate unsupported");
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    return bad(c, "GetDirectionalDerivative unsupported");
-}
-
 /* ---------------------------------------------------------------- co-simulation */
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return bad(c, "SetRealInputDerivatives unsupported");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return bad(c, "GetRealOutputDerivatives unsupported");
-}
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
     Model *m = (Model *)c;
@@ -249,24 +182,4 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     m->i[I_COUNT] += 1;
     update(m);
     return fmi2OK;
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) { (void)c; return fmi2OK; }
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)c; (void)s; *value = fmi2OK; return fmi2OK;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Model *m = (Model *)c;
-    if (s == fmi2LastSuccessfulTime) { *value = m->time; return fmi2OK; }
-    return fmi2Discard;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c; (void)s; (void)value; return fmi2Discard;
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c; (void)s; (void)value; return fmi2Discard;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c; (void)s; (void)value; return fmi2Discard;
 }

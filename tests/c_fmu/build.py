@@ -33,6 +33,8 @@ MODELS = {
     "TypedPorts": (HERE / "TypedPorts.c", HERE / "TypedPorts.xml"),
 }
 SOURCES = MODELS[MODEL]
+#: the boilerplate both include
+COMMON = HERE / "fmi2_common.h"
 
 
 def _fmpy_folders() -> list[Path]:
@@ -77,7 +79,7 @@ def _platform() -> str:
 
 
 def _up_to_date(fmu: Path, sources: tuple[Path, Path]) -> bool:
-    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in sources)
+    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in (*sources, COMMON))
 
 
 def build_c_fmu(out_dir: str | Path | None = None, force: bool = False, model: str = MODEL) -> Path:
@@ -126,6 +128,7 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False, model: s
             zf.write(sources[1], "modelDescription.xml")
             zf.write(lib, f"binaries/{platform}/{model}.so")
             zf.write(sources[0], f"sources/{model}.c")
+            zf.write(COMMON, f"sources/{COMMON.name}")
         os.replace(partial, fmu)
     return fmu
 
