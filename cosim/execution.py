@@ -42,7 +42,7 @@ Events
     :class:`EventManipulator` applies each compiled event before the
     transfers of its base step ``k``, so it affects the step from ``t_k`` to
     ``t_{k+1}`` (with our FMUs' contract: the inputs at ``t_{k+1}`` on). On a
-    connected Real input, ``set`` replaces the connection's value by the
+    connected input (Real, Integer or Boolean), ``set`` replaces the connection's value by the
     constant and ``bias`` adds to the connection's offset, both for the rest of
     the run. On anything else (a parameter, an unconnected input) the value is
     set on the simulator; ``bias`` adds to its current value.
@@ -63,7 +63,7 @@ import numpy as np
 import pandas as pd
 
 from . import kernel as _kernel
-from .algorithm import ComponentWiring, FixedStepAlgorithm
+from .algorithm import KINDS, ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
 from .observers import LastValueObserver, Observer, TimeSeriesObserver, record_rows
 from .simulator import Simulator
@@ -107,28 +107,60 @@ def grid_steps(start: float, stop: float, step: float, what: str = "stop - start
 
 
 def wiring_of(system: ResolvedSystem) -> tuple[ComponentWiring, ...]:
-    """The algorithm's immutable wiring: fetched outputs, connected inputs, coefficients."""
+    """The algorithm's immutable wiring: fetched outputs, connected inputs, coefficients.
+
+    Fetched are the outputs that drive a connection (Real, Integer, Enumeration,
+    Boolean) and the recorded Real outputs (other recorded variables are read on
+    recording steps only); each component's outputs and inputs are ordered Real,
+    then Integer, then Boolean (:data:`cosim.algorithm.KINDS`), each in
+    modelDescription / connection order.
+    """
     recorded = {(v.component, v.variable) for v in system.columns}
     sources = {(k.source.component, k.source.variable) for k in system.connections}
     out = []
     for comp in system.components:
         variables = comp.variables
-        outputs = tuple(o.name for o in comp.description.outputs
-                        if o.type == "Real" and ((comp.name, o.name) in sources or (comp.name, o.name) in recorded))
-        conns = [k for k in system.connections if k.target.component == comp.name]
+        outputs = _by_kind([o for o in comp.description.outputs if (comp.name, o.name) in sources or (
+            o.kind == "Real" and (comp.name, o.name) in recorded)], lambda o: o.kind)
+        conns = _by_kind([k for k in system.connections if k.target.component == comp.name],
+                         lambda k: variables[k.target.variable].kind)
         out.append(ComponentWiring(
             name=comp.name,
             multiple=comp.step_multiple,
-            outputs=outputs,
-            output_refs=tuple(variables[o].value_reference for o in outputs),
+            outputs=tuple(o.name for o in outputs),
+            output_refs=tuple(o.value_reference for o in outputs),
             inputs=tuple(k.target.variable for k in conns),
             input_refs=tuple(variables[k.target.variable].value_reference for k in conns),
             sources=tuple((k.source.component, k.source.variable) for k in conns),
             factor=tuple(k.factor for k in conns),
             offset=tuple(k.offset for k in conns),
             loop=comp.loop,
+            output_kinds=tuple(o.kind for o in outputs),
+            input_kinds=tuple(variables[k.target.variable].kind for k in conns),
         ))
     return tuple(out)
+
+
+def _by_access(items: list[tuple[int, VariableRef]], variables: dict) -> list[tuple[str, list]]:
+    """Recorded non-Real columns grouped by FMI access type (``Integer`` then ``Boolean``), one call each.
+
+    Raises
+    ------
+    KernelUnavailable
+        For a type no getter moves (the resolved system never records Strings).
+    """
+    groups: dict[str, list] = {}
+    for col, ref in items:
+        kind = variables[ref.variable].kind
+        if kind not in KINDS:
+            raise _kernel.KernelUnavailable(f"recorded {ref} is a {variables[ref.variable].type}")
+        groups.setdefault(kind, []).append((col, ref))
+    return [(k, groups[k]) for k in KINDS if k in groups]
+
+
+def _by_kind(items: list, kind: Callable[[Any], str]) -> list:
+    """``items`` stably sorted by their FMI access type in :data:`cosim.algorithm.KINDS` order."""
+    return sorted(items, key=lambda item: KINDS.index(kind(item)))
 
 
 def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
@@ -317,7 +349,7 @@ class Execution:
                 if hasattr(sim, "__enter__"):
                     stack.enter_context(sim)
                 self.slaves[comp.name] = sim
-                sim.setup_experiment(exp.start, exp.stop)
+                sim.setup_experiment(exp.start, exp.stop, comp.tolerance)
                 if comp.parameters:
                     sim.set_values(dict(comp.parameters))
             self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps)
@@ -414,27 +446,33 @@ class Execution:
         for comp, real, other in self._extra_groups(extras):
             sim = self.slaves[comp]
             variables = self.system.component(comp).variables
-            if real:
-                buf = np.zeros(len(real))
-                read = sim.real_reader([variables[r.variable].value_reference for _, r in real], buf)
-                cols = np.array([c for c, _ in real], dtype=np.intp)
-
-                def fetch_real(values: np.ndarray, read=read, cols=cols, buf=buf) -> None:
-                    read()
-                    values[cols] = buf
-
-                fetchers.append(fetch_real)
-            if other:
-                names = [r.variable for _, r in other]
-                cols_o = [c for c, _ in other]
-
-                def fetch_other(values: np.ndarray, sim=sim, names=names, cols=cols_o) -> None:
-                    got = sim.get_values(names)
-                    for c, name in zip(cols, names):
-                        values[c] = float(got[name])
-
-                fetchers.append(fetch_other)
+            for kind, items in ([("Real", real)] if real else []) + _by_access(other, variables):
+                fetchers.append(self._typed_fetch(sim, kind, items, variables))
         return fetchers
+
+    @staticmethod
+    def _typed_fetch(sim: Simulator, kind: str, items: list[tuple[int, VariableRef]],
+                     variables: dict) -> Callable[[np.ndarray], None]:
+        """One getter call for recorded variables of one kind (Integer, Boolean without ``value_reader``: per name)."""
+        cols = np.array([c for c, _ in items], dtype=np.intp)
+        reader = sim.real_reader if kind == "Real" else getattr(sim, "value_reader", None)
+        if reader is not None:
+            buf = np.zeros(len(items))
+            refs = [variables[r.variable].value_reference for _, r in items]
+            read = reader(refs, buf) if kind == "Real" else reader(kind, refs, buf)
+
+            def fetch(values: np.ndarray) -> None:
+                read()
+                values[cols] = buf
+
+            return fetch
+        names = [r.variable for _, r in items]
+
+        def fetch_by_name(values: np.ndarray) -> None:
+            got = sim.get_values(names)
+            values[cols] = [float(got[name]) for name in names]
+
+        return fetch_by_name
 
     def _kernel_reads(self, extras: list[tuple[int, VariableRef]],
                       record_index: np.ndarray) -> list["_kernel.KernelRead"]:
@@ -453,13 +491,7 @@ class Execution:
             if functions is None:
                 raise _kernel.KernelUnavailable(f"{comp} is not an FMU slave with C functions")
             variables = self.system.component(comp).variables
-            calls = [("Real", real)] if real else []
-            for col, ref in other:  # get_values: one call per variable
-                kind = {"Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}.get(
-                    variables[ref.variable].type)
-                if kind is None:
-                    raise _kernel.KernelUnavailable(f"recorded {ref} is a {variables[ref.variable].type}")
-                calls.append((kind, [(col, ref)]))
+            calls = ([("Real", real)] if real else []) + _by_access(other, variables)
             for kind, items in calls:
                 reads.append(_kernel.KernelRead(comp, kind, [variables[r.variable].value_reference
                                                              for _, r in items], functions))
@@ -476,8 +508,14 @@ class Execution:
             return
         if self.algorithm is None:
             self.open()
-        self.algorithm.initialize()
+        self.algorithm.initialize(self._set_restarts)
         self._initialized = True
+
+    def _set_restarts(self, name: str) -> None:
+        """Unconnected inputs' start values again, after ``fmi2ExitInitializationMode`` (as FMPy does)."""
+        values = dict(self.system.component(name).restarts)
+        if values:
+            self.slaves[name].set_values(values)
 
     def results(self) -> pd.DataFrame:
         """Everything recorded so far: ``time`` then ``component.variable`` columns."""
