@@ -23,7 +23,18 @@ It works with any pythonfmu slave class (``Fmi2Slave`` API: ``do_step``,
   create a new slave object);
 * messages the slave queued with ``self.log(...)`` and ``logging`` records of
   the FMU's own modules reach the host's logger during the call that made
-  them; status ``fmi2OK`` messages only with debug logging on.
+  them; status ``fmi2OK`` messages only with debug logging on;
+* no Python exception leaves a call, ``BaseException`` included: ``SystemExit``,
+  ``KeyboardInterrupt`` and ``GeneratorExit`` from a slave are ``fmi2Error``
+  with a message (in a Python host a ``KeyboardInterrupt`` is passed on to the
+  host's main thread with ``_thread.interrupt_main`` once the call returns).
+
+FMU states are serialized by :func:`encode_state` / :func:`decode_state`: a
+versioned, typed format of our own (header with magic, format version, model
+identifier and GUID, then tagged scalars, strings, lists, dicts and
+little-endian numeric arrays, with a CRC-32). Decoding builds only those types:
+bytes from anywhere can never run code, and random, truncated or foreign bytes
+are refused with a message.
 
 Only the standard library is imported here, so a missing numpy or scipy is
 reported by :func:`instantiate` as one line instead of a traceback.
@@ -31,6 +42,7 @@ reported by :func:`instantiate` as one line instead of a traceback.
 
 from __future__ import annotations
 
+import _thread
 import ctypes
 import importlib
 import inspect
@@ -38,8 +50,10 @@ import json
 import logging
 import operator
 import os
+import struct
 import sys
 import threading
+import zlib
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -218,30 +232,238 @@ def instantiate(resources: str, instance_name: str, guid: str, location: str, vi
             return None
         slave_class = _slave_class(folder, record)
         _hook_loggers(list(record.get("log_modules", [])) + [slave_class.__module__], bool(logging_on))
-        return Instance(slave_class, folder, instance_name, bool(visible), host)
-    except Exception as exc:
+        return Instance(slave_class, folder, instance_name, bool(visible), host,
+                        identity=(fmu, record.get("guid") or guid), embedded=bool(embedded))
+    except BaseException as exc:  # SystemExit from a slave module must not end the host
         host.emit(ERROR, f"{instance_name}: cannot instantiate {fmu}: {type(exc).__name__}: {exc}")
+        _pass_on_interrupt(exc, bool(embedded))
         return None
     finally:
         _remove_path_entry(resources)
 
 
+# ---------------------------------------------------------------------- FMU state format
+STATE_MAGIC = b"ECFMUST\x00"
+"""First 8 bytes of every serialized FMU state."""
+
+STATE_FORMAT_VERSION = 1
+"""Version of the serialized layout (a state of another version is refused)."""
+
+MACHINE_STATES = (1, 2, 4, 8, 16, 32)
+"""Codes of the C wrapper's FMI states a snapshot may record (instantiated .. error)."""
+
+_MAX_DEPTH = 16
+_HEADER = struct.Struct("<8sHB")  # magic, format version, C machine state
+_U32 = struct.Struct("<I")
+_I64 = struct.Struct("<q")
+_F64 = struct.Struct("<d")
+_ARRAY_TYPES = {b"d": ("<f8", 8), b"q": ("<i8", 8), b"?": ("|b1", 1)}
+
+
+class StateFormatError(ValueError):
+    """Bytes that are not a serialized FMU state of this FMU."""
+
+
+def encode_state(fmu: str, guid: str, machine: int, value: Any) -> bytes:
+    """Serialize ``value`` (None, bool, int, float, str, list, tuple, str-keyed dict,
+    float64/int64/bool NumPy arrays, nested) with the header of ``fmu``/``guid``.
+
+    Raises
+    ------
+    TypeError
+        For any other type (nothing is ever pickled).
+    """
+    out: list[bytes] = []
+    _encode(value, out, 0)
+    payload = b"".join(out)
+    return b"".join([_HEADER.pack(STATE_MAGIC, STATE_FORMAT_VERSION, machine), _text(fmu), _text(guid),
+                     _U32.pack(zlib.crc32(payload)), payload])
+
+
+def _text(text: str) -> bytes:
+    data = text.encode("utf-8")
+    return _U32.pack(len(data)) + data
+
+
+def _encode(value: Any, out: list, depth: int) -> None:
+    if depth > _MAX_DEPTH:
+        raise TypeError(f"FMU state nested deeper than {_MAX_DEPTH} levels")
+    if value is None:
+        out.append(b"N")
+    elif value is True or value is False:
+        out.append(b"T" if value else b"F")
+    elif isinstance(value, float):
+        out.append(b"f" + _F64.pack(value))
+    elif isinstance(value, int) or _is_numpy_integer(value):
+        out.append(b"i" + _I64.pack(operator.index(value)))
+    elif isinstance(value, str):
+        out.append(b"s" + _text(value))
+    elif isinstance(value, (list, tuple)):
+        out.append((b"l" if isinstance(value, list) else b"t") + _U32.pack(len(value)))
+        for item in value:
+            _encode(item, out, depth + 1)
+    elif isinstance(value, dict):
+        out.append(b"m" + _U32.pack(len(value)))
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise TypeError(f"FMU state dict key {key!r} is not a string")
+            out.append(_text(key))
+            _encode(item, out, depth + 1)
+    elif type(value).__module__ == "numpy" and hasattr(value, "dtype") and hasattr(value, "shape"):
+        _encode_array(value, out)
+    else:
+        raise TypeError(f"FMU state holds a {type(value).__name__}, which the state format cannot store")
+
+
+def _is_numpy_integer(value: Any) -> bool:
+    return type(value).__module__ == "numpy" and getattr(getattr(value, "dtype", None), "kind", "") in "iu" \
+        and getattr(value, "shape", None) == ()
+
+
+def _encode_array(array: Any, out: list) -> None:
+    kind, size = array.dtype.kind, array.dtype.itemsize
+    code = b"d" if (kind, size) == ("f", 8) else b"q" if kind in "iu" and size <= 8 else b"?" if kind == "b" else None
+    if code is None or array.ndim > 8:
+        raise TypeError(f"FMU state holds an array of {array.dtype} with {array.ndim} dimensions")
+    if array.shape == ():
+        _encode(array.item(), out, 0)
+        return
+    data = array.astype(_ARRAY_TYPES[code][0]).tobytes()
+    out.append(b"a" + code + bytes([array.ndim]) + b"".join(_U32.pack(n) for n in array.shape) + data)
+
+
+def decode_state(data: bytes, fmu: str, guid: str) -> tuple[int, Any]:
+    """``(machine state, value)`` of bytes written by :func:`encode_state` for ``fmu``/``guid``.
+
+    Raises
+    ------
+    StateFormatError
+        With one line saying what is wrong (not a state, another version, FMU or
+        GUID, truncated, corrupted, malformed).
+    """
+    size = len(data)
+    if size < _HEADER.size or data[:8] != STATE_MAGIC:
+        raise StateFormatError(f"the {size} bytes are not a serialized FMU state of elevator-cosim "
+                               f"(no {STATE_MAGIC[:7].decode()} header)")
+    reader = _Reader(data, _HEADER.size)
+    _, version, machine = _HEADER.unpack_from(data)
+    if version != STATE_FORMAT_VERSION:
+        raise StateFormatError(f"FMU state format version {version}; this FMU reads version {STATE_FORMAT_VERSION}")
+    their_fmu, their_guid = reader.text(), reader.text()
+    if their_fmu != fmu or their_guid != guid:
+        raise StateFormatError(f"the FMU state belongs to {their_fmu!r} (GUID {their_guid}), not to this FMU "
+                               f"{fmu!r} (GUID {guid})")
+    if machine not in MACHINE_STATES:
+        raise StateFormatError(f"the FMU state records an unknown FMI state code {machine}")
+    crc = reader.unpack(_U32)
+    if zlib.crc32(data[reader.offset:]) != crc:
+        raise StateFormatError(f"the FMU state is truncated or corrupted (CRC-32 mismatch over "
+                               f"{size - reader.offset} bytes)")
+    value = reader.value(0)
+    if reader.offset != size:
+        raise StateFormatError(f"{size - reader.offset} stray bytes after the FMU state")
+    return machine, value
+
+
+class _Reader:
+    """Bounds-checked reading of :func:`encode_state` bytes."""
+
+    def __init__(self, data: bytes, offset: int) -> None:
+        self.data, self.offset = data, offset
+
+    def take(self, n: int) -> bytes:
+        end = self.offset + n
+        if n < 0 or end > len(self.data):
+            raise StateFormatError(f"the FMU state is truncated: {n} bytes needed at offset {self.offset} "
+                                   f"of {len(self.data)}")
+        chunk, self.offset = self.data[self.offset:end], end
+        return chunk
+
+    def unpack(self, layout: struct.Struct) -> Any:
+        return layout.unpack(self.take(layout.size))[0]
+
+    def count(self) -> int:
+        n = self.unpack(_U32)
+        if n > len(self.data) - self.offset:  # every item takes at least one byte
+            raise StateFormatError(f"the FMU state claims {n} items at offset {self.offset}, more than its bytes")
+        return n
+
+    def text(self) -> str:
+        try:
+            return self.take(self.count()).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise StateFormatError(f"the FMU state has a string that is not UTF-8 at offset {self.offset}") from exc
+
+    def value(self, depth: int) -> Any:
+        if depth > _MAX_DEPTH:
+            raise StateFormatError(f"the FMU state is nested deeper than {_MAX_DEPTH} levels")
+        tag = self.take(1)
+        if tag in (b"N", b"T", b"F"):
+            return None if tag == b"N" else tag == b"T"
+        if tag == b"f":
+            return self.unpack(_F64)
+        if tag == b"i":
+            return self.unpack(_I64)
+        if tag == b"s":
+            return self.text()
+        if tag in (b"l", b"t"):
+            items = [self.value(depth + 1) for _ in range(self.count())]
+            return items if tag == b"l" else tuple(items)
+        if tag == b"m":
+            return {self.text(): self.value(depth + 1) for _ in range(self.count())}
+        if tag == b"a":
+            return self.array()
+        raise StateFormatError(f"the FMU state has an unknown type tag {tag!r} at offset {self.offset - 1}")
+
+    def array(self) -> Any:
+        import numpy as np
+
+        code = self.take(1)
+        if code not in _ARRAY_TYPES:
+            raise StateFormatError(f"the FMU state has an array of unknown type {code!r}")
+        ndim = self.take(1)[0]
+        if not 1 <= ndim <= 8:
+            raise StateFormatError(f"the FMU state has an array with {ndim} dimensions")
+        shape = tuple(self.unpack(_U32) for _ in range(ndim))
+        dtype, itemsize = _ARRAY_TYPES[code]
+        n = itemsize
+        for extent in shape:
+            n *= extent
+        return np.frombuffer(self.take(n), dtype=dtype).reshape(shape).astype(dtype[1:], copy=True)
+
+
 # ---------------------------------------------------------------------- one instance
+def _pass_on_interrupt(exc: BaseException, embedded: bool) -> None:
+    """A Ctrl-C that reached a slave in a Python host: raised again in the host once the call returns.
+
+    (In a C host, interrupts are the host's business: the call is only fmi2Error.)
+    """
+    if isinstance(exc, KeyboardInterrupt) and not embedded:
+        _thread.interrupt_main()
+
+
 class _State:
-    """An FMU state handed to the host (always truthy; the C side holds a reference)."""
+    """An FMU state handed to the host (always truthy; the C side holds a reference).
 
-    __slots__ = ("value", "blob")
+    ``machine`` is the C wrapper's FMI state code when the snapshot was taken
+    (restored with it by ``fmi2SetFMUstate``).
+    """
 
-    def __init__(self, value: Any) -> None:
+    __slots__ = ("value", "blob", "machine")
+
+    def __init__(self, value: Any, machine: int) -> None:
         self.value = value
         self.blob: Optional[bytes] = None
+        self.machine = machine
 
 
 class Instance:
     """One FMU instance: a pythonfmu slave object and the host's logger."""
 
     def __init__(self, slave_class: type, resources: Path, instance_name: str, visible: bool,
-                 host: HostLog) -> None:
+                 host: HostLog, identity: tuple[str, str] = ("FMU", ""), embedded: bool = False) -> None:
+        self.identity = identity  # (model identifier, GUID) written into serialized states
+        self.embedded = embedded
         self.slave_class = slave_class
         self.resources = resources
         self.name = instance_name
@@ -277,11 +499,12 @@ class Instance:
 
     def _failed(self, function: str, exc: BaseException) -> int:
         status = getattr(exc, "fmi_status", None)
-        if status is None:
+        if status not in (WARNING, DISCARD, ERROR, FATAL):
             status, text = ERROR, f"{self.name}: {function} failed: {type(exc).__name__}: {exc}"
         else:
             text = f"{self.name}: {exc}"
         self.host.emit(status, text)
+        _pass_on_interrupt(exc, self.embedded)
         return int(status)
 
     def _run(self, function: str, action: Callable[[], Any]) -> int:
@@ -289,7 +512,7 @@ class Instance:
         try:
             action()
             status = OK
-        except Exception as exc:
+        except BaseException as exc:
             status = self._failed(function, exc)
         finally:
             _active.host = None
@@ -335,7 +558,7 @@ class Instance:
         _active.host = self.host
         try:
             status = OK if self.slave.do_step(current_time, step_size) else DISCARD
-        except Exception as exc:
+        except BaseException as exc:
             status = self._failed(f"fmi2DoStep(t={current_time!r}, h={step_size!r})", exc)
         _active.host = None
         if self.slave is not None and self.slave.log_queue:
@@ -351,7 +574,7 @@ class Instance:
             if reader is None:
                 reader = self._reader((_U32 * n).from_address(vr)[:], key)
             values = reader()
-        except Exception as exc:
+        except BaseException as exc:
             self._failed("fmi2GetReal", exc)
             values = ()
         _active.host = None
@@ -368,7 +591,7 @@ class Instance:
                 writer = self._writer((_U32 * n).from_address(vr)[:], key)
             writer(values)
             status = OK
-        except Exception as exc:
+        except BaseException as exc:
             status = self._failed("fmi2SetReal", exc)
         _active.host = None
         if self.slave is not None and self.slave.log_queue:
@@ -388,7 +611,7 @@ class Instance:
                 access = _variable_access(self.slave, vrs, "real_writer", _generic_writer)
             else:
                 access = _variable_access(self.slave, vrs, "real_reader", _generic_reader)
-        except Exception:  # an invalid list: the generic path reports it, every call
+        except BaseException:  # an invalid list: the generic path reports it, every call
             return None
         if access is None:
             return None
@@ -401,7 +624,7 @@ class Instance:
             active.host = host
             try:
                 values = reader()
-            except Exception as exc:
+            except BaseException as exc:
                 failed("fmi2GetReal", exc)
                 values = ()
             active.host = None
@@ -419,7 +642,7 @@ class Instance:
             try:
                 writer(values)
                 status = OK
-            except Exception as exc:
+            except BaseException as exc:
                 status = failed("fmi2SetReal", exc)
             active.host = None
             if slave.log_queue:
@@ -481,23 +704,26 @@ class Instance:
             [b.decode("utf-8") if b is not None else "" for b in (ctypes.c_char_p * n).from_address(value)[:]]))
 
     # ------------------------------------------------------------------ FMU state
-    def get_state(self) -> Optional[_State]:
+    def get_state(self, machine: int) -> Optional[_State]:
+        """``fmi2GetFMUstate`` in the C wrapper's state ``machine``: the snapshot, or ``None``."""
         box: list = []
-        status = self._run("fmi2GetFMUstate", lambda: box.append(_State(self.slave._get_fmu_state())))
+        status = self._run("fmi2GetFMUstate", lambda: box.append(_State(self.slave._get_fmu_state(), machine)))
         return box[0] if status == OK else None
 
     def set_state(self, state: _State) -> int:
         return self._run("fmi2SetFMUstate", lambda: self.slave._set_fmu_state(state.value))
 
-    def serialized_size(self, state: _State) -> int:
-        def size() -> None:
-            state.blob = bytes(self.slave_class._fmu_state_to_bytes(state.value))
+    def _blob(self, state: _State) -> bytes:
+        if state.blob is None:
+            state.blob = encode_state(*self.identity, state.machine, state.value)
+        return state.blob
 
-        return len(state.blob) if self._run("fmi2SerializedFMUstateSize", size) == OK else -1
+    def serialized_size(self, state: _State) -> int:
+        return len(state.blob) if self._run("fmi2SerializedFMUstateSize", lambda: self._blob(state)) == OK else -1
 
     def serialize(self, state: _State, address: int, size: int) -> int:
         def write() -> None:
-            blob = state.blob if state.blob is not None else bytes(self.slave_class._fmu_state_to_bytes(state.value))
+            blob = self._blob(state)
             if size < len(blob):
                 raise ValueError(f"buffer of {size} bytes for a state of {len(blob)} bytes "
                                  f"(call fmi2SerializedFMUstateSize first)")
@@ -506,9 +732,14 @@ class Instance:
         return self._run("fmi2SerializeFMUstate", write)
 
     def deserialize(self, address: int, size: int) -> Optional[_State]:
+        """``fmi2DeSerializeFMUstate``: the snapshot (its ``machine`` from the bytes), or ``None``."""
         box: list = []
-        status = self._run("fmi2DeSerializeFMUstate", lambda: box.append(
-            _State(self.slave_class._fmu_state_from_bytes(ctypes.string_at(address, size)))))
+
+        def read() -> None:
+            machine, value = decode_state(ctypes.string_at(address, size), *self.identity)
+            box.append(_State(value, machine))
+
+        status = self._run("fmi2DeSerializeFMUstate", read)
         return box[0] if status == OK else None
 
 

@@ -16,7 +16,8 @@ What lives here and why it is not in pythonfmu:
   refuses to step until it is reset or a saved state is restored;
 * the complete FMU state (registered variables *and* the model's internal
   arrays, step counters, ...) is captured by :meth:`AdapterSlave._get_fmu_state`
-  and pickled for ``fmi2SerializeFMUstate`` (pythonfmu defect 3);
+  and serialized by the bridge's typed state format (no pickle: bytes from a
+  file can never run code; pythonfmu defect 3);
 * the time grid is derived from the communication point,
   ``n = round((t - t_start) / h)``, never accumulated.
 """
@@ -27,7 +28,6 @@ import copy
 import hashlib
 import json
 import operator
-import pickle
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,8 +47,8 @@ STEP_RTOL = 1e-6
 Hosts that accumulate time (OMSimulator: ``t += h``) pass a last step shortened by the
 accumulated rounding: ``4e-9 h`` at the end of the paper's 22 s ride at 1 ms."""
 
-STATE_FORMAT = 1
-"""Version of the pickled FMU-state layout (refused if it does not match)."""
+STATE_FORMAT = 2
+"""Version of the FMU-state dict layout (refused if it does not match; 1 was pickled)."""
 
 _CAUSALITIES = {
     "parameter": Fmi2Causality.parameter,
@@ -587,6 +587,7 @@ class AdapterSlave(Fmi2Slave):
                 f"restored into {self.FMU_NAME!r} (format {STATE_FORMAT})"
             )
         snapshot = copy.deepcopy(dict(state))
+        self._check_restored_values(snapshot["values"])
         self.values.update(snapshot["values"])
         self.t_start = snapshot["t_start"]
         self.step_size = snapshot["step_size"]
@@ -597,11 +598,39 @@ class AdapterSlave(Fmi2Slave):
         if self.initialized:
             self._set_internal_state(snapshot["internal"])
 
+    def _check_restored_values(self, values: Any) -> None:
+        """A state's variable values must be this FMU's variables, each of its type and range."""
+        if not isinstance(values, dict):
+            raise StepError(f"FMU state values are a {type(values).__name__}, not a dict")
+        specs = {spec.name: spec for spec in self.variable_specs()}
+        for name, value in values.items():
+            spec = specs.get(name)
+            if spec is None:
+                raise StepError(f"FMU state has a value for {name!r}, which is not a variable of {self.FMU_NAME}")
+            check_value(spec, value, "FMU state")
+
+    # serialized by the bridge (fmus._bridge.encode_state); never pickled
     @staticmethod
     def _fmu_state_to_bytes(state: Mapping[str, Any]) -> bytes:
-        # pickle keeps numpy arrays bit-exact (JSON, pythonfmu's default, cannot hold them)
-        return pickle.dumps(dict(state), protocol=pickle.HIGHEST_PROTOCOL)
+        raise NotImplementedError("FMU states are serialized by the wrapper's bridge")
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return pickle.loads(bytes(state))
+        raise NotImplementedError("FMU states are deserialized by the wrapper's bridge")
+
+
+def check_value(spec: VarSpec, value: Any, what: str) -> None:
+    """Raise :class:`StepError` unless ``value`` fits ``spec``'s type and declared ``min``/``max``.
+
+    ``None`` is allowed for outputs that were never computed.
+    """
+    expected = {"Real": (float, int), "Integer": (int,), "String": (str,)}[spec.type]
+    if isinstance(value, bool) or not isinstance(value, expected):
+        if value is None and spec.causality == "output":
+            return
+        raise StepError(f"{what}: {spec.name} must be {spec.type}, got {type(value).__name__}")
+    if spec.type == "String":
+        return
+    if spec.min is not None and value < spec.min or spec.max is not None and value > spec.max:
+        raise StepError(f"{what}: {spec.name}={value!r} is outside its declared range "
+                        f"[{spec.min}, {spec.max}]")
