@@ -27,7 +27,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 import operator
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +51,11 @@ accumulated rounding: ``4e-9 h`` at the end of the paper's 22 s ride at 1 ms."""
 
 STATE_FORMAT = 2
 """Version of the FMU-state dict layout (refused if it does not match; 1 was pickled)."""
+
+MAX_TABLE_BYTES = 64 * 2**20
+"""Largest table file (profile, coefficients, measured rail) an FMU reads [bytes]: a bound
+on the work of initialization, as the declared ``max`` of every work-scaling parameter is
+on the work of a step."""
 
 _CAUSALITIES = {
     "parameter": Fmi2Causality.parameter,
@@ -224,6 +231,17 @@ def tuple_getter(keys: Sequence[Any]) -> Callable[[Any], tuple]:
     return operator.itemgetter(*keys)
 
 
+def check_table_file(path: str, parameter: str) -> None:
+    """Raise :class:`StepError` if the table file ``path`` is larger than :data:`MAX_TABLE_BYTES`."""
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        return  # the reader reports a missing file with its own message
+    if size > MAX_TABLE_BYTES:
+        raise StepError(f"{parameter}={path!r} is {size} bytes; tables of at most {MAX_TABLE_BYTES} bytes "
+                        f"are read")
+
+
 class StepError(RuntimeError):
     """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
 
@@ -323,9 +341,8 @@ class AdapterSlave(Fmi2Slave):
 
         def set_value(value: Any) -> None:
             if fixed and self.phase == "stepping":
-                self.log_error(f"{self.instance_name}: parameter {name!r} is fixed after "
-                               f"initialization; fmi2Set{type_name} ignored")
-                return
+                raise StepError(f"parameter {name!r} is fixed after initialization; "
+                                f"fmi2Set{type_name} refused (the value stays {self.values[name]!r})")
             self.values[name] = convert(value)
             self.dirty = True
             if parameter and self.phase == "stepping":
@@ -460,7 +477,11 @@ class AdapterSlave(Fmi2Slave):
         self.failure = None
         self.initialized = False
         self.dirty = False
-        self.initialized = self._guard("initialization failed", self._initialize, log=final)
+        self.initialized = self._guard("initialization failed", self._checked_initialize, log=final)
+
+    def _checked_initialize(self) -> None:
+        self.check_parameters()
+        self._initialize()
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
@@ -477,6 +498,16 @@ class AdapterSlave(Fmi2Slave):
             self._initialize_now(final=True)
         elif self.failure is not None:
             raise FmiCallError(self.failure)
+
+    def check_parameters(self) -> None:
+        """Every parameter within its declared type and ``min``/``max`` (:class:`StepError` if not).
+
+        The bounds of the parameters that scale the work per step (``substeps``,
+        filter windows, sample intervals ...) are what keeps every ``doStep`` short.
+        """
+        for spec in self.variable_specs():
+            if spec.causality == "parameter":
+                check_value(spec, self.values[spec.name], "parameter")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
@@ -631,6 +662,8 @@ def check_value(spec: VarSpec, value: Any, what: str) -> None:
         raise StepError(f"{what}: {spec.name} must be {spec.type}, got {type(value).__name__}")
     if spec.type == "String":
         return
+    if spec.type == "Real" and spec.causality == "parameter" and not math.isfinite(value):
+        raise StepError(f"{what}: {spec.name}={value!r} must be finite")
     if spec.min is not None and value < spec.min or spec.max is not None and value > spec.max:
         raise StepError(f"{what}: {spec.name}={value!r} is outside its declared range "
                         f"[{spec.min}, {spec.max}]")

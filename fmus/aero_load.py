@@ -17,7 +17,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from components.aero import AERO_NAMES, PAPER_COEFFICIENTS, AeroCoefficients, CoefficientTable
 from components.aero import AeroLoad as AeroModel
 from components.profile import PAPER_ACCEL, PAPER_V_PLATEAU, PROFILE_KINDS, make_profile, paper_profile
-from fmus._runtime import StepError, VarSpec, real_output, real_parameter
+from fmus._runtime import StepError, VarSpec, check_table_file, real_output, real_parameter
 from fmus._source import GridSourceSlave
 
 _PAPER_DISTANCE = float(f"{paper_profile().final_state[0]:.12g}")  # [m], 75.6 m trip
@@ -106,10 +106,12 @@ class AeroLoad(GridSourceSlave):
         elif kind == "table":
             if not p["profile_file"]:
                 raise StepError("profile='table' needs profile_file")
+            check_table_file(p["profile_file"], "profile_file")
             self.profile_model = make_profile(kind, file=p["profile_file"])
         else:
             self.profile_model = make_profile(kind)
         if p["coefficient_file"]:
+            check_table_file(p["coefficient_file"], "coefficient_file")
             coefficients = CoefficientTable.from_csv(p["coefficient_file"])
         else:
             coefficients = AeroCoefficients(*(p[name] for name in ("C_hx", "C_hy", "C_pm", "C_ym", "C_rm")))

@@ -60,6 +60,8 @@ _CAR_OUTPUT_INFO = {
 }
 #: provisional Newmark step [s] until the first doStep fixes it (= the default experiment step)
 _DEFAULT_STEP = 1e-3
+#: largest ``substeps``: a doStep is at most this many Newmark steps (about 10-50 us each)
+MAX_SUBSTEPS = 1000
 
 
 def _output_spec(name: str) -> VarSpec:
@@ -97,7 +99,8 @@ def _parameters() -> tuple[VarSpec, ...]:
         VarSpec("stiffness_mode", "parameter", "Integer", 1, None, f"contact stiffness model: {modes}", min=0,
                 max=len(STIFFNESS_MODES) - 1),
         VarSpec("substeps", "parameter", "Integer", 1, None,
-                "Newmark steps per communication step (inputs interpolated linearly)", min=1),
+                "Newmark steps per communication step (inputs interpolated linearly; at most "
+                f"{MAX_SUBSTEPS}, so that a doStep stays short)", min=1, max=MAX_SUBSTEPS),
         VarSpec("excitation_signs", "parameter", "Integer", 0, None,
                 "paper variant, signs of k_c e in the load: " + _codes(EXCITATION_SIGN_VARIANTS),
                 min=0, max=len(EXCITATION_SIGN_VARIANTS) - 1),
@@ -341,8 +344,15 @@ class ElevatorDynamics(AdapterSlave):
 
     def _checked_step(self, current_time: float, step_size: float) -> bool:
         """The step from any communication point (``True``: nothing to do)."""
+        if not step_size > 0.0 or not math.isfinite(step_size) or not math.isfinite(current_time):
+            raise StepError(f"doStep(t={current_time!r}, h={step_size!r}): the step size must be > 0 and both finite")
         if self.step_size is not None and step_size <= STEP_RTOL * self.step_size:
-            return True  # a sliver of a host's accumulated time (OMSimulator: t += h) before the stop time
+            # a sliver of a host's accumulated time (OMSimulator: t += h) before the stop time: nothing
+            # to do, but only at the FMU's own time
+            if abs(current_time - self._t_expected) > max(self._t_tolerance, STEP_RTOL * self.step_size):
+                raise StepError(f"doStep at t={current_time!r} but the FMU is at t={self._t_expected!r}; "
+                                f"restore a saved FMU state to go back")
+            return True
         self._fix_step_size(step_size)
         n = self.step_index(current_time, self.step_size)
         substeps = self._n_sub

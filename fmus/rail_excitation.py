@@ -17,8 +17,14 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from components.params import DEFAULT_PARAMS
 from components.rail import EXCITATION_NAMES, RAIL_MODES, make_rail
-from fmus._runtime import StepError, VarSpec, real_input, real_output, real_parameter
+from fmus._runtime import StepError, VarSpec, check_table_file, real_input, real_output, real_parameter
 from fmus._source import GridSourceSlave
+
+#: largest Savitzky-Golay window [samples] (the filter's work per sample)
+MAX_SG_WINDOW = 1001
+#: smallest noise sample interval [s] / spacing [m]: at most 1e6 samples per second of ride
+#: (or per metre of travel), so that a doStep stays short
+MIN_SAMPLE = 1e-6
 
 _OUTPUTS = tuple(real_output(name, "m", f"rail irregularity at roller {i}")
                  for i, name in enumerate(EXCITATION_NAMES, start=1))
@@ -32,13 +38,14 @@ def _parameters() -> tuple[VarSpec, ...]:
         real_parameter("sigma", 0.6e-3, "m", "standard deviation of the raw white noise (before filtering)", min=0.0),
         VarSpec("seed", "parameter", "Integer", 0, None, "random seed of the noise", min=0),
         VarSpec("sg_window", "parameter", "Integer", 21, None,
-                "Savitzky-Golay filter window [samples] (odd, > sg_polyorder)", min=1,
+                "Savitzky-Golay filter window [samples] (odd, > sg_polyorder)", min=1, max=MAX_SG_WINDOW,
                 rules=(("sg_window % 2 == 1", "the Savitzky-Golay window must be odd"),
                        ("sg_window > sg_polyorder", "the Savitzky-Golay window must be greater than sg_polyorder"))),
-        VarSpec("sg_polyorder", "parameter", "Integer", 3, None, "Savitzky-Golay polynomial order", min=0),
-        real_parameter("sample_interval", 1e-3, "s", "time mode: noise sample interval", min=0.0,
+        VarSpec("sg_polyorder", "parameter", "Integer", 3, None, "Savitzky-Golay polynomial order", min=0,
+                max=MAX_SG_WINDOW - 1),
+        real_parameter("sample_interval", 1e-3, "s", "time mode: noise sample interval", min=MIN_SAMPLE,
                        rules=(("sample_interval > 0", "must be > 0"),)),
-        real_parameter("sample_spacing", 5e-3, "m", "position mode: rail profile sample spacing", min=0.0,
+        real_parameter("sample_spacing", 5e-3, "m", "position mode: rail profile sample spacing", min=MIN_SAMPLE,
                        rules=(("sample_spacing > 0", "must be > 0"),)),
         real_parameter("shoe_spacing", DEFAULT_PARAMS.h_1 + DEFAULT_PARAMS.h_2, "m",
                        "vertical distance between top and bottom guide shoes (h_1 + h_2)", min=0.0,
@@ -87,6 +94,7 @@ class RailExcitation(GridSourceSlave):
         elif mode == "measured":
             if not p["profile_file"]:
                 raise StepError("mode='measured' needs profile_file")
+            check_table_file(p["profile_file"], "profile_file")
             self.rail_model = make_rail(mode, file=p["profile_file"], top_offset=p["top_offset"],
                                         shoe_spacing=p["shoe_spacing"])
         else:

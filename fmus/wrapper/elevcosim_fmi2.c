@@ -20,13 +20,25 @@
  *    signal handlers), then the GIL is released so any host thread can take it with
  *    PyGILState_Ensure around each call. Never finalized: unloading Python from a host
  *    process is unsafe, and the OS reclaims it at exit.
- *  - No static destructors, no state that outlives dlclose except the interpreter.
+ *  - A host thread Python does not know gets one Python thread state on its first call,
+ *    kept until the thread exits (a pthread key destructor deletes it), not one per call.
+ *  - The FMI 2.0 state machine is checked here, before Python is entered: each function
+ *    only in the states FMI 2.0 (and the Reference FMUs) allow it; otherwise fmi2Error
+ *    with one message naming the function and the state.
+ *  - The host's logger is never called with the GIL or a lock of ours held: messages
+ *    are queued per instance and delivered once the GIL is released. Each message is at
+ *    most LOG_MAX bytes with its terminator, cut on a UTF-8 boundary.
+ *  - No Python exception (SystemExit included) is ever printed or left pending: it is
+ *    turned into a message and fmi2Error (PyErr_Print would exit on SystemExit).
+ *  - No static destructors, no state that outlives dlclose except the interpreter (and
+ *    the thread states of host threads still running).
  *
  * Portable C99 plus POSIX dlopen/pthreads; built by fmus/build.py with the system C
  * compiler. Only Linux x86-64 is packaged today.
  */
 #include <errno.h>
 #include <dlfcn.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -34,12 +46,16 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
 
 #define RECORD_FILE "elevcosim_python.json"
 #define MESSAGE_MAX 2048
+/* longest message handed to the logger, terminator included: some hosts (FMI4cpp) format
+ * it into a fixed 1000-byte buffer */
+#define LOG_MAX 1000
 
 /* ------------------------------------------------------------------ Python C API by dlsym */
 typedef struct _object PyObject;
@@ -65,8 +81,12 @@ static struct {
     void (*IncRef)(PyObject *);
     void (*DecRef)(PyObject *);
     PyObject *(*ErrOccurred)(void);
-    void (*ErrPrint)(void);
+    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
+    PyObject *(*ObjectStr)(PyObject *);
+    const char *(*UnicodeAsUTF8)(PyObject *);
+    void *(*GILStateGetThisThreadState)(void);
+    int (*IsFinalizing)(void);
     PyObject *(*TupleNew)(ptrdiff_t);
     int (*TupleSetItem)(PyObject *, ptrdiff_t, PyObject *);
     ptrdiff_t (*TupleSize)(PyObject *);
@@ -114,6 +134,35 @@ typedef struct {
     int next;
 } VrCache;
 
+/* FMI 2.0 co-simulation states (bits, so that a function's allowed states are a mask) */
+enum {
+    S_INSTANTIATED = 1, S_INIT = 2, S_STEP_COMPLETE = 4, S_STEP_FAILED = 8, S_TERMINATED = 16,
+    S_ERROR = 32, S_FATAL = 64
+};
+#define S_ALIVE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_TERMINATED | S_ERROR)
+#define S_READABLE (S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_TERMINATED | S_ERROR)
+#define S_WRITABLE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE)
+
+static const char *state_name(int state) {
+    switch (state) {
+    case S_INSTANTIATED: return "Instantiated";
+    case S_INIT: return "InitializationMode";
+    case S_STEP_COMPLETE: return "StepComplete";
+    case S_STEP_FAILED: return "StepFailed";
+    case S_TERMINATED: return "Terminated";
+    case S_ERROR: return "Error";
+    default: return "Fatal";
+    }
+}
+
+/* A queued log message (delivered once the GIL is released) */
+typedef struct Message {
+    struct Message *next;
+    fmi2Status status;
+    char *category; /* in the same allocation, after text */
+    char text[];
+} Message;
+
 typedef struct {
     char *name;
     fmi2CallbackFunctions cb;
@@ -121,7 +170,18 @@ typedef struct {
     PyObject *method[N_METHODS];   /* its bound methods, looked up once */
     VrCache get_cache, set_cache;
     long long last_key;
+    int state;                     /* one of S_*: the FMI state machine */
+    Message *log_head, *log_tail;  /* messages of the running call */
+    fmi2Status worst_logged;       /* worst status among them */
 } Component;
+
+/* An fmi2FMUstate: the bridge's snapshot and the FMI state it was taken in. */
+#define STATE_TAG 0x45435354u /* "ECST": tells our states from foreign pointers */
+typedef struct {
+    unsigned tag;
+    PyObject *snapshot;
+    int machine;
+} StateBox;
 
 static void forget_access(Slot *s) { /* with the GIL */
     if (s->access != NULL) py.DecRef(s->access);
@@ -160,23 +220,71 @@ static void free_cache(VrCache *cache) { /* with the GIL */
     }
 }
 
-/* Forward a message to the host's logger; the text is passed as a format without
- * arguments, so every '%' is doubled. Called from Python too (see bridge.py). */
-static void host_log(Component *c, int status, const char *category, const char *message) {
-    if (c == NULL || c->cb.logger == NULL || message == NULL) return;
-    size_t n = strlen(message), extra = 0;
-    for (size_t i = 0; i < n; ++i) extra += message[i] == '%';
-    char *text = malloc(n + extra + 1);
-    if (text == NULL) return;
-    char *out = text;
-    for (size_t i = 0; i < n; ++i) {
-        *out++ = message[i];
-        if (message[i] == '%') *out++ = '%';
+/* Bytes of the UTF-8 sequence starting with `lead` (1 for a stray or invalid byte). */
+static size_t utf8_length(unsigned char lead) {
+    if (lead >= 0xF0 && lead < 0xF8) return 4;
+    if (lead >= 0xE0) return lead < 0xF0 ? 3 : 1;
+    if (lead >= 0xC0) return 2;
+    return 1;
+}
+
+/* `message` as the logger's format (every '%' doubled), at most LOG_MAX bytes with the
+ * terminator: a longer one is cut before a whole UTF-8 character (or "%%") and ends in
+ * "...". `out` has LOG_MAX bytes. */
+static void log_text(const char *message, char *out) {
+    const size_t limit = LOG_MAX - 1, cut = limit - 3;
+    size_t n = strlen(message), o = 0, i = 0, fits = 0, fits_i = 0;
+    while (i < n) {
+        size_t len = message[i] == '%' ? 1 : utf8_length((unsigned char)message[i]);
+        size_t add = message[i] == '%' ? 2 : len;
+        if (i + len > n) len = add = n - i; /* a sequence cut short by the end */
+        if (o + add <= cut) { fits = o + add; fits_i = i + len; }
+        if (o + add > limit) { o = fits; i = fits_i; break; }
+        o += add;
+        i += len;
     }
-    *out = '\0';
-    c->cb.logger(c->cb.componentEnvironment, c->name, (fmi2Status)status,
-                 category ? category : "logAll", text);
-    free(text);
+    int truncated = i < n;
+    size_t w = 0;
+    for (size_t k = 0; w < o; ++k) {
+        out[w++] = message[k];
+        if (message[k] == '%') out[w++] = '%';
+    }
+    if (truncated) { memcpy(out + w, "...", 3); w += 3; }
+    out[w] = '\0';
+}
+
+/* Queue a message for the host's logger (delivered by flush_log). Called with or without
+ * the GIL, only by the thread running the instance's call; from Python too (bridge_log). */
+static void host_log(Component *c, int status, const char *category, const char *message) {
+    if (c == NULL || message == NULL) return;
+    if (status > (int)c->worst_logged) c->worst_logged = (fmi2Status)status;
+    if (c->cb.logger == NULL) return;
+    char text[LOG_MAX];
+    log_text(message, text);
+    if (category == NULL || strlen(category) > 63) category = "logAll";
+    size_t len = strlen(text) + 1, clen = strlen(category) + 1;
+    Message *m = malloc(sizeof *m + len + clen);
+    if (m == NULL) return;
+    m->next = NULL;
+    m->status = (fmi2Status)status;
+    memcpy(m->text, text, len);
+    m->category = m->text + len;
+    memcpy(m->category, category, clen);
+    if (c->log_tail) c->log_tail->next = m; else c->log_head = m;
+    c->log_tail = m;
+}
+
+/* Deliver the queued messages: called with no GIL and no lock of ours held, so a
+ * logger that takes a host mutex or calls back into Python cannot deadlock with us. */
+static void flush_log(Component *c) {
+    Message *m = c->log_head;
+    c->log_head = c->log_tail = NULL;
+    while (m != NULL) {
+        Message *next = m->next;
+        c->cb.logger(c->cb.componentEnvironment, c->name, m->status, m->category, m->text);
+        free(m);
+        m = next;
+    }
 }
 
 /* Entry point for the bridge (ctypes): (component, status, category, message). */
@@ -184,6 +292,16 @@ static void bridge_log(void *component, int status, const char *category, const 
     host_log((Component *)component, status, category, message);
 }
 
+static void component_logf(Component *c, fmi2Status status, const char *fmt, ...) {
+    char message[MESSAGE_MAX];
+    va_list args;
+    va_start(args, fmt);
+    vsnprintf(message, sizeof message, fmt, args);
+    va_end(args);
+    host_log(c, status, status >= fmi2Error ? "logStatusError" : "logStatusWarning", message);
+}
+
+/* Log before an instance exists (no GIL held): queued in a stand-in and delivered. */
 static void host_logf(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status,
                       const char *fmt, ...) {
     char message[MESSAGE_MAX];
@@ -196,6 +314,7 @@ static void host_logf(const fmi2CallbackFunctions *cb, const char *name, fmi2Sta
     tmp.name = (char *)(name ? name : "");
     if (cb != NULL) tmp.cb = *cb;
     host_log(&tmp, status, status >= fmi2Error ? "logStatusError" : "logStatusWarning", message);
+    flush_log(&tmp);
 }
 
 static char *copy_string(const char *s) {
@@ -214,8 +333,9 @@ static int hex_value(char ch) {
 }
 
 /* fmuResourceLocation -> local directory (malloc'd, no trailing '/'), or NULL.
- * Accepts file:///p, file://localhost/p, file:/p (percent-decoded) and, leniently,
- * a plain absolute path (taken as is). */
+ * Accepts file:///p, file://localhost/p (the host in any case: RFC 3986 hosts are
+ * case-insensitive), file:/p (percent-decoded; "%00" refused: a path cannot hold a NUL)
+ * and, leniently, a plain absolute path (taken as is). */
 static char *resource_dir(const char *location, const char **problem) {
     *problem = NULL;
     if (location == NULL || *location == '\0') {
@@ -224,14 +344,14 @@ static char *resource_dir(const char *location, const char **problem) {
     }
     const char *path = location;
     int encoded = 0;
-    if (strncmp(location, "file:", 5) == 0) {
+    if (strncasecmp(location, "file:", 5) == 0) {
         encoded = 1;
         path = location + 5;
         if (strncmp(path, "//", 2) == 0) {
             const char *authority = path + 2, *slash = strchr(authority, '/');
             if (slash == NULL) { *problem = "the resource URI has no path"; return NULL; }
             size_t len = (size_t)(slash - authority);
-            if (len != 0 && !(len == 9 && strncmp(authority, "localhost", 9) == 0)) {
+            if (len != 0 && !(len == 9 && strncasecmp(authority, "localhost", 9) == 0)) {
                 *problem = "the resource URI names a remote host (only local file: URIs are supported)";
                 return NULL;
             }
@@ -249,6 +369,11 @@ static char *resource_dir(const char *location, const char **problem) {
             if (hi < 0 || lo < 0) {
                 free(dir);
                 *problem = "the resource URI has an invalid percent-encoding";
+                return NULL;
+            }
+            if (hi == 0 && lo == 0) {
+                free(dir);
+                *problem = "the resource URI has an encoded NUL (%00), which no file path can hold";
                 return NULL;
             }
             *out++ = (char)(hi * 16 + lo);
@@ -378,8 +503,11 @@ static int resolve_api(void *lib, const char **missing) {
     RESOLVE(IncRef, "Py_IncRef")
     RESOLVE(DecRef, "Py_DecRef")
     RESOLVE(ErrOccurred, "PyErr_Occurred")
-    RESOLVE(ErrPrint, "PyErr_Print")
+    RESOLVE(ErrFetch, "PyErr_Fetch")
     RESOLVE(ErrClear, "PyErr_Clear")
+    RESOLVE(ObjectStr, "PyObject_Str")
+    RESOLVE(UnicodeAsUTF8, "PyUnicode_AsUTF8")
+    RESOLVE(GILStateGetThisThreadState, "PyGILState_GetThisThreadState")
     RESOLVE(TupleNew, "PyTuple_New")
     RESOLVE(TupleSetItem, "PyTuple_SetItem")
     RESOLVE(TupleSize, "PyTuple_Size")
@@ -389,6 +517,9 @@ static int resolve_api(void *lib, const char **missing) {
 #undef RESOLVE
     /* deprecated since 3.11, still exported; optional (PYTHONHOME works without it) */
     *(void **)(&py.SetPythonHome) = dlsym(lib, "Py_SetPythonHome");
+    /* public from 3.13, private before; optional (only the thread-exit cleanup asks) */
+    if ((*(void **)(&py.IsFinalizing) = dlsym(lib, "Py_IsFinalizing")) == NULL)
+        *(void **)(&py.IsFinalizing) = dlsym(lib, "_Py_IsFinalizing");
     return 1;
 }
 
@@ -485,12 +616,30 @@ static PyObject *call(PyObject *method, const char *format, ...) {
     return result;
 }
 
-/* A Python exception escaped the bridge (a bug there, or KeyboardInterrupt/SystemExit). */
+/* "Type: message" of the pending Python exception, which is cleared (never printed:
+ * PyErr_Print ends the process on SystemExit). With the GIL. */
+static void take_error(char *out, size_t size) {
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    py.ErrFetch(&type, &value, &tb);
+    const char *kind = "unknown error", *text = "";
+    PyObject *type_name = type ? py.GetAttrString(type, "__name__") : NULL;
+    PyObject *value_text = value ? py.ObjectStr(value) : NULL;
+    if (type_name) kind = py.UnicodeAsUTF8(type_name);
+    if (value_text) text = py.UnicodeAsUTF8(value_text);
+    snprintf(out, size, "%s%s%s", kind ? kind : "?", text && *text ? ": " : "", text ? text : "");
+    if (type_name) py.DecRef(type_name);
+    if (value_text) py.DecRef(value_text);
+    if (type) py.DecRef(type);
+    if (value) py.DecRef(value);
+    if (tb) py.DecRef(tb);
+    if (py.ErrOccurred()) py.ErrClear(); /* from formatting it */
+}
+
+/* A Python exception escaped the bridge (a bug there): fmi2Error with its text. */
 static fmi2Status escaped(Component *c, const char *function) {
-    if (py.ErrOccurred()) py.ErrPrint();
-    host_log(c, fmi2Error, "logStatusError",
-             "internal error in the Python bridge (traceback on stderr)");
-    (void)function;
+    char why[MESSAGE_MAX] = "no exception set";
+    if (py.ErrOccurred()) take_error(why, sizeof why);
+    component_logf(c, fmi2Error, "%s: %s: internal error in the Python bridge: %s", c->name, function, why);
     return fmi2Error;
 }
 
@@ -502,22 +651,98 @@ static fmi2Status to_status(Component *c, PyObject *result, const char *function
     return (fmi2Status)status;
 }
 
-#define BEGIN(function)                                      \
-    Component *c = (Component *)component;                   \
-    if (c == NULL || c->bridge == NULL) return fmi2Error;    \
-    int gil = py.GILStateEnsure();                           \
-    const char *fname = function;                            \
-    fmi2Status status;
-#define END                                                  \
-    py.GILStateRelease(gil);                                 \
-    (void)fname;                                             \
+/* ------------------------------------------------------------------ host threads
+ * PyGILState_Ensure in a thread without a Python thread state makes one and the
+ * matching Release destroys it: ~10 us per call from a host's worker thread. The first
+ * call of such a thread makes one that stays (an outer Ensure never released; the GIL
+ * is released with PyEval_SaveThread), so every call costs the same in every thread.
+ * A pthread key destructor deletes it when the thread exits. */
+static pthread_key_t thread_key;
+static pthread_once_t thread_key_once = PTHREAD_ONCE_INIT;
+static int thread_key_ok = 0;
+
+static void drop_thread_state(void *unused) {
+    (void)unused;
+    if (!py.IsInitialized() || (py.IsFinalizing != NULL && py.IsFinalizing())) return;
+    py.GILStateEnsure();     /* the kept state becomes current (count 2) */
+    py.GILStateRelease(0);   /* PyGILState_LOCKED: count 1, GIL still held */
+    py.GILStateRelease(1);   /* PyGILState_UNLOCKED: count 0, deleted, GIL released */
+}
+
+static void make_thread_key(void) { thread_key_ok = pthread_key_create(&thread_key, drop_thread_state) == 0; }
+
+/* dlclose: a destructor must not point into unmapped code (kept states then leak) */
+__attribute__((destructor)) static void forget_thread_key(void) {
+    if (thread_key_ok) pthread_key_delete(thread_key);
+    thread_key_ok = 0;
+}
+
+static int take_gil(void) {
+    if (py.GILStateGetThisThreadState() == NULL) {
+        pthread_once(&thread_key_once, make_thread_key);
+        if (thread_key_ok && pthread_setspecific(thread_key, (void *)&thread_key) == 0) {
+            py.GILStateEnsure();
+            py.EvalSaveThread();
+        }
+    }
+    return py.GILStateEnsure();
+}
+
+/* ------------------------------------------------------------------ calls in states */
+/* fmi2Error for a call the state machine does not allow (nothing is done). */
+static fmi2Status illegal(Component *c, const char *function) {
+    component_logf(c, fmi2Error, "%s: %s is not allowed in state %s (illegal call sequence)", c->name,
+                   function, state_name(c->state));
+    flush_log(c);
+    return fmi2Error;
+}
+
+/* The state after a bridge call that returned `status` (the function's own transition
+ * on success is applied by the caller). */
+static void after_call(Component *c, fmi2Status status) {
+    if (status == fmi2Fatal) c->state = S_FATAL;
+    else if (status == fmi2Error) c->state = S_ERROR;
+}
+
+/* A status never says less than the worst message of its call (an error is an error). */
+static fmi2Status finish(Component *c, fmi2Status status) {
+    if (c->worst_logged >= fmi2Error && c->worst_logged > status) status = c->worst_logged;
     return status;
+}
+
+#define BEGIN(function, allowed)                             \
+    Component *c = (Component *)component;                   \
+    const char *fname = function;                            \
+    if (c == NULL) return fmi2Error;                         \
+    if (!(c->state & (allowed))) return illegal(c, fname);   \
+    c->worst_logged = fmi2OK;                                \
+    int gil = take_gil();                                    \
+    fmi2Status status;
+/* with a transition: `status` from the bridge moves the state machine */
+#define END_MOVING                                           \
+    status = finish(c, status);                              \
+    after_call(c, status);                                   \
+    py.GILStateRelease(gil);                                 \
+    if (c->log_head) flush_log(c);                           \
+    return status;
+/* without: a failed call leaves the instance as it was (state functions, logging) */
+#define END                                                  \
+    status = finish(c, status);                              \
+    py.GILStateRelease(gil);                                 \
+    if (c->log_head) flush_log(c);                           \
+    return status;
+
+/* fmi2Error with a message for a bad argument (no Python involved). */
+static fmi2Status bad_argument(Component *c, const char *function, const char *what) {
+    component_logf(c, fmi2Error, "%s: %s: %s", c->name, function, what);
+    return fmi2Error;
+}
 
 /* ------------------------------------------------------------------ FMI 2.0 */
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
-static void free_component(Component *c) {
+static void free_component(Component *c) { /* with the GIL if c->bridge */
     if (c == NULL) return;
     if (c->bridge != NULL) {
         for (int i = 0; i < N_METHODS; ++i)
@@ -530,11 +755,37 @@ static void free_component(Component *c) {
     free(c);
 }
 
+/* Offset of the first byte that is not valid UTF-8, or -1. */
+static long utf8_invalid_at(const char *text) {
+    const unsigned char *s = (const unsigned char *)text;
+    for (long i = 0; s[i];) {
+        size_t n = utf8_length(s[i]);
+        if (n == 1 && s[i] >= 0x80) return i;
+        for (size_t k = 1; k < n; ++k)
+            if ((s[i + k] & 0xC0) != 0x80) return i;
+        i += (long)n;
+    }
+    return -1;
+}
+
+/* A string argument of fmi2Instantiate that is not UTF-8: one line saying so (else NULL). */
+static int not_utf8(const fmi2CallbackFunctions *functions, const char *name, const char *what,
+                    const char *value) {
+    long at = value ? utf8_invalid_at(value) : -1;
+    if (at < 0) return 0;
+    host_logf(functions, name, fmi2Error, "fmi2Instantiate: the %s is not valid UTF-8 (byte 0x%02X at "
+              "offset %ld): FMI 2.0 strings are UTF-8", what, (unsigned)(unsigned char)value[at], at);
+    return 1;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
     const char *name = instanceName ? instanceName : "";
+    if (not_utf8(functions, "(instance name not UTF-8)", "instance name", name) ||
+        not_utf8(functions, name, "GUID", fmuGUID))
+        return NULL;
     if (fmuType != fmi2CoSimulation) {
         host_logf(functions, name, fmi2Error, "%s: this FMU supports Co-Simulation only", name);
         return NULL;
@@ -581,7 +832,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     if (functions) c->cb = *functions;
-    int gil = py.GILStateEnsure();
+    c->state = S_INSTANTIATED;
+    int gil = take_gil();
     PyObject *module = NULL, *factory = NULL, *bridge = NULL;
     PyObject *sys = py.ImportModule("sys");
     PyObject *path = sys ? py.GetAttrString(sys, "path") : NULL;
@@ -598,9 +850,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         py.DecRef(entry);
     entry = NULL; /* "N" stole it */
     if (bridge == NULL && py.ErrOccurred()) {
-        py.ErrPrint();
-        host_logf(functions, name, fmi2Error, "%s: cannot import the Python bridge %s from %s "
-                  "(traceback on stderr)", name, bridge_module, dir);
+        take_error(why, sizeof why);
+        component_logf(c, fmi2Error, "%s: cannot start the Python bridge %s from %s: %s", name,
+                       bridge_module, dir, why);
     }
     int ok = bridge != NULL && py.ObjectIsTrue(bridge) == 1;
     if (ok) {
@@ -608,9 +860,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         for (int i = 0; i < N_METHODS && ok; ++i)
             ok = (c->method[i] = py.GetAttrString(bridge, METHOD_NAMES[i])) != NULL;
         if (!ok) {
-            py.ErrPrint();
-            host_logf(functions, name, fmi2Error, "%s: the Python bridge %s is incomplete", name,
-                      bridge_module);
+            take_error(why, sizeof why);
+            component_logf(c, fmi2Error, "%s: the Python bridge %s is incomplete: %s", name, bridge_module, why);
         }
     } else if (bridge != NULL) {
         py.DecRef(bridge); /* None: the bridge logged why */
@@ -619,76 +870,111 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (module) py.DecRef(module);
     if (path) py.DecRef(path);
     if (sys) py.DecRef(sys);
+    if (!ok && py.ErrOccurred()) py.ErrClear();
+    Message *messages = c->log_head;
+    c->log_head = c->log_tail = NULL;
     if (!ok) free_component(c);
     py.GILStateRelease(gil);
     free(dir);
+    Component out; /* the messages, delivered without the GIL */
+    memset(&out, 0, sizeof out);
+    out.name = (char *)name;
+    if (functions) out.cb = *functions;
+    out.log_head = messages;
+    flush_log(&out);
     return ok ? (fmi2Component)c : NULL;
 }
 
 void fmi2FreeInstance(fmi2Component component) {
     Component *c = (Component *)component;
     if (c == NULL) return;
-    int gil = py.GILStateEnsure();
+    int gil = take_gil();
     if (c->bridge) {
         PyObject *r = call(c->method[M_FREE], "()");
         if (r) py.DecRef(r); else escaped(c, "fmi2FreeInstance");
     }
+    Message *messages = c->log_head;
+    c->log_head = c->log_tail = NULL;
+    Component out = *c; /* logger and name, for the last messages */
+    out.log_head = messages;
+    char *name = c->name;
+    c->name = NULL;
     free_component(c);
     py.GILStateRelease(gil);
+    out.name = name;
+    flush_log(&out);
+    free(name);
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component component, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
-    BEGIN("fmi2SetDebugLogging")
-    status = to_status(c, call(c->method[M_DEBUG_LOGGING], "(inK)", (int)loggingOn,
-                               (ptrdiff_t)nCategories, (unsigned long long)(uintptr_t)categories), fname);
+    BEGIN("fmi2SetDebugLogging", S_ALIVE)
+    if (nCategories > 0 && categories == NULL) {
+        status = bad_argument(c, fname, "NULL categories with nCategories > 0");
+    } else {
+        status = to_status(c, call(c->method[M_DEBUG_LOGGING], "(inK)", (int)loggingOn, (ptrdiff_t)nCategories,
+                                   (unsigned long long)(uintptr_t)categories), fname);
+    }
     END
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDefined,
                                fmi2Real tolerance, fmi2Real startTime, fmi2Boolean stopTimeDefined,
                                fmi2Real stopTime) {
-    BEGIN("fmi2SetupExperiment")
-    status = to_status(c, call(c->method[M_SETUP], "(iddid)", (int)toleranceDefined, tolerance,
-                               startTime, (int)stopTimeDefined, stopTime), fname);
-    END
+    BEGIN("fmi2SetupExperiment", S_INSTANTIATED)
+    if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime && isfinite(stopTime))) ||
+        (toleranceDefined && !(tolerance > 0 && isfinite(tolerance)))) {
+        char what[256];
+        snprintf(what, sizeof what, "startTime=%g, stopTime=%g (defined: %d), tolerance=%g (defined: %d): "
+                 "times must be finite, stop >= start, tolerance > 0", startTime, stopTime, (int)stopTimeDefined,
+                 tolerance, (int)toleranceDefined);
+        status = bad_argument(c, fname, what);
+    } else {
+        status = to_status(c, call(c->method[M_SETUP], "(iddid)", (int)toleranceDefined, tolerance,
+                                   startTime, (int)stopTimeDefined, stopTime), fname);
+    }
+    END_MOVING
 }
 
-static fmi2Status simple(fmi2Component component, int method, const char *function) {
-    BEGIN(function)
+/* A life-cycle call; `next`: the state after success. */
+static fmi2Status simple(fmi2Component component, int method, const char *function, int allowed, int next) {
+    BEGIN(function, allowed)
     status = to_status(c, call(c->method[method], "()"), fname);
-    END
+    if (status <= fmi2Warning) c->state = next;
+    END_MOVING
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    return simple(c, M_ENTER_INIT, "fmi2EnterInitializationMode");
+    return simple(c, M_ENTER_INIT, "fmi2EnterInitializationMode", S_INSTANTIATED, S_INIT);
 }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    return simple(c, M_EXIT_INIT, "fmi2ExitInitializationMode");
+    return simple(c, M_EXIT_INIT, "fmi2ExitInitializationMode", S_INIT, S_STEP_COMPLETE);
 }
-fmi2Status fmi2Terminate(fmi2Component c) { return simple(c, M_TERMINATE, "fmi2Terminate"); }
+fmi2Status fmi2Terminate(fmi2Component c) {
+    return simple(c, M_TERMINATE, "fmi2Terminate", S_STEP_COMPLETE | S_STEP_FAILED, S_TERMINATED);
+}
 fmi2Status fmi2Reset(fmi2Component component) {
-    BEGIN("fmi2Reset")
+    BEGIN("fmi2Reset", S_ALIVE)
     /* the accessors belong to the slave object that fmi2Reset replaces */
     forget_accessors(&c->get_cache);
     forget_accessors(&c->set_cache);
     status = to_status(c, call(c->method[M_RESET], "()"), fname);
-    END
+    if (status <= fmi2Warning) c->state = S_INSTANTIATED;
+    END_MOVING
 }
 
 static fmi2Status transfer(fmi2Component component, int method, const fmi2ValueReference vr[],
-                           size_t nvr, const void *value, const char *function) {
-    BEGIN(function)
+                           size_t nvr, const void *value, const char *function, int allowed) {
+    BEGIN(function, allowed)
     if (nvr == 0) {
         status = fmi2OK;
     } else if (vr == NULL || value == NULL) {
-        host_log(c, fmi2Error, "logStatusError", "NULL value reference or value array");
-        status = fmi2Error;
+        status = bad_argument(c, fname, "NULL value reference or value array");
     } else {
         status = to_status(c, call(c->method[method], "(KnK)", (unsigned long long)(uintptr_t)vr,
                                    (ptrdiff_t)nvr, (unsigned long long)(uintptr_t)value), fname);
     }
-    END
+    END_MOVING
 }
 
 /* The slot's accessor, asked for once (bridge.real_access(setter, vr address, n)
@@ -714,11 +1000,10 @@ static PyObject *slot_access(Component *c, Slot *s, int setter, const fmi2ValueR
  * returns a tuple of n floats (an empty one after logging an error). */
 fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
-    BEGIN("fmi2GetReal")
+    BEGIN("fmi2GetReal", S_READABLE)
     status = fmi2OK;
     if (nvr != 0 && (vr == NULL || value == NULL)) {
-        host_log(c, fmi2Error, "logStatusError", "fmi2GetReal: NULL value reference or value array");
-        status = fmi2Error;
+        status = bad_argument(c, fname, "NULL value reference or value array");
     } else if (nvr != 0) {
         Slot *s = vr_slot(c, &c->get_cache, vr, nvr);
         PyObject *get = slot_access(c, s, 0, vr, nvr);
@@ -735,33 +1020,31 @@ fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], s
                 for (size_t i = 0; i < nvr; ++i) value[i] = py.FloatAsDouble(py.TupleGetItem(r, (ptrdiff_t)i));
                 if (py.ErrOccurred()) {
                     py.ErrClear();
-                    host_log(c, fmi2Error, "logStatusError", "fmi2GetReal: a value is not a number");
-                    status = fmi2Error;
+                    status = bad_argument(c, fname, "a value is not a number");
                 }
             }
             py.DecRef(r);
         }
     }
-    END
+    END_MOVING
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    return transfer(c, M_GET_INTEGER, vr, nvr, value, "fmi2GetInteger");
+    return transfer(c, M_GET_INTEGER, vr, nvr, value, "fmi2GetInteger", S_READABLE);
 }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    return transfer(c, M_GET_BOOLEAN, vr, nvr, value, "fmi2GetBoolean");
+    return transfer(c, M_GET_BOOLEAN, vr, nvr, value, "fmi2GetBoolean", S_READABLE);
 }
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-    return transfer(c, M_GET_STRING, vr, nvr, value, "fmi2GetString");
+    return transfer(c, M_GET_STRING, vr, nvr, value, "fmi2GetString", S_READABLE);
 }
 /* set(*values) of the slot's accessor (values: the tuple of n floats, passed as the
  * argument tuple itself), or bridge.set_real(key, vr address, n, values) -> status */
 fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
-    BEGIN("fmi2SetReal")
+    BEGIN("fmi2SetReal", S_WRITABLE)
     status = fmi2OK;
     if (nvr != 0 && (vr == NULL || value == NULL)) {
-        host_log(c, fmi2Error, "logStatusError", "fmi2SetReal: NULL value reference or value array");
-        status = fmi2Error;
+        status = bad_argument(c, fname, "NULL value reference or value array");
     } else if (nvr != 0) {
         PyObject *values = py.TupleNew((ptrdiff_t)nvr);
         for (size_t i = 0; values != NULL && i < nvr; ++i) {
@@ -783,25 +1066,33 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
                                        (unsigned long long)(uintptr_t)vr, (ptrdiff_t)nvr, values), fname);
         }
     }
-    END
+    END_MOVING
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    return transfer(c, M_SET_INTEGER, vr, nvr, value, "fmi2SetInteger");
+    return transfer(c, M_SET_INTEGER, vr, nvr, value, "fmi2SetInteger", S_WRITABLE);
 }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
-    return transfer(c, M_SET_BOOLEAN, vr, nvr, value, "fmi2SetBoolean");
+    return transfer(c, M_SET_BOOLEAN, vr, nvr, value, "fmi2SetBoolean", S_WRITABLE);
 }
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[]) {
-    return transfer(c, M_SET_STRING, vr, nvr, value, "fmi2SetString");
+    return transfer(c, M_SET_STRING, vr, nvr, value, "fmi2SetString", S_WRITABLE);
 }
 
 fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    BEGIN("fmi2DoStep")
+    BEGIN("fmi2DoStep", S_STEP_COMPLETE)
     (void)noSetFMUStatePriorToCurrentPoint;
+    if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize) ||
+        !isfinite(currentCommunicationPoint)) {
+        char what[160];
+        snprintf(what, sizeof what, "doStep(t=%.17g, h=%.17g) refused: the step size must be > 0 and both "
+                 "finite", currentCommunicationPoint, communicationStepSize);
+        status = bad_argument(c, fname, what);
+        END
+    }
     /* the argument tuple built directly (no format parsing: this is the per-step call) */
     PyObject *args = py.TupleNew(2), *t = py.FloatFromDouble(currentCommunicationPoint),
              *h = py.FloatFromDouble(communicationStepSize);
@@ -816,55 +1107,101 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
         status = to_status(c, py.CallObject(c->method[M_DO_STEP], args), fname);
         py.DecRef(args);
     }
-    END
+    if (status == fmi2Discard) c->state = S_STEP_FAILED;
+    END_MOVING
 }
 
-/* An FMU state is a Python object; the C side holds one reference to it. A new
- * snapshot replaces *state (FMI 2.0: a non-NULL *state is overwritten). */
-static fmi2Status keep_state(Component *c, PyObject *snapshot, fmi2FMUstate *state, const char *function) {
+/* ------------------------------------------------------------------ FMU states
+ * An fmi2FMUstate is a StateBox: one reference to the bridge's snapshot and the state
+ * machine's state when it was taken (fmi2SetFMUstate returns to it). */
+static StateBox *our_state(Component *c, fmi2FMUstate state, const char *function) {
+    StateBox *box = (StateBox *)state;
+    if (box == NULL) {
+        bad_argument(c, function, "NULL FMU state");
+        return NULL;
+    }
+    if (box->tag != STATE_TAG || box->snapshot == NULL) {
+        bad_argument(c, function, "not an FMU state of this FMU (freed, or from another FMU)");
+        return NULL;
+    }
+    return box;
+}
+
+/* Store a new snapshot in *state (FMI 2.0: a non-NULL *state is overwritten). */
+static fmi2Status keep_state(Component *c, PyObject *snapshot, int machine, fmi2FMUstate *state,
+                             const char *function) {
     if (snapshot == NULL) return escaped(c, function);
     if (py.ObjectIsTrue(snapshot) != 1) { /* None: the bridge logged why */
         py.DecRef(snapshot);
         return fmi2Error;
     }
-    if (*state != NULL) py.DecRef((PyObject *)*state);
-    *state = (fmi2FMUstate)snapshot;
+    StateBox *box = (StateBox *)*state;
+    if (box != NULL && box->tag == STATE_TAG) {
+        if (box->snapshot) py.DecRef(box->snapshot);
+    } else {
+        box = malloc(sizeof *box);
+        if (box == NULL) {
+            py.DecRef(snapshot);
+            return bad_argument(c, function, "out of memory");
+        }
+        box->tag = STATE_TAG;
+    }
+    box->snapshot = snapshot;
+    box->machine = machine;
+    *state = (fmi2FMUstate)box;
     return fmi2OK;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component component, fmi2FMUstate *state) {
-    BEGIN("fmi2GetFMUstate")
-    status = state == NULL ? fmi2Error : keep_state(c, call(c->method[M_GET_STATE], "()"), state, fname);
+    BEGIN("fmi2GetFMUstate", S_ALIVE)
+    if (state == NULL)
+        status = bad_argument(c, fname, "NULL FMU state pointer");
+    else
+        status = keep_state(c, call(c->method[M_GET_STATE], "(i)", c->state), c->state, state, fname);
     END
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate state) {
-    BEGIN("fmi2SetFMUstate")
-    if (state == NULL) {
-        host_log(c, fmi2Error, "logStatusError", "fmi2SetFMUstate: NULL state");
+    BEGIN("fmi2SetFMUstate", S_ALIVE)
+    StateBox *box = our_state(c, state, fname);
+    if (box == NULL) {
         status = fmi2Error;
-    } else {
-        status = to_status(c, call(c->method[M_SET_STATE], "(O)", (PyObject *)state), fname);
+        END
     }
-    END
+    status = to_status(c, call(c->method[M_SET_STATE], "(O)", box->snapshot), fname);
+    if (status <= fmi2Warning) c->state = box->machine;
+    END_MOVING
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component component, fmi2FMUstate *state) {
-    BEGIN("fmi2FreeFMUstate")
-    if (state != NULL && *state != NULL) {
-        py.DecRef((PyObject *)*state);
-        *state = NULL;
-    }
+    BEGIN("fmi2FreeFMUstate", S_ALIVE)
     status = fmi2OK;
+    if (state == NULL) {
+        status = bad_argument(c, fname, "NULL FMU state pointer");
+    } else if (*state != NULL) {
+        StateBox *box = our_state(c, *state, fname);
+        if (box == NULL) {
+            status = fmi2Error;
+        } else {
+            py.DecRef(box->snapshot);
+            box->snapshot = NULL;
+            box->tag = 0;
+            free(box);
+            *state = NULL;
+        }
+    }
     END
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate state, size_t *size) {
-    BEGIN("fmi2SerializedFMUstateSize")
-    if (state == NULL || size == NULL) {
+    BEGIN("fmi2SerializedFMUstateSize", S_ALIVE)
+    StateBox *box = size == NULL ? NULL : our_state(c, state, fname);
+    if (size == NULL) {
+        status = bad_argument(c, fname, "NULL size pointer");
+    } else if (box == NULL) {
         status = fmi2Error;
     } else {
-        PyObject *r = call(c->method[M_STATE_SIZE], "(O)", (PyObject *)state);
+        PyObject *r = call(c->method[M_STATE_SIZE], "(O)", box->snapshot);
         long long n = r ? py.LongAsLongLong(r) : -1;
         if (r) py.DecRef(r); else escaped(c, fname);
         status = n >= 0 ? fmi2OK : fmi2Error;
@@ -875,11 +1212,14 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate stat
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate state, fmi2Byte bytes[],
                                  size_t size) {
-    BEGIN("fmi2SerializeFMUstate")
-    if (state == NULL || bytes == NULL) {
+    BEGIN("fmi2SerializeFMUstate", S_ALIVE)
+    StateBox *box = bytes == NULL ? NULL : our_state(c, state, fname);
+    if (bytes == NULL) {
+        status = bad_argument(c, fname, "NULL byte buffer");
+    } else if (box == NULL) {
         status = fmi2Error;
     } else {
-        status = to_status(c, call(c->method[M_SERIALIZE], "(OKn)", (PyObject *)state,
+        status = to_status(c, call(c->method[M_SERIALIZE], "(OKn)", box->snapshot,
                                    (unsigned long long)(uintptr_t)bytes, (ptrdiff_t)size), fname);
     }
     END
@@ -887,21 +1227,31 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate state, fm
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte bytes[], size_t size,
                                    fmi2FMUstate *state) {
-    BEGIN("fmi2DeSerializeFMUstate")
-    if (state == NULL || bytes == NULL)
-        status = fmi2Error;
-    else
-        status = keep_state(c, call(c->method[M_DESERIALIZE], "(Kn)", (unsigned long long)(uintptr_t)bytes,
-                                    (ptrdiff_t)size), state, fname);
+    BEGIN("fmi2DeSerializeFMUstate", S_ALIVE)
+    if (state == NULL || bytes == NULL) {
+        status = bad_argument(c, fname, state == NULL ? "NULL FMU state pointer" : "NULL byte buffer");
+    } else if (size > (size_t)PTRDIFF_MAX) {
+        status = bad_argument(c, fname, "size out of range");
+    } else {
+        PyObject *snapshot = call(c->method[M_DESERIALIZE], "(Kn)", (unsigned long long)(uintptr_t)bytes,
+                                  (ptrdiff_t)size);
+        int machine = S_INSTANTIATED;
+        if (snapshot != NULL && py.ObjectIsTrue(snapshot) == 1) {
+            PyObject *m = py.GetAttrString(snapshot, "machine");
+            machine = m ? (int)py.LongAsLongLong(m) : S_INSTANTIATED;
+            if (m) py.DecRef(m);
+            if (py.ErrOccurred()) py.ErrClear();
+        }
+        status = keep_state(c, snapshot, machine, state, fname);
+    }
     END
 }
 
 static fmi2Status unsupported(fmi2Component component, const char *function) {
     Component *c = (Component *)component;
     if (c == NULL) return fmi2Error;
-    char message[256];
-    snprintf(message, sizeof message, "%s is not supported by this FMU", function);
-    host_log(c, fmi2Error, "logStatusError", message);
+    component_logf(c, fmi2Error, "%s: %s is not supported by this FMU", c->name, function);
+    flush_log(c);
     return fmi2Error;
 }
 
@@ -921,13 +1271,22 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     (void)vr; (void)nvr; (void)order; (void)value;
     return unsupported(c, "fmi2GetRealOutputDerivatives");
 }
-fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep"); }
+/* doStep never returns fmi2Pending: there is no step in progress to cancel */
+fmi2Status fmi2CancelStep(fmi2Component component) {
+    Component *c = (Component *)component;
+    if (c == NULL) return fmi2Error;
+    return illegal(c, "fmi2CancelStep");
+}
 
-/* doStep is synchronous: there is no pending status to report */
-#define STATUS_QUERY(function, type)                                              \
-    fmi2Status function(fmi2Component c, const fmi2StatusKind s, type *value) {  \
-        (void)c; (void)s; (void)value;                                            \
-        return fmi2Discard;                                                       \
+/* doStep is synchronous (never fmi2Pending): no status to report; fmi2Discard as FMI allows */
+#define STATUS_QUERY(function, type)                                                  \
+    fmi2Status function(fmi2Component component, const fmi2StatusKind s, type *value) { \
+        Component *c = (Component *)component;                                        \
+        (void)s; (void)value;                                                         \
+        if (c == NULL) return fmi2Error;                                              \
+        if (!(c->state & (S_STEP_COMPLETE | S_STEP_FAILED | S_TERMINATED)))           \
+            return illegal(c, #function);                                             \
+        return fmi2Discard;                                                           \
     }
 STATUS_QUERY(fmi2GetStatus, fmi2Status)
 STATUS_QUERY(fmi2GetRealStatus, fmi2Real)

@@ -275,7 +275,8 @@ static int cmd_run(int steps, int n, char **dirs) {
         check_state(&a[i], 5);
         CHECK(fmus[i].reset(b[i].c));
         finish(&a[i]);
-        finish(&b[i]);
+        fmus[i].free_instance(b[i].c); /* reset: Instantiated, where fmi2Terminate is illegal */
+        b[i].c = NULL;
         start(&a[i], &fmus[i], "again"); /* instantiate again after freeing */
         run_steps(&a[i], 3, NULL);
         finish(&a[i]);
