@@ -254,9 +254,9 @@ MACHINE_STATES = (1, 2, 4, 8, 16, 32)
 
 _MAX_DEPTH = 16
 _HEADER = struct.Struct("<8sHB")  # magic, format version, C machine state
-_U32 = struct.Struct("<I")
-_I64 = struct.Struct("<q")
-_F64 = struct.Struct("<d")
+_COUNT = struct.Struct("<I")
+_INT64 = struct.Struct("<q")
+_FLOAT64 = struct.Struct("<d")
 _ARRAY_TYPES = {b"d": ("<f8", 8), b"q": ("<i8", 8), b"?": ("|b1", 1)}
 
 
@@ -277,12 +277,12 @@ def encode_state(fmu: str, guid: str, machine: int, value: Any) -> bytes:
     _encode(value, out, 0)
     payload = b"".join(out)
     return b"".join([_HEADER.pack(STATE_MAGIC, STATE_FORMAT_VERSION, machine), _text(fmu), _text(guid),
-                     _U32.pack(zlib.crc32(payload)), payload])
+                     _COUNT.pack(zlib.crc32(payload)), payload])
 
 
 def _text(text: str) -> bytes:
     data = text.encode("utf-8")
-    return _U32.pack(len(data)) + data
+    return _COUNT.pack(len(data)) + data
 
 
 def _encode(value: Any, out: list, depth: int) -> None:
@@ -293,17 +293,17 @@ def _encode(value: Any, out: list, depth: int) -> None:
     elif value is True or value is False:
         out.append(b"T" if value else b"F")
     elif isinstance(value, float):
-        out.append(b"f" + _F64.pack(value))
+        out.append(b"f" + _FLOAT64.pack(value))
     elif isinstance(value, int) or _is_numpy_integer(value):
-        out.append(b"i" + _I64.pack(operator.index(value)))
+        out.append(b"i" + _INT64.pack(operator.index(value)))
     elif isinstance(value, str):
         out.append(b"s" + _text(value))
     elif isinstance(value, (list, tuple)):
-        out.append((b"l" if isinstance(value, list) else b"t") + _U32.pack(len(value)))
+        out.append((b"l" if isinstance(value, list) else b"t") + _COUNT.pack(len(value)))
         for item in value:
             _encode(item, out, depth + 1)
     elif isinstance(value, dict):
-        out.append(b"m" + _U32.pack(len(value)))
+        out.append(b"m" + _COUNT.pack(len(value)))
         for key, item in value.items():
             if not isinstance(key, str):
                 raise TypeError(f"FMU state dict key {key!r} is not a string")
@@ -329,7 +329,7 @@ def _encode_array(array: Any, out: list) -> None:
         _encode(array.item(), out, 0)
         return
     data = array.astype(_ARRAY_TYPES[code][0]).tobytes()
-    out.append(b"a" + code + bytes([array.ndim]) + b"".join(_U32.pack(n) for n in array.shape) + data)
+    out.append(b"a" + code + bytes([array.ndim]) + b"".join(_COUNT.pack(n) for n in array.shape) + data)
 
 
 def decode_state(data: bytes, fmu: str, guid: str) -> tuple[int, Any]:
@@ -355,7 +355,7 @@ def decode_state(data: bytes, fmu: str, guid: str) -> tuple[int, Any]:
                                f"{fmu!r} (GUID {guid})")
     if machine not in MACHINE_STATES:
         raise StateFormatError(f"the FMU state records an unknown FMI state code {machine}")
-    crc = reader.unpack(_U32)
+    crc = reader.unpack(_COUNT)
     if zlib.crc32(data[reader.offset:]) != crc:
         raise StateFormatError(f"the FMU state is truncated or corrupted (CRC-32 mismatch over "
                                f"{size - reader.offset} bytes)")
@@ -383,7 +383,7 @@ class _Reader:
         return layout.unpack(self.take(layout.size))[0]
 
     def count(self) -> int:
-        n = self.unpack(_U32)
+        n = self.unpack(_COUNT)
         if n > len(self.data) - self.offset:  # every item takes at least one byte
             raise StateFormatError(f"the FMU state claims {n} items at offset {self.offset}, more than its bytes")
         return n
@@ -401,9 +401,9 @@ class _Reader:
         if tag in (b"N", b"T", b"F"):
             return None if tag == b"N" else tag == b"T"
         if tag == b"f":
-            return self.unpack(_F64)
+            return self.unpack(_FLOAT64)
         if tag == b"i":
-            return self.unpack(_I64)
+            return self.unpack(_INT64)
         if tag == b"s":
             return self.text()
         if tag in (b"l", b"t"):
@@ -424,7 +424,7 @@ class _Reader:
         ndim = self.take(1)[0]
         if not 1 <= ndim <= 8:
             raise StateFormatError(f"the FMU state has an array with {ndim} dimensions")
-        shape = tuple(self.unpack(_U32) for _ in range(ndim))
+        shape = tuple(self.unpack(_COUNT) for _ in range(ndim))
         dtype, itemsize = _ARRAY_TYPES[code]
         n = itemsize
         for extent in shape:

@@ -86,6 +86,9 @@ static struct {
     PyObject *(*ObjectStr)(PyObject *);
     const char *(*UnicodeAsUTF8)(PyObject *);
     void *(*GILStateGetThisThreadState)(void);
+    void (*EvalRestoreThread)(void *);
+    void (*ThreadStateClear)(void *);
+    void (*ThreadStateDeleteCurrent)(void);
     int (*IsFinalizing)(void);
     PyObject *(*TupleNew)(ptrdiff_t);
     int (*TupleSetItem)(PyObject *, ptrdiff_t, PyObject *);
@@ -508,6 +511,9 @@ static int resolve_api(void *lib, const char **missing) {
     RESOLVE(ObjectStr, "PyObject_Str")
     RESOLVE(UnicodeAsUTF8, "PyUnicode_AsUTF8")
     RESOLVE(GILStateGetThisThreadState, "PyGILState_GetThisThreadState")
+    RESOLVE(EvalRestoreThread, "PyEval_RestoreThread")
+    RESOLVE(ThreadStateClear, "PyThreadState_Clear")
+    RESOLVE(ThreadStateDeleteCurrent, "PyThreadState_DeleteCurrent")
     RESOLVE(TupleNew, "PyTuple_New")
     RESOLVE(TupleSetItem, "PyTuple_SetItem")
     RESOLVE(TupleSize, "PyTuple_Size")
@@ -661,12 +667,12 @@ static pthread_key_t thread_key;
 static pthread_once_t thread_key_once = PTHREAD_ONCE_INIT;
 static int thread_key_ok = 0;
 
-static void drop_thread_state(void *unused) {
-    (void)unused;
+/* At thread exit (glibc has already cleared Python's own key, so the state is ours to find) */
+static void drop_thread_state(void *tstate) {
     if (!py.IsInitialized() || (py.IsFinalizing != NULL && py.IsFinalizing())) return;
-    py.GILStateEnsure();     /* the kept state becomes current (count 2) */
-    py.GILStateRelease(0);   /* PyGILState_LOCKED: count 1, GIL still held */
-    py.GILStateRelease(1);   /* PyGILState_UNLOCKED: count 0, deleted, GIL released */
+    py.EvalRestoreThread(tstate);
+    py.ThreadStateClear(tstate);
+    py.ThreadStateDeleteCurrent(); /* and releases the GIL */
 }
 
 static void make_thread_key(void) { thread_key_ok = pthread_key_create(&thread_key, drop_thread_state) == 0; }
@@ -680,9 +686,13 @@ __attribute__((destructor)) static void forget_thread_key(void) {
 static int take_gil(void) {
     if (py.GILStateGetThisThreadState() == NULL) {
         pthread_once(&thread_key_once, make_thread_key);
-        if (thread_key_ok && pthread_setspecific(thread_key, (void *)&thread_key) == 0) {
+        if (thread_key_ok) {
             py.GILStateEnsure();
-            py.EvalSaveThread();
+            void *tstate = py.EvalSaveThread();
+            if (pthread_setspecific(thread_key, tstate) != 0) { /* no cleanup possible: per call then */
+                py.EvalRestoreThread(tstate);
+                py.GILStateRelease(1);
+            }
         }
     }
     return py.GILStateEnsure();
