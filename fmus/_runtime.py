@@ -500,14 +500,20 @@ class AdapterSlave(Fmi2Slave):
             raise FmiCallError(self.failure)
 
     def check_parameters(self) -> None:
-        """Every parameter within its declared type and ``min``/``max`` (:class:`StepError` if not).
+        """Every parameter's declared ``max`` and positive ``min`` (:class:`StepError` if not).
 
-        The bounds of the parameters that scale the work per step (``substeps``,
-        filter windows, sample intervals ...) are what keeps every ``doStep`` short.
+        These bound the parameters that scale the work (``substeps``, filter
+        windows, sample intervals ...): they are what keeps every ``doStep`` short.
+        Other ranges are checked by the model with its own messages.
         """
         for spec in self.variable_specs():
-            if spec.causality == "parameter":
-                check_value(spec, self.values[spec.name], "parameter")
+            if spec.causality != "parameter" or spec.type == "String":
+                continue
+            value = self.values[spec.name]
+            if spec.max is not None and not value <= spec.max:
+                raise StepError(f"{spec.name} must be <= {spec.max} (its declared max), got {value!r}")
+            if spec.min is not None and spec.min > 0 and not value >= spec.min:
+                raise StepError(f"{spec.name} must be >= {spec.min} (its declared min), got {value!r}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Literal, Mapping, Optional, Sequence
 
 import numpy as np
+from fmpy.fmi1 import FMICallException
 
 Value = float | int | str
 ChainAlgorithm = Literal["gauss-seidel", "jacobi"]
@@ -71,6 +72,8 @@ class Slave:
         """Terminate and free the instance; delete the folder :func:`open_slave` extracted into."""
         try:
             self.fmu.terminate()
+        except FMICallException:  # FMI 2.0: only an initialized instance terminates (not after an error)
+            pass
         finally:
             self.fmu.freeInstance()
             if self._extracted is not None:

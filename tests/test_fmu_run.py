@@ -157,6 +157,8 @@ def test_initial_acceleration_is_consistent_with_initial_inputs(slaves) -> None:
 @pytest.mark.parametrize("name", BUILTIN_FMUS)
 def test_declared_start_values_are_the_instance_values(fmu_paths: dict[str, Path], slaves, name: str) -> None:
     slave = slaves(name)
+    slave.fmu.setupExperiment(startTime=0.0)
+    slave.fmu.enterInitializationMode()  # FMI 2.0: no fmi2Get* before Initialization Mode
     for v in read_model_description(str(fmu_paths[name])).modelVariables:
         if v.start is None:
             continue
@@ -215,7 +217,8 @@ def test_do_step_before_initialization_is_an_error(slaves) -> None:
     aero.fmu.setupExperiment(startTime=0.0)
     with pytest.raises(FMICallException):
         aero.fmu.doStep(0.0, 1e-3)
-    assert any("before exitInitializationMode" in m for m in aero.errors())
+    assert any("fmi2DoStep is not allowed in state Instantiated (illegal call sequence)" in m
+               for m in aero.errors()), aero.messages
 
 
 def test_wrong_value_reference_or_type_is_an_error_not_fatal(slaves) -> None:
@@ -238,10 +241,13 @@ def test_wrong_value_reference_or_type_is_an_error_not_fatal(slaves) -> None:
 def test_fixed_parameter_cannot_change_after_initialization(slaves) -> None:
     dyn = slaves("ElevatorDynamics")
     _start(dyn)
-    dyn.set({"m_cf": 1.0})
-    assert dyn.get_real(["m_cf"]) == [DEFAULT_PARAMS.m_cf]
+    with pytest.raises(FMICallException) as info:
+        dyn.set({"m_cf": 1.0})
+    assert info.value.status == ERROR
+    assert dyn.get_real(["m_cf"]) == [DEFAULT_PARAMS.m_cf]  # fmi2Get* is allowed in the Error state
     assert any("'m_cf' is fixed" in m for m in dyn.errors())
-    dyn.fmu.doStep(0.0, 1e-3)
+    with pytest.raises(FMICallException):  # FMI 2.0: after fmi2Error, Reset or a saved state
+        dyn.fmu.doStep(0.0, 1e-3)
 
 
 # ---------------------------------------------------------------------- Reset, instances
@@ -250,8 +256,11 @@ def test_reset_gives_a_fresh_run(slaves) -> None:
     _start(dyn, {"stiffness_mode": 1, "m_cf": 2500.0})
     first = _run_dyn(dyn, 40)
     dyn.fmu.reset()
+    dyn.fmu.setupExperiment(startTime=0.0)
+    dyn.fmu.enterInitializationMode()
     assert dyn.get_real(["m_cf"]) == [DEFAULT_PARAMS.m_cf]
-    _start(dyn, {"stiffness_mode": 1, "m_cf": 2500.0})
+    dyn.set({"stiffness_mode": 1, "m_cf": 2500.0})
+    dyn.fmu.exitInitializationMode()
     np.testing.assert_array_equal(_run_dyn(dyn, 40), first)
 
 

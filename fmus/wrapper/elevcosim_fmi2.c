@@ -176,6 +176,8 @@ typedef struct {
     int state;                     /* one of S_*: the FMI state machine */
     Message *log_head, *log_tail;  /* messages of the running call */
     fmi2Status worst_logged;       /* worst status among them */
+    char last_error[LOG_MAX];      /* the latest error message */
+    char reason[LOG_MAX];          /* the error that put the instance in S_ERROR */
 } Component;
 
 /* An fmi2FMUstate: the bridge's snapshot and the FMI state it was taken in. */
@@ -261,6 +263,7 @@ static void log_text(const char *message, char *out) {
 static void host_log(Component *c, int status, const char *category, const char *message) {
     if (c == NULL || message == NULL) return;
     if (status > (int)c->worst_logged) c->worst_logged = (fmi2Status)status;
+    if (status >= fmi2Error) snprintf(c->last_error, sizeof c->last_error, "%s", message);
     if (c->cb.logger == NULL) return;
     char text[LOG_MAX];
     log_text(message, text);
@@ -701,8 +704,13 @@ static int take_gil(void) {
 /* ------------------------------------------------------------------ calls in states */
 /* fmi2Error for a call the state machine does not allow (nothing is done). */
 static fmi2Status illegal(Component *c, const char *function) {
-    component_logf(c, fmi2Error, "%s: %s is not allowed in state %s (illegal call sequence)", c->name,
-                   function, state_name(c->state));
+    if (c->state == S_ERROR)
+        component_logf(c, fmi2Error, "%s: %s is not allowed in state Error (illegal call sequence): the "
+                       "instance is in an error state since \"%s\"; call fmi2Reset or restore a saved FMU state",
+                       c->name, function, c->reason);
+    else
+        component_logf(c, fmi2Error, "%s: %s is not allowed in state %s (illegal call sequence)", c->name,
+                       function, state_name(c->state));
     flush_log(c);
     return fmi2Error;
 }
@@ -710,13 +718,17 @@ static fmi2Status illegal(Component *c, const char *function) {
 /* The state after a bridge call that returned `status` (the function's own transition
  * on success is applied by the caller). */
 static void after_call(Component *c, fmi2Status status) {
-    if (status == fmi2Fatal) c->state = S_FATAL;
-    else if (status == fmi2Error) c->state = S_ERROR;
+    if (status == fmi2Fatal) {
+        c->state = S_FATAL;
+    } else if (status == fmi2Error && c->state != S_ERROR) {
+        c->state = S_ERROR;
+        memcpy(c->reason, c->last_error, sizeof c->reason);
+    }
 }
 
-/* A status never says less than the worst message of its call (an error is an error). */
+/* A status never says OK (or Warning) when a message of its call says error. */
 static fmi2Status finish(Component *c, fmi2Status status) {
-    if (c->worst_logged >= fmi2Error && c->worst_logged > status) status = c->worst_logged;
+    if (c->worst_logged >= fmi2Error && status <= fmi2Warning) status = c->worst_logged;
     return status;
 }
 
