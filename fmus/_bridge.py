@@ -26,8 +26,9 @@ It works with any pythonfmu slave class (``Fmi2Slave`` API: ``do_step``,
   them; status ``fmi2OK`` messages only with debug logging on;
 * no Python exception leaves a call, ``BaseException`` included: ``SystemExit``,
   ``KeyboardInterrupt`` and ``GeneratorExit`` from a slave are ``fmi2Error``
-  with a message (in a Python host a ``KeyboardInterrupt`` is passed on to the
-  host's main thread with ``_thread.interrupt_main`` once the call returns).
+  with a message (in a Python host a ``KeyboardInterrupt`` is passed on: the C
+  side calls ``PyErr_SetInterrupt`` once the call has returned, so the host's
+  own code sees the Ctrl-C).
 
 FMU states are serialized by :func:`encode_state` / :func:`decode_state`: a
 versioned, typed format of our own (header with magic, format version, model
@@ -42,7 +43,6 @@ reported by :func:`instantiate` as one line instead of a traceback.
 
 from __future__ import annotations
 
-import _thread
 import ctypes
 import importlib
 import inspect
@@ -61,6 +61,8 @@ RECORD_FILE = "elevcosim_python.json"
 """Build record read by the C wrapper and by this module (in ``resources``)."""
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+INTERRUPT = 100
+"""Pseudo status of ``bridge_log``: pass a Ctrl-C on to the host once the call returns."""
 _CATEGORIES = {OK: "logAll", WARNING: "logStatusWarning", DISCARD: "logStatusDiscard",
                ERROR: "logStatusError", FATAL: "logStatusFatal"}
 _LOG_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)
@@ -88,6 +90,10 @@ class HostLog:
             return
         self._function(self._component, int(status), (category or _CATEGORIES.get(status, "logAll")).encode(),
                        message.encode("utf-8", "replace"))
+
+    def interrupt_host(self) -> None:
+        """Ask the C side to raise the host's SIGINT handling once the running call returns."""
+        self._function(self._component, INTERRUPT, b"", b"")
 
     def close(self) -> None:
         """Forget the C component: later messages are dropped, not sent to freed memory."""
@@ -236,7 +242,7 @@ def instantiate(resources: str, instance_name: str, guid: str, location: str, vi
                         identity=(fmu, record.get("guid") or guid), embedded=bool(embedded))
     except BaseException as exc:  # SystemExit from a slave module must not end the host
         host.emit(ERROR, f"{instance_name}: cannot instantiate {fmu}: {type(exc).__name__}: {exc}")
-        _pass_on_interrupt(exc, bool(embedded))
+        _pass_on_interrupt(exc, bool(embedded), host)
         return None
     finally:
         _remove_path_entry(resources)
@@ -433,13 +439,13 @@ class _Reader:
 
 
 # ---------------------------------------------------------------------- one instance
-def _pass_on_interrupt(exc: BaseException, embedded: bool) -> None:
+def _pass_on_interrupt(exc: BaseException, embedded: bool, host: HostLog) -> None:
     """A Ctrl-C that reached a slave in a Python host: raised again in the host once the call returns.
 
     (In a C host, interrupts are the host's business: the call is only fmi2Error.)
     """
     if isinstance(exc, KeyboardInterrupt) and not embedded:
-        _thread.interrupt_main()
+        host.interrupt_host()
 
 
 class _State:
@@ -504,7 +510,7 @@ class Instance:
         else:
             text = f"{self.name}: {exc}"
         self.host.emit(status, text)
-        _pass_on_interrupt(exc, self.embedded)
+        _pass_on_interrupt(exc, self.embedded, self.host)
         return int(status)
 
     def _run(self, function: str, action: Callable[[], Any]) -> int:

@@ -90,6 +90,7 @@ static struct {
     void (*ThreadStateClear)(void *);
     void (*ThreadStateDeleteCurrent)(void);
     int (*IsFinalizing)(void);
+    void (*ErrSetInterrupt)(void);
     PyObject *(*TupleNew)(ptrdiff_t);
     int (*TupleSetItem)(PyObject *, ptrdiff_t, PyObject *);
     ptrdiff_t (*TupleSize)(PyObject *);
@@ -178,6 +179,7 @@ typedef struct {
     fmi2Status worst_logged;       /* worst status among them */
     char last_error[LOG_MAX];      /* the latest error message */
     char reason[LOG_MAX];          /* the error that put the instance in S_ERROR */
+    int interrupt;                 /* a slave got a Ctrl-C in a Python host: pass it on */
 } Component;
 
 /* An fmi2FMUstate: the bridge's snapshot and the FMI state it was taken in. */
@@ -260,8 +262,13 @@ static void log_text(const char *message, char *out) {
 
 /* Queue a message for the host's logger (delivered by flush_log). Called with or without
  * the GIL, only by the thread running the instance's call; from Python too (bridge_log). */
+#define INTERRUPT_REQUEST 100 /* bridge_log's pseudo status (bridge.INTERRUPT) */
 static void host_log(Component *c, int status, const char *category, const char *message) {
     if (c == NULL || message == NULL) return;
+    if (status == INTERRUPT_REQUEST) {
+        c->interrupt = 1;
+        return;
+    }
     if (status > (int)c->worst_logged) c->worst_logged = (fmi2Status)status;
     if (status >= fmi2Error) snprintf(c->last_error, sizeof c->last_error, "%s", message);
     if (c->cb.logger == NULL) return;
@@ -290,6 +297,10 @@ static void flush_log(Component *c) {
         c->cb.logger(c->cb.componentEnvironment, c->name, m->status, m->category, m->text);
         free(m);
         m = next;
+    }
+    if (c->interrupt) { /* after the logger: the host's Python sees its Ctrl-C when our call returns */
+        c->interrupt = 0;
+        py.ErrSetInterrupt();
     }
 }
 
@@ -511,6 +522,7 @@ static int resolve_api(void *lib, const char **missing) {
     RESOLVE(ErrOccurred, "PyErr_Occurred")
     RESOLVE(ErrFetch, "PyErr_Fetch")
     RESOLVE(ErrClear, "PyErr_Clear")
+    RESOLVE(ErrSetInterrupt, "PyErr_SetInterrupt")
     RESOLVE(ObjectStr, "PyObject_Str")
     RESOLVE(UnicodeAsUTF8, "PyUnicode_AsUTF8")
     RESOLVE(GILStateGetThisThreadState, "PyGILState_GetThisThreadState")
@@ -894,7 +906,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (sys) py.DecRef(sys);
     if (!ok && py.ErrOccurred()) py.ErrClear();
     Message *messages = c->log_head;
+    int interrupt = c->interrupt;
     c->log_head = c->log_tail = NULL;
+    c->interrupt = 0;
     if (!ok) free_component(c);
     py.GILStateRelease(gil);
     free(dir);
@@ -903,6 +917,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     out.name = (char *)name;
     if (functions) out.cb = *functions;
     out.log_head = messages;
+    out.interrupt = interrupt;
     flush_log(&out);
     return ok ? (fmi2Component)c : NULL;
 }

@@ -121,6 +121,27 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
     return fmu
 
 
+def build_c_host(name: str, dest: Path) -> Path:
+    """Compile the C test host ``tests/c_fmu/<name>.c`` (``fmi2_host``, ``fmi2_fuzz``) into ``dest``.
+
+    The hosts include ``fmi2_common.h`` and link no Python: they load FMUs as a C tool does.
+    """
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-I", str(fmi2_headers()),
+                    str(HERE / f"{name}.c"), "-o", str(dest), "-ldl", "-lpthread", "-lm"], check=True)
+    return dest
+
+
+def unpack_fmu(fmu: Path, dest: Path) -> Path:
+    """Extract ``fmu`` into the folder ``dest`` (replaced); returns ``dest``."""
+    dest = Path(dest)
+    shutil.rmtree(dest, ignore_errors=True)
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(dest)
+    return dest
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: build the FMU and print its path."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

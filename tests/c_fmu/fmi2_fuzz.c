@@ -261,7 +261,7 @@ static volatile int stop_threads = 0;
 static void *holder(void *arg) {
     fmi2Component c = arg;
     double y;
-    for (int i = 0; i < 3000 && !stop_threads; ++i) {
+    while (!stop_threads) {
         pthread_mutex_lock(&host_mutex);
         fmu.get_real(c, fmu.out, fmu.n_out ? 1 : 0, &y);
         pthread_mutex_unlock(&host_mutex);
@@ -273,9 +273,10 @@ static void *chatter(void *arg) {
     fmi2Component c = arg;
     fmi2ValueReference nowhere = 999999;
     double y;
-    for (int i = 0; i < 3000 && !stop_threads; ++i) {
+    while (!stop_threads) {
         fmu.get_real(c, &nowhere, 1, &y);        /* a message from Python */
-        fmu.do_step(c, 0.0, -1.0, fmi2True);     /* a message from C */
+        fmu.get_real(c, NULL, 1, &y);            /* a message from C */
+        fmu.do_step(c, 0.0, -1.0, fmi2True);
     }
     return NULL;
 }
@@ -286,6 +287,9 @@ static int case_locking_logger(void) {
     pthread_t t1, t2;
     pthread_create(&t1, NULL, holder, a);
     pthread_create(&t2, NULL, chatter, b);
+    struct timespec run = {1, 500 * 1000 * 1000}; /* both threads at it for 1.5 s */
+    nanosleep(&run, NULL);
+    stop_threads = 1;
     pthread_join(t1, NULL);
     pthread_join(t2, NULL);
     logger_takes = NULL;
