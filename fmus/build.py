@@ -443,10 +443,24 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
 
 ## Behaviour
 
+- The FMI 2.0 state machine is checked by the wrapper as the Reference FMUs
+  do: each function only in the states FMI 2.0 allows (`fmi2DoStep` only
+  after `exitInitializationMode` and before `fmi2Terminate`, no `fmi2Get*`
+  before Initialization Mode, ...); otherwise fmi2Error with one message
+  naming the function and the state ("illegal call sequence"). A refused call
+  or argument (NULL pointers, `h <= 0`, NaN or infinite `t`/`h`) changes
+  nothing; an error of the model puts the instance in the Error state, where
+  only `fmi2Get*`, the FMU-state functions, `fmi2Reset` and
+  `fmi2FreeInstance` are allowed. Every fmi2Error comes with a message, and a
+  call that logs an error never returns fmi2OK.
 - Full FMU state get/set/serialize (`canGetAndSetFMUstate`,
   `canSerializeFMUstate`): the Newmark state arrays, step counters, inputs of
-  the previous step and all variables; the serialized form is a pickle (only
-  deserialize states you produced).
+  the previous step and all variables. The serialized form is a versioned,
+  typed format of our own (header `ECFMUST`, format version, model
+  identifier, GUID, the FMI state, a CRC-32, then tagged numbers, strings and
+  little-endian float64/int64 arrays): decoding never runs code; random,
+  truncated, corrupted or another FMU's bytes give fmi2Error with a message.
+  Restoring a state also restores the FMI state it was taken in.
 - `fmi2Reset` gives a fresh instance; several instances in one process are
   independent.
 - An error inside the model (invalid parameter, bad call sequence, failing
@@ -459,8 +473,16 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
   Warnings and errors always reach the host's logger; status-OK messages only
   with debug logging on. Python `logging` records of the FMU's modules reach
   it too, during the call that made them.
-- Parameters are `fixed`: setting one after initialization is logged as an
-  error and ignored.
+- Parameters are `fixed`: setting one after initialization is fmi2Error
+  (the value is kept). `AeroLoad`'s coefficients, `rho`, `area` and
+  `ref_length` are `tunable`.
+- No hangs: every parameter that scales the work declares its bound in the
+  modelDescription, checked at `exitInitializationMode` (fmi2Error naming
+  it): `substeps` <= 1000, `sg_window` <= 1001, `sample_interval` and
+  `sample_spacing` >= 1e-6; table files are read only up to 64 MiB.
+- No Python exception ever leaves a call, `SystemExit`, `KeyboardInterrupt`
+  and `GeneratorExit` included: each is fmi2Error with its message (in a
+  Python host a Ctrl-C is passed on to the host when the call returns).
 - Instantiation logs a warning if the host process has imported a different
   `components` (version or source hash) than the bundled one.
 - File parameters (`profile_file`, `coefficient_file`) are absolute paths or
@@ -469,8 +491,15 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
   (`fmus/wrapper/`), not pythonfmu's: it loads in C hosts (it does not link
   libpython: it uses the host's Python, or starts the one recorded in
   `resources/elevcosim_python.json`), takes the GIL around every call (hosts
-  may step instances from several threads), never finalizes Python, and
-  decodes the resource URI per RFC 3986 (spaces, `#`, `%`, non-ASCII).
+  may step instances from several threads; a host thread Python does not
+  know gets one Python thread state on its first call, kept until it exits,
+  so a worker thread's doStep costs what the main thread's does), never
+  finalizes Python, and decodes the resource URI per RFC 3986 (spaces, `#`,
+  `%`, non-ASCII; the host `localhost` in any case; `%00` refused). The
+  host's logger is called with the GIL released and no lock of ours held
+  (messages are queued during the call), each message at most 1000 bytes
+  with its terminator, cut on a UTF-8 boundary. A non-UTF-8 instance name or
+  GUID is refused with a message saying so.
   A missing libpython, numpy or scipy makes `fmi2Instantiate` return NULL
   after one fmi2Error message naming what is missing and how to fix it.
   Environment overrides for C hosts: `ELEVCOSIM_LIBPYTHON`,

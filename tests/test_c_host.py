@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from fmus.build import BUILTIN_FMUS
-from fmus.wrapper import find_libpython, fmi2_headers
+from fmus.wrapper import find_libpython
 
 pytestmark = pytest.mark.slow
 
@@ -34,16 +34,11 @@ ODD = "we#ird %20 dïr"
 
 
 @pytest.fixture(scope="session")
-def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The C host executable."""
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the C host")
+def c_host(c_fmu_builder, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The C host executable (``c_fmu_builder`` skips without gcc)."""
     if find_libpython() is None:
         pytest.skip("this Python has no shared libpython: a C host cannot start it")
-    exe = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-I", str(fmi2_headers()),
-                    str(HOST_SOURCE), "-o", str(exe), "-ldl", "-lpthread", "-lm"], check=True)
-    return exe
+    return c_fmu_builder.build_c_host(HOST_SOURCE.stem, tmp_path_factory.mktemp("c_host") / "fmi2_host")
 
 
 @pytest.fixture(scope="session")

@@ -405,7 +405,7 @@ def test_inspect_shows_declared_ranges(capsys, builtin_fmus):
     code, out, _ = cli(capsys, "inspect", str(builtin_fmus["RailExcitation"]))
     assert code == 0
     assert "{time, position, measured}" in next(line for line in out.splitlines() if line.startswith("mode "))
-    assert "[1, inf) + 2 rules" in next(line for line in out.splitlines() if line.startswith("sg_window "))
+    assert "[1, 1001] + 2 rules" in next(line for line in out.splitlines() if line.startswith("sg_window "))
 
 
 # ----------------------------------------------------------------------------- failure policy: folders, Ctrl-C
