@@ -5,7 +5,9 @@ A C host that steps an FMU from a thread pool (libcosim, Ecos) calls it from thr
 Python does not know; the wrapper keeps one Python thread state per such thread, so a
 worker-thread doStep should cost what a main-thread one does (issue 18 aims at <= 1.5x).
 ``--compare DIR`` times the FMUs in DIR (e.g. built from another branch) the same way in
-the same run: the ratio is what the change costs per doStep.
+the same run, and then both builds of each FMU loaded in one process and stepped from the
+main thread in alternating rounds (an A/B that the machine's load affects alike): the
+ratio is what the change costs per doStep.
 
 Usage::
 
@@ -33,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 FMUS = ("AeroLoad", "RailExcitation", "ElevatorDynamics")
 _LINE = re.compile(r"BENCH (\S+) main ([\d.]+) us worker ([\d.]+) us")
+_AB = re.compile(r"COMPARE (\S+) this ([\d.]+) us other ([\d.]+) us")
 
 
 def c_hosts():
@@ -82,6 +85,13 @@ def main(argv: list[str] | None = None) -> dict[str, tuple[float, float]]:
             if args.compare:
                 this, other = results[f"{name}/this"], results[f"{name}/compare"]
                 print(f"{'':<18} this/compare: main {this[0] / other[0]:.3f}, worker {this[1] / other[1]:.3f}")
+                out = subprocess.run([str(host), "compare", str(Path(tmp) / "this" / name),
+                                      str(Path(tmp) / "compare" / name), str(steps)], capture_output=True,
+                                     text=True, check=True, timeout=1800).stdout
+                ab = _AB.search(out)
+                results[f"{name}/ab"] = (float(ab.group(2)), float(ab.group(3)))
+                print(f"{'':<18} A/B in one process, main thread: {ab.group(2)} vs {ab.group(3)} us, "
+                      f"this/compare {float(ab.group(2)) / float(ab.group(3)):.3f}")
     return results
 
 

@@ -9,6 +9,8 @@
  *   fmi2_fuzz instantiate DIR URI NAME   fmi2Instantiate with this URI and instance name;
  *                                   prints "NULL" or "INSTANCE", and the last message
  *   fmi2_fuzz bench DIR STEPS       doStep cost [us] from the main thread and a worker thread
+ *   fmi2_fuzz compare DIR OTHER STEPS   doStep cost [us] of two builds of one FMU, loaded in one
+ *                                   process and stepped in alternating rounds (an A/B of a change)
  *
  * The parent starts Python once (one instance, freed) before forking, so each child
  * begins with a warm interpreter. Exit status: 0 if every case passed.
@@ -491,7 +493,7 @@ static int cmd_instantiate(const char *uri, const char *name) {
 }
 
 /* ------------------------------------------------------------------ doStep cost per thread */
-typedef struct { fmi2Component c; int steps, start; double seconds; } Timing;
+typedef struct { Fmu *f; fmi2Component c; int steps, start; double seconds; } Timing;
 
 static double now(void) {
     struct timespec t;
@@ -502,7 +504,7 @@ static double now(void) {
 static void *time_steps(void *arg) {
     Timing *t = arg;
     double t0 = now();
-    for (int n = t->start; n < t->start + t->steps; ++n) CHECK(fmu.do_step(t->c, n * H, H, fmi2True));
+    for (int n = t->start; n < t->start + t->steps; ++n) CHECK(t->f->do_step(t->c, n * H, H, fmi2True));
     t->seconds = now() - t0;
     return NULL;
 }
@@ -512,15 +514,15 @@ static int cmd_bench(int steps) {
     fmi2Component c = stepping(0);
     int n = 0, rounds = 5;
     double main_s = 0.0, worker_s = 0.0;
-    Timing warm = {c, steps / 10 + 1, n, 0};
+    Timing warm = {&fmu, c, steps / 10 + 1, n, 0};
     time_steps(&warm);
     n += warm.steps;
     for (int r = 0; r < rounds; ++r) {
-        Timing t = {c, steps, n, 0};
+        Timing t = {&fmu, c, steps, n, 0};
         time_steps(&t);
         main_s += t.seconds;
         n += steps;
-        Timing w = {c, steps, n, 0};
+        Timing w = {&fmu, c, steps, n, 0};
         pthread_t thread;
         pthread_create(&thread, NULL, time_steps, &w);
         pthread_join(thread, NULL);
@@ -531,6 +533,41 @@ static int cmd_bench(int steps) {
            1e6 * worker_s / (rounds * steps), worker_s / main_s);
     CHECK(fmu.terminate(c));
     fmu.free_instance(c);
+    return 0;
+}
+
+/* instance of `f` after ExitInit */
+static fmi2Component started(Fmu *f, const char *name) {
+    fmi2Component c = f->instantiate(name, fmi2CoSimulation, f->guid, f->uri, &callbacks, fmi2False, fmi2False);
+    if (!c) fail("%s: fmi2Instantiate returned NULL", f->dir);
+    CHECK(f->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(f->enter_init(c));
+    CHECK(f->exit_init(c));
+    return c;
+}
+
+/* this build and another of one FMU in one process, main thread, alternating rounds */
+static int cmd_compare(const char *other_dir, int steps) {
+    static Fmu other;
+    load(&other, other_dir);
+    Fmu *builds[2] = {&fmu, &other};
+    fmi2Component c[2] = {started(&fmu, "this"), started(&other, "other")};
+    double seconds[2] = {0.0, 0.0};
+    int n = 0, rounds = 10;
+    for (int r = -1; r < rounds; ++r, n += steps) { /* round -1 warms both up */
+        for (int k = 0; k < 2; ++k) {
+            int first = (r & 1) ? 1 - k : k; /* alternate which build goes first */
+            Timing t = {builds[first], c[first], steps, n, 0};
+            time_steps(&t);
+            if (r >= 0) seconds[first] += t.seconds;
+        }
+    }
+    printf("COMPARE %s this %.3f us other %.3f us ratio %.3f\n", fmu.id, 1e6 * seconds[0] / (rounds * steps),
+           1e6 * seconds[1] / (rounds * steps), seconds[0] / seconds[1]);
+    for (int k = 0; k < 2; ++k) {
+        CHECK(builds[k]->terminate(c[k]));
+        builds[k]->free_instance(c[k]);
+    }
     return 0;
 }
 
@@ -552,6 +589,7 @@ int main(int argc, char **argv) {
     if (strcmp(argv[1], "cases") == 0) return cmd_cases(argc - 3, argv + 3, timeout);
     if (strcmp(argv[1], "table") == 0) return run_forked("table", cmd_table, timeout * 4);
     if (strcmp(argv[1], "bench") == 0 && argc == 4) return cmd_bench(atoi(argv[3]));
+    if (strcmp(argv[1], "compare") == 0 && argc == 5) return cmd_compare(argv[3], atoi(argv[4]));
     fprintf(stderr, "unknown command %s\n", argv[1]);
     return 2;
 }
