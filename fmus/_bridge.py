@@ -301,7 +301,10 @@ def _encode(value: Any, out: list, depth: int) -> None:
     elif isinstance(value, float):
         out.append(b"f" + _FLOAT64.pack(value))
     elif isinstance(value, int) or _is_numpy_integer(value):
-        out.append(b"i" + _INT64.pack(operator.index(value)))
+        number = operator.index(value)
+        if not -2**63 <= number < 2**63:
+            raise TypeError(f"FMU state holds the integer {number}, beyond 64 bits")
+        out.append(b"i" + _INT64.pack(number))
     elif isinstance(value, str):
         out.append(b"s" + _text(value))
     elif isinstance(value, (list, tuple)):

@@ -52,7 +52,7 @@ def test_state_codec_round_trip_is_exact_and_typed() -> None:
 @pytest.mark.parametrize("value", [object(), {1: 2.0}, np.array(["a"]), np.zeros(2, dtype=np.complex128),
                                    [[[[[[[[[[[[[[[[[[1]]]]]]]]]]]]]]]]]], 2**70])
 def test_state_codec_stores_only_its_types(value) -> None:
-    with pytest.raises((TypeError, OverflowError, Exception)):
+    with pytest.raises(TypeError):
         _bridge.encode_state("F", "g", 4, value)
 
 
