@@ -149,11 +149,23 @@ def test_state_machine_table_every_function_in_every_state(fuzz_host: Path, unpa
     rows = [line for line in lines if " in " in line]
     assert len(rows) == N_FUNCTIONS * N_STATES, result.stdout + result.stderr
     assert result.returncode == 0 and not [r for r in rows if r.startswith("FAIL")], result.stdout
-    refused = [r for r in rows if "(illegal call sequence)" in r]
-    assert "PASS fmi2DoStep in Terminated: status 3 (illegal call sequence)" in refused
-    assert "PASS fmi2ExitInitializationMode in Instantiated: status 3 (illegal call sequence)" in refused
-    assert "PASS fmi2SetupExperiment in StepComplete: status 3 (illegal call sequence)" in refused
+    refused = [r for r in rows if "(illegal call sequence" in r]
+    assert all(r.endswith("(illegal call sequence, state named)") for r in refused), refused
+    assert "PASS fmi2DoStep in Terminated: status 3 (illegal call sequence, state named)" in refused
+    assert "PASS fmi2ExitInitializationMode in Instantiated: status 3 (illegal call sequence, state named)" in refused
+    assert "PASS fmi2SetupExperiment in StepComplete: status 3 (illegal call sequence, state named)" in refused
     assert not [r for r in rows if "in StepComplete" in r and "fmi2DoStep" in r and "illegal" in r]
+
+
+@pytest.mark.skipif(not os.environ.get("REFERENCE_FMUS"), reason="set REFERENCE_FMUS to a folder with the "
+                    "Reference FMUs' Dahlquist.fmu (FMI 2.0, built from modelica/Reference-FMUs with cmake)")
+def test_the_table_is_the_reference_fmus_table(fuzz_host: Path, c_fmu_builder, tmp_path: Path) -> None:
+    """The host's expectations agree with the Reference FMUs (which have no Error state: 4 columns)."""
+    folder = c_fmu_builder.unpack_fmu(Path(os.environ["REFERENCE_FMUS"]) / "Dahlquist.fmu", tmp_path / "Dahlquist")
+    result = _fuzz(fuzz_host, "table", str(folder))
+    rows = [line for line in result.stdout.splitlines() if " in " in line]
+    assert len([r for r in rows if r.startswith("PASS")]) == N_FUNCTIONS * (N_STATES - 1), result.stdout
+    assert result.returncode == 0 and not [r for r in rows if r.startswith("FAIL")], result.stdout
 
 
 def _resource_uri(folder: Path, host: str = "") -> str:
