@@ -124,7 +124,7 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False) -> Path:
 def build_c_host(name: str, dest: Path) -> Path:
     """Compile the C test host ``tests/c_fmu/<name>.c`` (``fmi2_host``, ``fmi2_fuzz``) into ``dest``.
 
-    The hosts include ``fmi2_common.h`` and link no Python: they load FMUs as a C tool does.
+    The hosts include ``fmi2_host_common.h`` and link no Python: they load FMUs as a C tool does.
     """
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)

@@ -24,7 +24,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "fmi2_common.h"
+#include "fmi2_host_common.h"
 
 static Fmu fmu;
 static const double H = 1e-3;

@@ -23,7 +23,7 @@
 
 #include "fmi2Functions.h"
 
-#include "fmi2_common.h"
+#include "fmi2_host_common.h"
 
 typedef struct {
     Fmu *fmu;

@@ -3,8 +3,8 @@
  * dlopen, symbols), the resource URI, and a logger that prints or counts messages.
  * Included once by fmi2_host.c and fmi2_fuzz.c (a header of definitions, not a library).
  */
-#ifndef FMI2_COMMON_H
-#define FMI2_COMMON_H
+#ifndef FMI2_HOST_COMMON_H
+#define FMI2_HOST_COMMON_H
 #include <dlfcn.h>
 #include <pthread.h>
 #include <stdarg.h>
