@@ -432,8 +432,6 @@ static int cmd_table(void) {
                 printf("SKIP %s in %s: the FMU does not reach it\n", TABLE[r].name, STATE_NAMES[state]);
                 continue;
             }
-            char before[1000];
-            memcpy(before, last_message, sizeof before);
             int errors = n_errors_logged;
             fmi2Status st = call_row(r, c, donor, bytes, size);
             char lower[1000]; /* "Illegal call sequence" (Reference FMUs) or "illegal call sequence" */
@@ -448,7 +446,6 @@ static int cmd_table(void) {
                    named ? " (illegal call sequence, state named)" : said_illegal ? " (illegal call sequence)" : "");
             failures += !ok;
             fmu.free_instance(c);
-            (void)before;
         }
     }
     fmu.free_state(donor_instance, &donor);
