@@ -16,7 +16,8 @@ What lives here and why it is not in pythonfmu:
   refuses to step until it is reset or a saved state is restored;
 * the complete FMU state (registered variables *and* the model's internal
   arrays, step counters, ...) is captured by :meth:`AdapterSlave._get_fmu_state`
-  and pickled for ``fmi2SerializeFMUstate`` (pythonfmu defect 3);
+  and serialized by the bridge's typed state format (no pickle: bytes from a
+  file can never run code; pythonfmu defect 3);
 * the time grid is derived from the communication point,
   ``n = round((t - t_start) / h)``, never accumulated.
 """
@@ -26,8 +27,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 import operator
-import pickle
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,8 +49,13 @@ STEP_RTOL = 1e-6
 Hosts that accumulate time (OMSimulator: ``t += h``) pass a last step shortened by the
 accumulated rounding: ``4e-9 h`` at the end of the paper's 22 s ride at 1 ms."""
 
-STATE_FORMAT = 1
-"""Version of the pickled FMU-state layout (refused if it does not match)."""
+STATE_FORMAT = 2
+"""Version of the FMU-state dict layout (refused if it does not match; 1 was pickled)."""
+
+MAX_TABLE_BYTES = 64 * 2**20
+"""Largest table file (profile, coefficients, measured rail) an FMU reads [bytes]: a bound
+on the work of initialization, as the declared ``max`` of every work-scaling parameter is
+on the work of a step."""
 
 _CAUSALITIES = {
     "parameter": Fmi2Causality.parameter,
@@ -224,6 +231,17 @@ def tuple_getter(keys: Sequence[Any]) -> Callable[[Any], tuple]:
     return operator.itemgetter(*keys)
 
 
+def check_table_file(path: str, parameter: str) -> None:
+    """Raise :class:`StepError` if the table file ``path`` is larger than :data:`MAX_TABLE_BYTES`."""
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        return  # the reader reports a missing file with its own message
+    if size > MAX_TABLE_BYTES:
+        raise StepError(f"{parameter}={path!r} is {size} bytes; tables of at most {MAX_TABLE_BYTES} bytes "
+                        f"are read")
+
+
 class StepError(RuntimeError):
     """A communication step or an initialization the FMU refuses (bad call or bad parameter)."""
 
@@ -323,9 +341,8 @@ class AdapterSlave(Fmi2Slave):
 
         def set_value(value: Any) -> None:
             if fixed and self.phase == "stepping":
-                self.log_error(f"{self.instance_name}: parameter {name!r} is fixed after "
-                               f"initialization; fmi2Set{type_name} ignored")
-                return
+                raise StepError(f"parameter {name!r} is fixed after initialization; "
+                                f"fmi2Set{type_name} refused (the value stays {self.values[name]!r})")
             self.values[name] = convert(value)
             self.dirty = True
             if parameter and self.phase == "stepping":
@@ -460,7 +477,11 @@ class AdapterSlave(Fmi2Slave):
         self.failure = None
         self.initialized = False
         self.dirty = False
-        self.initialized = self._guard("initialization failed", self._initialize, log=final)
+        self.initialized = self._guard("initialization failed", self._checked_initialize, log=final)
+
+    def _checked_initialize(self) -> None:
+        self.check_parameters()
+        self._initialize()
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
@@ -477,6 +498,22 @@ class AdapterSlave(Fmi2Slave):
             self._initialize_now(final=True)
         elif self.failure is not None:
             raise FmiCallError(self.failure)
+
+    def check_parameters(self) -> None:
+        """Every parameter's declared ``max`` and positive ``min`` (:class:`StepError` if not).
+
+        These bound the parameters that scale the work (``substeps``, filter
+        windows, sample intervals ...): they are what keeps every ``doStep`` short.
+        Other ranges are checked by the model with its own messages.
+        """
+        for spec in self.variable_specs():
+            if spec.causality != "parameter" or spec.type == "String":
+                continue
+            value = self.values[spec.name]
+            if spec.max is not None and not value <= spec.max:
+                raise StepError(f"{spec.name} must be <= {spec.max} (its declared max), got {value!r}")
+            if spec.min is not None and spec.min > 0 and not value >= spec.min:
+                raise StepError(f"{spec.name} must be >= {spec.min} (its declared min), got {value!r}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failure is not None:
@@ -587,6 +624,7 @@ class AdapterSlave(Fmi2Slave):
                 f"restored into {self.FMU_NAME!r} (format {STATE_FORMAT})"
             )
         snapshot = copy.deepcopy(dict(state))
+        self._check_restored_values(snapshot["values"])
         self.values.update(snapshot["values"])
         self.t_start = snapshot["t_start"]
         self.step_size = snapshot["step_size"]
@@ -597,11 +635,41 @@ class AdapterSlave(Fmi2Slave):
         if self.initialized:
             self._set_internal_state(snapshot["internal"])
 
+    def _check_restored_values(self, values: Any) -> None:
+        """A state's variable values must be this FMU's variables, each of its type and range."""
+        if not isinstance(values, dict):
+            raise StepError(f"FMU state values are a {type(values).__name__}, not a dict")
+        specs = {spec.name: spec for spec in self.variable_specs()}
+        for name, value in values.items():
+            spec = specs.get(name)
+            if spec is None:
+                raise StepError(f"FMU state has a value for {name!r}, which is not a variable of {self.FMU_NAME}")
+            check_value(spec, value, "FMU state")
+
+    # serialized by the bridge (fmus._bridge.encode_state); never pickled
     @staticmethod
     def _fmu_state_to_bytes(state: Mapping[str, Any]) -> bytes:
-        # pickle keeps numpy arrays bit-exact (JSON, pythonfmu's default, cannot hold them)
-        return pickle.dumps(dict(state), protocol=pickle.HIGHEST_PROTOCOL)
+        raise NotImplementedError("FMU states are serialized by the wrapper's bridge")
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return pickle.loads(bytes(state))
+        raise NotImplementedError("FMU states are deserialized by the wrapper's bridge")
+
+
+def check_value(spec: VarSpec, value: Any, what: str) -> None:
+    """Raise :class:`StepError` unless ``value`` fits ``spec``'s type and declared ``min``/``max``.
+
+    ``None`` is allowed for outputs that were never computed.
+    """
+    expected = {"Real": (float, int), "Integer": (int,), "String": (str,)}[spec.type]
+    if isinstance(value, bool) or not isinstance(value, expected):
+        if value is None and spec.causality == "output":
+            return
+        raise StepError(f"{what}: {spec.name} must be {spec.type}, got {type(value).__name__}")
+    if spec.type == "String":
+        return
+    if spec.type == "Real" and spec.causality == "parameter" and not math.isfinite(value):
+        raise StepError(f"{what}: {spec.name}={value!r} must be finite")
+    if spec.min is not None and value < spec.min or spec.max is not None and value > spec.max:
+        raise StepError(f"{what}: {spec.name}={value!r} is outside its declared range "
+                        f"[{spec.min}, {spec.max}]")
