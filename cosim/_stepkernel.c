@@ -76,6 +76,14 @@ typedef struct {
     int32_t comp;            /* component index; for SK_READ the read's index */
 } sk_op;
 
+/* The head of cosim.blackbox.BoxStruct, in memory a supervising process still maps when
+ * this one dies: what was in progress (component, operation kind, step). */
+typedef struct {
+    int32_t comp;
+    int32_t func;
+    int64_t step;
+} sk_box;
+
 /* Mirrored by cosim.kernel._Plan. */
 typedef struct {
     sk_component *comps;
@@ -93,6 +101,7 @@ typedef struct {
     int64_t max_rows;
     const volatile int32_t *stop; /* set by the SIGINT handler: return after this step */
     int64_t timing;
+    sk_box *box;             /* never NULL: written before every FMI call (plain stores) */
 } sk_plan;
 
 typedef struct {
@@ -127,6 +136,8 @@ static int run_op(const sk_plan *p, sk_op op, double t) {
     sk_component *c = &p->comps[op.comp];
     double t0 = p->timing ? now() : 0.0;
     int status;
+    p->box->comp = op.comp;
+    p->box->func = op.kind;
     switch (op.kind) {
     case SK_SET:
         status = set_inputs(p, c);
@@ -170,6 +181,7 @@ int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) 
     r->status = 0;
     for (int64_t n = n0; n < n1; ++n) {
         const double t = p->start + (double)n * p->h;
+        p->box->step = n;
         for (int64_t k = n == n0 ? op0 : 0; k < p->n_ops; ++k) {
             const sk_op op = p->ops[k];
             int status;
@@ -180,6 +192,8 @@ int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) 
                     ++rows;
                     continue;
                 }
+                p->box->comp = op.comp;
+                p->box->func = SK_READ;
                 status = read_values(&p->reads[op.comp]);
             } else {
                 status = run_op(p, op, t);

@@ -62,6 +62,7 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
+from . import blackbox as _blackbox
 from . import kernel as _kernel
 from .algorithm import ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
@@ -79,12 +80,25 @@ SimulatorFactory = Callable[[ResolvedComponent, bool], Simulator]
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a run cleanly after a completed step; ``results`` holds the rows so far."""
+    """Ctrl-C (or SIGTERM) stopped a run cleanly after a completed step; ``results`` holds the rows so far.
 
-    def __init__(self, time: float | None = None) -> None:
-        super().__init__(f"interrupted at t={time:.6g} s" if time is not None else "interrupted")
+    ``signum`` is the signal that asked for the stop (``signal.SIGINT`` or ``signal.SIGTERM``).
+    """
+
+    def __init__(self, time: float | None = None, signum: int = signal.SIGINT) -> None:
+        what = "terminated" if signum == signal.SIGTERM else "interrupted"
+        super().__init__(f"{what} at t={time:.6g} s" if time is not None else what)
         self.time = time
+        self.signum = signum
         self.results: Any = None
+
+    def __reduce__(self) -> tuple:  # pickled by a supervised process for its parent
+        return (type(self), (self.time, self.signum), self.__dict__)
+
+
+def interrupt_signal(exc: BaseException) -> int:
+    """The signal behind a ``KeyboardInterrupt`` (``SIGINT`` unless it is an :class:`Interrupted` by SIGTERM)."""
+    return getattr(exc, "signum", signal.SIGINT)
 
 
 def grid_steps(start: float, stop: float, step: float, what: str = "stop - start") -> int:
@@ -180,6 +194,7 @@ class StopFlag(threading.Event):
     def __init__(self) -> None:
         super().__init__()
         self.c_flag = ctypes.c_int32(0)
+        self.signum = signal.SIGINT  # which signal set it
 
     def set(self) -> None:
         self.c_flag.value = 1
@@ -192,7 +207,10 @@ class StopFlag(threading.Event):
 
 @contextlib.contextmanager
 def deferred_interrupts() -> Iterator[threading.Event]:
-    """Turn the first SIGINT into a flag (yielded); the second raises ``KeyboardInterrupt``.
+    """Turn the first SIGINT or SIGTERM into a flag (yielded); the second raises ``KeyboardInterrupt``.
+
+    SIGTERM (batch schedulers, ``docker stop``) is handled as Ctrl-C, the flag's
+    ``signum`` telling which one came (and :class:`Interrupted` carrying it).
 
     Outside the main thread (signal handlers cannot be installed) the flag is
     never set and Ctrl-C behaves as usual. Nested uses share the outer flag, so
@@ -209,17 +227,20 @@ def deferred_interrupts() -> Iterator[threading.Event]:
 
     def handler(signum: int, frame: Any) -> None:
         if flag.is_set():
-            raise KeyboardInterrupt
+            raise Interrupted(None, flag.signum)
+        flag.signum = signum
         flag.set()
-        log.warning("interrupt: stopping after the current step (Ctrl-C again to abort at once)")
+        what = "terminate" if signum == signal.SIGTERM else "interrupt"
+        log.warning("%s: stopping after the current step (Ctrl-C again to abort at once)", what)
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     _ACTIVE_FLAG = flag
     try:
         yield flag
     finally:
         _ACTIVE_FLAG = None
-        signal.signal(signal.SIGINT, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 _ACTIVE_FLAG: StopFlag | None = None
@@ -311,6 +332,9 @@ class Execution:
         stack = contextlib.ExitStack()
         self._stack = stack
         exp = self.experiment
+        box = _blackbox.active()
+        if box is not None:  # the kernel's unit index is the index in system.components
+            box.register([comp.name for comp in self.system.components], exp.start, exp.step)
         try:
             for comp in self.system.components:
                 sim = self.factory(comp, self.logging_on)
@@ -575,7 +599,7 @@ class Execution:
         alg = self.algorithm
         record = self._make_recorder()
         if stop.is_set():
-            raise Interrupted(alg.start)
+            raise Interrupted(alg.start, stop.signum)
         record(0)
         kernel = self._step_kernel(stop)
         self._kernel = kernel
@@ -600,7 +624,7 @@ class Execution:
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
             if stopped() and m < n_steps:
-                raise Interrupted(alg.time(m))
+                raise Interrupted(alg.time(m), stop.signum)
 
     def _loop_kernel(self, kernel: "_kernel.StepKernel", progress: Progress | None,
                      stop: threading.Event) -> None:
@@ -621,8 +645,8 @@ class Execution:
             if progress is not None and (n % stride == 0 or n == n_steps):
                 progress(n, n_steps)
             if stop.is_set() and n < n_steps:
-                raise Interrupted(alg.time(n))
+                raise Interrupted(alg.time(n), stop.signum)
 
 
 __all__ = ["EventManipulator", "Execution", "Interrupted", "StopFlag", "deferred_interrupts", "grid_steps",
-           "wiring_of"]
+           "interrupt_signal", "wiring_of"]

@@ -20,6 +20,11 @@ library. Without a compiler, or when compiling fails, :func:`library` returns
 ``None`` (logged once) and the master keeps its Python loop. ``ELEVCOSIM_KERNEL=0``
 turns the kernel off (as does ``Execution(..., kernel=False)``).
 
+Before every FMI call the kernel stores the component index and the operation
+(and once per step the step index) into the plan's ``box``: the active
+:mod:`cosim.blackbox` box of a supervised process, else a dummy, so a
+supervisor can name the call in progress when an FMU crashes the process.
+
 Results are bit-identical to the Python loop: same FMI calls, same order, the
 same float64 operations (the build disables fused multiply-add contraction).
 
@@ -53,6 +58,8 @@ from shutil import which as _which
 from typing import Any, Callable, Sequence
 
 import numpy as np
+
+from . import blackbox as _blackbox
 
 log = logging.getLogger(__name__)
 
@@ -137,6 +144,7 @@ class _Plan(ctypes.Structure):
         ("max_rows", ctypes.c_int64),
         ("stop", ctypes.c_void_p),
         ("timing", ctypes.c_int64),
+        ("box", ctypes.c_void_p),
     ]
 
 
@@ -409,7 +417,11 @@ class StepKernel:
             reads=ctypes.addressof(self._reads), extra=extra.ctypes.data,
             decimation=self.decimation, rows=self.rows.ctypes.data, max_rows=self.block,
             stop=ctypes.addressof(self._stop), timing=1 if timing else 0,
+            box=_blackbox.kernel_address(),
         )
+        box = _blackbox.active()
+        if box is not None:  # a supervisor decodes the kernel's READ operations through this table
+            box.kernel_reads([r.name for r in self.reads], ["fmi2Get" + r.type for r in self.reads])
         self._result = _Result()
         if hold_gil is None:
             hold_gil = all(getattr(u.functions, "python", False) for u in self.units)

@@ -21,6 +21,7 @@ import csv
 import io
 import logging
 import os
+import time
 from pathlib import Path
 from typing import Protocol, Sequence, runtime_checkable
 
@@ -158,38 +159,50 @@ class CSVObserver:
     decimation : int
         Write one of every ``decimation`` recorded points (the first always).
     flush_every : int
-        Rows between flushes to disk, so a crash loses at most this many.
+        Rows between writes to disk, so a crash loses at most this many.
+    flush_seconds : float
+        Also write at least this often [s of wall time] while rows arrive, and
+        at the end of every block (:meth:`record_block`): a process killed with
+        ``kill -9`` leaves every row older than that on disk.
 
     Notes
     -----
     Numbers are written with ``repr`` precision (17 significant digits), so a
-    CSV round trip reproduces the float64 values exactly.
+    CSV round trip reproduces the float64 values exactly. Rows are kept in
+    memory between writes and written whole, in one ``write`` call each time, so
+    the file on disk always ends with a complete line.
     """
 
-    def __init__(self, path: str | os.PathLike, decimation: int = 1, flush_every: int = 1000) -> None:
+    def __init__(self, path: str | os.PathLike, decimation: int = 1, flush_every: int = 1000,
+                 flush_seconds: float = 1.0) -> None:
         if int(decimation) < 1:
             raise ValueError(f"decimation must be >= 1, got {decimation}")
         self.path = Path(path)
         self.decimation = int(decimation)
         self.flush_every = max(1, int(flush_every))
+        self.flush_seconds = float(flush_seconds)
         self.parquet = self.path.suffix.lower() == ".parquet"
-        self._file: io.TextIOBase | None = None
+        self._file: io.RawIOBase | None = None
         self._count = 0
-        self._pending = 0
+        self._pending: list[str] = []
+        self._n_pending = 0
+        self._last_write = 0.0
         self._rows: list[np.ndarray] = []
         self.columns: list[str] = []
 
     def start(self, columns: Sequence[str], n_points: int) -> None:
         self.columns = ["time", *columns]
         self._count = 0
-        self._pending = 0
+        self._pending, self._n_pending = [], 0
         if self.parquet:
             self._rows = []
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="", encoding="utf-8")
-        csv.writer(self._file).writerow(self.columns)
-        self._file.flush()
+        header = io.StringIO(newline="")
+        csv.writer(header).writerow(self.columns)
+        self._file = open(self.path, "wb", buffering=0)
+        self._pending.append(header.getvalue().replace("\r\n", "\n"))
+        self._flush()
 
     def record(self, step_index: int, time: float, values: np.ndarray) -> None:
         count = self._count
@@ -211,20 +224,32 @@ class CSVObserver:
             self._rows.extend(np.column_stack((times[keep], values[keep])))
             return
         self._write_lines(times[keep].tolist(), values[keep].tolist())
+        self._flush()  # a block's end: its rows go to disk
 
     def _write_lines(self, times: list[float], rows: list[list[float]]) -> None:
-        """CSV lines ``time, values...`` (``repr`` precision), flushed every ``flush_every`` rows."""
-        self._file.write("".join(repr(t) + "," + ",".join(map(repr, row)) + "\n" for t, row in zip(times, rows)))
-        self._pending += len(rows)
-        if self._pending >= self.flush_every:
-            self._file.flush()
-            self._pending = 0
+        """CSV lines ``time, values...`` (``repr`` precision), written every ``flush_every`` rows or ``flush_seconds``."""
+        self._pending.append("".join(repr(t) + "," + ",".join(map(repr, row)) + "\n"
+                                     for t, row in zip(times, rows)))
+        self._n_pending += len(rows)
+        if self._n_pending >= self.flush_every or time.monotonic() - self._last_write >= self.flush_seconds:
+            self._flush()
+
+    def _flush(self) -> None:
+        """Write the pending lines in one call (the file then ends with a whole line)."""
+        if self._file is not None and self._pending:
+            data = "".join(self._pending).encode("utf-8")
+            view = memoryview(data)
+            while view:
+                view = view[self._file.write(view):]
+        self._pending, self._n_pending = [], 0
+        self._last_write = time.monotonic()
 
     def finish(self) -> None:
         if self.parquet:
             self._write_parquet()
             return
         if self._file is not None:
+            self._flush()
             self._file.close()
             self._file = None
 

@@ -37,6 +37,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from . import blackbox as _blackbox
 from .description import FMUDescription, VariableInfo, describe
 from .errors import FMUError, status_name
 
@@ -149,6 +150,7 @@ class Slave:
             raise FMUError(f"cannot load {self.path}: {exc}", instance=self.name, function="instantiate") from exc
         self._callbacks = _shared_callbacks()
         _REGISTRY[self.instance_name] = self
+        _blackbox.mark(self.name, "fmi2Instantiate", None)
         try:
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
         except Exception as exc:
@@ -198,10 +200,12 @@ class Slave:
             return
         try:
             if self.phase in ("initializing", "running"):
+                _blackbox.mark(self.name, "fmi2Terminate", self.time)
                 status = self.fmu.dll.fmi2Terminate(self._component)
                 if status > FMI_WARNING:
                     self._log.warning("fmi2Terminate returned %s", status_name(status))
             if self.phase != "fatal":
+                _blackbox.mark(self.name, "fmi2FreeInstance", self.time)
                 self.fmu.dll.fmi2FreeInstance(self._component)
         except Exception:  # never let cleanup hide the original failure
             log.exception("%s: error while freeing the instance", self.name)
@@ -265,6 +269,7 @@ class Slave:
     def _call(self, function: str, *args: Any) -> None:
         if self.fmu is None:
             raise FMUError("instance is not open", instance=self.name, function=function)
+        _blackbox.mark(self.name, "fmi2" + function[:1].upper() + function[1:], self.time)
         status = getattr(self.fmu.dll, "fmi2" + function[:1].upper() + function[1:])(self._component, *args)
         self.check(function, status)
 
@@ -296,6 +301,7 @@ class Slave:
         ``no_set_prior=False`` tells the FMU a state may be restored before the
         next step (fixed-point iteration).
         """
+        _blackbox.mark(self.name, "fmi2DoStep", t)
         status = self._do_step(self._component, t, h, 1 if no_set_prior else 0)
         if status:
             self.check("doStep", status, t)
@@ -322,7 +328,7 @@ class Slave:
                 check("doStep", status, t)
             self.time = t + h
 
-        return step
+        return _blackbox.marked(step, self, "fmi2DoStep", timed=True)
 
     def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
         """``read()``: ``fmi2GetReal`` of value references ``refs`` into ``out``.
@@ -352,7 +358,7 @@ class Slave:
                 check(name, status)
 
         call.buffer = buffer  # keep the memory the pointer refers to alive
-        return call
+        return _blackbox.marked(call, self, "fmi2" + name[:1].upper() + name[1:])
 
     def c_functions(self) -> "CFunctions | None":
         """This instance's ``fmi2Component`` and hot FMI function addresses, for a compiled

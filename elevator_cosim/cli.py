@@ -4,11 +4,17 @@ Failure policy (the README's "Exit codes")
     0 success; 2 bad input, one line naming the file, key or option; 1 a run
     that failed (the results up to the failure and a manifest saying "failed"
     are kept); 130 interrupted (Ctrl-C; the rows so far are kept); 3 an internal
-    error (a bug: one line, "please report"). ``--debug`` shows the traceback.
+    error (a bug: one line, "please report"); 143 terminated (SIGTERM; the rows
+    so far are kept). A run whose simulation process dies by a signal (an FMU
+    crashed) is a failed run: one line naming component, FMI function and time
+    (see :mod:`elevator_cosim.supervise`). ``--debug`` shows the traceback.
 
-A run writes into a fresh hidden folder beside the output folder and moves it
-into place when it ends (ok, failed or interrupted), so a folder never mixes
-two runs, and a run refused before its first step leaves the old one as it was.
+A run writes into a fresh hidden folder beside the output folder (its name is
+printed when the run starts; ``results.csv`` grows there as rows are computed)
+and moves it into place when it ends (ok, failed, crashed or interrupted), so a
+folder never mixes two runs, and a run refused before its first step leaves the
+old one as it was. If everything was killed (``kill -9``), the folder stays, and
+the next run into the same output folder names it.
 
 Adding a subcommand
     Write ``configure(parser)`` (add its arguments) and ``handler(args) -> int``,
@@ -36,6 +42,7 @@ import logging
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -47,6 +54,7 @@ from typing import Any, Callable, Iterator, Sequence
 log = logging.getLogger(__name__)
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_TERMINATED = 143  # SIGTERM (batch schedulers, docker stop): 128 + 15, as a shell reports it
 PACKAGES = ("numpy", "scipy", "pandas", "fmpy", "pythonfmu", "elevator-cosim")
 PEAK_VARIABLES = ("a_cx", "a_cy", "alpha_y")
 #: modules that register further subcommands with :func:`command` (imported by :func:`build_parser`)
@@ -269,7 +277,8 @@ def fresh_folder(out: Path) -> Iterator[Path]:
     is untouched and a hidden ``.<name>.partial-*`` folder remains.
     """
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    # the pid in the name tells a later run whether the writer is gone (supervise.killed_runs)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-{os.getpid()}-", dir=out.parent))
     try:
         yield staging
     except BaseException:
@@ -336,19 +345,20 @@ def progress_bar(args: argparse.Namespace, estimate: float | None = None) -> "_P
 
 
 def execute(system: Any, progress: Callable[[int, int], None] | None,
-            loop: dict[str, Any] | None = None) -> tuple[Any, BaseException | None]:
+            loop: dict[str, Any] | None = None, observers: Sequence[Any] = ()) -> tuple[Any, BaseException | None]:
     """Run through :class:`cosim.execution.Execution`; return (results, error or None).
 
     A failed or interrupted run returns the partial results attached to the
     exception (``exc.results``) so they can still be written. ``loop``, if given,
     receives which step loop ran (``step_kernel``: bool, ``reason``: why not).
+    ``observers``: extra observers (e.g. the CSV stream of :func:`run_system`).
     """
     from cosim.errors import CosimError
     from cosim.execution import Execution
 
     execution = None
     try:
-        with Execution(system) as execution:
+        with Execution(system, observers) as execution:
             try:
                 return execution.run(progress=progress), None
             except (CosimError, KeyboardInterrupt) as exc:
@@ -362,42 +372,50 @@ def execute(system: Any, progress: Callable[[int, int], None] | None,
 
 
 def _status(error: BaseException | None) -> str:
+    from cosim.execution import interrupt_signal
+    from elevator_cosim.supervise import Crashed
+
     if error is None:
         return "ok"
     if isinstance(error, KeyboardInterrupt):
-        return "interrupted"
+        return "terminated" if interrupt_signal(error) == signal.SIGTERM else "interrupted"
+    if isinstance(error, Crashed):
+        return error.manifest_status()
     return f"failed: {_one_line(error)}"
 
 
 def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], show_progress: bool,
-               plot: bool = False) -> RunOutcome:
+               plot: bool = False, hang_timeout: float | None = None) -> RunOutcome:
     """Run a resolved system into a fresh folder that then replaces ``out``.
 
-    Writes ``scenario.toml`` (resolved), ``results.csv``, ``manifest.json`` and, with
-    ``plot``, ``results.png``; a failed or interrupted run keeps what it recorded.
+    Writes ``scenario.toml`` (resolved), ``results.csv`` (as rows are computed, by
+    the supervised simulation process), ``manifest.json`` and, with ``plot``,
+    ``results.png``; a failed, crashed or interrupted run keeps what it recorded.
+    ``hang_timeout`` [s]: see :func:`elevator_cosim.supervise.supervised`.
     """
     from cosim.scenario import resolved_scenario_toml
 
     from cosim.execution import deferred_interrupts
 
+    from elevator_cosim import supervise
+
     check_output_folder(out)
+    for folder in supervise.killed_runs(out):
+        sys.stderr.write(f"elevator-cosim: an earlier run was killed; its rows are in {folder}\n")
     estimate = system.estimate.seconds
     if show_progress and estimate > ANNOUNCE_AFTER:
         sys.stderr.write(f"elevator-cosim: {system.estimate}\n")
     figure = None
     # Ctrl-C while the artefacts are written waits until they are complete
     with deferred_interrupts() as late_interrupt, fresh_folder(out) as folder:
+        sys.stderr.write(f"elevator-cosim: rows go to {folder} as they are computed (moved to {out} at the end)\n")
         (folder / "scenario.toml").write_text(resolved_scenario_toml(system.scenario), encoding="utf-8")
         progress = _Progress(show_progress, estimate)
-        progress(0, system.n_steps)  # the bar appears before the FMUs are loaded
         t0 = time.perf_counter()
-        try:
-            loop: dict[str, Any] = {}
-            results, error = execute(system, progress, loop)
-        finally:
-            progress.close()
+        loop: dict[str, Any] = {}
+        results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
+                                                      hang_timeout)
         wall = time.perf_counter() - t0
-        write_results(results, folder)
         rows = 0 if results is None else len(results)
         manifest = build_manifest(system, source, wall, _status(error), rows, overrides, loop)
         (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
@@ -414,11 +432,11 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,
-                 plot: bool = False, limits: Any = None) -> RunOutcome:
+                 plot: bool = False, limits: Any = None, hang_timeout: float | None = None) -> RunOutcome:
     """Load, resolve, run and write the artefacts of one scenario file (see :func:`run_system`)."""
     with open_system(path, overrides, limits) as system:
         out = out_dir if out_dir is not None else Path("results") / system.name
-        return run_system(system, path, out, overrides, show_progress, plot)
+        return run_system(system, path, out, overrides, show_progress, plot, hang_timeout)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -445,6 +463,8 @@ def _run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=Path, default=None, help="output folder (default results/<name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="do not draw results.png")
+    p.add_argument("--hang-timeout", type=float, default=None, metavar="SECONDS",
+                   help="fail the run when no FMI call returns for this long (default: never)")
 
 
 @command("run", "run a scenario and write results.csv, results.png, scenario.toml, manifest.json",
@@ -452,19 +472,32 @@ def _run_args(p: argparse.ArgumentParser) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     """``run SCENARIO``."""
     outcome = run_scenario(Path(args.scenario), args.output, args.set or [], _show_progress(args),
-                           plot=not args.no_plot, limits=_limits(args))
+                           plot=not args.no_plot, limits=_limits(args), hang_timeout=args.hang_timeout)
     rows = 0 if outcome.results is None else len(outcome.results)
     print(f"results in {outcome.out_dir} ({rows} rows, {outcome.wall_time:.3f} s wall)")
     if outcome.figure is not None:
         print(f"  figure: {outcome.figure}")
     for line in outcome.summary:
         print("  " + line)
-    if isinstance(outcome.error, KeyboardInterrupt):
-        raise CliError(f"interrupted; the {rows} rows so far are in {outcome.out_dir}", EXIT_INTERRUPTED)
+    _raise_for_signal(outcome.error, rows, outcome.out_dir)
     if outcome.error is not None:
         raise CliError(f"run failed: {_one_line(outcome.error)} (results up to the failure are in "
                        f"{outcome.out_dir})", EXIT_RUN_FAILED) from outcome.error
     return EXIT_OK
+
+
+def _raise_for_signal(error: BaseException | None, rows: int, out_dir: Path) -> None:
+    """The CliError of a run ended by Ctrl-C (130), SIGTERM (143) or a crash (1), if it was."""
+    from cosim.execution import interrupt_signal
+    from elevator_cosim.supervise import Crashed
+
+    if isinstance(error, KeyboardInterrupt):
+        terminated = interrupt_signal(error) == signal.SIGTERM
+        raise CliError(f"{'terminated' if terminated else 'interrupted'}; the {rows} rows so far are in {out_dir}",
+                       EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
+    if isinstance(error, Crashed):
+        raise CliError(f"{error.line()} (the {rows} rows up to it are in {out_dir})",
+                       EXIT_INTERRUPTED if error.after_interrupt else EXIT_RUN_FAILED)
 
 
 # --------------------------------------------------------------------------- other commands
@@ -657,7 +690,9 @@ def _exit_code(exc: BaseException) -> int:
     if isinstance(exc, CliError):
         return exc.code
     if isinstance(exc, KeyboardInterrupt):
-        return EXIT_INTERRUPTED
+        from cosim.execution import interrupt_signal
+
+        return EXIT_TERMINATED if interrupt_signal(exc) == signal.SIGTERM else EXIT_INTERRUPTED
     if isinstance(exc, (CosimError, subprocess.CalledProcessError)):
         return EXIT_RUN_FAILED
     return EXIT_BAD_INPUT
@@ -688,7 +723,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(exc, ImportError):
             message = f"a required module is missing: {message}"
         elif isinstance(exc, KeyboardInterrupt) and not isinstance(exc, CliError):
-            message = "interrupted"
+            message = "terminated" if _exit_code(exc) == EXIT_TERMINATED else "interrupted"
         sys.stderr.write(f"elevator-cosim: error: {message}\n")
         return _exit_code(exc)
     except Exception as exc:  # noqa: BLE001 -- a CLI user gets one line, never a traceback

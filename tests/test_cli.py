@@ -184,7 +184,9 @@ def test_failing_fmu_exits_1_and_keeps_results(tmp_path, capsys, builtin_fmus, c
     code, out, err = cli(capsys, "run", str(path), "-o", str(tmp_path / "out"), "--no-progress")
     assert code == 1
     assert "run failed" in err and "cfd" in err and "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1 and "requested failure at t = 0.3" in err
+    lines = err.strip().splitlines()  # where the rows go (said at the start), then the one error line
+    assert len(lines) == 2 and lines[0].startswith("elevator-cosim: rows go to ")
+    assert "requested failure at t = 0.3" in lines[1]
     df = pd.read_csv(tmp_path / "out" / "results.csv")
     assert 0.25 < df["time"].iloc[-1] < 0.3 + 1e-9
     assert df["cfd.F_hx"].iloc[-1] > 0
@@ -459,13 +461,13 @@ def test_ctrl_c_while_writing_results_completes_them(tmp_path, capsys, builtin_f
 
     import elevator_cosim.cli as cli_module
 
-    real = cli_module.write_results
+    real = cli_module.build_manifest  # results.csv is on disk by then; the manifest is written next
 
-    def interrupted(df, folder):
+    def interrupted(*args, **kwargs):
         signal.raise_signal(signal.SIGINT)
-        return real(df, folder)
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(cli_module, "write_results", interrupted)
+    monkeypatch.setattr(cli_module, "build_manifest", interrupted)
     code, _, err = cli(capsys, "run", str(SCENARIOS / "paper_fixed.toml"), "-o", str(tmp_path / "out"),
                        "--no-progress", "--set", "experiment.stop=0.05")
     assert code == 130 and "results are complete" in err

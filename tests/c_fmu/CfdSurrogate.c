@@ -10,11 +10,16 @@
  * so it is valid as soon as v is set (direct feedthrough), in every mode.
  *
  * fail_at >= 0 makes doStep return fmi2Error once the communication point
- * reaches it: a deterministic failure for testing hosts.
+ * reaches it: a deterministic failure for testing hosts. crash_at >= 0 makes
+ * doStep write through a NULL pointer there instead (the process dies by
+ * SIGSEGV, as a buggy third-party FMU does), and hang_at >= 0 makes it wait
+ * forever (pause(): signals arrive, but control never returns to the host).
  */
+#define _POSIX_C_SOURCE 200809L
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -23,7 +28,8 @@
 
 enum {
     VR_RHO = 0, VR_AREA = 1, VR_C0 = 2, /* 2..6: C_hx_0..C_hx_4 */
-    VR_V = 7, VR_F_HX = 8, VR_C_HX = 9, VR_FAIL_AT = 10, N_REAL = 11
+    VR_V = 7, VR_F_HX = 8, VR_C_HX = 9, VR_FAIL_AT = 10, VR_CRASH_AT = 11, VR_HANG_AT = 12,
+    N_REAL = 13
 };
 
 static const double V_TABLE[N_TABLE] = {0.0, 2.0, 4.0, 6.0, 8.0}; /* [m/s] */
@@ -71,6 +77,8 @@ static void reset_values(Model *m) {
     for (int k = 0; k < N_TABLE; ++k) m->r[VR_C0 + k] = C_DEFAULT[k];
     m->r[VR_V] = 0.0;
     m->r[VR_FAIL_AT] = -1.0;
+    m->r[VR_CRASH_AT] = -1.0;
+    m->r[VR_HANG_AT] = -1.0;
     m->time = 0.0;
     update(m);
 }
@@ -239,6 +247,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     Model *m = (Model *)c;
     (void)noSetPrior;
     double fail_at = m->r[VR_FAIL_AT];
+    if (m->r[VR_CRASH_AT] >= 0.0 && t + 0.5 * h >= m->r[VR_CRASH_AT]) {
+        volatile double *nowhere = NULL;
+        *nowhere = t; /* the requested crash: SIGSEGV */
+    }
+    while (m->r[VR_HANG_AT] >= 0.0 && t + 0.5 * h >= m->r[VR_HANG_AT]) pause(); /* the requested hang */
     if (fail_at >= 0.0 && t + 0.5 * h >= fail_at) {
         char msg[128];
         snprintf(msg, sizeof msg, "CfdSurrogate: requested failure at t = %g s (fail_at = %g)", t, fail_at);

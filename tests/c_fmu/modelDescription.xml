@@ -57,6 +57,10 @@
       <Real unit="1"/></ScalarVariable>
     <!-- 11 --><ScalarVariable name="fail_at" valueReference="10" causality="parameter" variability="fixed" initial="exact" description="Test hook: doStep returns fmi2Error from this time on (negative: never)">
       <Real start="-1.0" unit="s"/></ScalarVariable>
+    <!-- 12 --><ScalarVariable name="crash_at" valueReference="11" causality="parameter" variability="fixed" initial="exact" description="Test hook: doStep writes through a NULL pointer (SIGSEGV) from this time on (negative: never)">
+      <Real start="-1.0" unit="s"/></ScalarVariable>
+    <!-- 13 --><ScalarVariable name="hang_at" valueReference="12" causality="parameter" variability="fixed" initial="exact" description="Test hook: doStep never returns from this time on (negative: never)">
+      <Real start="-1.0" unit="s"/></ScalarVariable>
   </ModelVariables>
 
   <ModelStructure>
