@@ -613,6 +613,8 @@ class Execution:
         next_event = events.next_step
         step = alg.step
         stopped = stop.is_set
+        # observers that write files push their rows out as often as the kernel's blocks end
+        flushers = [obs.flush for obs in self.observers if callable(getattr(obs, "flush", None))]
         for n in range(n_steps):
             if n == next_event:
                 events.apply(n)
@@ -621,6 +623,9 @@ class Execution:
             m = n + 1
             if m % dec == 0:
                 record(m)
+            if m % stride == 0:
+                for flush in flushers:
+                    flush()
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
             if stopped() and m < n_steps:

@@ -12,6 +12,10 @@ compiled step kernel hands over a block of points at once, and calls
 ``record`` row by row for an observer without it (:func:`record_rows`).
 Either way an observer sees the same points with the same values.
 
+An observer may have ``flush()``: the Python loop calls it about 200 times per
+run (the compiled kernel's blocks end as often), so a file it writes holds the
+rows up to then if the process dies.
+
 Observers never call the FMUs, so adding or removing one cannot change a run.
 """
 
@@ -233,6 +237,10 @@ class CSVObserver:
         self._n_pending += len(rows)
         if self._n_pending >= self.flush_every or time.monotonic() - self._last_write >= self.flush_seconds:
             self._flush()
+
+    def flush(self) -> None:
+        """Write the pending lines now (the execution's Python loop calls it about 200 times per run)."""
+        self._flush()
 
     def _flush(self) -> None:
         """Write the pending lines in one call (the file then ends with a whole line)."""

@@ -408,7 +408,8 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
     figure = None
     # Ctrl-C while the artefacts are written waits until they are complete
     with deferred_interrupts() as late_interrupt, fresh_folder(out) as folder:
-        sys.stderr.write(f"elevator-cosim: rows go to {folder} as they are computed (moved to {out} at the end)\n")
+        sys.stderr.write(f"elevator-cosim: rows go to {folder.resolve()} as they are computed "
+                         f"(moved to {out} at the end)\n")
         (folder / "scenario.toml").write_text(resolved_scenario_toml(system.scenario), encoding="utf-8")
         progress = _Progress(show_progress, estimate)
         t0 = time.perf_counter()

@@ -227,7 +227,7 @@ def killed_runs(out: Path) -> list[Path]:
     for folder in sorted(out.parent.glob(f".{out.name}.partial-*")):
         pid_text = folder.name.rsplit(".partial-", 1)[-1].split("-", 1)[0]
         if pid_text.isdigit() and not _alive(int(pid_text)) and (folder / "results.csv").is_file():
-            found.append(folder)
+            found.append(folder.resolve())
     return found
 
 

@@ -1,0 +1,247 @@
+"""A crash loses nothing: supervised runs, the black box, rows on disk, signals.
+
+The C test FMU ``CfdSurrogate`` (tests/c_fmu) crashes (a NULL write, SIGSEGV)
+from ``crash_at`` on and never returns from ``doStep`` from ``hang_at`` on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cosim import blackbox
+from elevator_cosim.cli import main
+from elevator_cosim import supervise
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCENARIO = """\
+name = "crashing"
+[experiment]
+stop = {stop}
+step = 1e-3
+[[components]]
+name = "aero"
+fmu = "builtin:AeroLoad"
+[[components]]
+name = "cfd"
+fmu = "{cfd}"
+[components.parameters]
+{hook} = {at}
+[connections]
+"aero.v" = "cfd.v"
+"""
+
+
+def scenario(tmp_path: Path, cfd: Path, hook: str = "crash_at", at: float = 0.3, stop: float = 1.0) -> Path:
+    path = tmp_path / f"{hook}.toml"
+    path.write_text(SCENARIO.format(cfd=cfd, hook=hook, at=at, stop=stop))
+    return path
+
+
+def cli(capsys, *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def spawn(*args: str, cwd: Path) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "elevator_cosim.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+
+
+def staged_rows(tmp_path: Path, name: str = "out", at_least: int = 1, timeout: float = 90.0) -> Path:
+    """The staging folder of a running run once its results.csv holds ``at_least`` rows."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for path in tmp_path.glob(f".{name}.partial-*/results.csv"):
+            if path.read_bytes().count(b"\n") > at_least:
+                return path.parent
+        time.sleep(0.1)
+    raise AssertionError("the run never streamed rows")
+
+
+def children(pid: int) -> list[int]:
+    text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    return [int(p) for p in text.split()]
+
+
+def manifest(folder: Path) -> dict:
+    return json.loads((folder / "manifest.json").read_text())
+
+
+# ----------------------------------------------------------------------------- the black box
+
+
+def test_black_box_decodes_kernel_and_python_records():
+    box = blackbox.BlackBox()
+    assert box.record() == blackbox.Record(None, None, None)  # nothing recorded yet
+    box.register(["aero", "cfd"], start=0.0, h=1e-3)
+    s = box.struct
+    s.comp, s.func, s.step = 1, blackbox.DO_STEP, 15000  # what the kernel stores
+    assert box.record() == blackbox.Record("cfd", "fmi2DoStep", 15.0)
+    box.kernel_reads(["aero"], ["fmi2GetInteger"])
+    s.comp, s.func = 0, blackbox.READ  # the kernel's READ op 0
+    assert box.record() == blackbox.Record("aero", "fmi2GetInteger", 15.0)
+    box.enter(box.index("cfd"), blackbox.FUNCTION_ID["fmi2ExitInitializationMode"], None)
+    assert box.record() == blackbox.Record("cfd", "fmi2ExitInitializationMode", None)
+    before = box.head()
+    box.enter(0, blackbox.FUNCTION_ID["fmi2SetReal"], 0.5)
+    assert box.head() != before and box.record().where() == "in fmi2SetReal at t = 0.500 s"
+
+
+def test_the_box_is_shared_with_a_forked_child():
+    box = blackbox.BlackBox()
+    box.register(["a"], 0.0, 0.1)
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - child
+        box.enter(0, blackbox.DO_STEP, 2.5)
+        os._exit(0)
+    os.waitpid(pid, 0)
+    assert box.record() == blackbox.Record("a", "fmi2DoStep", 2.5)
+
+
+@pytest.mark.slow
+def test_supervised_returns_results_and_reraises_errors():
+    assert supervise.supervised(lambda: np.arange(3).sum()) == 3
+    with pytest.raises(ZeroDivisionError):
+        supervise.supervised(lambda: 1 / 0)
+    with pytest.raises(supervise.Crashed, match=r"crashed \(SIGABRT\)"):
+        supervise.supervised(lambda: os.abort())
+
+
+# ----------------------------------------------------------------------------- run: crash and hang
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kernel", ["1", "0"], ids=["kernel", "python-loop"])
+def test_crashing_fmu_fails_the_run_with_one_line_and_the_rows(tmp_path, capsys, builtin_fmus, cfd_fmu,
+                                                               monkeypatch, kernel):
+    monkeypatch.setenv("ELEVCOSIM_KERNEL", kernel)
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu)), "-o", str(out), "--no-progress")
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "component cfd crashed (SIGSEGV) in fmi2DoStep at t = 0.300 s" in last and "Traceback" not in err
+    df = pd.read_csv(out / "results.csv")
+    assert df["time"].iloc[-1] == pytest.approx(0.3) and len(df) == 301  # every row up to the crashed step
+    m = manifest(out)
+    assert m["status"] == "failed: component cfd crashed (SIGSEGV) in fmi2DoStep at t = 0.300 s"
+    assert m["rows"] == 301
+    assert not list(tmp_path.glob(".out.partial-*"))
+
+
+@pytest.mark.slow
+def test_rows_before_the_crash_equal_an_undisturbed_run(tmp_path, capsys, builtin_fmus, cfd_fmu):
+    crashed, ok = tmp_path / "crashed", tmp_path / "ok"
+    assert cli(capsys, "run", str(scenario(tmp_path, cfd_fmu)), "-o", str(crashed), "--no-plot")[0] == 1
+    code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, at=-1.0)), "-o", str(ok), "--no-plot")
+    assert code == 0, err
+    head = (ok / "results.csv").read_bytes().splitlines()[:302]
+    assert (crashed / "results.csv").read_bytes().splitlines() == head
+
+
+@pytest.mark.slow
+def test_hanging_fmu_is_killed_after_the_hang_timeout(tmp_path, capsys, builtin_fmus, cfd_fmu):
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, "hang_at")), "-o", str(out),
+                       "--no-progress", "--no-plot", "--hang-timeout", "1")
+    assert code == 1 and time.monotonic() - t0 < 60, err
+    assert "component cfd hung (no FMI call returned for 1 s; killed) in fmi2DoStep at t = 0.300 s" in err
+    assert len(pd.read_csv(out / "results.csv")) == 301
+    assert manifest(out)["status"].startswith("failed: component cfd hung")
+
+
+# ----------------------------------------------------------------------------- signals to a real CLI process
+
+
+@pytest.mark.slow
+def test_sigterm_ends_the_run_cleanly_with_143(tmp_path, builtin_fmus):
+    proc = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
+                 "--set", "experiment.stop=600", cwd=tmp_path)
+    staged_rows(tmp_path, at_least=50)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "terminated" in err.strip().splitlines()[-1] and "Traceback" not in err
+    m = manifest(tmp_path / "out")
+    assert m["status"] == "terminated"
+    assert m["rows"] == len(pd.read_csv(tmp_path / "out" / "results.csv")) > 50
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_simulation_process_is_a_crash(tmp_path, builtin_fmus):
+    """The OOM killer's case: the child dies by SIGKILL, the CLI reports it and keeps the rows."""
+    proc = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
+                 "--set", "experiment.stop=600", cwd=tmp_path)
+    staged_rows(tmp_path, at_least=50)
+    (child,) = children(proc.pid)
+    os.kill(child, signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "crashed (SIGKILL) in fmi2" in err and "at t = " in err
+    assert len(pd.read_csv(tmp_path / "out" / "results.csv")) > 50
+
+
+@pytest.mark.slow
+def test_kill_9_of_everything_leaves_the_rows_and_the_next_run_names_them(tmp_path, builtin_fmus):
+    proc = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
+                 "--set", "experiment.stop=600", cwd=tmp_path)
+    folder = staged_rows(tmp_path, at_least=50)
+    announced = proc.stderr.readline()
+    assert str(folder) in announced  # the run said at its start where the rows go
+    pids = [proc.pid, *children(proc.pid)]
+    for pid in pids:
+        os.kill(pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    time.sleep(0.5)
+    data = (folder / "results.csv").read_bytes()
+    assert data.endswith(b"\n") and data.count(b"\n") > 50  # whole lines only
+    rows = pd.read_csv(folder / "results.csv")
+    assert np.all(np.diff(rows["time"]) > 0)
+    again = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
+                  "--set", "experiment.stop=0.01", cwd=tmp_path)
+    _, err = again.communicate(timeout=120)
+    assert again.returncode == 0, err
+    assert f"an earlier run was killed; its rows are in {folder}" in err
+    assert folder.is_dir() and manifest(tmp_path / "out")["rows"] == 11  # the new run is not mixed in
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("moment", ["starting", "stepping"])
+def test_ctrl_c_reaches_the_child_once_and_stops_it_cleanly(tmp_path, builtin_fmus, moment):
+    proc = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
+                 "--set", "experiment.stop=600", cwd=tmp_path)
+    staged_rows(tmp_path, at_least=0 if moment == "starting" else 200)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Ctrl-C again" in err and "fmi2Fatal" not in err and "Traceback" not in err
+    m = manifest(tmp_path / "out")
+    assert m["status"] == "interrupted" and m["rows"] == len(pd.read_csv(tmp_path / "out" / "results.csv"))
+
+
+@pytest.mark.slow
+def test_second_ctrl_c_kills_an_fmu_that_never_returns(tmp_path, builtin_fmus, cfd_fmu):
+    proc = spawn("run", str(scenario(tmp_path, cfd_fmu, "hang_at", at=0.2)), "-o", "out", "--no-plot",
+                 cwd=tmp_path)
+    staged_rows(tmp_path, at_least=150)
+    time.sleep(1.0)  # in the hang by now
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "component cfd did not stop after the interrupt (killed) in fmi2DoStep at t = 0.200 s" in err
+    assert len(pd.read_csv(tmp_path / "out" / "results.csv")) == 201
