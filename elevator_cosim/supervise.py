@@ -190,6 +190,8 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
     from cosim.observers import CSVObserver
     from elevator_cosim.cli import execute
 
+    _preload()
+
     def child() -> tuple[Any, BaseException | None, dict[str, Any]]:
         progress(0, system.n_steps)  # the bar appears before the FMUs are loaded
         try:
@@ -206,6 +208,17 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         return rows_on_disk(csv_path), crash
     loop.update(child_loop)
     return results, error
+
+
+def _preload() -> None:
+    """Import (and load the kernel) before the fork: what the child imports, the parent imports
+    again to unpickle the results (pandas alone ~0.3 s); inherited, it costs nothing."""
+    import pandas  # noqa: F401 -- the results come back as a DataFrame
+
+    from cosim import execution, kernel  # noqa: F401
+
+    if kernel.enabled_by_environment():
+        kernel.library()
 
 
 def rows_on_disk(csv_path: Path) -> Any:

@@ -1,0 +1,151 @@
+"""What crash protection costs: the supervised child's start-up and the black box in the kernel.
+
+1. Start-up: :func:`elevator_cosim.supervise.supervised` of a trivial function
+   (fork, pipes, the child's set-up, pickling the result back, ``waitpid``),
+   and a whole short ``run`` (0.01 s of the paper ride, 10 steps) with and
+   without supervision (``ELEVCOSIM_SUPERVISE=0``), each in a fresh CLI process.
+2. The black box in the compiled step kernel: a chain of three C
+   ``CfdSurrogate`` FMUs (8 FMI calls per step, each a few ns: the case where
+   two stores per call would show most) stepped by the kernel built from
+   ``cosim/_stepkernel.c`` as it is, and by the same source with the black-box
+   stores deleted; steps per second of both, alternating, best of ``--repeat``.
+
+Usage::
+
+    python benchmarks/bench_supervise.py [--steps 200000] [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CHAIN = """\
+name = "chain"
+connections = [
+  {{ from = "c1.F_hx", to = "c2.v", factor = 1e-3 }},
+  {{ from = "c2.F_hx", to = "c3.v", factor = 1e-3 }},
+]
+[experiment]
+stop = {stop}
+step = 1e-3
+[[components]]
+name = "c1"
+fmu = "{fmu}"
+[[components]]
+name = "c2"
+fmu = "{fmu}"
+[[components]]
+name = "c3"
+fmu = "{fmu}"
+[outputs]
+variables = ["c3.F_hx"]
+interval = 1.0
+"""
+
+
+def startup(repeat: int) -> None:
+    from elevator_cosim.supervise import supervised
+
+    supervised(lambda: 0)  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        supervised(lambda: 0)
+    fork = (time.perf_counter() - t0) / repeat
+    print(f"supervised(lambda: 0): {fork * 1e3:.2f} ms per call (fork, pipes, pickle, waitpid; mean of {repeat})")
+    walls = {"supervised": float("inf"), "in-process": float("inf")}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(repeat):  # alternating, so a change in the machine's load hits both
+            for label, env in (("supervised", "1"), ("in-process", "0")):
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "elevator_cosim.cli", "run",
+                                str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", f"{tmp}/{label}{k}", "--no-plot",
+                                "--set", "experiment.stop=0.01"], check=True, capture_output=True,
+                               env=dict(os.environ, ELEVCOSIM_SUPERVISE=env, PYTHONPATH=str(ROOT)))
+                walls[label] = min(walls[label], time.perf_counter() - t0)
+    for label, wall in walls.items():
+        print(f"run paper_fixed 10 steps, {label}: {wall:.3f} s wall (best of {repeat}, whole CLI process)")
+    print(f"  supervision adds {1e3 * (walls['supervised'] - walls['in-process']):+.1f} ms to a short run")
+
+
+def _kernel_without_box(folder: Path) -> Path:
+    """The kernel's source with every black-box store removed, compiled as the kernel is."""
+    from cosim import kernel
+
+    source = kernel.SOURCE.read_text()
+    stripped = re.sub(r"^\s*p->box->\w+ = [^;]+;\n", "", source, flags=re.M)
+    if stripped.count("p->box->") != 0 or stripped == source:
+        raise SystemExit("could not strip the black-box stores from the kernel source")
+    src = folder / "stepkernel_nobox.c"
+    src.write_text(stripped)
+    lib = folder / "stepkernel_nobox.so"
+    subprocess.run([kernel.c_compiler(), *kernel.CFLAGS, str(src), "-o", str(lib)], check=True)
+    return lib
+
+
+def _time_chain(system, steps: int) -> float:
+    from cosim.execution import Execution
+
+    with Execution(system) as ex:
+        t0 = time.perf_counter()
+        ex.run()
+        wall = time.perf_counter() - t0
+        if not ex.kernel_used:
+            raise SystemExit(f"the kernel did not run: {ex.kernel_reason}")
+    return wall / steps
+
+
+def black_box(steps: int, repeat: int) -> None:
+    import importlib.util
+
+    from cosim import kernel
+    from cosim.scenario import load_scenario
+    from cosim.system import resolve_system
+
+    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
+    builder = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(builder)
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu = builder.build_c_fmu(Path(tmp))
+        path = Path(tmp) / "chain.toml"
+        path.write_text(CHAIN.format(fmu=fmu, stop=steps * 1e-3))
+        system = resolve_system(load_scenario(path))
+        with_box = kernel.library()
+        plain = ctypes.CDLL(str(_kernel_without_box(Path(tmp))))
+        plain.sk_run.restype = ctypes.c_int
+        plain.sk_run.argtypes = with_box.run.argtypes
+        without_box = kernel.Library(Path("nobox"), plain.sk_run, with_box.run_held)
+        best = {"with box": float("inf"), "without box": float("inf")}
+        for _ in range(repeat):
+            for label, lib in (("with box", with_box), ("without box", without_box)):
+                kernel._LIBRARY[:] = [lib]
+                best[label] = min(best[label], _time_chain(system, steps))
+        kernel._LIBRARY[:] = [with_box]
+    for label, per_step in best.items():
+        print(f"kernel, 3 C FMUs (8 FMI calls/step), {label}: {per_step * 1e9:.1f} ns/step "
+              f"(best of {repeat} x {steps} steps)")
+    print(f"  black box: {best['with box'] / best['without box']:.3f} x, "
+          f"{(best['with box'] - best['without box']) * 1e9:+.1f} ns/step")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=200_000)
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args(argv)
+    startup(args.repeat)
+    black_box(args.steps, args.repeat)
+
+
+if __name__ == "__main__":
+    main()
