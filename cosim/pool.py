@@ -36,7 +36,7 @@ import threading
 from collections import OrderedDict
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from .execution import Interrupted, open_slave
 from .simulator import Simulator
@@ -134,6 +134,22 @@ class SlavePool:
             evicted = [self._idle.popitem(last=False)[1] for _ in range(len(self._idle) - self.max_idle)]
         for old in evicted:
             _close(old)
+
+    def warm(self, components: Sequence[ResolvedComponent], logging_on: bool = True) -> None:
+        """Have an idle instance of every component ready, opening one where none is idle.
+
+        For a supervisor that forks each run (``elevator_cosim.supervise``): the
+        child leases from its copy of the pool, so it gets an instance this
+        process opened once and never stepped, and this pool is never changed by a run.
+        """
+        for component in components:
+            key = pool_key(component, logging_on)
+            with self._lock:
+                if key is None or any(k[0] == key for k in self._idle):
+                    continue
+            lease = self(component, logging_on)
+            lease.__enter__()
+            lease.__exit__(None, None, None)
 
     # -- lifecycle ------------------------------------------------------------------------
 

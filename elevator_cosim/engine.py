@@ -23,6 +23,12 @@ FMUs once, and it takes the FMU instances from the process's
 in-process engine) unpacks and instantiates one FMU set per system layout and
 reuses it, reset with ``fmi2Reset``, across all its runs. An instance that
 failed, or an FMU that cannot reset, is replaced by a fresh one.
+
+:func:`run_one` runs each simulation in a supervised child process
+(:mod:`elevator_cosim.supervise`): an FMU that crashes (SIGSEGV) or hangs
+(``$ELEVCOSIM_HANG_TIMEOUT``) fails that run's row, with the component, FMI
+function and time in ``error``, and never kills a Dask worker; the process's
+pool is rebuilt after a failed run.
 """
 
 from __future__ import annotations
@@ -219,32 +225,61 @@ def simulate(scenario: str | Path, overrides: Sequence[str] = (), pool: Any = _W
         Where FMU instances come from: by default this process's :func:`worker_pool`;
         ``None`` opens fresh instances for this run only.
     """
-    from cosim.execution import Execution
+    factory = worker_pool() if pool is _WORKER_POOL else pool
+    return _execute(_resolve(scenario, overrides), factory)
+
+
+def _resolve(scenario: str | Path, overrides: Sequence[str]) -> Any:
     from cosim.scenario import apply_overrides, load_scenario
     from cosim.system import resolve_system
 
     loaded = load_scenario(scenario)
     if overrides:
         loaded = apply_overrides(loaded, list(overrides))
-    factory = worker_pool() if pool is _WORKER_POOL else pool
-    with Execution(resolve_system(loaded, cached_fmu_resolver), simulator_factory=factory) as execution:
+    return resolve_system(loaded, cached_fmu_resolver)
+
+
+def _execute(system: Any, factory: Any) -> pd.DataFrame:
+    from cosim.execution import Execution
+
+    with Execution(system, simulator_factory=factory) as execution:
         return execution.run()
 
 
+def _measured_run(system: Any, spec: RunSpec) -> tuple[pd.DataFrame | None, dict[str, float]]:
+    """One run and its metrics (in the supervised child): ``(frame if spec.record, metrics)``."""
+    frame = _execute(system, worker_pool())
+    metrics = signal_statistics(frame, spec.signals, spec.statistics, spec.ride, spec.speed)
+    return (frame if spec.record else None), metrics
+
+
 def run_one(spec: RunSpec) -> RunResult:
-    """Run ``spec``; a failure is returned as a row whose ``error`` says what went wrong."""
+    """Run ``spec`` in a supervised child process; a failure is returned as a row whose ``error`` says what went wrong.
+
+    The system is resolved and this process's pool warmed here (:meth:`cosim.pool.SlavePool.warm`),
+    so the child (:func:`elevator_cosim.supervise.supervised`) starts from idle instances;
+    a child that crashes (or hangs, with ``$ELEVCOSIM_HANG_TIMEOUT``) is this run's
+    ``error`` (``component cfd crashed (SIGSEGV) in fmi2DoStep at t = ...``), and the
+    pool is rebuilt after any failed run. The worker process itself never dies of an FMU.
+    """
+    from elevator_cosim.supervise import Crashed, supervised
+
     row: dict[str, Any] = dict(spec.labels)
     t0 = time.perf_counter()
     frame = None
     try:
-        frame = simulate(spec.scenario, spec.overrides)
-        row.update(signal_statistics(frame, spec.signals, spec.statistics, spec.ride, spec.speed))
+        system = _resolve(spec.scenario, spec.overrides)
+        worker_pool().warm(system.components)
+        frame, metrics = supervised(functools.partial(_measured_run, system, spec))
+        row.update(metrics)
         row["error"] = ""
     except Exception as exc:  # noqa: BLE001 -- a failed run is a result row, not the end of the ensemble
         log.warning("run %s failed: %s", spec.key, exc)
-        row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        text = exc.line() if isinstance(exc, Crashed) else f"{type(exc).__name__}: {exc}"
+        row["error"] = " ".join(text.split())
+        close_worker_pool()  # a failed run may leave an instance or its files unusable: fresh ones next
     row["wall_time_s"] = round(time.perf_counter() - t0, 6)
-    return RunResult(row, frame if spec.record else None)
+    return RunResult(row, frame)
 
 
 class Engine:

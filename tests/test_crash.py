@@ -245,3 +245,48 @@ def test_second_ctrl_c_kills_an_fmu_that_never_returns(tmp_path, builtin_fmus, c
     assert proc.returncode == 130, err
     assert "component cfd did not stop after the interrupt (killed) in fmi2DoStep at t = 0.200 s" in err
     assert len(pd.read_csv(tmp_path / "out" / "results.csv")) == 201
+
+
+# ----------------------------------------------------------------------------- ensembles
+
+
+def _crash_specs(tmp_path: Path, cfd: Path, hook: str = "crash_at") -> list:
+    from elevator_cosim.engine import RunSpec
+
+    path = scenario(tmp_path, cfd, hook, at=-1.0, stop=0.4)
+    return [RunSpec(labels=(("run", k),), scenario=str(path), signals=("cfd.F_hx",), statistics=("max_abs",),
+                    overrides=(f"cfd.{hook}={0.2 if k == 2 else -1.0}", f"cfd.rho={1.0 + 0.1 * k}"))
+            for k in range(4)]
+
+
+def _check_rows(rows: list[dict], what: str) -> None:
+    rows = sorted(rows, key=lambda r: r["run"])
+    assert [r["error"] == "" for r in rows] == [True, True, False, True], rows
+    assert f"component cfd {what}" in rows[2]["error"] and "in fmi2DoStep at t = 0.200 s" in rows[2]["error"]
+    assert all(r["cfd.F_hx.max_abs"] > 0 for r in rows if not r["error"])
+
+
+@pytest.mark.slow
+def test_in_process_ensemble_with_a_crash_and_a_hang(tmp_path, builtin_fmus, cfd_fmu, monkeypatch):
+    from elevator_cosim import engine as eng
+
+    _check_rows([r.row for r in eng.run_specs(_crash_specs(tmp_path, cfd_fmu), eng.Engine())], "crashed (SIGSEGV)")
+    monkeypatch.setenv(supervise.ENV_HANG, "1")
+    _check_rows([r.row for r in eng.run_specs(_crash_specs(tmp_path, cfd_fmu, "hang_at"), eng.Engine())], "hung")
+
+
+@pytest.mark.slow
+def test_crash_on_a_two_worker_cluster_is_one_row_and_no_worker_dies(tmp_path, builtin_fmus, cfd_fmu):
+    from elevator_cosim import engine as eng
+
+    specs = _crash_specs(tmp_path, cfd_fmu)
+    local = {r.row["run"]: r.row for r in eng.run_specs(specs, eng.Engine())}
+    with eng.Engine(workers=2) as engine:
+        before = engine.client.run(os.getpid)
+        rows = [r.row for r in eng.run_specs(specs, engine)]
+        after = engine.client.run(os.getpid)
+    _check_rows(rows, "crashed (SIGSEGV)")
+    assert before == after  # the same two worker processes: none was restarted
+    for row in rows:
+        if not row["error"]:
+            assert row["cfd.F_hx.max_abs"] == local[row["run"]]["cfd.F_hx.max_abs"]
