@@ -459,7 +459,8 @@ class FixedStepAlgorithm:
         for rt in self._rt:
             functions = getattr(rt.sim, "c_functions", lambda: None)()
             if functions is None:
-                raise _kernel.KernelUnavailable(f"{rt.name} is not an FMU slave with C functions")
+                why = getattr(rt.sim, "kernel_reason", None) or "is not an FMU slave with C functions"
+                raise _kernel.KernelUnavailable(f"{rt.name} {why}")
             units.append(_kernel.KernelUnit(
                 name=rt.name, functions=functions, input_refs=rt.wiring.input_refs,
                 output_refs=rt.wiring.output_refs, src_idx=rt.src_idx, factor=rt.factor, offset=rt.offset,

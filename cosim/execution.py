@@ -146,7 +146,12 @@ def wiring_of(system: ResolvedSystem) -> tuple[ComponentWiring, ...]:
 
 
 def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
-    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`."""
+    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`, or for
+    ``process = "separate"`` an :class:`~cosim.isolated.IsolatedSlave` (the FMU in its own process)."""
+    if component.process == "separate":
+        from .isolated import IsolatedSlave
+
+        return IsolatedSlave(component.path, component.name, component.description, logging_on=logging_on)
     return Slave(component.path, component.name, component.description, logging_on=logging_on)
 
 

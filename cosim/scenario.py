@@ -56,7 +56,8 @@ _TOP_KEYS = {"name", "description", "experiment", "components", "connections", "
 _EXPERIMENT_KEYS = {
     "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "tolerance",
 }
-_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters"}
+_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters", "process"}
+PROCESSES = ("same", "separate")
 _CONNECTION_KEYS = {"from", "to", "factor", "offset"}
 _OUTPUT_KEYS = {"variables", "interval"}
 _EVENT_KEYS = {"time", "target", "set", "bias"}
@@ -346,6 +347,10 @@ def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> Compone
         errs.add(f"{prefix}.step_multiple", f"must be an integer >= 1, got {step_multiple!r}",
                  **where, key="step_multiple")
         step_multiple = 1
+    process = data.get("process", "same")
+    if process not in PROCESSES:
+        errs.add(f"{prefix}.process", f"must be \"same\" or \"separate\", got {process!r}", **where, key="process")
+        process = "same"
     params = data.get("parameters", {})
     if not isinstance(params, dict):
         errs.add(f"{prefix}.parameters", "must be a table of variable = value", **where, key="parameters")
@@ -362,7 +367,7 @@ def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> Compone
         seen.add(name)
     if not valid_name:
         return None
-    return ComponentSpec(name=name, fmu=fmu, parameters=clean, step_multiple=step_multiple)
+    return ComponentSpec(name=name, fmu=fmu, parameters=clean, step_multiple=step_multiple, process=process)
 
 
 def _expand(text: str) -> list[str] | None:
@@ -765,6 +770,8 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
         if absolute_paths and fmu_scheme(fmu) is None:
             fmu = str(resolve_fmu(scenario, comp).resolve())
         entry: dict[str, Any] = {"name": comp.name, "fmu": fmu, "step_multiple": comp.step_multiple}
+        if comp.process != "same":
+            entry["process"] = comp.process
         if comp.parameters:
             entry["parameters"] = dict(comp.parameters)
         components.append(entry)

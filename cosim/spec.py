@@ -44,12 +44,16 @@ class ComponentSpec:
         Start values applied before initialization (parameters or inputs).
     step_multiple : int
         The component steps every ``step_multiple`` base steps (multi-rate).
+    process : {"same", "separate"}
+        ``"separate"``: the FMU runs in its own process (:mod:`cosim.isolated`), so its
+        crash fails the run instead of killing it.
     """
 
     name: str
     fmu: str
     parameters: dict[str, Value] = field(default_factory=dict)
     step_multiple: int = 1
+    process: str = "same"
 
 
 @dataclass

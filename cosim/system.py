@@ -74,6 +74,7 @@ class ResolvedComponent:
     step_multiple: int
     parameters: tuple[tuple[str, Value], ...]
     loop: int | None = None
+    process: str = "same"  # "separate": in its own process (cosim.isolated)
 
     @property
     def variables(self) -> dict[str, VariableInfo]:
@@ -278,7 +279,7 @@ def resolve_system(
     resolved.outputs = OutputSpec(variables=list(columns), interval=scenario.outputs.interval)
     components = tuple(
         ResolvedComponent(c.name, c.fmu, checker.paths[c.name], checker.models[c.name], int(c.step_multiple),
-                          tuple(parameters[c.name].items()), loop_of.get(c.name))
+                          tuple(parameters[c.name].items()), loop_of.get(c.name), c.process)
         for c in scenario.components
     )
     return ResolvedSystem(resolved, components, tuple(connections), tuple(columns), tuple(events), tuple(loops),

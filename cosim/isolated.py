@@ -1,0 +1,399 @@
+"""An FMU in its own process behind the :class:`~cosim.simulator.Simulator` interface.
+
+``process = "separate"`` on a scenario component (``run --isolate`` for every
+non-builtin FMU) makes :func:`cosim.execution.open_slave` return an
+:class:`IsolatedSlave`: entering it forks a server process that opens the FMU
+as an ordinary :class:`~cosim.slave.Slave`; the master's process never loads
+the FMU's library. A crash of the FMU (a segfault, an abort) kills only the
+server: the next call raises :class:`~cosim.errors.FMUError` naming the
+component, the FMI function in progress (from the server's
+:mod:`cosim.blackbox`) and the time, so the run fails as after an
+``fmi2Error``: its rows are kept and the other components are closed properly.
+
+Transport
+    Values go through shared memory: each bound reader and writer
+    (:meth:`IsolatedSlave.real_reader`, :meth:`IsolatedSlave.real_writer`) owns
+    a slice of one anonymous shared map. Calls go through a pipe pair: a fixed
+    header (operation, ``t``, ``h``, payload length) plus a pickled payload for
+    the rare calls (set-up, events, state). A writer only copies its values into
+    the map and marks them pending; the server applies pending writes before any
+    operation, and a step request runs ``setReal`` (pending), ``doStep`` and every
+    bound ``getReal`` into the map in one round trip, so the master's
+    set/step/get of one step cost one request. A reader whose values are not
+    fresh (a write or step came after its last read) asks the server.
+
+The compiled step kernel cannot call into another process; a system with an
+isolated component steps in the Python loop (``kernel_reason`` says why).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import mmap
+import os
+import pickle
+import signal
+import struct
+import sys
+from types import TracebackType
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import blackbox as _blackbox
+from .description import FMUDescription
+from .errors import FMUError
+
+log = logging.getLogger(__name__)
+
+_HEADER = struct.Struct("<Bddi")  # operation, t, h, payload bytes
+_REPLY = struct.Struct("<Bi")  # 0 ok / 1 raised, payload bytes
+_STEP, _READ, _CALL, _BIND_READ, _BIND_WRITE, _CLOSE = range(6)
+_OK, _RAISED = 0, 1
+#: why the compiled kernel does not step a system with an isolated component
+KERNEL_REASON = "runs in a separate process (process = \"separate\")"
+
+
+class IsolatedSlave:
+    """A :class:`~cosim.slave.Slave` in a forked server process (see the module docstring).
+
+    Parameters
+    ----------
+    fmu_path, name, description, logging_on
+        As for :class:`~cosim.slave.Slave`.
+    capacity : int, optional
+        float64 slots of the shared value map (default: room for every variable four times).
+    """
+
+    kernel_reason = KERNEL_REASON
+
+    def __init__(self, fmu_path: str | os.PathLike, name: str, description: FMUDescription, *,
+                 logging_on: bool = True, capacity: int | None = None) -> None:
+        self.path, self.name, self.description, self.logging_on = fmu_path, name, description, logging_on
+        self.capacity = int(capacity or max(256, 4 * len(description.variables)))
+        self.time: float | None = None
+        self.pid: int | None = None
+        self._dead: str | None = None
+        self._box = _blackbox.BlackBox()
+        self._map: mmap.mmap | None = None
+        self._values = np.empty(0)
+        self._flags = np.empty(0, dtype=np.uint8)
+        self._used = 0
+        self._n_bound = 0
+        self._to_server = self._from_server = -1
+
+    # -- lifecycle ------------------------------------------------------------------------
+
+    def __enter__(self) -> "IsolatedSlave":
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Fork the server and open the FMU there (its instantiation errors are raised here)."""
+        if self.pid is not None:
+            return
+        n_flags = 2 * 1024  # per binding: pending (writers), fresh (readers)
+        self._map = mmap.mmap(-1, 8 * self.capacity + n_flags)
+        self._values = np.frombuffer(self._map, dtype=np.float64, count=self.capacity)
+        self._flags = np.frombuffer(self._map, dtype=np.uint8, count=n_flags, offset=8 * self.capacity)
+        down_r, down_w = os.pipe()
+        up_r, up_w = os.pipe()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the server process
+            os.close(down_w)
+            os.close(up_r)
+            _serve(self, down_r, up_w)
+        os.close(down_r)
+        os.close(up_w)
+        self.pid, self._to_server, self._from_server = pid, down_w, up_r
+        self._request(_CALL, payload=("open", (), {}), function="instantiate")
+
+    def close(self) -> None:
+        """Terminate and free the FMU in the server, end the server (idempotent)."""
+        if self.pid is None:
+            return
+        try:
+            if self._dead is None:
+                self._request(_CLOSE, function="terminate")
+        except FMUError as exc:
+            log.warning("%s: %s", self.name, exc)
+        finally:
+            for fd in (self._to_server, self._from_server):
+                os.close(fd)
+            self._reap(block=True)
+            self.pid = None
+
+    @property
+    def healthy(self) -> bool:
+        """False once the server died or the FMU failed."""
+        return self._dead is None and (self.pid is None or self._call("healthy_value"))
+
+    @property
+    def can_get_and_set_state(self) -> bool:
+        return self.description.can_get_and_set_state
+
+    def c_functions(self) -> None:
+        """No C entry points: the FMU lives in another process (the kernel steps in Python)."""
+        return None
+
+    # -- the Simulator interface ----------------------------------------------------------
+
+    def setup_experiment(self, start: float, stop: float | None = None, tolerance: float | None = None) -> None:
+        self.time = start
+        self._call("setup_experiment", start, stop, tolerance)
+
+    def enter_initialization_mode(self) -> None:
+        self._call("enter_initialization_mode")
+
+    def exit_initialization_mode(self) -> None:
+        self._call("exit_initialization_mode")
+
+    def stepper(self) -> Callable[[float, float], None]:
+        """``step(t, h)``: pending writes, ``doStep`` and every bound read, in one request."""
+        request = self._request
+
+        def step(t: float, h: float) -> None:
+            request(_STEP, t, h, function="doStep")
+            self.time = t + h
+
+        return step
+
+    def do_step(self, t: float, h: float, no_set_prior: bool = True) -> None:
+        self._call("do_step", t, h, no_set_prior)
+        self.time = t + h
+
+    def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
+        """``read()``: the values the server put into this reader's slice (asked for if not fresh)."""
+        k, region = self._bind(_BIND_READ, refs)
+        flags, request = self._flags, self._request
+        slot = 1024 + k
+
+        def read() -> None:
+            if not flags[slot]:
+                request(_READ, float(k), function="getReal")
+            out[:] = region
+
+        return read
+
+    def real_writer(self, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
+        """``write()``: ``values`` into this writer's slice, applied by the server before its next operation."""
+        k, region = self._bind(_BIND_WRITE, refs)
+        flags = self._flags
+        fresh = flags[1024:]
+
+        def write() -> None:
+            region[:] = values
+            flags[k] = 1
+            fresh[:] = 0  # an input changed: every output may have
+
+        return write
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        self._flags[1024:] = 0
+        self._call("set_values", dict(values))
+
+    def get_values(self, names: Iterable[str]) -> dict[str, Any]:
+        return self._call("get_values", list(names))
+
+    def get_state(self) -> int:
+        """A token for ``fmi2GetFMUstate`` in the server."""
+        return self._call("get_state_token")
+
+    def set_state(self, state: int) -> None:
+        self._flags[1024:] = 0
+        self._call("set_state_token", state)
+
+    def free_state(self, state: int) -> None:
+        self._call("free_state_token", state)
+
+    # -- transport ------------------------------------------------------------------------
+
+    def _bind(self, op: int, refs: Sequence[int]) -> tuple[int, np.ndarray]:
+        n = len(refs)
+        if self._used + n > self.capacity or self._n_bound >= 1024:
+            raise FMUError(f"shared value map full ({self.capacity} values)", instance=self.name, function="bind")
+        start, k = self._used, self._n_bound
+        self._used += n
+        self._n_bound += 1
+        self._request(op, payload=(k, list(refs), start))
+        return k, self._values[start:start + n]
+
+    def _call(self, method: str, *args: Any) -> Any:
+        function = method.replace("_value", "").replace("_token", "")
+        return self._request(_CALL, payload=(method, args, {}), function=function)
+
+    def _request(self, op: int, t: float = 0.0, h: float = 0.0, payload: Any = None,
+                 function: str = "call") -> Any:
+        if self._dead is not None:
+            raise FMUError(self._dead, instance=self.name, function=function, time=self.time)
+        _blackbox.mark(self.name, "fmi2" + function[:1].upper() + function[1:], t if op == _STEP else self.time)
+        data = b"" if payload is None else pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            os.write(self._to_server, _HEADER.pack(op, t, h, len(data)) + data)
+            status, size = _REPLY.unpack(_read_exactly(self._from_server, _REPLY.size))
+            body = _read_exactly(self._from_server, size) if size else b""
+        except (OSError, EOFError):
+            raise self._crashed(function, t if op == _STEP else self.time) from None
+        if status == _RAISED:
+            raise pickle.loads(body)
+        return pickle.loads(body) if body else None
+
+    def _crashed(self, function: str, time: float | None) -> FMUError:
+        """The error for a server that died: signal, FMI function and time from its black box."""
+        how = self._reap(block=True)
+        record = self._box.record()
+        self._dead = f"the FMU's process {how}"
+        fmi = record.function[4:5].lower() + record.function[5:] if record.function else function
+        return FMUError(self._dead, instance=self.name, function=fmi,
+                        time=record.time if record.time is not None else time)
+
+    def _reap(self, block: bool) -> str:
+        if self.pid is None:
+            return "ended"
+        try:
+            _, status = os.waitpid(self.pid, 0 if block else os.WNOHANG)
+        except ChildProcessError:
+            return "ended"
+        if os.WIFSIGNALED(status):
+            return f"crashed ({signal.Signals(os.WTERMSIG(status)).name})"
+        return f"exited with status {os.waitstatus_to_exitcode(status)}"
+
+
+def _read_exactly(fd: int, n: int) -> bytes:
+    chunks, left = [], n
+    while left:
+        chunk = os.read(fd, left)
+        if not chunk:
+            raise EOFError
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
+
+
+# ----------------------------------------------------------------------------- the server
+
+
+class _Server:
+    """The FMU's side: a real Slave, its bound closures over the shared map, pending writes."""
+
+    def __init__(self, owner: IsolatedSlave) -> None:
+        from .slave import Slave
+
+        self.slave = Slave(owner.path, owner.name, owner.description, logging_on=owner.logging_on)
+        self.values, self.flags = owner._values, owner._flags
+        self.readers: list[Callable[[], None]] = []
+        self.writers: dict[int, Callable[[], None]] = {}
+        self.states: dict[int, Any] = {}
+
+    def flush_writes(self) -> None:
+        flags = self.flags
+        for k, write in self.writers.items():
+            if flags[k]:
+                flags[k] = 0
+                write()
+
+    def handle(self, op: int, t: float, h: float, payload: Any) -> Any:
+        self.flush_writes()
+        if op == _STEP:
+            self.step(t, h)
+            for k, read in enumerate(self.readers):
+                read()
+                self.flags[1024 + k] = 1
+            return None
+        if op == _READ:
+            k = int(t)
+            self.readers[k]()
+            self.flags[1024 + k] = 1
+            return None
+        if op in (_BIND_READ, _BIND_WRITE):
+            k, refs, start = payload
+            region = self.values[start:start + len(refs)]
+            if op == _BIND_READ:
+                while len(self.readers) <= k:
+                    self.readers.append(lambda: None)
+                self.readers[k] = self.slave.real_reader(refs, region)
+            else:
+                self.writers[k] = self.slave.real_writer(refs, region)
+            return None
+        method, args, kwargs = payload
+        return getattr(self, method)(*args, **kwargs)
+
+    # methods reached through _CALL
+    def open(self) -> None:
+        self.slave.open()
+        self.step = self.slave.stepper()
+
+    def healthy_value(self) -> bool:
+        return self.slave.healthy
+
+    def setup_experiment(self, *args: Any) -> None:
+        self.slave.setup_experiment(*args)
+
+    def enter_initialization_mode(self) -> None:
+        self.slave.enter_initialization_mode()
+
+    def exit_initialization_mode(self) -> None:
+        self.slave.exit_initialization_mode()
+
+    def do_step(self, *args: Any) -> None:
+        self.slave.do_step(*args)
+
+    def set_values(self, values: dict[str, Any]) -> None:
+        self.slave.set_values(values)
+
+    def get_values(self, names: list[str]) -> dict[str, Any]:
+        return self.slave.get_values(names)
+
+    def get_state_token(self) -> int:
+        state = self.slave.get_state()
+        self.states[id(state)] = state
+        return id(state)
+
+    def set_state_token(self, token: int) -> None:
+        self.slave.set_state(self.states[token])
+
+    def free_state_token(self, token: int) -> None:
+        self.slave.free_state(self.states.pop(token))
+
+
+def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma: no cover - server process
+    code = 0
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the master stops the run; the FMU finishes its call
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        try:
+            ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG: no orphaned FMU
+        except (OSError, AttributeError):
+            pass
+        _blackbox.activate(owner._box)
+        owner._box.register([owner.name])
+        server = _Server(owner)
+        while True:
+            op, t, h, size = _HEADER.unpack(_read_exactly(requests, _HEADER.size))
+            payload = pickle.loads(_read_exactly(requests, size)) if size else None
+            if op == _CLOSE:
+                server.slave.close()
+                os.write(replies, _REPLY.pack(_OK, 0))
+                break
+            try:
+                result = server.handle(op, t, h, payload)
+                body, status = (b"" if result is None else pickle.dumps(result)), _OK
+            except Exception as exc:  # noqa: BLE001 -- raised again in the master
+                exc.results = None
+                body, status = pickle.dumps(exc), _RAISED
+            os.write(replies, _REPLY.pack(status, len(body)) + body)
+    except EOFError:  # the master went away: close the FMU as well as we can
+        code = 0
+    except BaseException:  # noqa: BLE001
+        code = 70
+    finally:
+        os._exit(code)
+
+
+__all__ = ["IsolatedSlave", "KERNEL_REASON"]
