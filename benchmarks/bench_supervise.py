@@ -9,6 +9,10 @@
    two stores per call would show most) stepped by the kernel built from
    ``cosim/_stepkernel.c`` as it is, and by the same source with the black-box
    stores deleted; steps per second of both, alternating, best of ``--repeat``.
+3. An isolated FMU (``process = "separate"``, :mod:`cosim.isolated`): the same
+   chain in the Python loop with ``c2`` in this process and in its own process;
+   the difference per step is the cost of one isolated FMU (setReal, doStep and
+   getReal through shared memory and one pipe round trip).
 
 Usage::
 
@@ -45,6 +49,7 @@ fmu = "{fmu}"
 [[components]]
 name = "c2"
 fmu = "{fmu}"
+process = "{process}"
 [[components]]
 name = "c3"
 fmu = "{fmu}"
@@ -93,32 +98,27 @@ def _kernel_without_box(folder: Path) -> Path:
     return lib
 
 
-def _time_chain(system, steps: int) -> float:
+def _time_chain(system, steps: int, kernel: bool = True) -> float:
     from cosim.execution import Execution
 
-    with Execution(system) as ex:
+    with Execution(system, kernel=kernel) as ex:
         t0 = time.perf_counter()
         ex.run()
         wall = time.perf_counter() - t0
-        if not ex.kernel_used:
+        if kernel and not ex.kernel_used:
             raise SystemExit(f"the kernel did not run: {ex.kernel_reason}")
     return wall / steps
 
 
 def black_box(steps: int, repeat: int) -> None:
-    import importlib.util
-
     from cosim import kernel
     from cosim.scenario import load_scenario
     from cosim.system import resolve_system
 
-    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
-    builder = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(builder)
     with tempfile.TemporaryDirectory() as tmp:
-        fmu = builder.build_c_fmu(Path(tmp))
+        fmu = _c_fmu(Path(tmp))
         path = Path(tmp) / "chain.toml"
-        path.write_text(CHAIN.format(fmu=fmu, stop=steps * 1e-3))
+        path.write_text(CHAIN.format(fmu=fmu, stop=steps * 1e-3, process="same"))
         system = resolve_system(load_scenario(path))
         with_box = kernel.library()
         plain = ctypes.CDLL(str(_kernel_without_box(Path(tmp))))
@@ -138,13 +138,48 @@ def black_box(steps: int, repeat: int) -> None:
           f"{(best['with box'] - best['without box']) * 1e9:+.1f} ns/step")
 
 
+def isolated(steps: int, repeat: int) -> None:
+    from cosim.scenario import load_scenario
+    from cosim.system import resolve_system
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu = _c_fmu(Path(tmp))
+        systems = {}
+        for process in ("same", "separate"):
+            path = Path(tmp) / f"chain_{process}.toml"
+            path.write_text(CHAIN.format(fmu=fmu, stop=steps * 1e-3, process=process))
+            systems[process] = resolve_system(load_scenario(path))
+        best = {"same": float("inf"), "separate": float("inf")}
+        for _ in range(repeat):
+            for process, system in systems.items():
+                best[process] = min(best[process], _time_chain(system, steps, kernel=False))
+    for process, per_step in best.items():
+        print(f"Python loop, 3 C FMUs, c2 process = {process!r}: {per_step * 1e6:.2f} us/step "
+              f"(best of {repeat} x {steps} steps)")
+    print(f"  one isolated FMU costs {(best['separate'] - best['same']) * 1e6:+.2f} us per step")
+
+
+def _c_fmu(folder: Path) -> Path:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("c_fmu_build", ROOT / "tests" / "c_fmu" / "build.py")
+    builder = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(builder)
+    return builder.build_c_fmu(folder)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--only", choices=("startup", "blackbox", "isolated"), default=None)
     args = parser.parse_args(argv)
-    startup(args.repeat)
-    black_box(args.steps, args.repeat)
+    if args.only in (None, "startup"):
+        startup(args.repeat)
+    if args.only in (None, "blackbox"):
+        black_box(args.steps, args.repeat)
+    if args.only in (None, "isolated"):
+        isolated(args.steps // 4, args.repeat)
 
 
 if __name__ == "__main__":

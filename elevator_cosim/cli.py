@@ -109,8 +109,12 @@ def _limits(args: argparse.Namespace) -> Any:
 
 
 @contextlib.contextmanager
-def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = None) -> Iterator[Any]:
+def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = None,
+                isolate: bool = False) -> Iterator[Any]:
     """Load (``.toml``, or ``.ssp`` extracted to a temp dir), override and resolve a scenario.
+
+    ``isolate``: every component whose FMU is not ``builtin:`` runs in its own
+    process (``process = "separate"``, see :mod:`cosim.isolated`).
 
     Yields
     ------
@@ -135,6 +139,12 @@ def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = N
             scenario = load_scenario(path)
         if overrides:
             scenario = apply_overrides(scenario, overrides)
+        if isolate:
+            from cosim.scenario import fmu_scheme
+
+            for comp in scenario.components:
+                if (fmu_scheme(comp.fmu) or ("",))[0] != "builtin":
+                    comp.process = "separate"
         yield resolve_system(scenario, fmu_resolver, limits=limits)
 
 
@@ -433,9 +443,10 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,
-                 plot: bool = False, limits: Any = None, hang_timeout: float | None = None) -> RunOutcome:
+                 plot: bool = False, limits: Any = None, hang_timeout: float | None = None,
+                 isolate: bool = False) -> RunOutcome:
     """Load, resolve, run and write the artefacts of one scenario file (see :func:`run_system`)."""
-    with open_system(path, overrides, limits) as system:
+    with open_system(path, overrides, limits, isolate) as system:
         out = out_dir if out_dir is not None else Path("results") / system.name
         return run_system(system, path, out, overrides, show_progress, plot, hang_timeout)
 
@@ -466,6 +477,8 @@ def _run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plot", action="store_true", help="do not draw results.png")
     p.add_argument("--hang-timeout", type=float, default=None, metavar="SECONDS",
                    help="fail the run when no FMI call returns for this long (default: never)")
+    p.add_argument("--isolate", action="store_true",
+                   help="run every non-builtin FMU in its own process (a crash there fails the run cleanly)")
 
 
 @command("run", "run a scenario and write results.csv, results.png, scenario.toml, manifest.json",
@@ -473,7 +486,8 @@ def _run_args(p: argparse.ArgumentParser) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     """``run SCENARIO``."""
     outcome = run_scenario(Path(args.scenario), args.output, args.set or [], _show_progress(args),
-                           plot=not args.no_plot, limits=_limits(args), hang_timeout=args.hang_timeout)
+                           plot=not args.no_plot, limits=_limits(args), hang_timeout=args.hang_timeout,
+                           isolate=args.isolate)
     rows = 0 if outcome.results is None else len(outcome.results)
     print(f"results in {outcome.out_dir} ({rows} rows, {outcome.wall_time:.3f} s wall)")
     if outcome.figure is not None:

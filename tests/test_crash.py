@@ -290,3 +290,53 @@ def test_crash_on_a_two_worker_cluster_is_one_row_and_no_worker_dies(tmp_path, b
     for row in rows:
         if not row["error"]:
             assert row["cfd.F_hx.max_abs"] == local[row["run"]]["cfd.F_hx.max_abs"]
+
+
+# ----------------------------------------------------------------------------- isolated FMUs
+
+
+def isolated(tmp_path: Path, cfd: Path, hook: str = "crash_at", at: float = 0.3) -> Path:
+    path = scenario(tmp_path, cfd, hook, at)
+    path.write_text(path.read_text().replace('fmu = "' + str(cfd) + '"\n', f'fmu = "{cfd}"\nprocess = "separate"\n'))
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["process", "--isolate"])
+def test_crash_of_an_isolated_fmu_is_an_ordinary_failed_run(tmp_path, capsys, builtin_fmus, cfd_fmu, how):
+    path = isolated(tmp_path, cfd_fmu) if how == "process" else scenario(tmp_path, cfd_fmu)
+    extra = ["--isolate"] if how == "--isolate" else []
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", str(path), "-o", str(out), "--no-plot", "--no-progress", *extra)
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "run failed: cfd.doStep at t=0.3 s: the FMU's process crashed (SIGSEGV)" in last
+    assert "Traceback" not in err
+    m = manifest(out)
+    assert m["status"].startswith("failed: cfd.doStep at t=0.3 s") and m["rows"] == 301
+    assert m["master_loop"] == {"step_kernel": False, "reason": 'cfd runs in a separate process (process = "separate")'}
+
+
+@pytest.mark.slow
+def test_isolated_fmu_gives_the_same_bits(tmp_path, capsys, builtin_fmus, cfd_fmu):
+    same, separate = tmp_path / "same", tmp_path / "separate"
+    assert cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, at=-1.0)), "-o", str(same), "--no-plot")[0] == 0
+    code, _, err = cli(capsys, "run", str(isolated(tmp_path, cfd_fmu, at=-1.0)), "-o", str(separate), "--no-plot")
+    assert code == 0, err
+    assert (same / "results.csv").read_bytes() == (separate / "results.csv").read_bytes()
+    assert 'process = "separate"' in (separate / "scenario.toml").read_text()
+
+
+@pytest.mark.slow
+def test_hang_in_an_isolated_fmu_is_named(tmp_path, capsys, builtin_fmus, cfd_fmu):
+    code, _, err = cli(capsys, "run", str(isolated(tmp_path, cfd_fmu, "hang_at")), "-o", str(tmp_path / "out"),
+                       "--no-plot", "--no-progress", "--hang-timeout", "1")
+    assert code == 1, err
+    assert "component cfd hung (no FMI call returned for 1 s; killed) in fmi2DoStep at t = 0.300 s" in err
+
+
+def test_process_must_be_same_or_separate(tmp_path, capsys, cfd_fmu):
+    path = scenario(tmp_path, cfd_fmu)
+    path.write_text(path.read_text().replace('fmu = "' + str(cfd_fmu) + '"\n', f'fmu = "{cfd_fmu}"\nprocess = "own"\n'))
+    code, _, err = cli(capsys, "validate", str(path))
+    assert code == 2 and "process" in err and "separate" in err
