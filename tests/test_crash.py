@@ -19,39 +19,19 @@ import pandas as pd
 import pytest
 
 from cosim import blackbox
-from elevator_cosim.cli import main
 from elevator_cosim import supervise
+from test_cli import FAILING, cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SCENARIO = """\
-name = "crashing"
-[experiment]
-stop = {stop}
-step = 1e-3
-[[components]]
-name = "aero"
-fmu = "builtin:AeroLoad"
-[[components]]
-name = "cfd"
-fmu = "{cfd}"
-[components.parameters]
-{hook} = {at}
-[connections]
-"aero.v" = "cfd.v"
-"""
+# test_cli's failing aero -> cfd system, with the crash or hang hook instead of fail_at
+SCENARIO = FAILING.replace("stop = 1.0", "stop = {stop}").replace("fail_at = 0.3", "{hook} = {at}")
 
 
 def scenario(tmp_path: Path, cfd: Path, hook: str = "crash_at", at: float = 0.3, stop: float = 1.0) -> Path:
     path = tmp_path / f"{hook}.toml"
     path.write_text(SCENARIO.format(cfd=cfd, hook=hook, at=at, stop=stop))
     return path
-
-
-def cli(capsys, *args: str) -> tuple[int, str, str]:
-    code = main(list(args))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def spawn(*args: str, cwd: Path) -> subprocess.Popen:
