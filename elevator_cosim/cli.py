@@ -437,8 +437,9 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
     if figure is not None:
         figure = out / figure.name
     if late_interrupt.is_set() and error is None:
-        raise CliError(f"interrupted after the run had completed; its results are complete in {out}",
-                       EXIT_INTERRUPTED)
+        terminated = getattr(late_interrupt, "signum", signal.SIGINT) == signal.SIGTERM
+        raise CliError(f"{'terminated' if terminated else 'interrupted'} after the run had completed; its results "
+                       f"are complete in {out}", EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
     return RunOutcome(out, results, wall, error, summarize(results), figure)
 
 
