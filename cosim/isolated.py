@@ -29,6 +29,7 @@ isolated component steps in the Python loop (``kernel_reason`` says why).
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import logging
 import mmap
 import os
@@ -51,6 +52,8 @@ _HEADER = struct.Struct("<Bddi")  # operation, t, h, payload bytes
 _REPLY = struct.Struct("<Bi")  # 0 ok / 1 raised, payload bytes
 _STEP, _READ, _CALL, _BIND_READ, _BIND_WRITE, _CLOSE = range(6)
 _OK, _RAISED = 0, 1
+_OK_REPLY = _REPLY.pack(_OK, 0)
+_MAX_BINDINGS = 1024
 #: why the compiled kernel does not step a system with an isolated component
 KERNEL_REASON = "runs in a separate process (process = \"separate\")"
 
@@ -78,7 +81,10 @@ class IsolatedSlave:
         self._box = _blackbox.BlackBox()
         self._map: mmap.mmap | None = None
         self._values = np.empty(0)
-        self._flags = np.empty(0, dtype=np.uint8)
+        self._pending: memoryview | None = None  # per writer: 1 = values waiting for the server
+        self._epoch = 0  # bumped by every write, set or step: outputs may have changed
+        self._fresh_epoch = 0  # the epoch in which the last step refreshed every reader
+        self._read_epoch: dict[int, int] = {}  # per reader (binding index): the epoch of its last own read
         self._used = 0
         self._n_bound = 0
         self._to_server = self._from_server = -1
@@ -97,10 +103,9 @@ class IsolatedSlave:
         """Fork the server and open the FMU there (its instantiation errors are raised here)."""
         if self.pid is not None:
             return
-        n_flags = 2 * 1024  # per binding: pending (writers), fresh (readers)
-        self._map = mmap.mmap(-1, 8 * self.capacity + n_flags)
+        self._map = mmap.mmap(-1, 8 * self.capacity + _MAX_BINDINGS)
         self._values = np.frombuffer(self._map, dtype=np.float64, count=self.capacity)
-        self._flags = np.frombuffer(self._map, dtype=np.uint8, count=n_flags, offset=8 * self.capacity)
+        self._pending = memoryview(self._map)[8 * self.capacity:]
         down_r, down_w = os.pipe()
         up_r, up_w = os.pipe()
         sys.stderr.flush()
@@ -156,10 +161,24 @@ class IsolatedSlave:
 
     def stepper(self) -> Callable[[float, float], None]:
         """``step(t, h)``: pending writes, ``doStep`` and every bound read, in one request."""
-        request = self._request
+        write, read, pack = os.write, os.read, _HEADER.pack
+        box = _blackbox.active()
+        mark = None if box is None else _blackbox.marked(lambda t, h: None, self, "fmi2DoStep", timed=True)
 
         def step(t: float, h: float) -> None:
-            request(_STEP, t, h, function="doStep")
+            if mark is not None:
+                mark(t, h)
+            if self._dead is not None:
+                raise FMUError(self._dead, instance=self.name, function="doStep", time=t)
+            try:
+                write(self._to_server, pack(_STEP, t, h, 0))
+                reply = read(self._from_server, _REPLY.size)
+            except OSError:
+                raise self._crashed("doStep", t) from None
+            if reply != _OK_REPLY:
+                self._reply(reply, "doStep", t)
+            self._epoch += 1
+            self._fresh_epoch = self._epoch
             self.time = t + h
 
         return step
@@ -171,12 +190,14 @@ class IsolatedSlave:
     def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
         """``read()``: the values the server put into this reader's slice (asked for if not fresh)."""
         k, region = self._bind(_BIND_READ, refs)
-        flags, request = self._flags, self._request
-        slot = 1024 + k
+        request, seen = self._request, self._read_epoch
+        seen[k] = -1
 
         def read() -> None:
-            if not flags[slot]:
+            epoch = self._epoch
+            if self._fresh_epoch != epoch and seen[k] != epoch:
                 request(_READ, float(k), function="getReal")
+                seen[k] = epoch
             out[:] = region
 
         return read
@@ -184,18 +205,17 @@ class IsolatedSlave:
     def real_writer(self, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
         """``write()``: ``values`` into this writer's slice, applied by the server before its next operation."""
         k, region = self._bind(_BIND_WRITE, refs)
-        flags = self._flags
-        fresh = flags[1024:]
+        pending = self._pending
 
         def write() -> None:
             region[:] = values
-            flags[k] = 1
-            fresh[:] = 0  # an input changed: every output may have
+            pending[k] = 1
+            self._epoch += 1  # an input changed: every output may have
 
         return write
 
     def set_values(self, values: Mapping[str, Any]) -> None:
-        self._flags[1024:] = 0
+        self._epoch += 1
         self._call("set_values", dict(values))
 
     def get_values(self, names: Iterable[str]) -> dict[str, Any]:
@@ -206,7 +226,7 @@ class IsolatedSlave:
         return self._call("get_state_token")
 
     def set_state(self, state: int) -> None:
-        self._flags[1024:] = 0
+        self._epoch += 1
         self._call("set_state_token", state)
 
     def free_state(self, state: int) -> None:
@@ -216,7 +236,7 @@ class IsolatedSlave:
 
     def _bind(self, op: int, refs: Sequence[int]) -> tuple[int, np.ndarray]:
         n = len(refs)
-        if self._used + n > self.capacity or self._n_bound >= 1024:
+        if self._used + n > self.capacity or self._n_bound >= _MAX_BINDINGS:
             raise FMUError(f"shared value map full ({self.capacity} values)", instance=self.name, function="bind")
         start, k = self._used, self._n_bound
         self._used += n
@@ -236,10 +256,20 @@ class IsolatedSlave:
         data = b"" if payload is None else pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             os.write(self._to_server, _HEADER.pack(op, t, h, len(data)) + data)
-            status, size = _REPLY.unpack(_read_exactly(self._from_server, _REPLY.size))
+            reply = os.read(self._from_server, _REPLY.size)
+        except OSError:
+            raise self._crashed(function, self.time) from None
+        return self._reply(reply, function, self.time)
+
+    def _reply(self, reply: bytes, function: str, time: float | None) -> Any:
+        """The rest of a reply whose first bytes are ``reply``: its value, or raise its exception."""
+        try:
+            if len(reply) < _REPLY.size:
+                reply += _read_exactly(self._from_server, _REPLY.size - len(reply))
+            status, size = _REPLY.unpack(reply)
             body = _read_exactly(self._from_server, size) if size else b""
         except (OSError, EOFError):
-            raise self._crashed(function, t if op == _STEP else self.time) from None
+            raise self._crashed(function, time) from None
         if status == _RAISED:
             raise pickle.loads(body)
         return pickle.loads(body) if body else None
@@ -286,30 +316,27 @@ class _Server:
         from .slave import Slave
 
         self.slave = Slave(owner.path, owner.name, owner.description, logging_on=owner.logging_on)
-        self.values, self.flags = owner._values, owner._flags
+        self.values, self.pending = owner._values, owner._pending
         self.readers: list[Callable[[], None]] = []
-        self.writers: dict[int, Callable[[], None]] = {}
+        self.writers: list[tuple[int, Callable[[], None]]] = []
         self.states: dict[int, Any] = {}
 
     def flush_writes(self) -> None:
-        flags = self.flags
-        for k, write in self.writers.items():
-            if flags[k]:
-                flags[k] = 0
+        pending = self.pending
+        for k, write in self.writers:
+            if pending[k]:
+                pending[k] = 0
                 write()
 
     def handle(self, op: int, t: float, h: float, payload: Any) -> Any:
         self.flush_writes()
         if op == _STEP:
             self.step(t, h)
-            for k, read in enumerate(self.readers):
+            for read in self.readers:
                 read()
-                self.flags[1024 + k] = 1
             return None
         if op == _READ:
-            k = int(t)
-            self.readers[k]()
-            self.flags[1024 + k] = 1
+            self.readers[int(t)]()
             return None
         if op in (_BIND_READ, _BIND_WRITE):
             k, refs, start = payload
@@ -319,7 +346,7 @@ class _Server:
                     self.readers.append(lambda: None)
                 self.readers[k] = self.slave.real_reader(refs, region)
             else:
-                self.writers[k] = self.slave.real_writer(refs, region)
+                self.writers.append((k, self.slave.real_writer(refs, region)))
             return None
         method, args, kwargs = payload
         return getattr(self, method)(*args, **kwargs)
@@ -367,6 +394,8 @@ def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the master stops the run; the FMU finishes its call
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if faulthandler.is_enabled():
+            faulthandler.disable()  # the master reports the crash; no traceback dump on the way
         try:
             ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG: no orphaned FMU
         except (OSError, AttributeError):
@@ -375,7 +404,10 @@ def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma
         owner._box.register([owner.name])
         server = _Server(owner)
         while True:
-            op, t, h, size = _HEADER.unpack(_read_exactly(requests, _HEADER.size))
+            head = os.read(requests, _HEADER.size)
+            if len(head) < _HEADER.size:
+                head += _read_exactly(requests, _HEADER.size - len(head))
+            op, t, h, size = _HEADER.unpack(head)
             payload = pickle.loads(_read_exactly(requests, size)) if size else None
             if op == _CLOSE:
                 server.slave.close()

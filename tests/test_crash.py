@@ -320,3 +320,35 @@ def test_process_must_be_same_or_separate(tmp_path, capsys, cfd_fmu):
     path.write_text(path.read_text().replace('fmu = "' + str(cfd_fmu) + '"\n', f'fmu = "{cfd_fmu}"\nprocess = "own"\n'))
     code, _, err = cli(capsys, "validate", str(path))
     assert code == 2 and "process" in err and "separate" in err
+
+
+@pytest.mark.slow
+def test_isolated_slave_behind_the_simulator_interface(cfd_fmu):
+    from cosim.description import describe
+    from cosim.errors import FMUError
+    from cosim.isolated import IsolatedSlave
+    from cosim.simulator import Simulator
+
+    with IsolatedSlave(cfd_fmu, "cfd", describe(cfd_fmu)) as sim:
+        assert isinstance(sim, Simulator) and sim.c_functions() is None and sim.pid != os.getpid()
+        sim.setup_experiment(0.0, 1.0)
+        sim.set_values({"rho": 2.0, "v": 3.0})
+        sim.enter_initialization_mode()
+        sim.exit_initialization_mode()
+        out, v = np.zeros(2), np.array([4.0])
+        read = sim.real_reader([8, 9], out)  # F_hx, C_hx
+        write = sim.real_writer([7], v)
+        read()  # no step yet: the server is asked
+        assert out[0] == pytest.approx(0.5 * out[1] * 2.0 * 9.0 * 3.8)
+        write()
+        read()  # a write makes the outputs stale: asked again, after the pending write
+        assert out[0] == pytest.approx(0.5 * out[1] * 2.0 * 16.0 * 3.8)
+        sim.stepper()(0.0, 0.1)
+        assert sim.get_values(["v", "rho"]) == {"v": 4.0, "rho": 2.0} and sim.time == pytest.approx(0.1)
+        with pytest.raises(ValueError, match="no variable 'nope'"):
+            sim.set_values({"nope": 1.0})
+        sim.set_values({"crash_at": 0.0})
+        with pytest.raises(FMUError, match=r"cfd.doStep at t=0.1 s: the FMU's process crashed \(SIGSEGV\)"):
+            sim.stepper()(0.1, 0.1)
+        assert not sim.healthy
+    assert sim.pid is None
