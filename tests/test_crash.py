@@ -179,7 +179,7 @@ def test_kill_9_of_everything_leaves_the_rows_and_the_next_run_names_them(tmp_pa
     proc = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
                  "--set", "experiment.stop=600", cwd=tmp_path)
     folder = staged_rows(tmp_path, at_least=50)
-    announced = proc.stderr.readline()
+    announced = next(line for line in proc.stderr if "rows go to" in line)
     assert str(folder) in announced  # the run said at its start where the rows go
     pids = [proc.pid, *children(proc.pid)]
     for pid in pids:
@@ -216,8 +216,8 @@ def test_ctrl_c_reaches_the_child_once_and_stops_it_cleanly(tmp_path, builtin_fm
 def test_second_ctrl_c_kills_an_fmu_that_never_returns(tmp_path, builtin_fmus, cfd_fmu):
     proc = spawn("run", str(scenario(tmp_path, cfd_fmu, "hang_at", at=0.2)), "-o", "out", "--no-plot",
                  cwd=tmp_path)
-    staged_rows(tmp_path, at_least=150)
-    time.sleep(1.0)  # in the hang by now
+    staged_rows(tmp_path, at_least=201)  # every row before the hang is on disk: the FMU hangs now
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
