@@ -80,6 +80,7 @@ def test_black_box_decodes_kernel_and_python_records():
     assert box.head() != before and box.record().where() == "in fmi2SetReal at t = 0.500 s"
 
 
+@pytest.mark.slow
 def test_the_box_is_shared_with_a_forked_child():
     box = blackbox.BlackBox()
     box.register(["a"], 0.0, 0.1)
