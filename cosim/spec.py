@@ -69,6 +69,9 @@ class ComponentSpec:
     tolerance : float or None
         Relative tolerance passed to ``fmi2SetupExperiment`` (an FMU's internal
         solver); ``None``: the FMU's ``DefaultExperiment`` tolerance, if it declares one.
+    process : {"same", "separate"}
+        ``"separate"``: the FMU runs in its own process (:mod:`cosim.isolated`), so its
+        crash fails the run instead of killing it.
     """
 
     name: str
@@ -76,6 +79,7 @@ class ComponentSpec:
     parameters: dict[str, Value] = field(default_factory=dict)
     step_multiple: int = 1
     tolerance: float | None = None
+    process: str = "same"
 
 
 @dataclass

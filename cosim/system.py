@@ -86,6 +86,7 @@ class ResolvedComponent:
     loop: int | None = None
     tolerance: float | None = None
     restarts: tuple[tuple[str, Value], ...] = ()
+    process: str = "same"  # "separate": in its own process (cosim.isolated)
 
     @property
     def variables(self) -> dict[str, VariableInfo]:
@@ -295,7 +296,8 @@ def resolve_system(
         ResolvedComponent(c.name, c.fmu, checker.paths[c.name], checker.models[c.name], int(c.step_multiple),
                           tuple(parameters[c.name].items()), loop_of.get(c.name),
                           c.tolerance if c.tolerance is not None else checker.models[c.name].default_tolerance,
-                          _restarts(c.name, parameters[c.name], checker.models[c.name], driven))
+                          _restarts(c.name, parameters[c.name], checker.models[c.name], driven),
+                          process=c.process)
         for c in scenario.components
     )
     return ResolvedSystem(resolved, components, tuple(connections), tuple(columns), tuple(events), tuple(loops),
