@@ -1,6 +1,6 @@
 /*
  * elevator-cosim step kernel: the master's fixed-step loop over FMI 2.0 co-simulation
- * slaves, for a block of base steps, in C.
+ * slaves (and FMI 3.0 ones through the adapters at the end), for a block of base steps, in C.
  *
  * The Python master (cosim/algorithm.py, cosim/execution.py) lays out a "value space"
  * (float64: fetched outputs, then connected inputs), resolves every slave's
@@ -264,6 +264,104 @@ int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) 
     return SK_DONE;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * FMI 3.0 slaves (cosim/slave3.py): adapters with the fmi2 signatures above, so the loop is the
+ * same for both versions. A component's "component" pointer is then an sk_fmi3 and its function
+ * pointers are these adapters, each making exactly one FMI 3.0 call (the Python loop's call):
+ * fmi3DoStep (noSetFMUStatePriorToCurrentPoint as given; terminateSimulation or earlyReturn set
+ * adds SK3_STOP to the status, for the Python side to raise), fmi3Get/SetFloat64, Int32 and
+ * Boolean of scalars (nValues = nValueReferences). Booleans (C bool) go through x->bools.
+ */
+#include <stdbool.h>
+
+enum { SK3_STOP = 16 };
+
+typedef int (*sk3_do_step_fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
+typedef int (*sk3_get_f64_fn)(void *, const sk_vr *, size_t, double *, size_t);
+typedef int (*sk3_set_f64_fn)(void *, const sk_vr *, size_t, const double *, size_t);
+typedef int (*sk3_get_i32_fn)(void *, const sk_vr *, size_t, int32_t *, size_t);
+typedef int (*sk3_set_i32_fn)(void *, const sk_vr *, size_t, const int32_t *, size_t);
+typedef int (*sk3_get_bool_fn)(void *, const sk_vr *, size_t, bool *, size_t);
+typedef int (*sk3_set_bool_fn)(void *, const sk_vr *, size_t, const bool *, size_t);
+
+/* Mirrored by cosim.slave3._Adapter. */
+typedef struct {
+    void *instance;
+    sk3_do_step_fn do_step;
+    sk3_get_f64_fn get_float64;
+    sk3_set_f64_fn set_float64;
+    sk3_get_i32_fn get_int32;
+    sk3_set_i32_fn set_int32;
+    sk3_get_bool_fn get_boolean;
+    sk3_set_bool_fn set_boolean;
+    bool *bools;             /* n_bools scratch Booleans */
+    int64_t n_bools;
+    int64_t terminate;       /* the last fmi3DoStep's terminateSimulation */
+    int64_t early_return;    /* ... and earlyReturn */
+    double last_successful_time;
+} sk_fmi3;
+
+static int sk3_do_step(void *a, double t, double h, int no_set_prior) {
+    sk_fmi3 *x = a;
+    bool event = false, terminate = false, early = false;
+    double last = t + h;
+    int status = x->do_step(x->instance, t, h, no_set_prior != 0, &event, &terminate, &early, &last);
+    x->terminate = terminate;
+    x->early_return = early;
+    x->last_successful_time = last;
+    return (status <= SK_WARNING && (terminate || early)) ? status | SK3_STOP : status;
+}
+
+static int sk3_get_real(void *a, const sk_vr *vr, size_t n, double *v) {
+    sk_fmi3 *x = a;
+    return x->get_float64(x->instance, vr, n, v, n);
+}
+
+static int sk3_set_real(void *a, const sk_vr *vr, size_t n, const double *v) {
+    sk_fmi3 *x = a;
+    return x->set_float64(x->instance, vr, n, v, n);
+}
+
+static int sk3_get_int(void *a, const sk_vr *vr, size_t n, int *v) {
+    sk_fmi3 *x = a;
+    return x->get_int32(x->instance, vr, n, (int32_t *)v, n);
+}
+
+static int sk3_set_int(void *a, const sk_vr *vr, size_t n, const int *v) {
+    sk_fmi3 *x = a;
+    return x->set_int32(x->instance, vr, n, (const int32_t *)v, n);
+}
+
+static int sk3_get_bool(void *a, const sk_vr *vr, size_t n, int *v) {
+    sk_fmi3 *x = a;
+    if ((int64_t)n > x->n_bools) return 3; /* fmi3Error: never with the Python side's sizing */
+    int status = x->get_boolean(x->instance, vr, n, x->bools, n);
+    for (size_t k = 0; k < n; ++k) v[k] = x->bools[k] ? 1 : 0;
+    return status;
+}
+
+static int sk3_set_bool(void *a, const sk_vr *vr, size_t n, const int *v) {
+    sk_fmi3 *x = a;
+    if ((int64_t)n > x->n_bools) return 3;
+    for (size_t k = 0; k < n; ++k) x->bools[k] = v[k] != 0;
+    return x->set_boolean(x->instance, vr, n, x->bools, n);
+}
+
+/* The adapters' addresses: 0 doStep, 1 getReal, 2 setReal, 3 getInteger, 4 setInteger,
+   5 getBoolean, 6 setBoolean. */
+void *sk3_adapter(int which) {
+    switch (which) {
+    case 0: return (void *)sk3_do_step;
+    case 1: return (void *)sk3_get_real;
+    case 2: return (void *)sk3_set_real;
+    case 3: return (void *)sk3_get_int;
+    case 4: return (void *)sk3_set_int;
+    case 5: return (void *)sk3_get_bool;
+    case 6: return (void *)sk3_set_bool;
+    default: return NULL;
+    }
+}
+
 /* The size of the structs, so the Python side can check its mirror. */
 int64_t sk_sizeof(int which) {
     switch (which) {
@@ -271,6 +369,7 @@ int64_t sk_sizeof(int which) {
     case 1: return (int64_t)sizeof(sk_op);
     case 2: return (int64_t)sizeof(sk_plan);
     case 3: return (int64_t)sizeof(sk_result);
+    case 5: return (int64_t)sizeof(sk_fmi3);
     default: return (int64_t)sizeof(sk_read);
     }
 }

@@ -68,6 +68,9 @@ class VariableInfo:
     their values (Enumeration variables). ``dependencies`` is only meaningful for
     outputs: the names of the inputs the output depends on directly; ``None`` for
     other causalities. ``choices`` and ``rules`` come from the project annotation.
+    FMI 3.0 (:mod:`cosim.fmi3`): ``type`` is the master's kind (Float64 -> ``"Real"``,
+    Int32 -> ``"Integer"`` ...), ``fmi_type`` the declared type; ``element`` is
+    ``(position, size)`` for an element of an array variable (``None`` otherwise).
     """
 
     name: str
@@ -86,6 +89,8 @@ class VariableInfo:
     choices: tuple[str, ...] = ()
     rules: tuple[Rule, ...] = ()
     line: int | None = None
+    fmi_type: str | None = None
+    element: tuple[int, int] | None = None
 
     @property
     def kind(self) -> str:
@@ -172,7 +177,7 @@ def describe(fmu_path: str | os.PathLike) -> FMUDescription:
     Raises
     ------
     FMUError
-        If the file is missing, not an FMU, not FMI 2.0 or not co-simulation
+        If the file is missing, not an FMU, not FMI 2.0 or 3.0 or not co-simulation
         (``function`` is ``"describe"``; the message names the file).
     """
     path = Path(fmu_path).resolve()
@@ -192,17 +197,15 @@ def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
     except Exception as exc:  # FMPy raises bare Exceptions (BadZipFile, XML errors, KeyError)
         what = "not an FMU (no zip archive)" if isinstance(exc, zipfile.BadZipFile) else str(exc)
         raise FMUError(f"cannot read modelDescription of {path}: {what}", function="describe") from None
-    if not str(md.fmiVersion).startswith("2."):
-        raise FMUError(f"{path} is FMI {md.fmiVersion}; an FMI 2.0 co-simulation FMU is required",
+    fmi3 = str(md.fmiVersion).startswith("3.")
+    if not (fmi3 or str(md.fmiVersion).startswith("2.")):
+        raise FMUError(f"{path} is FMI {md.fmiVersion}; an FMI 2.0 or 3.0 co-simulation FMU is required",
                        function="describe")
     if md.coSimulation is None:
-        raise FMUError(f"{path} is model exchange only; an FMI 2.0 co-simulation FMU is required",
-                       function="describe")
+        raise FMUError(f"{path} is {'not co-simulation' if fmi3 else 'model exchange only'}; "
+                       "an FMI 2.0 or 3.0 co-simulation FMU is required", function="describe")
     annotations = _annotations(path)
-    inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
-    deps = _output_dependencies(md, inputs)
-    variables = {v.name: _variable(v, deps.get(v.name), annotations.get(v.name, ((), ())))
-                 for v in md.modelVariables}
+    variables = _variables3(md, annotations) if fmi3 else _variables2(md, annotations)
     cs = md.coSimulation
     return FMUDescription(
         path=path,
@@ -219,6 +222,25 @@ def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
     )
 
 
+def _variables2(md: Any, annotations: dict) -> dict[str, VariableInfo]:
+    inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
+    deps = _output_dependencies(md, inputs)
+    return {v.name: _variable(v, deps.get(v.name), annotations.get(v.name, ((), ()))) for v in md.modelVariables}
+
+
+def _variables3(md: Any, annotations: dict) -> dict[str, VariableInfo]:
+    """FMI 3.0 variables by the master's names: kinds, arrays element-wise (:mod:`cosim.fmi3`)."""
+    from . import fmi3
+
+    inputs = tuple(n for v in md.modelVariables if v.causality == "input" for n in fmi3.names_of(v))
+    deps = fmi3.output_dependencies(md, inputs)
+
+    def make(v: Any, **fields: Any) -> VariableInfo:
+        return _variable(v, deps.get(fields["name"]), annotations.get(v.name, ((), ())), **fields)
+
+    return {info.name: info for v in md.modelVariables for info in fmi3.expand(v, make)}
+
+
 def _float(text: Any) -> float | None:
     try:
         return None if text is None else float(text)
@@ -232,21 +254,19 @@ def _positive_float(text: Any) -> float | None:
 
 
 def _variable(v: Any, dependencies: tuple[str, ...] | None,
-              annotation: tuple[tuple[str, ...], tuple[Rule, ...]]) -> VariableInfo:
+              annotation: tuple[tuple[str, ...], tuple[Rule, ...]], **fmi3: Any) -> VariableInfo:
+    """One variable; ``fmi3`` overrides name, reference, type and start (FMI 3.0, :func:`_variables3`)."""
     declared = v.declaredType
     unit = v.unit if v.unit is not None else getattr(declared, "unit", None)
     vmin = v.min if v.min is not None else getattr(declared, "min", None)
     vmax = v.max if v.max is not None else getattr(declared, "max", None)
     items = tuple((item.name, int(item.value)) for item in getattr(declared, "items", None) or ())
+    fields = {"name": v.name, "value_reference": int(v.valueReference), "type": v.type, "start": v.start, **fmi3}
     return VariableInfo(
-        name=v.name,
-        value_reference=int(v.valueReference),
-        type=v.type,
         causality=v.causality or "local",
         variability=v.variability or "continuous",
         initial=v.initial,
         unit=unit,
-        start=v.start,
         description=v.description,
         dependencies=dependencies,
         min=_float(vmin),
@@ -255,6 +275,7 @@ def _variable(v: Any, dependencies: tuple[str, ...] | None,
         choices=annotation[0],
         rules=annotation[1],
         line=getattr(v, "sourceline", None),
+        **fields,
     )
 
 
@@ -296,7 +317,7 @@ def _annotations(path: Path) -> dict[str, tuple[tuple[str, ...], tuple[Rule, ...
     out: dict[str, tuple[tuple[str, ...], tuple[Rule, ...]]] = {}
     if root is None:
         return out
-    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+    for sv in root.iterfind("ModelVariables/*"):  # FMI 2.0 ScalarVariable, FMI 3.0 <Float64> ...
         tool = sv.find(f"Annotations/Tool[@name='{ANNOTATION_TOOL}']")
         if tool is None:
             continue

@@ -164,7 +164,12 @@ def _by_kind(items: list, kind: Callable[[Any], str]) -> list:
 
 
 def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
-    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`."""
+    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`, or a
+    :class:`~cosim.slave3.Slave3` for an FMI 3.0 FMU (chosen by its ``fmiVersion``)."""
+    if component.description.fmi_version.startswith("3."):
+        from .slave3 import Slave3
+
+        return Slave3(component.path, component.name, component.description, logging_on=logging_on)
     return Slave(component.path, component.name, component.description, logging_on=logging_on)
 
 

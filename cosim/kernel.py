@@ -358,6 +358,18 @@ class KernelRead:
         return {"Real": f.get_real, "Integer": f.get_integer, "Boolean": f.get_boolean}[self.type]
 
 
+def _refs_problem(functions: Any, refs: Sequence[int]) -> None:
+    """Raise :class:`KernelUnavailable` if the slave says the kernel cannot move ``refs``.
+
+    ``functions.problem(refs) -> str | None`` (optional; FMI 3.0 slaves, :mod:`cosim.slave3`):
+    e.g. an array element or a type other than Float64, Int32, Boolean.
+    """
+    problem = getattr(functions, "problem", None)
+    reason = problem(refs) if problem is not None else None
+    if reason:
+        raise KernelUnavailable(reason)
+
+
 Emit = Callable[[np.ndarray, np.ndarray], None]
 """``emit(step_indices (m,) int64, values (m, n_columns) float64)``: rows recorded by a block."""
 
@@ -440,6 +452,7 @@ class StepKernel:
         for rd, read in zip(structs, reads):
             if read.type not in READ_TYPES or not read.address():
                 raise KernelUnavailable(f"{read.name}: no FMI getter for recorded {read.type} variables")
+            _refs_problem(read.functions, read.refs)
             n = len(read.refs)
             scratch = self._hold(np.zeros(max(1, n), dtype=np.int32))
             rd.component, rd.get, rd.type = read.functions.component, read.address(), READ_TYPES.index(read.type)
@@ -462,6 +475,7 @@ class StepKernel:
         for array in (unit.factor, unit.offset, unit.in_values, unit.out_values):
             if array.dtype != np.float64 or not array.flags.c_contiguous:
                 raise ValueError(f"{unit.name}: kernel buffers must be contiguous float64")
+        _refs_problem(f, [*unit.input_refs, *unit.output_refs])
         src = self._hold(np.ascontiguousarray(unit.src_idx, dtype=np.int64))
         c.component, c.do_step, c.get_real, c.set_real = f.component, f.do_step, f.get_real, f.set_real
         c.in_refs, c.out_refs = self._refs(unit.input_refs), self._refs(unit.output_refs)

@@ -85,7 +85,15 @@ class Slave:
     is healthy, frees it unless it returned ``fmi2Fatal`` (after which FMI
     forbids any call), unloads the library and deletes the extraction folder.
     ``fmi2Warning`` is logged, not raised.
+
+    :class:`cosim.slave3.Slave3` (FMI 3.0) shares the life cycle and status handling:
+    it overrides the FMPy class, :meth:`_instantiate`, :meth:`_bind` and the typed access.
     """
+
+    #: prefix of the FMI function names (``fmi2DoStep``), for calls and messages
+    FMI_PREFIX = "fmi2"
+    #: FMPy's class for one instance
+    FMPY_CLASS: Any = FMU2Slave
 
     def __init__(
         self,
@@ -140,7 +148,7 @@ class Slave:
         self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"cosim_{self.name}_"))
         try:
             fmpy.extract(str(self.path), unzipdir=str(self.unzip_dir))
-            self.fmu = FMU2Slave(
+            self.fmu = self.FMPY_CLASS(
                 guid=self.description.guid,
                 unzipDirectory=str(self.unzip_dir),
                 modelIdentifier=self.description.model_identifier,
@@ -149,10 +157,9 @@ class Slave:
         except Exception as exc:
             self._remove_dir()
             raise FMUError(f"cannot load {self.path}: {exc}", instance=self.name, function="instantiate") from exc
-        self._callbacks = _shared_callbacks()
         _REGISTRY[self.instance_name] = self
         try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+            self._instantiate()
         except Exception as exc:
             _REGISTRY.pop(self.instance_name, None)
             self._unload()
@@ -161,6 +168,15 @@ class Slave:
                 self.last_message or str(exc), instance=self.name, function="instantiate"
             ) from exc
         self.phase = "instantiated"
+        self._bind()
+
+    def _instantiate(self) -> None:
+        """``fmi2Instantiate`` through FMPy, logging through the shared callbacks."""
+        self._callbacks = _shared_callbacks()
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+
+    def _bind(self) -> None:
+        """The hot FMI functions, resolved once after instantiation."""
         fn = self.fmu.dll
         # FMPy attaches argtypes/restype to these ctypes function objects; calling them
         # directly skips FMPy's per-call wrapper and exception machinery.
@@ -201,11 +217,11 @@ class Slave:
             return
         try:
             if self.phase in ("initializing", "running"):
-                status = self.fmu.dll.fmi2Terminate(self._component)
+                status = getattr(self.fmu.dll, self.FMI_PREFIX + "Terminate")(self._component)
                 if status > FMI_WARNING:
-                    self._log.warning("fmi2Terminate returned %s", status_name(status))
+                    self._log.warning("%sTerminate returned %s", self.FMI_PREFIX, status_name(status))
             if self.phase != "fatal":
-                self.fmu.dll.fmi2FreeInstance(self._component)
+                getattr(self.fmu.dll, self.FMI_PREFIX + "FreeInstance")(self._component)
         except Exception:  # never let cleanup hide the original failure
             log.exception("%s: error while freeing the instance", self.name)
         finally:
@@ -253,7 +269,7 @@ class Slave:
         if status <= FMI_OK:
             return
         if status == FMI_WARNING:
-            self._log.warning("fmi2%s returned fmi2Warning%s", function[:1].upper() + function[1:],
+            self._log.warning("%s%s returned fmi2Warning%s", self.FMI_PREFIX, function[:1].upper() + function[1:],
                               f": {self.last_message}" if self.last_message else "")
             return
         self.phase = "fatal" if status >= FMI_FATAL else "error"
@@ -268,7 +284,7 @@ class Slave:
     def _call(self, function: str, *args: Any) -> None:
         if self.fmu is None:
             raise FMUError("instance is not open", instance=self.name, function=function)
-        status = getattr(self.fmu.dll, "fmi2" + function[:1].upper() + function[1:])(self._component, *args)
+        status = getattr(self.fmu.dll, self.FMI_PREFIX + function[:1].upper() + function[1:])(self._component, *args)
         self.check(function, status)
 
     # -- experiment phases --------------------------------------------------------------

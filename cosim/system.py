@@ -7,7 +7,7 @@ alone, is :func:`cosim.scenario.load_scenario`). It reads every FMU's
 modelDescription once (:func:`cosim.description.describe`) and checks, collecting
 every problem into one :class:`~cosim.scenario.ScenarioError`:
 
-* every FMU resolves to an FMI 2.0 co-simulation FMU;
+* every FMU resolves to an FMI 2.0 or 3.0 co-simulation FMU;
 * parameters exist, are parameters or inputs, fit their type, lie inside the
   declared ``min``/``max``, name an enumeration item or a declared choice, and
   satisfy the FMU's declared rules (:mod:`cosim.rules`);
@@ -395,6 +395,8 @@ def _fits(var: VariableInfo, value: Value) -> bool:
         return isinstance(value, int) and not isinstance(value, bool)
     if kind == "Boolean":
         return isinstance(value, bool)
+    if kind in ("Int64", "UInt64"):  # FMI 3.0: settable exactly, though never moved as float64
+        return isinstance(value, int) and not isinstance(value, bool)
     return kind == "String" and isinstance(value, str)
 
 
@@ -592,7 +594,7 @@ class _Checker:
         spec = self.scenario.outputs
         if not spec.variables:
             return [VariableRef(c.name, v.name) for c in self.scenario.components if c.name in self.models
-                    for v in self.models[c.name].outputs if v.type != "String"]
+                    for v in self.models[c.name].outputs if v.kind in CONNECTABLE]
         result: list[VariableRef] = []
         for ref in spec.variables:
             model = self.models.get(ref.component)
@@ -616,12 +618,12 @@ class _Checker:
         if isinstance(ref, VariablePattern):
             match = (re.compile(ref.pattern).fullmatch if ref.kind == "re"
                      else lambda n: fnmatch.fnmatchcase(n, ref.pattern))
-            return [v.name for v in model.outputs if v.type != "String" and match(v.name)]
+            return [v.name for v in model.outputs if v.kind in CONNECTABLE and match(v.name)]
         var = model.variables.get(ref.variable)
         if var is None:
             if _GLOB & set(ref.variable):
                 legacy = [v.name for v in model.outputs
-                          if v.type != "String" and fnmatch.fnmatchcase(v.name, ref.variable)]
+                          if v.kind in CONNECTABLE and fnmatch.fnmatchcase(v.name, ref.variable)]
                 if legacy:
                     log.warning("outputs.variables: %r is not a variable name; read as the pattern \"glob:%s\" "
                                 "(deprecated: write the prefix)", str(ref), ref)
@@ -631,6 +633,10 @@ class _Checker:
             return None
         if var.type == "String":
             self.errs.add("outputs.variables", f"{ref} is a String; only numbers can be recorded", **where)
+            return None
+        if var.kind not in CONNECTABLE:  # FMI 3.0 Int64, UInt64, Binary, Clock (cosim.fmi3)
+            self.errs.add("outputs.variables", f"{ref} is an FMI 3.0 {var.type}; only values a float64 holds "
+                          "exactly can be recorded (Real, Integer, Enumeration, Boolean)", **where)
             return None
         return [var.name]
 
