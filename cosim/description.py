@@ -36,6 +36,7 @@ What FMI 2.0 cannot declare
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import xml.etree.ElementTree as ET
@@ -236,7 +237,12 @@ def _variables3(md: Any, annotations: dict) -> dict[str, VariableInfo]:
     deps = fmi3.output_dependencies(md, inputs)
 
     def make(v: Any, **fields: Any) -> VariableInfo:
-        return _variable(v, deps.get(fields["name"]), annotations.get(v.name, ((), ())), **fields)
+        info = _variable(v, deps.get(fields["name"]), annotations.get(v.name, ((), ())), **fields)
+        lo, hi = fmi3.NARROW_RANGE.get(v.type, (None, None))  # so validation checks what the type holds
+        if lo is not None and (info.min is None or info.max is None):
+            info = dataclasses.replace(info, min=float(lo) if info.min is None else info.min,
+                                       max=float(hi) if info.max is None else info.max)
+        return info
 
     return {info.name: info for v in md.modelVariables for info in fmi3.expand(v, make)}
 

@@ -17,6 +17,9 @@ Int64, UInt64                                ``Int64``/``UInt64``  not every val
 Binary, Clock                                as is              not moved
 ===========================================  =================  =====================
 
+The value range of the integer types narrower than Int32 (and of UInt32) becomes the
+variable's ``min``/``max`` where it declares none, so ``validate`` refuses e.g. 300 for a UInt8.
+
 Arrays
     An array variable ``x`` of shape ``(3,)`` appears as three variables ``x[1]``,
     ``x[2]``, ``x[3]``; a matrix ``A`` of shape ``(2, 3)`` as ``A[1,1]`` ... ``A[2,3]``,
@@ -33,6 +36,7 @@ Arrays
 
 from __future__ import annotations
 
+import copy
 import itertools
 from typing import Any, Callable
 
@@ -49,6 +53,8 @@ INT_RANGE = {
     "Int32": (-2**31, 2**31 - 1), "UInt32": (0, 2**32 - 1), "Int64": (-2**63, 2**63 - 1),
     "UInt64": (0, 2**64 - 1), "Enumeration": (-2**63, 2**63 - 1),
 }
+#: integer types narrower than FMI 2.0's Integer (and UInt32): their range is a declared min/max
+NARROW_RANGE = {t: INT_RANGE[t] for t in ("Int8", "UInt8", "Int16", "UInt16", "UInt32")}
 #: the bits of a virtual reference above which the element's position (plus one) is kept
 _ELEMENT_SHIFT = 32
 _VR_MASK = (1 << _ELEMENT_SHIFT) - 1
@@ -130,4 +136,25 @@ def output_dependencies(md: Any, inputs: tuple[str, ...]) -> dict[str, tuple[str
     return deps
 
 
-__all__ = ["INT_RANGE", "KIND_OF", "element_names", "element_ref", "expand", "output_dependencies", "split_ref"]
+def fmi2_view(md: Any) -> Any:
+    """FMPy's ``ModelDescription`` with FMI 3.0 variables as FMI 2.0-style scalars (``md`` itself for 2.0).
+
+    For readers written against FMI 2.0 (the SSP export, :mod:`cosim.ssp`): each variable's
+    ``type`` is its kind (:data:`KIND_OF`; Int64 ... keep their name), arrays are their
+    elements (:func:`element_names`, per-element starts). The original is not changed.
+    """
+    if not str(md.fmiVersion).startswith("3."):
+        return md
+    view = copy.copy(md)
+    view.modelVariables = []
+    for v in md.modelVariables:
+        names = names_of(v)
+        starts = _starts(v.start, len(names)) if getattr(v, "shape", ()) else [v.start]
+        for name, start in zip(names, starts):
+            scalar = copy.copy(v)
+            scalar.name, scalar.type, scalar.start = name, KIND_OF.get(v.type, v.type), start
+            view.modelVariables.append(scalar)
+    return view
+
+
+__all__ = ["INT_RANGE", "fmi2_view", "KIND_OF", "element_names", "element_ref", "expand", "output_dependencies", "split_ref"]

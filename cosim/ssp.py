@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from cosim import units
+from cosim.fmi3 import fmi2_view
 from cosim.scenario import (
     Problem,
     ScenarioError,
@@ -296,7 +297,7 @@ def export_ssp(scenario: Scenario, out_path: str | Path) -> Path:
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     paths = {c.name: resolve_fmu(scenario, c) for c in scenario.components}
-    descriptions = {name: read_description(path) for name, path in paths.items()}
+    descriptions = {name: fmi2_view(read_description(path)) for name, path in paths.items()}  # FMI 3.0: elements
     tree = system_structure(scenario, descriptions)
     _warn_foreign_semantics(scenario, descriptions)
     partial = out.with_name(f".{out.name}.partial")

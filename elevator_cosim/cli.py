@@ -535,7 +535,7 @@ def inspect_lines(fmu: Path) -> list[str]:
     header = ("name", "causality", "variability", "type", "unit", "start", "range", "description")
     rows = [header]
     for v in desc.variables.values():
-        rows.append((v.name, v.causality, v.variability, v.type, v.unit or "",
+        rows.append((v.name, v.causality, v.variability, v.fmi_type or v.type, v.unit or "",  # FMI 3.0: Float64 ...
                      "" if v.start is None else str(v.start), _range(v), v.description or ""))
     widths = [max(len(r[i]) for r in rows) for i in range(len(header) - 1)]
     for row in rows:

@@ -1,4 +1,4 @@
-"""Build the C test FMUs (FMI 2.0 co-simulation, written in C) with gcc.
+"""Build the C test FMUs (FMI 2.0 and 3.0 co-simulation, written in C) with gcc.
 
 Usage::
 
@@ -6,7 +6,9 @@ Usage::
 
 The FMU lands at ``DIR/<NAME>.fmu`` (``CfdSurrogate.fmu`` by default, the path
 ``scenarios/external_aero.toml`` expects; ``TypedPorts.fmu`` is the other one). It
-is rebuilt only when a source is newer than the archive.
+is rebuilt only when a source is newer than the archive. ``Fmi3Ports`` is FMI 3.0: its
+headers are FMPy's copy too, or the folder ``$ELEVCOSIM_FMI3_HEADERS`` names (e.g. the
+``include`` folder of a modelica/Reference-FMUs checkout).
 """
 
 from __future__ import annotations
@@ -31,7 +33,12 @@ MODEL = "CfdSurrogate"
 MODELS = {
     "CfdSurrogate": (HERE / "CfdSurrogate.c", HERE / "modelDescription.xml"),
     "TypedPorts": (HERE / "TypedPorts.c", HERE / "TypedPorts.xml"),
+    "Fmi3Ports": (HERE / "fmi3_ports.c", HERE / "fmi3_ports.xml"),
 }
+#: the FMI 3.0 ones (their own headers, no fmi2_common.h)
+FMI3_MODELS = ("Fmi3Ports",)
+#: environment variable naming a folder with ``fmi3Functions.h`` (else FMPy's copy is used)
+FMI3_HEADERS_ENV = "ELEVCOSIM_FMI3_HEADERS"
 SOURCES = MODELS[MODEL]
 #: the boilerplate both include
 COMMON = HERE / "fmi2_common.h"
@@ -72,14 +79,30 @@ def fmi2_headers() -> Path:
                             "whose FMPy ships the FMI 2.0 headers")
 
 
+def fmi3_headers() -> Path:
+    """Folder holding ``fmi3Functions.h``: ``$ELEVCOSIM_FMI3_HEADERS``, else FMPy's copy."""
+    override = os.environ.get(FMI3_HEADERS_ENV)
+    folders = [Path(override)] if override else [f / "c-code" for f in _fmpy_folders()]
+    for folder in folders:
+        if (folder / "fmi3Functions.h").is_file():
+            return folder
+    raise FileNotFoundError(f"fmi3Functions.h not found in {', '.join(map(str, folders)) or 'no folder'}: "
+                            f"install FMPy (it ships the FMI 3.0 headers) or set {FMI3_HEADERS_ENV}")
+
+
 def _platform() -> str:
     if not sys.platform.startswith("linux"):
         raise OSError(f"the test FMU is built for linux64 only, not {sys.platform}")
     return "linux64"
 
 
-def _up_to_date(fmu: Path, sources: tuple[Path, Path]) -> bool:
-    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in (*sources, COMMON))
+def _common(model: str) -> tuple[Path, ...]:
+    """Shared sources a model includes (zipped into ``sources/`` with it)."""
+    return () if model in FMI3_MODELS else (COMMON,)
+
+
+def _up_to_date(fmu: Path, sources: tuple[Path, ...]) -> bool:
+    return fmu.is_file() and all(fmu.stat().st_mtime >= src.stat().st_mtime for src in sources)
 
 
 def build_c_fmu(out_dir: str | Path | None = None, force: bool = False, model: str = MODEL) -> Path:
@@ -109,17 +132,17 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False, model: s
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT
     sources = MODELS[model]
     fmu = out / f"{model}.fmu"
-    if not force and _up_to_date(fmu, sources):
+    if not force and _up_to_date(fmu, (*sources, *_common(model))):
         return fmu
     gcc = shutil.which("gcc")
     if gcc is None:
         raise FileNotFoundError("gcc not found on PATH")
-    platform = _platform()
+    platform = "x86_64-linux" if model in FMI3_MODELS and _platform() == "linux64" else _platform()  # FMI 3.0 names
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         lib = Path(tmp) / f"{model}.so"
         cmd = [gcc, "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror",
-               f"-I{fmi2_headers()}", "-o", str(lib), str(sources[0])]
+               f"-I{fmi3_headers() if model in FMI3_MODELS else fmi2_headers()}", "-o", str(lib), str(sources[0])]
         log.info("compiling: %s", " ".join(cmd))
         subprocess.run(cmd, check=True, capture_output=True, text=True)
         # Write next to the target, then rename: parallel builders never see a partial zip.
@@ -128,7 +151,8 @@ def build_c_fmu(out_dir: str | Path | None = None, force: bool = False, model: s
             zf.write(sources[1], "modelDescription.xml")
             zf.write(lib, f"binaries/{platform}/{model}.so")
             zf.write(sources[0], f"sources/{model}.c")
-            zf.write(COMMON, f"sources/{COMMON.name}")
+            for common in _common(model):
+                zf.write(common, f"sources/{common.name}")
         os.replace(partial, fmu)
     return fmu
 
