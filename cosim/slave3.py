@@ -166,8 +166,20 @@ class Slave3(Slave):
         self._step_once(t, h, no_set_prior)
 
     def stepper(self) -> Callable[[float, float], None]:
-        """``step(t, h)``: ``fmi3DoStep`` bound once."""
-        return lambda t, h: self._step_once(t, h, True)
+        """``step(t, h)``: ``fmi3DoStep`` bound once, with its output flags allocated once."""
+        do_step, handle, check = self._do_step, self._component, self.check
+        terminate, early, last = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()
+        flags = (ctypes.byref(ctypes.c_bool()), ctypes.byref(terminate), ctypes.byref(early), ctypes.byref(last))
+
+        def step(t: float, h: float) -> None:
+            status = do_step(handle, t, h, True, *flags)
+            if status:
+                check("doStep", status, t)
+            if terminate.value or early.value:
+                self._stopped(terminate.value, last.value, t)
+            self.time = t + h
+
+        return step
 
     def _step_once(self, t: float, h: float, no_set_prior: bool) -> None:
         event, terminate, early, last = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double(t + h)
@@ -240,7 +252,8 @@ class Slave3(Slave):
         vrs, nvr = vr_array(group.refs), len(group.refs)
         scratch = (ctype * count)()
         view = np.frombuffer(scratch, dtype=dtype)
-        index = np.asarray(pos, dtype=np.intp)
+        # consecutive positions (the usual case): slices, no fancy indexing
+        index: Any = slice(pos[0], pos[-1] + 1) if pos == list(range(pos[0], pos[-1] + 1)) else np.asarray(pos, np.intp)
         picks = np.asarray(group.elements, dtype=np.intp) if group.size is not None else slice(None)
         boolean = group.fmi_type == "Boolean"
 
