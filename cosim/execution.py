@@ -325,6 +325,7 @@ class Execution:
         self.measure_timings = bool(timings)
         self.kernel_used = False
         self.kernel_reason: str | None = None
+        self.terminated_early = False  # an FMU's terminateSimulation ended the run before experiment.stop
         self._kernel: _kernel.StepKernel | None = None
 
     # -- lifecycle ----------------------------------------------------------------------
@@ -640,10 +641,22 @@ class Execution:
             m = n + 1
             if m % dec == 0:
                 record(m)
+            if self._termination_requested(m):
+                return
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
             if stopped() and m < n_steps:
                 raise Interrupted(alg.time(m))
+
+    def _termination_requested(self, m: int) -> bool:
+        """Whether an FMU asked to end the run in the step that ended at step ``m`` (FMI 3.0
+        ``terminateSimulation``, :mod:`cosim.slave3`): the run then ends there, normally."""
+        asking = [name for name, sim in self.slaves.items() if getattr(sim, "stop_requested", False)]
+        if asking and m < self.n_steps:
+            log.warning("%s requested the end of the simulation (terminateSimulation); the run ends at t=%g s",
+                        ", ".join(asking), self.algorithm.time(m))
+            self.terminated_early = True
+        return bool(asking)
 
     def _loop_kernel(self, kernel: "_kernel.StepKernel", progress: Progress | None,
                      stop: threading.Event) -> None:
@@ -663,6 +676,8 @@ class Execution:
             n = alg.step_block(kernel, n, end, emit)
             if progress is not None and (n % stride == 0 or n == n_steps):
                 progress(n, n_steps)
+            if self._termination_requested(n):
+                return
             if stop.is_set() and n < n_steps:
                 raise Interrupted(alg.time(n))
 

@@ -532,6 +532,8 @@ class StepKernel:
             n, op = r.step, r.op
             self._check(n, op, r.status)  # raises unless a warning
             op += 1
+            if any(getattr(u.functions.slave, "stop_requested", False) for u in self.units):
+                n1 = n + 1  # an FMI 3.0 terminateSimulation: finish this step, then return
 
     def _emit(self, n0: int, end: int, count: int, emit: Emit) -> None:
         """Hand the rows of steps ``m`` in ``(n0, end]`` with ``m % decimation == 0`` to ``emit``."""

@@ -6,9 +6,11 @@ terminate, free, clean up, even after a failure), status handling and
 
 * instantiation with ``fmi3InstantiateCoSimulation`` (no event mode, no early return, no
   intermediate update), the experiment passed to ``fmi3EnterInitializationMode``;
-* ``fmi3DoStep``: ``terminateSimulation`` (or an early return) raises
-  :class:`~cosim.errors.FMUError` after the step (results so far are kept, as for any
-  failed step); ``eventHandlingNeeded`` is ignored, as FMPy does without event mode;
+* ``fmi3DoStep``: ``terminateSimulation`` sets :attr:`Slave3.stop_requested`, and the
+  execution ends the run normally after that step (as ``fmpy.simulate_fmu`` does: the
+  step's results are recorded); an early return (never allowed) raises
+  :class:`~cosim.errors.FMUError`; ``eventHandlingNeeded`` is ignored, as FMPy does without
+  event mode;
 * typed access: the master's kinds (Real, Integer, Boolean; see :mod:`cosim.fmi3`) are
   moved with the variable's own FMI 3.0 type (``fmi3GetFloat32``, ``fmi3SetUInt8`` ...),
   one call per type of a reader's or writer's references in their order; an array
@@ -103,6 +105,8 @@ class Slave3(Slave):
         self._experiment: tuple[float, float | None, float | None] = (0.0, None, None)
         self._fn: dict[str, Any] = {}
         self._adapter: _Adapter | None = None
+        #: set when fmi3DoStep returned terminateSimulation = true (the run ends after that step)
+        self.stop_requested = False
 
     # -- life cycle ---------------------------------------------------------------------
 
@@ -125,6 +129,11 @@ class Slave3(Slave):
         self._get_integer, self._set_integer = self._fn["GetInt32"], self._fn["SetInt32"]
         self._get_boolean, self._set_boolean = self._fn["GetBoolean"], self._fn["SetBoolean"]
 
+    def reset(self) -> None:
+        """As :meth:`Slave.reset` (``fmi3Terminate``, ``fmi3Reset``); forgets a termination request."""
+        super().reset()
+        self.stop_requested = False
+
     def setup_experiment(self, start: float, stop: float | None = None, tolerance: float | None = None) -> None:
         """Keep start [s], stop [s] and tolerance for :meth:`enter_initialization_mode`."""
         self.time = start
@@ -141,7 +150,8 @@ class Slave3(Slave):
 
     def check(self, function: str, status: int, time: float | None = None) -> None:
         """As :meth:`Slave.check`, with FMI 3.0 names; a status with :data:`STOP_FLAG` (the
-        kernel's ``fmi3DoStep`` reported ``terminateSimulation`` or an early return) raises."""
+        kernel's ``fmi3DoStep`` reported ``terminateSimulation`` or an early return) goes to
+        :meth:`_stopped`."""
         function = _RENAMES.get(function, function)
         stopped = bool(status & STOP_FLAG)
         super().check(function, status & ~STOP_FLAG, time)
@@ -152,12 +162,13 @@ class Slave3(Slave):
                           self.time if time is None else time)
 
     def _stopped(self, terminate: bool, last_time: float | None, t: float) -> None:
-        """Raise for ``fmi3DoStep``'s ``terminateSimulation`` (or an early return we did not allow)."""
+        """``fmi3DoStep`` set ``terminateSimulation``: :attr:`stop_requested`, which ends the run
+        after this step (:class:`cosim.execution.Execution`); an early return (never allowed) raises."""
         if terminate:
-            detail = "the FMU requested the end of the simulation (terminateSimulation)"
-        else:
-            detail = f"returned early at t={last_time:.6g} s although early return was not allowed"
-        raise FMUError(detail, instance=self.name, function="doStep", time=t)
+            self.stop_requested = True
+            return
+        raise FMUError(f"returned early at t={last_time:.6g} s although early return was not allowed",
+                       instance=self.name, function="doStep", time=t)
 
     # -- stepping -----------------------------------------------------------------------
 

@@ -18,7 +18,6 @@ import pytest
 from cosim import fmi3
 from cosim import kernel as K
 from cosim.description import describe
-from cosim.errors import CosimError
 from cosim.execution import Execution
 from cosim.scenario import ScenarioError, load_scenario
 from cosim.system import resolve_system
@@ -179,16 +178,16 @@ def test_arrays_and_other_types_equal_simulate_fmu_and_name_why_no_kernel(tmp_pa
                                     "f3.z[1] is an element of an FMI 3.0 array; the kernel moves scalar variables only")
 
 
-def test_terminate_simulation_stops_the_run_and_keeps_the_results(tmp_path, fmus):
-    system = resolve(tmp_path, single(fmus["Fmi3Ports"], parameters={**STARTS, "terminate_at": 0.45}))
-    frames = []
-    for kernel in (False, True):
-        with Execution(system, kernel=kernel, logging_on=False) as ex:
-            with pytest.raises(CosimError, match="terminateSimulation") as info:
-                ex.run()
-        frames.append(info.value.results)
-    pd.testing.assert_frame_equal(frames[0], frames[1], check_exact=True)
-    assert frames[0]["time"].iloc[-1] == pytest.approx(0.4)
+def test_terminate_simulation_ends_the_run_after_that_step_as_simulate_fmu(tmp_path, fmus):
+    from fmpy import simulate_fmu
+
+    starts = {**STARTS, "terminate_at": 0.45}
+    system = resolve(tmp_path, single(fmus["Fmi3Ports"], parameters=starts))
+    ours, ex = run_both(system)
+    assert ex.terminated_early and ours["time"].iloc[-1] == pytest.approx(0.5)
+    reference = simulate_fmu(str(fmus["Fmi3Ports"]), stop_time=1.0, output_interval=0.1, start_values=starts,
+                             output=["count"])
+    assert np.array_equal(ours["f3.count"].to_numpy(), reference["count"].astype(float))
 
 
 MIXED_CONNECTIONS = [("p.X[1]", "f3.u"), ("p.y_int", "f3.k"), ("p.y_bool", "f3.b"),
