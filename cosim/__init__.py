@@ -1,4 +1,4 @@
-"""A generic FMI 2.0 co-simulation master over FMPy (knows FMUs only through FMI).
+"""A generic FMI 2.0 and 3.0 co-simulation master over FMPy (knows FMUs only through FMI).
 
 Layers, as in libcosim:
 

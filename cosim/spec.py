@@ -59,7 +59,7 @@ class ComponentSpec:
         Instance name, unique in the scenario (``[A-Za-z_][A-Za-z0-9_]*``).
     fmu : str
         ``"builtin:AeroLoad"``, ``"builtin:RailExcitation"``, ``"builtin:ElevatorDynamics"``
-        or a path to any FMI 2.0 co-simulation FMU (relative paths are resolved
+        or a path to any FMI 2.0 or 3.0 co-simulation FMU (relative paths are resolved
         against the scenario file's folder).
     parameters : dict
         Start values applied before initialization (parameters or inputs); values of
