@@ -94,6 +94,8 @@ class Slave:
     FMI_PREFIX = "fmi2"
     #: FMPy's class for one instance
     FMPY_CLASS: Any = FMU2Slave
+    #: how the FMU state functions spell it (``fmi2GetFMUstate``; FMI 3.0: ``fmi3GetFMUState``)
+    FMU_STATE = "FMUstate"
 
     def __init__(
         self,
@@ -549,14 +551,14 @@ class Slave:
     def get_state(self) -> ctypes.c_void_p:
         """``fmi2GetFMUstate``: a new state handle (free it with :meth:`free_state`)."""
         state = ctypes.c_void_p()
-        self._call("getFMUstate", ctypes.byref(state))
+        self._call("get" + self.FMU_STATE, ctypes.byref(state))
         return state
 
     def set_state(self, state: ctypes.c_void_p) -> None:
-        self._call("setFMUstate", state)
+        self._call("set" + self.FMU_STATE, state)
 
     def free_state(self, state: ctypes.c_void_p) -> None:
-        self._call("freeFMUstate", ctypes.byref(state))
+        self._call("free" + self.FMU_STATE, ctypes.byref(state))
 
 
 @dataclass(frozen=True)

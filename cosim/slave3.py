@@ -98,6 +98,7 @@ class Slave3(Slave):
 
     FMI_PREFIX = "fmi3"
     FMPY_CLASS = FMU3Slave
+    FMU_STATE = "FMUState"
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -400,20 +401,6 @@ class Slave3(Slave):
         arr = (ctype * count)()
         self._call("get" + suffix, vr_array(refs), len(refs), arr, count)
         return list(arr)
-
-    # -- FMU state ----------------------------------------------------------------------
-
-    def get_state(self) -> ctypes.c_void_p:
-        """``fmi3GetFMUState``: a new state handle (free it with :meth:`free_state`)."""
-        state = ctypes.c_void_p()
-        self._call("getFMUState", ctypes.byref(state))
-        return state
-
-    def set_state(self, state: ctypes.c_void_p) -> None:
-        self._call("setFMUState", state)
-
-    def free_state(self, state: ctypes.c_void_p) -> None:
-        self._call("freeFMUState", ctypes.byref(state))
 
 
 @dataclass

@@ -355,3 +355,51 @@ def _write(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "mixed.toml"
     path.write_text(text, encoding="utf-8")
     return path
+
+
+def test_an_algebraic_loop_of_fmi3_fmus_iterates_with_their_fmu_state(tmp_path, fmus):
+    fmu = fmus["Fmi3Ports"]
+    text = f"""\
+name = "loop"
+connections = [ {{ from = "f3.y", to = "g.u", factor = 2.0 }}, {{ from = "g.y", to = "f3.u", factor = 2.0 }} ]
+
+[experiment]
+stop = 1.0
+step = 0.1
+fixed_point = true
+max_iterations = 100
+
+[[components]]
+name = "f3"
+fmu = "{fmu}"
+parameters = {{ gain = 0.25, u = 1.0 }}
+
+[[components]]
+name = "g"
+fmu = "{fmu}"
+parameters = {{ gain = -0.25 }}
+
+[outputs]
+variables = ["f3.u", "f3.y", "g.u", "g.y", "f3.count"]
+"""
+    ours, ex = run_both(resolve(tmp_path, text), expect_kernel=False)
+    assert ex.kernel_reason == "algebraic loops iterated at every step"
+    # converged (the units differ: factor 2): both ends of each loop connection agree, and each
+    # FMU stepped once per step (its state was restored between sweeps)
+    assert np.allclose(ours["f3.u"], 2.0 * ours["g.y"], rtol=1e-8, atol=1e-12)
+    assert np.allclose(ours["g.u"], 2.0 * ours["f3.y"], rtol=1e-8, atol=1e-12)
+    assert np.array_equal(ours["f3.count"].to_numpy(), np.arange(len(ours)))
+
+
+def test_a_pooled_fmi3_instance_is_reset_between_runs(tmp_path, fmus):
+    from cosim.pool import SlavePool
+
+    system = resolve(tmp_path, single(fmus["Fmi3Ports"], parameters={**STARTS, "terminate_at": 0.75}))
+    frames = []
+    with SlavePool() as pool:
+        for _ in range(2):
+            with Execution(system, simulator_factory=pool, logging_on=False) as ex:
+                frames.append(ex.run())
+            assert ex.terminated_early
+    pd.testing.assert_frame_equal(frames[0], frames[1], check_exact=True)
+    assert frames[1]["f3.count"].iloc[-1] == 8
