@@ -230,7 +230,7 @@ class Slave3(Slave):
                              f"float64 of shape ({n},)")
         infos = [self._ref_info(ref) for ref in refs]
         for info in infos:
-            if info.kind != ("Integer" if kind == "Integer" else kind) or info.fmi_type not in _CTYPES:
+            if info.kind != kind or info.fmi_type not in _CTYPES:
                 raise ValueError(f"{self.name}.{info.name} is {info.fmi_type}: no {kind} access in the step loop")
         calls = [self._group_call(group, buffer, reading) for group in _groups(infos)]
         if len(calls) == 1:

@@ -403,3 +403,19 @@ def test_a_pooled_fmi3_instance_is_reset_between_runs(tmp_path, fmus):
             assert ex.terminated_early
     pd.testing.assert_frame_equal(frames[0], frames[1], check_exact=True)
     assert frames[1]["f3.count"].iloc[-1] == 8
+
+
+def test_an_fmi3_error_names_instance_function_and_the_fmus_message(fmus):
+    from cosim.errors import FMUError
+    from cosim.slave3 import Slave3
+
+    with Slave3(fmus["Fmi3Ports"], "x") as slave:
+        slave.set_values({"w[2]": 5.0, "k": 4, "b": True, "big": 2**40})
+        assert slave.get_values(["w[1]", "w[2]", "w[3]", "n", "b", "big"]) == {
+            "w[1]": 1.0, "w[2]": 5.0, "w[3]": 3.0, "n": 4, "b": True, "big": 2**40}
+        with pytest.raises(ValueError, match=r"x.m \(UInt8\): 256 is outside \[0, 255\]"):
+            slave.set_values({"m": 256})
+        with pytest.raises(FMUError) as info:
+            slave.set_values({"y": 1.0})
+    assert (info.value.instance, info.value.function) == ("x", "setFloat64")
+    assert "variable 2 cannot be set" in str(info.value)
