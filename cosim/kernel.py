@@ -21,6 +21,12 @@ library. Without a compiler, or when compiling fails, :func:`library` returns
 ``None`` (logged once) and the master keeps its Python loop. ``ELEVCOSIM_KERNEL=0``
 turns the kernel off (as does ``Execution(..., kernel=False)``).
 
+FMI 3.0 slaves (:mod:`cosim.slave3`) run in the same loop through adapters at the end of
+``_stepkernel.c`` that have the FMI 2.0 signatures and make one FMI 3.0 call each
+(``fmi3DoStep``, ``fmi3Get/SetFloat64``, ``Int32``, ``Boolean``); the slave's
+``CFunctions.problem`` refuses other FMI 3.0 types and array elements, and the master
+then steps in Python (``kernel_reason`` names the variable).
+
 Results are bit-identical to the Python loop: same FMI calls, same order, the
 same float64 operations (the build disables fused multiply-add contraction).
 

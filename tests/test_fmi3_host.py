@@ -25,7 +25,7 @@ from cosim.system import resolve_system
 HERE = Path(__file__).resolve().parent
 XML3 = HERE / "c_fmu" / "fmi3_ports.xml"
 STARTS = {"u": 0.5, "k": 3, "b": True, "m": 7, "gain": 1.5}
-SCALARS = ["y", "n", "count", "q", "tol"]  # the kernel moves these (Float64, Int32, Boolean)
+SCALARS = ["y", "n", "count", "q", "tol", "x", "gain"]  # the kernel moves these (Float64, Int32, Boolean)
 OTHERS = ["m2", "f", "z[1]", "z[2]", "z[3]"]  # UInt16, Float32, array elements: the Python loop
 
 
@@ -102,6 +102,13 @@ def test_a_scenario_validates_against_an_fmi3_description(tmp_path, md_fmu):
         resolve(tmp_path, single(md_fmu, parameters={"m": 300}))
 
 
+def test_units_of_fmi3_variables_are_checked_on_connections(tmp_path, md_fmu):
+    text = single(md_fmu).replace('[outputs]', f'[[components]]\nname = "g"\nfmu = "{md_fmu}"\n\n[outputs]')
+    text = text.replace('[experiment]', 'connections = [ { from = "f3.y", to = "g.u" } ]\n\n[experiment]')
+    with pytest.raises(ScenarioError, match=r"unit mismatch: f3.y is \[m\], g.u is \[m/s\]"):
+        resolve(tmp_path, text)
+
+
 def test_int64_is_settable_but_never_recorded(tmp_path, md_fmu):
     system = resolve(tmp_path, single(md_fmu, parameters={"big": 2**40}))
     assert dict(system.component("f3").parameters)["big"] == 2**40
@@ -158,19 +165,25 @@ def fmpy_reference(fmu: Path, outputs: list[str]) -> pd.DataFrame:
     return pd.DataFrame({"time": result["time"], **{k: np.asarray(v, dtype=float) for k, v in columns.items()}})
 
 
+def assert_equals_simulate_fmu(ours: pd.DataFrame, reference: pd.DataFrame) -> None:
+    """Bit for bit, but the state ``x``, which integrates h: ``simulate_fmu`` steps by
+    ``t_next - t`` (0.1 give or take an ulp), the master by exactly 0.1 (its integer grid)."""
+    assert np.allclose(ours["f3.x"], reference["f3.x"], rtol=1e-15, atol=1e-16)
+    assert ours["f3.x"].iloc[-1] > 0.0
+    pd.testing.assert_frame_equal(ours.drop(columns="f3.x"), reference.drop(columns="f3.x"), check_exact=True)
+
+
 def test_fmi3_fmu_in_a_scenario_equals_simulate_fmu_through_the_kernel(tmp_path, fmus):
     system = resolve(tmp_path, single(fmus["Fmi3Ports"]))
     ours, ex = run_both(system)
-    reference = fmpy_reference(fmus["Fmi3Ports"], SCALARS)
-    pd.testing.assert_frame_equal(ours, reference, check_exact=True)
+    assert_equals_simulate_fmu(ours, fmpy_reference(fmus["Fmi3Ports"], SCALARS))
     assert ours["f3.count"].iloc[-1] == 10 and set(ours["f3.q"]) == {0.0, 1.0}
 
 
 def test_arrays_and_other_types_equal_simulate_fmu_and_name_why_no_kernel(tmp_path, fmus):
     system = resolve(tmp_path, single(fmus["Fmi3Ports"], outputs=SCALARS + OTHERS))
     ours, ex = run_both(system, expect_kernel=False)
-    reference = fmpy_reference(fmus["Fmi3Ports"], SCALARS + OTHERS)
-    pd.testing.assert_frame_equal(ours, reference, check_exact=True)
+    assert_equals_simulate_fmu(ours, fmpy_reference(fmus["Fmi3Ports"], SCALARS + OTHERS))
     if K.library() is not None:
         assert not ex.kernel_used
         assert ex.kernel_reason in ("f3.m2 is an FMI 3.0 UInt16; the kernel moves Float64, Int32, Boolean only",
