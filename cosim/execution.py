@@ -326,6 +326,7 @@ class Execution:
         self.kernel_used = False
         self.kernel_reason: str | None = None
         self.terminated_early = False  # an FMU's terminateSimulation ended the run before experiment.stop
+        self._can_terminate: list[tuple[str, Any]] | None = None
         self._kernel: _kernel.StepKernel | None = None
 
     # -- lifecycle ----------------------------------------------------------------------
@@ -651,7 +652,11 @@ class Execution:
     def _termination_requested(self, m: int) -> bool:
         """Whether an FMU asked to end the run in the step that ended at step ``m`` (FMI 3.0
         ``terminateSimulation``, :mod:`cosim.slave3`): the run then ends there, normally."""
-        asking = [name for name, sim in self.slaves.items() if getattr(sim, "stop_requested", False)]
+        if self._can_terminate is None:  # once per run: FMI 2.0 slaves never ask
+            self._can_terminate = [(name, sim) for name, sim in self.slaves.items() if hasattr(sim, "stop_requested")]
+        if not self._can_terminate:
+            return False
+        asking = [name for name, sim in self._can_terminate if sim.stop_requested]
         if asking and m < self.n_steps:
             log.warning("%s requested the end of the simulation (terminateSimulation); the run ends at t=%g s",
                         ", ".join(asking), self.algorithm.time(m))
