@@ -718,17 +718,22 @@ def _setter_kind(fmi_type: str) -> str:
     raise ValueError(f"unsupported FMI type {fmi_type}")
 
 
+def to_boolean(value: Value, where: str) -> bool:
+    """``value`` (bool, 0/1, ``"true"``/``"false"``) as a bool; ``ValueError`` naming ``where`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or value in (0, 1):
+        return bool(value)
+    if isinstance(value, str) and value.lower() in ("true", "false"):
+        return value.lower() == "true"
+    raise ValueError(f"{where}: {value!r} is not a Boolean")
+
+
 def _convert(value: Value, info: VariableInfo, instance: str) -> Any:
     kind = _setter_kind(info.type)
     where = f"{instance}.{info.name} ({info.type})"
     if kind == "String":
         return str(value)
     if kind == "Boolean":
-        if isinstance(value, (bool, np.bool_)) or value in (0, 1):
-            return bool(value)
-        if isinstance(value, str) and value.lower() in ("true", "false"):
-            return value.lower() == "true"
-        raise ValueError(f"{where}: {value!r} is not a Boolean")
+        return to_boolean(value, where)
     if isinstance(value, bool) or isinstance(value, str):
         raise ValueError(f"{where}: {value!r} is not a number")
     if kind == "Integer":

@@ -35,7 +35,7 @@ from fmpy.fmi3 import FMU3Slave
 from . import fmi3
 from .description import VariableInfo
 from .errors import FMUError
-from .slave import FMI_WARNING, CFunctions, Slave, Value, _nothing, vr_array
+from .slave import CFunctions, Slave, Value, _nothing, to_boolean, vr_array
 
 log = logging.getLogger(__name__)
 
@@ -444,11 +444,7 @@ def _convert3(value: Value, info: VariableInfo, instance: str) -> Any:
     if fmi_type == "String":
         return str(value)
     if fmi_type == "Boolean":
-        if isinstance(value, (bool, np.bool_)) or value in (0, 1):
-            return bool(value)
-        if isinstance(value, str) and value.lower() in ("true", "false"):
-            return value.lower() == "true"
-        raise ValueError(f"{where}: {value!r} is not a Boolean")
+        return to_boolean(value, where)
     if fmi_type not in _CTYPES:
         raise ValueError(f"{where}: the master cannot set an FMI 3.0 {fmi_type}")
     if isinstance(value, (bool, str)):
