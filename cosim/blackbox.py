@@ -27,7 +27,12 @@ FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "recording", "fmi2Get*"
              "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
              "fmi2Terminate", "fmi2FreeInstance", "fmi2Reset", "fmi2SetInteger", "fmi2SetBoolean",
              "fmi2SetString", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2GetFMUstate",
-             "fmi2SetFMUstate", "fmi2FreeFMUstate")
+             "fmi2SetFMUstate", "fmi2FreeFMUstate",
+             # FMI 3.0 (cosim.slave3): after the FMI 2.0 ids, which the kernel's operation kinds use
+             "fmi3Instantiate", "fmi3InstantiateCoSimulation", "fmi3EnterInitializationMode",
+             "fmi3ExitInitializationMode", "fmi3DoStep", "fmi3Terminate", "fmi3FreeInstance", "fmi3Reset",
+             "fmi3GetFloat64", "fmi3SetFloat64", "fmi3GetInt32", "fmi3SetInt32", "fmi3GetBoolean",
+             "fmi3SetBoolean", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
 FUNCTION_ID = {name: k for k, name in enumerate(FUNCTIONS)}
 SET_REAL, DO_STEP, GET_REAL, READ = 0, 1, 2, 4
 MAX_COMPONENTS = 64

@@ -178,12 +178,17 @@ def _by_kind(items: list, kind: Callable[[Any], str]) -> list:
 
 
 def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
-    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`, or for
+    """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`, a
+    :class:`~cosim.slave3.Slave3` for an FMI 3.0 FMU (chosen by its ``fmiVersion``), or for
     ``process = "separate"`` an :class:`~cosim.isolated.IsolatedSlave` (the FMU in its own process)."""
     if component.process == "separate":
         from .isolated import IsolatedSlave
 
         return IsolatedSlave(component.path, component.name, component.description, logging_on=logging_on)
+    if component.description.fmi_version.startswith("3."):
+        from .slave3 import Slave3
+
+        return Slave3(component.path, component.name, component.description, logging_on=logging_on)
     return Slave(component.path, component.name, component.description, logging_on=logging_on)
 
 
@@ -346,6 +351,8 @@ class Execution:
         self.measure_timings = bool(timings)
         self.kernel_used = False
         self.kernel_reason: str | None = None
+        self.terminated_early = False  # an FMU's terminateSimulation ended the run before experiment.stop
+        self._can_terminate: list[tuple[str, Any]] | None = None
         self._kernel: _kernel.StepKernel | None = None
 
     # -- lifecycle ----------------------------------------------------------------------
@@ -669,10 +676,26 @@ class Execution:
             if m % stride == 0:
                 for flush in flushers:
                     flush()
+            if self._termination_requested(m):
+                return
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
             if stopped() and m < n_steps:
                 raise Interrupted(alg.time(m), stop.signum)
+
+    def _termination_requested(self, m: int) -> bool:
+        """Whether an FMU asked to end the run in the step that ended at step ``m`` (FMI 3.0
+        ``terminateSimulation``, :mod:`cosim.slave3`): the run then ends there, normally."""
+        if self._can_terminate is None:  # once per run: FMI 2.0 slaves never ask
+            self._can_terminate = [(name, sim) for name, sim in self.slaves.items() if hasattr(sim, "stop_requested")]
+        if not self._can_terminate:
+            return False
+        asking = [name for name, sim in self._can_terminate if sim.stop_requested]
+        if asking and m < self.n_steps:
+            log.warning("%s requested the end of the simulation (terminateSimulation); the run ends at t=%g s",
+                        ", ".join(asking), self.algorithm.time(m))
+            self.terminated_early = True
+        return bool(asking)
 
     def _loop_kernel(self, kernel: "_kernel.StepKernel", progress: Progress | None,
                      stop: threading.Event) -> None:
@@ -692,6 +715,8 @@ class Execution:
             n = alg.step_block(kernel, n, end, emit)
             if progress is not None and (n % stride == 0 or n == n_steps):
                 progress(n, n_steps)
+            if self._termination_requested(n):
+                return
             if stop.is_set() and n < n_steps:
                 raise Interrupted(alg.time(n), stop.signum)
 

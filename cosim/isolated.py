@@ -314,8 +314,10 @@ class _Server:
 
     def __init__(self, owner: IsolatedSlave) -> None:
         from .slave import Slave
+        from .slave3 import Slave3
 
-        self.slave = Slave(owner.path, owner.name, owner.description, logging_on=owner.logging_on)
+        kind = Slave3 if owner.description.fmi_version.startswith("3.") else Slave
+        self.slave = kind(owner.path, owner.name, owner.description, logging_on=owner.logging_on)
         self.values, self.pending = owner._values, owner._pending
         self.readers: list[Callable[[], None]] = []
         self.writers: list[tuple[int, Callable[[], None]]] = []

@@ -26,6 +26,12 @@ Before every FMI call the kernel stores the component index and the operation
 :mod:`cosim.blackbox` box of a supervised process, else a dummy, so a
 supervisor can name the call in progress when an FMU crashes the process.
 
+FMI 3.0 slaves (:mod:`cosim.slave3`) run in the same loop through adapters at the end of
+``_stepkernel.c`` that have the FMI 2.0 signatures and make one FMI 3.0 call each
+(``fmi3DoStep``, ``fmi3Get/SetFloat64``, ``Int32``, ``Boolean``); the slave's
+``CFunctions.problem`` refuses other FMI 3.0 types and array elements, and the master
+then steps in Python (``kernel_reason`` names the variable).
+
 Results are bit-identical to the Python loop: same FMI calls, same order, the
 same float64 operations (the build disables fused multiply-add contraction).
 
@@ -366,6 +372,18 @@ class KernelRead:
         return {"Real": f.get_real, "Integer": f.get_integer, "Boolean": f.get_boolean}[self.type]
 
 
+def _refs_problem(functions: Any, refs: Sequence[int]) -> None:
+    """Raise :class:`KernelUnavailable` if the slave says the kernel cannot move ``refs``.
+
+    ``functions.problem(refs) -> str | None`` (optional; FMI 3.0 slaves, :mod:`cosim.slave3`):
+    e.g. an array element or a type other than Float64, Int32, Boolean.
+    """
+    problem = getattr(functions, "problem", None)
+    reason = problem(refs) if problem is not None else None
+    if reason:
+        raise KernelUnavailable(reason)
+
+
 Emit = Callable[[np.ndarray, np.ndarray], None]
 """``emit(step_indices (m,) int64, values (m, n_columns) float64)``: rows recorded by a block."""
 
@@ -452,6 +470,7 @@ class StepKernel:
         for rd, read in zip(structs, reads):
             if read.type not in READ_TYPES or not read.address():
                 raise KernelUnavailable(f"{read.name}: no FMI getter for recorded {read.type} variables")
+            _refs_problem(read.functions, read.refs)
             n = len(read.refs)
             scratch = self._hold(np.zeros(max(1, n), dtype=np.int32))
             rd.component, rd.get, rd.type = read.functions.component, read.address(), READ_TYPES.index(read.type)
@@ -474,6 +493,7 @@ class StepKernel:
         for array in (unit.factor, unit.offset, unit.in_values, unit.out_values):
             if array.dtype != np.float64 or not array.flags.c_contiguous:
                 raise ValueError(f"{unit.name}: kernel buffers must be contiguous float64")
+        _refs_problem(f, [*unit.input_refs, *unit.output_refs])
         src = self._hold(np.ascontiguousarray(unit.src_idx, dtype=np.int64))
         c.component, c.do_step, c.get_real, c.set_real = f.component, f.do_step, f.get_real, f.set_real
         c.in_refs, c.out_refs = self._refs(unit.input_refs), self._refs(unit.output_refs)
@@ -530,6 +550,8 @@ class StepKernel:
             n, op = r.step, r.op
             self._check(n, op, r.status)  # raises unless a warning
             op += 1
+            if any(getattr(u.functions.slave, "stop_requested", False) for u in self.units):
+                n1 = n + 1  # an FMI 3.0 terminateSimulation: finish this step, then return
 
     def _emit(self, n0: int, end: int, count: int, emit: Emit) -> None:
         """Hand the rows of steps ``m`` in ``(n0, end]`` with ``m % decimation == 0`` to ``emit``."""

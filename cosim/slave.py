@@ -86,7 +86,17 @@ class Slave:
     is healthy, frees it unless it returned ``fmi2Fatal`` (after which FMI
     forbids any call), unloads the library and deletes the extraction folder.
     ``fmi2Warning`` is logged, not raised.
+
+    :class:`cosim.slave3.Slave3` (FMI 3.0) shares the life cycle and status handling:
+    it overrides the FMPy class, :meth:`_instantiate`, :meth:`_bind` and the typed access.
     """
+
+    #: prefix of the FMI function names (``fmi2DoStep``), for calls and messages
+    FMI_PREFIX = "fmi2"
+    #: FMPy's class for one instance
+    FMPY_CLASS: Any = FMU2Slave
+    #: how the FMU state functions spell it (``fmi2GetFMUstate``; FMI 3.0: ``fmi3GetFMUState``)
+    FMU_STATE = "FMUstate"
 
     def __init__(
         self,
@@ -141,7 +151,7 @@ class Slave:
         self.unzip_dir = Path(tempfile.mkdtemp(prefix=f"cosim_{self.name}_"))
         try:
             fmpy.extract(str(self.path), unzipdir=str(self.unzip_dir))
-            self.fmu = FMU2Slave(
+            self.fmu = self.FMPY_CLASS(
                 guid=self.description.guid,
                 unzipDirectory=str(self.unzip_dir),
                 modelIdentifier=self.description.model_identifier,
@@ -150,11 +160,10 @@ class Slave:
         except Exception as exc:
             self._remove_dir()
             raise FMUError(f"cannot load {self.path}: {exc}", instance=self.name, function="instantiate") from exc
-        self._callbacks = _shared_callbacks()
         _REGISTRY[self.instance_name] = self
-        _blackbox.mark(self.name, "fmi2Instantiate", None)
+        _blackbox.mark(self.name, self.FMI_PREFIX + "Instantiate", None)
         try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+            self._instantiate()
         except Exception as exc:
             _REGISTRY.pop(self.instance_name, None)
             self._unload()
@@ -163,6 +172,15 @@ class Slave:
                 self.last_message or str(exc), instance=self.name, function="instantiate"
             ) from exc
         self.phase = "instantiated"
+        self._bind()
+
+    def _instantiate(self) -> None:
+        """``fmi2Instantiate`` through FMPy, logging through the shared callbacks."""
+        self._callbacks = _shared_callbacks()
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+
+    def _bind(self) -> None:
+        """The hot FMI functions, resolved once after instantiation."""
         fn = self.fmu.dll
         # FMPy attaches argtypes/restype to these ctypes function objects; calling them
         # directly skips FMPy's per-call wrapper and exception machinery.
@@ -203,13 +221,13 @@ class Slave:
             return
         try:
             if self.phase in ("initializing", "running"):
-                _blackbox.mark(self.name, "fmi2Terminate", self.time)
-                status = self.fmu.dll.fmi2Terminate(self._component)
+                _blackbox.mark(self.name, self.FMI_PREFIX + "Terminate", self.time)
+                status = getattr(self.fmu.dll, self.FMI_PREFIX + "Terminate")(self._component)
                 if status > FMI_WARNING:
-                    self._log.warning("fmi2Terminate returned %s", status_name(status))
+                    self._log.warning("%sTerminate returned %s", self.FMI_PREFIX, status_name(status))
             if self.phase != "fatal":
-                _blackbox.mark(self.name, "fmi2FreeInstance", self.time)
-                self.fmu.dll.fmi2FreeInstance(self._component)
+                _blackbox.mark(self.name, self.FMI_PREFIX + "FreeInstance", self.time)
+                getattr(self.fmu.dll, self.FMI_PREFIX + "FreeInstance")(self._component)
         except Exception:  # never let cleanup hide the original failure
             log.exception("%s: error while freeing the instance", self.name)
         finally:
@@ -257,7 +275,7 @@ class Slave:
         if status <= FMI_OK:
             return
         if status == FMI_WARNING:
-            self._log.warning("fmi2%s returned fmi2Warning%s", function[:1].upper() + function[1:],
+            self._log.warning("%s%s returned fmi2Warning%s", self.FMI_PREFIX, function[:1].upper() + function[1:],
                               f": {self.last_message}" if self.last_message else "")
             return
         self.phase = "fatal" if status >= FMI_FATAL else "error"
@@ -272,8 +290,8 @@ class Slave:
     def _call(self, function: str, *args: Any) -> None:
         if self.fmu is None:
             raise FMUError("instance is not open", instance=self.name, function=function)
-        _blackbox.mark(self.name, "fmi2" + function[:1].upper() + function[1:], self.time)
-        status = getattr(self.fmu.dll, "fmi2" + function[:1].upper() + function[1:])(self._component, *args)
+        _blackbox.mark(self.name, self.FMI_PREFIX + function[:1].upper() + function[1:], self.time)
+        status = getattr(self.fmu.dll, self.FMI_PREFIX + function[:1].upper() + function[1:])(self._component, *args)
         self.check(function, status)
 
     # -- experiment phases --------------------------------------------------------------
@@ -304,7 +322,7 @@ class Slave:
         ``no_set_prior=False`` tells the FMU a state may be restored before the
         next step (fixed-point iteration).
         """
-        _blackbox.mark(self.name, "fmi2DoStep", t)
+        _blackbox.mark(self.name, self.FMI_PREFIX + "DoStep", t)
         status = self._do_step(self._component, t, h, 1 if no_set_prior else 0)
         if status:
             self.check("doStep", status, t)
@@ -331,7 +349,7 @@ class Slave:
                 check("doStep", status, t)
             self.time = t + h
 
-        return _blackbox.marked(step, self, "fmi2DoStep", timed=True)
+        return _blackbox.marked(step, self, self.FMI_PREFIX + "DoStep", timed=True)
 
     def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
         """``read()``: ``fmi2GetReal`` of value references ``refs`` into ``out``.
@@ -361,7 +379,7 @@ class Slave:
                 check(name, status)
 
         call.buffer = buffer  # keep the memory the pointer refers to alive
-        return _blackbox.marked(call, self, "fmi2" + name[:1].upper() + name[1:])
+        return _blackbox.marked(call, self, self.FMI_PREFIX + name[:1].upper() + name[1:])
 
     def value_reader(self, kind: str, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
         """``read()``: ``fmi2Get<kind>`` of ``refs`` into the float64 array ``out`` (as :meth:`real_reader`).
@@ -539,14 +557,14 @@ class Slave:
     def get_state(self) -> ctypes.c_void_p:
         """``fmi2GetFMUstate``: a new state handle (free it with :meth:`free_state`)."""
         state = ctypes.c_void_p()
-        self._call("getFMUstate", ctypes.byref(state))
+        self._call("get" + self.FMU_STATE, ctypes.byref(state))
         return state
 
     def set_state(self, state: ctypes.c_void_p) -> None:
-        self._call("setFMUstate", state)
+        self._call("set" + self.FMU_STATE, state)
 
     def free_state(self, state: ctypes.c_void_p) -> None:
-        self._call("freeFMUstate", ctypes.byref(state))
+        self._call("free" + self.FMU_STATE, ctypes.byref(state))
 
 
 @dataclass(frozen=True)
@@ -706,17 +724,22 @@ def _setter_kind(fmi_type: str) -> str:
     raise ValueError(f"unsupported FMI type {fmi_type}")
 
 
+def to_boolean(value: Value, where: str) -> bool:
+    """``value`` (bool, 0/1, ``"true"``/``"false"``) as a bool; ``ValueError`` naming ``where`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or value in (0, 1):
+        return bool(value)
+    if isinstance(value, str) and value.lower() in ("true", "false"):
+        return value.lower() == "true"
+    raise ValueError(f"{where}: {value!r} is not a Boolean")
+
+
 def _convert(value: Value, info: VariableInfo, instance: str) -> Any:
     kind = _setter_kind(info.type)
     where = f"{instance}.{info.name} ({info.type})"
     if kind == "String":
         return str(value)
     if kind == "Boolean":
-        if isinstance(value, (bool, np.bool_)) or value in (0, 1):
-            return bool(value)
-        if isinstance(value, str) and value.lower() in ("true", "false"):
-            return value.lower() == "true"
-        raise ValueError(f"{where}: {value!r} is not a Boolean")
+        return to_boolean(value, where)
     if isinstance(value, bool) or isinstance(value, str):
         raise ValueError(f"{where}: {value!r} is not a number")
     if kind == "Integer":
