@@ -523,9 +523,11 @@ class Execution:
         """
         reads, pos = [], 0
         for comp, real, other in self._extra_groups(extras):
-            functions = getattr(self.slaves[comp], "c_functions", lambda: None)()
+            sim = self.slaves[comp]
+            functions = getattr(sim, "c_functions", lambda: None)()
             if functions is None:
-                raise _kernel.KernelUnavailable(f"{comp} is not an FMU slave with C functions")
+                why = getattr(sim, "kernel_reason", None) or "is not an FMU slave with C functions"
+                raise _kernel.KernelUnavailable(f"{comp} {why}")
             variables = self.system.component(comp).variables
             calls = ([("Real", real)] if real else []) + _by_access(other, variables)
             for kind, items in calls:

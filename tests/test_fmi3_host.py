@@ -180,6 +180,14 @@ def test_fmi3_fmu_in_a_scenario_equals_simulate_fmu_through_the_kernel(tmp_path,
     assert ours["f3.count"].iloc[-1] == 10 and set(ours["f3.q"]) == {0.0, 1.0}
 
 
+@pytest.mark.slow
+def test_an_isolated_fmi3_component_gives_the_in_process_bits(tmp_path, fmus):
+    same, _ = run(resolve(tmp_path, single(fmus["Fmi3Ports"])), kernel=False)
+    separate, ex = run(resolve(tmp_path, single(fmus["Fmi3Ports"], extra='process = "separate"')), kernel=True)
+    assert not ex.kernel_used and "separate process" in ex.kernel_reason
+    pd.testing.assert_frame_equal(separate, same, check_exact=True)
+
+
 def test_arrays_and_other_types_equal_simulate_fmu_and_name_why_no_kernel(tmp_path, fmus):
     system = resolve(tmp_path, single(fmus["Fmi3Ports"], outputs=SCALARS + OTHERS))
     ours, ex = run_both(system, expect_kernel=False)
