@@ -66,6 +66,7 @@ from . import blackbox as _blackbox
 from . import kernel as _kernel
 from .algorithm import KINDS, ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError
+from .inputs import Feeder
 from .observers import LastValueObserver, Observer, TimeSeriesObserver, record_rows
 from .simulator import Simulator
 from .slave import Slave, reclaim_logger
@@ -354,6 +355,7 @@ class Execution:
         self.terminated_early = False  # an FMU's terminateSimulation ended the run before experiment.stop
         self._can_terminate: list[tuple[str, Any]] | None = None
         self._kernel: _kernel.StepKernel | None = None
+        self.feeder: Feeder | None = None
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -388,6 +390,9 @@ class Execution:
                 sim.setup_experiment(exp.start, exp.stop, comp.tolerance)
                 if comp.parameters:
                     sim.set_values(dict(comp.parameters))
+            if self.system.inputs is not None:
+                self.feeder = Feeder(self.system.inputs, self.slaves)
+                self.feeder.initial()
             self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps)
         except BaseException as exc:
             self.close(exc)
@@ -632,6 +637,9 @@ class Execution:
             reason = "disabled (kernel=False)"
         elif not _kernel.enabled_by_environment():
             reason = f"disabled ({_kernel.ENV_SWITCH}={os.environ.get(_kernel.ENV_SWITCH)})"
+        elif self.feeder is not None and self.feeder.dense(self.n_steps):
+            reason = (f"input tables change the fed values at {len(self.feeder.feed.changes)} of {self.n_steps} "
+                      "steps; the kernel takes table values only between blocks")
         else:
             cols, idx, extras = self._record_layout()
             record_index = np.zeros(len(self.columns), dtype=np.int64)
@@ -663,11 +671,16 @@ class Execution:
         stride = max(1, n_steps // 200)
         events = EventManipulator(self.system.events, alg, self.slaves)
         next_event = events.next_step
+        feeder = self.feeder
+        next_feed = feeder.next_step if feeder is not None else -1
         step = alg.step
         stopped = stop.is_set
         # observers that write files push their rows out as often as the kernel's blocks end
         flushers = [obs.flush for obs in self.observers if callable(getattr(obs, "flush", None))]
         for n in range(n_steps):
+            if n == next_feed:
+                feeder.apply(n)
+                next_feed = feeder.next_step
             if n == next_event:
                 events.apply(n)
                 next_event = events.next_step
@@ -707,13 +720,17 @@ class Execution:
         n_steps = self.n_steps
         stride = max(1, n_steps // 200) if progress is not None else n_steps
         events = EventManipulator(self.system.events, alg, self.slaves)
+        feeder = self.feeder
         n = 0
         while n < n_steps:
+            if feeder is not None:
+                feeder.apply(n)
             if n == events.next_step:
                 events.apply(n)
             end = min(n_steps, n + kernel.block, (n // stride + 1) * stride)
-            if events.next_step > n:
-                end = min(end, events.next_step)
+            for pending in (events.next_step, feeder.next_step if feeder is not None else -1):
+                if pending > n:
+                    end = min(end, pending)
             n = alg.step_block(kernel, n, end, emit)
             if progress is not None and (n % stride == 0 or n == n_steps):
                 progress(n, n_steps)

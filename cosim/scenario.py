@@ -33,11 +33,13 @@ else:  # pragma: no cover - Python 3.10
 
 import tomli_w
 
+from cosim.inputs import INTERPOLATIONS, SAMPLES, table_path
 from cosim.spec import (
     ComponentSpec,
     Connection,
     Event,
     Experiment,
+    InputTable,
     OutputSpec,
     Scenario,
     PATTERN_KINDS,
@@ -59,7 +61,7 @@ NAME_PREFIXES = ("range", *PATTERN_KINDS)
 _ARROW = "->"
 _GLOB_CHARS = set("*?[")
 
-_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "outputs", "events"}
+_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "outputs", "events", "inputs"}
 _EXPERIMENT_KEYS = {
     "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "fixed_point_tolerance",
     "tolerance",  # deprecated name of fixed_point_tolerance
@@ -69,6 +71,7 @@ PROCESSES = ("same", "separate")
 _CONNECTION_KEYS = {"from", "to", "factor", "offset"}
 _OUTPUT_KEYS = {"variables", "interval"}
 _EVENT_KEYS = {"time", "target", "set", "bias"}
+_INPUT_KEYS = {"file", "interpolation", "sample"}
 
 
 # --------------------------------------------------------------------------- errors
@@ -632,6 +635,37 @@ def _events(errs: Problems, data: Any, components: set[str], exp: Experiment) ->
     return events
 
 
+def _inputs(errs: Problems, data: Any) -> list[InputTable]:
+    """``[[inputs]]`` tables (phase a: keys and types; the files are read in phase b)."""
+    if data is None:
+        return []
+    if not isinstance(data, list):
+        errs.add("inputs", "must be an array of tables ([[inputs]] with file = \"table.csv\")", key="inputs")
+        return []
+    tables = []
+    for i, entry in enumerate(data):
+        key, where = f"inputs[{i}]", {"section": "inputs", "index": i}
+        if not isinstance(entry, dict):
+            errs.add(key, "must be a table {file, interpolation, sample}", **where)
+            continue
+        _unknown_keys(errs, entry, _INPUT_KEYS, key, where)
+        file = entry.get("file")
+        if not isinstance(file, str) or not file.strip():
+            errs.add(f"{key}.file", f"must be the path of a CSV file, got {file!r}", **where, key="file")
+            continue
+        choices = {"interpolation": (None, *INTERPOLATIONS), "sample": SAMPLES}
+        fields = {"interpolation": entry.get("interpolation"), "sample": entry.get("sample", "start")}
+        ok = True
+        for name, value in fields.items():
+            if value not in choices[name]:
+                allowed = ", ".join(c for c in choices[name] if c)
+                errs.add(f"{key}.{name}", f"must be one of {allowed}, got {value!r}", **where, key=name)
+                ok = False
+        if ok:
+            tables.append(InputTable(file=file, interpolation=fields["interpolation"], sample=fields["sample"]))
+    return tables
+
+
 def scenario_from_dict(
     data: Mapping[str, Any],
     source: Path | None = None,
@@ -684,10 +718,11 @@ def scenario_from_dict(
     _check_driven_once(errs, connections)
     outputs = _outputs(errs, data.get("outputs"), names, exp)
     events = _events(errs, data.get("events"), names, exp)
+    inputs = _inputs(errs, data.get("inputs"))
     if errs.items:
         raise ScenarioError(errs.items, display if display is not None else source)
     return Scenario(name=name, components=components, connections=connections, experiment=exp,
-                    outputs=outputs, events=events, source=source)
+                    outputs=outputs, events=events, source=source, inputs=inputs)
 
 
 # --------------------------------------------------------------------------- FMU resolution
@@ -850,7 +885,17 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
         data["events"] = [{"time": e.time, "target": str(e.target), e.action: e.value} for e in scenario.events]
     if scenario.outputs.interval is not None:
         data["outputs"]["interval"] = scenario.outputs.interval
+    if scenario.inputs:
+        data["inputs"] = [_input_entry(scenario, table, absolute_paths) for table in scenario.inputs]
     return data
+
+
+def _input_entry(scenario: Scenario, table: InputTable, absolute_paths: bool) -> dict[str, Any]:
+    entry: dict[str, Any] = {"file": str(table_path(scenario, table).resolve()) if absolute_paths else table.file,
+                             "sample": table.sample}
+    if table.interpolation is not None:
+        entry["interpolation"] = table.interpolation
+    return entry
 
 
 def resolved_scenario_toml(scenario: Scenario) -> str:

@@ -144,6 +144,21 @@ class OutputSpec:
 
 
 @dataclass
+class InputTable:
+    """A CSV table driving inputs (``[[inputs]]``; see :mod:`cosim.inputs`).
+
+    ``file``: ``time`` then ``component.variable`` columns (relative to the scenario file);
+    ``interpolation``: ``"linear"``, ``"hold"`` or ``None`` (linear for continuous Real
+    inputs, hold otherwise); ``sample``: the value before ``doStep(t, h)`` is the table at
+    ``t`` (``"start"``, FMPy's) or at ``t + h`` (``"end"``).
+    """
+
+    file: str
+    interpolation: str | None = None
+    sample: str = "start"
+
+
+@dataclass
 class Scenario:
     """A validated co-simulation scenario (components in execution order)."""
 
@@ -154,6 +169,7 @@ class Scenario:
     outputs: OutputSpec = field(default_factory=OutputSpec)
     events: list[Event] = field(default_factory=list)
     source: Path | None = None
+    inputs: list[InputTable] = field(default_factory=list)
 
     def component(self, name: str) -> ComponentSpec:
         """Return the component called ``name`` (``KeyError`` if absent)."""

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from . import rules, units
+from .inputs import InputFeed, resolve_inputs
 from .description import FMUDescription, VariableInfo, describe
 from .errors import FMUError
 from .graph import AlgebraicLoop, find_algebraic_loops
@@ -198,6 +199,7 @@ class ResolvedSystem:
     estimate: RunEstimate
     resolver: FmuResolver = field(repr=False, compare=False)
     limits: Limits = field(default_factory=Limits, repr=False)
+    inputs: InputFeed | None = field(default=None, repr=False, compare=False)
 
     @property
     def scenario(self) -> Scenario:
@@ -281,11 +283,12 @@ def resolve_system(
     events = checker.events(connections)
     loops, loop_of = checker.loops(connections)
     n_steps, decimation = _grid(scenario)
+    feed = resolve_inputs(scenario, checker.models, checker.errs, n_steps, {c.target for c in connections})
     estimate = _estimate(scenario, n_steps, decimation, len(columns), limits)
     checker.limits(estimate, limits)
     if checker.errs.items:
         raise ScenarioError(checker.errs.items, scenario.source)
-    checker.unconnected_inputs(connections)
+    checker.unconnected_inputs(connections, set(feed.refs) if feed is not None else set())
     resolved = copy.deepcopy(scenario)
     resolved.connections = [Connection(c.source, c.target, c.factor, c.offset) for c in connections]
     resolved.outputs = OutputSpec(variables=list(columns), interval=scenario.outputs.interval)
@@ -301,7 +304,7 @@ def resolve_system(
         for c in scenario.components
     )
     return ResolvedSystem(resolved, components, tuple(connections), tuple(columns), tuple(events), tuple(loops),
-                          n_steps, decimation, estimate, resolver, limits)
+                          n_steps, decimation, estimate, resolver, limits, feed)
 
 
 def validate_scenario(scenario: Scenario, fmu_resolver: FmuResolver | None = None, text: str | None = None,
@@ -584,8 +587,8 @@ class _Checker:
         log.info("%s: converting [%s] -> [%s] with factor %.12g, offset %.12g", key, su, tu, *conv)
         return replace(conn, factor=conv[0], offset=conv[1])
 
-    def unconnected_inputs(self, connections: list[ResolvedConnection]) -> None:
-        driven = {c.target for c in connections}
+    def unconnected_inputs(self, connections: list[ResolvedConnection], fed: set[VariableRef] = frozenset()) -> None:
+        driven = {c.target for c in connections} | set(fed)
         for comp in self.scenario.components:
             for var in self.models[comp.name].inputs:
                 if VariableRef(comp.name, var.name) not in driven:
