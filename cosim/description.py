@@ -247,6 +247,45 @@ def _variables3(md: Any, annotations: dict) -> dict[str, VariableInfo]:
     return {info.name: info for v in md.modelVariables for info in fmi3.expand(v, make)}
 
 
+def binary_path(model_identifier: str, platform: str | None = None, fmi_version: str = "2.0") -> str:
+    """The archive member of an FMU's shared library for ``platform`` (default: this one),
+    e.g. ``binaries/linux64/Model.so`` (FMI 2.0) or ``binaries/x86_64-linux/Model.so`` (FMI 3.0)."""
+    import fmpy
+
+    if platform is None:
+        platform = fmpy.platform_tuple if str(fmi_version).startswith("3") else fmpy.platform
+    system = platform.split("-")[-1] if "-" in platform else platform[:5]
+    extension = {"linux": ".so", "darwi": ".dylib", "darwin": ".dylib", "win32": ".dll", "win64": ".dll",
+                 "windows": ".dll"}.get(system, ".so")
+    return f"binaries/{platform}/{model_identifier}{extension}"
+
+
+def platform_problem(description: FMUDescription) -> str | None:
+    """Why this FMU cannot run on this platform (no ``binaries/<platform>/<modelIdentifier>.so``), or ``None``.
+
+    The message names the platforms the FMU has (FMPy's ``supported_platforms``:
+    ``c-code`` for sources only).
+    """
+    import fmpy
+
+    path = description.path
+    member = binary_path(description.model_identifier, fmi_version=description.fmi_version)
+    try:
+        if path.is_dir():
+            present = (path / member).is_file()
+        else:
+            with zipfile.ZipFile(path) as archive:
+                present = member in archive.namelist()
+        platforms = fmpy.supported_platforms(str(path))
+    except (OSError, zipfile.BadZipFile) as exc:
+        return f"cannot list the binaries of {path}: {exc}"
+    if present:
+        return None
+    has = ", ".join(platforms) if platforms else "none"
+    return (f"{path.name} has no binary for this platform (no {member}); "
+            f"the FMU has binaries for: {has}")
+
+
 def _float(text: Any) -> float | None:
     try:
         return None if text is None else float(text)

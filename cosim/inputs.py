@@ -332,7 +332,7 @@ def _column_problem(ref: VariableRef, var: Any, driven: set[VariableRef], seen: 
     if var is None:
         return f"component {ref.component!r} has no variable {ref.variable!r}"
     if var.causality != "input":
-        return f"{ref} is a {var.causality} variable; a table drives inputs only"
+        return f"{ref} has causality {var.causality}; a table drives inputs only"
     if var.kind == "String":
         return f"{ref} is a String; tables hold numbers"
     if ref in driven:

@@ -293,7 +293,16 @@ def export_ssp(scenario: Scenario, out_path: str | Path) -> Path:
     -------
     Path
         ``out_path``.
+
+    Raises
+    ------
+    ValueError
+        For a scenario with input tables (SSP 1.0 cannot carry them).
     """
+    if scenario.inputs:
+        raise ValueError(f"inputs: SSP 1.0 has no input tables, so {len(scenario.inputs)} [[inputs]] table(s) "
+                         "cannot be exported; remove them (and drive those inputs by parameters or events) "
+                         "or run the scenario with `elevator-cosim run`")
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     paths = {c.name: resolve_fmu(scenario, c) for c in scenario.components}

@@ -7,7 +7,8 @@ alone, is :func:`cosim.scenario.load_scenario`). It reads every FMU's
 modelDescription once (:func:`cosim.description.describe`) and checks, collecting
 every problem into one :class:`~cosim.scenario.ScenarioError`:
 
-* every FMU resolves to an FMI 2.0 or 3.0 co-simulation FMU;
+* every FMU resolves to an FMI 2.0 or 3.0 co-simulation FMU with a binary for
+  this platform (:func:`cosim.description.platform_problem`);
 * parameters exist, are parameters or inputs, fit their type, lie inside the
   declared ``min``/``max``, name an enumeration item or a declared choice, and
   satisfy the FMU's declared rules (:mod:`cosim.rules`);
@@ -40,7 +41,7 @@ from typing import Any, Iterable, Mapping
 
 from . import rules, units
 from .inputs import InputFeed, resolve_inputs
-from .description import FMUDescription, VariableInfo, describe
+from .description import FMUDescription, VariableInfo, describe, platform_problem
 from .errors import FMUError
 from .graph import AlgebraicLoop, find_algebraic_loops
 from .scenario import (
@@ -477,6 +478,9 @@ class _Checker:
             except FMUError as exc:
                 self.errs.add(key, exc.detail, **where)
                 continue
+            problem = platform_problem(self.models[comp.name])
+            if problem:
+                self.errs.add(key, problem, **where)
             self.paths[comp.name] = path
 
     def parameters(self) -> dict[str, dict[str, Value]]:

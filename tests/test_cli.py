@@ -51,12 +51,13 @@ def test_every_data_error_exits_2_with_key_and_no_traceback(tmp_path, capsys, ol
 
 @pytest.fixture
 def fake_fmu_dir(tmp_path) -> Path:
-    """Description-only FMUs at tmp/fmus/{Src,Sink}.fmu (phase b needs no binaries)."""
+    """Description-only FMUs at tmp/fmus/{Src,Sink}.fmu (phase b needs only an empty binary)."""
     folder = tmp_path / "fmus"
     folder.mkdir()
     for name, variables in (("Src", SRC_VARS), ("Sink", SINK_VARS)):
         with zipfile.ZipFile(folder / f"{name}.fmu", "w") as zf:
             zf.writestr("modelDescription.xml", _md(name, variables))
+            zf.writestr(f"binaries/linux64/{name}.so", b"")  # never loaded: validate checks it is there
     return folder
 
 

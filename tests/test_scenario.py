@@ -260,6 +260,7 @@ def fake_fmus(tmp_path):
     for name, variables in (("Src", SRC_VARS), ("Sink", SINK_VARS)):
         with zipfile.ZipFile(folder / f"{name}.fmu", "w") as zf:
             zf.writestr("modelDescription.xml", _md(name, variables))
+            zf.writestr(f"binaries/linux64/{name}.so", b"")  # never loaded: validate checks it is there
     with zipfile.ZipFile(folder / "OldME.fmu", "w") as zf:
         zf.writestr("modelDescription.xml", _md("OldME", SRC_VARS, cosim=False))
 
@@ -418,6 +419,7 @@ def _ranged(tmp_path, parameters: str):
 
     with zipfile.ZipFile(tmp_path / "Ranged.fmu", "w") as zf:
         zf.writestr("modelDescription.xml", _RANGED)
+        zf.writestr("binaries/linux64/Ranged.so", b"")
     path = write(tmp_path, f'name = "r"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "c"\n'
                            f'fmu = "Ranged.fmu"\n[components.parameters]\n{parameters}\n')
     return resolve_system(load_scenario(path))

@@ -116,6 +116,7 @@ def fake_fmus(folder: Path) -> dict[str, Path]:
         path = folder / f"{name}.fmu"
         with zipfile.ZipFile(path, "w") as zf:
             zf.writestr("modelDescription.xml", model_description(name, model))
+            zf.writestr(f"binaries/linux64/{name}.so", b"")  # never loaded: validate checks it is there
         paths[name] = path
     return paths
 
