@@ -634,7 +634,7 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     from fmus.build import build_all
     from elevator_cosim.resolver import build_dir
 
-    out = args.out if args.out is not None else build_dir()
+    out = args.out.absolute() if args.out is not None else build_dir()  # relative: the current directory
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: is a file, not a folder")
     sys.stderr.write(f"elevator-cosim: building the FMUs into {out}\n")

@@ -221,7 +221,8 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
     Path
     """
     request = {
-        "script": str(script), "name": name, "out_dir": str(out_dir),
+        # absolute: the build process runs in the package folder, a relative out_dir means the caller's
+        "script": str(script), "name": name, "out_dir": str(Path(out_dir).absolute()),
         "helper_packages": {pkg: str(path) for pkg, path in helper_packages.items()},
         "digest": digest, "options": dict(options or {}),
         "wrapper_binary": None if wrapper_binary is None else str(wrapper_binary),
