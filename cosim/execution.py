@@ -38,6 +38,13 @@ Compiled kernel
     ``Execution(..., kernel=False)`` or ``ELEVCOSIM_KERNEL=0`` keep the Python
     loop; :attr:`Execution.kernel_used` tells which one ran.
 
+Time limit
+    With ``system.limits.max_seconds`` set, a :class:`TimeBudget` projects the
+    wall time from the measured cost of the steps made so far (after 8, 16, 32...
+    steps, then every 1 % of the run) and raises :class:`TimeLimitExceeded`
+    (a :class:`~cosim.errors.CosimError`, with the rows so far) as soon as the
+    projection exceeds the limit.
+
 Events
     :class:`EventManipulator` applies each compiled event before the
     transfers of its base step ``k``, so it affects the step from ``t_k`` to
@@ -56,6 +63,7 @@ import logging
 import os
 import signal
 import threading
+import time
 from types import TracebackType
 from typing import Any, Callable, Iterator, Sequence
 
@@ -100,6 +108,66 @@ class Interrupted(KeyboardInterrupt):
 def interrupt_signal(exc: BaseException) -> int:
     """The signal behind a ``KeyboardInterrupt`` (``SIGINT`` unless it is an :class:`Interrupted` by SIGTERM)."""
     return getattr(exc, "signum", signal.SIGINT)
+
+
+class TimeLimitExceeded(CosimError):
+    """The measured cost of the first steps projects the run past its time limit.
+
+    Raised (with ``results``, the rows so far) as soon as the projection exceeds
+    :attr:`cosim.system.Limits.max_seconds`; ``projected`` is the projected wall time [s].
+    """
+
+    def __init__(self, projected: float, limit: float, steps: int, per_step: float, time: float) -> None:
+        from .system import duration_text
+
+        self.projected, self.limit = projected, limit
+        self._args = (projected, limit, steps, per_step, time)
+        cost = f"{per_step * 1e3:.3g} ms" if per_step >= 1e-3 else f"{per_step * 1e6:.3g} us"
+        super().__init__(f"the run would take about {duration_text(projected)}, more than the time limit of "
+                         f"{duration_text(limit)} (measured {cost} per step over {steps} steps); "
+                         "stopped early", time=time)
+
+    def __reduce__(self) -> tuple:  # pickled by a supervised process for its parent
+        return (type(self), self._args, self.__dict__)
+
+
+class TimeBudget:
+    """Projects a run's wall time from its measured steps and stops it when over the limit.
+
+    :meth:`check` is called after step ``m`` whenever ``m`` reaches :attr:`next_check`:
+    after 8, 16, 32... steps, then every 1 % of the run. The projection is the time
+    since the simulators were opened plus the remaining steps at the cost per step
+    measured so far; it is first judged once :data:`MIN_MEASURED` seconds (or 2 %
+    of the limit, if less) of stepping have been measured, and at any time once the
+    elapsed time alone exceeds the limit.
+
+    Parameters
+    ----------
+    limit : float
+        Wall-time limit [s].
+    n_steps : int
+        Base steps of the run.
+    opened : float
+        ``time.perf_counter()`` when the run's simulators were opened.
+    """
+
+    MIN_MEASURED = 0.2
+
+    def __init__(self, limit: float, n_steps: int, opened: float) -> None:
+        self.limit, self.n_steps, self.opened = float(limit), int(n_steps), opened
+        self.started = time.perf_counter()  # stepping starts (initialization done)
+        self.next_check = min(8, self.n_steps)
+
+    def check(self, m: int, t: float) -> None:
+        """Judge after ``m`` completed steps (simulation time ``t``); raises :class:`TimeLimitExceeded`."""
+        now = time.perf_counter()
+        elapsed, stepping = now - self.opened, now - self.started
+        per_step = stepping / max(1, m)
+        projected = elapsed + per_step * (self.n_steps - m)
+        measured = stepping >= min(self.MIN_MEASURED, 0.02 * self.limit)
+        if (measured and projected > self.limit) or elapsed > self.limit:
+            raise TimeLimitExceeded(max(projected, elapsed), self.limit, m, per_step, t)
+        self.next_check = min(self.n_steps, m + min(max(8, m), max(8, self.n_steps // 100)))
 
 
 def grid_steps(start: float, stop: float, step: float, what: str = "stop - start") -> int:
@@ -356,6 +424,7 @@ class Execution:
         self._can_terminate: list[tuple[str, Any]] | None = None
         self._kernel: _kernel.StepKernel | None = None
         self.feeder: Feeder | None = None
+        self._opened: float | None = None
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -377,6 +446,7 @@ class Execution:
             return
         stack = contextlib.ExitStack()
         self._stack = stack
+        self._opened = time.perf_counter()
         exp = self.experiment
         box = _blackbox.active()
         if box is not None:  # the kernel's unit index is the index in system.components
@@ -655,6 +725,13 @@ class Execution:
         log.debug("stepping in Python: %s", reason)
         return None
 
+    def _budget(self) -> TimeBudget | None:
+        """The run's :class:`TimeBudget` when the system's limits set ``max_seconds``."""
+        limit = self.system.limits.max_seconds
+        if limit is None or self.n_steps == 0:
+            return None
+        return TimeBudget(limit, self.n_steps, self._opened if self._opened is not None else time.perf_counter())
+
     def _loop(self, progress: Progress | None, stop: threading.Event) -> None:
         alg = self.algorithm
         record = self._make_recorder()
@@ -673,6 +750,8 @@ class Execution:
         next_event = events.next_step
         feeder = self.feeder
         next_feed = feeder.next_step if feeder is not None else -1
+        budget = self._budget()
+        next_check = budget.next_check if budget is not None else -1
         step = alg.step
         stopped = stop.is_set
         # observers that write files push their rows out as often as the kernel's blocks end
@@ -695,6 +774,9 @@ class Execution:
                 return
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
+            if m == next_check and m < n_steps:
+                budget.check(m, alg.time(m))
+                next_check = budget.next_check
             if stopped() and m < n_steps:
                 raise Interrupted(alg.time(m), stop.signum)
 
@@ -721,6 +803,7 @@ class Execution:
         stride = max(1, n_steps // 200) if progress is not None else n_steps
         events = EventManipulator(self.system.events, alg, self.slaves)
         feeder = self.feeder
+        budget = self._budget()
         n = 0
         while n < n_steps:
             if feeder is not None:
@@ -728,7 +811,8 @@ class Execution:
             if n == events.next_step:
                 events.apply(n)
             end = min(n_steps, n + kernel.block, (n // stride + 1) * stride)
-            for pending in (events.next_step, feeder.next_step if feeder is not None else -1):
+            for pending in (events.next_step, feeder.next_step if feeder is not None else -1,
+                            budget.next_check if budget is not None else -1):
                 if pending > n:
                     end = min(end, pending)
             n = alg.step_block(kernel, n, end, emit)
@@ -736,9 +820,11 @@ class Execution:
                 progress(n, n_steps)
             if self._termination_requested(n):
                 return
+            if budget is not None and n >= budget.next_check and n < n_steps:
+                budget.check(n, alg.time(n))
             if stop.is_set() and n < n_steps:
                 raise Interrupted(alg.time(n), stop.signum)
 
 
-__all__ = ["EventManipulator", "Execution", "Interrupted", "StopFlag", "deferred_interrupts", "grid_steps",
-           "interrupt_signal", "wiring_of"]
+__all__ = ["EventManipulator", "Execution", "Interrupted", "StopFlag", "TimeBudget", "TimeLimitExceeded",
+           "deferred_interrupts", "grid_steps", "interrupt_signal", "wiring_of"]

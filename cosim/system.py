@@ -21,7 +21,8 @@ every problem into one :class:`~cosim.scenario.ScenarioError`:
   compiled to base-step indices;
 * the direct-feedthrough graph has no algebraic loop unless
   ``experiment.fixed_point``; a loop iterated per step has one step_multiple;
-* the run fits the memory limit and the time limit (:class:`RunEstimate`).
+* the run fits the memory limit (:class:`RunEstimate`; its time is only a rough
+  prior: a time limit is judged by the run from its measured first steps).
 
 ``validate`` and ``run`` both call this; nothing is checked later except what
 only a running FMU can tell.
@@ -132,8 +133,10 @@ class RunEstimate:
     memory_bytes : int
         Recorded values in memory (the time series and its DataFrame copy) [B].
     seconds : float
-        Rough wall time: component steps x :data:`DEFAULT_STEP_COST` (or the
-        cost given to :class:`Limits`) [s].
+        A rough prior of the wall time: component steps x :data:`DEFAULT_STEP_COST`
+        (or the cost given to :class:`Limits`) [s]. FMUs differ by orders of
+        magnitude, so a run with a time limit judges from the measured cost of
+        its first steps instead (:class:`cosim.execution.TimeBudget`).
     """
 
     steps: int
@@ -144,7 +147,8 @@ class RunEstimate:
 
     def __str__(self) -> str:
         return (f"{self.steps} steps, {self.points} rows x {self.columns} columns: "
-                f"{_bytes(self.memory_bytes)} of results, roughly {_duration(self.seconds)}")
+                f"{_bytes(self.memory_bytes)} of results, roughly {_duration(self.seconds)} "
+                f"(a rough prior at {DEFAULT_STEP_COST * 1e6:.0f} us per component step, not measured)")
 
 
 @dataclass(frozen=True)
@@ -156,9 +160,10 @@ class Limits:
     max_memory_bytes : int, optional
         Default: half of the memory available now (``/proc/meminfo``), else no limit.
     max_seconds : float, optional
-        Refuse a run whose estimate is longer (``None``: no limit).
+        Stop a run, from the measured cost of its first steps, as soon as it is
+        projected to take longer (``None``: no limit; see :class:`cosim.execution.TimeBudget`).
     step_cost : float
-        Assumed wall time of one component doStep [s].
+        Assumed wall time of one component doStep [s], for the prior estimate only.
     """
 
     max_memory_bytes: int | None = None
@@ -361,6 +366,11 @@ def available_memory() -> int | None:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def duration_text(seconds: float) -> str:
+    """``"12 s"``, ``"3.5 min"``, ``"2.1 h"``... for messages."""
+    return _duration(seconds)
 
 
 def _bytes(n: float) -> str:
@@ -731,5 +741,6 @@ class _Checker:
                           "shorten it, raise experiment.step or record less often (outputs.interval)",
                           section="experiment", key="stop")
         if limits.max_seconds is not None and estimate.seconds > limits.max_seconds:
-            self.errs.add("experiment", f"the run would take longer than the limit of "
-                          f"{_duration(limits.max_seconds)}: {estimate}", section="experiment", key="stop")
+            # only a prior: the run itself judges from its measured first steps
+            log.info("by the rough prior the run takes %s, more than the limit of %s; the run measures its "
+                     "first steps and decides", _duration(estimate.seconds), _duration(limits.max_seconds))

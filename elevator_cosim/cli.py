@@ -468,7 +468,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE",
                    help="override a parameter (or experiment.FIELD); repeatable")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                   help="refuse a run whose estimated wall time is longer")
+                   help="stop a run (exit 2, rows so far kept) once its first steps project a longer wall time")
 
 
 def _run_args(p: argparse.ArgumentParser) -> None:
@@ -486,6 +486,8 @@ def _run_args(p: argparse.ArgumentParser) -> None:
          configure=_run_args)
 def cmd_run(args: argparse.Namespace) -> int:
     """``run SCENARIO``."""
+    from cosim.execution import TimeLimitExceeded
+
     outcome = run_scenario(Path(args.scenario), args.output, args.set or [], _show_progress(args),
                            plot=not args.no_plot, limits=_limits(args), hang_timeout=args.hang_timeout,
                            isolate=args.isolate)
@@ -496,6 +498,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     for line in outcome.summary:
         print("  " + line)
     _raise_for_signal(outcome.error, rows, outcome.out_dir)
+    if isinstance(outcome.error, TimeLimitExceeded):  # the limit is the user's input: exit 2
+        raise CliError(f"--time-limit: {_one_line(outcome.error)}; the {rows} rows so far are in "
+                       f"{outcome.out_dir}", EXIT_BAD_INPUT)
     if outcome.error is not None:
         raise CliError(f"run failed: {_one_line(outcome.error)} (results up to the failure are in "
                        f"{outcome.out_dir})", EXIT_RUN_FAILED) from outcome.error
@@ -529,6 +534,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
               f"{system.n_steps} steps of {exp.step:g} s ({exp.algorithm}), {len(system.columns)} outputs, "
               f"{len(system.events)} events")
         print(f"  estimate: {system.estimate}")
+        limit = system.limits.max_seconds
+        if limit is not None and system.estimate.seconds > limit:
+            print(f"  note: the prior exceeds --time-limit {limit:g} s; `run --time-limit` decides from the "
+                  "measured cost of its first steps")
     return EXIT_OK
 
 

@@ -363,15 +363,15 @@ def test_binary_scenario_names_the_file(capsys, tmp_path):
     _refused_alike(capsys, path, tmp_path / "out", "not a TOML text file")
 
 
-def test_time_limit_refuses_a_long_run(capsys, corpus_dir):
+def test_validate_labels_its_time_estimate_a_rough_prior(capsys, corpus_dir):
     path = corpus_dir / "long.toml"
     path.write_text('name = "long"\n[experiment]\nstop = 1e4\nstep = 1e-3\n[outputs]\ninterval = 1.0\n'
                     '[[components]]\nname = "r"\nfmu = "fmus/Ramp.fmu"\n')
     code, out, err = cli(capsys, "validate", str(path))
-    assert code == 0 and "roughly" in out  # the estimate is printed
-    for args in (["validate", str(path)], ["run", str(path), "-o", str(corpus_dir / "out")]):
-        code, _, err = cli(capsys, *args, "--time-limit", "60")
-        assert code == 2 and "longer than the limit of 60 s" in err and len(err.strip().splitlines()) == 1
+    assert code == 0 and "roughly" in out and "rough prior" in out and "note" not in out
+    # the prior never refuses: `run --time-limit` measures (tests/test_time_limit.py)
+    code, out, err = cli(capsys, "validate", str(path), "--time-limit", "60")
+    assert code == 0 and "prior exceeds --time-limit 60 s" in out
 
 
 @pytest.mark.parametrize("option", ["-o", "--out"])
