@@ -37,7 +37,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .spec import InputTable, Scenario, VariableRef
+from .spec import InputTable, Scenario, VariableRef, partition_ref
 
 log = logging.getLogger(__name__)
 
@@ -231,15 +231,6 @@ def read_table(path: Path) -> tuple[np.ndarray, list[str], np.ndarray]:
     return t, names[1:], values[:, 1:]
 
 
-def _split(name: str, components: Sequence[str]) -> tuple[str, str] | None:
-    """``(component, variable)`` of a column name: the longest component name followed by '.'."""
-    best = None
-    for comp in components:
-        if name.startswith(comp + ".") and len(name) > len(comp) + 1 and (best is None or len(comp) > len(best)):
-            best = comp
-    return None if best is None else (best, name[len(best) + 1:])
-
-
 class _Column:
     """A checked column before sampling."""
 
@@ -298,12 +289,12 @@ def resolve_inputs(scenario: Scenario, models: Mapping[str, Any], errs: Any, n_s
             errs.add(f"{key}.file", str(exc), **where, key="file")
             continue
         for j, head in enumerate(heads):
-            split = _split(head, names)
-            if split is None:
+            comp, dot, variable = partition_ref(head, names)
+            if comp not in names or not variable:
                 errs.add(f"{key}.file", f"{path.name}: column {head!r} names no component "
                                         f"(columns are component.variable; components: {', '.join(names)})", **where)
                 continue
-            ref = VariableRef(*split)
+            ref = VariableRef(comp, variable)
             model = models.get(ref.component)
             if model is None:
                 continue

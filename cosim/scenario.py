@@ -46,6 +46,7 @@ from cosim.spec import (
     Value,
     VariablePattern,
     VariableRef,
+    partition_ref,
 )
 
 log = logging.getLogger(__name__)
@@ -55,6 +56,8 @@ EXTRAPOLATIONS = ("hold", "linear")
 GRID_TOLERANCE = 1e-9
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+#: component names: identifiers, joined by '.' for the flattened systems of an imported SSP (``sub.gain``)
+_COMPONENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
 _RANGE = re.compile(r"\{(-?\d+)\.\.(-?\d+)\}")
 #: name prefixes: ``range:`` (connections and outputs), ``glob:`` and ``re:`` (outputs); see docs/scenario-format.md
 NAME_PREFIXES = ("range", *PATTERN_KINDS)
@@ -354,7 +357,7 @@ def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> Compone
         errs.add(f"components[{index}]", "must be a table", **where)
         return None
     name = data.get("name")
-    valid_name = isinstance(name, str) and bool(_IDENT.match(name))
+    valid_name = isinstance(name, str) and bool(_COMPONENT.match(name))
     prefix = f"components.{name}" if valid_name and name not in seen else f"components[{index}]"
     if not valid_name:
         errs.add(f"components[{index}].name",
@@ -436,10 +439,10 @@ def _parse_ref(text: Any, components: set[str]) -> tuple[VariableRef | None, str
     """Parse ``"comp.var"``; return (ref, error message)."""
     if not isinstance(text, str):
         return None, f"must be a string \"component.variable\", got {text!r}"
-    comp, dot, var = text.strip().partition(".")
+    comp, dot, var = partition_ref(text.strip(), components)
     if not dot or not var:
         return None, f"{text!r} is not of the form \"component.variable\""
-    if not _IDENT.match(comp):
+    if not _COMPONENT.match(comp):
         return None, f"{text!r}: component name {comp!r} is not an identifier"
     if comp not in components:
         return None, f"{text!r}: unknown component {comp!r} (components: {', '.join(sorted(components)) or 'none'})"
@@ -570,7 +573,7 @@ def _output_name(out: list, name: Any, components: set[str]) -> str | None:
     if not isinstance(name, str) or "." not in name:
         return f"must be \"component.variable\", got {name!r}"
     kind, text = split_prefix(name)
-    comp, _, var = text.partition(".")
+    comp, _, var = partition_ref(text, components)
     if kind == "glob":
         matched = [c for c in sorted(components) if fnmatch.fnmatchcase(c, comp)]
         if not matched or not var:
@@ -593,7 +596,7 @@ def _output_name(out: list, name: Any, components: set[str]) -> str | None:
             return f"{name!r}: bad regular expression: {exc}"
         out.append(VariablePattern("re", comp, var))
         return None
-    out.extend(VariableRef(comp, e.partition(".")[2]) for e in expanded)
+    out.extend(VariableRef(comp, partition_ref(e, components)[2]) for e in expanded)
     return None
 
 
@@ -820,7 +823,7 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
     for item in overrides:
         key = f"--set {item}"
         target, eq, raw = item.partition("=")
-        comp, dot, var = target.strip().partition(".")
+        comp, dot, var = partition_ref(target.strip(), comps)
         if not eq or not dot or not var:
             problems.append(Problem(key, "expected component.variable=value"))
             continue

@@ -10,7 +10,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Union
+from typing import Iterable, Literal, Union
 
 Value = Union[float, int, bool, str]
 Algorithm = Literal["gauss-seidel", "jacobi"]
@@ -177,3 +177,15 @@ class Scenario:
             if comp.name == name:
                 return comp
         raise KeyError(name)
+
+
+def partition_ref(text: str, components: Iterable[str]) -> tuple[str, str, str]:
+    """``text.partition(".")`` after the longest component name ``text`` starts with, else at the first dot.
+
+    Component names may hold dots (the flattened systems of an imported SSP,
+    ``sub.gain``), variable names always may (``sub.gain.a.b[1]``).
+    """
+    best = max((c for c in components if text.startswith(c + ".")), key=len, default=None)
+    if best is None:
+        return text.partition(".")
+    return best, ".", text[len(best) + 1:]

@@ -49,6 +49,7 @@ from typing import Any, Iterable
 
 from cosim import units
 from cosim.fmi3 import fmi2_view
+from cosim.errors import FMUError
 from cosim.scenario import (
     Problem,
     ScenarioError,
@@ -336,8 +337,10 @@ def _parse_value(el: ET.Element) -> Any:
         raise ValueError(f"ssv:{kind} without a value")
     if kind == "Real":
         return float(text)
-    if kind in ("Integer", "Enumeration"):
+    if kind == "Integer":
         return int(text)
+    if kind == "Enumeration":  # SSV 1.0: the item's name; some tools write its value
+        return int(text) if re.fullmatch(r"[+-]?\d+", text.strip()) else text
     if kind == "Boolean":
         return text.strip().lower() in ("true", "1")
     return text
@@ -346,33 +349,100 @@ def _parse_value(el: ET.Element) -> Any:
 def _parameter_set(pset: ET.Element) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for param in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
-        children = list(param)
+        children = [c for c in param if c.tag.startswith(f"{{{NS['ssv']}}}")]
         if children:
             values[param.get("name")] = _parse_value(children[0])
     return values
 
 
-def _component_parameters(comp_el: ET.Element, base: Path) -> dict[str, Any]:
+def _external(base: Path, source: str, tag: str, what: str) -> ET.Element:
+    """The root ``tag`` element of an external ``.ssv`` / ``.ssm`` file (relative to the SSD's folder)."""
+    path = base / source
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ValueError(f"cannot read the {what} {source!r}: {exc}") from None
+    if root.tag != _q(tag):
+        found = root.find(tag, NS)
+        if found is None:
+            raise ValueError(f"{source!r} is not an {tag} file")
+        root = found
+    return root
+
+
+def _mapped(values: dict[str, Any], mapping: ET.Element | None) -> dict[str, Any]:
+    """Apply an ``ssm:ParameterMapping``: rename (``source`` -> ``target``) and transform values.
+
+    Unmapped parameters keep their names (SSP 1.0). A ``ssc:LinearTransformation``
+    applies to Real values, the ``*MappingTransformation`` elements map values
+    (``ssc:MapEntry source/target``).
+    """
+    if mapping is None:
+        return values
+    out = dict(values)
+    for entry in mapping.iterfind("ssm:MappingEntry", NS):
+        source, target = entry.get("source"), entry.get("target")
+        if source not in values or not target:
+            continue
+        value = out.pop(source)
+        lt = entry.find("ssc:LinearTransformation", NS)
+        if lt is not None and isinstance(value, float):
+            value = _attr_float(lt, "factor", 1.0) * value + _attr_float(lt, "offset", 0.0)
+        for kind in ("Boolean", "Integer", "Enumeration"):
+            table = entry.find(f"ssc:{kind}MappingTransformation", NS)
+            if table is not None:
+                pairs = {e.get("source"): e.get("target") for e in table.iterfind("ssc:MapEntry", NS)}
+                key = _fmt(value)
+                if key in pairs:
+                    value = _parse_value(ET.Element(_q(f"ssv:{kind}"), value=pairs[key]))
+        out[target] = value
+    return out
+
+
+def _bindings(el: ET.Element, base: Path) -> dict[str, Any]:
+    """Every value the element's ``ssd:ParameterBindings`` give, by (prefixed, mapped) name."""
     values: dict[str, Any] = {}
-    for binding in comp_el.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+    for binding in el.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         source = binding.get("source")
         if source:
-            pset = ET.parse(base / source).getroot()
-            if pset.tag != _q("ssv:ParameterSet"):
-                pset = pset.find("ssv:ParameterSet", NS)
+            pset = _external(base, source, "ssv:ParameterSet", "parameter set")
         else:
             pset = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-        if pset is not None:
-            values.update(_parameter_set(pset))
+        if pset is None:
+            continue
+        found = _parameter_set(pset)
+        mapping_el = binding.find("ssd:ParameterMapping", NS)
+        mapping = None
+        if mapping_el is not None:
+            mapping = (_external(base, mapping_el.get("source"), "ssm:ParameterMapping", "parameter mapping")
+                       if mapping_el.get("source") else mapping_el.find("ssm:ParameterMapping", NS))
+        prefix = binding.get("prefix", "")
+        values.update({prefix + name: value for name, value in _mapped(found, mapping).items()})
     return values
 
 
-def _osp(parent: ET.Element, path: str) -> ET.Element | None:
-    for ann in parent.iterfind("ssd:Annotations/ssc:Annotation", NS):
-        if ann.get("type") == OSP_ANNOTATION:
-            found = ann.find(path, NS)
-            if found is not None:
-                return found
+def _annotations_of(parent: ET.Element | None, kind: str) -> list[ET.Element]:
+    if parent is None:
+        return []
+    return [a for a in parent.iterfind("ssd:Annotations/ssc:Annotation", NS) if a.get("type") == kind]
+
+
+def _osp(parent: ET.Element | None, path: str) -> ET.Element | None:
+    for ann in _annotations_of(parent, OSP_ANNOTATION):
+        found = ann.find(path, NS)
+        if found is not None:
+            return found
+    return None
+
+
+def _oms_step(system: ET.Element) -> float | None:
+    """``oms:FixedStepMaster/@stepSize`` of a system (with or without the ``oms:Annotations`` wrapper)."""
+    for ann in _annotations_of(system, OMS_ANNOTATION):
+        for path in ("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",
+                     "oms:SimulationInformation/oms:FixedStepMaster"):
+            step = _attr_float(ann.find(path, NS), "stepSize")
+            if step is not None:
+                return step
     return None
 
 
@@ -444,47 +514,196 @@ def _ssd_path(path: Path, extract_dir: Path | None) -> Path:
     return folder / SSD_NAME
 
 
-def scenario_dict_from_ssd(ssd: Path) -> dict[str, Any]:
-    """Scenario data (as from TOML) of a ``SystemStructure.ssd``; FMU paths absolute."""
-    root = ET.parse(ssd).getroot()
-    base = ssd.parent
-    default = root.find("ssd:DefaultExperiment", NS)
-    step = _attr_float(_osp(default, "osp:Algorithm/osp:FixedStepAlgorithm") if default is not None else None,
-                       "baseStepSize")
-    if step is None:
-        raise ScenarioError([Problem("DefaultExperiment", "no osp:FixedStepAlgorithm baseStepSize annotation; "
-                                                           "the base step is unknown")], ssd)
-    experiment = {"start": _attr_float(default, "startTime", 0.0), "step": step}
-    stop = _attr_float(default, "stopTime")
-    if stop is not None:
-        experiment["stop"] = stop
-    name = re.sub(r"[^A-Za-z0-9_.-]", "_", root.get("name") or ssd.parent.name) or "ssp"
-    components = []
-    for comp_el in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
-        source = comp_el.get("source", "")
-        entry: dict[str, Any] = {"name": comp_el.get("name"), "fmu": str((base / source).resolve())}
-        hint = _attr_float(_osp(comp_el, "osp:StepSizeHint"), "value")
+Node = tuple[bool, str, str]  # (is a component, element path, connector)
+
+
+class _Flattener:
+    """Flattens an SSD's (nested) systems into components, connections and parameter values.
+
+    A nested system's elements are named by their path joined with ``.``
+    (``sub.gain``); connections through system connectors are followed to
+    the components at both ends, composing their linear transformations; a
+    value bound to a system's parameter connector reaches the component
+    parameters connected to it. Bindings of an enclosing system override an
+    inner one's.
+    """
+
+    def __init__(self, base: Path) -> None:
+        self.base = base
+        self.components: dict[str, dict[str, Any]] = {}
+        self.systems: list[ET.Element] = []
+        self.edges: list[tuple[Node, Node, float, float]] = []
+        self.port_values: dict[Node, Any] = {}
+
+    def walk(self, system: ET.Element, path: str) -> None:
+        self.systems.append(system)
+        for el in system.find("ssd:Elements", NS) if system.find("ssd:Elements", NS) is not None else ():
+            name = el.get("name", "")
+            full = f"{path}.{name}" if path else name
+            if el.tag == _q("ssd:System"):
+                self.walk(el, full)
+            elif el.tag == _q("ssd:Component"):
+                self._component(el, full)
+        for conn in system.iterfind("ssd:Connections/ssd:Connection", NS):
+            lt = conn.find("ssc:LinearTransformation", NS)
+            factor, offset = _attr_float(lt, "factor", 1.0), _attr_float(lt, "offset", 0.0)
+            self.edges.append((self._node(path, conn.get("startElement"), conn.get("startConnector")),
+                               self._node(path, conn.get("endElement"), conn.get("endConnector")), factor, offset))
+        self._bind(path, _bindings(system, self.base))
+
+    def _component(self, el: ET.Element, full: str) -> None:
+        kind = el.get("type", "application/x-fmu-sharedlibrary")
+        if kind != "application/x-fmu-sharedlibrary":
+            raise ValueError(f"component {full!r} is of type {kind!r}; only FMUs (application/x-fmu-sharedlibrary) "
+                             "can be run, not nested SSPs")
+        entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
+        hint = _attr_float(_osp(el, "osp:StepSizeHint"), "value")
         if hint is not None:
-            entry["step_multiple"] = max(1, int(round(hint / step)))
-        params = _component_parameters(comp_el, base)
+            entry["step_hint"] = hint
+        params = _bindings(el, self.base)
         if params:
             entry["parameters"] = params
+        self.components[full] = entry
+
+    def _node(self, path: str, element: str | None, connector: str | None) -> Node:
+        if not element:  # the enclosing system's own connector
+            return (False, path, connector or "")
+        full = f"{path}.{element}" if path else element
+        return (full in self.components, full, connector or "")
+
+    def _bind(self, path: str, values: dict[str, Any]) -> None:
+        """System-level values: ``element.connector`` names reach components, others the system's connectors."""
+        for name, value in values.items():
+            full = f"{path}.{name}" if path else name
+            comp = max((c for c in self.components if full.startswith(c + ".")), key=len, default=None)
+            if comp is not None:
+                self.components[comp].setdefault("parameters", {})[full[len(comp) + 1:]] = value
+            else:
+                self.port_values[(False, path, name)] = value
+
+    def _reach(self, node: Node, factor: float, offset: float, seen: frozenset) -> Iterable[tuple[Node, float, float]]:
+        for start, end, f, o in self.edges:
+            if start != node:
+                continue
+            composed = (f * factor, f * offset + o)
+            if end[0]:
+                yield (end, *composed)
+            elif end not in seen:
+                yield from self._reach(end, *composed, seen | {end})
+
+    def connections(self) -> list[dict[str, Any]]:
+        """Component-to-component connections; parameter values carried over system connectors."""
+        out = []
+        for start, _end, _f, _o in self.edges:
+            if start[0]:
+                sources = [(start, None)]
+            elif start in self.port_values:
+                sources = [(start, self.port_values.pop(start))]
+            else:
+                continue
+            for node, value in sources:
+                for end, factor, offset in self._reach(node, 1.0, 0.0, frozenset()):
+                    if value is not None:
+                        v = factor * value + offset if isinstance(value, float) else value
+                        self.components[end[1]].setdefault("parameters", {})[end[2]] = v
+                        continue
+                    entry = {"from": f"{node[1]}.{node[2]}", "to": f"{end[1]}.{end[2]}"}
+                    if factor != 1.0 or offset != 0.0:
+                        entry.update(factor=factor, offset=offset)
+                    if entry not in out:
+                        out.append(entry)
+        return out
+
+
+def _base_step(flat: _Flattener, default: ET.Element | None, given: dict[str, Any]) -> tuple[float | None, str]:
+    """The base step and where it came from, in the documented order."""
+    if given.get("step") is not None:
+        return float(given["step"]), "--set experiment.step"
+    for system in flat.systems:
+        step = _oms_step(system)
+        if step is not None:
+            return step, "oms:FixedStepMaster"
+    step = _attr_float(_osp(default, "osp:Algorithm/osp:FixedStepAlgorithm"), "baseStepSize")
+    if step is not None:
+        return step, "osp:FixedStepAlgorithm"
+    steps = [d.stepSize for d in _fmu_experiments(flat) if d is not None and d.stepSize is not None]
+    if steps:
+        if len(set(steps)) > 1:
+            log.warning("the FMUs' DefaultExperiment step sizes differ (%s); the smallest is the base step",
+                        ", ".join(sorted({f"{float(x):g}" for x in steps})))
+        return min(float(x) for x in steps), "the FMUs' DefaultExperiment"
+    return None, ""
+
+
+def _fmu_experiments(flat: _Flattener) -> list[Any]:
+    out = []
+    for entry in flat.components.values():
+        try:
+            out.append(read_description(Path(entry["fmu"])).defaultExperiment)
+        except FMUError:  # reported by validation, with the component's key
+            out.append(None)
+    return out
+
+
+def scenario_dict_from_ssd(ssd: Path, experiment: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Scenario data (as from TOML) of a ``SystemStructure.ssd``; FMU paths absolute.
+
+    Parameters
+    ----------
+    ssd : Path
+    experiment : dict, optional
+        ``start``/``stop``/``step`` given by the user (``--set experiment.step=...``);
+        they come first.
+
+    Raises
+    ------
+    ScenarioError
+        No base step anywhere (one line asking for ``--set experiment.step``),
+        or an SSD this importer cannot read (its message says what).
+    """
+    given = dict(experiment or {})
+    try:
+        root = ET.parse(ssd).getroot()
+    except ET.ParseError as exc:
+        raise ScenarioError([Problem("", f"not an SSD (XML error: {exc})")], ssd) from None
+    top = root.find("ssd:System", NS)
+    if top is None:
+        raise ScenarioError([Problem("System", "the SSD has no ssd:System")], ssd)
+    flat = _Flattener(ssd.parent)
+    try:
+        flat.walk(top, "")
+        connections = flat.connections()
+    except ValueError as exc:
+        raise ScenarioError([Problem("System", str(exc))], ssd) from None
+    default = root.find("ssd:DefaultExperiment", NS)
+    step, origin = _base_step(flat, default, given)
+    if step is None:
+        raise ScenarioError([Problem("DefaultExperiment", "the base step is unknown (no oms:FixedStepMaster "
+                                     "stepSize, no osp:FixedStepAlgorithm baseStepSize, no FMU DefaultExperiment "
+                                     "stepSize): give it with --set experiment.step=SECONDS")], ssd)
+    log.info("%s: base step %g s from %s", ssd.name, step, origin)
+    experiment_data: dict[str, Any] = {"start": _attr_float(default, "startTime", 0.0), "step": step}
+    stop = _attr_float(default, "stopTime")
+    if stop is None:
+        stops = [float(d.stopTime) for d in _fmu_experiments(flat) if d is not None and d.stopTime is not None]
+        stop = max(stops) if stops else None
+    if stop is not None:
+        experiment_data["stop"] = stop
+    experiment_data.update({k: v for k, v in given.items() if k in ("start", "stop")})
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", root.get("name") or ssd.parent.name) or "ssp"
+    components = []
+    for entry in flat.components.values():
+        hint = entry.pop("step_hint", None)
+        if hint is not None:
+            entry["step_multiple"] = max(1, int(round(hint / step)))
         components.append(entry)
-    connections = []
-    for conn in root.iterfind("ssd:System/ssd:Connections/ssd:Connection", NS):
-        entry = {"from": f"{conn.get('startElement')}.{conn.get('startConnector')}",
-                 "to": f"{conn.get('endElement')}.{conn.get('endConnector')}"}
-        lt = conn.find("ssc:LinearTransformation", NS)
-        if lt is not None:
-            entry["factor"] = _attr_float(lt, "factor", 1.0)
-            entry["offset"] = _attr_float(lt, "offset", 0.0)
-        connections.append(entry)
-    data = {"name": name, "experiment": experiment, "components": components, "connections": connections}
+    data = {"name": name, "experiment": experiment_data, "components": components, "connections": connections}
     _apply_ours(data, _ours(root))
     return data
 
 
-def import_ssp(path: str | Path, extract_dir: str | Path | None = None) -> Scenario:
+def import_ssp(path: str | Path, extract_dir: str | Path | None = None,
+               experiment: dict[str, Any] | None = None) -> Scenario:
     """Read an SSP (``.ssp`` archive, ``.ssd`` file or extracted folder) as a :class:`Scenario`.
 
     Parameters
@@ -493,6 +712,9 @@ def import_ssp(path: str | Path, extract_dir: str | Path | None = None) -> Scena
     extract_dir : str or Path, optional
         Where to unpack an archive (default: a new temporary folder, left in
         place because the scenario's FMU paths point into it).
+    experiment : dict, optional
+        ``start``/``stop``/``step`` the user gives (``--set experiment.step=...``),
+        used before anything the SSD says (see :func:`scenario_dict_from_ssd`).
 
     Returns
     -------
@@ -505,5 +727,5 @@ def import_ssp(path: str | Path, extract_dir: str | Path | None = None) -> Scena
     ssd = _ssd_path(path, Path(extract_dir) if extract_dir is not None else None)
     if not ssd.is_file():
         raise ScenarioError([Problem("", f"no {SSD_NAME} in the SSP")], path)
-    data = scenario_dict_from_ssd(ssd)
+    data = scenario_dict_from_ssd(ssd, experiment)
     return scenario_from_dict(data, source=ssd, display=path)

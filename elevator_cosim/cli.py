@@ -108,6 +108,18 @@ def _limits(args: argparse.Namespace) -> Any:
     return Limits(max_seconds=limit if limit else None)
 
 
+def experiment_overrides(overrides: Sequence[str]) -> dict[str, Any]:
+    """``{"step": 0.001}`` from ``--set experiment.step=0.001`` (what an SSP import needs first)."""
+    from cosim.scenario import parse_value
+
+    out = {}
+    for item in overrides:
+        target, eq, raw = item.partition("=")
+        if eq and target.strip().startswith("experiment."):
+            out[target.strip()[len("experiment."):]] = parse_value(raw.strip())
+    return out
+
+
 @contextlib.contextmanager
 def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = None,
                 isolate: bool = False) -> Iterator[Any]:
@@ -130,11 +142,11 @@ def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = N
     if not path.exists():
         raise CliError(f"no such scenario file: {path}")
     with contextlib.ExitStack() as stack:
-        if path.suffix.lower() == ".ssp":
+        if path.suffix.lower() in (".ssp", ".ssd"):
             from cosim.ssp import import_ssp
 
             folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="elevator-cosim-ssp-"))
-            scenario = import_ssp(path, extract_dir=Path(folder))
+            scenario = import_ssp(path, extract_dir=Path(folder), experiment=experiment_overrides(overrides))
         else:
             scenario = load_scenario(path)
         if overrides:
