@@ -289,7 +289,7 @@ def resolve_inputs(scenario: Scenario, models: Mapping[str, Any], errs: Any, n_s
             errs.add(f"{key}.file", str(exc), **where, key="file")
             continue
         for j, head in enumerate(heads):
-            comp, dot, variable = partition_ref(head, names)
+            comp, _, variable = partition_ref(head, names)
             if comp not in names or not variable:
                 errs.add(f"{key}.file", f"{path.name}: column {head!r} names no component "
                                         f"(columns are component.variable; components: {', '.join(names)})", **where)
