@@ -203,3 +203,52 @@ def test_export_ssp_refuses_input_tables(tmp_path, cfd_fmu):
     system = resolve_system(load_scenario(_scenario(tmp_path, cfd_fmu, _table())))
     with pytest.raises(ValueError, match="inputs"):
         export_ssp(system.scenario, tmp_path / "s.ssp")
+
+
+# ----------------------------------------------------------------------------- Integer/Boolean, multi-rate (fakes)
+
+
+def _fake_system(tmp_path, table: str, algorithm: str = "gauss-seidel", multiple: int = 1):
+    import zipfile
+
+    from fmu_sources.fake import FakeModel, model_description
+
+    model = FakeModel(
+        (("u", "input", "continuous", "Real", 0.0), ("n", "input", "discrete", "Integer", 0),
+         ("b", "input", "discrete", "Boolean", False), ("y", "output", "continuous", "Real", 0.0)),
+        {"y": ("u", "n", "b")}, computed={"y": lambda v: v["u"] + 100 * v["n"] + 1000 * float(v["b"])})
+    with zipfile.ZipFile(tmp_path / "Mix.fmu", "w") as zf:
+        zf.writestr("modelDescription.xml", model_description("Mix", model))
+        zf.writestr("binaries/linux64/Mix.so", b"")
+    _write(tmp_path / "t.csv", table)
+    path = _write(tmp_path / "s.toml", f'name = "mix"\n[experiment]\nstop = 1.0\nstep = 0.25\nalgorithm = "{algorithm}"\n'
+                                       f'[[components]]\nname = "m"\nfmu = "Mix.fmu"\nstep_multiple = {multiple}\n'
+                                       '[[inputs]]\nfile = "t.csv"\n[outputs]\nvariables = ["m.y"]\n')
+    return resolve_system(load_scenario(path)), model
+
+
+def _run_fake(system, model):
+    from fmu_sources.fake import FakeSlave
+
+    factory = lambda component, logging_on: FakeSlave(model, component.name, component.description)  # noqa: E731
+    with Execution(system, simulator_factory=factory) as ex:
+        return ex.run()
+
+
+def test_integer_and_boolean_columns_are_held_and_set_with_their_types(tmp_path):
+    system, model = _fake_system(tmp_path, "time,m.u,m.n,m.b\n0,0,1,false\n0.5,1,2,true\n1,2,3,false\n")
+    assert [c.hold for c in system.inputs.columns] == [False, True, True]
+    y = _run_fake(system, model)["m.y"].to_numpy()
+    # u linear at t = 0, 0.25, 0.5, 0.75 ; n, b held ; y is read after the step that was fed at its start
+    expected = [0 + 100, 0 + 100, 0.5 + 100, 1 + 200 + 1000, 1.5 + 200 + 1000]
+    assert np.allclose(y, expected)
+
+
+def test_a_non_integer_value_for_an_integer_input_is_refused(tmp_path):
+    with pytest.raises(ScenarioError, match="non-integer"):
+        _fake_system(tmp_path, "time,m.n\n0,1.5\n")
+
+
+def test_a_slow_component_gets_the_value_at_its_own_step_start(tmp_path):
+    system, _ = _fake_system(tmp_path, "time,m.u\n0,0\n1,1\n", multiple=2)
+    assert system.inputs.values[:, 0].tolist() == [0.0, 0.0, 0.5, 0.5]
