@@ -252,7 +252,7 @@ def _value_problem(var: Any, y: np.ndarray) -> str | None:
 
 
 def resolve_inputs(scenario: Scenario, models: Mapping[str, Any], errs: Any, n_steps: int,
-                   driven: set[VariableRef]) -> InputFeed | None:
+                   driven: set[VariableRef], max_bytes: int | None = None) -> InputFeed | None:
     """Read and check every ``[[inputs]]`` table; sample them on the grid (phase b).
 
     Parameters
@@ -266,6 +266,8 @@ def resolve_inputs(scenario: Scenario, models: Mapping[str, Any], errs: Any, n_s
         Base steps of the run.
     driven : set of VariableRef
         Inputs driven by connections (a table may not drive them too).
+    max_bytes : int, optional
+        Memory the sampled values may take (they are refused, not allocated, beyond it).
 
     Returns
     -------
@@ -313,6 +315,11 @@ def resolve_inputs(scenario: Scenario, models: Mapping[str, Any], errs: Any, n_s
                         "first and the last" if t[0] > exp.start and t[-1] < exp.stop
                         else ("first" if t[0] > exp.start else "last"))
     _check_events(scenario, seen, errs)
+    need = 3 * 8 * n_steps * len(columns)  # the values, their times and a comparison
+    if max_bytes is not None and need > max_bytes:
+        errs.add("inputs", f"the input tables sampled on the grid ({n_steps} steps x {len(columns)} columns) need "
+                           f"{need / 1e6:.3g} MB, more than the {max_bytes / 1e6:.3g} MB available; shorten the run or "
+                           "raise experiment.step", section="inputs")
     if len(errs.items) > before or not columns:
         return None
     return _sample(columns, exp.start, exp.step, n_steps, multiples)

@@ -289,7 +289,8 @@ def resolve_system(
     events = checker.events(connections)
     loops, loop_of = checker.loops(connections)
     n_steps, decimation = _grid(scenario)
-    feed = resolve_inputs(scenario, checker.models, checker.errs, n_steps, {c.target for c in connections})
+    feed = resolve_inputs(scenario, checker.models, checker.errs, n_steps, {c.target for c in connections},
+                          _memory_budget(limits))
     estimate = _estimate(scenario, n_steps, decimation, len(columns), limits)
     checker.limits(estimate, limits)
     if checker.errs.items:
@@ -351,6 +352,14 @@ def _estimate(scenario: Scenario, n_steps: int, decimation: int, n_columns: int,
     memory = 2 * 8 * points * (1 + n_columns)
     per_step = sum(1.0 / max(1, c.step_multiple) for c in scenario.components)
     return RunEstimate(n_steps, points, n_columns, memory, n_steps * per_step * limits.step_cost)
+
+
+def _memory_budget(limits: Limits) -> int | None:
+    """``limits.max_memory_bytes``, else half of the memory available now (``None``: unknown)."""
+    if limits.max_memory_bytes is not None:
+        return limits.max_memory_bytes
+    free = available_memory()
+    return None if free is None else free // 2
 
 
 def available_memory() -> int | None:
@@ -732,10 +741,7 @@ class _Checker:
         return found, loop_of
 
     def limits(self, estimate: RunEstimate, limits: Limits) -> None:
-        budget = limits.max_memory_bytes
-        if budget is None:
-            free = available_memory()
-            budget = None if free is None else free // 2
+        budget = _memory_budget(limits)
         if budget is not None and estimate.memory_bytes > budget:
             self.errs.add("experiment", f"the run does not fit in memory: {estimate} (limit {_bytes(budget)}); "
                           "shorten it, raise experiment.step or record less often (outputs.interval)",

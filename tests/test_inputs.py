@@ -252,3 +252,11 @@ def test_a_non_integer_value_for_an_integer_input_is_refused(tmp_path):
 def test_a_slow_component_gets_the_value_at_its_own_step_start(tmp_path):
     system, _ = _fake_system(tmp_path, "time,m.u\n0,0\n1,1\n", multiple=2)
     assert system.inputs.values[:, 0].tolist() == [0.0, 0.0, 0.5, 0.5]
+
+
+def test_tables_too_large_for_memory_are_refused_before_sampling(tmp_path, cfd_fmu):
+    from cosim.system import Limits
+
+    scenario = load_scenario(_scenario(tmp_path, cfd_fmu, _table(), stop=1e6, step=1e-3))
+    with pytest.raises(ScenarioError, match="input tables sampled on the grid"):
+        resolve_system(scenario, limits=Limits(max_memory_bytes=10**9))
