@@ -539,7 +539,9 @@ class _Flattener:
     def walk(self, system: ET.Element, path: str) -> None:
         self.systems.append(system)
         for el in system.find("ssd:Elements", NS) if system.find("ssd:Elements", NS) is not None else ():
-            name = el.get("name", "")
+            name = self._identifier(el.get("name", ""))
+            if name != el.get("name"):
+                log.info("SSD element %r is called %r here (component names are identifiers)", el.get("name"), name)
             full = f"{path}.{name}" if path else name
             if el.tag == _q("ssd:System"):
                 self.walk(el, full)
@@ -551,6 +553,12 @@ class _Flattener:
             self.edges.append((self._node(path, conn.get("startElement"), conn.get("startConnector")),
                                self._node(path, conn.get("endElement"), conn.get("endConnector")), factor, offset))
         self._bind(path, _bindings(system, self.base))
+
+    @staticmethod
+    def _identifier(name: str) -> str:
+        """``name`` as an identifier (SSP tools allow ``sub-system``; scenario names are identifiers)."""
+        ident = re.sub(r"[^A-Za-z0-9_]", "_", name) or "_"
+        return ident if _IDENT.fullmatch(ident) else f"_{ident}"
 
     def _component(self, el: ET.Element, full: str) -> None:
         kind = el.get("type", "application/x-fmu-sharedlibrary")
@@ -569,6 +577,7 @@ class _Flattener:
     def _node(self, path: str, element: str | None, connector: str | None) -> Node:
         if not element:  # the enclosing system's own connector
             return (False, path, connector or "")
+        element = self._identifier(element)
         full = f"{path}.{element}" if path else element
         return (full in self.components, full, connector or "")
 

@@ -277,3 +277,11 @@ def test_a_foreign_nested_ssd_runs_like_the_same_toml(tmp_path, cfd_fmu):
         ours = ex.run()
     assert list(foreign.columns) == ["time", "aero.cfd.F_hx", "aero.cfd.C_hx"]
     assert np.array_equal(foreign.to_numpy(), ours.to_numpy())
+
+
+def test_element_names_that_are_not_identifiers_become_identifiers(folder):
+    system = flat_system(oms(0.1)).replace('name="a"', 'name="sub-system a"').replace(
+        'startElement="a"', 'startElement="sub-system a"')
+    scenario = import_ssp(ssd(folder, system))
+    assert [c.name for c in scenario.components] == ["sub_system_a", "b"]
+    assert str(scenario.connections[0].source) == "sub_system_a.y"
