@@ -522,11 +522,12 @@ class _Flattener:
     """Flattens an SSD's (nested) systems into components, connections and parameter values.
 
     A nested system's elements are named by their path joined with ``.``
-    (``sub.gain``); connections through system connectors are followed to
-    the components at both ends, composing their linear transformations; a
-    value bound to a system's parameter connector reaches the component
-    parameters connected to it. Bindings of an enclosing system override an
-    inner one's.
+    (``sub.gain``); connections through system connectors are followed from
+    each component output (the SSD's connector kind; tools write connections
+    in either direction) to the component inputs they reach, composing their
+    linear transformations; a value bound to a system's parameter connector
+    reaches the component parameters connected to it. Bindings of an enclosing
+    system override an inner one's.
     """
 
     def __init__(self, base: Path) -> None:
@@ -535,6 +536,7 @@ class _Flattener:
         self.systems: list[ET.Element] = []
         self.edges: list[tuple[Node, Node, float, float]] = []
         self.port_values: dict[Node, Any] = {}
+        self.kinds: dict[tuple[str, str], str] = {}  # (component, connector) -> the SSD's kind
 
     def walk(self, system: ET.Element, path: str) -> None:
         self.systems.append(system)
@@ -565,6 +567,8 @@ class _Flattener:
         if kind != "application/x-fmu-sharedlibrary":
             raise ValueError(f"component {full!r} is of type {kind!r}; only FMUs (application/x-fmu-sharedlibrary) "
                              "can be run, not nested SSPs")
+        for conn in el.iterfind("ssd:Connectors/ssd:Connector", NS):
+            self.kinds[(full, conn.get("name", ""))] = conn.get("kind", "")
         entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
         hint = _attr_float(_osp(el, "osp:StepSizeHint"), "value")
         if hint is not None:
@@ -591,37 +595,57 @@ class _Flattener:
             else:
                 self.port_values[(False, path, name)] = value
 
-    def _reach(self, node: Node, factor: float, offset: float, seen: frozenset) -> Iterable[tuple[Node, float, float]]:
+    def _neighbours(self, node: Node) -> Iterable[tuple[Node, float, float]]:
+        """Nodes joined to ``node`` and the transformation towards them (tools write either direction)."""
         for start, end, f, o in self.edges:
-            if start != node:
-                continue
-            composed = (f * factor, f * offset + o)
-            if end[0]:
-                yield (end, *composed)
-            elif end not in seen:
-                yield from self._reach(end, *composed, seen | {end})
+            if start == node:
+                yield end, f, o
+            elif end == node:
+                yield start, (1.0 / f if f else 1.0), (-o / f if f else 0.0)
+
+    def _reach(self, node: Node) -> list[tuple[Node, float, float]]:
+        """Component connectors reached from ``node`` through system connectors, with the composed
+        ``value -> factor * value + offset``."""
+        out, seen, todo = [], {node}, [(node, 1.0, 0.0)]
+        while todo:
+            current, factor, offset = todo.pop()
+            for other, f, o in self._neighbours(current):
+                if other in seen:
+                    continue
+                seen.add(other)
+                composed = (f * factor, f * offset + o)
+                if other[0]:
+                    out.append((other, *composed))
+                else:
+                    todo.append((other, *composed))
+        return out
+
+    def _is_source(self, node: Node) -> bool:
+        kind = self.kinds.get((node[1], node[2]))
+        if kind is not None:
+            return kind in ("output", "calculatedParameter")
+        return any(start == node for start, _e, _f, _o in self.edges)  # undeclared: as written
 
     def connections(self) -> list[dict[str, Any]]:
-        """Component-to-component connections; parameter values carried over system connectors."""
+        """Component-to-component connections, from each output; values bound to system connectors
+        carried to the component parameters they reach."""
+        nodes = list(dict.fromkeys(n for start, end, _f, _o in self.edges for n in (start, end)))
         out = []
-        for start, _end, _f, _o in self.edges:
-            if start[0]:
-                sources = [(start, None)]
-            elif start in self.port_values:
-                sources = [(start, self.port_values.pop(start))]
-            else:
-                continue
-            for node, value in sources:
-                for end, factor, offset in self._reach(node, 1.0, 0.0, frozenset()):
-                    if value is not None:
-                        v = factor * value + offset if isinstance(value, float) else value
-                        self.components[end[1]].setdefault("parameters", {})[end[2]] = v
+        for node in nodes:
+            if node[0] and self._is_source(node):
+                for end, factor, offset in self._reach(node):
+                    if self._is_source(end):
                         continue
                     entry = {"from": f"{node[1]}.{node[2]}", "to": f"{end[1]}.{end[2]}"}
                     if factor != 1.0 or offset != 0.0:
                         entry.update(factor=factor, offset=offset)
-                    if entry not in out:
-                        out.append(entry)
+                    out.append(entry)
+            elif not node[0] and node in self.port_values:
+                value = self.port_values[node]
+                for end, factor, offset in self._reach(node):
+                    if not self._is_source(end):
+                        v = factor * value + offset if isinstance(value, float) else value
+                        self.components[end[1]].setdefault("parameters", {})[end[2]] = v
         return out
 
 

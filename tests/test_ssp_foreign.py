@@ -285,3 +285,14 @@ def test_element_names_that_are_not_identifiers_become_identifiers(folder):
     scenario = import_ssp(ssd(folder, system))
     assert [c.name for c in scenario.components] == ["sub_system_a", "b"]
     assert str(scenario.connections[0].source) == "sub_system_a.y"
+
+
+def test_connections_written_from_input_to_output_are_followed_by_kind(folder):
+    """OMSimulator's API writes a connection in the order it was given (e.g. input first)."""
+    reversed_ = nested_system().replace(connection("", "u", "gain", "u", '<ssc:LinearTransformation factor="2" '
+                                                   'offset="1"/>'), connection("gain", "u", "", "u"))
+    reversed_ = reversed_.replace(connection("sub", "y", "sink", "u"), connection("sink", "u", "sub", "y"))
+    scenario = import_ssp(ssd(folder, reversed_))
+    conns = {(str(c.source), str(c.target)) for c in scenario.connections}
+    assert {("src.y", "sub.gain.u"), ("sub.gain.y", "sink.u")} <= conns
+    assert not any(str(c.source).endswith(".u") for c in scenario.connections)
