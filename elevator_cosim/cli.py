@@ -213,6 +213,15 @@ def _fmu_records(system: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     return fmus, seeds
 
 
+def _input_records(system: Any) -> list[dict[str, Any]]:
+    """Per ``[[inputs]]`` table: its file and SHA-256 (the run depends on its content)."""
+    from cosim.inputs import table_path
+
+    scenario = system.source_scenario
+    paths = [table_path(scenario, table).resolve() for table in scenario.inputs]
+    return [{"file": str(path), "sha256": sha256_of(path) if path.is_file() else None} for path in paths]
+
+
 def build_manifest(system: Any, source: Path, wall_time: float, status: str, rows: int,
                    overrides: Sequence[str], loop: dict[str, Any] | None = None) -> dict[str, Any]:
     """The manifest.json content of a run (see ``docs/scenario-format.md``).
@@ -234,6 +243,7 @@ def build_manifest(system: Any, source: Path, wall_time: float, status: str, row
         "overrides": list(overrides),
         "master_loop": dict(loop or {}),
         "fmus": fmus,
+        "inputs": _input_records(system),
         "seeds": seeds,
         "versions": package_versions(),
         "platform": platform.platform(),

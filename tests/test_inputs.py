@@ -260,3 +260,17 @@ def test_tables_too_large_for_memory_are_refused_before_sampling(tmp_path, cfd_f
     scenario = load_scenario(_scenario(tmp_path, cfd_fmu, _table(), stop=1e6, step=1e-3))
     with pytest.raises(ScenarioError, match="input tables sampled on the grid"):
         resolve_system(scenario, limits=Limits(max_memory_bytes=10**9))
+
+
+def test_run_records_the_tables_in_the_manifest(tmp_path, cfd_fmu, capsys):
+    import hashlib
+    import json
+
+    from elevator_cosim.cli import main
+
+    path = _scenario(tmp_path, cfd_fmu, _table())
+    assert main(["run", str(path), "-o", str(tmp_path / "out"), "--no-plot", "--no-progress"]) == 0
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    digest = hashlib.sha256((tmp_path / "v.csv").read_bytes()).hexdigest()
+    assert manifest["inputs"] == [{"file": str((tmp_path / "v.csv").resolve()), "sha256": digest}]
+    assert "input tables change" in manifest["master_loop"]["reason"]
