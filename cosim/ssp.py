@@ -35,6 +35,12 @@ goes into an ``org.elevator-cosim`` annotation on the system, after
 OMSimulator's, that other tools ignore and :func:`import_ssp` reads back.
 libcosim and OMSimulator both run fixed-step Jacobi (all components step,
 then values are transferred).
+
+:func:`import_ssp` reads SSD 1.0 as other tools write it (:func:`scenario_dict_from_ssd`):
+the base step from the caller (``--set experiment.step``), ``oms:FixedStepMaster``,
+the osp annotation or the FMUs' DefaultExperiment, in that order; nested systems
+flattened (:class:`_Flattener`, names joined with ``.``); ``.ssv`` files and inline
+parameter sets, ``.ssm`` mappings, binding prefixes, values on system connectors.
 """
 
 from __future__ import annotations
