@@ -3,8 +3,12 @@
 Skipped without OMSimulator (``$OMSIMULATOR`` or ``OMSimulator`` on PATH, with
 its Python package beside it, as in tests/test_ssp_omsimulator.py). The SSP is
 written by OMSimulator at test time from our C test FMU: a nested system, inline
-values, an ``.ssv`` parameter set with an ``.ssm`` mapping, and a connection
-through a system connector.
+values, an ``.ssv`` parameter set with an ``.ssm`` mapping, and a value on a
+system's parameter connector wired to a component's input. (CfdSurrogate's
+ports have no pair of equal units, so no output-to-input connection here. Each
+component has one binding: OMSimulator's API writes a second
+``ssd:ParameterBindings`` element for inline values beside an ``.ssv``
+reference, which its own reader then ignores; we apply both.)
 """
 
 from __future__ import annotations
@@ -28,13 +32,15 @@ fmu, out, work = sys.argv[1:4]
 model = SSP(temp_dir=work + "/tmp")
 model.addResource(fmu, new_name="resources/cfd.fmu")
 model.addSystem(CRef("default", "aero"))
-model.activeVariant.system.elements[CRef("aero")].addConnector(Connector("coef", Causality.output, SignalType.Real))
+model.activeVariant.system.elements[CRef("aero")].addConnector(Connector("speed", Causality.parameter, SignalType.Real))
 model.addComponent(CRef("default", "aero", "front"), "resources/cfd.fmu")
 model.addComponent(CRef("default", "rear"), "resources/cfd.fmu")
-model.setValue(CRef("default", "aero", "front", "v"), 6.0)
+model.setValue(CRef("default", "aero", "speed"), 6.0)
 model.setValue(CRef("default", "aero", "front", "rho"), 1.3)
+model.activeVariant.system.addConnector(Connector("rear_speed", Causality.parameter, SignalType.Real))
+model.setValue(CRef("default", "rear_speed"), 4.0)
 ssv = SSV()
-ssv.setValue("A", 5.0, SignalType.Real)
+ssv.setValue("A", 5.0)
 ssv.export(work + "/p.ssv")
 ssm = SSM()
 ssm.mapParameter("A", "area")
@@ -42,8 +48,8 @@ ssm.export(work + "/p.ssm")
 model.addResource(work + "/p.ssv", "resources/p.ssv")
 model.addResource(work + "/p.ssm", "resources/p.ssm")
 model.addSSVReference(CRef("default", "rear"), "resources/p.ssv", "resources/p.ssm")
-model.addConnection(CRef("default", "aero", "front", "C_hx"), CRef("default", "aero", "coef"))
-model.addConnection(CRef("default", "aero", "coef"), CRef("default", "rear", "v"))
+model.addConnection(CRef("default", "aero", "speed"), CRef("default", "aero", "front", "v"))
+model.addConnection(CRef("default", "rear", "v"), CRef("default", "rear_speed"))  # written input first
 model.export(out)
 """
 
@@ -71,9 +77,10 @@ def test_an_ssp_omsimulator_wrote_runs_here_like_in_omsimulator(tmp_path, cfd_fm
     ssp = _write_with_omsimulator(cfd_fmu, tmp_path)
     scenario = import_ssp(ssp, extract_dir=tmp_path / "x", experiment={"stop": STOP, "step": STEP})
     assert sorted(c.name for c in scenario.components) == ["aero.front", "rear"]
-    assert scenario.component("aero.front").parameters == {"v": 6.0, "rho": 1.3}
-    assert scenario.component("rear").parameters == {"area": 5.0}
-    assert [(str(c.source), str(c.target)) for c in scenario.connections] == [("aero.front.C_hx", "rear.v")]
+    # the value on the subsystem's parameter connector reaches the input wired to it
+    assert scenario.component("aero.front").parameters == {"rho": 1.3, "v": 6.0}
+    assert scenario.component("rear").parameters == {"area": 5.0, "v": 4.0}  # .ssv through .ssm; the root's value
+    assert scenario.connections == []
     with Execution(resolve_system(scenario)) as ex:
         ours = ex.run()
     mat = read_mat(run_omsimulator("python", ssp, STOP, STEP, tmp_path)[0])
