@@ -296,3 +296,9 @@ def test_connections_written_from_input_to_output_are_followed_by_kind(folder):
     conns = {(str(c.source), str(c.target)) for c in scenario.connections}
     assert {("src.y", "sub.gain.u"), ("sub.gain.y", "sink.u")} <= conns
     assert not any(str(c.source).endswith(".u") for c in scenario.connections)
+
+
+def test_integer_and_boolean_connectors_validate_as_typed_connections(folder):
+    system = resolve_system(import_ssp(ssd(folder, nested_system())))
+    kinds = {(str(c.source), str(c.target)) for c in system.connections}
+    assert {("src.m", "sink.n"), ("src.c", "sink.b"), ("src.y", "sub.gain.u")} <= kinds

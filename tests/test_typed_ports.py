@@ -76,6 +76,7 @@ def md_fmu(tmp_path) -> Path:
     path = tmp_path / "TypedPorts.fmu"
     with zipfile.ZipFile(path, "w") as zf:
         zf.write(XML, "modelDescription.xml")
+        zf.writestr("binaries/linux64/TypedPorts.so", b"")  # never loaded: validate checks it is there
     return path
 
 
