@@ -70,3 +70,13 @@ def test_a_run_within_its_limit_is_not_stopped(tmp_path, cfd_fmu):
     system = resolve_system(load_scenario(_long(tmp_path, cfd_fmu, stop=2.0)), limits=Limits(max_seconds=60))
     with Execution(system) as ex:
         assert len(ex.run()) == system.n_points
+
+
+def test_the_stop_pickles_for_a_supervised_run():
+    import pickle
+
+    exc = TimeLimitExceeded(12.0, 5.0, 64, 2e-3, 0.128)
+    exc.results = "rows"
+    back = pickle.loads(pickle.dumps(exc))
+    assert type(back) is TimeLimitExceeded and str(back) == str(exc)
+    assert (back.projected, back.limit, back.results) == (12.0, 5.0, "rows")
