@@ -66,6 +66,7 @@ def md_fmu(tmp_path) -> Path:
     path = tmp_path / "Fmi3Ports.fmu"
     with zipfile.ZipFile(path, "w") as zf:
         zf.write(XML3, "modelDescription.xml")
+        zf.writestr("binaries/x86_64-linux/Fmi3Ports.so", b"")  # never loaded: validate checks it is there
     return path
 
 

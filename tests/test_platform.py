@@ -79,3 +79,9 @@ def test_unreadable_model_description_exits_2_in_one_line(tmp_path, capsys, memb
     _fmu(tmp_path / "WinOnly.fmu", members)
     code, out, err = _cli(capsys, "validate", str(_scenario(tmp_path, "WinOnly.fmu")))
     assert code == 2 and len(err.strip().splitlines()) == 1 and words in err, err
+
+
+def test_an_fmi3_fmu_needs_its_platform_tuple_folder():
+    import fmpy
+
+    assert binary_path("M", fmi_version="3.0") == f"binaries/{fmpy.platform_tuple}/M.so"
