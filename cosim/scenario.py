@@ -33,17 +33,20 @@ else:  # pragma: no cover - Python 3.10
 
 import tomli_w
 
+from cosim.inputs import INTERPOLATIONS, SAMPLES, table_path
 from cosim.spec import (
     ComponentSpec,
     Connection,
     Event,
     Experiment,
+    InputTable,
     OutputSpec,
     Scenario,
     PATTERN_KINDS,
     Value,
     VariablePattern,
     VariableRef,
+    partition_ref,
 )
 
 log = logging.getLogger(__name__)
@@ -53,13 +56,15 @@ EXTRAPOLATIONS = ("hold", "linear")
 GRID_TOLERANCE = 1e-9
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+#: component names: identifiers, joined by '.' for the flattened systems of an imported SSP (``sub.gain``)
+_COMPONENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
 _RANGE = re.compile(r"\{(-?\d+)\.\.(-?\d+)\}")
 #: name prefixes: ``range:`` (connections and outputs), ``glob:`` and ``re:`` (outputs); see docs/scenario-format.md
 NAME_PREFIXES = ("range", *PATTERN_KINDS)
 _ARROW = "->"
 _GLOB_CHARS = set("*?[")
 
-_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "outputs", "events"}
+_TOP_KEYS = {"name", "description", "experiment", "components", "connections", "outputs", "events", "inputs"}
 _EXPERIMENT_KEYS = {
     "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "fixed_point_tolerance",
     "tolerance",  # deprecated name of fixed_point_tolerance
@@ -69,6 +74,7 @@ PROCESSES = ("same", "separate")
 _CONNECTION_KEYS = {"from", "to", "factor", "offset"}
 _OUTPUT_KEYS = {"variables", "interval"}
 _EVENT_KEYS = {"time", "target", "set", "bias"}
+_INPUT_KEYS = {"file", "interpolation", "sample"}
 
 
 # --------------------------------------------------------------------------- errors
@@ -351,7 +357,7 @@ def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> Compone
         errs.add(f"components[{index}]", "must be a table", **where)
         return None
     name = data.get("name")
-    valid_name = isinstance(name, str) and bool(_IDENT.match(name))
+    valid_name = isinstance(name, str) and bool(_COMPONENT.match(name))
     prefix = f"components.{name}" if valid_name and name not in seen else f"components[{index}]"
     if not valid_name:
         errs.add(f"components[{index}].name",
@@ -433,10 +439,10 @@ def _parse_ref(text: Any, components: set[str]) -> tuple[VariableRef | None, str
     """Parse ``"comp.var"``; return (ref, error message)."""
     if not isinstance(text, str):
         return None, f"must be a string \"component.variable\", got {text!r}"
-    comp, dot, var = text.strip().partition(".")
+    comp, dot, var = partition_ref(text.strip(), components)
     if not dot or not var:
         return None, f"{text!r} is not of the form \"component.variable\""
-    if not _IDENT.match(comp):
+    if not _COMPONENT.match(comp):
         return None, f"{text!r}: component name {comp!r} is not an identifier"
     if comp not in components:
         return None, f"{text!r}: unknown component {comp!r} (components: {', '.join(sorted(components)) or 'none'})"
@@ -567,7 +573,7 @@ def _output_name(out: list, name: Any, components: set[str]) -> str | None:
     if not isinstance(name, str) or "." not in name:
         return f"must be \"component.variable\", got {name!r}"
     kind, text = split_prefix(name)
-    comp, _, var = text.partition(".")
+    comp, _, var = partition_ref(text, components)
     if kind == "glob":
         matched = [c for c in sorted(components) if fnmatch.fnmatchcase(c, comp)]
         if not matched or not var:
@@ -590,7 +596,7 @@ def _output_name(out: list, name: Any, components: set[str]) -> str | None:
             return f"{name!r}: bad regular expression: {exc}"
         out.append(VariablePattern("re", comp, var))
         return None
-    out.extend(VariableRef(comp, e.partition(".")[2]) for e in expanded)
+    out.extend(VariableRef(comp, partition_ref(e, components)[2]) for e in expanded)
     return None
 
 
@@ -630,6 +636,37 @@ def _events(errs: Problems, data: Any, components: set[str], exp: Experiment) ->
             events.append(Event(time=time, target=ref, action=action, value=value))
     events.sort(key=lambda e: e.time)  # stable: same-time events keep file order
     return events
+
+
+def _inputs(errs: Problems, data: Any) -> list[InputTable]:
+    """``[[inputs]]`` tables (phase a: keys and types; the files are read in phase b)."""
+    if data is None:
+        return []
+    if not isinstance(data, list):
+        errs.add("inputs", "must be an array of tables ([[inputs]] with file = \"table.csv\")", key="inputs")
+        return []
+    tables = []
+    for i, entry in enumerate(data):
+        key, where = f"inputs[{i}]", {"section": "inputs", "index": i}
+        if not isinstance(entry, dict):
+            errs.add(key, "must be a table {file, interpolation, sample}", **where)
+            continue
+        _unknown_keys(errs, entry, _INPUT_KEYS, key, where)
+        file = entry.get("file")
+        if not isinstance(file, str) or not file.strip():
+            errs.add(f"{key}.file", f"must be the path of a CSV file, got {file!r}", **where, key="file")
+            continue
+        choices = {"interpolation": (None, *INTERPOLATIONS), "sample": SAMPLES}
+        fields = {"interpolation": entry.get("interpolation"), "sample": entry.get("sample", "start")}
+        ok = True
+        for name, value in fields.items():
+            if value not in choices[name]:
+                allowed = ", ".join(c for c in choices[name] if c)
+                errs.add(f"{key}.{name}", f"must be one of {allowed}, got {value!r}", **where, key=name)
+                ok = False
+        if ok:
+            tables.append(InputTable(file=file, interpolation=fields["interpolation"], sample=fields["sample"]))
+    return tables
 
 
 def scenario_from_dict(
@@ -684,10 +721,11 @@ def scenario_from_dict(
     _check_driven_once(errs, connections)
     outputs = _outputs(errs, data.get("outputs"), names, exp)
     events = _events(errs, data.get("events"), names, exp)
+    inputs = _inputs(errs, data.get("inputs"))
     if errs.items:
         raise ScenarioError(errs.items, display if display is not None else source)
     return Scenario(name=name, components=components, connections=connections, experiment=exp,
-                    outputs=outputs, events=events, source=source)
+                    outputs=outputs, events=events, source=source, inputs=inputs)
 
 
 # --------------------------------------------------------------------------- FMU resolution
@@ -785,7 +823,7 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
     for item in overrides:
         key = f"--set {item}"
         target, eq, raw = item.partition("=")
-        comp, dot, var = target.strip().partition(".")
+        comp, dot, var = partition_ref(target.strip(), comps)
         if not eq or not dot or not var:
             problems.append(Problem(key, "expected component.variable=value"))
             continue
@@ -850,7 +888,17 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
         data["events"] = [{"time": e.time, "target": str(e.target), e.action: e.value} for e in scenario.events]
     if scenario.outputs.interval is not None:
         data["outputs"]["interval"] = scenario.outputs.interval
+    if scenario.inputs:
+        data["inputs"] = [_input_entry(scenario, table, absolute_paths) for table in scenario.inputs]
     return data
+
+
+def _input_entry(scenario: Scenario, table: InputTable, absolute_paths: bool) -> dict[str, Any]:
+    entry: dict[str, Any] = {"file": str(table_path(scenario, table).resolve()) if absolute_paths else table.file,
+                             "sample": table.sample}
+    if table.interpolation is not None:
+        entry["interpolation"] = table.interpolation
+    return entry
 
 
 def resolved_scenario_toml(scenario: Scenario) -> str:

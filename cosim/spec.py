@@ -10,7 +10,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Union
+from typing import Iterable, Literal, Union
 
 Value = Union[float, int, bool, str]
 Algorithm = Literal["gauss-seidel", "jacobi"]
@@ -144,6 +144,21 @@ class OutputSpec:
 
 
 @dataclass
+class InputTable:
+    """A CSV table driving inputs (``[[inputs]]``; see :mod:`cosim.inputs`).
+
+    ``file``: ``time`` then ``component.variable`` columns (relative to the scenario file);
+    ``interpolation``: ``"linear"``, ``"hold"`` or ``None`` (linear for continuous Real
+    inputs, hold otherwise); ``sample``: the value before ``doStep(t, h)`` is the table at
+    ``t`` (``"start"``, FMPy's) or at ``t + h`` (``"end"``).
+    """
+
+    file: str
+    interpolation: str | None = None
+    sample: str = "start"
+
+
+@dataclass
 class Scenario:
     """A validated co-simulation scenario (components in execution order)."""
 
@@ -154,6 +169,7 @@ class Scenario:
     outputs: OutputSpec = field(default_factory=OutputSpec)
     events: list[Event] = field(default_factory=list)
     source: Path | None = None
+    inputs: list[InputTable] = field(default_factory=list)
 
     def component(self, name: str) -> ComponentSpec:
         """Return the component called ``name`` (``KeyError`` if absent)."""
@@ -161,3 +177,15 @@ class Scenario:
             if comp.name == name:
                 return comp
         raise KeyError(name)
+
+
+def partition_ref(text: str, components: Iterable[str]) -> tuple[str, str, str]:
+    """``text.partition(".")`` after the longest component name ``text`` starts with, else at the first dot.
+
+    Component names may hold dots (the flattened systems of an imported SSP,
+    ``sub.gain``), variable names always may (``sub.gain.a.b[1]``).
+    """
+    best = max((c for c in components if text.startswith(c + ".")), key=len, default=None)
+    if best is None:
+        return text.partition(".")
+    return best, ".", text[len(best) + 1:]

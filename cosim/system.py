@@ -7,7 +7,8 @@ alone, is :func:`cosim.scenario.load_scenario`). It reads every FMU's
 modelDescription once (:func:`cosim.description.describe`) and checks, collecting
 every problem into one :class:`~cosim.scenario.ScenarioError`:
 
-* every FMU resolves to an FMI 2.0 or 3.0 co-simulation FMU;
+* every FMU resolves to an FMI 2.0 or 3.0 co-simulation FMU with a binary for
+  this platform (:func:`cosim.description.platform_problem`);
 * parameters exist, are parameters or inputs, fit their type, lie inside the
   declared ``min``/``max``, name an enumeration item or a declared choice, and
   satisfy the FMU's declared rules (:mod:`cosim.rules`);
@@ -20,7 +21,8 @@ every problem into one :class:`~cosim.scenario.ScenarioError`:
   compiled to base-step indices;
 * the direct-feedthrough graph has no algebraic loop unless
   ``experiment.fixed_point``; a loop iterated per step has one step_multiple;
-* the run fits the memory limit and the time limit (:class:`RunEstimate`).
+* the run fits the memory limit (:class:`RunEstimate`; its time is only a rough
+  prior: a time limit is judged by the run from its measured first steps).
 
 ``validate`` and ``run`` both call this; nothing is checked later except what
 only a running FMU can tell.
@@ -39,7 +41,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from . import rules, units
-from .description import FMUDescription, VariableInfo, describe
+from .inputs import InputFeed, resolve_inputs
+from .description import FMUDescription, VariableInfo, describe, platform_problem
 from .errors import FMUError
 from .graph import AlgebraicLoop, find_algebraic_loops
 from .scenario import (
@@ -130,8 +133,10 @@ class RunEstimate:
     memory_bytes : int
         Recorded values in memory (the time series and its DataFrame copy) [B].
     seconds : float
-        Rough wall time: component steps x :data:`DEFAULT_STEP_COST` (or the
-        cost given to :class:`Limits`) [s].
+        A rough prior of the wall time: component steps x :data:`DEFAULT_STEP_COST`
+        (or the cost given to :class:`Limits`) [s]. FMUs differ by orders of
+        magnitude, so a run with a time limit judges from the measured cost of
+        its first steps instead (:class:`cosim.execution.TimeBudget`).
     """
 
     steps: int
@@ -142,7 +147,8 @@ class RunEstimate:
 
     def __str__(self) -> str:
         return (f"{self.steps} steps, {self.points} rows x {self.columns} columns: "
-                f"{_bytes(self.memory_bytes)} of results, roughly {_duration(self.seconds)}")
+                f"{_bytes(self.memory_bytes)} of results, roughly {_duration(self.seconds)} "
+                f"(a rough prior at {DEFAULT_STEP_COST * 1e6:.0f} us per component step, not measured)")
 
 
 @dataclass(frozen=True)
@@ -154,9 +160,10 @@ class Limits:
     max_memory_bytes : int, optional
         Default: half of the memory available now (``/proc/meminfo``), else no limit.
     max_seconds : float, optional
-        Refuse a run whose estimate is longer (``None``: no limit).
+        Stop a run, from the measured cost of its first steps, as soon as it is
+        projected to take longer (``None``: no limit; see :class:`cosim.execution.TimeBudget`).
     step_cost : float
-        Assumed wall time of one component doStep [s].
+        Assumed wall time of one component doStep [s], for the prior estimate only.
     """
 
     max_memory_bytes: int | None = None
@@ -198,6 +205,7 @@ class ResolvedSystem:
     estimate: RunEstimate
     resolver: FmuResolver = field(repr=False, compare=False)
     limits: Limits = field(default_factory=Limits, repr=False)
+    inputs: InputFeed | None = field(default=None, repr=False, compare=False)
 
     @property
     def scenario(self) -> Scenario:
@@ -281,11 +289,13 @@ def resolve_system(
     events = checker.events(connections)
     loops, loop_of = checker.loops(connections)
     n_steps, decimation = _grid(scenario)
+    feed = resolve_inputs(scenario, checker.models, checker.errs, n_steps, {c.target for c in connections},
+                          _memory_budget(limits))
     estimate = _estimate(scenario, n_steps, decimation, len(columns), limits)
     checker.limits(estimate, limits)
     if checker.errs.items:
         raise ScenarioError(checker.errs.items, scenario.source)
-    checker.unconnected_inputs(connections)
+    checker.unconnected_inputs(connections, set(feed.refs) if feed is not None else set())
     resolved = copy.deepcopy(scenario)
     resolved.connections = [Connection(c.source, c.target, c.factor, c.offset) for c in connections]
     resolved.outputs = OutputSpec(variables=list(columns), interval=scenario.outputs.interval)
@@ -301,7 +311,7 @@ def resolve_system(
         for c in scenario.components
     )
     return ResolvedSystem(resolved, components, tuple(connections), tuple(columns), tuple(events), tuple(loops),
-                          n_steps, decimation, estimate, resolver, limits)
+                          n_steps, decimation, estimate, resolver, limits, feed)
 
 
 def validate_scenario(scenario: Scenario, fmu_resolver: FmuResolver | None = None, text: str | None = None,
@@ -344,6 +354,14 @@ def _estimate(scenario: Scenario, n_steps: int, decimation: int, n_columns: int,
     return RunEstimate(n_steps, points, n_columns, memory, n_steps * per_step * limits.step_cost)
 
 
+def _memory_budget(limits: Limits) -> int | None:
+    """``limits.max_memory_bytes``, else half of the memory available now (``None``: unknown)."""
+    if limits.max_memory_bytes is not None:
+        return limits.max_memory_bytes
+    free = available_memory()
+    return None if free is None else free // 2
+
+
 def available_memory() -> int | None:
     """Memory available to a new allocation now [B] (Linux ``MemAvailable``), else ``None``."""
     try:
@@ -357,6 +375,11 @@ def available_memory() -> int | None:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def duration_text(seconds: float) -> str:
+    """``"12 s"``, ``"3.5 min"``, ``"2.1 h"``... for messages."""
+    return _duration(seconds)
 
 
 def _bytes(n: float) -> str:
@@ -474,6 +497,9 @@ class _Checker:
             except FMUError as exc:
                 self.errs.add(key, exc.detail, **where)
                 continue
+            problem = platform_problem(self.models[comp.name])
+            if problem:
+                self.errs.add(key, problem, **where)
             self.paths[comp.name] = path
 
     def parameters(self) -> dict[str, dict[str, Value]]:
@@ -584,8 +610,8 @@ class _Checker:
         log.info("%s: converting [%s] -> [%s] with factor %.12g, offset %.12g", key, su, tu, *conv)
         return replace(conn, factor=conv[0], offset=conv[1])
 
-    def unconnected_inputs(self, connections: list[ResolvedConnection]) -> None:
-        driven = {c.target for c in connections}
+    def unconnected_inputs(self, connections: list[ResolvedConnection], fed: set[VariableRef] = frozenset()) -> None:
+        driven = {c.target for c in connections} | set(fed)
         for comp in self.scenario.components:
             for var in self.models[comp.name].inputs:
                 if VariableRef(comp.name, var.name) not in driven:
@@ -715,14 +741,12 @@ class _Checker:
         return found, loop_of
 
     def limits(self, estimate: RunEstimate, limits: Limits) -> None:
-        budget = limits.max_memory_bytes
-        if budget is None:
-            free = available_memory()
-            budget = None if free is None else free // 2
+        budget = _memory_budget(limits)
         if budget is not None and estimate.memory_bytes > budget:
             self.errs.add("experiment", f"the run does not fit in memory: {estimate} (limit {_bytes(budget)}); "
                           "shorten it, raise experiment.step or record less often (outputs.interval)",
                           section="experiment", key="stop")
         if limits.max_seconds is not None and estimate.seconds > limits.max_seconds:
-            self.errs.add("experiment", f"the run would take longer than the limit of "
-                          f"{_duration(limits.max_seconds)}: {estimate}", section="experiment", key="stop")
+            # only a prior: the run itself judges from its measured first steps
+            log.info("by the rough prior the run takes %s, more than the limit of %s; the run measures its "
+                     "first steps and decides", _duration(estimate.seconds), _duration(limits.max_seconds))

@@ -108,6 +108,18 @@ def _limits(args: argparse.Namespace) -> Any:
     return Limits(max_seconds=limit if limit else None)
 
 
+def experiment_overrides(overrides: Sequence[str]) -> dict[str, Any]:
+    """``{"step": 0.001}`` from ``--set experiment.step=0.001`` (what an SSP import needs first)."""
+    from cosim.scenario import parse_value
+
+    out = {}
+    for item in overrides:
+        target, eq, raw = item.partition("=")
+        if eq and target.strip().startswith("experiment."):
+            out[target.strip()[len("experiment."):]] = parse_value(raw.strip())
+    return out
+
+
 @contextlib.contextmanager
 def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = None,
                 isolate: bool = False) -> Iterator[Any]:
@@ -130,11 +142,11 @@ def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = N
     if not path.exists():
         raise CliError(f"no such scenario file: {path}")
     with contextlib.ExitStack() as stack:
-        if path.suffix.lower() == ".ssp":
+        if path.suffix.lower() in (".ssp", ".ssd"):
             from cosim.ssp import import_ssp
 
             folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="elevator-cosim-ssp-"))
-            scenario = import_ssp(path, extract_dir=Path(folder))
+            scenario = import_ssp(path, extract_dir=Path(folder), experiment=experiment_overrides(overrides))
         else:
             scenario = load_scenario(path)
         if overrides:
@@ -201,6 +213,15 @@ def _fmu_records(system: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     return fmus, seeds
 
 
+def _input_records(system: Any) -> list[dict[str, Any]]:
+    """Per ``[[inputs]]`` table: its file and SHA-256 (the run depends on its content)."""
+    from cosim.inputs import table_path
+
+    scenario = system.source_scenario
+    paths = [table_path(scenario, table).resolve() for table in scenario.inputs]
+    return [{"file": str(path), "sha256": sha256_of(path) if path.is_file() else None} for path in paths]
+
+
 def build_manifest(system: Any, source: Path, wall_time: float, status: str, rows: int,
                    overrides: Sequence[str], loop: dict[str, Any] | None = None) -> dict[str, Any]:
     """The manifest.json content of a run (see ``docs/scenario-format.md``).
@@ -222,6 +243,7 @@ def build_manifest(system: Any, source: Path, wall_time: float, status: str, row
         "overrides": list(overrides),
         "master_loop": dict(loop or {}),
         "fmus": fmus,
+        "inputs": _input_records(system),
         "seeds": seeds,
         "versions": package_versions(),
         "platform": platform.platform(),
@@ -468,7 +490,7 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", metavar="COMP.VAR=VALUE",
                    help="override a parameter (or experiment.FIELD); repeatable")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                   help="refuse a run whose estimated wall time is longer")
+                   help="stop a run (exit 2, rows so far kept) once its first steps project a longer wall time")
 
 
 def _run_args(p: argparse.ArgumentParser) -> None:
@@ -486,6 +508,8 @@ def _run_args(p: argparse.ArgumentParser) -> None:
          configure=_run_args)
 def cmd_run(args: argparse.Namespace) -> int:
     """``run SCENARIO``."""
+    from cosim.execution import TimeLimitExceeded
+
     outcome = run_scenario(Path(args.scenario), args.output, args.set or [], _show_progress(args),
                            plot=not args.no_plot, limits=_limits(args), hang_timeout=args.hang_timeout,
                            isolate=args.isolate)
@@ -496,6 +520,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     for line in outcome.summary:
         print("  " + line)
     _raise_for_signal(outcome.error, rows, outcome.out_dir)
+    if isinstance(outcome.error, TimeLimitExceeded):  # the limit is the user's input: exit 2
+        raise CliError(f"--time-limit: {_one_line(outcome.error)}; the {rows} rows so far are in "
+                       f"{outcome.out_dir}", EXIT_BAD_INPUT)
     if outcome.error is not None:
         raise CliError(f"run failed: {_one_line(outcome.error)} (results up to the failure are in "
                        f"{outcome.out_dir})", EXIT_RUN_FAILED) from outcome.error
@@ -529,6 +556,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
               f"{system.n_steps} steps of {exp.step:g} s ({exp.algorithm}), {len(system.columns)} outputs, "
               f"{len(system.events)} events")
         print(f"  estimate: {system.estimate}")
+        limit = system.limits.max_seconds
+        if limit is not None and system.estimate.seconds > limit:
+            print(f"  note: the prior exceeds --time-limit {limit:g} s; `run --time-limit` decides from the "
+                  "measured cost of its first steps")
     return EXIT_OK
 
 
@@ -634,7 +665,7 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     from fmus.build import build_all
     from elevator_cosim.resolver import build_dir
 
-    out = args.out if args.out is not None else build_dir()
+    out = args.out.absolute() if args.out is not None else build_dir()  # relative: the current directory
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: is a file, not a folder")
     sys.stderr.write(f"elevator-cosim: building the FMUs into {out}\n")
