@@ -55,6 +55,7 @@ class BoxStruct(ctypes.Structure):
         ("read_comp", ctypes.c_int32 * MAX_COMPONENTS),  # kernel READ op j -> component index
         ("read_func", ctypes.c_int32 * MAX_COMPONENTS),  # kernel READ op j -> function id
         ("names", (ctypes.c_char * NAME_BYTES) * MAX_COMPONENTS),
+        ("alive", ctypes.c_int32),      # 1 once a forked child is past Python's after-fork reset
     ]
 
 

@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any, Callable, TypeVar
 
 from cosim import blackbox
+from cosim import execution as _execution
 from cosim.errors import CosimError
 
 log = logging.getLogger(__name__)
@@ -155,6 +156,8 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None) -> T:
     output_r, output_w = os.pipe()
     sys.stdout.flush()
     sys.stderr.flush()
+    flag = _execution._ACTIVE_FLAG
+    already = flag is not None and flag.is_set()  # the child's copy of the flag says so too
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child's coverage is not collected
         os.close(result_r)
@@ -162,7 +165,9 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None) -> T:
         _child(target, box, result_w, output_w, os.getppid())
     os.close(result_w)
     os.close(output_w)
-    return _supervise(pid, box, result_r, output_r, hang_timeout)
+    # a signal deferred by the parent between the fork and the forwarder would never reach the child
+    late = None if flag is None or already else flag
+    return _supervise(pid, box, result_r, output_r, hang_timeout, late)
 
 
 def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_path: Path,
@@ -269,6 +274,7 @@ def _child(target: Callable[[], Any], box: blackbox.BlackBox, result_w: int, out
                                   errors="replace", line_buffering=True, write_through=True)
         sys.stdout = sys.stderr = stream
         blackbox.activate(box)
+        box.struct.alive = 1  # signals from now on are not lost in the after-fork reset
         try:
             payload: tuple[str, Any] = ("ok", target())
         except BaseException as exc:  # noqa: BLE001 -- handed to the parent, which raises it
@@ -302,11 +308,16 @@ def _die_with(parent: int) -> None:  # pragma: no cover - runs in the forked chi
 
 
 class _Forwarder:
-    """Forwards SIGINT/SIGTERM to the child while installed (main thread only); counts them."""
+    """Forwards SIGINT/SIGTERM to the child while installed (main thread only); counts them.
 
-    def __init__(self, pid: int) -> None:
-        self.pid, self.count, self.last = pid, 0, 0.0
+    Until the child says it is alive (``box.alive``) signals are held: Python's
+    after-fork reset in the child would drop a signal that arrives during it.
+    """
+
+    def __init__(self, pid: int, box: blackbox.BlackBox) -> None:
+        self.pid, self.box, self.count, self.last = pid, box, 0, 0.0
         self.previous: dict[int, Any] = {}
+        self.held: list[int] = []
 
     def __enter__(self) -> "_Forwarder":
         if threading.current_thread() is threading.main_thread():
@@ -317,10 +328,19 @@ class _Forwarder:
     def _forward(self, signum: int, frame: Any) -> None:
         self.count += 1
         self.last = time.monotonic()
-        try:
-            os.kill(self.pid, signum)
-        except ProcessLookupError:
-            pass
+        self.held.append(signum)
+        self.release()
+
+    def release(self) -> None:
+        """Send the held signals once the child is alive."""
+        if not self.held or not self.box.struct.alive:
+            return
+        held, self.held = self.held, []
+        for signum in held:
+            try:
+                os.kill(self.pid, signum)
+            except ProcessLookupError:
+                pass
 
     def __exit__(self, *exc: Any) -> None:
         for sig, handler in self.previous.items():
@@ -328,14 +348,17 @@ class _Forwarder:
 
 
 def _supervise(pid: int, box: blackbox.BlackBox, result_r: int, output_r: int,
-               hang_timeout: float | None) -> Any:
+               hang_timeout: float | None, late: Any = None) -> Any:
     chunks: list[bytes] = []
     decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
     open_fds = {result_r, output_r}
     killed: tuple[str, float | None] | None = None
     last_state, last_change = None, time.monotonic()
-    with _Forwarder(pid) as forwarder:
+    with _Forwarder(pid, box) as forwarder:
+        if late is not None and late.is_set():
+            forwarder._forward(getattr(late, "signum", None) or signal.SIGINT, None)
         while open_fds:
+            forwarder.release()
             try:
                 ready, _, _ = select.select(list(open_fds), [], [], _POLL)
             except InterruptedError:  # pragma: no cover - PEP 475 retries select

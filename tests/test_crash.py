@@ -104,6 +104,35 @@ def test_supervised_returns_results_and_reraises_errors():
 # ----------------------------------------------------------------------------- run: crash and hang
 
 
+def test_a_signal_deferred_between_fork_and_forwarding_still_reaches_the_child(monkeypatch):
+    """Ctrl-C that lands in the parent after the fork but before it forwards signals: the
+    parent's deferred flag is set, and the child must hear of it (it used to run to its end)."""
+    from cosim.execution import deferred_interrupts
+
+    real_fork = os.fork
+
+    def fork_then_ctrl_c() -> int:
+        pid = real_fork()
+        if pid:
+            signal.raise_signal(signal.SIGINT)  # the parent's deferred handler: a flag only
+        return pid
+
+    def child() -> str:
+        from cosim import execution
+
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            if execution._ACTIVE_FLAG.is_set():
+                return "stopped"
+            time.sleep(0.01)
+        return "never told"
+
+    monkeypatch.setattr(os, "fork", fork_then_ctrl_c)
+    with deferred_interrupts() as flag:
+        assert supervise.supervised(child) == "stopped"
+        assert flag.is_set()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["1", "0"], ids=["kernel", "python-loop"])
 def test_crashing_fmu_fails_the_run_with_one_line_and_the_rows(tmp_path, capsys, builtin_fmus, cfd_fmu,
