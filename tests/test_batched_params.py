@@ -1,0 +1,68 @@
+"""The batched runner with per-run parameters: every run equals its single run."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from components.aero import AeroCoefficients, AeroLoad
+from components.ensemble import run_ensemble_sets
+from components.metrics import RESPONSE_NAMES, signal_statistics
+from components.monolithic import MonolithicConfig, run_monolithic
+from components.params import DEFAULT_PARAMS
+from components.rail import TimeRailExcitation
+
+STATS = ("max_abs", "rms", "mean_abs", "peak_to_peak")
+
+
+def _configs(t_stop: float) -> list[MonolithicConfig]:
+    """Three sets differing in structure, aero and rail (k_s, J_y, E_r, C_hx, sigma)."""
+    changes = [({}, 1.2, 0.6e-3), ({"k_s": 1.6e5, "J_y": 3000.0}, 2.0, 0.6e-3),
+               ({"E_r": 5.5e6, "m_cf": 2500.0, "h_1": 2.5}, 0.7, 0.9e-3)]
+    return [MonolithicConfig(params=DEFAULT_PARAMS.replace(**p), t_stop=t_stop,
+                             aero=AeroLoad(coefficients=AeroCoefficients(C_hx=c)), rail=TimeRailExcitation(sigma=s))
+            for p, c, s in changes]
+
+
+@pytest.mark.parametrize("modes", [("fixed", "quasi_static"), ("quasi_static",), ("fixed",)])
+def test_each_run_equals_its_single_run(modes):
+    configs, seeds = _configs(1.5), [3, 8]
+    res = run_ensemble_sets(configs, seeds, modes, signals=RESPONSE_NAMES + ("f_c3", "k_c3"),
+                            statistics=STATS, record=True)
+    assert len(res.stats) == len(configs) * len(seeds) * len(modes)
+    for row in res.stats.to_dict("records"):
+        cfg = configs[row["set"]]
+        single = run_monolithic(replace(cfg, stiffness_mode=row["stiffness_mode"], rail=cfg.rail.with_seed(row["seed"])))
+        run = list(configs).index(cfg) * len(seeds) + seeds.index(row["seed"])
+        rec = res.series[modes.index(row["stiffness_mode"]), run]
+        for j, name in enumerate(RESPONSE_NAMES + ("f_c3", "k_c3")):
+            x = single[name].to_numpy()
+            np.testing.assert_allclose(rec[:, j], x, rtol=1e-12, atol=1e-12 * np.abs(x).max())
+            want = signal_statistics(x, STATS)
+            for st in STATS:
+                assert row[f"{name}.{st}"] == pytest.approx(float(want[st]), rel=1e-12)
+
+
+def test_sets_really_differ_and_modes_are_paired():
+    configs = _configs(1.0)
+    res = run_ensemble_sets(configs, [0], signals=("a_cx",), statistics=("max_abs",))
+    peaks = res.stats.pivot(index="set", columns="stiffness_mode", values="a_cx.max_abs")
+    assert peaks["fixed"].nunique() == len(configs)          # the parameters act
+    assert (peaks["quasi_static"] != peaks["fixed"]).all()    # the mode acts
+
+
+def test_nonlinear_sets_equal_single_runs():
+    configs = _configs(0.3)[:2]
+    res = run_ensemble_sets(configs, [1], ("nonlinear",), signals=("a_cx", "alpha_y"), statistics=("max_abs",))
+    for row in res.stats.to_dict("records"):
+        cfg = configs[row["set"]]
+        single = run_monolithic(replace(cfg, stiffness_mode="nonlinear", rail=cfg.rail.with_seed(1)))
+        assert row["a_cx.max_abs"] == pytest.approx(float(np.abs(single["a_cx"]).max()), rel=1e-12)
+
+
+def test_sets_must_share_the_grid():
+    a, b = _configs(1.0)[:2]
+    with pytest.raises(ValueError, match="time grid"):
+        run_ensemble_sets([a, replace(b, t_stop=2.0)], [0])
