@@ -117,14 +117,14 @@ def cmd_paper(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
     engine = Engine(args.workers, args.scheduler)
-    backend = "monolithic (batched runner)" if args.monolithic else f"co-simulation, {engine.description}"
+    backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
     progress = RunProgress(not args.no_progress and sys.stderr.isatty())
     t0 = time.perf_counter()
     try:
-        if args.monolithic:
-            ps.run_monolithic_study(plan, store, progress)
-        else:
-            with engine:
+        with engine:
+            if args.monolithic:
+                ps.run_monolithic_study(plan, store, progress, engine)
+            else:
                 ps.run_cosim_study(plan, store, engine, progress)
     finally:
         progress.close()

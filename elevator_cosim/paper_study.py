@@ -26,8 +26,9 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
+import numpy as np
 import pandas as pd
 
 from components.aero import PAPER_COEFFICIENTS, AeroCoefficients, AeroLoad
@@ -35,6 +36,7 @@ from components.metrics import RESPONSE_NAMES, constant_speed_window, ensemble_s
 from components.model import DEFAULT_VARIANT, ModelVariant
 from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
+from components.rail import TimeRailExcitation
 from elevator_cosim.choices import DESIGNS  # noqa: F401 (re-exported: the designs' names)
 from elevator_cosim.engine import RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs
 
@@ -82,17 +84,48 @@ class PaperVariant:
         """Aero force coefficient of the variant."""
         return CALIBRATED_C_HX if self.calibrated else PAPER_COEFFICIENTS.C_hx
 
-    def config(self, t_stop: float, dt: float) -> MonolithicConfig:
-        """Monolithic configuration of the variant (stiffness mode and seed set per run)."""
-        return MonolithicConfig(params=self.params, dt=dt, t_stop=t_stop, variant=self.model,
-                                aero=AeroLoad(coefficients=AeroCoefficients(C_hx=self.C_hx)))
+    def config(self, t_stop: float, dt: float, settings: Mapping[str, float] | None = None) -> MonolithicConfig:
+        """Monolithic configuration of the variant (stiffness mode and seed set per run).
 
-    def overrides(self) -> list[str]:
-        """Scenario overrides turning the shipped paper scenarios into this variant."""
+        ``settings``: scenario parameters as ``run --set`` names (:data:`MONOLITHIC_SETTINGS`) applied
+        on top of the variant, e.g. ``{"dyn.k_s": 1.5e5, "aero.C_hx": 2.0, "rail.sigma": 8e-4}``.
+        """
+        groups = split_settings(settings or {})
+        params = self.params.replace(**groups["dyn"]) if groups["dyn"] else self.params
+        coefficients = {"C_hx": self.C_hx, **{k: v for k, v in groups["aero"].items() if k.startswith("C_")}}
+        aero = AeroLoad(**{k: v for k, v in groups["aero"].items() if not k.startswith("C_")},
+                        coefficients=AeroCoefficients(**coefficients))
+        return MonolithicConfig(params=params, dt=dt, t_stop=t_stop, variant=self.model, aero=aero,
+                                rail=TimeRailExcitation(**groups["rail"]))
+
+    def overrides(self, settings: Mapping[str, float] | None = None) -> list[str]:
+        """Scenario overrides turning the shipped paper scenarios into this variant (plus ``settings``)."""
         signs, matrices = self.model.codes
-        out = [f"dyn.excitation_signs={signs}", f"dyn.matrices={matrices}", f"aero.C_hx={self.C_hx!r}"]
-        out += [f"dyn.{k}={v!r}" for k, v in self.params.as_dict().items() if v != DEFAULT_PARAMS.as_dict()[k]]
-        return out
+        out = {"dyn.excitation_signs": str(signs), "dyn.matrices": str(matrices), "aero.C_hx": repr(self.C_hx)}
+        out.update({f"dyn.{k}": repr(v) for k, v in self.params.as_dict().items() if v != DEFAULT_PARAMS.as_dict()[k]})
+        split_settings(settings or {})  # the same names as config() takes
+        out.update({k: repr(float(v)) for k, v in (settings or {}).items()})
+        return [f"{k}={v}" for k, v in out.items()]
+
+
+#: scenario parameters (``run --set`` names) the monolithic runner maps onto its configuration:
+#: every structural parameter of the dynamics, the aero load's constants and the rail's noise level
+MONOLITHIC_SETTINGS = (tuple(f"dyn.{k}" for k in DEFAULT_PARAMS.as_dict())
+                       + tuple(f"aero.{k}" for k in ("rho", "area", "ref_length", "C_hx", "C_hy", "C_pm", "C_ym",
+                                                     "C_rm"))
+                       + ("rail.sigma",))
+
+
+def split_settings(settings: Mapping[str, float]) -> dict[str, dict[str, float]]:
+    """``{"dyn.k_s": v, ...}`` -> ``{"dyn": {"k_s": v}, "aero": {...}, "rail": {...}}`` (``ValueError`` for others)."""
+    out: dict[str, dict[str, float]] = {"dyn": {}, "aero": {}, "rail": {}}
+    for name, value in settings.items():
+        if name not in MONOLITHIC_SETTINGS:
+            raise ValueError(f"parameter {name!r}: the monolithic runner takes dyn.<structural parameter>, "
+                             f"aero.rho/area/ref_length/C_hx..C_rm or rail.sigma")
+        component, field_name = name.split(".", 1)
+        out[component][field_name] = float(value)
+    return out
 
 
 VARIANTS: dict[str, PaperVariant] = {v.name: v for v in (
@@ -185,24 +218,57 @@ def _key(variant: str, seed: int, case: str) -> tuple:
     return (str(variant), str(seed), str(case))
 
 
-def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | None = None) -> None:
-    """Run the plan's missing runs with the batched monolithic runner, appending rows to ``store``."""
+def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | None = None,
+                         engine: Engine | None = None) -> None:
+    """Run the plan's missing runs with the batched monolithic runner, appending rows to ``store``.
+
+    In-process (``engine`` None or without a cluster) every (variant, case) is one batch of all its
+    seeds; on a Dask ``engine`` the seeds are split into chunks, one task each, so that every worker
+    gets work. A run's row does not depend on its chunk (each BLAS row product is independent of the
+    batch size from two rows on), so the rows equal the in-process ones.
+    """
     done = store.done_keys()
     todo = [(v, c, s) for v, c, s in plan.runs if _key(v, s, c) not in done]
     total, count = len(todo), 0
     if progress is not None:
         progress(0, total)
+    workers = len(engine.client.scheduler_info()["workers"]) if engine is not None and engine.client else 0
+    tasks = []
     for variant in plan.variants:
-        config = VARIANTS[variant].config(plan.t_stop, plan.dt)
-        for case, mode in CASES.items():
+        for case in CASES:
             seeds = [s for v, c, s in todo if v == variant and c == case]
             if not seeds:
                 continue
-            for row in _monolithic_rows(config, variant, case, mode, seeds):
-                store.append(row)
-                count += 1
-                if progress is not None:
-                    progress(count, total)
+            size = max(2, math.ceil(len(seeds) / (2 * workers))) if workers else len(seeds)
+            tasks += [MonolithicTask(variant, case, tuple(seeds[k:k + size]), plan.t_stop, plan.dt)
+                      for k in range(0, len(seeds), size)]
+    results = engine.map(run_monolithic_task, tasks) if workers else ((t, run_monolithic_task(t)) for t in tasks)
+    for task, rows in results:
+        if isinstance(rows, BaseException):  # the task was lost (a worker died)
+            error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
+            rows = [{"variant": task.variant, "seed": s, "case": task.case, "error": error} for s in task.seeds]
+        for row in rows:
+            store.append(row)
+            count += 1
+            if progress is not None:
+                progress(count, total)
+
+
+@dataclass(frozen=True)
+class MonolithicTask:
+    """One batch of the monolithic study: a variant's case for some seeds."""
+
+    variant: str
+    case: str
+    seeds: tuple[int, ...]
+    t_stop: float
+    dt: float
+
+
+def run_monolithic_task(task: MonolithicTask) -> list[dict[str, Any]]:
+    """The rows of one :class:`MonolithicTask` (module level: it is shipped to Dask workers)."""
+    config = VARIANTS[task.variant].config(task.t_stop, task.dt)
+    return _monolithic_rows(config, task.variant, task.case, CASES[task.case], task.seeds)
 
 
 def _monolithic_rows(config: MonolithicConfig, variant: str, case: str, mode: str,
@@ -221,12 +287,20 @@ def _monolithic_rows(config: MonolithicConfig, variant: str, case: str, mode: st
     rows = []
     for i, rec in enumerate(result.stats.to_dict("records")):
         row = {"variant": variant, "seed": int(rec["seed"]), "case": case}
-        row.update({k: rec[k] for k in rec if "." in k})
-        for name in RIDE_SIGNALS:
-            row.update(ride_figures(t, result.series[0, i, :, RESPONSE_NAMES.index(name)], name, window))
+        row.update(run_metrics(t, rec, result.series[0, i], window))
         row.update(error="", wall_time_s=round(wall, 6))
         rows.append(row)
     return rows
+
+
+def run_metrics(t: np.ndarray, stats: Mapping[str, Any], series: np.ndarray,
+                window: tuple[float, float] | None) -> dict[str, float]:
+    """A batched run's :func:`metric_columns`: its ``<signal>.<stat>`` entries of ``stats`` and the
+    W_d ride figures of its recorded ``series`` (n_steps+1, len(RESPONSE_NAMES))."""
+    row = {k: stats[k] for k in stats if "." in k}
+    for name in RIDE_SIGNALS:
+        row.update(ride_figures(t, series[:, RESPONSE_NAMES.index(name)], name, window))
+    return row
 
 
 def cosim_specs(plan: StudyPlan, record: Iterable[tuple[str, str, int]] = ()) -> list[RunSpec]:

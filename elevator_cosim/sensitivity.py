@@ -1,0 +1,372 @@
+"""Global sensitivity of the paper comparison: Sobol indices over the assumed parameters.
+
+The paper's structural parameters (its Table 3) and aero coefficients (Table 2) are
+lost, so ours are assumed (:data:`components.params.PARAM_INFO`). This study asks
+which of them drive the answer: each parameter set of a Saltelli design (SALib's
+Sobol' sequence, ``N (D + 2)`` sets for ``D`` parameters) runs both cases of the
+paper comparison, paired (the same rail seeds for ``fixed`` and ``time_varying``),
+and SALib's Sobol analysis gives first-order and total indices of every case's
+peaks and of their % changes.
+
+Parameters are named as scenario parameters (``run --set`` names, ``dyn.k_s``,
+``aero.C_hx``, ``rail.sigma``), so every sample is one ``run`` of the shipped paper
+scenarios with :meth:`elevator_cosim.paper_study.PaperVariant.overrides` of its values.
+A sample's row holds, per case, the mean over the seeds of each run metric of
+``paper``'s ``runs.csv``, and the mean over the seeds of the paired % changes.
+The rail seeds are common to all sets (common random numbers): the outputs are then
+deterministic functions of the parameters, as Sobol analysis needs.
+
+Work goes in chunks of sets (one batched run of :func:`components.ensemble.run_ensemble_sets`
+each, or co-simulations), in-process or on Dask workers (:class:`elevator_cosim.engine.Engine`);
+rows are appended to ``samples.csv`` as chunks finish (``--resume`` runs only missing samples).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from components.metrics import RESPONSE_NAMES
+from elevator_cosim import paper_study as ps
+from elevator_cosim.engine import STATISTICS, Engine, RunStore
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+
+#: default ranges of every assumed parameter: name -> (low, high, reasoning). The defaults
+#: (components.params, README) lie inside; the paper's own values (F_pre, rho, A, l, sigma) are not varied.
+DEFAULT_RANGES: dict[str, tuple[float, float, str]] = {
+    "dyn.m_cf": (2200.0, 4600.0, "empty car + frame of a 7 m/s, 1600 kg lift ~2.2-3 t, plus up to the rated load"),
+    "dyn.J_x": (2900.0, 6100.0, "the assumed box inertia scaled with the mass range (J ~ m at fixed shape)"),
+    "dyn.J_y": (2850.0, 5950.0, "as J_x"),
+    "dyn.J_z": (1800.0, 3800.0, "as J_x"),
+    "dyn.m_g": (1.5, 5.0, "a 125-200 mm roller (~1 kg) with bearing and lever arm"),
+    "dyn.k_s": (5.0e4, 2.0e5, "no source: a factor 2 either side of the assumed spring"),
+    "dyn.c_gf": (400.0, 1600.0, "no source: a factor 2 either side of the assumed damper"),
+    "dyn.h_1": (1.9, 2.5, "shoes at the top of a 4-5 m car frame, centroid within +-0.3 m of the assumed height"),
+    "dyn.h_2": (1.7, 2.3, "as h_1, bottom shoes"),
+    "dyn.w_g": (0.95, 1.25, "half the rail gauge of 2.0-2.4 m wide cars"),
+    "dyn.R_g": (0.0625, 0.1, "roller diameters 125-200 mm of high-speed roller guides"),
+    "dyn.l_g": (0.02, 0.035, "tyre widths 20-35 mm"),
+    "dyn.E_r": (5.5e6, 1.0e7, "+-30 %: the paper's k_c (1.28-1.40e5 N/m at 40 N) pins E* l within ~10 % for the "
+                              "assumed geometry; wider as R_g and l_g vary too"),
+    "dyn.nu_r": (0.45, 0.499, "rubber and polyurethane tyres are nearly incompressible"),
+    "aero.C_hx": (0.6, 2.4, "the paper's Table 2 is lost: a factor 2 either side of 1.2 (calibrated 1.157)"),
+}
+#: columns of a sample row's per-case metrics and paired changes
+CHANGE = "change_pct"
+#: the study's outputs (Sobol indices are computed for each): the peaks of each case and their % changes
+PEAK = "max_abs"
+
+
+def parse_param(text: str) -> tuple[str, float, float]:
+    """``"dyn.k_s=5e4:2e5"`` -> ``("dyn.k_s", 5e4, 2e5)`` (``ValueError`` naming ``--param``)."""
+    name, eq, rng = text.partition("=")
+    low, colon, high = rng.partition(":")
+    try:
+        lo, hi = float(low), float(high)
+    except ValueError:
+        lo = hi = math.nan
+    if not eq or not colon or not (math.isfinite(lo) and math.isfinite(hi)) or not lo < hi:
+        raise ValueError(f"--param {text!r}: expected NAME=LOW:HIGH with LOW < HIGH, e.g. dyn.k_s=5e4:2e5")
+    ps.split_settings({name.strip(): lo})  # a name the runner takes, else ValueError
+    return name.strip(), lo, hi
+
+
+@dataclass
+class SensitivityPlan:
+    """What the study runs: parameters with ranges, the design size, seeds and the ride."""
+
+    bounds: dict[str, tuple[float, float]]
+    n: int = 1024
+    seeds: Sequence[int] = (0,)
+    t_stop: float = 22.0
+    dt: float = 1e-3
+    variant: str = "ours"
+    sampler_seed: int = 0
+    samples: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        if not self.bounds:
+            raise ValueError("--param: give at least one parameter")
+        if self.n < 2 or self.n & (self.n - 1):
+            raise ValueError(f"--samples: must be a power of 2 >= 2 (Sobol' sequence), got {self.n}")
+        if self.variant not in ps.VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r} (known: {', '.join(ps.VARIANTS)})")
+        ps.split_settings({k: lo for k, (lo, _) in self.bounds.items()})
+        self.samples = saltelli_samples(self.problem, self.n, self.sampler_seed)
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.bounds)
+
+    @property
+    def problem(self) -> dict[str, Any]:
+        """SALib's problem definition."""
+        return {"num_vars": len(self.bounds), "names": self.names, "bounds": [list(b) for b in self.bounds.values()]}
+
+    def settings(self, i: int) -> dict[str, float]:
+        """Sample ``i``'s parameter values as ``run --set`` settings."""
+        return {k: float(v) for k, v in zip(self.names, self.samples[i])}
+
+    def overrides(self, i: int) -> list[str]:
+        """``--set`` overrides reproducing sample ``i`` (both paper scenarios; the rail seed is added per run)."""
+        return (ps.VARIANTS[self.variant].overrides(self.settings(i))
+                + [f"experiment.stop={self.t_stop!r}", f"experiment.step={self.dt!r}"])
+
+    def describe(self) -> dict[str, Any]:
+        """The plan as recorded in ``plan.json`` / the manifest (a resume must match it)."""
+        return {"parameters": {k: list(v) for k, v in self.bounds.items()}, "n": self.n,
+                "sets": len(self.samples), "seeds": [int(s) for s in self.seeds], "t_stop": self.t_stop,
+                "dt": self.dt, "variant": self.variant, "sampler": "SALib.sample.sobol (Saltelli, first and total order)",
+                "sampler_seed": self.sampler_seed}
+
+
+def saltelli_samples(problem: Mapping[str, Any], n: int, seed: int = 0) -> np.ndarray:
+    """Saltelli design (n (D + 2), D) of SALib's scrambled Sobol' sequence, first and total order."""
+    from SALib.sample import sobol
+
+    return sobol.sample(dict(problem), n, calc_second_order=False, seed=seed)
+
+
+def sobol_indices(problem: Mapping[str, Any], y: np.ndarray, seed: int = 0, confidence: float = 0.95) -> pd.DataFrame:
+    """First-order and total Sobol indices of outputs ``y`` (n (D + 2),) on a :func:`saltelli_samples` design.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``parameter, S1, S1_conf, ST, ST_conf`` (``conf``: half-width of the
+        bootstrap ``confidence`` interval); NaN when ``y`` is constant or not finite.
+    """
+    from SALib.analyze import sobol
+
+    y = np.asarray(y, dtype=float)
+    names = list(problem["names"])
+    if not np.all(np.isfinite(y)) or np.ptp(y) <= 1e-12 * max(1.0, float(np.max(np.abs(y)))):
+        nan = [math.nan] * len(names)
+        return pd.DataFrame({"parameter": names, "S1": nan, "S1_conf": nan, "ST": nan, "ST_conf": nan})
+    res = sobol.analyze(dict(problem), y, calc_second_order=False, conf_level=confidence, seed=seed)
+    return pd.DataFrame({"parameter": names, "S1": res["S1"], "S1_conf": res["S1_conf"],
+                         "ST": res["ST"], "ST_conf": res["ST_conf"]})
+
+
+# --------------------------------------------------------------------------- rows
+
+
+def metric_names() -> list[str]:
+    """Per-run metrics (as ``paper``'s ``runs.csv``)."""
+    return ps.metric_columns()
+
+
+def sample_columns(names: Sequence[str]) -> list[str]:
+    """Columns of ``samples.csv`` after ``sample``: the values, each case's metrics, the % changes."""
+    metrics = metric_names()
+    return (list(names) + [f"{case}.{m}" for case in ps.CASES for m in metrics]
+            + [f"{CHANGE}.{m}" for m in metrics])
+
+
+def output_columns() -> list[str]:
+    """Outputs with Sobol indices: each case's peaks and their % changes."""
+    peaks = [f"{s}.{PEAK}" for s in RESPONSE_NAMES]
+    return [f"{case}.{p}" for case in ps.CASES for p in peaks] + [f"{CHANGE}.{p}" for p in peaks]
+
+
+def sample_row(sample: int, settings: Mapping[str, float], runs: Mapping[tuple[str, int], Mapping[str, Any]],
+               seeds: Sequence[int]) -> dict[str, Any]:
+    """One sample's row from its runs ``{(case, seed): metrics or {"error": text}}``."""
+    row: dict[str, Any] = {"sample": sample, **settings}
+    errors = [r["error"] for r in runs.values() if r.get("error")]
+    if errors:
+        row["error"] = errors[0]
+        return row
+    for m in metric_names():
+        per_case = {case: np.array([float(runs[(case, s)][m]) for s in seeds]) for case in ps.CASES}
+        for case, values in per_case.items():
+            row[f"{case}.{m}"] = float(values.mean())
+        fixed, varying = per_case["fixed"], per_case["time_varying"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            row[f"{CHANGE}.{m}"] = float(np.mean(100.0 * (varying - fixed) / fixed))
+    row["error"] = ""
+    return row
+
+
+@dataclass(frozen=True)
+class SampleChunk:
+    """A chunk of samples for one worker: ``(sample id, settings)`` pairs and the ride."""
+
+    samples: tuple[tuple[int, dict[str, float]], ...]
+    seeds: tuple[int, ...]
+    t_stop: float
+    dt: float
+    variant: str
+    monolithic: bool
+
+
+def run_chunk(chunk: SampleChunk) -> list[dict[str, Any]]:
+    """Run a chunk (module level: it is shipped to Dask workers); its sample rows."""
+    t0 = time.perf_counter()
+    runner = _monolithic_runs if chunk.monolithic else _cosim_runs
+    try:
+        runs = runner(chunk)
+    except Exception as exc:  # noqa: BLE001 -- the chunk fails as rows; other chunks go on
+        log.warning("sensitivity chunk of samples %d.. failed: %s", chunk.samples[0][0], exc)
+        error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        runs = [{(case, s): {"error": error} for case in ps.CASES for s in chunk.seeds} for _ in chunk.samples]
+    wall = (time.perf_counter() - t0) / len(chunk.samples)
+    rows = [sample_row(i, settings, r, chunk.seeds) for (i, settings), r in zip(chunk.samples, runs)]
+    for row in rows:
+        row["wall_time_s"] = round(wall, 6)
+    return rows
+
+
+def _monolithic_runs(chunk: SampleChunk) -> list[dict[tuple[str, int], dict[str, Any]]]:
+    """Every (case, seed) of every sample of the chunk in one batched run (rows per sample)."""
+    from components.ensemble import run_ensemble_sets
+    from components.metrics import constant_speed_window
+
+    variant = ps.VARIANTS[chunk.variant]
+    configs = [variant.config(chunk.t_stop, chunk.dt, settings) for _, settings in chunk.samples]
+    modes = list(ps.CASES.values())
+    res = run_ensemble_sets(configs, chunk.seeds, modes, signals=RESPONSE_NAMES, statistics=STATISTICS, record=True)
+    _, v, _ = configs[0].profile.evaluate(res.time)
+    window = constant_speed_window(res.time, v)
+    out: list[dict[tuple[str, int], dict[str, Any]]] = [{} for _ in configs]
+    by_mode = {mode: case for case, mode in ps.CASES.items()}
+    S = len(chunk.seeds)
+    for rec in res.stats.to_dict("records"):
+        i, seed, mode = int(rec["set"]), int(rec["seed"]), rec["stiffness_mode"]
+        series = res.series[modes.index(mode), i * S + chunk.seeds.index(seed)]
+        out[i][(by_mode[mode], seed)] = ps.run_metrics(res.time, rec, series, window)
+    return out
+
+
+def _cosim_runs(chunk: SampleChunk) -> list[dict[tuple[str, int], dict[str, Any]]]:
+    """Every (case, seed) of every sample as a co-simulation of the shipped paper scenario."""
+    from elevator_cosim.engine import RunSpec, run_one
+    from elevator_cosim.resolver import shipped_scenario
+
+    variant = ps.VARIANTS[chunk.variant]
+    out = []
+    for _, settings in chunk.samples:
+        base = variant.overrides(settings) + [f"experiment.stop={chunk.t_stop!r}", f"experiment.step={chunk.dt!r}"]
+        runs = {}
+        for case, scenario in ps.CASE_SCENARIOS.items():
+            for seed in chunk.seeds:
+                spec = RunSpec(labels=(("case", case), ("seed", seed)), scenario=str(shipped_scenario(scenario)),
+                               overrides=tuple(base + [f"rail.seed={seed}"]), signals=RESPONSE_NAMES,
+                               statistics=STATISTICS, ride=ps.RIDE_SIGNALS, speed="v")
+                runs[(case, seed)] = run_one(spec).row
+        out.append(runs)
+    return out
+
+
+# --------------------------------------------------------------------------- running
+
+
+def chunks(plan: SensitivityPlan, todo: Sequence[int], monolithic: bool, size: int) -> list[SampleChunk]:
+    """The missing samples ``todo`` in chunks of ``size`` (one batched run, or one worker task, each)."""
+    seeds = tuple(int(s) for s in plan.seeds)
+    return [SampleChunk(tuple((i, plan.settings(i)) for i in todo[k:k + size]), seeds, plan.t_stop, plan.dt,
+                        plan.variant, monolithic) for k in range(0, len(todo), size)]
+
+
+def chunk_size(plan: SensitivityPlan, monolithic: bool, workers: int) -> int:
+    """Samples per chunk: a full batch (:data:`components.ensemble.MAX_SETS`), fewer so every worker gets work."""
+    from components.ensemble import MAX_SETS
+
+    if not monolithic:
+        return 1
+    return max(1, min(MAX_SETS, math.ceil(len(plan.samples) / max(1, 2 * workers))))
+
+
+def open_store(plan: SensitivityPlan, out: Path, resume: bool) -> RunStore:
+    """``samples.csv`` (and ``plan.json``); a resume must find the same plan and the same sample values."""
+    plan_file = out / "plan.json"
+    if resume and plan_file.exists():
+        old = json.loads(plan_file.read_text(encoding="utf-8"))
+        if old != json.loads(json.dumps(plan.describe())):
+            diff = sorted(k for k in old if old.get(k) != plan.describe().get(k))
+            raise ValueError(f"--resume: {out} holds another study (different {', '.join(diff) or 'plan'}); "
+                             "use the same options or a new -o")
+    store = RunStore(out / "samples.csv", ("sample",), sample_columns(plan.names), resume=resume)
+    done = store.frame()
+    if len(done):
+        values = done[plan.names].to_numpy(dtype=float)
+        if not np.array_equal(values, plan.samples[done["sample"].to_numpy(dtype=int)]):
+            raise ValueError(f"--resume: {out / 'samples.csv'} holds other parameter values; use a new -o")
+    plan_file.write_text(json.dumps(plan.describe(), indent=2) + "\n", encoding="utf-8")
+    return store
+
+
+def run_study(plan: SensitivityPlan, store: RunStore, engine: Engine, monolithic: bool,
+              progress: Progress | None = None) -> int:
+    """Run the plan's missing samples on ``engine``, appending rows to ``store``; the number run now."""
+    done = {int(k[0]) for k in store.done_keys()}
+    todo = [i for i in range(len(plan.samples)) if i not in done]
+    workers = len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 1
+    tasks = chunks(plan, todo, monolithic, chunk_size(plan, monolithic, workers))
+    count = 0
+    if progress is not None:
+        progress(0, len(todo))
+    for task, rows in engine.map(run_chunk, tasks):
+        if isinstance(rows, BaseException):  # the task was lost (a worker died)
+            error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
+            rows = [{"sample": i, **s, "error": error} for i, s in task.samples]
+        for row in rows:
+            store.append(row)
+        count += len(rows)
+        if progress is not None:
+            progress(count, len(todo))
+    return len(todo)
+
+
+# --------------------------------------------------------------------------- analysis
+
+
+def ordered_samples(plan: SensitivityPlan, frame: pd.DataFrame) -> pd.DataFrame:
+    """The successful rows of ``samples.csv`` in sample order, one per sample (the last written)."""
+    ok = frame[frame["error"].fillna("").astype(str) == ""] if "error" in frame else frame
+    ok = ok.drop_duplicates("sample", keep="last").set_index("sample").sort_index()
+    return ok.reindex(range(len(plan.samples)))
+
+
+def analyze(plan: SensitivityPlan, samples: pd.DataFrame) -> pd.DataFrame:
+    """``indices.csv``: ``parameter, output, S1, S1_conf, ST, ST_conf`` for every output."""
+    parts = []
+    for out in output_columns():
+        idx = sobol_indices(plan.problem, samples[out].to_numpy(dtype=float), plan.sampler_seed)
+        idx.insert(1, "output", out)
+        parts.append(idx)
+    return pd.concat(parts, ignore_index=True)
+
+
+def change_ranges(samples: pd.DataFrame) -> pd.DataFrame:
+    """Range of each % change of the peaks over the samples: ``signal, min, max, mean, sd, argmin, argmax``."""
+    rows = []
+    for s in RESPONSE_NAMES:
+        x = samples[f"{CHANGE}.{s}.{PEAK}"].dropna()
+        rows.append({"signal": s, "min": x.min(), "max": x.max(), "mean": x.mean(), "sd": x.std(ddof=1),
+                     "argmin": int(x.idxmin()), "argmax": int(x.idxmax()),
+                     "paper": ps.PAPER_MAX_ABS_CHANGE.get(s, math.nan)})
+    return pd.DataFrame(rows)
+
+
+def closest_to_paper(samples: pd.DataFrame) -> tuple[int, float, bool]:
+    """The sample nearest the paper's three % changes (Euclidean, in % points); whether it reaches all three."""
+    paper = ps.PAPER_MAX_ABS_CHANGE
+    cols = [f"{CHANGE}.{s}.{PEAK}" for s in paper]
+    x = samples[cols].dropna()
+    target = np.array(list(paper.values()))
+    dist = np.sqrt(((x.to_numpy() - target) ** 2).sum(axis=1))
+    best = int(x.index[int(np.argmin(dist))])
+    reached = bool((x.to_numpy() >= target).all(axis=1).any())
+    return best, float(dist.min()), reached
