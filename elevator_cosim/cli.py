@@ -50,7 +50,8 @@ EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1
 PACKAGES = ("numpy", "scipy", "pandas", "fmpy", "pythonfmu", "elevator-cosim")
 PEAK_VARIABLES = ("a_cx", "a_cy", "alpha_y")
 #: modules that register further subcommands with :func:`command` (imported by :func:`build_parser`)
-COMMAND_MODULES: tuple[str, ...] = ("elevator_cosim.commands", "elevator_cosim.ride_quality")
+COMMAND_MODULES: tuple[str, ...] = ("elevator_cosim.commands", "elevator_cosim.ride_quality",
+                                    "elevator_cosim.sensitivity_command")
 #: runs estimated longer than this [s] announce their estimate before the progress bar
 ANNOUNCE_AFTER = 5.0
 REPORT_URL = "https://github.com/elevator-cosim/elevator-cosim/issues"

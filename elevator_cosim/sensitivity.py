@@ -370,3 +370,129 @@ def closest_to_paper(samples: pd.DataFrame) -> tuple[int, float, bool]:
     best = int(x.index[int(np.argmin(dist))])
     reached = bool((x.to_numpy() >= target).all(axis=1).any())
     return best, float(dist.min()), reached
+
+
+# --------------------------------------------------------------------------- report
+
+
+def leading(indices: pd.DataFrame, output: str, k: int = 3) -> pd.DataFrame:
+    """The ``k`` parameters with the largest total index of ``output``."""
+    rows = indices[indices["output"] == output].dropna(subset=["ST"])
+    return rows.sort_values("ST", ascending=False).head(k)
+
+
+def plot_indices(indices: pd.DataFrame, path: Path) -> Path:
+    """S1 and ST bars (with their confidence intervals) of every output, one panel each."""
+    import matplotlib.pyplot as plt
+
+    from elevator_cosim.plots import save_figure
+
+    outputs = list(dict.fromkeys(indices["output"]))
+    cols = 4
+    rows = math.ceil(len(outputs) / cols)
+    names = list(dict.fromkeys(indices["parameter"]))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 0.22 * len(names) * rows + 1.5 * rows), squeeze=False)
+    y = np.arange(len(names))
+    for ax, out in zip(axes.flat, outputs):
+        sub = indices[indices["output"] == out].set_index("parameter").reindex(names)
+        ax.barh(y - 0.2, sub["S1"], 0.4, xerr=sub["S1_conf"], label="S1 (first order)")
+        ax.barh(y + 0.2, sub["ST"], 0.4, xerr=sub["ST_conf"], label="ST (total)")
+        ax.set_yticks(y, [n.split(".", 1)[1] for n in names], fontsize=7)
+        ax.invert_yaxis()
+        ax.set_title(out, fontsize=8)
+        ax.set_xlim(-0.05, 1.05)
+        if sub["ST"].isna().all():
+            ax.text(0.5, 0.5, "constant output", transform=ax.transAxes, ha="center")
+    for ax in list(axes.flat)[len(outputs):]:
+        ax.set_axis_off()
+    axes.flat[0].legend(fontsize=7, loc="lower right")
+    save_figure(fig, path)
+    return path
+
+
+def plot_scatter(samples: pd.DataFrame, indices: pd.DataFrame, path: Path, k: int = 3) -> Path:
+    """% change of each peak against its ``k`` leading parameters (by total index), one panel each."""
+    import matplotlib.pyplot as plt
+
+    from elevator_cosim.plots import save_figure
+
+    outs = [f"{CHANGE}.{s}.{PEAK}" for s in RESPONSE_NAMES]
+    fig, axes = plt.subplots(len(outs), k, figsize=(4 * k, 2.8 * len(outs)), squeeze=False)
+    for row, out in zip(axes, outs):
+        lead = list(leading(indices, out, k)["parameter"])
+        for j, ax in enumerate(row):
+            if j >= len(lead):
+                ax.set_axis_off()
+                continue
+            ax.scatter(samples[lead[j]], samples[out], s=2, alpha=0.4)
+            signal = out.split(".")[1]
+            if signal in ps.PAPER_MAX_ABS_CHANGE:
+                ax.axhline(ps.PAPER_MAX_ABS_CHANGE[signal], color="C3", lw=1, label="paper")
+                ax.legend(fontsize=7)
+            ax.set_xlabel(lead[j])
+            ax.set_ylabel(f"{signal} max |.| change [%]", fontsize=8)
+    save_figure(fig, path)
+    return path
+
+
+def _fmt(x: float) -> str:
+    return "—" if x is None or not math.isfinite(x) else f"{x:+.3g}"
+
+
+def answers(plan: SensitivityPlan, samples: pd.DataFrame, indices: pd.DataFrame) -> list[str]:
+    """The study's answers in words (Markdown lines)."""
+    done = samples.dropna(subset=[f"{CHANGE}.{s}.{PEAK}" for s in RESPONSE_NAMES])
+    lines = [f"Over the {len(done)} parameter sets (of {len(plan.samples)}), the % change of max |.| "
+             "(time-varying vs fixed, paired, mean over the seeds) ranges:", ""]
+    ranges = change_ranges(done)
+    for r in ranges.to_dict("records"):
+        paper = r["paper"]
+        reached = int((done[f"{CHANGE}.{r['signal']}.{PEAK}"] >= paper).sum()) if math.isfinite(paper) else None
+        tail = "" if reached is None else (f"; the paper's {paper:+.2f} % is reached by {reached} set(s)" if reached
+                                           else f"; the paper's {paper:+.2f} % is reached by no set")
+        lines.append(f"- **{r['signal']}**: {_fmt(r['min'])} % (sample {r['argmin']}) to {_fmt(r['max'])} % "
+                     f"(sample {r['argmax']}), mean {_fmt(r['mean'])} %, sd {r['sd']:.3g}{tail}")
+    best, dist, reached_all = closest_to_paper(done)
+    changes = ", ".join(f"{s} {_fmt(done.loc[best, f'{CHANGE}.{s}.{PEAK}'])} %" for s in ps.PAPER_MAX_ABS_CHANGE)
+    lines += ["", ("Some sampled set reaches all three of the paper's changes (paired) at once."
+                   if reached_all else "No sampled set reaches the paper's three changes (paired) at once.")
+              + f" The nearest (Euclidean distance {dist:.3g} % points) is sample {best}: {changes}, with",
+              "", "```", "elevator-cosim run paper_timevarying " + " ".join(f"--set {o}" for o in plan.overrides(best))
+              + f" --set rail.seed={int(plan.seeds[0])}", "```", "",
+              "(and the same with `paper_fixed`). The leading parameters (largest total index ST ± 95 % CI):", ""]
+    for s in RESPONSE_NAMES:
+        lead = leading(indices, f"{CHANGE}.{s}.{PEAK}")
+        text = ", ".join(f"{r.parameter} ST {r.ST:.2f} ± {r.ST_conf:.2f} (S1 {r.S1:.2f})" for r in lead.itertuples())
+        lines.append(f"- % change of {s}: {text or 'constant over the samples (no indices)'}")
+    for case in ps.CASES:
+        lead = leading(indices, f"{case}.a_cx.{PEAK}", 2)
+        text = ", ".join(f"{r.parameter} ST {r.ST:.2f} ± {r.ST_conf:.2f}" for r in lead.itertuples())
+        lines.append(f"- max |a_cx|, {case}: {text or 'constant'}")
+    return lines
+
+
+def write_report(out: Path, plan: SensitivityPlan, samples: pd.DataFrame, indices: pd.DataFrame,
+                 manifest: Mapping[str, Any], reasons: Mapping[str, str]) -> Path:
+    """``report.md`` with the answers, the parameter table, the indices and the figures."""
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    plot_indices(indices, figures / "indices.png")
+    plot_scatter(samples.dropna(subset=[f"{CHANGE}.a_cx.{PEAK}"]), indices, figures / "scatter.png")
+    lines = ["# Sensitivity of the paper comparison (Sobol indices)", "",
+             f"{len(plan.names)} parameters, N = {plan.n} ({len(plan.samples)} parameter sets, Saltelli design), "
+             f"seeds {list(plan.seeds)}, {plan.t_stop:g} s ride at dt = {plan.dt:g} s, variant `{plan.variant}`; "
+             f"backend: {manifest['backend']}; {manifest['wall_time_s']:.1f} s.", "", "## Answers", ""]
+    lines += answers(plan, samples, indices)
+    lines += ["", "## Parameters", "", "| parameter | low | high | why this range |", "|---|---|---|---|"]
+    lines += [f"| `{k}` | {lo:g} | {hi:g} | {reasons.get(k, 'given with --param')} |"
+              for k, (lo, hi) in plan.bounds.items()]
+    lines += ["", "## Indices of the % changes", "", "| output | parameter | S1 | ST |", "|---|---|---|---|"]
+    for s in RESPONSE_NAMES:
+        for r in leading(indices, f"{CHANGE}.{s}.{PEAK}", len(plan.names)).itertuples():
+            lines.append(f"| {s} change | `{r.parameter}` | {r.S1:.3f} ± {r.S1_conf:.3f} | {r.ST:.3f} ± {r.ST_conf:.3f} |")
+    lines += ["", "All outputs (each case's peaks too) are in `indices.csv`; every sample in `samples.csv`.", "",
+              "![S1 and ST of every output](figures/indices.png)", "",
+              "![% change against the leading parameters](figures/scatter.png)", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
