@@ -154,7 +154,8 @@ def sobol_indices(problem: Mapping[str, Any], y: np.ndarray, seed: int = 0, conf
     if not np.all(np.isfinite(y)) or np.ptp(y) <= 1e-12 * max(1.0, float(np.max(np.abs(y)))):
         nan = [math.nan] * len(names)
         return pd.DataFrame({"parameter": names, "S1": nan, "S1_conf": nan, "ST": nan, "ST_conf": nan})
-    res = sobol.analyze(dict(problem), y, calc_second_order=False, conf_level=confidence, seed=seed)
+    # the bootstrap's seed + 1: SALib 1.6 leaves the bootstrap unseeded for seed 0 ("if seed:")
+    res = sobol.analyze(dict(problem), y, calc_second_order=False, conf_level=confidence, seed=seed + 1)
     return pd.DataFrame({"parameter": names, "S1": res["S1"], "S1_conf": res["S1_conf"],
                          "ST": res["ST"], "ST_conf": res["ST_conf"]})
 

@@ -66,3 +66,23 @@ def test_sets_must_share_the_grid():
     a, b = _configs(1.0)[:2]
     with pytest.raises(ValueError, match="time grid"):
         run_ensemble_sets([a, replace(b, t_stop=2.0)], [0])
+
+
+@pytest.mark.slow
+def test_paper_monolithic_on_two_workers_gives_the_in_process_rows(tmp_path):
+    """``paper --monolithic --workers 2``: chunks of seeds on Dask, rows equal to the in-process ones."""
+    import pandas as pd
+
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim.engine import Engine, RunStore
+
+    plan = ps.StudyPlan(["ours", "calibrated"], list(range(7)), "paired", 0.5, 1e-3)
+    frames = {}
+    for name, engine in (("local", Engine()), ("dask", Engine(workers=2))):
+        store = RunStore(tmp_path / f"{name}.csv", ps.KEY_COLUMNS, ps.metric_columns())
+        with engine:
+            ps.run_monolithic_study(plan, store, engine=engine)
+        frames[name] = (store.frame().drop(columns="wall_time_s").sort_values(list(ps.KEY_COLUMNS))
+                        .reset_index(drop=True))
+    assert len(frames["local"]) == 2 * 2 * 7
+    pd.testing.assert_frame_equal(frames["dask"], frames["local"], check_exact=True)
