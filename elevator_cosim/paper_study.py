@@ -224,8 +224,8 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
 
     In-process (``engine`` None or without a cluster) every (variant, case) is one batch of all its
     seeds; on a Dask ``engine`` the seeds are split into chunks, one task each, so that every worker
-    gets work. A run's row does not depend on its chunk (each BLAS row product is independent of the
-    batch size from two rows on), so the rows equal the in-process ones.
+    gets work. The rows equal the in-process ones to round-off (~1e-16 relative: OpenBLAS's product of
+    a row with the shared matrix can depend on the batch size in the last bit; a chunk is a smaller batch).
     """
     done = store.done_keys()
     todo = [(v, c, s) for v, c, s in plan.runs if _key(v, s, c) not in done]
@@ -239,9 +239,10 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
             seeds = [s for v, c, s in todo if v == variant and c == case]
             if not seeds:
                 continue
-            size = max(2, math.ceil(len(seeds) / (2 * workers))) if workers else len(seeds)
-            tasks += [MonolithicTask(variant, case, tuple(seeds[k:k + size]), plan.t_stop, plan.dt)
-                      for k in range(0, len(seeds), size)]
+            # chunks of >= 2 seeds: a one-row batch takes BLAS's vector path
+            parts = max(1, min(2 * workers, len(seeds) // 2)) if workers else 1
+            tasks += [MonolithicTask(variant, case, tuple(int(s) for s in part), plan.t_stop, plan.dt)
+                      for part in np.array_split(np.array(seeds), parts)]
     results = engine.map(run_monolithic_task, tasks) if workers else ((t, run_monolithic_task(t)) for t in tasks)
     for task, rows in results:
         if isinstance(rows, BaseException):  # the task was lost (a worker died)
