@@ -23,8 +23,15 @@ from elevator_cosim import sensitivity as sa
 from elevator_cosim.engine import Engine
 
 
-def timed_sets(plan: sa.SensitivityPlan, todo: list[int], workers: int | None) -> tuple[float, float]:
-    """(wall time of the runs [s], cluster start-up [s]) of the samples ``todo`` on ``workers``."""
+def cpu_timed_chunk(chunk: sa.SampleChunk) -> tuple[list, float]:
+    """:func:`sa.run_chunk` and the CPU time it took in its process [s]."""
+    t0 = time.process_time()
+    rows = sa.run_chunk(chunk)
+    return rows, time.process_time() - t0
+
+
+def timed_sets(plan: sa.SensitivityPlan, todo: list[int], workers: int | None) -> tuple[float, float, float]:
+    """(wall time of the runs, cluster start-up, CPU time of the chunks) [s] of the samples ``todo``."""
     with tempfile.TemporaryDirectory() as tmp:
         store = sa.RunStore(Path(tmp) / "samples.csv", ("sample",), sa.sample_columns(plan.names))
         t0 = time.perf_counter()
@@ -33,16 +40,19 @@ def timed_sets(plan: sa.SensitivityPlan, todo: list[int], workers: int | None) -
             n_workers = workers or 1
             tasks = sa.chunks(plan, todo, True, max(1, min(sa.chunk_size(plan, True, n_workers),
                                                            -(-len(todo) // (2 * n_workers)))))
-            for _, rows in engine.map(sa.run_chunk, tasks):
-                if isinstance(rows, BaseException):
-                    raise rows
+            cpu = 0.0
+            for _, result in engine.map(cpu_timed_chunk, tasks):
+                if isinstance(result, BaseException):
+                    raise result
+                rows, seconds = result
+                cpu += seconds
                 for row in rows:
                     store.append(row)
             wall = time.perf_counter() - started
         failed = int((store.frame()["error"].fillna("").astype(str) != "").sum())
     if failed:
         print(f"  ({failed} failed sets)")
-    return wall, started - t0
+    return wall, started - t0, cpu
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
@@ -60,24 +70,27 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
           f"of {args.stop:g} s")
     results: dict[str, float] = {"sets": n_sets}
     if args.full:
-        wall, start = timed_sets(plan, list(range(n_sets)), args.workers)
+        wall, start, cpu = timed_sets(plan, list(range(n_sets)), args.workers)
         print(f"full design on {args.workers} workers: {wall:.1f} s ({2 * n_sets / wall:.1f} runs/s; "
-              f"cluster start {start:.1f} s)")
+              f"cluster start {start:.1f} s; CPU {cpu:.0f} s)")
         results.update(full_wall_s=wall, runs_per_s=2 * n_sets / wall)
         return results
     todo = list(range(min(args.measure, n_sets)))
-    local, _ = timed_sets(plan, todo, None)
-    dask, start = timed_sets(plan, todo, args.workers)
+    local, _, cpu_local = timed_sets(plan, todo, None)
+    dask, start, cpu_dask = timed_sets(plan, todo, args.workers)
     rate = len(todo) / dask
-    print(f"{'backend':28s} {'sets':>5s} {'wall':>8s} {'runs/s':>7s}")
-    print(f"{'in-process':28s} {len(todo):5d} {local:7.1f}s {2 * len(todo) / local:7.2f}")
-    print(f"{f'dask, {args.workers} workers':28s} {len(todo):5d} {dask:7.1f}s {2 * rate:7.2f}   "
-          f"(cluster start {start:.1f} s)")
-    print(f"workers / in-process wall time: {dask / local:.3f}")
-    print(f"extrapolated full design on {args.workers} workers: {n_sets / rate:.0f} s "
-          f"({n_sets / rate / 60:.1f} min) at {2 * rate:.2f} runs/s")
+    print(f"{'backend':24s} {'sets':>5s} {'wall':>8s} {'runs/s':>7s} {'CPU/set':>8s}")
+    print(f"{'in-process':24s} {len(todo):5d} {local:7.1f}s {2 * len(todo) / local:7.2f} "
+          f"{cpu_local / len(todo):7.3f}s")
+    print(f"{f'dask, {args.workers} workers':24s} {len(todo):5d} {dask:7.1f}s {2 * rate:7.2f} "
+          f"{cpu_dask / len(todo):7.3f}s   (cluster start {start:.1f} s)")
+    print(f"workers / in-process wall time: {dask / local:.3f} (this machine, now)")
+    idle = cpu_dask / len(todo) * n_sets / args.workers
+    print(f"full design on {args.workers} workers, from the measured wall rate: {n_sets / rate:.0f} s "
+          f"({n_sets / rate / 60:.1f} min); from the CPU time per set on {args.workers} idle cores: "
+          f"{idle:.0f} s ({idle / 60:.1f} min, {2 * n_sets / idle:.1f} runs/s)")
     results.update(local_s=local, dask_s=dask, ratio=dask / local, runs_per_s=2 * rate,
-                   extrapolated_s=n_sets / rate)
+                   extrapolated_s=n_sets / rate, idle_estimate_s=idle)
     return results
 
 

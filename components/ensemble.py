@@ -39,7 +39,7 @@ import pandas as pd
 
 from components.batched_newton import BatchedNonlinearDynamics
 from components.dynamics import OUTPUT_NAMES, ElevatorDynamics, stiffness_mode_name
-from components.metrics import STATISTICS, RunningStatistics
+from components.metrics import RUNNING_STATISTICS, RunningStatistics
 from components.model import N_CAR, N_DOF, N_ROLLER
 from components.monolithic import MonolithicConfig, contact_stiffness, time_grid
 from components.transition import N_INPUT, N_STATE, TransitionStack, integrate, integrate_stack, single_threaded_blas
@@ -152,7 +152,7 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     signals : sequence of str
         Dynamics outputs (:data:`components.dynamics.OUTPUT_NAMES`) to evaluate.
     statistics : sequence of str
-        Whole-run statistics of :data:`components.metrics.STATISTICS`.
+        Whole-run statistics of :data:`components.metrics.RUNNING_STATISTICS`.
     record : bool
         Keep the signals' time series (memory ``modes x seeds x steps x signals``).
     progress : callable, optional
@@ -171,16 +171,7 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     -------
     EnsembleResult
     """
-    modes = [stiffness_mode_name(m) for m in stiffness_modes]
-    if len(set(modes)) != len(modes) or not modes:
-        raise ValueError(f"stiffness_modes: expected distinct modes, got {list(stiffness_modes)!r}")
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("seeds: expected at least one seed")
-    index = _output_index(signals)
-    bad = [s for s in statistics if s not in STATISTICS]
-    if bad:
-        raise ValueError(f"statistics: unknown statistic {bad[0]!r}, expected some of {STATISTICS}")
+    modes, seeds, index = _checked_request(stiffness_modes, seeds, signals, statistics)
     config.rail.with_seed(seeds[0])  # ValueError for a rail without a seed, before any work
     t = time_grid(config.t_start, config.t_stop, config.dt)
     n_steps = len(t) - 1
@@ -200,6 +191,22 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     else:
         _run_modes(config, t, seeds, modes, index, statistics, stats, by_mode, advance, nonlinear_exact)
     return EnsembleResult(_stats_frame(seeds, modes, signals, statistics, stats), t, series)
+
+
+def _checked_request(stiffness_modes: Sequence[str], seeds: Sequence[int], signals: Sequence[str],
+                     statistics: Sequence[str]) -> tuple[list[str], list[int], list[int]]:
+    """Modes (canonical names), seeds and output indices of a request (``ValueError`` naming the bad field)."""
+    modes = [stiffness_mode_name(m) for m in stiffness_modes]
+    if len(set(modes)) != len(modes) or not modes:
+        raise ValueError(f"stiffness_modes: expected distinct modes, got {list(stiffness_modes)!r}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds: expected at least one seed")
+    index = _output_index(signals)
+    bad = [s for s in statistics if s not in RUNNING_STATISTICS]
+    if bad:
+        raise ValueError(f"statistics: unknown statistic {bad[0]!r}, expected some of {RUNNING_STATISTICS}")
+    return modes, seeds, index
 
 
 def _stats_frame(seeds: list[int], modes: list[str], signals: Sequence[str], statistics: Sequence[str],
@@ -373,17 +380,10 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
         ``stats``: one row per (set, seed, mode), set-major, with a ``set`` column (index into
         ``configs``); ``series``: (n_modes, n_sets * n_seeds, n_steps+1, n_signals), runs set-major.
     """
-    modes = [stiffness_mode_name(m) for m in stiffness_modes]
-    if len(set(modes)) != len(modes) or not modes:
-        raise ValueError(f"stiffness_modes: expected distinct modes, got {list(stiffness_modes)!r}")
-    seeds = [int(s) for s in seeds]
+    modes, seeds, index = _checked_request(stiffness_modes, seeds, signals, statistics)
     configs = list(configs)
-    if not seeds or not configs:
-        raise ValueError("configs, seeds: expected at least one parameter set and one seed")
-    index = _output_index(signals)
-    bad = [s for s in statistics if s not in STATISTICS]
-    if bad:
-        raise ValueError(f"statistics: unknown statistic {bad[0]!r}, expected some of {STATISTICS}")
+    if not configs:
+        raise ValueError("configs: expected at least one parameter set")
     t, z, v = _shared_grid(configs)
     for config in configs:
         config.rail.with_seed(seeds[0])  # ValueError for a rail without a seed, before any work

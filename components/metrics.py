@@ -23,6 +23,8 @@ G_N = 9.80665
 #: Whole-run statistics of a signal x (one definition for single runs and ensembles):
 #: ``max_abs = max |x|``, ``rms = sqrt(mean x^2)``, ``mean_abs = mean |x|``, ``peak_to_peak = max x - min x``.
 STATISTICS = ("max_abs", "rms", "mean_abs", "peak_to_peak")
+#: what :class:`RunningStatistics` also gives: :data:`STATISTICS` and the extremes ``min x``, ``max x``
+RUNNING_STATISTICS = STATISTICS + ("min", "max")
 
 
 class RunningStatistics:
@@ -57,13 +59,14 @@ class RunningStatistics:
 
     def result(self, names: tuple[str, ...] = STATISTICS) -> dict[str, np.ndarray]:
         """Statistic name -> ndarray (*shape); ``ValueError`` for unknown names or no samples."""
-        unknown = [n for n in names if n not in STATISTICS]
+        unknown = [n for n in names if n not in RUNNING_STATISTICS]
         if unknown:
-            raise ValueError(f"statistics: unknown {unknown[0]!r}, expected some of {STATISTICS}")
+            raise ValueError(f"statistics: unknown {unknown[0]!r}, expected some of {RUNNING_STATISTICS}")
         if self.count == 0:
             raise ValueError("statistics of an empty record")
         values = {"max_abs": self._max_abs, "rms": np.sqrt(self._sum_sq / self.count),
-                  "mean_abs": self._sum_abs / self.count, "peak_to_peak": self._max - self._min}
+                  "mean_abs": self._sum_abs / self.count, "peak_to_peak": self._max - self._min,
+                  "min": self._min, "max": self._max}
         return {n: values[n].copy() for n in names}
 
 
