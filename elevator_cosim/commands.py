@@ -177,6 +177,8 @@ def _sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=Path, default=Path("results") / "sweep", help="output folder")
     p.add_argument("--stop", type=float, default=22.0, help="stop time of each run [s] (classic form)")
     p.add_argument("--step", type=float, default=1e-3, help="time step [s] (classic form)")
+    p.add_argument("--monolithic", action="store_true",
+                   help="classic form: batched in-process runs (run_ensemble_sets) instead of co-simulations")
     _add_engine_options(p)
 
 
@@ -196,6 +198,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if args.values:
             raise ValueError("a sweep file takes no values")
         sweep = sw.load_sweep(args.target)
+        if args.monolithic:
+            raise ValueError("--monolithic: only with the classic form PARAM V1 V2 ... (a sweep file runs "
+                             "co-simulations of its scenario)")
     specs = sweep.specs()
     out: Path = args.output
     out.mkdir(parents=True, exist_ok=True)
@@ -206,8 +211,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     engine = Engine(args.workers, args.scheduler)
     try:
         with engine:
-            for _ in run_specs(todo, engine, store, progress):
-                pass
+            if args.monolithic:
+                sw.run_monolithic_sweep(sweep, store, engine, progress)
+            else:
+                for _ in run_specs(todo, engine, store, progress):
+                    pass
     finally:
         progress.close()
     runs = store.frame()
@@ -215,7 +223,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     failed = int((runs["error"].fillna("").astype(str) != "").sum())
     manifest = {"command": "sweep", "target": args.target, "scenario": str(sweep.scenario),
                 "fixed": list(sweep.fixed), "varied": sweep.varied, "combine": sweep.combine,
-                "runs": len(runs), "ran_now": len(todo), "failed": failed, "engine": engine.description,
+                "runs": len(runs), "ran_now": len(todo), "failed": failed,
+                "engine": f"monolithic (batched runner), {engine.description}" if args.monolithic else engine.description,
                 "wall_time_s": round(time.perf_counter() - t0, 3), "versions": _versions()}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2, default=str) + "\n", encoding="utf-8")
     if classic:

@@ -173,3 +173,82 @@ def comparison_table(runs: "Any", parameter_column: str) -> "Any":
     frame = pd.DataFrame.from_dict(rows, orient="index")
     frame.index.name = parameter_column.split(".", 1)[1]
     return frame
+
+
+# --------------------------------------------------------------------------- the monolithic path
+
+
+@dataclass(frozen=True)
+class MonolithicSweepTask:
+    """Values of a classic sweep's parameter run by one batch of :func:`components.ensemble.run_ensemble_sets`."""
+
+    parameter: str                 # the scenario name, e.g. "aero.C_hx" or "dyn.k_s"
+    values: tuple[float, ...]
+    seed: int
+    stop: float
+    step: float
+    signals: tuple[str, ...]
+    statistics: tuple[str, ...]
+
+
+def run_monolithic_task(task: MonolithicSweepTask) -> list[dict[str, Any]]:
+    """Rows (as the co-simulation sweep's) of one task: both stiffness modes of every value."""
+    import time
+
+    from components.ensemble import run_ensemble_sets
+    from elevator_cosim.paper_study import VARIANTS
+
+    t0 = time.perf_counter()
+    configs = [VARIANTS["ours"].config(task.stop, task.step, {task.parameter: v}) for v in task.values]
+    try:
+        res = run_ensemble_sets(configs, [task.seed], ("fixed", "quasi_static"), signals=task.signals,
+                                statistics=task.statistics)
+    except Exception as exc:  # noqa: BLE001 -- the batch fails as rows; other batches go on
+        error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        return [{task.parameter: v, "dyn.stiffness_mode": m, "error": error} for v in task.values for m in (0, 1)]
+    wall = (time.perf_counter() - t0) / len(res.stats)
+    rows = []
+    for rec in res.stats.to_dict("records"):
+        row = {task.parameter: task.values[int(rec["set"])], "dyn.stiffness_mode": int(rec["stiffness_mode"] != "fixed")}
+        row.update({k: v for k, v in rec.items() if "." in k})
+        rows.append({**row, "error": "", "wall_time_s": round(wall, 6)})
+    return rows
+
+
+def run_monolithic_sweep(sweep: Sweep, store: Any, engine: Any, progress: Any = None) -> int:
+    """Run the classic sweep's missing values on the batched runner (``engine``: in-process or Dask),
+    appending rows to ``store``; the number of values run."""
+    parameter = next(iter(sweep.varied))
+    done = store.done_keys()
+    todo = [float(v) for v in sweep.varied[parameter]
+            if not {(str(float(v)), "0"), (str(float(v)), "1")} <= done]
+    workers = len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 0
+    tasks = monolithic_tasks(sweep, todo, workers)
+    count = 0
+    if progress is not None:
+        progress(0, 2 * len(todo))
+    for task, rows in engine.map(run_monolithic_task, tasks):
+        if isinstance(rows, BaseException):  # the task was lost (a worker died)
+            error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
+            rows = [{parameter: v, "dyn.stiffness_mode": m, "error": error} for v in task.values for m in (0, 1)]
+        for row in rows:
+            store.append(row)
+        count += len(rows)
+        if progress is not None:
+            progress(count, 2 * len(todo))
+    return len(todo)
+
+
+def monolithic_tasks(sweep: Sweep, values: Sequence[float], workers: int) -> list[MonolithicSweepTask]:
+    """``values`` of the classic sweep as batches (one; or ``2 workers`` to share among Dask workers)."""
+    from cosim.scenario import load_scenario
+
+    parameter = next(iter(sweep.varied))
+    scenario = load_scenario(sweep.scenario)
+    rail = next(c for c in scenario.components if c.name == "rail")
+    seed = int(dict(rail.parameters).get("seed", 0))
+    fixed = dict(item.split("=", 1) for item in sweep.fixed)
+    parts = max(1, min(2 * workers, len(values))) if workers else 1
+    return [MonolithicSweepTask(parameter, tuple(float(v) for v in part), seed, float(fixed["experiment.stop"]),
+                                float(fixed["experiment.step"]), sweep.signals, sweep.statistics)
+            for part in np.array_split(np.array(values), parts) if len(part)]

@@ -90,3 +90,41 @@ def test_paper_monolithic_on_two_workers_gives_the_in_process_rows(tmp_path):
                         .reset_index(drop=True))
     assert len(frames["local"]) == 2 * 2 * 7
     pd.testing.assert_frame_equal(frames["dask"], frames["local"], check_exact=False, rtol=1e-12)
+
+
+def _sweep_rows(tmp_path, name, *extra):
+    import pandas as pd
+
+    from elevator_cosim.cli import main
+
+    out = tmp_path / name
+    assert main(["sweep", "k_s", "6e4", "1e5", "1.7e5", "--stop", "0.5", "--no-progress",
+                 "-o", str(out), *extra]) == 0
+    keys = ["dyn.k_s", "dyn.stiffness_mode"]
+    frame = pd.read_csv(out / "runs.csv").drop(columns="wall_time_s")
+    return frame.sort_values(keys).reset_index(drop=True), out
+
+
+@pytest.mark.slow
+def test_classic_sweep_monolithic_equals_cosimulation_and_workers(tmp_path):
+    import json
+
+    import pandas as pd
+
+    mono, out = _sweep_rows(tmp_path, "mono", "--monolithic")
+    assert json.loads((out / "manifest.json").read_text())["engine"] == "monolithic (batched runner), in-process"
+    cosim, _ = _sweep_rows(tmp_path, "cosim")
+    numeric = [c for c in mono.columns if c != "error"]
+    pd.testing.assert_frame_equal(mono[numeric], cosim[numeric], check_exact=False, rtol=1e-9, atol=1e-12)
+    dask, out = _sweep_rows(tmp_path, "dask", "--monolithic", "--workers", "2")
+    assert "LocalCluster, 2 worker" in json.loads((out / "manifest.json").read_text())["engine"]
+    pd.testing.assert_frame_equal(dask, mono, check_exact=True)  # per-run products: chunk-invariant
+
+
+def test_sweep_file_refuses_monolithic(tmp_path, capsys):
+    from elevator_cosim.cli import main
+
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('scenario = "paper_fixed"\n[vary]\n"aero.C_hx" = [1.0, 2.0]\n')
+    assert main(["sweep", str(sweep), "--monolithic", "-o", str(tmp_path / "o")]) == 2
+    assert "--monolithic: only with the classic form" in capsys.readouterr().err
