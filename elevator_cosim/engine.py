@@ -412,3 +412,8 @@ def pending(specs: Iterable[RunSpec], store: RunStore) -> list[RunSpec]:
     """The specs whose key is not yet in ``store``."""
     done = store.done_keys()
     return [s for s in specs if s.key not in done]
+
+
+def worker_count(engine: Engine) -> int:
+    """Dask workers behind ``engine`` (0 in-process): how many chunks a batched study should make."""
+    return len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 0

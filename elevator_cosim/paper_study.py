@@ -38,7 +38,8 @@ from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
 from components.rail import TimeRailExcitation
 from elevator_cosim.choices import DESIGNS  # noqa: F401 (re-exported: the designs' names)
-from elevator_cosim.engine import RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs
+from elevator_cosim.engine import (RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs,
+                                   worker_count)
 
 from components.ensemble import run_ensemble
 
@@ -232,7 +233,7 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
     total, count = len(todo), 0
     if progress is not None:
         progress(0, total)
-    workers = len(engine.client.scheduler_info()["workers"]) if engine is not None and engine.client else 0
+    workers = worker_count(engine) if engine is not None else 0
     tasks = []
     for variant in plan.variants:
         for case in CASES:

@@ -36,7 +36,7 @@ import pandas as pd
 
 from components.metrics import RESPONSE_NAMES
 from elevator_cosim import paper_study as ps
-from elevator_cosim.engine import STATISTICS, Engine, RunStore
+from elevator_cosim.engine import STATISTICS, Engine, RunStore, worker_count
 
 log = logging.getLogger(__name__)
 
@@ -313,7 +313,7 @@ def run_study(plan: SensitivityPlan, store: RunStore, engine: Engine, monolithic
     """Run the plan's missing samples on ``engine``, appending rows to ``store``; the number run now."""
     done = {int(k[0]) for k in store.done_keys()}
     todo = [i for i in range(len(plan.samples)) if i not in done]
-    workers = len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 1
+    workers = max(1, worker_count(engine))
     tasks = chunks(plan, todo, monolithic, chunk_size(plan, monolithic, workers))
     count = 0
     if progress is not None:

@@ -222,7 +222,9 @@ def run_monolithic_sweep(sweep: Sweep, store: Any, engine: Any, progress: Any = 
     done = store.done_keys()
     todo = [float(v) for v in sweep.varied[parameter]
             if not {(str(float(v)), "0"), (str(float(v)), "1")} <= done]
-    workers = len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 0
+    from elevator_cosim.engine import worker_count
+
+    workers = worker_count(engine)
     tasks = monolithic_tasks(sweep, todo, workers)
     count = 0
     if progress is not None:
