@@ -22,6 +22,11 @@ per-run convergence masks), a chunk of seeds at a time, with the same streamed
 excitation and statistics. Its runs see the same excitation as the other modes'
 runs of the same seed (each seed's rail is deterministic).
 
+:func:`run_ensemble_sets` runs batches whose runs differ in parameters too (a list of
+configurations sharing the grid and the speed profile): each row carries its own transition
+matrices, loads and quasi-static ``k_c(t)``, and a step is one BLAS product per row (a stacked
+``matmul``), the single run's own operation, so every run is bit-identical to its single run.
+
 Each run equals its single run ``run_monolithic(replace(config, stiffness_mode=m,
 rail=config.rail.with_seed(s)))`` to round-off (the batch changes only the order
 of floating-point sums in the matrix products); nonlinear runs are bit-identical

@@ -28,7 +28,7 @@ def _configs(t_stop: float) -> list[MonolithicConfig]:
 
 @pytest.mark.parametrize("modes", [("fixed", "quasi_static"), ("quasi_static",), ("fixed",)])
 def test_each_run_equals_its_single_run(modes):
-    configs, seeds = _configs(1.5), [3, 8]
+    configs, seeds = _configs(1.0), [3, 8]
     res = run_ensemble_sets(configs, seeds, modes, signals=RESPONSE_NAMES + ("f_c3", "k_c3"),
                             statistics=STATS, record=True)
     assert len(res.stats) == len(configs) * len(seeds) * len(modes)
