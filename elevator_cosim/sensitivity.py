@@ -66,6 +66,8 @@ DEFAULT_RANGES: dict[str, tuple[float, float, str]] = {
 CHANGE = "change_pct"
 #: the study's outputs (Sobol indices are computed for each): the peaks of each case and their % changes
 PEAK = "max_abs"
+#: a % change below this for every set is reported as zero (the cases' round-off differences)
+ROUND_OFF_PCT = 1e-9
 
 
 def parse_param(text: str) -> tuple[str, float, float]:
@@ -351,11 +353,13 @@ def analyze(plan: SensitivityPlan, samples: pd.DataFrame) -> pd.DataFrame:
 
 
 def change_ranges(samples: pd.DataFrame) -> pd.DataFrame:
-    """Range of each % change of the peaks over the samples: ``signal, min, max, mean, sd, argmin, argmax``."""
+    """Range of each % change of the peaks over the samples: ``signal, min, max, mean, sd, p5, p50, p95,
+    argmin, argmax, paper``."""
     rows = []
     for s in RESPONSE_NAMES:
         x = samples[f"{CHANGE}.{s}.{PEAK}"].dropna()
         rows.append({"signal": s, "min": x.min(), "max": x.max(), "mean": x.mean(), "sd": x.std(ddof=1),
+                     "p5": x.quantile(0.05), "p50": x.median(), "p95": x.quantile(0.95),
                      "argmin": int(x.idxmin()), "argmax": int(x.idxmax()),
                      "paper": ps.PAPER_MAX_ABS_CHANGE.get(s, math.nan)})
     return pd.DataFrame(rows)
@@ -451,8 +455,12 @@ def answers(plan: SensitivityPlan, samples: pd.DataFrame, indices: pd.DataFrame)
         reached = int((done[f"{CHANGE}.{r['signal']}.{PEAK}"] >= paper).sum()) if math.isfinite(paper) else None
         tail = "" if reached is None else (f"; the paper's {paper:+.2f} % is reached by {reached} set(s)" if reached
                                            else f"; the paper's {paper:+.2f} % is reached by no set")
+        if max(abs(r["min"]), abs(r["max"])) < ROUND_OFF_PCT:
+            lines.append(f"- **{r['signal']}**: 0 for every set (to round-off, |change| < {ROUND_OFF_PCT:g} %){tail}")
+            continue
         lines.append(f"- **{r['signal']}**: {_fmt(r['min'])} % (sample {r['argmin']}) to {_fmt(r['max'])} % "
-                     f"(sample {r['argmax']}), mean {_fmt(r['mean'])} %, sd {r['sd']:.3g}{tail}")
+                     f"(sample {r['argmax']}); 5/50/95 %: {_fmt(r['p5'])} / {_fmt(r['p50'])} / {_fmt(r['p95'])} %, "
+                     f"mean {_fmt(r['mean'])} %, sd {r['sd']:.3g}{tail}")
     best, dist, reached_all = closest_to_paper(done)
     changes = ", ".join(f"{s} {_fmt(done.loc[best, f'{CHANGE}.{s}.{PEAK}'])} %" for s in ps.PAPER_MAX_ABS_CHANGE)
     lines += ["", ("Some sampled set reaches all three of the paper's changes (paired) at once."
