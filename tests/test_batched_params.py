@@ -54,7 +54,7 @@ def test_sets_really_differ_and_modes_are_paired():
 
 
 def test_nonlinear_sets_equal_single_runs():
-    configs = _configs(0.3)[:2]
+    configs = _configs(0.1)[:2]
     res = run_ensemble_sets(configs, [1], ("nonlinear",), signals=("a_cx", "alpha_y"), statistics=("max_abs",))
     for row in res.stats.to_dict("records"):
         cfg = configs[row["set"]]

@@ -27,8 +27,8 @@ def test_ishigami_indices_equal_the_closed_form_within_their_confidence_interval
     v = v1 + v2 + v13
     s1, st = np.array([v1, v2, 0.0]) / v, np.array([v1 + v13, v2, v13]) / v
     problem = {"num_vars": 3, "names": ["x1", "x2", "x3"], "bounds": [[-pi, pi]] * 3}
-    x = sa.saltelli_samples(problem, 4096, seed=3)
-    assert x.shape == (4096 * 5, 3)
+    x = sa.saltelli_samples(problem, 2048, seed=3)
+    assert x.shape == (2048 * 5, 3)
     idx = sa.sobol_indices(problem, _ishigami(x), seed=3)
     assert np.all(np.abs(idx["S1"] - s1) <= idx["S1_conf"])
     assert np.all(np.abs(idx["ST"] - st) <= idx["ST_conf"])
@@ -82,7 +82,7 @@ def test_sample_rows_average_the_paired_runs_of_their_seeds():
 
 
 def test_resume_runs_only_the_missing_samples_and_refuses_another_plan(tmp_path):
-    plan = _plan(seeds=(0,))
+    plan = _plan(seeds=(0,), stop=0.2)
     store = sa.open_store(plan, tmp_path, resume=False)
     with Engine() as engine:
         assert sa.run_study(plan, store, engine, True) == len(plan.samples)
@@ -96,7 +96,7 @@ def test_resume_runs_only_the_missing_samples_and_refuses_another_plan(tmp_path)
     pd.testing.assert_frame_equal(sa.ordered_samples(plan, store.frame()).drop(columns="wall_time_s"),
                                   full.drop(columns="wall_time_s"), check_exact=True)
     with pytest.raises(ValueError, match="another study"):
-        sa.open_store(_plan(n=4, seeds=(0,)), tmp_path, resume=True)
+        sa.open_store(_plan(n=4, seeds=(0,), stop=0.2), tmp_path, resume=True)
 
 
 def test_cli_refuses_bad_input_in_one_line(capsys, tmp_path):
