@@ -421,7 +421,9 @@ def plot_scatter(samples: pd.DataFrame, indices: pd.DataFrame, path: Path, k: in
 
     from elevator_cosim.plots import save_figure
 
-    outs = [f"{CHANGE}.{s}.{PEAK}" for s in RESPONSE_NAMES]
+    outs = [f"{CHANGE}.{s}.{PEAK}" for s in RESPONSE_NAMES if len(leading(indices, f"{CHANGE}.{s}.{PEAK}", k))]
+    if not outs:
+        outs = [f"{CHANGE}.{RESPONSE_NAMES[0]}.{PEAK}"]
     fig, axes = plt.subplots(len(outs), k, figsize=(4 * k, 2.8 * len(outs)), squeeze=False)
     for row, out in zip(axes, outs):
         lead = list(leading(indices, out, k)["parameter"])
@@ -434,6 +436,8 @@ def plot_scatter(samples: pd.DataFrame, indices: pd.DataFrame, path: Path, k: in
             if signal in ps.PAPER_MAX_ABS_CHANGE:
                 ax.axhline(ps.PAPER_MAX_ABS_CHANGE[signal], color="C3", lw=1, label="paper")
                 ax.legend(fontsize=7)
+            if float(samples[out].abs().max()) > 100.0:  # heavy tails (a ratio with a small denominator)
+                ax.set_yscale("symlog", linthresh=10.0)
             ax.set_xlabel(lead[j])
             ax.set_ylabel(f"{signal} max |.| change [%]", fontsize=8)
     save_figure(fig, path)
