@@ -288,8 +288,14 @@ class Engine:
             if self.scheduler:
                 self.client = Client(self.scheduler)
             else:
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None)
+                import dask
+
+                # Dask's pre-spawn MALLOC_TRIM_THRESHOLD_ pins glibc's mmap threshold at 128 kB, so every
+                # large NumPy temporary is mapped and unmapped again: the batched runner took 1.7x the CPU
+                # time in a worker; a 32 MB mmap threshold gives it back (benchmarks/bench_sensitivity.py)
+                with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": 32 << 20}):
+                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                                 dashboard_address=None)
                 self.client = Client(self._cluster)
         return self
 
