@@ -323,8 +323,14 @@ class Engine:
             if self.scheduler:
                 self.client = Client(self.scheduler)
             else:
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None)
+                import dask
+
+                # Dask's pre-spawn MALLOC_TRIM_THRESHOLD_ pins glibc's mmap threshold at 128 kB, so every
+                # large NumPy temporary is mapped and unmapped again: the batched runner took 1.7x the CPU
+                # time in a worker; a 32 MB mmap threshold gives it back (benchmarks/bench_sensitivity.py)
+                with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": 32 << 20}):
+                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                                 dashboard_address=None)
                 self.client = Client(self._cluster)
         return self
 
@@ -447,3 +453,8 @@ def pending(specs: Iterable[RunSpec], store: RunStore) -> list[RunSpec]:
     """The specs whose key is not yet in ``store``."""
     done = store.done_keys()
     return [s for s in specs if s.key not in done]
+
+
+def worker_count(engine: Engine) -> int:
+    """Dask workers behind ``engine`` (0 in-process): how many chunks a batched study should make."""
+    return len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 0
