@@ -656,20 +656,23 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def _build_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: where builtin: FMUs are read)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="FMI 2.0 (default) or FMI 3.0 co-simulation FMUs, from the same models")
 
 
 @command("build-fmus", "build AeroLoad, RailExcitation, ElevatorDynamics (prints the folder)",
          configure=_build_args)
 def cmd_build_fmus(args: argparse.Namespace) -> int:
-    """``build-fmus [--out DIR]``."""
+    """``build-fmus [--out DIR] [--fmi-version {2,3}]``."""
     from fmus.build import build_all
     from elevator_cosim.resolver import build_dir
 
-    out = args.out.absolute() if args.out is not None else build_dir()  # relative: the current directory
+    version = getattr(args, "fmi_version", 2)
+    out = args.out.absolute() if args.out is not None else build_dir(version)  # relative: the current directory
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: is a file, not a folder")
-    sys.stderr.write(f"elevator-cosim: building the FMUs into {out}\n")
-    result = build_all(out)
+    sys.stderr.write(f"elevator-cosim: building the FMI {version}.0 FMUs into {out}\n")
+    result = build_all(out, fmi_version=version)
     print(f"FMUs in {out}")
     for path in (result.values() if isinstance(result, dict) else (result or [])):
         print(f"  {path}")

@@ -238,8 +238,12 @@ def instantiate(resources: str, instance_name: str, guid: str, location: str, vi
             return None
         slave_class = _slave_class(folder, record)
         _hook_loggers(list(record.get("log_modules", [])) + [slave_class.__module__], bool(logging_on))
+        identity = (fmu, record.get("guid") or guid)
+        if record.get("fmi_version") == 3:
+            return Instance3(slave_class, folder, instance_name, bool(visible), host, identity=identity,
+                             embedded=bool(embedded), time_vr=int(record["time_vr"]))
         return Instance(slave_class, folder, instance_name, bool(visible), host,
-                        identity=(fmu, record.get("guid") or guid), embedded=bool(embedded))
+                        identity=identity, embedded=bool(embedded))
     except BaseException as exc:  # SystemExit from a slave module must not end the host
         host.emit(ERROR, f"{instance_name}: cannot instantiate {fmu}: {type(exc).__name__}: {exc}")
         _pass_on_interrupt(exc, bool(embedded), host)
@@ -750,6 +754,89 @@ class Instance:
 
         status = self._run("fmi2DeSerializeFMUstate", read)
         return box[0] if status == OK else None
+
+
+class Instance3(Instance):
+    """An instance of an FMI 3.0 FMU (``fmus/wrapper/elevcosim_fmi3.c``): :class:`Instance`
+    plus the independent variable ``time`` FMI 3.0 requires.
+
+    ``time`` (value reference ``time_vr``, not a variable of the slave) is the start time
+    after ``fmi3EnterInitializationMode`` and ``t + h`` after a successful ``fmi3DoStep(t, h)``
+    (what ``lastSuccessfulTime`` says); it can be read with ``fmi3GetFloat64`` like any
+    Float64 and never set. FMU states hold it beside the slave's snapshot
+    (``{"time": t, "slave": snapshot}``), so restoring a state restores it.
+    """
+
+    def __init__(self, *args: Any, time_vr: int, **kwargs: Any) -> None:
+        self.time_vr = time_vr
+        self.time = 0.0
+        super().__init__(*args, **kwargs)
+
+    def setup_experiment(self, tolerance_defined: int, tolerance: float, start: float,
+                         stop_defined: int, stop: float) -> int:
+        status = super().setup_experiment(tolerance_defined, tolerance, start, stop_defined, stop)
+        if status <= WARNING:
+            self.time = float(start)
+        return status
+
+    def reset(self) -> int:
+        self.time = 0.0
+        return super().reset()
+
+    def do_step(self, current_time: float, step_size: float) -> int:
+        status = super().do_step(current_time, step_size)
+        if status <= WARNING:
+            self.time = current_time + step_size
+        return status
+
+    def real_access(self, setter: int, vr: int, n: int) -> Optional[Callable]:
+        if self.time_vr in (_U32 * n).from_address(vr)[:]:
+            return None  # get_real / set_real (below) handle lists with time
+        return super().real_access(setter, vr, n)
+
+    def _reader(self, vrs: list[int], key: int) -> Callable[[], tuple]:
+        if self.time_vr not in vrs:
+            return super()._reader(vrs, key)
+        others = [vr for vr in vrs if vr != self.time_vr]
+        inner = super()._reader(others, -1) if others else (lambda: ())
+        positions = [i for i, vr in enumerate(vrs) if vr == self.time_vr]
+
+        def read() -> tuple:
+            values = list(inner())
+            for i in positions:  # ascending: each insert lands at its final index
+                values.insert(i, self.time)
+            return tuple(values)
+
+        if key >= 0:
+            self._readers[key] = read
+        return read
+
+    def _writer(self, vrs: list[int], key: int) -> Callable[[tuple], None]:
+        if self.time_vr not in vrs:
+            return super()._writer(vrs, key)
+
+        def refuse(values: tuple) -> None:
+            raise ValueError(f"variable 'time' (value reference {self.time_vr}) is the independent "
+                             f"variable and cannot be set")
+
+        return refuse
+
+    def get_state(self, machine: int) -> Optional[_State]:
+        state = super().get_state(machine)
+        if state is not None:
+            state.value = {"time": self.time, "slave": state.value}
+        return state
+
+    def set_state(self, state: _State) -> int:
+        value = state.value
+
+        def restore() -> None:
+            if not (isinstance(value, dict) and set(value) == {"time", "slave"} and isinstance(value["time"], float)):
+                raise StateFormatError("not an FMU state of an FMI 3.0 FMU (no time)")
+            self.slave._set_fmu_state(value["slave"])
+            self.time = value["time"]
+
+        return self._run("fmi2SetFMUstate", restore)
 
 
 def _real_variables(slave: Any, vrs: list[int]) -> Optional[list]:

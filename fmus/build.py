@@ -44,7 +44,7 @@ from typing import Any, Iterator, Mapping, Optional, Sequence
 
 from fmus import wrapper
 from fmus._runtime import BUILD_INFO_FILE, hash_sources, package_files
-from fmus.modeldescription import complete_model_description
+from fmus.modeldescription import complete_model_description, fmi3_model_description
 from fmus.wrapper import BuildError
 
 log = logging.getLogger(__name__)
@@ -82,11 +82,12 @@ def _pythonfmu_version() -> str:
     return __version__
 
 
-def source_hash() -> str:
-    """Hash of the ``fmus/`` and ``components/`` sources, the project and pythonfmu versions."""
+def source_hash(fmi_version: int = 2) -> str:
+    """Hash of the ``fmus/`` and ``components/`` sources, the wrapper's C sources for FMI
+    ``fmi_version``, the project and pythonfmu versions."""
     files = [(f"fmus/{name}", content) for name, content in package_files(FMUS_DIR)]
     files += [(f"components/{name}", content) for name, content in package_files(COMPONENTS_DIR)]
-    files.append(("fmus/wrapper/elevcosim_fmi2.c", wrapper.C_SOURCE.read_bytes()))
+    files += [(f"fmus/wrapper/{source.name}", source.read_bytes()) for source in wrapper.c_sources(fmi_version)]
     return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
 
 
@@ -96,13 +97,17 @@ def module_prefix(name: str, digest: str) -> str:
 
 
 # ---------------------------------------------------------------------- default locations
-def default_build_dir() -> Path:
-    """``<repo>/build/fmus`` in a checkout, else the user cache (``~/.cache/elevator-cosim/fmus``)."""
+def default_build_dir(fmi_version: int = 2) -> Path:
+    """``<repo>/build/fmus`` in a checkout, else the user cache (``~/.cache/elevator-cosim/fmus``);
+    the FMI 3.0 FMUs in its subfolder ``fmi3``."""
     root = FMUS_DIR.parent
     if (root / "pyproject.toml").is_file() and (root / ".git").exists():
-        return root / "build" / "fmus"
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return cache / "elevator-cosim" / "fmus"
+        folder = root / "build" / "fmus"
+    else:
+        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        folder = cache / "elevator-cosim" / "fmus"
+    _check_version(fmi_version)
+    return folder if fmi_version == 2 else folder / f"fmi{fmi_version}"
 
 
 def read_fmu_build_info(fmu: Path) -> dict[str, Any]:
@@ -114,14 +119,14 @@ def read_fmu_build_info(fmu: Path) -> dict[str, Any]:
         return {}
 
 
-def is_stale(fmu: Path, digest: Optional[str] = None) -> bool:
+def is_stale(fmu: Path, digest: Optional[str] = None, fmi_version: int = 2) -> bool:
     """Whether ``fmu`` is missing or was built from other sources than the current ones."""
     if not Path(fmu).is_file():
         return True
-    return read_fmu_build_info(Path(fmu)).get("source_hash") != (digest or source_hash())
+    return read_fmu_build_info(Path(fmu)).get("source_hash") != (digest or source_hash(fmi_version))
 
 
-def builtin_fmu_path(name: str, build_dir: Optional[Path] = None) -> Path:
+def builtin_fmu_path(name: str, build_dir: Optional[Path] = None, fmi_version: int = 2) -> Path:
     """Path of an up-to-date built-in FMU, building it if missing or stale.
 
     Parameters
@@ -129,7 +134,9 @@ def builtin_fmu_path(name: str, build_dir: Optional[Path] = None) -> Path:
     name : str
         One of :data:`BUILTIN_FMUS`.
     build_dir : Path, optional
-        Defaults to :func:`default_build_dir`.
+        Defaults to :func:`default_build_dir` of ``fmi_version``.
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
@@ -137,20 +144,30 @@ def builtin_fmu_path(name: str, build_dir: Optional[Path] = None) -> Path:
         ``<build_dir>/<name>.fmu``.
     """
     _check_name(name)
-    build_dir = Path(build_dir) if build_dir is not None else default_build_dir()
+    build_dir = Path(build_dir) if build_dir is not None else default_build_dir(fmi_version)
     fmu = build_dir / f"{name}.fmu"
-    if is_stale(fmu):
-        log.info("building %s into %s (missing or stale)", name, build_dir)
-        build_fmu(name, build_dir)
+    if is_stale(fmu, fmi_version=fmi_version):
+        log.info("building %s (FMI %d.0) into %s (missing or stale)", name, fmi_version, build_dir)
+        build_fmu(name, build_dir, fmi_version=fmi_version)
     return fmu
 
 
-def build_all(out_dir: Optional[Path] = None, wrapper_binary: Optional[Path] = None) -> dict[str, Path]:
-    """Build all :data:`BUILTIN_FMUS` into ``out_dir``; returns name -> FMU path."""
-    return {name: build_fmu(name, out_dir, wrapper_binary) for name in BUILTIN_FMUS}
+def build_all(out_dir: Optional[Path] = None, wrapper_binary: Optional[Path] = None,
+              fmi_version: int = 2) -> dict[str, Path]:
+    """Build all :data:`BUILTIN_FMUS` for FMI ``fmi_version`` into ``out_dir``; returns name -> FMU path.
+
+    A ``wrapper_binary`` must have been compiled for the same ``fmi_version``.
+    """
+    _check_version(fmi_version)
+    binary = wrapper_binary
+    with tempfile.TemporaryDirectory(prefix="elevcosim_w_") as tmp:
+        if binary is None:  # one compile for the three FMUs
+            binary = wrapper.compile_wrapper(Path(tmp) / "wrapper.so", fmi_version)
+        return {name: build_fmu(name, out_dir, binary, fmi_version) for name in BUILTIN_FMUS}
 
 
-def build_fmu(name: str, out_dir: Optional[Path] = None, wrapper_binary: Optional[Path] = None) -> Path:
+def build_fmu(name: str, out_dir: Optional[Path] = None, wrapper_binary: Optional[Path] = None,
+              fmi_version: int = 2) -> Path:
     """Build one built-in FMU.
 
     Parameters
@@ -160,7 +177,9 @@ def build_fmu(name: str, out_dir: Optional[Path] = None, wrapper_binary: Optiona
     out_dir : Path, optional
         Destination folder (default :func:`default_build_dir`).
     wrapper_binary : Path, optional
-        An already compiled :mod:`fmus.wrapper` binary (default: compile it).
+        An already compiled :mod:`fmus.wrapper` binary for ``fmi_version`` (default: compile it).
+    fmi_version : int
+        2 (default) or 3: an FMI 2.0 or FMI 3.0 co-simulation FMU from the same slave class.
 
     Returns
     -------
@@ -168,12 +187,13 @@ def build_fmu(name: str, out_dir: Optional[Path] = None, wrapper_binary: Optiona
         ``<out_dir>/<name>.fmu``, replaced atomically.
     """
     _check_name(name)
+    _check_version(fmi_version)
     script, flags = _FMU_SOURCES[name]
-    digest = source_hash()
+    digest = source_hash(fmi_version)
     return build_python_fmu(
-        FMUS_DIR / script, name, Path(out_dir) if out_dir is not None else default_build_dir(),
+        FMUS_DIR / script, name, Path(out_dir) if out_dir is not None else default_build_dir(fmi_version),
         helper_packages={"components": COMPONENTS_DIR}, digest=digest,
-        options={**_COMMON_OPTIONS, **flags}, wrapper_binary=wrapper_binary,
+        options={**_COMMON_OPTIONS, **flags}, wrapper_binary=wrapper_binary, fmi_version=fmi_version,
     )
 
 
@@ -182,10 +202,15 @@ def _check_name(name: str) -> None:
         raise ValueError(f"unknown built-in FMU {name!r}; expected one of {BUILTIN_FMUS}")
 
 
+def _check_version(fmi_version: int) -> None:
+    if fmi_version not in wrapper.FMI_VERSIONS:
+        raise ValueError(f"fmi_version must be one of {wrapper.FMI_VERSIONS}, got {fmi_version!r}")
+
+
 # ---------------------------------------------------------------------- generic builder
 def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Mapping[str, Path],
                      digest: Optional[str] = None, options: Optional[Mapping[str, bool]] = None,
-                     wrapper_binary: Optional[Path] = None) -> Path:
+                     wrapper_binary: Optional[Path] = None, fmi_version: int = 2) -> Path:
     """Build an FMU from an :class:`~fmus._runtime.AdapterSlave` script with bundled helpers.
 
     The script and every helper package are renamed to
@@ -215,6 +240,8 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
     wrapper_binary : Path, optional
         An already compiled :mod:`fmus.wrapper` binary (default: compile it with the
         system C compiler; a missing compiler is a :class:`BuildError`).
+    fmi_version : int
+        2 (default) or 3.
 
     Returns
     -------
@@ -226,6 +253,7 @@ def build_python_fmu(script: Path, name: str, out_dir: Path, helper_packages: Ma
         "helper_packages": {pkg: str(path) for pkg, path in helper_packages.items()},
         "digest": digest, "options": dict(options or {}),
         "wrapper_binary": None if wrapper_binary is None else str(wrapper_binary),
+        "fmi_version": fmi_version,
     }
     code = ("import json, sys; sys.path.insert(0, sys.argv[1]); "
             "from fmus.build import _build_request; print(_build_request(json.loads(sys.argv[2])))")
@@ -241,18 +269,19 @@ def _build_request(request: Mapping[str, Any]) -> str:
     path = _build_python_fmu_here(
         Path(request["script"]), request["name"], Path(request["out_dir"]),
         {pkg: Path(p) for pkg, p in request["helper_packages"].items()}, request["digest"],
-        request["options"], None if request["wrapper_binary"] is None else Path(request["wrapper_binary"]))
+        request["options"], None if request["wrapper_binary"] is None else Path(request["wrapper_binary"]),
+        request.get("fmi_version", 2))
     return str(path)
 
 
 def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packages: Mapping[str, Path],
                            digest: Optional[str] = None, options: Optional[Mapping[str, bool]] = None,
-                           wrapper_binary: Optional[Path] = None) -> Path:
+                           wrapper_binary: Optional[Path] = None, fmi_version: int = 2) -> Path:
     """:func:`build_python_fmu` in this process (see there)."""
     script = Path(script).resolve()
     helpers = {pkg: Path(path).resolve() for pkg, path in helper_packages.items()}
     if digest is None:
-        digest = _hash_inputs(script, helpers)
+        digest = _hash_inputs(script, helpers, fmi_version)
     prefix = module_prefix(name, digest)
     info = {
         "fmu": name,
@@ -270,16 +299,16 @@ def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packag
         (stage / BUILD_INFO_FILE).write_text(json.dumps(info, indent=2, sort_keys=True), encoding="utf-8")
         raw_fmu = Path(tmp) / f"{name}.fmu"
         binary = Path(wrapper_binary) if wrapper_binary is not None else \
-            wrapper.compile_wrapper(Path(tmp) / "wrapper.so")
+            wrapper.compile_wrapper(Path(tmp) / "wrapper.so", fmi_version)
         with _isolated_import(stage, prefix):
             _run_pythonfmu(stage / f"{prefix}.py", raw_fmu, stage, dict(options or {}))
             model_class = _model_class(prefix, name)
             specs = list(model_class.variable_specs())
             dependencies = dict(model_class.output_dependencies())
-        record = wrapper.python_record(name, prefix, name, REQUIRED_PACKAGES if "components" in helpers else (),
-                                       sorted({prefix, *renames.values()}))
+        record_args = (name, prefix, name, REQUIRED_PACKAGES if "components" in helpers else (),
+                       sorted({prefix, *renames.values()}))
         final = out_dir / f"{name}.fmu"
-        _postprocess(raw_fmu, final, specs, dependencies, info, record, binary)
+        _postprocess(raw_fmu, final, specs, dependencies, info, record_args, binary, fmi_version)
     log.info("built %s (%s) with modules %s", final, digest[:12], sorted(renames.values()))
     return final
 
@@ -288,11 +317,13 @@ def _build_python_fmu_here(script: Path, name: str, out_dir: Path, helper_packag
 RUNTIME_MODULES = ("_runtime", "_source")
 
 
-def _hash_inputs(script: Path, helpers: Mapping[str, Path]) -> str:
+def _hash_inputs(script: Path, helpers: Mapping[str, Path], fmi_version: int = 2) -> str:
     files = [("script.py", script.read_bytes())]
     files += [(f"{name[1:]}.py", (FMUS_DIR / f"{name}.py").read_bytes()) for name in RUNTIME_MODULES]
     files += [("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes()),
              ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes())]
+    if fmi_version != 2:
+        files.append(("wrapper3.c", wrapper.C_SOURCE_FMI3.read_bytes()))
     for pkg, path in sorted(helpers.items()):
         files += [(f"{pkg}/{n}", c) for n, c in package_files(path)]
     return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
@@ -380,15 +411,23 @@ _GENERATION_DATE = re.compile(rb'\s+generationDateAndTime="[^"]*"')
 
 
 def _postprocess(raw_fmu: Path, final: Path, specs: Sequence[Any], dependencies: Mapping[str, Sequence[str]],
-                 info: Mapping[str, Any], record: Mapping[str, Any], binary: Path) -> None:
+                 info: Mapping[str, Any], record_args: Sequence[Any], binary: Path, fmi_version: int = 2) -> None:
     """Write ``final``: ``raw_fmu`` with the completed modelDescription and our wrapper.
 
     pythonfmu's binaries (all platforms: ours is linux64 only) are dropped; the
     generation date is removed (optional in FMI 2.0) so the archive is reproducible.
+    For FMI 3.0 the modelDescription is converted (:func:`fmus.modeldescription.fmi3_model_description`)
+    and the wrapper's record names the value reference of ``time``.
+    ``record_args`` are :func:`fmus.wrapper.python_record`'s positional arguments.
     """
     members = wrapper.read_members(raw_fmu)
-    xml = complete_model_description(members["modelDescription.xml"], specs, info, dependencies)
-    members["modelDescription.xml"] = _GENERATION_DATE.sub(b"", xml, count=1)
+    xml = _GENERATION_DATE.sub(b"", complete_model_description(members["modelDescription.xml"], specs, info,
+                                                               dependencies), count=1)
+    time_vr = None
+    if fmi_version == 3:
+        xml, time_vr = fmi3_model_description(xml)
+    members["modelDescription.xml"] = xml
+    record = wrapper.python_record(*record_args, fmi3_time_vr=time_vr)
     members = {item: data for item, data in members.items() if not item.startswith("binaries/")}
     members.update(wrapper.wrapper_files(record, binary, members["modelDescription.xml"]))
     wrapper.write_zip(final, members)
@@ -542,13 +581,17 @@ def interface_markdown(fmu_paths: Optional[Mapping[str, Path]] = None) -> str:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``python -m fmus.build [--out DIR] [--write-doc]``."""
+    """``python -m fmus.build [--out DIR] [--fmi-version {2,3}] [--write-doc]``."""
     parser = argparse.ArgumentParser(description="Build the elevator-cosim FMUs.")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: build/fmus)")
-    parser.add_argument("--write-doc", action="store_true", help=f"regenerate {DOC_PATH}")
+    parser.add_argument("--fmi-version", type=int, choices=wrapper.FMI_VERSIONS, default=2,
+                        help="FMI 2.0 (default) or 3.0 FMUs")
+    parser.add_argument("--write-doc", action="store_true", help=f"regenerate {DOC_PATH} (FMI 2.0 FMUs)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    paths = build_all(args.out)
+    if args.write_doc and args.fmi_version != 2:
+        parser.error("--write-doc documents the FMI 2.0 FMUs")
+    paths = build_all(args.out, fmi_version=args.fmi_version)
     for name, path in paths.items():
         log.info("%s: %s", name, path)
     if args.write_doc:

@@ -222,3 +222,117 @@ def _replace(root: ET.Element, tag: str, new: ET.Element) -> None:
         if child.tag in _CHILD_ORDER and _CHILD_ORDER.index(child.tag) < rank:
             position = i + 1
     root.insert(position, new)
+
+
+# ---------------------------------------------------------------------- FMI 3.0
+#: name of the independent variable FMI 3.0 requires (served by the bridge, fmus._bridge.Instance3)
+TIME_VARIABLE = "time"
+_FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+_FMI3_COSIMULATION = ("modelIdentifier", "needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess",
+                      "canHandleVariableCommunicationStepSize")
+_FMI3_VARIABLE_ATTRIBUTES = ("name", "valueReference", "description", "causality", "variability", "initial")
+_FMI3_TYPE_ATTRIBUTES = ("unit", "min", "max")
+
+
+def fmi3_model_description(xml: bytes) -> tuple[bytes, int]:
+    """The FMI 3.0 modelDescription of an FMU whose completed FMI 2.0 one is ``xml``.
+
+    Same variables (names, value references, causality, variability, start values,
+    units, ranges, constraint annotations), typed ``Float64``/``Int32``/``Boolean``/
+    ``String``; the GUID becomes the ``instantiationToken``; ``ModelStructure`` lists
+    ``Output`` (with the same dependencies, as value references) and
+    ``InitialUnknown`` elements; the build record moves from ``VendorAnnotations``
+    to ``Annotations``. FMI 3.0 requires an independent variable: ``time`` is added
+    with the next free value reference.
+
+    Parameters
+    ----------
+    xml : bytes
+        Output of :func:`complete_model_description`.
+
+    Returns
+    -------
+    tuple of (bytes, int)
+        UTF-8 XML and the value reference of ``time``.
+    """
+    old = ET.fromstring(xml)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": old.get("modelName", ""), "description": old.get("description", ""),
+        "generationTool": old.get("generationTool", ""), "instantiationToken": old.get("guid", ""),
+        "variableNamingConvention": old.get("variableNamingConvention", "flat")})
+    cs = old.find("CoSimulation")
+    new_cs = ET.SubElement(root, "CoSimulation", {k: cs.get(k) for k in _FMI3_COSIMULATION if cs.get(k) is not None})
+    new_cs.set("canGetAndSetFMUState", cs.get("canGetAndSetFMUstate", "false"))
+    new_cs.set("canSerializeFMUState", cs.get("canSerializeFMUstate", "false"))
+    new_cs.set("hasEventMode", "false")
+    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
+        node = old.find(tag)
+        if node is not None:
+            root.append(node)
+    _define_unit(root, "s")  # the unit of time
+    for category in root.iterfind("LogCategories/Category"):
+        category.set("description", category.get("description", "").replace("fmi2", "fmi3"))
+    variables = ET.SubElement(root, "ModelVariables")
+    by_index: dict[str, str] = {}
+    vrs = []
+    for i, element in enumerate(old.iterfind("ModelVariables/ScalarVariable"), start=1):
+        by_index[str(i)] = element.get("valueReference")
+        vrs.append(int(element.get("valueReference")))
+        variables.append(_fmi3_variable(element))
+    time_vr = max(vrs, default=-1) + 1
+    variables.insert(0, ET.Element("Float64", {"name": TIME_VARIABLE, "valueReference": str(time_vr),
+                                               "description": "simulation time", "causality": "independent",
+                                               "variability": "continuous", "unit": "s"}))
+    structure = ET.SubElement(root, "ModelStructure")
+    for tag, new_tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+        for unknown in old.iterfind(f"ModelStructure/{tag}/Unknown"):
+            attributes = {"valueReference": by_index[unknown.get("index")]}
+            if unknown.get("dependencies") is not None:
+                attributes["dependencies"] = " ".join(by_index[i] for i in unknown.get("dependencies").split())
+            ET.SubElement(structure, new_tag, attributes)
+    vendor = old.find("VendorAnnotations")
+    if vendor is not None:
+        annotations = ET.SubElement(root, "Annotations")
+        for tool in vendor.iterfind("Tool"):
+            annotation = ET.SubElement(annotations, "Annotation", type=tool.get("name", ""))
+            annotation.extend(list(tool))
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n", time_vr
+
+
+def _fmi3_variable(element: ET.Element) -> ET.Element:
+    """One FMI 2.0 ``ScalarVariable`` as its FMI 3.0 typed variable element."""
+    type_element = next(child for child in element if child.tag in _FMI3_TYPES)
+    kind = type_element.tag
+    new = ET.Element(_FMI3_TYPES[kind], {k: element.get(k) for k in _FMI3_VARIABLE_ATTRIBUTES
+                                         if element.get(k) is not None})
+    for attr in _FMI3_TYPE_ATTRIBUTES:
+        if type_element.get(attr) is not None:
+            new.set(attr, type_element.get(attr))
+    tool_annotations = element.find("Annotations")
+    if tool_annotations is not None:  # FMI 3.0: Annotations/Annotation type=... first
+        annotations = ET.SubElement(new, "Annotations")
+        for tool in tool_annotations.iterfind("Tool"):
+            annotation = ET.SubElement(annotations, "Annotation", type=tool.get("name", ""))
+            annotation.extend(list(tool))
+    start = type_element.get("start")
+    if start is not None:
+        if kind == "String":
+            ET.SubElement(new, "Start", value=start)
+        else:
+            new.set("start", start)
+    return new
+
+
+def _define_unit(root: ET.Element, unit: str) -> None:
+    """Add ``unit`` to ``UnitDefinitions`` (kept sorted by name) unless it is there."""
+    units = root.find("UnitDefinitions")
+    if units is None:
+        units = ET.Element("UnitDefinitions")
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+    if any(u.get("name") == unit for u in units):
+        return
+    node = ET.Element("Unit", name=unit)
+    ET.SubElement(node, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+    names = [u.get("name", "") for u in units]
+    units.insert(sum(name < unit for name in names), node)

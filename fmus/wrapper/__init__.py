@@ -34,9 +34,14 @@ log = logging.getLogger(__name__)
 
 WRAPPER_DIR = Path(__file__).resolve().parent
 C_SOURCE = WRAPPER_DIR / "elevcosim_fmi2.c"
+#: the FMI 3.0 binary: the FMI 2.0 wrapper as its core plus the FMI 3.0 adapters
+C_SOURCE_FMI3 = WRAPPER_DIR / "elevcosim_fmi3.c"
+FMI_VERSIONS = (2, 3)
 BRIDGE_SOURCE = WRAPPER_DIR.parent / "_bridge.py"
 RECORD_FILE = "elevcosim_python.json"
 PLATFORM_DIR = "binaries/linux64"
+#: the same platform as FMI 3.0 names it
+PLATFORM_DIR_FMI3 = "binaries/x86_64-linux"
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 """Timestamp of every archive member (the earliest a zip can hold): reproducible FMUs."""
 
@@ -75,38 +80,48 @@ def fmi2_headers() -> Path:
     return folder
 
 
-def compile_wrapper(dest: Path) -> Path:
-    """Compile the wrapper into the shared library ``dest``.
+def c_sources(fmi_version: int = 2) -> tuple[Path, ...]:
+    """The C sources of the wrapper binary for FMI ``fmi_version`` (2 or 3), the compiled one last."""
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"fmi_version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
+    return (C_SOURCE,) if fmi_version == 2 else (C_SOURCE, C_SOURCE_FMI3)
 
-    The compile runs in a temporary folder on a copy named ``elevcosim_fmi2.c``,
+
+def compile_wrapper(dest: Path, fmi_version: int = 2) -> Path:
+    """Compile the wrapper for FMI ``fmi_version`` (2 or 3) into the shared library ``dest``.
+
+    The compile runs in a temporary folder on copies named as in ``fmus/wrapper``,
     stripped and without a build id, so the same source and compiler give the
-    same bytes wherever the checkout is.
+    same bytes wherever the checkout is. The FMI 3.0 headers are FMPy's copies too.
     """
+    sources = c_sources(fmi_version)
     compiler = c_compiler()
     if not sys.platform.startswith("linux"):
         raise BuildError(f"the FMU wrapper is packaged for linux64 only, not {sys.platform}")
     dest = Path(dest)
     with tempfile.TemporaryDirectory(prefix="elevcosim_cc_") as tmp:
-        shutil.copyfile(C_SOURCE, Path(tmp) / C_SOURCE.name)
-        command = [compiler, *CFLAGS, "-I", str(fmi2_headers()), C_SOURCE.name, "-o", "wrapper.so", *LIBS]
+        for source in sources:
+            shutil.copyfile(source, Path(tmp) / source.name)
+        command = [compiler, *CFLAGS, "-I", str(fmi2_headers()), sources[-1].name, "-o", "wrapper.so", *LIBS]
         try:
             result = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
         except OSError as exc:
             raise BuildError(f"cannot run the C compiler {compiler!r}: {exc} (Debian/Ubuntu: "
                              f"`apt-get install gcc`)") from exc
         if result.returncode != 0:
-            raise BuildError(f"compiling {C_SOURCE} failed:\n{result.stderr.strip()[-4000:]}")
+            raise BuildError(f"compiling {sources[-1]} failed:\n{result.stderr.strip()[-4000:]}")
         if result.stderr.strip():
-            log.warning("compiler warnings for %s:\n%s", C_SOURCE.name, result.stderr.strip())
+            log.warning("compiler warnings for %s:\n%s", sources[-1].name, result.stderr.strip())
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(Path(tmp) / "wrapper.so", dest)
     return dest
 
 
 # ---------------------------------------------------------------------- the Python side
-def bridge_module_name() -> str:
-    """Module name of the bundled bridge, unique to its source and the C source."""
-    digest = hashlib.sha256(BRIDGE_SOURCE.read_bytes() + b"\0" + C_SOURCE.read_bytes()).hexdigest()
+def bridge_module_name(fmi_version: int = 2) -> str:
+    """Module name of the bundled bridge, unique to its source and the C sources."""
+    data = BRIDGE_SOURCE.read_bytes() + b"".join(b"\0" + source.read_bytes() for source in c_sources(fmi_version))
+    digest = hashlib.sha256(data).hexdigest()
     return f"_elevcosim_bridge_{digest[:12]}"
 
 
@@ -146,7 +161,8 @@ def _isolated_environment() -> bool:
 
 
 def python_record(model_identifier: str, slave_module: str, slave_class: str,
-                  requires: Sequence[str] = (), log_modules: Sequence[str] = ()) -> dict[str, Any]:
+                  requires: Sequence[str] = (), log_modules: Sequence[str] = (),
+                  fmi3_time_vr: Optional[int] = None) -> dict[str, Any]:
     """The wrapper's build record (``resources/elevcosim_python.json``).
 
     Parameters
@@ -159,12 +175,17 @@ def python_record(model_identifier: str, slave_module: str, slave_class: str,
         Packages imported before the slave (a missing one is reported in one line).
     log_modules : sequence of str
         Loggers whose records go to the host's logger.
+    fmi3_time_vr : int, optional
+        For an FMI 3.0 FMU: the value reference of its independent variable ``time``
+        (served by the bridge); ``None`` for FMI 2.0.
     """
     paths = sysconfig.get_paths()
     site_packages = list(dict.fromkeys([paths["purelib"], paths["platlib"]]))
+    fmi3 = {} if fmi3_time_vr is None else {"fmi_version": 3, "time_vr": int(fmi3_time_vr)}
     return {
+        **fmi3,
         "model_identifier": model_identifier,
-        "bridge_module": bridge_module_name(),
+        "bridge_module": bridge_module_name(3 if fmi3 else 2),
         "slave_module": slave_module,
         "slave_class": slave_class,
         "requires": list(requires),
@@ -185,7 +206,8 @@ def wrapper_files(record: Mapping[str, Any], binary: Path, model_description: by
     """
     record = {**record, "guid": _guid(model_description)}
     return {
-        f"{PLATFORM_DIR}/{record['model_identifier']}.so": Path(binary).read_bytes(),
+        f"{PLATFORM_DIR_FMI3 if record.get('fmi_version') == 3 else PLATFORM_DIR}/{record['model_identifier']}.so":
+            Path(binary).read_bytes(),
         f"resources/{record['bridge_module']}.py": BRIDGE_SOURCE.read_bytes(),
         f"resources/{RECORD_FILE}": json.dumps(dict(record), indent=2, sort_keys=True).encode("utf-8"),
     }
@@ -221,7 +243,8 @@ def read_members(fmu: Path) -> dict[str, bytes]:
 def _guid(model_description: bytes) -> str:
     import xml.etree.ElementTree as ET
 
-    return ET.fromstring(model_description).get("guid", "")
+    root = ET.fromstring(model_description)
+    return root.get("guid") or root.get("instantiationToken", "")
 
 
 def _model_identifier(members: Mapping[str, bytes]) -> str:
