@@ -1,7 +1,8 @@
 """Where the elevator application finds its FMUs and scenarios.
 
 ``builtin:Name`` names one of this project's FMUs (``AeroLoad``,
-``RailExcitation``, ``ElevatorDynamics``); :func:`builtin_fmu` builds it on
+``RailExcitation``, ``ElevatorDynamics``), as FMI 2.0; ``builtin:Name?fmi=3`` the
+FMI 3.0 build of the same FMU; :func:`builtin_fmu` builds it on
 first use (or when its sources changed) into :func:`fmus.build.default_build_dir`
 and says so through :data:`notify`. The generic master reaches this through the
 ``cosim.fmu_schemes`` entry point (``builtin = "elevator_cosim.resolver:builtin_fmu"``);
@@ -26,32 +27,61 @@ notify: Callable[[str], None] = log.info
 _PACKAGE = Path(__file__).resolve().parent
 
 
-def build_dir() -> Path:
-    """The folder ``builtin:`` FMUs are built into and read from."""
+#: ``builtin:`` FMI versions: ``builtin:AeroLoad`` is FMI 2.0, ``builtin:AeroLoad?fmi=3`` FMI 3.0
+FMI_VERSIONS = (2, 3)
+
+
+def build_dir(fmi_version: int = 2) -> Path:
+    """The folder ``builtin:`` FMUs of FMI ``fmi_version`` are built into and read from
+    (the FMI 3.0 ones in the subfolder ``fmi3`` of the FMI 2.0 folder)."""
     from fmus.build import default_build_dir
 
-    return Path(default_build_dir())
+    return Path(default_build_dir(fmi_version))
+
+
+def parse_builtin(spec: str) -> tuple[str, int]:
+    """``"AeroLoad?fmi=3"`` -> ``("AeroLoad", 3)``; ``"AeroLoad"`` -> ``("AeroLoad", 2)``.
+
+    Raises
+    ------
+    ValueError
+        For an option other than ``fmi=2`` / ``fmi=3``.
+    """
+    name, _, query = spec.partition("?")
+    if not query:
+        return name, 2
+    key, _, value = query.partition("=")
+    if key != "fmi" or value not in {str(v) for v in FMI_VERSIONS}:
+        raise ValueError(f"builtin:{spec}: unknown option {query!r} (the one option is fmi=2 or fmi=3, "
+                         f"e.g. builtin:{name}?fmi=3)")
+    return name, int(value)
 
 
 def builtin_fmu(name: str) -> Path:
     """Path of the up-to-date built-in FMU ``name``, building it first if needed.
 
+    ``name`` may end in ``?fmi=3`` for the FMI 3.0 build of the same FMU (``?fmi=2``:
+    the default FMI 2.0 one).
+
     Raises
     ------
     ValueError
-        For a name that is not a built-in FMU.
+        For a name that is not a built-in FMU, or an unknown option.
     """
     from fmus.build import BUILTIN_FMUS, builtin_fmu_path, is_stale
 
+    name, version = parse_builtin(name)
     if name not in BUILTIN_FMUS:
         raise ValueError(f"no built-in FMU {name!r} (built-in: {', '.join(BUILTIN_FMUS)})")
-    folder = build_dir()
+    # FMI 2.0 calls keep their original form (tests replace these functions)
+    folder = build_dir() if version == 2 else build_dir(version)
     target = folder / f"{name}.fmu"
-    if not is_stale(target):
+    if not (is_stale(target) if version == 2 else is_stale(target, fmi_version=version)):
         return target
-    notify(f"building the built-in FMU {name} into {folder} (first use or sources changed; about 10 s)")
+    label = "" if version == 2 else f" (FMI {version}.0)"
+    notify(f"building the built-in FMU {name}{label} into {folder} (first use or sources changed; about 10 s)")
     t0 = time.perf_counter()
-    path = Path(builtin_fmu_path(name, folder))
+    path = Path(builtin_fmu_path(name, folder) if version == 2 else builtin_fmu_path(name, folder, version))
     log.info("built %s in %.1f s", path, time.perf_counter() - t0)
     return path
 
