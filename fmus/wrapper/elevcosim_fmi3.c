@@ -370,8 +370,19 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     return (fmi3Status)fmi2SetFMUstate(CORE(instance), FMUState);
 }
+/* The C fmusim of the Reference FMUs (v0.0.39, FMISaveFMUStateToFile) passes the FMU state
+ * itself, not its address: dereferenced as an fmi3FMUState*, it crashed the host. Our states
+ * are malloc'd (16-byte aligned), so a real fmi3FMUState* never points at 4 bytes equal to
+ * STATE_TAG (its low byte 0x54 is no aligned address): such a call is recognised and the
+ * state freed, as the host meant (fmi3OK; only the NULLing of the host's pointer is not
+ * possible). fmusim ends with exit code 1 on any warning, so none is logged. */
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    return (fmi3Status)fmi2FreeFMUstate(CORE(instance), FMUState);
+    Component *c = (Component *)CORE(instance);
+    if (c != NULL && FMUState != NULL && ((StateBox *)FMUState)->tag == STATE_TAG) {
+        fmi3FMUState state = (fmi3FMUState)FMUState;
+        return (fmi3Status)fmi2FreeFMUstate(c, &state);
+    }
+    return (fmi3Status)fmi2FreeFMUstate(c, FMUState);
 }
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     return (fmi3Status)fmi2SerializedFMUstateSize(CORE(instance), FMUState, size);
