@@ -544,6 +544,33 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
   after one fmi2Error message naming what is missing and how to fix it.
   Environment overrides for C hosts: `ELEVCOSIM_LIBPYTHON`,
   `ELEVCOSIM_PYTHONHOME`, `ELEVCOSIM_SITE_PACKAGES` (see the README).
+
+## FMI 3.0 builds
+
+`elevator-cosim build-fmus --fmi-version 3` (`fmus.build.build_all(fmi_version=3)`;
+scenarios: `fmu = "builtin:AeroLoad?fmi=3"`, built into `build/fmus/fmi3/`) writes
+the same three FMUs as FMI 3.0 co-simulation FMUs. The tables below (FMI 2.0 types)
+hold for them with `Real` = `Float64`, `Integer` = `Int32`; in addition:
+
+- `time` (causality `independent`, unit `s`, the next free value reference): the
+  start time after `fmi3EnterInitializationMode`, `t + h` after `fmi3DoStep(t, h)`;
+  readable with `fmi3GetFloat64`, never settable; kept in FMU states.
+- `instantiationToken` is the FMU's GUID; `ModelStructure` has the same `Output`
+  dependencies and `InitialUnknown`s; the build record is an `Annotation`.
+- `fmi3EnterInitializationMode` does what `fmi2SetupExperiment` +
+  `fmi2EnterInitializationMode` do; the state machine, FMU-state format, argument
+  checks and logging rules are those above (messages name the FMI 3.0 functions).
+  `hasEventMode=false`: after `fmi3ExitInitializationMode` the instance is in Step
+  Mode; `fmi3EnterStepMode`/`fmi3EnterEventMode` are refused (fmi3Error with a
+  message). `fmi3DoStep` sets `eventHandlingNeeded`, `earlyReturn` false,
+  `terminateSimulation` true only after a discarded step, `lastSuccessfulTime` `t + h`
+  (the communication point after a failed step). Variables are scalars: `nValues`
+  must equal `nValueReferences`. The other types (Float32, Int8 ... UInt64, Binary,
+  Clock), Configuration Mode, derivatives and the Model Exchange / Scheduled
+  Execution functions return fmi3Error with a message.
+- The binary is `binaries/x86_64-linux/<name>.so`, compiled from
+  `fmus/wrapper/elevcosim_fmi3.c`, which includes the FMI 2.0 wrapper as its core and
+  exports only `fmi3*` symbols.
 """
 
 

@@ -308,6 +308,9 @@ static void check_state(Instance *in, int steps) {
     CHECK(f->free_state(in->c, &state));
     CHECK(f->free_state(in->c, &copy));
     if (state || copy) fail("fmi3FreeFMUState did not reset the pointer");
+    fmi3FMUState loose = NULL; /* freed as fmusim v0.0.39 frees it: the state, not its address */
+    CHECK(f->get_state(in->c, &loose));
+    CHECK(f->free_state(in->c, (fmi3FMUState *)loose));
     free(first);
     free(again);
 }
