@@ -1,10 +1,12 @@
-"""The FMU wrapper binary: compiling ``elevcosim_fmi2.c`` and fitting it into an FMU.
+"""The FMU wrapper binary: compiling ``elevcosim_fmi2.c`` (FMI 2.0) or ``elevcosim_fmi3.c``
+(FMI 3.0: the FMI 2.0 wrapper as its core plus the FMI 3.0 entry points) and fitting it into an FMU.
 
 Every Python FMU we build gets, instead of pythonfmu's C++ wrapper:
 
 * ``binaries/linux64/<modelIdentifier>.so`` compiled here from
   ``fmus/wrapper/elevcosim_fmi2.c`` with the system C compiler (``$CC``,
-  ``cc`` or ``gcc``); it does not link libpython, so it loads in any host;
+  ``cc`` or ``gcc``); it does not link libpython, so it loads in any host
+  (FMI 3.0: ``binaries/x86_64-linux/``, from ``elevcosim_fmi3.c``, which exports only ``fmi3*``);
 * ``resources/<bridge module>.py``, the Python side (:mod:`fmus._bridge`),
   under a name unique to its source;
 * ``resources/elevcosim_python.json``, where the C side finds the libpython,
