@@ -348,9 +348,9 @@ def test_c_host_runs_the_whole_fmi3_sequence_on_all_fmus(c_host3, unpacked3) -> 
     result = _run_host(c_host3, "run", "20", *(str(unpacked3[n]) for n in BUILTIN_FMUS))
     assert result.returncode == 0, result.stdout + result.stderr
     assert [line.split()[1] for line in result.stdout.splitlines() if line.startswith("OK")] == list(BUILTIN_FMUS)
-    # the only messages are the refusals the host provokes (7 per FMU), none at warning level
+    # the only messages are the refusals the host provokes (8 per FMU), none at warning level
     logged = [line for line in result.stdout.splitlines() if line.startswith("LOG")]
-    assert len(logged) == 7 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
+    assert len(logged) == 8 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
 
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")

@@ -330,6 +330,10 @@ static void refused_calls(Instance *in) {
     REFUSED(f->do_step(in->c, in->n * in->h, in->h, fmi3True, &event, &terminate, &early, &last),
             "fmi3DoStep is not allowed in state Terminated");
     if (strstr(last_message, "fmi2")) fail("an FMI 2.0 name in an FMI 3.0 message: %s", last_message);
+    fmi3Boolean flag = fmi3True; /* no Boolean variables: a Float64 read as Boolean is the model's error */
+    CHECK(f->get_boolean(in->c, f->out, 0, &flag, 0));
+    REFUSED(f->get_boolean(in->c, f->out, 1, &flag, 1), "fmi3GetBoolean");
+    if (!flag) fail("fmi3GetBoolean wrote a value after an error");
 }
 
 static int cmd_run(int steps, int n, char **dirs) {
