@@ -1,7 +1,7 @@
 """Where the elevator application finds its FMUs and scenarios.
 
 ``builtin:Name`` names one of this project's FMUs (``AeroLoad``,
-``RailExcitation``, ``ElevatorDynamics``), as FMI 2.0; ``builtin:Name?fmi=3`` the
+``RailExcitation``, ``ElevatorDynamics``), as FMI 2.0; ``builtin:Name_fmi3`` the
 FMI 3.0 build of the same FMU; :func:`builtin_fmu` builds it on
 first use (or when its sources changed) into :func:`fmus.build.default_build_dir`
 and says so through :data:`notify`. The generic master reaches this through the
@@ -12,6 +12,7 @@ and says so through :data:`notify`. The generic master reaches this through the
 from __future__ import annotations
 
 import logging
+import re
 import time
 from pathlib import Path
 from typing import Callable
@@ -27,7 +28,7 @@ notify: Callable[[str], None] = log.info
 _PACKAGE = Path(__file__).resolve().parent
 
 
-#: ``builtin:`` FMI versions: ``builtin:AeroLoad`` is FMI 2.0, ``builtin:AeroLoad?fmi=3`` FMI 3.0
+#: ``builtin:`` FMI versions: ``builtin:AeroLoad`` is FMI 2.0, ``builtin:AeroLoad_fmi3`` FMI 3.0
 FMI_VERSIONS = (2, 3)
 
 
@@ -40,33 +41,27 @@ def build_dir(fmi_version: int = 2) -> Path:
 
 
 def parse_builtin(spec: str) -> tuple[str, int]:
-    """``"AeroLoad?fmi=3"`` -> ``("AeroLoad", 3)``; ``"AeroLoad"`` -> ``("AeroLoad", 2)``.
+    """``"AeroLoad_fmi3"`` -> ``("AeroLoad", 3)``; ``"AeroLoad"`` (or ``"AeroLoad_fmi2"``) -> ``("AeroLoad", 2)``.
 
-    Raises
-    ------
-    ValueError
-        For an option other than ``fmi=2`` / ``fmi=3``.
+    The version is a name suffix, not an option: the master's scenario check takes
+    only identifiers after ``builtin:``.
     """
-    name, _, query = spec.partition("?")
-    if not query:
-        return name, 2
-    key, _, value = query.partition("=")
-    if key != "fmi" or value not in {str(v) for v in FMI_VERSIONS}:
-        raise ValueError(f"builtin:{spec}: unknown option {query!r} (the one option is fmi=2 or fmi=3, "
-                         f"e.g. builtin:{name}?fmi=3)")
-    return name, int(value)
+    match = re.fullmatch(r"(.+)_fmi([0-9]+)", spec)
+    if match is None or int(match.group(2)) not in FMI_VERSIONS:
+        return spec, 2  # an unknown name (or suffix) is refused by builtin_fmu, naming the built-in ones
+    return match.group(1), int(match.group(2))
 
 
 def builtin_fmu(name: str) -> Path:
     """Path of the up-to-date built-in FMU ``name``, building it first if needed.
 
-    ``name`` may end in ``?fmi=3`` for the FMI 3.0 build of the same FMU (``?fmi=2``:
+    ``name`` may end in ``_fmi3`` for the FMI 3.0 build of the same FMU (``_fmi2``:
     the default FMI 2.0 one).
 
     Raises
     ------
     ValueError
-        For a name that is not a built-in FMU, or an unknown option.
+        For a name that is not a built-in FMU.
     """
     from fmus.build import BUILTIN_FMUS, builtin_fmu_path, is_stale
 

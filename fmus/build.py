@@ -548,7 +548,7 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
 ## FMI 3.0 builds
 
 `elevator-cosim build-fmus --fmi-version 3` (`fmus.build.build_all(fmi_version=3)`;
-scenarios: `fmu = "builtin:AeroLoad?fmi=3"`, built into `build/fmus/fmi3/`) writes
+scenarios: `fmu = "builtin:AeroLoad_fmi3"`, built into `build/fmus/fmi3/`) writes
 the same three FMUs as FMI 3.0 co-simulation FMUs. The tables below (FMI 2.0 types)
 hold for them with `Real` = `Float64`, `Integer` = `Int32`; in addition:
 
