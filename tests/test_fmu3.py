@@ -312,3 +312,24 @@ def test_builtin_option_selects_the_fmi_version(monkeypatch, tmp_path) -> None:
                         lambda name, folder, version=2: built.append((name, version)) or folder / name)
     resolver.builtin_fmu("RailExcitation_fmi3")
     assert built == [("RailExcitation", 3)]
+
+
+def test_master_paper_scenario_on_fmi3_fmus_equals_fmi2(fmus2, fmus3, tmp_path, monkeypatch, capsys) -> None:
+    """Deliverable 3 through our master: scenarios/paper_timevarying.toml with
+    ``builtin:*_fmi3`` components gives the FMI 2.0 scenario's results.csv bit for bit."""
+    import pandas as pd
+
+    from elevator_cosim import cli, resolver
+
+    folders = {2: next(iter(fmus2.values())).parent, 3: next(iter(fmus3.values())).parent}
+    monkeypatch.setattr(resolver, "build_dir", lambda version=2: folders[version])
+    text = PAPER.read_text(encoding="utf-8")
+    for name in BUILTIN_FMUS:
+        text = text.replace(f'"builtin:{name}"', f'"builtin:{name}_fmi3"')
+    assert text.count("_fmi3") == 3
+    (tmp_path / "paper3.toml").write_text(text, encoding="utf-8")
+    assert cli.main(["run", str(tmp_path / "paper3.toml"), "-o", str(tmp_path / "r3")]) == 0
+    assert cli.main(["run", str(PAPER), "-o", str(tmp_path / "r2")]) == 0
+    r3, r2 = (pd.read_csv(tmp_path / r / "results.csv") for r in ("r3", "r2"))
+    assert list(r3.columns) == list(r2.columns) and len(r2) == 22001
+    assert np.array_equal(r3.to_numpy(), r2.to_numpy())
