@@ -672,7 +672,7 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: is a file, not a folder")
     sys.stderr.write(f"elevator-cosim: building the FMI {version}.0 FMUs into {out}\n")
-    result = build_all(out, fmi_version=version)
+    result = build_all(out) if version == 2 else build_all(out, fmi_version=version)
     print(f"FMUs in {out}")
     for path in (result.values() if isinstance(result, dict) else (result or [])):
         print(f"  {path}")
