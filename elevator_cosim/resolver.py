@@ -1,7 +1,8 @@
 """Where the elevator application finds its FMUs and scenarios.
 
 ``builtin:Name`` names one of this project's FMUs (``AeroLoad``,
-``RailExcitation``, ``ElevatorDynamics``); :func:`builtin_fmu` builds it on
+``RailExcitation``, ``ElevatorDynamics``), as FMI 2.0; ``builtin:Name_fmi3`` the
+FMI 3.0 build of the same FMU; :func:`builtin_fmu` builds it on
 first use (or when its sources changed) into :func:`fmus.build.default_build_dir`
 and says so through :data:`notify`. The generic master reaches this through the
 ``cosim.fmu_schemes`` entry point (``builtin = "elevator_cosim.resolver:builtin_fmu"``);
@@ -11,6 +12,7 @@ and says so through :data:`notify`. The generic master reaches this through the
 from __future__ import annotations
 
 import logging
+import re
 import time
 from pathlib import Path
 from typing import Callable
@@ -26,15 +28,35 @@ notify: Callable[[str], None] = log.info
 _PACKAGE = Path(__file__).resolve().parent
 
 
-def build_dir() -> Path:
-    """The folder ``builtin:`` FMUs are built into and read from."""
+#: ``builtin:`` FMI versions: ``builtin:AeroLoad`` is FMI 2.0, ``builtin:AeroLoad_fmi3`` FMI 3.0
+FMI_VERSIONS = (2, 3)
+
+
+def build_dir(fmi_version: int = 2) -> Path:
+    """The folder ``builtin:`` FMUs of FMI ``fmi_version`` are built into and read from
+    (the FMI 3.0 ones in the subfolder ``fmi3`` of the FMI 2.0 folder)."""
     from fmus.build import default_build_dir
 
-    return Path(default_build_dir())
+    return Path(default_build_dir(fmi_version))
+
+
+def parse_builtin(spec: str) -> tuple[str, int]:
+    """``"AeroLoad_fmi3"`` -> ``("AeroLoad", 3)``; ``"AeroLoad"`` (or ``"AeroLoad_fmi2"``) -> ``("AeroLoad", 2)``.
+
+    The version is a name suffix, not an option: the master's scenario check takes
+    only identifiers after ``builtin:``.
+    """
+    match = re.fullmatch(r"(.+)_fmi([0-9]+)", spec)
+    if match is None or int(match.group(2)) not in FMI_VERSIONS:
+        return spec, 2  # an unknown name (or suffix) is refused by builtin_fmu, naming the built-in ones
+    return match.group(1), int(match.group(2))
 
 
 def builtin_fmu(name: str) -> Path:
     """Path of the up-to-date built-in FMU ``name``, building it first if needed.
+
+    ``name`` may end in ``_fmi3`` for the FMI 3.0 build of the same FMU (``_fmi2``:
+    the default FMI 2.0 one).
 
     Raises
     ------
@@ -43,15 +65,18 @@ def builtin_fmu(name: str) -> Path:
     """
     from fmus.build import BUILTIN_FMUS, builtin_fmu_path, is_stale
 
+    name, version = parse_builtin(name)
     if name not in BUILTIN_FMUS:
         raise ValueError(f"no built-in FMU {name!r} (built-in: {', '.join(BUILTIN_FMUS)})")
-    folder = build_dir()
+    # FMI 2.0 calls keep their original form (tests replace these functions)
+    folder = build_dir() if version == 2 else build_dir(version)
     target = folder / f"{name}.fmu"
-    if not is_stale(target):
+    if not (is_stale(target) if version == 2 else is_stale(target, fmi_version=version)):
         return target
-    notify(f"building the built-in FMU {name} into {folder} (first use or sources changed; about 10 s)")
+    label = "" if version == 2 else f" (FMI {version}.0)"
+    notify(f"building the built-in FMU {name}{label} into {folder} (first use or sources changed; about 10 s)")
     t0 = time.perf_counter()
-    path = Path(builtin_fmu_path(name, folder))
+    path = Path(builtin_fmu_path(name, folder) if version == 2 else builtin_fmu_path(name, folder, version))
     log.info("built %s in %.1f s", path, time.perf_counter() - t0)
     return path
 
