@@ -22,6 +22,17 @@ Transport
     set/step/get of one step cost one request. A reader whose values are not
     fresh (a write or step came after its last read) asks the server.
 
+Steps without a sleep (x86-64, more than one CPU; ``ELEVCOSIM_ISOLATED_SPIN=0`` turns it off)
+    A step request is ``t``, ``h`` and a sequence number in a shared control
+    block (:class:`_Control`); the server, which waits for its next request
+    spinning for up to :data:`SPIN_SECONDS` before it sleeps on the pipe, sees it
+    at once, and the master spins for the reply the same way. Waking a sleeping
+    process costs more than the whole step here (~10 µs each way), so this saves
+    two wake-ups per step. Every reply still goes down the pipe as well (the
+    master reads the ones it did not wait for in batches), so a master that stops
+    spinning, an error reply or a crashed server take the ordinary pipe path;
+    a wake-up header (``_WAKE``) on the request pipe rouses a sleeping server.
+
 The compiled step kernel cannot call into another process; a system with an
 isolated component steps in the Python loop (``kernel_reason`` says why).
 """
@@ -34,9 +45,11 @@ import logging
 import mmap
 import os
 import pickle
+import platform
 import signal
 import struct
 import sys
+import time
 from types import TracebackType
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -48,11 +61,50 @@ from .errors import FMUError
 
 log = logging.getLogger(__name__)
 
-_HEADER = struct.Struct("<Bddi")  # operation, t, h, payload bytes
+_HEADER = struct.Struct("<Bddiq")  # operation, t, h, payload bytes, request number
 _REPLY = struct.Struct("<Bi")  # 0 ok / 1 raised, payload bytes
-_STEP, _READ, _CALL, _BIND_READ, _BIND_WRITE, _CLOSE = range(6)
+_STEP, _READ, _CALL, _BIND_READ, _BIND_WRITE, _CLOSE, _WAKE = range(7)
 _OK, _RAISED = 0, 1
 _OK_REPLY = _REPLY.pack(_OK, 0)
+_WAKE_HEADER = _HEADER.pack(_WAKE, 0.0, 0.0, 0, 0)
+#: how long either side spins for the other before it sleeps on its pipe [s]
+SPIN_SECONDS = 200e-6
+_STALE_BATCH = 1024  # replies of spun steps read from the pipe at once (a pipe holds ~13 000)
+
+
+def spin_enabled() -> bool:
+    """Whether steps spin (x86-64's ordered stores make the control block safe without fences)."""
+    if os.environ.get("ELEVCOSIM_ISOLATED_SPIN", "1").strip().lower() in ("0", "false", "no", "off"):
+        return False
+    return platform.machine().lower() in ("x86_64", "amd64") and (os.cpu_count() or 1) > 1
+
+
+class _Control(ctypes.Structure):
+    """The shared control block of one isolated FMU."""
+
+    _fields_ = [
+        ("request", ctypes.c_int64),   # number of the latest request (the master writes it last)
+        ("reply", ctypes.c_int64),     # number of the latest answered request (the server writes it last)
+        ("op", ctypes.c_int32),        # the latest request's operation
+        ("status", ctypes.c_int32),    # the latest reply's status
+        ("sleeping", ctypes.c_int32),  # the server sleeps on the pipe: wake it with _WAKE
+        ("_pad", ctypes.c_int32),
+        ("t", ctypes.c_double),
+        ("h", ctypes.c_double),
+    ]
+
+
+def _spin_until(control: _Control, field: str, value: int, seconds: float) -> bool:
+    """Spin until ``control.<field> >= value`` or ``seconds`` have passed; whether it did."""
+    get = getattr
+    deadline = time.perf_counter() + seconds
+    while True:
+        for _ in range(64):
+            if get(control, field) >= value:
+                return True
+        if time.perf_counter() > deadline:
+            return get(control, field) >= value
+        os.sched_yield()
 _MAX_BINDINGS = 1024
 #: why the compiled kernel does not step a system with an isolated component
 KERNEL_REASON = "runs in a separate process (process = \"separate\")"
@@ -88,6 +140,11 @@ class IsolatedSlave:
         self._used = 0
         self._n_bound = 0
         self._to_server = self._from_server = -1
+        self._spin = spin_enabled()
+        self._control_map = mmap.mmap(-1, ctypes.sizeof(_Control))
+        self._control = _Control.from_buffer(self._control_map)
+        self._seq = 0  # number of the latest request
+        self._stale = 0  # replies of spun steps still in the pipe
 
     # -- lifecycle ------------------------------------------------------------------------
 
@@ -161,9 +218,9 @@ class IsolatedSlave:
 
     def stepper(self) -> Callable[[float, float], None]:
         """``step(t, h)``: pending writes, ``doStep`` and every bound read, in one request."""
-        write, read, pack = os.write, os.read, _HEADER.pack
         box = _blackbox.active()
         mark = None if box is None else _blackbox.marked(lambda t, h: None, self, "fmi2DoStep", timed=True)
+        send = self._send_step_spinning if self._spin else self._send_step
 
         def step(t: float, h: float) -> None:
             if mark is not None:
@@ -171,9 +228,8 @@ class IsolatedSlave:
             if self._dead is not None:
                 raise FMUError(self._dead, instance=self.name, function="doStep", time=t)
             try:
-                write(self._to_server, pack(_STEP, t, h, 0))
-                reply = read(self._from_server, _REPLY.size)
-            except OSError:
+                reply = send(t, h)
+            except (OSError, EOFError):  # EOFError: a crashed server, seen while reading stale replies
                 raise self._crashed("doStep", t) from None
             if reply != _OK_REPLY:
                 self._reply(reply, "doStep", t)
@@ -182,6 +238,39 @@ class IsolatedSlave:
             self.time = t + h
 
         return step
+
+    def _send_step(self, t: float, h: float) -> bytes:
+        """A step through the pipe; the first bytes of its reply."""
+        self._seq += 1
+        self._read_stale()
+        os.write(self._to_server, _HEADER.pack(_STEP, t, h, 0, self._seq))
+        return os.read(self._from_server, _REPLY.size)
+
+    def _send_step_spinning(self, t: float, h: float) -> bytes:
+        """A step through the control block (see the module docstring); the first bytes of its reply."""
+        c = self._control
+        self._seq = seq = self._seq + 1
+        c.t, c.h, c.op = t, h, _STEP
+        c.request = seq
+        if c.sleeping:
+            os.write(self._to_server, _WAKE_HEADER)
+        if not _spin_until(c, "reply", seq, SPIN_SECONDS):
+            os.write(self._to_server, _WAKE_HEADER)  # it may have gone to sleep as we looked
+            self._read_stale()
+            return os.read(self._from_server, _REPLY.size)
+        if c.status != _OK:
+            self._read_stale()
+            return os.read(self._from_server, _REPLY.size)
+        self._stale += 1
+        if self._stale >= _STALE_BATCH:
+            self._read_stale()
+        return _OK_REPLY
+
+    def _read_stale(self) -> None:
+        """Read the replies of spun steps from the pipe, so the next one read is this request's."""
+        if self._stale:
+            _read_exactly(self._from_server, self._stale * _REPLY.size)
+            self._stale = 0
 
     def do_step(self, t: float, h: float, no_set_prior: bool = True) -> None:
         self._call("do_step", t, h, no_set_prior)
@@ -254,10 +343,14 @@ class IsolatedSlave:
             raise FMUError(self._dead, instance=self.name, function=function, time=self.time)
         _blackbox.mark(self.name, "fmi2" + function[:1].upper() + function[1:], t if op == _STEP else self.time)
         data = b"" if payload is None else pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+        self._seq = seq = self._seq + 1
         try:
-            os.write(self._to_server, _HEADER.pack(op, t, h, len(data)) + data)
+            self._read_stale()
+            os.write(self._to_server, _HEADER.pack(op, t, h, len(data), seq) + data)
+            self._control.op = op  # after the pipe: a spinning server that sees the number reads it there
+            self._control.request = seq
             reply = os.read(self._from_server, _REPLY.size)
-        except OSError:
+        except (OSError, EOFError):
             raise self._crashed(function, self.time) from None
         return self._reply(reply, function, self.time)
 
@@ -391,6 +484,23 @@ class _Server:
         self.slave.free_state(self.states.pop(token))
 
 
+def _next_request(requests: int, control: _Control | None = None,
+                  done: int = 0) -> tuple[int, float, float, Any, int]:  # pragma: no cover - server process
+    """The next request read from the pipe (wake-ups skipped), or, woken by one, a step that
+    the control block holds: ``(op, t, h, payload, number)``; ``_WAKE`` when woken for nothing."""
+    while True:
+        if control is not None and control.request > done and control.op == _STEP:
+            return _STEP, control.t, control.h, None, control.request
+        head = _read_exactly(requests, _HEADER.size)
+        op, t, h, size, seq = _HEADER.unpack(head)
+        if op != _WAKE:
+            payload = pickle.loads(_read_exactly(requests, size)) if size else None
+            return op, t, h, payload, seq
+        if control is None:
+            continue
+        return _WAKE, 0.0, 0.0, None, 0
+
+
 def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma: no cover - server process
     code = 0
     try:
@@ -405,12 +515,21 @@ def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma
         _blackbox.activate(owner._box)
         owner._box.register([owner.name])
         server = _Server(owner)
+        control, done = owner._control, 0
         while True:
-            head = os.read(requests, _HEADER.size)
-            if len(head) < _HEADER.size:
-                head += _read_exactly(requests, _HEADER.size - len(head))
-            op, t, h, size = _HEADER.unpack(head)
-            payload = pickle.loads(_read_exactly(requests, size)) if size else None
+            if owner._spin and _spin_until(control, "request", done + 1, SPIN_SECONDS):
+                seq = control.request
+                if control.op == _STEP:  # in the control block
+                    op, t, h, payload = _STEP, control.t, control.h, None
+                else:  # in the pipe, written before the number
+                    op, t, h, payload, seq = _next_request(requests)
+            else:
+                control.sleeping = 1
+                op, t, h, payload, seq = _next_request(requests, control, done)
+                control.sleeping = 0
+            if op == _WAKE:
+                continue
+            done = seq
             if op == _CLOSE:
                 server.slave.close()
                 os.write(replies, _REPLY.pack(_OK, 0))
@@ -422,6 +541,8 @@ def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma
                 exc.results = None
                 body, status = pickle.dumps(exc), _RAISED
             os.write(replies, _REPLY.pack(status, len(body)) + body)
+            control.status = status
+            control.reply = seq
     except EOFError:  # the master went away: close the FMU as well as we can
         code = 0
     except BaseException:  # noqa: BLE001
