@@ -28,9 +28,10 @@ Steps without a sleep (x86-64, more than one CPU; ``ELEVCOSIM_ISOLATED_SPIN=0`` 
     spinning for up to :data:`SPIN_SECONDS` before it sleeps on the pipe, sees it
     at once, and the master spins for the reply the same way. Waking a sleeping
     process costs more than the whole step here (~10 µs each way), so this saves
-    two wake-ups per step. Every reply still goes down the pipe as well (the
-    master reads the ones it did not wait for in batches), so a master that stops
-    spinning, an error reply or a crashed server take the ordinary pipe path;
+    two wake-ups per step. A step's reply goes down the pipe too when it is an
+    error or the master has stopped spinning (``waiting``; the master then sleeps
+    in ``select`` for at most a millisecond at a time, so a flag seen late costs a
+    millisecond, never a hang); a crashed server shows as the pipe's end of file;
     a wake-up header (``_WAKE``) on the request pipe rouses a sleeping server.
 
 The compiled step kernel cannot call into another process; a system with an
@@ -46,6 +47,7 @@ import mmap
 import os
 import pickle
 import platform
+import select
 import signal
 import struct
 import sys
@@ -88,7 +90,8 @@ class _Control(ctypes.Structure):
         ("op", ctypes.c_int32),        # the latest request's operation
         ("status", ctypes.c_int32),    # the latest reply's status
         ("sleeping", ctypes.c_int32),  # the server sleeps on the pipe: wake it with _WAKE
-        ("_pad", ctypes.c_int32),
+        ("waiting", ctypes.c_int32),   # the master sleeps on the pipe: the server writes the reply there
+        ("piped", ctypes.c_int64),     # number of the latest reply also written down the pipe
         ("t", ctypes.c_double),
         ("h", ctypes.c_double),
     ]
@@ -97,6 +100,8 @@ class _Control(ctypes.Structure):
 def _spin_until(control: _Control, field: str, value: int, seconds: float) -> bool:
     """Spin until ``control.<field> >= value`` or ``seconds`` have passed; whether it did."""
     get = getattr
+    if seconds <= 0.0:
+        return get(control, field) >= value
     deadline = time.perf_counter() + seconds
     while True:
         for _ in range(64):
@@ -257,14 +262,28 @@ class IsolatedSlave:
         if not _spin_until(c, "reply", seq, SPIN_SECONDS):
             os.write(self._to_server, _WAKE_HEADER)  # it may have gone to sleep as we looked
             self._read_stale()
-            return os.read(self._from_server, _REPLY.size)
-        if c.status != _OK:
-            self._read_stale()
-            return os.read(self._from_server, _REPLY.size)
-        self._stale += 1
-        if self._stale >= _STALE_BATCH:
-            self._read_stale()
+            if not self._sleep_for_reply(seq):
+                return os.read(self._from_server, _REPLY.size)
+        if c.piped == seq:  # an error, or the server saw us waiting: the reply is in the pipe
+            if c.status != _OK:
+                self._read_stale()
+                return os.read(self._from_server, _REPLY.size)
+            self._stale += 1
+            if self._stale >= _STALE_BATCH:
+                self._read_stale()
         return _OK_REPLY
+
+    def _sleep_for_reply(self, seq: int) -> bool:
+        """Sleep until reply ``seq`` is in the control block (True) or the pipe has bytes (False)."""
+        c, fd = self._control, self._from_server
+        c.waiting = 1
+        try:
+            while c.reply < seq:
+                if select.select([fd], [], [], 1e-3)[0]:
+                    return c.reply >= seq and c.piped != seq
+            return True
+        finally:
+            c.waiting = 0
 
     def _read_stale(self) -> None:
         """Read the replies of spun steps from the pipe, so the next one read is this request's."""
@@ -540,7 +559,9 @@ def _serve(owner: IsolatedSlave, requests: int, replies: int) -> None:  # pragma
             except Exception as exc:  # noqa: BLE001 -- raised again in the master
                 exc.results = None
                 body, status = pickle.dumps(exc), _RAISED
-            os.write(replies, _REPLY.pack(status, len(body)) + body)
+            if op != _STEP or status != _OK or control.waiting or not owner._spin:
+                os.write(replies, _REPLY.pack(status, len(body)) + body)
+                control.piped = seq
             control.status = status
             control.reply = seq
     except EOFError:  # the master went away: close the FMU as well as we can

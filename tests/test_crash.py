@@ -327,8 +327,31 @@ def test_crash_of_an_isolated_fmu_is_an_ordinary_failed_run(tmp_path, capsys, bu
     assert m["master_loop"] == {"step_kernel": False, "reason": 'cfd runs in a separate process (process = "separate")'}
 
 
+def transport(monkeypatch, how: str) -> None:
+    """An isolated FMU's step transport: spinning (the default), always sleeping (every reply
+    after a wake-up: the fallback paths), or the plain pipe."""
+    import cosim.isolated
+
+    if how == "sleep":
+        monkeypatch.setattr(cosim.isolated, "SPIN_SECONDS", 0.0)
+    elif how == "pipe":
+        monkeypatch.setenv("ELEVCOSIM_ISOLATED_SPIN", "0")
+
+
 @pytest.mark.slow
-def test_isolated_fmu_gives_the_same_bits(tmp_path, capsys, builtin_fmus, cfd_fmu):
+@pytest.mark.parametrize("how", ["spin", "sleep", "pipe"])
+def test_a_crash_is_found_on_every_step_transport(tmp_path, capsys, builtin_fmus, cfd_fmu, monkeypatch, how):
+    transport(monkeypatch, how)
+    code, _, err = cli(capsys, "run", str(isolated(tmp_path, cfd_fmu)), "-o", str(tmp_path / "out"),
+                       "--no-plot", "--no-progress")
+    assert code == 1 and "crashed (SIGSEGV)" in err and "t=0.3" in err, err
+    assert len(pd.read_csv(tmp_path / "out" / "results.csv")) == 301
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["spin", "sleep", "pipe"])
+def test_isolated_fmu_gives_the_same_bits(tmp_path, capsys, builtin_fmus, cfd_fmu, monkeypatch, how):
+    transport(monkeypatch, how)
     same, separate = tmp_path / "same", tmp_path / "separate"
     assert cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, at=-1.0)), "-o", str(same), "--no-plot")[0] == 0
     code, _, err = cli(capsys, "run", str(isolated(tmp_path, cfd_fmu, at=-1.0)), "-o", str(separate), "--no-plot")
