@@ -13,6 +13,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "host_util.h"
 
 #define MAX_VARS 256
 
@@ -84,43 +85,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 
 static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
-static void fail(const char *fmt, ...) {
-    va_list args;
-    va_start(args, fmt);
-    printf("FAIL ");
-    vprintf(fmt, args);
-    printf("\n");
-    va_end(args);
-    exit(1);
-}
-
 #define CHECK(call) do { fmi2Status s_ = (call); if (s_ > fmi2Warning) fail("%s -> %d", #call, (int)s_); } while (0)
-
-static char *slurp(const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) fail("cannot open %s", path);
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    char *buf = malloc((size_t)n + 1);
-    if (fread(buf, 1, (size_t)n, f) != (size_t)n) fail("cannot read %s", path);
-    buf[n] = '\0';
-    fclose(f);
-    return buf;
-}
-
-static int attribute(const char *start, const char *end, const char *name, char *out, size_t size) {
-    char pattern[64];
-    snprintf(pattern, sizeof pattern, " %s=\"", name);
-    const char *p = strstr(start, pattern);
-    if (!p || p > end) return 0;
-    p += strlen(pattern);
-    const char *q = strchr(p, '"');
-    size_t n = (size_t)(q - p) < size - 1 ? (size_t)(q - p) : size - 1;
-    memcpy(out, p, n);
-    out[n] = '\0';
-    return 1;
-}
 
 /* file:///percent/encoded/path/resources (RFC 3986: unreserved and '/' stay) */
 static void file_uri(const char *dir, char *out, size_t size) {

@@ -21,6 +21,7 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "host_util.h"
 
 #define MAX_VARS 256
 
@@ -75,16 +76,6 @@ static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3Stri
     printf("LOG %d %s: %s\n", (int)status, category ? category : "", message);
 }
 
-static void fail(const char *fmt, ...) {
-    va_list args;
-    va_start(args, fmt);
-    printf("FAIL ");
-    vprintf(fmt, args);
-    printf("\n");
-    va_end(args);
-    exit(1);
-}
-
 #define CHECK(call) do { fmi3Status s_ = (call); if (s_ > fmi3Warning) fail("%s -> %d", #call, (int)s_); } while (0)
 /* a call that must be refused with fmi3Error and one error message containing `text` */
 #define REFUSED(call, text) do {                                                                  \
@@ -95,32 +86,9 @@ static void fail(const char *fmt, ...) {
             fail("%s: expected one error message with \"%s\", got \"%s\"", #call, text, last_message); \
     } while (0)
 
-static char *slurp(const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) fail("cannot open %s", path);
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    char *buf = malloc((size_t)n + 1);
-    if (fread(buf, 1, (size_t)n, f) != (size_t)n) fail("cannot read %s", path);
-    buf[n] = '\0';
-    fclose(f);
-    return buf;
-}
-
 /* attribute `name` of the start tag beginning at `tag` */
-static int attribute(const char *tag, const char *name, char *out, size_t size) {
-    const char *end = strchr(tag, '>');
-    char pattern[64];
-    snprintf(pattern, sizeof pattern, " %s=\"", name);
-    const char *p = strstr(tag, pattern);
-    if (!p || !end || p > end) return 0;
-    p += strlen(pattern);
-    const char *q = strchr(p, '"');
-    size_t n = (size_t)(q - p) < size - 1 ? (size_t)(q - p) : size - 1;
-    memcpy(out, p, n);
-    out[n] = '\0';
-    return 1;
+static int tag_attribute(const char *tag, const char *name, char *out, size_t size) {
+    return attribute(tag, strchr(tag, '>'), name, out, size);
 }
 
 static void *symbol(Fmu *f, const char *name) {
@@ -135,8 +103,8 @@ static void variables(Fmu *f, const char *xml, const char *type) {
     snprintf(open, sizeof open, "<%s ", type);
     for (const char *v = strstr(xml, open); v; v = strstr(v + 1, open)) {
         char vr[32], causality[32] = "local";
-        if (!attribute(v, "valueReference", vr, sizeof vr)) continue;
-        attribute(v, "causality", causality, sizeof causality);
+        if (!tag_attribute(v, "valueReference", vr, sizeof vr)) continue;
+        tag_attribute(v, "causality", causality, sizeof causality);
         fmi3ValueReference r = (fmi3ValueReference)atol(vr);
         if (strcmp(type, "Float64") == 0) {
             if (strcmp(causality, "independent") == 0) f->time_vr = r;
@@ -158,12 +126,12 @@ static void load(Fmu *f, const char *dir) {
     snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
     char *xml = slurp(path);
     const char *root = strstr(xml, "<fmiModelDescription");
-    if (!root || !attribute(root, "instantiationToken", f->token, sizeof f->token)) fail("no instantiationToken");
+    if (!root || !tag_attribute(root, "instantiationToken", f->token, sizeof f->token)) fail("no instantiationToken");
     char version[16];
-    if (!attribute(root, "fmiVersion", version, sizeof version) || strcmp(version, "3.0") != 0)
+    if (!tag_attribute(root, "fmiVersion", version, sizeof version) || strcmp(version, "3.0") != 0)
         fail("not an FMI 3.0 modelDescription");
     const char *cs = strstr(xml, "<CoSimulation");
-    if (!cs || !attribute(cs, "modelIdentifier", f->id, sizeof f->id)) fail("no modelIdentifier");
+    if (!cs || !tag_attribute(cs, "modelIdentifier", f->id, sizeof f->id)) fail("no modelIdentifier");
     variables(f, xml, "Float64");
     variables(f, xml, "Int32");
     variables(f, xml, "Boolean");
