@@ -333,3 +333,57 @@ def test_master_paper_scenario_on_fmi3_fmus_equals_fmi2(fmus2, fmus3, tmp_path, 
     r3, r2 = (pd.read_csv(tmp_path / r / "results.csv") for r in ("r3", "r2"))
     assert list(r3.columns) == list(r2.columns) and len(r2) == 22001
     assert np.array_equal(r3.to_numpy(), r2.to_numpy())
+
+
+# ---------------------------------------------------------------------- a C host (no Python in it)
+@pytest.fixture(scope="module")
+def c_host3(c_fmu_builder, tmp_path_factory) -> Path:
+    """tests/c_fmu/fmi3_host.c compiled with FMPy's FMI 3.0 headers."""
+    from fmus.wrapper import find_libpython
+
+    if find_libpython() is None:
+        pytest.skip("this Python has no shared libpython: a C host cannot start it")
+    return c_fmu_builder.build_c_host("fmi3_host", tmp_path_factory.mktemp("c_host3") / "fmi3_host")
+
+
+@pytest.fixture(scope="module")
+def unpacked3(fmus3, tmp_path_factory) -> dict[str, Path]:
+    """The FMI 3.0 FMUs unpacked below a folder whose name has a space, ``#``, ``%`` and ``ü``."""
+    import zipfile
+
+    base = tmp_path_factory.mktemp("unpacked3") / "we#ird %20 dïr"
+    for name, path in fmus3.items():
+        with zipfile.ZipFile(path) as archive:
+            archive.extractall(base / name)
+    return {name: base / name for name in fmus3}
+
+
+def _run_host(host: Path, *args: str, prefix: tuple[str, ...] = (), env: dict | None = None):
+    import os
+    import subprocess
+
+    return subprocess.run([*prefix, str(host), *args], capture_output=True, text=True, timeout=900,
+                          env={**os.environ, **(env or {})})
+
+
+def test_c_host_runs_the_whole_fmi3_sequence_on_all_fmus(c_host3, unpacked3) -> None:
+    result = _run_host(c_host3, "run", "20", *(str(unpacked3[n]) for n in BUILTIN_FMUS))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert [line.split()[1] for line in result.stdout.splitlines() if line.startswith("OK")] == list(BUILTIN_FMUS)
+    # the only messages are the refusals the host provokes (8 per FMU), none at warning level
+    logged = [line for line in result.stdout.splitlines() if line.startswith("LOG")]
+    assert len(logged) == 8 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
+def test_c_host_fmi3_under_valgrind(c_host3, unpacked3, tmp_path) -> None:
+    log = tmp_path / "valgrind.log"
+    result = _run_host(c_host3, "run", "3", str(unpacked3["AeroLoad"]), env={"PYTHONMALLOC": "malloc"},
+                       prefix=("valgrind", "--error-limit=no", f"--log-file={log}"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "OK AeroLoad" in result.stdout
+    text = log.read_text(errors="replace")
+    assert "ERROR SUMMARY" in text
+    # as tests/test_c_host.py: glibc's ld.so over-reads rpath strings while numpy loads (not ours)
+    blocks = re.split(r"\n==\d+== \n", text)
+    assert [b for b in blocks if re.search(r"Invalid (read|write|free)", b) and "dl-load.c" not in b] == []

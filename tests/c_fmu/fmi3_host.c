@@ -1,6 +1,6 @@
 /*
  * A minimal FMI 3.0 co-simulation host in C, as a C tool would load our FMI 3.0 FMUs
- * (tests/test_fmu3_c_host.py compiles and runs it). No Python anywhere in it.
+ * (tests/test_fmu3.py compiles and runs it). No Python anywhere in it.
  *
  *   fmi3_host run STEPS DIR...   every FMU (unpacked in DIR) in this one process, two
  *                                instances each, the whole FMI 3.0 CS sequence (instantiate,
