@@ -357,6 +357,11 @@ def deferred_interrupts() -> Iterator[threading.Event]:
 _ACTIVE_FLAG: StopFlag | None = None
 
 
+def active_stop_flag() -> StopFlag | None:
+    """The flag of the outermost :func:`deferred_interrupts` now active in this process, if any."""
+    return _ACTIVE_FLAG
+
+
 class Execution:
     """Runs one :class:`~cosim.system.ResolvedSystem`.
 
@@ -826,5 +831,5 @@ class Execution:
                 raise Interrupted(alg.time(n), stop.signum)
 
 
-__all__ = ["EventManipulator", "Execution", "Interrupted", "StopFlag", "TimeBudget", "TimeLimitExceeded",
+__all__ = ["EventManipulator", "Execution", "Interrupted", "StopFlag", "TimeBudget", "TimeLimitExceeded", "active_stop_flag",
            "deferred_interrupts", "grid_steps", "interrupt_signal", "wiring_of"]

@@ -156,7 +156,7 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None) -> T:
     output_r, output_w = os.pipe()
     sys.stdout.flush()
     sys.stderr.flush()
-    flag = _execution._ACTIVE_FLAG
+    flag = _execution.active_stop_flag()
     already = flag is not None and flag.is_set()  # the child's copy of the flag says so too
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child's coverage is not collected

@@ -122,7 +122,7 @@ def test_a_signal_deferred_between_fork_and_forwarding_still_reaches_the_child(m
 
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline:
-            if execution._ACTIVE_FLAG.is_set():
+            if execution.active_stop_flag().is_set():
                 return "stopped"
             time.sleep(0.01)
         return "never told"
