@@ -426,7 +426,6 @@ class Execution:
         self.kernel_used = False
         self.kernel_reason: str | None = None
         self.terminated_early = False  # an FMU's terminateSimulation ended the run before experiment.stop
-        self._can_terminate: list[tuple[str, Any]] | None = None
         self._kernel: _kernel.StepKernel | None = None
         self.feeder: Feeder | None = None
         self._opened: float | None = None
@@ -761,6 +760,7 @@ class Execution:
         stopped = stop.is_set
         # observers that write files push their rows out as often as the kernel's blocks end
         flushers = [obs.flush for obs in self.observers if callable(getattr(obs, "flush", None))]
+        terminable = self._terminable()
         for n in range(n_steps):
             if n == next_feed:
                 feeder.apply(n)
@@ -775,7 +775,7 @@ class Execution:
             if m % stride == 0:
                 for flush in flushers:
                     flush()
-            if self._termination_requested(m):
+            if terminable and self._termination_requested(m, terminable):
                 return
             if progress is not None and (m % stride == 0 or m == n_steps):
                 progress(m, n_steps)
@@ -785,14 +785,15 @@ class Execution:
             if stopped() and m < n_steps:
                 raise Interrupted(alg.time(m), stop.signum)
 
-    def _termination_requested(self, m: int) -> bool:
-        """Whether an FMU asked to end the run in the step that ended at step ``m`` (FMI 3.0
-        ``terminateSimulation``, :mod:`cosim.slave3`): the run then ends there, normally."""
-        if self._can_terminate is None:  # once per run: FMI 2.0 slaves never ask
-            self._can_terminate = [(name, sim) for name, sim in self.slaves.items() if hasattr(sim, "stop_requested")]
-        if not self._can_terminate:
-            return False
-        asking = [name for name, sim in self._can_terminate if sim.stop_requested]
+    def _terminable(self) -> list[tuple[str, Any]]:
+        """The slaves that can ask to end the run (FMI 3.0 ``terminateSimulation``,
+        :mod:`cosim.slave3`); FMI 2.0 slaves never do, so their runs check nothing per step."""
+        return [(name, sim) for name, sim in self.slaves.items() if hasattr(sim, "stop_requested")]
+
+    def _termination_requested(self, m: int, terminable: list[tuple[str, Any]]) -> bool:
+        """Whether one of ``terminable`` asked to end the run in the step that ended at step
+        ``m``: the run then ends there, normally."""
+        asking = [name for name, sim in terminable if sim.stop_requested]
         if asking and m < self.n_steps:
             log.warning("%s requested the end of the simulation (terminateSimulation); the run ends at t=%g s",
                         ", ".join(asking), self.algorithm.time(m))
@@ -809,6 +810,7 @@ class Execution:
         events = EventManipulator(self.system.events, alg, self.slaves)
         feeder = self.feeder
         budget = self._budget()
+        terminable = self._terminable()
         n = 0
         while n < n_steps:
             if feeder is not None:
@@ -823,7 +825,7 @@ class Execution:
             n = alg.step_block(kernel, n, end, emit)
             if progress is not None and (n % stride == 0 or n == n_steps):
                 progress(n, n_steps)
-            if self._termination_requested(n):
+            if terminable and self._termination_requested(n, terminable):
                 return
             if budget is not None and n >= budget.next_check and n < n_steps:
                 budget.check(n, alg.time(n))
