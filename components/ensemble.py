@@ -22,10 +22,15 @@ per-run convergence masks), a chunk of seeds at a time, with the same streamed
 excitation and statistics. Its runs see the same excitation as the other modes'
 runs of the same seed (each seed's rail is deterministic).
 
-:func:`run_ensemble_sets` runs batches whose runs differ in parameters too (a list of
-configurations sharing the grid and the speed profile): each row carries its own transition
-matrices, loads and quasi-static ``k_c(t)``, and a step is one BLAS product per row (a stacked
-``matmul``), the single run's own operation, so every run is bit-identical to its single run.
+:func:`run_ensemble_sets` runs sets whose runs differ in parameters too (a list of
+configurations sharing the grid and the speed profile): set by set, each as a batch of its
+seeds, so every run steps with its set's own transition matrices, loads and quasi-static
+``k_c(t)``.
+
+Small batches (fewer than :data:`components.transition.COMPILED_MAX_ROWS` rows) step in the
+compiled loop of :mod:`components.transition_kernel`, which gives a run the same bits whatever
+the batch (a parameter set of the sensitivity study, a single ``run_monolithic``); larger
+ones take one BLAS product per step for the whole batch, faster per run from ~64 rows.
 
 Each run equals its single run ``run_monolithic(replace(config, stiffness_mode=m,
 rail=config.rail.with_seed(s)))`` to round-off (the batch changes only the order
@@ -47,7 +52,7 @@ from components.dynamics import OUTPUT_NAMES, ElevatorDynamics, stiffness_mode_n
 from components.metrics import RUNNING_STATISTICS, RunningStatistics
 from components.model import N_CAR, N_DOF, N_ROLLER
 from components.monolithic import MonolithicConfig, contact_stiffness, time_grid
-from components.transition import N_INPUT, N_STATE, TransitionStack, integrate, integrate_stack, single_threaded_blas
+from components.transition import N_INPUT, N_STATE, integrate, single_threaded_blas
 
 log = logging.getLogger(__name__)
 
@@ -61,10 +66,6 @@ _EXCITATION_BLOCK = 2048
 #: runs per batch of the nonlinear mode: its step cost per run flattens out (-8 % at 512) while the
 #: chunk's rail caches and excitation block (~0.6 MB per run) grow
 MAX_NONLINEAR_ROWS = 256
-#: parameter sets per batch of :func:`run_ensemble_sets`: each holds its ride's loads and
-#: stiffness factors (~3 MB for the 22 s ride), so this bounds a batch's memory (~100 MB); 32 sets
-#: ran 1.8x faster per set than 16 (the per-step NumPy calls spread over more rows)
-MAX_SETS = 32
 
 
 @dataclass(frozen=True)
@@ -359,13 +360,11 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
                       nonlinear_exact: bool = True) -> EnsembleResult:
     """Every (parameter set, seed, stiffness mode), batched although the sets differ in parameters.
 
-    A batch's rows carry their own transition matrices (:class:`~components.transition.TransitionStack`),
-    aero loads and quasi-static stiffness, and step with the operations of their single run,
-    so run ``(i, s, m)`` equals ``run_monolithic(replace(configs[i], stiffness_mode=m,
-    rail=configs[i].rail.with_seed(s)))`` (bit for bit in our tests; ≤ 1e-12 promised). Runs of
-    one set and seed are paired across modes (one excitation). Memory is bounded by the batch
-    (at most :data:`MAX_SETS` sets and :data:`MAX_ROWS` rows) unless ``record``. The nonlinear
-    mode runs set by set through the seed-batched Newton of :func:`run_ensemble`.
+    Each set runs as :func:`run_ensemble` runs one configuration (its seeds batched, paired
+    across modes), so run ``(i, s, m)`` equals ``run_monolithic(replace(configs[i],
+    stiffness_mode=m, rail=configs[i].rail.with_seed(s)))`` bit for bit while the set's batch
+    steps in the compiled loop (fewer than :data:`~components.transition.COMPILED_MAX_ROWS`
+    rows) and to round-off beyond. Memory is that of one set's batch unless ``record``.
 
     Parameters
     ----------
@@ -403,22 +402,11 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
     stats = {m: np.zeros((n_runs, len(index), len(statistics))) for m in modes}
     series = np.zeros((len(modes), n_runs, len(t), len(index))) if record else None
     by_mode = None if series is None else {m: series[i] for i, m in enumerate(modes)}
-    linear = [m for m in modes if m != "nonlinear"]
     S = len(seeds)
-    with single_threaded_blas():
-        if linear:
-            per_chunk = max(1, min(MAX_SETS, MAX_ROWS // (S * len(linear))))
-            for i0 in range(0, len(configs), per_chunk):
-                i1 = min(i0 + per_chunk, len(configs))
-                _run_sets_linear(configs[i0:i1], t, z, v, seeds, linear, index, statistics,
-                                 {m: stats[m][i0 * S:i1 * S] for m in linear},
-                                 None if by_mode is None else {m: by_mode[m][i0 * S:i1 * S] for m in linear},
-                                 advance)
-        if "nonlinear" in modes:
-            for i, config in enumerate(configs):
-                _run_nonlinear(config, t, seeds, index, statistics, stats["nonlinear"][i * S:(i + 1) * S],
-                               None if by_mode is None else by_mode["nonlinear"][i * S:(i + 1) * S],
-                               advance, nonlinear_exact)
+    for i, config in enumerate(configs):
+        rows = slice(i * S, (i + 1) * S)
+        _run_modes(config, t, seeds, modes, index, statistics, {m: stats[m][rows] for m in modes},
+                   None if by_mode is None else {m: by_mode[m][rows] for m in modes}, advance, nonlinear_exact)
     frame = _stats_frame(list(range(n_runs)), modes, signals, statistics, stats)
     frame.insert(0, "set", np.repeat(np.arange(len(configs)), S * len(modes)))
     frame["seed"] = np.tile(np.repeat(seeds, len(modes)), len(configs))
@@ -438,86 +426,3 @@ def _shared_grid(configs: list[MonolithicConfig]) -> tuple[np.ndarray, np.ndarra
             if not (np.array_equal(zi, z) and np.array_equal(vi, v)):
                 raise ValueError(f"configs[{i}]: speed profile differs from configs[0]'s")
     return t, z, v
-
-
-@dataclass
-class _SetModel:
-    """One parameter set's dynamics, loads and (quasi-static) stiffness over the ride."""
-
-    dyn: dict[str, ElevatorDynamics]
-    loads: np.ndarray                # (N+1, 5)
-    k: dict[str, np.ndarray]         # mode -> (N+1, 12), or (1, 12) for the fixed mode
-    c: np.ndarray | None             # quasi-static stiffness factors (N+1, 12)
-    sweeps: int
-
-    @classmethod
-    def build(cls, config: MonolithicConfig, t: np.ndarray, v: np.ndarray, modes: list[str],
-              keep_k: bool) -> "_SetModel":
-        """``keep_k``: keep the quasi-static ``k_c(t)`` (for contact outputs; else only its factors)."""
-        loads = config.aero.loads(t, v)
-        dyn = {m: ElevatorDynamics(config.params, config.dt, m, config.beta, config.gamma, variant=config.variant)
-               for m in modes}
-        tr = dyn[modes[0]].transition
-        k = {m: tr.k_ref[None, :] if m == "fixed" else contact_stiffness(dyn[m], loads) for m in modes}
-        c, sweeps = None, 0
-        if "quasi_static" in modes:
-            c = tr.stiffness_factor(k["quasi_static"])
-            sweeps = tr.sweeps(c[np.argmax(np.einsum("ij,ij->i", c, c))])  # as integrate() does
-            if not keep_k:
-                k["quasi_static"] = k["quasi_static"][:1]  # the initial state needs step 0's
-        return cls(dyn, loads, k, c, sweeps)
-
-
-def _run_sets_linear(configs: list[MonolithicConfig], t: np.ndarray, z: np.ndarray, v: np.ndarray,
-                     seeds: list[int], modes: list[str], index: list[int], statistics: Sequence[str],
-                     stats: dict[str, np.ndarray], series: dict | None, advance: Callable[[int], None]) -> None:
-    """One batch of parameter sets, every seed, the linear modes (rows mode-major, quasi-static last)."""
-    order = sorted(modes, key=lambda m: m == "quasi_static")
-    sets = [_SetModel.build(config, t, v, modes, _needs_contacts(index)) for config in configs]
-    S = len(seeds)
-    R = len(sets) * S                                   # runs of the batch, set-major
-    run_set = np.repeat(np.arange(len(sets)), S)
-    row_set = np.tile(run_set, len(order))              # rows: order[0] runs..., order[1] runs...
-    trs = [sets[i].dyn[order[0]].transition for i in row_set]
-    stack = TransitionStack(trs)
-    loads = np.stack([s.loads for s in sets])           # (sets, N+1, 5)
-    qs = "quasi_static" in order
-    c_all = np.stack([s.c for s in sets]) if qs else None
-    sweeps = np.array([s.sweeps for s in sets])[run_set] if qs else None
-    exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for config in configs for s in seeds],
-                           t, z, len(order))
-    e0 = exc(0, 1)[0]
-    X0 = np.concatenate([np.stack([trs[j].initial_state(loads[row_set[j], 0], e0[j], sets[row_set[j]].k[m][0])
-                                   for j in range(i * R, (i + 1) * R)]) for i, m in enumerate(order)])
-    acc = {m: RunningStatistics((R, len(index))) for m in order}
-
-    contacts = _needs_contacts(index)
-
-    def sink(n0: int, Xb: np.ndarray, eb: np.ndarray) -> None:
-        for i, m in enumerate(order):
-            rows = slice(i * R, (i + 1) * R)
-            if contacts:  # contact outputs depend on each set's preload, facing and k_c: run by run
-                kb = [s.k[m][0 if m == "fixed" else slice(n0, n0 + len(Xb))] for s in sets]
-                values = np.stack([signal_values(sets[r].dyn[m], index, Xb[:, i * R + j], eb[:, i * R + j], kb[r])
-                                   for j, r in enumerate(run_set)], axis=1)
-            else:                 # car outputs are parts of the state
-                values = signal_values(sets[0].dyn[m], index, Xb[:, rows], eb[:, rows], np.empty(0))
-            acc[m].update(values)
-            if series is not None:
-                series[m][:, n0:n0 + len(Xb)] = np.swapaxes(values, 0, 1)
-        if n0 > 0:
-            advance(len(Xb) * len(order) * R)
-
-    rows_total = len(order) * R
-    block = max(8, min(1024, _BUF_FLOATS // (rows_total * (N_STATE + N_INPUT + N_ROLLER * N_ROLLER))))
-    integrate_stack(stack, X0, lambda n0, n1: np.swapaxes(loads[row_set, n0:n1], 0, 1), exc, len(t) - 1,
-                    (lambda n0, n1: np.swapaxes(c_all[run_set, n0:n1], 0, 1)) if qs else None,
-                    slice((len(order) - 1) * R, None) if qs else slice(0, 0), sweeps, sink=sink, block=block)
-    for m in order:
-        res = acc[m].result(tuple(statistics))
-        stats[m][:] = np.stack([res[st] for st in statistics], axis=-1)
-
-
-def _needs_contacts(index: list[int]) -> bool:
-    """Whether outputs ``index`` include contact forces (they depend on each set's preload and facing)."""
-    return any(j >= 2 * N_CAR for j in index)

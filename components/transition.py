@@ -22,7 +22,9 @@ roller-diagonal part is solved exactly and the coupling by a few fixed-point
 sweeps whose number follows from the contraction factor (to round-off).
 
 :func:`integrate` steps a batch of runs (states ``(B, 51)``): the monolithic
-runner (``B = 1``) and the ensemble runner share it; :class:`components.dynamics.ElevatorDynamics`
+runner (``B = 1``) and the ensemble runners share it, in the compiled loop of
+:mod:`components.transition_kernel` for small batches (a run's bits do not depend on its
+batch) and in NumPy for large ones; :class:`components.dynamics.ElevatorDynamics`
 (the FMU's path) steps the same matrices for one run on one buffer (``T0d`` with its
 rows swapped).
 """
@@ -34,6 +36,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from components import transition_kernel
 from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
 from components.newmark import NewmarkCoefficients
 
@@ -43,6 +46,10 @@ N_INPUT = 5 + N_ROLLER
 #: ~1e-14 of it: the transition form's own round-off against the monolithic run)
 _SWEEP_TOL = 1e-12
 _MAX_SWEEPS = 60
+#: batches from this many rows step in NumPy: one BLAS product per step for the whole batch
+#: beats the compiled per-row loop from ~64 rows (0.53 against 0.81 us per run-step at 128 rows,
+#: 1.10 against 0.90 at 32; benchmarks/bench_physics.py)
+COMPILED_MAX_ROWS = 64
 #: rho**2 up to which s = 1, 2, ... sweeps reach _SWEEP_TOL (rho**(s + 1) <= _SWEEP_TOL)
 _SWEEP_RHO2 = tuple(_SWEEP_TOL ** (2.0 / (s + 1)) for s in range(1, _MAX_SWEEPS))
 
@@ -196,7 +203,7 @@ def single_threaded_blas() -> Iterator[None]:
 def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
               excitation: Callable[[int, int], np.ndarray], c: np.ndarray | None = None,
               c_rows: slice = slice(None), sink: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
-              block: int = 2048) -> np.ndarray:
+              block: int = 2048, compiled: bool | None = None) -> np.ndarray:
     """Step a batch of runs through the grid, in blocks of steps.
 
     Parameters
@@ -218,6 +225,11 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
         ``n0 .. n0+nb-1`` (step 0 first, in its own call).
     block : int
         Steps per block (bounds the memory: ``block * B * 68`` floats).
+    compiled : bool, optional
+        Step in the compiled loop of :mod:`components.transition_kernel` or in NumPy (one
+        matrix product per step for the whole batch). Default: compiled for batches of fewer
+        than :data:`COMPILED_MAX_ROWS` rows when numba is available. Both give the same states
+        to round-off; the compiled one gives each run the same bits whatever its batch.
 
     Returns
     -------
@@ -230,6 +242,10 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     X = np.array(X0, dtype=float)
     if sink is not None:
         sink(0, X[None], excitation(0, 1))
+    if compiled is None:
+        compiled = transition_kernel.AVAILABLE and B < COMPILED_MAX_ROWS
+    if compiled:
+        return _integrate_compiled(tr, X, aero, excitation, c, c_rows, sweeps, sink, block)
     buf = np.empty((block + 1, B, N_STATE + N_INPUT))
     T0t, T0d_t, Yt = tr.T0t, tr.T0d_t, tr.Yt
     for n0 in range(1, n_total + 1, block):
@@ -259,115 +275,23 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     return X
 
 
-class TransitionStack:
-    """Transition matrices of a batch whose runs differ in parameters: one set per row.
-
-    The per-row products are stacked ``matmul`` calls, one BLAS product per run, so a
-    row steps with the very operations of its single run (:func:`integrate` with ``B = 1``).
-
-    Parameters
-    ----------
-    transitions : sequence of NewmarkTransition
-        One per row of the batch (rows may share an object).
-
-    Attributes
-    ----------
-    T0t : ndarray (B, 68, 51)
-        Transposed ``T0`` of each row.
-    T0d_t, Yt, H_off : ndarray (B, 68, 63), (B, 12, 51), (B, 12, 12)
-        The quasi-static correction's matrices of each row.
-    """
-
-    def __init__(self, transitions: list[NewmarkTransition]) -> None:
-        if not transitions:
-            raise ValueError("transitions: expected at least one row")
-        self.T0t = np.stack([tr.T0t for tr in transitions])
-        self.T0d_t = np.stack([tr.T0d_t for tr in transitions])
-        self.Yt = np.stack([tr.Yt for tr in transitions])
-        self.H_off = np.stack([tr.H_off for tr in transitions])
-
-    def __len__(self) -> int:
-        return len(self.T0t)
-
-    def correction_matrices_t(self, c: np.ndarray, sweeps: np.ndarray) -> np.ndarray:
-        """:func:`stacked_corrections_t` of every row (``c`` (nb, B, 12), ``sweeps`` (B,))."""
-        return stacked_corrections_t(self.H_off, c, sweeps)
-
-
-def stacked_corrections_t(H_off: np.ndarray, c: np.ndarray, sweeps: np.ndarray) -> np.ndarray:
-    """Transposed :meth:`NewmarkTransition.correction_matrices` (nb, B, 12, 12) of rows with their own ``H_off``.
-
-    ``H_off`` (B, 12, 12); ``c`` (nb, B, 12): stiffness factors; ``sweeps`` (B,): each row's
-    sweep count (a row stops sweeping at its own count, as its single run does).
-    """
-    cd = c[..., :, None] * np.eye(N_ROLLER)
-    W = cd
-    sweeps = np.asarray(sweeps)
-    for s in range(1, int(sweeps.max(initial=0)) + 1):
-        new = cd - c[..., :, None] * (H_off @ W)
-        W = np.where((sweeps >= s)[:, None, None], new, W)
-    return np.swapaxes(W, -1, -2).copy()
-
-
-def integrate_stack(stack: TransitionStack, X0: np.ndarray, aero: Callable[[int, int], np.ndarray],
-                    excitation: Callable[[int, int], np.ndarray], n_total: int,
-                    c: Callable[[int, int], np.ndarray] | None = None, c_rows: slice = slice(0, 0),
-                    sweeps: np.ndarray | None = None,
-                    sink: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
-                    block: int = 256) -> np.ndarray:
-    """:func:`integrate` for a batch whose rows have their own matrices, loads and stiffness.
-
-    Parameters
-    ----------
-    stack : TransitionStack
-        The rows' matrices.
-    X0 : ndarray (B, 51)
-        States at step 0.
-    aero, excitation : callable
-        ``aero(n0, n1) -> ndarray (n1 - n0, B, 5)``, ``excitation(n0, n1) -> (n1 - n0, B, 12)``:
-        each row's inputs of steps ``n0 .. n1-1``.
-    n_total : int
-        Steps after step 0.
-    c : callable, optional
-        ``c(n0, n1) -> ndarray (n1 - n0, len(c_rows), 12)``: the stiffness factors of the rows
-        ``c_rows`` (the quasi-static ones, the last rows); the rows before them step at their ``k_ref``.
-    sweeps : ndarray (len(c_rows),), optional
-        Each ``c_rows`` row's sweep count (:meth:`NewmarkTransition.sweeps` of its largest factor).
-    sink : callable, optional
-        As in :func:`integrate`.
-    block : int
-        Steps per block (memory ``block * B * (68 + 144)`` floats).
-
-    Returns
-    -------
-    ndarray (B, 51)
-        States at step N.
-    """
-    B = X0.shape[0]
-    q0 = c_rows.indices(B)[0] if c is not None else B
-    fixed, quasi = slice(0, q0), slice(q0, B)
-    X = np.array(X0, dtype=float)
-    if sink is not None:
-        sink(0, X[None], excitation(0, 1))
-    buf = np.empty((block + 1, B, N_STATE + N_INPUT))
-    T0t, T0d_t, Yt, H_off = stack.T0t[fixed], stack.T0d_t[quasi], stack.Yt[quasi], stack.H_off[quasi]
+def _integrate_compiled(tr: NewmarkTransition, X: np.ndarray, aero: np.ndarray,
+                        excitation: Callable[[int, int], np.ndarray], c: np.ndarray | None, c_rows: slice,
+                        sweeps: int, sink: Callable[[int, np.ndarray, np.ndarray], None] | None,
+                        block: int) -> np.ndarray:
+    """:func:`integrate`'s loop in :func:`components.transition_kernel.step_block` (``X`` (B, 51) after step 0)."""
+    n_total, B = aero.shape[0] - 1, X.shape[0]
+    n_fixed = B if c is None else c_rows.indices(B)[0]
+    if c is not None and c_rows.indices(B)[1] != B:
+        raise ValueError("c_rows: the quasi-static rows must be the last rows of the batch")
+    no_c = np.zeros((1, N_ROLLER))
+    out = np.empty((min(block, n_total), B, N_STATE))
     for n0 in range(1, n_total + 1, block):
         n1 = min(n0 + block, n_total + 1)
-        nb = n1 - n0
-        e = excitation(n0, n1)
-        buf[:nb, :, N_STATE:N_STATE + 5] = aero(n0, n1)
-        buf[:nb, :, N_STATE + 5:] = e
-        buf[0, :, :N_STATE] = X
-        Wt = stacked_corrections_t(H_off, c(n0, n1), sweeps) if q0 < B else None
-        for i in range(nb):
-            if q0 > 0:
-                buf[i + 1, fixed, :N_STATE] = np.matmul(buf[i, fixed, None, :], T0t)[:, 0]
-            if Wt is not None:
-                Xd = np.matmul(buf[i, quasi, None, :], T0d_t)
-                Xq = Xd[:, :, :N_STATE]
-                Xq += np.matmul(np.matmul(Xd[:, :, N_STATE:], Wt[i]), Yt)
-                buf[i + 1, quasi, :N_STATE] = Xq[:, 0]
-        X = buf[nb, :, :N_STATE].copy()
+        e = np.ascontiguousarray(excitation(n0, n1), dtype=float)
+        cb = no_c if c is None else np.ascontiguousarray(c[n0:n1])
+        transition_kernel.step_block(tr.T0d_t, tr.Yt, tr.H_off_t, X, np.ascontiguousarray(aero[n0:n1]), e, cb,
+                                     n_fixed, sweeps, out[:n1 - n0])
         if sink is not None:
-            sink(n0, buf[1:nb + 1, :, :N_STATE], e)
+            sink(n0, out[:n1 - n0], e)
     return X

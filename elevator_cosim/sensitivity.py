@@ -62,6 +62,10 @@ DEFAULT_RANGES: dict[str, tuple[float, float, str]] = {
     "dyn.nu_r": (0.45, 0.499, "rubber and polyurethane tyres are nearly incompressible"),
     "aero.C_hx": (0.6, 2.4, "the paper's Table 2 is lost: a factor 2 either side of 1.2 (calibrated 1.157)"),
 }
+#: samples per task of the monolithic runner: a set costs ~50 ms, so a task takes a second or
+#: two (progress and ``--resume`` lose little, Dask's few ms per task do not count) and holds
+#: its sets' recorded responses (~1.4 MB per set of the 22 s ride)
+SETS_PER_CHUNK = 32
 #: columns of a sample row's per-case metrics and paired changes
 CHANGE = "change_pct"
 #: the study's outputs (Sobol indices are computed for each): the peaks of each case and their % changes
@@ -283,12 +287,10 @@ def chunks(plan: SensitivityPlan, todo: Sequence[int], monolithic: bool, size: i
 
 
 def chunk_size(plan: SensitivityPlan, monolithic: bool, workers: int) -> int:
-    """Samples per chunk: a full batch (:data:`components.ensemble.MAX_SETS`), fewer so every worker gets work."""
-    from components.ensemble import MAX_SETS
-
+    """Samples per chunk: :data:`SETS_PER_CHUNK`, fewer so every worker gets work."""
     if not monolithic:
         return 1
-    return max(1, min(MAX_SETS, math.ceil(len(plan.samples) / max(1, 2 * workers))))
+    return max(1, min(SETS_PER_CHUNK, math.ceil(len(plan.samples) / max(1, 2 * workers))))
 
 
 def open_store(plan: SensitivityPlan, out: Path, resume: bool) -> RunStore:

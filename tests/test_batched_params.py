@@ -39,7 +39,7 @@ def test_each_run_equals_its_single_run(modes):
         rec = res.series[modes.index(row["stiffness_mode"]), run]
         for j, name in enumerate(RESPONSE_NAMES + ("f_c3", "k_c3")):
             x = single[name].to_numpy()
-            np.testing.assert_allclose(rec[:, j], x, rtol=1e-12, atol=1e-12 * np.abs(x).max())
+            np.testing.assert_array_equal(rec[:, j], x)  # the compiled loop: a run's bits whatever its batch
             want = signal_statistics(x, STATS)
             for st in STATS:
                 assert row[f"{name}.{st}"] == pytest.approx(float(want[st]), rel=1e-12)

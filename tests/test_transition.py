@@ -14,7 +14,10 @@ from components.contact import HertzLineContact
 from components.model import N_ROLLER, ElevatorModel, ModelVariant
 from components.newmark import NewmarkCoefficients, NewmarkStepper
 from components.params import DEFAULT_PARAMS
+from components import transition_kernel
 from components.transition import N_STATE, NewmarkTransition, integrate
+
+needs_numba = pytest.mark.skipif(not transition_kernel.AVAILABLE, reason="numba is not installed")
 
 N_STEPS = 2000
 DT = 1e-3
@@ -50,7 +53,8 @@ def stepper_run(model: ElevatorModel, coeffs: NewmarkCoefficients, aero, e, k, v
     return np.array(states)
 
 
-def transition_run(model: ElevatorModel, coeffs: NewmarkCoefficients, k_ref, aero, e, k) -> np.ndarray:
+def transition_run(model: ElevatorModel, coeffs: NewmarkCoefficients, k_ref, aero, e, k,
+                   compiled: bool = False) -> np.ndarray:
     """States (2, N+1, 51) of :func:`integrate`: row 0 at ``k_ref``, row 1 at the varying ``k``."""
     tr = NewmarkTransition(model, coeffs, k_ref)
     X0 = np.stack([tr.initial_state(aero[0], e[0], k_ref), tr.initial_state(aero[0], e[0], k[0])])
@@ -60,7 +64,7 @@ def transition_run(model: ElevatorModel, coeffs: NewmarkCoefficients, k_ref, aer
         states[n0:n0 + len(X)] = X
 
     integrate(tr, X0, aero, lambda n0, n1: np.repeat(e[n0:n1, None, :], 2, axis=1),
-              c=tr.stiffness_factor(k), c_rows=slice(1, 2), sink=sink, block=700)
+              c=tr.stiffness_factor(k), c_rows=slice(1, 2), sink=sink, block=700, compiled=compiled)
     return np.swapaxes(states, 0, 1)
 
 
@@ -74,11 +78,12 @@ def relative_error(got: np.ndarray, ref: np.ndarray) -> float:
     (ModelVariant("printed", "printed"), 0.25, 0.5),     # printed excitation gains, unsymmetric K and C
     (ModelVariant(), 0.3025, 0.6),                       # damped Newmark: beta and gamma enter every row
 ], ids=["average-acceleration", "printed-variant", "damped-newmark"])
-def test_transition_steps_equal_the_plain_newmark_stepper(variant, beta, gamma):
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=needs_numba)], ids=["numpy", "compiled"])
+def test_transition_steps_equal_the_plain_newmark_stepper(variant, beta, gamma, compiled):
     model = ElevatorModel(DEFAULT_PARAMS, variant)
     coeffs = NewmarkCoefficients(DT, beta, gamma)
     k_ref, aero, e, k = random_inputs(seed=7)
-    fixed, varying = transition_run(model, coeffs, k_ref, aero, e, k)
+    fixed, varying = transition_run(model, coeffs, k_ref, aero, e, k, compiled)
     assert relative_error(fixed, stepper_run(model, coeffs, aero, e, k_ref, varying=False)) < RTOL
     ref = stepper_run(model, coeffs, aero, e, k)
     assert relative_error(varying, ref) < RTOL

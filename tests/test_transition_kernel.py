@@ -1,0 +1,85 @@
+"""The compiled transition loop (components.transition_kernel) against the NumPy one, and its batch invariance.
+
+:func:`components.transition.integrate` steps small batches in the compiled loop and large
+ones in NumPy; both must give the same states (to round-off), and the compiled loop must give
+a run the same bits whatever batch it is stepped in: that is what makes every run of
+:func:`components.ensemble.run_ensemble_sets` equal to its single ``run_monolithic``.
+"""
+
+import numpy as np
+import pytest
+
+from components import transition_kernel
+from components.model import ElevatorModel, ModelVariant
+from components.newmark import NewmarkCoefficients
+from components.params import DEFAULT_PARAMS
+from components.transition import COMPILED_MAX_ROWS, N_STATE, NewmarkTransition, integrate
+from tests.test_transition import random_inputs
+
+pytestmark = pytest.mark.skipif(not transition_kernel.AVAILABLE, reason="numba is not installed")
+
+N_ROWS = 5
+
+
+def batch_run(tr: NewmarkTransition, aero, e, k, n_fixed: int, compiled: bool, block: int = 300) -> np.ndarray:
+    """States (N+1, B, 51) of :func:`integrate` with rows ``n_fixed..`` quasi-static; ``e`` (N+1, B, 12)."""
+    B = e.shape[1]
+    X0 = np.concatenate([tr.initial_state(aero[0], e[0, :n_fixed], tr.k_ref),
+                         tr.initial_state(aero[0], e[0, n_fixed:], k[0])])
+    states = np.empty((len(aero), B, N_STATE))
+
+    def sink(n0, X, _e):
+        states[n0:n0 + len(X)] = X
+
+    last = integrate(tr, X0, aero, lambda n0, n1: e[n0:n1], c=tr.stiffness_factor(k) if n_fixed < B else None,
+                     c_rows=slice(n_fixed, B), sink=sink, block=block, compiled=compiled)
+    np.testing.assert_array_equal(last, states[-1])
+    return states
+
+
+@pytest.fixture(scope="module", params=[ModelVariant(), ModelVariant("printed", "printed")], ids=["derived", "printed"])
+def case(request):
+    k_ref, aero, e1, k = random_inputs(seed=11)
+    tr = NewmarkTransition(ElevatorModel(DEFAULT_PARAMS, request.param), NewmarkCoefficients(1e-3), k_ref)
+    rng = np.random.default_rng(3)
+    e = e1[:, None, :] * rng.uniform(0.5, 1.5, (1, N_ROWS, 1))  # every row its own excitation
+    return tr, aero, e, k
+
+
+def test_compiled_equals_numpy_to_round_off(case):
+    tr, aero, e, k = case
+    got = batch_run(tr, aero, e, k, n_fixed=2, compiled=True)
+    ref = batch_run(tr, aero, e, k, n_fixed=2, compiled=False)
+    scale = np.max(np.abs(ref), axis=0)
+    assert np.max(np.abs(got - ref) / scale) < 1e-12
+    # the quasi-static rows really are corrected: far from the same excitation at k_ref
+    at_ref = batch_run(tr, aero, e, k, n_fixed=N_ROWS, compiled=True)
+    assert np.max(np.abs(got[:, 2:] - at_ref[:, 2:]) / scale[2:]) > 1e-3
+
+
+def test_a_run_has_the_same_bits_in_any_batch_and_block(case):
+    tr, aero, e, k = case
+    batch = batch_run(tr, aero, e, k, n_fixed=2, compiled=True)
+    for row in (0, 1, 3, 4):
+        fixed = row < 2
+        alone = batch_run(tr, aero, e[:, row:row + 1], k, n_fixed=1 if fixed else 0, compiled=True, block=977)
+        np.testing.assert_array_equal(alone[:, 0], batch[:, row])
+
+
+def test_integrate_chooses_the_compiled_loop_for_small_batches(monkeypatch, case):
+    tr, aero, e, k = case
+    calls = []
+    real = transition_kernel.step_block
+    monkeypatch.setattr(transition_kernel, "step_block", lambda *a: calls.append(a[3].shape[0]) or real(*a))
+    batch_run(tr, aero[:50], e[:50], k[:50], n_fixed=2, compiled=None)
+    wide = np.repeat(e[:50], -(-COMPILED_MAX_ROWS // N_ROWS), axis=1)
+    batch_run(tr, aero[:50], wide, k[:50], n_fixed=2, compiled=None)
+    assert calls and set(calls) == {N_ROWS}
+
+
+def test_quasi_static_rows_must_be_the_last(case):
+    tr, aero, e, k = case
+    X0 = np.zeros((N_ROWS, N_STATE))
+    with pytest.raises(ValueError, match="c_rows"):
+        integrate(tr, X0, aero[:10], lambda n0, n1: e[n0:n1], c=tr.stiffness_factor(k[:10]), c_rows=slice(1, 2),
+                  compiled=True)
