@@ -31,12 +31,12 @@ rows swapped).
 
 from __future__ import annotations
 
+import importlib.util
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
 import numpy as np
 
-from components import transition_kernel
 from components.model import N_CAR, N_DOF, N_ROLLER, ElevatorModel
 from components.newmark import NewmarkCoefficients
 
@@ -50,6 +50,9 @@ _MAX_SWEEPS = 60
 #: beats the compiled per-row loop from ~64 rows (0.53 against 0.81 us per run-step at 128 rows,
 #: 1.10 against 0.90 at 32; benchmarks/bench_physics.py)
 COMPILED_MAX_ROWS = 64
+#: whether numba is installed: :mod:`components.transition_kernel` is imported (and numba with it)
+#: only when :func:`integrate` first steps in it, never by an FMU's single-run path
+COMPILED = importlib.util.find_spec("numba") is not None
 #: rho**2 up to which s = 1, 2, ... sweeps reach _SWEEP_TOL (rho**(s + 1) <= _SWEEP_TOL)
 _SWEEP_RHO2 = tuple(_SWEEP_TOL ** (2.0 / (s + 1)) for s in range(1, _MAX_SWEEPS))
 
@@ -243,7 +246,7 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     if sink is not None:
         sink(0, X[None], excitation(0, 1))
     if compiled is None:
-        compiled = transition_kernel.AVAILABLE and B < COMPILED_MAX_ROWS
+        compiled = COMPILED and B < COMPILED_MAX_ROWS
     if compiled:
         return _integrate_compiled(tr, X, aero, excitation, c, c_rows, sweeps, sink, block)
     buf = np.empty((block + 1, B, N_STATE + N_INPUT))
@@ -280,6 +283,8 @@ def _integrate_compiled(tr: NewmarkTransition, X: np.ndarray, aero: np.ndarray,
                         sweeps: int, sink: Callable[[int, np.ndarray, np.ndarray], None] | None,
                         block: int) -> np.ndarray:
     """:func:`integrate`'s loop in :func:`components.transition_kernel.step_block` (``X`` (B, 51) after step 0)."""
+    from components import transition_kernel
+
     n_total, B = aero.shape[0] - 1, X.shape[0]
     n_fixed = B if c is None else c_rows.indices(B)[0]
     if c is not None and c_rows.indices(B)[1] != B:

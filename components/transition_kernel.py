@@ -17,32 +17,29 @@ Arithmetic, on purpose:
   results are the same on every IEEE-754 machine, whatever its vector width.
 
 numba is a dependency of the project, not of the FMUs (they bundle ``components/`` and step
-one run through :class:`components.dynamics.ElevatorDynamics`); without numba
-:data:`AVAILABLE` is false and :func:`~components.transition.integrate` keeps its NumPy loop.
+one run through :class:`components.dynamics.ElevatorDynamics`): this module imports numba, and
+:mod:`components.transition` imports it only when it steps a batch, so an FMU never loads numba.
+Without numba, :data:`components.transition.COMPILED` is false and ``integrate`` keeps its NumPy
+loop.
 """
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
-
-log = logging.getLogger(__name__)
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover -- the FMUs' environment: integrate() steps in NumPy
-    njit = None
-
-#: whether the compiled step is available (numba importable)
-AVAILABLE = njit is not None
+from numba import njit
 
 _N_STATE = 51
 _N_AERO = 5
 _N_ROLLER = 12
 
 
-def _step_block(T0d_t: np.ndarray, Yt: np.ndarray, H_off_t: np.ndarray, X: np.ndarray, aero: np.ndarray,
+# cache=True: a process loads the machine code numba compiled before (~0.1 s) instead of
+# compiling it (~2 s); error_model="numpy": no division checks (there is no division)
+_JIT = dict(cache=True, error_model="numpy")
+
+
+@njit(**_JIT)
+def step_block(T0d_t: np.ndarray, Yt: np.ndarray, H_off_t: np.ndarray, X: np.ndarray, aero: np.ndarray,
                 e: np.ndarray, c: np.ndarray, n_fixed: int, sweeps: int, out: np.ndarray) -> None:
     """Step the rows of ``X`` through the ``nb`` steps of a block, in place.
 
@@ -97,6 +94,7 @@ def _step_block(T0d_t: np.ndarray, Yt: np.ndarray, H_off_t: np.ndarray, X: np.nd
             X[r, i] = xu[r, i]
 
 
+@njit(**_JIT)
 def _products(T0d_t: np.ndarray, xu: np.ndarray, acc: np.ndarray, n_fixed: int) -> None:
     """``acc[r] = xu[r] @ T0d_t`` column by column (fixed rows: the state part only)."""
     n_in, n_out = T0d_t.shape
@@ -110,6 +108,7 @@ def _products(T0d_t: np.ndarray, xu: np.ndarray, acc: np.ndarray, n_fixed: int) 
                 acc[r, i] += T0d_t[j, i] * x
 
 
+@njit(**_JIT)
 def _roller_correction(Yt: np.ndarray, H_off_t: np.ndarray, c: np.ndarray, acc: np.ndarray, sweeps: int,
                        y: np.ndarray, hy: np.ndarray) -> None:
     """Add ``Y @ y`` to the state part of ``acc`` (63,), ``y`` solving ``y = c (d - H_off y)``.
@@ -132,13 +131,3 @@ def _roller_correction(Yt: np.ndarray, H_off_t: np.ndarray, c: np.ndarray, acc: 
         yq = y[q]
         for i in range(_N_STATE):
             acc[i] += Yt[q, i] * yq
-
-
-if AVAILABLE:
-    # cache=True: a process loads the machine code numba compiled before (~0.1 s) instead of
-    # compiling it (~2 s); error_model="numpy": no division checks (there is no division)
-    _products = njit(cache=True, error_model="numpy")(_products)
-    _roller_correction = njit(cache=True, error_model="numpy")(_roller_correction)
-    step_block = njit(cache=True, error_model="numpy")(_step_block)
-else:  # pragma: no cover
-    step_block = None

@@ -14,10 +14,9 @@ from components.contact import HertzLineContact
 from components.model import N_ROLLER, ElevatorModel, ModelVariant
 from components.newmark import NewmarkCoefficients, NewmarkStepper
 from components.params import DEFAULT_PARAMS
-from components import transition_kernel
-from components.transition import N_STATE, NewmarkTransition, integrate
+from components.transition import COMPILED, N_STATE, NewmarkTransition, integrate
 
-needs_numba = pytest.mark.skipif(not transition_kernel.AVAILABLE, reason="numba is not installed")
+needs_numba = pytest.mark.skipif(not COMPILED, reason="numba is not installed")
 
 N_STEPS = 2000
 DT = 1e-3

@@ -6,17 +6,19 @@ a run the same bits whatever batch it is stepped in: that is what makes every ru
 :func:`components.ensemble.run_ensemble_sets` equal to its single ``run_monolithic``.
 """
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-from components import transition_kernel
 from components.model import ElevatorModel, ModelVariant
 from components.newmark import NewmarkCoefficients
 from components.params import DEFAULT_PARAMS
 from components.transition import COMPILED_MAX_ROWS, N_STATE, NewmarkTransition, integrate
 from tests.test_transition import random_inputs
 
-pytestmark = pytest.mark.skipif(not transition_kernel.AVAILABLE, reason="numba is not installed")
+transition_kernel = pytest.importorskip("components.transition_kernel", reason="numba is not installed")
 
 N_ROWS = 5
 
@@ -83,3 +85,18 @@ def test_quasi_static_rows_must_be_the_last(case):
     with pytest.raises(ValueError, match="c_rows"):
         integrate(tr, X0, aero[:10], lambda n0, n1: e[n0:n1], c=tr.stiffness_factor(k[:10]), c_rows=slice(1, 2),
                   compiled=True)
+
+
+@pytest.mark.slow
+def test_the_fmus_single_run_path_never_loads_numba():
+    """An FMU bundles components/ and steps ElevatorDynamics: importing numba there would cost its start."""
+    code = ("import sys\n"
+            "from components.dynamics import ElevatorDynamics\n"
+            "from components.params import DEFAULT_PARAMS\n"
+            "import numpy as np\n"
+            "d = ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 'quasi_static')\n"
+            "d.initialize(np.zeros(5), np.zeros(12))\n"
+            "d.step(np.ones(5), np.zeros(12))\n"
+            "print('numba' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
