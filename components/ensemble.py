@@ -27,10 +27,10 @@ configurations sharing the grid and the speed profile): set by set, each as a ba
 seeds, so every run steps with its set's own transition matrices, loads and quasi-static
 ``k_c(t)``.
 
-Small batches (fewer than :data:`components.transition.COMPILED_MAX_ROWS` rows) step in the
-compiled loop of :mod:`components.transition_kernel`, which gives a run the same bits whatever
-the batch (a parameter set of the sensitivity study, a single ``run_monolithic``); larger
-ones take one BLAS product per step for the whole batch, faster per run from ~64 rows.
+Batches step in the compiled loop of :mod:`components.transition_kernel`, which gives a run
+the same bits whatever its batch (a parameter set of the sensitivity study, a chunk of seeds, a
+single ``run_monolithic``); without numba, in NumPy (one BLAS product per step for the whole
+batch, equal to round-off).
 
 Each run equals its single run ``run_monolithic(replace(config, stiffness_mode=m,
 rail=config.rail.with_seed(s)))`` to round-off (the batch changes only the order
@@ -41,6 +41,7 @@ to it (``nonlinear_exact=True``, the default).
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -63,6 +64,9 @@ MAX_ROWS = 512
 _BUF_FLOATS = 4_000_000
 #: steps of excitation generated at a time for a chunk of seeds
 _EXCITATION_BLOCK = 2048
+#: whole-ride excitations kept for the parameter sets that share a rail (2.1 MB per seeded rail of
+#: the 22 s ride at 1 ms)
+_SHARED_EXCITATION_BYTES = 64 * 2**20
 #: runs per batch of the nonlinear mode: its step cost per run flattens out (-8 % at 512) while the
 #: chunk's rail caches and excitation block (~0.6 MB per run) grow
 MAX_NONLINEAR_ROWS = 256
@@ -121,12 +125,15 @@ class _ChunkExcitation:
     """Excitation of a chunk of seeds, generated ``_EXCITATION_BLOCK`` steps at a time.
 
     ``(n0, n1) -> ndarray (n1 - n0, repeat * n_seeds, 12)``: the seeds' excitations, repeated
-    for each mode of the batch (paired runs).
+    for each mode of the batch (paired runs). With ``shared`` holding every rail's whole ride,
+    the blocks are slices of it.
     """
 
-    def __init__(self, rails: list, t: np.ndarray, z: np.ndarray, repeat: int) -> None:
+    def __init__(self, rails: list, t: np.ndarray, z: np.ndarray, repeat: int,
+                 shared: "_SharedExcitation | None" = None) -> None:
         self.rails, self.t, self.z, self.repeat = rails, t, z, repeat
-        self._n0, self._e = 0, np.zeros((0, len(rails), N_ROLLER))
+        whole = None if shared is None else shared.whole(rails)
+        self._n0, self._e = (0, np.zeros((0, len(rails), N_ROLLER))) if whole is None else (0, whole)
 
     def __call__(self, n0: int, n1: int) -> np.ndarray:
         if not (self._n0 <= n0 and n1 <= self._n0 + len(self._e)):
@@ -136,6 +143,35 @@ class _ChunkExcitation:
             self._n0 = n0
         e = self._e[n0 - self._n0:n1 - self._n0]
         return np.tile(e, (1, self.repeat, 1)) if self.repeat > 1 else e
+
+
+class _SharedExcitation:
+    """Whole-ride excitations of the seeded rails that several parameter sets share.
+
+    Sets of a sensitivity study that do not vary the rail see the same excitation for a seed;
+    it is generated once (elementwise, so the same bits as block by block). Rails are
+    matched by :meth:`components.rail.RailExcitation.fingerprint`; at most ``budget`` bytes
+    are held (the rest is generated per set as usual).
+    """
+
+    def __init__(self, configs: list[MonolithicConfig], seeds: list[int], t: np.ndarray, z: np.ndarray,
+                 budget: int = _SHARED_EXCITATION_BYTES) -> None:
+        self.t, self.z = t, z
+        counts = Counter(config.rail.with_seed(s).fingerprint() for config in configs for s in seeds)
+        per_rail = len(t) * N_ROLLER * 8
+        shared = [key for key, n in counts.items() if key is not None and n > 1]
+        self._keys = set(shared[:budget // per_rail])
+        self._e: dict[tuple, np.ndarray] = {}
+
+    def whole(self, rails: list) -> np.ndarray | None:
+        """``(N+1, len(rails), 12)`` of these rails if all are shared, else None."""
+        keys = [rail.fingerprint() for rail in rails]
+        if not all(key in self._keys for key in keys):
+            return None
+        for key, rail in zip(keys, rails):
+            if key not in self._e:
+                self._e[key] = rail.excitation_many(self.t, self.z)
+        return np.stack([self._e[key] for key in keys], axis=1)
 
 
 def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
@@ -226,7 +262,7 @@ def _stats_frame(seeds: list[int], modes: list[str], signals: Sequence[str], sta
 
 def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
                 statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
-                advance: Callable[[int], None]) -> None:
+                advance: Callable[[int], None], shared: _SharedExcitation | None = None) -> None:
     """The linear modes, all seeds, in chunks of at most ``MAX_ROWS`` runs (paired across modes)."""
     z, v, _ = config.profile.evaluate(t)
     loads = config.aero.loads(t, v)
@@ -243,7 +279,8 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
         s1 = min(s0 + chunk, len(seeds))
         S = s1 - s0
         # the chunk's rails only: each holds a few noise blocks while the chunk runs
-        exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for s in seeds[s0:s1]], t, z, len(order))
+        exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for s in seeds[s0:s1]], t, z, len(order),
+                               shared)
         e0 = exc(0, 1)[0]
         X0 = np.concatenate([tr.initial_state(loads[0], e0[i * S:(i + 1) * S], k[m][0])
                              for i, m in enumerate(order)])
@@ -271,15 +308,15 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
 
 def _run_modes(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
                statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
-               advance: Callable[[int], None], nonlinear_exact: bool) -> None:
+               advance: Callable[[int], None], nonlinear_exact: bool, shared: _SharedExcitation | None = None) -> None:
     """Every mode for ``seeds`` in this process: the linear ones together, then the nonlinear one."""
     linear = [m for m in modes if m != "nonlinear"]
     with single_threaded_blas():
         if linear:
-            _run_linear(config, t, seeds, linear, index, statistics, stats, series, advance)
+            _run_linear(config, t, seeds, linear, index, statistics, stats, series, advance, shared)
         if "nonlinear" in modes:
             _run_nonlinear(config, t, seeds, index, statistics, stats["nonlinear"],
-                           None if series is None else series["nonlinear"], advance, nonlinear_exact)
+                           None if series is None else series["nonlinear"], advance, nonlinear_exact, shared)
 
 
 def _worker(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
@@ -314,7 +351,7 @@ def _run_parallel(config: MonolithicConfig, t: np.ndarray, seeds: list[int], mod
 
 def _run_nonlinear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], index: list[int],
                    statistics: Sequence[str], stats: np.ndarray, series: np.ndarray | None,
-                   advance: Callable[[int], None], exact: bool) -> None:
+                   advance: Callable[[int], None], exact: bool, shared: _SharedExcitation | None = None) -> None:
     """The nonlinear mode, all seeds, in chunks of at most ``MAX_NONLINEAR_ROWS`` runs (batched Newton)."""
     z, v, _ = config.profile.evaluate(t)
     loads = config.aero.loads(t, v)
@@ -323,7 +360,7 @@ def _run_nonlinear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], in
     for s0 in range(0, len(seeds), MAX_NONLINEAR_ROWS):
         s1 = min(s0 + MAX_NONLINEAR_ROWS, len(seeds))
         S = s1 - s0
-        exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for s in seeds[s0:s1]], t, z, 1)
+        exc = _ChunkExcitation([config.rail.with_seed(s, cache_blocks=3) for s in seeds[s0:s1]], t, z, 1, shared)
         batch = BatchedNonlinearDynamics(dyn, S, exact)
         acc = RunningStatistics((S, len(index)))
         batch.initialize(loads[0], exc(0, 1)[0], t0=float(t[0]))
@@ -362,9 +399,8 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
 
     Each set runs as :func:`run_ensemble` runs one configuration (its seeds batched, paired
     across modes), so run ``(i, s, m)`` equals ``run_monolithic(replace(configs[i],
-    stiffness_mode=m, rail=configs[i].rail.with_seed(s)))`` bit for bit while the set's batch
-    steps in the compiled loop (fewer than :data:`~components.transition.COMPILED_MAX_ROWS`
-    rows) and to round-off beyond. Memory is that of one set's batch unless ``record``.
+    stiffness_mode=m, rail=configs[i].rail.with_seed(s)))`` bit for bit (to round-off without
+    numba). Memory is that of one set's batch unless ``record``.
 
     Parameters
     ----------
@@ -403,10 +439,12 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
     series = np.zeros((len(modes), n_runs, len(t), len(index))) if record else None
     by_mode = None if series is None else {m: series[i] for i, m in enumerate(modes)}
     S = len(seeds)
+    shared = _SharedExcitation(configs, seeds, t, z)
     for i, config in enumerate(configs):
         rows = slice(i * S, (i + 1) * S)
         _run_modes(config, t, seeds, modes, index, statistics, {m: stats[m][rows] for m in modes},
-                   None if by_mode is None else {m: by_mode[m][rows] for m in modes}, advance, nonlinear_exact)
+                   None if by_mode is None else {m: by_mode[m][rows] for m in modes}, advance, nonlinear_exact,
+                   shared)
     frame = _stats_frame(list(range(n_runs)), modes, signals, statistics, stats)
     frame.insert(0, "set", np.repeat(np.arange(len(configs)), S * len(modes)))
     frame["seed"] = np.tile(np.repeat(seeds, len(modes)), len(configs))

@@ -171,6 +171,10 @@ class FilteredNoise:
         self._raw_cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._filt_cache: OrderedDict[int, np.ndarray] = OrderedDict()
 
+    def fingerprint(self) -> tuple:
+        """What determines the noise (not the cache size)."""
+        return (self.sigma, self.seed, self.sg_window, self.sg_polyorder, self.n_lines, self.block)
+
     def _cached(self, cache: OrderedDict, b: int, make) -> np.ndarray:
         """LRU lookup; the cache only saves work, results do not depend on it."""
         if b in cache:
@@ -292,6 +296,10 @@ class RailExcitation:
         """
         raise ValueError(f"seed: {type(self).__name__} has no random seed")
 
+    def fingerprint(self) -> tuple | None:
+        """What determines the excitation (equal fingerprints: equal excitations), or None if unknown."""
+        return None
+
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         """Excitation at many instants.
 
@@ -350,6 +358,9 @@ class TimeRailExcitation(RailExcitation):
             other.noise.cache_blocks = int(cache_blocks)
         return other
 
+    def fingerprint(self) -> tuple:
+        return ("time", self.noise.fingerprint(), self.sample_interval)
+
     def excitation_many(self, t: ArrayLike, z: ArrayLike = 0.0) -> np.ndarray:
         t, _ = self._tz(t, z)
         e = self.noise.interp(t, self.sample_interval)  # (6, n)
@@ -395,6 +406,9 @@ class PositionRailExcitation(RailExcitation):
         if cache_blocks is not None:
             other.noise.cache_blocks = int(cache_blocks)
         return other
+
+    def fingerprint(self) -> tuple:
+        return ("position", self.noise.fingerprint(), self.sample_spacing, self.shoe_spacing, self.top_offset)
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         _, z = self._tz(t, z)

@@ -23,8 +23,8 @@ sweeps whose number follows from the contraction factor (to round-off).
 
 :func:`integrate` steps a batch of runs (states ``(B, 51)``): the monolithic
 runner (``B = 1``) and the ensemble runners share it, in the compiled loop of
-:mod:`components.transition_kernel` for small batches (a run's bits do not depend on its
-batch) and in NumPy for large ones; :class:`components.dynamics.ElevatorDynamics`
+:mod:`components.transition_kernel` (a run's bits do not depend on its batch; NumPy without
+numba); :class:`components.dynamics.ElevatorDynamics`
 (the FMU's path) steps the same matrices for one run on one buffer (``T0d`` with its
 rows swapped).
 """
@@ -46,10 +46,6 @@ N_INPUT = 5 + N_ROLLER
 #: ~1e-14 of it: the transition form's own round-off against the monolithic run)
 _SWEEP_TOL = 1e-12
 _MAX_SWEEPS = 60
-#: batches from this many rows step in NumPy: one BLAS product per step for the whole batch
-#: beats the compiled per-row loop from ~64 rows (0.53 against 0.81 us per run-step at 128 rows,
-#: 1.10 against 0.90 at 32; benchmarks/bench_physics.py)
-COMPILED_MAX_ROWS = 64
 #: whether numba is installed: :mod:`components.transition_kernel` is imported (and numba with it)
 #: only when :func:`integrate` first steps in it, never by an FMU's single-run path
 COMPILED = importlib.util.find_spec("numba") is not None
@@ -138,6 +134,10 @@ class NewmarkTransition:
         D[:, N_STATE + 5:] = np.diag(self.gain)
         self.T0d = np.vstack([self.T0, D - self.T0[_QR]])
         self.T0d_t = np.ascontiguousarray(self.T0d.T)
+        # the compiled step's: displacement rows of T0 and of Y, and NewmarkCoefficients.update's scalars
+        self.Tq_t = np.ascontiguousarray(Tq.T)
+        self.Yq_t = np.ascontiguousarray(Yq.T)
+        self.newmark = np.array([a0, b * dt, 0.5 / b - 1.0, g, dt])
 
     # -- stiffness changes ---------------------------------------------------------
     def stiffness_factor(self, k: np.ndarray) -> np.ndarray:
@@ -229,10 +229,11 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     block : int
         Steps per block (bounds the memory: ``block * B * 68`` floats).
     compiled : bool, optional
-        Step in the compiled loop of :mod:`components.transition_kernel` or in NumPy (one
-        matrix product per step for the whole batch). Default: compiled for batches of fewer
-        than :data:`COMPILED_MAX_ROWS` rows when numba is available. Both give the same states
-        to round-off; the compiled one gives each run the same bits whatever its batch.
+        Step in the compiled loop of :mod:`components.transition_kernel` (default when numba
+        is available) or in NumPy (one ``T0`` product per step for the whole batch). They
+        agree to round-off (~1e-11 of an acceleration's peak: the compiled step takes the
+        accelerations from Newmark's update, the NumPy one from premultiplied rows); the
+        compiled one gives each run the same bits whatever its batch and block.
 
     Returns
     -------
@@ -246,7 +247,7 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     if sink is not None:
         sink(0, X[None], excitation(0, 1))
     if compiled is None:
-        compiled = COMPILED and B < COMPILED_MAX_ROWS
+        compiled = COMPILED
     if compiled:
         return _integrate_compiled(tr, X, aero, excitation, c, c_rows, sweeps, sink, block)
     buf = np.empty((block + 1, B, N_STATE + N_INPUT))
@@ -295,8 +296,8 @@ def _integrate_compiled(tr: NewmarkTransition, X: np.ndarray, aero: np.ndarray,
         n1 = min(n0 + block, n_total + 1)
         e = np.ascontiguousarray(excitation(n0, n1), dtype=float)
         cb = no_c if c is None else np.ascontiguousarray(c[n0:n1])
-        transition_kernel.step_block(tr.T0d_t, tr.Yt, tr.H_off_t, X, np.ascontiguousarray(aero[n0:n1]), e, cb,
-                                     n_fixed, sweeps, out[:n1 - n0])
+        transition_kernel.step_block(tr.Tq_t, tr.Yq_t, tr.H_off_t, tr.gain, tr.newmark, X,
+                                     np.ascontiguousarray(aero[n0:n1]), e, cb, n_fixed, sweeps, out[:n1 - n0])
         if sink is not None:
             sink(n0, out[:n1 - n0], e)
     return X

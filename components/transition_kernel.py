@@ -6,13 +6,17 @@ step, whose cost for one run or a few is the call, not the arithmetic (~8 us per
 product for one run, ~4 us per run for a parameter batch whose rows carry their own
 matrices, which do not stay in cache). :func:`step_block` runs the same step in a compiled
 loop over the steps of a block: the row's matrices stay in the first-level cache and the
-step costs its ~4,300 multiply-adds (~0.7 us per run on our machine).
+step is Newmark's own: the new displacements from ``Tq`` (17, 68), the displacement rows of
+``T0`` (``K_eff^-1`` times the history and the load, premultiplied), the stiffness correction
+of the quasi-static rows, then the acceleration and velocity updates of
+:meth:`components.newmark.NewmarkCoefficients.update` -- ~1,400 multiply-adds a step against
+the ~4,300 of the full ``T0d`` product, as the other rows of ``T0`` are those updates.
 
 Arithmetic, on purpose:
 
-* every product is a sum over the columns of ``T0d`` in column order, each row of the batch
-  on its own accumulator, so a run's results do not depend on the batch it is stepped in
-  (batched runs are bit-identical to single runs);
+* every product is a sum over the columns of ``Tq`` in column order, each row of the batch on
+  its own accumulator, so a run's results do not depend on the batch or the block it is
+  stepped in (batched runs are bit-identical to single runs);
 * no fast-math, so the compiler neither reorders the sums nor fuses multiply-adds: the
   results are the same on every IEEE-754 machine, whatever its vector width.
 
@@ -28,31 +32,36 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-_N_STATE = 51
+_N_CAR = 5
+_N_DOF = 17
 _N_AERO = 5
 _N_ROLLER = 12
 
-
 # cache=True: a process loads the machine code numba compiled before (~0.1 s) instead of
-# compiling it (~2 s); error_model="numpy": no division checks (there is no division)
+# compiling it (~2 s); error_model="numpy": no Python checks on the divisions
 _JIT = dict(cache=True, error_model="numpy")
 
 
 @njit(**_JIT)
-def step_block(T0d_t: np.ndarray, Yt: np.ndarray, H_off_t: np.ndarray, X: np.ndarray, aero: np.ndarray,
-                e: np.ndarray, c: np.ndarray, n_fixed: int, sweeps: int, out: np.ndarray) -> None:
+def step_block(Tq_t: np.ndarray, Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np.ndarray, newmark: np.ndarray,
+               X: np.ndarray, aero: np.ndarray, e: np.ndarray, c: np.ndarray, n_fixed: int, sweeps: int,
+               out: np.ndarray) -> None:
     """Step the rows of ``X`` through the ``nb`` steps of a block, in place.
 
     Parameters
     ----------
-    T0d_t : ndarray (68, 63)
-        ``NewmarkTransition.T0d_t``: ``[X0, d] = [X_n, u_{n+1}] @ T0d_t`` (C order).
-    Yt : ndarray (12, 51)
-        ``NewmarkTransition.Yt``: state change per unit roller correction [per N].
+    Tq_t : ndarray (68, 17)
+        ``NewmarkTransition.Tq_t``: new displacements ``q0 = [X_n, u_{n+1}] @ Tq_t`` at ``k_ref``.
+    Yq_t : ndarray (12, 17)
+        ``NewmarkTransition.Yq_t``: displacements per unit roller correction [m/N].
     H_off_t : ndarray (12, 12)
         ``NewmarkTransition.H_off_t``: roller coupling [m/N].
+    gain : ndarray (12,)
+        ``NewmarkTransition.gain``: excitation gain of the load.
+    newmark : ndarray (5,)
+        ``NewmarkTransition.newmark``: ``[a0, beta dt, 0.5/beta - 1, gamma, dt]``.
     X : ndarray (R, 51)
-        States before the block; the states after it on return.
+        States ``[q, v, a]`` before the block; the states after it on return.
     aero : ndarray (nb, 5) [N, N m]
         Aero loads of the block's steps, shared by the rows.
     e : ndarray (nb, R, 12) [m]
@@ -67,67 +76,74 @@ def step_block(T0d_t: np.ndarray, Yt: np.ndarray, H_off_t: np.ndarray, X: np.nda
     out : ndarray (nb, R, 51)
         The states after each step.
     """
-    n_in, n_out = T0d_t.shape
-    R = X.shape[0]
-    xu = np.empty((R, n_in))
-    acc = np.empty((R, n_out))
+    q = np.empty(_N_DOF)
     y = np.empty(_N_ROLLER)
     hy = np.empty(_N_ROLLER)
-    for r in range(R):
-        for i in range(_N_STATE):
-            xu[r, i] = X[r, i]
+    xu = np.empty(Tq_t.shape[0])
+    n_state = X.shape[1]
     for n in range(aero.shape[0]):
-        for r in range(R):
+        for r in range(X.shape[0]):
+            for j in range(n_state):
+                xu[j] = X[r, j]
             for j in range(_N_AERO):
-                xu[r, _N_STATE + j] = aero[n, j]
+                xu[n_state + j] = aero[n, j]
             for j in range(_N_ROLLER):
-                xu[r, _N_STATE + _N_AERO + j] = e[n, r, j]
-        _products(T0d_t, xu, acc, n_fixed)
-        for r in range(n_fixed, R):
-            _roller_correction(Yt, H_off_t, c[n], acc[r], sweeps, y, hy)
-        for r in range(R):
-            for i in range(_N_STATE):
-                xu[r, i] = acc[r, i]
-                out[n, r, i] = acc[r, i]
-    for r in range(R):
-        for i in range(_N_STATE):
-            X[r, i] = xu[r, i]
+                xu[n_state + _N_AERO + j] = e[n, r, j]
+            _displacements(Tq_t, xu, q)
+            if r >= n_fixed:
+                _roller_correction(Yq_t, H_off_t, gain, c[n], e[n, r], sweeps, q, y, hy)
+            _newmark_update(newmark, q, X[r])
+            for i in range(3 * _N_DOF):
+                out[n, r, i] = X[r, i]
 
 
 @njit(**_JIT)
-def _products(T0d_t: np.ndarray, xu: np.ndarray, acc: np.ndarray, n_fixed: int) -> None:
-    """``acc[r] = xu[r] @ T0d_t`` column by column (fixed rows: the state part only)."""
-    n_in, n_out = T0d_t.shape
-    for r in range(xu.shape[0]):
-        width = _N_STATE if r < n_fixed else n_out
-        for i in range(width):
-            acc[r, i] = 0.0
-        for j in range(n_in):
-            x = xu[r, j]
-            for i in range(width):
-                acc[r, i] += T0d_t[j, i] * x
+def _displacements(Tq_t: np.ndarray, xu: np.ndarray, q: np.ndarray) -> None:
+    """``q = xu @ Tq_t`` (xu: ``[X_n, aero, e]`` (68,)), column by column."""
+    # trip counts from the shapes, not constants: a constant 17 is unrolled into scalar code,
+    # a runtime one vectorized (2x faster)
+    n_in, n_out = Tq_t.shape
+    for i in range(n_out):
+        q[i] = 0.0
+    for j in range(n_in):
+        xj = xu[j]
+        for i in range(n_out):
+            q[i] += Tq_t[j, i] * xj
 
 
 @njit(**_JIT)
-def _roller_correction(Yt: np.ndarray, H_off_t: np.ndarray, c: np.ndarray, acc: np.ndarray, sweeps: int,
-                       y: np.ndarray, hy: np.ndarray) -> None:
-    """Add ``Y @ y`` to the state part of ``acc`` (63,), ``y`` solving ``y = c (d - H_off y)``.
+def _roller_correction(Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np.ndarray, c: np.ndarray, e: np.ndarray,
+                       sweeps: int, q: np.ndarray, y: np.ndarray, hy: np.ndarray) -> None:
+    """Add ``Yq @ y`` to the displacements ``q`` (17,), ``y`` solving ``y = c (d - H_off y)``.
 
-    ``d = acc[51:]`` (the driver ``gain e - q_r0``); ``y`` starts at ``c d`` and takes
-    ``sweeps`` fixed-point sweeps, as ``NewmarkTransition.correction_matrices`` does.
+    ``d = gain e - q_r`` (the roller compression change at ``k_ref``); ``y`` starts at ``c d``
+    and takes ``sweeps`` fixed-point sweeps, as ``NewmarkTransition.correction_matrices`` does.
     """
     for k in range(_N_ROLLER):
-        y[k] = c[k] * acc[_N_STATE + k]
+        y[k] = c[k] * (gain[k] * e[k] - q[_N_CAR + k])
     for _ in range(sweeps):
         for k in range(_N_ROLLER):
             hy[k] = 0.0
-        for q in range(_N_ROLLER):
-            yq = y[q]
+        for m in range(_N_ROLLER):
+            ym = y[m]
             for k in range(_N_ROLLER):
-                hy[k] += H_off_t[q, k] * yq
+                hy[k] += H_off_t[m, k] * ym
         for k in range(_N_ROLLER):
-            y[k] = c[k] * (acc[_N_STATE + k] - hy[k])
-    for q in range(_N_ROLLER):
-        yq = y[q]
-        for i in range(_N_STATE):
-            acc[i] += Yt[q, i] * yq
+            y[k] = c[k] * ((gain[k] * e[k] - q[_N_CAR + k]) - hy[k])
+    n_out = q.shape[0]
+    for m in range(_N_ROLLER):
+        ym = y[m]
+        for i in range(n_out):
+            q[i] += Yq_t[m, i] * ym
+
+
+@njit(**_JIT)
+def _newmark_update(newmark: np.ndarray, q: np.ndarray, x: np.ndarray) -> None:
+    """``x = [q, v, a]`` (51,) at ``n+1`` from the new ``q`` (:meth:`NewmarkCoefficients.update`)."""
+    a0, b_dt, c_a, g, dt = newmark[0], newmark[1], newmark[2], newmark[3], newmark[4]
+    for i in range(_N_DOF):
+        q_old, v_old, a_old = x[i], x[_N_DOF + i], x[2 * _N_DOF + i]
+        a_new = a0 * (q[i] - q_old) - v_old / b_dt - c_a * a_old
+        x[i] = q[i]
+        x[_N_DOF + i] = v_old + dt * ((1.0 - g) * a_old + g * a_new)
+        x[2 * _N_DOF + i] = a_new

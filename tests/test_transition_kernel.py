@@ -15,7 +15,7 @@ import pytest
 from components.model import ElevatorModel, ModelVariant
 from components.newmark import NewmarkCoefficients
 from components.params import DEFAULT_PARAMS
-from components.transition import COMPILED_MAX_ROWS, N_STATE, NewmarkTransition, integrate
+from components.transition import N_STATE, NewmarkTransition, integrate
 from tests.test_transition import random_inputs
 
 transition_kernel = pytest.importorskip("components.transition_kernel", reason="numba is not installed")
@@ -53,7 +53,9 @@ def test_compiled_equals_numpy_to_round_off(case):
     got = batch_run(tr, aero, e, k, n_fixed=2, compiled=True)
     ref = batch_run(tr, aero, e, k, n_fixed=2, compiled=False)
     scale = np.max(np.abs(ref), axis=0)
-    assert np.max(np.abs(got - ref) / scale) < 1e-12
+    # the compiled step takes accelerations from Newmark's update (a0 (q_new - q)): round-off
+    # of test_transition's RTOL, which both paths meet against the textbook stepper
+    assert np.max(np.abs(got - ref) / scale) < 1e-10
     # the quasi-static rows really are corrected: far from the same excitation at k_ref
     at_ref = batch_run(tr, aero, e, k, n_fixed=N_ROWS, compiled=True)
     assert np.max(np.abs(got[:, 2:] - at_ref[:, 2:]) / scale[2:]) > 1e-3
@@ -68,15 +70,18 @@ def test_a_run_has_the_same_bits_in_any_batch_and_block(case):
         np.testing.assert_array_equal(alone[:, 0], batch[:, row])
 
 
-def test_integrate_chooses_the_compiled_loop_for_small_batches(monkeypatch, case):
+def test_integrate_steps_compiled_by_default_at_any_batch_size(monkeypatch, case):
     tr, aero, e, k = case
     calls = []
     real = transition_kernel.step_block
-    monkeypatch.setattr(transition_kernel, "step_block", lambda *a: calls.append(a[3].shape[0]) or real(*a))
+    monkeypatch.setattr(transition_kernel, "step_block", lambda *a: calls.append(a[5].shape[0]) or real(*a))
     batch_run(tr, aero[:50], e[:50], k[:50], n_fixed=2, compiled=None)
-    wide = np.repeat(e[:50], -(-COMPILED_MAX_ROWS // N_ROWS), axis=1)
+    wide = np.repeat(e[:50], 120, axis=1)
     batch_run(tr, aero[:50], wide, k[:50], n_fixed=2, compiled=None)
-    assert calls and set(calls) == {N_ROWS}
+    assert set(calls) == {N_ROWS, 120 * N_ROWS}
+    calls.clear()
+    batch_run(tr, aero[:50], e[:50], k[:50], n_fixed=2, compiled=False)
+    assert not calls
 
 
 def test_quasi_static_rows_must_be_the_last(case):
