@@ -440,11 +440,12 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
     by_mode = None if series is None else {m: series[i] for i, m in enumerate(modes)}
     S = len(seeds)
     shared = _SharedExcitation(configs, seeds, t, z)
-    for i, config in enumerate(configs):
-        rows = slice(i * S, (i + 1) * S)
-        _run_modes(config, t, seeds, modes, index, statistics, {m: stats[m][rows] for m in modes},
-                   None if by_mode is None else {m: by_mode[m][rows] for m in modes}, advance, nonlinear_exact,
-                   shared)
+    with single_threaded_blas():  # once for all sets (each _run_modes nests in it for free)
+        for i, config in enumerate(configs):
+            rows = slice(i * S, (i + 1) * S)
+            _run_modes(config, t, seeds, modes, index, statistics, {m: stats[m][rows] for m in modes},
+                       None if by_mode is None else {m: by_mode[m][rows] for m in modes}, advance,
+                       nonlinear_exact, shared)
     frame = _stats_frame(list(range(n_runs)), modes, signals, statistics, stats)
     frame.insert(0, "set", np.repeat(np.arange(len(configs)), S * len(modes)))
     frame["seed"] = np.tile(np.repeat(seeds, len(modes)), len(configs))

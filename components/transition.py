@@ -185,6 +185,10 @@ class NewmarkTransition:
         return X
 
 
+#: nesting depth of single_threaded_blas (process-wide, as the limit it sets)
+_BLAS_LIMIT_DEPTH = 0
+
+
 @contextmanager
 def single_threaded_blas() -> Iterator[None]:
     """Limit BLAS to one thread (with threadpoolctl, when installed).
@@ -193,14 +197,25 @@ def single_threaded_blas() -> Iterator[None]:
     gain little on them and, on a loaded machine, spin-wait: OpenBLAS with 2 threads
     ran the ensemble 8x slower than with 1 on our shared 2-core machine. Parallelism
     across cores belongs to processes (one ensemble chunk each).
+
+    Nested uses cost nothing: only the outermost asks threadpoolctl (~5 ms a time: it scans the
+    process's loaded libraries), so a runner may limit every parameter set it runs.
     """
+    global _BLAS_LIMIT_DEPTH
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # optional: the FMUs bundle components/ and need only numpy and scipy
         yield
         return
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
+    _BLAS_LIMIT_DEPTH += 1
+    try:
+        if _BLAS_LIMIT_DEPTH > 1:
+            yield
+        else:
+            with threadpool_limits(limits=1, user_api="blas"):
+                yield
+    finally:
+        _BLAS_LIMIT_DEPTH -= 1
 
 
 def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,

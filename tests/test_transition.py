@@ -88,3 +88,21 @@ def test_transition_steps_equal_the_plain_newmark_stepper(variant, beta, gamma, 
     assert relative_error(varying, ref) < RTOL
     # the stiffness change matters at this tolerance: stepping at k_ref is far from the varying run
     assert relative_error(fixed, ref) > 1e3 * RTOL
+
+
+def test_nested_single_threaded_blas_asks_threadpoolctl_once(monkeypatch):
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from components import transition
+
+    calls = []
+    real = threadpoolctl.threadpool_limits
+    monkeypatch.setattr(threadpoolctl, "threadpool_limits", lambda **kw: calls.append(kw) or real(**kw))
+    with transition.single_threaded_blas():
+        with transition.single_threaded_blas():
+            blas = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+            assert all(i["num_threads"] == 1 for i in blas)
+    assert calls == [{"limits": 1, "user_api": "blas"}]
+    with pytest.raises(RuntimeError):
+        with transition.single_threaded_blas():
+            raise RuntimeError("a failing run")
+    assert transition._BLAS_LIMIT_DEPTH == 0 and len(calls) == 2
