@@ -46,7 +46,9 @@ def test_block_runner_equals_the_step_by_step_path(mode):
     # The runner is: initialize with the t0 inputs, step with the inputs at t_{n+1}. It solves
     # k_c(t) for the whole ride at once and steps in blocks; the step-by-step path (the FMU's)
     # tracks k_c with warm starts: both agree to round-off. Both step the transition matrices
-    # (test_transition checks those against the plain NewmarkStepper).
+    # (test_transition checks those against the plain NewmarkStepper); the runner's compiled
+    # step takes the accelerations from Newmark's update a0 (q_new - q), whose cancellation
+    # leaves ~5e-12 of the peak (the FMU's premultiplied rows ~1e-14): test_transition's bound.
     run = run_monolithic(MonolithicConfig(t_stop=1.0, stiffness_mode=mode))
     loads = run[list(AERO_NAMES)].to_numpy()
     e = run[list(EXCITATION_NAMES)].to_numpy()
@@ -55,7 +57,7 @@ def test_block_runner_equals_the_step_by_step_path(mode):
     out = [d.outputs()] + [d.step(loads[n], e[n]) and d.outputs() for n in range(1, len(loads))]
     ref = run[list(OUTPUT_NAMES)].to_numpy()
     scale = np.max(np.abs(ref), axis=0)
-    assert np.max(np.abs(np.array(out) - ref) / scale) < 1e-12
+    assert np.max(np.abs(np.array(out) - ref) / scale) < 1e-10
 
 
 def test_deterministic_and_progress():
