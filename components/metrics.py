@@ -12,6 +12,9 @@
 
 from __future__ import annotations
 
+import functools
+from typing import Sequence
+
 import numpy as np
 import pandas as pd
 
@@ -164,11 +167,30 @@ def weighting_magnitude(name: str, f: np.ndarray) -> np.ndarray:
     return np.abs(h)
 
 
+@functools.lru_cache(maxsize=32)
+def weighting_sos(name: str, fs: float) -> np.ndarray:
+    """Digital second-order sections (n_sections, 6) of the ISO 2631-1 weighting ``name`` at ``fs`` [Hz].
+
+    The analog :func:`weighting_zpk` mapped by the bilinear transform. It depends only on
+    ``(name, fs)``, so it is computed once per pair and cached; the array is read-only.
+    ``ValueError`` for an unknown ``name`` or ``fs <= 2 f2`` (200 Hz).
+    """
+    zeros, poles, gain = weighting_zpk(name)
+    f2 = WEIGHTINGS[name]["f2"]
+    if not fs > 2.0 * f2:
+        raise ValueError(f"fs must be > {2 * f2} Hz for the {name} band limit, got {fs}")
+    from scipy import signal  # ~1 s to import: only where a weighting is computed (CLI start-up)
+
+    sos = signal.zpk2sos(*signal.bilinear_zpk(zeros, poles, gain, fs))
+    sos.flags.writeable = False
+    return sos
+
+
 def iso2631_weighting(x: np.ndarray, fs: float, name: str = "Wd") -> np.ndarray:
     """ISO 2631-1 frequency weighting ``name`` (``"Wd"`` or ``"Wk"``) of an acceleration record.
 
     The analog weighting is mapped to a digital filter by the bilinear transform
-    and run forward (causal, like a measuring instrument).
+    (:func:`weighting_sos`) and run forward (causal, like a measuring instrument).
 
     Parameters
     ----------
@@ -184,14 +206,11 @@ def iso2631_weighting(x: np.ndarray, fs: float, name: str = "Wd") -> np.ndarray:
     ndarray (n,) [m/s2]
         Weighted acceleration.
     """
-    zeros, poles, gain = weighting_zpk(name)
-    f2 = WEIGHTINGS[name]["f2"]
-    if not fs > 2.0 * f2:
-        raise ValueError(f"fs must be > {2 * f2} Hz for the {name} band limit, got {fs}")
-    from scipy import signal  # ~1 s to import: only where a weighting is computed (CLI start-up)
+    sos = weighting_sos(name, float(fs))
+    from scipy import signal
 
-    sos = signal.zpk2sos(*signal.bilinear_zpk(zeros, poles, gain, fs))
-    return signal.sosfilt(sos, np.asarray(x, dtype=float))
+    # sosfilt's compiled loop takes writable sections only: a copy of the cached ones (24 numbers)
+    return signal.sosfilt(sos.copy(), np.asarray(x, dtype=float))
 
 
 def wd_weighting(x: np.ndarray, fs: float) -> np.ndarray:
@@ -274,12 +293,25 @@ def peak_to_peak_summary(t: np.ndarray, x: np.ndarray, weighting: str = "Wd",
     then the ``window`` [s] is cut. Returns ``max_pp``, ``a95_pp`` [m/s2] and
     ``max_pp_mg``, ``a95_pp_mg`` [milli-g].
     """
+    return peak_to_peak_summaries(t, x, weighting, (window,))[0]
+
+
+def peak_to_peak_summaries(t: np.ndarray, x: np.ndarray, weighting: str = "Wd",
+                           windows: Sequence[tuple[float, float] | None] = (None,)) -> list[dict[str, float]]:
+    """:func:`peak_to_peak_summary` of ``x`` (n,) [m/s2] for each of ``windows`` [s] (``None``: the whole run).
+
+    The record is weighted once for all windows (the figures equal separate calls').
+    """
     t = np.asarray(t, dtype=float)
-    keep = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
-    pp = peak_to_peak_values(iso2631_weighting(x, sample_rate(t), weighting)[keep])
-    max_pp = float(pp.max()) if pp.size else 0.0
-    a95 = float(np.percentile(pp, 95)) if pp.size else 0.0
-    return {"max_pp": max_pp, "a95_pp": a95, "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N}
+    weighted = iso2631_weighting(x, sample_rate(t), weighting)
+    out = []
+    for window in windows:
+        part = weighted if window is None else weighted[(t >= window[0]) & (t <= window[1])]
+        pp = peak_to_peak_values(part)
+        max_pp = float(pp.max()) if pp.size else 0.0
+        a95 = float(np.percentile(pp, 95)) if pp.size else 0.0
+        out.append({"max_pp": max_pp, "a95_pp": a95, "max_pp_mg": 1e3 * max_pp / G_N, "a95_pp_mg": 1e3 * a95 / G_N})
+    return out
 
 
 def constant_speed_window(t: np.ndarray, v: np.ndarray, rtol: float = 0.005,

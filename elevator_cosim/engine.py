@@ -47,7 +47,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from components.metrics import RESPONSE_NAMES, constant_speed_window, peak_to_peak_summary
+from components.metrics import RESPONSE_NAMES, constant_speed_window, peak_to_peak_summaries
 
 log = logging.getLogger(__name__)
 
@@ -116,8 +116,8 @@ def signal_statistics(df: pd.DataFrame, signals: Sequence[str], statistics: Sequ
 
 def ride_figures(t: np.ndarray, x: np.ndarray, name: str, window: tuple[float, float] | None) -> dict[str, float]:
     """:data:`RIDE_FIGURES` of one horizontal acceleration ``x`` (n,) [m/s2] as ``{"<name>.<figure>": mg}``."""
-    whole = peak_to_peak_summary(t, x, "Wd")
-    const = peak_to_peak_summary(t, x, "Wd", window) if window else {"max_pp_mg": math.nan, "a95_pp_mg": math.nan}
+    whole, *rest = peak_to_peak_summaries(t, x, "Wd", (None, window) if window else (None,))
+    const = rest[0] if rest else {"max_pp_mg": math.nan, "a95_pp_mg": math.nan}
     return {f"{name}.wd_max_pp_mg": whole["max_pp_mg"], f"{name}.wd_a95_pp_mg": whole["a95_pp_mg"],
             f"{name}.wd_max_pp_mg_const": const["max_pp_mg"], f"{name}.wd_a95_pp_mg_const": const["a95_pp_mg"]}
 

@@ -86,3 +86,74 @@ def test_ride_quality_command(tmp_path, capsys):
     assert vertical["signals"]["acc_z"]["whole_run"]["max_peak_to_peak"]["m/s2"] == pytest.approx(0.4 * 1.039, rel=0.02)
     assert main(["ride-quality", str(path), "--signal", "acc_y"]) == 2
     assert "no column 'acc_y'" in capsys.readouterr().err
+
+
+# --- the cached weighting and the one-filter-per-signal ride figures against a straightforward computation
+
+
+def _straightforward_summary(t, x, name, window):
+    """The ride figures as written before the filter was cached: a fresh filter per call, the whole record."""
+    from scipy import signal
+
+    from components.metrics import peak_to_peak_values, weighting_zpk
+
+    fs = 1.0 / float(np.diff(t).mean())
+    w = signal.sosfilt(signal.zpk2sos(*signal.bilinear_zpk(*weighting_zpk(name), fs)), x)
+    keep = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
+    pp = peak_to_peak_values(w[keep])
+    return {"max_pp_mg": 1e3 * float(pp.max()) / 9.80665, "a95_pp_mg": 1e3 * float(np.percentile(pp, 95)) / 9.80665}
+
+
+def test_weighting_filter_is_cached_per_name_and_rate_and_read_only():
+    from scipy import signal
+
+    from components.metrics import weighting_sos, weighting_zpk
+
+    sos = weighting_sos("Wd", 1000.0)
+    assert weighting_sos("Wd", 1000.0) is sos and not sos.flags.writeable
+    for name, fs in (("Wd", 1000.0), ("Wd", 500.0), ("Wk", 1000.0)):
+        np.testing.assert_array_equal(weighting_sos(name, fs),
+                                      signal.zpk2sos(*signal.bilinear_zpk(*weighting_zpk(name), fs)))
+    assert not np.array_equal(weighting_sos("Wd", 500.0), sos) and not np.array_equal(weighting_sos("Wk", 1000.0), sos)
+    with pytest.raises(ValueError, match="weighting"):
+        weighting_sos("Wx", 1000.0)
+
+
+@pytest.fixture(scope="module")
+def recorded_runs():
+    """Both cases of one parameter set of the paper comparison, recorded through the batched runner (22 s)."""
+    from components.ensemble import run_ensemble_sets
+    from components.metrics import RESPONSE_NAMES
+    from elevator_cosim import paper_study as ps
+
+    config = ps.VARIANTS["ours"].config(22.0, 1e-3, {"dyn.k_s": 1.5e5})
+    res = run_ensemble_sets([config], (3,), list(ps.CASES.values()), signals=RESPONSE_NAMES, record=True)
+    _, v, _ = config.profile.evaluate(res.time)
+    return res, constant_speed_window(res.time, v)
+
+
+def test_ride_figures_equal_the_straightforward_computation_bit_for_bit(recorded_runs):
+    from components.metrics import RESPONSE_NAMES
+    from elevator_cosim import paper_study as ps
+
+    res, window = recorded_runs
+    assert window is not None
+    for i, rec in enumerate(res.stats.to_dict("records")):
+        row = ps.run_metrics(res.time, rec, res.series[i, 0], window)
+        for name in ps.RIDE_SIGNALS:
+            x = res.series[i, 0, :, RESPONSE_NAMES.index(name)]
+            for suffix, win in (("", None), ("_const", window)):
+                ref = _straightforward_summary(res.time, x, "Wd", win)
+                assert row[f"{name}.wd_max_pp_mg{suffix}"] == ref["max_pp_mg"]
+                assert row[f"{name}.wd_a95_pp_mg{suffix}"] == ref["a95_pp_mg"]
+
+
+def test_summaries_of_several_windows_equal_single_summaries(recorded_runs):
+    from components.metrics import peak_to_peak_summaries
+
+    res, window = recorded_runs
+    x = res.series[1, 0, :, 0]
+    windows = (None, window, (2.0, 3.0), (30.0, 40.0))
+    assert peak_to_peak_summaries(res.time, x, "Wk", windows) == [peak_to_peak_summary(res.time, x, "Wk", w)
+                                                                   for w in windows]
+    assert peak_to_peak_summary(res.time, x, "Wk", (30.0, 40.0))["max_pp"] == 0.0  # an empty window
