@@ -182,11 +182,16 @@ class FilteredNoise:
             cache.popitem(last=False)
         return arr
 
+    def key(self) -> tuple:
+        """What the values depend on (not the cache): equal keys give equal values."""
+        return (self.sigma, self.seed, self.sg_window, self.sg_polyorder, self.n_lines, self.block)
+
     def _make_raw(self, b: int) -> np.ndarray:
         out = np.empty((self.n_lines, self.block))
         for j in range(self.n_lines):
             ss = np.random.SeedSequence([self.seed, j, b + _BLOCK_OFFSET])
-            out[j] = np.random.default_rng(ss).standard_normal(self.block) * self.sigma
+            np.random.default_rng(ss).standard_normal(self.block, out=out[j])
+            out[j] *= self.sigma  # in place: the product of x * sigma, without a temporary
         return out
 
     def _make_filtered(self, b: int) -> np.ndarray:
@@ -256,8 +261,25 @@ class FilteredNoise:
         u = np.where(np.abs(u - r) <= _SNAP_TOL * np.maximum(1.0, np.abs(r)), r, u)
         n0 = np.floor(u).astype(np.int64)
         frac = u - n0
-        both = self.values(np.stack([n0, n0 + 1]))
-        return both[:, 0] + frac * (both[:, 1] - both[:, 0])
+        lo, hi = (int(n0.min()), int(n0.max()) + 2) if n0.size else (0, 0)
+        if 0 < hi - lo <= 2 * n0.size + 2:
+            # a dense query (a stretch of the time grid or of the hoistway): the samples n0, n0 + 1
+            # are read out of the one span lo..hi of filtered noise they lie in
+            span = self._span(lo, hi)
+            i = n0 - lo
+            v0, v1 = span[:, i], span[:, i + 1]
+        else:
+            both = self.values(np.stack([n0, n0 + 1]))
+            v0, v1 = both[:, 0], both[:, 1]
+        return v0 + frac * (v1 - v0)
+
+    def _span(self, lo: int, hi: int) -> np.ndarray:
+        """Filtered noise of the samples ``lo ... hi - 1``: ndarray (n_lines, hi - lo) [m] (as :meth:`values`)."""
+        out = np.empty((self.n_lines, hi - lo))
+        for b in range(lo // self.block, (hi - 1) // self.block + 1):
+            s0, s1 = max(lo, b * self.block), min(hi, (b + 1) * self.block)
+            out[:, s0 - lo:s1 - lo] = self.filtered_block(b)[:, s0 - b * self.block:s1 - b * self.block]
+        return out
 
 
 class RailExcitation:
@@ -284,6 +306,16 @@ class RailExcitation:
 
     #: whether the excitation depends on the car position ``z`` (else on time only)
     depends_on_z = True
+
+    def excitation_key(self) -> tuple:
+        """A hashable key of what :meth:`excitation_many` depends on besides ``(t, z)``.
+
+        Two rails with equal keys give equal (bit for bit) excitations at equal ``(t, z)``, so a
+        batch of runs may compute one excitation per key (e.g. the parameter sets of a study that
+        all ride rail seed 0). Caches (``cache_blocks``) are not part of it. The base class's key is
+        the object itself: a subclass that does not define one is never shared.
+        """
+        return (type(self).__qualname__, self)
 
     def with_seed(self, seed: int, cache_blocks: int | None = None) -> "RailExcitation":
         """The same excitation with another random ``seed`` (``ValueError`` if it has none).
@@ -350,6 +382,9 @@ class TimeRailExcitation(RailExcitation):
             other.noise.cache_blocks = int(cache_blocks)
         return other
 
+    def excitation_key(self) -> tuple:
+        return ("time", self.sample_interval) + self.noise.key()
+
     def excitation_many(self, t: ArrayLike, z: ArrayLike = 0.0) -> np.ndarray:
         t, _ = self._tz(t, z)
         e = self.noise.interp(t, self.sample_interval)  # (6, n)
@@ -395,6 +430,9 @@ class PositionRailExcitation(RailExcitation):
         if cache_blocks is not None:
             other.noise.cache_blocks = int(cache_blocks)
         return other
+
+    def excitation_key(self) -> tuple:
+        return ("position", self.sample_spacing, self.shoe_spacing, self.top_offset) + self.noise.key()
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         _, z = self._tz(t, z)
@@ -469,6 +507,10 @@ class MeasuredRailExcitation(RailExcitation):
         """Table rows at ``q`` (m,): ndarray (m, k) [m]."""
         return np.stack([np.interp(q, self.x, self.E[:, i]) for i in range(self.E.shape[1])],
                         axis=-1)
+
+    def excitation_key(self) -> tuple:
+        return ("measured", self.variable, self.top_offset, self.shoe_spacing, self.E.shape,
+                self.x.tobytes(), self.E.tobytes())
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         t, z = self._tz(t, z)

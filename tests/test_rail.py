@@ -9,6 +9,7 @@ from components.rail import (
     FilteredNoise,
     MeasuredRailExcitation,
     PositionRailExcitation,
+    RailExcitation,
     TimeRailExcitation,
     filtered_sigma_ratio,
     make_rail,
@@ -223,3 +224,76 @@ def test_make_rail():
         make_rail("time", shoe_spacing=3.0)
     with pytest.raises(ValueError, match="file"):
         make_rail("measured")
+
+
+# --- the dense-span interpolation and the excitation key (one excitation per distinct rail)
+
+
+def _interp_straightforward(noise, s, spacing):
+    """Interpolation as written before the dense-span path: both neighbours gathered sample by sample."""
+    u = np.asarray(s, dtype=float) / spacing
+    r = np.rint(u)
+    u = np.where(np.abs(u - r) <= 1e-9 * np.maximum(1.0, np.abs(r)), r, u)
+    n0 = np.floor(u).astype(np.int64)
+    both = noise.values(np.stack([n0, n0 + 1]))
+    return both[:, 0] + (u - n0) * (both[:, 1] - both[:, 0])
+
+
+@pytest.mark.parametrize("query", [
+    np.arange(22001) * 1e-3,                                # the paper's time grid, 1 ms samples
+    np.arange(-3000, 9000) * 1e-3 + 0.4e-3,                 # between samples, negative samples, 3 blocks
+    np.array([[1.0, 1.0005, 4.096], [4.0965, 8.191, 8.192]]),  # 2-D, on and between block edges
+    np.random.default_rng(5).uniform(-50.0, 500.0, 300),    # sparse: many blocks, the sample-wise path
+    np.array([2.5]), np.zeros(0),
+])
+def test_interp_equals_the_straightforward_gather_bit_for_bit(query):
+    noise = FilteredNoise(seed=11, cache_blocks=2)
+    np.testing.assert_array_equal(noise.interp(query, 1e-3), _interp_straightforward(FilteredNoise(seed=11), query, 1e-3))
+
+
+def test_position_mode_in_blocks_equals_one_query_and_the_straightforward_gather():
+    t = np.arange(22001) * 1e-3
+    z = 3.0 * t**2 / (1.0 + t)  # a car speeding up to ~3 m/s: 5 mm samples, read 4.2 m apart
+    rail = PositionRailExcitation(seed=2)
+    whole = rail.excitation_many(t, z)
+    blocks = np.concatenate([PositionRailExcitation(seed=2).excitation_many(t[i:i + 2048], z[i:i + 2048])
+                             for i in range(0, t.size, 2048)])
+    np.testing.assert_array_equal(blocks, whole)
+    heights = np.stack([z + rail.top_offset, (z - rail.shoe_spacing) + rail.top_offset])
+    ref = _interp_straightforward(FilteredNoise(seed=2), heights, rail.sample_spacing)
+    np.testing.assert_array_equal(whole, np.concatenate([ref[:, 0], ref[:, 1]], axis=0).T)
+
+
+def test_rails_of_the_default_study_share_one_key_and_one_excitation():
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim import sensitivity as sa
+
+    bounds = {k: (lo, hi) for k, (lo, hi, _) in sa.DEFAULT_RANGES.items()}
+    plan = sa.SensitivityPlan(bounds, 8, (0,), 22.0)
+    rails = [ps.VARIANTS[plan.variant].config(plan.t_stop, plan.dt, plan.settings(i)).rail.with_seed(0, cache_blocks=3)
+             for i in range(4)]
+    assert len({r.excitation_key() for r in rails}) == 1
+    t = np.arange(3000) * 1e-3
+    for r in rails[1:]:
+        np.testing.assert_array_equal(r.excitation_many(t, 0.0), rails[0].excitation_many(t, 0.0))
+    noisier = ps.VARIANTS[plan.variant].config(plan.t_stop, plan.dt, {"rail.sigma": 8e-4}).rail.with_seed(0)
+    assert noisier.excitation_key() != rails[0].excitation_key()
+
+
+def test_excitation_keys_tell_rails_apart():
+    base = TimeRailExcitation()
+    assert base.excitation_key() == TimeRailExcitation().with_seed(0, cache_blocks=1).excitation_key()
+    others = [base.with_seed(1), TimeRailExcitation(sigma=1e-3), TimeRailExcitation(sg_window=11),
+              TimeRailExcitation(sample_interval=2e-3), PositionRailExcitation(), PositionRailExcitation(top_offset=2.0)]
+    keys = [base.excitation_key()] + [r.excitation_key() for r in others]
+    assert len(set(keys)) == len(keys)
+    x, E = np.array([0.0, 1.0, 2.0]), np.arange(18.0).reshape(3, 6)
+    assert MeasuredRailExcitation(x, E).excitation_key() == MeasuredRailExcitation(x.copy(), E.copy()).excitation_key()
+    assert MeasuredRailExcitation(x, E).excitation_key() != MeasuredRailExcitation(x, E + 1e-9).excitation_key()
+
+    class Custom(RailExcitation):  # a rail without a key of its own
+        def excitation_many(self, t, z):
+            return np.zeros((np.size(t), 12))
+
+    a, b = Custom(), Custom()
+    assert a.excitation_key() == a.excitation_key() != b.excitation_key()
