@@ -36,6 +36,7 @@ from components.metrics import RESPONSE_NAMES, constant_speed_window, ensemble_s
 from components.model import DEFAULT_VARIANT, ModelVariant
 from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
+from components.profile import SpeedProfile, paper_profile
 from components.rail import TimeRailExcitation
 from elevator_cosim.choices import DESIGNS  # noqa: F401 (re-exported: the designs' names)
 from elevator_cosim.engine import (RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs,
@@ -85,11 +86,14 @@ class PaperVariant:
         """Aero force coefficient of the variant."""
         return CALIBRATED_C_HX if self.calibrated else PAPER_COEFFICIENTS.C_hx
 
-    def config(self, t_stop: float, dt: float, settings: Mapping[str, float] | None = None) -> MonolithicConfig:
+    def config(self, t_stop: float, dt: float, settings: Mapping[str, float] | None = None,
+               profile: SpeedProfile | None = None) -> MonolithicConfig:
         """Monolithic configuration of the variant (stiffness mode and seed set per run).
 
         ``settings``: scenario parameters as ``run --set`` names (:data:`MONOLITHIC_SETTINGS`) applied
         on top of the variant, e.g. ``{"dyn.k_s": 1.5e5, "aero.C_hx": 2.0, "rail.sigma": 8e-4}``.
+        ``profile``: the paper's ride (:func:`~components.profile.paper_profile`) to use, default a new
+        one; configs sharing one profile object have it evaluated once by the batched runner.
         """
         groups = split_settings(settings or {})
         params = self.params.replace(**groups["dyn"]) if groups["dyn"] else self.params
@@ -97,7 +101,8 @@ class PaperVariant:
         aero = AeroLoad(**{k: v for k, v in groups["aero"].items() if not k.startswith("C_")},
                         coefficients=AeroCoefficients(**coefficients))
         return MonolithicConfig(params=params, dt=dt, t_stop=t_stop, variant=self.model, aero=aero,
-                                rail=TimeRailExcitation(**groups["rail"]))
+                                rail=TimeRailExcitation(**groups["rail"]),
+                                profile=paper_profile() if profile is None else profile)
 
     def overrides(self, settings: Mapping[str, float] | None = None) -> list[str]:
         """Scenario overrides turning the shipped paper scenarios into this variant (plus ``settings``)."""

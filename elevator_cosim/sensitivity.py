@@ -236,8 +236,11 @@ def _monolithic_runs(chunk: SampleChunk) -> list[dict[tuple[str, int], dict[str,
     from components.ensemble import run_ensemble_sets
     from components.metrics import constant_speed_window
 
+    from components.profile import paper_profile
+
     variant = ps.VARIANTS[chunk.variant]
-    configs = [variant.config(chunk.t_stop, chunk.dt, settings) for _, settings in chunk.samples]
+    ride = paper_profile()  # one object for every set: the batched runner evaluates it once, not per set
+    configs = [variant.config(chunk.t_stop, chunk.dt, settings, ride) for _, settings in chunk.samples]
     modes = list(ps.CASES.values())
     res = run_ensemble_sets(configs, chunk.seeds, modes, signals=RESPONSE_NAMES, statistics=STATISTICS, record=True)
     _, v, _ = configs[0].profile.evaluate(res.time)

@@ -81,6 +81,25 @@ def test_sample_rows_average_the_paired_runs_of_their_seeds():
     assert row["dyn.k_s"] == plan.samples[5, 0]
 
 
+def test_a_chunk_rides_one_profile_object_and_gives_the_rows_of_one_profile_per_set(monkeypatch):
+    from components.profile import PiecewiseJerkProfile
+
+    plan = _plan(stop=0.3, seeds=(0,))
+    chunk = sa.chunks(plan, [0, 1, 2], True, 16)[0]
+    evaluated = []
+    evaluate = PiecewiseJerkProfile.evaluate
+    monkeypatch.setattr(PiecewiseJerkProfile, "evaluate", lambda self, t: evaluated.append(self) or evaluate(self, t))
+    shared = sa._monolithic_runs(chunk)
+    assert len({id(p) for p in evaluated}) == 1
+    config = ps.PaperVariant.config
+    monkeypatch.setattr(ps.PaperVariant, "config", lambda self, t_stop, dt, settings=None, profile=None:
+                        config(self, t_stop, dt, settings))  # a new profile per set, as before
+    evaluated.clear()
+    separate = sa._monolithic_runs(chunk)
+    assert len({id(p) for p in evaluated}) == 3
+    assert repr(shared) == repr(separate)  # bit for bit (repr round-trips floats, NaN included)
+
+
 def test_resume_runs_only_the_missing_samples_and_refuses_another_plan(tmp_path):
     plan = _plan(seeds=(0,), stop=0.2)
     store = sa.open_store(plan, tmp_path, resume=False)
