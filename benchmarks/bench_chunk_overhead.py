@@ -15,6 +15,7 @@ two checkouts to compare them: the timings are only comparable within one run on
 from __future__ import annotations
 
 import argparse
+import inspect
 import time
 from typing import Callable
 
@@ -24,6 +25,7 @@ from components.dynamics import ElevatorDynamics
 from components.ensemble import run_ensemble_sets
 from components.metrics import constant_speed_window
 from components.monolithic import time_grid
+from components.profile import paper_profile
 from elevator_cosim import paper_study as ps
 from elevator_cosim import sensitivity as sa
 
@@ -51,7 +53,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     plan = sa.SensitivityPlan(bounds, 1024, (0,), 22.0)
     variant = ps.VARIANTS[plan.variant]
     settings = [plan.settings(i) for i in range(args.sets)]
-    configs = [variant.config(plan.t_stop, plan.dt, s) for s in settings]
+    # a chunk's sets ride one profile object where the checkout's PaperVariant.config takes one
+    shared = "profile" in inspect.signature(variant.config).parameters
+    one_ride = {"profile": paper_profile()} if shared else {}
+    configs = [variant.config(plan.t_stop, plan.dt, s, **one_ride) for s in settings]
     n = len(configs)
     t = time_grid(0.0, plan.t_stop, plan.dt)
     z, v, _ = configs[0].profile.evaluate(t)
@@ -62,11 +67,16 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
             for m in modes:
                 ElevatorDynamics(c.params, c.dt, m, c.beta, c.gamma, variant=c.variant).transition
 
-    def rails() -> None:
-        for c in configs:
-            rail = c.rail.with_seed(0, cache_blocks=3)
+    def rails(share: bool) -> Callable[[], None]:
+        def work() -> None:
+            chunk = [c.rail.with_seed(0, cache_blocks=3) for c in configs]
+            if share:  # one excitation per distinct rail (excitation_key), as a batch could compute it
+                chunk = list({r.excitation_key(): r for r in chunk}.values())
             for n0 in range(0, len(t), BLOCK):
-                rail.excitation_many(t[n0:n0 + BLOCK], z[n0:n0 + BLOCK])
+                [rail.excitation_many(t[n0:n0 + BLOCK], z[n0:n0 + BLOCK]) for rail in chunk]
+        return work
+
+    rides = list({id(c.profile): c.profile for c in configs}.values())
 
     res = run_ensemble_sets(configs[:1], (0,), modes, signals=sa.RESPONSE_NAMES, statistics=sa.STATISTICS,
                             record=True)
@@ -82,11 +92,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
                for j, case in enumerate(ps.CASES)}
 
     pieces = {
-        "config": lambda: [variant.config(plan.t_stop, plan.dt, s) for s in settings],
+        "config": lambda: [variant.config(plan.t_stop, plan.dt, s, **one_ride) for s in settings],
         "dynamics (2 per set)": dynamics,
         "aero loads": lambda: [c.aero.loads(t, v) for c in configs],
-        "profile on the grid": lambda: [c.profile.evaluate(t) for c in configs],
-        "rail excitation": rails,
+        "profile on the grid": lambda: [p.evaluate(t) for p in rides],
+        "rail excitation": rails(False),
         "ride figures (2 runs)": ride,
         "sample row": lambda: [sa.sample_row(i, s, metrics, (0,)) for i, s in enumerate(settings)],
     }
@@ -94,6 +104,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     for name, ms in out.items():
         print(f"{name:24s} {ms:8.3f} ms per set")
     print(f"{'total':24s} {sum(out.values()):8.3f} ms per set")
+    if hasattr(configs[0].rail, "excitation_key"):
+        shared_ms = best_ms(rails(True), n, args.repeat)
+        print(f"{'(rail, one per key)':24s} {shared_ms:8.3f} ms per set: "
+              f"{len({c.rail.with_seed(0).excitation_key() for c in configs})} distinct rail(s) in {n} sets")
+        out["rail excitation, one per key"] = shared_ms
     return out
 
 
