@@ -191,13 +191,17 @@ def sample_row(sample: int, settings: Mapping[str, float], runs: Mapping[tuple[s
     if errors:
         row["error"] = errors[0]
         return row
-    for m in metric_names():
-        per_case = {case: np.array([float(runs[(case, s)][m]) for s in seeds]) for case in ps.CASES}
-        for case, values in per_case.items():
-            row[f"{case}.{m}"] = float(values.mean())
-        fixed, varying = per_case["fixed"], per_case["time_varying"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            row[f"{CHANGE}.{m}"] = float(np.mean(100.0 * (varying - fixed) / fixed))
+    names = metric_names()
+    # every metric at once, (metrics, seeds) per case: each row's mean is the mean of its seeds' values
+    per_case = {case: np.array([[float(runs[(case, s)][m]) for s in seeds] for m in names]) for case in ps.CASES}
+    means = {case: values.mean(axis=1) for case, values in per_case.items()}
+    fixed, varying = per_case["fixed"], per_case["time_varying"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        changes = np.mean(100.0 * (varying - fixed) / fixed, axis=1)
+    for j, m in enumerate(names):
+        for case in ps.CASES:
+            row[f"{case}.{m}"] = float(means[case][j])
+        row[f"{CHANGE}.{m}"] = float(changes[j])
     row["error"] = ""
     return row
 

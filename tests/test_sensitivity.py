@@ -81,6 +81,27 @@ def test_sample_rows_average_the_paired_runs_of_their_seeds():
     assert row["dyn.k_s"] == plan.samples[5, 0]
 
 
+def test_sample_row_equals_the_metric_by_metric_means_bit_for_bit():
+    seeds = tuple(range(13))
+    rng = np.random.default_rng(4)
+    names = sa.metric_names()
+    runs = {(case, s): {m: rng.uniform(0.5, 2.0) for m in names} for case in ps.CASES for s in seeds}
+    runs[("fixed", 3)][names[0]] = 0.0          # a zero reference: an infinite change
+    runs[("time_varying", 5)][names[1]] = math.nan  # a missing figure (e.g. no constant-speed phase)
+    row = sa.sample_row(7, {"dyn.k_s": 1e5}, runs, seeds)
+    expected = {"sample": 7, "dyn.k_s": 1e5}
+    for m in names:  # the straightforward computation: one metric at a time
+        per_case = {case: np.array([float(runs[(case, s)][m]) for s in seeds]) for case in ps.CASES}
+        for case, values in per_case.items():
+            expected[f"{case}.{m}"] = float(values.mean())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = 100.0 * (per_case["time_varying"] - per_case["fixed"]) / per_case["fixed"]
+        expected[f"{sa.CHANGE}.{m}"] = float(np.mean(ratio))
+    expected["error"] = ""
+    assert list(row) == list(expected) and repr(row) == repr(expected)
+    assert math.isinf(row[f"{sa.CHANGE}.{names[0]}"]) and math.isnan(row[f"time_varying.{names[1]}"])
+
+
 def test_a_chunk_rides_one_profile_object_and_gives_the_rows_of_one_profile_per_set(monkeypatch):
     from components.profile import PiecewiseJerkProfile
 
