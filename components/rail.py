@@ -33,6 +33,7 @@ MeasuredRailExcitation
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import math
@@ -118,6 +119,15 @@ def filtered_sigma_ratio(sg_window: int = 21, sg_polyorder: int = 3) -> float:
     return float(np.sqrt(np.sum(c**2)))
 
 
+@functools.lru_cache(maxsize=16)
+def _smoothing_coeffs(sg_window: int, sg_polyorder: int) -> np.ndarray:
+    """Savitzky-Golay smoothing coefficients (sg_window,) for a dot product, read-only; computed once
+    per window and order (a least-squares fit: it was a third of building a rail)."""
+    c = savgol_coeffs(sg_window, sg_polyorder, use="dot")
+    c.flags.writeable = False
+    return c
+
+
 class FilteredNoise:
     """Savitzky-Golay-filtered Gaussian white noise on an integer grid.
 
@@ -166,7 +176,7 @@ class FilteredNoise:
         self.n_lines = int(n_lines)
         self.block = int(block)
         self.cache_blocks = int(cache_blocks)
-        self.coeffs = savgol_coeffs(self.sg_window, self.sg_polyorder, use="dot")
+        self.coeffs = _smoothing_coeffs(self.sg_window, self.sg_polyorder)
         self._half = (self.sg_window - 1) // 2
         self._raw_cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._filt_cache: OrderedDict[int, np.ndarray] = OrderedDict()

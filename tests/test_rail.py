@@ -297,3 +297,10 @@ def test_excitation_keys_tell_rails_apart():
 
     a, b = Custom(), Custom()
     assert a.excitation_key() == a.excitation_key() != b.excitation_key()
+
+
+def test_smoothing_coefficients_are_computed_once_per_window_and_read_only():
+    a, b = FilteredNoise(seed=1), FilteredNoise(seed=2, sg_window=21, sg_polyorder=3)
+    assert a.coeffs is b.coeffs and not a.coeffs.flags.writeable
+    np.testing.assert_array_equal(a.coeffs, savgol_coeffs(21, 3, use="dot"))
+    np.testing.assert_array_equal(FilteredNoise(sg_window=11, sg_polyorder=2).coeffs, savgol_coeffs(11, 2, use="dot"))
