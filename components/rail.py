@@ -39,7 +39,7 @@ import logging
 import math
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -65,6 +65,7 @@ __all__ = [
     "PositionRailExcitation",
     "MeasuredRailExcitation",
     "make_rail",
+    "stacked_excitations",
 ]
 
 EXCITATION_NAMES = tuple(f"e_{i}" for i in range(1, 13))
@@ -533,6 +534,25 @@ class MeasuredRailExcitation(RailExcitation):
         top = self._lookup(z + self.top_offset)
         bottom = self._lookup((z - self.shoe_spacing) + self.top_offset)
         return np.concatenate([top, bottom], axis=1)
+
+
+def stacked_excitations(rails: Sequence[RailExcitation], t: ArrayLike, z: ArrayLike) -> np.ndarray:
+    """Excitations of many rails at the same instants: ndarray (n, len(rails), 12) [m].
+
+    Equal to ``np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)``, with one
+    :meth:`~RailExcitation.excitation_many` per distinct :meth:`~RailExcitation.excitation_key`
+    (by the first rail of each key, so its noise cache serves successive calls): the parameter
+    sets of a study that all ride one rail seed cost one excitation.
+    """
+    keys = [rail.excitation_key() for rail in rails]
+    first: dict[tuple, int] = {}
+    for i, key in enumerate(keys):
+        first.setdefault(key, i)
+    unique = np.stack([rails[i].excitation_many(t, z) for i in first.values()], axis=1)
+    if len(first) == len(rails):
+        return unique
+    column = {key: j for j, key in enumerate(first)}
+    return unique[:, [column[key] for key in keys]]
 
 
 def make_rail(mode: str, **params: Any) -> RailExcitation:

@@ -304,3 +304,24 @@ def test_smoothing_coefficients_are_computed_once_per_window_and_read_only():
     assert a.coeffs is b.coeffs and not a.coeffs.flags.writeable
     np.testing.assert_array_equal(a.coeffs, savgol_coeffs(21, 3, use="dot"))
     np.testing.assert_array_equal(FilteredNoise(sg_window=11, sg_polyorder=2).coeffs, savgol_coeffs(11, 2, use="dot"))
+
+
+def test_stacked_excitations_equal_one_query_per_rail_with_one_per_key(monkeypatch):
+    from components.rail import stacked_excitations
+
+    rails = [TimeRailExcitation(seed=s).with_seed(s, cache_blocks=3) for s in (0, 1, 0, 0, 2, 1)]
+    rails.append(PositionRailExcitation(seed=0))
+    t = np.arange(5000) * 1e-3
+    z = 2.0 * t
+    expected = np.stack([r.excitation_many(t, z) for r in rails], axis=1)
+    calls = []
+    for cls in (TimeRailExcitation, PositionRailExcitation):
+        many = cls.excitation_many
+        monkeypatch.setattr(cls, "excitation_many", lambda self, t, z, many=many: calls.append(self) or many(self, t, z))
+    got = stacked_excitations(rails, t, z)
+    assert got.shape == (t.size, len(rails), 12)
+    np.testing.assert_array_equal(got, expected)
+    assert calls == [rails[0], rails[1], rails[4], rails[6]]  # the first rail of each key, once
+    calls.clear()
+    np.testing.assert_array_equal(stacked_excitations(rails[4:], t, z), expected[:, 4:])  # all distinct
+    assert len(calls) == 3
