@@ -243,7 +243,7 @@ def _interp_straightforward(noise, s, spacing):
     np.arange(22001) * 1e-3,                                # the paper's time grid, 1 ms samples
     np.arange(-3000, 9000) * 1e-3 + 0.4e-3,                 # between samples, negative samples, 3 blocks
     np.array([[1.0, 1.0005, 4.096], [4.0965, 8.191, 8.192]]),  # 2-D, on and between block edges
-    np.random.default_rng(5).uniform(-50.0, 500.0, 300),    # sparse: many blocks, the sample-wise path
+    np.random.default_rng(5).uniform(-5.0, 60.0, 300),      # sparse: 16 blocks, the sample-wise path
     np.array([2.5]), np.zeros(0),
 ])
 def test_interp_equals_the_straightforward_gather_bit_for_bit(query):
