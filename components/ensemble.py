@@ -150,22 +150,22 @@ class _SharedExcitation:
 
     Sets of a sensitivity study that do not vary the rail see the same excitation for a seed;
     it is generated once (elementwise, so the same bits as block by block). Rails are
-    matched by :meth:`components.rail.RailExcitation.fingerprint`; at most ``budget`` bytes
+    matched by :meth:`components.rail.RailExcitation.excitation_key`; at most ``budget`` bytes
     are held (the rest is generated per set as usual).
     """
 
     def __init__(self, configs: list[MonolithicConfig], seeds: list[int], t: np.ndarray, z: np.ndarray,
                  budget: int = _SHARED_EXCITATION_BYTES) -> None:
         self.t, self.z = t, z
-        counts = Counter(config.rail.with_seed(s).fingerprint() for config in configs for s in seeds)
+        counts = Counter(config.rail.with_seed(s).excitation_key() for config in configs for s in seeds)
         per_rail = len(t) * N_ROLLER * 8
-        shared = [key for key, n in counts.items() if key is not None and n > 1]
+        shared = [key for key, n in counts.items() if n > 1]
         self._keys = set(shared[:budget // per_rail])
         self._e: dict[tuple, np.ndarray] = {}
 
     def whole(self, rails: list) -> np.ndarray | None:
         """``(N+1, len(rails), 12)`` of these rails if all are shared, else None."""
-        keys = [rail.fingerprint() for rail in rails]
+        keys = [rail.excitation_key() for rail in rails]
         if not all(key in self._keys for key in keys):
             return None
         for key, rail in zip(keys, rails):

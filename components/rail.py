@@ -33,12 +33,13 @@ MeasuredRailExcitation
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import math
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -64,6 +65,7 @@ __all__ = [
     "PositionRailExcitation",
     "MeasuredRailExcitation",
     "make_rail",
+    "stacked_excitations",
 ]
 
 EXCITATION_NAMES = tuple(f"e_{i}" for i in range(1, 13))
@@ -118,6 +120,15 @@ def filtered_sigma_ratio(sg_window: int = 21, sg_polyorder: int = 3) -> float:
     return float(np.sqrt(np.sum(c**2)))
 
 
+@functools.lru_cache(maxsize=16)
+def _smoothing_coeffs(sg_window: int, sg_polyorder: int) -> np.ndarray:
+    """Savitzky-Golay smoothing coefficients (sg_window,) for a dot product, read-only; computed once
+    per window and order (a least-squares fit: it was a third of building a rail)."""
+    c = savgol_coeffs(sg_window, sg_polyorder, use="dot")
+    c.flags.writeable = False
+    return c
+
+
 class FilteredNoise:
     """Savitzky-Golay-filtered Gaussian white noise on an integer grid.
 
@@ -166,14 +177,10 @@ class FilteredNoise:
         self.n_lines = int(n_lines)
         self.block = int(block)
         self.cache_blocks = int(cache_blocks)
-        self.coeffs = savgol_coeffs(self.sg_window, self.sg_polyorder, use="dot")
+        self.coeffs = _smoothing_coeffs(self.sg_window, self.sg_polyorder)
         self._half = (self.sg_window - 1) // 2
         self._raw_cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._filt_cache: OrderedDict[int, np.ndarray] = OrderedDict()
-
-    def fingerprint(self) -> tuple:
-        """What determines the noise (not the cache size)."""
-        return (self.sigma, self.seed, self.sg_window, self.sg_polyorder, self.n_lines, self.block)
 
     def _cached(self, cache: OrderedDict, b: int, make) -> np.ndarray:
         """LRU lookup; the cache only saves work, results do not depend on it."""
@@ -186,11 +193,16 @@ class FilteredNoise:
             cache.popitem(last=False)
         return arr
 
+    def key(self) -> tuple:
+        """What the values depend on (not the cache): equal keys give equal values."""
+        return (self.sigma, self.seed, self.sg_window, self.sg_polyorder, self.n_lines, self.block)
+
     def _make_raw(self, b: int) -> np.ndarray:
         out = np.empty((self.n_lines, self.block))
         for j in range(self.n_lines):
             ss = np.random.SeedSequence([self.seed, j, b + _BLOCK_OFFSET])
-            out[j] = np.random.default_rng(ss).standard_normal(self.block) * self.sigma
+            np.random.default_rng(ss).standard_normal(self.block, out=out[j])
+            out[j] *= self.sigma  # in place: the product of x * sigma, without a temporary
         return out
 
     def _make_filtered(self, b: int) -> np.ndarray:
@@ -260,8 +272,25 @@ class FilteredNoise:
         u = np.where(np.abs(u - r) <= _SNAP_TOL * np.maximum(1.0, np.abs(r)), r, u)
         n0 = np.floor(u).astype(np.int64)
         frac = u - n0
-        both = self.values(np.stack([n0, n0 + 1]))
-        return both[:, 0] + frac * (both[:, 1] - both[:, 0])
+        lo, hi = (int(n0.min()), int(n0.max()) + 2) if n0.size else (0, 0)
+        if 0 < hi - lo <= 2 * n0.size + 2:
+            # a dense query (a stretch of the time grid or of the hoistway): the samples n0, n0 + 1
+            # are read out of the one span lo..hi of filtered noise they lie in
+            span = self._span(lo, hi)
+            i = n0 - lo
+            v0, v1 = span.take(i, axis=1), span.take(i + 1, axis=1)  # take: 3x faster than span[:, i]
+        else:
+            both = self.values(np.stack([n0, n0 + 1]))
+            v0, v1 = both[:, 0], both[:, 1]
+        return v0 + frac * (v1 - v0)
+
+    def _span(self, lo: int, hi: int) -> np.ndarray:
+        """Filtered noise of the samples ``lo ... hi - 1``: ndarray (n_lines, hi - lo) [m] (as :meth:`values`)."""
+        out = np.empty((self.n_lines, hi - lo))
+        for b in range(lo // self.block, (hi - 1) // self.block + 1):
+            s0, s1 = max(lo, b * self.block), min(hi, (b + 1) * self.block)
+            out[:, s0 - lo:s1 - lo] = self.filtered_block(b)[:, s0 - b * self.block:s1 - b * self.block]
+        return out
 
 
 class RailExcitation:
@@ -289,16 +318,22 @@ class RailExcitation:
     #: whether the excitation depends on the car position ``z`` (else on time only)
     depends_on_z = True
 
+    def excitation_key(self) -> tuple:
+        """A hashable key of what :meth:`excitation_many` depends on besides ``(t, z)``.
+
+        Two rails with equal keys give equal (bit for bit) excitations at equal ``(t, z)``, so a
+        batch of runs may compute one excitation per key (e.g. the parameter sets of a study that
+        all ride rail seed 0). Caches (``cache_blocks``) are not part of it. The base class's key is
+        the object itself: a subclass that does not define one is never shared.
+        """
+        return (type(self).__qualname__, self)
+
     def with_seed(self, seed: int, cache_blocks: int | None = None) -> "RailExcitation":
         """The same excitation with another random ``seed`` (``ValueError`` if it has none).
 
         ``cache_blocks`` bounds the noise blocks kept in memory (ensembles hold many).
         """
         raise ValueError(f"seed: {type(self).__name__} has no random seed")
-
-    def fingerprint(self) -> tuple | None:
-        """What determines the excitation (equal fingerprints: equal excitations), or None if unknown."""
-        return None
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         """Excitation at many instants.
@@ -358,8 +393,8 @@ class TimeRailExcitation(RailExcitation):
             other.noise.cache_blocks = int(cache_blocks)
         return other
 
-    def fingerprint(self) -> tuple:
-        return ("time", self.noise.fingerprint(), self.sample_interval)
+    def excitation_key(self) -> tuple:
+        return ("time", self.sample_interval) + self.noise.key()
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike = 0.0) -> np.ndarray:
         t, _ = self._tz(t, z)
@@ -407,8 +442,8 @@ class PositionRailExcitation(RailExcitation):
             other.noise.cache_blocks = int(cache_blocks)
         return other
 
-    def fingerprint(self) -> tuple:
-        return ("position", self.noise.fingerprint(), self.sample_spacing, self.shoe_spacing, self.top_offset)
+    def excitation_key(self) -> tuple:
+        return ("position", self.sample_spacing, self.shoe_spacing, self.top_offset) + self.noise.key()
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         _, z = self._tz(t, z)
@@ -484,6 +519,10 @@ class MeasuredRailExcitation(RailExcitation):
         return np.stack([np.interp(q, self.x, self.E[:, i]) for i in range(self.E.shape[1])],
                         axis=-1)
 
+    def excitation_key(self) -> tuple:
+        return ("measured", self.variable, self.top_offset, self.shoe_spacing, self.E.shape,
+                self.x.tobytes(), self.E.tobytes())
+
     def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
         t, z = self._tz(t, z)
         q = t if self.variable == "time" else z
@@ -495,6 +534,25 @@ class MeasuredRailExcitation(RailExcitation):
         top = self._lookup(z + self.top_offset)
         bottom = self._lookup((z - self.shoe_spacing) + self.top_offset)
         return np.concatenate([top, bottom], axis=1)
+
+
+def stacked_excitations(rails: Sequence[RailExcitation], t: ArrayLike, z: ArrayLike) -> np.ndarray:
+    """Excitations of many rails at the same instants: ndarray (n, len(rails), 12) [m].
+
+    Equal to ``np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)``, with one
+    :meth:`~RailExcitation.excitation_many` per distinct :meth:`~RailExcitation.excitation_key`
+    (by the first rail of each key, so its noise cache serves successive calls): the parameter
+    sets of a study that all ride one rail seed cost one excitation.
+    """
+    keys = [rail.excitation_key() for rail in rails]
+    first: dict[tuple, int] = {}
+    for i, key in enumerate(keys):
+        first.setdefault(key, i)
+    unique = np.stack([rails[i].excitation_many(t, z) for i in first.values()], axis=1)
+    if len(first) == len(rails):
+        return unique
+    column = {key: j for j, key in enumerate(first)}
+    return unique[:, [column[key] for key in keys]]
 
 
 def make_rail(mode: str, **params: Any) -> RailExcitation:
