@@ -128,3 +128,18 @@ def test_sweep_file_refuses_monolithic(tmp_path, capsys):
     sweep.write_text('scenario = "paper_fixed"\n[vary]\n"aero.C_hx" = [1.0, 2.0]\n')
     assert main(["sweep", str(sweep), "--monolithic", "-o", str(tmp_path / "o")]) == 2
     assert "--monolithic: only with the classic form" in capsys.readouterr().err
+
+
+def test_sets_sharing_a_rail_generate_its_excitation_once(monkeypatch):
+    Rail = TimeRailExcitation
+    configs = [MonolithicConfig(params=DEFAULT_PARAMS.replace(k_s=k), t_stop=0.5) for k in (0.8e5, 1.2e5, 1.6e5)]
+    calls = []
+    real = Rail.excitation_many
+    monkeypatch.setattr(Rail, "excitation_many", lambda self, t, z=0.0: calls.append(len(t)) or real(self, t, z))
+    res = run_ensemble_sets(configs, [4], signals=("a_cx",), statistics=("max_abs",), record=True)
+    assert calls == [len(res.time)]                      # one seed, one rail: once, for the whole ride
+    monkeypatch.setattr(Rail, "excitation_many", real)
+    for i, cfg in enumerate(configs):
+        for j, mode in enumerate(("fixed", "quasi_static")):
+            single = run_monolithic(replace(cfg, stiffness_mode=mode, rail=cfg.rail.with_seed(4)))
+            np.testing.assert_array_equal(res.series[j, i, :, 0], single["a_cx"].to_numpy())
