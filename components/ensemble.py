@@ -64,6 +64,9 @@ MAX_ROWS = 512
 _BUF_FLOATS = 4_000_000
 #: steps of excitation generated at a time for a chunk of seeds
 _EXCITATION_BLOCK = 2048
+#: steps per integration block at most: the statistics and recording of a block cost ~0.1 ms
+#: of NumPy calls whatever its length, a set's runs take ~0.4 us a step
+_MAX_BLOCK = 4096
 #: whole-ride excitations kept for the parameter sets that share a rail (2.1 MB per seeded rail of
 #: the 22 s ride at 1 ms)
 _SHARED_EXCITATION_BYTES = 64 * 2**20
@@ -297,7 +300,7 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
             if n0 > 0:
                 advance(len(Xb) * len(order) * S)
 
-        block = max(8, min(1024, _BUF_FLOATS // (len(order) * S * (N_STATE + N_INPUT))))
+        block = max(8, min(_MAX_BLOCK, _BUF_FLOATS // (len(order) * S * (N_STATE + N_INPUT))))
         integrate(tr, X0, loads, exc, c, slice((len(order) - 1) * S, None) if qs else slice(None),
                   sink=sink, block=block)
         for m in order:
