@@ -21,6 +21,7 @@ from components.model import N_CAR, N_DOF, ModelVariant
 from components.params import DEFAULT_PARAMS, ElevatorParams
 from components.profile import SpeedProfile, paper_profile
 from components.rail import EXCITATION_NAMES, RailExcitation, TimeRailExcitation
+from components.statics import load_line, values_on_line
 from components.transition import N_STATE, integrate, single_threaded_blas
 
 log = logging.getLogger(__name__)
@@ -152,15 +153,51 @@ def _integrate(config: MonolithicConfig, t: np.ndarray, loads: np.ndarray, e: np
 
 def contact_stiffness(dyn: ElevatorDynamics, loads: np.ndarray) -> np.ndarray:
     """Contact stiffness ``k_c`` (N, 12) [N/m] of the linear modes at every step for aero loads (N, 5)."""
+    return contact_stiffness_path(dyn, loads)[0]
+
+
+#: how :func:`contact_stiffness_path` solved the statics
+STATICS_PATHS = ("fixed", "load_line", "newton", "full_model")
+
+
+def contact_stiffness_path(dyn: ElevatorDynamics, loads: np.ndarray) -> tuple[np.ndarray, str]:
+    """:func:`contact_stiffness` and the path that computed it (one of :data:`STATICS_PATHS`).
+
+    ``"load_line"``: the loads are one vector times a scalar (constant aero
+    coefficients), and ``k_c`` is interpolated in that scalar between exact
+    solutions (:func:`components.statics.values_on_line`); ``"newton"``: condensed
+    Newton at every distinct load; ``"full_model"``: a contact is lost somewhere,
+    the full model step by step.
+    """
     if dyn.mode == "fixed":
-        return np.broadcast_to(dyn.transition.k_ref, (len(loads), len(dyn.transition.k_ref))).copy()
-    unique, index = np.unique(loads, axis=0, return_inverse=True)
+        return np.broadcast_to(dyn.transition.k_ref, (len(loads), len(dyn.transition.k_ref))).copy(), "fixed"
+    line = load_line(loads)
+    if line is not None:
+        try:
+            k = values_on_line(dyn.statics, *line, dyn.contacts.secant)
+        except ValueError:  # a contact is lost on the line: the exact paths below decide where
+            k = None
+        if k is not None:
+            return k, "load_line"
+        log.debug("load-line interpolant of k_c failed its check; Newton at every load")
+    distinct, index = _distinct_rows(loads)
     try:
-        f = dyn.statics.solve(unique)[1]
+        f, path = dyn.statics.solve(distinct)[1], "newton"
     except ValueError:  # a contact is lost somewhere: the full model, step by step
         log.warning("quasi-static contact lost during the run; solving the full model step by step")
-        f = np.array([dyn.static_contact_forces(a) for a in unique])
-    return dyn.contacts.secant(f)[index.reshape(-1)]
+        f, path = np.array([dyn.static_contact_forces(a) for a in distinct]), "full_model"
+    return dyn.contacts.secant(f)[index], path
+
+
+def _distinct_rows(loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (M, 5) of ``loads`` (N, 5) differing from the row before, and each row's index among them (N,).
+
+    A ride repeats its loads at rest and at constant speed, i.e. in runs: this finds
+    them in O(N), where ``np.unique(axis=0)`` sorts the rows (slower than the Newton solve).
+    """
+    new = np.ones(len(loads), dtype=bool)
+    new[1:] = np.any(loads[1:] != loads[:-1], axis=1)
+    return loads[new], np.cumsum(new) - 1
 
 
 def linear_outputs(dyn: ElevatorDynamics, X: np.ndarray, e: np.ndarray, k: np.ndarray) -> np.ndarray:

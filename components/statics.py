@@ -17,7 +17,10 @@ are batch axes: one call solves every step of a ride.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
+from numpy.polynomial import chebyshev
 from scipy.linalg import lapack
 
 from components.contact import HertzLineContact
@@ -25,6 +28,12 @@ from components.model import N_CAR, ElevatorModel
 
 #: Newton stops once a correction is below this [N]: the next error is ~1e-3/N * corr**2
 _SMALL_CORRECTION = 1e-4
+#: loads on one line through zero to this many ulps of the largest: their effect is round-off's
+COLLINEAR_ULPS = 8.0
+#: node counts tried for the load-line interpolant, in order (beyond: exact Newton at every load)
+LINE_NODES = (16, 24, 32, 48, 64)
+#: relative accuracy the load-line interpolant must show against Newton between its nodes
+LINE_TOL = 1e-13
 
 
 class CondensedStatics:
@@ -114,6 +123,78 @@ class CondensedStatics:
                     raise ValueError("quasi-static contact lost")
                 return q, f
         raise RuntimeError(f"quasi-static contact equilibrium did not converge in {max_iter} iterations")
+
+
+def load_line(loads: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Loads (N, 5) as ``outer(s, L0)``: ``(s (N,), L0 (5,))``, or ``None`` if they are not on one line.
+
+    ``L0`` is the largest row; the loads are accepted as collinear when every entry
+    is within :data:`COLLINEAR_ULPS` ulps of ``|L0|`` of ``s L0`` (constant aero
+    coefficients give ``C (q A)``, one line to a rounding per product): the
+    difference then acts like round-off in the loads.
+    """
+    loads = np.asarray(loads, dtype=float)
+    if loads.ndim != 2 or len(loads) == 0:
+        return None
+    L0 = loads[np.argmax(np.einsum("ij,ij->i", loads, loads))]
+    norm2 = float(L0 @ L0)
+    if norm2 == 0.0:
+        return np.zeros(len(loads)), L0
+    s = loads @ (L0 / norm2)
+    deviation = np.max(np.abs(loads - np.outer(s, L0)))
+    if not deviation <= COLLINEAR_ULPS * np.finfo(float).eps * np.sqrt(norm2):  # also refuses NaN
+        return None
+    return s, L0
+
+
+def _chebyshev_values(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Chebyshev series ``c`` (n, m) at ``x`` (N,) in [-1, 1]: (N, m) (one product, no Clenshaw loop on (m, N))."""
+    return chebyshev.chebvander(x, len(c) - 1) @ c
+
+
+def values_on_line(statics: CondensedStatics, s: np.ndarray, direction: np.ndarray,
+                   value: Callable[[np.ndarray], np.ndarray]) -> np.ndarray | None:
+    """``value(f)`` (N, 12) of the static contact forces ``f`` under the loads ``s L0``, interpolated in ``s``.
+
+    ``f`` is analytic in ``s`` while every contact holds, so a Chebyshev
+    interpolant through exact Newton solutions at a few nodes on
+    ``[min s, max s]`` is as accurate as Newton. It is accepted only after
+    Newton at the extrema of the nodes' polynomial (midway between the nodes,
+    and the ends) agrees within :data:`LINE_TOL` (relative); the node counts
+    :data:`LINE_NODES` are tried in turn.
+
+    Parameters
+    ----------
+    statics : CondensedStatics
+    s : ndarray (N,) [-]
+        Load factors.
+    direction : ndarray (5,) [N, N, N.m, N.m, N.m]
+        ``L0``, the loads are ``outer(s, L0)``.
+    value : callable
+        ``value(f (n, 12)) -> (n, 12)``, applied to the forces at the nodes (e.g. a secant stiffness).
+
+    Returns
+    -------
+    ndarray (N, 12) or None
+        ``None`` if no node count passes the check. ``ValueError`` if a contact
+        is lost at a node (as :meth:`CondensedStatics.solve`).
+    """
+    lo, hi = float(np.min(s)), float(np.max(s))
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+    def exact(x: np.ndarray) -> np.ndarray:
+        return value(statics.solve(np.outer(mid + half * x, direction))[1])
+
+    if half == 0.0:  # one load
+        return np.repeat(exact(np.zeros(1)), len(s), axis=0)
+    x = np.clip((s - mid) / half, -1.0, 1.0)
+    for n in LINE_NODES:
+        nodes, checks = chebyshev.chebpts1(n), chebyshev.chebpts2(n + 1)
+        y = exact(np.concatenate([nodes, checks]))  # one batched Newton
+        c = chebyshev.chebfit(nodes, y[:n], n - 1)  # interpolation: n nodes, degree n - 1
+        if np.all(np.abs(_chebyshev_values(c, checks) - y[n:]) <= LINE_TOL * np.abs(y[n:])):
+            return _chebyshev_values(c, x)
+    return None
 
 
 # StaticTracker's buffer slots (12 entries each) after [aero, skip, 1]
