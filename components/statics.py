@@ -17,6 +17,7 @@ are batch axes: one call solves every step of a ride.
 
 from __future__ import annotations
 
+import logging
 from typing import Callable
 
 import numpy as np
@@ -25,6 +26,8 @@ from scipy.linalg import lapack
 
 from components.contact import HertzLineContact
 from components.model import N_CAR, ElevatorModel
+
+log = logging.getLogger(__name__)
 
 #: Newton stops once a correction is below this [N]: the next error is ~1e-3/N * corr**2
 _SMALL_CORRECTION = 1e-4
@@ -193,6 +196,7 @@ def values_on_line(statics: CondensedStatics, s: np.ndarray, direction: np.ndarr
         y = exact(np.concatenate([nodes, checks]))  # one batched Newton
         c = chebyshev.chebfit(nodes, y[:n], n - 1)  # interpolation: n nodes, degree n - 1
         if np.all(np.abs(_chebyshev_values(c, checks) - y[n:]) <= LINE_TOL * np.abs(y[n:])):
+            log.debug("load-line interpolant: %d nodes on s in [%g, %g]", n, lo, hi)
             return _chebyshev_values(c, x)
     return None
 
