@@ -144,7 +144,9 @@ def load_line(loads: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     if norm2 == 0.0:
         return np.zeros(len(loads)), L0
     s = loads @ (L0 / norm2)
-    deviation = np.max(np.abs(loads - np.outer(s, L0)))
+    r = np.outer(s, L0)
+    np.subtract(loads, r, out=r)  # in place: this check is a good part of the interpolant's cost
+    deviation = np.max(np.abs(r, out=r))
     if not deviation <= COLLINEAR_ULPS * np.finfo(float).eps * np.sqrt(norm2):  # also refuses NaN
         return None
     return s, L0
