@@ -176,10 +176,11 @@ def contact_stiffness_path(dyn: ElevatorDynamics, loads: np.ndarray) -> tuple[np
         try:
             k = values_on_line(dyn.statics, *line, dyn.contacts.secant)
         except ValueError:  # a contact is lost on the line: the exact paths below decide where
-            k = None
-        if k is not None:
-            return k, "load_line"
-        log.debug("load-line interpolant of k_c failed its check; Newton at every load")
+            log.debug("a contact is lost on the load line; Newton at every load")
+        else:
+            if k is not None:
+                return k, "load_line"
+            log.debug("load-line interpolant of k_c failed its check; Newton at every load")
     distinct, index = _distinct_rows(loads)
     try:
         f, path = dyn.statics.solve(distinct)[1], "newton"

@@ -36,7 +36,7 @@ COLLINEAR_ULPS = 8.0
 #: node counts tried for the load-line interpolant, in order (beyond: exact Newton at every load)
 LINE_NODES = (16, 24, 32, 48, 64)
 #: relative accuracy the load-line interpolant must show against Newton between its nodes
-LINE_TOL = 1e-13
+LINE_TOL = 1e-14
 
 
 class CondensedStatics:

@@ -150,6 +150,20 @@ def test_load_line_k_c_is_newton_over_the_sensitivity_ranges(config):
     np.testing.assert_allclose(k, newton_k_c(dyn, loads), rtol=1e-12, atol=0)
 
 
+def test_load_line_near_lift_off_refines_its_nodes(caplog):
+    from components.aero import AeroCoefficients, AeroLoad
+    from components.monolithic import MonolithicConfig, contact_stiffness_path
+
+    # F_hx up to ~280 N: the unloaded rollers near 0 N, k_c(s) near its singularity
+    config = MonolithicConfig(aero=AeroLoad(coefficients=AeroCoefficients(C_hx=3.0)))
+    dyn = ElevatorDynamics(stiffness_mode="quasi_static")
+    loads = ride_loads(config, dt=5e-3)
+    with caplog.at_level("DEBUG", logger="components.statics"):
+        k, path = contact_stiffness_path(dyn, loads)
+    assert path == "load_line" and "interpolant: 16 nodes" not in caplog.text
+    np.testing.assert_allclose(k, newton_k_c(dyn, loads), rtol=1e-12, atol=0)
+
+
 def test_load_line_accepts_round_off_and_refuses_other_loads():
     from components.statics import load_line
 
@@ -188,7 +202,7 @@ def test_load_line_failing_its_check_falls_back_to_newton(monkeypatch):
 
     dyn = ElevatorDynamics(stiffness_mode="quasi_static")
     loads = ride_loads(MonolithicConfig(), dt=1e-2)
-    monkeypatch.setattr(st, "LINE_NODES", (3,))  # a quadratic cannot hold k_c to 1e-13
+    monkeypatch.setattr(st, "LINE_NODES", (3,))  # a quadratic cannot hold k_c to 1e-14
     k, path = contact_stiffness_path(dyn, loads)
     assert path == "newton"
     np.testing.assert_array_equal(k, newton_k_c(dyn, loads))
