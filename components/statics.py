@@ -166,7 +166,8 @@ def values_on_line(statics: CondensedStatics, s: np.ndarray, direction: np.ndarr
     ``[min s, max s]`` is as accurate as Newton. It is accepted only after
     Newton at the extrema of the nodes' polynomial (midway between the nodes,
     and the ends) agrees within :data:`LINE_TOL` (relative); the node counts
-    :data:`LINE_NODES` are tried in turn.
+    :data:`LINE_NODES` are tried in turn. Values equal at every node and check
+    point (rollers the loads do not reach) are returned as that constant.
 
     Parameters
     ----------
@@ -199,7 +200,10 @@ def values_on_line(statics: CondensedStatics, s: np.ndarray, direction: np.ndarr
         c = chebyshev.chebfit(nodes, y[:n], n - 1)  # interpolation: n nodes, degree n - 1
         if np.all(np.abs(_chebyshev_values(c, checks) - y[n:]) <= LINE_TOL * np.abs(y[n:])):
             log.debug("load-line interpolant: %d nodes on s in [%g, %g]", n, lo, hi)
-            return _chebyshev_values(c, x)
+            out = _chebyshev_values(c, x)
+            const = np.all(y == y[0], axis=0)  # e.g. rollers the loads do not reach: exact, as Newton's
+            out[:, const] = y[0, const]
+            return out
     return None
 
 

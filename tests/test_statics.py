@@ -123,6 +123,7 @@ def test_load_line_k_c_is_newton_on_the_paper_ride():
     ref = newton_k_c(dyn, loads)
     assert np.ptp(ref[:, 0]) > 1e-2 * ref[0, 0]  # k_c varies along the ride: not a trivial check
     np.testing.assert_allclose(k, ref, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(k[:, [1, 4, 7, 10]], ref[:, [1, 4, 7, 10]])  # F_hx only: y-rollers at F_pre
     np.testing.assert_array_equal(contact_stiffness(dyn, loads), k)
 
 
