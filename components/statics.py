@@ -34,9 +34,11 @@ _SMALL_CORRECTION = 1e-4
 #: loads on one line through zero to this many ulps of the largest: their effect is round-off's
 COLLINEAR_ULPS = 8.0
 #: node counts tried for the load-line interpolant, in order (beyond: exact Newton at every load)
-LINE_NODES = (16, 24, 32, 48, 64)
+LINE_NODES = (16, 20, 24, 32, 48, 64)
 #: relative accuracy the load-line interpolant must show against Newton between its nodes
 LINE_TOL = 1e-14
+#: trailing Chebyshev coefficients whose |sum| is below this (relative) are dropped: round-off, not shape
+_LINE_TAIL = 1e-15
 
 
 class CondensedStatics:
@@ -152,6 +154,18 @@ def load_line(loads: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return s, L0
 
 
+def _truncated(c: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Chebyshev series ``c`` (n, m) without the trailing terms summing to at most ``_LINE_TAIL scale`` (m,).
+
+    ``|T_k| <= 1`` on [-1, 1]: the values change by at most that sum (the tail of an
+    interpolant through Newton's solutions is their round-off, ~3e-16 relative).
+    """
+    tail = np.cumsum(np.abs(c[::-1]), axis=0)[::-1]  # tail[k] = sum_{j >= k} |c_j|, non-increasing in k
+    small = np.all(tail <= _LINE_TAIL * scale, axis=1)
+    small[0] = False
+    return c[:len(c) - int(np.count_nonzero(small))]
+
+
 def _chebyshev_values(c: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Chebyshev series ``c`` (n, m) at ``x`` (N,) in [-1, 1]: (N, m) (one product, no Clenshaw loop on (m, N))."""
     return chebyshev.chebvander(x, len(c) - 1) @ c
@@ -198,8 +212,9 @@ def values_on_line(statics: CondensedStatics, s: np.ndarray, direction: np.ndarr
         nodes, checks = chebyshev.chebpts1(n), chebyshev.chebpts2(n + 1)
         y = exact(np.concatenate([nodes, checks]))  # one batched Newton
         c = chebyshev.chebfit(nodes, y[:n], n - 1)  # interpolation: n nodes, degree n - 1
+        c = _truncated(c, np.min(np.abs(y), axis=0))  # fewer terms to evaluate on the ride
         if np.all(np.abs(_chebyshev_values(c, checks) - y[n:]) <= LINE_TOL * np.abs(y[n:])):
-            log.debug("load-line interpolant: %d nodes on s in [%g, %g]", n, lo, hi)
+            log.debug("load-line interpolant: %d nodes, %d terms on s in [%g, %g]", n, len(c), lo, hi)
             out = _chebyshev_values(c, x)
             const = np.all(y == y[0], axis=0)  # e.g. rollers the loads do not reach: exact, as Newton's
             out[:, const] = y[0, const]

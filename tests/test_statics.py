@@ -161,7 +161,7 @@ def test_load_line_near_lift_off_refines_its_nodes(caplog):
     loads = ride_loads(config, dt=5e-3)
     with caplog.at_level("DEBUG", logger="components.statics"):
         k, path = contact_stiffness_path(dyn, loads)
-    assert path == "load_line" and "interpolant: 16 nodes" not in caplog.text
+    assert path == "load_line" and "interpolant: 16 nodes" not in caplog.text and "interpolant: 20 nodes" not in caplog.text
     np.testing.assert_allclose(k, newton_k_c(dyn, loads), rtol=1e-12, atol=0)
 
 
