@@ -70,8 +70,10 @@ SETS_PER_CHUNK = 32
 CHANGE = "change_pct"
 #: the study's outputs (Sobol indices are computed for each): the peaks of each case and their % changes
 PEAK = "max_abs"
-#: a % change below this for every set is reported as zero (the cases' round-off differences)
-ROUND_OFF_PCT = 1e-9
+#: a % change below this for every set is reported as zero, without Sobol indices: the cases'
+#: round-off differences (the compiled step's accelerations carry ~5e-12 of their peak, so an
+#: unchanged peak differs by up to ~1e-9 %); a physical change is many orders larger
+ROUND_OFF_PCT = 1e-6
 
 
 def parse_param(text: str) -> tuple[str, float, float]:
@@ -144,20 +146,22 @@ def saltelli_samples(problem: Mapping[str, Any], n: int, seed: int = 0) -> np.nd
     return sobol.sample(dict(problem), n, calc_second_order=False, seed=seed)
 
 
-def sobol_indices(problem: Mapping[str, Any], y: np.ndarray, seed: int = 0, confidence: float = 0.95) -> pd.DataFrame:
+def sobol_indices(problem: Mapping[str, Any], y: np.ndarray, seed: int = 0, confidence: float = 0.95,
+                  atol: float = 0.0) -> pd.DataFrame:
     """First-order and total Sobol indices of outputs ``y`` (n (D + 2),) on a :func:`saltelli_samples` design.
 
     Returns
     -------
     pandas.DataFrame
         Columns ``parameter, S1, S1_conf, ST, ST_conf`` (``conf``: half-width of the
-        bootstrap ``confidence`` interval); NaN when ``y`` is constant or not finite.
+        bootstrap ``confidence`` interval); NaN when ``y`` is constant (spread within
+        ``atol`` or 1e-12 of its size) or not finite.
     """
     from SALib.analyze import sobol
 
     y = np.asarray(y, dtype=float)
     names = list(problem["names"])
-    if not np.all(np.isfinite(y)) or np.ptp(y) <= 1e-12 * max(1.0, float(np.max(np.abs(y)))):
+    if not np.all(np.isfinite(y)) or np.ptp(y) <= max(atol, 1e-12 * max(1.0, float(np.max(np.abs(y))))):
         nan = [math.nan] * len(names)
         return pd.DataFrame({"parameter": names, "S1": nan, "S1_conf": nan, "ST": nan, "ST_conf": nan})
     # the bootstrap's seed + 1: SALib 1.6 leaves the bootstrap unseeded for seed 0 ("if seed:")
@@ -355,7 +359,8 @@ def analyze(plan: SensitivityPlan, samples: pd.DataFrame) -> pd.DataFrame:
     """``indices.csv``: ``parameter, output, S1, S1_conf, ST, ST_conf`` for every output."""
     parts = []
     for out in output_columns():
-        idx = sobol_indices(plan.problem, samples[out].to_numpy(dtype=float), plan.sampler_seed)
+        atol = ROUND_OFF_PCT if out.startswith(f"{CHANGE}.") else 0.0  # a % change within round-off: none
+        idx = sobol_indices(plan.problem, samples[out].to_numpy(dtype=float), plan.sampler_seed, atol=atol)
         idx.insert(1, "output", out)
         parts.append(idx)
     return pd.concat(parts, ignore_index=True)
@@ -485,7 +490,7 @@ def answers(plan: SensitivityPlan, samples: pd.DataFrame, indices: pd.DataFrame)
     for s in RESPONSE_NAMES:
         lead = leading(indices, f"{CHANGE}.{s}.{PEAK}")
         text = ", ".join(f"{r.parameter} ST {r.ST:.2f} ± {r.ST_conf:.2f} (S1 {r.S1:.2f})" for r in lead.itertuples())
-        lines.append(f"- % change of {s}: {text or 'constant over the samples (no indices)'}")
+        lines.append(f"- % change of {s}: {text or 'constant over the samples, to round-off (no indices)'}")
     for case in ps.CASES:
         lead = leading(indices, f"{case}.a_cx.{PEAK}", 2)
         text = ", ".join(f"{r.parameter} ST {r.ST:.2f} ± {r.ST_conf:.2f}" for r in lead.itertuples())

@@ -41,6 +41,23 @@ def test_constant_output_has_no_indices():
     assert idx[["S1", "ST"]].isna().all().all()
 
 
+def test_a_change_within_round_off_has_no_indices_and_reads_zero():
+    plan = _plan(8)
+    x = np.asarray(plan.samples)
+    rng = np.random.default_rng(0)
+    frame = pd.DataFrame({c: 1.0 + x[:, 0] * (1 + i) + x[:, 1] for i, c in enumerate(sa.output_columns())})
+    round_off = f"{sa.CHANGE}.a_cy.{sa.PEAK}"
+    frame[round_off] = rng.normal(0.0, 0.1 * sa.ROUND_OFF_PCT, len(frame))  # a_cy's: F_hx leaves its k_c alone
+    idx = sa.analyze(plan, frame)
+    assert idx[idx.output == round_off][["S1", "ST"]].isna().all().all()
+    assert idx[idx.output == f"{sa.CHANGE}.a_cx.{sa.PEAK}"]["ST"].notna().all()
+    # the same noise on a peak (not a % change) is a real, if tiny, variation of a value near 1
+    assert sa.sobol_indices(plan.problem, 1e3 * frame[round_off].to_numpy(), atol=0.0)["ST"].notna().all()
+    lines = sa.answers(plan, frame.assign(error=""), idx)
+    assert any(line.startswith("- **a_cy**: 0 for every set") for line in lines)
+    assert any("% change of a_cy: constant over the samples, to round-off" in line for line in lines)
+
+
 def test_parse_param_and_bad_names():
     assert sa.parse_param("dyn.k_s=5e4:2e5") == ("dyn.k_s", 5e4, 2e5)
     for bad in ("dyn.k_s=2e5:5e4", "dyn.k_s=5e4", "dyn.k_s=a:b", "dyn.nope=1:2", "rail.seed=0:3"):
