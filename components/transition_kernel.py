@@ -99,16 +99,22 @@ def step_block(Tq_t: np.ndarray, Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np
 
 @njit(**_JIT)
 def _displacements(Tq_t: np.ndarray, xu: np.ndarray, q: np.ndarray) -> None:
-    """``q = xu @ Tq_t`` (xu: ``[X_n, aero, e]`` (68,)), column by column."""
+    """``q = xu @ Tq_t`` (xu: ``[X_n, aero, e]`` (68,))."""
+    for i in range(q.shape[0]):
+        q[i] = 0.0
+    _add_vector_matrix(Tq_t, xu, q)
+
+
+@njit(**_JIT)
+def _add_vector_matrix(M: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out += x @ M``, row by row of ``M`` (each entry sums in row order)."""
     # trip counts from the shapes, not constants: a constant 17 is unrolled into scalar code,
     # a runtime one vectorized (2x faster)
-    n_in, n_out = Tq_t.shape
-    for i in range(n_out):
-        q[i] = 0.0
+    n_in, n_out = M.shape
     for j in range(n_in):
-        xj = xu[j]
+        xj = x[j]
         for i in range(n_out):
-            q[i] += Tq_t[j, i] * xj
+            out[i] += M[j, i] * xj
 
 
 @njit(**_JIT)
@@ -124,17 +130,10 @@ def _roller_correction(Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np.ndarray, 
     for _ in range(sweeps):
         for k in range(_N_ROLLER):
             hy[k] = 0.0
-        for m in range(_N_ROLLER):
-            ym = y[m]
-            for k in range(_N_ROLLER):
-                hy[k] += H_off_t[m, k] * ym
+        _add_vector_matrix(H_off_t, y, hy)
         for k in range(_N_ROLLER):
             y[k] = c[k] * ((gain[k] * e[k] - q[_N_CAR + k]) - hy[k])
-    n_out = q.shape[0]
-    for m in range(_N_ROLLER):
-        ym = y[m]
-        for i in range(n_out):
-            q[i] += Yq_t[m, i] * ym
+    _add_vector_matrix(Yq_t, y, q)
 
 
 @njit(**_JIT)
