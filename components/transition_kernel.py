@@ -37,12 +37,23 @@ _N_DOF = 17
 _N_AERO = 5
 _N_ROLLER = 12
 
-# cache=True: a process loads the machine code numba compiled before (~0.1 s) instead of
-# compiling it (~2 s); error_model="numpy": no Python checks on the divisions
-_JIT = dict(cache=True, error_model="numpy")
 
 
-@njit(**_JIT)
+def _jit(function):
+    """``numba.njit`` with the machine code cached on disk, or compiled per process without a place for it.
+
+    The cache (next to this file, else in the user's cache directory) lets a process load the
+    code numba compiled before (~0.1 s) instead of compiling it (~2 s); numba refuses
+    ``cache=True`` where neither is writable. ``error_model="numpy"``: no Python checks on
+    the divisions.
+    """
+    try:
+        return njit(cache=True, error_model="numpy")(function)
+    except RuntimeError:  # "no locator available": a read-only install and home
+        return njit(error_model="numpy")(function)
+
+
+@_jit
 def step_block(Tq_t: np.ndarray, Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np.ndarray, newmark: np.ndarray,
                X: np.ndarray, aero: np.ndarray, e: np.ndarray, c: np.ndarray, n_fixed: int, sweeps: int,
                out: np.ndarray) -> None:
@@ -97,7 +108,7 @@ def step_block(Tq_t: np.ndarray, Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np
                 out[n, r, i] = X[r, i]
 
 
-@njit(**_JIT)
+@_jit
 def _displacements(Tq_t: np.ndarray, xu: np.ndarray, q: np.ndarray) -> None:
     """``q = xu @ Tq_t`` (xu: ``[X_n, aero, e]`` (68,))."""
     for i in range(q.shape[0]):
@@ -105,7 +116,7 @@ def _displacements(Tq_t: np.ndarray, xu: np.ndarray, q: np.ndarray) -> None:
     _add_vector_matrix(Tq_t, xu, q)
 
 
-@njit(**_JIT)
+@_jit
 def _add_vector_matrix(M: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """``out += x @ M``, row by row of ``M`` (each entry sums in row order)."""
     # trip counts from the shapes, not constants: a constant 17 is unrolled into scalar code,
@@ -117,7 +128,7 @@ def _add_vector_matrix(M: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
             out[i] += M[j, i] * xj
 
 
-@njit(**_JIT)
+@_jit
 def _roller_correction(Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np.ndarray, c: np.ndarray, e: np.ndarray,
                        sweeps: int, q: np.ndarray, y: np.ndarray, hy: np.ndarray) -> None:
     """Add ``Yq @ y`` to the displacements ``q`` (17,), ``y`` solving ``y = c (d - H_off y)``.
@@ -136,7 +147,7 @@ def _roller_correction(Yq_t: np.ndarray, H_off_t: np.ndarray, gain: np.ndarray, 
     _add_vector_matrix(Yq_t, y, q)
 
 
-@njit(**_JIT)
+@_jit
 def _newmark_update(newmark: np.ndarray, q: np.ndarray, x: np.ndarray) -> None:
     """``x = [q, v, a]`` (51,) at ``n+1`` from the new ``q`` (:meth:`NewmarkCoefficients.update`)."""
     a0, b_dt, c_a, g, dt = newmark[0], newmark[1], newmark[2], newmark[3], newmark[4]

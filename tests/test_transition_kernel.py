@@ -105,3 +105,14 @@ def test_the_fmus_single_run_path_never_loads_numba():
             "print('numba' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_without_a_writable_cache_the_step_compiles_per_process():
+    """numba refuses cache=True where it finds no place for the cache (a function from exec has no file)."""
+    namespace = {}
+    exec("def double(x):\n    return 2.0 * x\n", namespace)
+    import numba
+
+    with pytest.raises(RuntimeError, match="cannot cache"):
+        numba.njit(cache=True)(namespace["double"])
+    assert transition_kernel._jit(namespace["double"])(1.5) == 3.0
