@@ -152,6 +152,28 @@ class LastValueObserver:
         return dict(zip(self.columns, self.values.tolist()))
 
 
+def drop_partial_line(path: str | os.PathLike) -> int:
+    """Cut a CSV stream after its last complete line (a process killed in a write leaves a part).
+
+    Returns the bytes removed (0 for a file that ends with a newline, or an empty one).
+    """
+    with open(path, "r+b") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size == 0:
+            return 0
+        end = size
+        while end > 0:  # back to the last newline, a page at a time
+            start = max(0, end - 4096)
+            f.seek(start)
+            cut = f.read(end - start).rfind(b"\n")
+            if cut >= 0:
+                end = start + cut + 1
+                break
+            end = start
+        f.truncate(end)
+        return size - end
+
+
 class CSVObserver:
     """Streams every ``decimation``-th recorded point to a CSV file.
 
@@ -174,7 +196,10 @@ class CSVObserver:
     Numbers are written with ``repr`` precision (17 significant digits), so a
     CSV round trip reproduces the float64 values exactly. Rows are kept in
     memory between writes and written whole, in one ``write`` call each time, so
-    the file on disk always ends with a complete line.
+    the file on disk ends with a complete line, unless the process is killed
+    during a write: Linux stops a write of several pages at a fatal signal
+    (``kill -9``, the OOM killer). :func:`drop_partial_line` removes such a
+    tail; the supervisor and the next run into the same folder call it.
     """
 
     def __init__(self, path: str | os.PathLike, decimation: int = 1, flush_every: int = 1000,

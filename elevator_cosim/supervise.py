@@ -192,7 +192,7 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         The results and the error as :func:`~elevator_cosim.cli.execute` returns
         them; after a crash the rows read back from ``csv_path`` and the :class:`Crashed`.
     """
-    from cosim.observers import CSVObserver
+    from cosim.observers import CSVObserver, drop_partial_line
     from elevator_cosim.cli import execute
 
     _preload()
@@ -210,6 +210,8 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
     try:
         results, error, child_loop = supervised(child, hang_timeout)
     except Crashed as crash:
+        if csv_path.is_file():
+            drop_partial_line(csv_path)  # killed in a write: its last line may be cut
         return rows_on_disk(csv_path), crash
     loop.update(child_loop)
     return results, error
@@ -240,11 +242,16 @@ def killed_runs(out: Path) -> list[Path]:
     """Staging folders of earlier runs into ``out`` whose process is gone and that hold rows.
 
     A run stages in ``.<name>.partial-<pid>-*`` (see :func:`elevator_cosim.cli.fresh_folder`).
+    A ``results.csv`` whose last line the kill cut is cut back to its last complete line.
     """
+    from cosim.observers import drop_partial_line
+
     found = []
     for folder in sorted(out.parent.glob(f".{out.name}.partial-*")):
         pid_text = folder.name.rsplit(".partial-", 1)[-1].split("-", 1)[0]
         if pid_text.isdigit() and not _alive(int(pid_text)) and (folder / "results.csv").is_file():
+            if drop_partial_line(folder / "results.csv"):
+                log.info("removed the cut last line of %s", folder / "results.csv")
             found.append(folder.resolve())
     return found
 

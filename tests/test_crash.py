@@ -216,15 +216,17 @@ def test_kill_9_of_everything_leaves_the_rows_and_the_next_run_names_them(tmp_pa
         os.kill(pid, signal.SIGKILL)
     proc.communicate(timeout=60)
     time.sleep(0.5)
-    data = (folder / "results.csv").read_bytes()
-    assert data.endswith(b"\n") and data.count(b"\n") > 50  # whole lines only
-    rows = pd.read_csv(folder / "results.csv")
-    assert np.all(np.diff(rows["time"]) > 0)
+    assert (folder / "results.csv").read_bytes().count(b"\n") > 50
     again = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
                   "--set", "experiment.stop=0.01", cwd=tmp_path)
     _, err = again.communicate(timeout=120)
     assert again.returncode == 0, err
     assert f"an earlier run was killed; its rows are in {folder}" in err
+    # a kill during a write of several pages can cut the last line: the next run cuts it off
+    data = (folder / "results.csv").read_bytes()
+    assert data.endswith(b"\n") and data.count(b"\n") > 50  # whole lines only
+    rows = pd.read_csv(folder / "results.csv")
+    assert np.all(np.diff(rows["time"]) > 0)
     assert folder.is_dir() and manifest(tmp_path / "out")["rows"] == 11  # the new run is not mixed in
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from cosim.errors import CosimError, FMUError
 from cosim.execution import Execution, grid_steps
-from cosim.observers import CSVObserver, LastValueObserver, TimeSeriesObserver
+from cosim.observers import CSVObserver, LastValueObserver, TimeSeriesObserver, drop_partial_line
 from cosim.scenario import ScenarioError
 from cosim.system import resolve_system
 from fmu_sources.helpers import comp, conn, get_fmus, resolver_for, scenario
@@ -305,3 +305,16 @@ def test_fixed_point_reports_the_true_residual(fake, algorithm):
     change = float(re.search(r"relative input change (\S+) >", str(info.value)).group(1))
     # each sweep halves the error of a gain-0.5 loop: after a few sweeps the change is small but not 0
     assert 1e-4 < change < 0.5, str(info.value)
+
+
+@pytest.mark.parametrize("tail, removed", [(b"", 0), (b"3.25,1.5", 8), (b"3.25," + b"7" * 9000, 9005)],
+                         ids=["whole", "cut", "cut-over-pages"])
+def test_drop_partial_line_cuts_a_stream_back_to_its_last_whole_line(tmp_path, tail, removed):
+    whole = b"time,x\n" + b"".join(b"%d.0,%d\n" % (i, i) for i in range(2000))
+    path = tmp_path / "results.csv"
+    path.write_bytes(whole + tail)
+    assert drop_partial_line(path) == removed
+    assert path.read_bytes() == whole
+    path.write_bytes(b"time,x")  # killed within the header: nothing whole is left
+    assert drop_partial_line(path) == 6 and path.read_bytes() == b""
+    assert drop_partial_line(path) == 0
