@@ -191,6 +191,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"ride: {stop} s at {step} s ({n_steps} steps)")
     rows: list[tuple[str, float]] = []  # (label, seconds for the ride)
 
+    # first use: numba loads (or, after an edit, compiles) the runner's step; not part of a ride
+    t_first, _ = timed(run_monolithic, MonolithicConfig(t_stop=0.01))
+    print(f"monolithic runner, first use (0.01 s ride): {t_first:.2f} s")
     t_mono, mono = timed(run_monolithic, MonolithicConfig(t_stop=stop))
     t_mono_fixed, _ = timed(run_monolithic, MonolithicConfig(t_stop=stop, stiffness_mode="fixed"))
     loads, e = mono[list(AERO_NAMES)].to_numpy(), mono[list(EXCITATION_NAMES)].to_numpy()
