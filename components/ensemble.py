@@ -53,6 +53,7 @@ from components.dynamics import OUTPUT_NAMES, ElevatorDynamics, stiffness_mode_n
 from components.metrics import RUNNING_STATISTICS, RunningStatistics
 from components.model import N_CAR, N_DOF, N_ROLLER
 from components.monolithic import MonolithicConfig, contact_stiffness, time_grid
+from components.rail import stacked_excitations
 from components.transition import N_INPUT, N_STATE, integrate, single_threaded_blas
 
 log = logging.getLogger(__name__)
@@ -133,23 +134,25 @@ class _ChunkExcitation:
     """
 
     def __init__(self, rails: list, t: np.ndarray, z: np.ndarray, repeat: int,
-                 shared: "_SharedExcitation | None" = None) -> None:
+                 shared: "_SharedRide | None" = None) -> None:
         self.rails, self.t, self.z, self.repeat = rails, t, z, repeat
         whole = None if shared is None else shared.whole(rails)
-        self._n0, self._e = (0, np.zeros((0, len(rails), N_ROLLER))) if whole is None else (0, whole)
+        self._n0 = 0
+        self._e = np.zeros((0, len(rails), N_ROLLER)) if whole is None else whole
 
     def __call__(self, n0: int, n1: int) -> np.ndarray:
         if not (self._n0 <= n0 and n1 <= self._n0 + len(self._e)):
             m1 = min(len(self.t), max(n1, n0 + _EXCITATION_BLOCK))
             t, z = self.t[n0:m1], self.z[n0:m1]
-            self._e = np.stack([rail.excitation_many(t, z) for rail in self.rails], axis=1)
+            self._e = stacked_excitations(self.rails, t, z)
             self._n0 = n0
         e = self._e[n0 - self._n0:n1 - self._n0]
         return np.tile(e, (1, self.repeat, 1)) if self.repeat > 1 else e
 
 
-class _SharedExcitation:
-    """Whole-ride excitations of the seeded rails that several parameter sets share.
+class _SharedRide:
+    """What the parameter sets of :func:`run_ensemble_sets` share: the grid, the profile on it
+    ``t, z, v`` (N+1,), and the whole-ride excitations of the seeded rails several sets ride.
 
     Sets of a sensitivity study that do not vary the rail see the same excitation for a seed;
     it is generated once (elementwise, so the same bits as block by block). Rails are
@@ -158,8 +161,8 @@ class _SharedExcitation:
     """
 
     def __init__(self, configs: list[MonolithicConfig], seeds: list[int], t: np.ndarray, z: np.ndarray,
-                 budget: int = _SHARED_EXCITATION_BYTES) -> None:
-        self.t, self.z = t, z
+                 v: np.ndarray, budget: int = _SHARED_EXCITATION_BYTES) -> None:
+        self.t, self.z, self.v = t, z, v
         counts = Counter(config.rail.with_seed(s).excitation_key() for config in configs for s in seeds)
         per_rail = len(t) * N_ROLLER * 8
         shared = [key for key, n in counts.items() if n > 1]
@@ -265,9 +268,9 @@ def _stats_frame(seeds: list[int], modes: list[str], signals: Sequence[str], sta
 
 def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
                 statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
-                advance: Callable[[int], None], shared: _SharedExcitation | None = None) -> None:
+                advance: Callable[[int], None], shared: _SharedRide | None = None) -> None:
     """The linear modes, all seeds, in chunks of at most ``MAX_ROWS`` runs (paired across modes)."""
-    z, v, _ = config.profile.evaluate(t)
+    z, v = (shared.z, shared.v) if shared is not None else config.profile.evaluate(t)[:2]
     loads = config.aero.loads(t, v)
     dyn = {m: ElevatorDynamics(config.params, config.dt, m, config.beta, config.gamma, variant=config.variant)
            for m in modes}
@@ -311,7 +314,7 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
 
 def _run_modes(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
                statistics: Sequence[str], stats: dict[str, np.ndarray], series: dict | None,
-               advance: Callable[[int], None], nonlinear_exact: bool, shared: _SharedExcitation | None = None) -> None:
+               advance: Callable[[int], None], nonlinear_exact: bool, shared: _SharedRide | None = None) -> None:
     """Every mode for ``seeds`` in this process: the linear ones together, then the nonlinear one."""
     linear = [m for m in modes if m != "nonlinear"]
     with single_threaded_blas():
@@ -354,9 +357,9 @@ def _run_parallel(config: MonolithicConfig, t: np.ndarray, seeds: list[int], mod
 
 def _run_nonlinear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], index: list[int],
                    statistics: Sequence[str], stats: np.ndarray, series: np.ndarray | None,
-                   advance: Callable[[int], None], exact: bool, shared: _SharedExcitation | None = None) -> None:
+                   advance: Callable[[int], None], exact: bool, shared: _SharedRide | None = None) -> None:
     """The nonlinear mode, all seeds, in chunks of at most ``MAX_NONLINEAR_ROWS`` runs (batched Newton)."""
-    z, v, _ = config.profile.evaluate(t)
+    z, v = (shared.z, shared.v) if shared is not None else config.profile.evaluate(t)[:2]
     loads = config.aero.loads(t, v)
     dyn = ElevatorDynamics(config.params, config.dt, "nonlinear", config.beta, config.gamma, variant=config.variant)
     n_total = len(t) - 1
@@ -442,7 +445,7 @@ def run_ensemble_sets(configs: Sequence[MonolithicConfig], seeds: Sequence[int],
     series = np.zeros((len(modes), n_runs, len(t), len(index))) if record else None
     by_mode = None if series is None else {m: series[i] for i, m in enumerate(modes)}
     S = len(seeds)
-    shared = _SharedExcitation(configs, seeds, t, z)
+    shared = _SharedRide(configs, seeds, t, z, v)
     with single_threaded_blas():  # once for all sets (each _run_modes nests in it for free)
         for i, config in enumerate(configs):
             rows = slice(i * S, (i + 1) * S)
