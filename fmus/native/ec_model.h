@@ -1,0 +1,85 @@
+/*
+ * The interface between the FMI core (ec_core.c, with the FMI 2.0 and 3.0 entry points in
+ * ec_fmi2.c / ec_fmi3.c) and the model of one FMU (aero_load.c, rail_excitation.c,
+ * elevator_dynamics.c). It mirrors fmus/_runtime.py's AdapterSlave: the core owns the
+ * variable values, the state machine, the time grid, declared bounds, the FMU state
+ * format and logging; a model implements the AdapterSlave hooks (_initialize, _step,
+ * _retune, _get/_set_internal_state) and nothing about FMI.
+ *
+ * Variables are indexed by value reference: the Python FMUs number them 0, 1, ... in
+ * variable_specs() order, and the generated <fmu>_variables.h (fmus/native_variables.py,
+ * from those specs) gives the table and one enum constant per name, so the native
+ * interface equals the Python one by construction.
+ */
+#ifndef EC_MODEL_H
+#define EC_MODEL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+typedef enum { EC_OK = 0, EC_WARNING = 1, EC_DISCARD = 2, EC_ERROR = 3 } ec_status;
+typedef enum { EC_REAL = 0, EC_INTEGER = 1, EC_STRING = 2 } ec_type;
+typedef enum { EC_PARAMETER = 0, EC_INPUT = 1, EC_OUTPUT = 2 } ec_causality;
+
+/* one variable as declared by its VarSpec (fmus/_runtime.py) */
+typedef struct {
+    const char *name;
+    ec_type type;
+    ec_causality causality;
+    int tunable;              /* parameters: variability tunable */
+    double start;             /* Real and Integer parameters and inputs */
+    const char *start_string; /* String parameters */
+    int has_min, has_max;     /* declared range (inclusive) */
+    double min, max;
+} ec_variable;
+
+/* a variable's current value; strings are owned by the core (copied on set) */
+typedef union {
+    double r;
+    int32_t i;
+    const char *s;
+} ec_value;
+
+/* longest message a hook writes (the core cuts what it hands a host to 1000 bytes) */
+#define EC_MESSAGE_MAX 1024
+
+struct ec_model;
+
+/* what a model sees of its instance (the core's own fields live beside it) */
+typedef struct ec_instance {
+    const struct ec_model *model;
+    ec_value *values;       /* [model->n_variables], by value reference */
+    double t_start;         /* setupExperiment / enterInitializationMode start time [s] */
+    double step_size;       /* the reference communication step once fixed [s], else 0 */
+    const char *resources;  /* the unzipped FMU's resources folder (a path), or NULL */
+    void *data;             /* the model's own state: model->data_size bytes, zeroed at instantiation */
+    char message[EC_MESSAGE_MAX]; /* a hook returning EC_ERROR/EC_DISCARD writes why here */
+} ec_instance;
+
+/* the hooks of one FMU, as AdapterSlave's (every hook may be NULL but step) */
+typedef struct ec_model {
+    const char *name;                 /* FMU_NAME = modelIdentifier */
+    size_t n_variables;
+    const ec_variable *variables;     /* [n_variables], by value reference */
+    size_t data_size;
+    /* _initialize: build from the parameters, outputs at t_start (exitInitializationMode,
+       and in Initialization Mode when an output is read after a change) */
+    ec_status (*initialize)(ec_instance *inst);
+    /* _step: advance from t by h, outputs at the end (the core has checked the state
+       machine, finite arguments and that h > 0) */
+    ec_status (*step)(ec_instance *inst, double t, double h);
+    /* _retune: tunable parameters were set since the last step */
+    ec_status (*retune)(ec_instance *inst);
+    /* _get_internal_state / _set_internal_state: bytes the model alone reads back
+       (the core adds the values, its own fields, a format version and a CRC) */
+    size_t (*state_size)(const ec_instance *inst);
+    void (*state_save)(const ec_instance *inst, unsigned char *out);
+    ec_status (*state_load)(ec_instance *inst, const unsigned char *in, size_t size);
+    /* free what the model allocated in inst->data (instance freed or reset) */
+    void (*release)(ec_instance *inst);
+} ec_model;
+
+/* for the hooks: write inst->message (printf-style, cut to EC_MESSAGE_MAX) and return status */
+ec_status ec_fail(ec_instance *inst, ec_status status, const char *format, ...);
+
+#endif
