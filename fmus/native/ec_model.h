@@ -79,6 +79,21 @@ typedef struct ec_model {
     void (*release)(ec_instance *inst);
 } ec_model;
 
+/* services of the core to the hooks (ec_core.c) ------------------------------------ */
+
+/* relative tolerance of a step size against the reference step (fmus._runtime.STEP_RTOL) */
+#define EC_STEP_RTOL 1e-6
+
+/* AdapterSlave.step_end_time: the end of the step t -> t + h; the first call fixes the
+   reference step inst->step_size; a step of that size from a grid point t_start + n h ends at
+   t_start + (n + 1) h exactly (time is never accumulated), any other at t + h */
+ec_status ec_step_end_time(ec_instance *inst, double t, double h, double *end);
+/* AdapterSlave.step_index: n of the communication point t = t_start + n h (strict: EC_ERROR
+   with AdapterSlave's message when h <= 0 or t is off the grid) */
+ec_status ec_step_index(ec_instance *inst, double t, double h, int64_t *n);
+/* AdapterSlave.on_grid */
+int ec_on_grid(const ec_instance *inst, double t, int64_t n, double h);
+
 /* for the hooks: write inst->message (printf-style, cut to EC_MESSAGE_MAX) and return status */
 ec_status ec_fail(ec_instance *inst, ec_status status, const char *format, ...);
 
