@@ -70,11 +70,8 @@ def test_sets_must_share_the_grid():
 
 @pytest.mark.slow
 def test_paper_monolithic_on_two_workers_gives_the_in_process_rows(tmp_path):
-    """``paper --monolithic --workers 2``: chunks of seeds on Dask, rows equal to the in-process ones.
-
-    To round-off, not bit for bit: OpenBLAS's product of a row with the shared matrix can depend on
-    the batch's size in the last bit (its tail kernels), and a chunk is a smaller batch.
-    """
+    """``paper --monolithic --workers 2``: chunks of seeds on Dask, rows equal to the in-process ones
+    bit for bit (the compiled step gives a run the same bits whatever its batch or chunk: README)."""
     import pandas as pd
 
     from elevator_cosim import paper_study as ps
@@ -89,7 +86,7 @@ def test_paper_monolithic_on_two_workers_gives_the_in_process_rows(tmp_path):
         frames[name] = (store.frame().drop(columns="wall_time_s").sort_values(list(ps.KEY_COLUMNS))
                         .reset_index(drop=True))
     assert len(frames["local"]) == 2 * 2 * 7
-    pd.testing.assert_frame_equal(frames["dask"], frames["local"], check_exact=False, rtol=1e-12)
+    pd.testing.assert_frame_equal(frames["dask"], frames["local"], check_exact=True)
 
 
 def _sweep_rows(tmp_path, name, *extra):

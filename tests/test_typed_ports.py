@@ -393,9 +393,18 @@ def test_typed_columns_are_numbers_in_the_csv(tmp_path, typed_fmu):
         pd.testing.assert_frame_equal(back, frame, check_exact=True)
 
 
+P_STEP_EVENT = """
+[[events]]
+time = 0.3
+target = "p.u_int"
+bias = 4
+"""
+
+
 def test_slow_integer_sources_are_held_under_linear_extrapolation(tmp_path, typed_fmu):
     def frame(extrapolation: str) -> pd.DataFrame:
-        text = scenario_text(typed_fmu, extra=f'extrapolation = "{extrapolation}"')
+        # p.u_int steps at 0.3 s: p.X[1] (Real) changes there, p.y_int (Integer) changes every step
+        text = scenario_text(typed_fmu, extra=f'extrapolation = "{extrapolation}"', events=P_STEP_EVENT)
         text = text.replace('name = "p"\n', 'name = "p"\nstep_multiple = 2\n')
         system = resolve(tmp_path, text)
         ours, ex = run(system, kernel=True)
@@ -406,6 +415,8 @@ def test_slow_integer_sources_are_held_under_linear_extrapolation(tmp_path, type
     for column in ("c.u_int", "c.u_bool", "c.y_enum"):
         assert np.array_equal(linear[column], held[column]), column
         assert np.array_equal(linear[column], np.round(linear[column]))
+    # the Real connection p.X[1] -> c.a.b[1].c is extrapolated: linear extrapolation was in effect
+    assert not np.array_equal(linear["c.der(x)"], held["c.der(x)"])
 
 
 @pytest.mark.skipif(K.library() is None, reason="no C compiler for the step kernel")
