@@ -58,6 +58,69 @@ def test_a_change_within_round_off_has_no_indices_and_reads_zero():
     assert any("% change of a_cy: constant over the samples, to round-off" in line for line in lines)
 
 
+def _additive_outputs(plan: sa.SensitivityPlan) -> pd.DataFrame:
+    """``samples.csv`` rows whose every output is ``1 + 4 z_1 + 2 z_2`` (z: the parameters scaled to [0, 1]),
+    in a shuffled order, with an earlier, wrong row of some samples before their last one."""
+    x = np.asarray(plan.samples)
+    lo, hi = (np.array([b[i] for b in plan.problem["bounds"]]) for i in (0, 1))
+    z = (x - lo) / (hi - lo)
+    y = 1.0 + 4.0 * z[:, 0] + 2.0 * z[:, 1]
+    frame = pd.DataFrame({"sample": np.arange(len(x)), **dict(zip(plan.problem["names"], x.T))})
+    for column in sa.output_columns():
+        frame[column] = y
+    frame["error"] = ""
+    stale = frame.iloc[::7].assign(**{c: -5.0 for c in sa.output_columns()})  # superseded by a rerun
+    shuffled = frame.iloc[np.random.default_rng(1).permutation(len(frame))]
+    return pd.concat([stale.iloc[::-1], shuffled], ignore_index=True)
+
+
+def test_indices_of_a_closed_form_output_through_the_studys_ordering():
+    """``ordered_samples`` then ``analyze``: each output is matched to its own sample's parameters.
+
+    An additive output ``a z_1 + b z_2`` of uniform parameters has S1 = ST = a^2 / (a^2 + b^2) for z_1
+    (16/20), 4/20 for z_2 and 0 for the parameter it ignores; rows that arrive shuffled or twice must
+    not change that.
+    """
+    plan = sa.SensitivityPlan({"dyn.k_s": (5e4, 2e5), "aero.C_hx": (0.6, 2.4), "dyn.E_r": (5.5e6, 1e7)},
+                              256, (0,), 0.5)
+    shuffled = _additive_outputs(plan)
+    assert not shuffled["sample"].is_monotonic_increasing
+    idx = sa.analyze(plan, sa.ordered_samples(plan, shuffled))
+    expected = {"dyn.k_s": 0.8, "aero.C_hx": 0.2, "dyn.E_r": 0.0}
+    for out in sa.output_columns():
+        rows = idx[idx.output == out].set_index("parameter")
+        for name, value in expected.items():
+            for index in ("S1", "ST"):
+                assert abs(rows.loc[name, index] - value) <= max(rows.loc[name, f"{index}_conf"], 0.02), (out, name)
+
+
+def _changes(values: dict[str, list[float]]) -> pd.DataFrame:
+    return pd.DataFrame({f"{sa.CHANGE}.{s}.{sa.PEAK}": v for s, v in values.items()},
+                        index=pd.Index([10, 11, 12, 13], name="sample"))
+
+
+def test_closest_to_paper_is_the_nearest_sample_and_reached_only_when_all_three_are():
+    paper = ps.PAPER_MAX_ABS_CHANGE  # a_cx 16.97, a_cy 8.04, alpha_y 15.13
+    samples = _changes({"a_cx": [0.0, 16.0, 30.0, -1.0], "a_cy": [0.0, 8.0, 0.0, 0.0],
+                        "alpha_y": [15.0, 15.0, 90.0, 15.0], "alpha_z": [0.0, 0.0, 0.0, 0.0]})
+    best, dist, reached = sa.closest_to_paper(samples)
+    assert best == 11 and not reached  # 16.0 < 16.97 and 8.0 < 8.04: near, but short of two of them
+    assert dist == pytest.approx(math.dist((16.0, 8.0, 15.0), tuple(paper.values())))
+    samples.loc[12, f"{sa.CHANGE}.a_cy.{sa.PEAK}"] = 9.0  # sample 12 now exceeds all three (far away)
+    best, _, reached = sa.closest_to_paper(samples)
+    assert best == 11 and reached
+
+
+def test_change_ranges_name_the_samples_at_both_ends():
+    samples = _changes({"a_cx": [1.0, -4.0, 3.0, 2.0], "a_cy": [0.0, 0.0, 0.0, 0.0],
+                        "alpha_y": [5.0, 7.0, 900.0, -9.0], "alpha_z": [0.5, 0.1, 0.3, 0.2]})
+    ranges = sa.change_ranges(samples).set_index("signal")
+    assert ranges.loc["a_cx", ["min", "max", "argmin", "argmax"]].tolist() == [-4.0, 3.0, 11, 12]
+    assert ranges.loc["alpha_y", ["argmin", "argmax"]].tolist() == [13, 12]
+    assert ranges.loc["alpha_y", "paper"] == ps.PAPER_MAX_ABS_CHANGE["alpha_y"]
+    assert math.isnan(ranges.loc["alpha_z", "paper"])
+
+
 def test_parse_param_and_bad_names():
     assert sa.parse_param("dyn.k_s=5e4:2e5") == ("dyn.k_s", 5e4, 2e5)
     for bad in ("dyn.k_s=2e5:5e4", "dyn.k_s=5e4", "dyn.k_s=a:b", "dyn.nope=1:2", "rail.seed=0:3"):
@@ -178,9 +241,14 @@ def test_small_study_end_to_end(tmp_path, capsys):
     indices = pd.read_csv(out / "indices.csv")
     assert list(indices.columns) == ["parameter", "output", "S1", "S1_conf", "ST", "ST_conf"]
     assert len(indices) == 3 * len(sa.output_columns())
-    # C_hx drives the stiffness change; it cannot move the fixed case's peaks much
-    lead = sa.leading(indices, "change_pct.alpha_y.max_abs", 3)
-    assert "aero.C_hx" in set(lead["parameter"])
+    # C_hx drives the stiffness change (a total index clear of its interval) but cannot move a fixed
+    # case's peak (its k_c is k_c(F_pre) whatever the load); k_s and E_r move every fixed peak
+    by = indices.set_index(["output", "parameter"])
+    change = by.loc[("change_pct.alpha_y.max_abs", "aero.C_hx")]
+    assert change["ST"] - change["ST_conf"] > 0.1, change
+    for peak in (f"fixed.{s}.max_abs" for s in sa.RESPONSE_NAMES):
+        assert by.loc[(peak, "aero.C_hx"), "ST"] < 1e-3, peak
+        assert max(by.loc[(peak, "dyn.k_s"), "ST"], by.loc[(peak, "dyn.E_r"), "ST"]) > 0.2, peak
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["backend"] == "monolithic (batched runner), in-process" and manifest["sets"] == 160
     report = (out / "report.md").read_text()
