@@ -375,6 +375,27 @@ def test_c_host_runs_the_whole_fmi3_sequence_on_all_fmus(c_host3, unpacked3) -> 
     assert len(logged) == 8 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
 
 
+N_FUNCTIONS3, N_STATES3 = 21, 5  # rows and columns of fmi3_host's state machine table
+
+
+@pytest.mark.parametrize("name", BUILTIN_FMUS)
+def test_fmi3_state_machine_table_every_function_in_every_state(c_host3, unpacked3, name) -> None:
+    """As the FMI 2.0 table (tests/test_fmu_strict.py): each refusal names the function and the state."""
+    result = _run_host(c_host3, "table", str(unpacked3[name]))
+    rows = [line for line in result.stdout.splitlines() if line.startswith(("PASS", "FAIL", "SKIP"))]
+    assert len(rows) == N_FUNCTIONS3 * N_STATES3 and not [r for r in rows if not r.startswith("PASS")], \
+        result.stdout + result.stderr
+    assert result.returncode == 0, result.stdout + result.stderr
+    refused = [r for r in rows if "(illegal call sequence" in r]
+    assert all(r.endswith("(illegal call sequence, state named)") for r in refused), refused
+    for cell in ("fmi3DoStep in Terminated", "fmi3DoStep in InitializationMode", "fmi3EnterStepMode in StepMode",
+                 "fmi3ExitInitializationMode in Instantiated", "fmi3EnterInitializationMode in StepMode",
+                 "fmi3SetFloat64 in Error", "fmi3Terminate in Error"):
+        assert f"PASS {cell}: status 3 (illegal call sequence, state named)" in refused, cell
+    assert not [r for r in rows if "in StepMode" in r and "fmi3DoStep" in r and "illegal" in r]
+    assert "fmi2" not in result.stdout  # every message names the FMI 3.0 function
+
+
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 def test_c_host_fmi3_under_valgrind(c_host3, unpacked3, tmp_path) -> None:
     log = tmp_path / "valgrind.log"

@@ -8,6 +8,9 @@
  *                                String, doStep and its outputs, FMU state get/set/serialize/
  *                                deserialize/free, refused calls, reset, terminate, free),
  *                                then a second instantiation, then dlclose
+ *   fmi3_host table DIR          the FMI 3.0 co-simulation state machine: every function in
+ *                                every state (a fresh instance each), "PASS|FAIL <function> in
+ *                                <state>: status N" per cell, as fmi2_fuzz's table for FMI 2.0
  *
  * Every log message is printed as "LOG <status> <category>: <message>". Exit 0 on
  * success; a failing check prints "FAIL ..." and exits 1.
@@ -30,6 +33,8 @@ typedef struct {
     char id[256], token[256], resources[8192];
     fmi3ValueReference in[MAX_VARS], out[MAX_VARS], ints[MAX_VARS], bools[MAX_VARS], strings[MAX_VARS], time_vr;
     size_t n_in, n_out, n_ints, n_bools, n_strings;
+    fmi3ValueReference fixed_real; /* a fixed Float64 parameter (has_fixed_real) */
+    int has_fixed_real;
     fmi3GetVersionTYPE *get_version;
     fmi3InstantiateCoSimulationTYPE *instantiate;
     fmi3FreeInstanceTYPE *free_instance;
@@ -102,11 +107,16 @@ static void variables(Fmu *f, const char *xml, const char *type) {
     char open[32];
     snprintf(open, sizeof open, "<%s ", type);
     for (const char *v = strstr(xml, open); v; v = strstr(v + 1, open)) {
-        char vr[32], causality[32] = "local";
+        char vr[32], causality[32] = "local", variability[32] = "";
         if (!tag_attribute(v, "valueReference", vr, sizeof vr)) continue;
         tag_attribute(v, "causality", causality, sizeof causality);
+        tag_attribute(v, "variability", variability, sizeof variability);
         fmi3ValueReference r = (fmi3ValueReference)atol(vr);
         if (strcmp(type, "Float64") == 0) {
+            if (!f->has_fixed_real && strcmp(causality, "parameter") == 0 && strcmp(variability, "fixed") == 0) {
+                f->fixed_real = r;
+                f->has_fixed_real = 1;
+            }
             if (strcmp(causality, "independent") == 0) f->time_vr = r;
             if (strcmp(causality, "input") == 0 && f->n_in < MAX_VARS) f->in[f->n_in++] = r;
             if (strcmp(causality, "output") == 0 && f->n_out < MAX_VARS) f->out[f->n_out++] = r;
@@ -333,9 +343,141 @@ static int cmd_run(int steps, int n, char **dirs) {
     return 0;
 }
 
+/* ------------------------------------------------------------------ the state machine table */
+enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_TERMINATED, ST_ERROR, N_STATES };
+static const char *const STATE_NAMES[N_STATES] = {"Instantiated", "InitializationMode", "StepMode", "Terminated",
+                                                  "Error"};
+
+/* a fresh instance in `state`, or NULL if this FMU cannot reach it */
+static fmi3Instance in_state(Fmu *f, int state) {
+    fmi3Instance c = instantiate(f, "table");
+    if (state == ST_INSTANTIATED) return c;
+    CHECK(f->enter_init(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
+    if (state == ST_INIT) return c;
+    CHECK(f->exit_init(c));
+    fmi3Boolean event, terminate, early;
+    double last, x = 1.0;
+    CHECK(f->do_step(c, 0.0, 1e-3, fmi3True, &event, &terminate, &early, &last));
+    if (state == ST_TERMINATED) CHECK(f->terminate(c));
+    /* a model error: a fixed parameter set after initialization */
+    if (state == ST_ERROR && (!f->has_fixed_real || f->set_float64(c, &f->fixed_real, 1, &x, 1) != fmi3Error)) {
+        f->free_instance(c);
+        return NULL;
+    }
+    return c;
+}
+
+/* FMI 3.0 co-simulation without Event Mode (section 4.2, the state machine of Figure 30:
+   hasEventMode=false), columns as STATE_NAMES; Error admits the getters, FMU state functions
+   and fmi3Reset only, as FMI 3.0 section 2.3.1 "Error" says */
+typedef struct { const char *name; int allowed[N_STATES]; } Row;
+static const Row TABLE[] = {
+    {"fmi3SetDebugLogging", {1, 1, 1, 1, 1}},
+    {"fmi3EnterInitializationMode", {1, 0, 0, 0, 0}},
+    {"fmi3ExitInitializationMode", {0, 1, 0, 0, 0}},
+    {"fmi3EnterStepMode", {0, 0, 0, 0, 0}},
+    {"fmi3Terminate", {0, 0, 1, 0, 0}},
+    {"fmi3Reset", {1, 1, 1, 1, 1}},
+    {"fmi3GetFloat64", {0, 1, 1, 1, 1}},
+    {"fmi3GetInt32", {0, 1, 1, 1, 1}},
+    {"fmi3GetBoolean", {0, 1, 1, 1, 1}},
+    {"fmi3GetString", {0, 1, 1, 1, 1}},
+    {"fmi3SetFloat64", {1, 1, 1, 0, 0}},
+    {"fmi3SetInt32", {1, 1, 1, 0, 0}},
+    {"fmi3SetBoolean", {1, 1, 1, 0, 0}},
+    {"fmi3SetString", {1, 1, 1, 0, 0}},
+    {"fmi3GetFMUState", {1, 1, 1, 1, 1}},
+    {"fmi3SetFMUState", {1, 1, 1, 1, 1}},
+    {"fmi3FreeFMUState", {1, 1, 1, 1, 1}},
+    {"fmi3SerializedFMUStateSize", {1, 1, 1, 1, 1}},
+    {"fmi3SerializeFMUState", {1, 1, 1, 1, 1}},
+    {"fmi3DeserializeFMUState", {1, 1, 1, 1, 1}},
+    {"fmi3DoStep", {0, 0, 1, 0, 0}},
+};
+#define N_ROWS (sizeof TABLE / sizeof TABLE[0])
+
+/* one call of row `r` with valid arguments (states and bytes from a donor instance); n = 0
+   for the types this FMU has no variable of still checks the state */
+static fmi3Status call_row(Fmu *f, size_t r, fmi3Instance c, fmi3FMUState donor, const fmi3Byte *bytes, size_t size) {
+    fmi3ValueReference out = f->n_out ? f->out[0] : f->time_vr, in = f->n_in ? f->in[0] : out;
+    double x = 0.0;
+    fmi3Int32 i = 0;
+    fmi3Boolean b = fmi3False, event, terminate, early;
+    fmi3String str = NULL;
+    fmi3FMUState s = NULL;
+    fmi3Status st;
+    size_t n = 0;
+    fmi3Byte *buffer;
+    switch (r) {
+    case 0: return f->set_debug_logging(c, fmi3False, 0, NULL);
+    case 1: return f->enter_init(c, fmi3False, 0.0, 0.0, fmi3False, 0.0);
+    case 2: return f->exit_init(c);
+    case 3: return f->enter_step_mode(c);
+    case 4: return f->terminate(c);
+    case 5: return f->reset(c);
+    case 6: return f->get_float64(c, &out, 1, &x, 1);
+    case 7: return f->get_int32(c, f->ints, f->n_ints ? 1 : 0, &i, f->n_ints ? 1 : 0);
+    case 8: return f->get_boolean(c, f->bools, f->n_bools ? 1 : 0, &b, f->n_bools ? 1 : 0);
+    case 9: return f->get_string(c, f->strings, 0, &str, 0);
+    case 10: return f->set_float64(c, &in, f->n_in ? 1 : 0, &x, f->n_in ? 1 : 0);
+    case 11: return f->set_int32(c, f->ints, 0, &i, 0);
+    case 12: return f->set_boolean(c, f->bools, 0, &b, 0);
+    case 13: return f->set_string(c, f->strings, 0, &str, 0);
+    case 14: st = f->get_state(c, &s); if (s) f->free_state(c, &s); return st;
+    case 15: return f->set_state(c, donor);
+    case 16: return f->free_state(c, &s); /* *s NULL: nothing to free */
+    case 17: return f->state_size(c, donor, &n);
+    case 18: buffer = malloc(size); st = f->serialize(c, donor, buffer, size); free(buffer); return st;
+    case 19: st = f->deserialize(c, bytes, size, &s); if (s) f->free_state(c, &s); return st;
+    default: return f->do_step(c, 1e-3, 1e-3, fmi3True, &event, &terminate, &early, &x);
+    }
+}
+
+static int cmd_table(const char *dir) {
+    Fmu f;
+    load(&f, dir);
+    fmi3Instance donor_instance = in_state(&f, ST_STEP);
+    fmi3FMUState donor = NULL;
+    CHECK(f.get_state(donor_instance, &donor));
+    size_t size = 0;
+    CHECK(f.state_size(donor_instance, donor, &size));
+    fmi3Byte *bytes = malloc(size);
+    CHECK(f.serialize(donor_instance, donor, bytes, size));
+    int failures = 0;
+    for (size_t r = 0; r < N_ROWS; ++r) {
+        for (int state = 0; state < N_STATES; ++state) {
+            fmi3Instance c = in_state(&f, state);
+            if (c == NULL) {
+                printf("SKIP %s in %s: the FMU does not reach it\n", TABLE[r].name, STATE_NAMES[state]);
+                continue;
+            }
+            int errors = n_errors_logged;
+            last_message[0] = '\0';
+            fmi3Status st = call_row(&f, r, c, donor, bytes, size);
+            char lower[sizeof last_message];
+            for (size_t k = 0; k < sizeof lower; ++k)
+                lower[k] = (char)(last_message[k] >= 'A' && last_message[k] <= 'Z' ? last_message[k] + 32
+                                                                                   : last_message[k]);
+            int said_illegal = n_errors_logged > errors && strstr(lower, "illegal call sequence") != NULL &&
+                               strstr(last_message, TABLE[r].name) != NULL;
+            int named = said_illegal && strstr(last_message, STATE_NAMES[state]) != NULL;
+            int ok = TABLE[r].allowed[state] ? !said_illegal : (st == fmi3Error && said_illegal);
+            printf("%s %s in %s: status %d%s\n", ok ? "PASS" : "FAIL", TABLE[r].name, STATE_NAMES[state], (int)st,
+                   named ? " (illegal call sequence, state named)" : said_illegal ? " (illegal call sequence)" : "");
+            failures += !ok;
+            f.free_instance(c);
+        }
+    }
+    f.free_state(donor_instance, &donor);
+    f.free_instance(donor_instance);
+    free(bytes);
+    return failures != 0;
+}
+
 int main(int argc, char **argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
     if (argc >= 4 && strcmp(argv[1], "run") == 0) return cmd_run(atoi(argv[2]), argc - 3, argv + 3);
-    fprintf(stderr, "usage: %s run STEPS DIR...\n", argv[0]);
+    if (argc == 3 && strcmp(argv[1], "table") == 0) return cmd_table(argv[2]);
+    fprintf(stderr, "usage: %s run STEPS DIR... | table DIR\n", argv[0]);
     return 2;
 }
