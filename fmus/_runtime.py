@@ -500,11 +500,13 @@ class AdapterSlave(Fmi2Slave):
             raise FmiCallError(self.failure)
 
     def check_parameters(self) -> None:
-        """Every parameter's declared ``max`` and positive ``min`` (:class:`StepError` if not).
+        """Every parameter's declared ``min`` and ``max`` (:class:`StepError` if not).
 
-        These bound the parameters that scale the work (``substeps``, filter
-        windows, sample intervals ...): they are what keeps every ``doStep`` short.
-        Other ranges are checked by the model with its own messages.
+        A host that ignores the modelDescription's ranges is refused here, before
+        the model sees the value; the bounds on the parameters that scale the work
+        (``substeps``, filter windows, sample intervals ...) are what keeps every
+        ``doStep`` short. Stricter conditions (``> 0``, rules between parameters)
+        are checked by the model with its own messages.
         """
         for spec in self.variable_specs():
             if spec.causality != "parameter" or spec.type == "String":
@@ -512,7 +514,7 @@ class AdapterSlave(Fmi2Slave):
             value = self.values[spec.name]
             if spec.max is not None and not value <= spec.max:
                 raise StepError(f"{spec.name} must be <= {spec.max} (its declared max), got {value!r}")
-            if spec.min is not None and spec.min > 0 and not value >= spec.min:
+            if spec.min is not None and not value >= spec.min:
                 raise StepError(f"{spec.name} must be >= {spec.min} (its declared min), got {value!r}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:

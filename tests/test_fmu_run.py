@@ -176,7 +176,8 @@ def test_declared_start_values_are_the_instance_values(fmu_paths: dict[str, Path
     ("RailExcitation", {"sg_window": 4}, "sg_window"),
     ("RailExcitation", {"mode": "measured"}, "needs profile_file"),
     ("AeroLoad", {"profile": "table", "profile_file": "/nonexistent/profile.csv"}, "not found"),
-    ("ElevatorDynamics", {"m_cf": -1.0}, "m_cf must be > 0"),
+    ("ElevatorDynamics", {"m_cf": 0.0}, "m_cf must be > 0"),  # within its declared min 0: the model refuses it
+    ("ElevatorDynamics", {"m_cf": -1.0}, "m_cf must be >= 0.0 (its declared min)"),
     ("ElevatorDynamics", {"stiffness_mode": 7}, "stiffness_mode"),
 ])
 def test_model_error_gives_fmi2error_with_the_message(slaves, name: str, parameters: dict, message: str) -> None:

@@ -111,6 +111,50 @@ def test_every_work_scaling_parameter_declares_its_bound(fmu_paths: dict[str, Pa
     assert "at most 1000, so that a doStep stays short" in doc
 
 
+def _bounded_parameters() -> list[tuple[str, str, float]]:
+    """``(fmu, parameter, value past a declared bound)`` for every bounded Real/Integer parameter."""
+    from fmus.aero_load import AeroLoad
+    from fmus.elevator_dynamics import ElevatorDynamics
+    from fmus.rail_excitation import RailExcitation
+
+    cases = []
+    for cls in (AeroLoad, RailExcitation, ElevatorDynamics):
+        for spec in cls.variable_specs():
+            if spec.causality != "parameter" or spec.type == "String":
+                continue
+            step = 1 if spec.type == "Integer" else 0.5
+            cases += [(cls.FMU_NAME, spec.name, spec.min - step)] if spec.min is not None else []
+            cases += [(cls.FMU_NAME, spec.name, spec.max + step)] if spec.max is not None else []
+    return cases
+
+
+def test_a_parameter_past_its_declared_bound_is_refused_at_run_time(fmu_paths: dict[str, Path], tmp_path) -> None:
+    """A host that ignores min/max (FMPy does not check them) gets fmi2Error naming the parameter."""
+    from fmpy import extract
+    from fmpy.fmi1 import FMICallException
+
+    from fmu_chain import open_slave
+
+    cases = _bounded_parameters()
+    assert {fmu for fmu, _, _ in cases} == set(BUILTIN_FMUS) and len(cases) > 30
+    unpacked = {name: Path(extract(str(fmu_paths[name]), str(tmp_path / name))) for name in BUILTIN_FMUS}
+    accepted = []
+    for fmu, name, value in cases:
+        slave = open_slave(fmu_paths[fmu], "bounds", unzipdir=unpacked[fmu])
+        try:
+            slave.fmu.setupExperiment(startTime=0.0)
+            slave.fmu.enterInitializationMode()
+            slave.set({name: int(value) if isinstance(value, int) else value})
+            slave.fmu.exitInitializationMode()
+            accepted.append((fmu, name, value))
+        except FMICallException:
+            errors = [message for status, message in slave.messages if status >= 3]
+            assert errors and name in errors[-1], (fmu, name, value, slave.messages)
+        finally:
+            slave.close()
+    assert accepted == []
+
+
 # ---------------------------------------------------------------------- the hostile C host
 @pytest.fixture(scope="session")
 def fuzz_host(c_fmu_builder, tmp_path_factory: pytest.TempPathFactory) -> Path:
