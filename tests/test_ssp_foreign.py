@@ -302,3 +302,74 @@ def test_integer_and_boolean_connectors_validate_as_typed_connections(folder):
     system = resolve_system(import_ssp(ssd(folder, nested_system())))
     kinds = {(str(c.source), str(c.target)) for c in system.connections}
     assert {("src.m", "sink.n"), ("src.c", "sink.b"), ("src.y", "sub.gain.u")} <= kinds
+
+
+def _inline(values: dict[str, float]) -> str:
+    parameters = "".join(f'<ssv:Parameter name="{k}"><ssv:Real value="{v}"/></ssv:Parameter>' for k, v in values.items())
+    return ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" '
+            f'name="inline"><ssv:Parameters>{parameters}</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues>'
+            '</ssd:ParameterBinding></ssd:ParameterBindings>')
+
+
+def _omsimulator_shaped_ssp(folder: Path, cfd_fmu: Path) -> Path:
+    """The SSP tests/test_ssp_omsimulator_written.py has OMSimulator's API write, in the shape it writes:
+    a nested system ``aero`` whose parameter connector ``speed`` (value 6.0) is wired to ``front.v``,
+    inline values, an ``.ssv`` bound through an ``.ssm`` on ``rear``, and a root parameter connector
+    ``rear_speed`` (4.0) wired to ``rear.v`` by a connection written input first."""
+    (folder / "resources").mkdir(parents=True)
+    (folder / "resources" / "cfd.fmu").write_bytes(cfd_fmu.read_bytes())
+    (folder / "resources" / "p.ssv").write_text(
+        f'<?xml version="1.0"?><ssv:ParameterSet {SSV} version="1.0" name="p"><ssv:Parameters>'
+        '<ssv:Parameter name="A"><ssv:Real value="5.0"/></ssv:Parameter></ssv:Parameters></ssv:ParameterSet>',
+        encoding="utf-8")
+    (folder / "resources" / "p.ssm").write_text(
+        f'<?xml version="1.0"?><ssm:ParameterMapping {SSM} version="1.0">'
+        '<ssm:MappingEntry source="A" target="area"/></ssm:ParameterMapping>', encoding="utf-8")
+
+    def cfd(name: str, bindings: str) -> str:
+        return (f'<ssd:Component name="{name}" type="application/x-fmu-sharedlibrary" source="resources/cfd.fmu">'
+                '<ssd:Connectors><ssd:Connector name="v" kind="input"><ssc:Real/></ssd:Connector>'
+                '<ssd:Connector name="F_hx" kind="output"><ssc:Real/></ssd:Connector></ssd:Connectors>'
+                f'{bindings}</ssd:Component>')
+
+    def parameter_connector(name: str) -> str:
+        return f'<ssd:Connectors><ssd:Connector name="{name}" kind="parameter"><ssc:Real/></ssd:Connector></ssd:Connectors>'
+
+    rear_binding = ('<ssd:ParameterBindings><ssd:ParameterBinding source="resources/p.ssv">'
+                    '<ssd:ParameterMapping source="resources/p.ssm"/></ssd:ParameterBinding></ssd:ParameterBindings>')
+    aero = (f'<ssd:System name="aero">{parameter_connector("speed")}{_inline({"speed": 6.0})}<ssd:Elements>'
+            f'{cfd("front", _inline({"rho": 1.3}))}</ssd:Elements><ssd:Connections>'
+            f'{connection(None, "speed", "front", "v")}</ssd:Connections></ssd:System>')
+    system = (f'<ssd:System name="default">{parameter_connector("rear_speed")}{_inline({"rear_speed": 4.0})}'
+              f'<ssd:Elements>{aero}{cfd("rear", rear_binding)}</ssd:Elements><ssd:Connections>'
+              f'{connection("rear", "v", None, "rear_speed")}</ssd:Connections>{oms(1e-3)}</ssd:System>')
+    ssd(folder, system, '<ssd:DefaultExperiment startTime="0" stopTime="0.05"/>')
+    archive = folder / "written.ssp"
+    with zipfile.ZipFile(archive, "w") as zf:
+        for path in sorted(folder.rglob("*")):
+            if path.is_file() and path != archive:
+                zf.write(path, path.relative_to(folder).as_posix())
+    return archive
+
+
+def test_an_omsimulator_shaped_ssp_archive_runs_like_the_same_toml(tmp_path, cfd_fmu, capsys):
+    """What the OMSimulator-written test checks, without OMSimulator: the values reach the right inputs
+    and parameters, and ``elevator-cosim run`` of the archive gives the rows of the equivalent TOML."""
+    archive = _omsimulator_shaped_ssp(tmp_path / "ssp", cfd_fmu)
+    scenario = import_ssp(archive, extract_dir=tmp_path / "x")
+    assert sorted(c.name for c in scenario.components) == ["aero.front", "rear"]
+    assert scenario.component("aero.front").parameters == {"rho": 1.3, "v": 6.0}
+    assert scenario.component("rear").parameters == {"area": 5.0, "v": 4.0}
+    assert scenario.connections == []
+    assert main(["run", str(archive), "-o", str(tmp_path / "run"), "--no-progress"]) == 0, capsys.readouterr().err
+    toml = tmp_path / "same.toml"
+    toml.write_text('name = "same"\n[experiment]\nstop = 0.05\nstep = 1e-3\nalgorithm = "jacobi"\n'
+                    f'[[components]]\nname = "aero.front"\nfmu = "{cfd_fmu}"\nparameters = {{ rho = 1.3, v = 6.0 }}\n'
+                    f'[[components]]\nname = "rear"\nfmu = "{cfd_fmu}"\nparameters = {{ area = 5.0, v = 4.0 }}\n')
+    assert main(["run", str(toml), "-o", str(tmp_path / "toml"), "--no-progress"]) == 0, capsys.readouterr().err
+    import pandas as pd
+
+    ran, same = (pd.read_csv(tmp_path / d / "results.csv") for d in ("run", "toml"))
+    assert len(ran) == 51 and {"aero.front.F_hx", "rear.F_hx"} <= set(ran.columns)
+    pd.testing.assert_frame_equal(ran[same.columns], same, check_exact=True)
+    assert ran["aero.front.F_hx"].iloc[-1] != ran["rear.F_hx"].iloc[-1]  # the two sets of values differ
