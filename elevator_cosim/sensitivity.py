@@ -1,4 +1,4 @@
-"""Global sensitivity of the paper comparison: Sobol indices over the assumed parameters.
+"""Global sensitivity of the paper comparison: Sobol and delta indices over the assumed parameters.
 
 The paper's structural parameters (its Table 3) and aero coefficients (Table 2) are
 lost, so ours are assumed (:data:`components.params.PARAM_INFO`). This study asks
@@ -6,7 +6,12 @@ which of them drive the answer: each parameter set of a Saltelli design (SALib's
 Sobol' sequence, ``N (D + 2)`` sets for ``D`` parameters) runs both cases of the
 paper comparison, paired (the same rail seeds for ``fixed`` and ``time_varying``),
 and SALib's Sobol analysis gives first-order and total indices of every case's
-peaks and of their % changes.
+peaks, of their % changes and of their absolute changes (time-varying minus fixed
+peak: no near-zero denominator). Beside it, SALib's moment-independent delta
+(Borgonovo 2007, estimated from the given data as Plischke et al. 2013) holds where
+Sobol's variance decomposition does not: an output with heavy tails (a ratio with a
+denominator near 0) has Sobol intervals wider than the indices, reported as
+unresolved, while delta depends on the whole output distribution, not its variance.
 
 Parameters are named as scenario parameters (``run --set`` names, ``dyn.k_s``,
 ``aero.C_hx``, ``rail.sigma``), so every sample is one ``run`` of the shipped paper
@@ -23,6 +28,8 @@ rows are appended to ``samples.csv`` as chunks finish (``--resume`` runs only mi
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import logging
 import math
@@ -66,8 +73,17 @@ DEFAULT_RANGES: dict[str, tuple[float, float, str]] = {
 #: two (progress and ``--resume`` lose little, Dask's few ms per task do not count) and holds
 #: its sets' recorded responses (~1.4 MB per set of the 22 s ride)
 SETS_PER_CHUNK = 32
-#: columns of a sample row's per-case metrics and paired changes
+#: columns of a sample row's per-case metrics and paired changes: % of the fixed case's value ...
 CHANGE = "change_pct"
+#: ... and absolute (time-varying minus fixed, in the metric's unit)
+ABS_CHANGE = "change_abs"
+#: the sensitivity measures ``--method`` offers
+METHODS = ("sobol", "delta")
+#: bootstrap resamples of the delta indices' confidence intervals (each costs a density estimate
+#: per class and parameter: ~2 s per output at 2048 rows and 15 parameters)
+DELTA_RESAMPLES = 10
+#: fewer given-data rows give no delta (NaN): too few points per class for a density
+DELTA_MIN_ROWS = 64
 #: the study's outputs (Sobol indices are computed for each): the peaks of each case and their % changes
 PEAK = "max_abs"
 #: a % change below this for every set is reported as zero, without Sobol indices: the cases'
@@ -161,13 +177,89 @@ def sobol_indices(problem: Mapping[str, Any], y: np.ndarray, seed: int = 0, conf
 
     y = np.asarray(y, dtype=float)
     names = list(problem["names"])
-    if not np.all(np.isfinite(y)) or np.ptp(y) <= max(atol, 1e-12 * max(1.0, float(np.max(np.abs(y))))):
+    if _constant(y, atol):
         nan = [math.nan] * len(names)
         return pd.DataFrame({"parameter": names, "S1": nan, "S1_conf": nan, "ST": nan, "ST_conf": nan})
     # the bootstrap's seed + 1: SALib 1.6 leaves the bootstrap unseeded for seed 0 ("if seed:")
     res = sobol.analyze(dict(problem), y, calc_second_order=False, conf_level=confidence, seed=seed + 1)
     return pd.DataFrame({"parameter": names, "S1": res["S1"], "S1_conf": res["S1_conf"],
                          "ST": res["ST"], "ST_conf": res["ST_conf"]})
+
+
+def delta_indices(problem: Mapping[str, Any], x: np.ndarray, y: np.ndarray, seed: int = 0,
+                  confidence: float = 0.95, atol: float = 0.0, resamples: int = DELTA_RESAMPLES) -> pd.DataFrame:
+    """Borgonovo's moment-independent delta and the given-data S1 of outputs ``y`` at inputs ``x``.
+
+    SALib's ``delta.analyze`` (Plischke et al. 2013: class-conditional densities of
+    the output by kernel density estimation, bias-reduced by bootstrap) on the ranks of
+    ``y``: delta is invariant under a monotone transformation of the output, and on the
+    ranks a heavy tail no longer stretches the density grid over empty space (an output
+    ``1/|x_1 - 1/2| + 50 x_2`` gave an unrelated input delta 0.23 on the values, 0.04 on
+    the ranks). ``delta`` is SALib's plain-bootstrap (``raw``) estimate, the classic
+    one; ``delta_S1`` its given-data first-order index, of the ranks. A parameter without
+    effect reads delta ~0.04 at 2048 rows (the estimator's bias), not 0.
+
+    Parameters
+    ----------
+    x : ndarray (n, D)
+        Any space-filling sample of the inputs (no design needed).
+    y : ndarray (n,)
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``parameter, delta, delta_conf, delta_S1, delta_S1_conf`` (``conf``: half-width
+        of the bootstrap ``confidence`` interval); NaN when ``y`` is constant (as
+        :func:`sobol_indices`), not finite, or has fewer than :data:`DELTA_MIN_ROWS` values.
+    """
+    import warnings
+
+    from SALib.analyze import delta
+
+    from components.transition import single_threaded_blas
+
+    y = np.asarray(y, dtype=float)
+    names = list(problem["names"])
+    if _constant(y, atol) or len(y) < DELTA_MIN_ROWS:
+        nan = [math.nan] * len(names)
+        return pd.DataFrame({"parameter": names, "delta": nan, "delta_conf": nan, "delta_S1": nan,
+                             "delta_S1_conf": nan})
+    # single-threaded BLAS: each kernel density evaluation solves a 1x1 triangular system, and
+    # OpenBLAS's threads made that 50x slower on a loaded machine
+    notices = io.StringIO()  # SALib prints its binning notices: they go to the log, not the CLI user
+    # record=True: SALib's warnings (small classes; it sets the filter to "once" itself) are kept, not shown
+    with (warnings.catch_warnings(record=True), single_threaded_blas(), contextlib.redirect_stdout(notices),
+          contextlib.redirect_stderr(notices)):
+        res = delta.analyze(dict(problem), np.asarray(x, dtype=float), _ranks(y), num_resamples=resamples,
+                            conf_level=confidence, seed=seed + 1, method="all")
+    if notices.getvalue().strip():
+        log.debug("SALib delta: %s", notices.getvalue().strip())
+    return pd.DataFrame({"parameter": names, "delta": res["delta_raw"], "delta_conf": res["delta_raw_conf"],
+                         "delta_S1": res["S1"], "delta_S1_conf": res["S1_conf"]})
+
+
+def _ranks(y: np.ndarray) -> np.ndarray:
+    """``y``'s ranks scaled to (0, 1]: delta is invariant under a monotone transformation of the output,
+    and its kernel density estimates resolve the bulk of a heavy-tailed output only on its ranks."""
+    from scipy.stats import rankdata
+
+    return rankdata(y) / len(y)
+
+
+def _constant(y: np.ndarray, atol: float) -> bool:
+    """``y`` not finite, or its spread within ``atol`` or 1e-12 of its size: no indices."""
+    return not np.all(np.isfinite(y)) or np.ptp(y) <= max(atol, 1e-12 * max(1.0, float(np.max(np.abs(y)))))
+
+
+def given_data_rows(n: int, d: int) -> np.ndarray:
+    """Rows of a :func:`saltelli_samples` design (n (d + 2), d) that form its base samples A and B.
+
+    SALib lays the design out as ``[A_j, AB_1j, ..., AB_dj, B_j]`` per base point ``j``: the
+    2 n rows of A and B are two independent scrambled Sobol' samples, the sample the
+    given-data delta estimator needs (the AB rows would repeat their coordinates).
+    """
+    starts = np.arange(n) * (d + 2)
+    return np.sort(np.concatenate([starts, starts + d + 1]))
 
 
 # --------------------------------------------------------------------------- rows
@@ -182,13 +274,14 @@ def sample_columns(names: Sequence[str]) -> list[str]:
     """Columns of ``samples.csv`` after ``sample``: the values, each case's metrics, the % changes."""
     metrics = metric_names()
     return (list(names) + [f"{case}.{m}" for case in ps.CASES for m in metrics]
-            + [f"{CHANGE}.{m}" for m in metrics])
+            + [f"{change}.{m}" for change in (CHANGE, ABS_CHANGE) for m in metrics])
 
 
 def output_columns() -> list[str]:
-    """Outputs with Sobol indices: each case's peaks and their % changes."""
+    """Outputs with indices: each case's peaks, their % changes and their absolute changes."""
     peaks = [f"{s}.{PEAK}" for s in RESPONSE_NAMES]
-    return [f"{case}.{p}" for case in ps.CASES for p in peaks] + [f"{CHANGE}.{p}" for p in peaks]
+    return ([f"{case}.{p}" for case in ps.CASES for p in peaks]
+            + [f"{change}.{p}" for change in (CHANGE, ABS_CHANGE) for p in peaks])
 
 
 def sample_row(sample: int, settings: Mapping[str, float], runs: Mapping[tuple[str, int], Mapping[str, Any]],
@@ -206,10 +299,13 @@ def sample_row(sample: int, settings: Mapping[str, float], runs: Mapping[tuple[s
     fixed, varying = per_case["fixed"], per_case["time_varying"]
     with np.errstate(divide="ignore", invalid="ignore"):
         changes = np.mean(100.0 * (varying - fixed) / fixed, axis=1)
+    absolute = np.mean(varying - fixed, axis=1)
     for j, m in enumerate(names):
         for case in ps.CASES:
             row[f"{case}.{m}"] = float(means[case][j])
         row[f"{CHANGE}.{m}"] = float(changes[j])
+    for j, m in enumerate(names):
+        row[f"{ABS_CHANGE}.{m}"] = float(absolute[j])
     row["error"] = ""
     return row
 
@@ -355,15 +451,57 @@ def ordered_samples(plan: SensitivityPlan, frame: pd.DataFrame) -> pd.DataFrame:
     return ok.reindex(range(len(plan.samples)))
 
 
-def analyze(plan: SensitivityPlan, samples: pd.DataFrame) -> pd.DataFrame:
-    """``indices.csv``: ``parameter, output, S1, S1_conf, ST, ST_conf`` for every output."""
+#: index columns and their confidence half-widths, by measure
+INDEX_COLUMNS = {"sobol": ("S1", "ST"), "delta": ("delta", "delta_S1")}
+
+
+def round_off(samples: pd.DataFrame, output: str) -> float:
+    """The spread of ``output`` over the samples below which it is constant (round-off) [its unit]."""
+    kind, metric = output.split(".", 1)
+    if kind == CHANGE:  # the cases' round-off differences, in %
+        return ROUND_OFF_PCT
+    if kind == ABS_CHANGE:  # the same, relative to the fixed case's peak
+        return 1e-2 * ROUND_OFF_PCT * float(np.nanmax(np.abs(samples[f"fixed.{metric}"].to_numpy(dtype=float))))
+    return 0.0
+
+
+def analyze(plan: SensitivityPlan, samples: pd.DataFrame, methods: Sequence[str] = METHODS,
+            outputs: Sequence[str] | None = None) -> pd.DataFrame:
+    """``indices.csv``: ``parameter, output``, the indices of ``methods`` and ``unresolved``, for every output.
+
+    ``sobol``: ``S1, S1_conf, ST, ST_conf`` on the Saltelli design; ``delta``: ``delta,
+    delta_conf, delta_S1, delta_S1_conf`` on its base rows (:func:`given_data_rows`).
+    ``unresolved`` names the indices whose confidence interval is wider than the index itself
+    (half-width > |index|) or lies outside [0, 1]: such an index says nothing, whatever its value. ``outputs``: a
+    subset of :func:`output_columns` (default all).
+    """
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise ValueError(f"--method: expected some of {', '.join(METHODS)}, got {', '.join(unknown) or 'none'}")
+    rows = given_data_rows(plan.n, len(plan.names))
     parts = []
-    for out in output_columns():
-        atol = ROUND_OFF_PCT if out.startswith(f"{CHANGE}.") else 0.0  # a % change within round-off: none
-        idx = sobol_indices(plan.problem, samples[out].to_numpy(dtype=float), plan.sampler_seed, atol=atol)
+    for out in output_columns() if outputs is None else outputs:
+        y, atol = samples[out].to_numpy(dtype=float), round_off(samples, out)
+        idx = pd.DataFrame({"parameter": plan.names})
+        if "sobol" in methods:
+            idx = idx.merge(sobol_indices(plan.problem, y, plan.sampler_seed, atol=atol), on="parameter")
+        if "delta" in methods:
+            idx = idx.merge(delta_indices(plan.problem, plan.samples[rows], y[rows], plan.sampler_seed, atol=atol),
+                            on="parameter")
         idx.insert(1, "output", out)
+        idx["unresolved"] = _unresolved(idx, [c for m in methods for c in INDEX_COLUMNS[m]])
         parts.append(idx)
     return pd.concat(parts, ignore_index=True)
+
+
+def _unresolved(idx: pd.DataFrame, columns: Sequence[str]) -> list[str]:
+    """Per parameter, the indices whose interval is wider than the index, or lies outside [0, 1]."""
+    def flagged(c: str) -> np.ndarray:
+        value, conf = idx[c].to_numpy(dtype=float), idx[f"{c}_conf"].to_numpy(dtype=float)
+        return (conf > np.abs(value)) | (value - conf > 1.0) | (value + conf < 0.0)
+
+    flags = [flagged(c) for c in columns]
+    return [" ".join(c for c, f in zip(columns, row) if f) for row in zip(*flags)]
 
 
 def change_ranges(samples: pd.DataFrame) -> pd.DataFrame:
@@ -394,14 +532,56 @@ def closest_to_paper(samples: pd.DataFrame) -> tuple[int, float, bool]:
 # --------------------------------------------------------------------------- report
 
 
-def leading(indices: pd.DataFrame, output: str, k: int = 3) -> pd.DataFrame:
-    """The ``k`` parameters with the largest total index of ``output``."""
-    rows = indices[indices["output"] == output].dropna(subset=["ST"])
-    return rows.sort_values("ST", ascending=False).head(k)
+def leading(indices: pd.DataFrame, output: str, k: int = 3, by: str = "ST", resolved: bool = False) -> pd.DataFrame:
+    """The ``k`` parameters with the largest index ``by`` (total Sobol index, or ``delta``) of ``output``.
+
+    With ``resolved``, only indices whose confidence interval is not wider than the index.
+    """
+    if by not in indices:
+        return indices.iloc[:0]
+    rows = indices[indices["output"] == output].dropna(subset=[by])
+    if resolved and "unresolved" in rows:
+        rows = rows.loc[np.array([by not in str(flags).split() for flags in rows["unresolved"].fillna("")], dtype=bool)]
+    return rows.sort_values(by, ascending=False).head(k)
+
+
+def _short(name: str) -> str:
+    return name.split(".", 1)[1]
+
+
+def measures_compared(indices: pd.DataFrame, output: str, k: int = 3) -> str:
+    """In words: ``output``'s leading parameters by Sobol ST and by delta (resolved ones only), which
+    both measures name and where they disagree."""
+    by = {"Sobol ST": "ST", "delta": "delta"}
+    leads, parts = {}, []
+    for label, column in by.items():
+        if column not in indices:
+            continue
+        lead = leading(indices, output, k, column, resolved=True)
+        leads[label] = list(lead["parameter"])
+        if len(lead):
+            parts.append(f"by {label} " + ", ".join(f"{_short(r['parameter'])} {r[column]:.2f} ± {r[column + '_conf']:.2f}"
+                                                    for r in lead.to_dict("records")))
+        elif len(leading(indices, output, k, column)):
+            parts.append(f"by {label}: unresolved (every interval is wider than its index)")
+    if not parts:
+        return "constant over the samples, to round-off (no indices)"
+    if len(leads) == 2 and all(leads.values()):
+        sobol, delta = leads.values()
+        both = [_short(p) for p in sobol if p in delta]
+        only = [f"{_short(p)} (Sobol only)" for p in sobol if p not in delta]
+        only += [f"{_short(p)} (delta only)" for p in delta if p not in sobol]
+        parts.append(f"both measures: {', '.join(both) or 'none in common'}"
+                     + (f"; they disagree on {', '.join(only)}" if only else "; they agree"))
+    return "; ".join(parts)
+
+
+#: the indices drawn as bars, with their legend labels
+BAR_LABELS = {"S1": "S1 (first order)", "ST": "ST (total)", "delta": "delta (Borgonovo)"}
 
 
 def plot_indices(indices: pd.DataFrame, path: Path) -> Path:
-    """S1 and ST bars (with their confidence intervals) of every output, one panel each."""
+    """S1, ST and delta bars (with their confidence intervals) of every output, one panel each."""
     import matplotlib.pyplot as plt
 
     from elevator_cosim.plots import save_figure
@@ -414,13 +594,15 @@ def plot_indices(indices: pd.DataFrame, path: Path) -> Path:
     y = np.arange(len(names))
     for ax, out in zip(axes.flat, outputs):
         sub = indices[indices["output"] == out].set_index("parameter").reindex(names)
-        ax.barh(y - 0.2, sub["S1"], 0.4, xerr=sub["S1_conf"], label="S1 (first order)")
-        ax.barh(y + 0.2, sub["ST"], 0.4, xerr=sub["ST_conf"], label="ST (total)")
+        bars = [(c, label) for c, label in BAR_LABELS.items() if c in sub]
+        width = 0.8 / len(bars)
+        for j, (column, label) in enumerate(bars):
+            ax.barh(y - 0.4 + width * (j + 0.5), sub[column], width, xerr=sub[f"{column}_conf"], label=label)
         ax.set_yticks(y, [n.split(".", 1)[1] for n in names], fontsize=7)
         ax.invert_yaxis()
         ax.set_title(out, fontsize=8)
         ax.set_xlim(-0.05, 1.05)
-        if sub["ST"].isna().all():
+        if sub[bars[0][0]].isna().all():
             ax.text(0.5, 0.5, "constant output", transform=ax.transAxes, ha="center")
     for ax in list(axes.flat)[len(outputs):]:
         ax.set_axis_off()
@@ -435,12 +617,13 @@ def plot_scatter(samples: pd.DataFrame, indices: pd.DataFrame, path: Path, k: in
 
     from elevator_cosim.plots import save_figure
 
-    outs = [f"{CHANGE}.{s}.{PEAK}" for s in RESPONSE_NAMES if len(leading(indices, f"{CHANGE}.{s}.{PEAK}", k))]
+    by = "ST" if "ST" in indices else "delta"
+    outs = [f"{CHANGE}.{s}.{PEAK}" for s in RESPONSE_NAMES if len(leading(indices, f"{CHANGE}.{s}.{PEAK}", k, by))]
     if not outs:
         outs = [f"{CHANGE}.{RESPONSE_NAMES[0]}.{PEAK}"]
     fig, axes = plt.subplots(len(outs), k, figsize=(4 * k, 2.8 * len(outs)), squeeze=False)
     for row, out in zip(axes, outs):
-        lead = list(leading(indices, out, k)["parameter"])
+        lead = list(leading(indices, out, k, by)["parameter"])
         for j, ax in enumerate(row):
             if j >= len(lead):
                 ax.set_axis_off()
@@ -486,15 +669,36 @@ def answers(plan: SensitivityPlan, samples: pd.DataFrame, indices: pd.DataFrame)
               + f" The nearest (Euclidean distance {dist:.3g} % points) is sample {best}: {changes}, with",
               "", "```", "elevator-cosim run paper_timevarying " + " ".join(f"--set {o}" for o in plan.overrides(best))
               + f" --set rail.seed={int(plan.seeds[0])}", "```", "",
-              "(and the same with `paper_fixed`). The leading parameters (largest total index ST ± 95 % CI):", ""]
+              "(and the same with `paper_fixed`). The leading parameters (largest index ± 95 % CI; an index "
+              "whose interval is wider than itself is unresolved and not counted):", ""]
     for s in RESPONSE_NAMES:
-        lead = leading(indices, f"{CHANGE}.{s}.{PEAK}")
-        text = ", ".join(f"{r.parameter} ST {r.ST:.2f} ± {r.ST_conf:.2f} (S1 {r.S1:.2f})" for r in lead.itertuples())
-        lines.append(f"- % change of {s}: {text or 'constant over the samples, to round-off (no indices)'}")
+        for change, what in ((CHANGE, "% change"), (ABS_CHANGE, "absolute change")):
+            lines.append(f"- {what} of {s}: {measures_compared(indices, f'{change}.{s}.{PEAK}')}")
     for case in ps.CASES:
-        lead = leading(indices, f"{case}.a_cx.{PEAK}", 2)
-        text = ", ".join(f"{r.parameter} ST {r.ST:.2f} ± {r.ST_conf:.2f}" for r in lead.itertuples())
-        lines.append(f"- max |a_cx|, {case}: {text or 'constant'}")
+        lines.append(f"- max |a_cx|, {case}: {measures_compared(indices, f'{case}.a_cx.{PEAK}', 2)}")
+    return lines
+
+
+def _cell(row: Mapping[str, Any], column: str) -> str:
+    if column not in row or not math.isfinite(row[column]):
+        return "—"
+    flag = " (unresolved)" if column in str(row.get("unresolved") or "").split() else ""
+    return f"{row[column]:.3f} ± {row[column + '_conf']:.3f}{flag}"
+
+
+def index_table(indices: pd.DataFrame, plan: SensitivityPlan) -> list[str]:
+    """The report's table of the changes' indices, every measure, unresolved ones marked."""
+    columns = [c for c in ("S1", "ST", "delta", "delta_S1") if c in indices]
+    lines = ["", "## Indices of the changes", "",
+             "An index marked unresolved has a 95 % interval wider than itself: it says nothing. delta "
+             "(Borgonovo) measures the shift of the whole output distribution, so it holds where heavy "
+             "tails make the variance-based Sobol indices unresolved.", "",
+             "| output | parameter | " + " | ".join(columns) + " |", "|---|---|" + "---|" * len(columns)]
+    by = "ST" if "ST" in indices else "delta"
+    for change, what in ((CHANGE, "% change"), (ABS_CHANGE, "abs. change")):
+        for s in RESPONSE_NAMES:
+            for r in leading(indices, f"{change}.{s}.{PEAK}", len(plan.names), by).to_dict("records"):
+                lines.append(f"| {s} {what} | `{r['parameter']}` | " + " | ".join(_cell(r, c) for c in columns) + " |")
     return lines
 
 
@@ -505,7 +709,7 @@ def write_report(out: Path, plan: SensitivityPlan, samples: pd.DataFrame, indice
     figures.mkdir(exist_ok=True)
     plot_indices(indices, figures / "indices.png")
     plot_scatter(samples.dropna(subset=[f"{CHANGE}.a_cx.{PEAK}"]), indices, figures / "scatter.png")
-    lines = ["# Sensitivity of the paper comparison (Sobol indices)", "",
+    lines = ["# Sensitivity of the paper comparison (Sobol and delta indices)", "",
              f"{len(plan.names)} parameters, N = {plan.n} ({len(plan.samples)} parameter sets, Saltelli design), "
              f"seeds {list(plan.seeds)}, {plan.t_stop:g} s ride at dt = {plan.dt:g} s, variant `{plan.variant}`; "
              f"backend: {manifest['backend']}; {manifest['wall_time_s']:.1f} s.", "", "## Answers", ""]
@@ -513,10 +717,7 @@ def write_report(out: Path, plan: SensitivityPlan, samples: pd.DataFrame, indice
     lines += ["", "## Parameters", "", "| parameter | low | high | why this range |", "|---|---|---|---|"]
     lines += [f"| `{k}` | {lo:g} | {hi:g} | {reasons.get(k, 'given with --param')} |"
               for k, (lo, hi) in plan.bounds.items()]
-    lines += ["", "## Indices of the % changes", "", "| output | parameter | S1 | ST |", "|---|---|---|---|"]
-    for s in RESPONSE_NAMES:
-        for r in leading(indices, f"{CHANGE}.{s}.{PEAK}", len(plan.names)).itertuples():
-            lines.append(f"| {s} change | `{r.parameter}` | {r.S1:.3f} ± {r.S1_conf:.3f} | {r.ST:.3f} ± {r.ST_conf:.3f} |")
+    lines += index_table(indices, plan)
     lines += ["", "All outputs (each case's peaks too) are in `indices.csv`; every sample in `samples.csv`.", "",
               "![S1 and ST of every output](figures/indices.png)", "",
               "![% change against the leading parameters](figures/scatter.png)", ""]

@@ -32,10 +32,13 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop", type=float, default=22.0, help="ride duration [s] (default the paper's 22 s)")
     p.add_argument("--step", type=float, default=1e-3, help="time step [s]")
     p.add_argument("--sampler-seed", type=int, default=0, help="seed of the scrambled Sobol' sequence")
+    p.add_argument("--method", action="append", choices=["sobol", "delta"], default=None,
+                   help="sensitivity measure, repeatable: sobol (S1, ST: variance-based) and/or delta "
+                        "(Borgonovo's moment-independent index, SALib; holds for heavy tails); default both")
     _add_engine_options(p)
 
 
-@command("sensitivity", "Sobol indices of the paper comparison over the assumed parameters: samples.csv, "
+@command("sensitivity", "Sobol and delta indices of the paper comparison over the assumed parameters: samples.csv, "
          "indices.csv, report.md with figures", configure=_sensitivity_args)
 def cmd_sensitivity(args: argparse.Namespace) -> int:
     """``sensitivity``: run the Saltelli design (resumable), then indices, report and manifest."""
@@ -66,10 +69,11 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     frame = store.frame()
     samples = sa.ordered_samples(plan, frame)
     failed = int(samples[sa.output_columns()[0]].isna().sum())
-    indices = sa.analyze(plan, samples)
+    methods = tuple(dict.fromkeys(args.method or sa.METHODS))
+    indices = sa.analyze(plan, samples, methods)
     indices.to_csv(out / "indices.csv", index=False)
     manifest = {"command": "sensitivity", "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                **plan.describe(), "backend": backend, "resume": args.resume, "ran_now": ran, "failed": failed,
+                **plan.describe(), "methods": list(methods), "backend": backend, "resume": args.resume, "ran_now": ran, "failed": failed,
                 "runs_wall_time_s": round(runs_wall, 3), "wall_time_s": round(time.perf_counter() - t0, 3),
                 "runs_per_s": round(2 * len(plan.seeds) * ran / runs_wall, 3) if ran else None,
                 "files": ["samples.csv", "indices.csv", "report.md", "figures/", "plan.json"],

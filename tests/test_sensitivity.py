@@ -94,6 +94,72 @@ def test_indices_of_a_closed_form_output_through_the_studys_ordering():
                 assert abs(rows.loc[name, index] - value) <= max(rows.loc[name, f"{index}_conf"], 0.02), (out, name)
 
 
+def _closed_form_frame(plan: sa.SensitivityPlan, y: np.ndarray) -> pd.DataFrame:
+    frame = pd.DataFrame({column: y for column in sa.output_columns()})
+    frame["fixed.alpha_y.max_abs"] = 1.0
+    return frame
+
+
+def _unit_samples(plan: sa.SensitivityPlan) -> np.ndarray:
+    lo, hi = (np.array([b[i] for b in plan.problem["bounds"]]) for i in (0, 1))
+    return (np.asarray(plan.samples) - lo) / (hi - lo)
+
+
+THREE = {"dyn.k_s": (5e4, 2e5), "aero.C_hx": (0.6, 2.4), "dyn.E_r": (5.5e6, 1e7)}
+
+
+def test_delta_ranks_a_closed_form_output_as_its_known_ranking():
+    """delta through ``analyze``: 4 z_1 + 2 z_2 depends most on z_1, then z_2, not on z_3 (the
+    estimator's floor at 512 rows, ~0.03)."""
+    plan = sa.SensitivityPlan(THREE, 256, (0,), 0.5)
+    z = _unit_samples(plan)
+    out = f"{sa.CHANGE}.alpha_y.{sa.PEAK}"
+    idx = sa.analyze(plan, _closed_form_frame(plan, 4 * z[:, 0] + 2 * z[:, 1]), ("delta",), [out])
+    assert list(idx.columns) == ["parameter", "output", "delta", "delta_conf", "delta_S1", "delta_S1_conf",
+                                 "unresolved"]
+    by = idx.set_index("parameter")
+    assert by.loc["dyn.k_s", "delta"] - by.loc["dyn.k_s", "delta_conf"] > by.loc["aero.C_hx", "delta"] \
+        + by.loc["aero.C_hx", "delta_conf"]
+    assert by.loc["aero.C_hx", "delta"] - by.loc["aero.C_hx", "delta_conf"] > by.loc["dyn.E_r", "delta"]
+    assert by.loc["dyn.E_r", "delta"] < 0.08
+    assert by.loc["dyn.k_s", "delta_S1"] == pytest.approx(0.8, abs=3 * by.loc["dyn.k_s", "delta_S1_conf"])
+
+
+def test_a_heavy_tailed_output_gets_unresolved_sobol_indices_and_delta_its_bulk():
+    """1 / |z_1 - 1/2| (a ratio with a denominator near 0) + 50 z_2: the tail of z_1 swamps the
+    variance, so z_2's Sobol indices are unresolved, while delta, on the whole distribution, names
+    z_2 first; the report says that the measures disagree."""
+    plan = sa.SensitivityPlan(THREE, 256, (0,), 0.5)
+    z = _unit_samples(plan)
+    out = f"{sa.CHANGE}.alpha_y.{sa.PEAK}"
+    idx = sa.analyze(plan, _closed_form_frame(plan, 1.0 / np.abs(z[:, 0] - 0.5 + 1e-4) + 50 * z[:, 1]),
+                     outputs=[out])
+    by = idx.set_index("parameter")
+    assert {"S1", "ST"} <= set(by.loc["aero.C_hx", "unresolved"].split())
+    assert not set(by.loc["aero.C_hx", "unresolved"].split()) & {"delta"}
+    assert by["delta"].idxmax() == "aero.C_hx" and by.loc["dyn.E_r", "delta"] < 0.08
+    text = sa.measures_compared(idx, out, 2)
+    assert "by Sobol ST k_s" in text and "C_hx" not in text.split("; by delta")[0]
+    assert "they disagree on" in text and "C_hx (delta only)" in text
+
+
+def test_an_absolute_change_within_round_off_of_the_peak_has_no_indices():
+    plan = _plan(8)
+    rng = np.random.default_rng(2)
+    peak = 0.05 + 0.01 * np.asarray(plan.samples)[:, 0] / 2e5
+    frame = pd.DataFrame({"fixed.a_cy.max_abs": peak, "fixed.a_cx.max_abs": peak})
+    frame[f"{sa.ABS_CHANGE}.a_cy.{sa.PEAK}"] = rng.normal(0.0, 1e-11, len(peak))  # round-off of a 0.05 peak
+    frame[f"{sa.ABS_CHANGE}.a_cx.{sa.PEAK}"] = 1e-3 * peak  # a real change, if small
+    idx = sa.analyze(plan, frame, ("sobol",), [f"{sa.ABS_CHANGE}.a_cy.{sa.PEAK}", f"{sa.ABS_CHANGE}.a_cx.{sa.PEAK}"])
+    assert idx[idx.output.str.contains("a_cy")][["S1", "ST"]].isna().all().all()
+    assert idx[idx.output.str.contains("a_cx")]["ST"].notna().all()
+
+
+def test_analyze_refuses_an_unknown_method():
+    with pytest.raises(ValueError, match="--method"):
+        sa.analyze(_plan(2), pd.DataFrame(), ("fourier",))
+
+
 def _changes(values: dict[str, list[float]]) -> pd.DataFrame:
     return pd.DataFrame({f"{sa.CHANGE}.{s}.{sa.PEAK}": v for s, v in values.items()},
                         index=pd.Index([10, 11, 12, 13], name="sample"))
@@ -177,6 +243,9 @@ def test_sample_row_equals_the_metric_by_metric_means_bit_for_bit():
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = 100.0 * (per_case["time_varying"] - per_case["fixed"]) / per_case["fixed"]
         expected[f"{sa.CHANGE}.{m}"] = float(np.mean(ratio))
+    for m in names:
+        expected[f"{sa.ABS_CHANGE}.{m}"] = float(np.mean(
+            np.array([float(runs[("time_varying", s)][m]) - float(runs[("fixed", s)][m]) for s in seeds])))
     expected["error"] = ""
     assert list(row) == list(expected) and repr(row) == repr(expected)
     assert math.isinf(row[f"{sa.CHANGE}.{names[0]}"]) and math.isnan(row[f"time_varying.{names[1]}"])
@@ -239,7 +308,8 @@ def test_small_study_end_to_end(tmp_path, capsys):
     assert {"time_varying.a_cx.max_abs", "fixed.a_cx.wd_a95_pp_mg",
             "change_pct.alpha_y.max_abs"} <= set(samples.columns)
     indices = pd.read_csv(out / "indices.csv")
-    assert list(indices.columns) == ["parameter", "output", "S1", "S1_conf", "ST", "ST_conf"]
+    assert list(indices.columns) == ["parameter", "output", "S1", "S1_conf", "ST", "ST_conf", "delta", "delta_conf",
+                                     "delta_S1", "delta_S1_conf", "unresolved"]
     assert len(indices) == 3 * len(sa.output_columns())
     # C_hx drives the stiffness change (a total index clear of its interval) but cannot move a fixed
     # case's peak (its k_c is k_c(F_pre) whatever the load); k_s and E_r move every fixed peak
