@@ -154,6 +154,10 @@ class _Runtime:
     transfer: Callable[[], None] = lambda: None
     fetch: Callable[[], None] = lambda: None
     step: Callable[[float, float], None] = lambda t, h: None
+    #: the first member of a model exchange group: the members it transfers, steps and fetches
+    members: tuple["_Runtime", ...] = ()
+    #: a later member of such a group (its transfers, step and fetch are the first one's)
+    follower: bool = False
 
     @property
     def name(self) -> str:
@@ -178,10 +182,16 @@ class FixedStepAlgorithm:
         ``max_iterations``, ``fixed_point_tolerance``.
     n_steps : int
         Number of base steps (``(stop - start) / step``).
+    groups : sequence of (names, propagate)
+        Model exchange groups (:mod:`cosim.me`): the member names and the group's own
+        transfer between its members (``None``: none). A group steps at its first member's
+        turn, which transfers all members' inputs, integrates them and fetches their outputs.
     """
 
     def __init__(self, wiring: Sequence[ComponentWiring], simulators: Mapping[str, Simulator],
-                 experiment: Experiment, n_steps: int) -> None:
+                 experiment: Experiment, n_steps: int,
+                 groups: Sequence[tuple[Sequence[str], Callable[[], None] | None]] = ()) -> None:
+        self._groups = tuple(groups)
         self.wiring = tuple(wiring)
         self.experiment = experiment
         self.n_steps = int(n_steps)
@@ -304,9 +314,35 @@ class FixedStepAlgorithm:
             rt.fetch = _typed_calls(rt.sim, "reader", rt.wiring.kind_counts("outputs"), rt.wiring.output_refs,
                                     self._space[rt.out_slice])
             rt.step = rt.sim.stepper()
+        self._merge_groups()
         self._slow_linear = [rt for rt in self._rt if rt.multiple > 1 and rt.ext_slice is not None]
         self._single_rate = all(rt.multiple == 1 for rt in self._rt)
         self._units = [self._make_unit(rt) for rt in self._rt]
+
+    def _merge_groups(self) -> None:
+        """Each model exchange group's transfers and fetches become its first member's."""
+        by_name = {rt.name: rt for rt in self._rt}
+        space = self._space
+        for names, propagate in self._groups:
+            members = sorted((by_name[n] for n in names), key=self._rt.index)
+            head = members[0]
+            transfers = [m.transfer for m in members] + ([propagate] if propagate is not None else [])
+            fetches = [m.fetch for m in members]
+            held = [(m.ext_slice, m.out_slice) for m in members[1:] if m.ext_slice is not None]
+
+            def transfer(transfers: list = transfers) -> None:
+                for call in transfers:
+                    call()
+
+            def fetch(fetches: list = fetches, held: list = held) -> None:
+                for call in fetches:
+                    call()
+                for ext, out in held:
+                    space[ext] = space[out]
+
+            head.transfer, head.fetch, head.members = transfer, fetch, tuple(members)
+            for m in members[1:]:
+                m.follower, m.transfer, m.fetch = True, _no_call, _no_call
 
     def _fetch_all(self, rt: _Runtime) -> None:
         """Fetch outputs and, for a linearly extrapolated source, refresh its held copy."""
@@ -439,7 +475,7 @@ class FixedStepAlgorithm:
             self._extrapolate(n + 1)
         done_loops: set[int] = set()
         for rt in self._rt:
-            if not self._active(rt, n):
+            if rt.follower or not self._active(rt, n):
                 continue
             loop = rt.wiring.loop
             if loop is not None:
@@ -450,10 +486,12 @@ class FixedStepAlgorithm:
             t = self.start + rt.last_n * self.step_size
             h = (n + 1 - rt.last_n) * self.step_size
             rt.transfer()
-            self._begin_slow_step(rt)
+            for m in rt.members or (rt,):
+                self._begin_slow_step(m)
             rt.step(t, h)
             self._fetch_all(rt)
-            rt.prev_n, rt.last_n = rt.last_n, n + 1
+            for m in rt.members or (rt,):
+                m.prev_n, m.last_n = m.last_n, n + 1
 
     def _step_jacobi(self, n: int) -> None:
         if self._slow_linear:
@@ -612,6 +650,10 @@ def _typed_calls(sim: Simulator, role: str, counts: Mapping[str, int], refs: Seq
             c()
 
     return call
+
+
+def _no_call() -> None:
+    return None
 
 
 def residual(a: np.ndarray, b: np.ndarray) -> float:

@@ -116,6 +116,25 @@ class VariableInfo:
 
 
 @dataclass(frozen=True)
+class MEInfo:
+    """What the model exchange interface of an FMU declares (:mod:`cosim.me`).
+
+    ``states`` and ``derivatives`` name the continuous states and their derivatives in
+    state-vector order (empty when the modelDescription does not list them);
+    ``event_indicators`` names FMI 3.0's event indicator variables (FMI 2.0 has no names).
+    """
+
+    model_identifier: str
+    n_states: int
+    n_event_indicators: int
+    needs_completed_integrator_step: bool
+    can_get_and_set_state: bool
+    states: tuple[str, ...] = ()
+    derivatives: tuple[str, ...] = ()
+    event_indicators: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class FMUDescription:
     """What the master needs from one FMU's modelDescription.
 
@@ -143,6 +162,20 @@ class FMUDescription:
     unit_definitions: dict[str, units.UnitInfo] = field(default_factory=dict)
     default_tolerance: float | None = None
     model_description: Any = field(default=None, repr=False, compare=False)
+    #: the FMU's interfaces, ``"co-simulation"`` and/or ``"model-exchange"``
+    interfaces: tuple[str, ...] = ("co-simulation",)
+    #: its model exchange interface (``None`` without one)
+    me: MEInfo | None = None
+    #: the interface this description runs with (:meth:`for_model_exchange` makes the ME one)
+    interface: str = "co-simulation"
+
+    def for_model_exchange(self) -> "FMUDescription":
+        """This description as its model exchange interface runs it (its own model identifier;
+        no FMU state: the master's integrator state is not in it)."""
+        if self.me is None:
+            raise ValueError(f"{self.path.name} has no model exchange interface")
+        return dataclasses.replace(self, model_identifier=self.me.model_identifier, can_get_and_set_state=False,
+                                   can_handle_variable_step=True, interface="model-exchange")
 
     def with_causality(self, causality: str) -> list[VariableInfo]:
         """Variables of one causality (``"input"``, ``"output"``, ``"parameter"``...)."""
@@ -178,8 +211,10 @@ def describe(fmu_path: str | os.PathLike) -> FMUDescription:
     Raises
     ------
     FMUError
-        If the file is missing, not an FMU, not FMI 2.0 or 3.0 or not co-simulation
-        (``function`` is ``"describe"``; the message names the file).
+        If the file is missing, not an FMU, not FMI 2.0 or 3.0 or has neither co-simulation
+        nor model exchange (``function`` is ``"describe"``; the message names the file). An
+        FMU with model exchange only is described as that interface runs it
+        (:meth:`FMUDescription.for_model_exchange`).
     """
     path = Path(fmu_path).resolve()
     try:
@@ -202,24 +237,48 @@ def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
     if not (fmi3 or str(md.fmiVersion).startswith("2.")):
         raise FMUError(f"{path} is FMI {md.fmiVersion}; an FMI 2.0 or 3.0 co-simulation FMU is required",
                        function="describe")
-    if md.coSimulation is None:
-        raise FMUError(f"{path} is {'not co-simulation' if fmi3 else 'model exchange only'}; "
-                       "an FMI 2.0 or 3.0 co-simulation FMU is required", function="describe")
+    if md.coSimulation is None and md.modelExchange is None:
+        raise FMUError(f"{path} has neither co-simulation nor model exchange; an FMI 2.0 or 3.0 "
+                       "co-simulation or model exchange FMU is required", function="describe")
     annotations = _annotations(path)
     variables = _variables3(md, annotations) if fmi3 else _variables2(md, annotations)
-    cs = md.coSimulation
-    return FMUDescription(
+    cs, me = md.coSimulation, _me_info(md)
+    interfaces = tuple(name for name, part in (("co-simulation", cs), ("model-exchange", me)) if part is not None)
+    description = FMUDescription(
         path=path,
         fmi_version=str(md.fmiVersion),
         model_name=md.modelName,
         guid=md.guid,
-        model_identifier=cs.modelIdentifier,
-        can_get_and_set_state=bool(cs.canGetAndSetFMUstate),
-        can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize),
+        model_identifier=cs.modelIdentifier if cs is not None else me.model_identifier,
+        can_get_and_set_state=bool(cs.canGetAndSetFMUstate) if cs is not None else False,
+        can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize) if cs is not None else True,
         variables=variables,
         unit_definitions=units.unit_definitions_from_model(md),
         default_tolerance=_positive_float(getattr(md.defaultExperiment, "tolerance", None)),
         model_description=md,
+        interfaces=interfaces,
+        me=me,
+    )
+    return description if cs is not None else description.for_model_exchange()
+
+
+def _me_info(md: Any) -> MEInfo | None:
+    """The model exchange part of FMPy's modelDescription, ``None`` without one."""
+    me = md.modelExchange
+    if me is None:
+        return None
+    derivatives = tuple(u.variable.name for u in md.derivatives)
+    states = tuple(getattr(u.variable.derivative, "name", "") or "" for u in md.derivatives)
+    indicators = tuple(u.variable.name for u in getattr(md, "eventIndicators", None) or ())
+    return MEInfo(
+        model_identifier=me.modelIdentifier,
+        n_states=int(md.numberOfContinuousStates or 0),
+        n_event_indicators=int(md.numberOfEventIndicators or 0),
+        needs_completed_integrator_step=bool(getattr(me, "needsCompletedIntegratorStep", False)),
+        can_get_and_set_state=bool(getattr(me, "canGetAndSetFMUstate", False)),
+        states=states if all(states) else (),
+        derivatives=derivatives,
+        event_indicators=indicators,
     )
 
 

@@ -199,13 +199,15 @@ def wiring_of(system: ResolvedSystem) -> tuple[ComponentWiring, ...]:
     modelDescription / connection order.
     """
     recorded = {(v.component, v.variable) for v in system.columns}
-    sources = {(k.source.component, k.source.variable) for k in system.connections}
+    internal = system.me_internal  # evaluated in an ME group's right-hand side, not transferred
+    connections = [k for k in system.connections if k not in internal]
+    sources = {(k.source.component, k.source.variable) for k in connections}
     out = []
     for comp in system.components:
         variables = comp.variables
         outputs = _by_kind([o for o in comp.description.outputs if (comp.name, o.name) in sources or (
             o.kind == "Real" and (comp.name, o.name) in recorded)], lambda o: o.kind)
-        conns = _by_kind([k for k in system.connections if k.target.component == comp.name],
+        conns = _by_kind([k for k in connections if k.target.component == comp.name],
                          lambda k: variables[k.target.variable].kind)
         out.append(ComponentWiring(
             name=comp.name,
@@ -250,6 +252,10 @@ def open_slave(component: ResolvedComponent, logging_on: bool) -> Simulator:
     """The default :data:`SimulatorFactory`: an (unopened) :class:`~cosim.slave.Slave`, a
     :class:`~cosim.slave3.Slave3` for an FMI 3.0 FMU (chosen by its ``fmiVersion``), or for
     ``process = "separate"`` an :class:`~cosim.isolated.IsolatedSlave` (the FMU in its own process)."""
+    if component.interface == "model-exchange":
+        from .me import open_me_slave
+
+        return open_me_slave(component, logging_on)
     if component.process == "separate":
         from .isolated import IsolatedSlave
 
@@ -467,7 +473,15 @@ class Execution:
             if self.system.inputs is not None:
                 self.feeder = Feeder(self.system.inputs, self.slaves)
                 self.feeder.initial()
-            self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps)
+            groups = []
+            if self.system.me_groups:  # model exchange: one integrator per group (cosim.me)
+                from .me import attach_groups
+
+                for group in attach_groups(self.system, self.slaves):
+                    stack.callback(group.close)
+                    groups.append((group.spec.members, group.propagate if group.has_connections else None))
+            self.algorithm = FixedStepAlgorithm(wiring_of(self.system), self.slaves, exp, self.n_steps,
+                                                groups=groups)
         except BaseException as exc:
             self.close(exc)
             raise

@@ -44,7 +44,7 @@ from .system import ResolvedComponent
 
 log = logging.getLogger(__name__)
 
-PoolKey = tuple[str, str, int, int, str, bool]
+PoolKey = tuple[str, str, int, int, str, bool, str]
 
 
 def pool_key(component: ResolvedComponent, logging_on: bool) -> PoolKey | None:
@@ -54,7 +54,7 @@ def pool_key(component: ResolvedComponent, logging_on: bool) -> PoolKey | None:
     except OSError:
         return None
     return (component.name, str(Path(component.path).resolve()), stat.st_size, stat.st_mtime_ns,
-            component.description.guid, bool(logging_on))
+            component.description.guid, bool(logging_on), component.interface)
 
 
 class SlavePool:

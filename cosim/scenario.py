@@ -34,6 +34,7 @@ else:  # pragma: no cover - Python 3.10
 import tomli_w
 
 from cosim.inputs import INTERPOLATIONS, SAMPLES, table_path
+from cosim.me_system import ME_KEYS, parse_options
 from cosim.spec import (
     ComponentSpec,
     Connection,
@@ -69,7 +70,7 @@ _EXPERIMENT_KEYS = {
     "start", "stop", "step", "algorithm", "extrapolation", "fixed_point", "max_iterations", "fixed_point_tolerance",
     "tolerance",  # deprecated name of fixed_point_tolerance
 }
-_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters", "tolerance", "process"}
+_COMPONENT_KEYS = {"name", "fmu", "step_multiple", "parameters", "tolerance", "process", "interface", *ME_KEYS}
 PROCESSES = ("same", "separate")
 _CONNECTION_KEYS = {"from", "to", "factor", "offset"}
 _OUTPUT_KEYS = {"variables", "interval"}
@@ -395,12 +396,13 @@ def _component(errs: Problems, data: Any, index: int, seen: set[str]) -> Compone
             continue
         clean[pname] = value
     tolerance = _positive(errs, data, "tolerance", f"{prefix}.tolerance", dict(where, key="tolerance"), None)
+    me_options = parse_options(errs, data, prefix, where)
     if valid_name:
         seen.add(name)
     if not valid_name:
         return None
     return ComponentSpec(name=name, fmu=fmu, parameters=clean, step_multiple=step_multiple, tolerance=tolerance,
-                         process=process)
+                         process=process, **me_options)
 
 
 def _expand(text: str) -> list[str] | None:
@@ -867,6 +869,9 @@ def scenario_to_dict(scenario: Scenario, absolute_paths: bool = False) -> dict[s
             entry["tolerance"] = comp.tolerance
         if comp.process != "same":
             entry["process"] = comp.process
+        for key in ("interface", *ME_KEYS):
+            if getattr(comp, key) is not None:
+                entry[key] = getattr(comp, key)
         if comp.parameters:
             entry["parameters"] = dict(comp.parameters)
         components.append(entry)

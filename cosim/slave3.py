@@ -122,10 +122,11 @@ class Slave3(Slave):
     def _bind(self) -> None:
         dll = self.fmu.dll
         self._component = self.fmu.component
+        step = ("DoStep",) if self.description.interface == "co-simulation" else ()  # not in an ME-only binary
         self._fn = {name: getattr(dll, "fmi3" + name) for name in (
-            "DoStep", *(f"{op}{suffix}" for op in ("Get", "Set") for suffix in {s for _, _, s in _CTYPES.values()}),
+            *step, *(f"{op}{suffix}" for op in ("Get", "Set") for suffix in {s for _, _, s in _CTYPES.values()}),
             "GetString", "SetString")}
-        self._do_step = self._fn["DoStep"]
+        self._do_step = self._fn.get("DoStep")
         self._get_real, self._set_real = self._fn["GetFloat64"], self._fn["SetFloat64"]
         self._get_integer, self._set_integer = self._fn["GetInt32"], self._fn["SetInt32"]
         self._get_boolean, self._set_boolean = self._fn["GetBoolean"], self._fn["SetBoolean"]

@@ -72,6 +72,13 @@ class ComponentSpec:
     process : {"same", "separate"}
         ``"separate"``: the FMU runs in its own process (:mod:`cosim.isolated`), so its
         crash fails the run instead of killing it.
+    interface : {"co-simulation", "model-exchange"} or None
+        Which FMI interface runs the FMU; ``None``: co-simulation when the FMU has it, else
+        model exchange (:mod:`cosim.me`).
+    solver, max_step, substeps
+        Model exchange only (:mod:`cosim.me_system`): the integrator (``"cvode-bdf"``,
+        ``"cvode-adams"``, ``"euler"``, ``"rk4"``), its largest step [s] and, for the
+        fixed-step ones, the steps per communication step. ``None``: the defaults.
     """
 
     name: str
@@ -80,6 +87,10 @@ class ComponentSpec:
     step_multiple: int = 1
     tolerance: float | None = None
     process: str = "same"
+    interface: str | None = None
+    solver: str | None = None
+    max_step: float | None = None
+    substeps: int | None = None
 
 
 @dataclass

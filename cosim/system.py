@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from . import rules, units
+from . import me_system, rules, units
 from .inputs import InputFeed, resolve_inputs
 from .description import FMUDescription, VariableInfo, describe, platform_problem
 from .errors import FMUError
@@ -90,6 +90,10 @@ class ResolvedComponent:
     tolerance: float | None = None
     restarts: tuple[tuple[str, Value], ...] = ()
     process: str = "same"  # "separate": in its own process (cosim.isolated)
+    #: ``"model-exchange"``: integrated by the master (:mod:`cosim.me`) with ``me``'s options, in ``me_group``
+    interface: str = "co-simulation"
+    me: me_system.MEOptions | None = None
+    me_group: int | None = None
 
     @property
     def variables(self) -> dict[str, VariableInfo]:
@@ -206,6 +210,13 @@ class ResolvedSystem:
     resolver: FmuResolver = field(repr=False, compare=False)
     limits: Limits = field(default_factory=Limits, repr=False)
     inputs: InputFeed | None = field(default=None, repr=False, compare=False)
+    #: groups of model exchange components, each integrated as one ODE system (:mod:`cosim.me_system`)
+    me_groups: tuple[me_system.MEGroupSpec, ...] = ()
+
+    @property
+    def me_internal(self) -> frozenset[ResolvedConnection]:
+        """The connections evaluated inside an ME group's right-hand side (not by the algorithm)."""
+        return frozenset(c for g in self.me_groups for c in g.connections)
 
     @property
     def scenario(self) -> Scenario:
@@ -285,9 +296,10 @@ def resolve_system(
     checker.load()
     parameters = checker.parameters()
     connections = [checker.connection(c) for c in scenario.connections]
+    groups = checker.me_groups(connections)
     columns = checker.outputs()
-    events = checker.events(connections)
-    loops, loop_of = checker.loops(connections)
+    events = checker.events(connections, groups)
+    loops, loop_of = checker.loops(connections, groups)
     n_steps, decimation = _grid(scenario)
     feed = resolve_inputs(scenario, checker.models, checker.errs, n_steps, {c.target for c in connections},
                           _memory_budget(limits))
@@ -307,11 +319,11 @@ def resolve_system(
                           tuple(parameters[c.name].items()), loop_of.get(c.name),
                           c.tolerance if c.tolerance is not None else checker.models[c.name].default_tolerance,
                           _restarts(c.name, parameters[c.name], checker.models[c.name], driven),
-                          process=c.process)
+                          process=c.process, **checker.me_fields(c, groups))
         for c in scenario.components
     )
     return ResolvedSystem(resolved, components, tuple(connections), tuple(columns), tuple(events), tuple(loops),
-                          n_steps, decimation, estimate, resolver, limits, feed)
+                          n_steps, decimation, estimate, resolver, limits, feed, tuple(groups))
 
 
 def validate_scenario(scenario: Scenario, fmu_resolver: FmuResolver | None = None, text: str | None = None,
@@ -493,10 +505,13 @@ class _Checker:
                 self.errs.add(key, f"FMU file not found: {path}", **where)
                 continue
             try:
-                self.models[comp.name] = describe(path)
+                model, problem = me_system.choose_interface(comp, describe(path))
             except FMUError as exc:
                 self.errs.add(key, exc.detail, **where)
                 continue
+            self.models[comp.name] = model
+            if problem:
+                self.errs.add(f"components.{comp.name}", problem, section="components", index=i, key="interface")
             problem = platform_problem(self.models[comp.name])
             if problem:
                 self.errs.add(key, problem, **where)
@@ -668,10 +683,12 @@ class _Checker:
             return None
         return [var.name]
 
-    def events(self, connections: list[ResolvedConnection]) -> list[CompiledEvent]:
+    def events(self, connections: list[ResolvedConnection],
+               groups: Iterable[me_system.MEGroupSpec] = ()) -> list[CompiledEvent]:
         exp = self.scenario.experiment
         n_steps = int(round((exp.stop - exp.start) / exp.step))
         connected = {c.target for c in connections}
+        inside = {c.target for g in groups for c in g.connections}
         out = []
         for i, event in enumerate(self.scenario.events):
             key = f"events[{i}]"
@@ -682,6 +699,10 @@ class _Checker:
             if var is None:
                 self.errs.add(key, f"component {event.target.component!r} has no variable "
                                    f"{event.target.variable!r}", **where)
+                continue
+            if event.target in inside:
+                self.errs.add(key, f"{event.target} is connected inside a model exchange group (evaluated in its "
+                                   "right-hand side); an event cannot change it", **where)
                 continue
             if var.causality not in ("input", "parameter") or (
                     var.causality == "parameter" and var.variability != "tunable"):
@@ -708,8 +729,35 @@ class _Checker:
         out.sort(key=lambda e: e.step)
         return out
 
-    def loops(self, connections: list[ResolvedConnection]) -> tuple[list[AlgebraicLoop], dict[str, int]]:
-        """Algebraic loops and which components are iterated per step (loop index by name)."""
+    def me_groups(self, connections: list[ResolvedConnection]) -> list[me_system.MEGroupSpec]:
+        """The model exchange groups (:func:`cosim.me_system.me_groups`); a group's members share
+        one ``step_multiple``."""
+        names = [c.name for c in self.scenario.components
+                 if c.name in self.models and self.models[c.name].interface == "model-exchange"]
+        if len(self.models) != len(self.scenario.components):
+            return []
+        groups, _ = me_system.me_groups(names, connections, self.models, [c.name for c in self.scenario.components])
+        multiples = {c.name: c.step_multiple for c in self.scenario.components}
+        for g in groups:
+            if len({multiples[m] for m in g.members}) > 1:
+                self.errs.add("components", f"model exchange components integrated together ({', '.join(g.members)}) "
+                                            "need the same step_multiple", section="components")
+        return groups
+
+    def me_fields(self, comp: Any, groups: list[me_system.MEGroupSpec]) -> dict[str, Any]:
+        """``interface``, ``me`` and ``me_group`` of one :class:`ResolvedComponent`."""
+        model = self.models[comp.name]
+        if model.interface != "model-exchange":
+            return {}
+        group = next((g.index for g in groups if comp.name in g.members), None)
+        return {"interface": "model-exchange", "me": me_system.options(comp, model), "me_group": group}
+
+    def loops(self, connections: list[ResolvedConnection],
+              groups: list[me_system.MEGroupSpec] = ()) -> tuple[list[AlgebraicLoop], dict[str, int]]:
+        """Algebraic loops and which components are iterated per step (loop index by name).
+
+        A loop inside one model exchange group is iterated in that group's right-hand side
+        (:mod:`cosim.me`), not here."""
         if len(self.models) != len(self.scenario.components):
             return [], {}
         feedthrough = {name: {o.name: o.dependencies or () for o in model.outputs}
@@ -726,6 +774,8 @@ class _Checker:
         loop_of: dict[str, int] = {}
         multiples = {c.name: c.step_multiple for c in self.scenario.components}
         for index, lp in enumerate(found):
+            if any(set(lp.components) <= set(g.members) for g in groups):
+                continue
             stateless = [c for c in lp.components if not self.models[c].can_get_and_set_state]
             if exp.algorithm != "gauss-seidel" or stateless:
                 why = (f"{', '.join(stateless)} cannot get/set FMU state" if stateless
