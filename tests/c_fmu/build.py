@@ -34,7 +34,13 @@ MODELS = {
     "CfdSurrogate": (HERE / "CfdSurrogate.c", HERE / "modelDescription.xml"),
     "TypedPorts": (HERE / "TypedPorts.c", HERE / "TypedPorts.xml"),
     "Fmi3Ports": (HERE / "fmi3_ports.c", HERE / "fmi3_ports.xml"),
+    # model exchange (cosim.me): a bouncing ball, a stair that ends itself, a coupled oscillator (ME + CS)
+    "MEBall": (HERE / "MEBall.c", HERE / "MEBall.xml"),
+    "MEStair": (HERE / "MEStair.c", HERE / "MEStair.xml"),
+    "MEOscillator": (HERE / "MEOscillator.c", HERE / "MEOscillator.xml"),
 }
+#: the model exchange ones (their boilerplate is me_common.h)
+ME_MODELS = ("MEBall", "MEStair", "MEOscillator")
 #: the FMI 3.0 ones (their own headers, no fmi2_common.h)
 FMI3_MODELS = ("Fmi3Ports",)
 #: environment variable naming a folder with ``fmi3Functions.h`` (else FMPy's copy is used)
@@ -98,6 +104,8 @@ def _platform() -> str:
 
 def _common(model: str) -> tuple[Path, ...]:
     """Shared sources a model includes (zipped into ``sources/`` with it)."""
+    if model in ME_MODELS:
+        return (HERE / "me_common.h",)
     return () if model in FMI3_MODELS else (COMMON,)
 
 
