@@ -32,7 +32,10 @@ FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "recording", "fmi2Get*"
              "fmi3Instantiate", "fmi3InstantiateCoSimulation", "fmi3EnterInitializationMode",
              "fmi3ExitInitializationMode", "fmi3DoStep", "fmi3Terminate", "fmi3FreeInstance", "fmi3Reset",
              "fmi3GetFloat64", "fmi3SetFloat64", "fmi3GetInt32", "fmi3SetInt32", "fmi3GetBoolean",
-             "fmi3SetBoolean", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
+             "fmi3SetBoolean", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState",
+             # model exchange (cosim.me): the integrator's right-hand side and the event calls
+             "fmi2GetDerivatives", "fmi2EnterEventMode", "fmi2NewDiscreteStates",
+             "fmi3GetContinuousStateDerivatives", "fmi3EnterEventMode", "fmi3UpdateDiscreteStates")
 FUNCTION_ID = {name: k for k, name in enumerate(FUNCTIONS)}
 SET_REAL, DO_STEP, GET_REAL, READ = 0, 1, 2, 4
 MAX_COMPONENTS = 64

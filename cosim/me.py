@@ -628,7 +628,7 @@ class CVode:
         from fmpy.sundials import cvode as cv
         from fmpy.sundials import cvode_ls, nvector_serial as nv, sundials_context as ctx
         from fmpy.sundials import sunlinsol_dense, sunmatrix_dense
-        from fmpy.sundials.libraries import sundials_cvode
+        from fmpy.sundials.libraries import sundials_core, sundials_cvode
         from fmpy.sundials.sundials_types import SUNContext, SUNErrHandlerFn
 
         self.cv, self.name, self.rtol = cv, name, rtol
@@ -657,6 +657,12 @@ class CVode:
         root_init = ctypes.CFUNCTYPE(c_int, c_void_p, c_int, c_void_p)(
             ctypes.cast(sundials_cvode.CVodeRootInit, c_void_p).value)
         self._handler = SUNErrHandlerFn(self._on_error)
+        # ours only: SUNDIALS' default handler prints every failure to stderr (FMPy's does); the
+        # message reaches the user in the FMUError instead
+        clear = getattr(sundials_core, "SUNContext_ClearErrHandlers", None)
+        if clear is not None:
+            clear.argtypes, clear.restype = [SUNContext], c_int
+            clear(self.sunctx)
         self._ok(ctx.SUNContext_PushErrHandler(self.sunctx, self._handler, None), "SUNContext_PushErrHandler")
         self._ok(init(self.mem, ctypes.cast(self._rhs, c_void_p), t0, ctypes.cast(self.x, c_void_p)), "CVodeInit")
         self._ok(cv.CVodeSVtolerances(self.mem, rtol, self.abstol), "CVodeSVtolerances")

@@ -140,7 +140,8 @@ def choose_interface(comp: Any, model: FMUDescription) -> tuple[FMUDescription, 
                        f"{' and '.join(model.interfaces)}")
     if asked == "co-simulation":
         if given:
-            return model, (f"{', '.join(given)} apply to model exchange only; this component runs as "
+            return model, (f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} to model exchange only; "
+                           "this component runs as "
                            "co-simulation (set interface = \"model-exchange\" if the FMU has it)")
         return model, None
     problem = _me_problem(model)
