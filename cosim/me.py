@@ -112,6 +112,7 @@ class _MEFunctions:
         self._new_discrete = _Raw(dll, "fmi2NewDiscreteStates", c_void_p, c_void_p)
         self._completed = _Raw(dll, "fmi2CompletedIntegratorStep", c_void_p, c_int, c_void_p, c_void_p)
         self._flags = (c_int(), c_int())
+        self._flag_addresses = tuple(ctypes.addressof(f) for f in self._flags)
 
     def call(self, function: str, *args: Any) -> None:
         """One call by name, its status checked (the name without prefix, as in the message)."""
@@ -132,7 +133,7 @@ class _MEFunctions:
     def completed(self) -> tuple[bool, bool]:
         """``fmi2CompletedIntegratorStep``: ``(enter event mode, terminate)``."""
         event, terminate = self._flags
-        status = self._completed(self.c, 1, ctypes.addressof(event), ctypes.addressof(terminate))
+        status = self._completed(self.c, 1, *self._flag_addresses)
         if status:
             self.slave.check("completedIntegratorStep", status)
         return bool(event.value), bool(terminate.value)
@@ -155,6 +156,7 @@ class _MEFunctions3(_MEFunctions):
         self._update = _Raw(dll, "fmi3UpdateDiscreteStates", vp, vp, vp, vp, vp, vp, vp)
         self._completed = _Raw(dll, "fmi3CompletedIntegratorStep", vp, c_bool, vp, vp)
         self._bools = (c_bool * 7)()
+        self._base = ctypes.addressof(self._bools)
         self._next = c_double()
 
     def update(self) -> tuple[bool, bool, float | None]:
@@ -168,8 +170,7 @@ class _MEFunctions3(_MEFunctions):
 
     def completed(self) -> tuple[bool, bool]:
         """``fmi3CompletedIntegratorStep``: ``(enter event mode, terminate)``."""
-        base = ctypes.addressof(self._bools)
-        status = self._completed(self.c, True, base + 5, base + 6)
+        status = self._completed(self.c, True, self._base + 5, self._base + 6)
         if status:
             self.slave.check("completedIntegratorStep", status)
         return bool(self._bools[5]), bool(self._bools[6])
@@ -377,6 +378,7 @@ class MEGroup:
         self._x_off = [int(o) * 8 for o in offsets[:-1]]
         self._z_off = [int(o) * 8 for o in zoffsets[:-1]]
         self._feeds = self._bind_connections()
+        self._completing = [m for m in self.members if m.needs_completed]
         for m in self.members:
             m.group = self
 
@@ -393,10 +395,14 @@ class MEGroup:
                 continue
             values = np.zeros(len(conns))
             reads = []
-            for source in dict.fromkeys(c.source.component for c in conns):
+            sources = list(dict.fromkeys(c.source.component for c in conns))
+            for source in sources:
                 positions = [k for k, c in enumerate(conns) if c.source.component == source]
                 sim = by_name[source]
                 refs = [sim.description.variables[conns[k].source.variable].value_reference for k in positions]
+                if len(sources) == 1:  # one source: it writes the member's input values directly
+                    reads.append((sim.real_reader(refs, values), None, None))
+                    continue
                 buffer = np.zeros(len(positions))
                 reads.append((sim.real_reader(refs, buffer), buffer, np.array(positions, dtype=np.intp)))
             factor = np.array([c.factor for c in conns])
@@ -529,17 +535,16 @@ class MEGroup:
             self.integrator.reset(t0)
         self.changed = False
         t = t0
-        integrator, members = self.integrator, self.members
-        completing = [m for m in members if m.needs_completed]
+        integrator, set_state, x = self.integrator, self._set_state, self.integrator.x_address
+        completing = self._completing
         while not (t > t1 or _isclose(t, t1)):
-            target = t1
-            next_event = min((m.next_event_time for m in members if m.next_event_time is not None), default=None)
+            target, next_event = t1, self._next_event()
             if next_event is not None and next_event < target and not _isclose(target, next_event):
                 target = next_event
             time_event = next_event is not None and _isclose(target, next_event)
             state_event, t = integrator.step(t, target)
             self.time = t
-            self._set_state(t, integrator.x_address)
+            set_state(t, x)
             step_event = False
             for m in completing:
                 event, terminate = m.me.completed()
@@ -552,6 +557,12 @@ class MEGroup:
                 integrator.reset(t)
         self.time = t
         return None
+
+    def _next_event(self) -> float | None:
+        """The earliest next time event of the members [s], ``None`` when none has one."""
+        if len(self.members) == 1:
+            return self.members[0].next_event_time
+        return min((m.next_event_time for m in self.members if m.next_event_time is not None), default=None)
 
     def _event(self, t: float) -> bool:
         """Event mode for every member at ``t``: discrete states updated until no member needs
@@ -599,7 +610,8 @@ def _feed(reads: list, values: np.ndarray, factor: np.ndarray, offset: np.ndarra
     def feed() -> None:
         for read, buffer, positions in reads:
             read()
-            values[positions] = buffer
+            if buffer is not None:
+                values[positions] = buffer
         if affine:
             np.multiply(values, factor, out=values)
             np.add(values, offset, out=values)
@@ -675,7 +687,11 @@ class CVode:
         self._ok(cv.CVodeSetNoInactiveRootWarn(self.mem), "CVodeSetNoInactiveRootWarn")
         self._tret = c_double(0.0)
         self._root_info = (c_int * max(nz, 1))()
-        self._cvode = cv.CVode
+        cvode = ctypes.CFUNCTYPE(c_int, c_void_p, c_double, c_void_p, c_void_p, c_int)(
+            ctypes.cast(sundials_cvode.CVode, c_void_p).value)
+        mem, yout, tret, normal = self.mem, ctypes.cast(self.x, c_void_p).value, ctypes.addressof(self._tret), \
+            cv.CV_NORMAL
+        self._cvode = lambda tout: cvode(mem, tout, yout, tret, normal)
 
     def _ok(self, flag: int, what: str) -> None:
         if flag != 0:
@@ -735,16 +751,16 @@ class CVode:
     def step(self, t: float, t_next: float) -> tuple[bool, float]:
         """Integrate from ``t`` towards ``t_next`` [s]; ``(root found, time reached)``.
         ``x_address`` then holds the states at that time."""
-        if not self.discrete:
-            self._get_x(self.x_address)
-        flag = self._cvode(self.mem, t_next, self.x, byref(self._tret), self.cv.CV_NORMAL)
+        flag = self._cvode(t_next)  # (CVODE's own history is the state: x is only its output)
+        if flag == 0:
+            return False, self._tret.value
         if self.error is not None:
             error, self.error = self.error, None
             raise error
         if flag < 0:
             raise FMUError(f"CVODE failed (flag {flag} {_CV_FLAGS.get(flag, '')}): {self.message}",
                            instance=self.name, function="CVode", time=self._tret.value or t)
-        return flag == self.cv.CV_ROOT_RETURN, self._tret.value
+        return flag == 2, self._tret.value  # CV_ROOT_RETURN
 
     @property
     def xs(self) -> np.ndarray:
