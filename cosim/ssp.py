@@ -199,6 +199,20 @@ def _our_annotation(annotations: ET.Element, scenario: Scenario, descriptions: d
     for comp in scenario.components:  # the FMUs' solver tolerance, where the scenario sets it
         if comp.tolerance is not None:
             ET.SubElement(el, _q("ec:Tolerance"), component=comp.name, value=repr(comp.tolerance))
+    for comp in scenario.components:  # model exchange integrator options (cosim.me_system)
+        options = {key: repr(getattr(comp, key)) for key in ("max_step", "substeps") if getattr(comp, key) is not None}
+        if comp.solver is not None:
+            options["solver"] = comp.solver
+        if options:
+            ET.SubElement(el, _q("ec:ModelExchange"), component=comp.name, **options)
+
+
+#: SSP 1.0 ``implementation`` of a component -> the scenario's ``interface`` ("any": the FMU decides)
+_IMPLEMENTATIONS = {"CoSimulation": "co-simulation", "ModelExchange": "model-exchange"}
+
+def _model_exchange(comp: Any, md: Any) -> bool:
+    """Whether ``comp`` runs its FMU's model exchange interface (asked, or the FMU has no other)."""
+    return comp.interface == "model-exchange" or (comp.interface is None and md.coSimulation is None)
 
 
 def _system_annotations(system: ET.Element, scenario: Scenario, descriptions: dict[str, Any]) -> None:
@@ -266,6 +280,8 @@ def system_structure(scenario: Scenario, descriptions: dict[str, Any]) -> ET.Ele
         md = descriptions[comp.name]
         comp_el = ET.SubElement(elements, _q("ssd:Component"), name=comp.name,
                                 source=f"resources/{comp.name}.fmu", type="application/x-fmu-sharedlibrary")
+        if _model_exchange(comp, md):  # SSP 1.0's attribute for which interface of the FMU runs
+            comp_el.set("implementation", "ModelExchange")
         _connectors(comp_el, md, comp.parameters, used_units)
         _parameter_bindings(comp_el, md, comp.parameters)
         if comp.step_multiple != 1:
@@ -498,6 +514,12 @@ def _apply_ours(data: dict[str, Any], el: ET.Element | None) -> None:
         comp = next((c for c in data["components"] if c["name"] == tol.get("component")), None)
         if comp is not None:
             comp["tolerance"] = float(tol.get("value"))
+    for me in el.iterfind("ec:ModelExchange", NS):
+        comp = next((c for c in data["components"] if c["name"] == me.get("component")), None)
+        if comp is not None:
+            for key, convert in (("solver", str), ("max_step", float), ("substeps", int)):
+                if me.get(key) is not None:
+                    comp[key] = convert(me.get(key))
     data["events"] = [
         {"time": float(ev.get("time")), "target": ev.get("target"),
          ev.get("action"): _event_value(ev.get("value"), ev.get("type", "float"))}
@@ -569,6 +591,7 @@ class _Flattener:
         return ident if _IDENT.fullmatch(ident) else f"_{ident}"
 
     def _component(self, el: ET.Element, full: str) -> None:
+        """One ``ssd:Component`` as a component entry (its ``implementation`` as ``interface``)."""
         kind = el.get("type", "application/x-fmu-sharedlibrary")
         if kind != "application/x-fmu-sharedlibrary":
             raise ValueError(f"component {full!r} is of type {kind!r}; only FMUs (application/x-fmu-sharedlibrary) "
@@ -576,6 +599,9 @@ class _Flattener:
         for conn in el.iterfind("ssd:Connectors/ssd:Connector", NS):
             self.kinds[(full, conn.get("name", ""))] = conn.get("kind", "")
         entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
+        implementation = el.get("implementation", "any")  # SSP 1.0: any, CoSimulation, ModelExchange
+        if implementation in _IMPLEMENTATIONS:
+            entry["interface"] = _IMPLEMENTATIONS[implementation]
         hint = _attr_float(_osp(el, "osp:StepSizeHint"), "value")
         if hint is not None:
             entry["step_hint"] = hint

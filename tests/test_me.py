@@ -335,3 +335,36 @@ def test_reference_fmus_as_model_exchange_equal_simulate_fmu(version, model):
     assert n >= len(ref)
     for name in ref.dtype.names[1:]:
         np.testing.assert_allclose(frame[f"c.{name}"][:n], ref[name][:n], rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_ssp_export_writes_model_exchange_and_the_import_runs_it_again(me_fmus, tmp_path):
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    from cosim.ssp import NS, export_ssp, import_ssp
+
+    a, b, stop = OSCILLATORS
+    data = _pair(me_fmus["MEOscillator"], a, b, stop, 0.1)
+    data["components"][1]["solver"] = "cvode-adams"
+    ssp = export_ssp(scenario_from_dict(data), tmp_path / "pair.ssp")
+    with zipfile.ZipFile(ssp) as archive:
+        root = ET.fromstring(archive.read("SystemStructure.ssd"))
+    assert {c.get("implementation") for c in root.iterfind(".//ssd:Component", NS)} == {"ModelExchange"}
+    back = import_ssp(ssp, extract_dir=tmp_path / "x")
+    assert [(c.interface, c.solver) for c in back.components] == [("model-exchange", None),
+                                                                   ("model-exchange", "cvode-adams")]
+    from cosim.scenario import scenario_to_dict
+
+    again, _ = _run(scenario_to_dict(back))
+    first, _ = _run(data)
+    np.testing.assert_allclose(again[["a.x", "b.x"]], first[["a.x", "b.x"]], rtol=0, atol=1e-12)
+
+
+def test_a_scenario_event_on_an_me_parameter_restarts_the_integrator(me_fmus):
+    data = _ball(me_fmus["MEBall"], tolerance=1e-8)
+    data["events"] = [{"time": 0.2, "target": "ball.e", "set": 0.5}]
+    frame, _ = _run(data)
+    t, v = frame["time"].to_numpy(), frame["ball.v"].to_numpy()
+    row = np.searchsorted(t, _bounces()[0])
+    # the first bounce (after the event) restitutes with e = 0.5
+    assert v[row] == pytest.approx(0.5 * np.sqrt(2 * 9.81) - 9.81 * (t[row] - _bounces()[0]), abs=1e-4)
