@@ -149,8 +149,8 @@ def choose_interface(comp: Any, model: FMUDescription) -> tuple[FMUDescription, 
     if problem is None and comp.substeps is not None and (comp.solver or "cvode-bdf").startswith("cvode"):
         problem = "substeps applies to the fixed-step solvers (\"euler\", \"rk4\"); CVODE chooses its own steps"
     if problem is None and comp.process == "separate":
-        problem = ("process = \"separate\" runs co-simulation FMUs only; a model exchange component is "
-                   "integrated in the master's process")
+        problem = ("process = \"separate\" (also set by run --isolate) runs co-simulation FMUs only; a model "
+                   "exchange component is integrated in the master's process")
     return me_model, problem
 
 

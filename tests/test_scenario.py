@@ -310,7 +310,7 @@ PHASE_B_CASES = [
     ('C_hx = 1.2', 'C_hx = 1.2\nF_hx = 1.0', "only parameters and inputs"),
     ('C_hx = 1.2', 'C_hx = "big"', "is Real"),
     ('fmu = "builtin:Sink"', 'fmu = "builtin:Nope"', "FMU file not found"),
-    ('fmu = "builtin:Sink"', 'fmu = "builtin:OldME"', "co-simulation FMU is required"),
+    ('fmu = "builtin:Sink"', 'fmu = "builtin:OldME"', "OldME.fmu has no binary for this platform"),  # ME: cosim.me
     ('target = "aero.C_hx"', 'target = "aero.F_hx"', "events can only change"),
     ('variables = ["glob:dyn.a_*"]', 'variables = ["glob:dyn.b_*"]', "matches no variable"),
 ]
