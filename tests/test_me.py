@@ -368,3 +368,32 @@ def test_a_scenario_event_on_an_me_parameter_restarts_the_integrator(me_fmus):
     row = np.searchsorted(t, _bounces()[0])
     # the first bounce (after the event) restitutes with e = 0.5
     assert v[row] == pytest.approx(0.5 * np.sqrt(2 * 9.81) - 9.81 * (t[row] - _bounces()[0]), abs=1e-4)
+
+
+def _chain(fmu: Path, connections: dict, **experiment) -> dict:
+    comps = [{"name": n, "fmu": str(fmu), "interface": "model-exchange", "parameters": p}
+             for n, p in (("c", {"kc": 0.5}), ("a", {"x0": 1.0}), ("b", {"kc": 0.4, "x0": -0.5}))]
+    return {"name": "chain", "experiment": {"stop": 1.0, "step": 0.1, **experiment}, "components": comps,
+            "connections": connections, "outputs": {"variables": ["a.x", "b.x", "b.f", "b.ux", "c.ux", "a.ux"]}}
+
+
+def test_feedthrough_inside_a_group_is_evaluated_in_dependency_order(me_fmus):
+    # c is first in the file, but reads b.f, which depends on b.ux (fed by a): b must be evaluated first
+    frame, _ = _run(_chain(me_fmus["MEOscillator"], {"a.x": "b.ux", "b.f": "c.ux"}))
+    np.testing.assert_array_equal(frame["c.ux"], frame["b.f"])
+    np.testing.assert_allclose(frame["b.f"], 0.4 * (frame["a.x"] - frame["b.x"]), rtol=1e-12, atol=1e-15)
+
+
+def test_an_algebraic_loop_inside_a_group_is_refused_then_iterated_with_fixed_point(me_fmus):
+    from cosim.system import resolve_system
+
+    loop = {"a.f": "b.ux", "b.f": "a.ux"}
+    data = _chain(me_fmus["MEOscillator"], loop)
+    data["components"][1]["parameters"]["kc"] = 0.5
+    with pytest.raises(ScenarioError, match="algebraic loop"):
+        resolve_system(scenario_from_dict(data))
+    data["experiment"].update(fixed_point=True, fixed_point_tolerance=1e-12)
+    frame, _ = _run(data)
+    # a.ux = 0.4 (b.ux - b.x), b.ux = 0.5 (a.ux - a.x): the loop's solution from the states
+    xa, xb = frame["a.x"], frame["b.x"]
+    np.testing.assert_allclose(frame["a.ux"], (-0.4 * 0.5 * xa - 0.4 * xb) / (1 - 0.2), rtol=1e-9, atol=1e-11)

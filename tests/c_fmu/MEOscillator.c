@@ -4,7 +4,8 @@
  *
  *   m der(v) = -k0 x - c0 v + kc (ux - x) + cc (uv - v),   der(x) = v
  *
- * outputs x and v (states: no direct feedthrough). Two instances coupled (ux, uv from the
+ * outputs x and v (states: no direct feedthrough) and the coupling force
+ * f = kc (ux - x) + cc (uv - v) (direct feedthrough from ux, uv). Two instances coupled (ux, uv from the
  * other's x, v) are two coupled oscillators or a quarter car (body: k0 = 0; wheel: k0 the
  * tyre stiffness); the closed-form solution of the linear system checks them. The
  * co-simulation interface integrates the same equations with RK4, `cs_substeps` steps per
@@ -12,7 +13,7 @@
  */
 #define MODEL_NAME "MEOscillator"
 #define GUID "{0b7e6c1e-5d2a-4c61-9d0e-me0osc111003}"
-#define N_REAL 14
+#define N_REAL 15
 #define N_STATES 2
 #define N_INDICATORS 0
 #define STATES {0, 2}
@@ -21,7 +22,7 @@
 #define CS_SUBSTEPS_VR 11
 
 enum { X = 0, DER_X = 1, V = 2, DER_V = 3, M = 4, K0 = 5, C0 = 6, KC = 7, CC = 8, UX = 9, UV = 10,
-       CS_SUBSTEPS = 11, X0 = 12, V0 = 13 };
+       CS_SUBSTEPS = 11, X0 = 12, V0 = 13, F = 14 };
 
 #include "me_common.h"
 
@@ -47,8 +48,9 @@ static void initial_states(Model *m) {
 
 static void derivatives(Model *m) {
     const double *r = m->r;
+    m->r[F] = r[KC] * (r[UX] - r[X]) + r[CC] * (r[UV] - r[V]);
     m->r[DER_X] = r[V];
-    m->r[DER_V] = (-r[K0] * r[X] - r[C0] * r[V] + r[KC] * (r[UX] - r[X]) + r[CC] * (r[UV] - r[V])) / r[M];
+    m->r[DER_V] = (-r[K0] * r[X] - r[C0] * r[V] + r[F]) / r[M];
 }
 
 static void indicators(const Model *m, double *z) { (void)m; (void)z; }

@@ -40,13 +40,17 @@
       <Real start="0" unit="m"/></ScalarVariable>
     <!-- 14 --><ScalarVariable name="v0" valueReference="13" causality="parameter" variability="fixed" initial="exact">
       <Real start="0" unit="m/s"/></ScalarVariable>
+    <!-- 15 --><ScalarVariable name="f" valueReference="14" causality="output" variability="continuous" initial="calculated" description="Coupling force">
+      <Real/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
-    <Outputs><Unknown index="1" dependencies=""/><Unknown index="3" dependencies=""/></Outputs>
+    <Outputs><Unknown index="1" dependencies=""/><Unknown index="3" dependencies=""/>
+      <Unknown index="15" dependencies="1 3 10 11"/></Outputs>
     <Derivatives><Unknown index="2" dependencies="3"/><Unknown index="4" dependencies="1 3 10 11"/></Derivatives>
     <InitialUnknowns>
       <Unknown index="1" dependencies="13"/><Unknown index="2" dependencies="14"/><Unknown index="3" dependencies="14"/>
       <Unknown index="4" dependencies="5 6 7 8 9 10 11 13 14"/>
+      <Unknown index="15" dependencies="7 8 10 11 13 14"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>
