@@ -539,6 +539,8 @@ class MEGroup:
         completing = self._completing
         while not (t > t1 or _isclose(t, t1)):
             target, next_event = t1, self._next_event()
+            if next_event is not None and (next_event < t or _isclose(next_event, t)):
+                next_event = None  # a time event that is not ahead (an FMU's mistake) would never be left
             if next_event is not None and next_event < target and not _isclose(target, next_event):
                 target = next_event
             time_event = next_event is not None and _isclose(target, next_event)
