@@ -397,3 +397,16 @@ def test_an_algebraic_loop_inside_a_group_is_refused_then_iterated_with_fixed_po
     # a.ux = 0.4 (b.ux - b.x), b.ux = 0.5 (a.ux - a.x): the loop's solution from the states
     xa, xb = frame["a.x"], frame["b.x"]
     np.testing.assert_allclose(frame["a.ux"], (-0.4 * 0.5 * xa - 0.4 * xb) / (1 - 0.2), rtol=1e-9, atol=1e-11)
+
+
+def test_a_crash_inside_the_right_hand_side_names_the_me_call(me_fmus, tmp_path, capsys):
+    from elevator_cosim.cli import main
+
+    path = tmp_path / "crash.toml"
+    path.write_text(f'name = "crash"\n[experiment]\nstop = 1.0\nstep = 0.1\n[[components]]\nname = "osc"\n'
+                    f'fmu = "{me_fmus["MEOscillator"]}"\ninterface = "model-exchange"\n'
+                    '[components.parameters]\nx0 = 1.0\ncrash_at = 0.35\n')
+    assert main(["run", str(path), "-o", str(tmp_path / "out"), "--no-progress", "--no-plot"]) == 1
+    err = capsys.readouterr().err
+    assert "component osc crashed (SIGSEGV) in fmi2GetDerivatives at t = 0.3" in err and "Traceback" not in err
+    assert (tmp_path / "out" / "results.csv").read_text().count("\n") == 5  # header, t = 0 ... 0.3

@@ -10,10 +10,12 @@
  * tyre stiffness); the closed-form solution of the linear system checks them. The
  * co-simulation interface integrates the same equations with RK4, `cs_substeps` steps per
  * communication step, holding the inputs over the step: what co-simulating them costs.
+ * crash_at >= 0 makes the derivatives write through a NULL pointer from that time on (SIGSEGV,
+ * for the supervision tests).
  */
 #define MODEL_NAME "MEOscillator"
 #define GUID "{0b7e6c1e-5d2a-4c61-9d0e-me0osc111003}"
-#define N_REAL 15
+#define N_REAL 16
 #define N_STATES 2
 #define N_INDICATORS 0
 #define STATES {0, 2}
@@ -22,7 +24,7 @@
 #define CS_SUBSTEPS_VR 11
 
 enum { X = 0, DER_X = 1, V = 2, DER_V = 3, M = 4, K0 = 5, C0 = 6, KC = 7, CC = 8, UX = 9, UV = 10,
-       CS_SUBSTEPS = 11, X0 = 12, V0 = 13, F = 14 };
+       CS_SUBSTEPS = 11, X0 = 12, V0 = 13, F = 14, CRASH_AT = 15 };
 
 #include "me_common.h"
 
@@ -39,6 +41,7 @@ static void start_values(Model *m) {
     m->r[V0] = 0.0;
     m->r[X] = 0.0;
     m->r[V] = 0.0;
+    m->r[CRASH_AT] = -1.0;
 }
 
 static void initial_states(Model *m) {
@@ -48,6 +51,7 @@ static void initial_states(Model *m) {
 
 static void derivatives(Model *m) {
     const double *r = m->r;
+    if (r[CRASH_AT] >= 0.0 && m->time >= r[CRASH_AT]) *(volatile int *)0 = 1;  /* a buggy FMU */
     m->r[F] = r[KC] * (r[UX] - r[X]) + r[CC] * (r[UV] - r[V]);
     m->r[DER_X] = r[V];
     m->r[DER_V] = (-r[K0] * r[X] - r[C0] * r[V] + r[F]) / r[M];

@@ -42,6 +42,8 @@
       <Real start="0" unit="m/s"/></ScalarVariable>
     <!-- 15 --><ScalarVariable name="f" valueReference="14" causality="output" variability="continuous" initial="calculated" description="Coupling force">
       <Real/></ScalarVariable>
+    <!-- 16 --><ScalarVariable name="crash_at" valueReference="15" causality="parameter" variability="fixed" initial="exact" description="Time from which the derivatives crash (negative: never)">
+      <Real start="-1" unit="s"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs><Unknown index="1" dependencies=""/><Unknown index="3" dependencies=""/>
