@@ -117,7 +117,7 @@ def test_the_elf_reader_sees_the_exports_of_a_shared_library():
 @pytest.fixture(scope="module")
 def me_fmus(c_fmu_builder, tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("me_fmus")
-    return {m: c_fmu_builder.build_c_fmu(folder, model=m) for m in ("MEBall", "MEStair", "MEOscillator")}
+    return {m: c_fmu_builder.build_c_fmu(folder, model=m) for m in ("MEBall", "MEStair", "MEOscillator", "Me3Ball")}
 
 
 def _run(data: dict, **kwargs):
@@ -145,8 +145,9 @@ def _bounces(h0: float = 1.0, g: float = 9.81, e: float = 0.7, n: int = 4) -> np
     return np.array(times)
 
 
-def test_an_me_only_fmu_runs_as_model_exchange_with_state_events_at_the_closed_form_times(me_fmus):
-    frame, ex = _run(_ball(me_fmus["MEBall"]))
+@pytest.mark.parametrize("model", ["MEBall", "Me3Ball"], ids=["fmi2", "fmi3"])
+def test_an_me_only_fmu_runs_as_model_exchange_with_state_events_at_the_closed_form_times(me_fmus, model):
+    frame, ex = _run(_ball(me_fmus[model]))
     assert not ex.kernel_used and "model exchange" in ex.kernel_reason
     t, v = frame["time"].to_numpy(), frame["ball.v"].to_numpy()
     # between two rows a bounce turns v from falling to rising; the row after it holds the
@@ -160,11 +161,12 @@ def test_an_me_only_fmu_runs_as_model_exchange_with_state_events_at_the_closed_f
     assert frame["ball.h"].min() > -1e-6
 
 
-def test_me_results_equal_fmpy_simulate_fmu_model_exchange(me_fmus):
+@pytest.mark.parametrize("model", ["MEBall", "Me3Ball"], ids=["fmi2", "fmi3"])
+def test_me_results_equal_fmpy_simulate_fmu_model_exchange(me_fmus, model):
     import fmpy
 
-    frame, _ = _run(_ball(me_fmus["MEBall"], tolerance=1e-7))
-    ref = fmpy.simulate_fmu(str(me_fmus["MEBall"]), fmi_type="ModelExchange", stop_time=3.0, output_interval=0.01,
+    frame, _ = _run(_ball(me_fmus[model], tolerance=1e-7))
+    ref = fmpy.simulate_fmu(str(me_fmus[model]), fmi_type="ModelExchange", stop_time=3.0, output_interval=0.01,
                             relative_tolerance=1e-7, record_events=False)
     assert len(frame) == len(ref)
     np.testing.assert_allclose(frame["time"], ref["time"], rtol=0, atol=1e-12)
@@ -410,3 +412,11 @@ def test_a_crash_inside_the_right_hand_side_names_the_me_call(me_fmus, tmp_path,
     err = capsys.readouterr().err
     assert "component osc crashed (SIGSEGV) in fmi2GetDerivatives at t = 0.3" in err and "Traceback" not in err
     assert (tmp_path / "out" / "results.csv").read_text().count("\n") == 5  # header, t = 0 ... 0.3
+
+
+def test_fmi3_event_indicators_are_variables_and_recorded_by_name(me_fmus):
+    from cosim.description import describe
+
+    description = describe(me_fmus["Me3Ball"])
+    assert description.interface == "model-exchange" and description.me.event_indicators == ("h",)
+    assert description.me.states == ("h", "v") and description.me.derivatives == ("der(h)", "der(v)")

@@ -38,11 +38,12 @@ MODELS = {
     "MEBall": (HERE / "MEBall.c", HERE / "MEBall.xml"),
     "MEStair": (HERE / "MEStair.c", HERE / "MEStair.xml"),
     "MEOscillator": (HERE / "MEOscillator.c", HERE / "MEOscillator.xml"),
+    "Me3Ball": (HERE / "me3_ball.c", HERE / "me3_ball.xml"),  # FMI 3.0 model exchange
 }
 #: the model exchange ones (their boilerplate is me_common.h)
 ME_MODELS = ("MEBall", "MEStair", "MEOscillator")
 #: the FMI 3.0 ones (their own headers, no fmi2_common.h)
-FMI3_MODELS = ("Fmi3Ports",)
+FMI3_MODELS = ("Fmi3Ports", "Me3Ball")
 #: environment variable naming a folder with ``fmi3Functions.h`` (else FMPy's copy is used)
 FMI3_HEADERS_ENV = "ELEVCOSIM_FMI3_HEADERS"
 SOURCES = MODELS[MODEL]
