@@ -20,7 +20,7 @@ enum { H = 0, DER_H = 1, V = 2, DER_V = 3, G = 4, E = 5, V_MIN = 6, H0 = 7 };
 
 #include "me_common.h"
 
-static void start_values(Model *m) {
+static void reset_values(Model *m) {
     m->r[H0] = 1.0;
     m->r[H] = 1.0;
     m->r[V] = 0.0;

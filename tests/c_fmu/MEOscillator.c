@@ -28,7 +28,7 @@ enum { X = 0, DER_X = 1, V = 2, DER_V = 3, M = 4, K0 = 5, C0 = 6, KC = 7, CC = 8
 
 #include "me_common.h"
 
-static void start_values(Model *m) {
+static void reset_values(Model *m) {
     m->r[M] = 1.0;
     m->r[K0] = 1.0;
     m->r[C0] = 0.0;

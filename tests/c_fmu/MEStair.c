@@ -18,7 +18,7 @@ enum { COUNTER = 0, PERIOD = 1, STOP_AT = 2 };
 
 #include "me_common.h"
 
-static void start_values(Model *m) {
+static void reset_values(Model *m) {
     m->r[COUNTER] = 1.0;
     m->r[PERIOD] = 1.0;
     m->r[STOP_AT] = 9.0;

@@ -106,7 +106,7 @@ def _platform() -> str:
 def _common(model: str) -> tuple[Path, ...]:
     """Shared sources a model includes (zipped into ``sources/`` with it)."""
     if model in ME_MODELS:
-        return (HERE / "me_common.h",)
+        return (HERE / "me_common.h", COMMON)
     return () if model in FMI3_MODELS else (COMMON,)
 
 

@@ -41,7 +41,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
     (void)resourceLocation; (void)visible;
     if (!functions) return NULL;
-    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, GUID) != 0) {
+#ifndef FMU_TYPE_OK /* me_common.h: model exchange too */
+#define FMU_TYPE_OK(type) ((type) == fmi2CoSimulation)
+#endif
+    if (!FMU_TYPE_OK(fmuType) || !fmuGUID || strcmp(fmuGUID, GUID) != 0) {
         if (functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "error",
                               MODEL_NAME ": wrong FMU type or GUID");

@@ -7,7 +7,7 @@
  *   STATES, DERIVATIVES                value references of the states and of their derivatives
  *   HAS_CS                             1: co-simulation too (fmi2DoStep: RK4, `cs_substeps` per step,
  *                                      inputs held; the model must have no events)
- *   static void start_values(Model *)              r[] at instantiation
+ *   static void reset_values(Model *)              r[] at instantiation
  *   static void derivatives(Model *)               r[DERIVATIVES] (and outputs) from time, states, inputs
  *   static void indicators(const Model *, double *z)
  *   static void event_update(Model *, fmi2EventInfo *)  at an event: discrete changes, reinit, next time event
@@ -35,58 +35,20 @@ typedef struct {
 static const fmi2ValueReference STATE_VR[] = STATES;
 static const fmi2ValueReference DER_VR[] = DERIVATIVES;
 
-static void start_values(Model *m);
+static void reset_values(Model *m);
 static void derivatives(Model *m);
 static void indicators(const Model *m, double *z);
 static void event_update(Model *m, fmi2EventInfo *info);
 static void initial_states(Model *m);
 
-static void logmsg(Model *m, fmi2Status status, const char *msg) {
-    if (m->cb.logger && (m->logging || status >= fmi2Warning))
-        m->cb.logger(m->cb.componentEnvironment, m->name, status, status >= fmi2Warning ? "error" : "info", "%s", msg);
-}
-
-static fmi2Status unsupported(fmi2Component c, const char *what) {
-    logmsg((Model *)c, fmi2Error, what);
-    return fmi2Error;
-}
+/* instantiation, logging, FMU state, serialization and status: the CS FMUs' boilerplate */
+#define FMU_TYPE_OK(type) ((type) == fmi2ModelExchange || ((type) == fmi2CoSimulation && HAS_CS))
+#include "fmi2_common.h"
 
 static fmi2Status bad_reference(Model *m, fmi2ValueReference vr) {
     (void)vr;
     logmsg(m, fmi2Error, "value reference out of range");
     return fmi2Error;
-}
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
-    (void)n; (void)cats;
-    ((Model *)c)->logging = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String resourceLocation, const fmi2CallbackFunctions *functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)resourceLocation; (void)visible;
-    if (!functions) return NULL;
-    if ((fmuType == fmi2CoSimulation && !HAS_CS) || !fmuGUID || strcmp(fmuGUID, GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "error",
-                              MODEL_NAME ": wrong FMU type or GUID");
-        return NULL;
-    }
-    Model *m = (Model *)calloc(1, sizeof(Model));
-    if (!m) return NULL;
-    const char *name = instanceName ? instanceName : MODEL_NAME;
-    m->name = (char *)malloc(strlen(name) + 1);
-    if (!m->name) { free(m); return NULL; }
-    strcpy(m->name, name);
-    m->cb = *functions;
-    m->logging = loggingOn;
-    start_values(m);
-    return m;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
@@ -120,7 +82,7 @@ fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
 
 fmi2Status fmi2Reset(fmi2Component c) {
     Model *m = (Model *)c;
-    start_values(m);
+    reset_values(m);
     m->time = 0.0;
     m->initializing = 0;
     return fmi2OK;
@@ -169,24 +131,6 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
     (void)vr; (void)v;
     return n ? unsupported(c, "no String variables") : fmi2OK;
-}
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "GetFMUstate unsupported"); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { (void)s; return unsupported(c, "SetFMUstate unsupported"); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)s; return unsupported(c, "FreeFMUstate unsupported"); }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    (void)s; (void)n; return unsupported(c, "serialization unsupported");
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    (void)s; (void)b; (void)n; return unsupported(c, "serialization unsupported");
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    (void)b; (void)n; (void)s; return unsupported(c, "serialization unsupported");
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
-    (void)u; (void)nu; (void)z; (void)nz; (void)dv; (void)dz;
-    return unsupported(c, "no directional derivatives");
 }
 
 /* ---- model exchange ---------------------------------------------------------------------- */
@@ -285,35 +229,6 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     m->time = t + h;
     return fmi2OK;
 #endif
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return unsupported(c, "no input derivatives");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    return unsupported(c, "no output derivatives");
-}
-fmi2Status fmi2CancelStep(fmi2Component c) { (void)c; return fmi2OK; }
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s; (void)value; return unsupported(c, "no status");
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Model *m = (Model *)c;
-    if (s == fmi2LastSuccessfulTime) { *value = m->time; return fmi2OK; }
-    return unsupported(c, "no status");
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s; (void)value; return unsupported(c, "no status");
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)s; (void)value; return unsupported(c, "no status");
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s; (void)value; return unsupported(c, "no status");
 }
 
 #endif
