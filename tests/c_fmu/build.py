@@ -107,7 +107,7 @@ def _common(model: str) -> tuple[Path, ...]:
     """Shared sources a model includes (zipped into ``sources/`` with it)."""
     if model in ME_MODELS:
         return (HERE / "me_common.h", COMMON)
-    return () if model in FMI3_MODELS else (COMMON,)
+    return (HERE / "fmi3_unsupported.h",) if model in FMI3_MODELS else (COMMON,)
 
 
 def _up_to_date(fmu: Path, sources: tuple[Path, ...]) -> bool:
