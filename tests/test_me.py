@@ -420,3 +420,18 @@ def test_fmi3_event_indicators_are_variables_and_recorded_by_name(me_fmus):
     description = describe(me_fmus["Me3Ball"])
     assert description.interface == "model-exchange" and description.me.event_indicators == ("h",)
     assert description.me.states == ("h", "v") and description.me.derivatives == ("der(h)", "der(v)")
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_a_multi_rate_me_group_steps_at_its_own_communication_points(me_fmus, algorithm):
+    a, b, stop = OSCILLATORS
+    fmu = me_fmus["MEOscillator"]
+    data = _pair(fmu, a, b, stop, 0.05)
+    data["experiment"].update(algorithm=algorithm, extrapolation="linear")
+    for comp in data["components"]:
+        comp["step_multiple"] = 2
+    data["components"].append({"name": "c", "fmu": str(fmu), "interface": "co-simulation"})  # at the base step
+    data["connections"]["a.x"] = ["b.ux", "c.ux"]
+    slow, _ = _run(data)
+    single, _ = _run(_pair(fmu, a, b, stop, 0.1))
+    np.testing.assert_allclose(slow[["a.x", "b.x"]].to_numpy()[::2], single[["a.x", "b.x"]], rtol=0, atol=1e-12)
