@@ -435,3 +435,67 @@ def test_a_multi_rate_me_group_steps_at_its_own_communication_points(me_fmus, al
     slow, _ = _run(data)
     single, _ = _run(_pair(fmu, a, b, stop, 0.1))
     np.testing.assert_allclose(slow[["a.x", "b.x"]].to_numpy()[::2], single[["a.x", "b.x"]], rtol=0, atol=1e-12)
+
+
+class _Fake:
+    """A simulator that logs its calls; ``group_step`` is the stepper a group's first member gets."""
+
+    def __init__(self, name: str, log: list, stepper=None) -> None:
+        self.name, self.log, self._stepper = name, log, stepper
+
+    def enter_initialization_mode(self) -> None:
+        self.log.append((self.name, "enter"))
+
+    def exit_initialization_mode(self) -> None:
+        self.log.append((self.name, "exit"))
+
+    def stepper(self):
+        if self._stepper is not None:
+            return self._stepper
+
+        def step(t: float, h: float) -> None:
+            self.log.append((self.name, "step"))
+
+        return step
+
+    def real_reader(self, refs, out):
+        def read() -> None:
+            out[:] = 1.0
+            self.log.append((self.name, "get"))
+
+        return read
+
+    def real_writer(self, refs, values):
+        def write() -> None:
+            self.log.append((self.name, "set"))
+
+        return write
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_algorithm_transfers_steps_and_fetches_a_group_at_its_first_members_turn(algorithm):
+    from cosim.algorithm import ComponentWiring, FixedStepAlgorithm
+    from cosim.spec import Experiment
+
+    log: list = []
+    sims = {"a": _Fake("a", log, lambda t, h: log.append(("group", "step"))),
+            "x": _Fake("x", log), "b": _Fake("b", log, lambda t, h: None)}
+    wiring = [ComponentWiring("a", outputs=("y",), output_refs=(1,), inputs=("u",), input_refs=(0,),
+                              sources=(("x", "y"),), factor=(1.0,), offset=(0.0,)),
+              ComponentWiring("x", outputs=("y",), output_refs=(1,), inputs=("u",), input_refs=(0,),
+                              sources=(("b", "y"),), factor=(1.0,), offset=(0.0,)),
+              ComponentWiring("b", outputs=("y",), output_refs=(1,), inputs=("u",), input_refs=(0,),
+                              sources=(("x", "y"),), factor=(1.0,), offset=(0.0,))]
+    propagated = []
+    alg = FixedStepAlgorithm(wiring, sims, Experiment(stop=1.0, step=0.5, algorithm=algorithm), 2,
+                             groups=[(("a", "b"), lambda: propagated.append(1))])
+    alg.initialize()
+    log.clear()
+    alg.step(0)
+    if algorithm == "gauss-seidel":  # a's turn: both members' inputs, the group's step, both members' outputs
+        assert log == [("a", "set"), ("b", "set"), ("group", "step"), ("a", "get"), ("b", "get"),
+                       ("x", "set"), ("x", "step"), ("x", "get")]
+    else:
+        assert log[:3] == [("a", "set"), ("b", "set"), ("x", "set")] and log.count(("group", "step")) == 1
+        assert log.index(("group", "step")) < log.index(("a", "get")) and ("b", "get") in log
+    assert propagated  # the group's own transfer between its members runs with its inputs
