@@ -20,7 +20,9 @@ Pure data, no FMU is loaded here (the integration is :mod:`cosim.me`):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -182,20 +184,29 @@ _ME_FUNCTIONS_3 = ("fmi3InstantiateModelExchange", "fmi3SetTime", "fmi3SetContin
 def _missing_symbols(model: FMUDescription, member: str, names: Sequence[str]) -> list[str]:
     """Which of ``names`` the FMU's shared library does not export (read from its ELF symbol
     table without loading it); empty when the library cannot be read (the platform check says why)."""
+    try:
+        stat = model.path.stat()
+    except OSError:
+        return []
+    exported = _library_exports(model.path, stat.st_mtime_ns, stat.st_size, member)
+    return [] if exported is None else [n for n in names if n not in exported]
+
+
+@functools.lru_cache(maxsize=64)
+def _library_exports(path: Path, _mtime_ns: int, _size: int, member: str) -> frozenset[str] | None:
+    """The exports of ``member`` in the FMU at ``path`` (cached per file version, as descriptions are)."""
     import zipfile
 
     try:
-        if model.path.is_dir():
-            data = (model.path / member).read_bytes()
+        if path.is_dir():
+            data = (path / member).read_bytes()
         else:
-            with zipfile.ZipFile(model.path) as archive:
+            with zipfile.ZipFile(path) as archive:
                 data = archive.read(member)
     except (OSError, KeyError, zipfile.BadZipFile):
-        return []
+        return None
     exported = _elf_exports(data)
-    if exported is None:
-        return []
-    return [n for n in names if n not in exported]
+    return None if exported is None else frozenset(exported)
 
 
 def _elf_exports(data: bytes) -> set[str] | None:

@@ -499,3 +499,20 @@ def test_the_algorithm_transfers_steps_and_fetches_a_group_at_its_first_members_
         assert log[:3] == [("a", "set"), ("b", "set"), ("x", "set")] and log.count(("group", "step")) == 1
         assert log.index(("group", "step")) < log.index(("a", "get")) and ("b", "get") in log
     assert propagated  # the group's own transfer between its members runs with its inputs
+
+
+def test_an_me_fmu_whose_binary_lacks_the_me_functions_is_refused_before_loading(tmp_path):
+    import zipfile
+
+    from fmpy.sundials import libraries
+
+    from cosim.system import resolve_system
+
+    fmu = tmp_path / "MEBall.fmu"
+    with zipfile.ZipFile(fmu, "w") as archive:  # a shared library, but not the model's
+        archive.write(Path(__file__).parent / "c_fmu" / "MEBall.xml", "modelDescription.xml")
+        archive.write(libraries.sundials_nvecserial._name, "binaries/linux64/MEBall.so")
+    with pytest.raises(ScenarioError) as err:
+        resolve_system(scenario_from_dict(_scenario([{"name": "ball", "fmu": str(fmu)}])))
+    assert "components.ball: MEBall.fmu lacks the model exchange functions fmi2SetTime" in str(err.value)
+    assert len(err.value.problems) == 1
