@@ -151,9 +151,24 @@ def choose_interface(comp: Any, model: FMUDescription) -> tuple[FMUDescription, 
     if problem is None and comp.substeps is not None and (comp.solver or "cvode-bdf").startswith("cvode"):
         problem = "substeps applies to the fixed-step solvers (\"euler\", \"rk4\"); CVODE chooses its own steps"
     if problem is None and comp.process == "separate":
-        problem = ("process = \"separate\" (also set by run --isolate) runs co-simulation FMUs only; a model "
-                   "exchange component is integrated in the master's process")
+        problem = ("process = \"separate\" runs co-simulation FMUs only; a model exchange component is "
+                   "integrated in the master's process")
     return me_model, problem
+
+
+def runs_model_exchange(scenario: Any, comp: Any, resolver: Any = None) -> bool:
+    """Whether ``comp`` of ``scenario`` will run as model exchange (``run --isolate`` leaves it in
+    the master's process); ``False`` when its FMU cannot be read (validation then says why)."""
+    if comp.interface is not None:
+        return comp.interface == "model-exchange"
+    from .description import describe
+    from .errors import FMUError
+    from .scenario import resolve_fmu
+
+    try:
+        return "co-simulation" not in describe(resolve_fmu(scenario, comp, resolver)).interfaces
+    except (ValueError, OSError, FMUError):
+        return False
 
 
 def _me_problem(model: FMUDescription) -> str | None:
@@ -309,4 +324,4 @@ def _evaluation_order(members: list[str], conns: Sequence[Any],
 
 
 __all__ = ["DEFAULT_TOLERANCE", "INTERFACES", "ME_KEYS", "MEGroupSpec", "MEOptions", "SOLVERS",
-           "choose_interface", "me_groups", "options", "parse_options"]
+           "choose_interface", "me_groups", "options", "parse_options", "runs_model_exchange"]

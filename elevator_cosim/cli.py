@@ -153,10 +153,12 @@ def open_system(path: str | Path, overrides: Sequence[str] = (), limits: Any = N
         if overrides:
             scenario = apply_overrides(scenario, overrides)
         if isolate:
+            from cosim.me_system import runs_model_exchange
             from cosim.scenario import fmu_scheme
 
-            for comp in scenario.components:
-                if (fmu_scheme(comp.fmu) or ("",))[0] != "builtin":
+            for comp in scenario.components:  # model exchange runs in the master's process (cosim.me)
+                if (fmu_scheme(comp.fmu) or ("",))[0] != "builtin" and not runs_model_exchange(scenario, comp,
+                                                                                               fmu_resolver):
                     comp.process = "separate"
         yield resolve_system(scenario, fmu_resolver, limits=limits)
 

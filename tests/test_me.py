@@ -516,3 +516,13 @@ def test_an_me_fmu_whose_binary_lacks_the_me_functions_is_refused_before_loading
         resolve_system(scenario_from_dict(_scenario([{"name": "ball", "fmu": str(fmu)}])))
     assert "components.ball: MEBall.fmu lacks the model exchange functions fmi2SetTime" in str(err.value)
     assert len(err.value.problems) == 1
+
+
+def test_run_isolate_leaves_me_components_in_process(me_fmus, tmp_path, capsys):
+    from elevator_cosim.cli import main
+
+    path = tmp_path / "iso.toml"
+    path.write_text(f'name = "iso"\n[experiment]\nstop = 0.5\nstep = 0.1\n[[components]]\nname = "ball"\n'
+                    f'fmu = "{me_fmus["MEBall"]}"\n[[components]]\nname = "osc"\nfmu = "{me_fmus["MEOscillator"]}"\n')
+    assert main(["run", str(path), "-o", str(tmp_path / "out"), "--no-progress", "--no-plot", "--isolate"]) == 0
+    assert (tmp_path / "out" / "results.csv").read_text().count("\n") == 7
