@@ -774,9 +774,20 @@ class CVode:
         self.cv.CVodeReInit(self.mem, t, self.x)
 
     def close(self) -> None:
-        if self.mem is not None:
-            self.cv.CVodeFree(byref(c_void_p(self.mem)))
-            self.mem = None
+        """Free CVODE's memory, the linear solver, the matrix, the vectors and the context."""
+        if self.mem is None:
+            return
+        from fmpy.sundials.libraries import sundials_core
+
+        self.cv.CVodeFree(byref(c_void_p(self.mem)))
+        self.mem = None
+        vp = c_void_p
+        for name, handle in (("SUNLinSolFree", self.LS), ("SUNMatDestroy", self.A), ("N_VDestroy", self.x),
+                             ("N_VDestroy", self.abstol)):
+            ctypes.CFUNCTYPE(None, vp)(ctypes.cast(getattr(sundials_core, name), vp).value)(
+                ctypes.cast(handle, vp).value)
+        ctypes.CFUNCTYPE(c_int, vp)(ctypes.cast(sundials_core.SUNContext_Free, vp).value)(
+            ctypes.addressof(self.sunctx))
 
     def __del__(self) -> None:
         try:
