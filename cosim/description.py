@@ -175,7 +175,8 @@ class FMUDescription:
         if self.me is None:
             raise ValueError(f"{self.path.name} has no model exchange interface")
         return dataclasses.replace(self, model_identifier=self.me.model_identifier, can_get_and_set_state=False,
-                                   can_handle_variable_step=True, interface="model-exchange")
+                                   can_handle_variable_step=True, interface="model-exchange",
+                                   variables={**self.variables, **_event_indicator_variables(self)})
 
     def with_causality(self, causality: str) -> list[VariableInfo]:
         """Variables of one causality (``"input"``, ``"output"``, ``"parameter"``...)."""
@@ -260,6 +261,28 @@ def _describe_cached(path: Path, _mtime_ns: int, _size: int) -> FMUDescription:
         me=me,
     )
     return description if cs is not None else description.for_model_exchange()
+
+
+#: value reference of the first of FMI 2.0's unnamed event indicators as recordable variables
+EVENT_INDICATOR_REF = 0xFFFF0000
+#: their names, ``__event_indicator[1]`` ... (one-based, as FMI 3.0 arrays)
+EVENT_INDICATOR_NAME = "__event_indicator[{}]"
+
+
+def _event_indicator_variables(description: "FMUDescription") -> dict[str, VariableInfo]:
+    """FMI 2.0's event indicators, which have no names, as read-only local variables
+    ``__event_indicator[k]`` (virtual references from :data:`EVENT_INDICATOR_REF`), so a
+    scenario can record them; FMI 3.0 names them by variables already."""
+    me = description.me
+    if me is None or me.event_indicators or description.fmi_version.startswith("3."):
+        return {}
+    out = {}
+    for k in range(me.n_event_indicators):
+        name = EVENT_INDICATOR_NAME.format(k + 1)
+        if name not in description.variables:
+            out[name] = VariableInfo(name, EVENT_INDICATOR_REF + k, "Real", "local", "continuous",
+                                     description=f"event indicator {k + 1} (FMI 2.0 gives it no name)")
+    return out
 
 
 def _me_info(md: Any) -> MEInfo | None:

@@ -52,6 +52,7 @@ from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
 
 from . import blackbox as _blackbox
+from .description import EVENT_INDICATOR_REF
 from .errors import CosimError, FMUError
 from .me_system import MAX_STEP_FRACTION, MEGroupSpec, MEOptions
 from .slave import Slave, _nothing
@@ -245,6 +246,27 @@ class _MEMixin:
     def c_functions(self) -> None:
         """``None``: the compiled kernel does not drive ME FMUs (see :data:`KERNEL_REASON`)."""
         return None
+
+    def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
+        """As the base class; FMI 2.0's unnamed event indicators (``__event_indicator[k]``,
+        :data:`cosim.description.EVENT_INDICATOR_REF`) come from ``GetEventIndicators``."""
+        virtual = [k for k, ref in enumerate(refs) if ref >= EVENT_INDICATOR_REF]
+        if not virtual:
+            return super().real_reader(refs, out)
+        plain = [k for k in range(len(refs)) if k not in virtual]
+        values = np.zeros(len(plain))
+        read = super().real_reader([refs[k] for k in plain], values) if plain else _nothing
+        z = np.zeros(max(self.n_indicators, 1))
+        picks = np.array([refs[k] - EVENT_INDICATOR_REF for k in virtual], dtype=np.intp)
+        slave = self
+
+        def read_with_indicators() -> None:
+            read()
+            out[plain] = values
+            slave.me.call("GetEventIndicators", z.ctypes.data, slave.n_indicators)
+            out[virtual] = z[picks]
+
+        return read_with_indicators
 
     def real_writer(self, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
         """As the base class; a changed value restarts the group's integrator."""

@@ -526,3 +526,10 @@ def test_run_isolate_leaves_me_components_in_process(me_fmus, tmp_path, capsys):
                     f'fmu = "{me_fmus["MEBall"]}"\n[[components]]\nname = "osc"\nfmu = "{me_fmus["MEOscillator"]}"\n')
     assert main(["run", str(path), "-o", str(tmp_path / "out"), "--no-progress", "--no-plot", "--isolate"]) == 0
     assert (tmp_path / "out" / "results.csv").read_text().count("\n") == 7
+
+
+def test_fmi2_event_indicators_are_recorded_under_their_numbers(me_fmus):
+    data = _ball(me_fmus["MEBall"])
+    data["outputs"]["variables"] = ["ball.h", "ball.__event_indicator[1]"]
+    frame, _ = _run(data)
+    np.testing.assert_array_equal(frame["ball.__event_indicator[1]"], frame["ball.h"])  # MEBall's z = h
