@@ -96,34 +96,26 @@ def parse_options(errs: Any, data: Mapping[str, Any], prefix: str, where: dict) 
     dict
         ``interface``, ``solver``, ``max_step``, ``substeps`` (``None`` when absent or bad).
     """
-    out: dict[str, Any] = {"interface": None, "solver": None, "max_step": None, "substeps": None}
-    interface = data.get("interface")
-    if interface is not None:
-        if interface in INTERFACES:
-            out["interface"] = interface
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+    rules = {  # key: (accepted, converted, what it must be)
+        "interface": (lambda v: v in INTERFACES, str, "must be \"co-simulation\" or \"model-exchange\""),
+        "solver": (lambda v: v in SOLVERS, str, f"must be one of {', '.join(map(repr, SOLVERS))}"),
+        "max_step": (lambda v: number(v) and v > 0, float, "must be a number > 0 [s]"),
+        "substeps": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1, int,
+                     "must be an integer >= 1"),
+    }
+    out: dict[str, Any] = {}
+    for key, (accepted, convert, rule) in rules.items():
+        value = data.get(key)
+        out[key] = None
+        if value is None:
+            continue
+        if accepted(value):
+            out[key] = convert(value)
         else:
-            errs.add(f"{prefix}.interface", f"must be \"co-simulation\" or \"model-exchange\", got {interface!r}",
-                     **where, key="interface")
-    solver = data.get("solver")
-    if solver is not None:
-        if solver in SOLVERS:
-            out["solver"] = solver
-        else:
-            errs.add(f"{prefix}.solver", f"must be one of {', '.join(map(repr, SOLVERS))}, got {solver!r}",
-                     **where, key="solver")
-    max_step = data.get("max_step")
-    if max_step is not None:
-        if isinstance(max_step, (int, float)) and not isinstance(max_step, bool) and np.isfinite(max_step) \
-                and max_step > 0:
-            out["max_step"] = float(max_step)
-        else:
-            errs.add(f"{prefix}.max_step", f"must be a number > 0 [s], got {max_step!r}", **where, key="max_step")
-    substeps = data.get("substeps")
-    if substeps is not None:
-        if isinstance(substeps, int) and not isinstance(substeps, bool) and substeps >= 1:
-            out["substeps"] = substeps
-        else:
-            errs.add(f"{prefix}.substeps", f"must be an integer >= 1, got {substeps!r}", **where, key="substeps")
+            errs.add(f"{prefix}.{key}", f"{rule}, got {value!r}", **where, key=key)
     return out
 
 
