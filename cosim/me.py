@@ -107,6 +107,8 @@ class _MEFunctions:
         self._bind_events(dll)
 
     DERIVATIVES = "GetDerivatives"
+    #: its name in messages
+    DERIVATIVES_CALL = "getDerivatives"
 
     def _bind_events(self, dll: Any) -> None:
         self._info = _EventInfo2()
@@ -151,6 +153,7 @@ class _MEFunctions3(_MEFunctions):
 
     P = "fmi3"
     DERIVATIVES = "GetContinuousStateDerivatives"
+    DERIVATIVES_CALL = "getContinuousStateDerivatives"
 
     def _bind_events(self, dll: Any) -> None:
         vp = c_void_p
@@ -500,7 +503,7 @@ class MEGroup:
                 if status := set_x(c, x, nx):
                     check(m, "setContinuousStates", status, t)
                 if status := get_dx(c, dx, nx):
-                    check(m, "getDerivatives", status, t)
+                    check(m, m.me.DERIVATIVES_CALL, status, t)
         else:
             def rhs(t: float, x: int, dx: int) -> None:
                 set_state(t, x)
@@ -508,7 +511,7 @@ class MEGroup:
                     if nx:
                         status = raw["GetDerivatives"](c, dx + off, nx)
                         if status:
-                            check(m, "getDerivatives", status, t)
+                            check(m, m.me.DERIVATIVES_CALL, status, t)
 
         def roots(t: float, x: int, z: int) -> None:
             set_state(t, x)
