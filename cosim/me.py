@@ -387,7 +387,7 @@ class MEGroup:
                  start: float, stop: float, step: float, fixed_point_tolerance: float = 1e-9,
                  max_iterations: int = 100) -> None:
         self.spec, self.members, self.head = spec, list(members), head
-        self.solver = options[0].solver
+        self.solver = options[self.members.index(head)].solver
         self.tolerance = min(o.tolerance for o in options)
         steps = [o.max_step for o in options if o.max_step is not None]
         self.max_step = min(steps) if steps else (stop - start) * MAX_STEP_FRACTION
