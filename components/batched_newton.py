@@ -18,10 +18,11 @@ run takes exactly the iterations it takes alone.
 Two arithmetics (``exact``):
 
 ``True`` (default)
-    Bit-identical to the single run: the products are BLAS matrix-vector products
-    run by run (a stacked ``matmul``, :func:`_mv`), the Schur complement is inverted
-    explicitly as :class:`~components.newmark.BlockSolver` does, and the contact law
-    is the Lambert-W closed form (:meth:`HertzLineContact.force_and_tangent`).
+    Bit-identical to the single run: the ordered arithmetic of :mod:`components.newmark`
+    (products summed in index order, :func:`~components.newmark.ordered_mv`; the Schur
+    complement eliminated as :class:`~components.newmark.BlockSolver` does, entry by
+    entry over the batch) and the contact law in the Lambert-W closed form
+    (:meth:`HertzLineContact.force_and_tangent`).
     Anything less cannot promise 1e-12: Newmark's ``a = a0 (q_{n+1} - q_n) - ...``
     turns a one-ulp difference in ``q`` into ~1e-12 of ``a`` (``a0 |q| / |a| ~ 1e4``),
     and the secant ``k_c`` near lift-off is ill-conditioned.
@@ -48,7 +49,7 @@ from scipy.special import lambertw
 from components.contact import HertzLineContact
 from components.dynamics import ElevatorDynamics
 from components.model import N_CAR, N_DOF, N_ROLLER
-from components.newmark import NewmarkCoefficients, NewmarkState
+from components.newmark import NewmarkCoefficients, NewmarkState, lu_factor_ordered
 
 #: ``restoring(q_d (b, m), rows (b,)) -> (g (b, m), k_t (b, m))``: the nonlinear force on the
 #: diagonal-block DOFs of runs ``rows`` and its (diagonal) tangent.
@@ -129,13 +130,45 @@ def _closed_form(law: HertzLineContact, delta: np.ndarray) -> tuple[np.ndarray, 
     return F, k_t
 
 
-def _mv(A: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Row-wise ``A @ x`` for ``x`` in ``X`` (b, n), ``A`` (n, n) or (b, n, n).
+def _ordered_sum_first(P: np.ndarray) -> np.ndarray:
+    """``P[0] + P[1] + ...`` left to right over the first axis of ``P`` (n, ...)."""
+    total = P[0]
+    for item in P[1:]:
+        total = total + item
+    return total
 
-    A stacked matrix product whose items are matrix-vector products: NumPy calls BLAS
-    ``gemv`` once per row, the same kernel (and so the same bits) as the one-run ``A @ x``.
+
+def _ordered_mv_rows(A: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """:func:`~components.newmark.ordered_mv` run by run: ``A`` (m, n) or (b, m, n), ``X`` (b, n) -> (b, m).
+
+    The same sums in the same order as one run's, with the batch innermost (long rows
+    for NumPy's loops; ``np.add.accumulate`` over a short last axis is slow for big batches).
     """
-    return (A @ X[..., None])[..., 0]
+    A_t = A.T[:, :, None] if A.ndim == 2 else A.transpose(2, 1, 0)
+    return _ordered_sum_first(A_t * X.T[:, None, :]).T
+
+
+def _lu_factor_rows(S: np.ndarray) -> np.ndarray:
+    """:func:`~components.newmark.lu_factor_ordered` of a batch ``S`` (n, n, b), row updates vectorized."""
+    LU = np.array(S, dtype=float)
+    for k in range(len(LU)):
+        factor = LU[k + 1:, k] = LU[k + 1:, k] / LU[k, k]
+        LU[k + 1:, k + 1:] -= factor[:, None] * LU[k, None, k + 1:]
+    return LU
+
+
+def _lu_solve_rows(LU: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`~components.newmark.lu_solve_ordered` for a batch: ``LU`` (n, n, b) or (n, n), ``b`` (n, b)."""
+    y = np.array(b, dtype=float)
+    n = len(LU)
+    if LU.ndim == 2:  # one matrix for the whole batch
+        LU = LU[:, :, None]
+    for k in range(n - 1):
+        y[k + 1:] -= LU[k + 1:, k] * y[k]
+    for k in range(n - 1, -1, -1):
+        y[k] = y[k] / LU[k, k]
+        y[:k] -= LU[:k, k] * y[k]
+    return y
 
 
 class CondensedTangent:
@@ -174,7 +207,7 @@ class CondensedTangent:
 
     def residual(self, rhs: np.ndarray, q: np.ndarray) -> np.ndarray:
         """``rhs - K_eff q`` (b, n) for rows ``q`` (b, n)."""
-        return rhs - (_mv(self.K_eff, q) if self.exact else q @ self.K_eff_t)
+        return rhs - (_ordered_mv_rows(self.K_eff, q) if self.exact else q @ self.K_eff_t)
 
     def solve(self, k_t: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Solve ``(K_eff + diag(0, k_t)) x = r`` for every run.
@@ -193,11 +226,13 @@ class CondensedTangent:
         nb = self.n_block
         dinv = 1.0 / (self.d + k_t)
         r1, r2 = r[:, :nb], r[:, nb:]
-        if self.exact:  # BlockSolver.__init__ and .solve, term by term
+        if self.exact:  # BlockSolver.__init__ and .solve, term by term (the entries: arrays over the batch)
             BD = self.B * dinv[:, None, :]
-            S_inv = np.linalg.inv(self.A - BD @ self.B.T)
-            x1 = _mv(S_inv, r1 - _mv(BD, r2))
-            x2 = dinv * (r2 - _mv(self.B.T, x1))
+            # S_ij = A_ij - sum_k B_jk BD_ik, the batch innermost: (m, nb, nb, b) summed over k
+            BB = _ordered_sum_first(self.B.T[:, None, :, None] * BD.transpose(2, 1, 0)[:, :, None, :])
+            lu = _lu_factor_rows(self.A[:, :, None] - BB)
+            x1 = _lu_solve_rows(lu, (r1 - _ordered_mv_rows(BD, r2)).T).T
+            x2 = dinv * (r2 - _ordered_mv_rows(self.B.T, x1))
         else:
             S = self.A - (dinv @ self._BB).reshape(-1, nb, nb)
             x1 = np.linalg.solve(S, (r1 - (r2 * dinv) @ self._Bt_c)[..., None])[..., 0]
@@ -241,7 +276,7 @@ def newmark_step_newton_batch(state: NewmarkState, F_next: np.ndarray, M: np.nda
     nb = tangent.n_block
     hm, hc = coeffs.history(state)
     if tangent.exact:
-        rhs = F_next + _mv(M, hm) + _mv(C, hc)
+        rhs = F_next + _ordered_mv_rows(M, hm) + _ordered_mv_rows(C, hc)
     else:
         rhs = F_next + hm @ M.T + hc @ C.T
     q = state.q + coeffs.dt * state.v + 0.5 * coeffs.dt**2 * state.a
@@ -314,8 +349,9 @@ class BatchedNewmarkStepper:
         g = np.zeros_like(q0)
         g[:, n_block:] = restoring(q0[:, n_block:], rows)[0]
         # components.newmark.initial_acceleration, row by row
-        rhs = np.broadcast_to(F0, q0.shape) - _mv(self.C, v0) - _mv(self.K, q0) - g
-        a0 = np.linalg.solve(self.M, rhs[..., None])[..., 0]
+        rhs = np.broadcast_to(F0, q0.shape) - _ordered_mv_rows(self.C, v0) - _ordered_mv_rows(self.K, q0) - g
+        lu = np.array(lu_factor_ordered(self.M.tolist()))
+        a0 = _lu_solve_rows(lu, rhs.T).T
         self.state = NewmarkState(0, q0, v0, a0)
         self.newton_iterations = np.zeros(len(q0), dtype=int)
 

@@ -131,13 +131,17 @@ class HertzLineContact:
         ``ln(c/F) = -(1 + w)``, so the tangent ``A / ln(c/F)`` needs no further logarithm.
         """
         delta = np.asarray(delta, dtype=float)
-        y = delta * self._A / self.force_limit
+        A, c = self._A, self.force_limit
+        y = delta * A / c
         if np.any(y > 1.0):
             raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
+        touching = y > 0
+        if touching.all():  # every roller in contact (the usual case): no masks, the same numbers
+            log_term = 1.0 + lambertw(-y / np.e, k=-1).real
+            return c * np.exp(log_term), A / -log_term
         F = np.zeros_like(delta)
         k_t = np.zeros_like(delta)
-        touching = y > 0
-        w = lambertw(-y[touching] / np.e, k=-1).real
-        F[touching] = self.force_limit * np.exp(1.0 + w)
-        k_t[touching] = self._A / -(1.0 + w)
+        log_term = 1.0 + lambertw(-y[touching] / np.e, k=-1).real
+        F[touching] = c * np.exp(log_term)
+        k_t[touching] = A / -log_term
         return F, k_t

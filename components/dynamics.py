@@ -187,6 +187,7 @@ class ElevatorDynamics:
         self.dt, self.beta, self.gamma = float(dt), float(beta), float(gamma)
         self.coeffs = NewmarkCoefficients(self.dt, self.beta, self.gamma)
         self._idx = np.arange(N_CAR, N_DOF)
+        self._diag_flat = self._idx * (N_DOF + 1)
         self._stepper: NewmarkStepper | None = None
         self._transition: NewmarkTransition | None = None
         self._statics: CondensedStatics | None = None
@@ -245,9 +246,9 @@ class ElevatorDynamics:
         g_r, k_t, _ = self.contacts.restoring(self.model.compression(q, self._e))
         g = np.zeros(N_DOF)
         g[N_CAR:] = g_r
-        dg = np.zeros((N_DOF, N_DOF))
-        dg[self._idx, self._idx] = k_t
-        return g, dg
+        dg = np.zeros(N_DOF * N_DOF)
+        dg[self._diag_flat] = k_t  # the rollers' diagonal (cheaper than dg[idx, idx])
+        return g, dg.reshape(N_DOF, N_DOF)
 
     def static_contact_forces(self, aero: np.ndarray, tol: float = 1e-9, max_iter: int = 50) -> np.ndarray:
         """Contact forces (12,) [N] of the static equilibrium under ``aero`` (5,), rail at rest.

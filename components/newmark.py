@@ -12,6 +12,15 @@ car), so :class:`BlockSolver` solves it through the 5x5 Schur complement
 ``A - B D^-1 B^T``; re-factoring when the contact stiffness changes is then as
 cheap as a back-substitution. Any square matrix works with ``n_block=0``
 (a plain dense LU).
+
+The Newton path (:func:`newmark_step_newton`, :class:`BlockSolver` with a block,
+:func:`initial_acceleration`) computes in a defined order: products summed in index
+order (:func:`ordered_mv`), elimination without pivoting (:func:`lu_factor_ordered`),
+no BLAS or LAPACK, whose blocked and fused kernels give machine-dependent bits.
+Newmark's ``a = a0 (q_{n+1} - q_n) - ...`` turns one ulp of ``q`` into ~1e-12 of
+``a``, so only the same operations in the same order keep another implementation of
+the nonlinear mode (the C port ``fmus/native/ec_nonlinear.c``, the batched stepper
+of :mod:`components.batched_newton`) equal to this one over a ride.
 """
 
 from __future__ import annotations
@@ -78,6 +87,78 @@ class NewmarkCoefficients:
         return NewmarkState(s.n + 1, q_new, v_new, a_new)
 
 
+def ordered_mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A @ x`` with each row's products summed left to right.
+
+    Parameters
+    ----------
+    A : ndarray (..., m, n)
+        Matrix (or a stack of them; broadcast against ``x``).
+    x : ndarray (..., n)
+        Vector (or a stack of them).
+
+    Returns
+    -------
+    ndarray (..., m)
+        ``sum_j A[..., i, j] x[..., j]`` accumulated over ``j = 0, 1, ...`` (``np.add.accumulate``:
+        sequential by definition).
+    """
+    return np.add.accumulate(A * x[..., None, :], axis=-1)[..., -1]
+
+
+def lu_factor_ordered(S: list[list]) -> list[list]:
+    """Gaussian elimination without pivoting, in index order (``S`` as nested lists).
+
+    For the Newton path's matrices (diagonally dominated by ``a0 M``: no pivoting needed).
+    The entries are floats, or arrays of one shape (a batch of matrices, elementwise:
+    the same bits as floats).
+
+    Parameters
+    ----------
+    S : list of n lists of n
+        Rows of the matrix (not modified).
+
+    Returns
+    -------
+    list of n lists of n
+        ``U`` on and above the diagonal, the multipliers of ``L`` (unit diagonal) below.
+    """
+    n = len(S)
+    LU = [list(row) for row in S]
+    columns = range(n)
+    for k in columns:
+        pivot = LU[k]
+        pivot_k = pivot[k]
+        tail = columns[k + 1:]
+        for row in LU[k + 1:]:
+            factor = row[k] = row[k] / pivot_k
+            for j in tail:
+                row[j] = row[j] - factor * pivot[j]  # not -=: array entries may be the caller's
+    return LU
+
+
+def lu_solve_ordered(LU: list[list], b: list) -> list:
+    """Solve with the factors of :func:`lu_factor_ordered`: forward, then back substitution.
+
+    Each unknown's terms are subtracted in the order of column-oriented substitution
+    (``k`` ascending forward, descending backward), which a batch reproduces by
+    whole-column updates (:mod:`components.batched_newton`).
+    """
+    n = len(LU)
+    y = list(b)
+    for i in range(1, n):
+        row, yi = LU[i], y[i]
+        for k in range(i):
+            yi = yi - row[k] * y[k]
+        y[i] = yi
+    for i in range(n - 1, -1, -1):
+        row, yi = LU[i], y[i]
+        for k in range(n - 1, i, -1):
+            yi = yi - row[k] * y[k]
+        y[i] = yi / row[i]
+    return y
+
+
 class BlockSolver:
     """Factorization of ``[[A, B], [B^T, D]]`` with diagonal ``D`` via the Schur complement.
 
@@ -88,6 +169,10 @@ class BlockSolver:
         pass matrices whose trailing block really is diagonal.
     n_block : int
         Size of the leading dense block ``A``; ``0`` falls back to a dense LU.
+
+    With a block, the arithmetic is the ordered one of the module docstring:
+    ``S = A - sum_k (B_ik / D_k) B_jk`` (:func:`ordered_mv`), factored by
+    :func:`lu_factor_ordered` (plain floats: cheaper than LAPACK's wrappers at 5x5).
     """
 
     def __init__(self, K: np.ndarray, n_block: int = 0) -> None:
@@ -97,28 +182,31 @@ class BlockSolver:
             return
         nb = n_block
         self._B = K[:nb, nb:]
-        self._dinv = 1.0 / np.diag(K)[nb:]
+        self._dinv = 1.0 / K.diagonal()[nb:]
         BD = self._B * self._dinv
         self._BD = BD
-        # An explicit inverse of the small Schur complement: solving is then two
-        # mat-vecs, far cheaper per call than scipy's LU wrappers at this size.
-        self._schur_inv = np.linalg.inv(K[:nb, :nb] - BD @ self._B.T)
+        # S_ij = A_ij - sum_k B_jk BD_ik: ordered_mv(B, BD) with its product written out
+        S = K[:nb, :nb] - np.add.accumulate(self._B * BD[:, None, :], axis=-1)[..., -1]
+        self._schur_lu = lu_factor_ordered(S.tolist())
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solve ``K x = b`` for ``b`` : ndarray (n,)."""
         if self.n_block == 0:
             return sla.lu_solve(self._lu, b)
         nb = self.n_block
-        x1 = self._schur_inv @ (b[:nb] - self._BD @ b[nb:])
-        x2 = self._dinv * (b[nb:] - self._B.T @ x1)
+        x1 = np.array(lu_solve_ordered(self._schur_lu, (b[:nb] - ordered_mv(self._BD, b[nb:])).tolist()))
+        x2 = self._dinv * (b[nb:] - ordered_mv(self._B.T, x1))
         return np.concatenate([x1, x2])
 
 
 def initial_acceleration(M: np.ndarray, C: np.ndarray, K: np.ndarray, q: np.ndarray,
                          v: np.ndarray, F: np.ndarray, g: np.ndarray | None = None) -> np.ndarray:
-    """Consistent initial acceleration ``a0 = M^-1 (F - C v - K q - g)`` : ndarray (n,)."""
-    rhs = F - C @ v - K @ q - (0.0 if g is None else g)
-    return np.linalg.solve(M, rhs)
+    """Consistent initial acceleration ``a0 = M^-1 (F - C v - K q - g)`` : ndarray (n,).
+
+    In the ordered arithmetic (module docstring; ``M`` is a mass matrix: no pivoting).
+    """
+    rhs = F - ordered_mv(C, v) - ordered_mv(K, q) - (0.0 if g is None else g)
+    return np.array(lu_solve_ordered(lu_factor_ordered(np.asarray(M, dtype=float).tolist()), rhs.tolist()))
 
 
 def newmark_step(state: NewmarkState, F_next: np.ndarray, M: np.ndarray, C: np.ndarray,
@@ -179,12 +267,12 @@ def newmark_step_newton(state: NewmarkState, F_next: np.ndarray, M: np.ndarray, 
         State at step ``n + 1`` and the number of Newton iterations.
     """
     hm, hc = coeffs.history(state)
-    rhs = F_next + M @ hm + C @ hc
+    rhs = F_next + ordered_mv(M, hm) + ordered_mv(C, hc)
     K_eff = coeffs.effective(M, C, K)
     q = state.q + coeffs.dt * state.v + 0.5 * coeffs.dt**2 * state.a
     for it in range(1, max_iter + 1):
         g, dg = internal_force(q)
-        dq = factor(K_eff + dg).solve(rhs - K_eff @ q - g)
+        dq = factor(K_eff + dg).solve(rhs - ordered_mv(K_eff, q) - g)
         q = q + dq
         if np.max(np.abs(dq)) <= tol:
             return coeffs.update(state, q), it

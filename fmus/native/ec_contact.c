@@ -30,9 +30,8 @@ static ec_status fail(char *message, const char *format, ...)
     return EC_ERROR;
 }
 
-/* Python's repr(float): the shortest digits that read back equal, in repr's layout
-   (exponent form when the decimal point is before -4 or after 16 digits, else ".0" style) */
-static void py_repr(double x, char *out, size_t size)
+/* repr layout: see ec_contact.h */
+void ec_repr(double x, char *out, size_t size)
 {
     char digits[40], *p;
     int precision, exponent, point, n_digits, i;
@@ -93,11 +92,11 @@ ec_status ec_effective_modulus(double E, double nu, double *E_star, char *messag
 {
     char text[32];
     if (E <= 0) {
-        py_repr(E, text, sizeof text);
+        ec_repr(E, text, sizeof text);
         return fail(message, "E must be > 0, got %s", text);
     }
     if (!(0.0 <= nu && nu < 1.0)) {
-        py_repr(nu, text, sizeof text);
+        ec_repr(nu, text, sizeof text);
         return fail(message, "nu must be in [0, 1), got %s", text);
     }
     *E_star = E / (1.0 - nu * nu);
@@ -112,7 +111,7 @@ ec_status ec_hertz_init(ec_hertz *law, double E_star, double length, double radi
     for (i = 0; i < 3; i++) {
         if (values[i] <= 0) {
             char text[32];
-            py_repr(values[i], text, sizeof text);
+            ec_repr(values[i], text, sizeof text);
             return fail(message, "HertzLineContact.%s must be > 0, got %s", names[i], text);
         }
     }
@@ -162,7 +161,7 @@ static ec_status log_term(const ec_hertz *law, size_t n, const double *F, double
     for (i = 0; i < n; i++) {
         if (F[i] <= 0) {
             char text[32];
-            py_repr(array_min(n, F), text, sizeof text);
+            ec_repr(array_min(n, F), text, sizeof text);
             return fail(message, "%s: contact force F must be > 0 (F <= 0 is loss of contact), got min %s", what,
                         text);
         }
