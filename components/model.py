@@ -239,9 +239,13 @@ class ElevatorModel:
 
     @cached_property
     def _AtA(self) -> np.ndarray:
-        # Symmetrized so that K and C are symmetric to the last bit (BLAS need not be).
-        S = self.A.T @ self.A
-        return 0.5 * (S + S.T)
+        # Summed over the rollers in order, one rounding per product and addition (not BLAS, whose
+        # order is its own): symmetric to the last bit, and the native port (fmus/native/ec_matrices.c)
+        # builds the same bits
+        S = np.zeros((N_DOF, N_DOF))
+        for row in self.A:
+            S += np.outer(row, row)
+        return S
 
     @cached_property
     def M(self) -> np.ndarray:

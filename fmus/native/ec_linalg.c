@@ -1,0 +1,142 @@
+/* Small dense linear algebra (ec_linalg.h): the solves and products of the dynamics. */
+#include "ec_linalg.h"
+
+#include <math.h>
+
+void ec_matvec(size_t m, size_t n, const double *A, const double *x, double *y)
+{
+    for (size_t i = 0; i < m; i++) {
+        const double *row = A + i * n;
+        double s = 0.0;
+        for (size_t j = 0; j < n; j++)
+            s += row[j] * x[j];
+        y[i] = s;
+    }
+}
+
+void ec_matmul(size_t m, size_t n, size_t p, const double *A, const double *B, double *C)
+{
+    for (size_t i = 0; i < m; i++)
+        for (size_t j = 0; j < p; j++) {
+            double s = 0.0;
+            for (size_t k = 0; k < n; k++)
+                s += A[i * n + k] * B[k * p + j];
+            C[i * p + j] = s;
+        }
+}
+
+double ec_dot(size_t n, const double *x, const double *y)
+{
+    double s = 0.0;
+    for (size_t j = 0; j < n; j++)
+        s += x[j] * y[j];
+    return s;
+}
+
+int ec_lu_factor(size_t n, double *A, size_t *piv)
+{
+    int info = 0;
+    for (size_t k = 0; k < n; k++) {
+        /* the pivot: the largest |A_ik| at or below the diagonal (the first of equals, as idamax) */
+        size_t p = k;
+        double big = fabs(A[k * n + k]);
+        for (size_t i = k + 1; i < n; i++)
+            if (fabs(A[i * n + k]) > big) {
+                big = fabs(A[i * n + k]);
+                p = i;
+            }
+        piv[k] = p;
+        if (A[p * n + k] == 0.0) {
+            if (info == 0)
+                info = (int)k + 1;
+            continue;
+        }
+        if (p != k)
+            for (size_t j = 0; j < n; j++) {
+                double t = A[k * n + j];
+                A[k * n + j] = A[p * n + j];
+                A[p * n + j] = t;
+            }
+        double inv = 1.0 / A[k * n + k];
+        for (size_t i = k + 1; i < n; i++) {
+            double l = A[i * n + k] * inv;
+            A[i * n + k] = l;
+            for (size_t j = k + 1; j < n; j++)
+                A[i * n + j] -= l * A[k * n + j];
+        }
+    }
+    return info;
+}
+
+void ec_lu_solve(size_t n, const double *LU, const size_t *piv, double *B, size_t nrhs)
+{
+    for (size_t k = 0; k < n; k++)
+        if (piv[k] != k)
+            for (size_t c = 0; c < nrhs; c++) {
+                double t = B[k * nrhs + c];
+                B[k * nrhs + c] = B[piv[k] * nrhs + c];
+                B[piv[k] * nrhs + c] = t;
+            }
+    for (size_t c = 0; c < nrhs; c++) {
+        for (size_t i = 1; i < n; i++) {
+            double s = B[i * nrhs + c];
+            for (size_t k = 0; k < i; k++)
+                s -= LU[i * n + k] * B[k * nrhs + c];
+            B[i * nrhs + c] = s;
+        }
+        for (size_t i = n; i-- > 0;) {
+            double s = B[i * nrhs + c];
+            for (size_t k = i + 1; k < n; k++)
+                s -= LU[i * n + k] * B[k * nrhs + c];
+            B[i * nrhs + c] = s / LU[i * n + i];
+        }
+    }
+}
+
+int ec_solve(size_t n, double *A, double *B, size_t nrhs, size_t *piv)
+{
+    int info = ec_lu_factor(n, A, piv);
+    if (info == 0)
+        ec_lu_solve(n, A, piv, B, nrhs);
+    return info;
+}
+
+int ec_inverse(size_t n, double *A, double *Ainv, size_t *piv)
+{
+    for (size_t i = 0; i < n; i++)
+        for (size_t j = 0; j < n; j++)
+            Ainv[i * n + j] = i == j ? 1.0 : 0.0;
+    return ec_solve(n, A, Ainv, n, piv);
+}
+
+int ec_cholesky_solve(size_t n, double *A, double *b)
+{
+    for (size_t j = 0; j < n; j++) {
+        double d = A[j * n + j];
+        for (size_t k = 0; k < j; k++)
+            d -= A[j * n + k] * A[j * n + k];
+        if (!(d > 0.0))
+            return (int)j + 1;
+        d = sqrt(d);
+        A[j * n + j] = d;
+        for (size_t i = j + 1; i < n; i++) {
+            double s = A[i * n + j];
+            for (size_t k = 0; k < j; k++)
+                s -= A[i * n + k] * A[j * n + k];
+            A[i * n + j] = s / d;
+        }
+    }
+    for (size_t i = 0; i < n; i++) {
+        double s = b[i];
+        for (size_t k = 0; k < i; k++)
+            s -= A[i * n + k] * b[k];
+        b[i] = s / A[i * n + i];
+    }
+    for (size_t i = n; i-- > 0;) {
+        double s = b[i];
+        for (size_t k = i + 1; k < n; k++)
+            s -= A[k * n + i] * b[k];
+        b[i] = s / A[i * n + i];
+    }
+    return 0;
+}
