@@ -107,17 +107,24 @@ class NewmarkTransition:
         M, C = model.M, model.C
         b, g, dt = coeffs.beta, coeffs.gamma, coeffs.dt
         a0, a1 = coeffs.a0, coeffs.a1
-        K_eff = coeffs.effective(M, C, model.K(self.k_ref))
+        K = model.K(self.k_ref)
+        K_eff = coeffs.effective(M, C, K)
         B_aero, B_e, self.gain = load_maps(model, self.k_ref)
         self.B_aero = B_aero
         # rhs = W @ [q, v, a, aero, e]: the history terms of NewmarkCoefficients.history
         W = np.hstack([a0 * M + a1 * C, M / (b * dt) + (g / b - 1.0) * C,
                        (0.5 / b - 1.0) * M + dt * (0.5 * g / b - 1.0) * C, B_aero, B_e])
-        rhs_maps = np.hstack([W, np.eye(N_DOF)[:, N_CAR:]])  # last 12 columns: extra roller force
+        # The accelerations of NewmarkCoefficients.update, a0 (Tq - I_q) - I_v / (b dt) - (0.5/b - 1) I_a,
+        # with the identities taken into the solve (K_eff^-1 (a0 W - K_eff [I_q, I_v / (b dt), (0.5/b - 1) I_a])):
+        # no cancellation of a0 Tq against a0 I_q (which cost ~1e-11 of an acceleration's peak and made
+        # the rows depend on the solver's last bits)
+        Wa = np.hstack([-a0 * K, -a0 * C - K / (b * dt), (g - 1.0) / (b * dt) * C - (0.5 / b - 1.0) * K,
+                        a0 * B_aero, a0 * B_e])
+        rhs_maps = np.hstack([W, np.eye(N_DOF)[:, N_CAR:], Wa])  # then 12 columns: extra roller force
         sol = np.linalg.solve(K_eff, rhs_maps)
-        Tq, Yq = sol[:, :N_STATE + N_INPUT], sol[:, N_STATE + N_INPUT:]
-        sel = np.eye(N_STATE, N_STATE + N_INPUT)
-        Ta = a0 * (Tq - sel[_Q]) - sel[_V] / (b * dt) - (0.5 / b - 1.0) * sel[_A]
+        n_xu = N_STATE + N_INPUT
+        Tq, Yq, Ta = sol[:, :n_xu], sol[:, n_xu:n_xu + N_ROLLER], sol[:, n_xu + N_ROLLER:]
+        sel = np.eye(N_STATE, n_xu)
         Tv = sel[_V] + dt * (1.0 - g) * sel[_A] + dt * g * Ta
         self.T0 = np.ascontiguousarray(np.vstack([Tq, Tv, Ta]))
         self.Y = np.ascontiguousarray(np.vstack([Yq, dt * g * a0 * Yq, a0 * Yq]))
