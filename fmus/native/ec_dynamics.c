@@ -84,18 +84,24 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
     default: break;
     }
     ec_matrices_init(&dyn->model, params, variant);
-    if (ec_hertz_from_material(params->E_r, params->nu_r, params->l_g, params->R_g, &dyn->law) != 0)
-        return fail(message, size, EC_DYN_BAD_PARAMETER, "contact law parameters out of range");
-    dyn->F_pre = params->F_pre;
-    dyn->delta0 = ec_hertz_deflection(&dyn->law, params->F_pre);
-    dyn->k_pre = ec_hertz_secant_stiffness(&dyn->law, params->F_pre);
+    char why[EC_MESSAGE_MAX];
+    if (ec_contact_set_init(&dyn->contacts, params->E_r, params->nu_r, params->l_g, params->R_g, params->F_pre,
+                            dyn->model.facing, why) != EC_OK)
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "%s", why);
+    dyn->law = dyn->contacts.law;
+    dyn->F_pre = dyn->contacts.F_pre;
+    dyn->delta0 = dyn->contacts.delta0;
+    dyn->k_pre = dyn->contacts.k_pre;
     double k_ref[NR];
     for (int i = 0; i < NR; i++)
         k_ref[i] = dyn->k_pre;
     if (ec_transition_init(&dyn->tr, &dyn->model, &dyn->coeffs, k_ref) != 0)
         return fail(message, size, EC_DYN_BAD_PARAMETER, "the effective stiffness matrix is singular");
-    if (ec_statics_init(&dyn->st, &dyn->model, &dyn->law, dyn->F_pre) != 0)
-        return fail(message, size, EC_DYN_BAD_PARAMETER, "CondensedStatics needs a diagonal roller block of K_s");
+    switch (ec_statics_init(&dyn->st, &dyn->model, &dyn->law, dyn->F_pre)) {
+    case 0: break;
+    case -1: return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: CondensedStatics needs a diagonal roller block of K_s");
+    default: return fail(message, size, EC_DYN_BAD_PARAMETER, "the quasi-static equilibrium's linearization is singular");
+    }
     linear_constants(dyn);
     ec_tracker_init(&dyn->tracker, &dyn->st, dyn->sigma_n, dyn->sigma_d,
                     pow(dyn->cc_one_sweep, 0.5) / EC_TRACKER_ACCEPT);

@@ -50,7 +50,8 @@ typedef struct {
     ec_stiffness_mode mode;
     ec_newmark coeffs;
     ec_matrices model;
-    ec_hertz_line_contact law;
+    ec_contact_set contacts;
+    ec_hertz law;
     double F_pre, delta0, k_pre;
     ec_transition tr;
     ec_statics st;

@@ -12,7 +12,7 @@
 
 static const double SMALL_CORRECTION = 1e-4;
 
-int ec_statics_init(ec_statics *st, const ec_matrices *model, const ec_hertz_line_contact *law, double F_pre)
+int ec_statics_init(ec_statics *st, const ec_matrices *model, const ec_hertz *law, double F_pre)
 {
     const double *K = model->K_s;
     double T[NR * NC], J0[NC * NC], w1[NR];
@@ -44,8 +44,10 @@ int ec_statics_init(ec_statics *st, const ec_matrices *model, const ec_hertz_lin
     st->inv_A = 1.0 / ec_hertz_A(law);
     st->force_limit = ec_hertz_force_limit(law);
     st->log_c = log(st->force_limit);
-    st->delta0 = ec_hertz_deflection(law, F_pre);
-    double k_t = ec_hertz_tangent_stiffness(law, F_pre);
+    double k_t;
+    if (ec_hertz_deflection(law, 1, &F_pre, &st->delta0, NULL) != EC_OK
+        || ec_hertz_tangent_stiffness(law, 1, &F_pre, &k_t, NULL) != EC_OK)
+        return -2;
     for (int i = 0; i < NR; i++)
         w1[i] = 1.0 / k_t + st->K_rr_inv[i];
     for (int i = 0; i < NC; i++)

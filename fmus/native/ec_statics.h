@@ -31,7 +31,7 @@ typedef struct {
 
 /* CondensedStatics(model, law, F_pre): 0, -1 if the roller block of K_s is not diagonal,
    EC_STATICS_SINGULAR if the linearized Jacobian is */
-int ec_statics_init(ec_statics *st, const ec_matrices *model, const ec_hertz_line_contact *law, double F_pre);
+int ec_statics_init(ec_statics *st, const ec_matrices *model, const ec_hertz *law, double F_pre);
 /* initial_guess(aero): q (5), f (12) */
 void ec_statics_initial_guess(const ec_statics *st, const double *aero, double *q, double *f);
 /* newton_step(aero, q, f) in place; *size = max |force correction or residual| */
