@@ -4,6 +4,7 @@
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "ec_linalg.h"
@@ -69,25 +70,35 @@ static void linear_constants(ec_dynamics *dyn)
 ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double dt, int stiffness_mode, double beta,
                              double gamma, ec_variant variant, char *message, size_t size)
 {
+    char why[EC_MESSAGE_MAX], text[40];
     memset(dyn, 0, sizeof *dyn);
-    if (stiffness_mode < 0 || stiffness_mode > 2)
-        return fail(message, size, EC_DYN_BAD_PARAMETER,
-                    "stiffness_mode must be one of ('fixed', 'quasi_static', 'nonlinear') or 0..2, got %d",
-                    stiffness_mode);
-    if (stiffness_mode == EC_MODE_NONLINEAR)
-        return fail(message, size, EC_DYN_BAD_PARAMETER, "stiffness_mode 2 (nonlinear) is not in this build yet");
-    dyn->mode = (ec_stiffness_mode)stiffness_mode;
-    switch (ec_newmark_init(&dyn->coeffs, dt, beta, gamma)) {
-    case -1: return fail(message, size, EC_DYN_BAD_PARAMETER, "dt must be > 0, got %.17g", dt);
-    case -2: return fail(message, size, EC_DYN_BAD_PARAMETER, "beta must be > 0 (implicit Newmark), got %.17g", beta);
-    case -3: return fail(message, size, EC_DYN_BAD_PARAMETER, "gamma must be >= 0, got %.17g", gamma);
-    default: break;
-    }
+    /* ElevatorDynamics.__init__'s order: the model, the contacts, the mode, the coefficients */
     ec_matrices_init(&dyn->model, params, variant);
-    char why[EC_MESSAGE_MAX];
     if (ec_contact_set_init(&dyn->contacts, params->E_r, params->nu_r, params->l_g, params->R_g, params->F_pre,
                             dyn->model.facing, why) != EC_OK)
-        return fail(message, size, EC_DYN_BAD_PARAMETER, "%s", why);
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: %s", why);
+    if (stiffness_mode < 0 || stiffness_mode > 2)
+        return fail(message, size, EC_DYN_BAD_PARAMETER,
+                    "ValueError: stiffness_mode must be one of ('fixed', 'quasi_static', 'nonlinear') or 0..2, got %d",
+                    stiffness_mode);
+    if (stiffness_mode == EC_MODE_NONLINEAR)
+        return fail(message, size, EC_DYN_BAD_PARAMETER,
+                    "StepError: stiffness_mode 2 (nonlinear) is not in this build of the native FMU yet");
+    dyn->mode = (ec_stiffness_mode)stiffness_mode;
+    switch (ec_newmark_init(&dyn->coeffs, dt, beta, gamma)) {
+    case -1:
+        ec_repr_float(dt, text, sizeof text);
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: dt must be > 0, got %s", text);
+    case -2:
+        ec_repr_float(beta, text, sizeof text);
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: beta must be > 0 (implicit Newmark), got %s",
+                    text);
+    case -3:
+        ec_repr_float(gamma, text, sizeof text);
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: gamma must be >= 0, got %s", text);
+    default:
+        break;
+    }
     dyn->law = dyn->contacts.law;
     dyn->F_pre = dyn->contacts.F_pre;
     dyn->delta0 = dyn->contacts.delta0;
@@ -96,16 +107,59 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
     for (int i = 0; i < NR; i++)
         k_ref[i] = dyn->k_pre;
     if (ec_transition_init(&dyn->tr, &dyn->model, &dyn->coeffs, k_ref) != 0)
-        return fail(message, size, EC_DYN_BAD_PARAMETER, "the effective stiffness matrix is singular");
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "LinAlgError: Singular matrix");
     switch (ec_statics_init(&dyn->st, &dyn->model, &dyn->law, dyn->F_pre)) {
-    case 0: break;
-    case -1: return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: CondensedStatics needs a diagonal roller block of K_s");
-    default: return fail(message, size, EC_DYN_BAD_PARAMETER, "the quasi-static equilibrium's linearization is singular");
+    case 0:
+        break;
+    case -1:
+        return fail(message, size, EC_DYN_BAD_PARAMETER,
+                    "ValueError: CondensedStatics needs a diagonal roller block of K_s");
+    default:
+        return fail(message, size, EC_DYN_BAD_PARAMETER, "LinAlgError: Singular matrix");
     }
     linear_constants(dyn);
     ec_tracker_init(&dyn->tracker, &dyn->st, dyn->sigma_n, dyn->sigma_d,
                     pow(dyn->cc_one_sweep, 0.5) / EC_TRACKER_ACCEPT);
     return EC_DYN_OK;
+}
+
+/* Python's repr() of a float: the shortest %.Ng that reads back, in repr's notation */
+void ec_repr_float(double x, char *out, size_t size)
+{
+    char g[40], mant[40];
+    if (x != x) {
+        snprintf(out, size, "nan");
+        return;
+    }
+    if (x == HUGE_VAL || x == -HUGE_VAL) {
+        snprintf(out, size, x > 0 ? "inf" : "-inf");
+        return;
+    }
+    int p = 1;
+    for (; p < 17; p++) {
+        snprintf(g, sizeof g, "%.*e", p - 1, x);
+        if (strtod(g, NULL) == x)
+            break;
+    }
+    snprintf(g, sizeof g, "%.*e", p - 1, x); /* [-]d.ddde[+-]XX */
+    char *e = strchr(g, 'e');
+    int exponent = atoi(e + 1), n = 0, negative = g[0] == '-';
+    for (const char *c = g + negative; c < e; c++)
+        if (*c != '.')
+            mant[n++] = *c;
+    while (n > 1 && mant[n - 1] == '0')
+        n--;
+    mant[n] = '\0';
+    const char *sign = negative ? "-" : "";
+    if (exponent < -4 || exponent >= 16)
+        snprintf(out, size, "%s%c%s%s%se%c%02d", sign, mant[0], n > 1 ? "." : "", mant + 1, "",
+                 exponent < 0 ? '-' : '+', exponent < 0 ? -exponent : exponent);
+    else if (exponent < 0)
+        snprintf(out, size, "%s0.%.*s%s", sign, -exponent - 1, "0000", mant);
+    else if (n <= exponent + 1)
+        snprintf(out, size, "%s%s%.*s.0", sign, mant, exponent + 1 - n, "0000000000000000");
+    else
+        snprintf(out, size, "%s%.*s.%s", sign, exponent + 1, mant, mant + exponent + 1);
 }
 
 /* X = X0 + Y y (X_map @ [y, d, X0]), row i */

@@ -71,7 +71,8 @@ typedef enum {
     EC_DYN_FAILED = 2         /* a step or initialization failed: see the message */
 } ec_dyn_code;
 
-/* ElevatorDynamics(params, dt, stiffness_mode, beta, gamma, variant); message[size] says why on failure */
+/* ElevatorDynamics(params, dt, stiffness_mode, beta, gamma, variant); message[size] says why on failure,
+   as the Python exception's "<Type>: <text>" */
 ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double dt, int stiffness_mode, double beta,
                              double gamma, ec_variant variant, char *message, size_t size);
 /* initialize(loads, e): at rest with consistent acceleration */
@@ -81,6 +82,8 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
 ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message, size_t size);
 /* outputs(): EC_N_OUTPUTS in OUTPUT_NAMES order */
 void ec_dynamics_outputs(const ec_dynamics *dyn, double *out);
+/* Python's repr() of a float into out[size] (the messages quote values as the Python's do) */
+void ec_repr_float(double x, char *out, size_t size);
 /* sizeof(ec_dynamics), for hosts that allocate it opaquely (the ctypes tests) */
 size_t ec_dynamics_size(void);
 /* k_c (12) */
