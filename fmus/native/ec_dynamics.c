@@ -29,7 +29,6 @@ static void linear_constants(ec_dynamics *dyn)
 {
     const ec_transition *tr = &dyn->tr;
     double A = ec_hertz_A(&dyn->law), L = dyn->st.log_c + 1.0;
-    double map[(NS + NR) * EC_N_XU];
     dyn->A = A;
     dyn->rho_max2 = 0.0;
     for (int i = 0; i < NR; i++) {
@@ -44,26 +43,34 @@ static void linear_constants(ec_dynamics *dyn)
         dyn->sigma_d[i] = exp(b_d / a_d);
         dyn->L_k[i] = L + log(dyn->sigma_n[i]);
     }
-    /* map = [rho T0d_d; T0]: [d, X0] of the next step from [X, u] */
-    for (int i = 0; i < NR; i++)
-        for (int j = 0; j < EC_N_XU; j++)
-            map[i * EC_N_XU + j] = dyn->rho[i] * tr->T0d[(NS + i) * EC_N_XU + j];
-    memcpy(map + NR * EC_N_XU, tr->T0, sizeof tr->T0);
-    /* map_y = [map[:, :51] @ Y, (0), map], stored by columns */
+    /* map_y = [T0 @ [Y; 0], T0] on [y, X0, u] (the Python's map_y without its d rows and zero
+       block), its q and a rows stored by columns */
     memset(dyn->map_t, 0, sizeof dyn->map_t);
-    for (int i = 0; i < NS + NR; i++) {
+    for (int r = 0; r < 2 * NQ; r++) {
+        const double *row = tr->T0 + (r < NQ ? r : NQ + r) * EC_N_XU;
         for (int j = 0; j < NR; j++) {
             double s = 0.0;
             for (int k = 0; k < NS; k++)
-                s += map[i * EC_N_XU + k] * tr->Y[k * NR + j];
-            dyn->map_t[j * EC_MAP_ROWS + i] = s;
+                s += row[k] * tr->Y[k * NR + j];
+            dyn->map_t[j * EC_MAP_ROWS + r] = s;
         }
         for (int j = 0; j < EC_N_XU; j++)
-            dyn->map_t[(NR + j) * EC_MAP_ROWS + i] = map[i * EC_N_XU + j];
+            dyn->map_t[(NR + j) * EC_MAP_ROWS + r] = row[j];
+    }
+    /* the rows of Y for v and a, and for the outputs (a_car, q), by columns */
+    memset(dyn->Y_va_t, 0, sizeof dyn->Y_va_t);
+    memset(dyn->Y_out_t, 0, sizeof dyn->Y_out_t);
+    for (int j = 0; j < NR; j++) {
+        for (int r = 0; r < 2 * NQ; r++)
+            dyn->Y_va_t[j * EC_MAP_ROWS + r] = tr->Y[(NQ + r) * NR + j];
+        for (int r = 0; r < NC; r++)
+            dyn->Y_out_t[j * EC_OUT_ROWS + r] = tr->Y[(2 * NQ + r) * NR + j];
+        for (int r = 0; r < NQ; r++)
+            dyn->Y_out_t[j * EC_OUT_ROWS + NC + r] = tr->Y[r * NR + j];
     }
     for (int i = 0; i < NR; i++)
         for (int j = 0; j < NR; j++)
-            dyn->Gm[i * NR + j] = -dyn->rho[i] * tr->H_off[i * NR + j];
+            dyn->Gm_t[j * NR + i] = -dyn->rho[i] * tr->H_off[i * NR + j];
     dyn->cc_one_sweep = ec_transition_norm2_for_sweeps(tr, 1) / dyn->rho_max2;
 }
 
@@ -332,23 +339,32 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
     return EC_DYN_OK;
 }
 
-/* [d, X0] = map_y @ [y, X0, u] in column order (each row summed over its columns in ascending order) */
+/* the step's [d, X0] from [y, X0, u] (y = 0 without a pending correction) */
 static void step_product(ec_dynamics *dyn, int with_y)
 {
     ec_dynamics_state *s = &dyn->s;
-    double acc[EC_MAP_ROWS] = {0}, col[EC_MAP_COLS];
-    int j0 = with_y ? 0 : NR;
+    const ec_newmark *nm = &dyn->coeffs;
+    double qa[EC_MAP_ROWS], col[EC_MAP_COLS], va[EC_MAP_ROWS];
     memcpy(col, s->y, sizeof s->y);
     memcpy(col + NR, s->X0, sizeof s->X0);
     memcpy(col + NR + NS, s->u, sizeof s->u);
-    for (int j = j0; j < EC_MAP_COLS; j++) {
-        const double *a = dyn->map_t + j * EC_MAP_ROWS;
-        double x = col[j];
-        for (int i = 0; i < EC_MAP_ROWS; i++)
-            acc[i] += a[i] * x;
+    if (with_y) { /* the last step's v and a: X = X0 + Y y */
+        ec_matvec_columns(EC_MAP_ROWS, NR, dyn->Y_va_t, s->y, 0, va);
+        for (int i = 0; i < 2 * NQ; i++)
+            va[i] += s->X0[NQ + i];
+    } else {
+        memcpy(va, s->X0 + NQ, 2 * NQ * sizeof *va);
     }
-    memcpy(s->d, acc, sizeof s->d);
-    memcpy(s->X0, acc + NR, sizeof s->X0);
+    ec_matvec_columns(EC_MAP_ROWS, EC_MAP_COLS, dyn->map_t, col, with_y ? 0 : NR, qa);
+    double cv = nm->dt * (1.0 - nm->gamma), ca = nm->dt * nm->gamma;
+    for (int i = 0; i < NQ; i++) {
+        s->X0[i] = qa[i];
+        s->X0[NQ + i] = va[i] + cv * va[NQ + i] + ca * qa[NQ + i];
+        s->X0[2 * NQ + i] = qa[NQ + i];
+    }
+    const double *e = s->u + EC_N_AERO;
+    for (int i = 0; i < NR; i++)
+        s->d[i] = dyn->rho[i] * (dyn->tr.gain[i] * e[i] - qa[NC + i]);
 }
 
 ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message, size_t size)
@@ -367,13 +383,10 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
         step_product(dyn, 1);
         for (int i = 0; i < NR; i++)
             s->y[i] = s->c[i] * s->d[i];
-        for (int k = 0; k < s->sweeps; k++) {
-            for (int i = 0; i < NR; i++) {
-                double acc = 0.0;
-                for (int j = 0; j < NR; j++)
-                    acc += dyn->Gm[i * NR + j] * s->y[j];
-                hy[i] = acc + s->d[i];
-            }
+        for (int k = 0; k < s->sweeps; k++) { /* y <- c (d - rho H_off y) */
+            ec_matvec_columns(NR, NR, dyn->Gm_t, s->y, 0, hy);
+            for (int i = 0; i < NR; i++)
+                hy[i] += s->d[i];
             for (int i = 0; i < NR; i++)
                 s->y[i] = s->c[i] * hy[i];
         }
@@ -385,16 +398,22 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
 void ec_dynamics_outputs(const ec_dynamics *dyn, double *out)
 {
     const ec_dynamics_state *s = &dyn->s;
-    double k[NR], se[NR];
-    for (int i = 0; i < NC; i++) {
-        out[i] = s->has_c ? state_entry(dyn, 2 * NQ + i) : s->X0[2 * NQ + i];
-        out[NC + i] = s->has_c ? state_entry(dyn, i) : s->X0[i];
+    double k[NR], se[NR], X[EC_OUT_ROWS]; /* [a_car (5), q (17)] of X = X0 + Y y */
+    if (s->has_c) {
+        ec_matvec_columns(EC_OUT_ROWS, NR, dyn->Y_out_t, s->y, 0, X);
+        for (int i = 0; i < NC; i++)
+            X[i] += s->X0[2 * NQ + i];
+        for (int i = 0; i < NQ; i++)
+            X[NC + i] += s->X0[i];
+    } else {
+        memcpy(X, s->X0 + 2 * NQ, NC * sizeof *X);
+        memcpy(X + NC, s->X0, NQ * sizeof *X);
     }
+    memcpy(out, X, 2 * NC * sizeof *out);
     ec_dynamics_k_c(dyn, k);
     ec_matrices_signed(&dyn->model, s->u + EC_N_AERO, se);
     for (int i = 0; i < NR; i++) {
-        double q_r = s->has_c ? state_entry(dyn, NC + i) : s->X0[NC + i];
-        out[2 * NC + i] = dyn->F_pre + k[i] * (dyn->model.facing[i] * (q_r - se[i]));
+        out[2 * NC + i] = dyn->F_pre + k[i] * (dyn->model.facing[i] * (X[2 * NC + i] - se[i]));
         out[2 * NC + NR + i] = k[i];
     }
 }

@@ -22,9 +22,13 @@
 
 typedef enum { EC_MODE_FIXED = 0, EC_MODE_QUASI_STATIC = 1, EC_MODE_NONLINEAR = 2 } ec_stiffness_mode;
 
-/* rows of the step's product: [d (12), X0 (51)] padded to a multiple of 4 */
-#define EC_MAP_ROWS 64
+/* rows of the step's product: the displacements and accelerations of T0 (17 + 17), padded to
+   a multiple of its blocks; the velocities follow from Newmark's update (no cancellation there),
+   the correction's driver d from the displacements (as T0d's rows: rho (gain e - q_r0)) */
+#define EC_MAP_ROWS 36
 /* its columns: [y (12), X0 (51), u (17)] (the Python's zero block for d left out) */
+/* rows of the outputs' part of the state: [a_car (5), q (17)], padded */
+#define EC_OUT_ROWS 24
 #define EC_MAP_COLS (EC_N_ROLLER + EC_N_XU)
 
 /* everything a step changes (an FMU state saves it whole) */
@@ -59,8 +63,10 @@ typedef struct {
     /* _LinearConstants */
     double rho[EC_N_ROLLER], rho_max2, sigma_n[EC_N_ROLLER], sigma_d[EC_N_ROLLER], A, L_k[EC_N_ROLLER];
     double cc_one_sweep;
-    double map_t[EC_MAP_COLS * EC_MAP_ROWS]; /* map_y transposed: column j at map_t[j * EC_MAP_ROWS] */
-    double Gm[EC_N_ROLLER * EC_N_ROLLER];    /* -rho H_off */
+    double map_t[EC_MAP_COLS * EC_MAP_ROWS]; /* map_y's q and a rows by columns: column j at map_t[j * EC_MAP_ROWS] */
+    double Y_va_t[EC_N_ROLLER * EC_MAP_ROWS]; /* Y's v and a rows by columns */
+    double Y_out_t[EC_N_ROLLER * EC_OUT_ROWS]; /* Y's a_car and q rows by columns */
+    double Gm_t[EC_N_ROLLER * EC_N_ROLLER];  /* -rho H_off by columns */
     ec_dynamics_state s;
 } ec_dynamics;
 

@@ -14,6 +14,35 @@ void ec_matvec(size_t m, size_t n, const double *A, const double *x, double *y)
     }
 }
 
+void ec_matvec_columns(size_t m, size_t n, const double *restrict At, const double *restrict x, size_t j0,
+                       double *restrict y)
+{
+    for (size_t b = 0; b + EC_COLUMN_BLOCK <= m; b += EC_COLUMN_BLOCK) {
+        /* twelve named sums: compilers keep them in registers (an array they spill) */
+        double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0, a4 = 0.0, a5 = 0.0;
+        double a6 = 0.0, a7 = 0.0, a8 = 0.0, a9 = 0.0, a10 = 0.0, a11 = 0.0;
+        for (size_t j = j0; j < n; j++) {
+            const double *a = At + j * m + b;
+            double v = x[j];
+            a0 += a[0] * v;
+            a1 += a[1] * v;
+            a2 += a[2] * v;
+            a3 += a[3] * v;
+            a4 += a[4] * v;
+            a5 += a[5] * v;
+            a6 += a[6] * v;
+            a7 += a[7] * v;
+            a8 += a[8] * v;
+            a9 += a[9] * v;
+            a10 += a[10] * v;
+            a11 += a[11] * v;
+        }
+        double *o = y + b;
+        o[0] = a0, o[1] = a1, o[2] = a2, o[3] = a3, o[4] = a4, o[5] = a5;
+        o[6] = a6, o[7] = a7, o[8] = a8, o[9] = a9, o[10] = a10, o[11] = a11;
+    }
+}
+
 void ec_matmul(size_t m, size_t n, size_t p, const double *A, const double *B, double *C)
 {
     for (size_t i = 0; i < m; i++)

@@ -14,6 +14,12 @@
 
 /* y[m] = A[m x n] x[n], each y_i = sum_j A_ij x_j with j ascending (y must not alias x) */
 void ec_matvec(size_t m, size_t n, const double *A, const double *x, double *y);
+/* the same sums for a matrix stored by columns, At[j * m + i] = A_ij, columns j0 .. n - 1:
+   y_i = sum_{j >= j0} A_ij x_j with j ascending, twelve rows at a time (m a multiple of 12):
+   the bits of ec_matvec, at the speed of independent sums */
+#define EC_COLUMN_BLOCK 12
+void ec_matvec_columns(size_t m, size_t n, const double *restrict At, const double *restrict x, size_t j0,
+                       double *restrict y);
 /* C[m x p] = A[m x n] B[n x p], each C_ij = sum_k A_ik B_kj with k ascending (no aliasing) */
 void ec_matmul(size_t m, size_t n, size_t p, const double *A, const double *B, double *C);
 /* sum_j x_j y_j, j ascending */

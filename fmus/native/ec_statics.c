@@ -201,19 +201,20 @@ static ec_statics_code refresh(ec_tracker *tr, const double *f)
         J[(NC + r) * NQ + NC + r] -= st->inv_A * (1.0 + log(f[r]));
     if (ec_inverse(NQ, J, Jinv, piv) != 0)
         return EC_STATICS_SINGULAR;
-    double *P = tr->s.P;
+    double *Pt = tr->s.Pt; /* column c of [aero, 1, f ln f, f] at Pt[c * 12] */
+    const int aero = 0, one = EC_N_AERO, flnf = EC_N_AERO + 1, fcol = EC_N_AERO + 1 + NR;
     for (int r = 0; r < NR; r++) {
         const double *Ji = Jinv + (NC + r) * NQ;
         for (int j = 0; j < NR; j++) { /* eye - Jinv @ lin, and Jinv @ N */
             double s = 0.0;
             for (int k = 0; k < NQ; k++)
                 s += Ji[k] * tr->lin[k * NQ + NC + j];
-            P[r * EC_N_CHORD + j] = (r == j ? 1.0 : 0.0) - s;
-            P[r * EC_N_CHORD + NR + j] = Ji[NC + j] * st->inv_A;
+            Pt[(fcol + j) * NR + r] = (r == j ? 1.0 : 0.0) - s;
+            Pt[(flnf + j) * NR + r] = Ji[NC + j] * st->inv_A;
         }
         for (int j = 0; j < EC_N_AERO; j++) /* -Jinv @ b_aero: b_aero picks the aero DOFs */
-            P[r * EC_N_CHORD + 2 * NR + j] = -Ji[ec_aero_dof[j]];
-        P[r * EC_N_CHORD + 2 * NR + EC_N_AERO] = -ec_dot(NQ, Ji, tr->b0);
+            Pt[(aero + j) * NR + r] = -Ji[ec_aero_dof[j]];
+        Pt[one * NR + r] = -ec_dot(NQ, Ji, tr->b0);
     }
     return EC_STATICS_OK;
 }
@@ -264,28 +265,22 @@ ec_statics_code ec_tracker_reset(ec_tracker *tr, const double *f)
     return code != EC_STATICS_OK ? code : finish(tr);
 }
 
-/* new = P @ [f_guess, g, aero, 1] (the chord iterate), summed as the buffer's columns: aero, 1, g, f_guess */
-static void chord(const double *P, const double *f, const double *g, const double *aero, double *out)
+/* new = P @ [f, g, aero, 1] (the chord iterate), summed as the buffer's columns: aero, 1, g, f */
+static void chord(const double *Pt, const double *f, const double *g, const double *aero, double *out)
 {
-    for (int r = 0; r < NR; r++) {
-        const double *p = P + r * EC_N_CHORD;
-        double s = 0.0;
-        for (int j = 0; j < EC_N_AERO; j++)
-            s += p[2 * NR + j] * aero[j];
-        s += p[2 * NR + EC_N_AERO];
-        for (int j = 0; j < NR; j++)
-            s += p[NR + j] * g[j];
-        for (int j = 0; j < NR; j++)
-            s += p[j] * f[j];
-        out[r] = s;
-    }
+    double x[EC_N_CHORD];
+    memcpy(x, aero, EC_N_AERO * sizeof *x);
+    x[EC_N_AERO] = 1.0;
+    memcpy(x + EC_N_AERO + 1, g, NR * sizeof *x);
+    memcpy(x + EC_N_AERO + 1 + NR, f, NR * sizeof *x);
+    ec_matvec_columns(NR, EC_N_CHORD, Pt, x, 0, out);
 }
 
 ec_statics_code ec_tracker_advance(ec_tracker *tr, const double *aero)
 {
     ec_tracker_state *s = &tr->s;
     double fn[NR];
-    chord(s->P, s->f_guess, s->g, aero, fn);
+    chord(s->Pt, s->f_guess, s->g, aero, fn);
     for (int r = 0; r < NR; r++) {
         double f3 = s->f2[r], f2 = s->f[r];
         double guess = 4.0 * fn[r] - 6.0 * f2 + 4.0 * f3 - s->f3[r];
@@ -331,7 +326,7 @@ static ec_statics_code iterate(ec_tracker *tr, const double *aero, int max_iter)
             return EC_STATICS_CONTACT_LOST;
         for (int r = 0; r < NR; r++)
             fl[r] = f[r] * log(f[r]);
-        chord(s->P, f, fl, aero, fn);
+        chord(s->Pt, f, fl, aero, fn);
         double dd = 0.0;
         for (int r = 0; r < NR; r++) {
             double d = fn[r] - f[r];

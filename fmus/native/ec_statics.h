@@ -48,7 +48,9 @@ typedef struct {
     double wd[EC_N_ROLLER];                        /* w (f - f_guess) */
     double spare[EC_N_ROLLER];                     /* the caller's (the dynamics: its factor c) */
     double log_f[(1 + EC_TRACKER_SCALES) * EC_N_ROLLER]; /* ln [f_guess, s_1 f, s_2 f] */
-    double P[EC_N_ROLLER * EC_N_CHORD];            /* chord map on [f, f ln f, aero, 1] */
+    /* the chord map on the Python's [f, f ln f, aero, 1], stored by columns in the order
+       [aero, 1, f ln f, f] (as the buffer's: the product sums in that order) */
+    double Pt[EC_N_CHORD * EC_N_ROLLER];
 } ec_tracker_state;
 
 typedef struct {
