@@ -63,7 +63,8 @@ typedef struct ec_model {
     const ec_variable *variables;     /* [n_variables], by value reference */
     size_t data_size;
     /* _initialize: build from the parameters, outputs at t_start (exitInitializationMode,
-       and in Initialization Mode when an output is read after a change) */
+       and in Initialization Mode when an output is read after a change). The core calls
+       release and zeroes inst->data before every call, so each starts from scratch. */
     ec_status (*initialize)(ec_instance *inst);
     /* _step: advance from t by h, outputs at the end (the core has checked the state
        machine, finite arguments and that h > 0) */
@@ -94,7 +95,11 @@ ec_status ec_step_index(ec_instance *inst, double t, double h, int64_t *n);
 /* AdapterSlave.on_grid */
 int ec_on_grid(const ec_instance *inst, double t, int64_t n, double h);
 
-/* for the hooks: write inst->message (printf-style, cut to EC_MESSAGE_MAX) and return status */
+/* for the hooks: write inst->message (printf-style, cut to EC_MESSAGE_MAX) and return status.
+   The message is what the Python FMU's exception reads as f"{type(exc).__name__}: {exc}",
+   e.g. ec_fail(inst, EC_ERROR, "StepError: profile='table' needs profile_file"): the core
+   prefixes it as AdapterSlave does ("<instance>: initialization failed: ...",
+   "<instance>: doStep(t=0.001, h=0.001) failed: ..."), so both FMUs log the same line. */
 ec_status ec_fail(ec_instance *inst, ec_status status, const char *format, ...);
 
 #endif
