@@ -567,6 +567,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def _export_args(p: argparse.ArgumentParser) -> None:
     _scenario_args(p)
     p.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
+    p.add_argument("--native", action="store_true",
+                   help="pack the native C builds of the builtin: FMUs (builtin:Name_native: no Python needed)")
 
 
 @command("export-ssp", "write the scenario as an SSP 1.0 archive with its FMUs", configure=_export_args)
@@ -576,10 +578,14 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
     if args.output.is_dir():
         raise CliError(f"-o {args.output}: is a folder; give the .ssp file to write")
+    from elevator_cosim.resolver import builtin_fmu, native_builtin
+
     with open_system(Path(args.scenario), args.set or [], _limits(args)) as system:
         scenario = system.scenario
         for comp in scenario.components:  # FMUs as resolved here (builtin: ones already built)
-            comp.fmu = str(system.component(comp.name).path)
+            native = native_builtin(comp.fmu) if getattr(args, "native", False) else comp.fmu
+            comp.fmu = str(builtin_fmu(native.split(":", 1)[1]) if native != comp.fmu
+                           else system.component(comp.name).path)
         path = export_ssp(scenario, args.output)
     print(f"wrote {path}")
     return EXIT_OK
@@ -659,21 +665,28 @@ def _build_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: where builtin: FMUs are read)")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
                    help="FMI 2.0 (default) or FMI 3.0 co-simulation FMUs, from the same models")
+    p.add_argument("--native", action="store_true",
+                   help="the native C builds (<Name>_native.fmu: Linux, Windows, macOS, ARM; no Python needed)")
 
 
 @command("build-fmus", "build AeroLoad, RailExcitation, ElevatorDynamics (prints the folder)",
          configure=_build_args)
 def cmd_build_fmus(args: argparse.Namespace) -> int:
-    """``build-fmus [--out DIR] [--fmi-version {2,3}]``."""
+    """``build-fmus [--out DIR] [--fmi-version {2,3}] [--native]``."""
     from fmus.build import build_all
+    from fmus.native_build import build_all_native
     from elevator_cosim.resolver import build_dir
 
     version = getattr(args, "fmi_version", 2)
     out = args.out.absolute() if args.out is not None else build_dir(version)  # relative: the current directory
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: is a file, not a folder")
-    sys.stderr.write(f"elevator-cosim: building the FMI {version}.0 FMUs into {out}\n")
-    result = build_all(out) if version == 2 else build_all(out, fmi_version=version)
+    native = getattr(args, "native", False)
+    sys.stderr.write(f"elevator-cosim: building the {'native ' if native else ''}FMI {version}.0 FMUs into {out}\n")
+    if native:
+        result = build_all_native(out, fmi_version=version)
+    else:
+        result = build_all(out) if version == 2 else build_all(out, fmi_version=version)
     print(f"FMUs in {out}")
     for path in (result.values() if isinstance(result, dict) else (result or [])):
         print(f"  {path}")

@@ -2,7 +2,9 @@
 
 ``builtin:Name`` names one of this project's FMUs (``AeroLoad``,
 ``RailExcitation``, ``ElevatorDynamics``), as FMI 2.0; ``builtin:Name_fmi3`` the
-FMI 3.0 build of the same FMU; :func:`builtin_fmu` builds it on
+FMI 3.0 build of the same FMU; ``builtin:Name_native`` (``builtin:Name_native_fmi3``)
+its native C build (:mod:`fmus.native_build`, every platform in one FMU, no Python
+needed); :func:`builtin_fmu` builds it on
 first use (or when its sources changed) into :func:`fmus.build.default_build_dir`
 and says so through :data:`notify`. The generic master reaches this through the
 ``cosim.fmu_schemes`` entry point (``builtin = "elevator_cosim.resolver:builtin_fmu"``);
@@ -22,6 +24,8 @@ from cosim.scenario import default_fmu_resolver, fmu_scheme
 log = logging.getLogger(__name__)
 
 BUILTIN = "builtin"
+#: ``builtin:AeroLoad_native``: the native C build of ``AeroLoad``
+NATIVE_SUFFIX = "_native"
 #: called with one line before a built-in FMU is built (the CLI prints it to stderr)
 notify: Callable[[str], None] = log.info
 
@@ -56,7 +60,7 @@ def builtin_fmu(name: str) -> Path:
     """Path of the up-to-date built-in FMU ``name``, building it first if needed.
 
     ``name`` may end in ``_fmi3`` for the FMI 3.0 build of the same FMU (``_fmi2``:
-    the default FMI 2.0 one).
+    the default FMI 2.0 one); ``Name_native`` is the native C build of ``Name``.
 
     Raises
     ------
@@ -66,6 +70,8 @@ def builtin_fmu(name: str) -> Path:
     from fmus.build import BUILTIN_FMUS, builtin_fmu_path, is_stale
 
     name, version = parse_builtin(name)
+    if name.endswith(NATIVE_SUFFIX) and name[:-len(NATIVE_SUFFIX)] in BUILTIN_FMUS:
+        return _native_fmu(name[:-len(NATIVE_SUFFIX)], version)
     if name not in BUILTIN_FMUS:
         raise ValueError(f"no built-in FMU {name!r} (built-in: {', '.join(BUILTIN_FMUS)})")
     # FMI 2.0 calls keep their original form (tests replace these functions)
@@ -79,6 +85,31 @@ def builtin_fmu(name: str) -> Path:
     path = Path(builtin_fmu_path(name, folder) if version == 2 else builtin_fmu_path(name, folder, version))
     log.info("built %s in %.1f s", path, time.perf_counter() - t0)
     return path
+
+
+def _native_fmu(name: str, version: int) -> Path:
+    """The up-to-date native build of ``name`` (built on first use, as the Python ones)."""
+    from fmus.native_build import available_fmus, is_stale, model_identifier, native_fmu_path
+
+    if name not in available_fmus():
+        raise ValueError(f"no native build of {name} yet (native: {', '.join(available_fmus()) or 'none'})")
+    folder = build_dir(version)
+    if is_stale(folder / f"{model_identifier(name)}.fmu", name, version):
+        label = "" if version == 2 else f" (FMI {version}.0)"
+        notify(f"building the native FMU {model_identifier(name)}{label} into {folder} (first use or sources "
+               f"changed; a few seconds, minutes the first time zig builds its C libraries)")
+    return native_fmu_path(name, folder, version)
+
+
+def native_builtin(fmu: str) -> str:
+    """``builtin:AeroLoad[_fmi3]`` -> ``builtin:AeroLoad_native[_fmi3]``; any other FMU unchanged."""
+    scheme = fmu_scheme(fmu)
+    if scheme is None or scheme[0] != BUILTIN:
+        return fmu
+    name, version = parse_builtin(scheme[1])
+    if name.endswith(NATIVE_SUFFIX):
+        return fmu
+    return f"{BUILTIN}:{name}{NATIVE_SUFFIX}" + ("" if version == 2 else f"_fmi{version}")
 
 
 def fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:

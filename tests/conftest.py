@@ -50,8 +50,41 @@ def cfd_fmu(c_fmu_builder) -> Path:
     return c_fmu_builder.build_c_fmu()
 
 
+class NativeFmus:
+    """The native FMUs of a session, each built on first use: ``native_fmus["AeroLoad", 3]`` is
+    ``AeroLoad_native.fmu`` for FMI 3.0 (``native_fmus["AeroLoad"]``: FMI 2.0). A test asking for
+    an FMU whose C model does not exist yet is skipped, naming the missing file."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self._paths: dict[tuple[str, int], Path] = {}
+
+    def __getitem__(self, key) -> Path:
+        from fmus import native_build
+
+        name, version = (key, 2) if isinstance(key, str) else key
+        if (name, version) not in self._paths:
+            if name not in native_build.available_fmus():
+                pytest.skip(f"the native {name} is not ported yet (no fmus/native/{native_build.MODEL_FILES[name]})")
+            self._paths[name, version] = native_build.build_native_fmu(name, self.folder / f"fmi{version}", version)
+        return self._paths[name, version]
+
+    def available(self) -> tuple[str, ...]:
+        """The FMUs that have a native build."""
+        from fmus import native_build
+
+        return native_build.available_fmus()
+
+
+@pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory: pytest.TempPathFactory) -> NativeFmus:
+    """The native FMUs (``fmus/native_build.py``), FMI 2.0 and 3.0, built once per session on first use
+    (the compiled binaries are cached across sessions by their inputs)."""
+    return NativeFmus(tmp_path_factory.getbasetemp() / "elevcosim_native")
+
+
 #: fixtures that build FMUs: a test using one is marked ``slow`` (``pytest -m "not slow"`` skips it)
-_BUILDING_FIXTURES = {"fmu_paths", "builtin_fmus", "c_fmu_builder", "cfd_fmu"}
+_BUILDING_FIXTURES = {"fmu_paths", "builtin_fmus", "c_fmu_builder", "cfd_fmu", "native_fmus"}
 
 
 def pytest_collection_modifyitems(config, items):
