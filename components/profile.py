@@ -243,7 +243,9 @@ def _phase_distance(v_peak: float, a_max: float, j_max: float) -> float:
 
     ``v(t) + v(T - t) = v_peak`` on the phase, so the mean speed is ``v_peak/2``.
     """
-    return 0.5 * v_peak * sum(d for d, _ in s_curve_segments(v_peak, a_max, j_max))
+    (t_up, _), (t_const, _), (t_down, _) = s_curve_segments(v_peak, a_max, j_max)
+    # added left to right (sum() of floats is compensated from Python 3.12 on; the C port adds so)
+    return 0.5 * v_peak * (t_up + t_const + t_down)
 
 
 def _check_positive(**values: float) -> None:

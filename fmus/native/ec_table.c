@@ -500,6 +500,40 @@ void ec_table_free(ec_table *table)
     memset(table, 0, sizeof *table);
 }
 
+size_t ec_search_right(const double *x, size_t n, double q)
+{
+    size_t lo = 0, hi = n; /* the answer is in [lo, hi] */
+    while (lo < hi) {
+        size_t mid = lo + (hi - lo) / 2;
+        if (x[mid] <= q)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+double ec_interp(double q, const double *x, const double *y, size_t n)
+{
+    size_t right;
+    double slope, out;
+    if (isnan(q))
+        return q;
+    right = ec_search_right(x, n, q); /* x[right - 1] <= q < x[right] */
+    if (right == 0)
+        return y[0];
+    if (right == n || x[right - 1] == q)
+        return y[right - 1];
+    slope = (y[right] - y[right - 1]) / (x[right] - x[right - 1]);
+    out = slope * (q - x[right - 1]) + y[right - 1];
+    if (isnan(out)) { /* as numpy: if we get nan in one direction, try the other */
+        out = slope * (q - x[right]) + y[right];
+        if (isnan(out) && y[right - 1] == y[right])
+            out = y[right - 1];
+    }
+    return out;
+}
+
 int ec_check_table_file(const char *path, const char *parameter, char *message, size_t size)
 {
     ec_stat_t info;

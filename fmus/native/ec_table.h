@@ -30,6 +30,14 @@ const double *ec_table_column(const ec_table *table, const char *name);
 int ec_table_index(const ec_table *table, const char *name);
 void ec_table_free(ec_table *table);
 
+/* lookups in table columns ----------------------------------------------------------- */
+
+/* numpy.searchsorted(x[n], q, side="right") for an increasing x: how many x are <= q */
+size_t ec_search_right(const double *x, size_t n, double q);
+/* numpy.interp(q, x[n], y[n]) for a strictly increasing x, n >= 1 (numpy's arithmetic: the
+   end values held outside, y[j] at a knot, slope * (q - x[j]) + y[j] between) */
+double ec_interp(double q, const double *x, const double *y, size_t n);
+
 /* check_table_file(path, parameter): 0, or -1 with str(StepError) in message[size] when the
    file is larger than EC_MAX_TABLE_BYTES (a file that cannot be examined passes: the reader
    reports it with its own message) */
