@@ -43,7 +43,6 @@ from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.signal import savgol_coeffs
 
 from components.params import DEFAULT_PARAMS
 from components.tables import read_table
@@ -116,15 +115,42 @@ def filtered_sigma_ratio(sg_window: int = 21, sg_polyorder: int = 3) -> float:
         the defaults (21, 3).
     """
     _check_sg(sg_window, sg_polyorder)
-    c = savgol_coeffs(sg_window, sg_polyorder)
+    c = _smoothing_coeffs(sg_window, sg_polyorder)
     return float(np.sqrt(np.sum(c**2)))
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``sum(a * b)`` added left to right (``cumsum`` is sequential; ``np.dot`` sums in the BLAS's order)."""
+    return float(np.cumsum(a * b)[-1])
 
 
 @functools.lru_cache(maxsize=16)
 def _smoothing_coeffs(sg_window: int, sg_polyorder: int) -> np.ndarray:
     """Savitzky-Golay smoothing coefficients (sg_window,) for a dot product, read-only; computed once
-    per window and order (a least-squares fit: it was a third of building a rail)."""
-    c = savgol_coeffs(sg_window, sg_polyorder, use="dot")
+    per window and order.
+
+    The centre row of the least-squares fit of a polynomial of degree ``sg_polyorder`` over the
+    window's points ``x = -h ... h`` (what ``scipy.signal.savgol_coeffs`` solves by lstsq on the
+    Vandermonde matrix, which loses digits as ``h**order`` grows: 2e-14 at the default (21, 3), all of
+    them at (21, 18)): ``c = sum_j q_j[h] q_j`` over an orthonormal basis ``q_0 ... q_order`` of the
+    polynomials on the points, built by Arnoldi (``q_{j+1}`` is ``x q_j`` orthogonalized against
+    ``q_0 ... q_j`` by modified Gram-Schmidt; "Vandermonde with Arnoldi", Brubeck, Nakatsukasa &
+    Trefethen 2021): within 1e-14 of the exact fractions at every window and order. Element-wise
+    operations and left-to-right sums in a fixed order, so ``fmus/native/ec_rail.c`` computes the
+    same coefficients bit for bit. Work ``O(order**2 window)``: microseconds at the defaults, seconds
+    at the largest window and order.
+    """
+    n_points, h = sg_window, (sg_window - 1) // 2
+    x = np.arange(-h, h + 1, dtype=float)
+    basis = [np.full(n_points, 1.0 / math.sqrt(n_points))]
+    c = basis[0][h] * basis[0]
+    for j in range(sg_polyorder):
+        v = x * basis[j]
+        for q in basis:
+            v = v - _dot(q, v) * q
+        v = v / math.sqrt(_dot(v, v))
+        basis.append(v)
+        c = c + v[h] * v
     c.flags.writeable = False
     return c
 
@@ -212,8 +238,15 @@ class FilteredNoise:
             return core * self.coeffs[0]
         ext = np.concatenate([self.raw_block(b - 1)[:, -h:], core,
                               self.raw_block(b + 1)[:, :h]], axis=1)
-        windows = np.lib.stride_tricks.sliding_window_view(ext, self.sg_window, axis=1)
-        return windows @ self.coeffs
+        # the FIR sum tap by tap in a fixed order (y = c_0 x_0 + c_1 x_1 + ...), element-wise:
+        # a matrix product's summation order is the BLAS's, this one ec_rail.c follows bit for bit
+        n = self.block
+        out = ext[:, 0:n] * self.coeffs[0]
+        term = np.empty_like(out)
+        for k in range(1, self.sg_window):
+            np.multiply(ext[:, k:k + n], self.coeffs[k], out=term)
+            out += term
+        return out
 
     def raw_block(self, b: int) -> np.ndarray:
         """Raw noise of block ``b``: ndarray (n_lines, block) [m]."""

@@ -302,8 +302,52 @@ def test_excitation_keys_tell_rails_apart():
 def test_smoothing_coefficients_are_computed_once_per_window_and_read_only():
     a, b = FilteredNoise(seed=1), FilteredNoise(seed=2, sg_window=21, sg_polyorder=3)
     assert a.coeffs is b.coeffs and not a.coeffs.flags.writeable
-    np.testing.assert_array_equal(a.coeffs, savgol_coeffs(21, 3, use="dot"))
-    np.testing.assert_array_equal(FilteredNoise(sg_window=11, sg_polyorder=2).coeffs, savgol_coeffs(11, 2, use="dot"))
+    # scipy's lstsq on the Vandermonde matrix is itself off by 2.4e-14 at (21, 3)
+    np.testing.assert_allclose(a.coeffs, savgol_coeffs(21, 3, use="dot"), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(FilteredNoise(sg_window=11, sg_polyorder=2).coeffs, savgol_coeffs(11, 2, use="dot"),
+                               rtol=0, atol=1e-14)
+
+
+def _exact_smoothing_coeffs(window, max_order=None):
+    """The exact coefficients of the orders 0 ... max_order (window-1): monic Gram polynomials in fractions."""
+    from fractions import Fraction
+
+    h = (window - 1) // 2
+    xs = range(-h, h + 1)
+    p_prev, p, norm = [Fraction(0)] * window, [Fraction(1)] * window, Fraction(window)
+    c = [p[h] * v / norm for v in p]
+    out = [c]
+    for j in range(window - 1 if max_order is None else max_order):
+        beta = Fraction(j * j * (window**2 - j * j), 4 * (4 * j * j - 1)) if j else Fraction(0)
+        p_prev, p = p, [x * pk - beta * pp for x, pk, pp in zip(xs, p, p_prev)]
+        norm *= Fraction((j + 1) ** 2 * (window**2 - (j + 1) ** 2), 4 * (4 * (j + 1) ** 2 - 1))
+        if (j + 1) % 2 == 0:  # odd polynomials vanish at the centre
+            c = [ck + p[h] * pk / norm for ck, pk in zip(c, p)]
+        out.append(c)
+    return [np.array([float(v) for v in ck]) for ck in out]
+
+
+@pytest.mark.parametrize("window", [1, 3, 5, 7, 9, 13, 21, 31, 51, 71])
+def test_smoothing_coefficients_equal_the_exact_least_squares_fit_at_every_order(window):
+    from components.rail import _smoothing_coeffs
+
+    for order, exact in enumerate(_exact_smoothing_coeffs(window)):
+        c = _smoothing_coeffs(window, order)
+        np.testing.assert_allclose(c, exact, rtol=0, atol=1e-14 * np.abs(exact).max(), err_msg=f"order {order}")
+        assert c.sum() == pytest.approx(1.0, abs=1e-13)  # a smoother passes constants
+
+
+@pytest.mark.parametrize("window,orders", [(101, (0, 2, 6, 30, 99, 100)), (1001, (0, 3, 4, 12))])
+def test_smoothing_coefficients_of_long_windows(window, orders):
+    from components.rail import _smoothing_coeffs
+
+    exact = _exact_smoothing_coeffs(window, max(orders))
+    for order in orders:
+        c = _smoothing_coeffs(window, order)
+        np.testing.assert_allclose(c, exact[order], rtol=0, atol=1e-14 * np.abs(exact[order]).max())
+        if order <= 3:  # lstsq on the Vandermonde matrix still holds digits (9e-7 at (1001, 4))
+            ref = savgol_coeffs(window, order, use="dot")
+            np.testing.assert_allclose(c, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
 
 def test_stacked_excitations_equal_one_query_per_rail_with_one_per_key(monkeypatch):
