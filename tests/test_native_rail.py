@@ -44,7 +44,7 @@ class Measured(ctypes.Structure):
 
 @pytest.fixture(scope="module")
 def lib():
-    lib = native_library(["ec_rail.c", "ec_random.c"])
+    lib = native_library(["ec_rail.c", "ec_random.c", "ec_repr.c"])
     noise_p, meas_p, msg = ctypes.POINTER(Noise), ctypes.POINTER(Measured), ctypes.c_char_p
     lib.ec_rail_smoothing_coeffs.argtypes = [ctypes.c_int, ctypes.c_int, DP]
     lib.ec_filtered_noise_init.argtypes = [noise_p, ctypes.c_double, ctypes.c_int64, ctypes.c_int, ctypes.c_int,
@@ -60,7 +60,6 @@ def lib():
                                           ctypes.c_double, ctypes.c_double, msg]
     lib.ec_measured_rail_free.argtypes = [meas_p]
     lib.ec_measured_rail_excitation.argtypes = [meas_p, ctypes.c_double, ctypes.c_double, DP]
-    lib.ec_rail_repr_double.argtypes = [ctypes.c_double, msg]
     return lib
 
 
@@ -208,12 +207,3 @@ def test_measured_table_errors_give_the_python_messages(lib):
         assert lib.ec_measured_rail_init(ctypes.byref(rail), x, E, 3, 6, 0, kw["top_offset"], kw["shoe_spacing"], msg) == 1
         lib.ec_measured_rail_free(ctypes.byref(rail))
         assert msg.value.decode() == str(info.value)
-
-
-@pytest.mark.parametrize("value", [0.0, -0.0, 1.0, 0.001, 1e-05, 0.0001, 1e-06, 6e-4, 4.2, 2.0**60, 1e16, 1e15,
-                                   123456.789, -1e-3, 1.7976931348623157e308, 5e-324, 0.1 + 0.2, float("nan"),
-                                   float("inf"), -float("inf"), 1e22, 12345678901234567.0])
-def test_repr_double_is_pythons(lib, value):
-    out = ctypes.create_string_buffer(40)
-    lib.ec_rail_repr_double(value, out)
-    assert out.value.decode() == repr(value)

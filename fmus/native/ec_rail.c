@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "ec_random.h"
+#include "ec_repr.h"
 
 /* seed-sequence offset so that negative block indices stay non-negative entropy (_BLOCK_OFFSET) */
 #define BLOCK_OFFSET ((int64_t)1 << 31)
@@ -17,79 +18,15 @@
 
 /* ------------------------------------------------------------------ messages */
 
-void ec_rail_repr_double(double value, char *out)
+/* "<name>: must be <what>, got <repr(value)>" */
+static void bad_number(const char *name, const char *what, double value, char *msg)
 {
-    char buf[40], digits[20];
-    int precision, n_digits = 0, exponent = 0, decpt, i, pos = 0;
-    const char *p;
-    if (isnan(value)) {
-        strcpy(out, "nan");
-        return;
-    }
-    if (isinf(value)) {
-        strcpy(out, value > 0 ? "inf" : "-inf");
-        return;
-    }
-    /* the shortest %e that reads back as value (sprintf and strtod share the locale) */
-    for (precision = 0; precision < 17; precision++) {
-        snprintf(buf, sizeof buf, "%.*e", precision, value);
-        if (strtod(buf, NULL) == value) {
-            break;
-        }
-    }
-    snprintf(buf, sizeof buf, "%.*e", precision, value);
-    for (p = buf; *p && *p != 'e' && *p != 'E'; p++) {
-        if (*p >= '0' && *p <= '9') {
-            digits[n_digits++] = *p;
-        }
-    }
-    if (*p) {
-        exponent = atoi(p + 1);
-    }
-    while (n_digits > 1 && digits[n_digits - 1] == '0') {
-        n_digits--;
-    }
-    if (value == 0.0) {
-        exponent = 0;
-    }
-    if (signbit(value)) {
-        out[pos++] = '-';
-    }
-    decpt = exponent + 1;
-    if (decpt > -4 && decpt <= 16) { /* Python's repr: fixed notation for 1e-4 <= |x| < 1e16 */
-        if (decpt <= 0) {
-            out[pos++] = '0';
-            out[pos++] = '.';
-            for (i = 0; i < -decpt; i++) {
-                out[pos++] = '0';
-            }
-            for (i = 0; i < n_digits; i++) {
-                out[pos++] = digits[i];
-            }
-        } else {
-            for (i = 0; i < decpt; i++) {
-                out[pos++] = i < n_digits ? digits[i] : '0';
-            }
-            out[pos++] = '.';
-            if (n_digits > decpt) {
-                for (i = decpt; i < n_digits; i++) {
-                    out[pos++] = digits[i];
-                }
-            } else {
-                out[pos++] = '0';
-            }
-        }
-        out[pos] = '\0';
-    } else {
-        out[pos++] = digits[0];
-        if (n_digits > 1) {
-            out[pos++] = '.';
-            for (i = 1; i < n_digits; i++) {
-                out[pos++] = digits[i];
-            }
-        }
-        sprintf(out + pos, "e%c%02d", exponent < 0 ? '-' : '+', exponent < 0 ? -exponent : exponent);
-    }
+    ec_text text = ec_text_start(msg, EC_RAIL_MESSAGE);
+    ec_text_add(&text, name);
+    ec_text_add(&text, ": must be ");
+    ec_text_add(&text, what);
+    ec_text_add(&text, ", got ");
+    ec_text_double(&text, value);
 }
 
 int ec_rail_check_sg(int sg_window, int sg_polyorder, char *msg)
@@ -108,23 +45,19 @@ int ec_rail_check_sg(int sg_window, int sg_polyorder, char *msg)
 
 int ec_rail_check_positive(const char *name, double value, char *msg)
 {
-    char repr[40];
     if (isfinite(value) && value > 0) {
         return 0;
     }
-    ec_rail_repr_double(value, repr);
-    snprintf(msg, EC_RAIL_MESSAGE, "%s: must be a finite number > 0, got %s", name, repr);
+    bad_number(name, "a finite number > 0", value, msg);
     return 1;
 }
 
 int ec_rail_check_finite(const char *name, double value, char *msg)
 {
-    char repr[40];
     if (isfinite(value)) {
         return 0;
     }
-    ec_rail_repr_double(value, repr);
-    snprintf(msg, EC_RAIL_MESSAGE, "%s: must be a finite number, got %s", name, repr);
+    bad_number(name, "a finite number", value, msg);
     return 1;
 }
 
@@ -255,12 +188,10 @@ void ec_filtered_noise_free(ec_filtered_noise *noise)
 int ec_filtered_noise_init(ec_filtered_noise *noise, double sigma, int64_t seed, int sg_window, int sg_polyorder,
                            int n_lines, int block, int cache_blocks, char *msg)
 {
-    char repr[40];
     size_t block_doubles;
     memset(noise, 0, sizeof *noise);
     if (!(isfinite(sigma) && sigma >= 0)) {
-        ec_rail_repr_double(sigma, repr);
-        snprintf(msg, EC_RAIL_MESSAGE, "sigma: must be a finite number >= 0, got %s", repr);
+        bad_number("sigma", "a finite number >= 0", sigma, msg);
         return 1;
     }
     if (seed < 0) {

@@ -27,9 +27,6 @@ int ec_rail_check_sg(int sg_window, int sg_polyorder, char *msg);
 int ec_rail_check_positive(const char *name, double value, char *msg);
 int ec_rail_check_finite(const char *name, double value, char *msg);
 
-/* Python's repr of a float (shortest round trip: 0.001, 1e-05, 2.0, nan, inf) into out[32] */
-void ec_rail_repr_double(double value, char *out);
-
 /* one LRU cache of blocks (n_lines x block doubles each) */
 typedef struct {
     int64_t *index;   /* [capacity] block numbers */
