@@ -195,7 +195,10 @@ int ec_filtered_noise_init(ec_filtered_noise *noise, double sigma, int64_t seed,
         return 1;
     }
     if (seed < 0) {
-        snprintf(msg, EC_RAIL_MESSAGE, "seed: must be an integer >= 0, got %lld", (long long)seed);
+        /* seed < 0 here: its digits through ec_text (printf's %lld is not in every C runtime) */
+        ec_text text = ec_text_start(msg, EC_RAIL_MESSAGE);
+        ec_text_add(&text, "seed: must be an integer >= 0, got -");
+        ec_text_size(&text, (size_t)(-(seed + 1)) + 1u);
         return 1;
     }
     if (n_lines < 1 || block < 1 || cache_blocks < 1) {
@@ -208,8 +211,7 @@ int ec_filtered_noise_init(ec_filtered_noise *noise, double sigma, int64_t seed,
         return 1;
     }
     if ((int64_t)sg_window > 2 * (int64_t)block + 1) {
-        snprintf(msg, EC_RAIL_MESSAGE, "sg_window: must be <= 2*block+1 = %lld, got %d", 2 * (long long)block + 1,
-                 sg_window);
+        snprintf(msg, EC_RAIL_MESSAGE, "sg_window: must be <= 2*block+1 = %.0f, got %d", 2.0 * block + 1.0, sg_window);
         return 1;
     }
     noise->sigma = sigma;
