@@ -4,10 +4,10 @@
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "ec_linalg.h"
+#include "ec_repr.h"
 
 #define NC EC_N_CAR
 #define NR EC_N_ROLLER
@@ -130,43 +130,10 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
     return EC_DYN_OK;
 }
 
-/* Python's repr() of a float: the shortest %.Ng that reads back, in repr's notation */
 void ec_repr_float(double x, char *out, size_t size)
 {
-    char g[40], mant[40];
-    if (x != x) {
-        snprintf(out, size, "nan");
-        return;
-    }
-    if (x == HUGE_VAL || x == -HUGE_VAL) {
-        snprintf(out, size, x > 0 ? "inf" : "-inf");
-        return;
-    }
-    int p = 1;
-    for (; p < 17; p++) {
-        snprintf(g, sizeof g, "%.*e", p - 1, x);
-        if (strtod(g, NULL) == x)
-            break;
-    }
-    snprintf(g, sizeof g, "%.*e", p - 1, x); /* [-]d.ddde[+-]XX */
-    char *e = strchr(g, 'e');
-    int exponent = atoi(e + 1), n = 0, negative = g[0] == '-';
-    for (const char *c = g + negative; c < e; c++)
-        if (*c != '.')
-            mant[n++] = *c;
-    while (n > 1 && mant[n - 1] == '0')
-        n--;
-    mant[n] = '\0';
-    const char *sign = negative ? "-" : "";
-    if (exponent < -4 || exponent >= 16)
-        snprintf(out, size, "%s%c%s%s%se%c%02d", sign, mant[0], n > 1 ? "." : "", mant + 1, "",
-                 exponent < 0 ? '-' : '+', exponent < 0 ? -exponent : exponent);
-    else if (exponent < 0)
-        snprintf(out, size, "%s0.%.*s%s", sign, -exponent - 1, "0000", mant);
-    else if (n <= exponent + 1)
-        snprintf(out, size, "%s%s%.*s.0", sign, mant, exponent + 1 - n, "0000000000000000");
-    else
-        snprintf(out, size, "%s%.*s.%s", sign, exponent + 1, mant, mant + exponent + 1);
+    ec_text text = ec_text_start(out, size);
+    ec_text_double(&text, x);
 }
 
 /* X = X0 + Y y (X_map @ [y, d, X0]), row i */
