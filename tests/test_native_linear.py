@@ -118,3 +118,15 @@ def test_quasi_static_tracks_a_fast_load_ramp(lib):
 @pytest.mark.parametrize("mode, variant", [(0, "lagrangian"), (1, "lagrangian"), (1, "printed")])
 def test_paper_ride_equals_the_python(lib, mode, variant):
     assert np.max(ride_difference(lib, mode, 22000, VARIANTS[variant])) <= RTOL
+
+
+def test_quasi_static_contact_loss_falls_back_to_the_full_model(lib):
+    # a load that unloads rollers 9 and 12 to lift-off and back: k_c from the full model's statics
+    n = np.arange(801)
+    U = np.zeros((len(n), 17))
+    U[:, 0] = 600.0 * np.clip(np.minimum(n, 800 - n) / 300.0, 0.0, 1.0)
+    U[:, 3:5] = [0.2, 0.3] * U[:, :1]  # every DOF moves (a yaw zero by symmetry would be round-off's)
+    ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 1), U)
+    assert np.any(ref[:, 22:] == 0.0)  # lost contacts have k_c = 0
+    got = ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 1), U)
+    assert np.max(peak_relative(got, ref)) <= RTOL

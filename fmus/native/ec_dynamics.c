@@ -212,24 +212,78 @@ static ec_statics_code factor_from_tracker(ec_dynamics *dyn)
     return EC_STATICS_OK;
 }
 
-/* _restart_static(aero): solve from scratch and track from there */
+/* _static_full(aero): the static equilibrium on the full model with the lift-off law (f = 0) */
+static ec_dyn_code static_full(ec_dynamics *dyn, const double *aero, double *f, char *message, size_t size)
+{
+    ec_dynamics_state *s = &dyn->s;
+    const double *K_s = dyn->model.K_s;
+    double F[NQ], q[NQ], comp[NR], g[NR], k_t[NR], r[NQ], Kq[NQ], J[NQ * NQ], dq[NQ], zero[NR] = {0};
+    char why[EC_MESSAGE_MAX];
+    ec_matrices_load(&dyn->model, aero, zero, zero, F);
+    for (int i = 0; i < NQ; i++)
+        q[i] = 2.0 * s->q_static[i] - s->q_static_prev[i];
+    for (int it = 0; it < 50; it++) {
+        ec_matrices_compression(&dyn->model, q, zero, comp);
+        if (ec_contact_set_restoring(&dyn->contacts, comp, g, k_t, f, why) != EC_OK)
+            return fail(message, size, EC_DYN_FAILED, "ValueError: %s", why);
+        ec_matvec(NQ, NQ, K_s, q, Kq);
+        double big = 0.0;
+        for (int i = 0; i < NQ; i++) {
+            r[i] = F[i] - Kq[i];
+            if (i >= NC)
+                r[i] -= g[i - NC];
+            if (!(fabs(r[i]) <= big))
+                big = fabs(r[i]);
+        }
+        if (big <= 1e-9) {
+            memcpy(s->q_static_prev, s->q_static, sizeof s->q_static);
+            memcpy(s->q_static, q, sizeof q);
+            return EC_DYN_OK;
+        }
+        memcpy(J, K_s, sizeof J);
+        for (int i = 0; i < NR; i++)
+            J[(NC + i) * (NQ + 1)] += k_t[i];
+        if (ec_block_solve(NQ, NC, J, r, dq) != 0)
+            return fail(message, size, EC_DYN_FAILED, "LinAlgError: Singular matrix");
+        for (int i = 0; i < NQ; i++)
+            q[i] = q[i] + dq[i];
+    }
+    char a[5][40];
+    for (int j = 0; j < EC_N_AERO; j++)
+        ec_repr_float(aero[j], a[j], sizeof a[j]);
+    return fail(message, size, EC_DYN_FAILED, "RuntimeError: static contact equilibrium under aero loads "
+                "[%s %s %s %s %s] did not converge", a[0], a[1], a[2], a[3], a[4]);
+}
+
+/* _restart_static(aero): solve from scratch; track from this solution while every contact holds
+   (else k_c fixed here, the secant of the full model's forces) */
 static ec_dyn_code restart_static(ec_dynamics *dyn, const double *aero, char *message, size_t size)
 {
-    double q[NC], f[NR];
+    double q[NC], f[NR], k[NR];
+    char why[EC_MESSAGE_MAX];
     ec_statics_code code = ec_statics_solve(&dyn->st, aero, q, f, 50);
     if (code == EC_STATICS_OK) {
         code = ec_tracker_reset(&dyn->tracker, f);
         if (code == EC_STATICS_OK)
             code = factor_from_tracker(dyn);
-        if (code == EC_STATICS_OK) {
-            dyn->s.has_tracker = 1;
-            return EC_DYN_OK;
-        }
+        if (code != EC_STATICS_OK)
+            return fail(message, size, EC_DYN_FAILED, "%s", code == EC_STATICS_CONTACT_LOST
+                        ? "ValueError: quasi-static contact lost" : code == EC_STATICS_SINGULAR
+                        ? "LinAlgError: Singular matrix"
+                        : "ValueError: contact stiffness change too large for the transition form");
+        dyn->s.has_tracker = 1;
+        return EC_DYN_OK;
     }
+    if (code == EC_STATICS_NO_CONVERGENCE)
+        return fail(message, size, EC_DYN_FAILED,
+                    "RuntimeError: quasi-static contact equilibrium did not converge in 50 iterations");
+    ec_dyn_code failed = static_full(dyn, aero, f, message, size); /* a contact is lost (or singular) */
+    if (failed != EC_DYN_OK)
+        return failed;
     dyn->s.has_tracker = 0;
-    return fail(message, size, EC_DYN_FAILED,
-                "quasi-static contact lost (a contact force left (0, force_limit)) or no convergence (code %d): "
-                "the full-model fallback is not in this build yet", (int)code);
+    if (ec_contact_set_secant(&dyn->contacts, NR, f, k, why) != EC_OK)
+        return fail(message, size, EC_DYN_FAILED, "ValueError: %s", why);
+    return set_stiffness(dyn, k, message, size);
 }
 
 /* _quasi_static_factor(): k_c and the transition factor under the aero load in u */

@@ -47,6 +47,7 @@ typedef struct {
     int has_aero_last;
     double aero_last[EC_N_AERO];
     int has_tracker;         /* the tracker's state (in ec_dynamics.tracker.s) is current */
+    double q_static[EC_N_DOF], q_static_prev[EC_N_DOF]; /* the full model's last static solutions */
     int started;
 } ec_dynamics_state;
 

@@ -1,6 +1,10 @@
 /* Newmark-beta's coefficients and updates (ec_newmark.h), in components/newmark.py's order. */
 #include "ec_newmark.h"
 
+#include <stdlib.h>
+
+#include "ec_linalg.h"
+
 int ec_newmark_init(ec_newmark *c, double dt, double beta, double gamma)
 {
     if (!(dt > 0.0))
@@ -44,4 +48,41 @@ void ec_newmark_update(const ec_newmark *c, size_t n, const double *q, const dou
         v_new[i] = v[i] + dt * ((1.0 - g) * a[i] + g * an);
         a_new[i] = an;
     }
+}
+
+#define BLOCK_MAX 8
+#define DOF_MAX 32
+
+int ec_block_solve(size_t n, size_t nb, const double *K, const double *b, double *x)
+{
+    double dinv[DOF_MAX], S[BLOCK_MAX * BLOCK_MAX], Sinv[BLOCK_MAX * BLOCK_MAX], r[BLOCK_MAX];
+    size_t piv[BLOCK_MAX];
+    if (nb == 0 || nb > BLOCK_MAX || n > DOF_MAX || nb >= n)
+        return -1;
+    for (size_t k = nb; k < n; k++)
+        dinv[k] = 1.0 / K[k * n + k];
+    /* the Schur complement A - (B D^-1) B^T */
+    for (size_t i = 0; i < nb; i++)
+        for (size_t j = 0; j < nb; j++) {
+            double s = 0.0;
+            for (size_t k = nb; k < n; k++)
+                s += (K[i * n + k] * dinv[k]) * K[j * n + k];
+            S[i * nb + j] = K[i * n + j] - s;
+        }
+    if (ec_inverse(nb, S, Sinv, piv) != 0)
+        return -1;
+    for (size_t i = 0; i < nb; i++) { /* x1 = S^-1 (b1 - B D^-1 b2) */
+        double s = 0.0;
+        for (size_t k = nb; k < n; k++)
+            s += (K[i * n + k] * dinv[k]) * b[k];
+        r[i] = b[i] - s;
+    }
+    ec_matvec(nb, nb, Sinv, r, x);
+    for (size_t k = nb; k < n; k++) { /* x2 = D^-1 (b2 - B^T x1) */
+        double s = 0.0;
+        for (size_t i = 0; i < nb; i++)
+            s += K[i * n + k] * x[i];
+        x[k] = dinv[k] * (b[k] - s);
+    }
+    return 0;
 }
