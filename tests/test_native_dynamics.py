@@ -58,9 +58,26 @@ def _set_inputs(inst, u) -> None:
     (inst.fmu.setReal if inst.version == 2 else inst.fmu.setFloat64)(vrs, [float(x) for x in u])
 
 
-def _run(path: Path, parameters: Mapping[str, Any], U: np.ndarray, h: float = H) -> np.ndarray:
-    """Outputs after initialization with U[0] and after each doStep with U[n] at its end."""
-    inst = _open(path, "dyn")
+def _stepped(inst, U: np.ndarray, n0: int, n1: int) -> list[list[float]]:
+    rows = []
+    for n in range(n0, n1):
+        _set_inputs(inst, U[n + 1])
+        inst.step(n * H, H)
+        rows.append(_reals(inst, OUTPUT_NAMES))
+    return rows
+
+
+class _StartFailed(Exception):
+    """exitInitializationMode failed (FMPy raises): the instance, for its messages."""
+
+    def __init__(self, inst) -> None:
+        super().__init__("initialization failed")
+        self.inst = inst
+
+
+def _started(path: Path, parameters: Mapping[str, Any], U: np.ndarray, name: str = "dyn"):
+    """An instance initialized with ``parameters`` and the inputs ``U[0]`` at t = 0."""
+    inst = _open(path, name)
     try:
         if inst.version == 2:
             inst.fmu.setupExperiment(startTime=0.0)
@@ -70,11 +87,16 @@ def _run(path: Path, parameters: Mapping[str, Any], U: np.ndarray, h: float = H)
         inst.set(parameters)
         _set_inputs(inst, U[0])
         inst.fmu.exitInitializationMode()
-        rows = [_reals(inst, OUTPUT_NAMES)]
-        for n in range(1, len(U)):
-            _set_inputs(inst, U[n])
-            inst.step((n - 1) * h, h)
-            rows.append(_reals(inst, OUTPUT_NAMES))
+    except Exception as exc:
+        raise _StartFailed(inst) from exc
+    return inst
+
+
+def _run(path: Path, parameters: Mapping[str, Any], U: np.ndarray) -> np.ndarray:
+    """Outputs after initialization with U[0] and after each doStep with U[n] at its end."""
+    inst = _started(path, parameters, U)
+    try:
+        rows = [_reals(inst, OUTPUT_NAMES)] + _stepped(inst, U, 0, len(U) - 1)
         assert not inst.errors(), inst.messages
         return np.array(rows)
     finally:
@@ -113,28 +135,6 @@ def test_the_whole_paper_ride(dyn_fmus, ride, version, mode):
     _compare(dyn_fmus, version, {"stiffness_mode": mode}, ride)
 
 
-def _stepped(inst, U: np.ndarray, n0: int, n1: int) -> list[list[float]]:
-    rows = []
-    for n in range(n0, n1):
-        _set_inputs(inst, U[n + 1])
-        inst.step(n * H, H)
-        rows.append(_reals(inst, OUTPUT_NAMES))
-    return rows
-
-
-def _started(path: Path, parameters: Mapping[str, Any], U: np.ndarray, name: str = "dyn"):
-    inst = _open(path, name)
-    if inst.version == 2:
-        inst.fmu.setupExperiment(startTime=0.0)
-        inst.fmu.enterInitializationMode()
-    else:
-        inst.fmu.enterInitializationMode(startTime=0.0)
-    inst.set(parameters)
-    _set_inputs(inst, U[0])
-    inst.fmu.exitInitializationMode()
-    return inst
-
-
 @pytest.mark.parametrize("parameters", [{"stiffness_mode": 1}, {"stiffness_mode": 0, "substeps": 3}],
                          ids=["quasi_static", "fixed-substeps-3"])
 def test_a_restored_state_continues_bit_for_bit(dyn_fmus, ride, parameters):
@@ -164,28 +164,22 @@ def test_a_restored_state_continues_bit_for_bit(dyn_fmus, ride, parameters):
 
 def _messages(path: Path, parameters: Mapping[str, Any], u0=None, steps=()) -> list[str]:
     """Error messages of an initialization with ``parameters`` and inputs ``u0``, then of ``steps`` ((t, h, u))."""
-    inst = _open(path, "dyn")
+    U = np.zeros((1, 17)) if u0 is None else np.asarray(u0, dtype=float)[None]
+    inst = None
     try:
-        try:
-            if inst.version == 2:
-                inst.fmu.setupExperiment(startTime=0.0)
-                inst.fmu.enterInitializationMode()
-            else:
-                inst.fmu.enterInitializationMode(startTime=0.0)
-            inst.set(parameters)
-            _set_inputs(inst, np.zeros(17) if u0 is None else u0)
-            inst.fmu.exitInitializationMode()
-            for t, h, u in steps:
-                _set_inputs(inst, u)
-                try:
-                    inst.step(t, h)
-                except Exception:  # FMPy raises on fmi2Error/fmi2Discard; the messages are compared
-                    pass
-        except Exception:
-            pass
-        return inst.errors()
+        inst = _started(path, parameters, U)
+        for t, h, u in steps:
+            _set_inputs(inst, u)
+            try:
+                inst.step(t, h)
+            except Exception:  # FMPy raises on fmi2Error/fmi2Discard; the messages are compared
+                pass
+    except _StartFailed as failed:
+        inst = failed.inst
     finally:
+        messages = inst.errors()
         inst.close()
+    return messages
 
 
 def test_bad_input_is_refused_with_the_python_messages(dyn_fmus):

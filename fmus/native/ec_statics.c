@@ -228,6 +228,17 @@ static double min12(const double *x)
     return m;
 }
 
+/* ln [f_guess, s_1 f, s_2 f] and the next g = f_guess ln f_guess */
+static void logarithms(ec_tracker_state *s)
+{
+    for (int r = 0; r < NR; r++) {
+        s->log_f[r] = log(s->f_guess[r]);
+        for (int k = 0; k < EC_TRACKER_SCALES; k++)
+            s->log_f[(1 + k) * NR + r] = log(s->scaled[k][r]);
+        s->g[r] = s->f_guess[r] * s->log_f[r];
+    }
+}
+
 /* _finish(): the logarithms and the next g */
 static ec_statics_code finish(ec_tracker *tr)
 {
@@ -241,12 +252,7 @@ static ec_statics_code finish(ec_tracker *tr)
             return EC_STATICS_CONTACT_LOST;
         memcpy(s->f_guess, s->f, sizeof s->f); /* near lift-off: no extrapolation across f = 0 */
     }
-    for (int r = 0; r < NR; r++) {
-        s->log_f[r] = log(s->f_guess[r]);
-        for (int k = 0; k < EC_TRACKER_SCALES; k++)
-            s->log_f[(1 + k) * NR + r] = log(s->scaled[k][r]);
-        s->g[r] = s->f_guess[r] * s->log_f[r];
-    }
+    logarithms(s);
     return EC_STATICS_OK;
 }
 
@@ -295,12 +301,7 @@ ec_statics_code ec_tracker_advance(ec_tracker *tr, const double *aero)
     }
     if (!(min12(s->f_guess) > 0.0) || !(min12(s->scaled[0]) > 0.0))
         return finish(tr); /* raises or drops the extrapolation */
-    for (int r = 0; r < NR; r++) {
-        s->log_f[r] = log(s->f_guess[r]);
-        for (int k = 0; k < EC_TRACKER_SCALES; k++)
-            s->log_f[(1 + k) * NR + r] = log(s->scaled[k][r]);
-        s->g[r] = s->f_guess[r] * s->log_f[r];
-    }
+    logarithms(s);
     return EC_STATICS_OK;
 }
 
