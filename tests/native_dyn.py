@@ -75,7 +75,7 @@ class Transition(ctypes.Structure):
 
 #: the sources of the dynamics' C port, in dependency order
 DYNAMICS_SOURCES = ["ec_repr.c", "ec_linalg.c", "ec_matrices.c", "ec_contact.c", "ec_newmark.c", "ec_transition.c",
-                    "ec_statics.c", "ec_dynamics.c"]
+                    "ec_statics.c", "ec_nonlinear.c", "ec_dynamics.c"]
 
 
 def dynamics_library() -> ctypes.CDLL:

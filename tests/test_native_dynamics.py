@@ -2,7 +2,8 @@
 
 In a plain FMPy loop fed with the paper ride's aero loads and rail excitation (the Python
 AeroLoad/RailExcitation physics), every stiffness mode the native build has, the printed
-variants, damped Newmark and substeps 1 and 3; a restored FMU state continues bit for bit;
+variants, damped Newmark and substeps 1 and 3 (the nonlinear mode: equal bits, as ec_nonlinear
+follows the Python's defined arithmetic); a restored FMU state continues bit for bit;
 bad parameters, inputs and steps are refused with the Python FMU's very messages; and through
 our master on the paper scenario. Outputs agree to round-off: the C sums its products in
 another order than NumPy's BLAS (tests/test_native_linear.py measures the paper ride at
@@ -121,13 +122,17 @@ CASES = {
     "quasi_static-damped-newmark": {"stiffness_mode": 1, "beta": 0.3025, "gamma": 0.6},
     "quasi_static-substeps-3": {"stiffness_mode": 1, "substeps": 3},
     "fixed-substeps-3": {"stiffness_mode": 0, "substeps": 3},
+    "nonlinear": {"stiffness_mode": 2},
+    "nonlinear-printed-substeps-3": {"stiffness_mode": 2, "excitation_signs": 1, "matrices": 1, "substeps": 3},
 }
 
 
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("case", CASES, ids=CASES.keys())
 def test_ride_start_equals_the_python_fmu(dyn_fmus, ride, version, case):
-    _compare(dyn_fmus, version, CASES[case], ride[:1001])
+    difference = _compare(dyn_fmus, version, CASES[case], ride[:1001])
+    if CASES[case]["stiffness_mode"] == 2:
+        assert difference == 0.0  # the nonlinear mode's arithmetic is defined: equal bits
 
 
 @pytest.mark.parametrize("version, mode", [(2, 1), (3, 0)])
@@ -135,8 +140,8 @@ def test_the_whole_paper_ride(dyn_fmus, ride, version, mode):
     _compare(dyn_fmus, version, {"stiffness_mode": mode}, ride)
 
 
-@pytest.mark.parametrize("parameters", [{"stiffness_mode": 1}, {"stiffness_mode": 0, "substeps": 3}],
-                         ids=["quasi_static", "fixed-substeps-3"])
+@pytest.mark.parametrize("parameters", [{"stiffness_mode": 1}, {"stiffness_mode": 0, "substeps": 3},
+                                        {"stiffness_mode": 2}], ids=["quasi_static", "fixed-substeps-3", "nonlinear"])
 def test_a_restored_state_continues_bit_for_bit(dyn_fmus, ride, parameters):
     """Into the same instance (a rollback) and into a fresh one (a new model built from the state)."""
     for version in (2, 3):
@@ -189,6 +194,8 @@ def test_bad_input_is_refused_with_the_python_messages(dyn_fmus):
              ({"nu_r": 0.6}, None, ()), ({"J_z": float("nan")}, None, ()), ({"F_pre": 1e9}, None, ()),
              ({"beta": 0.0}, None, ()), ({"beta": 0.7}, None, ()), ({"gamma": -0.1}, None, ()),
              ({"stiffness_mode": -1}, None, ()), ({"stiffness_mode": 3}, None, ()), ({"substeps": 0}, None, ()),
+             ({"stiffness_mode": 2, "beta": 0.0}, None, ()), ({"stiffness_mode": 2}, nan, ()),
+             ({"stiffness_mode": 2}, None, [(0.0, H, np.full(17, 0.5))]),            # beyond the Hertz law
              ({"substeps": 1001}, None, ()), ({"excitation_signs": 2}, None, ()), ({"matrices": -1}, None, ()),
              ({}, nan, ()), ({}, np.full(17, 1e308), ()),
              ({"stiffness_mode": 1}, None, [(0.0, H, zero), (H, 2 * H, zero)]),      # another h

@@ -1,5 +1,8 @@
 """fmus/native ec_transition.c, ec_statics.c and ec_dynamics.c against components/ (ctypes).
 
+(The nonlinear mode's kernels are native-nl's ec_nonlinear.c, tested in its own files; here
+ec_dynamics drives them as ElevatorDynamics does: equal bits over a ride.)
+
 The C builds the transition matrices with the Python's operations in its order; only the
 17 x 17 solve (LAPACK's dgesv there) and the products (BLAS there: dgemv/dgemm sum in an
 order of their own) differ, so the matrices agree to a few ulps and a ride to round-off:
@@ -114,18 +117,40 @@ def test_quasi_static_tracks_a_fast_load_ramp(lib):
     assert np.max(ride_difference(lib, 1, 1200, U=U)) <= RTOL
 
 
+@pytest.mark.parametrize("variant", ["lagrangian", "printed"])
+def test_nonlinear_mode_equals_the_python_bit_for_bit(lib, start_of_ride, variant):
+    U = start_of_ride[:601]
+    ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]), U)
+    np.testing.assert_array_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]),
+                                               U), ref)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("mode, variant", [(0, "lagrangian"), (1, "lagrangian"), (1, "printed")])
 def test_paper_ride_equals_the_python(lib, mode, variant):
     assert np.max(ride_difference(lib, mode, 22000, VARIANTS[variant])) <= RTOL
 
 
-def test_quasi_static_contact_loss_falls_back_to_the_full_model(lib):
-    # a load that unloads rollers 9 and 12 to lift-off and back: k_c from the full model's statics
+def lift_off_load() -> np.ndarray:
+    """Inputs (801, 17) of a load that unloads rollers 9 and 12 to lift-off and back."""
     n = np.arange(801)
     U = np.zeros((len(n), 17))
     U[:, 0] = 600.0 * np.clip(np.minimum(n, 800 - n) / 300.0, 0.0, 1.0)
     U[:, 3:5] = [0.2, 0.3] * U[:, :1]  # every DOF moves (a yaw zero by symmetry would be round-off's)
+    U[:, 5:] = 2e-4 * np.sin(0.05 * n[:, None] + np.arange(12))
+    return U
+
+
+def test_nonlinear_lift_off_equals_the_python_bit_for_bit(lib):
+    U = lift_off_load()
+    ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 2), U)
+    assert np.any(ref[:, 10:22] == 0.0)  # lifted off
+    np.testing.assert_array_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2), U), ref)
+
+
+def test_quasi_static_contact_loss_falls_back_to_the_full_model(lib):
+    # k_c from the full model's statics while a contact is lost
+    U = lift_off_load()
     ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 1), U)
     assert np.any(ref[:, 22:] == 0.0)  # lost contacts have k_c = 0
     got = ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 1), U)

@@ -88,9 +88,6 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
         return fail(message, size, EC_DYN_BAD_PARAMETER,
                     "ValueError: stiffness_mode must be one of ('fixed', 'quasi_static', 'nonlinear') or 0..2, got %d",
                     stiffness_mode);
-    if (stiffness_mode == EC_MODE_NONLINEAR)
-        return fail(message, size, EC_DYN_BAD_PARAMETER,
-                    "StepError: stiffness_mode 2 (nonlinear) is not in this build of the native FMU yet");
     dyn->mode = (ec_stiffness_mode)stiffness_mode;
     switch (ec_newmark_init(&dyn->coeffs, dt, beta, gamma)) {
     case -1:
@@ -105,6 +102,15 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
         return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: gamma must be >= 0, got %s", text);
     default:
         break;
+    }
+    if (dyn->mode == EC_MODE_NONLINEAR) { /* NewmarkStepper on M, C, K_s (no transition: built on first use) */
+        double M[NQ * NQ] = {0};
+        for (int i = 0; i < NQ; i++)
+            M[i * (NQ + 1)] = dyn->model.M[i];
+        if (ec_nonlinear_init(&dyn->nl, M, dyn->model.C, dyn->model.K_s, dt, beta, gamma, &dyn->contacts,
+                              variant.excitation_signs == 1 ? dyn->model.excitation_signs : NULL, why) != EC_OK)
+            return fail(message, size, EC_DYN_BAD_PARAMETER, "%s", why);
+        return EC_DYN_OK;
     }
     dyn->law = dyn->contacts.law;
     dyn->F_pre = dyn->contacts.F_pre;
@@ -325,6 +331,10 @@ size_t ec_dynamics_size(void) { return sizeof(ec_dynamics); }
 
 void ec_dynamics_k_c(const ec_dynamics *dyn, double *k)
 {
+    if (dyn->mode == EC_MODE_NONLINEAR) {
+        memcpy(k, dyn->s.nl_k, sizeof dyn->s.nl_k);
+        return;
+    }
     if (dyn->s.has_k) {
         memcpy(k, dyn->s.k, sizeof dyn->s.k);
         return;
@@ -342,6 +352,17 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
     memset(s, 0, sizeof *s);
     s->t0 = t0;
     s->started = 1;
+    if (dyn->mode == EC_MODE_NONLINEAR) { /* at rest: q = v = 0, a from the loads at t0 */
+        double F[NQ], zero[NR] = {0};
+        char why[EC_MESSAGE_MAX];
+        memcpy(s->u, loads, EC_N_AERO * sizeof *loads);
+        memcpy(s->u + EC_N_AERO, e, NR * sizeof *e);
+        ec_matrices_load(&dyn->model, loads, zero, e, F);
+        if (ec_nonlinear_initial_acceleration(&dyn->nl, s->nl_q, s->nl_v, F, e, s->nl_a, why) != EC_OK
+            || ec_nonlinear_contact(&dyn->nl, s->nl_q, e, s->nl_f, s->nl_k, why) != EC_OK)
+            return fail(message, size, EC_DYN_FAILED, "%s", why);
+        return EC_DYN_OK;
+    }
     for (int i = 0; i < NR; i++)
         k_pre[i] = dyn->k_pre;
     ec_dyn_code code = set_stiffness(dyn, k_pre, message, size);
@@ -392,6 +413,19 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
 {
     ec_dynamics_state *s = &dyn->s;
     memcpy(s->u, u, sizeof s->u);
+    if (dyn->mode == EC_MODE_NONLINEAR) {
+        double F[NQ], zero[NR] = {0};
+        const double *e = s->u + EC_N_AERO;
+        char why[EC_MESSAGE_MAX];
+        int iterations;
+        ec_matrices_load(&dyn->model, s->u, zero, e, F);
+        if (ec_nonlinear_step(&dyn->nl, s->n, s->nl_q, s->nl_v, s->nl_a, F, e, s->nl_q, s->nl_v, s->nl_a,
+                              &iterations, why) != EC_OK
+            || ec_nonlinear_contact(&dyn->nl, s->nl_q, e, s->nl_f, s->nl_k, why) != EC_OK)
+            return fail(message, size, EC_DYN_FAILED, "%s", why);
+        s->n++;
+        return EC_DYN_OK;
+    }
     if (dyn->mode == EC_MODE_QUASI_STATIC) {
         ec_dyn_code code = quasi_static_factor(dyn, message, size);
         if (code != EC_DYN_OK)
@@ -420,6 +454,13 @@ void ec_dynamics_outputs(const ec_dynamics *dyn, double *out)
 {
     const ec_dynamics_state *s = &dyn->s;
     double k[NR], se[NR], X[EC_OUT_ROWS]; /* [a_car (5), q (17)] of X = X0 + Y y */
+    if (dyn->mode == EC_MODE_NONLINEAR) {
+        memcpy(out, s->nl_a, NC * sizeof *out);
+        memcpy(out + NC, s->nl_q, NC * sizeof *out);
+        memcpy(out + 2 * NC, s->nl_f, NR * sizeof *out);
+        memcpy(out + 2 * NC + NR, s->nl_k, NR * sizeof *out);
+        return;
+    }
     if (s->has_c) {
         ec_matvec_columns(EC_OUT_ROWS, NR, dyn->Y_out_t, s->y, 0, X);
         for (int i = 0; i < NC; i++)

@@ -1,7 +1,8 @@
 /*
  * The 17-DOF car--roller dynamics (components/dynamics.py, ElevatorDynamics): the linear
  * modes (fixed, quasi-static) in transition-matrix form on the FMU's path, the stiffness
- * factor from the StaticTracker's logarithms (_LinearConstants), the roller correction.
+ * factor from the StaticTracker's logarithms (_LinearConstants), the roller correction; the
+ * nonlinear mode through ec_nonlinear.h (NewmarkStepper with Newton iterations and lift-off).
  *
  * The products sum in column order (each entry over its columns in ascending order, all
  * rows at once): NumPy's BLAS dgemv sums in an order of its own, so the states equal the
@@ -15,6 +16,7 @@
 #include "ec_contact.h"
 #include "ec_matrices.h"
 #include "ec_newmark.h"
+#include "ec_nonlinear.h"
 #include "ec_statics.h"
 #include "ec_transition.h"
 
@@ -48,6 +50,8 @@ typedef struct {
     double aero_last[EC_N_AERO];
     int has_tracker;         /* the tracker's state (in ec_dynamics.tracker.s) is current */
     double q_static[EC_N_DOF], q_static_prev[EC_N_DOF]; /* the full model's last static solutions */
+    double nl_q[EC_N_DOF], nl_v[EC_N_DOF], nl_a[EC_N_DOF]; /* the nonlinear mode's Newmark state */
+    double nl_f[EC_N_ROLLER], nl_k[EC_N_ROLLER];            /* its contact forces and secant stiffness */
     int started;
 } ec_dynamics_state;
 
@@ -61,6 +65,7 @@ typedef struct {
     ec_transition tr;
     ec_statics st;
     ec_tracker tracker;
+    ec_nonlinear nl; /* the nonlinear mode (native-nl's ec_nonlinear: Newton on the Hertz law) */
     /* _LinearConstants */
     double rho[EC_N_ROLLER], rho_max2, sigma_n[EC_N_ROLLER], sigma_d[EC_N_ROLLER], A, L_k[EC_N_ROLLER];
     double cc_one_sweep;

@@ -295,7 +295,7 @@ static int plausible(const saved_state *s, int mode)
            && (x->has_k == 0 || x->has_k == 1) && (x->has_aero_last == 0 || x->has_aero_last == 1)
            && (x->has_tracker == 0 || x->has_tracker == 1) && x->sweeps >= 0 && x->sweeps <= EC_MAX_SWEEPS
            && (x->has_tracker == 0 || mode == EC_MODE_QUASI_STATIC) && (x->has_c || x->sweeps == 0)
-           && (x->has_k || x->has_tracker);
+           && (x->has_k || x->has_tracker || mode == EC_MODE_NONLINEAR);
 }
 
 static ec_status state_load(ec_instance *inst, const unsigned char *in, size_t size)
