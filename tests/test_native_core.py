@@ -260,13 +260,13 @@ def _readelf(*args: str) -> str:
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("readelf") is None, reason="readelf (binutils) is needed")
-def test_the_linux_binary_links_nothing_but_libc_and_libm(probes, tmp_path: Path) -> None:
+def test_the_linux_binary_links_nothing_but_glibc(probes, tmp_path: Path) -> None:
     with zipfile.ZipFile(probes["native", 2]) as archive:
         binary = tmp_path / "probe.so"
         binary.write_bytes(archive.read("binaries/linux64/NativeProbe_native.so"))
     needed = sorted(line.split("[")[1].rstrip("]") for line in _readelf("-d", str(binary)).splitlines()
                     if "(NEEDED)" in line)
-    assert set(needed) <= {"libc.so.6", "libm.so.6"}, needed
+    assert set(needed) <= {"libc.so.6", "libm.so.6", "libpthread.so.0"}, needed  # glibc's (see test_native_platforms)
     symbols = _readelf("--dyn-syms", "-W", str(binary)).splitlines()
     defined = {line.split()[-1] for line in symbols if " UND " not in line and "FUNC" in line and "GLOBAL" in line}
     assert defined and all(name.startswith("fmi2") for name in defined), defined  # only the FMI API exported
