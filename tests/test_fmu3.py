@@ -253,11 +253,14 @@ def test_fmu_state_round_trip_resumes_exactly(fmus3, tmp_path) -> None:
     s.close()
 
 
-def test_fmi3_calls_name_fmi3_functions_and_refuse_what_is_not_there(fmus3, tmp_path) -> None:
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("native", [False, True], ids=["python", "native"])
+def test_fmi3_calls_name_fmi3_functions_and_refuse_what_is_not_there(request, native: bool, tmp_path) -> None:
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi3 import fmi3ValueReference
 
-    s = Slave(fmus3["AeroLoad"], "aero", tmp_path)
+    fmu = request.getfixturevalue("native_fmus")["AeroLoad", 3] if native else request.getfixturevalue("fmus3")["AeroLoad"]
+    s = Slave(fmu, "aero", tmp_path)
     with pytest.raises(FMICallException):  # before initialization
         s.fmu.doStep(0.0, 1e-3)
     assert any("fmi3DoStep is not allowed in state Instantiated" in m for _, m in s.messages), s.messages
@@ -373,6 +376,29 @@ def test_c_host_runs_the_whole_fmi3_sequence_on_all_fmus(c_host3, unpacked3) -> 
     # the only messages are the refusals the host provokes (8 per FMU), none at warning level
     logged = [line for line in result.stdout.splitlines() if line.startswith("LOG")]
     assert len(logged) == 8 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
+
+
+def test_c_host_runs_the_whole_fmi3_sequence_on_the_native_fmus(c_fmu_builder, native_fmus, tmp_path) -> None:
+    """The same C host on the native FMI 3.0 FMUs (no libpython needed): the same calls, the same refusals."""
+    import zipfile
+
+    host = c_fmu_builder.build_c_host("fmi3_host", tmp_path / "fmi3_host")
+    base = tmp_path / "we#ird %20 dïr"
+    for name in BUILTIN_FMUS:
+        with zipfile.ZipFile(native_fmus[name, 3]) as archive:
+            archive.extractall(base / name)
+    result = _run_host(host, "run", "20", *(str(base / n) for n in BUILTIN_FMUS))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert [line.split()[1] for line in result.stdout.splitlines() if line.startswith("OK")] == \
+        [f"{n}_native" for n in BUILTIN_FMUS]
+    logged = [line for line in result.stdout.splitlines() if line.startswith("LOG")]
+    assert len(logged) == 8 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
+    if shutil.which("valgrind") is not None:  # the native core: no invalid access, nothing leaked
+        log = tmp_path / "valgrind.log"
+        checked = _run_host(host, "run", "3", *(str(base / n) for n in BUILTIN_FMUS),
+                            prefix=("valgrind", "--error-exitcode=9", "--leak-check=full",
+                                    "--errors-for-leak-kinds=definite", f"--log-file={log}"))
+        assert checked.returncode == 0, log.read_text(errors="replace")[-3000:]
 
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")

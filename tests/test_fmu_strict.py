@@ -8,6 +8,9 @@
 * ``SystemExit``/``KeyboardInterrupt``/``GeneratorExit`` from a slave are fmi2Error.
 * Resource URIs (``%00``, ``LOCALHOST``), non-UTF-8 instance names.
 * Declared maxima of the work-scaling parameters; the worker-thread benchmark script.
+
+The C-host, FMPy and bounds tests run on the native FMUs too (``<Name>_native``, issue 23:
+the same behaviour without Python), skipped while a native model is not ported.
 """
 from __future__ import annotations
 
@@ -31,6 +34,8 @@ CASES = ("crafted_pickle", "random_bytes", "truncated_and_corrupted", "null_stat
          "parameters_beyond_max", "bad_step_arguments", "step_off_time", "fixed_parameter_after_init",
          "illegal_sequences", "long_messages", "locking_logger", "create_free_cycles")
 N_FUNCTIONS, N_STATES = 23, 5  # rows and columns of the host's state machine table
+#: the Python FMUs and their native builds
+FUZZED = (*BUILTIN_FMUS, *(f"{name}_native" for name in BUILTIN_FMUS))
 
 
 # ---------------------------------------------------------------------- the state codec, in-process
@@ -97,11 +102,15 @@ def test_no_pickle_in_the_fmus() -> None:
 
 
 # ---------------------------------------------------------------------- the declared bounds
-def test_every_work_scaling_parameter_declares_its_bound(fmu_paths: dict[str, Path]) -> None:
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("native", [False, True], ids=["python", "native"])
+def test_every_work_scaling_parameter_declares_its_bound(request, native: bool) -> None:
     from fmpy import read_model_description
 
+    paths = _native_paths(request) if native else request.getfixturevalue("fmu_paths")
+
     def variables(name: str) -> dict:
-        return {v.name: v for v in read_model_description(str(fmu_paths[name])).modelVariables}
+        return {v.name: v for v in read_model_description(str(paths[name])).modelVariables}
 
     dyn, rail = variables("ElevatorDynamics"), variables("RailExcitation")
     assert int(dyn["substeps"].max) == 1000
@@ -111,14 +120,26 @@ def test_every_work_scaling_parameter_declares_its_bound(fmu_paths: dict[str, Pa
     assert "at most 1000, so that a doStep stays short" in doc
 
 
+def _native_paths(request) -> dict[str, Path]:
+    """The native FMUs (FMI 2.0) by the Python FMU's name; skips while one is not ported."""
+    natives = request.getfixturevalue("native_fmus")
+    return {name: natives[name] for name in BUILTIN_FMUS}
+
+
 # ---------------------------------------------------------------------- the hostile C host
 @pytest.fixture(scope="session")
-def fuzz_host(c_fmu_builder, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def c_fuzz_host(c_fmu_builder, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return c_fmu_builder.build_c_host("fmi2_fuzz", tmp_path_factory.mktemp("fuzz") / "fmi2_fuzz")
+
+
+@pytest.fixture(scope="session")
+def fuzz_host(c_fuzz_host: Path) -> Path:
+    """The hostile host for the Python FMUs (a C host starts Python: it needs the shared libpython)."""
     from fmus.wrapper import find_libpython
 
     if find_libpython() is None:
         pytest.skip("this Python has no shared libpython: a C host cannot start it")
-    return c_fmu_builder.build_c_host("fmi2_fuzz", tmp_path_factory.mktemp("fuzz") / "fmi2_fuzz")
+    return c_fuzz_host
 
 
 @pytest.fixture(scope="session")
@@ -127,24 +148,38 @@ def unpacked_fmus(c_fmu_builder, fmu_paths: dict[str, Path], tmp_path_factory) -
     return {name: c_fmu_builder.unpack_fmu(fmu_paths[name], base / name) for name in BUILTIN_FMUS}
 
 
+def _fuzzed(request, name: str) -> tuple[Path, Path]:
+    """(host, unpacked FMU) of a Python FMU or of a native one (``<Name>_native``: no libpython needed)."""
+    if not name.endswith("_native"):
+        return request.getfixturevalue("fuzz_host"), request.getfixturevalue("unpacked_fmus")[name]
+    builder = request.getfixturevalue("c_fmu_builder")
+    fmu = request.getfixturevalue("native_fmus")[name[:-len("_native")]]
+    folder = request.getfixturevalue("tmp_path_factory").getbasetemp() / "strict_native" / name
+    if not folder.is_dir():
+        builder.unpack_fmu(fmu, folder)
+    return request.getfixturevalue("c_fuzz_host"), folder
+
+
 def _fuzz(host: Path, *args: str, timeout: float = 900) -> subprocess.CompletedProcess:
     return subprocess.run([str(host), *args], capture_output=True, text=True, timeout=timeout,
                           env={**os.environ, "CASE_TIMEOUT": "120"})
 
 
-@pytest.mark.parametrize("name", BUILTIN_FMUS)
-def test_bad_sequences_neither_crash_exit_nor_hang(fuzz_host: Path, unpacked_fmus: dict[str, Path],
-                                                   name: str) -> None:
-    result = _fuzz(fuzz_host, "cases", str(unpacked_fmus[name]))
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("name", FUZZED)
+def test_bad_sequences_neither_crash_exit_nor_hang(request, name: str) -> None:
+    host, folder = _fuzzed(request, name)
+    result = _fuzz(host, "cases", str(folder))
     verdicts = [line for line in result.stdout.splitlines() if line.startswith(("PASS", "FAIL"))]
     assert [line.split()[1].rstrip(":") for line in verdicts] == list(CASES), result.stdout + result.stderr
     assert result.returncode == 0 and all(v.startswith("PASS") for v in verdicts), result.stdout + result.stderr
 
 
-@pytest.mark.parametrize("name", BUILTIN_FMUS)
-def test_state_machine_table_every_function_in_every_state(fuzz_host: Path, unpacked_fmus: dict[str, Path],
-                                                           name: str) -> None:
-    result = _fuzz(fuzz_host, "table", str(unpacked_fmus[name]))
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("name", FUZZED)
+def test_state_machine_table_every_function_in_every_state(request, name: str) -> None:
+    host, folder = _fuzzed(request, name)
+    result = _fuzz(host, "table", str(folder))
     lines = result.stdout.splitlines()
     rows = [line for line in lines if " in " in line]
     assert len(rows) == N_FUNCTIONS * N_STATES, result.stdout + result.stderr
@@ -179,10 +214,12 @@ def _resource_uri(folder: Path, host: str = "") -> str:
     (lambda d: _resource_uri(d, "remote.example"), "remote", "NULL", "remote host"),
     (lambda d: _resource_uri(d), "caf\xe9", "NULL", "instance name is not valid UTF-8 (byte 0xE9 at offset 3)"),
 ])
-def test_resource_uri_and_instance_name(fuzz_host: Path, unpacked_fmus: dict[str, Path], uri_of, name: str,
-                                        outcome: str, message: str) -> None:
-    uri = uri_of(unpacked_fmus["AeroLoad"])
-    args = [str(fuzz_host), "instantiate", str(unpacked_fmus["AeroLoad"]), uri]
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("fmu", ["AeroLoad", "AeroLoad_native"])
+def test_resource_uri_and_instance_name(request, fmu: str, uri_of, name: str, outcome: str, message: str) -> None:
+    host, folder = _fuzzed(request, fmu)
+    uri = uri_of(folder)
+    args = [str(host), "instantiate", str(folder), uri]
     result = subprocess.run([os.fsencode(a) for a in args] + [name.encode("latin-1")], capture_output=True,
                             timeout=300)
     out = result.stdout.decode("utf-8", "replace")
@@ -192,12 +229,15 @@ def test_resource_uri_and_instance_name(fuzz_host: Path, unpacked_fmus: dict[str
 
 
 # ---------------------------------------------------------------------- through FMPy (a Python host)
-def test_state_round_trip_and_garbage_through_fmpy(fmu_paths: dict[str, Path]) -> None:
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("native", [False, True], ids=["python", "native"])
+def test_state_round_trip_and_garbage_through_fmpy(request, native: bool) -> None:
     from fmpy.fmi1 import FMICallException
 
     from fmu_chain import open_slave
 
-    dyn = open_slave(fmu_paths["ElevatorDynamics"], "dyn")
+    paths = _native_paths(request) if native else request.getfixturevalue("fmu_paths")
+    dyn = open_slave(paths["ElevatorDynamics"], "dyn")
     try:
         dyn.fmu.setupExperiment(startTime=0.0)
         dyn.fmu.enterInitializationMode()

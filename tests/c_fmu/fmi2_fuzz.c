@@ -183,7 +183,7 @@ static int case_bad_step_arguments(void) {
 
 /* ElevatorDynamics integrates: a step must start at its own time */
 static int case_step_off_time(void) {
-    if (strcmp(fmu.id, "ElevatorDynamics") != 0) return 0;
+    if (strncmp(fmu.id, "ElevatorDynamics", 16) != 0) return 0; /* and its native build */
     const double starts[] = {123.0, 0.0, 5 * H, H + 1e-7};
     int errors, bad = 0;
     for (size_t k = 0; k < sizeof starts / sizeof starts[0]; ++k) {
