@@ -681,8 +681,8 @@ int ec_do_step(ec_core *c, double t, double h) {
         snprintf(what, sizeof what, "doStep(t=%.17g, h=%.17g) refused: the step size must be > 0 and both finite", t, h);
         return finish(c, ec_refuse(c, "fmi2DoStep", what)); /* a refused argument changes nothing */
     }
-    py_float(t, tt, sizeof tt);
     if (c->has_failure) {
+        py_float(t, tt, sizeof tt); /* messages are formatted only when there is one: this is the per-step call */
         core_log(c, ST_ERROR, "%s: refusing doStep at t=%s: the instance is in an error state (%s); call fmi2Reset or "
                  "restore a saved FMU state", c->name, tt, c->failure);
         return finish_moving(c, ST_ERROR);
@@ -699,6 +699,7 @@ int ec_do_step(ec_core *c, double t, double h) {
         status = (int)model()->step(&c->inst, t, h);
     }
     if (status >= ST_ERROR) {
+        py_float(t, tt, sizeof tt);
         py_float(h, th, sizeof th);
         snprintf(what, sizeof what, "doStep(t=%s, h=%s) failed: %s", tt, th, c->inst.message);
         return finish_moving(c, fail_call(c, ST_ERROR, what));
