@@ -265,3 +265,222 @@ def test_float_repr_is_pythons(lib):
         text = Text(ctypes.cast(buffer, ctypes.c_char_p), 64, 0)
         lib.ec_text_double(ctypes.byref(text), D(x))
         assert buffer.value.decode() == repr(float(x))
+
+
+# ============================================================================ tier 2: the FMUs
+# The native AeroLoad FMU against the Python one in a plain FMPy loop, FMI 2.0 and 3.0: every
+# output after initialization and after every step, bit for bit; the refusals with the same log.
+OUTPUTS = ("v", "z", "a_z", "F_hx", "F_hy", "M_pm", "M_ym", "M_rm")
+FMI_VERSIONS = (2, 3)
+
+
+@pytest.fixture(scope="module")
+def aero_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
+    """(kind, FMI version) -> FMU: the Python AeroLoad and its native build."""
+    import shutil
+
+    from fmus.build import builtin_fmu_path
+
+    native_build = pytest.importorskip("fmus.native_build")
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to build the native FMU")
+    base = tmp_path_factory.mktemp("aero_fmus")
+    fmus = {}
+    for version in FMI_VERSIONS:
+        fmus["python", version] = builtin_fmu_path("AeroLoad", base / f"python{version}", fmi_version=version)
+        fmus["native", version] = native_build.build_native_fmu("AeroLoad", base / f"native{version}",
+                                                                fmi_version=version, all_platforms=False)
+    return fmus
+
+
+def _ride(path: Path, parameters: dict, times, t_start: float | None = None, changes: dict | None = None,
+          h: float | None = None):
+    """Outputs after initialization and after each doStep(times[k], times[k+1] - times[k]) (or
+    doStep(times[k], h), as a master stepping a fixed h does); ``changes``: {step index:
+    parameters set before that step}."""
+    from native_host import open_instance
+
+    inst = open_instance(path)
+    try:
+        inst.start(parameters, times[0] if t_start is None else t_start)
+        rows = [inst.get(OUTPUTS)]
+        for k, (t0, t1) in enumerate(zip(times[:-1], times[1:])):
+            if changes and k in changes:
+                inst.set(changes[k])
+            inst.step(t0, t1 - t0 if h is None else h)
+            rows.append(inst.get(OUTPUTS))
+        assert not inst.errors(), inst.messages
+        return np.array(rows)
+    finally:
+        inst.close()
+
+
+def _both(aero_fmus, version: int, parameters: dict, times, **kw) -> np.ndarray:
+    native = _ride(aero_fmus["native", version], parameters, times, **kw)
+    python = _ride(aero_fmus["python", version], parameters, times, **kw)
+    np.testing.assert_array_equal(native, python)  # measured: equal bits, max difference 0
+    assert np.ptp(native[:, 0]) > 0 and np.ptp(native[:, 3]) > 0  # a ride, with a load
+    return native
+
+
+def _profile_csv(path: Path) -> str:
+    rng = np.random.default_rng(11)
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 0.4, 30))])
+    v = np.concatenate([[0.0], rng.uniform(0.5, 7.0, 29), [0.0]])
+    return str(_write_table(path, "t,v", [t, v]))
+
+
+def _coefficient_csv(path: Path, first: str) -> str:
+    rng = np.random.default_rng(12 if first == "t" else 13)
+    x = np.sort(rng.uniform(-1.0, 8.0, 25))
+    return str(_write_table(path, f"{first},C_hx,C_pm,C_rm", [x, *rng.normal(1.0, 0.5, (3, 25))]))
+
+
+GRID = list(np.arange(3001) * 1e-3)  # 3 s of ride at the paper's 1 ms
+RIDE = list(np.arange(22001) * 1e-3)  # the paper's whole ride
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+@pytest.mark.parametrize("parameters", [
+    {},
+    {"profile": "jerk_limited"},
+    {"profile": "jerk_limited", "v_max": 4.0, "a_max": 0.8, "j_max": 0.9, "distance": 3.0},  # neither limit
+    {"profile": "jerk_limited", "v_max": 10.0, "a_max": 1.2, "j_max": 2.0, "distance": 20.0},  # a_max only
+    {"C_hx": 0.7, "C_hy": -0.3, "C_pm": 0.05, "C_ym": 0.2, "C_rm": -0.1, "rho": 1.1, "area": 4.2,
+     "ref_length": 3.0},
+])
+def test_profiles_and_coefficients_equal_the_python_fmu(aero_fmus, version, parameters):
+    _both(aero_fmus, version, parameters, GRID)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+@pytest.mark.parametrize("first", ["t", "v"])
+def test_table_files_equal_the_python_fmu(aero_fmus, tmp_path, version, first):
+    files = {"profile": "table", "profile_file": _profile_csv(tmp_path / "profile.csv"),
+             "coefficient_file": _coefficient_csv(tmp_path / "coefficients.csv", first)}
+    _both(aero_fmus, version, files, list(np.arange(1201) * 1e-2))  # past the table's end
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_off_grid_steps_start_times_and_retuning(aero_fmus, version):
+    rng = np.random.default_rng(1)
+    times = list(np.concatenate([[0.0], np.cumsum(rng.uniform(1e-4, 9e-3, 500))]))  # a variable-step master
+    _both(aero_fmus, version, {"profile": "jerk_limited", "distance": 40.0}, times)
+    _both(aero_fmus, version, {}, list(np.arange(700) * 4e-3 + 0.25))  # h = 4 ms from 0.25 s
+    _both(aero_fmus, version, {}, list(np.arange(1500) * 1e-3 - 0.5))  # from before the trip
+    _both(aero_fmus, version, {}, GRID, changes={800: {"C_hx": 2.4, "rho": 1.0}, 2000: {"area": 2.0, "C_ym": 0.3}})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_the_whole_paper_ride(aero_fmus, tmp_path, version):
+    _both(aero_fmus, version, {}, RIDE, h=1e-3)  # the step ends on the grid, not at t + h
+    _both(aero_fmus, version, {"coefficient_file": _coefficient_csv(tmp_path / "c.csv", "v")}, RIDE)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_fmu_state_round_trip(aero_fmus, version):
+    from native_host import open_instance
+
+    inst = open_instance(aero_fmus["native", version])
+    try:
+        inst.start({"profile": "jerk_limited"})
+        for n in range(1000):
+            inst.step(n * 1e-3, 1e-3)
+        state, first = inst.get_state(), []
+        inst.set({"C_hx": 5.0})  # tunable: the saved state has the old one
+        for n in range(1000, 1500):
+            inst.step(n * 1e-3, 1e-3)
+            first.append(inst.get(OUTPUTS))
+        inst.set_state(state)
+        inst.set({"C_hx": 5.0})
+        again = []
+        for n in range(1000, 1500):
+            inst.step(n * 1e-3, 1e-3)
+            again.append(inst.get(OUTPUTS))
+        assert not inst.errors(), inst.messages
+        assert first == again
+    finally:
+        inst.close()
+
+
+def _refusal(path: Path, parameters: dict, retune: dict | None = None) -> list[str]:
+    """The error messages of an initialization with ``parameters`` (or of a step after ``retune``)."""
+    from fmpy.fmi1 import FMICallException
+
+    from native_host import open_instance
+
+    inst = open_instance(path)
+    try:
+        try:
+            inst.start(parameters)
+            inst.step(0.0, 1e-3)
+            if retune:
+                inst.set(retune)
+            inst.step(1e-3, 1e-3)
+        except FMICallException:
+            pass
+        return inst.errors()
+    finally:
+        inst.close()
+
+
+def _bad_files(tmp_path: Path) -> dict[str, str]:
+    files = {
+        "value": "t,v\n0,0\n\n1,1.5\n2,abc\n",
+        "fields": "t,v\n0,0\n1,1,1\n",
+        "order": "t,v\n0,0\n2,1\n1,0\n",
+        "short": "t,v\n0,0\n",
+        "coeff_value": "v,C_hx\n0,1\n1,1e999\n",
+        "coeff_column": "t,C_hx,C_zz\n0,1,1\n",
+        "coeff_order": "t,C_hx\n1,1\n1,2\n",
+    }
+    paths = {}
+    for name, text in files.items():
+        (tmp_path / f"{name}.csv").write_text(text)
+        paths[name] = str(tmp_path / f"{name}.csv")
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as stream:
+        stream.truncate(64 * 2**20 + 1)  # sparse: past MAX_TABLE_BYTES without writing it
+    paths["big"] = str(big)
+    paths["folder"] = str(tmp_path)
+    return paths
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_bad_input_is_refused_with_the_python_message(aero_fmus, tmp_path, version):
+    files = _bad_files(tmp_path)
+    cases = [
+        ({"rho": 0.0}, "rho: must be a finite number > 0, got 0.0"),
+        ({"area": -1.0}, "area: must be"),
+        ({"profile": "jerk_limited", "v_max": 0.0}, "v_max: must be a finite number > 0"),
+        ({"profile": "jerk_limited", "distance": -5.0}, "distance: must be"),
+        ({"profile": "bogus"}, "profile must be one of ('paper', 'jerk_limited', 'table'), got 'bogus'"),
+        ({"profile": "table"}, "profile='table' needs profile_file"),
+        ({"profile": "table", "profile_file": "/nonexistent/p.csv"}, "/nonexistent/p.csv: file not found"),
+        ({"profile": "table", "profile_file": files["value"]}, "line 5, column 'v': 'abc' is not a finite number"),
+        ({"profile": "table", "profile_file": files["fields"]}, "line 3: 3 fields, the header has 2"),
+        ({"profile": "table", "profile_file": files["order"]}, "t: must be strictly increasing"),
+        ({"profile": "table", "profile_file": files["short"]}, "at least 2 points"),
+        ({"profile": "table", "profile_file": files["big"]}, "bytes; tables of at most 67108864 bytes are read"),
+        ({"profile": "table", "profile_file": files["folder"]}, "not a regular file"),
+        ({"coefficient_file": files["coeff_value"]}, "line 3, column 'C_hx': '1e999' is not a finite number"),
+        ({"coefficient_file": files["coeff_column"]}, "unknown column(s) ['C_zz']"),
+        ({"coefficient_file": files["coeff_order"]}, "coeff_order.csv: x: must be strictly increasing"),
+        ({"coefficient_file": files["big"]}, "coefficient_file="),
+        ({"C_rm": float("nan")}, "C_rm: must be finite, got nan"),
+    ]
+    for parameters, words in cases:
+        native = _refusal(aero_fmus["native", version], parameters)
+        python = _refusal(aero_fmus["python", version], parameters)
+        assert native == python, parameters
+        assert any(words in m and "initialization failed" in m for m in native), (words, native)
+    for retune, words in [({"C_hx": float("inf")}, "C_hx: must be finite, got inf"), ({"rho": -2.0}, "got -2.0")]:
+        native = _refusal(aero_fmus["native", version], {}, retune)
+        assert native == _refusal(aero_fmus["python", version], {}, retune)
+        assert any(words in m and "doStep(t=0.001, h=0.001) failed" in m for m in native), native
