@@ -211,3 +211,36 @@ def test_table_file_size_bound(lib, tmp_path, monkeypatch):
     with pytest.raises(_runtime.StepError) as info:
         _runtime.check_table_file(str(path), "profile_file")
     assert message.value.decode() == str(info.value)
+
+
+@pytest.mark.slow
+def test_a_host_locale_with_a_decimal_comma_reads_the_same(lib, tmp_path):
+    """A host that called setlocale (decimal comma) must not change the numbers or the messages."""
+    import shutil
+    import subprocess
+    import sys
+
+    if shutil.which("localedef") is None:
+        pytest.skip("localedef is needed to make a de_DE locale")
+    made = subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", str(tmp_path / "de_DE.UTF-8")],
+                          capture_output=True)
+    if not (tmp_path / "de_DE.UTF-8").is_dir():
+        pytest.skip(f"no de_DE locale: {made.stderr.decode()[-200:]}")
+    table = _write(tmp_path, "t,v\n0,1.5\n0.25,-2.125e-3\n1,1e-400\n")
+    bad = _write(tmp_path, "t,v\n0,1.5\n1,2,5\n", "bad.csv")
+    script = f"""
+import ctypes, locale, sys
+sys.path[:0] = [{str(Path(__file__).parent)!r}, {str(Path(__file__).parents[1])!r}]
+from test_native_table import c_read, lib
+library = lib.__wrapped__()
+assert locale.setlocale(locale.LC_ALL, "de_DE.UTF-8")
+ctypes.CDLL(None).setlocale(6, b"de_DE.UTF-8")  # LC_ALL of the C library itself
+first, x, cols = c_read(library, {str(table)!r})
+print(repr(list(x)), repr(list(cols["v"])))
+print(c_read(library, {str(bad)!r}))
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            env={**os.environ, "LOCPATH": str(tmp_path)}, timeout=120)
+    assert result.returncode == 0, result.stderr
+    x, v = read_table(str(table), FIRST, ALLOWED)[1], read_table(str(table), FIRST, ALLOWED)[2]["v"]
+    assert result.stdout.splitlines() == [f"{list(x)!r} {list(v)!r}", py_read(str(bad))]
