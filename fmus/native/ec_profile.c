@@ -142,6 +142,23 @@ static int phase_distance(double v_peak, double a_max, double j_max, double *dis
     return 0;
 }
 
+/* the seven segments of a trip: acc + [(cruise, 0.0)] + [(d, -j) for d, j in dec] */
+static int trip(ec_profile *p, const double acc_d[3], const double acc_j[3], double cruise, const double dec_d[3],
+                const double dec_j[3], double z0, char *message, size_t size)
+{
+    double d[7], j[7];
+    int k;
+    for (k = 0; k < 3; k++) {
+        d[k] = acc_d[k];
+        j[k] = acc_j[k];
+        d[4 + k] = dec_d[k];
+        j[4 + k] = -dec_j[k];
+    }
+    d[3] = cruise;
+    j[3] = 0.0;
+    return ec_profile_piecewise_jerk(p, d, j, 7, z0, message, size);
+}
+
 /* JerkLimitedProfile._reachable_speed: peak speed [m/s] of a trip with no cruise */
 static double reachable_speed(double a, double j, double d)
 {
@@ -155,8 +172,7 @@ static double reachable_speed(double a, double j, double d)
 int ec_profile_jerk_limited(ec_profile *p, double v_max, double a_max, double j_max, double distance,
                             double z0, char *message, size_t size)
 {
-    double d[7], j[7], reachable, v_peak, phase, cruise;
-    int k;
+    double d[3], j[3], reachable, v_peak, phase, cruise;
     memset(p, 0, sizeof *p);
     if (check_positive("v_max", v_max, message, size) || check_positive("a_max", a_max, message, size)
         || check_positive("j_max", j_max, message, size) || check_positive("distance", distance, message, size))
@@ -169,30 +185,17 @@ int ec_profile_jerk_limited(ec_profile *p, double v_max, double a_max, double j_
     cruise = (distance - 2.0 * phase) / v_peak;
     if (!(cruise > 0.0)) /* max(0.0, cruise) */
         cruise = 0.0;
-    d[3] = cruise;
-    j[3] = 0.0;
-    for (k = 0; k < 3; k++) {
-        d[4 + k] = d[k];
-        j[4 + k] = -j[k];
-    }
-    return ec_profile_piecewise_jerk(p, d, j, 7, z0, message, size);
+    return trip(p, d, j, cruise, d, j, z0, message, size);
 }
 
 int ec_profile_paper(ec_profile *p, double z0, char *message, size_t size)
 {
-    double d[7], j[7], dec_d[3], dec_j[3];
-    int k;
+    double acc_d[3], acc_j[3], dec_d[3], dec_j[3];
     memset(p, 0, sizeof *p);
-    if (ec_s_curve_segments(PAPER_V_PLATEAU, PAPER_ACCEL_A, PAPER_ACCEL_J, d, j, message, size) != 0
+    if (ec_s_curve_segments(PAPER_V_PLATEAU, PAPER_ACCEL_A, PAPER_ACCEL_J, acc_d, acc_j, message, size) != 0
         || ec_s_curve_segments(PAPER_V_PLATEAU, PAPER_DECEL_A, PAPER_DECEL_J, dec_d, dec_j, message, size) != 0)
         return -1;
-    d[3] = PAPER_CRUISE;
-    j[3] = 0.0;
-    for (k = 0; k < 3; k++) {
-        d[4 + k] = dec_d[k];
-        j[4 + k] = -dec_j[k];
-    }
-    return ec_profile_piecewise_jerk(p, d, j, 7, z0, message, size);
+    return trip(p, acc_d, acc_j, PAPER_CRUISE, dec_d, dec_j, z0, message, size);
 }
 
 /* PiecewiseJerkProfile.evaluate at one time */

@@ -249,41 +249,36 @@ static int check_columns(const reader *r, char **cols, size_t n_cols, const char
     return 0;
 }
 
+/* the ASCII digits from s[*i] on (of n bytes): *i moves past them, returns how many */
+static size_t skip_digits(const char *s, size_t n, size_t *i)
+{
+    size_t start = *i;
+    while (*i < n && s[*i] >= '0' && s[*i] <= '9')
+        ++*i;
+    return *i - start;
+}
+
 /* tables._NUMBER: [+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)? over the whole field */
 static int is_number(span field)
 {
-    size_t i = 0, digits = 0;
     const char *s = field.p;
-    size_t n = field.n;
-#define DIGIT(k) ((k) < n && s[k] >= '0' && s[k] <= '9')
+    size_t n = field.n, i = 0, digits;
     if (i < n && (s[i] == '+' || s[i] == '-'))
         i++;
-    while (DIGIT(i)) {
-        i++;
-        digits++;
-    }
+    digits = skip_digits(s, n, &i);
     if (i < n && s[i] == '.') {
         i++;
-        while (DIGIT(i)) {
-            i++;
-            digits++;
-        }
+        digits += skip_digits(s, n, &i);
     }
     if (digits == 0)
         return 0;
     if (i < n && (s[i] == 'e' || s[i] == 'E')) {
-        size_t exponent_digits = 0;
         i++;
         if (i < n && (s[i] == '+' || s[i] == '-'))
             i++;
-        while (DIGIT(i)) {
-            i++;
-            exponent_digits++;
-        }
-        if (exponent_digits == 0)
+        if (skip_digits(s, n, &i) == 0)
             return 0;
     }
-#undef DIGIT
     return i == n;
 }
 
