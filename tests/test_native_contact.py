@@ -58,7 +58,7 @@ def declare_contact(lib: ctypes.CDLL) -> ctypes.CDLL:
 
 @pytest.fixture(scope="module")
 def lib():
-    return declare_contact(native_library(["ec_contact.c"]))
+    return declare_contact(native_library(["ec_repr.c", "ec_contact.c"]))
 
 
 def ptr(a: np.ndarray):

@@ -39,7 +39,7 @@ VARIANTS = {"lagrangian": ModelVariant(), "printed": ModelVariant("printed", "pr
 
 @pytest.fixture(scope="module")
 def lib():
-    lib = declare_contact(native_library(["ec_contact.c", "ec_nonlinear.c"]))
+    lib = declare_contact(native_library(["ec_repr.c", "ec_contact.c", "ec_nonlinear.c"]))
     S = ctypes.POINTER(NonlinearC)
     lib.ec_nonlinear_init.argtypes = [S, P, P, P, D, D, D, ctypes.POINTER(ContactSetC), P, ctypes.c_char_p]
     lib.ec_nonlinear_internal_force.argtypes = [S, P, P, P, P, ctypes.c_char_p]

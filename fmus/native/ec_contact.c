@@ -3,12 +3,11 @@
  * function (see ec_contact.h). Every formula keeps the Python's order of operations.
  */
 #include "ec_contact.h"
+#include "ec_repr.h"
 
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -30,73 +29,22 @@ static ec_status fail(char *message, const char *format, ...)
     return EC_ERROR;
 }
 
-/* repr layout: see ec_contact.h */
-void ec_repr(double x, char *out, size_t size)
+/* Python's repr() of a float into out[size] (ec_repr.h) */
+static void repr_float(double x, char *out, size_t size)
 {
-    char digits[40], *p;
-    int precision, exponent, point, n_digits, i;
-    size_t k = 0;
-
-    if (isnan(x)) {
-        snprintf(out, size, "nan");
-        return;
-    }
-    if (isinf(x)) {
-        snprintf(out, size, x > 0 ? "inf" : "-inf");
-        return;
-    }
-    for (precision = 1; precision <= 17; precision++) {
-        snprintf(digits, sizeof digits, "%.*e", precision - 1, x);
-        if (strtod(digits, NULL) == x) break;
-    }
-    p = strchr(digits, 'e');
-    exponent = atoi(p + 1);
-    *p = '\0';
-    /* keep the sign and the mantissa's digits only */
-    {
-        char mantissa[40];
-        size_t m = 0;
-        for (i = 0; digits[i] != '\0'; i++)
-            if (digits[i] >= '0' && digits[i] <= '9') mantissa[m++] = digits[i];
-        mantissa[m] = '\0';
-        while (m > 1 && mantissa[m - 1] == '0') mantissa[--m] = '\0';
-        n_digits = (int)m;
-        point = exponent + 1;
-        char text[64];
-        if (digits[0] == '-') text[k++] = '-';
-        if (point <= -4 || point > 16) {
-            text[k++] = mantissa[0];
-            if (n_digits > 1) {
-                text[k++] = '.';
-                for (i = 1; i < n_digits; i++) text[k++] = mantissa[i];
-            }
-            snprintf(text + k, sizeof text - k, "e%c%02d", exponent < 0 ? '-' : '+', abs(exponent));
-        } else if (point <= 0) {
-            text[k++] = '0';
-            text[k++] = '.';
-            for (i = point; i < 0; i++) text[k++] = '0';
-            for (i = 0; i < n_digits; i++) text[k++] = mantissa[i];
-            text[k] = '\0';
-        } else {
-            for (i = 0; i < point; i++) text[k++] = i < n_digits ? mantissa[i] : '0';
-            text[k++] = '.';
-            if (n_digits <= point) text[k++] = '0';
-            for (i = point; i < n_digits; i++) text[k++] = mantissa[i];
-            text[k] = '\0';
-        }
-        snprintf(out, size, "%s", text);
-    }
+    ec_text text = ec_text_start(out, size);
+    ec_text_double(&text, x);
 }
 
 ec_status ec_effective_modulus(double E, double nu, double *E_star, char *message)
 {
     char text[32];
     if (E <= 0) {
-        ec_repr(E, text, sizeof text);
+        repr_float(E, text, sizeof text);
         return fail(message, "E must be > 0, got %s", text);
     }
     if (!(0.0 <= nu && nu < 1.0)) {
-        ec_repr(nu, text, sizeof text);
+        repr_float(nu, text, sizeof text);
         return fail(message, "nu must be in [0, 1), got %s", text);
     }
     *E_star = E / (1.0 - nu * nu);
@@ -111,7 +59,7 @@ ec_status ec_hertz_init(ec_hertz *law, double E_star, double length, double radi
     for (i = 0; i < 3; i++) {
         if (values[i] <= 0) {
             char text[32];
-            ec_repr(values[i], text, sizeof text);
+            repr_float(values[i], text, sizeof text);
             return fail(message, "HertzLineContact.%s must be > 0, got %s", names[i], text);
         }
     }
@@ -161,7 +109,7 @@ static ec_status log_term(const ec_hertz *law, size_t n, const double *F, double
     for (i = 0; i < n; i++) {
         if (F[i] <= 0) {
             char text[32];
-            ec_repr(array_min(n, F), text, sizeof text);
+            repr_float(array_min(n, F), text, sizeof text);
             return fail(message, "%s: contact force F must be > 0 (F <= 0 is loss of contact), got min %s", what,
                         text);
         }

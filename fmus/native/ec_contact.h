@@ -72,11 +72,6 @@ ec_status ec_hertz_force_and_tangent(const ec_hertz *law, size_t n, const double
    NaN at the branch point's division by zero and where Halley's 100 iterations fail */
 double ec_lambertw_m1(double z, double tol);
 
-/* Python's repr(float) of x into out (size bytes; 32 hold any double): the shortest digits
-   that read back equal, exponent form when the decimal point is before -4 or after 16
-   digits ("1e-05", "1.5e+16"), else fixed with at least one decimal ("40.0", "0.0001") */
-void ec_repr(double x, char *out, size_t size);
-
 /* ContactSet (components/dynamics.py): the 12 roller contacts, their preload and facing */
 typedef struct {
     ec_hertz law;

@@ -5,6 +5,7 @@
  * the Newton path (products summed in index order, elimination without pivoting): bit for bit.
  */
 #include "ec_nonlinear.h"
+#include "ec_repr.h"
 
 #include <math.h>
 #include <stdarg.h>
@@ -24,6 +25,13 @@ static ec_status fail(char *message, const char *format, ...)
         va_end(args);
     }
     return EC_ERROR;
+}
+
+/* Python's repr() of a float into out[size] (ec_repr.h) */
+static void repr_float(double x, char *out, size_t size)
+{
+    ec_text text = ec_text_start(out, size);
+    ec_text_double(&text, x);
 }
 
 /* a ValueError of ec_contact (its message is the exception's text) as the FMU shows it */
@@ -129,15 +137,15 @@ ec_status ec_nonlinear_init(ec_nonlinear *nl, const double *M, const double *C, 
     int i;
     /* NewmarkCoefficients.__post_init__ */
     if (!(dt > 0)) {
-        ec_repr(dt, text, sizeof text);
+        repr_float(dt, text, sizeof text);
         return fail(message, "ValueError: dt must be > 0, got %s", text);
     }
     if (!(beta > 0)) {
-        ec_repr(beta, text, sizeof text);
+        repr_float(beta, text, sizeof text);
         return fail(message, "ValueError: beta must be > 0 (implicit Newmark), got %s", text);
     }
     if (!(gamma >= 0)) {
-        ec_repr(gamma, text, sizeof text);
+        repr_float(gamma, text, sizeof text);
         return fail(message, "ValueError: gamma must be >= 0, got %s", text);
     }
     nl->dt = dt;
