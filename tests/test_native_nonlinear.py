@@ -1,7 +1,8 @@
 """The C nonlinear stiffness mode (fmus/native/ec_nonlinear.c) against components/ through ctypes.
 
 The Newton path of components/newmark.py computes in a defined order (ordered_mv, elimination
-without pivoting), so the C port equals it bit for bit: every comparison here is exact.
+without pivoting), so the C port equals it bit for bit: every comparison here is exact. The
+whole paper ride is compared at the FMU level (tests/test_native_nonlinear_fmu.py).
 """
 
 from __future__ import annotations
@@ -12,13 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from components.aero import AERO_NAMES
 from components.dynamics import ElevatorDynamics
 from components.model import N_CAR, N_DOF, N_ROLLER, ModelVariant
-from components.monolithic import MonolithicConfig, source_signals, time_grid
 from components.newmark import (BlockSolver, NewmarkCoefficients, lu_factor_ordered, lu_solve_ordered,
                                 newmark_step_newton, ordered_mv)
-from components.rail import EXCITATION_NAMES
+from tests import native_dyn
 from tests.native_lib import native_library
 from tests.test_native_contact import MESSAGE_MAX, ContactSetC, D, P, declare_contact
 
@@ -46,6 +45,7 @@ def lib():
     lib.ec_nonlinear_initial_acceleration.argtypes = [S, P, P, P, P, P, ctypes.c_char_p]
     lib.ec_nonlinear_step.argtypes = [S, ctypes.c_int64, P, P, P, P, P, P, P, P, ctypes.POINTER(I), ctypes.c_char_p]
     lib.ec_nonlinear_contact.argtypes = [S, P, P, P, P, ctypes.c_char_p]
+    lib.ec_nonlinear_block_solve.argtypes = [P, P, P]
     return lib
 
 
@@ -91,9 +91,8 @@ def make_pair(lib, variant: str = "lagrangian", dt: float = 1e-3, beta: float = 
 
 def paper_inputs(t_stop: float) -> tuple[np.ndarray, np.ndarray]:
     """Aero loads (N, 5) and rail excitation (N, 12) of the paper ride on the 1 ms grid."""
-    t = time_grid(0.0, t_stop, 1e-3)
-    signals = source_signals(MonolithicConfig(stiffness_mode="nonlinear", t_stop=t_stop), t)
-    return (np.column_stack([signals[n] for n in AERO_NAMES]), np.column_stack([signals[n] for n in EXCITATION_NAMES]))
+    U = native_dyn.paper_inputs(int(round(t_stop / 1e-3)))
+    return U[:, :5], U[:, 5:]
 
 
 def ride(pair: Pair, loads: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -166,6 +165,20 @@ def test_internal_force_and_initial_acceleration(lib, variant):
     F0, a, zero = arr(dyn.model.load(loads, np.zeros(N_ROLLER), e)), np.zeros(N_DOF), np.zeros(N_DOF)
     assert pair.call("initial_acceleration", ptr(zero), ptr(zero), ptr(F0), ptr(e), ptr(a)) == (0, "")
     np.testing.assert_array_equal(a, dyn.state.a)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_block_solve_as_block_solver(lib, variant):
+    m = ElevatorDynamics(stiffness_mode="nonlinear", variant=VARIANTS[variant]).model
+    rng = np.random.default_rng(12)
+    for J in (m.K_s, NewmarkCoefficients(1e-3).effective(m.M, m.C, m.K_s)):  # _static_full's and a step's
+        J = arr(J)
+        J[N_CAR:, N_CAR:] += np.diag(rng.uniform(0.0, 3e5, N_ROLLER) * (rng.random(N_ROLLER) > 0.3))
+        b, x = arr(rng.normal(0.0, 100.0, N_DOF)), np.zeros(N_DOF)
+        assert lib.ec_nonlinear_block_solve(ptr(J), ptr(b), ptr(x)) == 0
+        np.testing.assert_array_equal(x, BlockSolver(J, N_CAR).solve(b))
+        assert lib.ec_nonlinear_block_solve(ptr(J), ptr(b), ptr(b)) == 0  # in place
+        np.testing.assert_array_equal(b, x)
 
 
 def test_one_step_from_a_state_off_rest(lib):
@@ -246,13 +259,3 @@ def test_newmark_coefficients_checked_as_python(lib, dt, beta, gamma):
     assert lib.ec_nonlinear_init(ctypes.byref(nl), ptr(Z), ptr(Z), ptr(Z), dt, beta, gamma, ctypes.byref(contacts),
                                  None, message) == 3
     assert message.value.decode() == f"ValueError: {info.value}"
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("variant, t_stop", [("lagrangian", 22.0), ("printed", 4.0)])
-def test_paper_ride_bit_for_bit(lib, variant, t_stop):
-    """The whole ride (the printed variant's first seconds: its whole ride was measured equal too)."""
-    loads, e = paper_inputs(t_stop)
-    out_c, out_py, lifted = ride(make_pair(lib, variant), loads, e)
-    assert lifted > 200 * t_stop
-    np.testing.assert_array_equal(out_c, out_py)

@@ -97,10 +97,10 @@ static double max_abs(int n, const double *x)
     return m;
 }
 
-/* BlockSolver(A, NB).solve(b) into x: S = A11 - sum_k B_jk BD_ik with BD = B D^-1 (D = the
-   rollers' diagonal), eliminated, then x1 = S^-1 (b1 - BD b2), x2 = D^-1 (b2 - B^T x1). A's
-   lower-left block and D's off-diagonal entries are not read, as in the Python. */
-static ec_status block_solve(const double *A, const double *b, double *x)
+/* BlockSolver(A, NB).solve(b): S = A11 - sum_k B_jk BD_ik with BD = B D^-1 (D = the rollers'
+   diagonal), eliminated, then x1 = S^-1 (b1 - BD b2), x2 = D^-1 (b2 - B^T x1). A's lower-left
+   block and D's off-diagonal entries are not read, as in the Python. */
+ec_status ec_nonlinear_block_solve(const double *A, const double *b, double *x)
 {
     double dinv[NR], BD[NB * NR], S[NB * NB], t[NB];
     int i, j, k;
@@ -251,7 +251,7 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
         for (i = 0; i < EC_N_ROLLER; i++) A[(NB + i) * N + NB + i] = nl->K_eff[(NB + i) * N + NB + i] + k_t[i];
         ordered_mv(N, N, nl->K_eff, N, x, Kx);
         for (i = 0; i < N; i++) r[i] = rhs[i] - Kx[i] - g[i];
-        if (block_solve(A, r, dq) != EC_OK) return fail(message, "ZeroDivisionError: float division by zero");
+        if (ec_nonlinear_block_solve(A, r, dq) != EC_OK) return fail(message, "ZeroDivisionError: float division by zero");
         for (i = 0; i < N; i++) x[i] = x[i] + dq[i];
         if (max_abs(N, dq) <= nl->tol) {
             update(nl, q, v, a, x, v1, a1);

@@ -83,6 +83,13 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
                             const double *a, const double *F_next, const double *e_next, double *q_new,
                             double *v_new, double *a_new, int *iterations, char *message);
 
+/* BlockSolver(A, 5).solve(b) (components/newmark.py, its ordered arithmetic) for A (17x17
+   row-major: the car block, the car-roller block above the diagonal and the rollers' diagonal
+   are read), b (17,) into x (17,) (may alias b): the Newton solve of the step, and the one of
+   ElevatorDynamics._static_full. EC_ERROR on a zero pivot of the Schur complement (the Python's
+   ZeroDivisionError). */
+ec_status ec_nonlinear_block_solve(const double *A, const double *b, double *x);
+
 /* the mode's contact outputs at q (17,) with the rail e (12,): f_c = ContactSet.forces of
    ElevatorModel.compression (0 on lift-off) and k_c = ContactSet.secant(f_c) (0 on lift-off) */
 ec_status ec_nonlinear_contact(const ec_nonlinear *nl, const double *q, const double *e, double *f_c,
