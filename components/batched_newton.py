@@ -130,12 +130,21 @@ def _closed_form(law: HertzLineContact, delta: np.ndarray) -> tuple[np.ndarray, 
     return F, k_t
 
 
+def _ordered_products(A: np.ndarray, X: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``A * X`` broadcast to ``shape`` in a new C-ordered array (the layout :func:`_ordered_sum_first` needs)."""
+    return np.multiply(A, X, out=np.empty(shape))
+
+
 def _ordered_sum_first(P: np.ndarray) -> np.ndarray:
-    """``P[0] + P[1] + ...`` left to right over the first axis of ``P`` (n, ...)."""
-    total = P[0]
-    for item in P[1:]:
-        total = total + item
-    return total
+    """``P[0] + P[1] + ...`` left to right over the first axis of the C-ordered ``P`` (n, ...).
+
+    NumPy reduces the outer axis of a C-ordered array one row after the other (its pairwise
+    summation is for the inner axis only): one call for what ``P.shape[0] - 1`` additions do.
+    The batch's bit-identity to the single run (``np.add.accumulate``) is tested.
+    """
+    if not P.flags.c_contiguous:
+        raise ValueError("_ordered_sum_first needs a C-ordered array")
+    return np.add.reduce(P, axis=0)
 
 
 def _ordered_mv_rows(A: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -145,29 +154,40 @@ def _ordered_mv_rows(A: np.ndarray, X: np.ndarray) -> np.ndarray:
     for NumPy's loops; ``np.add.accumulate`` over a short last axis is slow for big batches).
     """
     A_t = A.T[:, :, None] if A.ndim == 2 else A.transpose(2, 1, 0)
-    return _ordered_sum_first(A_t * X.T[:, None, :]).T
+    return _ordered_sum_first(_ordered_products(A_t, X.T[:, None, :], A_t.shape[:2] + X.shape[:1])).T
 
 
-def _lu_factor_rows(S: np.ndarray) -> np.ndarray:
-    """:func:`~components.newmark.lu_factor_ordered` of a batch ``S`` (n, n, b), row updates vectorized."""
-    LU = np.array(S, dtype=float)
-    for k in range(len(LU)):
-        factor = LU[k + 1:, k] = LU[k + 1:, k] / LU[k, k]
-        LU[k + 1:, k + 1:] -= factor[:, None] * LU[k, None, k + 1:]
-    return LU
+def _solve_rows(S: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``S x = t`` for a batch, ``S`` (n, n, b) and ``t`` (n, b): the bits of the single run's
+    :func:`~components.newmark.lu_factor_ordered` and :func:`~components.newmark.lu_solve_ordered`.
+
+    The right-hand side rides along the elimination as an extra column (its forward substitution
+    is then the same operations in the same order); the row updates are vectorized.
+    """
+    n = len(S)
+    aug = np.empty((n, n + 1) + S.shape[2:])
+    aug[:, :n], aug[:, n] = S, t
+    for k in range(n - 1):
+        factor = aug[k + 1:, k] / aug[k, k]
+        aug[k + 1:, k + 1:] -= factor[:, None] * aug[k, None, k + 1:]
+    return _back_substitute(aug[:, :n], aug[:, n])
 
 
 def _lu_solve_rows(LU: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """:func:`~components.newmark.lu_solve_ordered` for a batch: ``LU`` (n, n, b) or (n, n), ``b`` (n, b)."""
+    """:func:`~components.newmark.lu_solve_ordered` for a batch: ``LU`` (n, n) shared, ``b`` (n, b)."""
     y = np.array(b, dtype=float)
-    n = len(LU)
-    if LU.ndim == 2:  # one matrix for the whole batch
-        LU = LU[:, :, None]
-    for k in range(n - 1):
+    LU = LU[:, :, None]
+    for k in range(len(LU) - 1):
         y[k + 1:] -= LU[k + 1:, k] * y[k]
-    for k in range(n - 1, -1, -1):
-        y[k] = y[k] / LU[k, k]
-        y[:k] -= LU[:k, k] * y[k]
+    return _back_substitute(LU, y)
+
+
+def _back_substitute(U: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The back substitution of :func:`~components.newmark.lu_solve_ordered`, column by column
+    (``k`` descending), on the batch ``U`` (n, n, b), ``y`` (n, b) (overwritten)."""
+    for k in range(len(U) - 1, -1, -1):
+        y[k] = y[k] / U[k, k]
+        y[:k] -= U[:k, k] * y[k]
     return y
 
 
@@ -229,9 +249,10 @@ class CondensedTangent:
         if self.exact:  # BlockSolver.__init__ and .solve, term by term (the entries: arrays over the batch)
             BD = self.B * dinv[:, None, :]
             # S_ij = A_ij - sum_k B_jk BD_ik, the batch innermost: (m, nb, nb, b) summed over k
-            BB = _ordered_sum_first(self.B.T[:, None, :, None] * BD.transpose(2, 1, 0)[:, :, None, :])
-            lu = _lu_factor_rows(self.A[:, :, None] - BB)
-            x1 = _lu_solve_rows(lu, (r1 - _ordered_mv_rows(BD, r2)).T).T
+            m, b = dinv.shape[1], dinv.shape[0]
+            BB = _ordered_sum_first(_ordered_products(self.B.T[:, None, :, None], BD.transpose(2, 1, 0)[:, :, None, :],
+                                                      (m, nb, nb, b)))
+            x1 = _solve_rows(self.A[:, :, None] - BB, (r1 - _ordered_mv_rows(BD, r2)).T).T
             x2 = dinv * (r2 - _ordered_mv_rows(self.B.T, x1))
         else:
             S = self.A - (dinv @ self._BB).reshape(-1, nb, nb)
@@ -350,8 +371,7 @@ class BatchedNewmarkStepper:
         g[:, n_block:] = restoring(q0[:, n_block:], rows)[0]
         # components.newmark.initial_acceleration, row by row
         rhs = np.broadcast_to(F0, q0.shape) - _ordered_mv_rows(self.C, v0) - _ordered_mv_rows(self.K, q0) - g
-        lu = np.array(lu_factor_ordered(self.M.tolist()))
-        a0 = _lu_solve_rows(lu, rhs.T).T
+        a0 = _lu_solve_rows(np.array(lu_factor_ordered(self.M.tolist())), rhs.T).T
         self.state = NewmarkState(0, q0, v0, a0)
         self.newton_iterations = np.zeros(len(q0), dtype=int)
 

@@ -28,7 +28,7 @@ class NonlinearC(ctypes.Structure):
     """``ec_nonlinear`` of ec_nonlinear.h."""
 
     _fields_ = [("M", D * (N_DOF * N_DOF)), ("C", D * (N_DOF * N_DOF)), ("K", D * (N_DOF * N_DOF)),
-                ("K_eff", D * (N_DOF * N_DOF)), ("dt", D), ("beta", D), ("gamma", D), ("a0", D), ("a1", D),
+                ("K_eff", D * (N_DOF * N_DOF)), ("dt", D), ("beta", D), ("gamma", D), ("a0", D), ("a1", D),  # ec_newmark
                 ("tol", D), ("max_iter", I), ("contacts", ContactSetC), ("printed", I),
                 ("excitation_signs", D * N_ROLLER)]
 
@@ -38,7 +38,7 @@ VARIANTS = {"lagrangian": ModelVariant(), "printed": ModelVariant("printed", "pr
 
 @pytest.fixture(scope="module")
 def lib():
-    lib = declare_contact(native_library(["ec_repr.c", "ec_contact.c", "ec_nonlinear.c"]))
+    lib = declare_contact(native_library(["ec_repr.c", "ec_contact.c", "ec_newmark.c", "ec_linalg.c", "ec_nonlinear.c"]))
     S = ctypes.POINTER(NonlinearC)
     lib.ec_nonlinear_init.argtypes = [S, P, P, P, D, D, D, ctypes.POINTER(ContactSetC), P, ctypes.c_char_p]
     lib.ec_nonlinear_internal_force.argtypes = [S, P, P, P, P, ctypes.c_char_p]

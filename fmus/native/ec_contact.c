@@ -147,19 +147,25 @@ ec_status ec_hertz_tangent_stiffness(const ec_hertz *law, size_t n, const double
     return EC_OK;
 }
 
-ec_status ec_hertz_force_from_deflection(const ec_hertz *law, size_t n, const double *delta, double *F,
-                                         char *message)
+/* force_and_tangent's check: y = delta A / c <= 1 everywhere */
+static ec_status check_deflection(const ec_hertz *law, size_t n, const double *delta, char *message)
 {
-    size_t i;
     double A = ec_hertz_A(law), limit = ec_hertz_force_limit(law);
+    size_t i;
     for (i = 0; i < n; i++)
         if (delta[i] * A / limit > 1.0)
             return fail(message, "force_from_deflection: deflection beyond the validity of the Hertz line law");
-    for (i = 0; i < n; i++) {
-        const double y = delta[i] * A / limit;
-        F[i] = 0.0;
-        if (y > 0) F[i] = limit * exp(1.0 + ec_lambertw_m1(-y / EC_E, EC_LAMBERTW_TOL));
-    }
+    return EC_OK;
+}
+
+ec_status ec_hertz_force_from_deflection(const ec_hertz *law, size_t n, const double *delta, double *F,
+                                         char *message)
+{
+    /* force_and_tangent(delta)[0]: checked whole first, then one value at a time */
+    size_t i;
+    double k_t;
+    if (check_deflection(law, n, delta, message) != EC_OK) return EC_ERROR;
+    for (i = 0; i < n; i++) ec_hertz_force_and_tangent(law, 1, &delta[i], &F[i], &k_t, NULL);
     return EC_OK;
 }
 
@@ -168,9 +174,7 @@ ec_status ec_hertz_force_and_tangent(const ec_hertz *law, size_t n, const double
 {
     size_t i;
     double A = ec_hertz_A(law), limit = ec_hertz_force_limit(law);
-    for (i = 0; i < n; i++)
-        if (delta[i] * A / limit > 1.0)
-            return fail(message, "force_from_deflection: deflection beyond the validity of the Hertz line law");
+    if (check_deflection(law, n, delta, message) != EC_OK) return EC_ERROR;
     for (i = 0; i < n; i++) {
         const double y = delta[i] * A / limit;
         F[i] = 0.0;

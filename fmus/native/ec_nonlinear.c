@@ -27,13 +27,6 @@ static ec_status fail(char *message, const char *format, ...)
     return EC_ERROR;
 }
 
-/* Python's repr() of a float into out[size] (ec_repr.h) */
-static void repr_float(double x, char *out, size_t size)
-{
-    ec_text text = ec_text_start(out, size);
-    ec_text_double(&text, x);
-}
-
 /* a ValueError of ec_contact (its message is the exception's text) as the FMU shows it */
 static ec_status value_error(char *message)
 {
@@ -133,31 +126,24 @@ ec_status ec_nonlinear_init(ec_nonlinear *nl, const double *M, const double *C, 
                             double beta, double gamma, const ec_contact_set *contacts,
                             const double *excitation_signs, char *message)
 {
-    char text[32];
-    int i;
-    /* NewmarkCoefficients.__post_init__ */
-    if (!(dt > 0)) {
-        repr_float(dt, text, sizeof text);
-        return fail(message, "ValueError: dt must be > 0, got %s", text);
+    const char *what[3] = {"dt must be > 0", "beta must be > 0 (implicit Newmark)", "gamma must be >= 0"};
+    const double value[3] = {dt, beta, gamma};
+    int i, code = ec_newmark_init(&nl->coeffs, dt, beta, gamma);
+    if (code != 0) { /* NewmarkCoefficients.__post_init__ */
+        if (message != NULL) {
+            ec_text text = ec_text_start(message, EC_MESSAGE_MAX);
+            ec_text_add(&text, "ValueError: ");
+            ec_text_add(&text, what[-code - 1]);
+            ec_text_add(&text, ", got ");
+            ec_text_double(&text, value[-code - 1]);
+        }
+        return EC_ERROR;
     }
-    if (!(beta > 0)) {
-        repr_float(beta, text, sizeof text);
-        return fail(message, "ValueError: beta must be > 0 (implicit Newmark), got %s", text);
-    }
-    if (!(gamma >= 0)) {
-        repr_float(gamma, text, sizeof text);
-        return fail(message, "ValueError: gamma must be >= 0, got %s", text);
-    }
-    nl->dt = dt;
-    nl->beta = beta;
-    nl->gamma = gamma;
-    nl->a0 = 1.0 / (beta * pow(dt, 2.0));
-    nl->a1 = gamma / (beta * dt);
     memcpy(nl->M, M, sizeof nl->M);
     memcpy(nl->C, C, sizeof nl->C);
     memcpy(nl->K, K, sizeof nl->K);
     /* the Python forms K + a0 M + a1 C every step: the same numbers each time */
-    for (i = 0; i < N * N; i++) nl->K_eff[i] = K[i] + nl->a0 * M[i] + nl->a1 * C[i];
+    for (i = 0; i < N * N; i++) nl->K_eff[i] = K[i] + nl->coeffs.a0 * M[i] + nl->coeffs.a1 * C[i];
     nl->tol = EC_NL_TOL;
     nl->max_iter = EC_NL_MAX_ITER;
     nl->contacts = *contacts;
@@ -207,40 +193,16 @@ ec_status ec_nonlinear_initial_acceleration(const ec_nonlinear *nl, const double
     return EC_OK;
 }
 
-/* NewmarkCoefficients.history: the predictor terms hm, hc */
-static void history(const ec_nonlinear *nl, const double *q, const double *v, const double *a, double *hm,
-                    double *hc)
-{
-    const double b = nl->beta, g = nl->gamma, dt = nl->dt;
-    int i;
-    for (i = 0; i < N; i++) {
-        hm[i] = nl->a0 * q[i] + v[i] / (b * dt) + (0.5 / b - 1.0) * a[i];
-        hc[i] = nl->a1 * q[i] + (g / b - 1.0) * v[i] + dt * (0.5 * g / b - 1.0) * a[i];
-    }
-}
-
-/* NewmarkCoefficients.update: acceleration and velocity at n + 1 from the new displacement */
-static void update(const ec_nonlinear *nl, const double *q, const double *v, const double *a,
-                   const double *q_new, double *v_new, double *a_new)
-{
-    const double b = nl->beta, g = nl->gamma, dt = nl->dt;
-    int i;
-    for (i = 0; i < N; i++) {
-        a_new[i] = nl->a0 * (q_new[i] - q[i]) - v[i] / (b * dt) - (0.5 / b - 1.0) * a[i];
-        v_new[i] = v[i] + dt * ((1.0 - g) * a[i] + g * a_new[i]);
-    }
-}
-
 ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, const double *v,
                             const double *a, const double *F_next, const double *e_next, double *q_new,
                             double *v_new, double *a_new, int *iterations, char *message)
 {
     double hm[N], hc[N], Mh[N], Ch[N], rhs[N], x[N], Kx[N], g[N], k_t[EC_N_ROLLER], r[N], dq[N];
     double A[N * N], q1[N], v1[N], a1[N];
-    const double dt = nl->dt;
+    const double dt = nl->coeffs.dt;
     int i, it;
     memset(dq, 0, sizeof dq);
-    history(nl, q, v, a, hm, hc);
+    ec_newmark_history(&nl->coeffs, N, q, v, a, hm, hc);
     ordered_mv(N, N, nl->M, N, hm, Mh);
     ordered_mv(N, N, nl->C, N, hc, Ch);
     for (i = 0; i < N; i++) rhs[i] = F_next[i] + Mh[i] + Ch[i];
@@ -254,7 +216,7 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
         if (ec_nonlinear_block_solve(A, r, dq) != EC_OK) return fail(message, "ZeroDivisionError: float division by zero");
         for (i = 0; i < N; i++) x[i] = x[i] + dq[i];
         if (max_abs(N, dq) <= nl->tol) {
-            update(nl, q, v, a, x, v1, a1);
+            ec_newmark_update(&nl->coeffs, N, q, v, a, x, v1, a1);
             memcpy(q1, x, sizeof q1);
             memcpy(q_new, q1, sizeof q1);
             memcpy(v_new, v1, sizeof v1);

@@ -2,14 +2,14 @@
  * The nonlinear stiffness mode (stiffness_mode = 2) of ElevatorDynamics: Newmark-beta with
  * Newton iterations on the Hertz contact law, lift-off included. The C port of
  *
- *   components/newmark.py   NewmarkCoefficients (a0, a1, effective, history, update),
- *                           BlockSolver (the 5x5 Schur complement of the car DOFs),
+ *   components/newmark.py   BlockSolver (the 5x5 Schur complement of the car DOFs),
  *                           initial_acceleration, newmark_step_newton (tol 1e-10, 30 iterations)
  *   components/dynamics.py  ElevatorDynamics._internal_force (ContactSet.restoring on
  *                           ElevatorModel.compression), _update_nonlinear_outputs (f_c) and
  *                           the k_c property in this mode (ContactSet.secant of f_c)
  *
- * with the Python's order of operations (matrix-vector products summed in index order).
+ * with the Python's order of operations (matrix-vector products summed in index order), on
+ * NewmarkCoefficients' port ec_newmark.h.
  *
  * How ElevatorDynamics drives it for stiffness_mode = 2 (what ec_dynamics.c calls):
  *
@@ -39,6 +39,7 @@
 
 #include "ec_contact.h"
 #include "ec_model.h"
+#include "ec_newmark.h"
 
 #define EC_NL_DOF 17 /* components.model.N_DOF */
 #define EC_NL_CAR 5  /* components.model.N_CAR: the dense block of BlockSolver */
@@ -52,8 +53,7 @@ typedef struct {
     double C[EC_NL_DOF * EC_NL_DOF];
     double K[EC_NL_DOF * EC_NL_DOF];     /* the linear stiffness (ElevatorModel.K_s) */
     double K_eff[EC_NL_DOF * EC_NL_DOF]; /* K + a0 M + a1 C (NewmarkCoefficients.effective) */
-    double dt, beta, gamma;              /* NewmarkCoefficients */
-    double a0, a1;                       /* 1 / (beta dt^2), gamma / (beta dt) */
+    ec_newmark coeffs;                   /* NewmarkCoefficients (ec_newmark.h) */
     double tol;                          /* Newton: max-norm of the correction [m] */
     int max_iter;
     ec_contact_set contacts;
