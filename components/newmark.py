@@ -110,8 +110,7 @@ def lu_factor_ordered(S: list[list]) -> list[list]:
     """Gaussian elimination without pivoting, in index order (``S`` as nested lists).
 
     For the Newton path's matrices (diagonally dominated by ``a0 M``: no pivoting needed).
-    The entries are floats, or arrays of one shape (a batch of matrices, elementwise:
-    the same bits as floats).
+    :mod:`components.batched_newton` repeats it for a batch with vectorized row updates.
 
     Parameters
     ----------
@@ -133,7 +132,7 @@ def lu_factor_ordered(S: list[list]) -> list[list]:
         for row in LU[k + 1:]:
             factor = row[k] = row[k] / pivot_k
             for j in tail:
-                row[j] = row[j] - factor * pivot[j]  # not -=: array entries may be the caller's
+                row[j] = row[j] - factor * pivot[j]
     return LU
 
 
@@ -171,7 +170,7 @@ class BlockSolver:
         Size of the leading dense block ``A``; ``0`` falls back to a dense LU.
 
     With a block, the arithmetic is the ordered one of the module docstring:
-    ``S = A - sum_k (B_ik / D_k) B_jk`` (:func:`ordered_mv`), factored by
+    ``S = A - sum_k (B_ik D_k^-1) B_jk`` (:func:`ordered_mv`), factored by
     :func:`lu_factor_ordered` (plain floats: cheaper than LAPACK's wrappers at 5x5).
     """
 

@@ -8,7 +8,9 @@
  *                           ElevatorModel.compression), _update_nonlinear_outputs (f_c) and
  *                           the k_c property in this mode (ContactSet.secant of f_c)
  *
- * with the Python's order of operations (matrix-vector products summed in index order), on
+ * in the Python's defined arithmetic for this path (components/newmark.py: products summed in
+ * index order, elimination without pivoting; no BLAS/LAPACK), so equal to it bit for bit (the
+ * whole paper ride, both printed variants: tests/test_native_nonlinear*.py), on
  * NewmarkCoefficients' port ec_newmark.h.
  *
  * How ElevatorDynamics drives it for stiffness_mode = 2 (what ec_dynamics.c calls):
