@@ -1,14 +1,17 @@
 """The C nonlinear stiffness mode (fmus/native/ec_nonlinear.c) against components/ through ctypes.
 
 The Newton path of components/newmark.py computes in a defined order (ordered_mv, elimination
-without pivoting), so the C port equals it bit for bit: every comparison here is exact. The
-whole paper ride is compared at the FMU level (tests/test_native_nonlinear_fmu.py).
+without pivoting), so the C port equals it bit for bit: the comparisons are exact (where NumPy's
+exp/log are not libm's, see numpy_exp_log_are_libm, those through the contact law are bounded
+instead). The whole paper ride is compared at the FMU level (tests/test_native_nonlinear_fmu.py).
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -34,6 +37,34 @@ class NonlinearC(ctypes.Structure):
 
 
 VARIANTS = {"lagrangian": ModelVariant(), "printed": ModelVariant("printed", "printed")}
+#: where NumPy's exp/log are not libm's (below), how close the port must stay: of each output's peak
+RTOL_OFF_LIBM = 1e-12
+
+
+@lru_cache(maxsize=None)
+def numpy_exp_log_are_libm() -> bool:
+    """Whether NumPy's float64 ``exp`` and ``log`` give libm's bits on this machine.
+
+    The C calls libm; NumPy has AVX-512 loops of its own for both (within an ulp, not
+    libm's bits), which it uses where the CPU has AVX-512 (not on the machine these tests
+    were written on). There the contact law differs by an ulp now and then, and Newmark's
+    ``a = a0 (q_{n+1} - q_n) - ...`` makes that ~1e-12 of the accelerations over a ride.
+    """
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-40.0, 2.0, 20000), -1.0 - np.geomspace(1e-12, 30.0, 5000)])
+    y = np.concatenate([rng.uniform(1.0, 1e3, 20000), np.geomspace(1e-6, 1e6, 5000)])
+    return (np.exp(x).tolist() == [math.exp(v) for v in x.tolist()]
+            and np.log(y).tolist() == [math.log(v) for v in y.tolist()])
+
+
+def assert_port_equal(c: np.ndarray, py: np.ndarray) -> None:
+    """Equal bits (NumPy's exp/log are libm's), else within RTOL_OFF_LIBM of each column's peak."""
+    c, py = np.atleast_2d(c), np.atleast_2d(py)
+    if numpy_exp_log_are_libm():
+        np.testing.assert_array_equal(c, py)
+        return
+    peak = np.max(np.abs(py), axis=0)
+    assert np.all(np.abs(c - py) <= RTOL_OFF_LIBM * np.where(peak > 0, peak, 1.0)), "NumPy's exp/log are not libm's"
 
 
 @pytest.fixture(scope="module")
@@ -158,13 +189,13 @@ def test_internal_force_and_initial_acceleration(lib, variant):
     assert pair.call("internal_force", ptr(q), ptr(e), ptr(g), ptr(k_t)) == (0, "")
     g_py, dg_py = dyn._internal_force(q)
     assert np.any(k_t == 0.0) and np.any(k_t > 0.0)
-    np.testing.assert_array_equal(g, g_py)
-    np.testing.assert_array_equal(np.diag(k_t), dg_py[N_CAR:, N_CAR:])
+    assert_port_equal(g, g_py)
+    assert_port_equal(np.diag(k_t), dg_py[N_CAR:, N_CAR:])
     loads = np.array([120.0, -30.0, 5.0, -2.0, 1.0])
     dyn.initialize(loads, e)
     F0, a, zero = arr(dyn.model.load(loads, np.zeros(N_ROLLER), e)), np.zeros(N_DOF), np.zeros(N_DOF)
     assert pair.call("initial_acceleration", ptr(zero), ptr(zero), ptr(F0), ptr(e), ptr(a)) == (0, "")
-    np.testing.assert_array_equal(a, dyn.state.a)
+    assert_port_equal(a, dyn.state.a)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -197,7 +228,7 @@ def test_one_step_from_a_state_off_rest(lib):
     assert pair.call("step", 41, ptr(q), ptr(v), ptr(a), ptr(F), ptr(e), *map(ptr, out), ctypes.byref(its)) == (0, "")
     assert its.value == its_py > 1
     for c, py in zip(out, state[1:]):
-        np.testing.assert_array_equal(c, py)
+        assert_port_equal(c, py)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -205,13 +236,13 @@ def test_paper_ride_start_with_lift_off(lib, variant):
     loads, e = paper_inputs(0.4)
     out_c, out_py, lifted = ride(make_pair(lib, variant), loads, e)
     assert lifted > 50  # the paper's rail lifts rollers off from the first steps
-    np.testing.assert_array_equal(out_c, out_py)
+    assert_port_equal(out_c, out_py)
 
 
 def test_newmark_parameters_off_the_default(lib):
     loads, e = paper_inputs(0.1)
     out_c, out_py, _ = ride(make_pair(lib, dt=5e-4, beta=0.3025, gamma=0.6), loads, e)
-    np.testing.assert_array_equal(out_c, out_py)
+    assert_port_equal(out_c, out_py)
 
 
 def test_newton_failure_message_as_python(lib):
