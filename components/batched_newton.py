@@ -125,7 +125,7 @@ def _closed_form(law: HertzLineContact, delta: np.ndarray) -> tuple[np.ndarray, 
     with np.errstate(all="ignore"):  # W_{-1} of the lifted-off entries' arguments (>= 0) is discarded
         w = lambertw(-y / np.e, k=-1).real
         touching = y > 0
-        F = np.where(touching, c * np.exp(1.0 + w), 0.0)
+        F = np.where(touching, c * (-y / w), 0.0)  # HertzLineContact.force_and_tangent's c exp(1 + w)
         k_t = np.where(touching, A / -(1.0 + w), 0.0)
     return F, k_t
 

@@ -10,7 +10,7 @@ Seed paper Eqs. (2)--(4), after Puttock & Thwaite (1969)::
 With ``A = pi E* l`` and ``c = pi E* l^3 / R`` the deflection reads
 ``delta A / c = u (1 - ln u)`` with ``u = F / c``, which is inverted in closed
 form with the lower branch of the Lambert W function:
-``u = exp(1 + W_{-1}(-delta A / (e c)))``. The formula holds for
+``u = exp(1 + W_{-1}(-delta A / (e c))) = -(delta A / c) / W_{-1}(...)``. The formula holds for
 ``0 < F < c`` (``u (1 - ln u)`` peaks at ``u = 1``); real roller loads are
 orders of magnitude below ``c``.
 
@@ -22,6 +22,7 @@ the defined behaviour the nonlinear contact mode relies on.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,6 +95,8 @@ class HertzLineContact:
             raise ValueError(f"{what}: contact force F must be > 0 (F <= 0 is loss of contact), got min {F.min()}")
         if np.any(F >= self.force_limit):
             raise ValueError(f"{what}: contact force F must be < {self.force_limit:.4g} N for the Hertz line law")
+        if F.ndim == 0:  # one load (the preload): libm's log, the bits of a C port on any CPU
+            return np.float64(math.log(self.force_limit / float(F)))
         return np.log(self.force_limit / F)
 
     def deflection(self, F: ArrayLike) -> np.ndarray:
@@ -128,7 +131,9 @@ class HertzLineContact:
         """``F(delta)`` [N] and ``dF/d delta`` [N/m] in one evaluation; both 0 on lift-off.
 
         With ``F = c exp(1 + w)``, ``w = W_{-1}(-delta A / (e c))``, the log term is
-        ``ln(c/F) = -(1 + w)``, so the tangent ``A / ln(c/F)`` needs no further logarithm.
+        ``ln(c/F) = -(1 + w)``, so the tangent ``A / ln(c/F)`` needs no further logarithm;
+        and ``w e^w = -y / e`` (``y = delta A / c``) gives ``F = c (-y / w)`` without ``exp``
+        (exact where ``|w|`` is large, and no NumPy transcendental whose bits vary by CPU).
         """
         delta = np.asarray(delta, dtype=float)
         A, c = self._A, self.force_limit
@@ -137,11 +142,12 @@ class HertzLineContact:
             raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
         touching = y > 0
         if touching.all():  # every roller in contact (the usual case): no masks, the same numbers
-            log_term = 1.0 + lambertw(-y / np.e, k=-1).real
-            return c * np.exp(log_term), A / -log_term
+            w = lambertw(-y / np.e, k=-1).real
+            return c * (-y / w), A / -(1.0 + w)
         F = np.zeros_like(delta)
         k_t = np.zeros_like(delta)
-        log_term = 1.0 + lambertw(-y[touching] / np.e, k=-1).real
-        F[touching] = c * np.exp(log_term)
-        k_t[touching] = A / -log_term
+        y = y[touching]
+        w = lambertw(-y / np.e, k=-1).real
+        F[touching] = c * (-y / w)
+        k_t[touching] = A / -(1.0 + w)
         return F, k_t

@@ -180,9 +180,9 @@ ec_status ec_hertz_force_and_tangent(const ec_hertz *law, size_t n, const double
         F[i] = 0.0;
         k_t[i] = 0.0;
         if (y > 0) {
-            /* ln(c / F) = -(1 + w): the tangent needs no further logarithm */
+            /* F = c exp(1 + w) = c (-y / w) (w e^w = -y / e); ln(c / F) = -(1 + w) */
             const double w = ec_lambertw_m1(-y / EC_E, EC_LAMBERTW_TOL);
-            F[i] = limit * exp(1.0 + w);
+            F[i] = limit * (-y / w);
             k_t[i] = A / -(1.0 + w);
         }
     }

@@ -10,7 +10,8 @@
  *     delta   = F / (pi E* l) * (1 + ln(pi E* l^3 / (F R)))
  *     k_c(F)  = pi E* l / (ln(pi E* l^3 / (F R)) + 1)      (secant)
  *     k_t(F)  = pi E* l / ln(pi E* l^3 / (F R))            (tangent)
- *     F(delta) = c exp(1 + W_{-1}(-delta A / (e c)))        (A = pi E* l, c = pi E* l^3 / R)
+ *     F(delta) = c exp(1 + W_{-1}(-y / e)) = c (-y / W_{-1}(-y / e))   (y = delta A / c,
+ *                                                    A = pi E* l, c = pi E* l^3 / R)
  *
  * W_{-1} is ec_lambertw_m1: scipy.special.lambertw(z, k=-1) for real z, the same Halley
  * iteration from the same start, so equal to scipy's to round-off (bit for bit with glibc).
