@@ -47,8 +47,8 @@ def numpy_exp_log_are_libm() -> bool:
 
     The C calls libm; NumPy has AVX-512 loops of its own for both (within an ulp, not
     libm's bits), which it uses where the CPU has AVX-512 (not on the machine these tests
-    were written on). There the contact law differs by an ulp now and then, and Newmark's
-    ``a = a0 (q_{n+1} - q_n) - ...`` makes that ~1e-12 of the accelerations over a ride.
+    were written on). The mode's state avoids them (the Hertz law's ``F = c (-y / w)``, the
+    preload's ``math.log``); the secant ``k_c`` of the outputs is NumPy's ``log`` of the forces.
     """
     rng = np.random.default_rng(0)
     x = np.concatenate([rng.uniform(-40.0, 2.0, 20000), -1.0 - np.geomspace(1e-12, 30.0, 5000)])
