@@ -198,7 +198,7 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
                             double *v_new, double *a_new, int *iterations, char *message)
 {
     double hm[N], hc[N], Mh[N], Ch[N], rhs[N], x[N], Kx[N], g[N], k_t[EC_N_ROLLER], r[N], dq[N];
-    double A[N * N], q1[N], v1[N], a1[N];
+    double A[N * N], v1[N], a1[N];
     const double dt = nl->coeffs.dt;
     int i, it;
     memset(dq, 0, sizeof dq);
@@ -216,9 +216,8 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
         if (ec_nonlinear_block_solve(A, r, dq) != EC_OK) return fail(message, "ZeroDivisionError: float division by zero");
         for (i = 0; i < N; i++) x[i] = x[i] + dq[i];
         if (max_abs(N, dq) <= nl->tol) {
-            ec_newmark_update(&nl->coeffs, N, q, v, a, x, v1, a1);
-            memcpy(q1, x, sizeof q1);
-            memcpy(q_new, q1, sizeof q1);
+            ec_newmark_update(&nl->coeffs, N, q, v, a, x, v1, a1); /* from q, v, a before any output */
+            memcpy(q_new, x, sizeof x);
             memcpy(v_new, v1, sizeof v1);
             memcpy(a_new, a1, sizeof a1);
             if (iterations != NULL) *iterations = it;
