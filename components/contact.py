@@ -91,9 +91,9 @@ class HertzLineContact:
 
     def _log_term(self, F: ArrayLike, what: str) -> np.ndarray:
         F = np.asarray(F, dtype=float)
-        if np.any(F <= 0):
+        if (F <= 0).any():  # the methods: cheaper than np.any's dispatch at this size
             raise ValueError(f"{what}: contact force F must be > 0 (F <= 0 is loss of contact), got min {F.min()}")
-        if np.any(F >= self.force_limit):
+        if (F >= self.force_limit).any():
             raise ValueError(f"{what}: contact force F must be < {self.force_limit:.4g} N for the Hertz line law")
         if F.ndim == 0:  # one load (the preload): libm's log, the bits of a C port on any CPU
             return np.float64(math.log(self.force_limit / float(F)))
@@ -138,7 +138,7 @@ class HertzLineContact:
         delta = np.asarray(delta, dtype=float)
         A, c = self._A, self.force_limit
         y = delta * A / c
-        if np.any(y > 1.0):
+        if (y > 1.0).any():
             raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
         touching = y > 0
         if touching.all():  # every roller in contact (the usual case): no masks, the same numbers

@@ -273,7 +273,7 @@ def newmark_step_newton(state: NewmarkState, F_next: np.ndarray, M: np.ndarray, 
         g, dg = internal_force(q)
         dq = factor(K_eff + dg).solve(rhs - ordered_mv(K_eff, q) - g)
         q = q + dq
-        if np.max(np.abs(dq)) <= tol:
+        if np.abs(dq).max() <= tol:
             return coeffs.update(state, q), it
     raise RuntimeError(f"Newmark Newton iteration did not converge in {max_iter} iterations "
                        f"at step {state.n + 1} (last correction {np.max(np.abs(dq)):.3e})")
