@@ -120,7 +120,7 @@ def _closed_form(law: HertzLineContact, delta: np.ndarray) -> tuple[np.ndarray, 
     entries are zeroed afterwards."""
     A, c = law._A, law.force_limit
     y = delta * A / c
-    if np.any(y > 1.0):
+    if (y > 1.0).any():
         raise ValueError("force_from_deflection: deflection beyond the validity of the Hertz line law")
     with np.errstate(all="ignore"):  # W_{-1} of the lifted-off entries' arguments (>= 0) is discarded
         w = lambertw(-y / np.e, k=-1).real
@@ -310,7 +310,7 @@ def newmark_step_newton_batch(state: NewmarkState, F_next: np.ndarray, M: np.nda
         r[:, nb:] -= g
         dq = tangent.solve(k_t, r)
         qa = qa + dq
-        size = np.max(np.abs(dq), axis=1)
+        size = np.abs(dq).max(axis=1)
         done = size <= tol
         if done.all():
             q[rows] = qa
