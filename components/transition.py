@@ -253,9 +253,10 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
     compiled : bool, optional
         Step in the compiled loop of :mod:`components.transition_kernel` (default when numba
         is available) or in NumPy (one ``T0`` product per step for the whole batch). They
-        agree to round-off (~1e-11 of an acceleration's peak: the compiled step takes the
-        accelerations from Newmark's update, the NumPy one from premultiplied rows); the
-        compiled one gives each run the same bits whatever its batch and block.
+        agree to round-off (~4e-11 of an acceleration's peak over the paper ride: the compiled
+        step takes the accelerations from Newmark's update, whose cancellation that is, the NumPy
+        one from premultiplied rows, within 2e-14 of a long-double run); the compiled one gives
+        each run the same bits whatever its batch and block.
 
     Returns
     -------
