@@ -223,7 +223,7 @@ static ec_status checked_step(ec_instance *inst, double t, double h, int *nothin
     if (ec_step_index(inst, t, inst->step_size, &n) != EC_OK)
         return EC_ERROR;
     const int64_t substeps = d->n_sub, done = d->dyn.s.n;
-    if (n * substeps != done) {
+    if (done % substeps != 0 || n != done / substeps) { /* n * substeps != done, without overflow */
         ec_repr_float(t, tt, sizeof tt);
         ec_repr_float(inst->t_start + (double)done * d->dyn.coeffs.dt, tf, sizeof tf);
         return ec_fail(inst, EC_ERROR, "StepError: doStep at t=%s but the FMU is at t=%s (communication point %lld); "
