@@ -127,17 +127,20 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("version", [2, 3])
-@pytest.mark.parametrize("case", CASES, ids=CASES.keys())
+#: FMI 3.0 shares the model and the core with FMI 2.0: a few cases there
+RIDE_CASES = [(2, case) for case in CASES] + [(3, case) for case in ("fixed", "quasi_static-substeps-3",
+                                                                     "nonlinear-printed-substeps-3")]
+
+
+@pytest.mark.parametrize("version, case", RIDE_CASES, ids=[f"fmi{v}-{c}" for v, c in RIDE_CASES])
 def test_ride_start_equals_the_python_fmu(dyn_fmus, ride, version, case):
     difference = _compare(dyn_fmus, version, CASES[case], ride[:1001])
     if CASES[case]["stiffness_mode"] == 2:
         assert difference == 0.0  # the nonlinear mode's arithmetic is defined: equal bits
 
 
-@pytest.mark.parametrize("version, mode", [(2, 1), (3, 0)])
-def test_the_whole_paper_ride(dyn_fmus, ride, version, mode):
-    _compare(dyn_fmus, version, {"stiffness_mode": mode}, ride)
+def test_the_whole_paper_ride(dyn_fmus, ride):
+    _compare(dyn_fmus, 2, {"stiffness_mode": 1}, ride)  # the fixed mode's: tests/test_native_linear.py
 
 
 @pytest.mark.parametrize("parameters", [{"stiffness_mode": 1}, {"stiffness_mode": 0, "substeps": 3},
