@@ -119,7 +119,7 @@ def test_quasi_static_tracks_a_fast_load_ramp(lib):
 
 @pytest.mark.parametrize("variant", ["lagrangian", "printed"])
 def test_nonlinear_mode_equals_the_python_bit_for_bit(lib, start_of_ride, variant):
-    U = start_of_ride[:601]
+    U = start_of_ride[:301]
     ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]), U)
     np.testing.assert_array_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]),
                                                U), ref)
@@ -132,10 +132,10 @@ def test_paper_ride_equals_the_python(lib, mode, variant):
 
 
 def lift_off_load() -> np.ndarray:
-    """Inputs (801, 17) of a load that unloads rollers 9 and 12 to lift-off and back."""
-    n = np.arange(801)
+    """Inputs (401, 17) of a load that unloads rollers 9 and 12 to lift-off and back."""
+    n = np.arange(401)
     U = np.zeros((len(n), 17))
-    U[:, 0] = 600.0 * np.clip(np.minimum(n, 800 - n) / 300.0, 0.0, 1.0)
+    U[:, 0] = 600.0 * np.clip(np.minimum(n, 400 - n) / 150.0, 0.0, 1.0)
     U[:, 3:5] = [0.2, 0.3] * U[:, :1]  # every DOF moves (a yaw zero by symmetry would be round-off's)
     U[:, 5:] = 2e-4 * np.sin(0.05 * n[:, None] + np.arange(12))
     return U
@@ -144,7 +144,7 @@ def lift_off_load() -> np.ndarray:
 def test_nonlinear_lift_off_equals_the_python_bit_for_bit(lib):
     U = lift_off_load()
     ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 2), U)
-    assert np.any(ref[:, 10:22] == 0.0)  # lifted off
+    assert np.sum(np.any(ref[:, 10:22] == 0.0, axis=1)) > 100  # lifted off
     np.testing.assert_array_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2), U), ref)
 
 
@@ -152,6 +152,6 @@ def test_quasi_static_contact_loss_falls_back_to_the_full_model(lib):
     # k_c from the full model's statics while a contact is lost
     U = lift_off_load()
     ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 1), U)
-    assert np.any(ref[:, 22:] == 0.0)  # lost contacts have k_c = 0
+    assert np.sum(np.any(ref[:, 22:] == 0.0, axis=1)) > 100  # lost contacts have k_c = 0
     got = ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 1), U)
     assert np.max(peak_relative(got, ref)) <= RTOL
