@@ -11,7 +11,10 @@ from tests.native_dyn import N_DOF, N_ROLLER, c_matrices, matrices_library, ptr,
 
 VARIANTS = [ModelVariant(), ModelVariant("printed", "lagrangian"), ModelVariant("potential", "printed"),
             ModelVariant("printed", "printed")]
-PARAMS = [DEFAULT_PARAMS, DEFAULT_PARAMS.replace(h_1=2.37, h_2=1.83, w_g=0.93, k_s=1.7e5, c_gf=613.0)]
+_rng = np.random.default_rng(0)
+#: the defaults, and a geometry whose sums over the rollers round differently in another order
+PARAMS = [DEFAULT_PARAMS, DEFAULT_PARAMS.replace(h_1=float(_rng.uniform(1, 3)), h_2=float(_rng.uniform(1, 3)),
+                                                 w_g=float(_rng.uniform(0.5, 1.5)), k_s=1.7e5, c_gf=613.0)]
 
 
 @pytest.fixture(scope="module")
