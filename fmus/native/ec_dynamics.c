@@ -250,7 +250,7 @@ static ec_dyn_code static_full(ec_dynamics *dyn, const double *aero, double *f, 
         for (int i = 0; i < NR; i++)
             J[(NC + i) * (NQ + 1)] += k_t[i];
         if (ec_block_solve(NQ, NC, J, r, dq) != 0)
-            return fail(message, size, EC_DYN_FAILED, "LinAlgError: Singular matrix");
+            return fail(message, size, EC_DYN_FAILED, "ZeroDivisionError: float division by zero");
         for (int i = 0; i < NQ; i++)
             q[i] = q[i] + dq[i];
     }

@@ -1,10 +1,6 @@
 /* Newmark-beta's coefficients and updates (ec_newmark.h), in components/newmark.py's order. */
 #include "ec_newmark.h"
 
-#include <stdlib.h>
-
-#include "ec_linalg.h"
-
 int ec_newmark_init(ec_newmark *c, double dt, double beta, double gamma)
 {
     if (!(dt > 0.0))
@@ -55,13 +51,12 @@ void ec_newmark_update(const ec_newmark *c, size_t n, const double *q, const dou
 
 int ec_block_solve(size_t n, size_t nb, const double *K, const double *b, double *x)
 {
-    double dinv[DOF_MAX], S[BLOCK_MAX * BLOCK_MAX], Sinv[BLOCK_MAX * BLOCK_MAX], r[BLOCK_MAX];
-    size_t piv[BLOCK_MAX];
+    double dinv[DOF_MAX], S[BLOCK_MAX * BLOCK_MAX];
     if (nb == 0 || nb > BLOCK_MAX || n > DOF_MAX || nb >= n)
         return -1;
     for (size_t k = nb; k < n; k++)
         dinv[k] = 1.0 / K[k * n + k];
-    /* the Schur complement A - (B D^-1) B^T */
+    /* the Schur complement S_ij = A_ij - sum_k (B_ik / D_k) B_jk, summed in order */
     for (size_t i = 0; i < nb; i++)
         for (size_t j = 0; j < nb; j++) {
             double s = 0.0;
@@ -69,15 +64,31 @@ int ec_block_solve(size_t n, size_t nb, const double *K, const double *b, double
                 s += (K[i * n + k] * dinv[k]) * K[j * n + k];
             S[i * nb + j] = K[i * n + j] - s;
         }
-    if (ec_inverse(nb, S, Sinv, piv) != 0)
-        return -1;
-    for (size_t i = 0; i < nb; i++) { /* x1 = S^-1 (b1 - B D^-1 b2) */
+    /* lu_factor_ordered: elimination without pivoting, in index order */
+    for (size_t k = 0; k < nb; k++) {
+        if (S[k * nb + k] == 0.0)
+            return -1; /* the Python's ZeroDivisionError */
+        for (size_t i = k + 1; i < nb; i++) {
+            double factor = S[i * nb + k] = S[i * nb + k] / S[k * nb + k];
+            for (size_t j = k + 1; j < nb; j++)
+                S[i * nb + j] = S[i * nb + j] - factor * S[k * nb + j];
+        }
+    }
+    for (size_t i = 0; i < nb; i++) { /* b1 - B D^-1 b2 */
         double s = 0.0;
         for (size_t k = nb; k < n; k++)
             s += (K[i * n + k] * dinv[k]) * b[k];
-        r[i] = b[i] - s;
+        x[i] = b[i] - s;
     }
-    ec_matvec(nb, nb, Sinv, r, x);
+    /* lu_solve_ordered: forward (k ascending), back substitution (k descending) */
+    for (size_t i = 1; i < nb; i++)
+        for (size_t k = 0; k < i; k++)
+            x[i] = x[i] - S[i * nb + k] * x[k];
+    for (size_t i = nb; i-- > 0;) {
+        for (size_t k = nb - 1; k > i; k--)
+            x[i] = x[i] - S[i * nb + k] * x[k];
+        x[i] = x[i] / S[i * nb + i];
+    }
     for (size_t k = nb; k < n; k++) { /* x2 = D^-1 (b2 - B^T x1) */
         double s = 0.0;
         for (size_t i = 0; i < nb; i++)

@@ -23,8 +23,9 @@ void ec_newmark_update(const ec_newmark *c, size_t n, const double *q, const dou
                        const double *q_new, double *v_new, double *a_new);
 
 /* BlockSolver(K, n_block).solve(b): K x = b (n) through the Schur complement of the diagonal
-   trailing block (entries of D off its diagonal ignored), with an explicit inverse of the
-   leading n_block x n_block complement as the Python's; 0, or -1 if that complement is singular */
+   trailing block (entries of D off its diagonal ignored), in the Python's ordered arithmetic
+   (lu_factor_ordered / lu_solve_ordered: no pivoting); 0, or -1 for a zero pivot (n_block <= 8,
+   n <= 32) */
 int ec_block_solve(size_t n, size_t n_block, const double *K, const double *b, double *x);
 
 #endif
