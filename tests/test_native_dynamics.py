@@ -23,6 +23,7 @@ from components.aero import AERO_NAMES
 from components.dynamics import OUTPUT_NAMES
 from components.rail import EXCITATION_NAMES
 from tests.native_dyn import paper_inputs, peak_relative
+from tests.test_native_nonlinear import numpy_exp_log_are_libm
 from tests.test_native_rail_fmu import _open
 
 pytestmark = pytest.mark.slow
@@ -135,7 +136,7 @@ RIDE_CASES = [(2, case) for case in CASES] + [(3, case) for case in ("fixed", "q
 @pytest.mark.parametrize("version, case", RIDE_CASES, ids=[f"fmi{v}-{c}" for v, c in RIDE_CASES])
 def test_ride_start_equals_the_python_fmu(dyn_fmus, ride, version, case):
     difference = _compare(dyn_fmus, version, CASES[case], ride[:1001])
-    if CASES[case]["stiffness_mode"] == 2:
+    if CASES[case]["stiffness_mode"] == 2 and numpy_exp_log_are_libm():
         assert difference == 0.0  # the nonlinear mode's arithmetic is defined: equal bits
 
 

@@ -19,6 +19,7 @@ from components.model import ModelVariant
 from components.params import DEFAULT_PARAMS
 from tests.native_dyn import (N_STATE, N_XU, NativeDynamics, Newmark, Transition, c_matrices, dynamics_library,
                               paper_inputs, peak_relative, ptr, ride_outputs, view)
+from tests.test_native_nonlinear import assert_port_equal  # equal bits where NumPy's exp/log are libm's
 
 #: outputs against the Python, relative to each output's peak over the ride
 RTOL = 1e-12
@@ -121,8 +122,7 @@ def test_quasi_static_tracks_a_fast_load_ramp(lib):
 def test_nonlinear_mode_equals_the_python_bit_for_bit(lib, start_of_ride, variant):
     U = start_of_ride[:301]
     ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]), U)
-    np.testing.assert_array_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]),
-                                               U), ref)
+    assert_port_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2, variant=VARIANTS[variant]), U), ref)
 
 
 @pytest.mark.slow
@@ -145,7 +145,7 @@ def test_nonlinear_lift_off_equals_the_python_bit_for_bit(lib):
     U = lift_off_load()
     ref = ride_outputs(ElevatorDynamics(DEFAULT_PARAMS, 1e-3, 2), U)
     assert np.sum(np.any(ref[:, 10:22] == 0.0, axis=1)) > 100  # lifted off
-    np.testing.assert_array_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2), U), ref)
+    assert_port_equal(ride_outputs(NativeDynamics(lib, DEFAULT_PARAMS, 1e-3, 2), U), ref)
 
 
 def test_quasi_static_contact_loss_falls_back_to_the_full_model(lib):
