@@ -152,6 +152,14 @@ static double state_entry(const ec_dynamics *dyn, int i)
     return s + dyn->s.X0[i];
 }
 
+/* sweeps_for_norm2's ValueError for c.c = cc */
+static ec_dyn_code too_large(const ec_dynamics *dyn, double cc, char *message, size_t size)
+{
+    return fail(message, size, EC_DYN_FAILED,
+                "ValueError: contact stiffness change too large for the transition form (rho=%.3g)",
+                sqrt(cc * (dyn->tr.H_off_norm * dyn->tr.H_off_norm)));
+}
+
 /* _set_stiffness(k) */
 static ec_dyn_code set_stiffness(ec_dynamics *dyn, const double *k, char *message, size_t size)
 {
@@ -177,7 +185,7 @@ static ec_dyn_code set_stiffness(ec_dynamics *dyn, const double *k, char *messag
     ec_transition_stiffness_factor(&dyn->tr, s->k, c);
     s->sweeps = ec_transition_sweeps(&dyn->tr, c);
     if (s->sweeps < 0)
-        return fail(message, size, EC_DYN_FAILED, "contact stiffness change too large for the transition form");
+        return too_large(dyn, ec_dot(NR, c, c), message, size);
     for (int i = 0; i < NR; i++)
         s->c[i] = c[i] / dyn->rho[i];
     s->has_c = 1;
@@ -272,11 +280,11 @@ static ec_dyn_code restart_static(ec_dynamics *dyn, const double *aero, char *me
         code = ec_tracker_reset(&dyn->tracker, f);
         if (code == EC_STATICS_OK)
             code = factor_from_tracker(dyn);
+        if (code == EC_STATICS_NO_CONVERGENCE) /* factor_from_tracker's too large a change */
+            return too_large(dyn, ec_dot(NR, dyn->s.c, dyn->s.c) * dyn->rho_max2, message, size);
         if (code != EC_STATICS_OK)
             return fail(message, size, EC_DYN_FAILED, "%s", code == EC_STATICS_CONTACT_LOST
-                        ? "ValueError: quasi-static contact lost" : code == EC_STATICS_SINGULAR
-                        ? "LinAlgError: Singular matrix"
-                        : "ValueError: contact stiffness change too large for the transition form");
+                        ? "ValueError: quasi-static contact lost" : "LinAlgError: Singular matrix");
         dyn->s.has_tracker = 1;
         return EC_DYN_OK;
     }
