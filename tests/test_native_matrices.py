@@ -69,17 +69,17 @@ def test_solve_and_inverse_equal_lapack_to_round_off(lib, n, nrhs):
 
 def test_products_sum_in_index_order(lib):
     rng = np.random.default_rng(1)
-    A, B, x = rng.normal(size=(7, 9)), rng.normal(size=(9, 4)), rng.normal(size=9)
-    y, C = np.empty(7), np.empty((7, 4))
-    lib.ec_matvec(ctypes.c_size_t(7), ctypes.c_size_t(9), ptr(A), ptr(x), ptr(y))
-    lib.ec_matmul(ctypes.c_size_t(7), ctypes.c_size_t(9), ctypes.c_size_t(4), ptr(A), ptr(B), ptr(C))
-    ordered = np.zeros(7)
+    A, x = rng.normal(size=(24, 9)), rng.normal(size=9)
+    y, yc = np.empty(24), np.empty(24)
+    lib.ec_matvec(ctypes.c_size_t(24), ctypes.c_size_t(9), ptr(A), ptr(x), ptr(y))
+    ordered = np.zeros(24)
     for j in range(9):  # the stated order: j ascending, one rounding per multiply and add
         ordered = ordered + A[:, j] * x[j]
     np.testing.assert_array_equal(y, ordered)
-    ordered = np.zeros((7, 4))
-    for k in range(9):
-        ordered = ordered + A[:, k, None] * B[k]
-    np.testing.assert_array_equal(C, ordered)
+    At = np.ascontiguousarray(A.T)  # by columns: the same sums, twelve rows at a time
+    lib.ec_matvec_columns(ctypes.c_size_t(24), ctypes.c_size_t(9), ptr(At), ptr(x), ctypes.c_size_t(0), ptr(yc))
+    np.testing.assert_array_equal(yc, ordered)
+    lib.ec_matvec_columns(ctypes.c_size_t(24), ctypes.c_size_t(9), ptr(At), ptr(x), ctypes.c_size_t(4), ptr(yc))
+    np.testing.assert_array_equal(yc, sum((A[:, j] * x[j] for j in range(5, 9)), A[:, 4] * x[4]))
     lib.ec_dot.restype = ctypes.c_double
     assert lib.ec_dot(ctypes.c_size_t(9), ptr(x), ptr(x)) == sum(float(v) * float(v) for v in x)

@@ -43,17 +43,6 @@ void ec_matvec_columns(size_t m, size_t n, const double *restrict At, const doub
     }
 }
 
-void ec_matmul(size_t m, size_t n, size_t p, const double *A, const double *B, double *C)
-{
-    for (size_t i = 0; i < m; i++)
-        for (size_t j = 0; j < p; j++) {
-            double s = 0.0;
-            for (size_t k = 0; k < n; k++)
-                s += A[i * n + k] * B[k * p + j];
-            C[i * p + j] = s;
-        }
-}
-
 double ec_dot(size_t n, const double *x, const double *y)
 {
     double s = 0.0;

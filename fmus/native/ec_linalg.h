@@ -20,8 +20,6 @@ void ec_matvec(size_t m, size_t n, const double *A, const double *x, double *y);
 #define EC_COLUMN_BLOCK 12
 void ec_matvec_columns(size_t m, size_t n, const double *restrict At, const double *restrict x, size_t j0,
                        double *restrict y);
-/* C[m x p] = A[m x n] B[n x p], each C_ij = sum_k A_ik B_kj with k ascending (no aliasing) */
-void ec_matmul(size_t m, size_t n, size_t p, const double *A, const double *B, double *C);
 /* sum_j x_j y_j, j ascending */
 double ec_dot(size_t n, const double *x, const double *y);
 
