@@ -43,31 +43,17 @@ static void linear_constants(ec_dynamics *dyn)
         dyn->sigma_d[i] = exp(b_d / a_d);
         dyn->L_k[i] = L + log(dyn->sigma_n[i]);
     }
-    /* map_y = [T0 @ [Y; 0], T0] on [y, X0, u] (the Python's map_y without its d rows and zero
-       block), its q and a rows stored by columns */
+    /* T0's q and a rows on [X, u], and Y, stored by columns */
     memset(dyn->map_t, 0, sizeof dyn->map_t);
     for (int r = 0; r < 2 * NQ; r++) {
         const double *row = tr->T0 + (r < NQ ? r : NQ + r) * EC_N_XU;
-        for (int j = 0; j < NR; j++) {
-            double s = 0.0;
-            for (int k = 0; k < NS; k++)
-                s += row[k] * tr->Y[k * NR + j];
-            dyn->map_t[j * EC_MAP_ROWS + r] = s;
-        }
         for (int j = 0; j < EC_N_XU; j++)
-            dyn->map_t[(NR + j) * EC_MAP_ROWS + r] = row[j];
+            dyn->map_t[j * EC_MAP_ROWS + r] = row[j];
     }
-    /* the rows of Y for v and a, and for the outputs (a_car, q), by columns */
-    memset(dyn->Y_va_t, 0, sizeof dyn->Y_va_t);
-    memset(dyn->Y_out_t, 0, sizeof dyn->Y_out_t);
-    for (int j = 0; j < NR; j++) {
-        for (int r = 0; r < 2 * NQ; r++)
-            dyn->Y_va_t[j * EC_MAP_ROWS + r] = tr->Y[(NQ + r) * NR + j];
-        for (int r = 0; r < NC; r++)
-            dyn->Y_out_t[j * EC_OUT_ROWS + r] = tr->Y[(2 * NQ + r) * NR + j];
-        for (int r = 0; r < NQ; r++)
-            dyn->Y_out_t[j * EC_OUT_ROWS + NC + r] = tr->Y[r * NR + j];
-    }
+    memset(dyn->Y_t, 0, sizeof dyn->Y_t);
+    for (int j = 0; j < NR; j++)
+        for (int r = 0; r < NS; r++)
+            dyn->Y_t[j * EC_Y_ROWS + r] = tr->Y[r * NR + j];
     for (int i = 0; i < NR; i++)
         for (int j = 0; j < NR; j++)
             dyn->Gm_t[j * NR + i] = -dyn->rho[i] * tr->H_off[i * NR + j];
@@ -142,16 +128,6 @@ void ec_repr_float(double x, char *out, size_t size)
     ec_text_double(&text, x);
 }
 
-/* X = X0 + Y y (X_map @ [y, d, X0]), row i */
-static double state_entry(const ec_dynamics *dyn, int i)
-{
-    const double *Yi = dyn->tr.Y + i * NR;
-    double s = 0.0;
-    for (int j = 0; j < NR; j++)
-        s += Yi[j] * dyn->s.y[j];
-    return s + dyn->s.X0[i];
-}
-
 /* sweeps_for_norm2's ValueError for c.c = cc */
 static ec_dyn_code too_large(const ec_dynamics *dyn, double cc, char *message, size_t size)
 {
@@ -164,13 +140,8 @@ static ec_dyn_code too_large(const ec_dynamics *dyn, double cc, char *message, s
 static ec_dyn_code set_stiffness(ec_dynamics *dyn, const double *k, char *message, size_t size)
 {
     ec_dynamics_state *s = &dyn->s;
-    if (s->has_c) { /* apply the pending correction: X0 = X, y = 0 */
-        double X[NS];
-        for (int i = 0; i < NS; i++)
-            X[i] = state_entry(dyn, i);
-        memcpy(s->X0, X, sizeof X);
+    if (s->has_c) /* the correction is in X0 already (the Python's X0 = X_map [y, d, X0]) */
         memset(s->y, 0, sizeof s->y);
-    }
     memcpy(s->k, k, sizeof s->k);
     s->has_k = 1;
     int equal = 1;
@@ -389,27 +360,19 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
     return EC_DYN_OK;
 }
 
-/* the step's [d, X0] from [y, X0, u] (y = 0 without a pending correction) */
-static void step_product(ec_dynamics *dyn, int with_y)
+/* the step's X0 (before the correction) and d from [X, u] */
+static void step_product(ec_dynamics *dyn)
 {
     ec_dynamics_state *s = &dyn->s;
     const ec_newmark *nm = &dyn->coeffs;
-    double qa[EC_MAP_ROWS], col[EC_MAP_COLS], va[EC_MAP_ROWS];
-    memcpy(col, s->y, sizeof s->y);
-    memcpy(col + NR, s->X0, sizeof s->X0);
-    memcpy(col + NR + NS, s->u, sizeof s->u);
-    if (with_y) { /* the last step's v and a: X = X0 + Y y */
-        ec_matvec_columns(EC_MAP_ROWS, NR, dyn->Y_va_t, s->y, 0, va);
-        for (int i = 0; i < 2 * NQ; i++)
-            va[i] += s->X0[NQ + i];
-    } else {
-        memcpy(va, s->X0 + NQ, 2 * NQ * sizeof *va);
-    }
-    ec_matvec_columns(EC_MAP_ROWS, EC_MAP_COLS, dyn->map_t, col, with_y ? 0 : NR, qa);
+    double qa[EC_MAP_ROWS], col[EC_N_XU];
+    memcpy(col, s->X0, sizeof s->X0);
+    memcpy(col + NS, s->u, sizeof s->u);
+    ec_matvec_columns(EC_MAP_ROWS, EC_N_XU, dyn->map_t, col, 0, qa);
     double cv = nm->dt * (1.0 - nm->gamma), ca = nm->dt * nm->gamma;
     for (int i = 0; i < NQ; i++) {
         s->X0[i] = qa[i];
-        s->X0[NQ + i] = va[i] + cv * va[NQ + i] + ca * qa[NQ + i];
+        s->X0[NQ + i] = col[NQ + i] + cv * col[2 * NQ + i] + ca * qa[NQ + i];
         s->X0[2 * NQ + i] = qa[NQ + i];
     }
     const double *e = s->u + EC_N_AERO;
@@ -439,11 +402,9 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
         if (code != EC_DYN_OK)
             return code;
     }
-    if (!s->has_c) {
-        step_product(dyn, 0);
-    } else { /* the roller correction y */
-        double hy[NR];
-        step_product(dyn, 1);
+    step_product(dyn);
+    if (s->has_c) { /* the roller correction y, applied: X = X0 + Y y */
+        double hy[NR], corr[EC_Y_ROWS];
         for (int i = 0; i < NR; i++)
             s->y[i] = s->c[i] * s->d[i];
         for (int k = 0; k < s->sweeps; k++) { /* y <- c (d - rho H_off y) */
@@ -453,6 +414,9 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
             for (int i = 0; i < NR; i++)
                 s->y[i] = s->c[i] * hy[i];
         }
+        ec_matvec_columns(EC_Y_ROWS, NR, dyn->Y_t, s->y, 0, corr);
+        for (int i = 0; i < NS; i++)
+            s->X0[i] += corr[i];
     }
     s->n++;
     return EC_DYN_OK;
@@ -461,7 +425,8 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
 void ec_dynamics_outputs(const ec_dynamics *dyn, double *out)
 {
     const ec_dynamics_state *s = &dyn->s;
-    double k[NR], se[NR], X[EC_OUT_ROWS]; /* [a_car (5), q (17)] of X = X0 + Y y */
+    double k[NR], se[NR];
+    const double *X = s->X0;
     if (dyn->mode == EC_MODE_NONLINEAR) {
         memcpy(out, s->nl_a, NC * sizeof *out);
         memcpy(out + NC, s->nl_q, NC * sizeof *out);
@@ -469,21 +434,12 @@ void ec_dynamics_outputs(const ec_dynamics *dyn, double *out)
         memcpy(out + 2 * NC + NR, s->nl_k, NR * sizeof *out);
         return;
     }
-    if (s->has_c) {
-        ec_matvec_columns(EC_OUT_ROWS, NR, dyn->Y_out_t, s->y, 0, X);
-        for (int i = 0; i < NC; i++)
-            X[i] += s->X0[2 * NQ + i];
-        for (int i = 0; i < NQ; i++)
-            X[NC + i] += s->X0[i];
-    } else {
-        memcpy(X, s->X0 + 2 * NQ, NC * sizeof *X);
-        memcpy(X + NC, s->X0, NQ * sizeof *X);
-    }
-    memcpy(out, X, 2 * NC * sizeof *out);
+    memcpy(out, X + 2 * NQ, NC * sizeof *out);
+    memcpy(out + NC, X, NC * sizeof *out);
     ec_dynamics_k_c(dyn, k);
     ec_matrices_signed(&dyn->model, s->u + EC_N_AERO, se);
     for (int i = 0; i < NR; i++) {
-        out[2 * NC + i] = dyn->F_pre + k[i] * (dyn->model.facing[i] * (X[2 * NC + i] - se[i]));
+        out[2 * NC + i] = dyn->F_pre + k[i] * (dyn->model.facing[i] * (X[NC + i] - se[i]));
         out[2 * NC + NR + i] = k[i];
     }
 }

@@ -28,18 +28,16 @@ typedef enum { EC_MODE_FIXED = 0, EC_MODE_QUASI_STATIC = 1, EC_MODE_NONLINEAR = 
    a multiple of its blocks; the velocities follow from Newmark's update (no cancellation there),
    the correction's driver d from the displacements (as T0d's rows: rho (gain e - q_r0)) */
 #define EC_MAP_ROWS 36
-/* its columns: [y (12), X0 (51), u (17)] (the Python's zero block for d left out) */
-/* rows of the outputs' part of the state: [a_car (5), q (17)], padded */
-#define EC_OUT_ROWS 24
-#define EC_MAP_COLS (EC_N_ROLLER + EC_N_XU)
+/* rows of Y (51), padded likewise */
+#define EC_Y_ROWS 60
 
 /* everything a step changes (an FMU state saves it whole) */
 typedef struct {
     int64_t n;
     double t0;
-    double y[EC_N_ROLLER];   /* pending roller correction: X = X0 + Y y */
+    double y[EC_N_ROLLER];   /* the last step's roller correction (0 at k_ref) */
     double d[EC_N_ROLLER];   /* rho (gain e - q_r0) */
-    double X0[EC_N_STATE];
+    double X0[EC_N_STATE];   /* the state X = [q, v, a], the correction Y y applied */
     double u[EC_N_INPUT];    /* [aero, e] of the current step */
     int has_c;               /* the stiffness differs from k_ref: c (c / rho) and the correction */
     double c[EC_N_ROLLER];
@@ -69,9 +67,8 @@ typedef struct {
     /* _LinearConstants */
     double rho[EC_N_ROLLER], rho_max2, sigma_n[EC_N_ROLLER], sigma_d[EC_N_ROLLER], A, L_k[EC_N_ROLLER];
     double cc_one_sweep;
-    double map_t[EC_MAP_COLS * EC_MAP_ROWS]; /* map_y's q and a rows by columns: column j at map_t[j * EC_MAP_ROWS] */
-    double Y_va_t[EC_N_ROLLER * EC_MAP_ROWS]; /* Y's v and a rows by columns */
-    double Y_out_t[EC_N_ROLLER * EC_OUT_ROWS]; /* Y's a_car and q rows by columns */
+    double map_t[EC_N_XU * EC_MAP_ROWS];     /* T0's q and a rows by columns: column j at map_t[j * EC_MAP_ROWS] */
+    double Y_t[EC_N_ROLLER * EC_Y_ROWS];     /* Y by columns */
     double Gm_t[EC_N_ROLLER * EC_N_ROLLER];  /* -rho H_off by columns */
     ec_dynamics_state s;
 } ec_dynamics;
