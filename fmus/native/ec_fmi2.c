@@ -120,7 +120,13 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     return (fmi2Status)ec_set_state(CORE(c), (ec_state *)state);
 }
+/* fmusim v0.0.39 (FMISaveFMUStateToFile, FMIRestoreFMUStateFromFile) passes the FMU state itself,
+ * not its address, as ec_fmi3.c explains: such a call frees the state, as the host meant. */
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    if (CORE(c) != NULL && ec_is_state(state)) {
+        ec_state *own = (ec_state *)state;
+        return (fmi2Status)ec_free_state(CORE(c), &own);
+    }
     return (fmi2Status)ec_free_state(CORE(c), (ec_state **)state);
 }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
