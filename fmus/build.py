@@ -444,8 +444,7 @@ Three FMI 2.0 co-simulation FMUs, built with pythonfmu by
 `elevator-cosim build-fmus [--out DIR]` (or `fmus.build.build_all()`), default
 folder `build/fmus/` in a checkout. Each bundles the `components` package it
 runs in its `resources` under a module name unique to the FMU and its sources,
-so the host Python needs only numpy and scipy (pandas for the CSV table
-parameters). A scenario refers to
+so the host Python needs only numpy and scipy. A scenario refers to
 them as `fmu = "builtin:AeroLoad"` etc.; they are rebuilt when missing or when
 the hash of the `fmus/` + `components/` sources differs from the one recorded
 in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
@@ -571,6 +570,20 @@ hold for them with `Real` = `Float64`, `Integer` = `Int32`; in addition:
 - The binary is `binaries/x86_64-linux/<name>.so`, compiled from
   `fmus/wrapper/elevcosim_fmi3.c`, which includes the FMI 2.0 wrapper as its core and
   exports only `fmi3*` symbols.
+
+## Native builds
+
+`elevator-cosim build-fmus --native [--fmi-version 3]` (`fmus.native_build`; scenarios:
+`fmu = "builtin:AeroLoad_native"`, `builtin:AeroLoad_native_fmi3`) writes `<Name>_native.fmu`:
+the same FMUs in C99 (`fmus/native/`), with this interface and these rules (the tables below
+hold for them: the modelDescription is written from the same declarations), model identifier
+and GUID of their own, `needsExecutionTool="false"`, no Python resources. One archive carries
+`binaries/` for `x86_64-linux`/`linux64`, `aarch64-linux`, `x86_64-windows`/`win64`,
+`x86_64-darwin` + `aarch64-darwin` (FMI 2.0: one universal `darwin64`), and the C sources
+(`sources/`, FMI 3.0 with `buildDescription.xml`). The state machine, argument checks, FMU-state
+format (header `ECFMUST`, CRC-32; a native state is not a Python FMU's state: the model
+identifiers differ), message texts and bounds are those above; there is no Python, so
+"Python exception" reads "model error" and nothing is imported at instantiation.
 """
 
 

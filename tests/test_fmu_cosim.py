@@ -75,8 +75,16 @@ def _libcosim_run(fmu_paths: dict[str, Path], n_steps: int, step_ns: int, mode: 
     return np.array(rows)
 
 
-def test_libcosim_runs_the_fmus_like_our_jacobi_loop(fmu_paths: dict[str, Path]) -> None:
-    """libcosim (an independent FMI importer) steps all FMUs, then transfers: a Jacobi loop."""
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("native", [False, True], ids=["python", "native"])
+def test_libcosim_runs_the_fmus_like_our_jacobi_loop(request, native: bool) -> None:
+    """libcosim (an independent FMI importer) steps all FMUs, then transfers: a Jacobi loop
+    (on the Python FMUs and on their native builds)."""
+    if native:
+        natives = request.getfixturevalue("native_fmus")
+        fmu_paths = {name: natives[name] for name in BUILTIN_FMUS}
+    else:
+        fmu_paths = request.getfixturevalue("fmu_paths")
     cosim_rows = _libcosim_run(fmu_paths, 200, 1_000_000, mode=1)
     loop_rows = run_chain(fmu_paths, 0.2, 1e-3, {"ElevatorDynamics": {"stiffness_mode": 1}}, algorithm="jacobi")
     assert max_relative_difference(cosim_rows, loop_rows[1:]) <= 1e-9
