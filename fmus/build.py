@@ -321,7 +321,8 @@ def _hash_inputs(script: Path, helpers: Mapping[str, Path], fmi_version: int = 2
     files = [("script.py", script.read_bytes())]
     files += [(f"{name[1:]}.py", (FMUS_DIR / f"{name}.py").read_bytes()) for name in RUNTIME_MODULES]
     files += [("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes()),
-             ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes())]
+             ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes()),
+              ("ec_text.h", wrapper.TEXT_HEADER.read_bytes())]
     if fmi_version != 2:
         files.append(("wrapper3.c", wrapper.C_SOURCE_FMI3.read_bytes()))
     for pkg, path in sorted(helpers.items()):

@@ -72,7 +72,7 @@ def test_the_compliance_checker_reports_no_error(native_fmus, name: str, version
                              str(native_fmus[name, version])], capture_output=True, text=True, timeout=300)
     text = result.stdout + result.stderr
     summary = re.search(r"Checker reported:?\s*(\d+)\s*Warning\(s\)\s*(\d+)\s*Error\(s\)", text)
-    if "unsupported FMI version" in text.lower() or "not supported" in text.lower() and version == 3:
-        pytest.skip(f"this fmuCheck does not read FMI {version}.0")
+    if version == 3 and "version detection" in text:
+        pytest.skip("this fmuCheck reads FMI 1.0 and 2.0 only (2.0.4: 'Error in FMU version detection')")
     assert summary is not None, text[-3000:]
     assert int(summary.group(2)) == 0, text[-3000:]

@@ -6,6 +6,7 @@
  * unbounded loop, every failure a status with a message.
  */
 #include "ec_core.h"
+#include "ec_text.h"
 
 #include <math.h>
 #include <stdarg.h>
@@ -124,51 +125,6 @@ static void py_string(const char *s, char *out, size_t size) {
 static void py_number(ec_type type, double x, char *out, size_t size) {
     if (type == EC_INTEGER) snprintf(out, size, "%.0f", x);
     else py_float(x, out, size);
-}
-
-static size_t utf8_length(unsigned char lead) {
-    if (lead >= 0xF0 && lead < 0xF8) return 4;
-    if (lead >= 0xE0) return lead < 0xF0 ? 3 : 1;
-    if (lead >= 0xC0) return 2;
-    return 1;
-}
-
-/* offset of the first byte that is not valid UTF-8, or -1; *reason: Python's word for it */
-static long utf8_invalid_at(const char *text, const char **reason) {
-    const unsigned char *s = (const unsigned char *)text;
-    for (long i = 0; s[i];) {
-        size_t n = utf8_length(s[i]);
-        if (n == 1 && s[i] >= 0x80) { if (reason) *reason = "invalid start byte"; return i; }
-        for (size_t k = 1; k < n; ++k) {
-            if (s[i + k] == 0) { if (reason) *reason = "unexpected end of data"; return i; }
-            if ((s[i + k] & 0xC0) != 0x80) { if (reason) *reason = "invalid continuation byte"; return i; }
-        }
-        i += (long)n;
-    }
-    return -1;
-}
-
-void ec_log_text(const char *message, int double_percent, char *out) {
-    const size_t limit = EC_LOG_MAX - 1, cut = limit - 3;
-    size_t n = strlen(message), o = 0, i = 0, fits = 0, fits_i = 0;
-    while (i < n) {
-        int percent = double_percent && message[i] == '%';
-        size_t len = percent ? 1 : utf8_length((unsigned char)message[i]);
-        size_t add = percent ? 2 : len;
-        if (i + len > n) len = add = n - i; /* a sequence cut short by the end */
-        if (o + add <= cut) { fits = o + add; fits_i = i + len; }
-        if (o + add > limit) { o = fits; i = fits_i; break; }
-        o += add;
-        i += len;
-    }
-    int truncated = i < n;
-    size_t w = 0;
-    for (size_t k = 0; w < o; ++k) {
-        out[w++] = message[k];
-        if (double_percent && message[k] == '%') out[w++] = '%';
-    }
-    if (truncated) { memcpy(out + w, "...", 3); w += 3; }
-    out[w] = '\0';
 }
 
 /* `src` into `dst` (`size` bytes), cut if longer (a byte cut, for internal records) */
@@ -430,81 +386,6 @@ static void free_core(ec_core *c) {
     free(c);
 }
 
-static int hex_value(char ch) {
-    if (ch >= '0' && ch <= '9') return ch - '0';
-    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
-    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
-    return -1;
-}
-
-static int ascii_casecmp(const char *a, const char *b, size_t n) {
-    for (size_t i = 0; i < n; ++i) {
-        int x = a[i] >= 'A' && a[i] <= 'Z' ? a[i] + 32 : a[i], y = b[i] >= 'A' && b[i] <= 'Z' ? b[i] + 32 : b[i];
-        if (x != y || x == 0) return x - y;
-    }
-    return 0;
-}
-
-static int drive_path(const char *p) {
-    return ((p[0] >= 'A' && p[0] <= 'Z') || (p[0] >= 'a' && p[0] <= 'z')) && p[1] == ':' &&
-           (p[2] == '/' || p[2] == '\\');
-}
-
-/* The resource location (an RFC 3986 file: URI, FMI 2.0; a path, FMI 3.0) as a local
- * folder without a trailing separator (malloc'd); NULL with *problem set when refused, NULL
- * with no problem when the host passed none (the models read no resources). Accepts
- * file:///p, file://localhost/p (any case), file:/p, file:///C:/p (Windows), and plain
- * absolute POSIX or Windows paths. */
-static char *resource_dir(const char *location, const char **problem) {
-    *problem = NULL;
-    if (location == NULL || *location == '\0') return NULL;
-    const char *path = location;
-    int encoded = 0;
-    if (ascii_casecmp(location, "file:", 5) == 0) {
-        encoded = 1;
-        path = location + 5;
-        if (strncmp(path, "//", 2) == 0) {
-            const char *authority = path + 2, *slash = strchr(authority, '/');
-            if (slash == NULL) { *problem = "the resource URI has no path"; return NULL; }
-            size_t len = (size_t)(slash - authority);
-            if (len != 0 && !(len == 9 && ascii_casecmp(authority, "localhost", 9) == 0)) {
-                *problem = "the resource URI names a remote host (only local file: URIs are supported)";
-                return NULL;
-            }
-            path = slash;
-        }
-        if (path[0] == '/' && drive_path(path + 1)) ++path; /* file:///C:/... */
-    }
-    if (*path != '/' && !drive_path(path) && strncmp(path, "\\\\", 2) != 0) {
-        *problem = "the resource location is not an absolute file: URI or path";
-        return NULL;
-    }
-    size_t n = strlen(path);
-    char *dir = malloc(n + 1), *out = dir;
-    if (dir == NULL) { *problem = "out of memory"; return NULL; }
-    for (size_t i = 0; i < n; ++i) {
-        if (encoded && path[i] == '%') {
-            int hi = i + 2 < n ? hex_value(path[i + 1]) : -1;
-            int lo = hi >= 0 ? hex_value(path[i + 2]) : -1;
-            if (hi < 0 || lo < 0) { free(dir); *problem = "the resource URI has an invalid percent-encoding"; return NULL; }
-            if (hi == 0 && lo == 0) {
-                free(dir);
-                *problem = "the resource URI has an encoded NUL (%00), which no file path can hold";
-                return NULL;
-            }
-            *out++ = (char)(hi * 16 + lo);
-            i += 2;
-        } else if (encoded && (path[i] == '?' || path[i] == '#')) {
-            break; /* query or fragment: not part of the path */
-        } else {
-            *out++ = path[i];
-        }
-    }
-    *out = '\0';
-    while (out > dir + 1 && (out[-1] == '/' || out[-1] == '\\')) *--out = '\0';
-    return dir;
-}
-
 static void log_before(ec_log_function log, void *environment, const char *name, const char *format, ...) {
     char message[MESSAGE_MAX];
     va_list args;
@@ -515,7 +396,7 @@ static void log_before(ec_log_function log, void *environment, const char *name,
 }
 
 static int not_utf8(ec_log_function log, void *environment, const char *name, const char *what, const char *value) {
-    long at = value ? utf8_invalid_at(value, NULL) : -1;
+    long at = value ? ec_utf8_invalid_at(value, NULL) : -1;
     if (at < 0) return 0;
     log_before(log, environment, name, "fmi2Instantiate: the %s is not valid UTF-8 (byte 0x%02X at offset %ld): "
                "FMI 2.0 strings are UTF-8", what, (unsigned)(unsigned char)value[at], at);
@@ -533,7 +414,7 @@ ec_core *ec_instantiate(int fmi_version, const char *name, const char *guid, con
         return NULL;
     }
     const char *problem = NULL;
-    char *dir = resource_dir(resource_location, &problem);
+    char *dir = ec_resource_dir(resource_location, &problem);
     if (problem != NULL) {
         log_before(log, environment, name, "%s: %s (fmuResourceLocation=%s)", name, problem,
                    resource_location ? resource_location : "NULL");
@@ -852,7 +733,7 @@ int ec_set_string(ec_core *c, const uint32_t vr[], size_t n, const char *const v
     if (!access(c, "fmi2SetString", EC_S_WRITABLE, vr, n, value, EC_STRING, "String", &status)) return status;
     for (size_t k = 0; k < n; ++k) { /* the bridge decodes every value before the slave sees one */
         const char *reason = NULL, *s = value[k] ? value[k] : "";
-        long at = utf8_invalid_at(s, &reason);
+        long at = ec_utf8_invalid_at(s, &reason);
         if (at >= 0) {
             core_log(c, ST_ERROR, "%s: fmi2SetString failed: UnicodeDecodeError: 'utf-8' codec can't decode byte "
                      "0x%02x in position %ld: %s", c->name, (unsigned)(unsigned char)s[at], at, reason);
@@ -1025,7 +906,7 @@ static char *get_text(Reader *r) {
     if (s == NULL) { format_error(r, "out of memory"); return NULL; }
     memcpy(s, p, n);
     s[n] = '\0';
-    if (memchr(s, '\0', n) != NULL || utf8_invalid_at(s, NULL) >= 0) {
+    if (memchr(s, '\0', n) != NULL || ec_utf8_invalid_at(s, NULL) >= 0) {
         free(s);
         format_error(r, "the FMU state has a string that is not UTF-8 at offset %lu", (unsigned long)r->at);
         return NULL;

@@ -24,9 +24,6 @@
 
 #include "ec_model.h"
 
-/* longest message handed to a host's logger, terminator included (FMI4cpp formats into 1000 bytes) */
-#define EC_LOG_MAX 1000
-
 /* the FMI 2.0 co-simulation states, bits (a function's allowed states are a mask); also the
    codes an FMU state records (as the Python wrapper's) */
 enum {
@@ -97,9 +94,5 @@ int ec_machine_state(const ec_core *c);
 const char *ec_state_name(int state);
 /* fmi3: the independent variable (start time, then t + h after each successful step) */
 double ec_time(const ec_core *c);
-/* `message` cut to at most EC_LOG_MAX bytes with its terminator, before a whole UTF-8
-   character, ending in "..." when cut; with double_percent every '%' is doubled (an FMI
-   2.0 logger's message is a format). `out` has EC_LOG_MAX bytes. */
-void ec_log_text(const char *message, int double_percent, char *out);
 
 #endif

@@ -10,6 +10,7 @@
 #include <string.h>
 
 #include "ec_core.h"
+#include "ec_text.h"
 #include "fmi2Functions.h"
 
 typedef struct {

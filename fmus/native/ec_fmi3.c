@@ -20,6 +20,7 @@
 #include <string.h>
 
 #include "ec_core.h"
+#include "ec_text.h"
 #include "fmi3Functions.h"
 
 #define FMU3_TAG 0x45434633u /* "ECF3": tells our instances from foreign pointers */
@@ -31,44 +32,12 @@ typedef struct {
     fmi3LogMessageCallback log_message;
 } Fmu3;
 
-/* FMI 2.0 names in the core's messages -> FMI 3.0 (specific ones first) */
-static const char *const RENAMES[][2] = {
-    {"fmi2GetReal", "fmi3GetFloat64"}, {"fmi2SetReal", "fmi3SetFloat64"},
-    {"fmi2GetInteger", "fmi3GetInt32"}, {"fmi2SetInteger", "fmi3SetInt32"},
-    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"},
-    {"fmi2SetupExperiment", "fmi3EnterInitializationMode"},
-    {"fmi2GetFMUstate", "fmi3GetFMUState"}, {"fmi2SetFMUstate", "fmi3SetFMUState"},
-    {"fmi2FreeFMUstate", "fmi3FreeFMUState"}, {"fmi2SerializedFMUstateSize", "fmi3SerializedFMUStateSize"},
-    {"fmi2SerializeFMUstate", "fmi3SerializeFMUState"}, {"fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
-    {"fmuResourceLocation", "resourcePath"}, {"state StepComplete", "state StepMode"},
-    {"state StepFailed", "state StepMode (after a discarded step)"},
-    {"FMI 2.0", "FMI 3.0"}, {"fmi2", "fmi3"},
-};
-
-/* `text` with the FMI 2.0 names renamed, cut to EC_LOG_MAX bytes, into `out` */
-static void rename_text(const char *text, char *out) {
-    char wide[4 * EC_LOG_MAX];
-    size_t o = 0, n_renames = sizeof RENAMES / sizeof RENAMES[0];
-    for (const char *p = text; *p && o < sizeof wide - 1;) {
-        size_t k = 0;
-        while (k < n_renames && strncmp(p, RENAMES[k][0], strlen(RENAMES[k][0])) != 0) ++k;
-        const char *put = k < n_renames ? RENAMES[k][1] : p;
-        size_t len = k < n_renames ? strlen(put) : 1;
-        if (o + len >= sizeof wide) break;
-        memcpy(wide + o, put, len);
-        o += len;
-        p += k < n_renames ? strlen(RENAMES[k][0]) : 1;
-    }
-    wide[o] = '\0';
-    ec_log_text(wide, 0, out);
-}
-
 static void log3(void *environment, const char *instance, int status, const char *category, const char *message) {
     const Fmu3 *f = (const Fmu3 *)environment;
     (void)instance;
     if (f == NULL || f->log_message == NULL) return;
     char out[EC_LOG_MAX];
-    rename_text(message, out);
+    ec_fmi3_text(message, out);
     f->log_message(f->environment, (fmi3Status)status, category, out);
 }
 

@@ -38,6 +38,8 @@ WRAPPER_DIR = Path(__file__).resolve().parent
 C_SOURCE = WRAPPER_DIR / "elevcosim_fmi2.c"
 #: the FMI 3.0 binary: the FMI 2.0 wrapper as its core plus the FMI 3.0 adapters
 C_SOURCE_FMI3 = WRAPPER_DIR / "elevcosim_fmi3.c"
+#: the message and resource-URI rules the wrapper shares with the native FMUs (fmus/native)
+TEXT_HEADER = WRAPPER_DIR.parent / "native" / "ec_text.h"
 FMI_VERSIONS = (2, 3)
 BRIDGE_SOURCE = WRAPPER_DIR.parent / "_bridge.py"
 RECORD_FILE = "elevcosim_python.json"
@@ -83,10 +85,11 @@ def fmi2_headers() -> Path:
 
 
 def c_sources(fmi_version: int = 2) -> tuple[Path, ...]:
-    """The C sources of the wrapper binary for FMI ``fmi_version`` (2 or 3), the compiled one last."""
+    """The C sources of the wrapper binary for FMI ``fmi_version`` (2 or 3), the compiled one last
+    (first the native FMUs' ``ec_text.h``: both follow the same text rules)."""
     if fmi_version not in FMI_VERSIONS:
         raise ValueError(f"fmi_version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
-    return (C_SOURCE,) if fmi_version == 2 else (C_SOURCE, C_SOURCE_FMI3)
+    return (TEXT_HEADER, C_SOURCE) if fmi_version == 2 else (TEXT_HEADER, C_SOURCE, C_SOURCE_FMI3)
 
 
 def compile_wrapper(dest: Path, fmi_version: int = 2) -> Path:

@@ -50,12 +50,13 @@
 #include <wchar.h>
 
 #include "fmi2Functions.h"
+#include "ec_text.h" /* fmus/native/: the text rules the native FMUs follow too */
 
 #define RECORD_FILE "elevcosim_python.json"
 #define MESSAGE_MAX 2048
 /* longest message handed to the logger, terminator included: some hosts (FMI4cpp) format
  * it into a fixed 1000-byte buffer */
-#define LOG_MAX 1000
+#define LOG_MAX EC_LOG_MAX
 
 /* ------------------------------------------------------------------ Python C API by dlsym */
 typedef struct _object PyObject;
@@ -227,39 +228,6 @@ static void free_cache(VrCache *cache) { /* with the GIL */
     }
 }
 
-/* Bytes of the UTF-8 sequence starting with `lead` (1 for a stray or invalid byte). */
-static size_t utf8_length(unsigned char lead) {
-    if (lead >= 0xF0 && lead < 0xF8) return 4;
-    if (lead >= 0xE0) return lead < 0xF0 ? 3 : 1;
-    if (lead >= 0xC0) return 2;
-    return 1;
-}
-
-/* `message` as the logger's format (every '%' doubled), at most LOG_MAX bytes with the
- * terminator: a longer one is cut before a whole UTF-8 character (or "%%") and ends in
- * "...". `out` has LOG_MAX bytes. */
-static void log_text(const char *message, char *out) {
-    const size_t limit = LOG_MAX - 1, cut = limit - 3;
-    size_t n = strlen(message), o = 0, i = 0, fits = 0, fits_i = 0;
-    while (i < n) {
-        size_t len = message[i] == '%' ? 1 : utf8_length((unsigned char)message[i]);
-        size_t add = message[i] == '%' ? 2 : len;
-        if (i + len > n) len = add = n - i; /* a sequence cut short by the end */
-        if (o + add <= cut) { fits = o + add; fits_i = i + len; }
-        if (o + add > limit) { o = fits; i = fits_i; break; }
-        o += add;
-        i += len;
-    }
-    int truncated = i < n;
-    size_t w = 0;
-    for (size_t k = 0; w < o; ++k) {
-        out[w++] = message[k];
-        if (message[k] == '%') out[w++] = '%';
-    }
-    if (truncated) { memcpy(out + w, "...", 3); w += 3; }
-    out[w] = '\0';
-}
-
 /* Queue a message for the host's logger (delivered by flush_log). Called with or without
  * the GIL, only by the thread running the instance's call; from Python too (bridge_log). */
 #define INTERRUPT_REQUEST 100 /* bridge_log's pseudo status (bridge.INTERRUPT) */
@@ -273,7 +241,7 @@ static void host_log(Component *c, int status, const char *category, const char 
     if (status >= fmi2Error) snprintf(c->last_error, sizeof c->last_error, "%s", message);
     if (c->cb.logger == NULL) return;
     char text[LOG_MAX];
-    log_text(message, text);
+    ec_log_text(message, 1, text);
     if (category == NULL || strlen(category) > 63) category = "logAll";
     size_t len = strlen(text) + 1, clen = strlen(category) + 1;
     Message *m = malloc(sizeof *m + len + clen);
@@ -342,68 +310,14 @@ static char *copy_string(const char *s) {
 }
 
 /* ------------------------------------------------------------------ resource URI (RFC 3986) */
-static int hex_value(char ch) {
-    if (ch >= '0' && ch <= '9') return ch - '0';
-    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
-    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
-    return -1;
-}
-
-/* fmuResourceLocation -> local directory (malloc'd, no trailing '/'), or NULL.
- * Accepts file:///p, file://localhost/p (the host in any case: RFC 3986 hosts are
- * case-insensitive), file:/p (percent-decoded; "%00" refused: a path cannot hold a NUL)
- * and, leniently, a plain absolute path (taken as is). */
+/* fmuResourceLocation -> local directory (malloc'd, no trailing '/'), or NULL: ec_resource_dir
+ * (fmus/native/ec_text.h), and a location is required (the build record is there). */
 static char *resource_dir(const char *location, const char **problem) {
-    *problem = NULL;
     if (location == NULL || *location == '\0') {
         *problem = "the host passed no fmuResourceLocation";
         return NULL;
     }
-    const char *path = location;
-    int encoded = 0;
-    if (strncasecmp(location, "file:", 5) == 0) {
-        encoded = 1;
-        path = location + 5;
-        if (strncmp(path, "//", 2) == 0) {
-            const char *authority = path + 2, *slash = strchr(authority, '/');
-            if (slash == NULL) { *problem = "the resource URI has no path"; return NULL; }
-            size_t len = (size_t)(slash - authority);
-            if (len != 0 && !(len == 9 && strncasecmp(authority, "localhost", 9) == 0)) {
-                *problem = "the resource URI names a remote host (only local file: URIs are supported)";
-                return NULL;
-            }
-            path = slash;
-        }
-    }
-    if (*path != '/') { *problem = "the resource location is not an absolute file: URI"; return NULL; }
-    size_t n = strlen(path);
-    char *dir = malloc(n + 1), *out = dir;
-    if (dir == NULL) { *problem = "out of memory"; return NULL; }
-    for (size_t i = 0; i < n; ++i) {
-        if (encoded && path[i] == '%') {
-            int hi = i + 2 < n ? hex_value(path[i + 1]) : -1;
-            int lo = hi >= 0 ? hex_value(path[i + 2]) : -1;
-            if (hi < 0 || lo < 0) {
-                free(dir);
-                *problem = "the resource URI has an invalid percent-encoding";
-                return NULL;
-            }
-            if (hi == 0 && lo == 0) {
-                free(dir);
-                *problem = "the resource URI has an encoded NUL (%00), which no file path can hold";
-                return NULL;
-            }
-            *out++ = (char)(hi * 16 + lo);
-            i += 2;
-        } else if (encoded && (path[i] == '?' || path[i] == '#')) {
-            break; /* query or fragment: not part of the path */
-        } else {
-            *out++ = path[i];
-        }
-    }
-    *out = '\0';
-    while (out > dir + 1 && out[-1] == '/') *--out = '\0';
-    return dir;
+    return ec_resource_dir(location, problem);
 }
 
 /* ------------------------------------------------------------------ build record (flat JSON) */
@@ -445,7 +359,7 @@ static void put_utf8(char **out, const char *end, unsigned long cp) {
 static long parse_hex4(const char *s) {
     long v = 0;
     for (int i = 0; i < 4; ++i) {
-        int h = hex_value(s[i]);
+        int h = ec_hex_value(s[i]);
         if (h < 0) return -1;
         v = v * 16 + h;
     }
@@ -789,23 +703,10 @@ static void free_component(Component *c) { /* with the GIL if c->bridge */
     free(c);
 }
 
-/* Offset of the first byte that is not valid UTF-8, or -1. */
-static long utf8_invalid_at(const char *text) {
-    const unsigned char *s = (const unsigned char *)text;
-    for (long i = 0; s[i];) {
-        size_t n = utf8_length(s[i]);
-        if (n == 1 && s[i] >= 0x80) return i;
-        for (size_t k = 1; k < n; ++k)
-            if ((s[i + k] & 0xC0) != 0x80) return i;
-        i += (long)n;
-    }
-    return -1;
-}
-
 /* A string argument of fmi2Instantiate that is not UTF-8: one line saying so (else NULL). */
 static int not_utf8(const fmi2CallbackFunctions *functions, const char *name, const char *what,
                     const char *value) {
-    long at = value ? utf8_invalid_at(value) : -1;
+    long at = value ? ec_utf8_invalid_at(value, NULL) : -1;
     if (at < 0) return 0;
     host_logf(functions, name, fmi2Error, "fmi2Instantiate: the %s is not valid UTF-8 (byte 0x%02X at "
               "offset %ld): FMI 2.0 strings are UTF-8", what, (unsigned)(unsigned char)value[at], at);

@@ -49,45 +49,6 @@ typedef struct {
     fmi3LogMessageCallback log_message;
 } Fmu3;
 
-/* FMI 2.0 names in the core's and the bridge's messages -> FMI 3.0 (specific ones first) */
-static const char *const RENAMES[][2] = {
-    {"fmi2GetReal", "fmi3GetFloat64"}, {"fmi2SetReal", "fmi3SetFloat64"},
-    {"fmi2GetInteger", "fmi3GetInt32"}, {"fmi2SetInteger", "fmi3SetInt32"},
-    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"},
-    {"fmi2SetupExperiment", "fmi3EnterInitializationMode"},
-    {"fmi2GetFMUstate", "fmi3GetFMUState"}, {"fmi2SetFMUstate", "fmi3SetFMUState"},
-    {"fmi2FreeFMUstate", "fmi3FreeFMUState"}, {"fmi2SerializedFMUstateSize", "fmi3SerializedFMUStateSize"},
-    {"fmi2SerializeFMUstate", "fmi3SerializeFMUState"}, {"fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
-    {"fmuResourceLocation", "resourcePath"}, {"state StepComplete", "state StepMode"},
-    {"state StepFailed", "state StepMode (after a discarded step)"},
-    {"FMI 2.0", "FMI 3.0"}, {"fmi2", "fmi3"},
-};
-
-/* `text` with the FMI 2.0 names renamed, into `out` (LOG_MAX bytes; cut like log_text). */
-static void rename_text(const char *text, char *out) {
-    char wide[2 * LOG_MAX];
-    size_t o = 0, n_renames = sizeof RENAMES / sizeof RENAMES[0];
-    for (const char *p = text; *p && o < sizeof wide - 1;) {
-        size_t k = 0;
-        while (k < n_renames && strncmp(p, RENAMES[k][0], strlen(RENAMES[k][0])) != 0) ++k;
-        const char *put = k < n_renames ? RENAMES[k][1] : p;
-        size_t len = k < n_renames ? strlen(put) : 1;
-        if (o + len >= sizeof wide) break;
-        memcpy(wide + o, put, len);
-        o += len;
-        p += k < n_renames ? strlen(RENAMES[k][0]) : 1;
-    }
-    wide[o] = '\0';
-    if (o < LOG_MAX) {
-        memcpy(out, wide, o + 1);
-        return;
-    }
-    size_t cut = LOG_MAX - 4;
-    while (cut > 0 && ((unsigned char)wide[cut] & 0xC0) == 0x80) --cut; /* not inside a character */
-    memcpy(out, wide, cut);
-    memcpy(out + cut, "...", 4);
-}
-
 /* The core's FMI 2.0 logger: format (undoubling '%'), rename, hand to the FMI 3.0 callback. */
 static void log_adapter(fmi2ComponentEnvironment environment, fmi2String name, fmi2Status status,
                         fmi2String category, fmi2String message, ...) {
@@ -99,7 +60,7 @@ static void log_adapter(fmi2ComponentEnvironment environment, fmi2String name, f
     va_start(args, message);
     vsnprintf(text, sizeof text, message, args);
     va_end(args);
-    rename_text(text, out);
+    ec_fmi3_text(text, out); /* renamed and cut (fmus/native/ec_text.h) */
     f->log_message(f->environment, (fmi3Status)status, category, out);
 }
 
