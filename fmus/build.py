@@ -325,6 +325,7 @@ def _hash_inputs(script: Path, helpers: Mapping[str, Path], fmi_version: int = 2
               ("ec_text.h", wrapper.TEXT_HEADER.read_bytes())]
     if fmi_version != 2:
         files.append(("wrapper3.c", wrapper.C_SOURCE_FMI3.read_bytes()))
+        files.append(("ec_fmi3_refusals.h", wrapper.FMI3_REFUSALS_HEADER.read_bytes()))
     for pkg, path in sorted(helpers.items()):
         files += [(f"{pkg}/{n}", c) for n, c in package_files(path)]
     return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")

@@ -40,6 +40,8 @@ C_SOURCE = WRAPPER_DIR / "elevcosim_fmi2.c"
 C_SOURCE_FMI3 = WRAPPER_DIR / "elevcosim_fmi3.c"
 #: the message and resource-URI rules the wrapper shares with the native FMUs (fmus/native)
 TEXT_HEADER = WRAPPER_DIR.parent / "native" / "ec_text.h"
+#: the FMI 3.0 entry points that only refuse, shared with the native FMI 3.0 binary
+FMI3_REFUSALS_HEADER = WRAPPER_DIR.parent / "native" / "ec_fmi3_refusals.h"
 FMI_VERSIONS = (2, 3)
 BRIDGE_SOURCE = WRAPPER_DIR.parent / "_bridge.py"
 RECORD_FILE = "elevcosim_python.json"
@@ -89,7 +91,9 @@ def c_sources(fmi_version: int = 2) -> tuple[Path, ...]:
     (first the native FMUs' ``ec_text.h``: both follow the same text rules)."""
     if fmi_version not in FMI_VERSIONS:
         raise ValueError(f"fmi_version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
-    return (TEXT_HEADER, C_SOURCE) if fmi_version == 2 else (TEXT_HEADER, C_SOURCE, C_SOURCE_FMI3)
+    if fmi_version == 2:
+        return (TEXT_HEADER, C_SOURCE)
+    return (TEXT_HEADER, FMI3_REFUSALS_HEADER, C_SOURCE, C_SOURCE_FMI3)
 
 
 def compile_wrapper(dest: Path, fmi_version: int = 2) -> Path:
