@@ -684,7 +684,12 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     native = getattr(args, "native", False)
     sys.stderr.write(f"elevator-cosim: building the {'native ' if native else ''}FMI {version}.0 FMUs into {out}\n")
     if native:
-        result = build_all_native(out, fmi_version=version)
+        from fmus.wrapper import BuildError
+
+        try:
+            result = build_all_native(out, fmi_version=version)
+        except BuildError as exc:  # no compiler, a failing cross compile: one message, no traceback
+            raise CliError(f"building the native FMUs failed: {exc}") from exc
     else:
         result = build_all(out) if version == 2 else build_all(out, fmi_version=version)
     print(f"FMUs in {out}")

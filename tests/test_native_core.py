@@ -284,3 +284,30 @@ def test_same_sources_same_bytes(tmp_path: Path, monkeypatch) -> None:
             monkeypatch.setattr(native_build, "_zig_environment", lambda: dict(os.environ))
         blobs.append(native_build.build_native_fmu(PROBE, tmp_path / f"out{k}", 3, all_platforms=False).read_bytes())
     assert blobs[0] == blobs[1]
+
+
+@pytest.mark.slow
+def test_cli_builds_and_exports_the_native_fmus(tmp_path: Path, monkeypatch) -> None:
+    """build-fmus --native writes the three <Name>_native.fmu; export-ssp --native packs them and
+    libcosim runs the SSP; builtin:<Name>_native_fmi3 resolves to the FMI 3.0 build."""
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+
+    from elevator_cosim import cli, resolver
+
+    monkeypatch.setattr(resolver, "build_dir", lambda version=2: tmp_path / "builtin" / f"fmi{version}")
+    assert cli.main(["build-fmus", "--native", "--out", str(tmp_path / "out")]) == 0
+    built = sorted(p.name for p in (tmp_path / "out").glob("*.fmu"))
+    assert built == sorted(f"{n}_native.fmu" for n in native_build.available_fmus())
+    ssp = tmp_path / "paper.ssp"
+    assert cli.main(["export-ssp", str(ROOT / "scenarios" / "paper_timevarying.toml"), "--native", "-o",
+                     str(ssp)]) == 0
+    with zipfile.ZipFile(ssp) as archive:
+        members = [m for m in archive.namelist() if m.endswith(".fmu")]
+        archive.extractall(tmp_path / "ssp")
+    identifiers = {read_model_description(str(tmp_path / "ssp" / m)).coSimulation.modelIdentifier for m in members}
+    assert identifiers == {f"{n}_native" for n in ("AeroLoad", "RailExcitation", "ElevatorDynamics")}
+    assert CosimExecution.from_ssp_file(str(ssp)).simulate_until(int(0.05e9))
+    fmu3 = resolver.builtin_fmu("AeroLoad_native_fmi3")
+    assert read_model_description(str(fmu3)).fmiVersion == "3.0" and fmu3.parent.name == "fmi3"
+
