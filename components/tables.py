@@ -20,6 +20,8 @@ line of the file, blank ones too).
 
 from __future__ import annotations
 
+import functools
+import io
 import math
 import os
 import re
@@ -31,6 +33,7 @@ import numpy as np
 
 _BOM = b"\xef\xbb\xbf"
 _NUMBER = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_PLAIN_BYTES = b"0123456789.eE+- \t,\n"
 SHOWN_BYTES = 40
 """Longest part of a bad field quoted in a message [bytes] (the rest is ``...``)."""
 
@@ -67,15 +70,87 @@ def read_table(path: str | Path, first: Sequence[str], allowed: Sequence[str],
     if lines[0].startswith(_BOM):
         lines[0] = lines[0][len(_BOM):]
     lines = [line[:-1] if line.endswith(b"\r") else line for line in lines]
-    numbered = ((k, _fields(line)) for k, line in enumerate(lines, start=1) if line.strip(b" \t"))
-    header = next(numbered, None)
-    if header is None:
+    start = next((k for k, line in enumerate(lines) if line.strip(b" \t")), None)
+    if start is None:
         raise ValueError(f"{name}: no header line")
-    cols = [_text(field) for field in header[1]]
+    cols = [_text(field) for field in _fields(lines[start])]
     _check_columns(name, cols, first, allowed, required)
-    rows = [_row(name, k, fields, cols) for k, fields in numbered]
-    values = np.array(rows, dtype=float).reshape(len(rows), len(cols))
+    values = _data(name, lines, start + 1, cols)
     return cols[0], values[:, 0].copy(), {c: values[:, j].copy() for j, c in enumerate(cols) if j > 0}
+
+
+def _data(name: str, lines: list[bytes], start: int, cols: list[str]) -> np.ndarray:
+    """The numbers (n, len(cols)) of the data lines ``lines[start:]`` (ends removed).
+
+    A line of plain numbers (the common case) is checked by one regular expression and
+    converted with the others at the end; any other line field by field (blank, quoted,
+    or bad: then the first bad line, in file order, names itself).
+    """
+    fast = _plain_numbers(lines, start, len(cols))
+    if fast is not None:
+        return fast
+    plain = _plain_line(len(cols))
+    texts: list[bytes] = []  # the data lines, as comma-separated numbers
+    numbers: list[int] = []  # their line numbers
+    for k in range(start, len(lines)):
+        line = lines[k]
+        if not plain.fullmatch(line):
+            if not line.strip(b" \t"):
+                continue
+            fields = _fields(line)
+            if len(fields) != len(cols) or not all(_NUMBER.fullmatch(field) for field in fields):
+                _check_finite(name, texts, numbers, cols)  # an earlier line's overflow comes first
+                _row(name, k + 1, fields, cols)  # raises
+            line = b",".join(fields)
+        texts.append(line)
+        numbers.append(k + 1)
+    return _check_finite(name, texts, numbers, cols)
+
+
+def _check_finite(name: str, texts: list[bytes], numbers: list[int], cols: list[str]) -> np.ndarray:
+    """The numbers of the lines ``texts``; ValueError for the first that overflows to inf."""
+    fields = b",".join(texts).split(b",") if texts else []
+    values = np.array(list(map(float, fields)), dtype=float).reshape(len(texts), len(cols))
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        _row(name, numbers[bad[0]], _fields(texts[bad[0]]), cols)  # raises
+    return values
+
+
+def _plain_numbers(lines: list[bytes], start: int, n_cols: int) -> np.ndarray | None:
+    """All data lines at once with pandas' C parser, when that reads them as the format does.
+
+    Only bodies of the bytes of plain numbers (digits, ``.eE+-``, spaces, tabs, commas and
+    line ends: no quotes, no ``\\r`` inside a line, no ``inf``/``nan`` words), where pandas'
+    correctly rounded parse is ``float()`` field by field; ``None`` (read line by line) if
+    pandas is not importable or anything differs: a refused value, a missing or extra field,
+    a count of rows other than the non-blank lines'.
+    """
+    try:
+        import pandas as pd
+    except ImportError:  # the FMUs run without pandas
+        return None
+    body = b"\n".join(lines[start:])
+    rows = sum(1 for line in lines[start:] if line.strip(b" \t"))
+    if rows == 0 or body.translate(None, _PLAIN_BYTES):
+        return None
+    # pandas before 3.0 rounds correctly only when asked (3.0 does by default, and deprecates asking)
+    exact = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
+    try:
+        values = pd.read_csv(io.BytesIO(body), header=None, dtype=np.float64, skipinitialspace=True,
+                             **exact).to_numpy()
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        return None
+    if values.shape != (rows, n_cols) or not np.isfinite(values).all():
+        return None
+    return values
+
+
+@functools.lru_cache(maxsize=32)
+def _plain_line(n_cols: int) -> re.Pattern:
+    """A line of ``n_cols`` unquoted numbers, spaces and tabs around them."""
+    field = rb"[ \t]*" + _NUMBER.pattern + rb"[ \t]*"
+    return re.compile(field + (rb"," + field) * (n_cols - 1))
 
 
 def _read_bytes(name: str) -> bytes:
@@ -115,9 +190,11 @@ def _check_columns(name: str, cols: list[str], first: Sequence[str], allowed: Se
     unknown = [c for c in cols[1:] if c not in allowed]
     if unknown:
         raise ValueError(f"{name}: unknown column(s) {unknown}, expected some of {list(allowed)}")
-    repeated = [c for j, c in enumerate(cols) if c in cols[:j]]
-    if repeated:
-        raise ValueError(f"{name}: column {repeated[0]!r} appears twice")
+    seen: set[str] = set()
+    for c in cols:  # the first name seen before (stops there: a header may be huge)
+        if c in seen:
+            raise ValueError(f"{name}: column {c!r} appears twice")
+        seen.add(c)
     missing = [c for c in required if c not in cols]
     if missing:
         raise ValueError(f"{name}: missing column {missing[0]!r} (have {cols})")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,14 @@ ALLOWED = ("v", "C_hx", "C_hy", "e_1")
 class Table(ctypes.Structure):
     _fields_ = [("n_rows", ctypes.c_size_t), ("n_cols", ctypes.c_size_t),
                 ("names", ctypes.POINTER(ctypes.c_char_p)), ("values", ctypes.POINTER(ctypes.c_double))]
+
+
+@pytest.fixture(params=["pandas", "line by line"])
+def reader(request, monkeypatch) -> str:
+    """Both ways read_table reads plain lines: pandas' parser at once, or line by line (no pandas)."""
+    if request.param != "pandas":
+        monkeypatch.setitem(sys.modules, "pandas", None)  # any 'import pandas' now fails
+    return request.param
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +103,7 @@ def _write(tmp_path: Path, data: bytes | str, name: str = "table.csv") -> Path:
     "t,v\n",                                    # header only
     "t\n0\n1\n",                                # the first column alone
 ])
-def test_good_tables_read_the_same(lib, tmp_path, text):
+def test_good_tables_read_the_same(lib, reader, tmp_path, text):
     assert not isinstance(assert_same(lib, _write(tmp_path, text)), str)
 
 
@@ -123,7 +132,7 @@ def test_good_tables_read_the_same(lib, tmp_path, text):
     ("t,v\n0," + "1" * 100 + "x\n", "'" + "1" * 40 + "'... is not a finite number"),
     ("t,v\r0,1\r", "unknown column(s) ['v\\r0', '1']"),  # old Mac line ends: one line
 ])
-def test_bad_tables_give_the_same_message(lib, tmp_path, data, words):
+def test_bad_tables_give_the_same_message(lib, reader, tmp_path, data, words):
     message = assert_same(lib, _write(tmp_path, data, "bad table.csv"))
     assert isinstance(message, str) and words in message, message
     assert message.startswith(str(tmp_path / "bad table.csv") + ": ")
@@ -164,12 +173,18 @@ def _numbers(rng: np.random.Generator, n: int) -> list[str]:
     return [t for t in texts if t not in ("inf", "-inf", "nan")]
 
 
-def test_numbers_read_to_the_same_bits(lib, tmp_path):
+def test_numbers_read_to_the_same_bits(lib, reader, tmp_path, monkeypatch):
+    from components import tables
+
+    answers = []
+    plain = tables._plain_numbers
+    monkeypatch.setattr(tables, "_plain_numbers", lambda *a: answers.append(plain(*a)) or answers[-1])
     rng = np.random.default_rng(2026)
     texts = _numbers(rng, 6000)
     rows = ["t,v,C_hx"] + [f"{i},{a}, {b}" for i, (a, b) in enumerate(zip(texts[::2], texts[1::2]))]
     want = assert_same(lib, _write(tmp_path, "\n".join(rows) + "\n"))
     assert len(want[1]) == len(texts) // 2
+    assert (answers[-1] is not None) == (reader == "pandas")  # pandas read it at once, or it was not there
     # long mantissas and exponents: float() reads them exactly rounded, so must strtod
     edge = ["0." + "0" * 400 + "1", "1" * 400, "9" * 30 + "e-330", "2.4703282292062327e-324",
             "2.4703282292062328e-324", "1.7976931348623157e308", "4.9406564584124654e-324", "-0", "0e99999999999"]
@@ -179,7 +194,7 @@ def test_numbers_read_to_the_same_bits(lib, tmp_path):
 _ALPHABET = b"0123456789.,,,eE+-  \t\r\n\n\"tvx\x00\xff"
 
 
-def test_random_bytes_give_the_same_answer(lib, tmp_path):
+def test_random_bytes_give_the_same_answer(lib, reader, tmp_path):
     """Fuzz: short random files over the bytes that matter; the answers agree on every one."""
     rng = np.random.default_rng(7)
     kinds = set()
