@@ -365,6 +365,16 @@ def test_table_files_equal_the_python_fmu(aero_fmus, tmp_path, version, first):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_relative_table_paths_are_the_working_directory(aero_fmus, tmp_path, monkeypatch, version):
+    _profile_csv(tmp_path / "profile.csv")
+    _coefficient_csv(tmp_path / "coefficients.csv", "t")
+    monkeypatch.chdir(tmp_path)  # the host's working directory, as the Python FMU resolves them
+    _both(aero_fmus, version, {"profile": "table", "profile_file": "profile.csv",
+                               "coefficient_file": "./coefficients.csv"}, list(np.arange(301) * 1e-2))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
 def test_off_grid_steps_start_times_and_retuning(aero_fmus, version):
     rng = np.random.default_rng(1)
     times = list(np.concatenate([[0.0], np.cumsum(rng.uniform(1e-4, 9e-3, 500))]))  # a variable-step master
