@@ -229,13 +229,23 @@ def s_curve_segments(v_peak: float, a_max: float, j_max: float) -> list[tuple[fl
         Three segments (jerk ``+j``, ``0``, ``-j``); the middle one may be 0 s.
     """
     _check_positive(v_peak=v_peak, a_max=a_max, j_max=j_max)
-    if v_peak >= a_max**2 / j_max:
+    try:
+        reaches_a_max = v_peak >= a_max**2 / j_max
+    except OverflowError:
+        raise _beyond_floats(a_max, j_max) from None
+    if reaches_a_max:
         t_j = a_max / j_max
         t_a = v_peak / a_max - t_j
     else:
         t_j = math.sqrt(v_peak / j_max)
         t_a = 0.0
     return [(t_j, j_max), (t_a, 0.0), (t_j, -j_max)]
+
+
+def _beyond_floats(a_max: float, j_max: float) -> ValueError:
+    """The error of limits whose S-curve overflows a float (Python raises where C gives inf)."""
+    return ValueError(f"a_max, j_max: {a_max!r} m/s2 and {j_max!r} m/s3 are beyond the range of floats "
+                      f"for an S-curve")
 
 
 def _phase_distance(v_peak: float, a_max: float, j_max: float) -> float:
@@ -295,7 +305,11 @@ class JerkLimitedProfile(PiecewiseJerkProfile):
     def _reachable_speed(self) -> float:
         """Peak speed [m/s] of a trip with no cruise covering ``distance``."""
         a, j, d = self.a_max, self.j_max, self.distance
-        if d <= 2.0 * a**3 / j**2:
+        try:
+            no_a_max = d <= 2.0 * a**3 / j**2
+        except (OverflowError, ZeroDivisionError):
+            raise _beyond_floats(a, j) from None
+        if no_a_max:
             return (0.5 * d * math.sqrt(j)) ** (2.0 / 3.0)
         b = a / j  # v^2 + a b v - a d = 0, positive root
         return 0.5 * a * (-b + math.sqrt(b * b + 4.0 * d / a))

@@ -34,6 +34,9 @@ import numpy as np
 _BOM = b"\xef\xbb\xbf"
 _NUMBER = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _PLAIN_BYTES = b"0123456789.eE+- \t,\n"
+PANDAS_BYTES = 2**20
+"""Data of at least this many bytes is parsed by pandas when it can be (importing pandas
+costs more than reading a smaller table line by line) [bytes]."""
 SHOWN_BYTES = 40
 """Longest part of a bad field quoted in a message [bytes] (the rest is ``...``)."""
 
@@ -120,19 +123,19 @@ def _check_finite(name: str, texts: list[bytes], numbers: list[int], cols: list[
 def _plain_numbers(lines: list[bytes], start: int, n_cols: int) -> np.ndarray | None:
     """All data lines at once with pandas' C parser, when that reads them as the format does.
 
-    Only bodies of the bytes of plain numbers (digits, ``.eE+-``, spaces, tabs, commas and
-    line ends: no quotes, no ``\\r`` inside a line, no ``inf``/``nan`` words), where pandas'
-    correctly rounded parse is ``float()`` field by field; ``None`` (read line by line) if
-    pandas is not importable or anything differs: a refused value, a missing or extra field,
-    a count of rows other than the non-blank lines'.
+    Only bodies of at least :data:`PANDAS_BYTES` of the bytes of plain numbers (digits,
+    ``.eE+-``, spaces, tabs, commas and line ends: no quotes, no ``\\r`` inside a line, no
+    ``inf``/``nan`` words), where pandas' correctly rounded parse is ``float()`` field by
+    field; ``None`` (read line by line) if pandas is not importable or anything differs: a
+    refused value, a missing or extra field, a count of rows other than the non-blank lines'.
     """
+    body = b"\n".join(lines[start:])
+    if len(body) < PANDAS_BYTES or body.translate(None, _PLAIN_BYTES):
+        return None
+    rows = sum(1 for line in lines[start:] if line.strip(b" \t"))
     try:
         import pandas as pd
     except ImportError:  # the FMUs run without pandas
-        return None
-    body = b"\n".join(lines[start:])
-    rows = sum(1 for line in lines[start:] if line.strip(b" \t"))
-    if rows == 0 or body.translate(None, _PLAIN_BYTES):
         return None
     # pandas before 3.0 rounds correctly only when asked (3.0 does by default, and deprecates asking)
     exact = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}

@@ -111,6 +111,34 @@ def test_jerk_limited_profiles_are_bit_identical(lib):
             _assert_profile_bits(lib, p, py, t)
 
 
+def test_jerk_limited_extremes_agree(lib):
+    """Limits from 1e-300 to 1e300: the same refusal, or the same numbers (inf and nan alike)."""
+    import itertools
+
+    magnitudes = (1e-300, 1e-9, 1.0, 7e9, 1e300)
+    outcomes = set()
+    for v_max, a_max, j_max, distance in itertools.product(magnitudes, repeat=4):
+        try:
+            with np.errstate(all="ignore"):  # inf and nan in the start states: refused below, or kept
+                py = JerkLimitedProfile(v_max, a_max, j_max, distance)
+        except ValueError as exc:
+            py = str(exc)
+        with Native(lib, "ec_profile_free") as p:
+            got = _call(lib.ec_profile_jerk_limited, p, D(v_max), D(a_max), D(j_max), D(distance), D(0.0))
+            if isinstance(py, str):
+                assert got == py
+                outcomes.add("refused")
+                continue
+            assert got is None
+            end = py.duration
+            t = np.array([0.0, 1e-3, 1.0, 0.5 * end, end, 2.0 * end, 1e300]) if np.isfinite(end) else np.array([1.0])
+            with np.errstate(all="ignore"):
+                want = np.column_stack(py.evaluate(t))
+            np.testing.assert_array_equal(_evaluate(lib, p, t), want)  # nan where nan
+            outcomes.add("built")
+    assert outcomes == {"refused", "built"}
+
+
 @pytest.mark.parametrize("args", [
     (0.0, 1.0, 1.0, 10.0), (6.0, -1.0, 1.0, 10.0), (6.0, 1.0, float("nan"), 10.0), (6.0, 1.0, 1.0, float("inf")),
     (6.0, 1.0, 1.0, 0.0), (6.0, 1.0, 1.0, -5.0),

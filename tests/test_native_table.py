@@ -29,7 +29,11 @@ class Table(ctypes.Structure):
 @pytest.fixture(params=["pandas", "line by line"])
 def reader(request, monkeypatch) -> str:
     """Both ways read_table reads plain lines: pandas' parser at once, or line by line (no pandas)."""
-    if request.param != "pandas":
+    from components import tables
+
+    if request.param == "pandas":
+        monkeypatch.setattr(tables, "PANDAS_BYTES", 0)  # small tables too
+    else:
         monkeypatch.setitem(sys.modules, "pandas", None)  # any 'import pandas' now fails
     return request.param
 

@@ -27,6 +27,18 @@ static int fail(char *message, size_t size, const char *what)
 }
 
 /* _check_positive, one value: "name: must be a finite number > 0, got value" */
+/* profile._beyond_floats: limits whose S-curve overflows a float (where Python raises) */
+static int beyond_floats(double a_max, double j_max, char *message, size_t size)
+{
+    ec_text text = ec_text_start(message, size);
+    ec_text_add(&text, "a_max, j_max: ");
+    ec_text_double(&text, a_max);
+    ec_text_add(&text, " m/s2 and ");
+    ec_text_double(&text, j_max);
+    ec_text_add(&text, " m/s3 are beyond the range of floats for an S-curve");
+    return -1;
+}
+
 static int check_positive(const char *name, double value, char *message, size_t size)
 {
     ec_text text;
@@ -115,6 +127,8 @@ int ec_s_curve_segments(double v_peak, double a_max, double j_max, double durati
     if (check_positive("v_peak", v_peak, message, size) || check_positive("a_max", a_max, message, size)
         || check_positive("j_max", j_max, message, size))
         return -1;
+    if (isinf(pow(a_max, 2.0))) /* Python's float ** raises OverflowError there */
+        return beyond_floats(a_max, j_max, message, size);
     if (v_peak >= pow(a_max, 2.0) / j_max) { /* Python float ** is pow() */
         t_j = a_max / j_max;
         t_a = v_peak / a_max - t_j;
@@ -160,13 +174,19 @@ static int trip(ec_profile *p, const double acc_d[3], const double acc_j[3], dou
 }
 
 /* JerkLimitedProfile._reachable_speed: peak speed [m/s] of a trip with no cruise */
-static double reachable_speed(double a, double j, double d)
+static int reachable_speed(double a, double j, double d, double *v, char *message, size_t size)
 {
     double b;
-    if (d <= 2.0 * pow(a, 3.0) / pow(j, 2.0))
-        return pow(0.5 * d * sqrt(j), 2.0 / 3.0);
+    /* Python's float ** raises OverflowError on an infinite power, / ZeroDivisionError on 0 */
+    if (isinf(pow(a, 3.0)) || isinf(pow(j, 2.0)) || pow(j, 2.0) == 0.0)
+        return beyond_floats(a, j, message, size);
+    if (d <= 2.0 * pow(a, 3.0) / pow(j, 2.0)) {
+        *v = pow(0.5 * d * sqrt(j), 2.0 / 3.0);
+        return 0;
+    }
     b = a / j; /* v^2 + a b v - a d = 0, positive root */
-    return 0.5 * a * (-b + sqrt(b * b + 4.0 * d / a));
+    *v = 0.5 * a * (-b + sqrt(b * b + 4.0 * d / a));
+    return 0;
 }
 
 int ec_profile_jerk_limited(ec_profile *p, double v_max, double a_max, double j_max, double distance,
@@ -177,7 +197,8 @@ int ec_profile_jerk_limited(ec_profile *p, double v_max, double a_max, double j_
     if (check_positive("v_max", v_max, message, size) || check_positive("a_max", a_max, message, size)
         || check_positive("j_max", j_max, message, size) || check_positive("distance", distance, message, size))
         return -1;
-    reachable = reachable_speed(a_max, j_max, distance);
+    if (reachable_speed(a_max, j_max, distance, &reachable, message, size) != 0)
+        return -1;
     v_peak = reachable < v_max ? reachable : v_max; /* min(v_limit, reachable) */
     if (ec_s_curve_segments(v_peak, a_max, j_max, d, j, message, size) != 0
         || phase_distance(v_peak, a_max, j_max, &phase, message, size) != 0)
