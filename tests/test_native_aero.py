@@ -303,21 +303,13 @@ FMI_VERSIONS = (2, 3)
 
 
 @pytest.fixture(scope="module")
-def aero_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
-    """(kind, FMI version) -> FMU: the Python AeroLoad and its native build."""
-    import shutil
-
+def aero_fmus(fmu_paths, native_fmus) -> dict[tuple[str, int], Path]:
+    """(kind, FMI version) -> FMU: the Python AeroLoad and its native build (the session's)."""
     from fmus.build import builtin_fmu_path
 
-    native_build = pytest.importorskip("fmus.native_build")
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the native FMU")
-    base = tmp_path_factory.mktemp("aero_fmus")
-    fmus = {}
+    fmus = {("python", 2): fmu_paths["AeroLoad"], ("python", 3): builtin_fmu_path("AeroLoad", fmi_version=3)}
     for version in FMI_VERSIONS:
-        fmus["python", version] = builtin_fmu_path("AeroLoad", base / f"python{version}", fmi_version=version)
-        fmus["native", version] = native_build.build_native_fmu("AeroLoad", base / f"native{version}",
-                                                                fmi_version=version, all_platforms=False)
+        fmus["native", version] = native_fmus["AeroLoad", version]
     return fmus
 
 
