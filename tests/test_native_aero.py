@@ -514,3 +514,38 @@ def test_bad_input_is_refused_with_the_python_message(aero_fmus, tmp_path, versi
         native = _refusal(aero_fmus["native", version], {}, retune)
         assert native == _refusal(aero_fmus["python", version], {}, retune)
         assert any(words in m and "doStep(t=0.001, h=0.001) failed" in m for m in native), native
+
+
+def _probe(path: Path, version: int, parameters: dict, t_start: float) -> tuple[list, list, list]:
+    """Outputs read in Initialization Mode after setting ``parameters``, after exit, and the log."""
+    from fmpy.fmi1 import FMICallException
+
+    from native_host import open_instance
+
+    inst = open_instance(path)
+    try:
+        if version == 2:
+            inst.fmu.setupExperiment(startTime=t_start)
+            inst.fmu.enterInitializationMode()
+        else:
+            inst.fmu.enterInitializationMode(startTime=t_start)
+        inst.set(parameters)
+        probed = inst.get(OUTPUTS)
+        try:
+            inst.fmu.exitInitializationMode()
+            after = inst.get(OUTPUTS)
+        except FMICallException:
+            after = []
+        return probed, after, inst.errors()
+    finally:
+        inst.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_outputs_read_in_initialization_mode(aero_fmus, version):
+    for parameters, t_start in [({"profile": "jerk_limited", "distance": 30.0}, 2.5), ({"C_hy": 0.4}, 8.0),
+                                ({"rho": -1.0}, 1.0)]:  # a bad one: the probe is not logged, exit is
+        native = _probe(aero_fmus["native", version], version, parameters, t_start)
+        assert native == _probe(aero_fmus["python", version], version, parameters, t_start), parameters
+        assert native[0] != [0.0] * len(OUTPUTS) or parameters.get("rho", 1) < 0
