@@ -549,3 +549,30 @@ def test_outputs_read_in_initialization_mode(aero_fmus, version):
         native = _probe(aero_fmus["native", version], version, parameters, t_start)
         assert native == _probe(aero_fmus["python", version], version, parameters, t_start), parameters
         assert native[0] != [0.0] * len(OUTPUTS) or parameters.get("rho", 1) < 0
+
+
+def _master_ride(tmp_path: Path, fmu: Path, parameters: dict, stop: float) -> "object":
+    """The aero outputs of a run of our master with ``fmu`` as the only component."""
+    from cosim.execution import Execution
+    from cosim.scenario import load_scenario
+    from cosim.system import resolve_system
+
+    values = "".join(f"{k} = {v!r}\n" if not isinstance(v, str) else f'{k} = "{v}"\n' for k, v in parameters.items())
+    variables = ", ".join(f'"aero.{name}"' for name in OUTPUTS)
+    path = tmp_path / f"{fmu.stem}.toml"
+    path.write_text(f'name = "aero"\n[experiment]\nstop = {stop!r}\nstep = 1e-3\n'
+                    f'[[components]]\nname = "aero"\nfmu = "{fmu}"\n[components.parameters]\n{values}'
+                    f'[outputs]\nvariables = [{variables}]\n')
+    with Execution(resolve_system(load_scenario(path))) as ex:
+        return ex.run()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_through_our_master(aero_fmus, tmp_path, version):
+    for parameters, stop in [({}, 22.0), ({"profile": "jerk_limited", "distance": 20.0,
+                                           "coefficient_file": _coefficient_csv(tmp_path / "c.csv", "v")}, 6.0)]:
+        native = _master_ride(tmp_path, aero_fmus["native", version], parameters, stop)
+        python = _master_ride(tmp_path, aero_fmus["python", version], parameters, stop)
+        assert list(native.columns) == list(python.columns) and len(native) == round(stop / 1e-3) + 1
+        assert native.to_numpy().tobytes() == python.to_numpy().tobytes()
