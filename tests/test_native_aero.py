@@ -468,6 +468,7 @@ def _bad_files(tmp_path: Path) -> dict[str, str]:
         "coeff_value": "v,C_hx\n0,1\n1,1e999\n",
         "coeff_column": "t,C_hx,C_zz\n0,1,1\n",
         "coeff_order": "t,C_hx\n1,1\n1,2\n",
+        "wide": "t," + ",".join(f"C_{k}" for k in range(400)) + "\n",  # a message past 1000 bytes, cut
     }
     paths = {}
     for name, text in files.items():
@@ -503,6 +504,7 @@ def test_bad_input_is_refused_with_the_python_message(aero_fmus, tmp_path, versi
         ({"coefficient_file": files["coeff_column"]}, "unknown column(s) ['C_zz']"),
         ({"coefficient_file": files["coeff_order"]}, "coeff_order.csv: x: must be strictly increasing"),
         ({"coefficient_file": files["big"]}, "coefficient_file="),
+        ({"coefficient_file": files["wide"]}, "unknown column(s) ['C_0', 'C_1', 'C_2',"),
         ({"C_rm": float("nan")}, "C_rm: must be finite, got nan"),
     ]
     for parameters, words in cases:
