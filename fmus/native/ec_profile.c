@@ -27,6 +27,18 @@ static int fail(char *message, size_t size, const char *what)
 }
 
 /* _check_positive, one value: "name: must be a finite number > 0, got value" */
+/* profile._beyond_floats: limits whose S-curve overflows a float (where Python raises) */
+static int beyond_floats(double a_max, double j_max, char *message, size_t size)
+{
+    ec_text text = ec_text_start(message, size);
+    ec_text_add(&text, "a_max, j_max: ");
+    ec_text_double(&text, a_max);
+    ec_text_add(&text, " m/s2 and ");
+    ec_text_double(&text, j_max);
+    ec_text_add(&text, " m/s3 are beyond the range of floats for an S-curve");
+    return -1;
+}
+
 static int check_positive(const char *name, double value, char *message, size_t size)
 {
     ec_text text;
@@ -115,6 +127,8 @@ int ec_s_curve_segments(double v_peak, double a_max, double j_max, double durati
     if (check_positive("v_peak", v_peak, message, size) || check_positive("a_max", a_max, message, size)
         || check_positive("j_max", j_max, message, size))
         return -1;
+    if (isinf(pow(a_max, 2.0))) /* Python's float ** raises OverflowError there */
+        return beyond_floats(a_max, j_max, message, size);
     if (v_peak >= pow(a_max, 2.0) / j_max) { /* Python float ** is pow() */
         t_j = a_max / j_max;
         t_a = v_peak / a_max - t_j;
@@ -142,26 +156,49 @@ static int phase_distance(double v_peak, double a_max, double j_max, double *dis
     return 0;
 }
 
+/* the seven segments of a trip: acc + [(cruise, 0.0)] + [(d, -j) for d, j in dec] */
+static int trip(ec_profile *p, const double acc_d[3], const double acc_j[3], double cruise, const double dec_d[3],
+                const double dec_j[3], double z0, char *message, size_t size)
+{
+    double d[7], j[7];
+    int k;
+    for (k = 0; k < 3; k++) {
+        d[k] = acc_d[k];
+        j[k] = acc_j[k];
+        d[4 + k] = dec_d[k];
+        j[4 + k] = -dec_j[k];
+    }
+    d[3] = cruise;
+    j[3] = 0.0;
+    return ec_profile_piecewise_jerk(p, d, j, 7, z0, message, size);
+}
+
 /* JerkLimitedProfile._reachable_speed: peak speed [m/s] of a trip with no cruise */
-static double reachable_speed(double a, double j, double d)
+static int reachable_speed(double a, double j, double d, double *v, char *message, size_t size)
 {
     double b;
-    if (d <= 2.0 * pow(a, 3.0) / pow(j, 2.0))
-        return pow(0.5 * d * sqrt(j), 2.0 / 3.0);
+    /* Python's float ** raises OverflowError on an infinite power, / ZeroDivisionError on 0 */
+    if (isinf(pow(a, 3.0)) || isinf(pow(j, 2.0)) || pow(j, 2.0) == 0.0)
+        return beyond_floats(a, j, message, size);
+    if (d <= 2.0 * pow(a, 3.0) / pow(j, 2.0)) {
+        *v = pow(0.5 * d * sqrt(j), 2.0 / 3.0);
+        return 0;
+    }
     b = a / j; /* v^2 + a b v - a d = 0, positive root */
-    return 0.5 * a * (-b + sqrt(b * b + 4.0 * d / a));
+    *v = 0.5 * a * (-b + sqrt(b * b + 4.0 * d / a));
+    return 0;
 }
 
 int ec_profile_jerk_limited(ec_profile *p, double v_max, double a_max, double j_max, double distance,
                             double z0, char *message, size_t size)
 {
-    double d[7], j[7], reachable, v_peak, phase, cruise;
-    int k;
+    double d[3], j[3], reachable, v_peak, phase, cruise;
     memset(p, 0, sizeof *p);
     if (check_positive("v_max", v_max, message, size) || check_positive("a_max", a_max, message, size)
         || check_positive("j_max", j_max, message, size) || check_positive("distance", distance, message, size))
         return -1;
-    reachable = reachable_speed(a_max, j_max, distance);
+    if (reachable_speed(a_max, j_max, distance, &reachable, message, size) != 0)
+        return -1;
     v_peak = reachable < v_max ? reachable : v_max; /* min(v_limit, reachable) */
     if (ec_s_curve_segments(v_peak, a_max, j_max, d, j, message, size) != 0
         || phase_distance(v_peak, a_max, j_max, &phase, message, size) != 0)
@@ -169,30 +206,17 @@ int ec_profile_jerk_limited(ec_profile *p, double v_max, double a_max, double j_
     cruise = (distance - 2.0 * phase) / v_peak;
     if (!(cruise > 0.0)) /* max(0.0, cruise) */
         cruise = 0.0;
-    d[3] = cruise;
-    j[3] = 0.0;
-    for (k = 0; k < 3; k++) {
-        d[4 + k] = d[k];
-        j[4 + k] = -j[k];
-    }
-    return ec_profile_piecewise_jerk(p, d, j, 7, z0, message, size);
+    return trip(p, d, j, cruise, d, j, z0, message, size);
 }
 
 int ec_profile_paper(ec_profile *p, double z0, char *message, size_t size)
 {
-    double d[7], j[7], dec_d[3], dec_j[3];
-    int k;
+    double acc_d[3], acc_j[3], dec_d[3], dec_j[3];
     memset(p, 0, sizeof *p);
-    if (ec_s_curve_segments(PAPER_V_PLATEAU, PAPER_ACCEL_A, PAPER_ACCEL_J, d, j, message, size) != 0
+    if (ec_s_curve_segments(PAPER_V_PLATEAU, PAPER_ACCEL_A, PAPER_ACCEL_J, acc_d, acc_j, message, size) != 0
         || ec_s_curve_segments(PAPER_V_PLATEAU, PAPER_DECEL_A, PAPER_DECEL_J, dec_d, dec_j, message, size) != 0)
         return -1;
-    d[3] = PAPER_CRUISE;
-    j[3] = 0.0;
-    for (k = 0; k < 3; k++) {
-        d[4 + k] = dec_d[k];
-        j[4 + k] = -dec_j[k];
-    }
-    return ec_profile_piecewise_jerk(p, d, j, 7, z0, message, size);
+    return trip(p, acc_d, acc_j, PAPER_CRUISE, dec_d, dec_j, z0, message, size);
 }
 
 /* PiecewiseJerkProfile.evaluate at one time */
