@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from components.rail import EXCITATION_NAMES
+from fmu_chain import open_slave
 
 native_build = pytest.importorskip("fmus.native_build")
 
@@ -98,22 +99,9 @@ def _open(path: Path, name: str = "rail") -> Instance:
     directory = extract(str(path))
     inst = Instance(None, version, {v.name: v.valueReference for v in md.modelVariables},
                     {v.name: v.type for v in md.modelVariables}, directory)
-    if version == 2:
-        from fmpy.fmi1 import calloc, free
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        def logger(env, instance, status, category, message):
-            inst.messages.append((int(status), message.decode("utf-8", "replace")))
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        inst._keep = (callbacks, logger)
-        inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=directory,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        inst.fmu.instantiate(callbacks=callbacks, loggingOn=True)
+    if version == 2:  # fmu_chain's FMI 2.0 instance, with its message log
+        slave = open_slave(path, name, Path(directory))
+        inst.fmu, inst.messages, inst._keep = slave.fmu, slave.messages, slave
     else:
         from fmpy.fmi3 import FMU3Slave
 
