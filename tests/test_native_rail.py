@@ -7,6 +7,7 @@ same order (components.rail._smoothing_coeffs, FilteredNoise._make_filtered, int
 from __future__ import annotations
 
 import ctypes
+import warnings
 
 import numpy as np
 import pytest
@@ -207,3 +208,24 @@ def test_measured_table_errors_give_the_python_messages(lib):
         assert lib.ec_measured_rail_init(ctypes.byref(rail), x, E, 3, 6, 0, kw["top_offset"], kw["shoe_spacing"], msg) == 1
         lib.ec_measured_rail_free(ctypes.byref(rail))
         assert msg.value.decode() == str(info.value)
+
+
+@pytest.mark.parametrize("z", [1e300, -1e300, 5e16, -2e16, 2e16, -1e10, 1e13])
+def test_far_coordinates_give_the_python_values_or_message(lib, z):
+    py = PositionRailExcitation()
+    c = CNoise(lib)
+    try:
+        row = np.empty(12)
+        status = lib.ec_rail_position_excitation(ctypes.byref(c.noise), 5e-3, py.shoe_spacing, py.top_offset, z,
+                                                 row, c.msg)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # numpy's cast of a coordinate beyond int64
+                expected = py.excitation(0.0, z)
+        except ValueError as exc:
+            assert status == 1 and c.msg.value.decode() == str(exc)
+        else:
+            assert status == 0, c.msg.value
+            np.testing.assert_array_equal(row, expected)
+    finally:
+        c.close()

@@ -13,8 +13,9 @@
 #define BLOCK_OFFSET ((int64_t)1 << 31)
 /* grid coordinates this close to an integer are that sample (_SNAP_TOL) */
 #define SNAP_TOL 1e-9
-/* |s / spacing| beyond this has no sample index (int64) the Python could reach either */
-#define MAX_SAMPLE 4.0e18
+/* 2**63: a sample coordinate at or beyond it has no int64 index (numpy's cast gives INT64_MIN on
+   x86, a block whose seed entropy is negative) */
+#define INT64_LIMIT 9223372036854775808.0
 
 /* ------------------------------------------------------------------ messages */
 
@@ -387,8 +388,8 @@ int ec_filtered_noise_interp(ec_filtered_noise *noise, double s, double spacing,
     if (fabs(u - r) <= SNAP_TOL * fmax(1.0, fabs(r))) {
         u = r;
     }
-    if (!(fabs(u) < MAX_SAMPLE)) {
-        snprintf(msg, EC_RAIL_MESSAGE, "s: coordinate %g is beyond the noise's sample range", s);
+    if (!(fabs(u) < INT64_LIMIT)) {
+        snprintf(msg, EC_RAIL_MESSAGE, "expected non-negative integer"); /* SeedSequence's refusal */
         return 1;
     }
     n0 = (int64_t)floor(u);
