@@ -18,8 +18,7 @@ import pytest
 
 from components.rail import EXCITATION_NAMES
 from fmu_chain import open_slave
-
-native_build = pytest.importorskip("fmus.native_build")
+from fmus import native_build
 
 pytestmark = pytest.mark.slow
 FMI_VERSIONS = (2, 3)
@@ -188,33 +187,42 @@ def test_the_whole_paper_ride(rail_fmus, version):
     _both(rail_fmus, version, {"seed": 1}, list(np.arange(22001) * 1e-3))
 
 
+def _states(inst: Instance) -> tuple:
+    """(get, set, serialize, deserialize) of the instance's FMU state functions."""
+    f = inst.fmu
+    if inst.version == 2:
+        return f.getFMUstate, f.setFMUstate, f.serializeFMUstate, f.deSerializeFMUstate
+    return f.getFMUState, f.setFMUState, f.serializeFMUState, f.deserializeFMUState
+
+
+def _steps(inst: Instance, n0: int, n1: int) -> list:
+    rows = []
+    for n in range(n0, n1):
+        inst.set({"z": 0.05 * n})
+        inst.step(n * 0.1, 0.1)
+        rows.append(inst.outputs())
+    return rows
+
+
+@pytest.mark.parametrize("version", FMI_VERSIONS)
 @pytest.mark.parametrize("mode", ["time", "position"])
-def test_state_round_trip_continues_bit_for_bit(rail_fmus, mode):
+def test_state_round_trip_continues_bit_for_bit(rail_fmus, version, mode):
     outputs = {}
     for kind in ("native", "python"):
-        inst = _open(rail_fmus[kind, 2])
+        inst = _open(rail_fmus[kind, version])
         try:
             inst.start({"mode": mode, "seed": 4})
-            for n in range(30):
-                inst.set({"z": 0.05 * n})
-                inst.step(n * 0.1, 0.1)
-            blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
-            rows = []
-            for n in range(30, 60):
-                inst.set({"z": 0.05 * n})
-                inst.step(n * 0.1, 0.1)
-                rows.append(inst.outputs())
-            fresh = _open(rail_fmus[kind, 2], "fresh")
+            _steps(inst, 0, 30)
+            get, _, serialize, _ = _states(inst)
+            blob = serialize(get())
+            rows = _steps(inst, 30, 60)
+            fresh = _open(rail_fmus[kind, version], "fresh")  # a new instance resumes from the bytes
             try:
-                fresh.fmu.setFMUstate(fresh.fmu.deSerializeFMUstate(blob))
-                again = []
-                for n in range(30, 60):
-                    fresh.set({"z": 0.05 * n})
-                    fresh.step(n * 0.1, 0.1)
-                    again.append(fresh.outputs())
+                _, set_state, _, deserialize = _states(fresh)
+                set_state(deserialize(blob))
+                assert _steps(fresh, 30, 60) == rows
             finally:
                 fresh.close()
-            assert again == rows
             outputs[kind] = rows
         finally:
             inst.close()
