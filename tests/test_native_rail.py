@@ -45,7 +45,7 @@ class Measured(ctypes.Structure):
 
 @pytest.fixture(scope="module")
 def lib():
-    lib = native_library(["ec_rail.c", "ec_random.c", "ec_repr.c"])
+    lib = native_library(["ec_rail.c", "ec_random.c", "ec_repr.c", "ec_table.c"])
     noise_p, meas_p, msg = ctypes.POINTER(Noise), ctypes.POINTER(Measured), ctypes.c_char_p
     lib.ec_rail_smoothing_coeffs.argtypes = [ctypes.c_int, ctypes.c_int, DP]
     lib.ec_filtered_noise_init.argtypes = [noise_p, ctypes.c_double, ctypes.c_int64, ctypes.c_int, ctypes.c_int,

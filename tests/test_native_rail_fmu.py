@@ -18,25 +18,21 @@ import pytest
 
 from components.rail import EXCITATION_NAMES
 from fmu_chain import open_slave
-from fmus import native_build
 
 pytestmark = pytest.mark.slow
 FMI_VERSIONS = (2, 3)
 
 
 @pytest.fixture(scope="module")
-def rail_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
+def rail_fmus(tmp_path_factory, native_fmus) -> dict[tuple[str, int], Path]:
     """(kind, FMI version) -> FMU: the Python RailExcitation and its native build."""
     from fmus.build import builtin_fmu_path
 
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the native FMU")
     base = tmp_path_factory.mktemp("rail_fmus")
     fmus = {}
     for version in FMI_VERSIONS:
         fmus["python", version] = builtin_fmu_path("RailExcitation", base / f"python{version}", fmi_version=version)
-        fmus["native", version] = native_build.build_native_fmu("RailExcitation", base / f"native{version}",
-                                                                fmi_version=version, all_platforms=False)
+        fmus["native", version] = native_fmus["RailExcitation", version]
     return fmus
 
 

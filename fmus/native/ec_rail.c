@@ -8,6 +8,7 @@
 
 #include "ec_random.h"
 #include "ec_repr.h"
+#include "ec_table.h"
 
 /* seed-sequence offset so that negative block indices stay non-negative entropy (_BLOCK_OFFSET) */
 #define BLOCK_OFFSET ((int64_t)1 << 31)
@@ -500,56 +501,12 @@ int ec_measured_rail_init(ec_measured_rail *rail, const double *x, const double 
     return 0;
 }
 
-double ec_rail_interp_table(double q, const double *xp, const double *fp, size_t n)
-{
-    size_t lo, hi;
-    double slope, result;
-    if (isnan(q)) {
-        return q;
-    }
-    if (n == 1) {
-        return fp[0]; /* left, right and the one value are fp[0] */
-    }
-    if (q < xp[0]) {
-        return fp[0];
-    }
-    if (q > xp[n - 1]) {
-        return fp[n - 1];
-    }
-    /* the last j with xp[j] <= q */
-    lo = 0;
-    hi = n - 1;
-    if (q >= xp[n - 1]) {
-        return fp[n - 1];
-    }
-    while (hi - lo > 1) {
-        size_t mid = lo + (hi - lo) / 2;
-        if (xp[mid] <= q) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    if (xp[lo] == q) {
-        return fp[lo];
-    }
-    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
-    result = slope * (q - xp[lo]) + fp[lo];
-    if (isnan(result)) { /* NaN one way (inf slope): try the other */
-        result = slope * (q - xp[lo + 1]) + fp[lo + 1];
-        if (isnan(result) && fp[lo] == fp[lo + 1]) {
-            result = fp[lo];
-        }
-    }
-    return result;
-}
-
 /* _lookup: the table's columns at q */
 static void lookup(const ec_measured_rail *rail, double q, double *out)
 {
     int k;
     for (k = 0; k < rail->n_cols; k++) {
-        out[k] = ec_rail_interp_table(q, rail->x, rail->E + (size_t)k * rail->n, rail->n);
+        out[k] = ec_interp(q, rail->x, rail->E + (size_t)k * rail->n, rail->n); /* np.interp */
     }
 }
 

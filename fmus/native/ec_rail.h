@@ -75,8 +75,6 @@ typedef struct {
 int ec_measured_rail_init(ec_measured_rail *rail, const double *x, const double *E_rows, size_t n, int n_cols,
                           int position, double top_offset, double shoe_spacing, char *msg);
 void ec_measured_rail_free(ec_measured_rail *rail);
-/* np.interp(q, xp[n], fp[n]) at one point */
-double ec_rail_interp_table(double q, const double *xp, const double *fp, size_t n);
 /* excitation_many at one instant: e[12] */
 void ec_measured_rail_excitation(const ec_measured_rail *rail, double t, double z, double *e);
 
