@@ -135,10 +135,12 @@ def _smoothing_coeffs(sg_window: int, sg_polyorder: int) -> np.ndarray:
     them at (21, 18)): ``c = sum_j q_j[h] q_j`` over an orthonormal basis ``q_0 ... q_order`` of the
     polynomials on the points, built by Arnoldi (``q_{j+1}`` is ``x q_j`` orthogonalized against
     ``q_0 ... q_j`` by modified Gram-Schmidt; "Vandermonde with Arnoldi", Brubeck, Nakatsukasa &
-    Trefethen 2021): within 1e-14 of the exact fractions at every window and order. Element-wise
-    operations and left-to-right sums in a fixed order, so ``fmus/native/ec_rail.c`` computes the
-    same coefficients bit for bit. Work ``O(order**2 window)``: microseconds at the defaults, seconds
-    at the largest window and order.
+    Trefethen 2021): within 1e-14 of the exact fractions at every window and order. The points are
+    symmetric, so ``q_j`` is even or odd with ``j`` and orthogonal to every ``q_i`` of the other parity
+    exactly: only those of its own parity are projected out (half the work; every ``q_j`` stays exactly
+    even or odd, ``c`` exactly symmetric). Element-wise operations and left-to-right sums in a fixed
+    order, so ``fmus/native/ec_rail.c`` computes the same coefficients bit for bit. Work
+    ``O(order**2 window)``: microseconds at the defaults, seconds at the largest window and order.
     """
     n_points, h = sg_window, (sg_window - 1) // 2
     x = np.arange(-h, h + 1, dtype=float)
@@ -146,7 +148,7 @@ def _smoothing_coeffs(sg_window: int, sg_polyorder: int) -> np.ndarray:
     c = basis[0][h] * basis[0]
     for j in range(sg_polyorder):
         v = x * basis[j]
-        for q in basis:
+        for q in basis[(j + 1) % 2::2]:  # q_i of v's parity
             v = v - _dot(q, v) * q
         v = v / math.sqrt(_dot(v, v))
         basis.append(v)

@@ -335,6 +335,7 @@ def test_smoothing_coefficients_equal_the_exact_least_squares_fit_at_every_order
         c = _smoothing_coeffs(window, order)
         np.testing.assert_allclose(c, exact, rtol=0, atol=1e-14 * np.abs(exact).max(), err_msg=f"order {order}")
         assert c.sum() == pytest.approx(1.0, abs=1e-13)  # a smoother passes constants
+        np.testing.assert_array_equal(c, c[::-1])  # exactly symmetric (even and odd q_j kept apart)
 
 
 @pytest.mark.parametrize("window,orders", [(101, (0, 2, 6, 30, 99, 100)), (1001, (0, 3, 4, 12))])

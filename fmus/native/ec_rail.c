@@ -104,8 +104,9 @@ int ec_rail_smoothing_coeffs(int sg_window, int sg_polyorder, double *c)
         for (k = 0; k < n; k++) {
             v[k] = x[k] * qj[k];
         }
-        /* modified Gram-Schmidt against q_0 ... q_j */
-        for (i = 0; i <= j; i++) {
+        /* modified Gram-Schmidt against the q_i of v's parity among q_0 ... q_j (the others are
+           orthogonal to it exactly) */
+        for (i = (j + 1) % 2; i <= j; i += 2) {
             const double *q = basis + (size_t)i * (size_t)n;
             double d = dot(q, v, n);
             for (k = 0; k < n; k++) {
