@@ -254,6 +254,7 @@ def _bad_files(tmp_path: Path) -> dict[str, str]:
     return out
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the Python FMU's numpy on coordinates beyond int64
 @pytest.mark.parametrize("version", FMI_VERSIONS)
 def test_bad_input_is_refused_with_the_python_messages(rail_fmus, tmp_path, version):
     files = _bad_files(tmp_path)
@@ -261,7 +262,8 @@ def test_bad_input_is_refused_with_the_python_messages(rail_fmus, tmp_path, vers
              ({"sg_polyorder": -1}, None), ({"sigma": -1e-3}, None), ({"seed": -1}, None),
              ({"sg_window": 1003}, None), ({"sample_interval": 0.0}, None), ({"mode": "measured"}, None),
              ({"mode": "position", "shoe_spacing": 0.0}, None), ({"mode": "position"}, float("nan")),
-             ({"mode": "time"}, float("inf"))]
+             ({"mode": "time"}, float("inf")), ({"mode": "position", "top_offset": 1e308}, None),
+             ({"mode": "position"}, 1e300), ({"sg_polyorder": -2**31}, None), ({"mode": "\xff"}, None)]
     cases += [({"mode": "measured", "profile_file": path}, None) for path in files.values()]
     for parameters, z in cases:
         native = _refusal(rail_fmus["native", version], parameters, z)
