@@ -7,7 +7,10 @@ same order (components.rail._smoothing_coeffs, FilteredNoise._make_filtered, int
 from __future__ import annotations
 
 import ctypes
+import shutil
+import subprocess
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +22,7 @@ from components.rail import (
     TimeRailExcitation,
     _smoothing_coeffs,
 )
-from native_lib import native_library
+from native_lib import CFLAGS, NATIVE, native_library
 
 MESSAGE = 512
 DP = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
@@ -229,3 +232,29 @@ def test_far_coordinates_give_the_python_values_or_message(lib, z):
             np.testing.assert_array_equal(row, expected)
     finally:
         c.close()
+
+
+#: the sources the bit hash needs, and the flags every build uses (no -shared/-fPIC: an executable)
+_BITS_SOURCES = ("ec_random.c", "ec_rail.c", "ec_repr.c", "ec_table.c")
+_EXE_FLAGS = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
+
+
+def _bits_hash(compiler: str, runner: list[str], out: Path, extra: tuple = ()) -> str:
+    driver = Path(__file__).parent / "native_rail" / "bits.c"
+    command = [compiler, *_EXE_FLAGS, *extra, "-I", str(NATIVE), str(driver),
+               *[str(NATIVE / s) for s in _BITS_SOURCES], "-o", str(out), "-lm"]
+    subprocess.run(command, check=True, capture_output=True, timeout=120)
+    return subprocess.run([*runner, str(out)], check=True, capture_output=True, text=True, timeout=120).stdout.strip()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["aarch64", "win64"])
+def test_same_bits_on_other_targets(tmp_path, target):
+    """The cross-compiled noise (aarch64 under qemu-user, win64 under wine) has the same bits as this machine's."""
+    compiler, runner, extra = {"aarch64": ("aarch64-linux-gnu-gcc", ["qemu-aarch64"], ("-static",)),
+                               "win64": ("x86_64-w64-mingw32-gcc", ["wine"], ())}[target]
+    missing = [tool for tool in (compiler, runner[0], "gcc") if shutil.which(tool) is None]
+    if missing:
+        pytest.skip(f"{', '.join(missing)} not installed (Debian: gcc-aarch64-linux-gnu qemu-user, mingw-w64 wine64)")
+    here = _bits_hash("gcc", [], tmp_path / "bits")
+    assert _bits_hash(compiler, runner, tmp_path / f"bits_{target}.exe", extra) == here
