@@ -8,8 +8,6 @@ per FMI version.
 
 from __future__ import annotations
 
-import shutil
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
@@ -17,7 +15,7 @@ import numpy as np
 import pytest
 
 from components.rail import EXCITATION_NAMES
-from fmu_chain import open_slave
+from native_host import Instance, open_instance
 
 pytestmark = pytest.mark.slow
 FMI_VERSIONS = (2, 3)
@@ -36,78 +34,12 @@ def rail_fmus(tmp_path_factory, native_fmus) -> dict[tuple[str, int], Path]:
     return fmus
 
 
-@dataclass
-class Instance:
-    """One FMPy instance of FMI 2.0 or 3.0 behind one small interface, with its logged messages."""
-
-    fmu: Any
-    version: int
-    vr: dict[str, int]
-    types: dict[str, str]
-    directory: str
-    messages: list[tuple[int, str]] = field(default_factory=list)
-    _keep: Any = None
-
-    def set(self, values: Mapping[str, Any]) -> None:
-        for name, value in values.items():
-            vr, kind = [self.vr[name]], self.types[name]
-            if kind in ("Real", "Float64"):
-                (self.fmu.setReal if self.version == 2 else self.fmu.setFloat64)(vr, [float(value)])
-            elif kind in ("Integer", "Int32"):
-                (self.fmu.setInteger if self.version == 2 else self.fmu.setInt32)(vr, [int(value)])
-            else:
-                self.fmu.setString(vr, [str(value)])
-
-    def outputs(self) -> list[float]:
-        vrs = [self.vr[n] for n in EXCITATION_NAMES]
-        return list(self.fmu.getReal(vrs) if self.version == 2 else self.fmu.getFloat64(vrs))
-
-    def start(self, parameters: Mapping[str, Any], t_start: float = 0.0) -> None:
-        if self.version == 2:
-            self.fmu.setupExperiment(startTime=t_start)
-            self.fmu.enterInitializationMode()
-        else:
-            self.fmu.enterInitializationMode(startTime=t_start)
-        self.set(parameters)
-        self.fmu.exitInitializationMode()
-
-    def step(self, t: float, h: float) -> None:
-        self.fmu.doStep(t, h)
-
-    def errors(self) -> list[str]:
-        return [m for s, m in self.messages if s >= 3]
-
-    def close(self) -> None:
-        try:
-            self.fmu.terminate()
-        except Exception:  # an instance in an error state need not terminate
-            pass
-        self.fmu.freeInstance()
-        shutil.rmtree(self.directory, ignore_errors=True)
-
-
 def _open(path: Path, name: str = "rail") -> Instance:
-    from fmpy import extract, read_model_description
+    return open_instance(path, name)
 
-    md = read_model_description(str(path))
-    version = int(md.fmiVersion[0])
-    directory = extract(str(path))
-    inst = Instance(None, version, {v.name: v.valueReference for v in md.modelVariables},
-                    {v.name: v.type for v in md.modelVariables}, directory)
-    if version == 2:  # fmu_chain's FMI 2.0 instance, with its message log
-        slave = open_slave(path, name, Path(directory))
-        inst.fmu, inst.messages, inst._keep = slave.fmu, slave.messages, slave
-    else:
-        from fmpy.fmi3 import FMU3Slave
 
-        def log_message(env, status, category, message):
-            inst.messages.append((int(status), message.decode("utf-8", "replace")))
-
-        inst._keep = log_message
-        inst.fmu = FMU3Slave(guid=md.guid, unzipDirectory=directory,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        inst.fmu.instantiate(loggingOn=True, logMessage=log_message)
-    return inst
+def _outputs(inst: Instance) -> list[float]:
+    return inst.get(EXCITATION_NAMES)
 
 
 def _ride_z(t: np.ndarray) -> np.ndarray:
@@ -120,11 +52,11 @@ def _run(path: Path, parameters: Mapping[str, Any], times: Sequence[float]) -> n
     inst = _open(path)
     try:
         inst.start({**parameters, "z": float(_ride_z(np.array(times[0])))})
-        rows = [inst.outputs()]
+        rows = [_outputs(inst)]
         for t0, t1 in zip(times[:-1], times[1:]):
             inst.set({"z": float(_ride_z(np.array(t1)))})
             inst.step(t0, t1 - t0)
-            rows.append(inst.outputs())
+            rows.append(_outputs(inst))
         assert not inst.errors(), inst.messages
         return np.array(rows)
     finally:
@@ -196,7 +128,7 @@ def _steps(inst: Instance, n0: int, n1: int) -> list:
     for n in range(n0, n1):
         inst.set({"z": 0.05 * n})
         inst.step(n * 0.1, 0.1)
-        rows.append(inst.outputs())
+        rows.append(_outputs(inst))
     return rows
 
 
