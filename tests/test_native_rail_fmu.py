@@ -34,10 +34,6 @@ def rail_fmus(tmp_path_factory, native_fmus) -> dict[tuple[str, int], Path]:
     return fmus
 
 
-def _open(path: Path, name: str = "rail") -> Instance:
-    return open_instance(path, name)
-
-
 def _outputs(inst: Instance) -> list[float]:
     return inst.get(EXCITATION_NAMES)
 
@@ -49,7 +45,7 @@ def _ride_z(t: np.ndarray) -> np.ndarray:
 
 def _run(path: Path, parameters: Mapping[str, Any], times: Sequence[float]) -> np.ndarray:
     """Outputs after initialization and after each doStep(times[i], times[i+1] - times[i]), z at the step end."""
-    inst = _open(path)
+    inst = open_instance(path)
     try:
         inst.start({**parameters, "z": float(_ride_z(np.array(times[0])))})
         rows = [_outputs(inst)]
@@ -137,14 +133,14 @@ def _steps(inst: Instance, n0: int, n1: int) -> list:
 def test_state_round_trip_continues_bit_for_bit(rail_fmus, version, mode):
     outputs = {}
     for kind in ("native", "python"):
-        inst = _open(rail_fmus[kind, version])
+        inst = open_instance(rail_fmus[kind, version])
         try:
             inst.start({"mode": mode, "seed": 4})
             _steps(inst, 0, 30)
             get, _, serialize, _ = _states(inst)
             blob = serialize(get())
             rows = _steps(inst, 30, 60)
-            fresh = _open(rail_fmus[kind, version], "fresh")  # a new instance resumes from the bytes
+            fresh = open_instance(rail_fmus[kind, version], "fresh")  # a new instance resumes from the bytes
             try:
                 _, set_state, _, deserialize = _states(fresh)
                 set_state(deserialize(blob))
@@ -159,7 +155,7 @@ def test_state_round_trip_continues_bit_for_bit(rail_fmus, version, mode):
 
 def _refusal(path: Path, parameters: Mapping[str, Any], z: Optional[float] = None) -> list[str]:
     """The error messages of an initialization (and, with z, of a step reading z) with ``parameters``."""
-    inst = _open(path)
+    inst = open_instance(path)
     try:
         try:
             inst.start(parameters)
