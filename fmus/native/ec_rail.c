@@ -8,13 +8,15 @@
 
 #include "ec_random.h"
 #include "ec_repr.h"
+#include "ec_table.h"
 
 /* seed-sequence offset so that negative block indices stay non-negative entropy (_BLOCK_OFFSET) */
 #define BLOCK_OFFSET ((int64_t)1 << 31)
 /* grid coordinates this close to an integer are that sample (_SNAP_TOL) */
 #define SNAP_TOL 1e-9
-/* |s / spacing| beyond this has no sample index (int64) the Python could reach either */
-#define MAX_SAMPLE 4.0e18
+/* 2**63: a sample coordinate at or beyond it has no int64 index (numpy's cast gives INT64_MIN on
+   x86, a block whose seed entropy is negative) */
+#define INT64_LIMIT 9223372036854775808.0
 
 /* ------------------------------------------------------------------ messages */
 
@@ -102,8 +104,9 @@ int ec_rail_smoothing_coeffs(int sg_window, int sg_polyorder, double *c)
         for (k = 0; k < n; k++) {
             v[k] = x[k] * qj[k];
         }
-        /* modified Gram-Schmidt against q_0 ... q_j */
-        for (i = 0; i <= j; i++) {
+        /* modified Gram-Schmidt against the q_i of v's parity among q_0 ... q_j (the others are
+           orthogonal to it exactly) */
+        for (i = (j + 1) % 2; i <= j; i += 2) {
             const double *q = basis + (size_t)i * (size_t)n;
             double d = dot(q, v, n);
             for (k = 0; k < n; k++) {
@@ -387,8 +390,8 @@ int ec_filtered_noise_interp(ec_filtered_noise *noise, double s, double spacing,
     if (fabs(u - r) <= SNAP_TOL * fmax(1.0, fabs(r))) {
         u = r;
     }
-    if (!(fabs(u) < MAX_SAMPLE)) {
-        snprintf(msg, EC_RAIL_MESSAGE, "s: coordinate %g is beyond the noise's sample range", s);
+    if (!(fabs(u) < INT64_LIMIT)) {
+        snprintf(msg, EC_RAIL_MESSAGE, "expected non-negative integer"); /* SeedSequence's refusal */
         return 1;
     }
     n0 = (int64_t)floor(u);
@@ -499,56 +502,12 @@ int ec_measured_rail_init(ec_measured_rail *rail, const double *x, const double 
     return 0;
 }
 
-double ec_rail_interp_table(double q, const double *xp, const double *fp, size_t n)
-{
-    size_t lo, hi;
-    double slope, result;
-    if (isnan(q)) {
-        return q;
-    }
-    if (n == 1) {
-        return fp[0]; /* left, right and the one value are fp[0] */
-    }
-    if (q < xp[0]) {
-        return fp[0];
-    }
-    if (q > xp[n - 1]) {
-        return fp[n - 1];
-    }
-    /* the last j with xp[j] <= q */
-    lo = 0;
-    hi = n - 1;
-    if (q >= xp[n - 1]) {
-        return fp[n - 1];
-    }
-    while (hi - lo > 1) {
-        size_t mid = lo + (hi - lo) / 2;
-        if (xp[mid] <= q) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    if (xp[lo] == q) {
-        return fp[lo];
-    }
-    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo]);
-    result = slope * (q - xp[lo]) + fp[lo];
-    if (isnan(result)) { /* NaN one way (inf slope): try the other */
-        result = slope * (q - xp[lo + 1]) + fp[lo + 1];
-        if (isnan(result) && fp[lo] == fp[lo + 1]) {
-            result = fp[lo];
-        }
-    }
-    return result;
-}
-
 /* _lookup: the table's columns at q */
 static void lookup(const ec_measured_rail *rail, double q, double *out)
 {
     int k;
     for (k = 0; k < rail->n_cols; k++) {
-        out[k] = ec_rail_interp_table(q, rail->x, rail->E + (size_t)k * rail->n, rail->n);
+        out[k] = ec_interp(q, rail->x, rail->E + (size_t)k * rail->n, rail->n); /* np.interp */
     }
 }
 
