@@ -4,10 +4,10 @@
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "ec_linalg.h"
+#include "ec_repr.h"
 
 #define NC EC_N_CAR
 #define NR EC_N_ROLLER
@@ -29,7 +29,6 @@ static void linear_constants(ec_dynamics *dyn)
 {
     const ec_transition *tr = &dyn->tr;
     double A = ec_hertz_A(&dyn->law), L = dyn->st.log_c + 1.0;
-    double map[(NS + NR) * EC_N_XU];
     dyn->A = A;
     dyn->rho_max2 = 0.0;
     for (int i = 0; i < NR; i++) {
@@ -44,26 +43,34 @@ static void linear_constants(ec_dynamics *dyn)
         dyn->sigma_d[i] = exp(b_d / a_d);
         dyn->L_k[i] = L + log(dyn->sigma_n[i]);
     }
-    /* map = [rho T0d_d; T0]: [d, X0] of the next step from [X, u] */
-    for (int i = 0; i < NR; i++)
-        for (int j = 0; j < EC_N_XU; j++)
-            map[i * EC_N_XU + j] = dyn->rho[i] * tr->T0d[(NS + i) * EC_N_XU + j];
-    memcpy(map + NR * EC_N_XU, tr->T0, sizeof tr->T0);
-    /* map_y = [map[:, :51] @ Y, (0), map], stored by columns */
+    /* map_y = [T0 @ [Y; 0], T0] on [y, X0, u] (the Python's map_y without its d rows and zero
+       block), its q and a rows stored by columns */
     memset(dyn->map_t, 0, sizeof dyn->map_t);
-    for (int i = 0; i < NS + NR; i++) {
+    for (int r = 0; r < 2 * NQ; r++) {
+        const double *row = tr->T0 + (r < NQ ? r : NQ + r) * EC_N_XU;
         for (int j = 0; j < NR; j++) {
             double s = 0.0;
             for (int k = 0; k < NS; k++)
-                s += map[i * EC_N_XU + k] * tr->Y[k * NR + j];
-            dyn->map_t[j * EC_MAP_ROWS + i] = s;
+                s += row[k] * tr->Y[k * NR + j];
+            dyn->map_t[j * EC_MAP_ROWS + r] = s;
         }
         for (int j = 0; j < EC_N_XU; j++)
-            dyn->map_t[(NR + j) * EC_MAP_ROWS + i] = map[i * EC_N_XU + j];
+            dyn->map_t[(NR + j) * EC_MAP_ROWS + r] = row[j];
+    }
+    /* the rows of Y for v and a, and for the outputs (a_car, q), by columns */
+    memset(dyn->Y_va_t, 0, sizeof dyn->Y_va_t);
+    memset(dyn->Y_out_t, 0, sizeof dyn->Y_out_t);
+    for (int j = 0; j < NR; j++) {
+        for (int r = 0; r < 2 * NQ; r++)
+            dyn->Y_va_t[j * EC_MAP_ROWS + r] = tr->Y[(NQ + r) * NR + j];
+        for (int r = 0; r < NC; r++)
+            dyn->Y_out_t[j * EC_OUT_ROWS + r] = tr->Y[(2 * NQ + r) * NR + j];
+        for (int r = 0; r < NQ; r++)
+            dyn->Y_out_t[j * EC_OUT_ROWS + NC + r] = tr->Y[r * NR + j];
     }
     for (int i = 0; i < NR; i++)
         for (int j = 0; j < NR; j++)
-            dyn->Gm[i * NR + j] = -dyn->rho[i] * tr->H_off[i * NR + j];
+            dyn->Gm_t[j * NR + i] = -dyn->rho[i] * tr->H_off[i * NR + j];
     dyn->cc_one_sweep = ec_transition_norm2_for_sweeps(tr, 1) / dyn->rho_max2;
 }
 
@@ -81,9 +88,6 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
         return fail(message, size, EC_DYN_BAD_PARAMETER,
                     "ValueError: stiffness_mode must be one of ('fixed', 'quasi_static', 'nonlinear') or 0..2, got %d",
                     stiffness_mode);
-    if (stiffness_mode == EC_MODE_NONLINEAR)
-        return fail(message, size, EC_DYN_BAD_PARAMETER,
-                    "StepError: stiffness_mode 2 (nonlinear) is not in this build of the native FMU yet");
     dyn->mode = (ec_stiffness_mode)stiffness_mode;
     switch (ec_newmark_init(&dyn->coeffs, dt, beta, gamma)) {
     case -1:
@@ -98,6 +102,15 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
         return fail(message, size, EC_DYN_BAD_PARAMETER, "ValueError: gamma must be >= 0, got %s", text);
     default:
         break;
+    }
+    if (dyn->mode == EC_MODE_NONLINEAR) { /* NewmarkStepper on M, C, K_s (no transition: built on first use) */
+        double M[NQ * NQ] = {0};
+        for (int i = 0; i < NQ; i++)
+            M[i * (NQ + 1)] = dyn->model.M[i];
+        if (ec_nonlinear_init(&dyn->nl, M, dyn->model.C, dyn->model.K_s, dt, beta, gamma, &dyn->contacts,
+                              variant.excitation_signs == 1 ? dyn->model.excitation_signs : NULL, why) != EC_OK)
+            return fail(message, size, EC_DYN_BAD_PARAMETER, "%s", why);
+        return EC_DYN_OK;
     }
     dyn->law = dyn->contacts.law;
     dyn->F_pre = dyn->contacts.F_pre;
@@ -123,43 +136,10 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
     return EC_DYN_OK;
 }
 
-/* Python's repr() of a float: the shortest %.Ng that reads back, in repr's notation */
 void ec_repr_float(double x, char *out, size_t size)
 {
-    char g[40], mant[40];
-    if (x != x) {
-        snprintf(out, size, "nan");
-        return;
-    }
-    if (x == HUGE_VAL || x == -HUGE_VAL) {
-        snprintf(out, size, x > 0 ? "inf" : "-inf");
-        return;
-    }
-    int p = 1;
-    for (; p < 17; p++) {
-        snprintf(g, sizeof g, "%.*e", p - 1, x);
-        if (strtod(g, NULL) == x)
-            break;
-    }
-    snprintf(g, sizeof g, "%.*e", p - 1, x); /* [-]d.ddde[+-]XX */
-    char *e = strchr(g, 'e');
-    int exponent = atoi(e + 1), n = 0, negative = g[0] == '-';
-    for (const char *c = g + negative; c < e; c++)
-        if (*c != '.')
-            mant[n++] = *c;
-    while (n > 1 && mant[n - 1] == '0')
-        n--;
-    mant[n] = '\0';
-    const char *sign = negative ? "-" : "";
-    if (exponent < -4 || exponent >= 16)
-        snprintf(out, size, "%s%c%s%s%se%c%02d", sign, mant[0], n > 1 ? "." : "", mant + 1, "",
-                 exponent < 0 ? '-' : '+', exponent < 0 ? -exponent : exponent);
-    else if (exponent < 0)
-        snprintf(out, size, "%s0.%.*s%s", sign, -exponent - 1, "0000", mant);
-    else if (n <= exponent + 1)
-        snprintf(out, size, "%s%s%.*s.0", sign, mant, exponent + 1 - n, "0000000000000000");
-    else
-        snprintf(out, size, "%s%.*s.%s", sign, exponent + 1, mant, mant + exponent + 1);
+    ec_text text = ec_text_start(out, size);
+    ec_text_double(&text, x);
 }
 
 /* X = X0 + Y y (X_map @ [y, d, X0]), row i */
@@ -238,24 +218,78 @@ static ec_statics_code factor_from_tracker(ec_dynamics *dyn)
     return EC_STATICS_OK;
 }
 
-/* _restart_static(aero): solve from scratch and track from there */
+/* _static_full(aero): the static equilibrium on the full model with the lift-off law (f = 0) */
+static ec_dyn_code static_full(ec_dynamics *dyn, const double *aero, double *f, char *message, size_t size)
+{
+    ec_dynamics_state *s = &dyn->s;
+    const double *K_s = dyn->model.K_s;
+    double F[NQ], q[NQ], comp[NR], g[NR], k_t[NR], r[NQ], Kq[NQ], J[NQ * NQ], dq[NQ], zero[NR] = {0};
+    char why[EC_MESSAGE_MAX];
+    ec_matrices_load(&dyn->model, aero, zero, zero, F);
+    for (int i = 0; i < NQ; i++)
+        q[i] = 2.0 * s->q_static[i] - s->q_static_prev[i];
+    for (int it = 0; it < 50; it++) {
+        ec_matrices_compression(&dyn->model, q, zero, comp);
+        if (ec_contact_set_restoring(&dyn->contacts, comp, g, k_t, f, why) != EC_OK)
+            return fail(message, size, EC_DYN_FAILED, "ValueError: %s", why);
+        ec_matvec(NQ, NQ, K_s, q, Kq);
+        double big = 0.0;
+        for (int i = 0; i < NQ; i++) {
+            r[i] = F[i] - Kq[i];
+            if (i >= NC)
+                r[i] -= g[i - NC];
+            if (!(fabs(r[i]) <= big))
+                big = fabs(r[i]);
+        }
+        if (big <= 1e-9) {
+            memcpy(s->q_static_prev, s->q_static, sizeof s->q_static);
+            memcpy(s->q_static, q, sizeof q);
+            return EC_DYN_OK;
+        }
+        memcpy(J, K_s, sizeof J);
+        for (int i = 0; i < NR; i++)
+            J[(NC + i) * (NQ + 1)] += k_t[i];
+        if (ec_block_solve(NQ, NC, J, r, dq) != 0)
+            return fail(message, size, EC_DYN_FAILED, "LinAlgError: Singular matrix");
+        for (int i = 0; i < NQ; i++)
+            q[i] = q[i] + dq[i];
+    }
+    char a[5][40];
+    for (int j = 0; j < EC_N_AERO; j++)
+        ec_repr_float(aero[j], a[j], sizeof a[j]);
+    return fail(message, size, EC_DYN_FAILED, "RuntimeError: static contact equilibrium under aero loads "
+                "[%s %s %s %s %s] did not converge", a[0], a[1], a[2], a[3], a[4]);
+}
+
+/* _restart_static(aero): solve from scratch; track from this solution while every contact holds
+   (else k_c fixed here, the secant of the full model's forces) */
 static ec_dyn_code restart_static(ec_dynamics *dyn, const double *aero, char *message, size_t size)
 {
-    double q[NC], f[NR];
+    double q[NC], f[NR], k[NR];
+    char why[EC_MESSAGE_MAX];
     ec_statics_code code = ec_statics_solve(&dyn->st, aero, q, f, 50);
     if (code == EC_STATICS_OK) {
         code = ec_tracker_reset(&dyn->tracker, f);
         if (code == EC_STATICS_OK)
             code = factor_from_tracker(dyn);
-        if (code == EC_STATICS_OK) {
-            dyn->s.has_tracker = 1;
-            return EC_DYN_OK;
-        }
+        if (code != EC_STATICS_OK)
+            return fail(message, size, EC_DYN_FAILED, "%s", code == EC_STATICS_CONTACT_LOST
+                        ? "ValueError: quasi-static contact lost" : code == EC_STATICS_SINGULAR
+                        ? "LinAlgError: Singular matrix"
+                        : "ValueError: contact stiffness change too large for the transition form");
+        dyn->s.has_tracker = 1;
+        return EC_DYN_OK;
     }
+    if (code == EC_STATICS_NO_CONVERGENCE)
+        return fail(message, size, EC_DYN_FAILED,
+                    "RuntimeError: quasi-static contact equilibrium did not converge in 50 iterations");
+    ec_dyn_code failed = static_full(dyn, aero, f, message, size); /* a contact is lost (or singular) */
+    if (failed != EC_DYN_OK)
+        return failed;
     dyn->s.has_tracker = 0;
-    return fail(message, size, EC_DYN_FAILED,
-                "quasi-static contact lost (a contact force left (0, force_limit)) or no convergence (code %d): "
-                "the full-model fallback is not in this build yet", (int)code);
+    if (ec_contact_set_secant(&dyn->contacts, NR, f, k, why) != EC_OK)
+        return fail(message, size, EC_DYN_FAILED, "ValueError: %s", why);
+    return set_stiffness(dyn, k, message, size);
 }
 
 /* _quasi_static_factor(): k_c and the transition factor under the aero load in u */
@@ -297,6 +331,10 @@ size_t ec_dynamics_size(void) { return sizeof(ec_dynamics); }
 
 void ec_dynamics_k_c(const ec_dynamics *dyn, double *k)
 {
+    if (dyn->mode == EC_MODE_NONLINEAR) {
+        memcpy(k, dyn->s.nl_k, sizeof dyn->s.nl_k);
+        return;
+    }
     if (dyn->s.has_k) {
         memcpy(k, dyn->s.k, sizeof dyn->s.k);
         return;
@@ -314,6 +352,17 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
     memset(s, 0, sizeof *s);
     s->t0 = t0;
     s->started = 1;
+    if (dyn->mode == EC_MODE_NONLINEAR) { /* at rest: q = v = 0, a from the loads at t0 */
+        double F[NQ], zero[NR] = {0};
+        char why[EC_MESSAGE_MAX];
+        memcpy(s->u, loads, EC_N_AERO * sizeof *loads);
+        memcpy(s->u + EC_N_AERO, e, NR * sizeof *e);
+        ec_matrices_load(&dyn->model, loads, zero, e, F);
+        if (ec_nonlinear_initial_acceleration(&dyn->nl, s->nl_q, s->nl_v, F, e, s->nl_a, why) != EC_OK
+            || ec_nonlinear_contact(&dyn->nl, s->nl_q, e, s->nl_f, s->nl_k, why) != EC_OK)
+            return fail(message, size, EC_DYN_FAILED, "%s", why);
+        return EC_DYN_OK;
+    }
     for (int i = 0; i < NR; i++)
         k_pre[i] = dyn->k_pre;
     ec_dyn_code code = set_stiffness(dyn, k_pre, message, size);
@@ -332,29 +381,51 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
     return EC_DYN_OK;
 }
 
-/* [d, X0] = map_y @ [y, X0, u] in column order (each row summed over its columns in ascending order) */
+/* the step's [d, X0] from [y, X0, u] (y = 0 without a pending correction) */
 static void step_product(ec_dynamics *dyn, int with_y)
 {
     ec_dynamics_state *s = &dyn->s;
-    double acc[EC_MAP_ROWS] = {0}, col[EC_MAP_COLS];
-    int j0 = with_y ? 0 : NR;
+    const ec_newmark *nm = &dyn->coeffs;
+    double qa[EC_MAP_ROWS], col[EC_MAP_COLS], va[EC_MAP_ROWS];
     memcpy(col, s->y, sizeof s->y);
     memcpy(col + NR, s->X0, sizeof s->X0);
     memcpy(col + NR + NS, s->u, sizeof s->u);
-    for (int j = j0; j < EC_MAP_COLS; j++) {
-        const double *a = dyn->map_t + j * EC_MAP_ROWS;
-        double x = col[j];
-        for (int i = 0; i < EC_MAP_ROWS; i++)
-            acc[i] += a[i] * x;
+    if (with_y) { /* the last step's v and a: X = X0 + Y y */
+        ec_matvec_columns(EC_MAP_ROWS, NR, dyn->Y_va_t, s->y, 0, va);
+        for (int i = 0; i < 2 * NQ; i++)
+            va[i] += s->X0[NQ + i];
+    } else {
+        memcpy(va, s->X0 + NQ, 2 * NQ * sizeof *va);
     }
-    memcpy(s->d, acc, sizeof s->d);
-    memcpy(s->X0, acc + NR, sizeof s->X0);
+    ec_matvec_columns(EC_MAP_ROWS, EC_MAP_COLS, dyn->map_t, col, with_y ? 0 : NR, qa);
+    double cv = nm->dt * (1.0 - nm->gamma), ca = nm->dt * nm->gamma;
+    for (int i = 0; i < NQ; i++) {
+        s->X0[i] = qa[i];
+        s->X0[NQ + i] = va[i] + cv * va[NQ + i] + ca * qa[NQ + i];
+        s->X0[2 * NQ + i] = qa[NQ + i];
+    }
+    const double *e = s->u + EC_N_AERO;
+    for (int i = 0; i < NR; i++)
+        s->d[i] = dyn->rho[i] * (dyn->tr.gain[i] * e[i] - qa[NC + i]);
 }
 
 ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message, size_t size)
 {
     ec_dynamics_state *s = &dyn->s;
     memcpy(s->u, u, sizeof s->u);
+    if (dyn->mode == EC_MODE_NONLINEAR) {
+        double F[NQ], zero[NR] = {0};
+        const double *e = s->u + EC_N_AERO;
+        char why[EC_MESSAGE_MAX];
+        int iterations;
+        ec_matrices_load(&dyn->model, s->u, zero, e, F);
+        if (ec_nonlinear_step(&dyn->nl, s->n, s->nl_q, s->nl_v, s->nl_a, F, e, s->nl_q, s->nl_v, s->nl_a,
+                              &iterations, why) != EC_OK
+            || ec_nonlinear_contact(&dyn->nl, s->nl_q, e, s->nl_f, s->nl_k, why) != EC_OK)
+            return fail(message, size, EC_DYN_FAILED, "%s", why);
+        s->n++;
+        return EC_DYN_OK;
+    }
     if (dyn->mode == EC_MODE_QUASI_STATIC) {
         ec_dyn_code code = quasi_static_factor(dyn, message, size);
         if (code != EC_DYN_OK)
@@ -367,13 +438,10 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
         step_product(dyn, 1);
         for (int i = 0; i < NR; i++)
             s->y[i] = s->c[i] * s->d[i];
-        for (int k = 0; k < s->sweeps; k++) {
-            for (int i = 0; i < NR; i++) {
-                double acc = 0.0;
-                for (int j = 0; j < NR; j++)
-                    acc += dyn->Gm[i * NR + j] * s->y[j];
-                hy[i] = acc + s->d[i];
-            }
+        for (int k = 0; k < s->sweeps; k++) { /* y <- c (d - rho H_off y) */
+            ec_matvec_columns(NR, NR, dyn->Gm_t, s->y, 0, hy);
+            for (int i = 0; i < NR; i++)
+                hy[i] += s->d[i];
             for (int i = 0; i < NR; i++)
                 s->y[i] = s->c[i] * hy[i];
         }
@@ -385,16 +453,29 @@ ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message
 void ec_dynamics_outputs(const ec_dynamics *dyn, double *out)
 {
     const ec_dynamics_state *s = &dyn->s;
-    double k[NR], se[NR];
-    for (int i = 0; i < NC; i++) {
-        out[i] = s->has_c ? state_entry(dyn, 2 * NQ + i) : s->X0[2 * NQ + i];
-        out[NC + i] = s->has_c ? state_entry(dyn, i) : s->X0[i];
+    double k[NR], se[NR], X[EC_OUT_ROWS]; /* [a_car (5), q (17)] of X = X0 + Y y */
+    if (dyn->mode == EC_MODE_NONLINEAR) {
+        memcpy(out, s->nl_a, NC * sizeof *out);
+        memcpy(out + NC, s->nl_q, NC * sizeof *out);
+        memcpy(out + 2 * NC, s->nl_f, NR * sizeof *out);
+        memcpy(out + 2 * NC + NR, s->nl_k, NR * sizeof *out);
+        return;
     }
+    if (s->has_c) {
+        ec_matvec_columns(EC_OUT_ROWS, NR, dyn->Y_out_t, s->y, 0, X);
+        for (int i = 0; i < NC; i++)
+            X[i] += s->X0[2 * NQ + i];
+        for (int i = 0; i < NQ; i++)
+            X[NC + i] += s->X0[i];
+    } else {
+        memcpy(X, s->X0 + 2 * NQ, NC * sizeof *X);
+        memcpy(X + NC, s->X0, NQ * sizeof *X);
+    }
+    memcpy(out, X, 2 * NC * sizeof *out);
     ec_dynamics_k_c(dyn, k);
     ec_matrices_signed(&dyn->model, s->u + EC_N_AERO, se);
     for (int i = 0; i < NR; i++) {
-        double q_r = s->has_c ? state_entry(dyn, NC + i) : s->X0[NC + i];
-        out[2 * NC + i] = dyn->F_pre + k[i] * (dyn->model.facing[i] * (q_r - se[i]));
+        out[2 * NC + i] = dyn->F_pre + k[i] * (dyn->model.facing[i] * (X[2 * NC + i] - se[i]));
         out[2 * NC + NR + i] = k[i];
     }
 }

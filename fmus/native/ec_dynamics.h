@@ -1,7 +1,8 @@
 /*
  * The 17-DOF car--roller dynamics (components/dynamics.py, ElevatorDynamics): the linear
  * modes (fixed, quasi-static) in transition-matrix form on the FMU's path, the stiffness
- * factor from the StaticTracker's logarithms (_LinearConstants), the roller correction.
+ * factor from the StaticTracker's logarithms (_LinearConstants), the roller correction; the
+ * nonlinear mode through ec_nonlinear.h (NewmarkStepper with Newton iterations and lift-off).
  *
  * The products sum in column order (each entry over its columns in ascending order, all
  * rows at once): NumPy's BLAS dgemv sums in an order of its own, so the states equal the
@@ -15,6 +16,7 @@
 #include "ec_contact.h"
 #include "ec_matrices.h"
 #include "ec_newmark.h"
+#include "ec_nonlinear.h"
 #include "ec_statics.h"
 #include "ec_transition.h"
 
@@ -22,9 +24,13 @@
 
 typedef enum { EC_MODE_FIXED = 0, EC_MODE_QUASI_STATIC = 1, EC_MODE_NONLINEAR = 2 } ec_stiffness_mode;
 
-/* rows of the step's product: [d (12), X0 (51)] padded to a multiple of 4 */
-#define EC_MAP_ROWS 64
+/* rows of the step's product: the displacements and accelerations of T0 (17 + 17), padded to
+   a multiple of its blocks; the velocities follow from Newmark's update (no cancellation there),
+   the correction's driver d from the displacements (as T0d's rows: rho (gain e - q_r0)) */
+#define EC_MAP_ROWS 36
 /* its columns: [y (12), X0 (51), u (17)] (the Python's zero block for d left out) */
+/* rows of the outputs' part of the state: [a_car (5), q (17)], padded */
+#define EC_OUT_ROWS 24
 #define EC_MAP_COLS (EC_N_ROLLER + EC_N_XU)
 
 /* everything a step changes (an FMU state saves it whole) */
@@ -43,6 +49,9 @@ typedef struct {
     int has_aero_last;
     double aero_last[EC_N_AERO];
     int has_tracker;         /* the tracker's state (in ec_dynamics.tracker.s) is current */
+    double q_static[EC_N_DOF], q_static_prev[EC_N_DOF]; /* the full model's last static solutions */
+    double nl_q[EC_N_DOF], nl_v[EC_N_DOF], nl_a[EC_N_DOF]; /* the nonlinear mode's Newmark state */
+    double nl_f[EC_N_ROLLER], nl_k[EC_N_ROLLER];            /* its contact forces and secant stiffness */
     int started;
 } ec_dynamics_state;
 
@@ -56,11 +65,14 @@ typedef struct {
     ec_transition tr;
     ec_statics st;
     ec_tracker tracker;
+    ec_nonlinear nl; /* the nonlinear mode (native-nl's ec_nonlinear: Newton on the Hertz law) */
     /* _LinearConstants */
     double rho[EC_N_ROLLER], rho_max2, sigma_n[EC_N_ROLLER], sigma_d[EC_N_ROLLER], A, L_k[EC_N_ROLLER];
     double cc_one_sweep;
-    double map_t[EC_MAP_COLS * EC_MAP_ROWS]; /* map_y transposed: column j at map_t[j * EC_MAP_ROWS] */
-    double Gm[EC_N_ROLLER * EC_N_ROLLER];    /* -rho H_off */
+    double map_t[EC_MAP_COLS * EC_MAP_ROWS]; /* map_y's q and a rows by columns: column j at map_t[j * EC_MAP_ROWS] */
+    double Y_va_t[EC_N_ROLLER * EC_MAP_ROWS]; /* Y's v and a rows by columns */
+    double Y_out_t[EC_N_ROLLER * EC_OUT_ROWS]; /* Y's a_car and q rows by columns */
+    double Gm_t[EC_N_ROLLER * EC_N_ROLLER];  /* -rho H_off by columns */
     ec_dynamics_state s;
 } ec_dynamics;
 
@@ -82,7 +94,7 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
 ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message, size_t size);
 /* outputs(): EC_N_OUTPUTS in OUTPUT_NAMES order */
 void ec_dynamics_outputs(const ec_dynamics *dyn, double *out);
-/* Python's repr() of a float into out[size] (the messages quote values as the Python's do) */
+/* Python's repr() of a float into out[size] (ec_repr's, for the messages that quote values) */
 void ec_repr_float(double x, char *out, size_t size);
 /* sizeof(ec_dynamics), for hosts that allocate it opaquely (the ctypes tests) */
 size_t ec_dynamics_size(void);
