@@ -8,7 +8,8 @@
 
 each the three FMUs chained over the first seconds of the paper ride, compared with the same host
 on the Linux x86-64 binaries: aarch64 gives the same bits (no contraction anywhere:
-``-ffp-contract=off``; glibc's libm on both), Windows differs in the last bits (its C runtime's
+``-ffp-contract=off``; glibc's libm on both; built with ``-ffp-contract=fast`` the aarch64 FMUs
+differed by 6e-15 of a peak and this test failed), Windows differs in the last bits (its C runtime's
 libm is not glibc's) and must stay within 1e-9 of each output's peak. macOS binaries are built and
 packaged (``test_native_core.py``) but cannot run here. Every test skips, saying why, when a tool
 is missing (``.ci/run`` installs them).
