@@ -37,12 +37,17 @@ def test_fmpy_validates_the_native_fmus(native_fmus, name: str, version: int) ->
     assert validate_fmu(str(native_fmus[name, version])) == []
 
 
-@pytest.mark.parametrize("name, version", NATIVES, ids=IDS)
-def test_fmusim_runs_the_native_fmus(native_fmus, name: str, version: int, tmp_path: Path) -> None:
+@pytest.mark.slow  # builds FMUs (fixtures through request)
+@pytest.mark.parametrize("name, version", [*NATIVES, ("AeroLoad-python", 2)], ids=[*IDS, "AeroLoad-python-fmi2"])
+def test_fmusim_runs_the_native_fmus(request, name: str, version: int, tmp_path: Path) -> None:
+    """Each native FMU, and a Python one (fmusim passes the state itself to fmi2FreeFMUstate)."""
     fmusim = _tool("FMUSIM", "fmusim")
     if fmusim is None:
         pytest.skip("set FMUSIM to the Reference FMUs' fmusim (v0.0.39) or put fmusim on PATH")
-    fmu = native_fmus[name, version]
+    if name.endswith("-python"):
+        fmu = request.getfixturevalue("fmu_paths")[name[:-len("-python")]]
+    else:
+        fmu = request.getfixturevalue("native_fmus")[name, version]
     out = tmp_path / "out.csv"
     state = tmp_path / "state.bin"
     common = ["--interface-type", "cs", "--output-interval", "0.001"]

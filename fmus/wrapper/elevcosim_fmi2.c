@@ -1114,6 +1114,9 @@ fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate state) {
 fmi2Status fmi2FreeFMUstate(fmi2Component component, fmi2FMUstate *state) {
     BEGIN("fmi2FreeFMUstate", S_ALIVE)
     status = fmi2OK;
+    fmi2FMUstate passed = (fmi2FMUstate)state;
+    if (state != NULL && ((StateBox *)state)->tag == STATE_TAG)
+        state = &passed; /* fmusim v0.0.39 passes the state itself (see fmi3FreeFMUState) */
     if (state == NULL) {
         status = bad_argument(c, fname, "NULL FMU state pointer");
     } else if (*state != NULL) {
