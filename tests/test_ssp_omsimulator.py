@@ -220,8 +220,14 @@ def test_reference_fmus_ssp_like_us(way, tmp_path):
 PAPER_COLUMNS = ["aero.z", "aero.F_hx", "rail.e_1", "rail.e_12", "dyn.a_cx", "dyn.a_cy", "dyn.alpha_y", "dyn.k_c1"]
 
 
-def _paper_run(way, name, tmp_path, stop=0.5):
-    sc = validate_scenario(apply_overrides(load_scenario(SCENARIOS / f"{name}.toml"), [f"experiment.stop={stop}"]))
+def _paper_run(way, name, tmp_path, stop=0.5, native=False):
+    sc = load_scenario(SCENARIOS / f"{name}.toml")
+    if native:  # the native builds of the builtin: FMUs (what export-ssp --native packs)
+        from elevator_cosim.resolver import native_builtin
+
+        for comp in sc.components:
+            comp.fmu = native_builtin(comp.fmu)
+    sc = validate_scenario(apply_overrides(sc, [f"experiment.stop={stop}"]))
     ssp = export_ssp(sc, tmp_path / f"{name}.ssp")
     mat, output = run_omsimulator(way, ssp, sc.experiment.stop, sc.experiment.step, tmp_path)
     assert "Unknown ParameterBinding-type" not in output  # no ssv:String left for it to reject
@@ -232,6 +238,13 @@ def test_paper_ssp_like_us(way, our_fmus_instantiate, tmp_path):
     """The paper ride exported and run in OMSimulator equals our Jacobi run. To 1.2 s: there
     OMSimulator's accumulated time ends 2e-14 s short, so it adds a sliver step."""
     ours, theirs = _paper_run(way, "paper_timevarying", tmp_path, stop=1.2)
+    compare(ours, theirs, PAPER_COLUMNS)
+
+
+@pytest.mark.slow  # builds the native FMUs
+def test_native_paper_ssp_like_us(way, tmp_path):
+    """The same with the native FMUs (no Python in OMSimulator's process at all)."""
+    ours, theirs = _paper_run(way, "paper_timevarying", tmp_path, stop=1.2, native=True)
     compare(ours, theirs, PAPER_COLUMNS)
 
 
