@@ -11,7 +11,6 @@ universal macOS binary) is checked on the archive.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import struct
 import subprocess
@@ -277,11 +276,12 @@ def test_the_linux_binary_links_nothing_but_glibc(probes, tmp_path: Path) -> Non
 @pytest.mark.slow
 def test_same_sources_same_bytes(tmp_path: Path, monkeypatch) -> None:
     """Two builds with empty binary caches (compiled anew) give byte-identical archives."""
+    warm = native_build._zig_environment()  # zig's global cache keeps its libc; our code recompiles
     blobs = []
     for k in range(2):
         monkeypatch.setenv("ELEVCOSIM_NATIVE_CACHE", str(tmp_path / f"cache{k}"))
-        if native_build.zig_version() is not None:  # keep zig's own cache of its libc: only our code recompiles
-            monkeypatch.setattr(native_build, "_zig_environment", lambda: dict(os.environ))
+        monkeypatch.setattr(native_build, "_zig_environment",
+                            lambda k=k: {**warm, "ZIG_LOCAL_CACHE_DIR": str(tmp_path / f"zig{k}")})
         blobs.append(native_build.build_native_fmu(PROBE, tmp_path / f"out{k}", 3, all_platforms=False).read_bytes())
     assert blobs[0] == blobs[1]
 
