@@ -20,7 +20,6 @@ Rows, all measured in one run (ratios are what to compare on a shared machine):
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import os
 import shutil

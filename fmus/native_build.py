@@ -45,7 +45,6 @@ import importlib
 import json
 import logging
 import os
-import re
 import shutil
 import struct
 import subprocess
