@@ -321,9 +321,11 @@ def _hash_inputs(script: Path, helpers: Mapping[str, Path], fmi_version: int = 2
     files = [("script.py", script.read_bytes())]
     files += [(f"{name[1:]}.py", (FMUS_DIR / f"{name}.py").read_bytes()) for name in RUNTIME_MODULES]
     files += [("modeldescription.py", (FMUS_DIR / "modeldescription.py").read_bytes()),
-             ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes())]
+             ("bridge.py", wrapper.BRIDGE_SOURCE.read_bytes()), ("wrapper.c", wrapper.C_SOURCE.read_bytes()),
+              ("ec_text.h", wrapper.TEXT_HEADER.read_bytes())]
     if fmi_version != 2:
         files.append(("wrapper3.c", wrapper.C_SOURCE_FMI3.read_bytes()))
+        files.append(("ec_fmi3_refusals.h", wrapper.FMI3_REFUSALS_HEADER.read_bytes()))
     for pkg, path in sorted(helpers.items()):
         files += [(f"{pkg}/{n}", c) for n, c in package_files(path)]
     return hash_sources(files, extra=f"{project_version()}|pythonfmu {_pythonfmu_version()}")
@@ -444,8 +446,7 @@ Three FMI 2.0 co-simulation FMUs, built with pythonfmu by
 `elevator-cosim build-fmus [--out DIR]` (or `fmus.build.build_all()`), default
 folder `build/fmus/` in a checkout. Each bundles the `components` package it
 runs in its `resources` under a module name unique to the FMU and its sources,
-so the host Python needs only numpy and scipy (pandas for the CSV table
-parameters). A scenario refers to
+so the host Python needs only numpy and scipy. A scenario refers to
 them as `fmu = "builtin:AeroLoad"` etc.; they are rebuilt when missing or when
 the hash of the `fmus/` + `components/` sources differs from the one recorded
 in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
@@ -571,6 +572,20 @@ hold for them with `Real` = `Float64`, `Integer` = `Int32`; in addition:
 - The binary is `binaries/x86_64-linux/<name>.so`, compiled from
   `fmus/wrapper/elevcosim_fmi3.c`, which includes the FMI 2.0 wrapper as its core and
   exports only `fmi3*` symbols.
+
+## Native builds
+
+`elevator-cosim build-fmus --native [--fmi-version 3]` (`fmus.native_build`; scenarios:
+`fmu = "builtin:AeroLoad_native"`, `builtin:AeroLoad_native_fmi3`) writes `<Name>_native.fmu`:
+the same FMUs in C99 (`fmus/native/`), with this interface and these rules (the tables below
+hold for them: the modelDescription is written from the same declarations), model identifier
+and GUID of their own, `needsExecutionTool="false"`, no Python resources. One archive carries
+`binaries/` for `x86_64-linux`/`linux64`, `aarch64-linux`, `x86_64-windows`/`win64`,
+`x86_64-darwin` + `aarch64-darwin` (FMI 2.0: one universal `darwin64`), and the C sources
+(`sources/`, FMI 3.0 with `buildDescription.xml`). The state machine, argument checks, FMU-state
+format (header `ECFMUST`, CRC-32; a native state is not a Python FMU's state: the model
+identifiers differ), message texts and bounds are those above; there is no Python, so
+"Python exception" reads "model error" and nothing is imported at instantiation.
 """
 
 

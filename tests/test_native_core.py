@@ -11,7 +11,6 @@ universal macOS binary) is checked on the archive.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import struct
 import subprocess
@@ -277,10 +276,38 @@ def test_the_linux_binary_links_nothing_but_glibc(probes, tmp_path: Path) -> Non
 @pytest.mark.slow
 def test_same_sources_same_bytes(tmp_path: Path, monkeypatch) -> None:
     """Two builds with empty binary caches (compiled anew) give byte-identical archives."""
+    warm = native_build._zig_environment()  # zig's global cache keeps its libc; our code recompiles
     blobs = []
     for k in range(2):
         monkeypatch.setenv("ELEVCOSIM_NATIVE_CACHE", str(tmp_path / f"cache{k}"))
-        if native_build.zig_version() is not None:  # keep zig's own cache of its libc: only our code recompiles
-            monkeypatch.setattr(native_build, "_zig_environment", lambda: dict(os.environ))
+        monkeypatch.setattr(native_build, "_zig_environment",
+                            lambda k=k: {**warm, "ZIG_LOCAL_CACHE_DIR": str(tmp_path / f"zig{k}")})
         blobs.append(native_build.build_native_fmu(PROBE, tmp_path / f"out{k}", 3, all_platforms=False).read_bytes())
     assert blobs[0] == blobs[1]
+
+
+@pytest.mark.slow
+def test_cli_builds_and_exports_the_native_fmus(tmp_path: Path, monkeypatch) -> None:
+    """build-fmus --native writes the three <Name>_native.fmu; export-ssp --native packs them and
+    libcosim runs the SSP; builtin:<Name>_native_fmi3 resolves to the FMI 3.0 build."""
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+
+    from elevator_cosim import cli, resolver
+
+    monkeypatch.setattr(resolver, "build_dir", lambda version=2: tmp_path / "builtin" / f"fmi{version}")
+    assert cli.main(["build-fmus", "--native", "--out", str(tmp_path / "out")]) == 0
+    built = sorted(p.name for p in (tmp_path / "out").glob("*.fmu"))
+    assert built == sorted(f"{n}_native.fmu" for n in native_build.available_fmus())
+    ssp = tmp_path / "paper.ssp"
+    assert cli.main(["export-ssp", str(ROOT / "scenarios" / "paper_timevarying.toml"), "--native", "-o",
+                     str(ssp)]) == 0
+    with zipfile.ZipFile(ssp) as archive:
+        members = [m for m in archive.namelist() if m.endswith(".fmu")]
+        archive.extractall(tmp_path / "ssp")
+    identifiers = {read_model_description(str(tmp_path / "ssp" / m)).coSimulation.modelIdentifier for m in members}
+    assert identifiers == {f"{n}_native" for n in ("AeroLoad", "RailExcitation", "ElevatorDynamics")}
+    assert CosimExecution.from_ssp_file(str(ssp)).simulate_until(int(0.05e9))
+    fmu3 = resolver.builtin_fmu("AeroLoad_native_fmi3")
+    assert read_model_description(str(fmu3)).fmiVersion == "3.0" and fmu3.parent.name == "fmi3"
+

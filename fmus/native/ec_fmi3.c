@@ -20,6 +20,7 @@
 #include <string.h>
 
 #include "ec_core.h"
+#include "ec_text.h"
 #include "fmi3Functions.h"
 
 #define FMU3_TAG 0x45434633u /* "ECF3": tells our instances from foreign pointers */
@@ -31,44 +32,12 @@ typedef struct {
     fmi3LogMessageCallback log_message;
 } Fmu3;
 
-/* FMI 2.0 names in the core's messages -> FMI 3.0 (specific ones first) */
-static const char *const RENAMES[][2] = {
-    {"fmi2GetReal", "fmi3GetFloat64"}, {"fmi2SetReal", "fmi3SetFloat64"},
-    {"fmi2GetInteger", "fmi3GetInt32"}, {"fmi2SetInteger", "fmi3SetInt32"},
-    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"},
-    {"fmi2SetupExperiment", "fmi3EnterInitializationMode"},
-    {"fmi2GetFMUstate", "fmi3GetFMUState"}, {"fmi2SetFMUstate", "fmi3SetFMUState"},
-    {"fmi2FreeFMUstate", "fmi3FreeFMUState"}, {"fmi2SerializedFMUstateSize", "fmi3SerializedFMUStateSize"},
-    {"fmi2SerializeFMUstate", "fmi3SerializeFMUState"}, {"fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
-    {"fmuResourceLocation", "resourcePath"}, {"state StepComplete", "state StepMode"},
-    {"state StepFailed", "state StepMode (after a discarded step)"},
-    {"FMI 2.0", "FMI 3.0"}, {"fmi2", "fmi3"},
-};
-
-/* `text` with the FMI 2.0 names renamed, cut to EC_LOG_MAX bytes, into `out` */
-static void rename_text(const char *text, char *out) {
-    char wide[4 * EC_LOG_MAX];
-    size_t o = 0, n_renames = sizeof RENAMES / sizeof RENAMES[0];
-    for (const char *p = text; *p && o < sizeof wide - 1;) {
-        size_t k = 0;
-        while (k < n_renames && strncmp(p, RENAMES[k][0], strlen(RENAMES[k][0])) != 0) ++k;
-        const char *put = k < n_renames ? RENAMES[k][1] : p;
-        size_t len = k < n_renames ? strlen(put) : 1;
-        if (o + len >= sizeof wide) break;
-        memcpy(wide + o, put, len);
-        o += len;
-        p += k < n_renames ? strlen(RENAMES[k][0]) : 1;
-    }
-    wide[o] = '\0';
-    ec_log_text(wide, 0, out);
-}
-
 static void log3(void *environment, const char *instance, int status, const char *category, const char *message) {
     const Fmu3 *f = (const Fmu3 *)environment;
     (void)instance;
     if (f == NULL || f->log_message == NULL) return;
     char out[EC_LOG_MAX];
-    rename_text(message, out);
+    ec_fmi3_text(message, out);
     f->log_message(f->environment, (fmi3Status)status, category, out);
 }
 
@@ -249,47 +218,6 @@ static fmi3Status no_such_type(fmi3Instance instance, const char *function) {
     return (fmi3Status)ec_refuse(CORE(instance), function,
                                  "this FMU has no variables of that type (only Float64, Int32, Boolean, String)");
 }
-#define NO_GET(type)                                                                                          \
-    fmi3Status fmi3Get##type(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3##type values[], \
-                             size_t nValues) {                                                                \
-        (void)vr; (void)nvr; (void)values; (void)nValues;                                                     \
-        return no_such_type(instance, "fmi3Get" #type);                                                       \
-    }
-#define NO_SET(type)                                                                                          \
-    fmi3Status fmi3Set##type(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,                \
-                             const fmi3##type values[], size_t nValues) {                                     \
-        (void)vr; (void)nvr; (void)values; (void)nValues;                                                     \
-        return no_such_type(instance, "fmi3Set" #type);                                                       \
-    }
-#define NO_TYPE(type) NO_GET(type) NO_SET(type)
-NO_TYPE(Float32)
-NO_TYPE(Int8)
-NO_TYPE(UInt8)
-NO_TYPE(Int16)
-NO_TYPE(UInt16)
-NO_TYPE(UInt32)
-NO_TYPE(Int64)
-NO_TYPE(UInt64)
-
-fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
-                         fmi3Binary values[], size_t nValues) {
-    (void)vr; (void)nvr; (void)valueSizes; (void)values; (void)nValues;
-    return no_such_type(instance, "fmi3GetBinary");
-}
-fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                         const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
-    (void)vr; (void)nvr; (void)valueSizes; (void)values; (void)nValues;
-    return no_such_type(instance, "fmi3SetBinary");
-}
-fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[]) {
-    (void)vr; (void)nvr; (void)values;
-    return no_such_type(instance, "fmi3GetClock");
-}
-fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock values[]) {
-    (void)vr; (void)nvr; (void)values;
-    return no_such_type(instance, "fmi3SetClock");
-}
-
 /* ------------------------------------------------------------------ stepping */
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
                       fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
@@ -346,123 +274,4 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 static fmi3Status not_supported(fmi3Instance instance, const char *function) {
     return (fmi3Status)ec_unsupported(CORE(instance), function);
 }
-#define NOT_SUPPORTED_0(name) \
-    fmi3Status name(fmi3Instance instance) { return not_supported(instance, #name); }
-NOT_SUPPORTED_0(fmi3EnterConfigurationMode)
-NOT_SUPPORTED_0(fmi3ExitConfigurationMode)
-NOT_SUPPORTED_0(fmi3EvaluateDiscreteStates)
-NOT_SUPPORTED_0(fmi3EnterContinuousTimeMode)
-
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference,
-                                               size_t *nDependencies) {
-    (void)valueReference; (void)nDependencies;
-    return not_supported(instance, "fmi3GetNumberOfVariableDependencies");
-}
-fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
-                                       size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
-                                       size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
-                                       size_t nDependencies) {
-    (void)dependent; (void)elementIndicesOfDependent; (void)independents; (void)elementIndicesOfIndependents;
-    (void)dependencyKinds; (void)nDependencies;
-    return not_supported(instance, "fmi3GetVariableDependencies");
-}
-#define NOT_SUPPORTED_DERIVATIVE(name)                                                                      \
-    fmi3Status name(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,           \
-                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, \
-                    fmi3Float64 sensitivity[], size_t nSensitivity) {                                       \
-        (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;              \
-        (void)sensitivity; (void)nSensitivity;                                                              \
-        return not_supported(instance, #name);                                                              \
-    }
-NOT_SUPPORTED_DERIVATIVE(fmi3GetDirectionalDerivative)
-NOT_SUPPORTED_DERIVATIVE(fmi3GetAdjointDerivative)
-
-fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                    const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
-    (void)vr; (void)nvr; (void)orders; (void)values; (void)nValues;
-    return not_supported(instance, "fmi3GetOutputDerivatives");
-}
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                  fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
-    (void)vr; (void)nvr; (void)intervals; (void)qualifiers;
-    return not_supported(instance, "fmi3GetIntervalDecimal");
-}
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                   fmi3UInt64 counters[], fmi3UInt64 resolutions[],
-                                   fmi3IntervalQualifier qualifiers[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions; (void)qualifiers;
-    return not_supported(instance, "fmi3GetIntervalFraction");
-}
-fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                               fmi3Float64 shifts[]) {
-    (void)vr; (void)nvr; (void)shifts;
-    return not_supported(instance, "fmi3GetShiftDecimal");
-}
-fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions;
-    return not_supported(instance, "fmi3GetShiftFraction");
-}
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                  const fmi3Float64 intervals[]) {
-    (void)vr; (void)nvr; (void)intervals;
-    return not_supported(instance, "fmi3SetIntervalDecimal");
-}
-fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions;
-    return not_supported(instance, "fmi3SetIntervalFraction");
-}
-fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                               const fmi3Float64 shifts[]) {
-    (void)vr; (void)nvr; (void)shifts;
-    return not_supported(instance, "fmi3SetShiftDecimal");
-}
-fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    (void)vr; (void)nvr; (void)counters; (void)resolutions;
-    return not_supported(instance, "fmi3SetShiftFraction");
-}
-
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
-                                    fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate; (void)terminateSimulation; (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged; (void)nextEventTimeDefined; (void)nextEventTime;
-    return no_event_mode(instance, "fmi3UpdateDiscreteStates");
-}
-
-/* Model Exchange functions (a CS instance has none) */
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    return not_supported(instance, "fmi3CompletedIntegratorStep");
-}
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
-    return not_supported(instance, "fmi3SetTime");
-}
-#define NOT_SUPPORTED_STATES(name, qualifier)                                                     \
-    fmi3Status name(fmi3Instance instance, qualifier fmi3Float64 values[], size_t n) {           \
-        (void)values; (void)n;                                                                    \
-        return not_supported(instance, #name);                                                    \
-    }
-NOT_SUPPORTED_STATES(fmi3SetContinuousStates, const)
-NOT_SUPPORTED_STATES(fmi3GetContinuousStateDerivatives, )
-NOT_SUPPORTED_STATES(fmi3GetEventIndicators, )
-NOT_SUPPORTED_STATES(fmi3GetContinuousStates, )
-NOT_SUPPORTED_STATES(fmi3GetNominalsOfContinuousStates, )
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
-    (void)nEventIndicators;
-    return not_supported(instance, "fmi3GetNumberOfEventIndicators");
-}
-fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
-    (void)nContinuousStates;
-    return not_supported(instance, "fmi3GetNumberOfContinuousStates");
-}
-fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
-                                      fmi3Float64 activationTime) {
-    (void)clockReference; (void)activationTime;
-    return not_supported(instance, "fmi3ActivateModelPartition");
-}
+#include "ec_fmi3_refusals.h"
