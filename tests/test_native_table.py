@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -235,9 +236,7 @@ def test_table_file_size_bound(lib, tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_a_host_locale_with_a_decimal_comma_reads_the_same(lib, tmp_path):
     """A host that called setlocale (decimal comma) must not change the numbers or the messages."""
-    import shutil
     import subprocess
-    import sys
 
     if shutil.which("localedef") is None:
         pytest.skip("localedef is needed to make a de_DE locale")
@@ -263,3 +262,42 @@ print(c_read(library, {str(bad)!r}))
     assert result.returncode == 0, result.stderr
     x, v = read_table(str(table), FIRST, ALLOWED)[1], read_table(str(table), FIRST, ALLOWED)[2]["v"]
     assert result.stdout.splitlines() == [f"{list(x)!r} {list(v)!r}", py_read(str(bad))]
+
+
+def _wine() -> str | None:
+    for candidate in (shutil.which("wine64"), "/usr/lib/wine/wine64", shutil.which("wine")):
+        if candidate and Path(candidate).is_file():
+            return candidate
+    return None
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("x86_64-w64-mingw32-gcc") is None or _wine() is None,
+                    reason="mingw-w64 and wine64 are needed (Debian: apt-get install gcc-mingw-w64-x86-64 wine64)")
+def test_windows_build_reads_the_same_bits_from_a_non_ascii_path(tmp_path):
+    """The win64 reader under wine: a UTF-8 path outside ASCII opens (wide file functions), the
+    numbers are the Python's bits (the C runtime's strtod), a bad value names its line."""
+    import subprocess
+
+    native = Path(__file__).resolve().parents[1] / "fmus" / "native"
+    probe = tmp_path / "probe.exe"
+    subprocess.run(["x86_64-w64-mingw32-gcc", "-std=c99", "-O2", "-ffp-contract=off", "-static", "-I", str(native),
+                    str(Path(__file__).parent / "c_fmu" / "ec_table_probe.c"), str(native / "ec_table.c"),
+                    str(native / "ec_repr.c"), "-o", str(probe)], check=True, capture_output=True)
+    folder = tmp_path / "Jürgen Ørsted ✓"
+    folder.mkdir()
+    texts = _numbers(np.random.default_rng(9), 400)
+    good = _write(folder, "t,v\n" + "".join(f"{a},{b}\n" for a, b in zip(texts[::2], texts[1::2])), "good.csv")
+    bad = _write(folder, "t,v\n0,1\n1,x\n", "bad.csv")
+    prefix = Path(os.environ.get("ELEVCOSIM_WINEPREFIX") or Path.home() / ".cache" / "elevator-cosim" / "wine")
+    env = {**os.environ, "WINEDEBUG": "-all", "WINEPREFIX": str(prefix)}
+
+    def run(path: Path) -> list[str]:
+        windows = ("Z:" + str(path).replace("/", "\\")).encode().hex()
+        out = subprocess.run([_wine(), str(probe), windows], capture_output=True, env=env, timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return out.stdout.decode("utf-8").splitlines()
+
+    _, t, cols = read_table(str(good), ("t",), ("v",))
+    assert run(good) == [f"{np.float64(x).view(np.uint64):016x}" for x in (*t, *cols["v"])]
+    assert run(bad) == ["error: Z:" + str(bad).replace("/", "\\") + ": line 3, column 'v': 'x' is not a finite number"]

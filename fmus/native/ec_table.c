@@ -13,11 +13,42 @@
 #include <sys/stat.h>
 
 #ifdef _WIN32
+#include <wchar.h>
+#include <windows.h>
 typedef struct _stat64 ec_stat_t;
-#define ec_stat _stat64
+
+/* FMI strings are UTF-8, the narrow Windows file functions take the ANSI code page: a path
+   that is valid UTF-8 goes to the wide ones (else as it is, to the narrow ones) */
+static wchar_t *wide_path(const char *path)
+{
+    int n = MultiByteToWideChar(CP_UTF8, MB_ERR_INVALID_CHARS, path, -1, NULL, 0);
+    wchar_t *wide = n > 0 ? malloc((size_t)n * sizeof *wide) : NULL;
+    if (wide != NULL && MultiByteToWideChar(CP_UTF8, MB_ERR_INVALID_CHARS, path, -1, wide, n) != n) {
+        free(wide);
+        wide = NULL;
+    }
+    return wide;
+}
+
+static int ec_stat(const char *path, ec_stat_t *info)
+{
+    wchar_t *wide = wide_path(path);
+    int status = wide != NULL ? _wstat64(wide, info) : _stat64(path, info);
+    free(wide);
+    return status;
+}
+
+static FILE *open_binary(const char *path)
+{
+    wchar_t *wide = wide_path(path);
+    FILE *stream = wide != NULL ? _wfopen(wide, L"rb") : fopen(path, "rb");
+    free(wide);
+    return stream;
+}
 #else
 typedef struct stat ec_stat_t;
 #define ec_stat stat
+#define open_binary(path) fopen(path, "rb")
 #endif
 #ifndef S_ISREG
 #define S_ISREG(mode) (((mode) & S_IFMT) == S_IFREG)
@@ -64,7 +95,7 @@ static int read_bytes(const reader *r, char **data, size_t *n)
     }
     if (!S_ISREG(info.st_mode))
         return fail_text(r, "not a regular file");
-    stream = fopen(r->path, "rb");
+    stream = open_binary(r->path);
     if (stream == NULL)
         goto os_error;
     for (;;) { /* read to the end, whatever the size stat gave (the file may change) */
