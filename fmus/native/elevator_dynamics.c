@@ -223,7 +223,7 @@ static ec_status checked_step(ec_instance *inst, double t, double h, int *nothin
     if (ec_step_index(inst, t, inst->step_size, &n) != EC_OK)
         return EC_ERROR;
     const int64_t substeps = d->n_sub, done = d->dyn.s.n;
-    if (n * substeps != done) {
+    if (done % substeps != 0 || n != done / substeps) { /* n * substeps != done, without overflow */
         ec_repr_float(t, tt, sizeof tt);
         ec_repr_float(inst->t_start + (double)done * d->dyn.coeffs.dt, tf, sizeof tf);
         return ec_fail(inst, EC_ERROR, "StepError: doStep at t=%s but the FMU is at t=%s (communication point %lld); "
@@ -295,7 +295,7 @@ static int plausible(const saved_state *s, int mode)
            && (x->has_k == 0 || x->has_k == 1) && (x->has_aero_last == 0 || x->has_aero_last == 1)
            && (x->has_tracker == 0 || x->has_tracker == 1) && x->sweeps >= 0 && x->sweeps <= EC_MAX_SWEEPS
            && (x->has_tracker == 0 || mode == EC_MODE_QUASI_STATIC) && (x->has_c || x->sweeps == 0)
-           && (x->has_k || x->has_tracker);
+           && (x->has_k || x->has_tracker || mode == EC_MODE_NONLINEAR);
 }
 
 static ec_status state_load(ec_instance *inst, const unsigned char *in, size_t size)
