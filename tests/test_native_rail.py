@@ -208,7 +208,8 @@ def test_measured_table_errors_give_the_python_messages(lib):
         with pytest.raises(ValueError) as info:
             MeasuredRailExcitation(x, E, **kw)
         kw = {"top_offset": 2.2, "shoe_spacing": 4.2, **kw}
-        assert lib.ec_measured_rail_init(ctypes.byref(rail), x, E, 3, 6, 0, kw["top_offset"], kw["shoe_spacing"], msg) == 1
+        status = lib.ec_measured_rail_init(ctypes.byref(rail), x, E, 3, 6, 0, kw["top_offset"], kw["shoe_spacing"], msg)
+        assert status == 1
         lib.ec_measured_rail_free(ctypes.byref(rail))
         assert msg.value.decode() == str(info.value)
 

@@ -75,14 +75,15 @@ def _write_csv(path: Path, first: str, n_cols: int, seed: int) -> str:
     return str(path)
 
 
-GRID = list(np.arange(2001) * 1e-3)  # 2 s of ride at the paper's 1 ms
+GRID = list(np.arange(1001) * 1e-3)  # 1 s of ride at 1 ms (noise blocks of 4096 samples: crossed at 1e-4 s)
 
 
 @pytest.mark.parametrize("version", FMI_VERSIONS)
 @pytest.mark.parametrize("parameters", [
     {}, {"seed": 3}, {"seed": 2**31 - 1, "sg_window": 11, "sg_polyorder": 2}, {"seed": 7, "sg_window": 51,
                                                                                 "sg_polyorder": 5},
-    {"sg_window": 1, "sg_polyorder": 0, "sample_interval": 2.5e-4}, {"sigma": 1e-3, "sample_interval": 3e-3},
+    {"sg_window": 1, "sg_polyorder": 0, "sample_interval": 1e-4}, {"seed": 9, "sample_interval": 1e-4},
+    {"sigma": 1e-3, "sample_interval": 3e-3},
     {"mode": "position", "seed": 3}, {"mode": "position", "sg_window": 31, "sg_polyorder": 4,
                                       "sample_spacing": 2e-3, "shoe_spacing": 3.0, "top_offset": 1.0},
 ])

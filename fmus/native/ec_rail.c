@@ -479,7 +479,8 @@ int ec_measured_rail_init(ec_measured_rail *rail, const double *x, const double 
             return 1;
         }
     }
-    if (ec_rail_check_finite("top_offset", top_offset, msg) || ec_rail_check_positive("shoe_spacing", shoe_spacing, msg)) {
+    if (ec_rail_check_finite("top_offset", top_offset, msg)
+        || ec_rail_check_positive("shoe_spacing", shoe_spacing, msg)) {
         return 1;
     }
     rail->x = (double *)malloc(n * sizeof(double));
