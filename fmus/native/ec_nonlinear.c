@@ -8,7 +8,6 @@
 #include "ec_repr.h"
 
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -16,14 +15,10 @@
 #define NB EC_NL_CAR
 #define NR (N - NB)
 
-static ec_status fail(char *message, const char *format, ...)
+/* a failure whose message is a constant text */
+static ec_status error(char *message, const char *text)
 {
-    if (message != NULL) {
-        va_list args;
-        va_start(args, format);
-        vsnprintf(message, EC_MESSAGE_MAX, format, args);
-        va_end(args);
-    }
+    if (message != NULL) snprintf(message, EC_MESSAGE_MAX, "%s", text);
     return EC_ERROR;
 }
 
@@ -187,7 +182,7 @@ ec_status ec_nonlinear_initial_acceleration(const ec_nonlinear *nl, const double
     ordered_mv(N, N, nl->K, N, q, Kq);
     for (i = 0; i < N; i++) rhs[i] = F[i] - Cv[i] - Kq[i] - g[i];
     memcpy(LU, nl->M, sizeof LU);
-    if (lu_factor_ordered(N, LU) != EC_OK) return fail(message, "ZeroDivisionError: float division by zero");
+    if (lu_factor_ordered(N, LU) != EC_OK) return error(message, "ZeroDivisionError: float division by zero");
     lu_solve_ordered(N, LU, rhs);
     memcpy(a, rhs, sizeof rhs);
     return EC_OK;
@@ -213,7 +208,7 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
         for (i = 0; i < EC_N_ROLLER; i++) A[(NB + i) * N + NB + i] = nl->K_eff[(NB + i) * N + NB + i] + k_t[i];
         ordered_mv(N, N, nl->K_eff, N, x, Kx);
         for (i = 0; i < N; i++) r[i] = rhs[i] - Kx[i] - g[i];
-        if (ec_nonlinear_block_solve(A, r, dq) != EC_OK) return fail(message, "ZeroDivisionError: float division by zero");
+        if (ec_nonlinear_block_solve(A, r, dq) != EC_OK) return error(message, "ZeroDivisionError: float division by zero");
         for (i = 0; i < N; i++) x[i] = x[i] + dq[i];
         if (max_abs(N, dq) <= nl->tol) {
             ec_newmark_update(&nl->coeffs, N, q, v, a, x, v1, a1); /* from q, v, a before any output */
@@ -224,10 +219,12 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
             return EC_OK;
         }
     }
-    return fail(message,
-                "RuntimeError: Newmark Newton iteration did not converge in %d iterations at step %lld "
-                "(last correction %.3e)",
-                nl->max_iter, (long long)(n + 1), max_abs(N, dq));
+    if (message != NULL)
+        snprintf(message, EC_MESSAGE_MAX,
+                 "RuntimeError: Newmark Newton iteration did not converge in %d iterations at step %lld "
+                 "(last correction %.3e)",
+                 nl->max_iter, (long long)(n + 1), max_abs(N, dq));
+    return EC_ERROR;
 }
 
 ec_status ec_nonlinear_contact(const ec_nonlinear *nl, const double *q, const double *e, double *f_c,
