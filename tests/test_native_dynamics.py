@@ -24,7 +24,7 @@ from components.dynamics import OUTPUT_NAMES
 from components.rail import EXCITATION_NAMES
 from tests.native_dyn import paper_inputs, peak_relative
 from tests.test_native_nonlinear import numpy_exp_log_are_libm
-from tests.test_native_rail_fmu import _open
+from tests.native_host import open_instance as _open  # moved there by native-rail (merge fix, native-nl)
 
 pytestmark = pytest.mark.slow
 INPUTS = AERO_NAMES + EXCITATION_NAMES
