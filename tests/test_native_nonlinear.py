@@ -76,7 +76,7 @@ def lib():
     lib.ec_nonlinear_initial_acceleration.argtypes = [S, P, P, P, P, P, ctypes.c_char_p]
     lib.ec_nonlinear_step.argtypes = [S, ctypes.c_int64, P, P, P, P, P, P, P, P, ctypes.POINTER(I), ctypes.c_char_p]
     lib.ec_nonlinear_contact.argtypes = [S, P, P, P, P, ctypes.c_char_p]
-    lib.ec_nonlinear_block_solve.argtypes = [P, P, P]
+    lib.ec_block_solve.argtypes = [ctypes.c_size_t, ctypes.c_size_t, P, P, P]  # ec_newmark's BlockSolver
     return lib
 
 
@@ -200,15 +200,16 @@ def test_internal_force_and_initial_acceleration(lib, variant):
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_block_solve_as_block_solver(lib, variant):
+    """The step's Newton solve (ec_newmark's ec_block_solve, the port of BlockSolver)."""
     m = ElevatorDynamics(stiffness_mode="nonlinear", variant=VARIANTS[variant]).model
     rng = np.random.default_rng(12)
     for J in (m.K_s, NewmarkCoefficients(1e-3).effective(m.M, m.C, m.K_s)):  # _static_full's and a step's
         J = arr(J)
         J[N_CAR:, N_CAR:] += np.diag(rng.uniform(0.0, 3e5, N_ROLLER) * (rng.random(N_ROLLER) > 0.3))
         b, x = arr(rng.normal(0.0, 100.0, N_DOF)), np.zeros(N_DOF)
-        assert lib.ec_nonlinear_block_solve(ptr(J), ptr(b), ptr(x)) == 0
+        assert lib.ec_block_solve(N_DOF, N_CAR, ptr(J), ptr(b), ptr(x)) == 0
         np.testing.assert_array_equal(x, BlockSolver(J, N_CAR).solve(b))
-        assert lib.ec_nonlinear_block_solve(ptr(J), ptr(b), ptr(b)) == 0  # in place
+        assert lib.ec_block_solve(N_DOF, N_CAR, ptr(J), ptr(b), ptr(b)) == 0  # in place
         np.testing.assert_array_equal(b, x)
 
 

@@ -1,10 +1,12 @@
 /*
- * The nonlinear stiffness mode: components/newmark.py's newmark_step_newton with BlockSolver and
- * ElevatorDynamics._internal_force of components/dynamics.py (see ec_nonlinear.h). Every formula
- * keeps the Python's order of operations, in the ordered arithmetic components/newmark.py defines for
- * the Newton path (products summed in index order, elimination without pivoting): bit for bit.
+ * The nonlinear stiffness mode: components/newmark.py's newmark_step_newton (its BlockSolver:
+ * ec_newmark's ec_block_solve) and ElevatorDynamics._internal_force of components/dynamics.py (see
+ * ec_nonlinear.h). Every formula keeps the Python's order of operations, in the ordered arithmetic
+ * components/newmark.py defines for the Newton path (products summed in index order, elimination
+ * without pivoting): bit for bit.
  */
 #include "ec_nonlinear.h"
+#include "ec_linalg.h"
 #include "ec_repr.h"
 
 #include <math.h>
@@ -33,19 +35,7 @@ static ec_status value_error(char *message)
     return EC_ERROR;
 }
 
-/* -- the ordered arithmetic of components/newmark.py ------------------------------------------ */
-
-/* ordered_mv: y = A x for A (rows, cols) row-major with row stride `stride`, each row's products
-   summed left to right (np.add.accumulate) */
-static void ordered_mv(int rows, int cols, const double *A, int stride, const double *x, double *y)
-{
-    int i, j;
-    for (i = 0; i < rows; i++) {
-        double s = A[i * stride] * x[0];
-        for (j = 1; j < cols; j++) s += A[i * stride + j] * x[j];
-        y[i] = s;
-    }
-}
+/* -- the ordered arithmetic of components/newmark.py (its products: ec_linalg's ec_matvec) ----- */
 
 /* lu_factor_ordered: Gaussian elimination without pivoting in place (multipliers below the
    diagonal); EC_ERROR on a zero pivot (where the Python divides by zero) */
@@ -83,36 +73,6 @@ static double max_abs(int n, const double *x)
     for (i = 1; i < n && !isnan(m); i++)
         if (isnan(x[i]) || fabs(x[i]) > m) m = fabs(x[i]);
     return m;
-}
-
-/* BlockSolver(A, NB).solve(b): S = A11 - sum_k B_jk BD_ik with BD = B D^-1 (D = the rollers'
-   diagonal), eliminated, then x1 = S^-1 (b1 - BD b2), x2 = D^-1 (b2 - B^T x1). A's lower-left
-   block and D's off-diagonal entries are not read, as in the Python. */
-ec_status ec_nonlinear_block_solve(const double *A, const double *b, double *x)
-{
-    double dinv[NR], BD[NB * NR], S[NB * NB], t[NB];
-    int i, j, k;
-    for (k = 0; k < NR; k++) dinv[k] = 1.0 / A[(NB + k) * N + NB + k];
-    for (i = 0; i < NB; i++)
-        for (k = 0; k < NR; k++) BD[i * NR + k] = A[i * N + NB + k] * dinv[k];
-    for (i = 0; i < NB; i++) {
-        for (j = 0; j < NB; j++) {
-            double s = A[j * N + NB] * BD[i * NR];
-            for (k = 1; k < NR; k++) s += A[j * N + NB + k] * BD[i * NR + k];
-            S[i * NB + j] = A[i * N + j] - s;
-        }
-    }
-    if (lu_factor_ordered(NB, S) != EC_OK) return EC_ERROR;
-    ordered_mv(NB, NR, BD, NR, b + NB, t);
-    for (i = 0; i < NB; i++) t[i] = b[i] - t[i];
-    lu_solve_ordered(NB, S, t);
-    for (k = 0; k < NR; k++) {
-        double s = A[NB + k] * t[0]; /* B^T x1: column k of B */
-        for (i = 1; i < NB; i++) s += A[i * N + NB + k] * t[i];
-        x[NB + k] = dinv[k] * (b[NB + k] - s);
-    }
-    for (i = 0; i < NB; i++) x[i] = t[i];
-    return EC_OK;
 }
 
 /* -- the mode -------------------------------------------------------------------------------- */
@@ -178,8 +138,8 @@ ec_status ec_nonlinear_initial_acceleration(const ec_nonlinear *nl, const double
     double g[N], k_t[EC_N_ROLLER], Cv[N], Kq[N], rhs[N], LU[N * N];
     int i;
     if (ec_nonlinear_internal_force(nl, q, e, g, k_t, message) != EC_OK) return EC_ERROR;
-    ordered_mv(N, N, nl->C, N, v, Cv);
-    ordered_mv(N, N, nl->K, N, q, Kq);
+    ec_matvec(N, N, nl->C, v, Cv);
+    ec_matvec(N, N, nl->K, q, Kq);
     for (i = 0; i < N; i++) rhs[i] = F[i] - Cv[i] - Kq[i] - g[i];
     memcpy(LU, nl->M, sizeof LU);
     if (lu_factor_ordered(N, LU) != EC_OK) return error(message, "ZeroDivisionError: float division by zero");
@@ -198,17 +158,17 @@ ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, 
     int i, it;
     memset(dq, 0, sizeof dq);
     ec_newmark_history(&nl->coeffs, N, q, v, a, hm, hc);
-    ordered_mv(N, N, nl->M, N, hm, Mh);
-    ordered_mv(N, N, nl->C, N, hc, Ch);
+    ec_matvec(N, N, nl->M, hm, Mh);
+    ec_matvec(N, N, nl->C, hc, Ch);
     for (i = 0; i < N; i++) rhs[i] = F_next[i] + Mh[i] + Ch[i];
     for (i = 0; i < N; i++) x[i] = q[i] + dt * v[i] + 0.5 * pow(dt, 2.0) * a[i];
     memcpy(A, nl->K_eff, sizeof A);
     for (it = 1; it <= nl->max_iter; it++) {
         if (ec_nonlinear_internal_force(nl, x, e_next, g, k_t, message) != EC_OK) return EC_ERROR;
         for (i = 0; i < EC_N_ROLLER; i++) A[(NB + i) * N + NB + i] = nl->K_eff[(NB + i) * N + NB + i] + k_t[i];
-        ordered_mv(N, N, nl->K_eff, N, x, Kx);
+        ec_matvec(N, N, nl->K_eff, x, Kx);
         for (i = 0; i < N; i++) r[i] = rhs[i] - Kx[i] - g[i];
-        if (ec_nonlinear_block_solve(A, r, dq) != EC_OK) return error(message, "ZeroDivisionError: float division by zero");
+        if (ec_block_solve(N, NB, A, r, dq) != 0) return error(message, "ZeroDivisionError: float division by zero");
         for (i = 0; i < N; i++) x[i] = x[i] + dq[i];
         if (max_abs(N, dq) <= nl->tol) {
             ec_newmark_update(&nl->coeffs, N, q, v, a, x, v1, a1); /* from q, v, a before any output */

@@ -2,16 +2,16 @@
  * The nonlinear stiffness mode (stiffness_mode = 2) of ElevatorDynamics: Newmark-beta with
  * Newton iterations on the Hertz contact law, lift-off included. The C port of
  *
- *   components/newmark.py   BlockSolver (the 5x5 Schur complement of the car DOFs),
- *                           initial_acceleration, newmark_step_newton (tol 1e-10, 30 iterations)
+ *   components/newmark.py   initial_acceleration, newmark_step_newton (tol 1e-10, 30 iterations)
  *   components/dynamics.py  ElevatorDynamics._internal_force (ContactSet.restoring on
  *                           ElevatorModel.compression), _update_nonlinear_outputs (f_c) and
  *                           the k_c property in this mode (ContactSet.secant of f_c)
  *
  * in the Python's defined arithmetic for this path (components/newmark.py: products summed in
  * index order, elimination without pivoting; no BLAS/LAPACK), so equal to it bit for bit (the
- * whole paper ride, both printed variants: tests/test_native_nonlinear*.py), on
- * NewmarkCoefficients' port ec_newmark.h.
+ * whole paper ride, both printed variants: tests/test_native_nonlinear*.py), on the ports of
+ * NewmarkCoefficients and BlockSolver in ec_newmark.h (the 5x5 Schur complement of the car
+ * DOFs: ec_block_solve) and ec_linalg.h's ec_matvec (sums in index order).
  *
  * How ElevatorDynamics drives it for stiffness_mode = 2 (what ec_dynamics.c calls):
  *
@@ -84,13 +84,6 @@ ec_status ec_nonlinear_initial_acceleration(const ec_nonlinear *nl, const double
 ec_status ec_nonlinear_step(const ec_nonlinear *nl, int64_t n, const double *q, const double *v,
                             const double *a, const double *F_next, const double *e_next, double *q_new,
                             double *v_new, double *a_new, int *iterations, char *message);
-
-/* BlockSolver(A, 5).solve(b) (components/newmark.py, its ordered arithmetic) for A (17x17
-   row-major: the car block, the car-roller block above the diagonal and the rollers' diagonal
-   are read), b (17,) into x (17,) (may alias b): the Newton solve of the step, and the one of
-   ElevatorDynamics._static_full. EC_ERROR on a zero pivot of the Schur complement (the Python's
-   ZeroDivisionError). */
-ec_status ec_nonlinear_block_solve(const double *A, const double *b, double *x);
 
 /* the mode's contact outputs at q (17,) with the rail e (12,): f_c = ContactSet.forces of
    ElevatorModel.compression (0 on lift-off) and k_c = ContactSet.secant(f_c) (0 on lift-off) */
