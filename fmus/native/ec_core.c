@@ -485,7 +485,7 @@ int ec_enter_initialization_mode(ec_core *c) {
     return finish_moving(c, ST_OK);
 }
 
-/* AdapterSlave.check_parameters: every declared max and positive min of the numeric parameters */
+/* AdapterSlave.check_parameters: every declared min and max of the numeric parameters */
 static int check_parameters(ec_core *c) {
     for (size_t i = 0; i < n_variables(); ++i) {
         const ec_variable *v = &model()->variables[i];
