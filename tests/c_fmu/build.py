@@ -34,6 +34,7 @@ MODELS = {
     "CfdSurrogate": (HERE / "CfdSurrogate.c", HERE / "modelDescription.xml"),
     "TypedPorts": (HERE / "TypedPorts.c", HERE / "TypedPorts.xml"),
     "Fmi3Ports": (HERE / "fmi3_ports.c", HERE / "fmi3_ports.xml"),
+    "Sleeper": (HERE / "Sleeper.c", HERE / "Sleeper.xml"),
 }
 #: the FMI 3.0 ones (their own headers, no fmi2_common.h)
 FMI3_MODELS = ("Fmi3Ports",)

@@ -8,6 +8,7 @@
  *   static void reset_values(Model *)   the start values (called by fmi2Instantiate)
  *
  * Each FMU defines the rest: FreeInstance, the experiment phases, the value accessors, DoStep.
+ * An FMU that defines OWN_BOOLEAN_STATUS writes its own fmi2GetBooleanStatus (Sleeper.c: fmi2Terminated).
  */
 #ifndef ELEVCOSIM_FMI2_COMMON_H
 #define ELEVCOSIM_FMI2_COMMON_H
@@ -105,9 +106,11 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+#ifndef OWN_BOOLEAN_STATUS
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+#endif
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }

@@ -12,16 +12,22 @@
  *  14 f Float32 output = (float) y 15 big Int64 parameter (5)   16 big_out Int64 output = big + count
  *  17 terminate_at Float64 parameter (-1): fmi3DoStep sets terminateSimulation once time >= it (>= 0)
  *  18 tol Float64 output: the tolerance fmi3EnterInitializationMode received (-1 if none)
+ *  19 sleep_at Float64 parameter (-1): the fmi3DoStep from this time on sleeps sleep_for seconds (once)
+ *  20 sleep_for Float64 parameter (1): wall seconds of that sleep, resumed after signals; negative: forever
  *
  * Outputs are recomputed whenever an input is set, after initialization and after each step.
  * FMU state get/set/free is supported (serialization is not). Every other FMI 3.0 function
  * exists (FMPy loads them all) and returns fmi3Error. The FMI 3.0 headers are FMPy's copy
  * (tests/c_fmu/build.py), not part of this repository.
  */
+#define _POSIX_C_SOURCE 200809L
+#include <errno.h>
 #include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
+#include <unistd.h>
 
 #include "fmi3Functions.h"
 
@@ -33,12 +39,12 @@ enum { T_FLOAT64, T_FLOAT32, T_INT32, T_UINT8, T_UINT16, T_INT64, T_BOOLEAN };
 
 /* the values of one instance; an FMU state is a copy */
 typedef struct {
-    double f[14];  /* time u y x gain w[3] z[3] f terminate_at tol */
+    double f[16];  /* time u y x gain w[3] z[3] f terminate_at tol sleep_at sleep_for */
     long long i[7]; /* k n count m m2 big big_out */
     bool b[2];     /* b q */
 } Values;
 
-enum { F_TIME, F_U, F_Y, F_X, F_GAIN, F_W, F_Z = F_W + 3, F_F = F_Z + 3, F_TERMINATE_AT, F_TOL };
+enum { F_TIME, F_U, F_Y, F_X, F_GAIN, F_W, F_Z = F_W + 3, F_F = F_Z + 3, F_TERMINATE_AT, F_TOL, F_SLEEP_AT, F_SLEEP_FOR };
 enum { I_K, I_N, I_COUNT, I_M, I_M2, I_BIG, I_BIG_OUT };
 enum { B_B, B_Q };
 
@@ -55,6 +61,7 @@ static const Var VARS[] = {
     {T_BOOLEAN, B_B, 1, 1}, {T_BOOLEAN, B_Q, 1, 0}, {T_FLOAT64, F_W, 3, 1}, {T_FLOAT64, F_Z, 3, 0},
     {T_UINT8, I_M, 1, 1}, {T_UINT16, I_M2, 1, 0}, {T_FLOAT32, F_F, 1, 0}, {T_INT64, I_BIG, 1, 1},
     {T_INT64, I_BIG_OUT, 1, 0}, {T_FLOAT64, F_TERMINATE_AT, 1, 1}, {T_FLOAT64, F_TOL, 1, 0},
+    {T_FLOAT64, F_SLEEP_AT, 1, 1}, {T_FLOAT64, F_SLEEP_FOR, 1, 1},
 };
 #define N_VARS (sizeof(VARS) / sizeof(VARS[0]))
 
@@ -71,6 +78,8 @@ static void starts(Values *v) {
     for (int j = 0; j < 3; ++j) v->f[F_W + j] = j + 1.0;
     v->f[F_TERMINATE_AT] = -1.0;
     v->f[F_TOL] = -1.0;
+    v->f[F_SLEEP_AT] = -1.0;
+    v->f[F_SLEEP_FOR] = 1.0;
     v->i[I_BIG] = 5;
 }
 
@@ -219,6 +228,16 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     return fmi3OK;
 }
 
+/* Sleep `seconds` of wall time (forever if negative), resuming after every signal. */
+static void sleep_through_signals(double seconds) {
+    if (seconds < 0.0) {
+        for (;;) pause();
+    }
+    struct timespec left = {(time_t)seconds, (long)((seconds - (double)(time_t)seconds) * 1e9)};
+    while (nanosleep(&left, &left) != 0 && errno == EINTR) {
+    }
+}
+
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
                       fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
@@ -228,6 +247,10 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     double t = v->f[F_TIME], tol = 1e-9 * (t > 1.0 ? t : (t < -1.0 ? -t : 1.0));
     if (currentCommunicationPoint > t + tol || currentCommunicationPoint < t - tol)
         return fail(m, "currentCommunicationPoint is not the time of the last step's end");
+    if (v->f[F_SLEEP_AT] >= 0.0 && currentCommunicationPoint + 0.5 * communicationStepSize >= v->f[F_SLEEP_AT]) {
+        v->f[F_SLEEP_AT] = -1.0; /* once */
+        sleep_through_signals(v->f[F_SLEEP_FOR]);
+    }
     v->f[F_X] += communicationStepSize * v->f[F_U];
     v->i[I_COUNT] += 1;
     v->f[F_TIME] = currentCommunicationPoint + communicationStepSize;

@@ -47,6 +47,8 @@
     <Int64 name="big_out" valueReference="16" causality="output" variability="discrete" description="big + count"/>
     <Float64 name="terminate_at" valueReference="17" causality="parameter" variability="fixed" start="-1" unit="s" description="doStep requests termination once time reaches it (if >= 0)"/>
     <Float64 name="tol" valueReference="18" causality="output" variability="discrete" description="tolerance from fmi3EnterInitializationMode (-1: none)"/>
+    <Float64 name="sleep_at" valueReference="19" causality="parameter" variability="fixed" start="-1" unit="s" description="test hook: the doStep from this time on sleeps sleep_for seconds, once (if >= 0)"/>
+    <Float64 name="sleep_for" valueReference="20" causality="parameter" variability="fixed" start="1" unit="s" description="wall seconds of that sleep (negative: doStep never returns)"/>
   </ModelVariables>
 
   <ModelStructure>
