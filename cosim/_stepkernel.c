@@ -115,6 +115,8 @@ typedef struct {
     const volatile int32_t *stop; /* set by the SIGINT handler: return after this step */
     int64_t timing;
     sk_box *box;             /* never NULL: written before every FMI call (plain stores) */
+    volatile int64_t *row_count; /* NULL, or the rows written so far by this call, stored after each
+                                    row: rows live in a file-backed mapping that outlives a crash */
 } sk_plan;
 
 typedef struct {
@@ -251,6 +253,7 @@ int sk_run(const sk_plan *p, int64_t n0, int64_t op0, int64_t n1, sk_result *r) 
                 if (op.kind == SK_RECORD) {
                     record_row(p, p->rows + rows * p->n_rec);
                     ++rows;
+                    if (p->row_count != NULL) *p->row_count = rows;
                     continue;
                 }
                 p->box->comp = op.comp;

@@ -56,6 +56,7 @@ class BoxStruct(ctypes.Structure):
         ("read_func", ctypes.c_int32 * MAX_COMPONENTS),  # kernel READ op j -> function id
         ("names", (ctypes.c_char * NAME_BYTES) * MAX_COMPONENTS),
         ("alive", ctypes.c_int32),      # 1 once a forked child is past Python's after-fork reset
+        ("fmi3", ctypes.c_int8 * MAX_COMPONENTS),  # component index -> 1 for an FMI 3.0 FMU
     ]
 
 
@@ -91,12 +92,16 @@ class BlackBox:
 
     # -- the simulating process ------------------------------------------------------
 
-    def register(self, names: Sequence[str], start: float = 0.0, h: float = 0.0) -> None:
-        """Component names in the algorithm's order (index = kernel unit index), and the grid."""
+    def register(self, names: Sequence[str], start: float = 0.0, h: float = 0.0,
+                 fmi3: Sequence[bool] = ()) -> None:
+        """Component names in the algorithm's order (index = kernel unit index), the grid, and which
+        components are FMI 3.0 FMUs (the kernel's operations are then named ``fmi3DoStep`` ...)."""
         s = self.struct
         self._index = {}
+        flags = list(fmi3) + [False] * len(names)
         for k, name in enumerate(list(names)[:MAX_COMPONENTS]):
             s.names[k].value = name.encode("utf-8")[:NAME_BYTES - 1]
+            s.fmi3[k] = 1 if flags[k] else 0
             self._index[name] = k
         s.n_names = len(self._index)
         s.start, s.h = float(start), float(h)
@@ -143,12 +148,17 @@ class BlackBox:
             comp, func = int(s.read_comp[comp]), int(s.read_func[comp])
         name = s.names[comp].value.decode("utf-8", "replace") if 0 <= comp < s.n_names else None
         function = FUNCTIONS[func] if 0 <= func < len(FUNCTIONS) else None
+        if s.step != NO_STEP and func in _KERNEL_FMI3 and 0 <= comp < MAX_COMPONENTS and s.fmi3[comp]:
+            function = _KERNEL_FMI3[func]  # the kernel's adapters make the FMI 3.0 call
         if s.step != NO_STEP:
             time: float | None = s.start + s.step * s.h
         else:
             time = None if s.time != s.time else float(s.time)  # NaN: no time known
         return Record(name, function, time)
 
+
+#: the kernel's operation kinds as the FMI 3.0 calls its adapters make
+_KERNEL_FMI3 = {SET_REAL: "fmi3SetFloat64", DO_STEP: "fmi3DoStep", GET_REAL: "fmi3GetFloat64"}
 
 _ACTIVE: list[BlackBox] = []
 _DUMMY = BoxStruct()  # the kernel's target when no box is active: stores go nowhere useful

@@ -83,3 +83,22 @@ class CosimError(Exception):
 class FMUError(CosimError):
     """An FMI function returned ``fmi2Discard``, ``fmi2Error`` or ``fmi2Fatal``
     (or the FMU could not be loaded or instantiated)."""
+
+
+class SimulationEnded(Exception):
+    """An FMU ended the simulation: FMI 2.0 ``fmi2DoStep`` returned ``fmi2Discard`` and
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` is true. Not a failure: the execution ends the run
+    normally at the start of that step (:class:`cosim.execution.Execution`), as FMPy does.
+
+    Attributes
+    ----------
+    instance : str
+        The component.
+    time : float or None
+        The start of the step it ended [s].
+    """
+
+    def __init__(self, instance: str, time: float | None) -> None:
+        super().__init__(f"component {instance} ended the simulation at t = {time:g} s"
+                         if time is not None else f"component {instance} ended the simulation")
+        self.instance, self.time = instance, time

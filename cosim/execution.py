@@ -73,7 +73,7 @@ import pandas as pd
 from . import blackbox as _blackbox
 from . import kernel as _kernel
 from .algorithm import KINDS, ComponentWiring, FixedStepAlgorithm
-from .errors import CosimError
+from .errors import CosimError, SimulationEnded
 from .inputs import Feeder
 from .observers import LastValueObserver, Observer, TimeSeriesObserver, record_rows
 from .simulator import Simulator
@@ -300,12 +300,18 @@ class EventManipulator:
 
 
 class StopFlag(threading.Event):
-    """A ``threading.Event`` mirrored in a C ``int32`` (:attr:`c_flag`) that the step kernel polls."""
+    """A ``threading.Event`` mirrored in a C ``int32`` (:attr:`c_flag`) that the step kernel polls.
+
+    ``signum`` is the signal that set it; ``count`` how many SIGINT/SIGTERM arrived while it
+    was active; :meth:`holding` makes a second one wait (see :func:`deferred_interrupts`).
+    """
 
     def __init__(self) -> None:
         super().__init__()
         self.c_flag = ctypes.c_int32(0)
         self.signum = signal.SIGINT  # which signal set it
+        self.count = 0
+        self._holds = 0
 
     def set(self) -> None:
         self.c_flag.value = 1
@@ -315,9 +321,27 @@ class StopFlag(threading.Event):
         self.c_flag.value = 0
         super().clear()
 
+    @property
+    def held(self) -> bool:
+        """Whether a second signal now waits for the end of :meth:`holding` instead of raising."""
+        return self._holds > 0
+
+    @contextlib.contextmanager
+    def holding(self) -> Iterator["StopFlag"]:
+        """A block a second Ctrl-C must not cut (e.g. writing a run's manifest): it raises
+        :class:`Interrupted` at the block's end instead, if the block itself completed."""
+        self._holds += 1
+        try:
+            yield self
+        finally:
+            self._holds -= 1
+        if not self._holds and self.count >= 2:
+            raise Interrupted(None, self.signum)
+
 
 @contextlib.contextmanager
-def deferred_interrupts() -> Iterator[threading.Event]:
+def deferred_interrupts(on_second: Callable[[int], None] | None = None,
+                        announce: bool = True) -> Iterator[StopFlag]:
     """Turn the first SIGINT or SIGTERM into a flag (yielded); the second raises ``KeyboardInterrupt``.
 
     SIGTERM (batch schedulers, ``docker stop``) is handled as Ctrl-C, the flag's
@@ -326,9 +350,18 @@ def deferred_interrupts() -> Iterator[threading.Event]:
     Outside the main thread (signal handlers cannot be installed) the flag is
     never set and Ctrl-C behaves as usual. Nested uses share the outer flag, so
     a Ctrl-C that arrives while an application prepares a run stops that run.
+
+    Parameters
+    ----------
+    on_second : callable, optional
+        ``on_second(signum)`` is called for the second and every later signal instead
+        of raising, and the flag is a new one even if an outer use is active (a
+        supervised child's own: :mod:`elevator_cosim.supervise`).
+    announce : bool
+        Log the first signal's "stopping after the current step" (a supervisor says it itself).
     """
     global _ACTIVE_FLAG
-    if _ACTIVE_FLAG is not None:
+    if _ACTIVE_FLAG is not None and on_second is None:
         yield _ACTIVE_FLAG
         return
     flag = StopFlag()
@@ -337,19 +370,25 @@ def deferred_interrupts() -> Iterator[threading.Event]:
         return
 
     def handler(signum: int, frame: Any) -> None:
+        flag.count += 1
         if flag.is_set():
-            raise Interrupted(None, flag.signum)
+            if on_second is not None:
+                on_second(signum)
+            elif not flag.held:
+                raise Interrupted(None, flag.signum)
+            return
         flag.signum = signum
         flag.set()
-        what = "terminate" if signum == signal.SIGTERM else "interrupt"
-        log.warning("%s: stopping after the current step (Ctrl-C again to abort at once)", what)
+        if announce:
+            what = "terminate" if signum == signal.SIGTERM else "interrupt"
+            log.warning("%s: stopping after the current step (Ctrl-C again to abort at once)", what)
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    _ACTIVE_FLAG = flag
+    outer, _ACTIVE_FLAG = _ACTIVE_FLAG, flag
     try:
         yield flag
     finally:
-        _ACTIVE_FLAG = None
+        _ACTIVE_FLAG = outer
         for sig, old in previous.items():
             signal.signal(sig, old)
 
@@ -425,7 +464,9 @@ class Execution:
         self.measure_timings = bool(timings)
         self.kernel_used = False
         self.kernel_reason: str | None = None
-        self.terminated_early = False  # an FMU's terminateSimulation ended the run before experiment.stop
+        self.terminated_early = False  # an FMU ended the run before experiment.stop
+        #: ``(component, time [s])`` of the FMU that ended the simulation (see :meth:`_ended`), else ``None``
+        self.ended_by: tuple[str, float] | None = None
         self._kernel: _kernel.StepKernel | None = None
         self.feeder: Feeder | None = None
         self._opened: float | None = None
@@ -454,7 +495,8 @@ class Execution:
         exp = self.experiment
         box = _blackbox.active()
         if box is not None:  # the kernel's unit index is the index in system.components
-            box.register([comp.name for comp in self.system.components], exp.start, exp.step)
+            box.register([comp.name for comp in self.system.components], exp.start, exp.step,
+                         [comp.description.fmi_version.startswith("3.") for comp in self.system.components])
         try:
             for comp in self.system.components:
                 sim = self.factory(comp, self.logging_on)
@@ -672,7 +714,10 @@ class Execution:
                 if progress is not None:
                     progress(0, self.n_steps)
                 self.initialize()
-                self._loop(progress, stop)
+                try:
+                    self._loop(progress, stop)
+                except SimulationEnded as end:  # in the Python loop or the kernel: the rows up to it stand
+                    self._ended(end)
         except (CosimError, KeyboardInterrupt) as exc:
             exc.results = self.results()
             if isinstance(exc, KeyboardInterrupt):
@@ -722,11 +767,21 @@ class Execution:
                 reads = self._kernel_reads(extras, record_index)
                 return self.algorithm.step_kernel(
                     record_index, self.decimation, stop_flag=getattr(stop, "c_flag", None),
-                    timing=self.measure_timings, reads=reads)
+                    timing=self.measure_timings, reads=reads, journal=self._block_journal())
             except _kernel.KernelUnavailable as exc:
                 reason = str(exc)
         self.kernel_reason = reason
         log.debug("stepping in Python: %s", reason)
+        return None
+
+    def _block_journal(self) -> Any:
+        """The first observer's file-backed row buffer for the kernel's blocks, if one offers it
+        (:class:`cosim.observers.CSVObserver`): a crash mid-block then loses at most the step in progress."""
+        alg = self.algorithm
+        for obs in self.observers:
+            offer = getattr(obs, "block_journal", None)
+            if offer is not None:
+                return offer(_kernel.BLOCK_STEPS, len(self.columns), alg.start, alg.step_size, self.decimation)
         return None
 
     def _budget(self) -> TimeBudget | None:
@@ -785,6 +840,14 @@ class Execution:
             if stopped() and m < n_steps:
                 raise Interrupted(alg.time(m), stop.signum)
 
+    def _ended(self, end: SimulationEnded) -> None:
+        """An FMI 2.0 FMU ended the simulation in the step from ``end.time``: the run ends there, normally."""
+        t = end.time if end.time is not None else self.algorithm.start
+        log.warning("component %s ended the simulation at t = %g s (fmi2DoStep returned fmi2Discard with "
+                    "fmi2Terminated); the run ends there", end.instance, t)
+        self.terminated_early = True
+        self.ended_by = (end.instance, float(t))
+
     def _terminable(self) -> list[tuple[str, Any]]:
         """The slaves that can ask to end the run (FMI 3.0 ``terminateSimulation``,
         :mod:`cosim.slave3`); FMI 2.0 slaves never do, so their runs check nothing per step."""
@@ -795,9 +858,10 @@ class Execution:
         ``m``: the run then ends there, normally."""
         asking = [name for name, sim in terminable if sim.stop_requested]
         if asking and m < self.n_steps:
-            log.warning("%s requested the end of the simulation (terminateSimulation); the run ends at t=%g s",
+            log.warning("component %s ended the simulation at t = %g s (terminateSimulation); the run ends there",
                         ", ".join(asking), self.algorithm.time(m))
             self.terminated_early = True
+            self.ended_by = (asking[0], float(self.algorithm.time(m)))
         return bool(asking)
 
     def _loop_kernel(self, kernel: "_kernel.StepKernel", progress: Progress | None,
@@ -811,7 +875,8 @@ class Execution:
         feeder = self.feeder
         budget = self._budget()
         terminable = self._terminable()
-        n = 0
+        c_flag = getattr(stop, "c_flag", None)  # the kernel's stop: set before the Python handler runs, if
+        n = 0                                    # a supervised child's watchdog saw the signal first
         while n < n_steps:
             if feeder is not None:
                 feeder.apply(n)
@@ -829,7 +894,7 @@ class Execution:
                 return
             if budget is not None and n >= budget.next_check and n < n_steps:
                 budget.check(n, alg.time(n))
-            if stop.is_set() and n < n_steps:
+            if (stop.is_set() or (c_flag is not None and c_flag.value)) and n < n_steps:
                 raise Interrupted(alg.time(n), stop.signum)
 
 

@@ -224,7 +224,7 @@ class IsolatedSlave:
     def stepper(self) -> Callable[[float, float], None]:
         """``step(t, h)``: pending writes, ``doStep`` and every bound read, in one request."""
         box = _blackbox.active()
-        mark = None if box is None else _blackbox.marked(lambda t, h: None, self, "fmi2DoStep", timed=True)
+        mark = None if box is None else _blackbox.marked(lambda t, h: None, self, self._prefix() + "DoStep", timed=True)
         send = self._send_step_spinning if self._spin else self._send_step
 
         def step(t: float, h: float) -> None:
@@ -352,6 +352,10 @@ class IsolatedSlave:
         self._request(op, payload=(k, list(refs), start))
         return k, self._values[start:start + n]
 
+    def _prefix(self) -> str:
+        """``fmi2`` or ``fmi3``: how the black box names this FMU's functions."""
+        return "fmi3" if self.description.fmi_version.startswith("3.") else "fmi2"
+
     def _call(self, method: str, *args: Any) -> Any:
         function = method.replace("_value", "").replace("_token", "")
         return self._request(_CALL, payload=(method, args, {}), function=function)
@@ -360,7 +364,7 @@ class IsolatedSlave:
                  function: str = "call") -> Any:
         if self._dead is not None:
             raise FMUError(self._dead, instance=self.name, function=function, time=self.time)
-        _blackbox.mark(self.name, "fmi2" + function[:1].upper() + function[1:], t if op == _STEP else self.time)
+        _blackbox.mark(self.name, self._prefix() + function[:1].upper() + function[1:], t if op == _STEP else self.time)
         data = b"" if payload is None else pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
         self._seq = seq = self._seq + 1
         try:

@@ -162,6 +162,7 @@ class _Plan(ctypes.Structure):
         ("stop", ctypes.c_void_p),
         ("timing", ctypes.c_int64),
         ("box", ctypes.c_void_p),
+        ("row_count", ctypes.c_void_p),
     ]
 
 
@@ -372,6 +373,13 @@ class KernelRead:
         return {"Real": f.get_real, "Integer": f.get_integer, "Boolean": f.get_boolean}[self.type]
 
 
+def _getter_name(read: KernelRead) -> str:
+    """The FMI getter a read calls, for the black box: ``fmi2GetInteger``, ``fmi3GetInt32`` ..."""
+    if getattr(read.functions.slave, "FMI_PREFIX", "fmi2") == "fmi3":
+        return "fmi3Get" + {"Real": "Float64", "Integer": "Int32"}.get(read.type, read.type)
+    return "fmi2Get" + read.type
+
+
 def _refs_problem(functions: Any, refs: Sequence[int]) -> None:
     """Raise :class:`KernelUnavailable` if the slave says the kernel cannot move ``refs``.
 
@@ -417,13 +425,16 @@ class StepKernel:
     hold_gil : bool, optional
         Call the block with the GIL held (:class:`ctypes.PyDLL`) or released
         (:class:`ctypes.CDLL`); default: held iff every FMU runs Python (module docstring).
+    journal : cosim.observers.BlockJournal, optional
+        The row buffer in a file-backed mapping of shape ``(block, n_columns)``: the kernel
+        stores the row count after every row, so the rows of a block in progress survive a crash.
     """
 
     def __init__(self, lib: Library, units: Sequence[KernelUnit], program: Sequence[tuple[int, int]],
                  space: np.ndarray, start: float, step: float, record_index: np.ndarray, decimation: int,
                  *, stop_flag: ctypes.c_int32 | None = None, timing: bool = False,
                  reads: Sequence[KernelRead] = (), block: int = BLOCK_STEPS,
-                 hold_gil: bool | None = None) -> None:
+                 hold_gil: bool | None = None, journal: Any = None) -> None:
         if space.dtype != np.float64 or not space.flags.c_contiguous:
             raise ValueError("the value space must be contiguous float64")
         self.units = list(units)
@@ -443,7 +454,8 @@ class StepKernel:
         n_extra = sum(len(r.refs) for r in self.reads)
         if len(rec) and (rec.max() >= len(space) or -1 - rec.min() >= n_extra):
             raise ValueError("record_index points outside the value space or the reads")
-        self.rows = np.zeros((self.block, len(rec)))
+        self.journal = journal if journal is not None and journal.rows.shape == (self.block, len(rec)) else None
+        self.rows = self.journal.rows if self.journal is not None else np.zeros((self.block, len(rec)))
         self._stop = stop_flag if stop_flag is not None else ctypes.c_int32(0)
         self._plan = _Plan(
             comps=ctypes.addressof(self._comps), ops=ctypes.addressof(self._ops), n_ops=len(ops),
@@ -452,10 +464,11 @@ class StepKernel:
             decimation=self.decimation, rows=self.rows.ctypes.data, max_rows=self.block,
             stop=ctypes.addressof(self._stop), timing=1 if timing else 0,
             box=_blackbox.kernel_address(),
+            row_count=self.journal.count_address if self.journal is not None else 0,
         )
         box = _blackbox.active()
         if box is not None:  # a supervisor decodes the kernel's READ operations through this table
-            box.kernel_reads([r.name for r in self.reads], ["fmi2Get" + r.type for r in self.reads])
+            box.kernel_reads([r.name for r in self.reads], [_getter_name(r) for r in self.reads])
         self._result = _Result()
         if hold_gil is None:
             hold_gil = all(getattr(u.functions, "python", False) for u in self.units)
@@ -540,7 +553,10 @@ class StepKernel:
         for c, unit in zip(self._comps, self.units):
             c.affine = 1 if unit.affine() else 0  # events may have changed the coefficients
         n, op = n0, 0
+        journal = self.journal
         while True:
+            if journal is not None:
+                journal.begin(n)
             code = self._run(self._plan_ref, n, op, n1, self._result_ref)
             r = self._result
             self._emit(n, r.step, r.rows, emit)

@@ -14,7 +14,14 @@ Either way an observer sees the same points with the same values.
 
 An observer may have ``flush()``: the Python loop calls it about 200 times per
 run (the compiled kernel's blocks end as often), so a file it writes holds the
-rows up to then if the process dies.
+rows up to then if the process dies. An observer with ``block_journal(n_rows,
+n_columns)`` may hand the compiled kernel a :class:`BlockJournal`, a file-backed
+row buffer: the rows of the block in progress then survive a crash too
+(:func:`recover_block` appends them to the CSV stream).
+
+:func:`salvage` (a supervised process about to end at once: its parent died, or
+a second Ctrl-C) writes every open :class:`CSVObserver`'s pending rows and its
+block journal, whole lines only, from any thread.
 
 Observers never call the FMUs, so adding or removing one cannot change a run.
 """
@@ -22,10 +29,14 @@ Observers never call the FMUs, so adding or removing one cannot change a run.
 from __future__ import annotations
 
 import csv
+import ctypes
 import io
 import logging
+import mmap
 import os
+import threading
 import time
+import weakref
 from pathlib import Path
 from typing import Protocol, Sequence, runtime_checkable
 
@@ -174,6 +185,127 @@ def drop_partial_line(path: str | os.PathLike) -> int:
         return size - end
 
 
+#: the streams a process has open, for :func:`salvage`
+_OPEN: "weakref.WeakSet[CSVObserver]" = weakref.WeakSet()
+
+
+class _JournalHeader(ctypes.Structure):
+    """The head of a block journal file; ``count`` is stored by the kernel after every row."""
+
+    _fields_ = [("n_columns", ctypes.c_int64), ("decimation", ctypes.c_int64), ("n0", ctypes.c_int64),
+                ("count", ctypes.c_int64), ("start", ctypes.c_double), ("h", ctypes.c_double)]
+
+
+def journal_path(csv_path: str | os.PathLike) -> Path:
+    """The block journal beside a CSV stream: ``.results.csv.block`` for ``results.csv``."""
+    path = Path(csv_path)
+    return path.with_name(f".{path.name}.block")
+
+
+class BlockJournal:
+    """The compiled kernel's row buffer in a file mapped ``MAP_SHARED`` beside a CSV stream.
+
+    The kernel writes a block's rows here (they are memory stores into the page
+    cache, which outlives the process) and stores the number of rows written after
+    each; :meth:`begin` records where the block starts. After a crash in the block,
+    :func:`recover_block` turns the rows that are not in the CSV yet into lines.
+
+    Parameters
+    ----------
+    path : path-like
+        The journal file (see :func:`journal_path`).
+    n_rows, n_columns : int
+        The buffer's shape (the kernel's block length, the recorded columns).
+    start, h : float
+        The base grid, ``t_n = start + n h`` [s], as the recorder computes the times.
+    decimation : int
+        A row after every step ``m`` with ``m % decimation == 0``.
+    """
+
+    def __init__(self, path: str | os.PathLike, n_rows: int, n_columns: int, start: float, h: float,
+                 decimation: int) -> None:
+        self.path = Path(path)
+        size = ctypes.sizeof(_JournalHeader) + 8 * max(1, n_rows * n_columns)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            os.ftruncate(fd, size)
+            self._map = mmap.mmap(fd, size, mmap.MAP_SHARED)
+        finally:
+            os.close(fd)
+        self.header = _JournalHeader.from_buffer(self._map)
+        self.header.n_columns, self.header.decimation = n_columns, decimation
+        self.header.start, self.header.h = start, h
+        self.rows = np.ndarray((n_rows, n_columns), dtype=np.float64, buffer=self._map,
+                               offset=ctypes.sizeof(_JournalHeader))
+        self.count_address = ctypes.addressof(self.header) + _JournalHeader.count.offset
+
+    def begin(self, n0: int) -> None:
+        """A kernel call that starts at step ``n0`` writes its rows from the buffer's first on."""
+        self.header.count = 0
+        self.header.n0 = n0
+
+
+def recover_block(csv_path: str | os.PathLike) -> int:
+    """Append to a CSV stream the rows its block journal holds and it does not; remove the journal.
+
+    The CSV must end with a whole line (see :func:`drop_partial_line`). Rows whose
+    time is not after the CSV's last time are already in it. Returns the rows appended.
+    """
+    csv_path, path = Path(csv_path), journal_path(csv_path)
+    if not path.is_file():
+        return 0
+    try:
+        data = path.read_bytes()
+        head = _JournalHeader.from_buffer_copy(data[:ctypes.sizeof(_JournalHeader)])
+        n_cols, count = int(head.n_columns), int(head.count)
+        values = np.frombuffer(data, dtype=np.float64, offset=ctypes.sizeof(_JournalHeader))
+        if count <= 0 or n_cols <= 0 or count * n_cols > len(values):
+            return 0
+        dec = max(1, int(head.decimation))
+        steps = (int(head.n0) // dec + 1) * dec + dec * np.arange(count, dtype=np.int64)
+        times = head.start + steps * head.h  # the block recorder's float operations
+        rows = values[:count * n_cols].reshape(count, n_cols)
+        keep = times > _last_time(csv_path)
+        lines = _csv_lines(times[keep].tolist(), rows[keep].tolist())
+        if lines:
+            with open(csv_path, "ab") as fh:
+                fh.write(lines.encode("utf-8"))
+        return int(keep.sum())
+    except (OSError, ValueError) as exc:
+        log.warning("could not recover the block in progress from %s: %s", path, exc)
+        return 0
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _last_time(csv_path: Path) -> float:
+    """The time (first field) of a CSV stream's last line; ``-inf`` for a header alone or no file."""
+    try:
+        with open(csv_path, "rb") as f:
+            size = f.seek(0, os.SEEK_END)
+            f.seek(max(0, size - 65536))
+            lines = f.read().splitlines()
+        return float(lines[-1].split(b",", 1)[0]) if len(lines) > 1 or size > 65536 else float("-inf")
+    except (OSError, IndexError, ValueError):
+        return float("-inf")
+
+
+def _csv_lines(times: list[float], rows: list[list[float]]) -> str:
+    """CSV lines ``time, values...`` at ``repr`` precision (17 significant digits)."""
+    return "".join(repr(t) + "," + ",".join(map(repr, row)) + "\n" for t, row in zip(times, rows))
+
+
+def salvage(timeout: float = 1.0) -> None:
+    """Write every open :class:`CSVObserver`'s pending rows and block journal, and keep the streams
+    locked: the process is about to end (``os._exit``) and nothing may write after this.
+
+    Safe from any thread while the main thread is anywhere, also inside an FMU call:
+    a write in progress completes first (each stream's lock), so the files end with whole lines.
+    """
+    for observer in list(_OPEN):
+        observer.salvage(timeout)
+
+
 class CSVObserver:
     """Streams every ``decimation``-th recorded point to a CSV file.
 
@@ -218,6 +350,8 @@ class CSVObserver:
         self._last_write = 0.0
         self._rows: list[np.ndarray] = []
         self.columns: list[str] = []
+        self._lock = threading.Lock()  # one write at a time: the main thread's or salvage's
+        self._journal: BlockJournal | None = None
 
     def start(self, columns: Sequence[str], n_points: int) -> None:
         self.columns = ["time", *columns]
@@ -232,6 +366,15 @@ class CSVObserver:
         self._file = open(self.path, "wb", buffering=0)
         self._pending.append(header.getvalue().replace("\r\n", "\n"))
         self._flush()
+        _OPEN.add(self)
+
+    def block_journal(self, n_rows: int, n_columns: int, start: float, h: float,
+                      decimation: int) -> BlockJournal | None:
+        """A :class:`BlockJournal` beside the CSV for the kernel's rows (``None``: Parquet, or decimated)."""
+        if self._file is None or self.decimation != 1:
+            return None
+        self._journal = BlockJournal(journal_path(self.path), n_rows, n_columns, start, h, decimation)
+        return self._journal
 
     def record(self, step_index: int, time: float, values: np.ndarray) -> None:
         count = self._count
@@ -257,8 +400,7 @@ class CSVObserver:
 
     def _write_lines(self, times: list[float], rows: list[list[float]]) -> None:
         """CSV lines ``time, values...`` (``repr`` precision), written every ``flush_every`` rows or ``flush_seconds``."""
-        self._pending.append("".join(repr(t) + "," + ",".join(map(repr, row)) + "\n"
-                                     for t, row in zip(times, rows)))
+        self._pending.append(_csv_lines(times, rows))
         self._n_pending += len(rows)
         if self._n_pending >= self.flush_every or time.monotonic() - self._last_write >= self.flush_seconds:
             self._flush()
@@ -269,13 +411,29 @@ class CSVObserver:
 
     def _flush(self) -> None:
         """Write the pending lines in one call (the file then ends with a whole line)."""
+        with self._lock:
+            self._write_pending()
+
+    def _write_pending(self) -> None:
         if self._file is not None and self._pending:
             data = "".join(self._pending).encode("utf-8")
+            self._pending, self._n_pending = [], 0
             view = memoryview(data)
             while view:
                 view = view[self._file.write(view):]
         self._pending, self._n_pending = [], 0
         self._last_write = time.monotonic()
+
+    def salvage(self, timeout: float = 1.0) -> None:
+        """Write the pending rows and the block journal's, then hold the lock for good (see :func:`salvage`)."""
+        if not self._lock.acquire(timeout=timeout):
+            log.warning("%s: a write did not complete within %g s; its rows may be cut", self.path, timeout)
+            return
+        if self._file is None:
+            return
+        self._write_pending()
+        if self._journal is not None:
+            recover_block(self.path)
 
     def finish(self) -> None:
         if self.parquet:
@@ -285,6 +443,10 @@ class CSVObserver:
             self._flush()
             self._file.close()
             self._file = None
+        _OPEN.discard(self)
+        if self._journal is not None:  # every row of it is in the CSV now
+            self._journal.path.unlink(missing_ok=True)
+            self._journal = None
 
     def _write_parquet(self) -> None:
         data = np.array(self._rows).reshape(len(self._rows), len(self.columns))

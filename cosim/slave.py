@@ -39,11 +39,12 @@ from fmpy.fmi2 import (
 
 from . import blackbox as _blackbox
 from .description import FMUDescription, VariableInfo, describe
-from .errors import FMUError, status_name
+from .errors import FMUError, SimulationEnded, status_name
 
 log = logging.getLogger(__name__)
 
 FMI_OK, FMI_WARNING, FMI_DISCARD, FMI_ERROR, FMI_FATAL = range(5)
+_FMI2_TERMINATED = 3  # fmi2StatusKind fmi2Terminated
 _LOG_LEVELS = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL)
 
 Value = float | int | bool | str
@@ -278,6 +279,8 @@ class Slave:
             self._log.warning("%s%s returned fmi2Warning%s", self.FMI_PREFIX, function[:1].upper() + function[1:],
                               f": {self.last_message}" if self.last_message else "")
             return
+        if status == FMI_DISCARD and function == "doStep" and self._ended_simulation():
+            raise SimulationEnded(self.name, self.time if time is None else time)
         self.phase = "fatal" if status >= FMI_FATAL else "error"
         raise FMUError(
             self.last_message,
@@ -286,6 +289,16 @@ class Slave:
             status=status,
             time=self.time if time is None else time,
         )
+
+    def _ended_simulation(self) -> bool:
+        """After a discarded ``fmi2DoStep``: whether ``fmi2GetBooleanStatus(fmi2Terminated)`` says
+        the FMU ended the simulation (the Reference FMUs' Stair does at 9 s)."""
+        value = ctypes.c_int(0)
+        try:
+            status = self.fmu.dll.fmi2GetBooleanStatus(self._component, _FMI2_TERMINATED, ctypes.byref(value))
+        except (AttributeError, ctypes.ArgumentError, OSError):
+            return False
+        return status == FMI_OK and bool(value.value)
 
     def _call(self, function: str, *args: Any) -> None:
         if self.fmu is None:

@@ -32,6 +32,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 from fmpy.fmi3 import FMU3Slave
 
+from . import blackbox as _blackbox
 from . import fmi3
 from .description import VariableInfo
 from .errors import FMUError
@@ -48,6 +49,8 @@ _CTYPES: dict[str, tuple[Any, Any, str]] = {
     "Int64": (ctypes.c_int64, np.int64, "Int64"), "UInt64": (ctypes.c_uint64, np.uint64, "UInt64"),
     "Enumeration": (ctypes.c_int64, np.int64, "Int64"), "Boolean": (ctypes.c_bool, np.bool_, "Boolean"),
 }
+#: the master's kinds -> the FMI 3.0 function suffix the black box names (the kernel's, for scalars)
+KIND_FUNCTIONS = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 #: FMI 3.0 types the kernel's adapters move (scalars only)
 KERNEL_TYPES = ("Float64", "Int32", "Boolean")
 #: the kernel's (FMI 2.0) function names -> the FMI 3.0 call they make, for messages
@@ -162,6 +165,10 @@ class Slave3(Slave):
                           adapter.last_successful_time if adapter is not None else None,
                           self.time if time is None else time)
 
+    def _ended_simulation(self) -> bool:
+        """FMI 3.0 ends a simulation through ``terminateSimulation`` (:meth:`_stopped`), never a discard."""
+        return False
+
     def _stopped(self, terminate: bool, last_time: float | None, t: float) -> None:
         """``fmi3DoStep`` set ``terminateSimulation``: :attr:`stop_requested`, which ends the run
         after this step (:class:`cosim.execution.Execution`); an early return (never allowed) raises."""
@@ -191,7 +198,7 @@ class Slave3(Slave):
                 self._stopped(terminate.value, last.value, t)
             self.time = t + h
 
-        return step
+        return _blackbox.marked(step, self, "fmi3DoStep", timed=True)
 
     def _step_once(self, t: float, h: float, no_set_prior: bool) -> None:
         event, terminate, early, last = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double(t + h)
@@ -207,19 +214,25 @@ class Slave3(Slave):
 
     def real_reader(self, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
         """``read()``: Real-kind values (Float64, Float32) of ``refs`` into ``out`` (float64, ``(len(refs),)``)."""
-        return self._bind_values("Real", refs, out, reading=True)
+        return self._marked(self._bind_values("Real", refs, out, reading=True), "Real", True)
 
     def real_writer(self, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
         """``write()``: Real-kind values of ``values`` into the variables ``refs``."""
-        return self._bind_values("Real", refs, values, reading=False)
+        return self._marked(self._bind_values("Real", refs, values, reading=False), "Real", False)
 
     def value_reader(self, kind: str, refs: Sequence[int], out: np.ndarray) -> Callable[[], None]:
         """``read()``: values of one kind (``"Real"``, ``"Integer"``, ``"Boolean"``) into ``out`` as float64."""
-        return self._bind_values(kind, refs, out, reading=True)
+        return self._marked(self._bind_values(kind, refs, out, reading=True), kind, True)
 
     def value_writer(self, kind: str, refs: Sequence[int], values: np.ndarray) -> Callable[[], None]:
         """``write()``: values of one kind from ``values`` (Integer truncated, Boolean ``!= 0``)."""
-        return self._bind_values(kind, refs, values, reading=False)
+        return self._marked(self._bind_values(kind, refs, values, reading=False), kind, False)
+
+    def _marked(self, call: Callable[[], None], kind: str, reading: bool) -> Callable[[], None]:
+        """``call`` recording itself in the black box as the FMI 3.0 getter or setter of ``kind``."""
+        if call is _nothing:
+            return call
+        return _blackbox.marked(call, self, f"fmi3{'Get' if reading else 'Set'}{KIND_FUNCTIONS[kind]}")
 
     def _bind_values(self, kind: str, refs: Sequence[int], buffer: np.ndarray, reading: bool) -> Callable[[], None]:
         n = len(refs)

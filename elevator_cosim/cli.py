@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
+from elevator_cosim.running import execute, manifest_status, one_line  # noqa: F401 -- execute: the API
+
 log = logging.getLogger(__name__)
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -306,8 +308,9 @@ def fresh_folder(out: Path) -> Iterator[Path]:
 
     The previous content of ``out`` is removed only once the new folder is in
     place. If the block raises before it wrote a ``manifest.json``, the new
-    folder is discarded and ``out`` stays as it was; if the process dies, ``out``
-    is untouched and a hidden ``.<name>.partial-*`` folder remains.
+    folder is discarded and ``out`` stays as it was, unless rows were streamed
+    into it: it then stays where it is, as when the process dies (``out``
+    untouched, a hidden ``.<name>.partial-*`` folder that the next run names).
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     # the pid in the name tells a later run whether the writer is gone (supervise.killed_runs)
@@ -316,11 +319,21 @@ def fresh_folder(out: Path) -> Iterator[Path]:
         yield staging
     except BaseException:
         if not (staging / "manifest.json").is_file():
-            shutil.rmtree(staging, ignore_errors=True)
+            if not _holds_rows(staging / "results.csv"):
+                shutil.rmtree(staging, ignore_errors=True)
             raise
         _publish(staging, out)
         raise
     _publish(staging, out)
+
+
+def _holds_rows(csv_path: Path) -> bool:
+    """Whether a streamed ``results.csv`` holds more than its header."""
+    try:
+        with open(csv_path, "rb") as fh:
+            return fh.read(1 << 16).count(b"\n") > 1
+    except OSError:
+        return False
 
 
 def _publish(staging: Path, out: Path) -> None:
@@ -346,6 +359,7 @@ class RunOutcome:
     error: BaseException | None = None
     summary: list[str] = field(default_factory=list)
     figure: Path | None = None
+    loop: dict[str, Any] = field(default_factory=dict)
 
 
 class _Progress:
@@ -377,54 +391,17 @@ def progress_bar(args: argparse.Namespace, estimate: float | None = None) -> "_P
     return _Progress(_show_progress(args), estimate)
 
 
-def execute(system: Any, progress: Callable[[int, int], None] | None,
-            loop: dict[str, Any] | None = None, observers: Sequence[Any] = ()) -> tuple[Any, BaseException | None]:
-    """Run through :class:`cosim.execution.Execution`; return (results, error or None).
-
-    A failed or interrupted run returns the partial results attached to the
-    exception (``exc.results``) so they can still be written. ``loop``, if given,
-    receives which step loop ran (``step_kernel``: bool, ``reason``: why not).
-    ``observers``: extra observers (e.g. the CSV stream of :func:`run_system`).
-    """
-    from cosim.errors import CosimError
-    from cosim.execution import Execution
-
-    execution = None
-    try:
-        with Execution(system, observers) as execution:
-            try:
-                return execution.run(progress=progress), None
-            except (CosimError, KeyboardInterrupt) as exc:
-                partial = getattr(exc, "results", None)
-                return (execution.results() if partial is None else partial), exc
-    except (CosimError, KeyboardInterrupt) as exc:  # failed or interrupted before the first step
-        return getattr(exc, "results", None), exc
-    finally:
-        if loop is not None and execution is not None:
-            loop.update(step_kernel=execution.kernel_used, reason=execution.kernel_reason)
-
-
-def _status(error: BaseException | None) -> str:
-    from cosim.execution import interrupt_signal
-    from elevator_cosim.supervise import Crashed
-
-    if error is None:
-        return "ok"
-    if isinstance(error, KeyboardInterrupt):
-        return "terminated" if interrupt_signal(error) == signal.SIGTERM else "interrupted"
-    if isinstance(error, Crashed):
-        return error.manifest_status()
-    return f"failed: {_one_line(error)}"
-
-
 def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], show_progress: bool,
-               plot: bool = False, hang_timeout: float | None = None) -> RunOutcome:
+               plot: bool = False, hang_timeout: float | None = None,
+               term_grace: float | None = None) -> RunOutcome:
     """Run a resolved system into a fresh folder that then replaces ``out``.
 
     Writes ``scenario.toml`` (resolved), ``results.csv`` (as rows are computed, by
     the supervised simulation process), ``manifest.json`` and, with ``plot``,
     ``results.png``; a failed, crashed or interrupted run keeps what it recorded.
-    ``hang_timeout`` [s]: see :func:`elevator_cosim.supervise.supervised`.
+    A second Ctrl-C while the run's rows and manifest are being written waits until
+    they are (the manifest's ``rows`` are the lines of ``results.csv``).
+    ``hang_timeout``, ``term_grace`` [s]: see :func:`elevator_cosim.supervise.supervised`.
     """
     from cosim.scenario import resolved_scenario_toml
 
@@ -447,12 +424,13 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         progress = _Progress(show_progress, estimate)
         t0 = time.perf_counter()
         loop: dict[str, Any] = {}
-        results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
-                                                      hang_timeout)
-        wall = time.perf_counter() - t0
-        rows = 0 if results is None else len(results)
-        manifest = build_manifest(system, source, wall, _status(error), rows, overrides, loop)
-        (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+        with late_interrupt.holding() if supervise.enabled() else contextlib.nullcontext():
+            results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
+                                                          hang_timeout, term_grace)
+            wall = time.perf_counter() - t0
+            rows = 0 if results is None else len(results)
+            manifest = build_manifest(system, source, wall, manifest_status(error, loop), rows, overrides, loop)
+            (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
         if plot and results is not None:
             from elevator_cosim.plots import plot_run
 
@@ -463,23 +441,16 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         terminated = getattr(late_interrupt, "signum", signal.SIGINT) == signal.SIGTERM
         raise CliError(f"{'terminated' if terminated else 'interrupted'} after the run had completed; its results "
                        f"are complete in {out}", EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
-    return RunOutcome(out, results, wall, error, summarize(results), figure)
+    return RunOutcome(out, results, wall, error, summarize(results), figure, loop)
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,
                  plot: bool = False, limits: Any = None, hang_timeout: float | None = None,
-                 isolate: bool = False) -> RunOutcome:
+                 isolate: bool = False, term_grace: float | None = None) -> RunOutcome:
     """Load, resolve, run and write the artefacts of one scenario file (see :func:`run_system`)."""
     with open_system(path, overrides, limits, isolate) as system:
         out = out_dir if out_dir is not None else Path("results") / system.name
-        return run_system(system, path, out, overrides, show_progress, plot, hang_timeout)
-
-
-def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, OSError) and exc.strerror and exc.filename:
-        return f"{exc.filename}: {exc.strerror}"
-    text = str(exc).strip() or type(exc).__name__
-    return " ".join(text.split())
+        return run_system(system, path, out, overrides, show_progress, plot, hang_timeout, term_grace)
 
 
 def _show_progress(args: argparse.Namespace) -> bool:
@@ -503,6 +474,20 @@ def _run_args(p: argparse.ArgumentParser) -> None:
                    help="fail the run when no FMI call returns for this long (default: never)")
     p.add_argument("--isolate", action="store_true",
                    help="run every non-builtin FMU in its own process (a crash there fails the run cleanly)")
+    p.add_argument("--term-grace", type=_seconds, default=None, metavar="SECONDS",
+                   help="after SIGTERM, abort (rows kept, exit 143) an FMU call that has not returned within "
+                        "this long (default 10)")
+
+
+def _seconds(text: str) -> float:
+    """A non-negative number of seconds (an argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 s, got {text}")
+    return value
 
 
 @command("run", "run a scenario and write results.csv, results.png, scenario.toml, manifest.json",
@@ -513,19 +498,22 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     outcome = run_scenario(Path(args.scenario), args.output, args.set or [], _show_progress(args),
                            plot=not args.no_plot, limits=_limits(args), hang_timeout=args.hang_timeout,
-                           isolate=args.isolate)
+                           isolate=args.isolate, term_grace=args.term_grace)
     rows = 0 if outcome.results is None else len(outcome.results)
     print(f"results in {outcome.out_dir} ({rows} rows, {outcome.wall_time:.3f} s wall)")
     if outcome.figure is not None:
         print(f"  figure: {outcome.figure}")
     for line in outcome.summary:
         print("  " + line)
+    ended = outcome.loop.get("ended_by")
+    if ended and outcome.error is None:
+        print(f"  component {ended[0]} ended the simulation at t = {ended[1]:g} s")
     _raise_for_signal(outcome.error, rows, outcome.out_dir)
     if isinstance(outcome.error, TimeLimitExceeded):  # the limit is the user's input: exit 2
-        raise CliError(f"--time-limit: {_one_line(outcome.error)}; the {rows} rows so far are in "
+        raise CliError(f"--time-limit: {one_line(outcome.error)}; the {rows} rows so far are in "
                        f"{outcome.out_dir}", EXIT_BAD_INPUT)
     if outcome.error is not None:
-        raise CliError(f"run failed: {_one_line(outcome.error)} (results up to the failure are in "
+        raise CliError(f"run failed: {one_line(outcome.error)} (results up to the failure are in "
                        f"{outcome.out_dir})", EXIT_RUN_FAILED) from outcome.error
     return EXIT_OK
 
@@ -533,15 +521,17 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _raise_for_signal(error: BaseException | None, rows: int, out_dir: Path) -> None:
     """The CliError of a run ended by Ctrl-C (130), SIGTERM (143) or a crash (1), if it was."""
     from cosim.execution import interrupt_signal
-    from elevator_cosim.supervise import Crashed
+    from elevator_cosim.supervise import Aborted, Crashed
 
     if isinstance(error, KeyboardInterrupt):
         terminated = interrupt_signal(error) == signal.SIGTERM
-        raise CliError(f"{'terminated' if terminated else 'interrupted'}; the {rows} rows so far are in {out_dir}",
+        how = "terminated" if terminated else "interrupted"
+        if isinstance(error, Aborted):
+            how += f" ({error.line()})"
+        raise CliError(f"{how}; the {rows} rows so far are in {out_dir}",
                        EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
     if isinstance(error, Crashed):
-        raise CliError(f"{error.line()} (the {rows} rows up to it are in {out_dir})",
-                       EXIT_INTERRUPTED if error.after_interrupt else EXIT_RUN_FAILED)
+        raise CliError(f"{error.line()} (the {rows} rows up to it are in {out_dir})", EXIT_RUN_FAILED)
 
 
 # --------------------------------------------------------------------------- other commands
@@ -736,15 +726,14 @@ def _configure_logging(debug: bool) -> None:
 
 
 def _exit_code(exc: BaseException) -> int:
-    from cosim.errors import CosimError
-
+    # imports nothing: a Ctrl-C that cut an import short must not make this import it again
+    # (a half-imported pandas then fails with an AttributeError instead of exiting 130)
     if isinstance(exc, CliError):
         return exc.code
     if isinstance(exc, KeyboardInterrupt):
-        from cosim.execution import interrupt_signal
-
-        return EXIT_TERMINATED if interrupt_signal(exc) == signal.SIGTERM else EXIT_INTERRUPTED
-    if isinstance(exc, (CosimError, subprocess.CalledProcessError)):
+        return EXIT_TERMINATED if getattr(exc, "signum", signal.SIGINT) == signal.SIGTERM else EXIT_INTERRUPTED
+    errors = sys.modules.get("cosim.errors")
+    if isinstance(exc, subprocess.CalledProcessError) or (errors is not None and isinstance(exc, errors.CosimError)):
         return EXIT_RUN_FAILED
     return EXIT_BAD_INPUT
 
@@ -770,7 +759,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             subprocess.CalledProcessError, KeyboardInterrupt) as exc:
         if args.debug:
             raise
-        message = str(exc) if isinstance(exc, ScenarioError) else _one_line(exc)
+        message = str(exc) if isinstance(exc, ScenarioError) else one_line(exc)
         if isinstance(exc, ImportError):
             message = f"a required module is missing: {message}"
         elif isinstance(exc, KeyboardInterrupt) and not isinstance(exc, CliError):
@@ -780,18 +769,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 -- a CLI user gets one line, never a traceback
         if args.debug:
             raise
-        sys.stderr.write(f"elevator-cosim: internal error: {type(exc).__name__}: {_one_line(exc)} "
+        sys.stderr.write(f"elevator-cosim: internal error: {type(exc).__name__}: {one_line(exc)} "
                          f"-- please report it ({REPORT_URL}) with the output of --debug\n")
         return EXIT_INTERNAL
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM before a run handles signals itself (start-up): exits 143 as Ctrl-C exits 130."""
+
+    signum = signal.SIGTERM
+
+
+def _terminated(signum: int, frame: Any) -> None:
+    raise Terminated("terminated")
+
+
 def console_main() -> None:
-    """Console-script wrapper of :func:`main`: its exit code, Ctrl-C before ``main`` as 130."""
+    """Console-script wrapper of :func:`main`: its exit code; Ctrl-C (130) or SIGTERM (143) at any
+    moment of start-up (imports, argument parsing) one line, never a traceback."""
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         code = main()
-    except KeyboardInterrupt:  # Ctrl-C before main's own handling (imports, argument parsing)
-        sys.stderr.write("elevator-cosim: error: interrupted\n")
-        code = EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:  # before main's own handling (imports, argument parsing)
+        code = _exit_code(exc)
+        sys.stderr.write(f"elevator-cosim: error: {'terminated' if code == EXIT_TERMINATED else 'interrupted'}\n")
     sys.exit(code)
 
 

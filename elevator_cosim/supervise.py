@@ -12,13 +12,24 @@ fmi2DoStep at t = 15.000 s``; the rows the child streamed to disk are kept.
 
 Signals
     The child runs in its own process group, so a terminal's Ctrl-C reaches the
-    parent only, which forwards SIGINT and SIGTERM to the child once per signal:
-    the first stops the run after the step in progress (the child's
-    :func:`cosim.execution.deferred_interrupts`), the second aborts it; a child
-    that still has not ended :data:`KILL_AFTER` seconds after the second (an FMU
-    stuck in C) is killed and reported with the call in progress. The child gets
-    SIGTERM when its parent dies (Linux ``PR_SET_PDEATHSIG``), so ``kill -9``
-    of the CLI still ends the simulation cleanly with its rows on disk.
+    parent only. The parent forwards the first SIGINT or SIGTERM to the child,
+    which stops after the step in progress (:func:`cosim.execution.deferred_interrupts`),
+    and says at once what it waits for: ``stopping after component m returns from
+    fmi3DoStep (Ctrl-C again to abort)``. The second signal, or the end of the
+    SIGTERM grace (:data:`TERM_GRACE`, ``run --term-grace``) while the call has not
+    returned, aborts the child: its watchdog thread writes the rows it holds
+    (:func:`cosim.observers.salvage`, whole lines) and ends the process at once, even
+    inside an FMU call that never returns; :class:`Aborted` (a ``KeyboardInterrupt``,
+    so exit 130 or 143) carries the call in progress. A child still alive
+    :data:`KILL_AFTER` seconds later is killed.
+
+No orphans
+    The child watches a pipe whose only writer is the parent (the lifeline): when
+    the parent dies (``kill -9``, a caller's timeout), the watchdog sees the pipe
+    close, asks for a stop after the step in progress and, :data:`ORPHAN_GRACE`
+    seconds later, salvages the rows and exits. Its output pipes close with it; the
+    isolated FMU processes (:mod:`cosim.isolated`) and Dask's worker processes die with
+    their parents too.
 
 Hangs
     With ``hang_timeout`` (``run --hang-timeout``, or ``$ELEVCOSIM_HANG_TIMEOUT``
@@ -38,7 +49,6 @@ protection); so does a platform without ``fork``.
 from __future__ import annotations
 
 import codecs
-import ctypes
 import faulthandler
 import io
 import logging
@@ -61,10 +71,19 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 ENV_SWITCH = "ELEVCOSIM_SUPERVISE"
 ENV_HANG = "ELEVCOSIM_HANG_TIMEOUT"
-#: seconds a child may take to end after the second forwarded signal before it is killed
+ENV_TERM_GRACE = "ELEVCOSIM_TERM_GRACE"
+#: seconds a child may take to end after it was told to abort before it is killed
 KILL_AFTER = 3.0
+#: seconds after a SIGTERM before a child whose FMU call has not returned is aborted (``run --term-grace``)
+TERM_GRACE = 10.0
+#: seconds an orphaned child (its parent died) gets to stop after its step before it salvages and exits
+ORPHAN_GRACE = 1.0
+#: the exit status of a child that aborted itself (its rows written)
+ABORT_EXIT = 75
+_ABORT = b"A"
 _POLL = 0.1
-_PR_SET_PDEATHSIG = 1
+#: the lifelines' write ends this process holds (a forked child closes those that are not its own)
+_LIFELINES: set[int] = set()
 
 
 class Crashed(CosimError):
@@ -89,17 +108,10 @@ class Crashed(CosimError):
         who = f"component {self.record.component}" if self.record.component else "the simulation"
         if self.signal_name == "hung":
             what = f"hung (no FMI call returned for {self.hung_for:g} s; killed)"
-        elif self.signal_name == "SIGKILL-after-interrupt":
-            what = "did not stop after the interrupt (killed)"
         else:
             what = f"crashed ({self.signal_name})"
         where = self.record.where()
         return f"{who} {what}{' ' + where if where else ''}"
-
-    @property
-    def after_interrupt(self) -> bool:
-        """Killed because it did not stop after a second Ctrl-C (the CLI exits 130, not 1)."""
-        return self.signal_name == "SIGKILL-after-interrupt"
 
     def manifest_status(self) -> str:
         """``failed: component cfd crashed (SIGSEGV) in fmi2DoStep at t = 15.000 s``."""
@@ -110,6 +122,34 @@ class Crashed(CosimError):
 
     def __reduce__(self) -> tuple:
         return (type(self), (self.signal_name, self.record, self.hung_for), {"results": self.results})
+
+
+class Aborted(_execution.Interrupted):
+    """A run aborted by a second Ctrl-C, or by the end of the SIGTERM grace: the rows on disk are its rows.
+
+    Attributes
+    ----------
+    record : cosim.blackbox.Record
+        What was in progress when the child was told to abort.
+    grace : float or None
+        The SIGTERM grace that ran out (``None``: a second signal).
+    """
+
+    def __init__(self, signum: int, record: blackbox.Record, grace: float | None = None) -> None:
+        super().__init__(record.time, signum)
+        self.record, self.grace = record, grace
+        self.args = (self.line(),)
+
+    def line(self) -> str:
+        """``component m aborted in fmi3DoStep at t = 0.200 s (the 10 s SIGTERM grace ran out)``."""
+        who = f"component {self.record.component}" if self.record.component else "the simulation"
+        where = self.record.where()
+        why = (f"the {self.grace:g} s SIGTERM grace ran out" if self.grace is not None
+               else "second Ctrl-C" if self.signum == signal.SIGINT else "second signal")
+        return f"{who} aborted{' ' + where if where else ''} ({why})"
+
+    def __reduce__(self) -> tuple:
+        return (type(self), (self.signum, self.record, self.grace), self.__dict__)
 
 
 def enabled() -> bool:
@@ -129,7 +169,17 @@ def default_hang_timeout() -> float | None:
     return value if value > 0 else None
 
 
-def supervised(target: Callable[[], T], hang_timeout: float | None = None) -> T:
+def default_term_grace() -> float:
+    """``$ELEVCOSIM_TERM_GRACE`` in seconds, else :data:`TERM_GRACE`."""
+    text = os.environ.get(ENV_TERM_GRACE, "").strip()
+    try:
+        return float(text) if text else TERM_GRACE
+    except ValueError:
+        log.warning("ignoring %s=%r (not a number of seconds)", ENV_TERM_GRACE, text)
+        return TERM_GRACE
+
+
+def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_grace: float | None = None) -> T:
     """``target()`` in a supervised child process (see the module docstring); its result.
 
     Parameters
@@ -139,11 +189,16 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None) -> T:
     hang_timeout : float, optional
         Kill a child whose black box stands still this long [s]; default
         :func:`default_hang_timeout`.
+    term_grace : float, optional
+        Seconds after a SIGTERM before a child that has not stopped is aborted;
+        default :func:`default_term_grace`.
 
     Raises
     ------
     Crashed
         The child died by a signal, or hung.
+    Aborted
+        A second signal, or the SIGTERM grace, aborted the child.
     BaseException
         Whatever ``target`` raised in the child.
     """
@@ -151,28 +206,39 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None) -> T:
         return target()
     if hang_timeout is None:
         hang_timeout = default_hang_timeout()
+    if term_grace is None:
+        term_grace = default_term_grace()
     box = blackbox.BlackBox()
     result_r, result_w = os.pipe()
     output_r, output_w = os.pipe()
+    life_r, life_w = os.pipe()
     sys.stdout.flush()
     sys.stderr.flush()
     flag = _execution.active_stop_flag()
-    already = flag is not None and flag.is_set()  # the child's copy of the flag says so too
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child's coverage is not collected
-        os.close(result_r)
-        os.close(output_r)
-        _child(target, box, result_w, output_w, os.getppid())
-    os.close(result_w)
-    os.close(output_w)
-    # a signal deferred by the parent between the fork and the forwarder would never reach the child
-    late = None if flag is None or already else flag
-    return _supervise(pid, box, result_r, output_r, hang_timeout, late)
+    # from before the fork on, a signal is counted here and forwarded once the child can hear it
+    with _Forwarder(box) as forwarder:
+        already = flag is not None and flag.is_set()  # the child starts stopped
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's coverage is not collected
+            os.close(result_r)
+            os.close(output_r)
+            os.close(life_w)
+            _child(target, box, result_w, output_w, life_r, already)
+        os.close(result_w)
+        os.close(output_w)
+        os.close(life_r)
+        _LIFELINES.add(life_w)
+        try:
+            return _Supervisor(pid, box, forwarder, life_w, hang_timeout, term_grace).run(result_r, output_r)
+        finally:
+            _LIFELINES.discard(life_w)
+            os.close(life_w)
 
 
 def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_path: Path,
-                       hang_timeout: float | None = None) -> tuple[Any, BaseException | None]:
-    """:func:`elevator_cosim.cli.execute` in a supervised child that streams ``results.csv``.
+                       hang_timeout: float | None = None,
+                       term_grace: float | None = None) -> tuple[Any, BaseException | None]:
+    """:func:`elevator_cosim.running.execute` in a supervised child that streams ``results.csv``.
 
     Parameters
     ----------
@@ -180,20 +246,23 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
     progress : elevator_cosim.cli._Progress
         Drawn (and closed) by the child.
     loop : dict
-        Receives the child's step loop (``step_kernel``, ``reason``).
+        Receives the child's step loop (``step_kernel``, ``reason``, ``ended_by``).
     csv_path : Path
-        The :class:`cosim.observers.CSVObserver` stream (flushed every second and block).
-    hang_timeout : float, optional
+        The :class:`cosim.observers.CSVObserver` stream (flushed every second and block,
+        the kernel's block in progress in its journal).
+    hang_timeout, term_grace : float, optional
         See :func:`supervised`.
 
     Returns
     -------
     (pandas.DataFrame or None, BaseException or None)
-        The results and the error as :func:`~elevator_cosim.cli.execute` returns
-        them; after a crash the rows read back from ``csv_path`` and the :class:`Crashed`.
+        The results and the error as :func:`~elevator_cosim.running.execute` returns
+        them; after a crash or an abort the rows read back from ``csv_path`` (whole
+        lines, the kernel's block in progress included) and the :class:`Crashed` or
+        :class:`Aborted`.
     """
-    from cosim.observers import CSVObserver, drop_partial_line
-    from elevator_cosim.cli import execute
+    from cosim.observers import CSVObserver
+    from elevator_cosim.running import execute
 
     _preload()
 
@@ -208,11 +277,10 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         return results, error, dict(loop)
 
     try:
-        results, error, child_loop = supervised(child, hang_timeout)
-    except Crashed as crash:
-        if csv_path.is_file():
-            drop_partial_line(csv_path)  # killed in a write: its last line may be cut
-        return rows_on_disk(csv_path), crash
+        results, error, child_loop = supervised(child, hang_timeout, term_grace)
+    except (Crashed, Aborted) as stop:
+        salvage_rows(csv_path)
+        return rows_on_disk(csv_path), stop
     loop.update(child_loop)
     return results, error
 
@@ -226,6 +294,18 @@ def _preload() -> None:
 
     if kernel.enabled_by_environment():
         kernel.library()
+
+
+def salvage_rows(csv_path: Path) -> int:
+    """What a dead writer left in ``csv_path``: its cut last line removed, the kernel block it was
+    in appended (:func:`cosim.observers.recover_block`); returns the rows appended."""
+    from cosim.observers import drop_partial_line, recover_block
+
+    if not csv_path.is_file():
+        return 0
+    if drop_partial_line(csv_path):  # killed in a write: its last line may be cut
+        log.info("removed the cut last line of %s", csv_path)
+    return recover_block(csv_path)
 
 
 def rows_on_disk(csv_path: Path) -> Any:
@@ -242,16 +322,14 @@ def killed_runs(out: Path) -> list[Path]:
     """Staging folders of earlier runs into ``out`` whose process is gone and that hold rows.
 
     A run stages in ``.<name>.partial-<pid>-*`` (see :func:`elevator_cosim.cli.fresh_folder`).
-    A ``results.csv`` whose last line the kill cut is cut back to its last complete line.
+    A ``results.csv`` whose last line the kill cut is cut back to its last complete line,
+    and the kernel block the run was in is appended (:func:`salvage_rows`).
     """
-    from cosim.observers import drop_partial_line
-
     found = []
     for folder in sorted(out.parent.glob(f".{out.name}.partial-*")):
         pid_text = folder.name.rsplit(".partial-", 1)[-1].split("-", 1)[0]
         if pid_text.isdigit() and not _alive(int(pid_text)) and (folder / "results.csv").is_file():
-            if drop_partial_line(folder / "results.csv"):
-                log.info("removed the cut last line of %s", folder / "results.csv")
+            salvage_rows(folder / "results.csv")
             found.append(folder.resolve())
     return found
 
@@ -269,103 +347,158 @@ def _alive(pid: int) -> bool:
 # ----------------------------------------------------------------------------- the child
 
 
-def _child(target: Callable[[], Any], box: blackbox.BlackBox, result_w: int, output_w: int,
-           parent: int) -> None:  # pragma: no cover - runs in the forked child
+def _child(target: Callable[[], Any], box: blackbox.BlackBox, result_w: int, output_w: int, life_r: int,
+           stopped: bool) -> None:  # pragma: no cover - runs in the forked child
     code = 0
     try:
         os.setpgid(0, 0)  # a terminal's Ctrl-C goes to the parent, which forwards it once
-        _die_with(parent)
+        for fd in _LIFELINES:  # another supervised child's: its parent must stay its only writer
+            os.close(fd)
+        _LIFELINES.clear()
         if faulthandler.is_enabled():
             faulthandler.disable()  # the parent reports a crash; no traceback dump on the way
         stream = io.TextIOWrapper(io.FileIO(output_w, "w", closefd=False), encoding="utf-8",
                                   errors="replace", line_buffering=True, write_through=True)
         sys.stdout = sys.stderr = stream
         blackbox.activate(box)
-        box.struct.alive = 1  # signals from now on are not lost in the after-fork reset
-        try:
-            payload: tuple[str, Any] = ("ok", target())
-        except BaseException as exc:  # noqa: BLE001 -- handed to the parent, which raises it
-            payload = ("raise", exc)
-        try:
-            data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception as exc:  # noqa: BLE001 -- an unpicklable result or exception
-            data = pickle.dumps(("raise", RuntimeError(f"{type(payload[1]).__name__}: {payload[1]} "
-                                                       f"(not picklable: {exc})")))
-        with open(result_w, "wb", closefd=False) as fh:
-            fh.write(data)
-        stream.flush()
+        watchdog = _Watchdog(life_r)
+        with _execution.deferred_interrupts(on_second=watchdog.abort_soon, announce=False) as flag:
+            if stopped:
+                flag.set()
+            watchdog.start(flag)
+            box.struct.alive = 1  # signals from now on are not lost in the after-fork reset
+            try:
+                payload: tuple[str, Any] = ("ok", target())
+            except BaseException as exc:  # noqa: BLE001 -- handed to the parent, which raises it
+                payload = ("raise", exc)
+            try:
+                data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception as exc:  # noqa: BLE001 -- an unpicklable result or exception
+                data = pickle.dumps(("raise", RuntimeError(f"{type(payload[1]).__name__}: {payload[1]} "
+                                                           f"(not picklable: {exc})")))
+            with open(result_w, "wb", closefd=False) as fh:
+                fh.write(data)
+            stream.flush()
     except BaseException:  # noqa: BLE001 -- e.g. the parent is gone (broken pipe)
         code = 70
     finally:
         os._exit(code)
 
 
-def _die_with(parent: int) -> None:  # pragma: no cover - runs in the forked child
-    """SIGTERM this process when the parent dies (Linux); a clean stop with the rows kept."""
+class _Watchdog:  # pragma: no cover - runs in the forked child
+    """The child's thread that ends it when the parent dies or says so, whatever the main thread does.
+
+    It waits on the lifeline (EOF: the parent died; :data:`_ABORT`: abort), on a pipe of
+    its own (:meth:`abort_soon`) and on the signal wake-up pipe (``signal.set_wakeup_fd``):
+    a first signal sets the stop flag's C mirror at once, so the compiled kernel stops after
+    the step in progress even before the Python handler runs; a second aborts. Aborting
+    writes the rows the process holds (:func:`cosim.observers.salvage`) and calls
+    ``os._exit``, which ends the main thread too, also inside an FMU call that never returns.
+    """
+
+    def __init__(self, life_r: int) -> None:
+        self.life_r = life_r
+        self.wake_r, self.wake_w = os.pipe()
+        self.sig_r, self.sig_w = os.pipe()
+        os.set_blocking(self.sig_w, False)
+        self.signals = 0
+
+    def start(self, flag: Any) -> None:
+        self.flag = flag
+        signal.set_wakeup_fd(self.sig_w, warn_on_full_buffer=False)
+        threading.Thread(target=self._watch, name="supervise-watchdog", daemon=True).start()
+
+    def abort_soon(self, signum: int) -> None:
+        """From a signal handler: abort on the watchdog's thread (the main thread may hold a stream's lock)."""
+        os.write(self.wake_w, _ABORT)
+
+    def _watch(self) -> None:
+        while True:
+            ready, _, _ = select.select([self.life_r, self.wake_r, self.sig_r], [], [])
+            if self.wake_r in ready:
+                break
+            if self.sig_r in ready and self._signalled(os.read(self.sig_r, 64)):
+                break
+            if self.life_r not in ready:
+                continue
+            data = os.read(self.life_r, 1)
+            if data == _ABORT:
+                break
+            if not data:  # the parent died: stop after the step in progress, or end anyway
+                self.flag.signum = signal.SIGTERM
+                self.flag.set()
+                time.sleep(ORPHAN_GRACE)
+                break
+        _abort()
+
+    def _signalled(self, signums: bytes) -> bool:
+        """Signals that reached the child: the first stops the kernel's loop; True for a second."""
+        for signum in signums:
+            self.signals += 1
+            if self.signals == 1 and not self.flag.is_set():
+                self.flag.signum = signum
+                self.flag.c_flag.value = 1  # the Python handler sets the flag itself when it runs
+        return self.signals >= 2
+
+
+def _abort() -> None:  # pragma: no cover - runs in the forked child
+    from cosim.observers import salvage
+
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != parent:  # it died before prctl
-        os.kill(os.getpid(), signal.SIGTERM)
+        salvage()
+    finally:
+        os._exit(ABORT_EXIT)
 
 
 # ----------------------------------------------------------------------------- the parent
 
 
 class _Forwarder:
-    """Forwards SIGINT/SIGTERM to the child while installed (main thread only); counts them.
+    """Counts SIGINT/SIGTERM while installed (main thread only); the supervisor forwards them."""
 
-    Until the child says it is alive (``box.alive``) signals are held: Python's
-    after-fork reset in the child would drop a signal that arrives during it.
-    """
-
-    def __init__(self, pid: int, box: blackbox.BlackBox) -> None:
-        self.pid, self.box, self.count, self.last = pid, box, 0, 0.0
+    def __init__(self, box: blackbox.BlackBox) -> None:
+        self.box = box
+        self.signals: list[int] = []
         self.previous: dict[int, Any] = {}
-        self.held: list[int] = []
 
     def __enter__(self) -> "_Forwarder":
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
-                self.previous[sig] = signal.signal(sig, self._forward)
+                self.previous[sig] = signal.signal(sig, self._count)
         return self
 
-    def _forward(self, signum: int, frame: Any) -> None:
-        self.count += 1
-        self.last = time.monotonic()
-        self.held.append(signum)
-        self.release()
-
-    def release(self) -> None:
-        """Send the held signals once the child is alive."""
-        if not self.held or not self.box.struct.alive:
-            return
-        held, self.held = self.held, []
-        for signum in held:
-            try:
-                os.kill(self.pid, signum)
-            except ProcessLookupError:
-                pass
+    def _count(self, signum: int, frame: Any) -> None:
+        self.signals.append(signum)
 
     def __exit__(self, *exc: Any) -> None:
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
+        flag = _execution.active_stop_flag()
+        if flag is not None and self.signals and not flag.is_set():  # the caller's flag learns of them
+            flag.signum = self.signals[0]
+            flag.set()
 
 
-def _supervise(pid: int, box: blackbox.BlackBox, result_r: int, output_r: int,
-               hang_timeout: float | None, late: Any = None) -> Any:
-    chunks: list[bytes] = []
-    decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
-    open_fds = {result_r, output_r}
-    killed: tuple[str, float | None] | None = None
-    last_state, last_change = None, time.monotonic()
-    with _Forwarder(pid, box) as forwarder:
-        if late is not None and late.is_set():
-            forwarder._forward(getattr(late, "signum", None) or signal.SIGINT, None)
+class _Supervisor:
+    """The parent's loop over one child: output, result, signals, grace, hang and kill."""
+
+    def __init__(self, pid: int, box: blackbox.BlackBox, forwarder: _Forwarder, life_w: int,
+                 hang_timeout: float | None, term_grace: float) -> None:
+        self.pid, self.box, self.forwarder, self.life_w = pid, box, forwarder, life_w
+        self.hang_timeout, self.term_grace = hang_timeout, term_grace
+        self.handled = 0  # signals acted on
+        self.first: int | None = None
+        self.grace_ends: float | None = None
+        self.aborted: tuple[float, blackbox.Record, float | None] | None = None  # when, what, grace
+        self.killed: tuple[str, float | None] | None = None
+
+    def run(self, result_r: int, output_r: int) -> Any:
+        chunks: list[bytes] = []
+        decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+        open_fds = {result_r, output_r}
+        last_state, last_change = None, time.monotonic()
         while open_fds:
-            forwarder.release()
+            self._signals()
             try:
                 ready, _, _ = select.select(list(open_fds), [], [], _POLL)
             except InterruptedError:  # pragma: no cover - PEP 475 retries select
@@ -381,31 +514,80 @@ def _supervise(pid: int, box: blackbox.BlackBox, result_r: int, output_r: int,
                     sys.stderr.write(decoder.decode(data))
                     sys.stderr.flush()
             now = time.monotonic()
-            state = _box_state(box)
+            state = _box_state(self.box)
             if state != last_state:
                 last_state, last_change = state, now
-            if killed is None and hang_timeout is not None and now - last_change > hang_timeout:
-                killed = ("hung", hang_timeout)
-                _kill(pid)
-            if killed is None and forwarder.count >= 2 and now - forwarder.last > KILL_AFTER:
-                killed = ("SIGKILL-after-interrupt", None)
-                _kill(pid)
-        _, status = os.waitpid(pid, 0)
-    for fd in open_fds:
-        os.close(fd)
-    tail = decoder.decode(b"", final=True)
-    if tail:
-        sys.stderr.write(tail)
-    if killed is not None:
-        raise Crashed(killed[0], box.record(), killed[1])
-    if os.WIFSIGNALED(status):
-        raise Crashed(signal.Signals(os.WTERMSIG(status)).name, box.record())
-    if not chunks:
-        raise Crashed(f"exit status {os.waitstatus_to_exitcode(status)}", box.record())
-    kind, value = pickle.loads(b"".join(chunks))
-    if kind == "raise":
-        raise value
-    return value
+            if self.killed is None and self.hang_timeout is not None and now - last_change > self.hang_timeout:
+                self.killed = ("hung", self.hang_timeout)
+                _kill(self.pid)
+            if self.grace_ends is not None and now > self.grace_ends and self.aborted is None:
+                self._abort(self.term_grace)
+            if self.aborted is not None and self.killed is None and now - self.aborted[0] > KILL_AFTER:
+                self.killed = ("aborted", None)
+                _kill(self.pid)
+        _, status = os.waitpid(self.pid, 0)
+        for fd in open_fds:
+            os.close(fd)
+        tail = decoder.decode(b"", final=True)
+        if tail:
+            sys.stderr.write(tail)
+        return self._outcome(status, b"".join(chunks))
+
+    def _signals(self) -> None:
+        """Act on the signals counted since the last look, once the child can hear them."""
+        signals = self.forwarder.signals
+        if self.handled == len(signals) or not self.box.struct.alive:
+            return
+        for signum in signals[self.handled:]:
+            self.handled += 1
+            if self.first is None:
+                self.first = signum
+                self._forward(signum)
+            elif self.aborted is None:
+                self._abort(None)
+
+    def _forward(self, signum: int) -> None:
+        try:
+            os.kill(self.pid, signum)
+        except ProcessLookupError:
+            return
+        record = self.box.record()
+        waits = (f"component {record.component} returns from {record.function}" if record.component and
+                 record.function else "the step in progress")
+        again = "Ctrl-C again to abort"
+        if signum == signal.SIGTERM:
+            self.grace_ends = time.monotonic() + self.term_grace
+            again = f"aborted after {self.term_grace:g} s; {again}"
+        log.warning("stopping after %s (%s)", waits, again)
+
+    def _abort(self, grace: float | None) -> None:
+        """Tell the child to write its rows and end now (its watchdog), and start the kill timer."""
+        self.aborted = (time.monotonic(), self.box.record(), grace)
+        try:
+            os.write(self.life_w, _ABORT)
+        except OSError:  # the child is gone already
+            pass
+
+    def _outcome(self, status: int, data: bytes) -> Any:
+        payload = None
+        if data:
+            try:
+                payload = pickle.loads(data)
+            except Exception:  # noqa: BLE001 -- cut by an abort or a kill in the write
+                payload = None
+        if self.aborted is not None and payload is None:
+            _, record, grace = self.aborted
+            raise Aborted(self.first or signal.SIGINT, record, grace)
+        if self.killed is not None and payload is None:
+            raise Crashed(self.killed[0], self.box.record(), self.killed[1])
+        if os.WIFSIGNALED(status) and payload is None:
+            raise Crashed(signal.Signals(os.WTERMSIG(status)).name, self.box.record())
+        if payload is None:
+            raise Crashed(f"exit status {os.waitstatus_to_exitcode(status)}", self.box.record())
+        kind, value = payload
+        if kind == "raise":
+            raise value
+        return value
 
 
 def _box_state(box: blackbox.BlackBox) -> bytes:
@@ -420,5 +602,5 @@ def _kill(pid: int) -> None:
         pass
 
 
-__all__ = ["Crashed", "default_hang_timeout", "enabled", "execute_supervised", "killed_runs", "rows_on_disk",
-           "supervised"]
+__all__ = ["ABORT_EXIT", "Aborted", "Crashed", "default_hang_timeout", "default_term_grace", "enabled",
+           "execute_supervised", "killed_runs", "rows_on_disk", "salvage_rows", "supervised"]

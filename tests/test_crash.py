@@ -255,8 +255,10 @@ def test_second_ctrl_c_kills_an_fmu_that_never_returns(tmp_path, builtin_fmus, c
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert "component cfd did not stop after the interrupt (killed) in fmi2DoStep at t = 0.200 s" in err
+    assert "stopping after component cfd returns from fmi2DoStep (Ctrl-C again to abort)" in err
+    assert "interrupted (component cfd aborted in fmi2DoStep at t = 0.200 s (second Ctrl-C)); the 201 rows" in err
     assert len(pd.read_csv(tmp_path / "out" / "results.csv")) == 201
+    assert manifest(tmp_path / "out")["status"] == "interrupted" and manifest(tmp_path / "out")["rows"] == 201
 
 
 # ----------------------------------------------------------------------------- ensembles

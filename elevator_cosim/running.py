@@ -1,0 +1,71 @@
+"""One run of a resolved system, below both the CLI and its supervisor.
+
+:func:`execute` runs a :class:`cosim.system.ResolvedSystem` through
+:class:`cosim.execution.Execution` and returns ``(results, error)`` instead of
+raising, so that a caller can always write what was recorded;
+:func:`manifest_status` is the ``status`` a run's ``manifest.json`` gets. The CLI
+(:mod:`elevator_cosim.cli`) calls :func:`execute` through the supervised child of
+:mod:`elevator_cosim.supervise`, which imports this module, not the CLI.
+"""
+
+from __future__ import annotations
+
+import signal
+from typing import Any, Callable, Sequence
+
+
+def execute(system: Any, progress: Callable[[int, int], None] | None,
+            loop: dict[str, Any] | None = None, observers: Sequence[Any] = ()) -> tuple[Any, BaseException | None]:
+    """Run through :class:`cosim.execution.Execution`; return (results, error or None).
+
+    A failed or interrupted run returns the partial results attached to the
+    exception (``exc.results``) so they can still be written. ``loop``, if given,
+    receives which step loop ran (``step_kernel``: bool, ``reason``: why not) and, when an FMU
+    ended the simulation, ``ended_by`` (``[component, time]``).
+    ``observers``: extra observers (e.g. the CSV stream of :func:`elevator_cosim.cli.run_system`).
+    """
+    from cosim.errors import CosimError
+    from cosim.execution import Execution
+
+    execution = None
+    try:
+        with Execution(system, observers) as execution:
+            try:
+                return execution.run(progress=progress), None
+            except (CosimError, KeyboardInterrupt) as exc:
+                partial = getattr(exc, "results", None)
+                return (execution.results() if partial is None else partial), exc
+    except (CosimError, KeyboardInterrupt) as exc:  # failed or interrupted before the first step
+        return getattr(exc, "results", None), exc
+    finally:
+        if loop is not None and execution is not None:
+            loop.update(step_kernel=execution.kernel_used, reason=execution.kernel_reason)
+            if execution.ended_by is not None:
+                loop["ended_by"] = list(execution.ended_by)
+
+
+def manifest_status(error: BaseException | None, loop: dict[str, Any] | None = None) -> str:
+    """``ok``, ``ok: component stair ended the simulation at t = 9 s``, ``interrupted``,
+    ``terminated`` or ``failed: <one line>``."""
+    from cosim.execution import interrupt_signal
+    from elevator_cosim.supervise import Crashed
+
+    if error is None:
+        ended = (loop or {}).get("ended_by")
+        return "ok" if not ended else f"ok: component {ended[0]} ended the simulation at t = {ended[1]:g} s"
+    if isinstance(error, KeyboardInterrupt):
+        return "terminated" if interrupt_signal(error) == signal.SIGTERM else "interrupted"
+    if isinstance(error, Crashed):
+        return error.manifest_status()
+    return f"failed: {one_line(error)}"
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one line (an ``OSError`` as ``file: reason``)."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    text = str(exc).strip() or type(exc).__name__
+    return " ".join(text.split())
+
+
+__all__ = ["execute", "manifest_status", "one_line"]

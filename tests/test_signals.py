@@ -1,0 +1,326 @@
+"""Signals and FMU calls that do not return: nothing left running, nothing lost, the user told.
+
+The C test FMU ``Sleeper`` (tests/c_fmu) sleeps in ``fmi2DoStep`` for ``sleep_for`` seconds from
+``sleep_at`` on (forever when negative) and ends the simulation (``fmi2Discard`` with
+``fmi2Terminated``) at ``terminate_at``; ``Fmi3Ports`` sleeps the same way in ``fmi3DoStep``.
+The processes are real CLI processes; every wait is for something observable (a line, a row on
+disk, a process gone), with generous time-outs for a loaded machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cosim import observers
+from test_cli import cli
+from test_crash import children, spawn, staged_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SLEEPY = """\
+name = "sleepy"
+[experiment]
+stop = {stop}
+step = 1e-3
+[[components]]
+name = "{name}"
+fmu = "{fmu}"
+[components.parameters]
+{parameters}
+"""
+
+
+@pytest.fixture(scope="session")
+def sleepers(c_fmu_builder, tmp_path_factory) -> dict[int, Path]:
+    """The FMI 2.0 Sleeper and the FMI 3.0 Fmi3Ports, by FMI version."""
+    out = tmp_path_factory.mktemp("sleepers")
+    return {2: c_fmu_builder.build_c_fmu(out, model="Sleeper"), 3: c_fmu_builder.build_c_fmu(out, model="Fmi3Ports")}
+
+
+def sleepy(tmp_path: Path, fmu: Path, stop: float = 1.0, name: str = "s", **parameters: float) -> Path:
+    path = tmp_path / f"sleepy_{name}.toml"
+    path.write_text(SLEEPY.format(stop=stop, name=name, fmu=fmu,
+                                  parameters="\n".join(f"{k} = {v}" for k, v in parameters.items())))
+    return path
+
+
+def manifest(folder: Path) -> dict:
+    return json.loads((folder / "manifest.json").read_text())
+
+
+def gone(pid: int) -> bool:
+    """Whether ``pid`` has ended (a zombie that nobody reaped has ended too)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+def wait_gone(pids: list[int], timeout: float) -> float:
+    """Seconds until every one of ``pids`` has ended; fails after ``timeout``."""
+    t0 = time.monotonic()
+    while not all(gone(p) for p in pids):
+        assert time.monotonic() - t0 < timeout, f"still running after {timeout} s: {[p for p in pids if not gone(p)]}"
+        time.sleep(0.02)
+    return time.monotonic() - t0
+
+
+def descendants(pid: int) -> list[tuple[int, int]]:
+    """``(pid, depth)`` of every process below ``pid``."""
+    out, todo = [], [(pid, 0)]
+    while todo:
+        parent, depth = todo.pop()
+        try:
+            kids = children(parent)
+        except (FileNotFoundError, ProcessLookupError):
+            kids = []
+        out += [(k, depth + 1) for k in kids]
+        todo += [(k, depth + 1) for k in kids]
+    return out
+
+
+class Stderr:
+    """A process's stderr read on a thread: the lines so far, and a wait for one."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.lines: list[str] = []
+        self.closed = threading.Event()
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stderr:
+            self.lines.append(line)
+        self.closed.set()
+
+    def wait_for(self, text: str, timeout: float = 90.0) -> float:
+        t0 = time.monotonic()
+        while not any(text in line for line in self.lines):
+            assert time.monotonic() - t0 < timeout and not self.closed.is_set(), f"no {text!r} in {self.text}"
+            time.sleep(0.01)
+        return time.monotonic() - t0
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
+
+
+def whole_lines(csv: Path) -> pd.DataFrame:
+    data = csv.read_bytes()
+    assert data.endswith(b"\n"), "the last line is cut"
+    rows = pd.read_csv(csv)
+    assert not rows.isna().any().any() and np.all(np.diff(rows["time"]) > 0)
+    return rows
+
+
+# ----------------------------------------------------------------------------- 1. no orphans
+
+
+@pytest.mark.slow
+def test_kill_9_of_the_cli_ends_its_child_at_once_inside_a_call_that_never_returns(tmp_path, sleepers):
+    proc = spawn("run", str(sleepy(tmp_path, sleepers[2], sleep_at=0.2, sleep_for=-1)), "-o", "out",
+                 "--no-plot", cwd=tmp_path)
+    folder = staged_rows(tmp_path, at_least=201)  # every row before the call that never returns
+    (child,) = children(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)  # the parent alone, not its group
+    t0 = time.monotonic()
+    proc.communicate(timeout=30)  # returns once the child, which holds the pipes too, is gone
+    assert time.monotonic() - t0 < 3.0 and wait_gone([child], 3.0) < 3.0
+    rows = whole_lines(folder / "results.csv")
+    assert len(rows) == 201 and rows["time"].iloc[-1] == pytest.approx(0.2)
+
+
+@pytest.mark.slow
+def test_kill_9_of_a_sweep_on_dask_workers_leaves_no_process(tmp_path, sleepers):
+    scenario = sleepy(tmp_path, sleepers[2], sleep_at=0.05, sleep_for=-1)
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(f'scenario = "{scenario}"\n[vary]\n"s.u" = [1.0, 2.0]\n[metrics]\nsignals = ["s.y"]\n'
+                     'statistics = ["max_abs"]\n')
+    proc = spawn("sweep", str(sweep), "-o", "out", "--workers", "2", "--no-progress", cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while len([p for p, depth in descendants(proc.pid) if depth >= 2]) < 2:  # a supervised run per worker
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()[1]
+        time.sleep(0.2)
+    below = [p for p, _ in descendants(proc.pid)]
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    assert wait_gone(below, 10.0) < 10.0  # workers, their runs, Dask's helpers: none outlives the CLI
+
+
+# ----------------------------------------------------------------------------- 2. long calls
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", [2, 3])
+def test_ctrl_c_during_a_long_call_says_at_once_what_it_waits_for(tmp_path, sleepers, version):
+    """The call returns after 4 s; the line comes at once, and the run stops after that step."""
+    name = "m"
+    proc = spawn("run", str(sleepy(tmp_path, sleepers[version], name=name, sleep_at=0.2, sleep_for=4.0)),
+                 "-o", "out", "--no-plot", cwd=tmp_path)
+    err = Stderr(proc)
+    staged_rows(tmp_path, at_least=201)
+    time.sleep(0.3)  # inside the call: its rows are on disk, it sleeps 4 s
+    proc.send_signal(signal.SIGINT)
+    said = err.wait_for(f"stopping after component m returns from fmi{version}DoStep (Ctrl-C again to abort)")
+    assert said < 2.0 and proc.poll() is None  # at once, while the call has not returned yet
+    proc.wait(timeout=60)
+    err.closed.wait(10)
+    assert proc.returncode == 130, err.text
+    assert "Traceback" not in err.text and err.text.count("stopping after") == 1
+    m = manifest(tmp_path / "out")
+    rows = whole_lines(tmp_path / "out" / "results.csv")
+    assert m["status"] == "interrupted" and m["rows"] == len(rows) == 202  # the long step completed
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_call_that_never_returns_aborts_after_the_grace(tmp_path, sleepers):
+    proc = spawn("run", str(sleepy(tmp_path, sleepers[3], name="m", sleep_at=0.2, sleep_for=-1)), "-o", "out",
+                 "--no-plot", "--term-grace", "1.5", cwd=tmp_path)
+    err = Stderr(proc)
+    staged_rows(tmp_path, at_least=201)
+    proc.send_signal(signal.SIGTERM)
+    t0 = time.monotonic()
+    assert err.wait_for("stopping after component m returns from fmi3DoStep (aborted after 1.5 s") < 2.0
+    proc.wait(timeout=60)
+    err.closed.wait(10)
+    assert 1.5 <= time.monotonic() - t0 < 15.0  # the grace, then at once
+    assert proc.returncode == 143, err.text
+    last = err.text.strip().splitlines()[-1]
+    assert "terminated (component m aborted in fmi3DoStep at t = 0.200 s (the 1.5 s SIGTERM grace ran out))" in last
+    m = manifest(tmp_path / "out")
+    assert m["status"] == "terminated" and m["rows"] == len(whole_lines(tmp_path / "out" / "results.csv")) == 201
+
+
+# ----------------------------------------------------------------------------- 3. double Ctrl-C, 4. start-up
+
+
+def _check_interrupted(tmp_path: Path, proc: subprocess.Popen, err: str, what: str) -> None:
+    assert proc.returncode in (0, 130), f"{what}: exit {proc.returncode}\n{err}"
+    assert "Traceback" not in err and "rror: [Errno" not in err, f"{what}:\n{err}"
+    out = tmp_path / "out"
+    if proc.returncode == 0 or not out.is_dir():  # done before the signals, or stopped before the run
+        assert not list(tmp_path.glob(".out.partial-*")) or proc.returncode == 0, what
+        return
+    m = manifest(out)
+    rows = whole_lines(out / "results.csv")
+    assert m["status"] == "interrupted" and m["rows"] == len(rows), f"{what}: {m['status']}, {m['rows']} rows " \
+                                                                    f"in the manifest, {len(rows)} on disk"
+
+
+@pytest.mark.slow
+def test_two_ctrl_c_at_random_moments_never_lose_a_row_or_the_folder(tmp_path, sleepers):
+    """Two SIGINTs 0-20 ms apart, at random moments from start-up to well into the run (kernel blocks,
+    the CSV stream, the hand-back, the manifest); a seeded random, so a failure can be replayed."""
+    rng = random.Random(27)
+    scenario = sleepy(tmp_path, sleepers[2], stop=200.0)
+    t_end = time.monotonic() + 25.0
+    tries = 0
+    while time.monotonic() < t_end or tries < 4:
+        tries += 1
+        for old in (tmp_path / "out", *tmp_path.glob(".out.*")):
+            subprocess.run(["rm", "-rf", str(old)], check=True)
+        proc = spawn("run", str(scenario), "-o", "out", "--no-plot", cwd=tmp_path)
+        err = Stderr(proc)
+        if rng.random() < 0.75:  # most tries: in the run
+            err.wait_for("rows go to")
+        time.sleep(rng.uniform(0.0, 0.8))
+        first, gap = time.monotonic(), rng.uniform(0.0, 0.02)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(max(0.0, first + gap - time.monotonic()))
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        err.closed.wait(10)
+        _check_interrupted(tmp_path, proc, err.text, f"try {tries}, gap {gap * 1e3:.1f} ms")
+    assert tries >= 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_at_any_moment_of_start_up_is_one_line(tmp_path, sleepers, signum):
+    """From 0.1 s after the start (the interpreter's own start-up is Python's) to the first rows."""
+    rng = random.Random(signum)
+    scenario = sleepy(tmp_path, sleepers[2], stop=200.0)
+    code = 130 if signum == signal.SIGINT else 143
+    for k in range(4):
+        proc = spawn("run", str(scenario), "-o", f"out{k}", "--no-plot", cwd=tmp_path)
+        time.sleep(rng.uniform(0.1, 1.5))
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == code and "Traceback" not in err, err
+        assert err.strip().splitlines()[-1].startswith("elevator-cosim: error: "), err
+
+
+# ----------------------------------------------------------------------------- 5. an FMU ends the run
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("kernel", ["1", "0"], ids=["kernel", "python-loop"])
+def test_an_fmu_that_ends_the_simulation_ends_the_run_normally(tmp_path, capsys, sleepers, monkeypatch,
+                                                                version, kernel):
+    import fmpy
+
+    monkeypatch.setenv("ELEVCOSIM_KERNEL", kernel)
+    out = tmp_path / "out"
+    code, stdout, err = cli(capsys, "run", str(sleepy(tmp_path, sleepers[version], name="stair", terminate_at=0.5)),
+                            "-o", str(out), "--no-plot", "--no-progress")
+    assert code == 0, err
+    assert "component stair ended the simulation at t = 0.5 s" in err  # the warning
+    m = manifest(out)
+    assert m["status"] == "ok: component stair ended the simulation at t = 0.5 s"
+    assert m["master_loop"]["ended_by"] == ["stair", 0.5]
+    if version == 2:  # Fmi3Ports records arrays: the Python loop (its kernel case is in test_fmi3_host)
+        assert m["master_loop"]["step_kernel"] is (kernel == "1")
+    ours = pd.read_csv(out / "results.csv")
+    theirs = fmpy.simulate_fmu(str(sleepers[version]), stop_time=1.0, output_interval=1e-3,
+                               start_values={"terminate_at": 0.5})
+    assert ours["time"].iloc[-1] == pytest.approx(theirs["time"][-1]) == pytest.approx(0.5)
+    assert m["rows"] == len(ours) == 501
+
+
+# ----------------------------------------------------------------------------- 7. the kernel's block in progress
+
+
+def test_the_block_journal_gives_the_lines_the_stream_would_have_written(tmp_path):
+    csv = tmp_path / "results.csv"
+    stream = observers.CSVObserver(csv)
+    stream.start(["a.x", "a.y"], 100)
+    journal = stream.block_journal(8, 2, 0.0, 0.1, 1)
+    values = np.random.default_rng(1).normal(size=(8, 2))
+    stream.record_block(np.arange(1, 4), 0.0 + np.arange(1, 4) * 0.1, values[:3])  # one block on disk
+    journal.begin(3)  # the next block: 5 rows in the journal when the process dies
+    journal.rows[:5] = values[3:]
+    journal.header.count = 5
+    assert observers.recover_block(csv) == 5 and not observers.journal_path(csv).exists()
+    whole = tmp_path / "whole.csv"
+    reference = observers.CSVObserver(whole)
+    reference.start(["a.x", "a.y"], 100)
+    reference.record_block(np.arange(1, 9), 0.0 + np.arange(1, 9) * 0.1, values)
+    reference.finish()
+    assert csv.read_bytes() == whole.read_bytes()
+    assert observers.recover_block(csv) == 0  # nothing twice
+
+
+@pytest.mark.slow
+def test_a_crash_mid_block_loses_no_row(tmp_path, capsys, builtin_fmus, cfd_fmu):
+    """A long run (kernel blocks of 256 steps) that crashes at 0.3 s: every row up to the crashed step."""
+    from test_crash import scenario
+
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, stop=100.0)), "-o", str(out), "--no-plot",
+                       "--no-progress")
+    assert code == 1 and "crashed (SIGSEGV) in fmi2DoStep at t = 0.300 s" in err, err
+    rows = whole_lines(out / "results.csv")
+    assert len(rows) == manifest(out)["rows"] == 301 and not list(out.glob(".*.block"))
