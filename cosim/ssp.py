@@ -386,12 +386,10 @@ def _mapped(values: dict[str, Any], mapping: ET.Element | None) -> dict[str, Any
     """
     if mapping is None:
         return values
-    out = dict(values)
-    for entry in mapping.iterfind("ssm:MappingEntry", NS):
-        source, target = entry.get("source"), entry.get("target")
-        if source not in values or not target:
-            continue
-        value = out.pop(source)
+    entries = [e for e in mapping.iterfind("ssm:MappingEntry", NS) if e.get("source") in values and e.get("target")]
+    out = {k: v for k, v in values.items() if k not in {e.get("source") for e in entries}}
+    for entry in entries:  # one source may feed several targets
+        value, target = values[entry.get("source")], entry.get("target")
         lt = entry.find("ssc:LinearTransformation", NS)
         if lt is not None and isinstance(value, float):
             value = _attr_float(lt, "factor", 1.0) * value + _attr_float(lt, "offset", 0.0)
@@ -573,9 +571,10 @@ class _Flattener:
         if kind != "application/x-fmu-sharedlibrary":
             raise ValueError(f"component {full!r} is of type {kind!r}; only FMUs (application/x-fmu-sharedlibrary) "
                              "can be run, not nested SSPs")
+        entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
         for conn in el.iterfind("ssd:Connectors/ssd:Connector", NS):
             self.kinds[(full, conn.get("name", ""))] = conn.get("kind", "")
-        entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
+        _check_connector_types(el, full, Path(entry["fmu"]))
         hint = _attr_float(_osp(el, "osp:StepSizeHint"), "value")
         if hint is not None:
             entry["step_hint"] = hint
@@ -673,6 +672,38 @@ def _base_step(flat: _Flattener, default: ET.Element | None, given: dict[str, An
                         ", ".join(sorted({f"{float(x):g}" for x in steps})))
         return min(float(x) for x in steps), "the FMUs' DefaultExperiment"
     return None, ""
+
+
+#: SSP 1.0 connector types of the FMI 3.0 types (FMI 2.0's are SSP's own names)
+_SSP_TYPES = {"Float32": "Real", "Float64": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
+              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
+
+
+def _check_connector_types(el: ET.Element, full: str, fmu: Path) -> None:
+    """Refuse a connector whose declared type (``ssc:Real`` ...) is not its FMU variable's.
+
+    Raises
+    ------
+    ValueError
+        One line naming the connector, both types and the FMU.
+    """
+    declared = {}
+    for conn in el.iterfind("ssd:Connectors/ssd:Connector", NS):
+        typed = next((child for child in conn if child.tag.startswith("{" + NS["ssc"] + "}")), None)
+        if typed is not None:
+            declared[conn.get("name", "")] = typed.tag.rsplit("}", 1)[1]
+    if not declared:
+        return
+    try:
+        variables = {v.name: v for v in read_description(fmu).modelVariables}
+    except (FMUError, OSError):  # reported by validation, with the component's key
+        return
+    for name, ssp_type in declared.items():
+        var = variables.get(name)
+        fmu_type = None if var is None else _SSP_TYPES.get(var.type, var.type)
+        if fmu_type is not None and _SSP_TYPES.get(ssp_type, ssp_type) != fmu_type:
+            raise ValueError(f"connector {full}.{name} is declared {ssp_type} in the SSD, but the variable {name} "
+                             f"of {fmu.name} is {var.type}")
 
 
 def _fmu_experiments(flat: _Flattener) -> list[Any]:

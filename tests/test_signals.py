@@ -25,7 +25,7 @@ import pytest
 
 from cosim import observers
 from test_cli import cli
-from test_crash import children, spawn, staged_rows
+from test_crash import children, staged_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,6 +47,13 @@ def sleepers(c_fmu_builder, tmp_path_factory) -> dict[int, Path]:
     """The FMI 2.0 Sleeper and the FMI 3.0 Fmi3Ports, by FMI version."""
     out = tmp_path_factory.mktemp("sleepers")
     return {2: c_fmu_builder.build_c_fmu(out, model="Sleeper"), 3: c_fmu_builder.build_c_fmu(out, model="Fmi3Ports")}
+
+
+def spawn(*args: str, cwd: Path) -> subprocess.Popen:
+    """The CLI as its console script starts it (``elevator_cosim.entry``)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-c", "from elevator_cosim.entry import main; main()", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
 
 
 def sleepy(tmp_path: Path, fmu: Path, stop: float = 1.0, name: str = "s", **parameters: float) -> Path:
@@ -249,13 +256,13 @@ def test_two_ctrl_c_at_random_moments_never_lose_a_row_or_the_folder(tmp_path, s
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_at_any_moment_of_start_up_is_one_line(tmp_path, sleepers, signum):
-    """From 0.1 s after the start (the interpreter's own start-up is Python's) to the first rows."""
+    """From the interpreter's start (before that, Python's own start-up) to the first rows."""
     rng = random.Random(signum)
     scenario = sleepy(tmp_path, sleepers[2], stop=200.0)
     code = 130 if signum == signal.SIGINT else 143
     for k in range(4):
         proc = spawn("run", str(scenario), "-o", f"out{k}", "--no-plot", cwd=tmp_path)
-        time.sleep(rng.uniform(0.1, 1.5))
+        time.sleep(rng.uniform(0.0, 1.5))
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == code and "Traceback" not in err, err
@@ -324,3 +331,39 @@ def test_a_crash_mid_block_loses_no_row(tmp_path, capsys, builtin_fmus, cfd_fmu)
     assert code == 1 and "crashed (SIGSEGV) in fmi2DoStep at t = 0.300 s" in err, err
     rows = whole_lines(out / "results.csv")
     assert len(rows) == manifest(out)["rows"] == 301 and not list(out.glob(".*.block"))
+
+
+# ----------------------------------------------------------------------------- 6. SSM and SSD types
+
+
+def test_an_ssm_maps_one_source_to_several_targets(tmp_path):
+    from cosim.ssp import import_ssp
+    from test_ssp_foreign import SSM, SSV, component, fake_fmu, flat_system, oms, ssd
+
+    for name in ("A", "B"):
+        fake_fmu(tmp_path, name)
+    (tmp_path / "resources" / "p.ssv").write_text(
+        f'<?xml version="1.0"?><ssv:ParameterSet {SSV} version="1.0" name="p"><ssv:Parameters>'
+        '<ssv:Parameter name="gain"><ssv:Real value="2.0"/></ssv:Parameter></ssv:Parameters></ssv:ParameterSet>',
+        encoding="utf-8")
+    (tmp_path / "resources" / "p.ssm").write_text(
+        f'<?xml version="1.0"?><ssm:ParameterMapping {SSM} version="1.0">'
+        '<ssm:MappingEntry source="gain" target="k"><ssc:LinearTransformation factor="10"/></ssm:MappingEntry>'
+        '<ssm:MappingEntry source="gain" target="u"/></ssm:ParameterMapping>', encoding="utf-8")
+    binding = ('<ssd:ParameterBindings><ssd:ParameterBinding source="resources/p.ssv">'
+               '<ssd:ParameterMapping source="resources/p.ssm"/></ssd:ParameterBinding></ssd:ParameterBindings>')
+    system = flat_system(oms(0.1)).replace(component("a", "A"), component("a", "A", binding))
+    assert import_ssp(ssd(tmp_path, system)).component("a").parameters == {"k": 20.0, "u": 2.0}
+
+
+def test_an_ssd_connector_of_another_type_than_its_variable_is_refused_in_one_line(tmp_path, capsys):
+    from test_ssp_foreign import component, fake_fmu, flat_system, oms, ssd
+
+    for name in ("A", "B"):
+        fake_fmu(tmp_path, name)
+    system = flat_system(oms(0.1)).replace(component("a", "A"), component("a", "A").replace(
+        '<ssd:Connector name="y" kind="output"><ssc:Real/>', '<ssd:Connector name="y" kind="output"><ssc:Integer/>'))
+    code, _, err = cli(capsys, "validate", str(ssd(tmp_path, system)))
+    assert code == 2 and "Traceback" not in err
+    assert "connector a.y is declared Integer in the SSD, but the variable y of A.fmu is Real" in err
+    assert len(err.strip().splitlines()) == 1
