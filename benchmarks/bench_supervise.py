@@ -13,6 +13,10 @@
    chain in the Python loop with ``c2`` in this process and in its own process;
    the difference per step is the cost of one isolated FMU (setReal, doStep and
    getReal through shared memory and one pipe round trip).
+4. The block journal (:class:`cosim.observers.BlockJournal`, the kernel's rows in a
+   file-backed mapping, the row count stored after every row): the chain recorded at
+   every step, its rows into the journal or into the kernel's private buffer (an
+   observer that offers the journal and writes nothing else, so only the kernel is timed).
 
 Usage::
 
@@ -159,6 +163,58 @@ def isolated(steps: int, repeat: int) -> None:
     print(f"  one isolated FMU costs {(best['separate'] - best['same']) * 1e6:+.2f} us per step")
 
 
+class _JournalOnly:
+    """An observer that records nothing and offers the kernel a block journal (or not)."""
+
+    def __init__(self, folder: Path | None) -> None:
+        self.folder = folder
+
+    def start(self, columns, n_points) -> None:
+        pass
+
+    def record(self, step_index, time, values) -> None:
+        pass
+
+    def record_block(self, step_indices, times, values) -> None:
+        pass
+
+    def finish(self) -> None:
+        pass
+
+    def block_journal(self, n_rows, n_columns, start, h, decimation):
+        from cosim.observers import BlockJournal
+
+        if self.folder is None:
+            return None
+        return BlockJournal(self.folder / ".journal.block", n_rows, n_columns, start, h, decimation)
+
+
+def journal(steps: int, repeat: int) -> None:
+    from cosim.execution import Execution
+    from cosim.scenario import load_scenario
+    from cosim.system import resolve_system
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu = _c_fmu(Path(tmp))
+        path = Path(tmp) / "chain.toml"
+        path.write_text(CHAIN.format(fmu=fmu, stop=steps * 1e-3, process="same").replace("interval = 1.0",
+                                                                                          "interval = 1e-3"))
+        system = resolve_system(load_scenario(path))
+        best = {"journal": float("inf"), "private buffer": float("inf")}
+        for _ in range(repeat):
+            for label, folder in (("journal", Path(tmp)), ("private buffer", None)):
+                with Execution(system, [_JournalOnly(folder)]) as ex:
+                    t0 = time.perf_counter()
+                    ex.run()
+                    best[label] = min(best[label], (time.perf_counter() - t0) / steps)
+                    if not ex.kernel_used or (folder is not None) != (ex._kernel.journal is not None):
+                        raise SystemExit(f"not the case to measure: {ex.kernel_reason}")
+    for label, per_step in best.items():
+        print(f"kernel, 3 C FMUs, a row every step into the {label}: {per_step * 1e9:.1f} ns/step "
+              f"(best of {repeat} x {steps} steps)")
+    print(f"  block journal: {(best['journal'] - best['private buffer']) * 1e9:+.1f} ns/step")
+
+
 def _c_fmu(folder: Path) -> Path:
     import importlib.util
 
@@ -172,7 +228,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--only", choices=("startup", "blackbox", "isolated"), default=None)
+    parser.add_argument("--only", choices=("startup", "blackbox", "isolated", "journal"), default=None)
     args = parser.parse_args(argv)
     if args.only in (None, "startup"):
         startup(args.repeat)
@@ -180,6 +236,8 @@ def main(argv: list[str] | None = None) -> None:
         black_box(args.steps, args.repeat)
     if args.only in (None, "isolated"):
         isolated(args.steps // 4, args.repeat)
+    if args.only in (None, "journal"):
+        journal(args.steps, args.repeat)
 
 
 if __name__ == "__main__":

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from elevator_cosim.running import execute, manifest_status, one_line  # noqa: F401 -- execute: the API
+from elevator_cosim.running import execute, one_line  # noqa: F401 -- execute: the API
 
 log = logging.getLogger(__name__)
 
@@ -389,6 +389,22 @@ class _Progress:
 def progress_bar(args: argparse.Namespace, estimate: float | None = None) -> "_Progress":
     """A ``progress(step, total)`` callback honouring ``--no-progress`` and a terminal on stderr."""
     return _Progress(_show_progress(args), estimate)
+
+
+def manifest_status(error: BaseException | None, loop: dict[str, Any] | None = None) -> str:
+    """``ok``, ``ok: component stair ended the simulation at t = 9 s``, ``interrupted``,
+    ``terminated`` or ``failed: <one line>``."""
+    from cosim.execution import interrupt_signal
+    from elevator_cosim.supervise import Crashed
+
+    if error is None:
+        ended = (loop or {}).get("ended_by")
+        return "ok" if not ended else f"ok: component {ended[0]} ended the simulation at t = {ended[1]:g} s"
+    if isinstance(error, KeyboardInterrupt):
+        return "terminated" if interrupt_signal(error) == signal.SIGTERM else "interrupted"
+    if isinstance(error, Crashed):
+        return error.manifest_status()
+    return f"failed: {one_line(error)}"
 
 
 def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], show_progress: bool,

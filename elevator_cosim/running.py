@@ -2,15 +2,13 @@
 
 :func:`execute` runs a :class:`cosim.system.ResolvedSystem` through
 :class:`cosim.execution.Execution` and returns ``(results, error)`` instead of
-raising, so that a caller can always write what was recorded;
-:func:`manifest_status` is the ``status`` a run's ``manifest.json`` gets. The CLI
+raising, so that a caller can always write what was recorded. The CLI
 (:mod:`elevator_cosim.cli`) calls :func:`execute` through the supervised child of
 :mod:`elevator_cosim.supervise`, which imports this module, not the CLI.
 """
 
 from __future__ import annotations
 
-import signal
 from typing import Any, Callable, Sequence
 
 
@@ -44,22 +42,6 @@ def execute(system: Any, progress: Callable[[int, int], None] | None,
                 loop["ended_by"] = list(execution.ended_by)
 
 
-def manifest_status(error: BaseException | None, loop: dict[str, Any] | None = None) -> str:
-    """``ok``, ``ok: component stair ended the simulation at t = 9 s``, ``interrupted``,
-    ``terminated`` or ``failed: <one line>``."""
-    from cosim.execution import interrupt_signal
-    from elevator_cosim.supervise import Crashed
-
-    if error is None:
-        ended = (loop or {}).get("ended_by")
-        return "ok" if not ended else f"ok: component {ended[0]} ended the simulation at t = {ended[1]:g} s"
-    if isinstance(error, KeyboardInterrupt):
-        return "terminated" if interrupt_signal(error) == signal.SIGTERM else "interrupted"
-    if isinstance(error, Crashed):
-        return error.manifest_status()
-    return f"failed: {one_line(error)}"
-
-
 def one_line(exc: BaseException) -> str:
     """An exception as one line (an ``OSError`` as ``file: reason``)."""
     if isinstance(exc, OSError) and exc.strerror and exc.filename:
@@ -68,4 +50,4 @@ def one_line(exc: BaseException) -> str:
     return " ".join(text.split())
 
 
-__all__ = ["execute", "manifest_status", "one_line"]
+__all__ = ["execute", "one_line"]

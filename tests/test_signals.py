@@ -84,15 +84,23 @@ def wait_gone(pids: list[int], timeout: float) -> float:
     return time.monotonic() - t0
 
 
+def all_children(pid: int) -> list[int]:
+    """The children of every thread of ``pid`` (a Dask worker forks its runs on a worker thread)."""
+    kids = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += [int(p) for p in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            pass
+    return kids
+
+
 def descendants(pid: int) -> list[tuple[int, int]]:
     """``(pid, depth)`` of every process below ``pid``."""
     out, todo = [], [(pid, 0)]
     while todo:
         parent, depth = todo.pop()
-        try:
-            kids = children(parent)
-        except (FileNotFoundError, ProcessLookupError):
-            kids = []
+        kids = all_children(parent)
         out += [(k, depth + 1) for k in kids]
         todo += [(k, depth + 1) for k in kids]
     return out
@@ -130,6 +138,46 @@ def whole_lines(csv: Path) -> pd.DataFrame:
     rows = pd.read_csv(csv)
     assert not rows.isna().any().any() and np.all(np.diff(rows["time"]) > 0)
     return rows
+
+
+# ----------------------------------------------------------------------------- fast: the pieces
+
+
+def test_the_exit_code_of_a_ctrl_c_imports_nothing(monkeypatch):
+    """A Ctrl-C that cut ``import pandas`` short: working out the exit code must not import the
+    master again (the half-imported pandas then raised an AttributeError: a traceback, exit 1)."""
+    from elevator_cosim import cli as cli_module
+
+    for name in ("cosim.execution", "cosim.errors", "pandas"):
+        monkeypatch.setitem(sys.modules, name, None)  # importing any of them now raises
+    assert cli_module._exit_code(KeyboardInterrupt()) == 130
+    assert cli_module._exit_code(cli_module.Terminated()) == 143
+
+
+def test_a_second_signal_waits_while_the_flag_is_held():
+    from cosim.execution import Interrupted, deferred_interrupts
+
+    with deferred_interrupts() as flag:
+        with pytest.raises(Interrupted):
+            with flag.holding():
+                signal.raise_signal(signal.SIGINT)
+                signal.raise_signal(signal.SIGINT)  # held: the block completes first
+                done = True
+        assert done and flag.is_set() and flag.count == 2
+
+
+def test_the_black_box_names_the_fmi3_calls_the_kernel_makes():
+    from cosim import blackbox
+
+    box = blackbox.BlackBox()
+    box.register(["two", "three"], start=0.0, h=1e-3, fmi3=[False, True])
+    s = box.struct
+    s.comp, s.func, s.step = 1, blackbox.DO_STEP, 200
+    assert box.record() == blackbox.Record("three", "fmi3DoStep", 0.2)
+    s.comp, s.func = 0, blackbox.DO_STEP
+    assert box.record().function == "fmi2DoStep"
+    s.comp, s.func = 1, blackbox.GET_REAL
+    assert box.record().function == "fmi3GetFloat64"
 
 
 # ----------------------------------------------------------------------------- 1. no orphans
@@ -256,13 +304,14 @@ def test_two_ctrl_c_at_random_moments_never_lose_a_row_or_the_folder(tmp_path, s
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_at_any_moment_of_start_up_is_one_line(tmp_path, sleepers, signum):
-    """From the interpreter's start (before that, Python's own start-up) to the first rows."""
+    """From the CLI's own imports (the interpreter's start-up before its first line is Python's:
+    0.09-0.17 s measured on the loaded machine) through pandas' and FMPy's to the first rows."""
     rng = random.Random(signum)
     scenario = sleepy(tmp_path, sleepers[2], stop=200.0)
     code = 130 if signum == signal.SIGINT else 143
     for k in range(4):
         proc = spawn("run", str(scenario), "-o", f"out{k}", "--no-plot", cwd=tmp_path)
-        time.sleep(rng.uniform(0.0, 1.5))
+        time.sleep(rng.uniform(0.25, 1.5))
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == code and "Traceback" not in err, err

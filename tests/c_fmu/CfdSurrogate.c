@@ -79,6 +79,7 @@ static void reset_values(Model *m) {
     update(m);
 }
 
+#define ONLY_REAL_VARIABLES
 #include "fmi2_common.h"
 
 void fmi2FreeInstance(fmi2Component c) {
@@ -143,30 +144,6 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     return fmi2OK;
 }
 
-static fmi2Status no_vars(fmi2Component c, size_t nvr, const char *what) {
-    if (nvr == 0) return fmi2OK;
-    logmsg((Model *)c, fmi2Error, what);
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer v[]) {
-    (void)vr; (void)v; return no_vars(c, nvr, "GetInteger: no Integer variables");
-}
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean v[]) {
-    (void)vr; (void)v; return no_vars(c, nvr, "GetBoolean: no Boolean variables");
-}
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String v[]) {
-    (void)vr; (void)v; return no_vars(c, nvr, "GetString: no String variables");
-}
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer v[]) {
-    (void)vr; (void)v; return no_vars(c, nvr, "SetInteger: no Integer variables");
-}
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean v[]) {
-    (void)vr; (void)v; return no_vars(c, nvr, "SetBoolean: no Boolean variables");
-}
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String v[]) {
-    (void)vr; (void)v; return no_vars(c, nvr, "SetString: no String variables");
-}
 
 /* ---------------------------------------------------------------- co-simulation */
 

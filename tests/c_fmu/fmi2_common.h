@@ -8,7 +8,8 @@
  *   static void reset_values(Model *)   the start values (called by fmi2Instantiate)
  *
  * Each FMU defines the rest: FreeInstance, the experiment phases, the value accessors, DoStep.
- * An FMU that defines OWN_BOOLEAN_STATUS writes its own fmi2GetBooleanStatus (Sleeper.c: fmi2Terminated).
+ * An FMU that defines OWN_BOOLEAN_STATUS writes its own fmi2GetBooleanStatus (Sleeper.c: fmi2Terminated);
+ * one that defines ONLY_REAL_VARIABLES gets the Integer, Boolean and String accessors here (no variables).
  */
 #ifndef ELEVCOSIM_FMI2_COMMON_H
 #define ELEVCOSIM_FMI2_COMMON_H
@@ -114,5 +115,32 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+
+#ifdef ONLY_REAL_VARIABLES
+static fmi2Status no_vars(fmi2Component c, size_t nvr, const char *what) {
+    if (nvr == 0) return fmi2OK;
+    logmsg((Model *)c, fmi2Error, what);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetInteger: no Integer variables");
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetBoolean: no Boolean variables");
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetString: no String variables");
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetInteger: no Integer variables");
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetBoolean: no Boolean variables");
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetString: no String variables");
+}
+#endif
 
 #endif
