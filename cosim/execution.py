@@ -26,7 +26,17 @@ Interrupts
     :class:`Interrupted` (a ``KeyboardInterrupt``) is raised with the rows so
     far. A second Ctrl-C interrupts at once. (With the compiled kernel and FMUs
     that never run Python, the flag is seen at the end of the block in progress,
-    at most :data:`cosim.kernel.BLOCK_STEPS` steps later.)
+    at most :data:`cosim.kernel.BLOCK_STEPS` steps later, unless something sets its
+    C mirror :attr:`StopFlag.c_flag` sooner: a supervised child's watchdog does,
+    see :mod:`elevator_cosim.supervise`.) :meth:`StopFlag.holding` makes a second
+    Ctrl-C wait for the end of a block of code that must complete.
+
+An FMU ends the run
+    FMI 2.0 ``fmi2DoStep`` returning ``fmi2Discard`` with
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` true (:class:`~cosim.errors.SimulationEnded`)
+    ends the run normally at that step's start; FMI 3.0 ``terminateSimulation``
+    after that step (its results recorded), as FMPy does. A warning names the
+    component and time, and :attr:`Execution.ended_by` holds them.
 
 Compiled kernel
     When it applies (single-rate Gauss–Seidel or Jacobi without iterated loops,

@@ -674,9 +674,11 @@ def _base_step(flat: _Flattener, default: ET.Element | None, given: dict[str, An
     return None, ""
 
 
-#: SSP 1.0 connector types of the FMI 3.0 types (FMI 2.0's are SSP's own names)
+#: the SSP 1.0 connector type a variable type counts as (FMI 2.0's are SSP's own names; an Enumeration
+#: moves as an Integer, and our export declares it so, as OMSimulator needs)
 _SSP_TYPES = {"Float32": "Real", "Float64": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
-              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer"}
+              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer",
+              "Enumeration": "Integer"}
 
 
 def _check_connector_types(el: ET.Element, full: str, fmu: Path) -> None:
