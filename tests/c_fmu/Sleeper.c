@@ -94,15 +94,6 @@ fmi2Status fmi2Reset(fmi2Component c) {
     return fmi2OK;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    Model *m = (Model *)c;
-    for (size_t i = 0; i < nvr; ++i) {
-        if (vr[i] >= N_REAL) { logmsg(m, fmi2Error, "GetReal: bad value reference"); return fmi2Error; }
-        value[i] = m->r[vr[i]];
-    }
-    return fmi2OK;
-}
-
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
     Model *m = (Model *)c;
     for (size_t i = 0; i < nvr; ++i) {

@@ -9,7 +9,8 @@
  *
  * Each FMU defines the rest: FreeInstance, the experiment phases, the value accessors, DoStep.
  * An FMU that defines OWN_BOOLEAN_STATUS writes its own fmi2GetBooleanStatus (Sleeper.c: fmi2Terminated);
- * one that defines ONLY_REAL_VARIABLES gets the Integer, Boolean and String accessors here (no variables).
+ * one that defines ONLY_REAL_VARIABLES (its Model then holds `double r[N_REAL]`, indexed by value
+ * reference) gets fmi2GetReal and the Integer, Boolean and String accessors (no variables) here.
  */
 #ifndef ELEVCOSIM_FMI2_COMMON_H
 #define ELEVCOSIM_FMI2_COMMON_H
@@ -117,6 +118,15 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 }
 
 #ifdef ONLY_REAL_VARIABLES
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    Model *m = (Model *)c;
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= N_REAL) { logmsg(m, fmi2Error, "GetReal: bad value reference"); return fmi2Error; }
+        value[i] = m->r[vr[i]];
+    }
+    return fmi2OK;
+}
+
 static fmi2Status no_vars(fmi2Component c, size_t nvr, const char *what) {
     if (nvr == 0) return fmi2OK;
     logmsg((Model *)c, fmi2Error, what);
