@@ -27,7 +27,8 @@ No orphans
     The child watches a pipe whose only writer is the parent (the lifeline): when
     the parent dies (``kill -9``, a caller's timeout), the watchdog sees the pipe
     close, asks for a stop after the step in progress and, :data:`ORPHAN_GRACE`
-    seconds later, salvages the rows and exits. Its output pipes close with it; the
+    seconds later (0.25 s once no FMI call has returned for that long: a call that does
+    not return), salvages the rows and exits. Its output pipes close with it; the
     isolated FMU processes (:mod:`cosim.isolated`) and Dask's worker processes die with
     their parents too.
 
@@ -78,6 +79,8 @@ KILL_AFTER = 3.0
 TERM_GRACE = 10.0
 #: seconds an orphaned child (its parent died) gets to stop after its step before it salvages and exits
 ORPHAN_GRACE = 1.0
+#: seconds without an FMI call returning after which an orphaned child stops waiting for its step
+_STILL = 0.25
 #: the exit status of a child that aborted itself (its rows written)
 ABORT_EXIT = 75
 _ABORT = b"A"
@@ -425,11 +428,25 @@ class _Watchdog:  # pragma: no cover - runs in the forked child
             if data == _ABORT:
                 break
             if not data:  # the parent died: stop after the step in progress, or end anyway
-                self.flag.signum = signal.SIGTERM
-                self.flag.set()
-                time.sleep(ORPHAN_GRACE)
+                self._orphaned()
                 break
         _abort()
+
+    def _orphaned(self) -> None:
+        """Ask the main thread to stop after its step and give it :data:`ORPHAN_GRACE` seconds, less
+        if no FMI call returns meanwhile (the black box stands still: a call that does not return)."""
+        self.flag.signum = signal.SIGTERM
+        self.flag.set()
+        box = blackbox.active()
+        t0 = last_change = time.monotonic()
+        state = None if box is None else box.head()
+        while time.monotonic() - t0 < ORPHAN_GRACE:
+            time.sleep(0.05)
+            now_state = None if box is None else box.head()
+            if now_state != state:
+                state, last_change = now_state, time.monotonic()
+            elif time.monotonic() - last_change > _STILL:
+                return
 
     def _signalled(self, signums: bytes) -> bool:
         """Signals that reached the child: the first stops the kernel's loop; True for a second."""
