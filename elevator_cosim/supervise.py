@@ -15,7 +15,8 @@ Signals
     parent only. The parent forwards the first SIGINT or SIGTERM to the child,
     which stops after the step in progress (:func:`cosim.execution.deferred_interrupts`),
     and says at once what it waits for: ``stopping after component m returns from
-    fmi3DoStep (Ctrl-C again to abort)``. The second signal, or the end of the
+    fmi3DoStep (Ctrl-C again to abort)`` when no FMI call has returned for 0.25 s (a long
+    call), else ``stopping after the step in progress``. The second signal, or the end of the
     SIGTERM grace (:data:`TERM_GRACE`, ``run --term-grace``) while the call has not
     returned, aborts the child: its watchdog thread writes the rows it holds
     (:func:`cosim.observers.salvage`, whole lines) and ends the process at once, even
@@ -508,12 +509,13 @@ class _Supervisor:
         self.grace_ends: float | None = None
         self.aborted: tuple[float, blackbox.Record, float | None] | None = None  # when, what, grace
         self.killed: tuple[str, float | None] | None = None
+        self.last_change = time.monotonic()  # when the black box last changed (an FMI call began)
 
     def run(self, result_r: int, output_r: int) -> Any:
         chunks: list[bytes] = []
         decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
         open_fds = {result_r, output_r}
-        last_state, last_change = None, time.monotonic()
+        last_state = None
         while open_fds:
             self._signals()
             try:
@@ -533,8 +535,8 @@ class _Supervisor:
             now = time.monotonic()
             state = _box_state(self.box)
             if state != last_state:
-                last_state, last_change = state, now
-            if self.killed is None and self.hang_timeout is not None and now - last_change > self.hang_timeout:
+                last_state, self.last_change = state, now
+            if self.killed is None and self.hang_timeout is not None and now - self.last_change > self.hang_timeout:
                 self.killed = ("hung", self.hang_timeout)
                 _kill(self.pid)
             if self.grace_ends is not None and now > self.grace_ends and self.aborted is None:
@@ -568,12 +570,18 @@ class _Supervisor:
             os.kill(self.pid, signum)
         except ProcessLookupError:
             return
-        record = self.box.record()
-        waits = (f"component {record.component} returns from {record.function}" if record.component and
-                 record.function else "the step in progress")
-        again = "Ctrl-C again to abort"
         if signum == signal.SIGTERM:
             self.grace_ends = time.monotonic() + self.term_grace
+        self._announce(signum)
+
+    def _announce(self, signum: int) -> None:
+        """The one line a forwarded signal gets, at once: the call the run waits for when no FMI call
+        has returned for :data:`_STILL` seconds (a long call), else the step in progress."""
+        record = self.box.record()
+        named = time.monotonic() - self.last_change >= _STILL and record.component and record.function
+        waits = f"component {record.component} returns from {record.function}" if named else "the step in progress"
+        again = "Ctrl-C again to abort"
+        if signum == signal.SIGTERM:
             again = f"aborted after {self.term_grace:g} s; {again}"
         log.warning("stopping after %s (%s)", waits, again)
 

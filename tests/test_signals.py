@@ -226,7 +226,7 @@ def test_ctrl_c_during_a_long_call_says_at_once_what_it_waits_for(tmp_path, slee
                  "-o", "out", "--no-plot", cwd=tmp_path)
     err = Stderr(proc)
     staged_rows(tmp_path, at_least=201)
-    time.sleep(0.3)  # inside the call: its rows are on disk, it sleeps 4 s
+    time.sleep(0.6)  # inside the call (its rows are on disk, it sleeps 4 s), for longer than 0.25 s
     proc.send_signal(signal.SIGINT)
     said = err.wait_for(f"stopping after component m returns from fmi{version}DoStep (Ctrl-C again to abort)")
     assert said < 2.0 and proc.poll() is None  # at once, while the call has not returned yet
@@ -245,6 +245,7 @@ def test_sigterm_during_a_call_that_never_returns_aborts_after_the_grace(tmp_pat
                  "--no-plot", "--term-grace", "1.5", cwd=tmp_path)
     err = Stderr(proc)
     staged_rows(tmp_path, at_least=201)
+    time.sleep(0.6)  # the call has not returned for longer than 0.25 s: the line names it
     proc.send_signal(signal.SIGTERM)
     t0 = time.monotonic()
     assert err.wait_for("stopping after component m returns from fmi3DoStep (aborted after 1.5 s") < 2.0
