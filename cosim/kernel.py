@@ -26,6 +26,12 @@ Before every FMI call the kernel stores the component index and the operation
 :mod:`cosim.blackbox` box of a supervised process, else a dummy, so a
 supervisor can name the call in progress when an FMU crashes the process.
 
+With a ``journal`` (:class:`cosim.observers.BlockJournal`, offered by the run's CSV stream)
+the block's rows go into a file-backed mapping and the kernel stores the row count after
+every row (a store per row: +17 to +40 ns per step measured with three C FMUs recorded at
+every step, within the noise of the loaded machine), so the rows of a block that crashes are
+on disk up to the step that crashed (:func:`cosim.observers.recover_block`).
+
 FMI 3.0 slaves (:mod:`cosim.slave3`) run in the same loop through adapters at the end of
 ``_stepkernel.c`` that have the FMI 2.0 signatures and make one FMI 3.0 call each
 (``fmi3DoStep``, ``fmi3Get/SetFloat64``, ``Int32``, ``Boolean``); the slave's
