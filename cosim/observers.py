@@ -373,6 +373,7 @@ class CSVObserver:
         """A :class:`BlockJournal` beside the CSV for the kernel's rows (``None``: Parquet, or decimated)."""
         if self._file is None or self.decimation != 1:
             return None
+        self._flush()  # the rows before the kernel's first block (the start point) are on disk first
         self._journal = BlockJournal(journal_path(self.path), n_rows, n_columns, start, h, decimation)
         return self._journal
 

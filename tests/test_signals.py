@@ -371,16 +371,19 @@ def test_the_block_journal_gives_the_lines_the_stream_would_have_written(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_crash_mid_block_loses_no_row(tmp_path, capsys, builtin_fmus, cfd_fmu):
-    """A long run (kernel blocks of 256 steps) that crashes at 0.3 s: every row up to the crashed step."""
+@pytest.mark.parametrize("at", [0.1, 0.3], ids=["first-block", "second-block"])
+def test_a_crash_mid_block_loses_no_row(tmp_path, capsys, builtin_fmus, cfd_fmu, at):
+    """A long run (kernel blocks of 256 steps) that crashes in its first or second block: every row
+    up to the crashed step, the start point included."""
     from test_crash import scenario
 
     out = tmp_path / "out"
-    code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, stop=100.0)), "-o", str(out), "--no-plot",
-                       "--no-progress")
-    assert code == 1 and "crashed (SIGSEGV) in fmi2DoStep at t = 0.300 s" in err, err
+    code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, at=at, stop=100.0)), "-o", str(out),
+                       "--no-plot", "--no-progress")
+    assert code == 1 and f"crashed (SIGSEGV) in fmi2DoStep at t = {at:.3f} s" in err, err
     rows = whole_lines(out / "results.csv")
-    assert len(rows) == manifest(out)["rows"] == 301 and not list(out.glob(".*.block"))
+    assert len(rows) == manifest(out)["rows"] == round(at * 1000) + 1 and rows["time"].iloc[0] == 0.0
+    assert not list(out.glob(".*.block"))
 
 
 # ----------------------------------------------------------------------------- 6. SSM and SSD types
