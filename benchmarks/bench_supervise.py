@@ -16,7 +16,8 @@
 4. The block journal (:class:`cosim.observers.BlockJournal`, the kernel's rows in a
    file-backed mapping, the row count stored after every row): the chain recorded at
    every step, its rows into the journal or into the kernel's private buffer (an
-   observer that offers the journal and writes nothing else, so only the kernel is timed).
+   observer that offers the journal and writes nothing else, so only the kernel is timed);
+   and the Python loop streaming ``results.csv`` with its pending rows journaled or not.
 
 Usage::
 
@@ -202,17 +203,57 @@ def journal(steps: int, repeat: int) -> None:
         system = resolve_system(load_scenario(path))
         best = {"journal": float("inf"), "private buffer": float("inf")}
         for _ in range(repeat):
-            for label, folder in (("journal", Path(tmp)), ("private buffer", None)):
+            for label, folder in (("private buffer", None), ("journal", Path(tmp))):
                 with Execution(system, [_JournalOnly(folder)]) as ex:
                     t0 = time.perf_counter()
                     ex.run()
                     best[label] = min(best[label], (time.perf_counter() - t0) / steps)
                     if not ex.kernel_used or (folder is not None) != (ex._kernel.journal is not None):
                         raise SystemExit(f"not the case to measure: {ex.kernel_reason}")
+        path.write_text(CHAIN.format(fmu=fmu, stop=steps * 0.25e-3, process="same").replace(
+            "interval = 1.0", "interval = 1e-3"))
+        _pending_journal(resolve_system(load_scenario(path)), repeat)
     for label, per_step in best.items():
         print(f"kernel, 3 C FMUs, a row every step into the {label}: {per_step * 1e9:.1f} ns/step "
               f"(best of {repeat} x {steps} steps)")
     print(f"  block journal: {(best['journal'] - best['private buffer']) * 1e9:+.1f} ns/step")
+
+
+def _pending_journal(system, repeat: int) -> None:
+    """The Python loop writing results.csv, its pending rows journaled or not (the journal replaced
+    by a throw-away buffer)."""
+    import numpy as np
+
+    from cosim.execution import Execution
+    from cosim.observers import CSVObserver
+
+    class _Scratch:  # what the journal is written as, in private memory
+        def __init__(self, n_rows: int, n_columns: int) -> None:
+            self.rows = np.zeros((n_rows, n_columns))
+            self.header = type("_Header", (), {"count": 0, "decimation": 0})()
+
+    class _Unjournaled(CSVObserver):
+        def _pending_journal(self, n_columns):
+            if self._journal is None:
+                self._journal = _Scratch(self.flush_every, 1 + n_columns)
+            return self._journal
+
+        def finish(self):
+            self._journal = None
+            super().finish()
+
+    best = {"journaled": float("inf"), "not journaled": float("inf")}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            for label, kind in (("journaled", CSVObserver), ("not journaled", _Unjournaled)):
+                with Execution(system, [kind(Path(tmp) / "results.csv")], kernel=False) as ex:
+                    t0 = time.perf_counter()
+                    ex.run()
+                    best[label] = min(best[label], (time.perf_counter() - t0) / system.n_steps)
+    for label, per_step in best.items():
+        print(f"Python loop, 3 C FMUs, results.csv at every step, pending rows {label}: "
+              f"{per_step * 1e6:.2f} us/step (best of {repeat} x {system.n_steps} steps)")
+    print(f"  pending-row journal: {(best['journaled'] - best['not journaled']) * 1e6:+.2f} us/step")
 
 
 def _c_fmu(folder: Path) -> Path:

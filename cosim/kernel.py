@@ -28,8 +28,8 @@ supervisor can name the call in progress when an FMU crashes the process.
 
 With a ``journal`` (:class:`cosim.observers.BlockJournal`, offered by the run's CSV stream)
 the block's rows go into a file-backed mapping and the kernel stores the row count after
-every row (a store per row: +17 to +40 ns per step measured with three C FMUs recorded at
-every step, within the noise of the loaded machine), so the rows of a block that crashes are
+every row (one store per row; not resolvable from the noise of the loaded machine, see the
+README's costs), so the rows of a block that crashes are
 on disk up to the step that crashed (:func:`cosim.observers.recover_block`).
 
 FMI 3.0 slaves (:mod:`cosim.slave3`) run in the same loop through adapters at the end of

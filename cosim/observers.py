@@ -17,7 +17,8 @@ run (the compiled kernel's blocks end as often), so a file it writes holds the
 rows up to then if the process dies. An observer with ``block_journal(n_rows,
 n_columns)`` may hand the compiled kernel a :class:`BlockJournal`, a file-backed
 row buffer: the rows of the block in progress then survive a crash too
-(:func:`recover_block` appends them to the CSV stream).
+(:func:`recover_block` appends them to the CSV stream); :class:`CSVObserver` journals the
+rows it has not written yet the same way (the Python loop's), so a crash loses none of them.
 
 :func:`salvage` (a supervised process about to end at once: its parent died, or
 a second Ctrl-C) writes every open :class:`CSVObserver`'s pending rows and its
@@ -209,6 +210,8 @@ class BlockJournal:
     cache, which outlives the process) and stores the number of rows written after
     each; :meth:`begin` records where the block starts. After a crash in the block,
     :func:`recover_block` turns the rows that are not in the CSV yet into lines.
+    With ``decimation = 0`` each row carries its time in its first column instead (the
+    Python loop's rows that :class:`CSVObserver` has not written yet).
 
     Parameters
     ----------
@@ -219,7 +222,7 @@ class BlockJournal:
     start, h : float
         The base grid, ``t_n = start + n h`` [s], as the recorder computes the times.
     decimation : int
-        A row after every step ``m`` with ``m % decimation == 0``.
+        A row after every step ``m`` with ``m % decimation == 0``; 0: the rows' first column is their time.
     """
 
     def __init__(self, path: str | os.PathLike, n_rows: int, n_columns: int, start: float, h: float,
@@ -261,10 +264,13 @@ def recover_block(csv_path: str | os.PathLike) -> int:
         values = np.frombuffer(data, dtype=np.float64, offset=ctypes.sizeof(_JournalHeader))
         if count <= 0 or n_cols <= 0 or count * n_cols > len(values):
             return 0
-        dec = max(1, int(head.decimation))
-        steps = (int(head.n0) // dec + 1) * dec + dec * np.arange(count, dtype=np.int64)
-        times = head.start + steps * head.h  # the block recorder's float operations
         rows = values[:count * n_cols].reshape(count, n_cols)
+        if head.decimation == 0:  # timed rows
+            times, rows = rows[:, 0], rows[:, 1:]
+        else:
+            dec = int(head.decimation)
+            steps = (int(head.n0) // dec + 1) * dec + dec * np.arange(count, dtype=np.int64)
+            times = head.start + steps * head.h  # the block recorder's float operations
         keep = times > _last_time(csv_path)
         lines = _csv_lines(times[keep].tolist(), rows[keep].tolist())
         if lines:
@@ -351,7 +357,7 @@ class CSVObserver:
         self._rows: list[np.ndarray] = []
         self.columns: list[str] = []
         self._lock = threading.Lock()  # one write at a time: the main thread's or salvage's
-        self._journal: BlockJournal | None = None
+        self._journal: BlockJournal | None = None  # the kernel's block rows, or (timed) the pending rows
 
     def start(self, columns: Sequence[str], n_points: int) -> None:
         self.columns = ["time", *columns]
@@ -377,6 +383,15 @@ class CSVObserver:
         self._journal = BlockJournal(journal_path(self.path), n_rows, n_columns, start, h, decimation)
         return self._journal
 
+    def _pending_journal(self, n_columns: int) -> BlockJournal:
+        """The timed journal of the rows :meth:`record` keeps until the next write (made on first use)."""
+        journal = self._journal
+        if journal is None or journal.header.decimation != 0:
+            journal = self._journal = BlockJournal(journal_path(self.path), self.flush_every, 1 + n_columns,
+                                                   0.0, 0.0, 0)
+        return journal
+
+
     def record(self, step_index: int, time: float, values: np.ndarray) -> None:
         count = self._count
         self._count += 1
@@ -385,6 +400,11 @@ class CSVObserver:
         if self.parquet:
             self._rows.append(np.concatenate(([time], values)))
             return
+        journal = self._pending_journal(len(values))  # the row survives a crash before the next write
+        k = self._n_pending
+        journal.rows[k, 0] = time
+        journal.rows[k, 1:] = values
+        journal.header.count = k + 1
         self._write_lines([float(time)], [values.tolist()])
 
     def record_block(self, step_indices: np.ndarray, times: np.ndarray, values: np.ndarray) -> None:
@@ -422,6 +442,8 @@ class CSVObserver:
             view = memoryview(data)
             while view:
                 view = view[self._file.write(view):]
+            if self._journal is not None and self._journal.header.decimation == 0:
+                self._journal.header.count = 0  # every pending row is in the file now
         self._pending, self._n_pending = [], 0
         self._last_write = time.monotonic()
 

@@ -354,8 +354,10 @@ def test_the_block_journal_gives_the_lines_the_stream_would_have_written(tmp_pat
     csv = tmp_path / "results.csv"
     stream = observers.CSVObserver(csv)
     stream.start(["a.x", "a.y"], 100)
-    journal = stream.block_journal(8, 2, 0.0, 0.1, 1)
     values = np.random.default_rng(1).normal(size=(8, 2))
+    first = np.array([0.5, -0.5])
+    stream.record(0, 0.0, first)  # the start point (Python's), then the kernel's blocks
+    journal = stream.block_journal(8, 2, 0.0, 0.1, 1)
     stream.record_block(np.arange(1, 4), 0.0 + np.arange(1, 4) * 0.1, values[:3])  # one block on disk
     journal.begin(3)  # the next block: 5 rows in the journal when the process dies
     journal.rows[:5] = values[3:]
@@ -364,19 +366,35 @@ def test_the_block_journal_gives_the_lines_the_stream_would_have_written(tmp_pat
     whole = tmp_path / "whole.csv"
     reference = observers.CSVObserver(whole)
     reference.start(["a.x", "a.y"], 100)
+    reference.record(0, 0.0, first)
     reference.record_block(np.arange(1, 9), 0.0 + np.arange(1, 9) * 0.1, values)
     reference.finish()
     assert csv.read_bytes() == whole.read_bytes()
     assert observers.recover_block(csv) == 0  # nothing twice
 
 
+def test_the_rows_the_python_loop_has_not_written_yet_survive_in_the_journal(tmp_path):
+    csv = tmp_path / "results.csv"
+    stream = observers.CSVObserver(csv, flush_every=4, flush_seconds=1e9)
+    stream.start(["a.x"], 100)
+    values = np.random.default_rng(2).normal(size=(7, 1))
+    for n in range(7):  # 4 written, 3 pending when the process dies
+        stream.record(n, 0.1 * n, values[n])
+    assert csv.read_bytes().count(b"\n") == 1 + 4
+    assert observers.recover_block(csv) == 3
+    assert pd.read_csv(csv)["a.x"].tolist() == values[:, 0].tolist()
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("at", [0.1, 0.3], ids=["first-block", "second-block"])
-def test_a_crash_mid_block_loses_no_row(tmp_path, capsys, builtin_fmus, cfd_fmu, at):
-    """A long run (kernel blocks of 256 steps) that crashes in its first or second block: every row
-    up to the crashed step, the start point included."""
+@pytest.mark.parametrize("kernel, at", [("1", 0.1), ("1", 0.3), ("0", 0.3)],
+                         ids=["kernel-first-block", "kernel-second-block", "python-loop"])
+def test_a_crash_mid_block_loses_no_row(tmp_path, capsys, builtin_fmus, cfd_fmu, monkeypatch, kernel, at):
+    """A long run (kernel blocks of 256 steps; the Python loop writes every 500 steps, 1000 rows or
+    1 s) that crashes in the kernel's first or second block, or between two writes of the Python
+    loop: every row up to the crashed step, the start point included."""
     from test_crash import scenario
 
+    monkeypatch.setenv("ELEVCOSIM_KERNEL", kernel)
     out = tmp_path / "out"
     code, _, err = cli(capsys, "run", str(scenario(tmp_path, cfd_fmu, at=at, stop=100.0)), "-o", str(out),
                        "--no-plot", "--no-progress")
