@@ -809,6 +809,14 @@ def console_main() -> None:
     except KeyboardInterrupt as exc:  # before main's own handling (imports, argument parsing)
         code = _exit_code(exc)
         sys.stderr.write(f"elevator-cosim: error: {'terminated' if code == EXIT_TERMINATED else 'interrupted'}\n")
+    exit_quietly(code)
+
+
+def exit_quietly(code: int) -> None:
+    """``sys.exit(code)`` with SIGINT and SIGTERM ignored: the interpreter's shutdown puts back the
+    default actions, and a Ctrl-C then would kill the process by the signal instead of this code."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     sys.exit(code)
 
 

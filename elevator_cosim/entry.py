@@ -24,6 +24,8 @@ def main() -> None:
     except KeyboardInterrupt as exc:  # the import was cut short: nothing ran yet
         terminated = isinstance(exc, _Terminated)
         sys.stderr.write(f"elevator-cosim: error: {'terminated' if terminated else 'interrupted'}\n")
+        for sig in (signal.SIGINT, signal.SIGTERM):  # the shutdown's default actions would kill us instead
+            signal.signal(sig, signal.SIG_IGN)
         sys.exit(143 if terminated else 130)
     console_main()
 

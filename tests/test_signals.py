@@ -271,14 +271,15 @@ def _check_interrupted(tmp_path: Path, proc: subprocess.Popen, err: str, what: s
         return
     m = manifest(out)
     rows = whole_lines(out / "results.csv")
-    assert m["status"] == "interrupted" and m["rows"] == len(rows), f"{what}: {m['status']}, {m['rows']} rows " \
-                                                                    f"in the manifest, {len(rows)} on disk"
+    complete = m["status"] == "ok" and len(rows) == m["experiment"]["steps"] + 1  # the signals came as it ended
+    assert (m["status"] == "interrupted" or complete) and m["rows"] == len(rows), \
+        f"{what}: {m['status']}, {m['rows']} rows in the manifest, {len(rows)} on disk"
 
 
 @pytest.mark.slow
 def test_two_ctrl_c_at_random_moments_never_lose_a_row_or_the_folder(tmp_path, sleepers):
-    """Two SIGINTs 0-20 ms apart, at random moments from start-up to well into the run (kernel blocks,
-    the CSV stream, the hand-back, the manifest); a seeded random, so a failure can be replayed."""
+    """Two SIGINTs 0-20 ms apart, at random moments from start-up to the end of the run (kernel blocks,
+    the CSV stream, the hand-back, the manifest, the interpreter's shutdown); a seeded random."""
     rng = random.Random(27)
     scenario = sleepy(tmp_path, sleepers[2], stop=200.0)
     t_end = time.monotonic() + 25.0
@@ -289,9 +290,11 @@ def test_two_ctrl_c_at_random_moments_never_lose_a_row_or_the_folder(tmp_path, s
             subprocess.run(["rm", "-rf", str(old)], check=True)
         proc = spawn("run", str(scenario), "-o", "out", "--no-plot", cwd=tmp_path)
         err = Stderr(proc)
-        if rng.random() < 0.75:  # most tries: in the run
+        if rng.random() < 0.75:  # most tries: in the run (it takes about 1 s), or as it ends
             err.wait_for("rows go to")
-        time.sleep(rng.uniform(0.0, 0.8))
+            time.sleep(rng.uniform(0.0, 1.2))
+        else:  # the others in start-up, from the CLI's first line on (before it, Python's own)
+            time.sleep(rng.uniform(0.25, 0.8))
         first, gap = time.monotonic(), rng.uniform(0.0, 0.02)
         proc.send_signal(signal.SIGINT)
         time.sleep(max(0.0, first + gap - time.monotonic()))
