@@ -571,10 +571,9 @@ class _Flattener:
         if kind != "application/x-fmu-sharedlibrary":
             raise ValueError(f"component {full!r} is of type {kind!r}; only FMUs (application/x-fmu-sharedlibrary) "
                              "can be run, not nested SSPs")
-        entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
         for conn in el.iterfind("ssd:Connectors/ssd:Connector", NS):
             self.kinds[(full, conn.get("name", ""))] = conn.get("kind", "")
-        _check_connector_types(el, full, Path(entry["fmu"]))
+        entry: dict[str, Any] = {"name": full, "fmu": str((self.base / el.get("source", "")).resolve())}
         hint = _attr_float(_osp(el, "osp:StepSizeHint"), "value")
         if hint is not None:
             entry["step_hint"] = hint
@@ -582,6 +581,7 @@ class _Flattener:
         if params:
             entry["parameters"] = params
         self.components[full] = entry
+        _check_connector_types(el, full, Path(entry["fmu"]))
 
     def _node(self, path: str, element: str | None, connector: str | None) -> Node:
         if not element:  # the enclosing system's own connector
