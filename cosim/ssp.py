@@ -402,12 +402,10 @@ def _mapped(values: dict[str, Any], mapping: ET.Element | None) -> dict[str, Any
     """
     if mapping is None:
         return values
-    out = dict(values)
-    for entry in mapping.iterfind("ssm:MappingEntry", NS):
-        source, target = entry.get("source"), entry.get("target")
-        if source not in values or not target:
-            continue
-        value = out.pop(source)
+    entries = [e for e in mapping.iterfind("ssm:MappingEntry", NS) if e.get("source") in values and e.get("target")]
+    out = {k: v for k, v in values.items() if k not in {e.get("source") for e in entries}}
+    for entry in entries:  # one source may feed several targets
+        value, target = values[entry.get("source")], entry.get("target")
         lt = entry.find("ssc:LinearTransformation", NS)
         if lt is not None and isinstance(value, float):
             value = _attr_float(lt, "factor", 1.0) * value + _attr_float(lt, "offset", 0.0)
@@ -609,6 +607,7 @@ class _Flattener:
         if params:
             entry["parameters"] = params
         self.components[full] = entry
+        _check_connector_types(el, full, Path(entry["fmu"]))
 
     def _node(self, path: str, element: str | None, connector: str | None) -> Node:
         if not element:  # the enclosing system's own connector
@@ -699,6 +698,40 @@ def _base_step(flat: _Flattener, default: ET.Element | None, given: dict[str, An
                         ", ".join(sorted({f"{float(x):g}" for x in steps})))
         return min(float(x) for x in steps), "the FMUs' DefaultExperiment"
     return None, ""
+
+
+#: the SSP 1.0 connector type a variable type counts as (FMI 2.0's are SSP's own names; an Enumeration
+#: moves as an Integer, and our export declares it so, as OMSimulator needs)
+_SSP_TYPES = {"Float32": "Real", "Float64": "Real", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
+              "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer", "UInt64": "Integer",
+              "Enumeration": "Integer"}
+
+
+def _check_connector_types(el: ET.Element, full: str, fmu: Path) -> None:
+    """Refuse a connector whose declared type (``ssc:Real`` ...) is not its FMU variable's.
+
+    Raises
+    ------
+    ValueError
+        One line naming the connector, both types and the FMU.
+    """
+    declared = {}
+    for conn in el.iterfind("ssd:Connectors/ssd:Connector", NS):
+        typed = next((child for child in conn if child.tag.startswith("{" + NS["ssc"] + "}")), None)
+        if typed is not None:
+            declared[conn.get("name", "")] = typed.tag.rsplit("}", 1)[1]
+    if not declared:
+        return
+    try:
+        variables = {v.name: v for v in read_description(fmu).modelVariables}
+    except (FMUError, OSError):  # reported by validation, with the component's key
+        return
+    for name, ssp_type in declared.items():
+        var = variables.get(name)
+        fmu_type = None if var is None else _SSP_TYPES.get(var.type, var.type)
+        if fmu_type is not None and _SSP_TYPES.get(ssp_type, ssp_type) != fmu_type:
+            raise ValueError(f"connector {full}.{name} is declared {ssp_type} in the SSD, but the variable {name} "
+                             f"of {fmu.name} is {var.type}")
 
 
 def _fmu_experiments(flat: _Flattener) -> list[Any]:

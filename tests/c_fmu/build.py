@@ -39,6 +39,7 @@ MODELS = {
     "MEStair": (HERE / "MEStair.c", HERE / "MEStair.xml"),
     "MEOscillator": (HERE / "MEOscillator.c", HERE / "MEOscillator.xml"),
     "Me3Ball": (HERE / "me3_ball.c", HERE / "me3_ball.xml"),  # FMI 3.0 model exchange
+    "Sleeper": (HERE / "Sleeper.c", HERE / "Sleeper.xml"),
 }
 #: the model exchange ones (their boilerplate is me_common.h)
 ME_MODELS = ("MEBall", "MEStair", "MEOscillator")

@@ -8,6 +8,9 @@
  *   static void reset_values(Model *)   the start values (called by fmi2Instantiate)
  *
  * Each FMU defines the rest: FreeInstance, the experiment phases, the value accessors, DoStep.
+ * An FMU that defines OWN_BOOLEAN_STATUS writes its own fmi2GetBooleanStatus (Sleeper.c: fmi2Terminated);
+ * one that defines ONLY_REAL_VARIABLES (its Model then holds `double r[N_REAL]`, indexed by value
+ * reference) gets fmi2GetReal and the Integer, Boolean and String accessors (no variables) here.
  */
 #ifndef ELEVCOSIM_FMI2_COMMON_H
 #define ELEVCOSIM_FMI2_COMMON_H
@@ -108,11 +111,49 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+#ifndef OWN_BOOLEAN_STATUS
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+#endif
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+
+#ifdef ONLY_REAL_VARIABLES
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    Model *m = (Model *)c;
+    for (size_t i = 0; i < nvr; ++i) {
+        if (vr[i] >= N_REAL) { logmsg(m, fmi2Error, "GetReal: bad value reference"); return fmi2Error; }
+        value[i] = m->r[vr[i]];
+    }
+    return fmi2OK;
+}
+
+static fmi2Status no_vars(fmi2Component c, size_t nvr, const char *what) {
+    if (nvr == 0) return fmi2OK;
+    logmsg((Model *)c, fmi2Error, what);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetInteger: no Integer variables");
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetBoolean: no Boolean variables");
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "GetString: no String variables");
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetInteger: no Integer variables");
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetBoolean: no Boolean variables");
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String v[]) {
+    (void)vr; (void)v; return no_vars(c, nvr, "SetString: no String variables");
+}
+#endif
 
 #endif
