@@ -58,6 +58,44 @@ _A = slice(2 * N_DOF, 3 * N_DOF)
 _QR = slice(N_CAR, N_DOF)
 
 
+def ordered_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A^-1 B`` by Gaussian elimination with partial pivoting, in a defined order.
+
+    LAPACK's blocked kernels give machine-dependent bits; here every entry sees the same
+    operations in the same order on any machine, as ``ec_solve`` of ``fmus/native/ec_linalg.c``
+    repeats them: the pivot is the first largest ``|A_ik|``; eliminating column ``k`` turns
+    each entry below row ``k`` into ``x - l_ik y`` with ``l_ik = A_ik / A_kk``; back substitution
+    subtracts ``A_ij X_j`` for ``j`` descending, then divides by ``A_ii``. Whole-block updates
+    (a few NumPy calls per column, on ``[A | B]``) keep it fast: ~0.15 ms for the 17 x 148 system.
+
+    Parameters
+    ----------
+    A : ndarray (n, n)
+        Nonsingular matrix.
+    B : ndarray (n, m)
+        Right-hand sides.
+
+    Returns
+    -------
+    ndarray (n, m)
+    """
+    n = len(A)
+    M = np.hstack([A, B]).astype(float)  # [A | B]: one update per column eliminates in both
+    for k in range(n):
+        p = k + int(np.argmax(np.abs(M[k:, k])))
+        if M[p, k] == 0.0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        if p != k:
+            M[[k, p]] = M[[p, k]]
+        l = M[k + 1:, k] / M[k, k]
+        M[k + 1:, k + 1:] -= l[:, None] * M[k, k + 1:]
+    X = M[:, n:]
+    for j in range(n - 1, -1, -1):
+        X[j] /= M[j, j]
+        X[:j] -= M[:j, j, None] * X[j]
+    return X
+
+
 def load_maps(model: ElevatorModel, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear maps of :meth:`ElevatorModel.load` probed column by column.
 
@@ -121,7 +159,7 @@ class NewmarkTransition:
         Wa = np.hstack([-a0 * K, -a0 * C - K / (b * dt), (g - 1.0) / (b * dt) * C - (0.5 / b - 1.0) * K,
                         a0 * B_aero, a0 * B_e])
         rhs_maps = np.hstack([W, np.eye(N_DOF)[:, N_CAR:], Wa])  # then 12 columns: extra roller force
-        sol = np.linalg.solve(K_eff, rhs_maps)
+        sol = ordered_solve(K_eff, rhs_maps)
         n_xu = N_STATE + N_INPUT
         Tq, Yq, Ta = sol[:, :n_xu], sol[:, n_xu:n_xu + N_ROLLER], sol[:, n_xu + N_ROLLER:]
         sel = np.eye(N_STATE, n_xu)
@@ -255,7 +293,7 @@ def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,
         is available) or in NumPy (one ``T0`` product per step for the whole batch). They
         agree to round-off (~4e-11 of an acceleration's peak over the paper ride: the compiled
         step takes the accelerations from Newmark's update, whose cancellation that is, the NumPy
-        one from premultiplied rows, within 2e-14 of a long-double run); the compiled one gives
+        one from premultiplied rows, within 2e-13 of a long-double run); the compiled one gives
         each run the same bits whatever its batch and block.
 
     Returns

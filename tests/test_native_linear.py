@@ -1,12 +1,13 @@
 """fmus/native ec_transition.c, ec_statics.c and ec_dynamics.c against components/ (ctypes).
 
+The C builds the transition matrices with the Python's operations in their order (the 17 x 17
+solve too: components.transition.ordered_solve), so they are equal bit for bit; what differs is
+the order of the step's sums (BLAS's dgemv there, column order here) and the statics' small
+solves (LAPACK there), so a ride agrees to round-off: the paper ride's outputs within ~1e-13
+of each signal's peak, measured; the bound is 1e-12.
+
 (The nonlinear mode's kernels are native-nl's ec_nonlinear.c, tested in its own files; here
 ec_dynamics drives them as ElevatorDynamics does: equal bits over a ride.)
-
-The C builds the transition matrices with the Python's operations in its order; only the
-17 x 17 solve (LAPACK's dgesv there) and the products (BLAS there: dgemv/dgemm sum in an
-order of their own) differ, so the matrices agree to a few ulps and a ride to round-off:
-the paper ride's outputs within ~5e-13 of each signal's peak, measured; the bound is 1e-12.
 """
 
 import ctypes
@@ -23,8 +24,6 @@ from tests.test_native_nonlinear import assert_port_equal  # equal bits where Nu
 
 #: outputs against the Python, relative to each output's peak over the ride
 RTOL = 1e-12
-#: matrix entries against the Python, relative to their row's largest entry (LAPACK's solve: a few ulps)
-MATRIX_RTOL = 4e-15
 
 VARIANTS = {"lagrangian": ModelVariant(), "printed-signs": ModelVariant("printed", "lagrangian"),
             "printed-matrices": ModelVariant("potential", "printed"), "printed": ModelVariant("printed", "printed")}
@@ -33,11 +32,6 @@ VARIANTS = {"lagrangian": ModelVariant(), "printed-signs": ModelVariant("printed
 @pytest.fixture(scope="module")
 def lib():
     return dynamics_library()
-
-
-def row_relative(got: np.ndarray, ref: np.ndarray) -> float:
-    scale = np.max(np.abs(ref), axis=1, keepdims=True)
-    return float(np.max(np.abs(got - ref) / np.where(scale > 0, scale, 1.0)))
 
 
 @pytest.mark.parametrize("variant", VARIANTS.values(), ids=VARIANTS.keys())
@@ -52,14 +46,14 @@ def test_transition_matrices_equal_the_python(lib, variant, beta, gamma):
     c = Transition()
     model = c_matrices(lib, DEFAULT_PARAMS, variant)
     assert lib.ec_transition_init(ctypes.byref(c), ctypes.byref(model), ctypes.byref(coeffs), ptr(tr.k_ref.copy())) == 0
-    assert row_relative(view(c.T0, (N_STATE, N_XU)), tr.T0) <= MATRIX_RTOL
-    assert row_relative(view(c.T0d, (N_STATE + 12, N_XU)), tr.T0d) <= MATRIX_RTOL
-    assert row_relative(view(c.Y, (N_STATE, 12)), tr.Y) <= MATRIX_RTOL
-    assert row_relative(view(c.H_off, (12, 12)), tr.H_off) <= 1e-10  # the small coupling: ulps of h
-    np.testing.assert_allclose(view(c.h, (12,)), tr.h, rtol=MATRIX_RTOL, atol=0)
+    np.testing.assert_array_equal(view(c.T0, (N_STATE, N_XU)), tr.T0)
+    np.testing.assert_array_equal(view(c.T0d, (N_STATE + 12, N_XU)), tr.T0d)
+    np.testing.assert_array_equal(view(c.Y, (N_STATE, 12)), tr.Y)
+    np.testing.assert_array_equal(view(c.H_off, (12, 12)), tr.H_off)
+    np.testing.assert_array_equal(view(c.h, (12,)), tr.h)
     np.testing.assert_array_equal(view(c.gain, (12,)), tr.gain)
     np.testing.assert_array_equal(view(c.B_aero, (17, 5)), tr.B_aero)
-    np.testing.assert_allclose(c.H_off_norm, tr._H_off_norm, rtol=1e-10)
+    assert c.H_off_norm == tr._H_off_norm  # numpy's pairwise row sums, as ec_numpy_sum adds them
 
 
 def test_sweeps_and_stiffness_factor_equal_the_python(lib):
@@ -69,7 +63,6 @@ def test_sweeps_and_stiffness_factor_equal_the_python(lib):
     lib.ec_newmark_init(ctypes.byref(coeffs), ctypes.c_double(1e-3), ctypes.c_double(0.25), ctypes.c_double(0.5))
     lib.ec_transition_init(ctypes.byref(c), ctypes.byref(c_matrices(lib, DEFAULT_PARAMS, ModelVariant())),
                            ctypes.byref(coeffs), ptr(tr.k_ref.copy()))
-    c.H_off_norm = tr._H_off_norm  # the sweep counts are exact functions of it
     lib.ec_transition_norm2_for_sweeps.restype = ctypes.c_double
     for s in (1, 2, 5):
         assert lib.ec_transition_norm2_for_sweeps(ctypes.byref(c), s) == tr.norm2_for_sweeps(s)
@@ -82,7 +75,7 @@ def test_sweeps_and_stiffness_factor_equal_the_python(lib):
     k = tr.k_ref * np.linspace(0.9, 1.1, 12)
     out = np.empty(12)
     lib.ec_transition_stiffness_factor(ctypes.byref(c), ptr(k), ptr(out))
-    np.testing.assert_allclose(out, tr.stiffness_factor(k), rtol=MATRIX_RTOL)
+    np.testing.assert_array_equal(out, tr.stiffness_factor(k))
 
 
 def ride_difference(lib, mode: int, n_steps: int, variant: ModelVariant = ModelVariant(), beta: float = 0.25,

@@ -83,3 +83,16 @@ def test_products_sum_in_index_order(lib):
     np.testing.assert_array_equal(yc, sum((A[:, j] * x[j] for j in range(5, 9)), A[:, 4] * x[4]))
     lib.ec_dot.restype = ctypes.c_double
     assert lib.ec_dot(ctypes.c_size_t(9), ptr(x), ptr(x)) == sum(float(v) * float(v) for v in x)
+
+
+@pytest.mark.parametrize("pivoting", [False, True], ids=["dominant", "pivoting"])
+def test_solve_equals_ordered_solve_bit_for_bit(lib, pivoting):
+    from components.transition import ordered_solve
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(17, 17)) + (0.0 if pivoting else 17.0) * np.eye(17)
+    B = rng.normal(size=(17, 148))
+    X, piv = B.copy(), (ctypes.c_size_t * 17)()
+    assert lib.ec_solve(ctypes.c_size_t(17), ptr(A.copy()), ptr(X), ctypes.c_size_t(148), piv) == 0
+    assert pivoting == any(piv[k] != k for k in range(17))
+    np.testing.assert_array_equal(X, ordered_solve(A, B))

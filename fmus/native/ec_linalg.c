@@ -75,9 +75,8 @@ int ec_lu_factor(size_t n, double *A, size_t *piv)
                 A[k * n + j] = A[p * n + j];
                 A[p * n + j] = t;
             }
-        double inv = 1.0 / A[k * n + k];
         for (size_t i = k + 1; i < n; i++) {
-            double l = A[i * n + k] * inv;
+            double l = A[i * n + k] / A[k * n + k];
             A[i * n + k] = l;
             for (size_t j = k + 1; j < n; j++)
                 A[i * n + j] -= l * A[k * n + j];
@@ -104,7 +103,7 @@ void ec_lu_solve(size_t n, const double *LU, const size_t *piv, double *B, size_
         }
         for (size_t i = n; i-- > 0;) {
             double s = B[i * nrhs + c];
-            for (size_t k = i + 1; k < n; k++)
+            for (size_t k = n - 1; k > i; k--)
                 s -= LU[i * n + k] * B[k * nrhs + c];
             B[i * nrhs + c] = s / LU[i * n + i];
         }

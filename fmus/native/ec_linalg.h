@@ -23,11 +23,13 @@ void ec_matvec_columns(size_t m, size_t n, const double *restrict At, const doub
 /* sum_j x_j y_j, j ascending */
 double ec_dot(size_t n, const double *x, const double *y);
 
-/* LU factorization with partial pivoting (LAPACK dgetrf's row interchanges, unblocked):
+/* LU factorization with partial pivoting (the first largest |A_ik|, l_ik = A_ik / A_kk, each
+   entry below row k updated as x - l_ik y: components.transition.ordered_solve's order):
    A[n x n] is overwritten by L (unit lower, below the diagonal) and U; piv[k] = the row
    swapped with row k at step k. Returns 0, or k + 1 if U_kk is exactly zero (singular). */
 int ec_lu_factor(size_t n, double *A, size_t *piv);
-/* solve A X = B for B[n x nrhs] in place with ec_lu_factor's result */
+/* solve A X = B for B[n x nrhs] in place with ec_lu_factor's result (forward substitution with
+   k ascending, back substitution with k descending, as ordered_solve: the same bits) */
 void ec_lu_solve(size_t n, const double *LU, const size_t *piv, double *B, size_t nrhs);
 /* solve A X = B (A[n x n] is overwritten by its LU, B[n x nrhs] by X; work: n size_t);
    returns ec_lu_factor's code (np.linalg.solve) */
