@@ -111,6 +111,34 @@ def test_jerk_limited_profiles_are_bit_identical(lib):
             _assert_profile_bits(lib, p, py, t)
 
 
+def test_jerk_limited_extremes_agree(lib):
+    """Limits from 1e-300 to 1e300: the same refusal, or the same numbers (inf and nan alike)."""
+    import itertools
+
+    magnitudes = (1e-300, 1e-9, 1.0, 7e9, 1e300)
+    outcomes = set()
+    for v_max, a_max, j_max, distance in itertools.product(magnitudes, repeat=4):
+        try:
+            with np.errstate(all="ignore"):  # inf and nan in the start states: refused below, or kept
+                py = JerkLimitedProfile(v_max, a_max, j_max, distance)
+        except ValueError as exc:
+            py = str(exc)
+        with Native(lib, "ec_profile_free") as p:
+            got = _call(lib.ec_profile_jerk_limited, p, D(v_max), D(a_max), D(j_max), D(distance), D(0.0))
+            if isinstance(py, str):
+                assert got == py
+                outcomes.add("refused")
+                continue
+            assert got is None
+            end = py.duration
+            t = np.array([0.0, 1e-3, 1.0, 0.5 * end, end, 2.0 * end, 1e300]) if np.isfinite(end) else np.array([1.0])
+            with np.errstate(all="ignore"):
+                want = np.column_stack(py.evaluate(t))
+            np.testing.assert_array_equal(_evaluate(lib, p, t), want)  # nan where nan
+            outcomes.add("built")
+    assert outcomes == {"refused", "built"}
+
+
 @pytest.mark.parametrize("args", [
     (0.0, 1.0, 1.0, 10.0), (6.0, -1.0, 1.0, 10.0), (6.0, 1.0, float("nan"), 10.0), (6.0, 1.0, 1.0, float("inf")),
     (6.0, 1.0, 1.0, 0.0), (6.0, 1.0, 1.0, -5.0),
@@ -275,21 +303,13 @@ FMI_VERSIONS = (2, 3)
 
 
 @pytest.fixture(scope="module")
-def aero_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
-    """(kind, FMI version) -> FMU: the Python AeroLoad and its native build."""
-    import shutil
-
+def aero_fmus(fmu_paths, native_fmus) -> dict[tuple[str, int], Path]:
+    """(kind, FMI version) -> FMU: the Python AeroLoad and its native build (the session's)."""
     from fmus.build import builtin_fmu_path
 
-    native_build = pytest.importorskip("fmus.native_build")
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the native FMU")
-    base = tmp_path_factory.mktemp("aero_fmus")
-    fmus = {}
+    fmus = {("python", 2): fmu_paths["AeroLoad"], ("python", 3): builtin_fmu_path("AeroLoad", fmi_version=3)}
     for version in FMI_VERSIONS:
-        fmus["python", version] = builtin_fmu_path("AeroLoad", base / f"python{version}", fmi_version=version)
-        fmus["native", version] = native_build.build_native_fmu("AeroLoad", base / f"native{version}",
-                                                                fmi_version=version, all_platforms=False)
+        fmus["native", version] = native_fmus["AeroLoad", version]
     return fmus
 
 
@@ -361,6 +381,16 @@ def test_table_files_equal_the_python_fmu(aero_fmus, tmp_path, version, first):
     files = {"profile": "table", "profile_file": _profile_csv(tmp_path / "profile.csv"),
              "coefficient_file": _coefficient_csv(tmp_path / "coefficients.csv", first)}
     _both(aero_fmus, version, files, list(np.arange(1201) * 1e-2))  # past the table's end
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_relative_table_paths_are_the_working_directory(aero_fmus, tmp_path, monkeypatch, version):
+    _profile_csv(tmp_path / "profile.csv")
+    _coefficient_csv(tmp_path / "coefficients.csv", "t")
+    monkeypatch.chdir(tmp_path)  # the host's working directory, as the Python FMU resolves them
+    _both(aero_fmus, version, {"profile": "table", "profile_file": "profile.csv",
+                               "coefficient_file": "./coefficients.csv"}, list(np.arange(301) * 1e-2))
 
 
 @pytest.mark.slow
@@ -438,6 +468,7 @@ def _bad_files(tmp_path: Path) -> dict[str, str]:
         "coeff_value": "v,C_hx\n0,1\n1,1e999\n",
         "coeff_column": "t,C_hx,C_zz\n0,1,1\n",
         "coeff_order": "t,C_hx\n1,1\n1,2\n",
+        "wide": "t," + ",".join(f"C_{k}" for k in range(400)) + "\n",  # a message past 1000 bytes, cut
     }
     paths = {}
     for name, text in files.items():
@@ -473,6 +504,7 @@ def test_bad_input_is_refused_with_the_python_message(aero_fmus, tmp_path, versi
         ({"coefficient_file": files["coeff_column"]}, "unknown column(s) ['C_zz']"),
         ({"coefficient_file": files["coeff_order"]}, "coeff_order.csv: x: must be strictly increasing"),
         ({"coefficient_file": files["big"]}, "coefficient_file="),
+        ({"coefficient_file": files["wide"]}, "unknown column(s) ['C_0', 'C_1', 'C_2',"),
         ({"C_rm": float("nan")}, "C_rm: must be finite, got nan"),
     ]
     for parameters, words in cases:
@@ -484,3 +516,65 @@ def test_bad_input_is_refused_with_the_python_message(aero_fmus, tmp_path, versi
         native = _refusal(aero_fmus["native", version], {}, retune)
         assert native == _refusal(aero_fmus["python", version], {}, retune)
         assert any(words in m and "doStep(t=0.001, h=0.001) failed" in m for m in native), native
+
+
+def _probe(path: Path, version: int, parameters: dict, t_start: float) -> tuple[list, list, list]:
+    """Outputs read in Initialization Mode after setting ``parameters``, after exit, and the log."""
+    from fmpy.fmi1 import FMICallException
+
+    from native_host import open_instance
+
+    inst = open_instance(path)
+    try:
+        if version == 2:
+            inst.fmu.setupExperiment(startTime=t_start)
+            inst.fmu.enterInitializationMode()
+        else:
+            inst.fmu.enterInitializationMode(startTime=t_start)
+        inst.set(parameters)
+        probed = inst.get(OUTPUTS)
+        try:
+            inst.fmu.exitInitializationMode()
+            after = inst.get(OUTPUTS)
+        except FMICallException:
+            after = []
+        return probed, after, inst.errors()
+    finally:
+        inst.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_outputs_read_in_initialization_mode(aero_fmus, version):
+    for parameters, t_start in [({"profile": "jerk_limited", "distance": 30.0}, 2.5), ({"C_hy": 0.4}, 8.0),
+                                ({"rho": -1.0}, 1.0)]:  # a bad one: the probe is not logged, exit is
+        native = _probe(aero_fmus["native", version], version, parameters, t_start)
+        assert native == _probe(aero_fmus["python", version], version, parameters, t_start), parameters
+        assert native[0] != [0.0] * len(OUTPUTS) or parameters.get("rho", 1) < 0
+
+
+def _master_ride(tmp_path: Path, fmu: Path, parameters: dict, stop: float) -> "object":
+    """The aero outputs of a run of our master with ``fmu`` as the only component."""
+    from cosim.execution import Execution
+    from cosim.scenario import load_scenario
+    from cosim.system import resolve_system
+
+    values = "".join(f"{k} = {v!r}\n" if not isinstance(v, str) else f'{k} = "{v}"\n' for k, v in parameters.items())
+    variables = ", ".join(f'"aero.{name}"' for name in OUTPUTS)
+    path = tmp_path / f"{fmu.stem}.toml"
+    path.write_text(f'name = "aero"\n[experiment]\nstop = {stop!r}\nstep = 1e-3\n'
+                    f'[[components]]\nname = "aero"\nfmu = "{fmu}"\n[components.parameters]\n{values}'
+                    f'[outputs]\nvariables = [{variables}]\n')
+    with Execution(resolve_system(load_scenario(path))) as ex:
+        return ex.run()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", FMI_VERSIONS)
+def test_through_our_master(aero_fmus, tmp_path, version):
+    for parameters, stop in [({}, 22.0), ({"profile": "jerk_limited", "distance": 20.0,
+                                           "coefficient_file": _coefficient_csv(tmp_path / "c.csv", "v")}, 6.0)]:
+        native = _master_ride(tmp_path, aero_fmus["native", version], parameters, stop)
+        python = _master_ride(tmp_path, aero_fmus["python", version], parameters, stop)
+        assert list(native.columns) == list(python.columns) and len(native) == round(stop / 1e-3) + 1
+        assert native.to_numpy().tobytes() == python.to_numpy().tobytes()

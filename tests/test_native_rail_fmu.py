@@ -8,8 +8,6 @@ per FMI version.
 
 from __future__ import annotations
 
-import shutil
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
@@ -17,114 +15,27 @@ import numpy as np
 import pytest
 
 from components.rail import EXCITATION_NAMES
-
-native_build = pytest.importorskip("fmus.native_build")
+from native_host import Instance, open_instance
 
 pytestmark = pytest.mark.slow
 FMI_VERSIONS = (2, 3)
 
 
 @pytest.fixture(scope="module")
-def rail_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
+def rail_fmus(tmp_path_factory, native_fmus) -> dict[tuple[str, int], Path]:
     """(kind, FMI version) -> FMU: the Python RailExcitation and its native build."""
     from fmus.build import builtin_fmu_path
 
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to build the native FMU")
     base = tmp_path_factory.mktemp("rail_fmus")
     fmus = {}
     for version in FMI_VERSIONS:
         fmus["python", version] = builtin_fmu_path("RailExcitation", base / f"python{version}", fmi_version=version)
-        fmus["native", version] = native_build.build_native_fmu("RailExcitation", base / f"native{version}",
-                                                                fmi_version=version, all_platforms=False)
+        fmus["native", version] = native_fmus["RailExcitation", version]
     return fmus
 
 
-@dataclass
-class Instance:
-    """One FMPy instance of FMI 2.0 or 3.0 behind one small interface, with its logged messages."""
-
-    fmu: Any
-    version: int
-    vr: dict[str, int]
-    types: dict[str, str]
-    directory: str
-    messages: list[tuple[int, str]] = field(default_factory=list)
-    _keep: Any = None
-
-    def set(self, values: Mapping[str, Any]) -> None:
-        for name, value in values.items():
-            vr, kind = [self.vr[name]], self.types[name]
-            if kind in ("Real", "Float64"):
-                (self.fmu.setReal if self.version == 2 else self.fmu.setFloat64)(vr, [float(value)])
-            elif kind in ("Integer", "Int32"):
-                (self.fmu.setInteger if self.version == 2 else self.fmu.setInt32)(vr, [int(value)])
-            else:
-                self.fmu.setString(vr, [str(value)])
-
-    def outputs(self) -> list[float]:
-        vrs = [self.vr[n] for n in EXCITATION_NAMES]
-        return list(self.fmu.getReal(vrs) if self.version == 2 else self.fmu.getFloat64(vrs))
-
-    def start(self, parameters: Mapping[str, Any], t_start: float = 0.0) -> None:
-        if self.version == 2:
-            self.fmu.setupExperiment(startTime=t_start)
-            self.fmu.enterInitializationMode()
-        else:
-            self.fmu.enterInitializationMode(startTime=t_start)
-        self.set(parameters)
-        self.fmu.exitInitializationMode()
-
-    def step(self, t: float, h: float) -> None:
-        self.fmu.doStep(t, h)
-
-    def errors(self) -> list[str]:
-        return [m for s, m in self.messages if s >= 3]
-
-    def close(self) -> None:
-        try:
-            self.fmu.terminate()
-        except Exception:  # an instance in an error state need not terminate
-            pass
-        self.fmu.freeInstance()
-        shutil.rmtree(self.directory, ignore_errors=True)
-
-
-def _open(path: Path, name: str = "rail") -> Instance:
-    from fmpy import extract, read_model_description
-
-    md = read_model_description(str(path))
-    version = int(md.fmiVersion[0])
-    directory = extract(str(path))
-    inst = Instance(None, version, {v.name: v.valueReference for v in md.modelVariables},
-                    {v.name: v.type for v in md.modelVariables}, directory)
-    if version == 2:
-        from fmpy.fmi1 import calloc, free
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        def logger(env, instance, status, category, message):
-            inst.messages.append((int(status), message.decode("utf-8", "replace")))
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        inst._keep = (callbacks, logger)
-        inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=directory,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        inst.fmu.instantiate(callbacks=callbacks, loggingOn=True)
-    else:
-        from fmpy.fmi3 import FMU3Slave
-
-        def log_message(env, status, category, message):
-            inst.messages.append((int(status), message.decode("utf-8", "replace")))
-
-        inst._keep = log_message
-        inst.fmu = FMU3Slave(guid=md.guid, unzipDirectory=directory,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        inst.fmu.instantiate(loggingOn=True, logMessage=log_message)
-    return inst
+def _outputs(inst: Instance) -> list[float]:
+    return inst.get(EXCITATION_NAMES)
 
 
 def _ride_z(t: np.ndarray) -> np.ndarray:
@@ -134,14 +45,14 @@ def _ride_z(t: np.ndarray) -> np.ndarray:
 
 def _run(path: Path, parameters: Mapping[str, Any], times: Sequence[float]) -> np.ndarray:
     """Outputs after initialization and after each doStep(times[i], times[i+1] - times[i]), z at the step end."""
-    inst = _open(path)
+    inst = open_instance(path)
     try:
         inst.start({**parameters, "z": float(_ride_z(np.array(times[0])))})
-        rows = [inst.outputs()]
+        rows = [_outputs(inst)]
         for t0, t1 in zip(times[:-1], times[1:]):
             inst.set({"z": float(_ride_z(np.array(t1)))})
             inst.step(t0, t1 - t0)
-            rows.append(inst.outputs())
+            rows.append(_outputs(inst))
         assert not inst.errors(), inst.messages
         return np.array(rows)
     finally:
@@ -164,14 +75,15 @@ def _write_csv(path: Path, first: str, n_cols: int, seed: int) -> str:
     return str(path)
 
 
-GRID = list(np.arange(2001) * 1e-3)  # 2 s of ride at the paper's 1 ms
+GRID = list(np.arange(1001) * 1e-3)  # 1 s of ride at 1 ms (noise blocks of 4096 samples: crossed at 1e-4 s)
 
 
 @pytest.mark.parametrize("version", FMI_VERSIONS)
 @pytest.mark.parametrize("parameters", [
     {}, {"seed": 3}, {"seed": 2**31 - 1, "sg_window": 11, "sg_polyorder": 2}, {"seed": 7, "sg_window": 51,
                                                                                 "sg_polyorder": 5},
-    {"sg_window": 1, "sg_polyorder": 0, "sample_interval": 2.5e-4}, {"sigma": 1e-3, "sample_interval": 3e-3},
+    {"sg_window": 1, "sg_polyorder": 0, "sample_interval": 1e-4}, {"seed": 9, "sample_interval": 1e-4},
+    {"sigma": 1e-3, "sample_interval": 3e-3},
     {"mode": "position", "seed": 3}, {"mode": "position", "sg_window": 31, "sg_polyorder": 4,
                                       "sample_spacing": 2e-3, "shoe_spacing": 3.0, "top_offset": 1.0},
 ])
@@ -200,33 +112,42 @@ def test_the_whole_paper_ride(rail_fmus, version):
     _both(rail_fmus, version, {"seed": 1}, list(np.arange(22001) * 1e-3))
 
 
+def _states(inst: Instance) -> tuple:
+    """(get, set, serialize, deserialize) of the instance's FMU state functions."""
+    f = inst.fmu
+    if inst.version == 2:
+        return f.getFMUstate, f.setFMUstate, f.serializeFMUstate, f.deSerializeFMUstate
+    return f.getFMUState, f.setFMUState, f.serializeFMUState, f.deserializeFMUState
+
+
+def _steps(inst: Instance, n0: int, n1: int) -> list:
+    rows = []
+    for n in range(n0, n1):
+        inst.set({"z": 0.05 * n})
+        inst.step(n * 0.1, 0.1)
+        rows.append(_outputs(inst))
+    return rows
+
+
+@pytest.mark.parametrize("version", FMI_VERSIONS)
 @pytest.mark.parametrize("mode", ["time", "position"])
-def test_state_round_trip_continues_bit_for_bit(rail_fmus, mode):
+def test_state_round_trip_continues_bit_for_bit(rail_fmus, version, mode):
     outputs = {}
     for kind in ("native", "python"):
-        inst = _open(rail_fmus[kind, 2])
+        inst = open_instance(rail_fmus[kind, version])
         try:
             inst.start({"mode": mode, "seed": 4})
-            for n in range(30):
-                inst.set({"z": 0.05 * n})
-                inst.step(n * 0.1, 0.1)
-            blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
-            rows = []
-            for n in range(30, 60):
-                inst.set({"z": 0.05 * n})
-                inst.step(n * 0.1, 0.1)
-                rows.append(inst.outputs())
-            fresh = _open(rail_fmus[kind, 2], "fresh")
+            _steps(inst, 0, 30)
+            get, _, serialize, _ = _states(inst)
+            blob = serialize(get())
+            rows = _steps(inst, 30, 60)
+            fresh = open_instance(rail_fmus[kind, version], "fresh")  # a new instance resumes from the bytes
             try:
-                fresh.fmu.setFMUstate(fresh.fmu.deSerializeFMUstate(blob))
-                again = []
-                for n in range(30, 60):
-                    fresh.set({"z": 0.05 * n})
-                    fresh.step(n * 0.1, 0.1)
-                    again.append(fresh.outputs())
+                _, set_state, _, deserialize = _states(fresh)
+                set_state(deserialize(blob))
+                assert _steps(fresh, 30, 60) == rows
             finally:
                 fresh.close()
-            assert again == rows
             outputs[kind] = rows
         finally:
             inst.close()
@@ -235,7 +156,7 @@ def test_state_round_trip_continues_bit_for_bit(rail_fmus, mode):
 
 def _refusal(path: Path, parameters: Mapping[str, Any], z: Optional[float] = None) -> list[str]:
     """The error messages of an initialization (and, with z, of a step reading z) with ``parameters``."""
-    inst = _open(path)
+    inst = open_instance(path)
     try:
         try:
             inst.start(parameters)
@@ -262,6 +183,7 @@ def _bad_files(tmp_path: Path) -> dict[str, str]:
     return out
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the Python FMU's numpy on coordinates beyond int64
 @pytest.mark.parametrize("version", FMI_VERSIONS)
 def test_bad_input_is_refused_with_the_python_messages(rail_fmus, tmp_path, version):
     files = _bad_files(tmp_path)
@@ -269,7 +191,8 @@ def test_bad_input_is_refused_with_the_python_messages(rail_fmus, tmp_path, vers
              ({"sg_polyorder": -1}, None), ({"sigma": -1e-3}, None), ({"seed": -1}, None),
              ({"sg_window": 1003}, None), ({"sample_interval": 0.0}, None), ({"mode": "measured"}, None),
              ({"mode": "position", "shoe_spacing": 0.0}, None), ({"mode": "position"}, float("nan")),
-             ({"mode": "time"}, float("inf"))]
+             ({"mode": "time"}, float("inf")), ({"mode": "position", "top_offset": 1e308}, None),
+             ({"mode": "position"}, 1e300), ({"sg_polyorder": -2**31}, None), ({"mode": "\xff"}, None)]
     cases += [({"mode": "measured", "profile_file": path}, None) for path in files.values()]
     for parameters, z in cases:
         native = _refusal(rail_fmus["native", version], parameters, z)
