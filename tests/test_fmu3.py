@@ -378,6 +378,41 @@ def test_c_host_runs_the_whole_fmi3_sequence_on_all_fmus(c_host3, unpacked3) -> 
     assert len(logged) == 8 * len(BUILTIN_FMUS) and all(line.startswith("LOG 3 ") for line in logged)
 
 
+N_FUNCTIONS3, N_STATES3 = 21, 5  # rows and columns of fmi3_host's state machine table
+
+
+def _check_fmi3_table(result) -> None:
+    rows = [line for line in result.stdout.splitlines() if line.startswith(("PASS", "FAIL", "SKIP"))]
+    assert len(rows) == N_FUNCTIONS3 * N_STATES3 and not [r for r in rows if not r.startswith("PASS")], \
+        result.stdout + result.stderr
+    assert result.returncode == 0, result.stdout + result.stderr
+    refused = [r for r in rows if "(illegal call sequence" in r]
+    assert all(r.endswith("(illegal call sequence, state named)") for r in refused), refused
+    for cell in ("fmi3DoStep in Terminated", "fmi3DoStep in InitializationMode", "fmi3EnterStepMode in StepMode",
+                 "fmi3ExitInitializationMode in Instantiated", "fmi3EnterInitializationMode in StepMode",
+                 "fmi3SetFloat64 in Error", "fmi3Terminate in Error"):
+        assert f"PASS {cell}: status 3 (illegal call sequence, state named)" in refused, cell
+    assert not [r for r in rows if "in StepMode" in r and "fmi3DoStep" in r and "illegal" in r]
+    assert "fmi2" not in result.stdout  # every message names the FMI 3.0 function
+
+
+@pytest.mark.parametrize("name", BUILTIN_FMUS)
+def test_fmi3_state_machine_table_every_function_in_every_state(c_host3, unpacked3, name) -> None:
+    """As the FMI 2.0 table (tests/test_fmu_strict.py): each refusal names the function and the state."""
+    _check_fmi3_table(_run_host(c_host3, "table", str(unpacked3[name])))
+
+
+@pytest.mark.parametrize("name", BUILTIN_FMUS)
+def test_fmi3_state_machine_table_of_the_native_fmus(c_fmu_builder, native_fmus, tmp_path, name) -> None:
+    """The native core's FMI 3.0 state machine: the same table as the Python FMUs' wrapper."""
+    import zipfile
+
+    host = c_fmu_builder.build_c_host("fmi3_host", tmp_path / "fmi3_host")
+    with zipfile.ZipFile(native_fmus[name, 3]) as archive:
+        archive.extractall(tmp_path / name)
+    _check_fmi3_table(_run_host(host, "table", str(tmp_path / name)))
+
+
 def test_c_host_runs_the_whole_fmi3_sequence_on_the_native_fmus(c_fmu_builder, native_fmus, tmp_path) -> None:
     """The same C host on the native FMI 3.0 FMUs (no libpython needed): the same calls, the same refusals."""
     import zipfile

@@ -485,7 +485,7 @@ int ec_enter_initialization_mode(ec_core *c) {
     return finish_moving(c, ST_OK);
 }
 
-/* AdapterSlave.check_parameters: every declared max and positive min of the numeric parameters */
+/* AdapterSlave.check_parameters: every declared min and max of the numeric parameters */
 static int check_parameters(ec_core *c) {
     for (size_t i = 0; i < n_variables(); ++i) {
         const ec_variable *v = &model()->variables[i];
@@ -498,7 +498,7 @@ static int check_parameters(ec_core *c) {
             ec_fail(&c->inst, EC_ERROR, "StepError: %s must be <= %s (its declared max), got %s", v->name, bound, got);
             return 0;
         }
-        if (v->has_min && v->min > 0 && !(value >= v->min)) {
+        if (v->has_min && !(value >= v->min)) {
             py_number(v->type, v->min, bound, sizeof bound);
             ec_fail(&c->inst, EC_ERROR, "StepError: %s must be >= %s (its declared min), got %s", v->name, bound, got);
             return 0;
