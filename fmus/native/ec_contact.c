@@ -29,22 +29,15 @@ static ec_status fail(char *message, const char *format, ...)
     return EC_ERROR;
 }
 
-/* Python's repr() of a float into out[size] (ec_repr.h) */
-static void repr_float(double x, char *out, size_t size)
-{
-    ec_text text = ec_text_start(out, size);
-    ec_text_double(&text, x);
-}
-
 ec_status ec_effective_modulus(double E, double nu, double *E_star, char *message)
 {
     char text[32];
     if (E <= 0) {
-        repr_float(E, text, sizeof text);
+        ec_repr_float(E, text, sizeof text);
         return fail(message, "E must be > 0, got %s", text);
     }
     if (!(0.0 <= nu && nu < 1.0)) {
-        repr_float(nu, text, sizeof text);
+        ec_repr_float(nu, text, sizeof text);
         return fail(message, "nu must be in [0, 1), got %s", text);
     }
     *E_star = E / (1.0 - nu * nu);
@@ -59,7 +52,7 @@ ec_status ec_hertz_init(ec_hertz *law, double E_star, double length, double radi
     for (i = 0; i < 3; i++) {
         if (values[i] <= 0) {
             char text[32];
-            repr_float(values[i], text, sizeof text);
+            ec_repr_float(values[i], text, sizeof text);
             return fail(message, "HertzLineContact.%s must be > 0, got %s", names[i], text);
         }
     }
@@ -109,7 +102,7 @@ static ec_status log_term(const ec_hertz *law, size_t n, const double *F, double
     for (i = 0; i < n; i++) {
         if (F[i] <= 0) {
             char text[32];
-            repr_float(array_min(n, F), text, sizeof text);
+            ec_repr_float(array_min(n, F), text, sizeof text);
             return fail(message, "%s: contact force F must be > 0 (F <= 0 is loss of contact), got min %s", what,
                         text);
         }

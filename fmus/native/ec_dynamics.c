@@ -122,12 +122,6 @@ ec_dyn_code ec_dynamics_init(ec_dynamics *dyn, const ec_params *params, double d
     return EC_DYN_OK;
 }
 
-void ec_repr_float(double x, char *out, size_t size)
-{
-    ec_text text = ec_text_start(out, size);
-    ec_text_double(&text, x);
-}
-
 /* sweeps_for_norm2's ValueError for c.c = cc */
 static ec_dyn_code too_large(const ec_dynamics *dyn, double cc, char *message, size_t size)
 {

@@ -91,8 +91,6 @@ ec_dyn_code ec_dynamics_initialize(ec_dynamics *dyn, const double *loads, const 
 ec_dyn_code ec_dynamics_advance(ec_dynamics *dyn, const double *u, char *message, size_t size);
 /* outputs(): EC_N_OUTPUTS in OUTPUT_NAMES order */
 void ec_dynamics_outputs(const ec_dynamics *dyn, double *out);
-/* Python's repr() of a float into out[size] (ec_repr's, for the messages that quote values) */
-void ec_repr_float(double x, char *out, size_t size);
 /* sizeof(ec_dynamics), for hosts that allocate it opaquely (the ctypes tests) */
 size_t ec_dynamics_size(void);
 /* k_c (12) */

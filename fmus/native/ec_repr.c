@@ -160,3 +160,9 @@ void ec_text_list(ec_text *text, const char *const *names, size_t n)
     }
     ec_text_add(text, "]");
 }
+
+void ec_repr_float(double x, char *out, size_t size)
+{
+    ec_text text = ec_text_start(out, size);
+    ec_text_double(&text, x);
+}

@@ -26,6 +26,8 @@ void ec_text_size(ec_text *text, size_t n);
 void ec_text_repr(ec_text *text, const char *s, size_t n);
 /* append Python's repr() of a float (shortest round-trip digits, "1e-05", "0.0", "nan") */
 void ec_text_double(ec_text *text, double x);
+/* Python's repr() of a float into out[size] (a whole text of its own) */
+void ec_repr_float(double x, char *out, size_t size);
 /* append Python's repr() of the list of str names[n] ("['t', 'v']") */
 void ec_text_list(ec_text *text, const char *const *names, size_t n);
 

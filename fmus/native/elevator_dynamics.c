@@ -19,6 +19,7 @@
 
 #include "ec_dynamics.h"
 #include "ec_model.h"
+#include "ec_repr.h"
 #include "elevator_dynamics_variables.h"
 
 #define V(name) EC_ELEVATOR_DYNAMICS_##name
