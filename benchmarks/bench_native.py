@@ -15,7 +15,8 @@ Rows, all measured in one run (ratios are what to compare on a shared machine):
   straightforward NumPy loop (``benchmarks/straightforward.py``);
 * ``elevator-cosim run`` as a process (start-up, FMU loading, the ride, writing the results);
 * FMPy's ``simulate_fmu`` of each FMU alone, and the C hosts found here: the Reference FMUs'
-  ``fmusim`` (``$FMUSIM``) and OMSimulator (``$OMSIMULATOR``), skipped when absent.
+  ``fmusim`` (``$FMUSIM``) on each FMU alone and OMSimulator (``$OMSIMULATOR``) on the exported
+  paper SSP (``export-ssp [--native]``), skipped when absent.
 """
 from __future__ import annotations
 
@@ -118,6 +119,23 @@ def fmusim_seconds(path: Path, stop: float) -> float | None:
     return seconds if result.returncode == 0 else None
 
 
+def omsimulator_seconds(stop: float, native: bool, folder: Path) -> float | None:
+    """OMSimulator (``$OMSIMULATOR``) on the exported paper SSP, wall clock, or None without it."""
+    oms = os.environ.get("OMSIMULATOR") or shutil.which("OMSimulator")
+    if not oms:
+        return None
+    from elevator_cosim import cli
+
+    ssp = folder / f"paper_{'native' if native else 'python'}.ssp"
+    args = ["export-ssp", str(ROOT / "scenarios" / "paper_timevarying.toml"), "-o", str(ssp)]
+    if cli.main(args + (["--native"] if native else [])) != 0:
+        return None
+    seconds, result = timed(subprocess.run, [oms, str(ssp), f"--stopTime={stop!r}",
+                                             f"--resultFile={folder / (ssp.stem + '.mat')}"],
+                            capture_output=True, text=True)
+    return seconds if result.returncode == 0 else None
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--stop", type=float, default=22.0, help="ride length [s] (default: the paper's 22 s)")
@@ -142,6 +160,8 @@ def main(argv: list[str] | None = None) -> dict:
         results["run.python"] = run_process_seconds(ROOT / "scenarios" / "paper_timevarying.toml", stop,
                                                     Path(tmp) / "py")
         results["run.native"] = run_process_seconds(scenario, stop, Path(tmp) / "native")
+        for kind in ("python", "native"):
+            results[f"omsimulator.{kind}"] = omsimulator_seconds(stop, kind == "native", Path(tmp))
     for kind, suffix in (("python", ""), ("native", "_native")):
         for name in NAMES.values():
             path = Path(fmu_resolver(f"builtin:{name}{suffix}", None))
@@ -165,6 +185,9 @@ def report(r: dict) -> None:
             ("`elevator-cosim run`, native FMUs", r["run.native"])]
     for label, sec in rows:
         print(f"{label:44s} {sec:8.3f} {sec / n * 1e6:8.2f} us {sec / loop:8.3f}")
+    if r.get("omsimulator.native") is not None:
+        print(f"OMSimulator, the paper SSP: Python FMUs {r['omsimulator.python']:.2f} s, "
+              f"native FMUs {r['omsimulator.native']:.2f} s")
     print(f"\n{'one FMU alone, the ride':32s} {'host':>8s} {'Python':>9s} {'native':>9s}")
     for host in ("fmpy", "fmusim"):
         for name in NAMES.values():
@@ -184,6 +207,9 @@ def markdown(r: dict) -> None:
         py, nat = r[f"{key}.python"], r[f"{key}.native"]
         print(f"| {label} | paper ride, {n} steps | {py:.2f} s ({py / loop:.2f}x loop) | "
               f"{nat:.2f} s ({nat / loop:.3f}x loop) | {nat / py:.3f} |")
+    py, nat = r.get("omsimulator.python"), r.get("omsimulator.native")
+    if py is not None and nat is not None:
+        print(f"| OMSimulator | paper SSP, {n} steps | {py:.2f} s | {nat:.2f} s | {nat / py:.3f} |")
     for host in ("fmpy", "fmusim"):
         for name in NAMES.values():
             py, nat = r[f"{host}.python.{name}"], r[f"{host}.native.{name}"]
