@@ -25,7 +25,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.native_build import NATIVE_DIR
+from fmus.native_build import NATIVE_DIR, zig_version
+
+pytestmark = pytest.mark.skipif(zig_version() is None, reason="the cross builds need zig (pip install "
+                                "'ziglang==0.13.0', in the test extras): without it only linux64 is built")
 
 ROOT = Path(__file__).resolve().parents[1]
 HOST = ROOT / "tests" / "c_fmu" / "native_chain.c"
