@@ -824,12 +824,25 @@ def console_main() -> None:
     """Console-script wrapper of :func:`main`: its exit code; Ctrl-C (130) or SIGTERM (143) at any
     moment of start-up (imports, argument parsing) one line, never a traceback."""
     signal.signal(signal.SIGTERM, _terminated)
-    try:
-        code = main()
-    except KeyboardInterrupt as exc:  # before main's own handling (imports, argument parsing)
-        code = _exit_code(exc)
-        sys.stderr.write(f"elevator-cosim: error: {'terminated' if code == EXIT_TERMINATED else 'interrupted'}\n")
-    exit_quietly(code)
+    code: int | None = None
+    for _ in range(_EXIT_ATTEMPTS):  # each pass survives one more signal on the way out
+        try:
+            if code is None:
+                try:
+                    code = main()
+                except KeyboardInterrupt as exc:  # before main's own handling (imports, argument parsing)
+                    code = _exit_code(exc)
+                    sys.stderr.write(f"elevator-cosim: error: "
+                                     f"{'terminated' if code == EXIT_TERMINATED else 'interrupted'}\n")
+            exit_quietly(code)
+        except KeyboardInterrupt as exc:  # between main's return and exit_quietly's ignoring the signals
+            if code is None:
+                code = _exit_code(exc)
+    exit_quietly(code if code is not None else EXIT_INTERRUPTED)
+
+
+#: signals console_main outlasts before it exits with the code it has (a user cannot type more)
+_EXIT_ATTEMPTS = 100
 
 
 def exit_quietly(code: int) -> None:

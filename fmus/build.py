@@ -527,7 +527,11 @@ in the FMU (`resources/elevcosim_build.json`, `VendorAnnotations`).
 - Instantiation logs a warning if the host process has imported a different
   `components` (version or source hash) than the bundled one.
 - File parameters (`profile_file`, `coefficient_file`) are absolute paths or
-  relative to the host's working directory.
+  relative to the host's working directory: headed CSV (comma-separated, a
+  header line of column names, one decimal number per field; CRLF, a UTF-8 BOM,
+  blank lines, spaces and quotes around fields are accepted; the format is in
+  `components/tables.py`), at most 64 MiB. A malformed file is refused naming
+  the file and the line, the same in the Python and the native FMUs.
 - The binary (`binaries/linux64/<name>.so`) is our own C wrapper
   (`fmus/wrapper/`), not pythonfmu's: it loads in C hosts (it does not link
   libpython: it uses the host's Python, or starts the one recorded in

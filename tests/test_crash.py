@@ -20,6 +20,7 @@ import pytest
 
 from cosim import blackbox
 from elevator_cosim import supervise
+from elevator_cosim.cli import main
 from test_cli import FAILING, cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -217,6 +218,8 @@ def test_kill_9_of_everything_leaves_the_rows_and_the_next_run_names_them(tmp_pa
     proc.communicate(timeout=60)
     time.sleep(0.5)
     assert (folder / "results.csv").read_bytes().count(b"\n") > 50
+    with open(folder / "results.csv", "ab") as stream:  # what a kill in the middle of a write leaves
+        stream.write(b"9.87,0.00012")
     again = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
                   "--set", "experiment.stop=0.01", cwd=tmp_path)
     _, err = again.communicate(timeout=120)
@@ -241,7 +244,14 @@ def test_ctrl_c_reaches_the_child_once_and_stops_it_cleanly(tmp_path, builtin_fm
     assert proc.returncode == 130, err
     assert "Ctrl-C again" in err and "fmi2Fatal" not in err and "Traceback" not in err
     m = manifest(tmp_path / "out")
-    assert m["status"] == "interrupted" and m["rows"] == len(pd.read_csv(tmp_path / "out" / "results.csv"))
+    rows = pd.read_csv(tmp_path / "out" / "results.csv")
+    assert m["status"] == "interrupted" and m["rows"] == len(rows)
+    if moment == "stepping":  # the steps done, the one in progress included, are those of an undisturbed run
+        stop = float(rows["time"].iloc[-1])
+        assert main(["run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", str(tmp_path / "calm"), "--no-plot",
+                     "--no-progress", "--set", f"experiment.stop={stop!r}"]) == 0
+        calm = pd.read_csv(tmp_path / "calm" / "results.csv")
+        pd.testing.assert_frame_equal(rows, calm, check_exact=True)
 
 
 @pytest.mark.slow

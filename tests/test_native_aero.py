@@ -488,9 +488,10 @@ def test_bad_input_is_refused_with_the_python_message(aero_fmus, tmp_path, versi
     files = _bad_files(tmp_path)
     cases = [
         ({"rho": 0.0}, "rho: must be a finite number > 0, got 0.0"),
-        ({"area": -1.0}, "area: must be"),
+        ({"area": 0.0}, "area: must be"),
+        ({"area": -1.0}, "area must be >= 0.0 (its declared min), got -1.0"),
         ({"profile": "jerk_limited", "v_max": 0.0}, "v_max: must be a finite number > 0"),
-        ({"profile": "jerk_limited", "distance": -5.0}, "distance: must be"),
+        ({"profile": "jerk_limited", "distance": 0.0}, "distance: must be"),
         ({"profile": "bogus"}, "profile must be one of ('paper', 'jerk_limited', 'table'), got 'bogus'"),
         ({"profile": "table"}, "profile='table' needs profile_file"),
         ({"profile": "table", "profile_file": "/nonexistent/p.csv"}, "/nonexistent/p.csv: file not found"),

@@ -311,7 +311,9 @@ def test_a_signal_at_any_moment_of_start_up_is_one_line(tmp_path, sleepers, sign
     """From the CLI's own imports (the interpreter's start-up before its first line is Python's:
     0.09-0.17 s measured on the loaded machine) through pandas' and FMPy's to the first rows."""
     rng = random.Random(signum)
-    scenario = sleepy(tmp_path, sleepers[2], stop=200.0)
+    # a run that outlasts the latest signal on any machine: its step at 0.5 s sleeps 3 s (an idle
+    # machine starts and ends the plain 200 s ride within 1.5 s)
+    scenario = sleepy(tmp_path, sleepers[2], stop=200.0, sleep_at=0.5, sleep_for=3.0)
     code = 130 if signum == signal.SIGINT else 143
     for k in range(4):
         proc = spawn("run", str(scenario), "-o", f"out{k}", "--no-plot", cwd=tmp_path)
