@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import os
 import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 import pytest
 
@@ -20,6 +21,14 @@ NATIVE = Path(__file__).resolve().parents[1] / "fmus" / "native"
 #: the flags every native build uses (no contraction: the numbers must not depend on the target)
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra")
 _CACHE = Path(tempfile.gettempdir()) / "elevcosim_native_tests"
+
+
+def wine() -> Optional[str]:
+    """wine64 (Debian puts it in /usr/lib/wine, not on PATH), or a wine on PATH; ``None`` without one."""
+    for candidate in (shutil.which("wine64"), "/usr/lib/wine/wine64", shutil.which("wine")):
+        if candidate and os.access(candidate, os.X_OK):
+            return candidate
+    return None
 
 
 def native_library(sources: Sequence[str], extra_flags: Sequence[str] = ()) -> ctypes.CDLL:

@@ -35,10 +35,11 @@ def scenario(tmp_path: Path, cfd: Path, hook: str = "crash_at", at: float = 0.3,
     return path
 
 
-def spawn(*args: str, cwd: Path) -> subprocess.Popen:
+def spawn(*args: str, cwd: Path, new_group: bool = False) -> subprocess.Popen:
+    """The CLI in a process of its own (``new_group``: leading a process group, as a shell's job)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.Popen([sys.executable, "-m", "elevator_cosim.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=cwd, start_new_session=new_group)
 
 
 def staged_rows(tmp_path: Path, name: str = "out", at_least: int = 1, timeout: float = 90.0) -> Path:
@@ -234,19 +235,24 @@ def test_kill_9_of_everything_leaves_the_rows_and_the_next_run_names_them(tmp_pa
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("moment", ["starting", "stepping"])
+@pytest.mark.parametrize("moment", ["starting", "stepping", "terminal"])
 def test_ctrl_c_reaches_the_child_once_and_stops_it_cleanly(tmp_path, builtin_fmus, moment):
+    """``terminal``: the SIGINT goes to the whole foreground process group, as a terminal's Ctrl-C
+    does; the child (in a group of its own) gets it once, from the parent, and the step completes."""
     proc = spawn("run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", "out", "--no-plot",
-                 "--set", "experiment.stop=600", cwd=tmp_path)
+                 "--set", "experiment.stop=600", cwd=tmp_path, new_group=moment == "terminal")
     staged_rows(tmp_path, at_least=0 if moment == "starting" else 200)
-    proc.send_signal(signal.SIGINT)
+    if moment == "terminal":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Ctrl-C again" in err and "fmi2Fatal" not in err and "Traceback" not in err
     m = manifest(tmp_path / "out")
     rows = pd.read_csv(tmp_path / "out" / "results.csv")
     assert m["status"] == "interrupted" and m["rows"] == len(rows)
-    if moment == "stepping":  # the steps done, the one in progress included, are those of an undisturbed run
+    if moment != "starting":  # the steps done, the one in progress included, are those of an undisturbed run
         stop = float(rows["time"].iloc[-1])
         assert main(["run", str(ROOT / "scenarios" / "paper_fixed.toml"), "-o", str(tmp_path / "calm"), "--no-plot",
                      "--no-progress", "--set", f"experiment.stop={stop!r}"]) == 0

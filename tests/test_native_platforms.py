@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from fmus.native_build import NATIVE_DIR, zig_version
+from native_lib import wine
 
 pytestmark = pytest.mark.skipif(zig_version() is None, reason="the cross builds need zig (pip install "
                                 "'ziglang==0.13.0', in the test extras): without it only linux64 is built")
@@ -37,14 +38,6 @@ STEPS = 1500
 AARCH64_SYSROOT = Path("/usr/aarch64-linux-gnu")
 #: what a Linux binary may load: glibc's libraries (libpthread only for errno: zig's 2.17 stubs put it there)
 GLIBC_LIBRARIES = {"libc.so.6", "libm.so.6", "libpthread.so.0"}
-
-
-def _wine() -> str | None:
-    """wine64 (Debian puts it in /usr/lib/wine, not on PATH), or a wine on PATH."""
-    for candidate in (shutil.which("wine64"), "/usr/lib/wine/wine64", shutil.which("wine")):
-        if candidate and os.access(candidate, os.X_OK):
-            return candidate
-    return None
 
 
 @pytest.fixture(scope="module")
@@ -106,11 +99,11 @@ def test_aarch64_binaries_under_qemu_give_the_x86_64_bits(chain_fmus, reference,
     assert got.tobytes() == reference.tobytes()  # bit for bit: no FMA contraction, glibc's libm on both
 
 
-@pytest.mark.skipif(_wine() is None, reason="wine64 is not installed (Debian: apt-get install wine64)")
+@pytest.mark.skipif(wine() is None, reason="wine64 is not installed (Debian: apt-get install wine64)")
 def test_windows_dlls_under_wine_give_the_linux_numbers(chain_fmus, reference, tmp_path: Path) -> None:
     host = _compile("x86_64-w64-mingw32-gcc", tmp_path / "native_chain.exe", "-static")
     prefix = Path(os.environ.get("ELEVCOSIM_WINEPREFIX") or Path.home() / ".cache" / "elevator-cosim" / "wine")
-    got = _run([_wine(), str(host)], chain_fmus, "win64", ".dll", path=lambda p: "Z:" + str(p).replace("/", "\\"),
+    got = _run([wine(), str(host)], chain_fmus, "win64", ".dll", path=lambda p: "Z:" + str(p).replace("/", "\\"),
                env={"WINEDEBUG": "-all", "WINEPREFIX": str(prefix)})
     peak = np.maximum(np.abs(reference).max(axis=0), np.finfo(float).tiny)
     worst = float((np.abs(got - reference) / peak).max())

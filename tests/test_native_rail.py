@@ -22,7 +22,7 @@ from components.rail import (
     TimeRailExcitation,
     _smoothing_coeffs,
 )
-from native_lib import CFLAGS, NATIVE, native_library
+from native_lib import CFLAGS, NATIVE, native_library, wine
 
 MESSAGE = 512
 DP = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
@@ -253,7 +253,7 @@ def _bits_hash(compiler: str, runner: list[str], out: Path, extra: tuple = ()) -
 def test_same_bits_on_other_targets(tmp_path, target):
     """The cross-compiled noise (aarch64 under qemu-user, win64 under wine) has the same bits as this machine's."""
     compiler, runner, extra = {"aarch64": ("aarch64-linux-gnu-gcc", ["qemu-aarch64"], ("-static",)),
-                               "win64": ("x86_64-w64-mingw32-gcc", ["wine"], ())}[target]
+                               "win64": ("x86_64-w64-mingw32-gcc", [wine() or "wine64"], ())}[target]
     missing = [tool for tool in (compiler, runner[0], "gcc") if shutil.which(tool) is None]
     if missing:
         pytest.skip(f"{', '.join(missing)} not installed (Debian: gcc-aarch64-linux-gnu qemu-user, mingw-w64 wine64)")

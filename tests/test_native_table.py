@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from components.tables import read_table
-from native_lib import native_library
+from native_lib import native_library, wine
 
 FIRST = ("t", "v")
 ALLOWED = ("v", "C_hx", "C_hy", "e_1")
@@ -264,15 +264,8 @@ print(c_read(library, {str(bad)!r}))
     assert result.stdout.splitlines() == [f"{list(x)!r} {list(v)!r}", py_read(str(bad))]
 
 
-def _wine() -> str | None:
-    for candidate in (shutil.which("wine64"), "/usr/lib/wine/wine64", shutil.which("wine")):
-        if candidate and Path(candidate).is_file():
-            return candidate
-    return None
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(shutil.which("x86_64-w64-mingw32-gcc") is None or _wine() is None,
+@pytest.mark.skipif(shutil.which("x86_64-w64-mingw32-gcc") is None or wine() is None,
                     reason="mingw-w64 and wine64 are needed (Debian: apt-get install gcc-mingw-w64-x86-64 wine64)")
 def test_windows_build_reads_the_same_bits_from_a_non_ascii_path(tmp_path):
     """The win64 reader under wine: a UTF-8 path outside ASCII opens (wide file functions), the
@@ -294,7 +287,7 @@ def test_windows_build_reads_the_same_bits_from_a_non_ascii_path(tmp_path):
 
     def run(path: Path) -> list[str]:
         windows = ("Z:" + str(path).replace("/", "\\")).encode().hex()
-        out = subprocess.run([_wine(), str(probe), windows], capture_output=True, env=env, timeout=300)
+        out = subprocess.run([wine(), str(probe), windows], capture_output=True, env=env, timeout=300)
         assert out.returncode == 0, out.stderr[-2000:]
         return out.stdout.decode("utf-8").splitlines()
 
