@@ -169,19 +169,8 @@ static ec_status retune(ec_instance *inst)
     return rebuild(inst);
 }
 
-/* the outputs are a pure function of the parameters and t: no bytes of its own, rebuilt */
-static size_t state_size(const ec_instance *inst)
-{
-    (void)inst;
-    return 0;
-}
-
-static void state_save(const ec_instance *inst, unsigned char *out)
-{
-    (void)inst;
-    (void)out;
-}
-
+/* the outputs are a pure function of the parameters and t: no bytes of its own (no state_size,
+   state_save), rebuilt */
 static ec_status state_load(ec_instance *inst, const unsigned char *in, size_t size)
 {
     (void)in;
@@ -199,8 +188,8 @@ const ec_model ec_aero_load_model = {
     initialize,
     step,
     retune,
-    state_size,
-    state_save,
+    NULL, /* state_size: no model bytes */
+    NULL, /* state_save */
     state_load,
     release,
 };

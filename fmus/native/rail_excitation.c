@@ -217,20 +217,8 @@ static ec_status step(ec_instance *inst, double t, double h)
     return status == EC_OK ? evaluate(inst, end) : status;
 }
 
-static size_t state_size(const ec_instance *inst)
-{
-    (void)inst;
-    return 0;
-}
-
-static void state_save(const ec_instance *inst, unsigned char *out)
-{
-    (void)inst;
-    (void)out;
-}
-
 /* GridSourceSlave._set_internal_state: the outputs are a pure function of the parameters and
-   (t, z): rebuild */
+   (t, z): no model bytes (no state_size, state_save), rebuild */
 static ec_status state_load(ec_instance *inst, const unsigned char *in, size_t size)
 {
     (void)in;
@@ -249,8 +237,8 @@ const ec_model ec_rail_excitation_model = {
     initialize,
     step,
     NULL, /* no tunable parameters */
-    state_size,
-    state_save,
+    NULL, /* state_size: no model bytes */
+    NULL, /* state_save */
     state_load,
     release,
 };
