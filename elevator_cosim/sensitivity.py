@@ -549,21 +549,27 @@ def _short(name: str) -> str:
     return name.split(".", 1)[1]
 
 
+#: an index below this is no leading parameter, resolved or not: Sobol's ST of a parameter without
+#: effect is ~0 to round-off, delta's ~0.03-0.05 at 2048 rows (the estimator's bias)
+LEADING_FLOOR = {"ST": 0.01, "delta": 0.06}
+
+
 def measures_compared(indices: pd.DataFrame, output: str, k: int = 3) -> str:
-    """In words: ``output``'s leading parameters by Sobol ST and by delta (resolved ones only), which
-    both measures name and where they disagree."""
+    """In words: ``output``'s leading parameters by Sobol ST and by delta (resolved ones above
+    :data:`LEADING_FLOOR` only), which both measures name and where they disagree."""
     by = {"Sobol ST": "ST", "delta": "delta"}
     leads, parts = {}, []
     for label, column in by.items():
         if column not in indices:
             continue
         lead = leading(indices, output, k, column, resolved=True)
+        lead = lead[lead[column] >= LEADING_FLOOR[column]]
         leads[label] = list(lead["parameter"])
         if len(lead):
             parts.append(f"by {label} " + ", ".join(f"{_short(r['parameter'])} {r[column]:.2f} ± {r[column + '_conf']:.2f}"
                                                     for r in lead.to_dict("records")))
         elif len(leading(indices, output, k, column)):
-            parts.append(f"by {label}: unresolved (every interval is wider than its index)")
+            parts.append(f"by {label}: none resolved above {LEADING_FLOOR[column]:g} (intervals wider than the indices)")
     if not parts:
         return "constant over the samples, to round-off (no indices)"
     if len(leads) == 2 and all(leads.values()):
