@@ -152,15 +152,12 @@ static ec_status evaluate(ec_instance *inst, double t)
 
 static ec_status initialize(ec_instance *inst)
 {
-    ec_status status = rebuild(inst);
-    return status == EC_OK ? evaluate(inst, inst->t_start) : status;
+    return ec_source_initialize(inst, rebuild, evaluate);
 }
 
 static ec_status step(ec_instance *inst, double t, double h)
 {
-    double end;
-    ec_status status = ec_step_end_time(inst, t, h, &end);
-    return status == EC_OK ? evaluate(inst, end) : status;
+    return ec_source_step(inst, t, h, evaluate);
 }
 
 /* tunable parameters change the function: the next step evaluates the new one */

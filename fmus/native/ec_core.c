@@ -151,6 +151,17 @@ ec_status ec_fail(ec_instance *inst, ec_status status, const char *format, ...) 
     return status;
 }
 
+ec_status ec_source_initialize(ec_instance *inst, ec_source_hook build, ec_source_evaluate evaluate) {
+    ec_status status = build(inst);
+    return status == EC_OK ? evaluate(inst, inst->t_start) : status;
+}
+
+ec_status ec_source_step(ec_instance *inst, double t, double h, ec_source_evaluate evaluate) {
+    double end;
+    ec_status status = ec_step_end_time(inst, t, h, &end);
+    return status == EC_OK ? evaluate(inst, end) : status;
+}
+
 int ec_on_grid(const ec_instance *inst, double t, int64_t n, double h) {
     double scale = h > fabs(t) ? h : fabs(t);
     return fabs(inst->t_start + (double)n * h - t) <= 1e-9 * scale;

@@ -95,6 +95,14 @@ ec_status ec_step_index(ec_instance *inst, double t, double h, int64_t *n);
 /* AdapterSlave.on_grid */
 int ec_on_grid(const ec_instance *inst, double t, int64_t n, double h);
 
+/* GridSourceSlave (fmus/_source.py), the source FMUs' hooks: outputs that are a function of time
+   (evaluate(inst, t) writes them). ec_source_initialize: build(inst), then the outputs at t_start;
+   ec_source_step: the outputs at the step's end (ec_step_end_time) */
+typedef ec_status (*ec_source_hook)(ec_instance *inst);
+typedef ec_status (*ec_source_evaluate)(ec_instance *inst, double t);
+ec_status ec_source_initialize(ec_instance *inst, ec_source_hook build, ec_source_evaluate evaluate);
+ec_status ec_source_step(ec_instance *inst, double t, double h, ec_source_evaluate evaluate);
+
 /* for the hooks: write inst->message (printf-style, cut to EC_MESSAGE_MAX) and return status.
    The message is what the Python FMU's exception reads as f"{type(exc).__name__}: {exc}",
    e.g. ec_fail(inst, EC_ERROR, "StepError: profile='table' needs profile_file"): the core
