@@ -82,13 +82,6 @@ static void reset_values(Model *m) {
 #define ONLY_REAL_VARIABLES
 #include "fmi2_common.h"
 
-void fmi2FreeInstance(fmi2Component c) {
-    Model *m = (Model *)c;
-    if (!m) return;
-    free(m->name);
-    free(m);
-}
-
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stopDef, fmi2Real stop) {
     (void)tolDef; (void)tol; (void)stopDef; (void)stop;

@@ -83,6 +83,7 @@ static void reset_values(Model *m) {
     update(m);
 }
 
+#define OWN_FREE_INSTANCE /* frees its label too */
 #include "fmi2_common.h"
 
 void fmi2FreeInstance(fmi2Component c) {

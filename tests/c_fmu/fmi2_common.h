@@ -7,7 +7,8 @@
  *                                       `fmi2Boolean logging` and `double time`
  *   static void reset_values(Model *)   the start values (called by fmi2Instantiate)
  *
- * Each FMU defines the rest: FreeInstance, the experiment phases, the value accessors, DoStep.
+ * Each FMU defines the rest: the experiment phases, the value accessors, DoStep. fmi2FreeInstance
+ * frees the Model and its `name` unless the FMU defines OWN_FREE_INSTANCE (TypedPorts.c: its label).
  * An FMU that defines OWN_BOOLEAN_STATUS writes its own fmi2GetBooleanStatus (Sleeper.c: fmi2Terminated);
  * one that defines ONLY_REAL_VARIABLES (its Model then holds `double r[N_REAL]`, indexed by value
  * reference) gets fmi2GetReal and the Integer, Boolean and String accessors (no variables) here.
@@ -111,6 +112,14 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;
 }
+#ifndef OWN_FREE_INSTANCE /* a Model whose name is its only allocation beside itself */
+void fmi2FreeInstance(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!m) return;
+    free(m->name);
+    free(m);
+}
+#endif
 #ifndef OWN_BOOLEAN_STATUS
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     (void)c; (void)s; (void)value; return fmi2Discard;

@@ -51,13 +51,6 @@ static fmi2Status bad_reference(Model *m, fmi2ValueReference vr) {
     return fmi2Error;
 }
 
-void fmi2FreeInstance(fmi2Component c) {
-    Model *m = (Model *)c;
-    if (!m) return;
-    free(m->name);
-    free(m);
-}
-
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stopDef, fmi2Real stop) {
     (void)tolDef; (void)tol; (void)stopDef; (void)stop;
