@@ -6,6 +6,7 @@
  * unbounded loop, every failure a status with a message.
  */
 #include "ec_core.h"
+#include "ec_repr.h"
 #include "ec_text.h"
 
 #include <math.h>
@@ -63,45 +64,6 @@ struct ec_core {
 };
 
 /* ====================================================================== text */
-/* Python's repr() of a float: the shortest string that reads back the same double */
-static void py_float(double x, char *out, size_t size) {
-    if (isnan(x)) { snprintf(out, size, "nan"); return; }
-    if (isinf(x)) { snprintf(out, size, x > 0 ? "inf" : "-inf"); return; }
-    char digits[40];
-    int precision = 1;
-    for (; precision < 17; ++precision) {
-        snprintf(digits, sizeof digits, "%.*e", precision - 1, x);
-        if (strtod(digits, NULL) == x) break;
-    }
-    snprintf(digits, sizeof digits, "%.*e", precision - 1, x);
-    /* digits: [-]d[.ddd]e[+-]XX */
-    const char *p = digits;
-    int negative = *p == '-';
-    if (negative) ++p;
-    char mantissa[24];
-    size_t m = 0;
-    for (; *p && *p != 'e'; ++p)
-        if (*p != '.' && m + 1 < sizeof mantissa) mantissa[m++] = *p;
-    mantissa[m] = '\0';
-    int exponent = atoi(p + 1);
-    while (m > 1 && mantissa[m - 1] == '0') mantissa[--m] = '\0';
-    char body[64];
-    if (exponent < -4 || exponent >= 16) {
-        if (m > 1) snprintf(body, sizeof body, "%c.%se%c%02d", mantissa[0], mantissa + 1, exponent < 0 ? '-' : '+',
-                            abs(exponent));
-        else snprintf(body, sizeof body, "%ce%c%02d", mantissa[0], exponent < 0 ? '-' : '+', abs(exponent));
-    } else if (exponent < 0) {
-        snprintf(body, sizeof body, "0.%0*d%s", -exponent - 1, 0, mantissa);
-        if (exponent == -1) snprintf(body, sizeof body, "0.%s", mantissa);
-    } else if ((int)m <= exponent + 1) {
-        snprintf(body, sizeof body, "%s%0*d.0", mantissa, exponent + 1 - (int)m, 0);
-        if ((int)m == exponent + 1) snprintf(body, sizeof body, "%s.0", mantissa);
-    } else {
-        snprintf(body, sizeof body, "%.*s.%s", exponent + 1, mantissa, mantissa + exponent + 1);
-    }
-    snprintf(out, size, "%s%s", negative ? "-" : "", body);
-}
-
 /* Python's repr() of a str (ASCII control characters escaped, the rest as is) */
 static void py_string(const char *s, char *out, size_t size) {
     int has_single = strchr(s, '\'') != NULL, has_double = strchr(s, '"') != NULL;
@@ -124,7 +86,7 @@ static void py_string(const char *s, char *out, size_t size) {
 /* a variable's bound or value as Python prints it: float repr for Real, int for Integer */
 static void py_number(ec_type type, double x, char *out, size_t size) {
     if (type == EC_INTEGER) snprintf(out, size, "%.0f", x);
-    else py_float(x, out, size);
+    else ec_repr_float(x, out, size);
 }
 
 /* `src` into `dst` (`size` bytes), cut if longer (a byte cut, for internal records) */
@@ -186,7 +148,7 @@ static int on_grid_double(const ec_instance *inst, double t, double n, double h)
 ec_status ec_step_end_time(ec_instance *inst, double t, double h, double *end) {
     char text[40];
     if (!(h > 0.0)) {
-        py_float(h, text, sizeof text);
+        ec_repr_float(h, text, sizeof text);
         return ec_fail(inst, EC_ERROR, "StepError: communication step size must be > 0, got %s", text);
     }
     if (inst->step_size == 0.0) inst->step_size = h;
@@ -206,14 +168,14 @@ ec_status ec_step_index(ec_instance *inst, double t, double h, int64_t *n) {
     char tt[40], ts[40], th[40];
     double q;
     if (!(h > 0.0)) {
-        py_float(h, th, sizeof th);
+        ec_repr_float(h, th, sizeof th);
         return ec_fail(inst, EC_ERROR, "StepError: communication step size must be > 0, got %s", th);
     }
     if (!py_round(inst, (t - inst->t_start) / h, &q)) return EC_ERROR;
     if (q < 0 || q > 4.0e18 || !on_grid_double(inst, t, q, h)) {
-        py_float(t, tt, sizeof tt);
-        py_float(inst->t_start, ts, sizeof ts);
-        py_float(h, th, sizeof th);
+        ec_repr_float(t, tt, sizeof tt);
+        ec_repr_float(inst->t_start, ts, sizeof ts);
+        ec_repr_float(h, th, sizeof th);
         return ec_fail(inst, EC_ERROR, "StepError: communication point t=%s is not on the grid t_start + n*h "
                        "(t_start=%s, h=%s)", tt, ts, th);
     }
@@ -574,7 +536,7 @@ int ec_do_step(ec_core *c, double t, double h) {
         return finish(c, ec_refuse(c, "fmi2DoStep", what)); /* a refused argument changes nothing */
     }
     if (c->has_failure) {
-        py_float(t, tt, sizeof tt); /* messages are formatted only when there is one: this is the per-step call */
+        ec_repr_float(t, tt, sizeof tt); /* messages are formatted only when there is one: this is the per-step call */
         core_log(c, ST_ERROR, "%s: refusing doStep at t=%s: the instance is in an error state (%s); call fmi2Reset or "
                  "restore a saved FMU state", c->name, tt, c->failure);
         return finish_moving(c, ST_ERROR);
@@ -591,8 +553,8 @@ int ec_do_step(ec_core *c, double t, double h) {
         status = (int)model()->step(&c->inst, t, h);
     }
     if (status >= ST_ERROR) {
-        py_float(t, tt, sizeof tt);
-        py_float(h, th, sizeof th);
+        ec_repr_float(t, tt, sizeof tt);
+        ec_repr_float(h, th, sizeof th);
         snprintf(what, sizeof what, "doStep(t=%s, h=%s) failed: %s", tt, th, c->inst.message);
         return finish_moving(c, fail_call(c, ST_ERROR, what));
     }
@@ -688,7 +650,7 @@ static int settable(ec_core *c, const char *function, const char *type_name, uin
     if (v->causality == EC_PARAMETER && !v->tunable && c->phase == PHASE_STEPPING) {
         if (v->type == EC_STRING) py_string(c->inst.values[vr].s, old, sizeof old);
         else if (v->type == EC_INTEGER) snprintf(old, sizeof old, "%ld", (long)c->inst.values[vr].i);
-        else py_float(c->inst.values[vr].r, old, sizeof old);
+        else ec_repr_float(c->inst.values[vr].r, old, sizeof old);
         snprintf(what, sizeof what, "%s failed: StepError: parameter '%s' is fixed after initialization; fmi2Set%s "
                  "refused (the value stays %s)", function, v->name, type_name, old);
         fail_call(c, ST_ERROR, what);
