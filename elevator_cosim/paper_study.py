@@ -228,10 +228,10 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
                          engine: Engine | None = None) -> None:
     """Run the plan's missing runs with the batched monolithic runner, appending rows to ``store``.
 
-    In-process (``engine`` None or without a cluster) every (variant, case) is one batch of all its
-    seeds; on a Dask ``engine`` the seeds are split into chunks, one task each, so that every worker
-    gets work. The rows equal the in-process ones to round-off (~1e-16 relative: OpenBLAS's product of
-    a row with the shared matrix can depend on the batch size in the last bit; a chunk is a smaller batch).
+    The runs are batched by :func:`monolithic_tasks` (a seed's two cases paired, chunks of seeds), in
+    this process or one task per chunk on a Dask ``engine``. The compiled step gives a run the same
+    bits in any batch, so the rows do not depend on the chunking (without numba, NumPy's products
+    can differ in the last bit with the batch size).
     """
     done = store.done_keys()
     todo = [(v, c, s) for v, c, s in plan.runs if _key(v, s, c) not in done]
@@ -239,21 +239,13 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
     if progress is not None:
         progress(0, total)
     workers = worker_count(engine) if engine is not None else 0
-    tasks = []
-    for variant in plan.variants:
-        for case in CASES:
-            seeds = [s for v, c, s in todo if v == variant and c == case]
-            if not seeds:
-                continue
-            # chunks of >= 2 seeds: a one-row batch takes BLAS's vector path
-            parts = max(1, min(2 * workers, len(seeds) // 2)) if workers else 1
-            tasks += [MonolithicTask(variant, case, tuple(int(s) for s in part), plan.t_stop, plan.dt)
-                      for part in np.array_split(np.array(seeds), parts)]
+    tasks = [task for variant in plan.variants for task in monolithic_tasks(plan, variant, todo, workers)]
     results = engine.map(run_monolithic_task, tasks) if workers else ((t, run_monolithic_task(t)) for t in tasks)
     for task, rows in results:
         if isinstance(rows, BaseException):  # the task was lost (a worker died)
             error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
-            rows = [{"variant": task.variant, "seed": s, "case": task.case, "error": error} for s in task.seeds]
+            rows = [{"variant": task.variant, "seed": s, "case": c, "error": error}
+                    for c in task.cases for s in task.seeds]
         for row in rows:
             store.append(row)
             count += 1
@@ -261,42 +253,76 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
                 progress(count, total)
 
 
+#: seeds per batch of the in-process monolithic study: its recorded signals take ~1.4 MB per run
+CHUNK_SEEDS = 64
+
+
 @dataclass(frozen=True)
 class MonolithicTask:
-    """One batch of the monolithic study: a variant's case for some seeds."""
+    """One batch of the monolithic study: a variant's cases for some seeds.
+
+    With both cases, the batch runs them paired (:func:`components.ensemble.run_ensemble`): one rail
+    excitation per seed serves its fixed and its time-varying run.
+    """
 
     variant: str
-    case: str
+    cases: tuple[str, ...]
     seeds: tuple[int, ...]
     t_stop: float
     dt: float
 
 
+def monolithic_tasks(plan: StudyPlan, variant: str, todo: Sequence[tuple[str, str, int]],
+                     workers: int) -> list[MonolithicTask]:
+    """The batches of ``variant``'s runs among ``todo`` (variant, case, seed): the seeds that need both
+    cases paired, the others by case; in chunks of at most :data:`CHUNK_SEEDS` seeds, and at least
+    ``2 workers`` chunks on a cluster so that every worker gets work."""
+    by_seed: dict[int, list[str]] = {}
+    for v, case, seed in todo:
+        if v == variant:
+            by_seed.setdefault(int(seed), []).append(case)
+    groups: dict[tuple[str, ...], list[int]] = {}
+    for seed, cases in by_seed.items():
+        groups.setdefault(tuple(c for c in CASES if c in cases), []).append(seed)
+    tasks = []
+    for cases, seeds in groups.items():
+        # chunks of >= 2 seeds: a one-row batch takes BLAS's vector path
+        parts = max(-(-len(seeds) // CHUNK_SEEDS), min(2 * workers, len(seeds) // 2))
+        tasks += [MonolithicTask(variant, cases, tuple(int(s) for s in part), plan.t_stop, plan.dt)
+                  for part in np.array_split(np.array(sorted(seeds)), max(1, parts))]
+    return tasks
+
+
 def run_monolithic_task(task: MonolithicTask) -> list[dict[str, Any]]:
     """The rows of one :class:`MonolithicTask` (module level: it is shipped to Dask workers)."""
     config = VARIANTS[task.variant].config(task.t_stop, task.dt)
-    return _monolithic_rows(config, task.variant, task.case, CASES[task.case], task.seeds)
+    return _monolithic_rows(config, task.variant, task.cases, task.seeds)
 
 
-def _monolithic_rows(config: MonolithicConfig, variant: str, case: str, mode: str,
+def _monolithic_rows(config: MonolithicConfig, variant: str, cases: Sequence[str],
                      seeds: Sequence[int]) -> list[dict[str, Any]]:
+    """Rows of ``cases`` x ``seeds`` (case-major), one batch; a failed batch gives rows with its error."""
     t0 = time.perf_counter()
     try:
-        result = run_ensemble(config, seeds, (mode,), signals=RESPONSE_NAMES, statistics=STATISTICS, record=True)
+        result = run_ensemble(config, seeds, [CASES[c] for c in cases], signals=RESPONSE_NAMES,
+                              statistics=STATISTICS, record=True)
     except Exception as exc:  # noqa: BLE001 -- the batch fails as rows; other batches go on
-        log.warning("monolithic batch %s/%s failed: %s", variant, case, exc)
+        log.warning("monolithic batch %s/%s failed: %s", variant, "+".join(cases), exc)
         error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-        return [{"variant": variant, "seed": s, "case": case, "error": error} for s in seeds]
-    wall = (time.perf_counter() - t0) / len(seeds)
+        return [{"variant": variant, "seed": s, "case": c, "error": error} for c in cases for s in seeds]
+    wall = (time.perf_counter() - t0) / (len(seeds) * len(cases))
     t = result.time
     _, v, _ = config.profile.evaluate(t)
     window = constant_speed_window(t, v)
+    records = result.stats.to_dict("records")  # seed-major: (seed, mode) pairs
     rows = []
-    for i, rec in enumerate(result.stats.to_dict("records")):
-        row = {"variant": variant, "seed": int(rec["seed"]), "case": case}
-        row.update(run_metrics(t, rec, result.series[0, i], window))
-        row.update(error="", wall_time_s=round(wall, 6))
-        rows.append(row)
+    for m, case in enumerate(cases):
+        for i, seed in enumerate(seeds):
+            rec = records[i * len(cases) + m]
+            row = {"variant": variant, "seed": int(seed), "case": case}
+            row.update(run_metrics(t, rec, result.series[m, i], window))
+            row.update(error="", wall_time_s=round(wall, 6))
+            rows.append(row)
     return rows
 
 

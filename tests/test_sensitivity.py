@@ -216,10 +216,9 @@ def test_sample_rows_average_the_paired_runs_of_their_seeds():
     assert [r["sample"] for r in rows] == [0, 5] and all(r["error"] == "" for r in rows)
     row = rows[1]
     singles = {}
+    config = ps.VARIANTS[plan.variant].config(plan.t_stop, plan.dt, plan.settings(5))
     for case in ps.CASES:
-        task = ps.MonolithicTask(plan.variant, case, tuple(plan.seeds), plan.t_stop, plan.dt)
-        config = ps.VARIANTS[plan.variant].config(plan.t_stop, plan.dt, plan.settings(5))
-        singles[case] = ps._monolithic_rows(config, task.variant, case, ps.CASES[case], task.seeds)
+        singles[case] = ps._monolithic_rows(config, plan.variant, (case,), tuple(plan.seeds))
     fixed = np.array([r["a_cx.max_abs"] for r in singles["fixed"]])
     varying = np.array([r["a_cx.max_abs"] for r in singles["time_varying"]])
     assert row["fixed.a_cx.max_abs"] == pytest.approx(fixed.mean(), rel=1e-12)

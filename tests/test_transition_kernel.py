@@ -70,6 +70,26 @@ def test_a_run_has_the_same_bits_in_any_batch_and_block(case):
         np.testing.assert_array_equal(alone[:, 0], batch[:, row])
 
 
+@pytest.mark.parametrize("rows, n_fixed", [(70, 37), (2 * transition_kernel.GROUP, 0), (45, 45)])
+def test_row_groups_have_the_bits_of_the_row_at_a_time_step(case, rows, n_fixed):
+    """Groups of GROUP rows held transposed, a remainder group, a group cut at n_fixed and rows
+    stepped one at a time (a tail shorter than MIN_GROUP) all give step_rows' bits."""
+    tr, aero, e, k = case
+    nb = 60
+    rng = np.random.default_rng(5)
+    eb = rng.normal(0.0, 5e-4, (nb, rows, 12))
+    c = tr.stiffness_factor(k[:nb])
+    X0 = rng.normal(0.0, 1e-4, (rows, N_STATE))
+    outs = []
+    for step in (transition_kernel.step_block, transition_kernel.step_rows):
+        X, out = X0.copy(), np.empty((nb, rows, N_STATE))
+        step(tr.Tq_t, tr.Yq_t, tr.H_off_t, tr.gain, tr.newmark, X, aero[1:nb + 1], eb, c, n_fixed, tr.sweeps(c[0]),
+             out)
+        np.testing.assert_array_equal(X, out[-1])
+        outs.append(out)
+    np.testing.assert_array_equal(outs[0].view(np.uint64), outs[1].view(np.uint64))
+
+
 def test_integrate_steps_compiled_by_default_at_any_batch_size(monkeypatch, case):
     tr, aero, e, k = case
     calls = []
