@@ -108,14 +108,18 @@ def _paper_args(p: argparse.ArgumentParser) -> None:
 def cmd_paper(args: argparse.Namespace) -> int:
     """``paper``: run the ensemble (resumable), then write summary, report and manifest."""
     from elevator_cosim import paper_study as ps
+    from elevator_cosim.background import Background
     from elevator_cosim.engine import Engine, RunStore
-    from elevator_cosim.report import write_report
 
     seeds = ps.parse_seeds(args.seeds)
     plan = ps.StudyPlan(args.variant or list(ps.VARIANTS), seeds, args.design, args.stop, args.step)
     out: Path = args.output
     out.mkdir(parents=True, exist_ok=True)
     store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
+    histories = None
+    history_args = (out, plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
+    if not args.no_figures and args.monolithic:  # drawn while the runner works (co-simulations: after it)
+        histories = Background(_time_histories, *history_args, name="paper figures")
     engine = Engine(args.workers, args.scheduler)
     backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
     progress = RunProgress(not args.no_progress and sys.stderr.isatty())
@@ -137,9 +141,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     changes.to_csv(out / "changes.csv", index=False)
     summary = ps.summarize(changes)
     summary.to_csv(out / "summary.csv", index=False)
-    frames = None
+    time_histories = None
     if not args.no_figures:
-        frames = ps.recorded_pair(plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
+        time_histories = histories.result() if histories is not None else _time_histories(*history_args)
     failed = runs[runs["error"].fillna("").astype(str) != ""]
     manifest = {
         "command": "paper", "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -149,8 +153,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
         "runs_wall_time_s": round(runs_wall, 3), "files": ["runs.csv"] + (["runs.parquet"] if parquet else [])
         + ["changes.csv", "summary.csv", "report.md", "figures/"], "versions": _versions(),
     }
-    report = write_report(out, manifest, runs, changes, summary, frames,
-                          f"variant {plan.variants[0]}, seed {seeds[0]}")
+    from elevator_cosim.report import write_report
+
+    report = write_report(out, manifest, runs, changes, summary, None, time_histories=time_histories)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     _print_summary(summary)
     print(f"{len(runs)} runs ({len(failed)} failed) in {out}: runs.csv, summary.csv, {report.name}, manifest.json")
@@ -158,6 +163,15 @@ def cmd_paper(args: argparse.Namespace) -> int:
         print(f"failed runs (rows with their error in runs.csv): {len(failed)}; rerun with --resume", file=sys.stderr)
         return EXIT_RUN_FAILED
     return EXIT_OK
+
+
+def _time_histories(out: Path, variant: str, seed: int, stop: float, step: float, monolithic: bool) -> list[str]:
+    """The report's time-history section of ``variant``'s ride with rail ``seed``, figures drawn into ``out``."""
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim.report import time_history_section
+
+    frames = ps.recorded_pair(variant, seed, stop, step, monolithic)
+    return time_history_section(frames, out / "figures", f"variant {variant}, seed {seed}")
 
 
 def _print_summary(summary: pd.DataFrame) -> None:

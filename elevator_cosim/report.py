@@ -144,6 +144,29 @@ def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> 
     return path
 
 
+def time_history_section(frames: Mapping[str, pd.DataFrame], fig_dir: Path, label: str) -> list[str]:
+    """The report's time-history section: its lines, with the figures of ``frames`` drawn into ``fig_dir``.
+
+    ``frames``: both cases of one ride (:func:`elevator_cosim.paper_study.recorded_pair`). It needs no
+    ensemble result, so a study draws it while its runner works.
+    """
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    lines = [f"## Time histories ({label})", "",
+             "Figs. 9/10 equivalents (contact force as 0.5 s means, k_c) and Figs. 11–18 equivalents "
+             "(responses and their 0–5 Hz spectra on a log scale).", ""]
+    contact = plot_contact_groups(frames["time_varying"], fig_dir / "contact.png")
+    lines += [f"![contact force and stiffness](figures/{contact.name})", ""]
+    for name in RESPONSE_NAMES:
+        p = plot_response(frames, name, fig_dir / f"response_{name}.png")
+        lines += [f"![{name}](figures/{p.name})", ""]
+    t = frames["time_varying"]["time"].to_numpy()
+    if "v" in frames["time_varying"]:
+        window = constant_speed_window(t, frames["time_varying"]["v"].to_numpy())
+        if window:
+            lines += [f"Constant-speed window of this ride: {window[0]:.2f}–{window[1]:.2f} s.", ""]
+    return lines
+
+
 # --------------------------------------------------------------------------- tables
 
 
@@ -188,8 +211,12 @@ def ride_table(runs: pd.DataFrame, variant: str) -> list[str]:
 
 def write_report(out_dir: Path, manifest: Mapping[str, Any], runs: pd.DataFrame, changes: pd.DataFrame,
                  summary: pd.DataFrame, frames: Mapping[str, pd.DataFrame] | None,
-                 frames_label: str = "") -> Path:
-    """Write ``report.md`` and its figures (``figures/*.png``) into ``out_dir``; returns the report path."""
+                 frames_label: str = "", time_histories: Sequence[str] | None = None) -> Path:
+    """Write ``report.md`` and its figures (``figures/*.png``) into ``out_dir``; returns the report path.
+
+    ``time_histories``: the lines of :func:`time_history_section`, drawn before; else it is drawn
+    here from ``frames`` (if any).
+    """
     out_dir = Path(out_dir)
     fig_dir = out_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -226,20 +253,9 @@ def write_report(out_dir: Path, manifest: Mapping[str, Any], runs: pd.DataFrame,
               "figure.", ""]
     for v in variants:
         lines += [f"### {v}", ""] + ride_table(runs, v) + [""]
-    if frames:
-        lines += [f"## Time histories ({frames_label})", "",
-                  "Figs. 9/10 equivalents (contact force as 0.5 s means, k_c) and Figs. 11–18 equivalents "
-                  "(responses and their 0–5 Hz spectra on a log scale).", ""]
-        contact = plot_contact_groups(frames["time_varying"], fig_dir / "contact.png")
-        lines += [f"![contact force and stiffness](figures/{contact.name})", ""]
-        for name in RESPONSE_NAMES:
-            p = plot_response(frames, name, fig_dir / f"response_{name}.png")
-            lines += [f"![{name}](figures/{p.name})", ""]
-        t = frames["time_varying"]["time"].to_numpy()
-        if "v" in frames["time_varying"]:
-            window = constant_speed_window(t, frames["time_varying"]["v"].to_numpy())
-            if window:
-                lines += [f"Constant-speed window of this ride: {window[0]:.2f}–{window[1]:.2f} s.", ""]
+    if time_histories is None and frames:
+        time_histories = time_history_section(frames, fig_dir, frames_label)
+    lines += list(time_histories or [])
     lines += ["## Where each number comes from", "",
               "* paper: F_pre = 40 N, σ = 0.6 mm, ρ, A, l_ref, the speed profile's phases and 6.3 m/s, the k_c "
               "range 1.277–1.404e5 N/m, +5.2 %, the response changes +16.97 / +8.04 / +15.13 %.",

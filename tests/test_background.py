@@ -1,0 +1,33 @@
+"""elevator_cosim.background: work beside the runner, its result and its error handed back."""
+
+import threading
+
+import pytest
+
+from elevator_cosim.background import Background
+
+
+def test_result_waits_for_the_work_and_returns_its_value():
+    gate = threading.Event()
+    job = Background(lambda x, y=0: gate.wait(5) and x + y, 2, y=3)
+    assert not job.done()
+    gate.set()
+    assert job.result() == 5 and job.done()
+
+
+def test_an_error_of_the_work_is_raised_by_result_not_lost():
+    def fail():
+        raise ValueError("figure: bad data")
+
+    job = Background(fail)
+    with pytest.raises(ValueError, match="figure: bad data"):
+        job.result()
+
+
+def test_the_thread_is_a_daemon_so_an_interrupted_study_does_not_wait_for_it():
+    gate = threading.Event()
+    job = Background(gate.wait, 5, name="figures")
+    thread = next(t for t in threading.enumerate() if t.name == "figures")
+    assert thread.daemon
+    gate.set()
+    job.result()
