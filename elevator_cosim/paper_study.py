@@ -26,7 +26,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -42,7 +42,7 @@ from elevator_cosim.choices import DESIGNS  # noqa: F401 (re-exported: the desig
 from elevator_cosim.engine import (RIDE_FIGURES, STATISTICS, Engine, RunSpec, RunStore, pending, ride_figures, run_specs,
                                    worker_count)
 
-from components.ensemble import run_ensemble
+from components.ensemble import EnsembleResult, run_ensemble
 
 log = logging.getLogger(__name__)
 
@@ -240,7 +240,7 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
         progress(0, total)
     workers = worker_count(engine) if engine is not None else 0
     tasks = [task for variant in plan.variants for task in monolithic_tasks(plan, variant, todo, workers)]
-    results = engine.map(run_monolithic_task, tasks) if workers else ((t, run_monolithic_task(t)) for t in tasks)
+    results = engine.map(run_monolithic_task, tasks) if workers else _in_process(tasks)
     for task, rows in results:
         if isinstance(rows, BaseException):  # the task was lost (a worker died)
             error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
@@ -299,18 +299,47 @@ def run_monolithic_task(task: MonolithicTask) -> list[dict[str, Any]]:
     return _monolithic_rows(config, task.variant, task.cases, task.seeds)
 
 
+def _in_process(tasks: Sequence[MonolithicTask]) -> Iterator[tuple[MonolithicTask, list[dict[str, Any]]]]:
+    """``(task, rows)`` of each task, in this process: a batch's ride figures are computed in a second
+    thread while the next batch runs (the compiled step releases the GIL)."""
+    from elevator_cosim.background import Background
+
+    pending = None
+    for task in tasks:
+        config = VARIANTS[task.variant].config(task.t_stop, task.dt)
+        batch = _batch(config, task.variant, task.cases, task.seeds)
+        if pending is not None:
+            yield pending[0], pending[1].result()
+        pending = (task, Background(_rows, config, task.variant, task.cases, task.seeds, *batch, name="ride figures"))
+    if pending is not None:
+        yield pending[0], pending[1].result()
+
+
 def _monolithic_rows(config: MonolithicConfig, variant: str, cases: Sequence[str],
                      seeds: Sequence[int]) -> list[dict[str, Any]]:
     """Rows of ``cases`` x ``seeds`` (case-major), one batch; a failed batch gives rows with its error."""
+    return _rows(config, variant, cases, seeds, *_batch(config, variant, cases, seeds))
+
+
+def _batch(config: MonolithicConfig, variant: str, cases: Sequence[str],
+           seeds: Sequence[int]) -> tuple[EnsembleResult | None, str, float]:
+    """``(result, error, wall)``: the batch's ensemble (None and the error's text if it failed), its wall time [s]."""
     t0 = time.perf_counter()
     try:
         result = run_ensemble(config, seeds, [CASES[c] for c in cases], signals=RESPONSE_NAMES,
                               statistics=STATISTICS, record=True)
     except Exception as exc:  # noqa: BLE001 -- the batch fails as rows; other batches go on
         log.warning("monolithic batch %s/%s failed: %s", variant, "+".join(cases), exc)
-        error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        return None, f"{type(exc).__name__}: {' '.join(str(exc).split())}", time.perf_counter() - t0
+    return result, "", time.perf_counter() - t0
+
+
+def _rows(config: MonolithicConfig, variant: str, cases: Sequence[str], seeds: Sequence[int],
+          result: EnsembleResult | None, error: str, wall: float) -> list[dict[str, Any]]:
+    """The rows of a :func:`_batch`: statistics and ride figures of every run (or the batch's error)."""
+    if result is None:
         return [{"variant": variant, "seed": s, "case": c, "error": error} for c in cases for s in seeds]
-    wall = (time.perf_counter() - t0) / (len(seeds) * len(cases))
+    t0 = time.perf_counter()
     t = result.time
     _, v, _ = config.profile.evaluate(t)
     window = constant_speed_window(t, v)
@@ -318,11 +347,12 @@ def _monolithic_rows(config: MonolithicConfig, variant: str, cases: Sequence[str
     rows = []
     for m, case in enumerate(cases):
         for i, seed in enumerate(seeds):
-            rec = records[i * len(cases) + m]
             row = {"variant": variant, "seed": int(seed), "case": case}
-            row.update(run_metrics(t, rec, result.series[m, i], window))
-            row.update(error="", wall_time_s=round(wall, 6))
+            row.update(run_metrics(t, records[i * len(cases) + m], result.series[m, i], window))
             rows.append(row)
+    per_run = round((wall + time.perf_counter() - t0) / (len(seeds) * len(cases)), 6)
+    for row in rows:
+        row.update(error="", wall_time_s=per_run)
     return rows
 
 
