@@ -783,7 +783,6 @@ def _announce_builds() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``elevator-cosim`` console script; returns the exit status (see the module doc)."""
     from cosim.errors import CosimError
-    from cosim.scenario import ScenarioError
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -791,11 +790,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     _announce_builds()
     try:
         return args.func(args)
-    except (CliError, ScenarioError, CosimError, OSError, ValueError, ImportError,
+    except (CliError, CosimError, OSError, ValueError, ImportError,
             subprocess.CalledProcessError, KeyboardInterrupt) as exc:
         if args.debug:
             raise
-        message = str(exc) if isinstance(exc, ScenarioError) else one_line(exc)
+        message = str(exc) if _is_scenario_error(exc) else one_line(exc)
         if isinstance(exc, ImportError):
             message = f"a required module is missing: {message}"
         elif isinstance(exc, KeyboardInterrupt) and not isinstance(exc, CliError):
@@ -808,6 +807,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"elevator-cosim: internal error: {type(exc).__name__}: {one_line(exc)} "
                          f"-- please report it ({REPORT_URL}) with the output of --debug\n")
         return EXIT_INTERNAL
+
+
+def _is_scenario_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is a :class:`cosim.scenario.ScenarioError` (its message lists every problem, a line
+    each). Only a command that loaded :mod:`cosim.scenario` can raise one: the check does not import it
+    (0.4 s, which ``paper --monolithic`` never needs)."""
+    scenario = sys.modules.get("cosim.scenario")
+    return scenario is not None and isinstance(exc, scenario.ScenarioError)
 
 
 class Terminated(KeyboardInterrupt):

@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from cosim.scenario import default_fmu_resolver, fmu_scheme
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +102,8 @@ def _native_fmu(name: str, version: int) -> Path:
 
 def native_builtin(fmu: str) -> str:
     """``builtin:AeroLoad[_fmi3]`` -> ``builtin:AeroLoad_native[_fmi3]``; any other FMU unchanged."""
+    from cosim.scenario import fmu_scheme  # here, not at the top: the CLI imports this module for every command
+
     scheme = fmu_scheme(fmu)
     if scheme is None or scheme[0] != BUILTIN:
         return fmu
@@ -114,6 +115,8 @@ def native_builtin(fmu: str) -> str:
 
 def fmu_resolver(fmu: str, scenario_dir: Path | None) -> Path:
     """``builtin:Name`` -> :func:`builtin_fmu`; anything else as :func:`cosim.scenario.default_fmu_resolver`."""
+    from cosim.scenario import default_fmu_resolver, fmu_scheme
+
     scheme = fmu_scheme(fmu)
     if scheme is not None and scheme[0] == BUILTIN:
         return builtin_fmu(scheme[1])
