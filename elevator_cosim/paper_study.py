@@ -418,20 +418,22 @@ def pair_changes(runs: pd.DataFrame, seeds: Sequence[int], design: str) -> pd.Da
     """
     metrics = [c for c in metric_columns() if c in runs.columns]
     ok = runs[runs["error"].fillna("").astype(str) == ""] if "error" in runs else runs
-    table = ok.drop_duplicates(list(KEY_COLUMNS), keep="last").set_index(list(KEY_COLUMNS))
-    rows = []
+    table = ok.drop_duplicates(list(KEY_COLUMNS), keep="last").set_index(list(KEY_COLUMNS))[metrics].astype(float)
+    labels, refs, others = [], [], []
     for variant in dict.fromkeys(runs["variant"]):
         for name, pairs in comparison_pairs(seeds, design).items():
             for (case_r, seed_r), (case_o, seed_o) in pairs:
-                row = {"variant": variant, "design": name, "seed_ref": seed_r, "seed_other": seed_o}
-                try:
-                    ref = table.loc[(variant, seed_r, case_r), metrics].astype(float)
-                    other = table.loc[(variant, seed_o, case_o), metrics].astype(float)
-                    row.update((100.0 * (other - ref) / ref).to_dict())
-                except KeyError:
-                    row.update({m: math.nan for m in metrics})
-                rows.append(row)
-    return pd.DataFrame(rows)
+                labels.append({"variant": variant, "design": name, "seed_ref": seed_r, "seed_other": seed_o})
+                refs.append((variant, seed_r, case_r))
+                others.append((variant, seed_o, case_o))
+    frame = pd.DataFrame(labels, columns=["variant", "design", "seed_ref", "seed_other"])
+    if not labels:
+        return frame.reindex(columns=list(frame.columns) + metrics)
+    # a missing run (failed, or not run) is a row of NaN: its pair's changes are NaN
+    ref = table.reindex(pd.MultiIndex.from_tuples(refs)).to_numpy()
+    other = table.reindex(pd.MultiIndex.from_tuples(others)).to_numpy()
+    changes = pd.DataFrame(100.0 * (other - ref) / ref, columns=metrics)
+    return pd.concat([frame, changes], axis=1)
 
 
 def summarize(changes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
