@@ -275,8 +275,8 @@ class MonolithicTask:
 def monolithic_tasks(plan: StudyPlan, variant: str, todo: Sequence[tuple[str, str, int]],
                      workers: int) -> list[MonolithicTask]:
     """The batches of ``variant``'s runs among ``todo`` (variant, case, seed): the seeds that need both
-    cases paired, the others by case; in chunks of at most :data:`CHUNK_SEEDS` seeds, and at least
-    ``2 workers`` chunks on a cluster so that every worker gets work."""
+    cases paired, the others by case; in chunks of at most :data:`CHUNK_SEEDS` seeds, and on a cluster
+    in a multiple of its ``workers`` chunks (at least two each) so that they finish together."""
     by_seed: dict[int, list[str]] = {}
     for v, case, seed in todo:
         if v == variant:
@@ -286,8 +286,10 @@ def monolithic_tasks(plan: StudyPlan, variant: str, todo: Sequence[tuple[str, st
         groups.setdefault(tuple(c for c in CASES if c in cases), []).append(seed)
     tasks = []
     for cases, seeds in groups.items():
-        # chunks of >= 2 seeds: a one-row batch takes BLAS's vector path
-        parts = max(-(-len(seeds) // CHUNK_SEEDS), min(2 * workers, len(seeds) // 2))
+        parts = -(-len(seeds) // CHUNK_SEEDS)
+        if workers:  # a multiple of the workers, >= 2 each: none waits for a last chunk run alone
+            parts = workers * max(2, -(-parts // workers))
+        parts = min(parts, max(1, len(seeds) // 2))  # chunks of >= 2 seeds: a one-row batch takes BLAS's vector path
         tasks += [MonolithicTask(variant, cases, tuple(int(s) for s in part), plan.t_stop, plan.dt)
                   for part in np.array_split(np.array(sorted(seeds)), max(1, parts))]
     return tasks

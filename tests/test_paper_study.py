@@ -70,6 +70,20 @@ def test_study_rows_equal_single_runs(tmp_path):
         assert getattr(row, "_3") == pytest.approx(np.max(np.abs(df["a_cx"])), rel=1e-12)  # a_cx.max_abs
 
 
+@pytest.mark.parametrize("design, workers", [("paired", 0), ("paired", 2), ("both", 3), ("unpaired", 0)])
+def test_tasks_run_every_missing_run_once_a_seeds_cases_paired(design, workers):
+    plan = ps.StudyPlan(["ours"], list(range(150)), design, T_STOP, DT)
+    todo = plan.runs[5:]  # some runs done
+    tasks = ps.monolithic_tasks(plan, "ours", todo, workers)
+    runs = [(t.variant, c, s) for t in tasks for c in t.cases for s in t.seeds]
+    assert sorted(runs) == sorted(todo)
+    both = {s for v, c, s in todo if (v, "fixed", s) in todo and (v, "time_varying", s) in todo}
+    assert {s for t in tasks if len(t.cases) == 2 for s in t.seeds} == both  # one rail serves both cases
+    assert max(len(t.seeds) for t in tasks) <= ps.CHUNK_SEEDS
+    if workers:
+        assert len([t for t in tasks if len(t.cases) == 2]) % workers == 0
+
+
 def test_resume_runs_only_what_is_missing(tmp_path, monkeypatch):
     plan = ps.StudyPlan(["ours"], [0, 1], "paired", T_STOP, DT)
     path = tmp_path / "runs.csv"
