@@ -9,6 +9,7 @@ into one line and exit status 2).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import json
 import logging
@@ -107,54 +108,70 @@ def _paper_args(p: argparse.ArgumentParser) -> None:
          "runs.csv, summary.csv, report.md with figures", configure=_paper_args)
 def cmd_paper(args: argparse.Namespace) -> int:
     """``paper``: run the ensemble (resumable), then write summary, report and manifest."""
-    from elevator_cosim import paper_study as ps
-    from elevator_cosim.background import Background
-    from elevator_cosim.engine import Engine, RunStore
+    from elevator_cosim.engine import Engine
 
-    seeds = ps.parse_seeds(args.seeds)
-    plan = ps.StudyPlan(args.variant or list(ps.VARIANTS), seeds, args.design, args.stop, args.step)
-    out: Path = args.output
-    out.mkdir(parents=True, exist_ok=True)
-    store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
-    histories = None
-    history_args = (out, plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
-    if not args.no_figures and args.monolithic:  # drawn while the runner works (co-simulations: after it)
-        histories = Background(_time_histories, *history_args, name="paper figures")
     engine = Engine(args.workers, args.scheduler)
-    backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
-    progress = RunProgress(not args.no_progress and sys.stderr.isatty())
-    t0 = time.perf_counter()
-    try:
-        with engine:
-            if args.monolithic:
-                ps.run_monolithic_study(plan, store, progress, engine)
-            else:
-                ps.run_cosim_study(plan, store, engine, progress)
-    finally:
-        progress.close()
-    runs_wall = time.perf_counter() - t0
+    with contextlib.ExitStack() as stack:
+        stack.callback(engine.__exit__, None, None, None)  # whatever start() opened, closed on any way out
+        engine.start()  # a cluster's workers start while this process imports the study
+        from elevator_cosim import paper_study as ps
+        from elevator_cosim.background import Background
+        from elevator_cosim.engine import RunStore
+
+        seeds = ps.parse_seeds(args.seeds)
+        plan = ps.StudyPlan(args.variant or list(ps.VARIANTS), seeds, args.design, args.stop, args.step)
+        out: Path = args.output
+        out.mkdir(parents=True, exist_ok=True)
+        store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
+        history_args = (out, plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
+        histories = None
+        if not args.no_figures and args.monolithic:  # drawn while the runner works (co-simulations: after it)
+            histories = Background(_time_histories, *history_args, name="paper figures")
+        progress = RunProgress(not args.no_progress and sys.stderr.isatty())
+        t0 = time.perf_counter()
+        try:
+            with engine:
+                if args.monolithic:
+                    ps.run_monolithic_study(plan, store, progress, engine)
+                else:
+                    ps.run_cosim_study(plan, store, engine, progress)
+                stack.callback(engine.close_in_background().result)  # the workers stop while the report is written
+        finally:
+            progress.close()
+        runs_wall = time.perf_counter() - t0
+        time_histories = None
+        if not args.no_figures:
+            time_histories = histories.result() if histories is not None else _time_histories(*history_args)
+        backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
+        manifest = {
+            "seeds": seeds, "seeds_text": args.seeds, "design": args.design,
+            "variants": list(plan.variants), "t_stop": args.stop, "dt": args.step, "backend": backend,
+            "resume": args.resume, "runs_wall_time_s": round(runs_wall, 3),
+        }
+        return _paper_outputs(out, plan, store, manifest, time_histories, t0)
+
+
+def _paper_outputs(out: Path, plan: Any, store: Any, manifest: dict[str, Any], time_histories: list[str] | None,
+                   t0: float) -> int:
+    """``paper``'s files after its runs: runs.parquet, changes.csv, summary.csv, report.md and manifest.json."""
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim.report import write_report
+
     runs = store.frame()
     wanted = {(v, str(s), c) for v, c, s in plan.runs}
     runs = runs[[(v, str(s), c) in wanted for v, s, c in runs[list(ps.KEY_COLUMNS)].itertuples(index=False)]]
     parquet = write_parquet(runs, out / "runs.parquet")
-    changes = ps.pair_changes(runs, seeds, args.design)
+    changes = ps.pair_changes(runs, plan.seeds, plan.design)
     changes.to_csv(out / "changes.csv", index=False)
     summary = ps.summarize(changes)
     summary.to_csv(out / "summary.csv", index=False)
-    time_histories = None
-    if not args.no_figures:
-        time_histories = histories.result() if histories is not None else _time_histories(*history_args)
     failed = runs[runs["error"].fillna("").astype(str) != ""]
     manifest = {
         "command": "paper", "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "seeds": seeds, "seeds_text": args.seeds, "design": args.design, "variants": list(plan.variants),
-        "t_stop": args.stop, "dt": args.step, "backend": backend, "resume": args.resume,
-        "runs": len(runs), "failed": len(failed), "wall_time_s": round(time.perf_counter() - t0, 3),
-        "runs_wall_time_s": round(runs_wall, 3), "files": ["runs.csv"] + (["runs.parquet"] if parquet else [])
+        **manifest, "runs": len(runs), "failed": len(failed), "wall_time_s": round(time.perf_counter() - t0, 3),
+        "files": ["runs.csv"] + (["runs.parquet"] if parquet else [])
         + ["changes.csv", "summary.csv", "report.md", "figures/"], "versions": _versions(),
     }
-    from elevator_cosim.report import write_report
-
     report = write_report(out, manifest, runs, changes, summary, None, time_histories=time_histories)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     _print_summary(summary)

@@ -301,6 +301,7 @@ class Engine:
         self.workers, self.scheduler = workers, scheduler
         self.client: Any = None
         self._cluster: Any = None
+        self._starting: Any = None  # Background of start()
 
     @property
     def description(self) -> str:
@@ -311,43 +312,69 @@ class Engine:
             return f"dask LocalCluster, {self.workers} worker processes"
         return "in-process"
 
-    def __enter__(self) -> "Engine":
-        if self.scheduler or self.workers:
-            from distributed import Client, LocalCluster
+    def start(self) -> "Engine":
+        """Begin connecting (starting the cluster) in a daemon thread; ``with`` waits for it.
 
-            # distributed logs every worker start/stop at INFO; follow the application's level
-            if logging.getLogger().getEffectiveLevel() > logging.DEBUG:
-                for name in ("distributed", "tornado"):
-                    logging.getLogger(name).setLevel(logging.WARNING)
+        A ``LocalCluster`` takes seconds to start (its worker processes import their modules): the
+        caller's own set-up (its imports) runs meanwhile. In-process, nothing to do.
+        """
+        if (self.scheduler or self.workers) and self._starting is None and self.client is None:
+            from elevator_cosim.background import Background
 
-            if self.scheduler:
-                self.client = Client(self.scheduler)
-            else:
-                import dask
-
-                # Dask's pre-spawn MALLOC_TRIM_THRESHOLD_ pins glibc's mmap threshold at 128 kB, so every
-                # large NumPy temporary is mapped and unmapped again: the batched runner took 1.7x the CPU
-                # time in a worker; a 32 MB mmap threshold gives it back (benchmarks/bench_sensitivity.py)
-                with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": 32 << 20}):
-                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                                 dashboard_address=None)
-                self.client = Client(self._cluster)
+            self._starting = Background(self._connect, name="dask start")
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        # free the FMU instances each worker (or this process) kept for reuse
-        if self.client is not None:
-            try:
-                self.client.run(close_worker_pool)
-            except Exception:  # noqa: BLE001 -- workers gone already: their atexit hook did it
-                log.debug("could not close the workers' slave pools", exc_info=True)
+    def __enter__(self) -> "Engine":
+        if self._starting is not None:
+            starting, self._starting = self._starting, None
+            starting.result()
+        elif self.scheduler or self.workers:
+            self._connect()
+        return self
+
+    def _connect(self) -> None:
+        from distributed import Client, LocalCluster
+
+        # distributed logs every worker start/stop at INFO; follow the application's level
+        if logging.getLogger().getEffectiveLevel() > logging.DEBUG:
+            for name in ("distributed", "tornado"):
+                logging.getLogger(name).setLevel(logging.WARNING)
+
+        if self.scheduler:
+            self.client = Client(self.scheduler)
         else:
-            close_worker_pool()
-        if self.client is not None:
-            self.client.close()
-        if self._cluster is not None:
-            self._cluster.close()
+            import dask
+
+            # Dask's pre-spawn MALLOC_TRIM_THRESHOLD_ pins glibc's mmap threshold at 128 kB, so every
+            # large NumPy temporary is mapped and unmapped again: the batched runner took 1.7x the CPU
+            # time in a worker; a 32 MB mmap threshold gives it back (benchmarks/bench_sensitivity.py)
+            with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": 32 << 20}):
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None)
+            self.client = Client(self._cluster)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._starting is not None:  # start() without with: wait for it, to close what it opened
+            starting, self._starting = self._starting, None
+            try:
+                starting.result()
+            except Exception:  # noqa: BLE001 -- nothing was opened
+                log.debug("the engine's start failed", exc_info=True)
+        client, cluster = self.client, self._cluster
         self.client = self._cluster = None
+        _close(client, cluster)
+
+    def close_in_background(self) -> "Any":
+        """Close as leaving ``with`` does, in a daemon thread (a ``Background``; its ``result()`` waits).
+
+        A ``LocalCluster``'s workers take ~1.5 s to stop: the caller writes its results meanwhile.
+        The engine is closed at once for its own ``with`` (which then has nothing left to close).
+        """
+        from elevator_cosim.background import Background
+
+        client, cluster = self.client, self._cluster
+        self.client = self._cluster = None
+        return Background(_close, client, cluster, name="dask close")
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[Any, Any]]:
         """``(item, fn(item))`` for every item, yielded as each finishes (any order on a cluster).
@@ -373,6 +400,21 @@ class Engine:
                 yield items[index[future.key]], result
         finally:
             self.client.cancel(futures)
+
+
+def _close(client: Any, cluster: Any) -> None:
+    """Free the FMU instances each worker (or this process) kept for reuse, then close ``client`` and ``cluster``."""
+    if client is not None:
+        try:
+            client.run(close_worker_pool)
+        except Exception:  # noqa: BLE001 -- workers gone already: their atexit hook did it
+            log.debug("could not close the workers' slave pools", exc_info=True)
+    else:
+        close_worker_pool()
+    if client is not None:
+        client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def run_specs(specs: Sequence[RunSpec], engine: Engine, store: "RunStore | None" = None,

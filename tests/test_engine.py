@@ -111,6 +111,21 @@ def test_two_worker_local_cluster_gives_the_in_process_rows(tmp_path, builtin_fm
 
 
 @pytest.mark.slow
+def test_a_cluster_started_ahead_and_closed_in_the_background():
+    """start() connects in a thread while the caller goes on; with waits for it. close_in_background()
+    leaves the engine closed at once and the cluster's processes gone once its result() returns."""
+    engine = Engine(workers=1).start()
+    assert engine.client is None  # still starting (a worker process takes seconds)
+    with engine:
+        client, cluster = engine.client, engine._cluster
+        assert client is not None and client.submit(lambda x: x + 1, 1).result() == 2
+        closing = engine.close_in_background()
+        assert engine.client is None and engine._cluster is None
+    closing.result()
+    assert client.status == "closed" and cluster.status.name == "closed"
+
+
+@pytest.mark.slow
 def test_sweep_command_resume_computes_only_what_is_missing(tmp_path, capsys, builtin_fmus, monkeypatch):
     import elevator_cosim.engine as engine_module
     from elevator_cosim.cli import main
