@@ -90,7 +90,8 @@ def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
         for design, group in sub.groupby("design", sort=False):
             x = group[col].dropna().to_numpy()
             if x.size:
-                ax.hist(x, bins=bins, alpha=0.55, label=f"{design} (n={x.size})")
+                # one filled outline per design, not a patch per bar: the same picture, drawn ~5x faster
+                ax.hist(x, bins=bins, alpha=0.55, histtype="stepfilled", label=f"{design} (n={x.size})")
         if name in PAPER_MAX_ABS_CHANGE:
             ax.axvline(PAPER_MAX_ABS_CHANGE[name], color="k", ls="--", lw=1.2, label="paper")
         ax.set_title(f"max |{name}|")
