@@ -34,9 +34,11 @@ MeasuredRailExcitation
 from __future__ import annotations
 
 import functools
+import importlib.util
 import inspect
 import logging
 import math
+import sys
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Sequence
@@ -65,6 +67,7 @@ __all__ = [
     "MeasuredRailExcitation",
     "make_rail",
     "stacked_excitations",
+    "COMPILED",
 ]
 
 EXCITATION_NAMES = tuple(f"e_{i}" for i in range(1, 13))
@@ -75,6 +78,27 @@ _BLOCK_OFFSET = 2**31
 # Grid coordinates this close to an integer are taken as that sample, so
 # queries on the integer time grid return the stored samples exactly.
 _SNAP_TOL = 1e-9
+#: whether numba is installed: the noise is then generated in the compiled loops of
+#: :mod:`components.rail_kernel` (the same bits as the NumPy path, which stays the reference)
+#: where numba is loaded anyway (the batched runner's Newmark step loads it) or for a batch of rails
+#: (:func:`stacked_excitations`); a lone rail (an FMU, a single run) never imports numba for itself:
+#: its whole ride costs ~15 ms in NumPy, the import ~0.5 s
+COMPILED = importlib.util.find_spec("numba") is not None
+_ENTROPY_LIMIT = 2**64  # the compiled seeding takes entropy values as uint64
+#: rails per compiled interpolation: their spans of filtered noise (~100 KB each for 2048 steps) stay
+#: in the cache while their rows are written
+_GROUP = 16
+
+
+def _kernel(load: bool = False):
+    """:mod:`components.rail_kernel` if the compiled loops are to be used, else None.
+
+    ``load``: import numba if it is not loaded yet (a batch of rails), else only if it is.
+    """
+    if not COMPILED or not (load or "numba" in sys.modules):
+        return None
+    from components import rail_kernel
+    return rail_kernel
 
 
 def _check_sg(sg_window: int, sg_polyorder: int) -> None:
@@ -225,11 +249,24 @@ class FilteredNoise:
         """What the values depend on (not the cache): equal keys give equal values."""
         return (self.sigma, self.seed, self.sg_window, self.sg_polyorder, self.n_lines, self.block)
 
-    def _make_raw(self, b: int) -> np.ndarray:
-        out = np.empty((self.n_lines, self.block))
+    def _make_raw(self, b: int, m: int | None = None) -> np.ndarray:
+        """The first ``m`` (default all) raw samples of block ``b``: ndarray (n_lines, m) [m].
+
+        A stream's first ``m`` normals do not depend on how many more are drawn after them, so a
+        block's head (the right margin of the filter) costs ``m`` draws, not ``block``.
+        """
+        m = self.block if m is None else m
+        kernel = _kernel()
+        if kernel is not None and self.seed < _ENTROPY_LIMIT and 0 <= b + _BLOCK_OFFSET < _ENTROPY_LIMIT:
+            entropy = np.empty((self.n_lines, 3), dtype=np.uint64)
+            entropy[:, 0], entropy[:, 1], entropy[:, 2] = self.seed, np.arange(self.n_lines), b + _BLOCK_OFFSET
+            out = np.empty((self.n_lines, m))
+            kernel.fill_normals(entropy, self.sigma, out)
+            return out
+        out = np.empty((self.n_lines, m))
         for j in range(self.n_lines):
             ss = np.random.SeedSequence([self.seed, j, b + _BLOCK_OFFSET])
-            np.random.default_rng(ss).standard_normal(self.block, out=out[j])
+            np.random.default_rng(ss).standard_normal(m, out=out[j])
             out[j] *= self.sigma  # in place: the product of x * sigma, without a temporary
         return out
 
@@ -238,11 +275,21 @@ class FilteredNoise:
         core = self.raw_block(b)
         if h == 0:
             return core * self.coeffs[0]
-        ext = np.concatenate([self.raw_block(b - 1)[:, -h:], core,
-                              self.raw_block(b + 1)[:, :h]], axis=1)
+        left = self.raw_block(b - 1)[:, -h:]
+        kernel = _kernel()
+        if kernel is None:
+            right = self.raw_block(b + 1)[:, :h]
+        else:  # only the head of block b + 1, unless it is at hand
+            cached = self._raw_cache.get(b + 1)
+            right = self._make_raw(b + 1, h) if cached is None else cached[:, :h]
+        ext = np.concatenate([left, core, right], axis=1)
+        n = self.block
+        if kernel is not None:
+            out = np.empty((self.n_lines, n))
+            kernel.fir(ext, self.coeffs, out)
+            return out
         # the FIR sum tap by tap in a fixed order (y = c_0 x_0 + c_1 x_1 + ...), element-wise:
         # a matrix product's summation order is the BLAS's, this one ec_rail.c follows bit for bit
-        n = self.block
         out = ext[:, 0:n] * self.coeffs[0]
         term = np.empty_like(out)
         for k in range(1, self.sg_window):
@@ -298,19 +345,12 @@ class FilteredNoise:
         -------
         ndarray (n_lines, ...) [m]
         """
-        _check_positive("spacing", spacing)
-        s = np.asarray(s, dtype=float)
-        if not np.all(np.isfinite(s)):
-            raise ValueError("s: query coordinates must be finite")
-        u = s / spacing
-        r = np.rint(u)
-        u = np.where(np.abs(u - r) <= _SNAP_TOL * np.maximum(1.0, np.abs(r)), r, u)
-        n0 = np.floor(u).astype(np.int64)
-        frac = u - n0
-        lo, hi = (int(n0.min()), int(n0.max()) + 2) if n0.size else (0, 0)
-        if 0 < hi - lo <= 2 * n0.size + 2:
+        n0, frac = _grid_coordinates(s, spacing)
+        dense = _dense_range(n0)
+        if dense is not None:
             # a dense query (a stretch of the time grid or of the hoistway): the samples n0, n0 + 1
             # are read out of the one span lo..hi of filtered noise they lie in
+            lo, hi = dense
             span = self._span(lo, hi)
             i = n0 - lo
             v0, v1 = span.take(i, axis=1), span.take(i + 1, axis=1)  # take: 3x faster than span[:, i]
@@ -319,13 +359,41 @@ class FilteredNoise:
             v0, v1 = both[:, 0], both[:, 1]
         return v0 + frac * (v1 - v0)
 
-    def _span(self, lo: int, hi: int) -> np.ndarray:
-        """Filtered noise of the samples ``lo ... hi - 1``: ndarray (n_lines, hi - lo) [m] (as :meth:`values`)."""
-        out = np.empty((self.n_lines, hi - lo))
+    def _span(self, lo: int, hi: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Filtered noise of the samples ``lo ... hi - 1``: ndarray (n_lines, hi - lo) [m] (as :meth:`values`),
+        into ``out`` if given."""
+        out = np.empty((self.n_lines, hi - lo)) if out is None else out
         for b in range(lo // self.block, (hi - 1) // self.block + 1):
             s0, s1 = max(lo, b * self.block), min(hi, (b + 1) * self.block)
             out[:, s0 - lo:s1 - lo] = self.filtered_block(b)[:, s0 - b * self.block:s1 - b * self.block]
         return out
+
+
+def _grid_coordinates(s: ArrayLike, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples ``n0`` (...) int64 and fractions ``frac`` (...) of queries ``s`` (...) [s] or [m] on a grid
+    of ``spacing``: ``s = (n0 + frac) * spacing``, queries within :data:`_SNAP_TOL` of a sample on it."""
+    _check_positive("spacing", spacing)
+    s = np.asarray(s, dtype=float)
+    if not np.all(np.isfinite(s)):
+        raise ValueError("s: query coordinates must be finite")
+    u = s / spacing
+    r = np.rint(u)
+    u = np.where(np.abs(u - r) <= _SNAP_TOL * np.maximum(1.0, np.abs(r)), r, u)
+    n0 = np.floor(u).astype(np.int64)
+    return n0, u - n0
+
+
+def _dense_query(s: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
+    """``n0, frac`` of :func:`_grid_coordinates` and their :func:`_dense_range`."""
+    n0, frac = _grid_coordinates(s, spacing)
+    return n0, frac, _dense_range(n0)
+
+
+def _dense_range(n0: np.ndarray) -> tuple[int, int] | None:
+    """The samples ``lo ... hi - 1`` that queries between ``n0`` and ``n0 + 1`` read, if they are few
+    enough to generate as one span (at most about twice the queries), else None."""
+    lo, hi = (int(n0.min()), int(n0.max()) + 2) if n0.size else (0, 0)
+    return (lo, hi) if 0 < hi - lo <= 2 * n0.size + 2 else None
 
 
 class RailExcitation:
@@ -396,7 +464,40 @@ class RailExcitation:
         return t, z
 
 
-class TimeRailExcitation(RailExcitation):
+class _NoiseRail(RailExcitation):
+    """A rail of :class:`FilteredNoise` read by one reader (time mode) or two (position mode: the top
+    and the bottom rollers).
+
+    Subclasses give the readers' coordinates on the noise grid; in the compiled loops
+    (:data:`COMPILED`) the rows are written straight from the filtered lines (same bits as the
+    NumPy path, which each subclass keeps as the reference).
+    """
+
+    noise: FilteredNoise
+
+    def _readers(self, t: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, float]:
+        """Query coordinates (P, n) [s] or [m] of ``t, z`` (n,) and the noise sample spacing."""
+        raise NotImplementedError
+
+    def _readers_key(self) -> tuple:
+        """What :meth:`_readers` depends on: rails with equal keys read the same coordinates."""
+        raise NotImplementedError
+
+    def _reference(self, t: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """:meth:`excitation_many` of checked ``t, z`` (n,) in NumPy: ndarray (n, 12) [m]."""
+        raise NotImplementedError
+
+    def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
+        t, z = self._tz(t, z)
+        kernel = _kernel()
+        if kernel is None:
+            return self._reference(t, z)
+        out = np.empty((t.size, 1, 12))
+        _noise_rows(kernel, [self], t, z, _dense_query(*self._readers(t, z)), out)
+        return out[:, 0]
+
+
+class TimeRailExcitation(_NoiseRail):
     """The paper's excitation: filtered noise sampled in time.
 
     Rollers 7-12 read the same six lines as rollers 1-6 (paper Eq. 1); the car
@@ -432,12 +533,20 @@ class TimeRailExcitation(RailExcitation):
         return ("time", self.sample_interval) + self.noise.key()
 
     def excitation_many(self, t: ArrayLike, z: ArrayLike = 0.0) -> np.ndarray:
-        t, _ = self._tz(t, z)
+        return super().excitation_many(t, z)
+
+    def _readers(self, t: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, float]:
+        return t[None], self.sample_interval
+
+    def _readers_key(self) -> tuple:
+        return ("time", self.sample_interval)
+
+    def _reference(self, t: np.ndarray, z: np.ndarray) -> np.ndarray:
         e = self.noise.interp(t, self.sample_interval)  # (6, n)
         return np.concatenate([e, e], axis=0).T
 
 
-class PositionRailExcitation(RailExcitation):
+class PositionRailExcitation(_NoiseRail):
     """Filtered-noise rail profile along the hoistway.
 
     Rollers 1-6 read line ``j`` at height ``z + top_offset``, rollers 7-12 the
@@ -480,12 +589,17 @@ class PositionRailExcitation(RailExcitation):
     def excitation_key(self) -> tuple:
         return ("position", self.sample_spacing, self.shoe_spacing, self.top_offset) + self.noise.key()
 
-    def excitation_many(self, t: ArrayLike, z: ArrayLike) -> np.ndarray:
-        _, z = self._tz(t, z)
+    def _readers(self, t: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, float]:
         # same operation order as a top-roller query at z - shoe_spacing,
         # so the delay identity holds bit for bit
-        heights = np.stack([z + self.top_offset, (z - self.shoe_spacing) + self.top_offset])
-        e = self.noise.interp(heights, self.sample_spacing)  # (6, 2, n)
+        return np.stack([z + self.top_offset, (z - self.shoe_spacing) + self.top_offset]), self.sample_spacing
+
+    def _readers_key(self) -> tuple:
+        return ("position", self.sample_spacing, self.shoe_spacing, self.top_offset)
+
+    def _reference(self, t: np.ndarray, z: np.ndarray) -> np.ndarray:
+        heights, spacing = self._readers(t, z)
+        e = self.noise.interp(heights, spacing)  # (6, 2, n)
         return np.concatenate([e[:, 0], e[:, 1]], axis=0).T
 
 
@@ -583,11 +697,57 @@ def stacked_excitations(rails: Sequence[RailExcitation], t: ArrayLike, z: ArrayL
     first: dict[tuple, int] = {}
     for i, key in enumerate(keys):
         first.setdefault(key, i)
-    unique = np.stack([rails[i].excitation_many(t, z) for i in first.values()], axis=1)
+    unique = _excitations([rails[i] for i in first.values()], t, z)
     if len(first) == len(rails):
         return unique
     column = {key: j for j, key in enumerate(first)}
     return unique[:, [column[key] for key in keys]]
+
+
+def _excitations(rails: list[RailExcitation], t: ArrayLike, z: ArrayLike) -> np.ndarray:
+    """``np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)``: ndarray (n, len(rails), 12) [m].
+
+    Noise rails in the compiled loops share their readers' grid coordinates (computed once per
+    :meth:`_NoiseRail._readers_key`, not per rail) and are written into the stack row by row, a
+    group of successive rails of one key at a time.
+    """
+    kernel = _kernel(load=len(rails) > 1)
+    if kernel is None or not all(isinstance(rail, _NoiseRail) for rail in rails):
+        return np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)
+    t, z = RailExcitation._tz(t, z)
+    out = np.empty((t.size, len(rails), 12))
+    queries: dict[tuple, tuple] = {}
+    r0 = 0
+    while r0 < len(rails):
+        key = rails[r0]._readers_key()
+        r1 = r0 + 1
+        while r1 < len(rails) and r1 - r0 < _GROUP and rails[r1]._readers_key() == key:
+            r1 += 1
+        if key not in queries:
+            queries[key] = _dense_query(*rails[r0]._readers(t, z))
+        _noise_rows(kernel, rails[r0:r1], t, z, queries[key], out[:, r0:r1])
+        r0 = r1
+    return out
+
+
+def _noise_rows(kernel, rails: Sequence[_NoiseRail], t: np.ndarray, z: np.ndarray, query: tuple,
+                out: np.ndarray) -> None:
+    """Rows of noise rails that read the same coordinates into ``out`` (n, len(rails), 12) [m].
+
+    ``query``: :func:`_dense_query` of their readers. A dense query goes through the compiled
+    ``kernel`` (the rails' spans of filtered noise, then the interpolation); a sparse one, or a rail
+    of other than six lines, through the NumPy reference.
+    """
+    n0, frac, dense = query
+    if dense is None or any(rail.noise.n_lines != N_LINES for rail in rails):
+        for g, rail in enumerate(rails):
+            out[:, g] = rail._reference(t, z)
+        return
+    lo, hi = dense
+    spans = np.empty((len(rails), N_LINES, hi - lo))
+    for g, rail in enumerate(rails):
+        rail.noise._span(lo, hi, spans[g])
+    kernel.interp_lines(spans, n0 - lo, frac, out)
 
 
 def make_rail(mode: str, **params: Any) -> RailExcitation:

@@ -1,5 +1,7 @@
 """Tests of components.rail: reproducibility, exact filtering, statistics, geometry."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 from scipy.signal import savgol_coeffs, savgol_filter, welch
@@ -16,6 +18,7 @@ from components.rail import (
 )
 
 SIGMA = 0.6e-3
+needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba is not installed")
 
 
 def test_names():
@@ -351,22 +354,24 @@ def test_smoothing_coefficients_of_long_windows(window, orders):
             np.testing.assert_allclose(c, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
 
-def test_stacked_excitations_equal_one_query_per_rail_with_one_per_key(monkeypatch):
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=needs_numba)])
+def test_stacked_excitations_equal_one_query_per_rail_with_one_per_key(monkeypatch, compiled):
+    from components import rail
     from components.rail import stacked_excitations
 
+    monkeypatch.setattr(rail, "COMPILED", compiled)
     rails = [TimeRailExcitation(seed=s).with_seed(s, cache_blocks=3) for s in (0, 1, 0, 0, 2, 1)]
     rails.append(PositionRailExcitation(seed=0))
     t = np.arange(5000) * 1e-3
     z = 2.0 * t
     expected = np.stack([r.excitation_many(t, z) for r in rails], axis=1)
     calls = []
-    for cls in (TimeRailExcitation, PositionRailExcitation):
-        many = cls.excitation_many
-        monkeypatch.setattr(cls, "excitation_many", lambda self, t, z, many=many: calls.append(self) or many(self, t, z))
+    span = FilteredNoise._span
+    monkeypatch.setattr(FilteredNoise, "_span", lambda self, *a, span=span: calls.append(self) or span(self, *a))
     got = stacked_excitations(rails, t, z)
     assert got.shape == (t.size, len(rails), 12)
     np.testing.assert_array_equal(got, expected)
-    assert calls == [rails[0], rails[1], rails[4], rails[6]]  # the first rail of each key, once
+    assert calls == [rails[i].noise for i in (0, 1, 4, 6)]  # the first rail of each key, once
     calls.clear()
     np.testing.assert_array_equal(stacked_excitations(rails[4:], t, z), expected[:, 4:])  # all distinct
     assert len(calls) == 3

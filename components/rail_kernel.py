@@ -1,0 +1,254 @@
+"""The rail noise's compiled loops (numba): seeding, normals, FIR smoother, interpolation.
+
+:class:`components.rail.FilteredNoise` draws block ``b`` of line ``j`` from
+``np.random.default_rng(np.random.SeedSequence([seed, j, b + 2**31])).standard_normal(m)``
+and smooths it with the Savitzky-Golay FIR tap by tap. In NumPy a 4096-sample block of one line
+costs ~30 us of seeding (the ``SeedSequence`` and ``Generator`` objects) and ~60 us of normals
+(numpy's ziggurat draws through a function pointer per number), the 21-tap FIR of six lines
+~0.7 ms (40 passes over the block). Here the same arithmetic runs in compiled loops:
+
+* :func:`fill_normals`: numpy's ``SeedSequence`` hash, PCG64's seeding and step (XSL-RR
+  output, its 128-bit multiply through LLVM's ``i128``) and numpy's 256-layer ziggurat
+  (``random_standard_normal``, with the tables numba holds for its own ``Generator``
+  support), bit for bit, as ``fmus/native/ec_random.c`` repeats them in C;
+* :func:`fir`: ``y = c_0 x_0 + c_1 x_1 + ...`` tap by tap, each product rounded then added
+  (as NumPy's element-wise passes), no fast-math: LLVM neither reorders the sums nor fuses
+  multiply-adds, so the bits are NumPy's on any IEEE-754 machine;
+* :func:`interp_lines`: ``v0 + frac * (v1 - v0)`` of :meth:`FilteredNoise.interp`, written
+  straight into the excitation rows (time mode: the six lines twice, paper Eq. 1).
+
+numba is optional, as for :mod:`components.transition_kernel`: :mod:`components.rail` imports
+this module only when it generates in it, never in an FMU (which bundles ``components/`` with
+numpy and scipy only), and keeps its NumPy path as the reference (``tests/test_rail_kernel.py``
+holds the two equal bit for bit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+# numpy's ziggurat tables (ki, wi, fi) as numba's Generator support holds them; the tests compare
+# the normals with numpy's over enough draws to read every layer, the wedges and the tail
+from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
+
+from components.transition_kernel import _jit
+
+_M32 = np.uint64(0xFFFFFFFF)
+# SeedSequence's hash constants (numpy's bit_generator.pyx)
+_INIT_A = np.uint64(0x43B0D7E5)
+_MULT_A = np.uint64(0x931E8875)
+_INIT_B = np.uint64(0x8B51F9DD)
+_MULT_B = np.uint64(0x58F38DED)
+_MIX_MULT_L = np.uint64(0xCA01F9DD)
+_MIX_MULT_R = np.uint64(0x4973F715)
+_POOL = 4
+# PCG64's default 128-bit multiplier, high and low words
+_PCG_MULT_HI = np.uint64(0x2360ED051FC65DA4)
+_PCG_MULT_LO = np.uint64(0x4385DF649FCCF645)
+_U0, _U1 = np.uint64(0), np.uint64(1)
+
+
+@intrinsic
+def _mulhi(typingctx, a, b):
+    """High 64 bits of the 128-bit product ``a * b`` of two uint64 (one ``mul`` on x86-64)."""
+    def codegen(context, builder, signature, args):
+        wide = ir.IntType(128)
+        product = builder.mul(builder.zext(args[0], wide), builder.zext(args[1], wide))
+        return builder.trunc(builder.lshr(product, ir.Constant(wide, 64)), ir.IntType(64))
+    return types.uint64(types.uint64, types.uint64), codegen
+
+
+@_jit
+def _hashmix(value, hash_const):
+    """SeedSequence's ``hashmix`` on 32-bit words held in uint64: ``(value, next hash_const)``."""
+    value = (value ^ hash_const) & _M32
+    hash_const = (hash_const * _MULT_A) & _M32
+    value = (value * hash_const) & _M32
+    value ^= value >> np.uint64(16)
+    return value, hash_const
+
+
+@_jit
+def _mix(x, y):
+    result = (_MIX_MULT_L * x - _MIX_MULT_R * y) & _M32
+    return result ^ (result >> np.uint64(16))
+
+
+@_jit
+def _words(values, out):
+    """The 32-bit words of the entropy ``values`` (uint64), as SeedSequence splits each int: count."""
+    n = 0
+    for v in values:
+        if v == _U0:
+            out[n] = _U0
+            n += 1
+        while v > _U0:
+            out[n] = v & _M32
+            n += 1
+            v >>= np.uint64(32)
+    return n
+
+
+@_jit
+def _pcg64_state(values):
+    """PCG64 ``(state_hi, state_lo, inc_hi, inc_lo)`` of ``PCG64(SeedSequence(values))``."""
+    words = np.zeros(2 * values.size, dtype=np.uint64)
+    n = _words(values, words)
+    pool = np.zeros(_POOL, dtype=np.uint64)
+    hc = _INIT_A
+    for i in range(_POOL):
+        pool[i], hc = _hashmix(words[i] if i < n else _U0, hc)
+    for src in range(_POOL):
+        for dst in range(_POOL):
+            if src != dst:
+                mixed, hc = _hashmix(pool[src], hc)
+                pool[dst] = _mix(pool[dst], mixed)
+    for src in range(_POOL, n):
+        for dst in range(_POOL):
+            mixed, hc = _hashmix(words[src], hc)
+            pool[dst] = _mix(pool[dst], mixed)
+    # generate_state(4, uint64): 8 words, read in pairs as little-endian uint64
+    v = np.zeros(4, dtype=np.uint64)
+    hb = _INIT_B
+    for i in range(8):
+        w = (pool[i % _POOL] ^ hb) & _M32
+        hb = (hb * _MULT_B) & _M32
+        w = (w * hb) & _M32
+        w ^= w >> np.uint64(16)
+        v[i // 2] |= w << np.uint64(32 * (i % 2))
+    # PCG's srandom(initstate = v[0:2], initseq = v[2:4]): inc = initseq << 1 | 1; step; += initstate; step
+    inc_hi = (v[2] << _U1) | (v[3] >> np.uint64(63))
+    inc_lo = (v[3] << _U1) | _U1
+    hi, lo = _pcg_step(_U0, _U0, inc_hi, inc_lo)
+    lo_sum = lo + v[1]
+    hi = hi + v[0] + (_U1 if lo_sum < lo else _U0)
+    hi, lo = _pcg_step(hi, lo_sum, inc_hi, inc_lo)
+    return hi, lo, inc_hi, inc_lo
+
+
+@_jit
+def _pcg_step(hi, lo, inc_hi, inc_lo):
+    """``state * MULT + inc`` mod 2**128."""
+    new_hi = _mulhi(lo, _PCG_MULT_LO) + hi * _PCG_MULT_LO + lo * _PCG_MULT_HI
+    new_lo = lo * _PCG_MULT_LO
+    out_lo = new_lo + inc_lo
+    return new_hi + inc_hi + (_U1 if out_lo < new_lo else _U0), out_lo
+
+
+@_jit
+def _output(hi, lo):
+    """PCG64's XSL-RR output of a state."""
+    x = hi ^ lo
+    rot = hi >> np.uint64(58)
+    return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+
+
+@_jit
+def _next_double(state):
+    """numpy's ``next_double`` (53 bits) of the PCG64 ``state`` (4,) uint64, advanced in place."""
+    state[0], state[1] = _pcg_step(state[0], state[1], state[2], state[3])
+    return np.float64(np.int64(_output(state[0], state[1]) >> np.uint64(11))) * (1.0 / 9007199254740992.0)
+
+
+@_jit
+def _slow_normal(state, idx, rabs, x):
+    """The ziggurat's rare branches (~0.7 % of draws): the tail beyond ``r`` or a wedge; nan to draw again."""
+    if idx == 0:
+        while True:
+            xx = -ziggurat_nor_inv_r * np.log1p(-_next_double(state))
+            yy = -np.log1p(-_next_double(state))
+            if yy + yy > xx * xx:
+                return -(ziggurat_nor_r + xx) if (rabs >> np.uint64(8)) & _U1 else ziggurat_nor_r + xx
+    if (fi_double[idx - _U1] - fi_double[idx]) * _next_double(state) + fi_double[idx] < np.exp(-0.5 * x * x):
+        return x
+    return np.nan
+
+
+@_jit
+def fill_normals(entropy, sigma, out):
+    """``out[j] = default_rng(SeedSequence(entropy[j])).standard_normal(m) * sigma``, bit for bit.
+
+    Parameters
+    ----------
+    entropy : ndarray (n, k) uint64
+        Each row the entropy of one stream (``[seed, line, block + 2**31]``).
+    sigma : float
+    out : ndarray (n, m) float64
+        Written: the first ``m`` normals of each stream times ``sigma``.
+    """
+    state = np.zeros(4, dtype=np.uint64)
+    for j in range(out.shape[0]):
+        hi, lo, inc_hi, inc_lo = _pcg64_state(entropy[j])
+        for i in range(out.shape[1]):
+            while True:
+                hi, lo = _pcg_step(hi, lo, inc_hi, inc_lo)
+                r = _output(hi, lo)
+                idx = r & np.uint64(0xFF)
+                r >>= np.uint64(8)
+                rabs = (r >> _U1) & np.uint64(0x000FFFFFFFFFFFFF)
+                x = np.float64(np.int64(rabs)) * wi_double[idx]  # rabs < 2**52: exact either way
+                if r & _U1:
+                    x = -x
+                if rabs < ki_double[idx]:
+                    break
+                state[0], state[1], state[2], state[3] = hi, lo, inc_hi, inc_lo
+                x = _slow_normal(state, idx, rabs, x)
+                hi, lo = state[0], state[1]
+                if not np.isnan(x):
+                    break
+            out[j, i] = x * sigma
+
+
+@_jit
+def fir(ext, coeffs, out):
+    """``out[j, i] = sum_k coeffs[k] * ext[j, i + k]``, tap by tap (k ascending), each product rounded.
+
+    Parameters
+    ----------
+    ext : ndarray (n_lines, n + w - 1)
+    coeffs : ndarray (w,)
+    out : ndarray (n_lines, n), written
+    """
+    n = out.shape[1]
+    for j in range(out.shape[0]):
+        row, x = out[j], ext[j]
+        c = coeffs[0]
+        for i in range(n):
+            row[i] = x[i] * c
+        for k in range(1, coeffs.size):
+            c = coeffs[k]
+            for i in range(n):
+                row[i] += x[i + k] * c
+
+
+@_jit
+def interp_lines(spans, index, frac, out):
+    """Excitation rows from filtered lines: ``v0 + frac * (v1 - v0)`` of :meth:`FilteredNoise.interp`.
+
+    Parameters
+    ----------
+    spans : ndarray (G, n_lines, L)
+        Filtered noise of ``G`` rails over the samples the queries lie between.
+    index, frac : ndarray (P, n)
+        Query ``q`` of reader ``p`` lies ``frac[p, q]`` past sample ``index[p, q]`` of the spans.
+    out : ndarray (n, G, 2 * n_lines), written
+        Column ``p * n_lines + j`` of rail ``g`` is its line ``j`` read by reader ``p`` (position
+        mode: top and bottom rollers); with one reader (time mode) both halves hold it. Row by row,
+        all rails at once: a row of a stack of many rails is one stretch of memory, a rail's column
+        of it thousands of pages.
+    """
+    n_rails, n_lines = spans.shape[0], spans.shape[1]
+    readers = index.shape[0]
+    for q in range(index.shape[1]):
+        for p in range(readers):
+            i, f = index[p, q], frac[p, q]
+            c0 = p * n_lines
+            c1 = n_lines if readers == 1 else c0  # time mode: the second half repeats the first
+            for g in range(n_rails):  # indexed, not sliced: a view per row would cost a reference count
+                for j in range(n_lines):
+                    v0 = spans[g, j, i]
+                    v = v0 + f * (spans[g, j, i + 1] - v0)
+                    out[q, g, c0 + j] = v
+                    out[q, g, c1 + j] = v
