@@ -258,10 +258,8 @@ class FilteredNoise:
         m = self.block if m is None else m
         kernel = _kernel()
         if kernel is not None and self.seed < _ENTROPY_LIMIT and 0 <= b + _BLOCK_OFFSET < _ENTROPY_LIMIT:
-            entropy = np.empty((self.n_lines, 3), dtype=np.uint64)
-            entropy[:, 0], entropy[:, 1], entropy[:, 2] = self.seed, np.arange(self.n_lines), b + _BLOCK_OFFSET
             out = np.empty((self.n_lines, m))
-            kernel.fill_normals(entropy, self.sigma, out)
+            kernel.fill_normals(np.uint64(self.seed), np.uint64(b + _BLOCK_OFFSET), self.sigma, out)
             return out
         out = np.empty((self.n_lines, m))
         for j in range(self.n_lines):

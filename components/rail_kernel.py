@@ -153,52 +153,83 @@ def _next_double(state):
 
 
 @_jit
-def _slow_normal(state, idx, rabs, x):
-    """The ziggurat's rare branches (~0.7 % of draws): the tail beyond ``r`` or a wedge; nan to draw again."""
-    if idx == 0:
-        while True:
-            xx = -ziggurat_nor_inv_r * np.log1p(-_next_double(state))
-            yy = -np.log1p(-_next_double(state))
-            if yy + yy > xx * xx:
-                return -(ziggurat_nor_r + xx) if (rabs >> np.uint64(8)) & _U1 else ziggurat_nor_r + xx
-    if (fi_double[idx - _U1] - fi_double[idx]) * _next_double(state) + fi_double[idx] < np.exp(-0.5 * x * x):
-        return x
-    return np.nan
+def _finish_normal(state, idx, rabs, x):
+    """A draw the ziggurat's rectangle rejected, finished on the stream ``state`` (4,), advanced in place.
+
+    The rare branches (~0.7 % of draws): the tail beyond ``r`` (``idx == 0``) or a wedge, then, if
+    the wedge rejects too, whole draws again until one is accepted.
+    """
+    while True:
+        if idx == 0:
+            while True:
+                xx = -ziggurat_nor_inv_r * np.log1p(-_next_double(state))
+                yy = -np.log1p(-_next_double(state))
+                if yy + yy > xx * xx:
+                    return -(ziggurat_nor_r + xx) if (rabs >> np.uint64(8)) & _U1 else ziggurat_nor_r + xx
+        if (fi_double[idx - _U1] - fi_double[idx]) * _next_double(state) + fi_double[idx] < np.exp(-0.5 * x * x):
+            return x
+        state[0], state[1] = _pcg_step(state[0], state[1], state[2], state[3])
+        idx, rabs, x = _ziggurat_layer(_output(state[0], state[1]))
+        if rabs < ki_double[idx]:
+            return x
 
 
 @_jit
-def fill_normals(entropy, sigma, out):
-    """``out[j] = default_rng(SeedSequence(entropy[j])).standard_normal(m) * sigma``, bit for bit.
+def _ziggurat_layer(r):
+    """Layer ``idx``, magnitude bits ``rabs`` and candidate ``x`` of the 64 random bits ``r``."""
+    idx = r & np.uint64(0xFF)
+    r >>= np.uint64(8)
+    rabs = (r >> _U1) & np.uint64(0x000FFFFFFFFFFFFF)
+    x = np.float64(np.int64(rabs)) * wi_double[idx]  # rabs < 2**52: exact either way
+    return idx, rabs, -x if r & _U1 else x
+
+
+@_jit
+def fill_normals(seed, block_entropy, sigma, out):
+    """``out[j] = default_rng(SeedSequence([seed, j, block_entropy])).standard_normal(m) * sigma``, bit for bit.
 
     Parameters
     ----------
-    entropy : ndarray (n, k) uint64
-        Each row the entropy of one stream (``[seed, line, block + 2**31]``).
+    seed, block_entropy : uint64
+        The first and last entropy values of every line's stream (the rail seed, ``b + 2**31``).
     sigma : float
-    out : ndarray (n, m) float64
-        Written: the first ``m`` normals of each stream times ``sigma``.
+    out : ndarray (n_lines, m) float64
+        Written: the first ``m`` normals of each line's stream times ``sigma``.
+
+    Two lines are drawn side by side: PCG64's step is one chain of dependent multiplies, two
+    independent chains keep the multiplier busy (~1.3x).
     """
-    state = np.zeros(4, dtype=np.uint64)
-    for j in range(out.shape[0]):
-        hi, lo, inc_hi, inc_lo = _pcg64_state(entropy[j])
+    entropy = np.empty(3, dtype=np.uint64)
+    entropy[0], entropy[2] = seed, block_entropy
+    a = np.empty(4, dtype=np.uint64)
+    b = np.empty(4, dtype=np.uint64)
+    n_lines = out.shape[0]
+    for j in range(0, n_lines, 2):
+        jb = min(j + 1, n_lines - 1)  # an odd last line is drawn twice
+        entropy[1] = j
+        a[0], a[1], a[2], a[3] = _pcg64_state(entropy)
+        entropy[1] = jb
+        b[0], b[1], b[2], b[3] = _pcg64_state(entropy)
+        ha, la, hb, lb = a[0], a[1], b[0], b[1]
         for i in range(out.shape[1]):
-            while True:
-                hi, lo = _pcg_step(hi, lo, inc_hi, inc_lo)
-                r = _output(hi, lo)
-                idx = r & np.uint64(0xFF)
-                r >>= np.uint64(8)
-                rabs = (r >> _U1) & np.uint64(0x000FFFFFFFFFFFFF)
-                x = np.float64(np.int64(rabs)) * wi_double[idx]  # rabs < 2**52: exact either way
-                if r & _U1:
-                    x = -x
-                if rabs < ki_double[idx]:
-                    break
-                state[0], state[1], state[2], state[3] = hi, lo, inc_hi, inc_lo
-                x = _slow_normal(state, idx, rabs, x)
-                hi, lo = state[0], state[1]
-                if not np.isnan(x):
-                    break
-            out[j, i] = x * sigma
+            ha, la = _pcg_step(ha, la, a[2], a[3])
+            hb, lb = _pcg_step(hb, lb, b[2], b[3])
+            idx, rabs, xa = _ziggurat_layer(_output(ha, la))
+            if not rabs < ki_double[idx]:
+                a[0], a[1] = ha, la
+                xa = _finish_normal(a, idx, rabs, xa)
+                ha, la = a[0], a[1]
+            idx, rabs, xb = _ziggurat_layer(_output(hb, lb))
+            if not rabs < ki_double[idx]:
+                b[0], b[1] = hb, lb
+                xb = _finish_normal(b, idx, rabs, xb)
+                hb, lb = b[0], b[1]
+            out[j, i] = xa * sigma
+            out[jb, i] = xb * sigma
+
+
+#: outputs per tile of the FIR: the tile's accumulators and input stay in the first-level cache
+_FIR_TILE = 512
 
 
 @_jit
@@ -212,15 +243,21 @@ def fir(ext, coeffs, out):
     out : ndarray (n_lines, n), written
     """
     n = out.shape[1]
+    acc = np.empty(_FIR_TILE)
     for j in range(out.shape[0]):
-        row, x = out[j], ext[j]
-        c = coeffs[0]
-        for i in range(n):
-            row[i] = x[i] * c
-        for k in range(1, coeffs.size):
-            c = coeffs[k]
-            for i in range(n):
-                row[i] += x[i + k] * c
+        x = ext[j]
+        for i0 in range(0, n, _FIR_TILE):
+            m = min(_FIR_TILE, n - i0)
+            c = coeffs[0]
+            for t in range(m):
+                acc[t] = x[i0 + t] * c
+            for k in range(1, coeffs.size):
+                c = coeffs[k]
+                xs = x[i0 + k:i0 + k + m]
+                for t in range(m):
+                    acc[t] += xs[t] * c
+            for t in range(m):
+                out[j, i0 + t] = acc[t]
 
 
 @_jit

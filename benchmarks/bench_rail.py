@@ -1,0 +1,143 @@
+"""Speed of the rail excitation: the NumPy reference path against the compiled loops (issue 25).
+
+Usage::
+
+    python benchmarks/bench_rail.py            # the paper ride (22 s at 1 ms), seeds 0:300
+    python benchmarks/bench_rail.py --quick    # a short run (seeds 0:40, 6 s)
+
+Rows, each pattern measured both ways in one run (the ratio is what to compare on a shared
+machine):
+
+* **ensemble**: what the batched runner does (``components.ensemble``): chunks of
+  ``MAX_ROWS // 2`` seeds (two paired stiffness modes), each rail with ``cache_blocks=3``, the
+  chunk's excitation read through ``_ChunkExcitation`` (``stacked_excitations`` on 2048-step
+  blocks) as ``components.transition.integrate`` asks for it; time mode (the paper's
+  :class:`~components.rail.TimeRailExcitation`) and position mode;
+* **whole ride**: one rail's ``excitation_many(t, z)`` on the whole grid, seed by seed (what
+  ``_SharedRide`` and the ``RailExcitation`` FMU's grid cache do).
+
+The reference is :mod:`components.rail` with ``COMPILED = False`` (its NumPy path, the code as it
+was before the compiled loops); the compiled loops are loaded (and compiled on a first run) before
+the timing, as a study has loaded numba for its Newmark step. Every pattern's rows are checked bit
+for bit equal between the two paths.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from components import rail  # noqa: E402
+from components.ensemble import _BUF_FLOATS, MAX_ROWS, _ChunkExcitation  # noqa: E402
+from components.monolithic import MonolithicConfig, time_grid  # noqa: E402
+from components.transition import N_INPUT, N_STATE  # noqa: E402
+
+MODES = {"time": rail.TimeRailExcitation, "position": rail.PositionRailExcitation}
+
+
+def _grid(stop: float) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's time grid to ``stop`` [s] and the car position on it [m]."""
+    config = MonolithicConfig(t_stop=stop)
+    t = time_grid(config.t_start, config.t_stop, config.dt)
+    return t, config.profile.evaluate(t)[0]
+
+
+def _ensemble(seeds: list[int], t: np.ndarray, z: np.ndarray, mode: str,
+              keep: list | None = None) -> None:
+    """The runner's excitation reads for ``seeds`` (``keep``: collect the first chunk's blocks)."""
+    chunk = max(1, MAX_ROWS // 2)
+    for s0 in range(0, len(seeds), chunk):
+        rails = [MODES[mode]().with_seed(s, cache_blocks=3) for s in seeds[s0:s0 + chunk]]
+        exc = _ChunkExcitation(rails, t, z, 1)
+        block = max(8, min(4096, _BUF_FLOATS // (2 * len(rails) * (N_STATE + N_INPUT))))
+        first = exc(0, 1)
+        if keep is not None and s0 == 0:
+            keep.append(first.copy())
+        for n0 in range(1, len(t), block):
+            e = exc(n0, min(n0 + block, len(t)))
+            if keep is not None and s0 == 0:
+                keep.append(e.copy())
+
+
+def _whole_ride(seeds: list[int], t: np.ndarray, z: np.ndarray, mode: str,
+                keep: list | None = None) -> None:
+    """One rail's whole-ride ``excitation_many`` per seed."""
+    for s in seeds:
+        e = MODES[mode]().with_seed(s).excitation_many(t, z)
+        if keep is not None:
+            keep.append(e)
+
+
+PATTERNS: dict[str, Callable] = {"ensemble": _ensemble, "whole ride": _whole_ride}
+
+
+def _timed(pattern: str, seeds: list[int], stop: float, fast: bool, mode: str,
+           keep: list | None = None) -> float:
+    t, z = _grid(stop)
+    saved = rail.COMPILED
+    rail.COMPILED = fast and saved
+    try:
+        if rail.COMPILED:  # load (or compile) the loops outside the timing, as a study has
+            rail.stacked_excitations([MODES[mode](seed=0), MODES[mode](seed=1)], t[:64], z[:64])
+        t0 = time.perf_counter()
+        PATTERNS[pattern](seeds, t, z, mode, keep)
+        return time.perf_counter() - t0
+    finally:
+        rail.COMPILED = saved
+
+
+def rail_seconds(seeds: list[int], stop: float, fast: bool, mode: str = "time") -> float:
+    """Wall time [s] of the ensemble runner's rail excitations for ``seeds`` on a ``stop`` [s] ride.
+
+    ``fast``: the compiled loops (when numba is installed), else the NumPy reference path.
+    """
+    return _timed("ensemble", list(seeds), stop, fast, mode)
+
+
+def whole_ride_seconds(seeds: list[int], stop: float, fast: bool, mode: str = "time") -> float:
+    """Wall time [s] of one rail's whole-ride ``excitation_many`` per seed of ``seeds``."""
+    return _timed("whole ride", list(seeds), stop, fast, mode)
+
+
+def _identical(pattern: str, seeds: list[int], stop: float, mode: str) -> bool:
+    """Whether both paths give the same bits (a few seeds)."""
+    rows = []
+    for fast in (False, True):
+        rows.append([])
+        _timed(pattern, seeds, stop, fast, mode, rows[-1])
+    return all(np.array_equal(a.view(np.int64), b.view(np.int64)) for a, b in zip(*rows))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="seeds 0:40 of a 6 s ride")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds 0:N (default 300, --quick 40)")
+    parser.add_argument("--stop", type=float, default=None, help="ride length [s] (default 22, --quick 6)")
+    args = parser.parse_args()
+    n_seeds = args.seeds or (40 if args.quick else 300)
+    stop = args.stop or (6.0 if args.quick else 22.0)
+    seeds = list(range(n_seeds))
+    if not rail.COMPILED:
+        print("numba is not installed: only the NumPy path runs")
+    print(f"rail excitations, seeds 0:{n_seeds}, {stop:g} s ride at 1 ms "
+          f"({'compiled loops' if rail.COMPILED else 'NumPy'} against the NumPy reference, measured in one run)")
+    print(f"{'pattern':24s} {'mode':9s} {'reference':>10s} {'compiled':>10s} {'ratio':>7s}  bit-identical")
+    for pattern in PATTERNS:
+        for mode in MODES:
+            n = seeds if pattern == "ensemble" else seeds[:max(1, len(seeds) // 10)]
+            ref = _timed(pattern, n, stop, False, mode)
+            fast = _timed(pattern, n, stop, True, mode)
+            same = _identical(pattern, seeds[:3], min(stop, 6.0), mode)
+            label = pattern if pattern == "ensemble" else f"{pattern} ({len(n)} seeds)"
+            print(f"{label:24s} {mode:9s} {ref:9.3f}s {fast:9.3f}s {ref / fast:6.2f}x  {'yes' if same else 'NO'}")
+
+
+if __name__ == "__main__":
+    main()
