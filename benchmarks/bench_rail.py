@@ -79,31 +79,36 @@ PATTERNS: dict[str, Callable] = {"ensemble": _ensemble, "whole ride": _whole_rid
 
 
 def _timed(pattern: str, seeds: list[int], stop: float, fast: bool, mode: str,
-           keep: list | None = None) -> float:
+           keep: list | None = None, repeat: int = 1) -> float:
+    """Best wall time [s] of ``repeat`` runs of a pattern (the least disturbed on a shared machine)."""
     t, z = _grid(stop)
     saved = rail.COMPILED
     rail.COMPILED = fast and saved
     try:
         if rail.COMPILED:  # load (or compile) the loops outside the timing, as a study has
             rail.stacked_excitations([MODES[mode](seed=0), MODES[mode](seed=1)], t[:64], z[:64])
-        t0 = time.perf_counter()
-        PATTERNS[pattern](seeds, t, z, mode, keep)
-        return time.perf_counter() - t0
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            PATTERNS[pattern](seeds, t, z, mode, keep)
+            best = min(best, time.perf_counter() - t0)
+        return best
     finally:
         rail.COMPILED = saved
 
 
-def rail_seconds(seeds: list[int], stop: float, fast: bool, mode: str = "time") -> float:
+def rail_seconds(seeds: list[int], stop: float, fast: bool, mode: str = "time", repeat: int = 1) -> float:
     """Wall time [s] of the ensemble runner's rail excitations for ``seeds`` on a ``stop`` [s] ride.
 
-    ``fast``: the compiled loops (when numba is installed), else the NumPy reference path.
+    ``fast``: the compiled loops (when numba is installed), else the NumPy reference path;
+    ``mode``: ``"time"`` (the paper's) or ``"position"``; the best of ``repeat`` runs.
     """
-    return _timed("ensemble", list(seeds), stop, fast, mode)
+    return _timed("ensemble", list(seeds), stop, fast, mode, repeat=repeat)
 
 
-def whole_ride_seconds(seeds: list[int], stop: float, fast: bool, mode: str = "time") -> float:
-    """Wall time [s] of one rail's whole-ride ``excitation_many`` per seed of ``seeds``."""
-    return _timed("whole ride", list(seeds), stop, fast, mode)
+def whole_ride_seconds(seeds: list[int], stop: float, fast: bool, mode: str = "time", repeat: int = 1) -> float:
+    """Wall time [s] of one rail's whole-ride ``excitation_many`` per seed of ``seeds`` (as :func:`rail_seconds`)."""
+    return _timed("whole ride", list(seeds), stop, fast, mode, repeat=repeat)
 
 
 def _identical(pattern: str, seeds: list[int], stop: float, mode: str) -> bool:
@@ -120,20 +125,22 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="seeds 0:40 of a 6 s ride")
     parser.add_argument("--seeds", type=int, default=None, help="seeds 0:N (default 300, --quick 40)")
     parser.add_argument("--stop", type=float, default=None, help="ride length [s] (default 22, --quick 6)")
+    parser.add_argument("--repeat", type=int, default=None, help="best of N runs per row (default 2, --quick 1)")
     args = parser.parse_args()
     n_seeds = args.seeds or (40 if args.quick else 300)
     stop = args.stop or (6.0 if args.quick else 22.0)
+    repeat = args.repeat or (1 if args.quick else 2)
     seeds = list(range(n_seeds))
     if not rail.COMPILED:
         print("numba is not installed: only the NumPy path runs")
-    print(f"rail excitations, seeds 0:{n_seeds}, {stop:g} s ride at 1 ms "
+    print(f"rail excitations, seeds 0:{n_seeds}, {stop:g} s ride at 1 ms, best of {repeat} "
           f"({'compiled loops' if rail.COMPILED else 'NumPy'} against the NumPy reference, measured in one run)")
     print(f"{'pattern':24s} {'mode':9s} {'reference':>10s} {'compiled':>10s} {'ratio':>7s}  bit-identical")
     for pattern in PATTERNS:
         for mode in MODES:
             n = seeds if pattern == "ensemble" else seeds[:max(1, len(seeds) // 10)]
-            ref = _timed(pattern, n, stop, False, mode)
-            fast = _timed(pattern, n, stop, True, mode)
+            ref = _timed(pattern, n, stop, False, mode, repeat=repeat)
+            fast = _timed(pattern, n, stop, True, mode, repeat=repeat)
             same = _identical(pattern, seeds[:3], min(stop, 6.0), mode)
             label = pattern if pattern == "ensemble" else f"{pattern} ({len(n)} seeds)"
             print(f"{label:24s} {mode:9s} {ref:9.3f}s {fast:9.3f}s {ref / fast:6.2f}x  {'yes' if same else 'NO'}")

@@ -34,6 +34,7 @@ MeasuredRailExcitation
 from __future__ import annotations
 
 import functools
+import importlib
 import importlib.util
 import inspect
 import logging
@@ -97,8 +98,7 @@ def _kernel(load: bool = False):
     """
     if not COMPILED or not (load or "numba" in sys.modules):
         return None
-    from components import rail_kernel
-    return rail_kernel
+    return sys.modules.get("components.rail_kernel") or importlib.import_module("components.rail_kernel")
 
 
 def _check_sg(sg_window: int, sg_polyorder: int) -> None:
@@ -280,12 +280,12 @@ class FilteredNoise:
         else:  # only the head of block b + 1, unless it is at hand
             cached = self._raw_cache.get(b + 1)
             right = self._make_raw(b + 1, h) if cached is None else cached[:, :h]
-        ext = np.concatenate([left, core, right], axis=1)
         n = self.block
         if kernel is not None:
             out = np.empty((self.n_lines, n))
-            kernel.fir(ext, self.coeffs, out)
+            kernel.fir(left, core, right, self.coeffs, out)
             return out
+        ext = np.concatenate([left, core, right], axis=1)
         # the FIR sum tap by tap in a fixed order (y = c_0 x_0 + c_1 x_1 + ...), element-wise:
         # a matrix product's summation order is the BLAS's, this one ec_rail.c follows bit for bit
         out = ext[:, 0:n] * self.coeffs[0]

@@ -233,19 +233,27 @@ _FIR_TILE = 512
 
 
 @_jit
-def fir(ext, coeffs, out):
-    """``out[j, i] = sum_k coeffs[k] * ext[j, i + k]``, tap by tap (k ascending), each product rounded.
+def fir(left, core, right, coeffs, out):
+    """``out[j, i] = sum_k coeffs[k] * x_j[i + k]``, tap by tap (k ascending), each product rounded.
+
+    ``x_j = [left[j], core[j], right[j]]``, put together one line at a time in a scratch row
+    (a concatenation of all lines would be a fresh array of the whole block).
 
     Parameters
     ----------
-    ext : ndarray (n_lines, n + w - 1)
-    coeffs : ndarray (w,)
+    left, right : ndarray (n_lines, h)
+        The margins: the end of the block before, the start of the block after.
+    core : ndarray (n_lines, n)
+    coeffs : ndarray (2 h + 1,)
     out : ndarray (n_lines, n), written
     """
-    n = out.shape[1]
+    h, n = left.shape[1], out.shape[1]
+    x = np.empty(n + 2 * h)
     acc = np.empty(_FIR_TILE)
     for j in range(out.shape[0]):
-        x = ext[j]
+        x[:h] = left[j]
+        x[h:h + n] = core[j]
+        x[h + n:] = right[j]
         for i0 in range(0, n, _FIR_TILE):
             m = min(_FIR_TILE, n - i0)
             c = coeffs[0]
