@@ -233,6 +233,7 @@ class FilteredNoise:
         self._half = (self.sg_window - 1) // 2
         self._raw_cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._filt_cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._tail_cache: OrderedDict[int, np.ndarray] = OrderedDict()  # compiled path: blocks' last h samples
 
     def _cached(self, cache: OrderedDict, b: int, make) -> np.ndarray:
         """LRU lookup; the cache only saves work, results do not depend on it."""
@@ -270,30 +271,46 @@ class FilteredNoise:
 
     def _make_filtered(self, b: int) -> np.ndarray:
         h = self._half
+        kernel = _kernel()
+        if kernel is not None and h > 0:
+            return self._make_filtered_compiled(kernel, b)
         core = self.raw_block(b)
         if h == 0:
             return core * self.coeffs[0]
-        left = self.raw_block(b - 1)[:, -h:]
-        kernel = _kernel()
-        if kernel is None:
-            right = self.raw_block(b + 1)[:, :h]
-        else:  # only the head of block b + 1, unless it is at hand
-            cached = self._raw_cache.get(b + 1)
-            right = self._make_raw(b + 1, h) if cached is None else cached[:, :h]
-        n = self.block
-        if kernel is not None:
-            out = np.empty((self.n_lines, n))
-            kernel.fir(left, core, right, self.coeffs, out)
-            return out
-        ext = np.concatenate([left, core, right], axis=1)
+        ext = np.concatenate([self.raw_block(b - 1)[:, -h:], core,
+                              self.raw_block(b + 1)[:, :h]], axis=1)
         # the FIR sum tap by tap in a fixed order (y = c_0 x_0 + c_1 x_1 + ...), element-wise:
         # a matrix product's summation order is the BLAS's, this one ec_rail.c follows bit for bit
+        n = self.block
         out = ext[:, 0:n] * self.coeffs[0]
         term = np.empty_like(out)
         for k in range(1, self.sg_window):
             np.multiply(ext[:, k:k + n], self.coeffs[k], out=term)
             out += term
         return out
+
+    def _make_filtered_compiled(self, kernel, b: int) -> np.ndarray:
+        """:meth:`_make_filtered` in the compiled loops, drawing only what the filter reads.
+
+        Block ``b`` in full, of block ``b + 1`` its first ``h`` samples, of block ``b - 1`` its last
+        ``h`` (kept from when it was filtered itself: a ride filters the blocks in turn). The raw
+        blocks are not kept: a chunk of 256 rails would hold ~150 MB of them, out of the cache.
+        """
+        h = self._half
+        core = self._raw_cache.get(b)
+        core = self._make_raw(b) if core is None else core
+        left = self._cached(self._tail_cache, b - 1, self._make_tail)
+        head = self._raw_cache.get(b + 1)
+        right = self._make_raw(b + 1, h) if head is None else head[:, :h]
+        self._cached(self._tail_cache, b, lambda _b: core[:, -h:].copy())
+        out = np.empty((self.n_lines, self.block))
+        kernel.fir(left, core, right, self.coeffs, out)
+        return out
+
+    def _make_tail(self, b: int) -> np.ndarray:
+        """The last ``h`` raw samples of block ``b``: ndarray (n_lines, h) [m]."""
+        raw = self._raw_cache.get(b)
+        return (self._make_raw(b) if raw is None else raw)[:, -self._half:].copy()
 
     def raw_block(self, b: int) -> np.ndarray:
         """Raw noise of block ``b``: ndarray (n_lines, block) [m]."""
@@ -683,27 +700,34 @@ class MeasuredRailExcitation(RailExcitation):
         return np.concatenate([top, bottom], axis=1)
 
 
-def stacked_excitations(rails: Sequence[RailExcitation], t: ArrayLike, z: ArrayLike) -> np.ndarray:
+def stacked_excitations(rails: Sequence[RailExcitation], t: ArrayLike, z: ArrayLike,
+                        out: np.ndarray | None = None) -> np.ndarray:
     """Excitations of many rails at the same instants: ndarray (n, len(rails), 12) [m].
 
     Equal to ``np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)``, with one
     :meth:`~RailExcitation.excitation_many` per distinct :meth:`~RailExcitation.excitation_key`
     (by the first rail of each key, so its noise cache serves successive calls): the parameter
-    sets of a study that all ride one rail seed cost one excitation.
+    sets of a study that all ride one rail seed cost one excitation. In the compiled loops
+    (:data:`COMPILED`) the noise rails are written straight into the stack.
+
+    ``out``: an array (n, len(rails), 12) float64 to write into (and return), e.g. the previous
+    block's: a fresh stack of 256 rails over 2048 steps is 50 MB of new pages per call.
     """
     keys = [rail.excitation_key() for rail in rails]
     first: dict[tuple, int] = {}
     for i, key in enumerate(keys):
         first.setdefault(key, i)
-    unique = _excitations([rails[i] for i in first.values()], t, z)
-    if len(first) == len(rails):
+    distinct = len(first) == len(rails)
+    unique = _excitations([rails[i] for i in first.values()], t, z, out if distinct else None)
+    if distinct:
         return unique
     column = {key: j for j, key in enumerate(first)}
-    return unique[:, [column[key] for key in keys]]
+    return np.take(unique, [column[key] for key in keys], axis=1, out=out)
 
 
-def _excitations(rails: list[RailExcitation], t: ArrayLike, z: ArrayLike) -> np.ndarray:
-    """``np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)``: ndarray (n, len(rails), 12) [m].
+def _excitations(rails: list[RailExcitation], t: ArrayLike, z: ArrayLike,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """``np.stack([rail.excitation_many(t, z) for rail in rails], axis=1, out=out)``: ndarray (n, len(rails), 12) [m].
 
     Noise rails in the compiled loops share their readers' grid coordinates (computed once per
     :meth:`_NoiseRail._readers_key`, not per rail) and are written into the stack row by row, a
@@ -711,9 +735,13 @@ def _excitations(rails: list[RailExcitation], t: ArrayLike, z: ArrayLike) -> np.
     """
     kernel = _kernel(load=len(rails) > 1)
     if kernel is None or not all(isinstance(rail, _NoiseRail) for rail in rails):
-        return np.stack([rail.excitation_many(t, z) for rail in rails], axis=1)
+        return np.stack([rail.excitation_many(t, z) for rail in rails], axis=1, out=out)
     t, z = RailExcitation._tz(t, z)
-    out = np.empty((t.size, len(rails), 12))
+    shape = (t.size, len(rails), 12)
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or out.dtype != np.float64:
+        raise ValueError(f"out: expected a float64 array of shape {shape}, got {out.dtype} {out.shape}")
     queries: dict[tuple, tuple] = {}
     r0 = 0
     while r0 < len(rails):
