@@ -16,6 +16,11 @@ Filtering white noise of std ``sigma`` with FIR coefficients ``c`` gives std
 0.197 mm after filtering (window 11: ratio 0.4555 -> 0.273 mm; window 51:
 ratio 0.2101 -> 0.126 mm).
 
+The noise is generated in NumPy (the reference path, and the only one in an FMU) or, where numba
+is loaded, in the compiled loops of :mod:`components.rail_kernel`, which give the same bits
+(numpy's seeding, PCG64 and ziggurat, the FIR tap by tap, the interpolation): ~3-4x faster for
+the batched runner's chunks of seeds (:func:`stacked_excitations`), see ``benchmarks/bench_rail.py``.
+
 Classes
 -------
 FilteredNoise
@@ -96,9 +101,15 @@ def _kernel(load: bool = False):
 
     ``load``: import numba if it is not loaded yet (a batch of rails), else only if it is.
     """
+    global COMPILED
     if not COMPILED or not (load or "numba" in sys.modules):
         return None
-    return sys.modules.get("components.rail_kernel") or importlib.import_module("components.rail_kernel")
+    try:
+        return sys.modules.get("components.rail_kernel") or importlib.import_module("components.rail_kernel")
+    except ImportError as exc:  # a numba without what the loops use (e.g. its copy of numpy's ziggurat tables)
+        logger.warning("rail: the compiled loops are unavailable (%s); the noise is generated in NumPy", exc)
+        COMPILED = False
+        return None
 
 
 def _check_sg(sg_window: int, sg_polyorder: int) -> None:
@@ -713,6 +724,10 @@ def stacked_excitations(rails: Sequence[RailExcitation], t: ArrayLike, z: ArrayL
     ``out``: an array (n, len(rails), 12) float64 to write into (and return), e.g. the previous
     block's: a fresh stack of 256 rails over 2048 steps is 50 MB of new pages per call.
     """
+    if out is not None:
+        shape = (RailExcitation._tz(t, z)[0].size, len(rails), 12)
+        if out.shape != shape or out.dtype != np.float64:
+            raise ValueError(f"out: expected a float64 array of shape {shape}, got {out.dtype} {out.shape}")
     keys = [rail.excitation_key() for rail in rails]
     first: dict[tuple, int] = {}
     for i, key in enumerate(keys):
@@ -737,11 +752,7 @@ def _excitations(rails: list[RailExcitation], t: ArrayLike, z: ArrayLike,
     if kernel is None or not all(isinstance(rail, _NoiseRail) for rail in rails):
         return np.stack([rail.excitation_many(t, z) for rail in rails], axis=1, out=out)
     t, z = RailExcitation._tz(t, z)
-    shape = (t.size, len(rails), 12)
-    if out is None:
-        out = np.empty(shape)
-    elif out.shape != shape or out.dtype != np.float64:
-        raise ValueError(f"out: expected a float64 array of shape {shape}, got {out.dtype} {out.shape}")
+    out = np.empty((t.size, len(rails), 12)) if out is None else out
     queries: dict[tuple, tuple] = {}
     r0 = 0
     while r0 < len(rails):

@@ -137,10 +137,39 @@ def test_ensemble_reads_equal_the_reference(kernel, monkeypatch):
         assert same_bits(got, ref)
 
 
+def test_stacked_excitations_write_into_out(kernel, monkeypatch):
+    t = np.arange(3000) * 1e-3
+    rails = [TimeRailExcitation(seed=s) for s in (0, 1, 0)]
+    for compiled in (False, True):
+        monkeypatch.setattr(rail, "COMPILED", compiled)
+        for group in (rails[:2], rails):  # distinct keys, and a repeated one
+            out = np.full((t.size, len(group), 12), np.nan)
+            assert stacked_excitations(group, t, 0.0, out=out) is out
+            assert same_bits(out, stacked_excitations(group, t, 0.0))
+        with pytest.raises(ValueError, match="out"):
+            stacked_excitations(rails[:2], t, 0.0, out=np.empty((t.size, 3, 12)))
+
+
 def test_seeds_beyond_64_bits_take_the_reference_path(kernel, monkeypatch):
     t = np.arange(5000) * 1e-3
     ref, got = both_paths(monkeypatch, lambda: TimeRailExcitation(seed=2**70).excitation_many(t, 0.0))
     assert same_bits(got, ref)
+
+
+def test_a_numba_without_the_loops_falls_back_to_numpy(kernel, monkeypatch, caplog):
+    t = np.arange(5000) * 1e-3
+    monkeypatch.setattr(rail, "COMPILED", False)
+    ref = TimeRailExcitation(seed=3).excitation_many(t, 0.0)
+    monkeypatch.setattr(rail, "COMPILED", True)
+    monkeypatch.delitem(sys.modules, "components.rail_kernel")
+
+    def broken(name):
+        raise ImportError(f"no {name}")
+
+    monkeypatch.setattr(rail.importlib, "import_module", broken)
+    got = stacked_excitations([TimeRailExcitation(seed=3), TimeRailExcitation(seed=4)], t, 0.0)
+    assert same_bits(got[:, 0], ref) and rail.COMPILED is False
+    assert "generated in NumPy" in caplog.text
 
 
 def test_a_lone_rail_does_not_import_numba():
