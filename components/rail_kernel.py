@@ -236,7 +236,8 @@ _FIR_TILE = 512
 def fir(left, core, right, coeffs, out):
     """``out[j, i] = sum_k coeffs[k] * x_j[i + k]``, tap by tap (k ascending), each product rounded.
 
-    ``x_j = [left[j], core[j], right[j]]``, put together one line at a time in a scratch row
+    Each output's sum is NumPy's ``((c_0 x_0 + c_1 x_1) + c_2 x_2) + ...``, in tiles of outputs that stay
+    in the first-level cache. ``x_j = [left[j], core[j], right[j]]``, put together one line at a time in a scratch row
     (a concatenation of all lines would be a fresh array of the whole block).
 
     Parameters
@@ -259,11 +260,20 @@ def fir(left, core, right, coeffs, out):
             c = coeffs[0]
             for t in range(m):
                 acc[t] = x[i0 + t] * c
-            for k in range(1, coeffs.size):
+            k = 1
+            while k + 4 <= coeffs.size:  # four taps a pass, added one after the other: a quarter of the passes
+                c1, c2, c3, c4 = coeffs[k], coeffs[k + 1], coeffs[k + 2], coeffs[k + 3]
+                x1, x2 = x[i0 + k:i0 + k + m], x[i0 + k + 1:i0 + k + 1 + m]
+                x3, x4 = x[i0 + k + 2:i0 + k + 2 + m], x[i0 + k + 3:i0 + k + 3 + m]
+                for t in range(m):
+                    acc[t] = (((acc[t] + x1[t] * c1) + x2[t] * c2) + x3[t] * c3) + x4[t] * c4
+                k += 4
+            while k < coeffs.size:
                 c = coeffs[k]
                 xs = x[i0 + k:i0 + k + m]
                 for t in range(m):
                     acc[t] += xs[t] * c
+                k += 1
             for t in range(m):
                 out[j, i0 + t] = acc[t]
 
