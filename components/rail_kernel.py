@@ -8,7 +8,7 @@ costs ~30 us of seeding (the ``SeedSequence`` and ``Generator`` objects) and ~60
 ~0.7 ms (40 passes over the block). Here the same arithmetic runs in compiled loops:
 
 * :func:`fill_normals`: numpy's ``SeedSequence`` hash, PCG64's seeding and step (XSL-RR
-  output, its 128-bit multiply through LLVM's ``i128``) and numpy's 256-layer ziggurat
+  output, its 128-bit arithmetic in LLVM's ``i128``) and numpy's 256-layer ziggurat
   (``random_standard_normal``, with the tables numba holds for its own ``Generator``
   support), bit for bit, as ``fmus/native/ec_random.c`` repeats them in C;
 * :func:`fir`: ``y = c_0 x_0 + c_1 x_1 + ...`` tap by tap, each product rounded then added
@@ -44,20 +44,27 @@ _MULT_B = np.uint64(0x58F38DED)
 _MIX_MULT_L = np.uint64(0xCA01F9DD)
 _MIX_MULT_R = np.uint64(0x4973F715)
 _POOL = 4
-# PCG64's default 128-bit multiplier, high and low words
-_PCG_MULT_HI = np.uint64(0x2360ED051FC65DA4)
-_PCG_MULT_LO = np.uint64(0x4385DF649FCCF645)
+# PCG64's default 128-bit multiplier
+_PCG_MULT = (0x2360ED051FC65DA4 << 64) | 0x4385DF649FCCF645
 _U0, _U1 = np.uint64(0), np.uint64(1)
 
 
 @intrinsic
-def _mulhi(typingctx, a, b):
-    """High 64 bits of the 128-bit product ``a * b`` of two uint64 (one ``mul`` on x86-64)."""
+def _pcg_step(typingctx, hi, lo, inc_hi, inc_lo):
+    """PCG64's step ``state * MULT + inc`` mod 2**128 on ``(hi, lo)`` words, in LLVM's ``i128``
+    (one 64x64->128 multiply and two low ones on x86-64)."""
     def codegen(context, builder, signature, args):
-        wide = ir.IntType(128)
-        product = builder.mul(builder.zext(args[0], wide), builder.zext(args[1], wide))
-        return builder.trunc(builder.lshr(product, ir.Constant(wide, 64)), ir.IntType(64))
-    return types.uint64(types.uint64, types.uint64), codegen
+        wide, narrow = ir.IntType(128), ir.IntType(64)
+        shift = ir.Constant(wide, 64)
+
+        def join(high, low):
+            return builder.or_(builder.shl(builder.zext(high, wide), shift), builder.zext(low, wide))
+
+        state = builder.add(builder.mul(join(args[0], args[1]), ir.Constant(wide, _PCG_MULT)),
+                            join(args[2], args[3]))
+        return context.make_tuple(builder, signature.return_type,
+                                  [builder.trunc(builder.lshr(state, shift), narrow), builder.trunc(state, narrow)])
+    return types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64, types.uint64), codegen
 
 
 @_jit
@@ -126,15 +133,6 @@ def _pcg64_state(values):
     hi = hi + v[0] + (_U1 if lo_sum < lo else _U0)
     hi, lo = _pcg_step(hi, lo_sum, inc_hi, inc_lo)
     return hi, lo, inc_hi, inc_lo
-
-
-@_jit
-def _pcg_step(hi, lo, inc_hi, inc_lo):
-    """``state * MULT + inc`` mod 2**128."""
-    new_hi = _mulhi(lo, _PCG_MULT_LO) + hi * _PCG_MULT_LO + lo * _PCG_MULT_HI
-    new_lo = lo * _PCG_MULT_LO
-    out_lo = new_lo + inc_lo
-    return new_hi + inc_hi + (_U1 if out_lo < new_lo else _U0), out_lo
 
 
 @_jit
