@@ -389,9 +389,34 @@ class FilteredNoise:
         """Filtered noise of the samples ``lo ... hi - 1``: ndarray (n_lines, hi - lo) [m] (as :meth:`values`),
         into ``out`` if given."""
         out = np.empty((self.n_lines, hi - lo)) if out is None else out
+        # a span longer than a block (a whole ride) reads its end blocks only in part: the compiled
+        # loops filter (and draw) just that part, uncached, unless the block is at hand
+        kernel = _kernel() if hi - lo > self.block and self._half > 0 else None
         for b in range(lo // self.block, (hi - 1) // self.block + 1):
             s0, s1 = max(lo, b * self.block), min(hi, (b + 1) * self.block)
-            out[:, s0 - lo:s1 - lo] = self.filtered_block(b)[:, s0 - b * self.block:s1 - b * self.block]
+            c0, c1 = s0 - b * self.block, s1 - b * self.block
+            if kernel is not None and c1 - c0 < self.block and b not in self._filt_cache:
+                out[:, s0 - lo:s1 - lo] = self._filter_part(kernel, b, c0, c1)
+            else:
+                out[:, s0 - lo:s1 - lo] = self.filtered_block(b)[:, c0:c1]
+        return out
+
+    def _filter_part(self, kernel, b: int, c0: int, c1: int) -> np.ndarray:
+        """Columns ``c0 ... c1 - 1`` of :meth:`filtered_block` ``(b)`` in the compiled loops: ndarray
+        (n_lines, c1 - c0) [m], from the raw samples they read only (the block before only if
+        ``c0 < h``, this one up to ``c1 + h``, the next one's first ``c1 + h - block``)."""
+        h, n = self._half, self.block
+        x0, x1 = c0 - h, c1 + h  # the raw samples read, in block b's coordinates
+        none = np.empty((self.n_lines, 0))
+        left = self._cached(self._tail_cache, b - 1, self._make_tail)[:, c0:] if x0 < 0 else none
+        raw = self._raw_cache.get(b)
+        if raw is None:
+            raw = self._make_raw(b, min(n, x1))
+            if x1 >= n:  # drawn in full: the next block's left margin
+                self._cached(self._tail_cache, b, lambda _b: raw[:, -h:].copy())
+        right = self._make_raw(b + 1, x1 - n) if x1 > n else none
+        out = np.empty((self.n_lines, c1 - c0))
+        kernel.fir(left, raw[:, max(0, x0):min(n, x1)], right, self.coeffs, out)
         return out
 
 

@@ -234,25 +234,28 @@ _FIR_TILE = 512
 def fir(left, core, right, coeffs, out):
     """``out[j, i] = sum_k coeffs[k] * x_j[i + k]``, tap by tap (k ascending), each product rounded.
 
-    Each output's sum is NumPy's ``((c_0 x_0 + c_1 x_1) + c_2 x_2) + ...``, in tiles of outputs that stay
-    in the first-level cache. ``x_j = [left[j], core[j], right[j]]``, put together one line at a time in a scratch row
-    (a concatenation of all lines would be a fresh array of the whole block).
+    Each output's sum is NumPy's ``((c_0 x_0 + c_1 x_1) + c_2 x_2) + ...``, in tiles of outputs that
+    stay in the first-level cache. ``x_j = [left[j], core[j], right[j]]`` (``n + w - 1`` samples),
+    put together one line at a time in a scratch row (a concatenation of all lines would be a fresh
+    array of the whole block).
 
     Parameters
     ----------
-    left, right : ndarray (n_lines, h)
-        The margins: the end of the block before, the start of the block after.
-    core : ndarray (n_lines, n)
-    coeffs : ndarray (2 h + 1,)
+    left, core, right : ndarray (n_lines, ...)
+        The samples the outputs read: e.g. the end of the block before, the block, the start of the
+        block after.
+    coeffs : ndarray (w,)
     out : ndarray (n_lines, n), written
     """
-    h, n = left.shape[1], out.shape[1]
-    x = np.empty(n + 2 * h)
+    a, b, n = left.shape[1], left.shape[1] + core.shape[1], out.shape[1]
+    x = np.empty(b + right.shape[1])
+    if x.size != n + coeffs.size - 1:
+        raise ValueError("fir: the samples must number the outputs plus the window minus one")
     acc = np.empty(_FIR_TILE)
     for j in range(out.shape[0]):
-        x[:h] = left[j]
-        x[h:h + n] = core[j]
-        x[h + n:] = right[j]
+        x[:a] = left[j]
+        x[a:b] = core[j]
+        x[b:] = right[j]
         for i0 in range(0, n, _FIR_TILE):
             m = min(_FIR_TILE, n - i0)
             c = coeffs[0]

@@ -76,10 +76,31 @@ def test_filtered_and_raw_blocks_equal_the_reference(kernel, monkeypatch, window
 
     def values():
         noise = FilteredNoise(seed=seed, sg_window=window, sg_polyorder=order, block=block, cache_blocks=2)
-        return noise.values(n), noise.raw_values(n)
+        # a span of many blocks first (its end blocks filtered in part), then sample by sample
+        between = FilteredNoise(seed=seed, sg_window=window, sg_polyorder=order, block=block).interp(
+            (n + 0.3) * 1e-3, 1e-3)
+        return between, noise.values(n), noise.raw_values(n)
 
-    (ref_f, ref_r), (got_f, got_r) = both_paths(monkeypatch, values)
-    assert same_bits(got_f, ref_f) and same_bits(got_r, ref_r)
+    for ref, got in zip(*both_paths(monkeypatch, values)):
+        assert same_bits(got, ref)
+
+
+@pytest.mark.parametrize("window", [5, 33])
+def test_spans_that_end_anywhere_in_a_block_then_the_blocks_after_them(kernel, monkeypatch, window):
+    """A long span's last block is filtered in part; what it leaves behind (the raw tail kept for
+    the next block) must not change the next blocks, whichever sample the span ended at."""
+    block = 16
+
+    def reads():
+        rows = []
+        for end in range(2 * block + 1, 3 * block + 1):
+            noise = FilteredNoise(seed=1, sg_window=window, sg_polyorder=3, block=block, cache_blocks=2)
+            rows.append(noise.interp(np.arange(-block // 2, end) * 1e-3, 1e-3))
+            rows.append(noise.interp(np.arange(end - 3, 5 * block) * 1e-3, 1e-3))
+        return rows
+
+    for ref, got in zip(*both_paths(monkeypatch, reads)):
+        assert same_bits(got, ref)
 
 
 def test_a_blocks_head_is_the_start_of_the_block(kernel, monkeypatch):
