@@ -8,6 +8,7 @@ queries between samples and across blocks, sigma 0, and the ensemble's block-by-
 import importlib.util
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -198,3 +199,15 @@ def test_a_lone_rail_does_not_import_numba():
             "TimeRailExcitation().excitation_many(np.arange(9000) * 1e-3, 0.0); "
             "sys.exit('numba' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_the_rail_benchmark_measures_both_paths_alike(kernel):
+    """``benchmarks/bench_rail.py``'s functions run (no timing asserted) and see the same bits."""
+    spec = importlib.util.spec_from_file_location("bench_rail", Path(__file__).resolve().parents[1]
+                                                  / "benchmarks" / "bench_rail.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    for fast in (False, True):
+        assert bench.rail_seconds([0, 1], 0.5, fast) > 0
+        assert bench.whole_ride_seconds([0], 0.5, fast, mode="position") > 0
+    assert bench._identical("ensemble", [0, 1], 0.5, "time") and bench._identical("whole ride", [3], 0.5, "position")
