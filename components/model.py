@@ -44,6 +44,9 @@ from components.params import DEFAULT_PARAMS, ElevatorParams
 N_CAR = 5
 N_ROLLER = 12
 N_DOF = N_CAR + N_ROLLER
+#: roller groups of the paper's Figs. 9-10: loaded by +F_hx, unloaded by it, the y-rollers (keep F_pre)
+ROLLER_GROUPS = {"loaded 3/6/7/10": (3, 6, 7, 10), "unloaded 1/4/9/12": (1, 4, 9, 12),
+                 "y-rollers 2/5/8/11": (2, 5, 8, 11)}
 DOF_NAMES = (
     "x_cf", "y_cf", "theta_x", "theta_y", "theta_z",
     "x1", "y2", "x3", "x4", "y5", "x6", "x7", "y8", "x9", "x10", "y11", "x12",

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (backend must be chosen first)
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from elevator_cosim.study import ROLLER_GROUPS  # noqa: E402
+from components.model import ROLLER_GROUPS  # noqa: E402  (not elevator_cosim.study: it imports the runners)
 
 RESPONSES = {
     "a_cx": "X acceleration a_cx [m/s²]",
@@ -26,6 +26,50 @@ RESPONSES = {
 
 #: window of the moving mean of the contact forces and stiffnesses [s]
 TREND_WINDOW = 0.5
+
+
+def line_envelope(t: np.ndarray, y: np.ndarray, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """The points of a line that a plot ``n_columns`` columns wide shows: per column, min, max, first, last.
+
+    The ``t`` range is cut into ``n_columns`` columns of equal width (a point's column is
+    ``floor((t - t[0]) / (t[-1] - t[0]) * n_columns)``, the last edge in the last column); of the points
+    in each column the first, the last and those with the smallest and the largest
+    ``y`` are kept, in their order (the M4 aggregation of Jugel et al., VLDB 2014).
+    A line through them draws the same pixels as the full line when a column is at
+    most a pixel wide: in each column it spans the same ``y`` range and enters and
+    leaves at the same points. A NaN counts as the largest value of its column, so a
+    gap stays a gap.
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Non-decreasing abscissa (time [s]).
+    y : ndarray (n,)
+        Values, any unit.
+    n_columns : int
+        Columns (pixels) across the ``t`` range, >= 1.
+
+    Returns
+    -------
+    (ndarray (m,), ndarray (m,))
+        The kept points, ``m <= 4 n_columns`` (all ``n`` points if that is fewer).
+    """
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if t.shape != y.shape or t.ndim != 1:
+        raise ValueError(f"t and y must be 1-d of one length, got shapes {t.shape} and {y.shape}")
+    if int(n_columns) < 1:
+        raise ValueError(f"n_columns must be >= 1, got {n_columns}")
+    if len(t) > 1 and not np.all(t[1:] >= t[:-1]):
+        raise ValueError("t must be non-decreasing")
+    n_columns = int(n_columns)
+    if len(t) <= 4 * n_columns or t[-1] == t[0]:
+        return t, y
+    column = np.minimum(((t - t[0]) / (t[-1] - t[0]) * n_columns).astype(np.int64), n_columns - 1)
+    first = np.flatnonzero(np.r_[True, column[1:] != column[:-1]])  # t sorted: a column's points are contiguous
+    last = np.r_[first[1:], len(t)] - 1
+    by_value = np.lexsort((y, column))  # each column's points by y, the columns in the same places
+    keep = np.unique(np.concatenate((first, last, by_value[first], by_value[last])))
+    return t[keep], y[keep]
 
 
 def save_figure(fig: "plt.Figure", path: Path, dpi: int = 120) -> None:
@@ -113,6 +157,8 @@ def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
 
 #: responses of our dynamics drawn one panel each by :func:`plot_run`
 RUN_RESPONSES = ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z")
+#: resolution of ``results.png`` [dots per inch]
+RUN_DPI = 110
 _UNITS = {"a_cx": "m/s²", "a_cy": "m/s²", "alpha_x": "rad/s²", "alpha_y": "rad/s²", "alpha_z": "rad/s²"}
 
 
@@ -156,6 +202,7 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
     rows = max(len(c) for c in columns)
     fig, axes = plt.subplots(rows, len(columns), figsize=(7.5 * len(columns), 2.1 * rows + 0.6),
                              sharex=True, squeeze=False)
+    n_columns = int(2 * 7.5 * RUN_DPI)  # two envelope columns per pixel of a panel: the band fills as the full line
     for j, panels in enumerate(columns):
         for i in range(rows):
             ax = axes[i, j]
@@ -165,7 +212,8 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
             label, cols, smoothed = panels[i]
             for col, legend in cols:
                 y = moving_mean(df, col) if smoothed else df[col]
-                ax.plot(df["time"], y, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
+                t_drawn, y_drawn = line_envelope(df["time"].to_numpy(), y.to_numpy(), n_columns)
+                ax.plot(t_drawn, y_drawn, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
             ax.set_title(label, fontsize=8, loc="left")
             ax.tick_params(labelsize=7)
             if len(cols) > 1:
@@ -173,5 +221,5 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
         last = min(len(panels), rows) - 1
         axes[last, j].set_xlabel("time [s]", fontsize=8)
         axes[last, j].xaxis.set_tick_params(labelbottom=True)
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=RUN_DPI)
     return Path(path)

@@ -17,6 +17,7 @@ import pandas as pd
 
 from components.aero import AeroCoefficients, AeroLoad
 from components.metrics import percent_change, response_statistics, ride_quality, stiffness_range
+from components.model import ROLLER_GROUPS  # noqa: F401 -- re-exported (elevator_cosim.report)
 from components.monolithic import MonolithicConfig, run_monolithic
 from components.params import DEFAULT_PARAMS
 
@@ -32,9 +33,6 @@ PAPER_FIGURES = {
     "k_c_increase_loaded_pct": 5.2,
     "max_abs_change_pct": {"a_cx": 16.97, "a_cy": 8.04, "alpha_y": 15.13},
 }
-#: roller groups of the paper's Figs. 9-10: loaded by +F_hx, unloaded by it, the y-rollers (keep F_pre)
-ROLLER_GROUPS = {"loaded 3/6/7/10": (3, 6, 7, 10), "unloaded 1/4/9/12": (1, 4, 9, 12),
-                 "y-rollers 2/5/8/11": (2, 5, 8, 11)}
 LOADED_ROLLERS = ROLLER_GROUPS["loaded 3/6/7/10"]
 #: stiffness mode -> shipped scenario of that paper case
 PAPER_SCENARIOS = {"fixed": "paper_fixed", "quasi_static": "paper_timevarying"}

@@ -1,0 +1,52 @@
+"""elevator_cosim.plots.line_envelope: the points a plot of a long line shows (fast tier)."""
+
+import numpy as np
+import pytest
+
+from elevator_cosim.plots import line_envelope
+
+
+def _columns(t: np.ndarray, n_columns: int) -> np.ndarray:
+    """Column of every point as line_envelope documents it (the last edge in the last column)."""
+    return np.clip(np.floor((t - t[0]) / (t[-1] - t[0]) * n_columns).astype(int), 0, n_columns - 1)
+
+
+@pytest.mark.parametrize("n_columns", [1, 7, 300, 825])
+def test_every_column_keeps_its_min_max_first_and_last(n_columns):
+    rng = np.random.default_rng(n_columns)
+    t = np.linspace(0.0, 22.0, 22001)
+    y = np.cumsum(rng.normal(size=t.size)) + 5.0 * np.sin(40.0 * t)  # a random walk with a fast ripple
+    te, ye = line_envelope(t, y, n_columns)
+    assert len(te) <= 4 * n_columns < len(t)
+    assert np.all(np.diff(te) > 0)  # in time order, no point twice
+    kept = np.searchsorted(t, te)
+    np.testing.assert_array_equal(t[kept], te)  # only original points, unchanged
+    np.testing.assert_array_equal(y[kept], ye)
+    full = _columns(t, n_columns)
+    drawn = full[kept]
+    for c in range(n_columns):
+        mine, theirs = y[full == c], ye[drawn == c]
+        assert theirs.min() == mine.min() and theirs.max() == mine.max(), c
+        assert theirs[0] == mine[0] and theirs[-1] == mine[-1], c  # enters and leaves where the line does
+
+
+def test_short_lines_and_nan_gaps():
+    t = np.arange(10.0)
+    y = np.arange(10.0) ** 2
+    te, ye = line_envelope(t, y, 3)  # 10 points <= 4 per column: all kept
+    np.testing.assert_array_equal(te, t)
+    t = np.linspace(0.0, 1.0, 1001)
+    y = np.sin(t)
+    y[500] = np.nan
+    te, ye = line_envelope(t, y, 10)
+    assert np.isnan(ye).sum() == 1 and te[np.isnan(ye)][0] == t[500]  # the gap stays
+
+
+@pytest.mark.parametrize("t, y, n, field", [
+    (np.arange(5.0), np.arange(4.0), 2, "t and y"),
+    (np.arange(5.0), np.arange(5.0), 0, "n_columns"),
+    (np.array([0.0, 2.0, 1.0]), np.arange(3.0), 2, "non-decreasing"),
+])
+def test_bad_input_names_the_field(t, y, n, field):
+    with pytest.raises(ValueError, match=field):
+        line_envelope(t, y, n)
