@@ -301,6 +301,64 @@ def _csv_lines(times: list[float], rows: list[list[float]]) -> str:
     return "".join(repr(t) + "," + ",".join(map(repr, row)) + "\n" for t, row in zip(times, rows))
 
 
+#: the magnitudes whose shortest round-trip text pyarrow writes in ``repr``'s notation (positional,
+#: a fraction): from 1e-4 (below, ``repr`` writes 1e-05) to 1e10 (from there pyarrow writes 1e+10)
+_ARROW_REPR_RANGE = (1e-4, 1e10)
+
+
+def csv_block(times: np.ndarray, values: np.ndarray) -> str:
+    """The CSV lines of a block of rows, character for character those of :func:`_csv_lines`.
+
+    Parameters
+    ----------
+    times : ndarray (m,)
+        [s], the first field of each line.
+    values : ndarray (m, n)
+        The other fields.
+
+    Notes
+    -----
+    ``repr`` costs about 0.6 us for a 17-digit float, most of a run's CSV stream (22001
+    rows of 33 columns: 0.6 s). pyarrow's cast to text writes the same shortest round-trip
+    digits (double-conversion's ``ToShortest``) about 5x faster, in ``repr``'s notation for
+    the non-integral values in :data:`_ARROW_REPR_RANGE`; every other value (zero, integral,
+    tiny, huge, NaN, inf) is written by ``repr`` itself. Without pyarrow: :func:`_csv_lines`.
+    """
+    pa = _pyarrow()
+    rows = np.column_stack((np.asarray(times, dtype=np.float64), np.asarray(values, dtype=np.float64)))
+    m, n = rows.shape
+    if pa is None or m == 0:
+        return _csv_lines(rows[:, 0].tolist(), rows[:, 1:].tolist())
+    compute = pa.compute
+    x = rows.ravel()
+    text = compute.cast(pa.array(x), pa.string())
+    magnitude = np.abs(x)
+    lo, hi = _ARROW_REPR_RANGE
+    with np.errstate(invalid="ignore"):
+        by_repr = ~((magnitude >= lo) & (magnitude < hi)) | (x == np.trunc(x))
+    if by_repr.any():
+        text = compute.replace_with_mask(text, pa.array(by_repr),
+                                         pa.array([repr(v) for v in x[by_repr].tolist()], pa.string()))
+    lines = compute.binary_join(pa.ListArray.from_arrays(pa.array(np.arange(0, m * n + 1, n, dtype=np.int32)),
+                                                         text), ",")
+    return compute.binary_join(pa.ListArray.from_arrays(pa.array([0, m], pa.int32()), lines), "\n")[0].as_py() + "\n"
+
+
+_PYARROW: list = []
+
+
+def _pyarrow():
+    """``pyarrow`` with ``pyarrow.compute`` imported, or ``None`` when it is not installed (imported once)."""
+    if not _PYARROW:
+        try:
+            import pyarrow
+            import pyarrow.compute  # noqa: F401 -- pyarrow.compute is used as an attribute
+        except ImportError:
+            pyarrow = None
+        _PYARROW.append(pyarrow)
+    return _PYARROW[0]
+
+
 def salvage(timeout: float = 1.0) -> None:
     """Write every open :class:`CSVObserver`'s pending rows and block journal, and keep the streams
     locked: the process is about to end (``os._exit``) and nothing may write after this.
@@ -416,13 +474,17 @@ class CSVObserver:
         if self.parquet:
             self._rows.extend(np.column_stack((times[keep], values[keep])))
             return
-        self._write_lines(times[keep].tolist(), values[keep].tolist())
+        self._write_text(csv_block(times[keep], values[keep]), len(keep))
         self._flush()  # a block's end: its rows go to disk
 
     def _write_lines(self, times: list[float], rows: list[list[float]]) -> None:
         """CSV lines ``time, values...`` (``repr`` precision), written every ``flush_every`` rows or ``flush_seconds``."""
-        self._pending.append(_csv_lines(times, rows))
-        self._n_pending += len(rows)
+        self._write_text(_csv_lines(times, rows), len(rows))
+
+    def _write_text(self, lines: str, n_rows: int) -> None:
+        """``n_rows`` CSV lines, written every ``flush_every`` rows or ``flush_seconds``."""
+        self._pending.append(lines)
+        self._n_pending += n_rows
         if self._n_pending >= self.flush_every or time.monotonic() - self._last_write >= self.flush_seconds:
             self._flush()
 
