@@ -443,8 +443,10 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         t0 = time.perf_counter()
         loop: dict[str, Any] = {}
         with late_interrupt.holding() if supervise.enabled() else contextlib.nullcontext():
+            # the figure's imports (matplotlib, ~0.5 s) while the child steps, on the core it leaves free
             results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
-                                                          hang_timeout, term_grace)
+                                                          hang_timeout, term_grace,
+                                                          meanwhile=_import_plots if plot else None)
             wall = time.perf_counter() - t0
             rows = 0 if results is None else len(results)
             manifest = build_manifest(system, source, wall, manifest_status(error, loop), rows, overrides, loop)
@@ -460,6 +462,10 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         raise CliError(f"{'terminated' if terminated else 'interrupted'} after the run had completed; its results "
                        f"are complete in {out}", EXIT_TERMINATED if terminated else EXIT_INTERRUPTED)
     return RunOutcome(out, results, wall, error, summarize(results), figure, loop)
+
+
+def _import_plots() -> None:
+    import elevator_cosim.plots  # noqa: F401 -- imported for run_system's figure
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,

@@ -183,7 +183,8 @@ def default_term_grace() -> float:
         return TERM_GRACE
 
 
-def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_grace: float | None = None) -> T:
+def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_grace: float | None = None,
+               meanwhile: Callable[[], Any] | None = None) -> T:
     """``target()`` in a supervised child process (see the module docstring); its result.
 
     Parameters
@@ -196,6 +197,11 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_
     term_grace : float, optional
         Seconds after a SIGTERM before a child that has not stopped is aborted;
         default :func:`default_term_grace`.
+    meanwhile : callable, optional
+        Work of this process that does not need the result (e.g. importing what the
+        caller needs next): run on a thread started after the fork (the child never has
+        it) and joined before this returns; what it raises is logged and dropped.
+        Not run when runs are not supervised here.
 
     Raises
     ------
@@ -232,16 +238,35 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_
         os.close(output_w)
         os.close(life_r)
         _LIFELINES.add(life_w)
+        helper = _start(meanwhile)
         try:
             return _Supervisor(pid, box, forwarder, life_w, hang_timeout, term_grace).run(result_r, output_r)
         finally:
             _LIFELINES.discard(life_w)
             os.close(life_w)
+            if helper is not None:
+                helper.join()
+
+
+def _start(work: Callable[[], Any] | None) -> threading.Thread | None:
+    """``work()`` on a daemon thread (its exception logged), or ``None`` without work."""
+    if work is None:
+        return None
+
+    def run() -> None:
+        try:
+            work()
+        except Exception:  # noqa: BLE001 -- the caller does the work again and sees the error there
+            log.debug("work beside the supervised child failed", exc_info=True)
+
+    thread = threading.Thread(target=run, name="supervise-meanwhile", daemon=True)
+    thread.start()
+    return thread
 
 
 def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_path: Path,
-                       hang_timeout: float | None = None,
-                       term_grace: float | None = None) -> tuple[Any, BaseException | None]:
+                       hang_timeout: float | None = None, term_grace: float | None = None,
+                       meanwhile: Callable[[], Any] | None = None) -> tuple[Any, BaseException | None]:
     """:func:`elevator_cosim.running.execute` in a supervised child that streams ``results.csv``.
 
     Parameters
@@ -256,6 +281,8 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         the kernel's block in progress in its journal).
     hang_timeout, term_grace : float, optional
         See :func:`supervised`.
+    meanwhile : callable, optional
+        Work of this process while the child runs (see :func:`supervised`).
 
     Returns
     -------
@@ -281,7 +308,7 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         return results, error, dict(loop)
 
     try:
-        results, error, child_loop = supervised(child, hang_timeout, term_grace)
+        results, error, child_loop = supervised(child, hang_timeout, term_grace, meanwhile)
     except (Crashed, Aborted) as stop:
         salvage_rows(csv_path)
         return rows_on_disk(csv_path), stop

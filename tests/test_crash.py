@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -101,6 +102,24 @@ def test_supervised_returns_results_and_reraises_errors():
         supervise.supervised(lambda: 1 / 0)
     with pytest.raises(supervise.Crashed, match=r"crashed \(SIGABRT\)"):
         supervise.supervised(lambda: os.abort())
+
+
+@pytest.mark.slow
+def test_meanwhile_runs_in_the_parent_beside_the_child_and_is_joined():
+    """run's figure imports: a parent thread while the child works, finished on return, never in the child."""
+    parent, done = os.getpid(), []
+
+    def meanwhile():
+        time.sleep(0.2)  # longer than the child's work: supervised must wait for it
+        done.append(os.getpid())
+
+    def child():
+        return os.getpid(), [t.name for t in threading.enumerate()]
+
+    pid, threads = supervise.supervised(child, meanwhile=meanwhile)
+    assert pid != parent and "supervise-meanwhile" not in threads
+    assert done == [parent]
+    assert supervise.supervised(lambda: 7, meanwhile=lambda: 1 / 0) == 7  # its error is the caller's later
 
 
 # ----------------------------------------------------------------------------- run: crash and hang
