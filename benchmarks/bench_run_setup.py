@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_run_setup.py            # the paper ride (paper_timevarying, 22 s at 1 ms)
     python benchmarks/bench_run_setup.py --quick    # a 2 s ride
+    python benchmarks/bench_run_setup.py --stop 5 --repeat 3
 
 Rows, all measured in one run (the ratios are what to compare on a shared machine):
 
@@ -17,8 +18,10 @@ Rows, all measured in one run (the ratios are what to compare on a shared machin
   pythonfmu start), the stepping (the compiled kernel over the Python FMUs, rows into memory),
   the CSV stream of those rows (:class:`cosim.observers.CSVObserver`, the same blocks as the
   kernel's), terminating and freeing the FMUs, the manifest, the summary, the figure (its imports
-  included) and the supervisor's fork with the results handed back (:func:`supervise.supervised`).
-  ``rest`` is the process wall less their sum.
+  timed apart: ``plot imports``, which ``run`` does on a parent thread while the child steps) and the
+  supervisor's fork with the results handed back (:func:`supervise.supervised`); each phase the
+  least of ``--repeat`` interpreters. ``rest`` is the process wall less the phases on its path
+  (all but ``plot imports``): interpreter shutdown, the progress and output pipes, the load's noise.
 """
 from __future__ import annotations
 
@@ -36,7 +39,10 @@ SCENARIO = ROOT / "scenarios" / "paper_timevarying.toml"
 
 #: the phases, in the order :func:`pieces` times them (names as printed)
 PHASES = ("interpreter", "imports", "resolve", "instantiate", "stepping", "csv", "close", "manifest",
-          "summary", "plot", "fork")
+          "summary", "plot imports", "plot", "fork")
+#: the phases that ``run`` does on a parent thread while the supervised child steps (not on the wall's path
+#: when a core is free)
+BESIDE = ("plot imports",)
 
 # The instrumented run: executed by a fresh interpreter (``python -c``), prints the phases as JSON.
 _PIECES = r"""
@@ -87,6 +93,11 @@ with cli.open_system(scenario, [f"experiment.stop={stop}"]) as system:
     phase("manifest", manifest)
     phase("summary", cli.summarize, results)
 
+    def plot_imports():
+        import elevator_cosim.plots  # noqa: F401
+
+    phase("plot imports", plot_imports)
+
     def plot():
         from elevator_cosim.plots import plot_run
         plot_run(results, folder / "results.png")
@@ -115,7 +126,7 @@ def process_seconds(stop: float, folder: Path, plot: bool = True) -> float:
 
 
 def pieces(stop: float, folder: Path) -> dict[str, float]:
-    """The phases of one run (see the module docstring) [s], each measured in one fresh interpreter."""
+    """The phases of one run (see the module docstring) [s], measured in one fresh interpreter."""
     interpreter = timed_command([sys.executable, "-c", "pass"])
     result = subprocess.run([sys.executable, "-c", _PIECES, str(SCENARIO), repr(stop), str(folder)],
                             capture_output=True, text=True, cwd=ROOT)
@@ -127,6 +138,12 @@ def pieces(stop: float, folder: Path) -> dict[str, float]:
     return {"interpreter": interpreter, **report["times"]}
 
 
+def least_pieces(stop: float, folder: Path, repeat: int) -> dict[str, float]:
+    """Each phase's least time over ``repeat`` instrumented interpreters [s] (the load's noise is additive)."""
+    runs = [pieces(stop, Path(tempfile.mkdtemp(dir=folder))) for _ in range(repeat)]
+    return {name: min(run[name] for run in runs) for name in PHASES}
+
+
 def best(fn, repeat: int, *args, **kwargs) -> float:
     return min(fn(*args, **kwargs) for _ in range(repeat))
 
@@ -134,27 +151,32 @@ def best(fn, repeat: int, *args, **kwargs) -> float:
 def main(argv: list[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a 2 s ride instead of the paper's 22 s")
-    parser.add_argument("--repeat", type=int, default=2, help="process walls: best of this many runs")
+    parser.add_argument("--stop", type=float, default=None, help="the ride's end [s] (default 22, --quick 2)")
+    parser.add_argument("--repeat", type=int, default=2, help="the best of this many runs of each measurement")
+    parser.add_argument("--no-warm-up", action="store_true",
+                        help="no first run to build the FMUs and the kernel and warm the caches")
     args = parser.parse_args(argv)
-    stop = 2.0 if args.quick else 22.0
+    stop = args.stop if args.stop is not None else 2.0 if args.quick else 22.0
     from bench_native import straightforward_seconds
 
     with tempfile.TemporaryDirectory(prefix="bench-run-setup-") as tmp:
         folder = Path(tmp)
-        process_seconds(stop, folder)  # builds the builtin FMUs and the kernel if needed; warms the caches
+        if not args.no_warm_up:
+            process_seconds(stop, folder)  # builds the builtin FMUs and the kernel if needed; warms the caches
         wall = best(process_seconds, args.repeat, stop, folder)
         wall_no_plot = best(process_seconds, args.repeat, stop, folder, plot=False)
         loop = best(straightforward_seconds, args.repeat, stop, 1e-3)
-        split = pieces(stop, Path(tempfile.mkdtemp(dir=folder)))
+        split = least_pieces(stop, folder, args.repeat)
     out = {"process": wall, "process_no_plot": wall_no_plot, "straightforward": loop, **split,
-           "rest": wall - sum(split[p] for p in PHASES)}
+           "rest": wall - sum(split[p] for p in PHASES if p not in BESIDE)}
     print(f"paper_timevarying, {stop:g} s at 1 ms ({int(round(stop / 1e-3)) + 1} rows), one run of this script:")
     print(f"  run as a process:       {wall:7.3f} s = {wall / loop:5.2f} x the straightforward loop")
     print(f"  run --no-plot:          {wall_no_plot:7.3f} s = {wall_no_plot / loop:5.2f} x")
     print(f"  straightforward loop:   {loop:7.3f} s")
-    print("  the pieces (one instrumented interpreter):")
+    print(f"  the pieces (least of {args.repeat} instrumented interpreters; x: of the straightforward loop):")
     for name in (*PHASES, "rest"):
-        print(f"    {name:<20}  {out[name]:7.3f} s  {out[name] / wall:6.1%} of the process wall")
+        note = "  (beside the stepping, on a parent thread)" if name in BESIDE else ""
+        print(f"    {name:<14} {out[name]:7.3f} s  {out[name] / loop:5.2f} x{note}")
     return out
 
 

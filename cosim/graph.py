@@ -14,6 +14,7 @@ iteration is enabled.
 
 from __future__ import annotations
 
+import graphlib
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
@@ -91,6 +92,15 @@ def strongly_connected(graph: Mapping[str, Sequence[str]]) -> list[list[str]]:
     return list(groups.values())
 
 
+def has_cycle(graph: Mapping[str, Sequence[str]]) -> bool:
+    """Whether the graph (successor lists) has a cycle, a node that is its own successor included."""
+    try:
+        graphlib.TopologicalSorter(graph).prepare()  # successors as predecessors: the same cycles
+    except graphlib.CycleError:
+        return True
+    return False
+
+
 def _cycle_in(graph: Mapping[str, Sequence[str]], members: set[str], start: str) -> list[str]:
     """A shortest cycle through ``start`` staying inside ``members`` (breadth-first)."""
     parent: dict[str, str] = {}
@@ -136,6 +146,8 @@ def find_algebraic_loops(
         Empty when the system is loop free.
     """
     graph = build_graph(feedthrough, connections)
+    if not has_cycle(graph):  # the common case, without importing scipy (~0.2 s of run's start)
+        return []
     rank = {c: i for i, c in enumerate(component_order)}
     loops = []
     for scc in strongly_connected(graph):

@@ -26,8 +26,6 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .description import FMUDescription
 
@@ -275,6 +273,9 @@ def me_groups(me_names: Sequence[str], connections: Iterable[Any], models: Mappi
     n = len(me)
     if n == 0:
         return [], []
+    from scipy.sparse import csr_matrix  # here: a run without model exchange never imports scipy.sparse
+    from scipy.sparse.csgraph import connected_components
+
     rows = [index[c.source.component] for c in internal]
     cols = [index[c.target.component] for c in internal]
     graph = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))

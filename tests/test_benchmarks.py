@@ -28,3 +28,14 @@ def test_quick_with_fmus(capsys, builtin_fmus):
     assert results["master_vs_mono"] < 1e-9  # Gauss-Seidel master = monolithic run
     assert set(k for k in results if k.startswith("doStep.")) == {
         "doStep.AeroLoad", "doStep.RailExcitation", "doStep.ElevatorDynamics", "doStep.ElevatorDynamics (fixed)"}
+
+
+@pytest.mark.slow
+def test_run_setup_split_quick(capsys, builtin_fmus):
+    """bench_run_setup on a short ride: the process walls, the loop and every phase, measured (no timing assertion)."""
+    spec = importlib.util.spec_from_file_location("bench_run_setup", ROOT / "benchmarks" / "bench_run_setup.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.main(["--stop", "0.2", "--repeat", "1", "--no-warm-up"])  # builtin_fmus built them
+    assert all(out[name] > 0 for name in (*module.PHASES, "process", "process_no_plot", "straightforward"))
+    assert "x the straightforward loop" in capsys.readouterr().out

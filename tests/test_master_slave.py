@@ -114,3 +114,18 @@ def test_no_loop_without_feedthrough():
 def test_self_loop():
     loops = find_algebraic_loops({"a": {"y": ["u"]}}, [("a.y", "a.u")], ["a"])
     assert [str(lp) for lp in loops] == ["a.y -> a.u -> a.y"]
+
+
+def test_cycle_check_agrees_with_the_strongly_connected_components():
+    """has_cycle lets a loop-free system skip scipy: it must see every cycle the SCCs see."""
+    from cosim.graph import has_cycle, strongly_connected
+
+    rng = np.random.default_rng(4)
+    cyclic = 0
+    for _ in range(300):
+        n = int(rng.integers(1, 8))
+        graph = {f"n{i}": [f"n{j}" for j in range(n) if rng.random() < 0.2] for i in range(n)}
+        by_scc = any(len(scc) > 1 or scc[0] in graph[scc[0]] for scc in strongly_connected(graph))
+        assert has_cycle(graph) == by_scc, graph
+        cyclic += by_scc
+    assert 30 < cyclic < 270  # both kinds were tried
