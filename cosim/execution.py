@@ -75,21 +75,23 @@ import signal
 import threading
 import time
 from types import TracebackType
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
-import pandas as pd
 
 from . import blackbox as _blackbox
 from . import kernel as _kernel
 from .algorithm import KINDS, ComponentWiring, FixedStepAlgorithm
 from .errors import CosimError, SimulationEnded
 from .inputs import Feeder
-from .observers import LastValueObserver, Observer, TimeSeriesObserver, record_rows
+from .observers import LastValueObserver, Observer, Rows, TimeSeriesObserver, record_rows
 from .simulator import Simulator
 from .slave import Slave, reclaim_logger
 from .spec import VariableRef
 from .system import CompiledEvent, ResolvedComponent, ResolvedSystem
+
+if TYPE_CHECKING:  # imported by the results' DataFrame (a supervised child asks for Rows instead)
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -438,6 +440,10 @@ class Execution:
     timings : bool
         With the kernel, measure the seconds each component spends in its FMI
         calls (:meth:`timings`; costs two clock reads per call).
+    frames : bool
+        :meth:`run` and :meth:`results` return a ``pandas.DataFrame`` (default); with
+        ``False`` a :class:`~cosim.observers.Rows` (the same rows, pickled into a DataFrame,
+        pandas never imported: a supervised child's results).
 
     Attributes
     ----------
@@ -456,6 +462,7 @@ class Execution:
         simulator_factory: SimulatorFactory | None = None,
         kernel: bool = True,
         timings: bool = False,
+        frames: bool = True,
     ) -> None:
         if not isinstance(system, ResolvedSystem):
             raise TypeError("Execution runs a ResolvedSystem: build it with cosim.system.resolve_system(scenario)")
@@ -478,6 +485,7 @@ class Execution:
         self._finished = False
         self.use_kernel = bool(kernel)
         self.measure_timings = bool(timings)
+        self.frames = bool(frames)
         self.kernel_used = False
         self.kernel_reason: str | None = None
         self.terminated_early = False  # an FMU ended the run before experiment.stop
@@ -700,11 +708,11 @@ class Execution:
         if values:
             self.slaves[name].set_values(values)
 
-    def results(self) -> pd.DataFrame:
-        """Everything recorded so far: ``time`` then ``component.variable`` columns."""
-        return self.time_series.to_dataframe()
+    def results(self) -> "pd.DataFrame | Rows":
+        """Everything recorded so far: ``time`` then ``component.variable`` columns (``Rows`` without ``frames``)."""
+        return self.time_series.to_dataframe() if self.frames else self.time_series.rows()
 
-    def run(self, progress: Progress | None = None) -> pd.DataFrame:
+    def run(self, progress: Progress | None = None) -> "pd.DataFrame | Rows":
         """Initialize, step to ``experiment.stop`` and return the recorded time series.
 
         Parameters
@@ -716,7 +724,8 @@ class Execution:
         Returns
         -------
         pandas.DataFrame
-            Shape ``(n_points, 1 + n_columns)``; ``time`` [s] then ``component.variable``.
+            Shape ``(n_points, 1 + n_columns)``; ``time`` [s] then ``component.variable``
+            (:class:`~cosim.observers.Rows` of that shape with ``frames=False``).
 
         Raises
         ------

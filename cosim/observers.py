@@ -39,10 +39,12 @@ import threading
 import time
 import weakref
 from pathlib import Path
-from typing import Protocol, Sequence, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, Sequence, runtime_checkable
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where a DataFrame is made (a supervised child never makes one)
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -129,9 +131,48 @@ class TimeSeriesObserver:
         """Base-step index of every recorded row, shape ``(n_recorded,)``."""
         return self._steps[: self._n]
 
-    def to_dataframe(self) -> pd.DataFrame:
+    def to_dataframe(self) -> "pd.DataFrame":
         """Columns ``time`` then ``component.variable``, one row per recorded point."""
-        return pd.DataFrame(self.data.copy(), columns=["time", *self.columns])
+        return self.rows().to_dataframe()
+
+    def rows(self) -> "Rows":
+        """The rows recorded so far (a copy) as :class:`Rows`, without pandas."""
+        return Rows(self.data.copy(), ["time", *self.columns])
+
+
+class Rows:
+    """Recorded rows that become a ``pandas.DataFrame`` when unpickled.
+
+    A supervised child (:mod:`elevator_cosim.supervise`) hands its results back as
+    ``Rows``, so it never imports pandas (~0.4 s); its parent, which imports pandas
+    while the child steps, unpickles them into the DataFrame that
+    :meth:`TimeSeriesObserver.to_dataframe` makes.
+
+    Parameters
+    ----------
+    data : ndarray (n_rows, len(columns))
+    columns : list of str
+        ``time`` first, then ``component.variable``.
+    """
+
+    def __init__(self, data: np.ndarray, columns: list[str]) -> None:
+        self.data, self.columns = data, list(columns)
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def to_dataframe(self) -> "pd.DataFrame":
+        """The rows as a DataFrame (the data not copied)."""
+        return _dataframe(self.data, self.columns)
+
+    def __reduce__(self) -> tuple[Any, tuple[np.ndarray, list[str]]]:
+        return _dataframe, (self.data, self.columns)
+
+
+def _dataframe(data: np.ndarray, columns: list[str]) -> "pd.DataFrame":
+    import pandas as pd
+
+    return pd.DataFrame(data, columns=columns)
 
 
 class LastValueObserver:
@@ -331,17 +372,32 @@ def csv_block(times: np.ndarray, values: np.ndarray) -> str:
         return _csv_lines(rows[:, 0].tolist(), rows[:, 1:].tolist())
     compute = pa.compute
     x = rows.ravel()
-    text = compute.cast(pa.array(x), pa.string())
+    text = compute.cast(_arrow(pa, pa.float64(), x), pa.string())
     magnitude = np.abs(x)
     lo, hi = _ARROW_REPR_RANGE
     with np.errstate(invalid="ignore"):
         by_repr = ~((magnitude >= lo) & (magnitude < hi)) | (x == np.trunc(x))
     if by_repr.any():
-        text = compute.replace_with_mask(text, pa.array(by_repr),
-                                         pa.array([repr(v) for v in x[by_repr].tolist()], pa.string()))
-    lines = compute.binary_join(pa.ListArray.from_arrays(pa.array(np.arange(0, m * n + 1, n, dtype=np.int32)),
-                                                         text), ",")
-    return compute.binary_join(pa.ListArray.from_arrays(pa.array([0, m], pa.int32()), lines), "\n")[0].as_py() + "\n"
+        mask = pa.Array.from_buffers(pa.bool_(), len(x), [None, pa.py_buffer(np.packbits(by_repr, bitorder="little"))])
+        text = compute.replace_with_mask(text, mask, _arrow_text(pa, [repr(v) for v in x[by_repr].tolist()]))
+    comma, newline = _arrow_text(pa, [",", "\n"])  # scalars from Python strings would import pandas
+    cells = pa.ListArray.from_arrays(_arrow(pa, pa.int32(), np.arange(0, m * n + 1, n, dtype=np.int32)), text)
+    lines = compute.binary_join(cells, comma)
+    whole = pa.ListArray.from_arrays(_arrow(pa, pa.int32(), np.array([0, m], dtype=np.int32)), lines)
+    return compute.binary_join(whole, newline)[0].as_py() + "\n"
+
+
+def _arrow(pa: Any, kind: Any, values: np.ndarray) -> Any:
+    """A pyarrow array over ``values``' memory (``pa.array`` would import pandas, ~0.4 s)."""
+    return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(values)])
+
+
+def _arrow_text(pa: Any, texts: list[str]) -> Any:
+    """A pyarrow string array of ASCII ``texts`` made from its buffers (``pa.array`` would import pandas)."""
+    offsets = np.zeros(len(texts) + 1, dtype=np.int32)
+    np.cumsum([len(t) for t in texts], out=offsets[1:])
+    return pa.Array.from_buffers(pa.string(), len(texts), [None, pa.py_buffer(offsets),
+                                                            pa.py_buffer("".join(texts).encode("ascii"))])
 
 
 _PYARROW: list = []
@@ -535,7 +591,7 @@ class CSVObserver:
 
     def _write_parquet(self) -> None:
         data = np.array(self._rows).reshape(len(self._rows), len(self.columns))
-        frame = pd.DataFrame(data, columns=self.columns)
+        frame = _dataframe(data, self.columns)
         try:
             frame.to_parquet(self.path, index=False)
         except ImportError:

@@ -443,10 +443,11 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         t0 = time.perf_counter()
         loop: dict[str, Any] = {}
         with late_interrupt.holding() if supervise.enabled() else contextlib.nullcontext():
-            # the figure's imports (matplotlib, ~0.5 s) while the child steps, on the core it leaves free
+            # pandas for the results and the figure's matplotlib (~1 s of imports) while the child
+            # steps, on the core it leaves free
             results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
                                                           hang_timeout, term_grace,
-                                                          meanwhile=_import_plots if plot else None)
+                                                          meanwhile=_import_plots if plot else _import_pandas)
             wall = time.perf_counter() - t0
             rows = 0 if results is None else len(results)
             manifest = build_manifest(system, source, wall, manifest_status(error, loop), rows, overrides, loop)
@@ -464,8 +465,12 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
     return RunOutcome(out, results, wall, error, summarize(results), figure, loop)
 
 
+def _import_pandas() -> None:
+    import pandas  # noqa: F401 -- run_system's results and summary
+
+
 def _import_plots() -> None:
-    import elevator_cosim.plots  # noqa: F401 -- imported for run_system's figure
+    import elevator_cosim.plots  # noqa: F401 -- run_system's figure (pandas and matplotlib)
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,

@@ -13,7 +13,8 @@ from typing import Any, Callable, Sequence
 
 
 def execute(system: Any, progress: Callable[[int, int], None] | None,
-            loop: dict[str, Any] | None = None, observers: Sequence[Any] = ()) -> tuple[Any, BaseException | None]:
+            loop: dict[str, Any] | None = None, observers: Sequence[Any] = (),
+            frames: bool = True) -> tuple[Any, BaseException | None]:
     """Run through :class:`cosim.execution.Execution`; return (results, error or None).
 
     A failed or interrupted run returns the partial results attached to the
@@ -21,13 +22,15 @@ def execute(system: Any, progress: Callable[[int, int], None] | None,
     receives which step loop ran (``step_kernel``: bool, ``reason``: why not) and, when an FMU
     ended the simulation, ``ended_by`` (``[component, time]``).
     ``observers``: extra observers (e.g. the CSV stream of :func:`elevator_cosim.cli.run_system`).
+    ``frames=False``: the results as :class:`cosim.observers.Rows` (pickled into a DataFrame;
+    pandas is not imported here), see :class:`cosim.execution.Execution`.
     """
     from cosim.errors import CosimError
     from cosim.execution import Execution
 
     execution = None
     try:
-        with Execution(system, observers) as execution:
+        with Execution(system, observers, frames=frames) as execution:
             try:
                 return execution.run(progress=progress), None
             except (CosimError, KeyboardInterrupt) as exc:

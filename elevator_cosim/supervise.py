@@ -282,7 +282,8 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
     hang_timeout, term_grace : float, optional
         See :func:`supervised`.
     meanwhile : callable, optional
-        Work of this process while the child runs (see :func:`supervised`).
+        Work of this process while the child runs (see :func:`supervised`), e.g. importing
+        pandas, which the results need.
 
     Returns
     -------
@@ -300,7 +301,8 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
     def child() -> tuple[Any, BaseException | None, dict[str, Any]]:
         progress(0, system.n_steps)  # the bar appears before the FMUs are loaded
         try:
-            results, error = execute(system, progress, loop, [CSVObserver(csv_path)])
+            # Rows, not a DataFrame: they unpickle into one here, and the child never imports pandas
+            results, error = execute(system, progress, loop, [CSVObserver(csv_path)], frames=False)
         finally:
             progress.close()
         if error is not None:
@@ -317,10 +319,9 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
 
 
 def _preload() -> None:
-    """Import (and load the kernel) before the fork: what the child imports, the parent imports
-    again to unpickle the results (pandas alone ~0.3 s); inherited, it costs nothing."""
-    import pandas  # noqa: F401 -- the results come back as a DataFrame
-
+    """Import the master (and load the kernel) before the fork: both processes use it, and
+    inherited it costs nothing. Not pandas: the child returns :class:`cosim.observers.Rows`, and
+    the parent can import pandas while the child steps (``execute_supervised(meanwhile=...)``)."""
     from cosim import execution, kernel  # noqa: F401
 
     if kernel.enabled_by_environment():

@@ -122,6 +122,35 @@ def test_meanwhile_runs_in_the_parent_beside_the_child_and_is_joined():
     assert supervise.supervised(lambda: 7, meanwhile=lambda: 1 / 0) == 7  # its error is the caller's later
 
 
+@pytest.mark.slow
+def test_the_child_of_run_imports_neither_pandas_nor_matplotlib(tmp_path, builtin_fmus):
+    """Both are the parent's, imported while the child steps; the child's Rows come back a DataFrame."""
+    code = f"""
+import sys
+from pathlib import Path
+import numpy as np
+from elevator_cosim import running, supervise
+from elevator_cosim.cli import _Progress, open_system
+real = running.execute
+
+def spy(*args, **kwargs):  # what the child has imported once it has run
+    out = real(*args, **kwargs)
+    args[2]["imported"] = sorted({{m.split(".")[0] for m in sys.modules}} & {{"pandas", "matplotlib"}})
+    return out
+
+running.execute = spy
+with open_system({str(ROOT / "scenarios" / "paper_timevarying.toml")!r}, ["experiment.stop=0.05"]) as system:
+    csv, loop = Path({str(tmp_path / "r.csv")!r}), {{}}
+    results, error = supervise.execute_supervised(system, _Progress(False), loop, csv)
+    assert "pandas" in sys.modules and loop["imported"] == [], loop  # the parent's: unpickling the Rows
+import pandas as pd
+assert error is None and isinstance(results, pd.DataFrame) and len(results) == 51, (error, type(results))
+np.testing.assert_array_equal(pd.read_csv(csv).to_numpy(), results.to_numpy())
+"""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
 # ----------------------------------------------------------------------------- run: crash and hang
 
 

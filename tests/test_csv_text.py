@@ -51,3 +51,29 @@ def test_stream_of_blocks_reads_back_exactly(tmp_path):
     obs.finish()
     text = (tmp_path / "r.csv").read_text()
     assert text == "time,a,b,c,d,e\n" + _csv_lines(times.tolist(), values.tolist())
+
+
+def test_block_text_and_rows_import_no_pandas():
+    """A supervised child streams its CSV and returns Rows without pandas (~0.4 s of its start)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from cosim.observers import Rows, csv_block\n"
+            "import cosim.execution\n"
+            "csv_block(np.arange(3.0), np.array([[0.5, 1e-9], [2.0, float('nan')], [-0.0, 3.25]]))\n"
+            "import pickle; pickle.dumps(Rows(np.zeros((2, 2)), ['time', 'x']))\n"
+            "assert 'pandas' not in sys.modules, 'pandas imported'\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+
+
+def test_rows_unpickle_into_the_dataframe():
+    import pickle
+
+    import pandas as pd
+
+    data = np.arange(12.0).reshape(4, 3)
+    frame = pickle.loads(pickle.dumps(observers.Rows(data, ["time", "a.x", "b.y"])))
+    assert isinstance(frame, pd.DataFrame) and list(frame.columns) == ["time", "a.x", "b.y"]
+    np.testing.assert_array_equal(frame.to_numpy(), data)
