@@ -293,7 +293,7 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         lines, the kernel's block in progress included) and the :class:`Crashed` or
         :class:`Aborted`.
     """
-    from cosim.observers import CSVObserver
+    from cosim.observers import CSVObserver, Rows
     from elevator_cosim.running import execute
 
     _preload()
@@ -315,6 +315,8 @@ def execute_supervised(system: Any, progress: Any, loop: dict[str, Any], csv_pat
         salvage_rows(csv_path)
         return rows_on_disk(csv_path), stop
     loop.update(child_loop)
+    if isinstance(results, Rows):  # not supervised here (ELEVCOSIM_SUPERVISE=0): not pickled either
+        results = results.to_dataframe()
     return results, error
 
 

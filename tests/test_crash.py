@@ -151,6 +151,19 @@ np.testing.assert_array_equal(pd.read_csv(csv).to_numpy(), results.to_numpy())
     assert result.returncode == 0, result.stderr[-2000:]
 
 
+@pytest.mark.slow
+def test_unsupervised_run_writes_the_same_artefacts(tmp_path, capsys, builtin_fmus, monkeypatch):
+    """ELEVCOSIM_SUPERVISE=0: the run in this process, its results a DataFrame as the child's."""
+    scenario = str(ROOT / "scenarios" / "paper_timevarying.toml")
+    args = ["run", scenario, "--set", "experiment.stop=0.05", "--no-progress", "--no-plot"]
+    assert main([*args, "-o", str(tmp_path / "sup")]) == 0
+    monkeypatch.setenv(supervise.ENV_SWITCH, "0")
+    assert main([*args, "-o", str(tmp_path / "in")]) == 0
+    summaries = [line for line in capsys.readouterr().out.splitlines() if "peak" in line]
+    assert len(summaries) == 6 and summaries[:3] == summaries[3:]
+    assert (tmp_path / "sup" / "results.csv").read_bytes() == (tmp_path / "in" / "results.csv").read_bytes()
+
+
 # ----------------------------------------------------------------------------- run: crash and hang
 
 
