@@ -14,14 +14,17 @@ Rows, all measured in one run (the ratios are what to compare on a shared machin
   :func:`bench_native.straightforward_seconds`), and the process walls as multiples of it;
 * the pieces, each timed in a fresh interpreter that does what ``run`` does one phase after
   the other (unsupervised, so that each phase is seen): interpreter start, the imports of the
-  run path, loading and resolving the scenario, extracting and instantiating the FMUs (the
-  pythonfmu start), the stepping (the compiled kernel over the Python FMUs, rows into memory),
+  run path before the fork, loading and resolving the scenario, extracting and instantiating the
+  FMUs (the pythonfmu start, their scipy), the stepping (the compiled kernel over the Python FMUs,
+  rows into memory),
   the CSV stream of those rows (:class:`cosim.observers.CSVObserver`, the same blocks as the
-  kernel's), terminating and freeing the FMUs, the manifest, the summary, the figure (its imports
-  timed apart: ``plot imports``, which ``run`` does on a parent thread while the child steps) and the
+  kernel's), terminating and freeing the FMUs, importing pandas and making the results' DataFrame,
+  the manifest, the summary, the figure (its imports timed apart; ``run`` imports pandas and
+  matplotlib on a parent thread while the child steps: ``pandas import``, ``plot imports``) and the
   supervisor's fork with the results handed back (:func:`supervise.supervised`); each phase the
   least of ``--repeat`` interpreters. ``rest`` is the process wall less the phases on its path
-  (all but ``plot imports``): interpreter shutdown, the progress and output pipes, the load's noise.
+  (all but those two): interpreter shutdown, the pipes, the load's noise, and the imports beside the
+  child when no core was free for them.
 """
 from __future__ import annotations
 
@@ -38,11 +41,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 SCENARIO = ROOT / "scenarios" / "paper_timevarying.toml"
 
 #: the phases, in the order :func:`pieces` times them (names as printed)
-PHASES = ("interpreter", "imports", "resolve", "instantiate", "stepping", "csv", "close", "manifest",
-          "summary", "plot imports", "plot", "fork")
+PHASES = ("interpreter", "imports", "resolve", "instantiate", "stepping", "csv", "close", "pandas import",
+          "to DataFrame", "manifest", "summary", "plot imports", "plot", "fork")
 #: the phases that ``run`` does on a parent thread while the supervised child steps (not on the wall's path
 #: when a core is free)
-BESIDE = ("plot imports",)
+BESIDE = ("pandas import", "plot imports")
 
 # The instrumented run: executed by a fresh interpreter (``python -c``), prints the phases as JSON.
 _PIECES = r"""
@@ -66,12 +69,12 @@ def phase(name, fn, *args):
 
 with cli.open_system(scenario, [f"experiment.stop={stop}"]) as system:
     times["resolve"] = time.perf_counter() - t0 - times["imports"]
-    execution = Execution(system)
+    execution = Execution(system, frames=False)  # as run's child: Rows, no pandas
     phase("instantiate", execution.open)
-    results = phase("stepping", execution.run)
+    rows = phase("stepping", execution.run)
     kernel = execution.kernel_used
     phase("close", execution.close)
-    data, columns = results.to_numpy(), list(results.columns[1:])
+    data, columns = rows.data, rows.columns[1:]
 
     def csv_stream():
         from cosim.kernel import BLOCK_STEPS
@@ -90,6 +93,11 @@ with cli.open_system(scenario, [f"experiment.stop={stop}"]) as system:
         m = cli.build_manifest(system, Path(scenario), 1.0, "ok", len(results), [])
         (folder / "manifest.json").write_text(json.dumps(m, indent=2) + "\n", encoding="utf-8")
 
+    def pandas_import():
+        import pandas  # noqa: F401
+
+    phase("pandas import", pandas_import)
+    results = phase("to DataFrame", rows.to_dataframe)
     phase("manifest", manifest)
     phase("summary", cli.summarize, results)
 
