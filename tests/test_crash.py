@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -101,6 +102,66 @@ def test_supervised_returns_results_and_reraises_errors():
         supervise.supervised(lambda: 1 / 0)
     with pytest.raises(supervise.Crashed, match=r"crashed \(SIGABRT\)"):
         supervise.supervised(lambda: os.abort())
+
+
+@pytest.mark.slow
+def test_meanwhile_runs_in_the_parent_beside_the_child_and_is_joined():
+    """run's figure imports: a parent thread while the child works, finished on return, never in the child."""
+    parent, done = os.getpid(), []
+
+    def meanwhile():
+        time.sleep(0.2)  # longer than the child's work: supervised must wait for it
+        done.append(os.getpid())
+
+    def child():
+        return os.getpid(), [t.name for t in threading.enumerate()]
+
+    pid, threads = supervise.supervised(child, meanwhile=meanwhile)
+    assert pid != parent and "supervise-meanwhile" not in threads
+    assert done == [parent]
+    assert supervise.supervised(lambda: 7, meanwhile=lambda: 1 / 0) == 7  # its error is the caller's later
+
+
+@pytest.mark.slow
+def test_the_child_of_run_imports_neither_pandas_nor_matplotlib(tmp_path, builtin_fmus):
+    """Both are the parent's, imported while the child steps; the child's Rows come back a DataFrame."""
+    code = f"""
+import sys
+from pathlib import Path
+import numpy as np
+from elevator_cosim import running, supervise
+from elevator_cosim.cli import _Progress, open_system
+real = running.execute
+
+def spy(*args, **kwargs):  # what the child has imported once it has run
+    out = real(*args, **kwargs)
+    args[2]["imported"] = sorted({{m.split(".")[0] for m in sys.modules}} & {{"pandas", "matplotlib"}})
+    return out
+
+running.execute = spy
+with open_system({str(ROOT / "scenarios" / "paper_timevarying.toml")!r}, ["experiment.stop=0.05"]) as system:
+    csv, loop = Path({str(tmp_path / "r.csv")!r}), {{}}
+    results, error = supervise.execute_supervised(system, _Progress(False), loop, csv)
+    assert "pandas" in sys.modules and loop["imported"] == [], loop  # the parent's: unpickling the Rows
+import pandas as pd
+assert error is None and isinstance(results, pd.DataFrame) and len(results) == 51, (error, type(results))
+np.testing.assert_array_equal(pd.read_csv(csv).to_numpy(), results.to_numpy())
+"""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_unsupervised_run_writes_the_same_artefacts(tmp_path, capsys, builtin_fmus, monkeypatch):
+    """ELEVCOSIM_SUPERVISE=0: the run in this process, its results a DataFrame as the child's."""
+    scenario = str(ROOT / "scenarios" / "paper_timevarying.toml")
+    args = ["run", scenario, "--set", "experiment.stop=0.05", "--no-progress", "--no-plot"]
+    assert main([*args, "-o", str(tmp_path / "sup")]) == 0
+    monkeypatch.setenv(supervise.ENV_SWITCH, "0")
+    assert main([*args, "-o", str(tmp_path / "in")]) == 0
+    summaries = [line for line in capsys.readouterr().out.splitlines() if "peak" in line]
+    assert len(summaries) == 6 and summaries[:3] == summaries[3:]
+    assert (tmp_path / "sup" / "results.csv").read_bytes() == (tmp_path / "in" / "results.csv").read_bytes()
 
 
 # ----------------------------------------------------------------------------- run: crash and hang
