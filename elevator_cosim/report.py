@@ -22,7 +22,7 @@ from components.aero import AeroCoefficients, AeroLoad  # noqa: E402
 from components.dynamics import ElevatorDynamics  # noqa: E402
 from components.metrics import RESPONSE_NAMES, constant_speed_window  # noqa: E402
 from components.params import PAPER_K_C_MAX, PAPER_K_C_MIN, PAPER_K_C_PRELOAD, PAPER_PEAK_SPEED  # noqa: E402
-from elevator_cosim.plots import amplitude_spectrum, moving_mean, save_figure  # noqa: E402
+from elevator_cosim.plots import amplitude_spectrum, line_envelope, moving_mean, save_figure  # noqa: E402
 from elevator_cosim.paper_study import PAPER_MAX_ABS_CHANGE, VARIANTS, PaperVariant  # noqa: E402
 from elevator_cosim.study import ROLLER_GROUPS  # noqa: E402
 
@@ -99,8 +99,18 @@ def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
     axes[0].set_ylabel("pairs")
     axes[0].legend(fontsize=7)
     fig.suptitle(f"variant {variant}: % change of the peak response over the ensemble")
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=DPI)
     return path
+
+
+#: resolution of the report's figures [dots per inch]
+DPI = 110
+
+
+def _envelope_columns(width_in: float) -> int:
+    """Envelope columns of a panel at most ``width_in`` inches wide: two per pixel, so the drawn band
+    is the full line's (:func:`elevator_cosim.plots.line_envelope`)."""
+    return int(2 * width_in * DPI)
 
 
 def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
@@ -108,12 +118,14 @@ def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     t = varying["time"].to_numpy()
     # one y scale per row: the y-rollers' flat k_c then reads as flat, not as rounding noise
     fig, axes = plt.subplots(2, 3, figsize=(14, 6.5), sharex=True, sharey="row")
+    columns = _envelope_columns(14 / 3)
     for j, (group, rollers) in enumerate(ROLLER_GROUPS.items()):
         for i in rollers:
             style = "-" if i <= 6 else "--"  # top shoes solid, bottom dashed
-            axes[0, j].plot(t, moving_mean(varying, f"f_c{i}"), style,
+            axes[0, j].plot(*line_envelope(t, moving_mean(varying, f"f_c{i}").to_numpy(), columns), style,
                             lw=1, label=f"roller {i} ({'top' if i <= 6 else 'bottom'})")
-            axes[1, j].plot(t, varying[f"k_c{i}"], style, lw=1, label=f"roller {i}")
+            axes[1, j].plot(*line_envelope(t, varying[f"k_c{i}"].to_numpy(), columns), style, lw=1,
+                            label=f"roller {i}")
         axes[0, j].set_title(group)
         axes[0, j].legend(fontsize=7)
         axes[1, j].legend(fontsize=7)
@@ -121,7 +133,7 @@ def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     axes[0, 0].set_ylabel("contact force f_c, 0.5 s mean [N]")
     axes[1, 0].set_ylabel("contact stiffness k_c [N/m]")
     axes[1, 0].ticklabel_format(axis="y", useOffset=False)
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -130,7 +142,7 @@ def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> 
     fig, (ax_t, ax_f) = plt.subplots(2, 1, figsize=(10, 6.5))
     for case, df in frames.items():
         t, x = df["time"].to_numpy(), df[name].to_numpy()
-        ax_t.plot(t, x, lw=0.5, label=f"{case.replace('_', '-')} k_c")
+        ax_t.plot(*line_envelope(t, x, _envelope_columns(10)), lw=0.5, label=f"{case.replace('_', '-')} k_c")
         f, amp = amplitude_spectrum(t, x)
         keep = (f > 0) & (f <= 5.0)
         ax_f.semilogy(f[keep], amp[keep], lw=0.8, label=f"{case.replace('_', '-')} k_c")
@@ -141,7 +153,7 @@ def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> 
     ax_f.set_ylabel("amplitude (log scale)")
     ax_f.set_xlim(0, 5)
     ax_f.legend(fontsize=8)
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
