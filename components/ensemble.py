@@ -200,7 +200,8 @@ def run_ensemble(config: MonolithicConfig, seeds: Sequence[int],
     signals : sequence of str
         Dynamics outputs (:data:`components.dynamics.OUTPUT_NAMES`) to evaluate.
     statistics : sequence of str
-        Whole-run statistics of :data:`components.metrics.RUNNING_STATISTICS`.
+        Whole-run statistics of :data:`components.metrics.RUNNING_STATISTICS`; none (``()``) saves
+        their pass over every block, for a caller that takes them from the recorded series.
     record : bool
         Keep the signals' time series (memory ``modes x seeds x steps x signals``).
     progress : callable, optional
@@ -297,7 +298,8 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
                 rows = slice(i * S, (i + 1) * S)
                 kb = k[m][n0:n0 + len(Xb), None, :]
                 values = signal_values(dyn[m], index, Xb[:, rows], eb[:, rows], kb)
-                acc[m].update(values)
+                if statistics:  # none asked (a caller that takes them from the recorded series): no pass over it
+                    acc[m].update(values)
                 if series is not None:
                     series[m][s0:s0 + S, n0:n0 + len(Xb)] = np.swapaxes(values, 0, 1)
             if n0 > 0:
@@ -307,9 +309,16 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
         integrate(tr, X0, loads, exc, c, slice((len(order) - 1) * S, None) if qs else slice(None),
                   sink=sink, block=block)
         for m in order:
-            res = acc[m].result(tuple(statistics))
-            stats[m][s0:s1] = np.stack([res[st] for st in statistics], axis=-1)
+            stats[m][s0:s1] = _stacked(acc[m], statistics)
         log.debug("ensemble: seeds %d..%d of %d done (%s)", s0, s1 - 1, len(seeds), ", ".join(order))
+
+
+def _stacked(acc: RunningStatistics, statistics: Sequence[str]) -> np.ndarray:
+    """``statistics`` of ``acc`` stacked on a last axis: ndarray (*acc's shape, len(statistics))."""
+    if not statistics:
+        return np.zeros(acc.shape + (0,))
+    res = acc.result(tuple(statistics))
+    return np.stack([res[st] for st in statistics], axis=-1)
 
 
 def _run_modes(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes: list[str], index: list[int],
@@ -371,7 +380,8 @@ def _run_nonlinear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], in
         acc = RunningStatistics((S, len(index)))
         batch.initialize(loads[0], exc(0, 1)[0], t0=float(t[0]))
         first = np.stack([batch.output(j) for j in index], axis=-1)[None]
-        acc.update(first)
+        if statistics:
+            acc.update(first)
         if series is not None:
             series[s0:s1, 0] = first[0]
         for n0 in range(1, n_total + 1, _EXCITATION_BLOCK):
@@ -382,12 +392,12 @@ def _run_nonlinear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], in
                 batch.step(loads[n0 + i], e[i])
                 for k, j in enumerate(index):
                     values[i, :, k] = batch.output(j)
-            acc.update(values)
+            if statistics:
+                acc.update(values)
             if series is not None:
                 series[s0:s1, n0:n1] = np.swapaxes(values, 0, 1)
             advance((n1 - n0) * S)
-        res = acc.result(tuple(statistics))
-        stats[s0:s1] = np.stack([res[st] for st in statistics], axis=-1)
+        stats[s0:s1] = _stacked(acc, statistics)
         log.debug("ensemble: nonlinear seeds %d..%d of %d done (%.2f Newton iterations per step and run)",
                   s0, s1 - 1, len(seeds), batch.stepper.newton_iterations.sum() / max(1, S * n_total))
 

@@ -41,6 +41,7 @@ class RunningStatistics:
 
     def __init__(self, shape: tuple[int, ...]) -> None:
         self.count = 0
+        self.shape = tuple(shape)
         self._max = np.full(shape, -np.inf)
         self._min = np.full(shape, np.inf)
         self._max_abs = np.zeros(shape)

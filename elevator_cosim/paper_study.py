@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 from components.aero import PAPER_COEFFICIENTS, AeroCoefficients, AeroLoad
-from components.metrics import RESPONSE_NAMES, constant_speed_window, ensemble_summary
+from components.metrics import RESPONSE_NAMES, constant_speed_window, ensemble_summary, signal_statistics
 from components.model import DEFAULT_VARIANT, ModelVariant
 from components.monolithic import MonolithicConfig
 from components.params import CALIBRATED_C_HX, CALIBRATED_PARAMS, DEFAULT_PARAMS, ElevatorParams
@@ -328,8 +328,9 @@ def _batch(config: MonolithicConfig, variant: str, cases: Sequence[str],
     """``(result, error, wall)``: the batch's ensemble (None and the error's text if it failed), its wall time [s]."""
     t0 = time.perf_counter()
     try:
+        # statistics from the recorded series, in _rows (the in-process study's second thread)
         result = run_ensemble(config, seeds, [CASES[c] for c in cases], signals=RESPONSE_NAMES,
-                              statistics=STATISTICS, record=True)
+                              statistics=(), record=True)
     except Exception as exc:  # noqa: BLE001 -- the batch fails as rows; other batches go on
         log.warning("monolithic batch %s/%s failed: %s", variant, "+".join(cases), exc)
         return None, f"{type(exc).__name__}: {' '.join(str(exc).split())}", time.perf_counter() - t0
@@ -345,12 +346,15 @@ def _rows(config: MonolithicConfig, variant: str, cases: Sequence[str], seeds: S
     t = result.time
     _, v, _ = config.profile.evaluate(t)
     window = constant_speed_window(t, v)
-    records = result.stats.to_dict("records")  # seed-major: (seed, mode) pairs
     rows = []
     for m, case in enumerate(cases):
+        # time first: (steps, seeds, signals), the statistics of every run and signal in one pass
+        stats = signal_statistics(np.swapaxes(result.series[m], 0, 1), STATISTICS)
         for i, seed in enumerate(seeds):
             row = {"variant": variant, "seed": int(seed), "case": case}
-            row.update(run_metrics(t, records[i * len(cases) + m], result.series[m, i], window))
+            row.update({f"{name}.{st}": float(stats[st][i, k]) for k, name in enumerate(RESPONSE_NAMES)
+                        for st in STATISTICS})
+            row.update(run_metrics(t, {}, result.series[m, i], window))
             rows.append(row)
     per_run = round((wall + time.perf_counter() - t0) / (len(seeds) * len(cases)), 6)
     for row in rows:

@@ -63,6 +63,16 @@ def test_seeds_differ_and_series_only_when_asked(config):
     assert calls[-1] == (2 * 1500, 2 * 1500)
 
 
+@pytest.mark.parametrize("modes", [("fixed", "quasi_static"), ("nonlinear",)])
+def test_no_statistics_asked_records_the_same_series(config, ensemble, modes):
+    res = run_ensemble(replace(config, t_stop=0.3), SEEDS, modes, signals=SIGNALS, statistics=(), record=True)
+    assert list(res.stats.columns) == ["seed", "stiffness_mode"]
+    if modes[0] == "fixed":
+        np.testing.assert_array_equal(res.series, ensemble.series[:, :, :301])
+    else:
+        assert res.series.shape == (1, len(SEEDS), 301, len(SIGNALS)) and np.isfinite(res.series).all()
+
+
 def test_small_chunks_give_the_same_rows(config, ensemble, monkeypatch):
     import components.ensemble as ens
 
