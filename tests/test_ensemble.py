@@ -65,10 +65,12 @@ def test_seeds_differ_and_series_only_when_asked(config):
 
 @pytest.mark.parametrize("modes", [("fixed", "quasi_static"), ("nonlinear",)])
 def test_no_statistics_asked_records_the_same_series(config, ensemble, modes):
-    res = run_ensemble(replace(config, t_stop=0.3), SEEDS, modes, signals=SIGNALS, statistics=(), record=True)
+    short = modes[0] == "nonlinear"
+    res = run_ensemble(replace(config, t_stop=0.3) if short else config, SEEDS, modes, signals=SIGNALS,
+                       statistics=(), record=True)
     assert list(res.stats.columns) == ["seed", "stiffness_mode"]
-    if modes[0] == "fixed":
-        np.testing.assert_array_equal(res.series, ensemble.series[:, :, :301])
+    if not short:
+        np.testing.assert_array_equal(res.series, ensemble.series)
     else:
         assert res.series.shape == (1, len(SEEDS), 301, len(SIGNALS)) and np.isfinite(res.series).all()
 
