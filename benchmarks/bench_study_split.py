@@ -1,7 +1,7 @@
 """Where a study's wall time goes (issue 25; not a test): runner, rail, report, imports, workers.
 
     python benchmarks/bench_study_split.py                 # 300 seeds of the paper ride, as the issue measures
-    python benchmarks/bench_study_split.py --quick         # 16 seeds of a 2 s ride (a smoke run)
+    python benchmarks/bench_study_split.py --quick         # 8 seeds of a 1 s ride (a smoke run)
     python benchmarks/bench_study_split.py --seeds 0:300 --workers 2 --sweep --sensitivity
 
 Measured in one run, every row against the yardstick, one straightforward NumPy ride
@@ -13,7 +13,8 @@ Measured in one run, every row against the yardstick, one straightforward NumPy 
 * its pieces, in this process one after the other: the imports of the paper command (a fresh
   interpreter importing what the command imports, less a bare interpreter), the batched runner
   (:func:`elevator_cosim.paper_study.run_monolithic_study`), of which the rail excitations
-  generated as the runner asks for them (``bench_rail.rail_seconds``), and the report
+  generated as the runner asks for them (``bench_rail.rail_seconds``; also on the NumPy
+  reference path, which the runner took before the compiled one), and the report
   (summary, its time-history figures and ``write_report``), which the command draws while the
   runner works;
 * with ``--sweep`` / ``--sensitivity``: a classic ``sweep C_hx ... --monolithic`` and a small
@@ -93,11 +94,11 @@ def in_process_split(seeds: str, stop: float, tmp: Path) -> dict[str, float]:
     histories = _time_histories(tmp, "ours", plan.seeds[0], stop, 1e-3, True)
     write_report(tmp, {"seeds_text": seeds}, runs, changes, summary, None, time_histories=histories)
     report = time.perf_counter() - t0
-    try:
-        from bench_rail import rail_seconds
-    except ImportError:  # the rail's own benchmark is absent: no rail row
-        return {"runner": runner, "report": report}
-    return {"runner": runner, "rail (in the runner)": rail_seconds(plan.seeds, stop, True), "report": report}
+    from bench_rail import rail_seconds
+
+    return {"runner": runner, "  rail excitations (compiled, in the runner)": rail_seconds(plan.seeds, stop, True),
+            "  rail excitations (NumPy reference, before)": rail_seconds(plan.seeds, stop, False),
+            "report (drawn beside the runner)": report}
 
 
 def study_rows(name: str, args: list[str], workers: int, tmp: Path) -> dict[str, float]:
@@ -116,10 +117,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     p.add_argument("--workers", type=int, default=2, help="Dask workers of the --workers rows (0: none)")
     p.add_argument("--sweep", action="store_true", help="also a classic monolithic sweep of C_hx")
     p.add_argument("--sensitivity", action="store_true", help="also a small monolithic sensitivity study")
-    p.add_argument("--quick", action="store_true", help="16 seeds of a 2 s ride")
+    p.add_argument("--quick", action="store_true", help="8 seeds of a 1 s ride")
     args = p.parse_args(argv)
     if args.quick:
-        args.seeds, args.stop = "0:16", 2.0
+        args.seeds, args.stop = "0:8", 1.0
     rows: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
@@ -138,9 +139,9 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
             rows.update(study_rows("sensitivity (N 16)", ["sensitivity", "--monolithic", "--samples", "16", "--stop",
                                                           repr(args.stop), "--no-progress"], args.workers, tmp))
     print(f"seeds {args.seeds}, {args.stop:g} s ride at 1 ms; yardstick: one straightforward NumPy ride {ride:.2f} s")
-    print(f"{'':42s} {'wall [s]':>9s} {'x ride':>8s}")
+    print(f"{'':50s} {'wall [s]':>9s} {'x ride':>8s}")
     for name, seconds in rows.items():
-        print(f"{name:42s} {seconds:9.2f} {seconds / ride:8.2f}")
+        print(f"{name:50s} {seconds:9.2f} {seconds / ride:8.2f}")
     if args.workers:
         ratio = rows[f"paper, --workers {args.workers}"] / rows["paper, in-process"]
         print(f"paper --workers {args.workers} / in-process: {ratio:.2f}")

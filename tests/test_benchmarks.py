@@ -8,8 +8,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def load_bench():
-    spec = importlib.util.spec_from_file_location("bench_physics", ROOT / "benchmarks" / "bench_physics.py")
+def load_bench(name: str = "bench_physics"):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -39,3 +39,12 @@ def test_run_setup_split_quick(capsys, builtin_fmus):
     out = module.main(["--stop", "0.2", "--repeat", "1", "--no-warm-up"])  # builtin_fmus built them
     assert all(out[name] > 0 for name in (*module.PHASES, "process", "process_no_plot", "straightforward"))
     assert "x the straightforward loop" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_study_split_quick(capsys):
+    """bench_study_split --quick: the paper command as a process and its pieces, against one ride."""
+    rows = load_bench("bench_study_split").main(["--quick", "--workers", "0"])
+    out = capsys.readouterr().out
+    assert "x ride" in out and "paper, in-process" in out
+    assert all(v > 0 for v in rows.values()) and rows["  runner"] < rows["paper, in-process"]
