@@ -423,10 +423,7 @@ class FilteredNoise:
 def _grid_coordinates(s: ArrayLike, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Samples ``n0`` (...) int64 and fractions ``frac`` (...) of queries ``s`` (...) [s] or [m] on a grid
     of ``spacing``: ``s = (n0 + frac) * spacing``, queries within :data:`_SNAP_TOL` of a sample on it."""
-    _check_positive("spacing", spacing)
-    s = np.asarray(s, dtype=float)
-    if not np.all(np.isfinite(s)):
-        raise ValueError("s: query coordinates must be finite")
+    s = _checked_queries(s, spacing)
     u = s / spacing
     r = np.rint(u)
     u = np.where(np.abs(u - r) <= _SNAP_TOL * np.maximum(1.0, np.abs(r)), r, u)
@@ -434,10 +431,22 @@ def _grid_coordinates(s: ArrayLike, spacing: float) -> tuple[np.ndarray, np.ndar
     return n0, u - n0
 
 
-def _dense_query(s: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
-    """``n0, frac`` of :func:`_grid_coordinates` and their :func:`_dense_range`."""
-    n0, frac = _grid_coordinates(s, spacing)
+def _dense_query(kernel, s: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, tuple[int, int] | None]:
+    """``n0, frac`` (P, n) of :func:`_grid_coordinates` of queries ``s`` (P, n), by the compiled
+    ``kernel``, and their :func:`_dense_range`."""
+    s = _checked_queries(s, spacing)
+    n0, frac = np.empty(s.shape, dtype=np.int64), np.empty(s.shape)
+    kernel.grid_coordinates(np.ascontiguousarray(s), float(spacing), _SNAP_TOL, n0, frac)
     return n0, frac, _dense_range(n0)
+
+
+def _checked_queries(s: ArrayLike, spacing: float) -> np.ndarray:
+    """``s`` as floats (``ValueError`` unless finite, and ``spacing`` > 0)."""
+    _check_positive("spacing", spacing)
+    s = np.asarray(s, dtype=float)
+    if not np.all(np.isfinite(s)):
+        raise ValueError("s: query coordinates must be finite")
+    return s
 
 
 def _dense_range(n0: np.ndarray) -> tuple[int, int] | None:
@@ -544,7 +553,7 @@ class _NoiseRail(RailExcitation):
         if kernel is None:
             return self._reference(t, z)
         out = np.empty((t.size, 1, 12))
-        _noise_rows(kernel, [self], t, z, _dense_query(*self._readers(t, z)), out)
+        _noise_rows(kernel, [self], t, z, _dense_query(kernel, *self._readers(t, z)), out)
         return out[:, 0]
 
 
@@ -786,7 +795,7 @@ def _excitations(rails: list[RailExcitation], t: ArrayLike, z: ArrayLike,
         while r1 < len(rails) and r1 - r0 < _GROUP and rails[r1]._readers_key() == key:
             r1 += 1
         if key not in queries:
-            queries[key] = _dense_query(*rails[r0]._readers(t, z))
+            queries[key] = _dense_query(kernel, *rails[r0]._readers(t, z))
         _noise_rows(kernel, rails[r0:r1], t, z, queries[key], out[:, r0:r1])
         r0 = r1
     return out

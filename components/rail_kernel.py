@@ -280,6 +280,22 @@ def fir(left, core, right, coeffs, out):
 
 
 @_jit
+def grid_coordinates(s, spacing, tol, n0, frac):
+    """:func:`components.rail._grid_coordinates` of queries ``s`` (P, n): ``n0`` (P, n) int64 and
+    ``frac`` (P, n), written (the same operations: ``u = s / spacing``, snapped to ``rint(u)`` within
+    ``tol * max(1, |rint(u)|)``, ``n0 = floor(u)``, ``frac = u - n0``)."""
+    for p in range(s.shape[0]):
+        for q in range(s.shape[1]):
+            u = s[p, q] / spacing
+            r = np.rint(u)
+            if np.abs(u - r) <= tol * max(1.0, np.abs(r)):
+                u = r
+            n = np.int64(np.floor(u))
+            n0[p, q] = n
+            frac[p, q] = u - np.float64(n)
+
+
+@_jit
 def interp_lines(spans, index, frac, out):
     """Excitation rows from filtered lines: ``v0 + frac * (v1 - v0)`` of :meth:`FilteredNoise.interp`.
 
