@@ -22,7 +22,9 @@ Rows, all measured in one run (the ratios are what to compare on a shared machin
   the manifest, the summary, the figure (its imports timed apart; ``run`` imports pandas and
   matplotlib on a parent thread while the child steps: ``pandas import``, ``plot imports``) and the
   supervisor's fork with the results handed back (:func:`supervise.supervised`); each phase the
-  least of ``--repeat`` interpreters. ``rest`` is the process wall less the phases on its path
+  least of ``--repeat`` interpreters. The child processes run without ``PYTHONDONTWRITEBYTECODE``
+  (as an installed package, whose modules have their bytecode; the warm-up run writes the
+  checkout's), unless ``--as-is``. ``rest`` is the process wall less the phases on its path
   (all but those two): interpreter shutdown, the pipes, the load's noise, and the imports beside the
   child when no core was free for them.
 """
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -116,10 +119,14 @@ print(json.dumps({"times": times, "kernel": kernel, "rows": len(results)}))
 """
 
 
+#: the environment of the measured processes (see the module docstring)
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed_command(command: list[str]) -> float:
     """Wall clock of one command (run from the checkout); raises with its stderr if it fails."""
     t0 = time.perf_counter()
-    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
+    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=ENV)
     seconds = time.perf_counter() - t0
     if result.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed:\n{result.stderr[-3000:]}")
@@ -137,7 +144,7 @@ def pieces(stop: float, folder: Path) -> dict[str, float]:
     """The phases of one run (see the module docstring) [s], measured in one fresh interpreter."""
     interpreter = timed_command([sys.executable, "-c", "pass"])
     result = subprocess.run([sys.executable, "-c", _PIECES, str(SCENARIO), repr(stop), str(folder)],
-                            capture_output=True, text=True, cwd=ROOT)
+                            capture_output=True, text=True, cwd=ROOT, env=ENV)
     if result.returncode != 0:
         raise RuntimeError(f"the instrumented run failed:\n{result.stderr[-3000:]}")
     report = json.loads(result.stdout.strip().splitlines()[-1])
@@ -163,7 +170,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     parser.add_argument("--repeat", type=int, default=2, help="the best of this many runs of each measurement")
     parser.add_argument("--no-warm-up", action="store_true",
                         help="no first run to build the FMUs and the kernel and warm the caches")
+    parser.add_argument("--as-is", action="store_true", help="keep PYTHONDONTWRITEBYTECODE in the processes' environment")
     args = parser.parse_args(argv)
+    if args.as_is:
+        ENV.update(os.environ)
     stop = args.stop if args.stop is not None else 2.0 if args.quick else 22.0
     from bench_native import straightforward_seconds
 

@@ -80,22 +80,32 @@ class CliError(Exception):
 
 @dataclass(frozen=True)
 class Command:
-    """One subcommand: name, help line, ``configure(parser)`` and ``handler(args) -> int``."""
+    """One subcommand: name, help line, ``configure(parser)`` and ``handler(args) -> int``.
+
+    ``teardown=False``: the console script ends the process without the interpreter's
+    teardown (``os._exit`` once stdout and stderr are flushed, ~0.2 s less), for a handler
+    that has closed everything it wrote when it returns and leaves no process or thread behind.
+    """
 
     name: str
     help: str
     handler: Callable[[argparse.Namespace], int]
     configure: Callable[[argparse.ArgumentParser], None] | None = None
+    teardown: bool = True
 
 
 COMMANDS: dict[str, Command] = {}
+#: set by :func:`main` for a command registered with ``teardown=False`` (see :func:`exit_quietly`)
+_exit_without_teardown = False
 
 
-def command(name: str, help_text: str, configure: Callable[[argparse.ArgumentParser], None] | None = None):
-    """Decorator registering ``handler(args) -> int`` as subcommand ``name`` (see the module docstring)."""
+def command(name: str, help_text: str, configure: Callable[[argparse.ArgumentParser], None] | None = None,
+            teardown: bool = True):
+    """Decorator registering ``handler(args) -> int`` as subcommand ``name`` (see the module docstring
+    and :class:`Command` for ``teardown``)."""
 
     def register(handler: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-        COMMANDS[name] = Command(name, help_text, handler, configure)
+        COMMANDS[name] = Command(name, help_text, handler, configure, teardown)
         return handler
 
     return register
@@ -520,7 +530,7 @@ def _seconds(text: str) -> float:
 
 
 @command("run", "run a scenario and write results.csv, results.png, scenario.toml, manifest.json",
-         configure=_run_args)
+         configure=_run_args, teardown=False)  # its folder is complete and its FMUs freed when it returns
 def cmd_run(args: argparse.Namespace) -> int:
     """``run SCENARIO``."""
     from cosim.execution import TimeLimitExceeded
@@ -796,8 +806,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from cosim.errors import CosimError
     from cosim.scenario import ScenarioError
 
+    global _exit_without_teardown
     parser = build_parser()
     args = parser.parse_args(argv)
+    _exit_without_teardown = not COMMANDS[args.command].teardown
     _configure_logging(args.debug)
     _announce_builds()
     try:
@@ -858,9 +870,17 @@ _EXIT_ATTEMPTS = 100
 
 def exit_quietly(code: int) -> None:
     """``sys.exit(code)`` with SIGINT and SIGTERM ignored: the interpreter's shutdown puts back the
-    default actions, and a Ctrl-C then would kill the process by the signal instead of this code."""
+    default actions, and a Ctrl-C then would kill the process by the signal instead of this code.
+    After a command registered with ``teardown=False``: ``os._exit(code)`` once the output is flushed."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    if _exit_without_teardown:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe (``| head``) or stream: nothing more to say
+                pass
+        os._exit(code)
     sys.exit(code)
 
 

@@ -104,6 +104,18 @@ def test_debug_shows_the_exception(tmp_path):
         main(["--debug", "validate", str(path)])
 
 
+def test_exit_without_teardown_keeps_the_output_and_the_code():
+    """run's process ends by os._exit: what it printed (block-buffered into a pipe) is still flushed."""
+    from elevator_cosim.cli import COMMANDS
+
+    assert not COMMANDS["run"].teardown and COMMANDS["validate"].teardown
+    code = ("import sys\nfrom elevator_cosim import cli\ncli._exit_without_teardown = True\n"
+            "print('x' * 5000, end='')\nsys.stderr.write('line\\n')\ncli.exit_quietly(3)\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # stdout into a pipe: block-buffered
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=60)
+    assert (proc.returncode, proc.stdout, proc.stderr) == (3, "x" * 5000, "line\n")
+
+
 @pytest.mark.slow  # two fresh interpreters importing the CLI (~2 s each)
 def test_subprocess_error_is_one_line_without_traceback(tmp_path):
     path = tmp_path / "bad.toml"
