@@ -445,8 +445,9 @@ class CSVObserver:
 
     Notes
     -----
-    Numbers are written with ``repr`` precision (17 significant digits), so a
-    CSV round trip reproduces the float64 values exactly. Rows are kept in
+    Numbers are written as ``repr`` writes them (17 significant digits at most), so a
+    CSV round trip reproduces the float64 values exactly; a kernel block's lines go
+    through :func:`csv_block` (the same characters, ~4x faster with pyarrow). Rows are kept in
     memory between writes and written whole, in one ``write`` call each time, so
     the file on disk ends with a complete line, unless the process is killed
     during a write: Linux stops a write of several pages at a fatal signal

@@ -9,6 +9,9 @@ child's master writes the component, FMI function and step in progress into
 it. When the child dies by a signal (an FMU's segfault, the OOM killer) the
 parent raises :class:`Crashed` with ``component cfd crashed (SIGSEGV) in
 fmi2DoStep at t = 15.000 s``; the rows the child streamed to disk are kept.
+``supervised(meanwhile=...)`` gives the parent work of its own while the child
+runs (``run`` imports pandas and matplotlib there: the child returns its rows as
+:class:`cosim.observers.Rows` and never imports either).
 
 Signals
     The child runs in its own process group, so a terminal's Ctrl-C reaches the
