@@ -480,7 +480,10 @@ def _import_pandas() -> None:
 
 
 def _import_plots() -> None:
-    import elevator_cosim.plots  # noqa: F401 -- run_system's figure (pandas and matplotlib)
+    """run_system's figure: pandas and matplotlib imported, and a first small figure drawn."""
+    from elevator_cosim import plots
+
+    plots.warm_up()
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,

@@ -6,6 +6,7 @@ machine without a screen.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -70,6 +71,27 @@ def line_envelope(t: np.ndarray, y: np.ndarray, n_columns: int) -> tuple[np.ndar
     by_value = np.lexsort((y, column))  # each column's points by y, the columns in the same places
     keep = np.unique(np.concatenate((first, last, by_value[first], by_value[last])))
     return t[keep], y[keep]
+
+
+def warm_up() -> None:
+    """Draw a small figure off-screen (no file) so that the first real one finds matplotlib's fonts,
+    text and tick machinery loaded (~0.1 s of :func:`plot_run`); for a thread with nothing else to do.
+
+    Uses no pyplot state (a bare ``Figure`` on an Agg canvas), so it may run beside the main thread.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2.0, 2.0))
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot([0.0, 1.0], [0.0, 1.0], lw=0.5, label="x")
+    ax.set_title("a_cx [m/s²]", fontsize=8, loc="left")
+    ax.legend(fontsize=6, loc="upper left")
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("time [s]", fontsize=8)
+    fig.tight_layout()
+    canvas.print_png(io.BytesIO())
 
 
 def save_figure(fig: "plt.Figure", path: Path, dpi: int = 120) -> None:

@@ -50,3 +50,14 @@ def test_short_lines_and_nan_gaps():
 def test_bad_input_names_the_field(t, y, n, field):
     with pytest.raises(ValueError, match=field):
         line_envelope(t, y, n)
+
+
+def test_warm_up_leaves_no_pyplot_figure():
+    """It runs on a thread beside the main one: it must not touch pyplot's figures."""
+    import matplotlib.pyplot as plt
+
+    from elevator_cosim.plots import warm_up
+
+    before = plt.get_fignums()
+    warm_up()
+    assert plt.get_fignums() == before
