@@ -236,7 +236,9 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
                 y = moving_mean(df, col) if smoothed else df[col]
                 t_drawn, y_drawn = line_envelope(df["time"].to_numpy(), y.to_numpy(), n_columns)
                 ax.plot(t_drawn, y_drawn, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
-            ax.set_title(label, fontsize=8, loc="left")
+            # y given: matplotlib skips its search for decorations above the panel (there are none;
+            # ~0.3 s of ten panels) and the title stays where it would be, pixel for pixel
+            ax.set_title(label, fontsize=8, loc="left", y=1.0)
             ax.tick_params(labelsize=7)
             if len(cols) > 1:
                 ax.legend(fontsize=6, loc="upper left", ncol=len(cols))

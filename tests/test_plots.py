@@ -61,3 +61,33 @@ def test_warm_up_leaves_no_pyplot_figure():
     before = plt.get_fignums()
     warm_up()
     assert plt.get_fignums() == before
+
+
+@pytest.mark.slow  # two full run figures (~3 s)
+def test_run_figure_titles_where_matplotlib_puts_them(tmp_path, monkeypatch):
+    """plot_run places its titles at y = 1 (skipping matplotlib's search): the same pixels as without."""
+    import matplotlib.axes
+    import matplotlib.image
+    import pandas as pd
+
+    from elevator_cosim.plots import plot_run
+
+    t = np.linspace(0.0, 22.0, 2201)
+    rng = np.random.default_rng(0)
+    columns = {"time": t}
+    for name in ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z"):
+        columns[f"dyn.{name}"] = rng.normal(size=t.size) * 0.05
+    for i in range(1, 13):
+        columns[f"dyn.f_c{i}"] = 40.0 + rng.normal(size=t.size)
+        columns[f"dyn.k_c{i}"] = 1.3e5 + 1e3 * np.sin(t + i)
+    frame = pd.DataFrame(columns)
+    plot_run(frame, tmp_path / "ours.png")
+    set_title = matplotlib.axes.Axes.set_title
+
+    def automatic(self, label, *args, y=None, **kwargs):  # what matplotlib does without y
+        return set_title(self, label, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_title", automatic)
+    plot_run(frame, tmp_path / "auto.png")
+    ours, auto = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("ours", "auto"))
+    assert ours.shape == auto.shape and np.array_equal(ours, auto)
