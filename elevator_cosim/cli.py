@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime as _dt
+import functools
 import hashlib
 import json
 import logging
@@ -452,12 +453,13 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         progress = _Progress(show_progress, estimate)
         t0 = time.perf_counter()
         loop: dict[str, Any] = {}
+        ahead: dict[str, Any] = {}  # the figure laid out while the child steps
         with late_interrupt.holding() if supervise.enabled() else contextlib.nullcontext():
             # pandas for the results and the figure's matplotlib (~1 s of imports) while the child
             # steps, on the core it leaves free
+            meanwhile = functools.partial(_prepare_figure, system, ahead) if plot else _import_pandas
             results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
-                                                          hang_timeout, term_grace,
-                                                          meanwhile=_import_plots if plot else _import_pandas)
+                                                          hang_timeout, term_grace, meanwhile=meanwhile)
             wall = time.perf_counter() - t0
             rows = 0 if results is None else len(results)
             manifest = build_manifest(system, source, wall, manifest_status(error, loop), rows, overrides, loop)
@@ -465,7 +467,7 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         if plot and results is not None:
             from elevator_cosim.plots import plot_run
 
-            figure = plot_run(results, folder / "results.png")
+            figure = plot_run(results, folder / "results.png", ahead.get("figure"))
     if figure is not None:
         figure = out / figure.name
     if late_interrupt.is_set() and error is None:
@@ -479,11 +481,13 @@ def _import_pandas() -> None:
     import pandas  # noqa: F401 -- run_system's results and summary
 
 
-def _import_plots() -> None:
-    """run_system's figure: pandas and matplotlib imported, and a first small figure drawn."""
+def _prepare_figure(system: Any, ahead: dict[str, Any]) -> None:
+    """run_system's figure before the results: pandas and matplotlib imported, a first small figure
+    drawn, the panels laid out for the system's columns (``ahead["figure"]``)."""
     from elevator_cosim import plots
 
     plots.warm_up()
+    ahead["figure"] = plots.prepare_run(["time", *map(str, system.columns)])
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,

@@ -7,12 +7,16 @@ machine without a screen.
 from __future__ import annotations
 
 import io
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (backend must be chosen first)
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
@@ -79,9 +83,6 @@ def warm_up() -> None:
 
     Uses no pyplot state (a bare ``Figure`` on an Agg canvas), so it may run beside the main thread.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=(2.0, 2.0))
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
@@ -188,9 +189,9 @@ def _short(col: str) -> str:
     return col.rsplit(".", 1)[-1]
 
 
-def _run_panels(df: pd.DataFrame) -> tuple[list, list]:
-    """(left, right) panels: ``(label, [(column, legend label)], smoothed)``."""
-    by_short = {_short(c): c for c in df.columns if c != "time"}
+def _run_panels(columns: Sequence[str]) -> tuple[list, list]:
+    """(left, right) panels of the result ``columns``: ``(label, [(column, legend label)], smoothed)``."""
+    by_short = {_short(c): c for c in columns if c != "time"}
     left = [(f"{name} [{_UNITS[name]}]", [(by_short[name], None)], False)
             for name in RUN_RESPONSES if name in by_short]
     right = []
@@ -201,11 +202,62 @@ def _run_panels(df: pd.DataFrame) -> tuple[list, list]:
                 label = f"{what}, rollers {'/'.join(map(str, group))}, {TREND_WINDOW:g} s mean"
                 right.append((label, cols, True))
     if not left and not right:
-        left = [(c, [(c, None)], False) for c in df.columns if c != "time"][:8]
+        left = [(c, [(c, None)], False) for c in columns if c != "time"][:8]
     return left, right
 
 
-def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
+@dataclass
+class RunFigure:
+    """:func:`plot_run`'s figure laid out for a run's result columns, before its data (:func:`prepare_run`).
+
+    Attributes
+    ----------
+    columns : list of str
+        The result columns it was laid out for (``time`` first).
+    figure : matplotlib.figure.Figure
+    axes : ndarray of Axes, shape (rows, panel columns)
+    panels : list of list
+        Per panel column, ``(label, [(column, legend label)], smoothed)`` per panel.
+    """
+
+    columns: list[str]
+    figure: Any
+    axes: np.ndarray
+    panels: list[list]
+
+
+def prepare_run(columns: Sequence[str]) -> RunFigure | None:
+    """The figure of :func:`plot_run` for these result columns without the data: the panels, their
+    titles and the time labels (``None`` when there is nothing to draw).
+
+    It needs no results, so ``run`` makes it on a thread while its simulation steps; it uses no
+    pyplot state (a bare ``Figure`` on an Agg canvas), so that thread never meets the main one's figures.
+    """
+    left, right = _run_panels(list(columns))
+    if not left and not right:
+        return None
+    panel_columns = [c for c in (left, right) if c]
+    rows = max(len(c) for c in panel_columns)
+    fig = Figure(figsize=(7.5 * len(panel_columns), 2.1 * rows + 0.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, len(panel_columns), sharex=True, squeeze=False)
+    for j, panels in enumerate(panel_columns):
+        for i in range(rows):
+            ax = axes[i, j]
+            if i >= len(panels):
+                ax.set_visible(False)
+                continue
+            # y given: matplotlib skips its search for decorations above the panel (there are none;
+            # ~0.3 s of ten panels) and the title stays where it would be, pixel for pixel
+            ax.set_title(panels[i][0], fontsize=8, loc="left", y=1.0)
+            ax.tick_params(labelsize=7)
+        last = min(len(panels), rows) - 1
+        axes[last, j].set_xlabel("time [s]", fontsize=8)
+        axes[last, j].xaxis.set_tick_params(labelbottom=True)
+    return RunFigure(list(columns), fig, axes, panel_columns)
+
+
+def plot_run(df: pd.DataFrame, path: Path, prepared: RunFigure | None = None) -> Path | None:
     """Time histories of a run's results (``time``, ``component.variable`` columns).
 
     Our dynamics: one panel per response (a_cx, a_cy, alpha_x, alpha_y, alpha_z) on
@@ -213,37 +265,24 @@ def plot_run(df: pd.DataFrame, path: Path) -> Path | None:
     3/6/7/10, 1/4/9/12 and 2/5/8/11 as 0.5 s moving means (the raw traces are a band
     the rail irregularity makes tens of newtons wide), with legends. Any other system:
     the first 8 recorded variables, one panel each. Returns ``None`` when there is
-    nothing to draw.
+    nothing to draw. ``prepared``: :func:`prepare_run` of these columns, made ahead (another
+    layout is made anew).
     """
     if len(df) < 2:
         return None
-    left, right = _run_panels(df)
-    if not left and not right:
+    run = prepared if prepared is not None and prepared.columns == list(df.columns) else prepare_run(df.columns)
+    if run is None:
         return None
-    columns = [c for c in (left, right) if c]
-    rows = max(len(c) for c in columns)
-    fig, axes = plt.subplots(rows, len(columns), figsize=(7.5 * len(columns), 2.1 * rows + 0.6),
-                             sharex=True, squeeze=False)
     n_columns = int(2 * 7.5 * RUN_DPI)  # two envelope columns per pixel of a panel: the band fills as the full line
-    for j, panels in enumerate(columns):
-        for i in range(rows):
-            ax = axes[i, j]
-            if i >= len(panels):
-                ax.set_visible(False)
-                continue
-            label, cols, smoothed = panels[i]
+    t = df["time"].to_numpy()
+    for j, panels in enumerate(run.panels):
+        for i, (_, cols, smoothed) in enumerate(panels):
+            ax = run.axes[i, j]
             for col, legend in cols:
                 y = moving_mean(df, col) if smoothed else df[col]
-                t_drawn, y_drawn = line_envelope(df["time"].to_numpy(), y.to_numpy(), n_columns)
+                t_drawn, y_drawn = line_envelope(t, y.to_numpy(), n_columns)
                 ax.plot(t_drawn, y_drawn, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
-            # y given: matplotlib skips its search for decorations above the panel (there are none;
-            # ~0.3 s of ten panels) and the title stays where it would be, pixel for pixel
-            ax.set_title(label, fontsize=8, loc="left", y=1.0)
-            ax.tick_params(labelsize=7)
             if len(cols) > 1:
                 ax.legend(fontsize=6, loc="upper left", ncol=len(cols))
-        last = min(len(panels), rows) - 1
-        axes[last, j].set_xlabel("time [s]", fontsize=8)
-        axes[last, j].xaxis.set_tick_params(labelbottom=True)
-    save_figure(fig, path, dpi=RUN_DPI)
+    save_figure(run.figure, path, dpi=RUN_DPI)
     return Path(path)

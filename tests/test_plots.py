@@ -91,3 +91,23 @@ def test_run_figure_titles_where_matplotlib_puts_them(tmp_path, monkeypatch):
     plot_run(frame, tmp_path / "auto.png")
     ours, auto = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("ours", "auto"))
     assert ours.shape == auto.shape and np.array_equal(ours, auto)
+
+
+@pytest.mark.slow  # three small figures (~2 s)
+def test_a_figure_laid_out_ahead_draws_the_same(tmp_path):
+    """run lays plot_run's figure out while its child steps: the same pixels; laid out for other columns: unused."""
+    import matplotlib.image
+    import pandas as pd
+
+    from elevator_cosim.plots import plot_run, prepare_run
+
+    t = np.linspace(0.0, 1.0, 200)
+    frame = pd.DataFrame({"time": t, "dyn.a_cx": np.sin(9 * t), "dyn.k_c1": 1e5 + t, "dyn.k_c3": 1e5 - t})
+    plot_run(frame, tmp_path / "fresh.png")
+    ahead = prepare_run(list(frame.columns))
+    plot_run(frame, tmp_path / "ahead.png", ahead)
+    other = prepare_run(["time", "plant.y"])
+    plot_run(frame, tmp_path / "other.png", other)
+    fresh, laid, mismatched = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("fresh", "ahead", "other"))
+    assert np.array_equal(fresh, laid) and np.array_equal(fresh, mismatched)
+    assert len(ahead.figure.axes[0].lines) == 1 and not other.figure.axes[0].lines  # drawn into ahead, not other
