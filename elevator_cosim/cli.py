@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime as _dt
+import functools
 import hashlib
 import json
 import logging
@@ -80,22 +81,32 @@ class CliError(Exception):
 
 @dataclass(frozen=True)
 class Command:
-    """One subcommand: name, help line, ``configure(parser)`` and ``handler(args) -> int``."""
+    """One subcommand: name, help line, ``configure(parser)`` and ``handler(args) -> int``.
+
+    ``teardown=False``: the console script ends the process without the interpreter's
+    teardown (``os._exit`` once stdout and stderr are flushed, ~0.2 s less), for a handler
+    that has closed everything it wrote when it returns and leaves no process or thread behind.
+    """
 
     name: str
     help: str
     handler: Callable[[argparse.Namespace], int]
     configure: Callable[[argparse.ArgumentParser], None] | None = None
+    teardown: bool = True
 
 
 COMMANDS: dict[str, Command] = {}
+#: set by :func:`main` for a command registered with ``teardown=False`` (see :func:`exit_quietly`)
+_exit_without_teardown = False
 
 
-def command(name: str, help_text: str, configure: Callable[[argparse.ArgumentParser], None] | None = None):
-    """Decorator registering ``handler(args) -> int`` as subcommand ``name`` (see the module docstring)."""
+def command(name: str, help_text: str, configure: Callable[[argparse.ArgumentParser], None] | None = None,
+            teardown: bool = True):
+    """Decorator registering ``handler(args) -> int`` as subcommand ``name`` (see the module docstring
+    and :class:`Command` for ``teardown``)."""
 
     def register(handler: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-        COMMANDS[name] = Command(name, help_text, handler, configure)
+        COMMANDS[name] = Command(name, help_text, handler, configure, teardown)
         return handler
 
     return register
@@ -442,12 +453,13 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         progress = _Progress(show_progress, estimate)
         t0 = time.perf_counter()
         loop: dict[str, Any] = {}
+        ahead: dict[str, Any] = {}  # the figure laid out while the child steps
         with late_interrupt.holding() if supervise.enabled() else contextlib.nullcontext():
             # pandas for the results and the figure's matplotlib (~1 s of imports) while the child
             # steps, on the core it leaves free
+            meanwhile = functools.partial(_prepare_figure, system, ahead) if plot else _import_pandas
             results, error = supervise.execute_supervised(system, progress, loop, folder / "results.csv",
-                                                          hang_timeout, term_grace,
-                                                          meanwhile=_import_plots if plot else _import_pandas)
+                                                          hang_timeout, term_grace, meanwhile=meanwhile)
             wall = time.perf_counter() - t0
             rows = 0 if results is None else len(results)
             manifest = build_manifest(system, source, wall, manifest_status(error, loop), rows, overrides, loop)
@@ -455,7 +467,7 @@ def run_system(system: Any, source: Path, out: Path, overrides: Sequence[str], s
         if plot and results is not None:
             from elevator_cosim.plots import plot_run
 
-            figure = plot_run(results, folder / "results.png")
+            figure = plot_run(results, folder / "results.png", ahead.get("figure"))
     if figure is not None:
         figure = out / figure.name
     if late_interrupt.is_set() and error is None:
@@ -469,8 +481,13 @@ def _import_pandas() -> None:
     import pandas  # noqa: F401 -- run_system's results and summary
 
 
-def _import_plots() -> None:
-    import elevator_cosim.plots  # noqa: F401 -- run_system's figure (pandas and matplotlib)
+def _prepare_figure(system: Any, ahead: dict[str, Any]) -> None:
+    """run_system's figure before the results: pandas and matplotlib imported, a first small figure
+    drawn, the panels laid out for the system's columns (``ahead["figure"]``)."""
+    from elevator_cosim import plots
+
+    plots.warm_up()
+    ahead["figure"] = plots.prepare_run(["time", *map(str, system.columns)])
 
 
 def run_scenario(path: Path, out_dir: Path | None, overrides: Sequence[str], show_progress: bool,
@@ -520,7 +537,7 @@ def _seconds(text: str) -> float:
 
 
 @command("run", "run a scenario and write results.csv, results.png, scenario.toml, manifest.json",
-         configure=_run_args)
+         configure=_run_args, teardown=False)  # its folder is complete and its FMUs freed when it returns
 def cmd_run(args: argparse.Namespace) -> int:
     """``run SCENARIO``."""
     from cosim.execution import TimeLimitExceeded
@@ -795,8 +812,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``elevator-cosim`` console script; returns the exit status (see the module doc)."""
     from cosim.errors import CosimError
 
+    global _exit_without_teardown
     parser = build_parser()
     args = parser.parse_args(argv)
+    _exit_without_teardown = not COMMANDS[args.command].teardown
     _configure_logging(args.debug)
     _announce_builds()
     try:
@@ -865,9 +884,17 @@ _EXIT_ATTEMPTS = 100
 
 def exit_quietly(code: int) -> None:
     """``sys.exit(code)`` with SIGINT and SIGTERM ignored: the interpreter's shutdown puts back the
-    default actions, and a Ctrl-C then would kill the process by the signal instead of this code."""
+    default actions, and a Ctrl-C then would kill the process by the signal instead of this code.
+    After a command registered with ``teardown=False``: ``os._exit(code)`` once the output is flushed."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    if _exit_without_teardown:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe (``| head``) or stream: nothing more to say
+                pass
+        os._exit(code)
     sys.exit(code)
 
 

@@ -50,3 +50,64 @@ def test_short_lines_and_nan_gaps():
 def test_bad_input_names_the_field(t, y, n, field):
     with pytest.raises(ValueError, match=field):
         line_envelope(t, y, n)
+
+
+def test_warm_up_leaves_no_pyplot_figure():
+    """It runs on a thread beside the main one: it must not touch pyplot's figures."""
+    import matplotlib.pyplot as plt
+
+    from elevator_cosim.plots import warm_up
+
+    before = plt.get_fignums()
+    warm_up()
+    assert plt.get_fignums() == before
+
+
+@pytest.mark.slow  # two full run figures (~3 s)
+def test_run_figure_titles_where_matplotlib_puts_them(tmp_path, monkeypatch):
+    """plot_run places its titles at y = 1 (skipping matplotlib's search): the same pixels as without."""
+    import matplotlib.axes
+    import matplotlib.image
+    import pandas as pd
+
+    from elevator_cosim.plots import plot_run
+
+    t = np.linspace(0.0, 22.0, 2201)
+    rng = np.random.default_rng(0)
+    columns = {"time": t}
+    for name in ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z"):
+        columns[f"dyn.{name}"] = rng.normal(size=t.size) * 0.05
+    for i in range(1, 13):
+        columns[f"dyn.f_c{i}"] = 40.0 + rng.normal(size=t.size)
+        columns[f"dyn.k_c{i}"] = 1.3e5 + 1e3 * np.sin(t + i)
+    frame = pd.DataFrame(columns)
+    plot_run(frame, tmp_path / "ours.png")
+    set_title = matplotlib.axes.Axes.set_title
+
+    def automatic(self, label, *args, y=None, **kwargs):  # what matplotlib does without y
+        return set_title(self, label, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_title", automatic)
+    plot_run(frame, tmp_path / "auto.png")
+    ours, auto = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("ours", "auto"))
+    assert ours.shape == auto.shape and np.array_equal(ours, auto)
+
+
+@pytest.mark.slow  # three small figures (~2 s)
+def test_a_figure_laid_out_ahead_draws_the_same(tmp_path):
+    """run lays plot_run's figure out while its child steps: the same pixels; laid out for other columns: unused."""
+    import matplotlib.image
+    import pandas as pd
+
+    from elevator_cosim.plots import plot_run, prepare_run
+
+    t = np.linspace(0.0, 1.0, 200)
+    frame = pd.DataFrame({"time": t, "dyn.a_cx": np.sin(9 * t), "dyn.k_c1": 1e5 + t, "dyn.k_c3": 1e5 - t})
+    plot_run(frame, tmp_path / "fresh.png")
+    ahead = prepare_run(list(frame.columns))
+    plot_run(frame, tmp_path / "ahead.png", ahead)
+    other = prepare_run(["time", "plant.y"])
+    plot_run(frame, tmp_path / "other.png", other)
+    fresh, laid, mismatched = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("fresh", "ahead", "other"))
+    assert np.array_equal(fresh, laid) and np.array_equal(fresh, mismatched)
+    assert len(ahead.figure.axes[0].lines) == 1 and not other.figure.axes[0].lines  # drawn into ahead, not other
