@@ -105,7 +105,9 @@ def _kernel(load: bool = False):
     if not COMPILED or not (load or "numba" in sys.modules):
         return None
     try:
-        return sys.modules.get("components.rail_kernel") or importlib.import_module("components.rail_kernel")
+        # import_module, not sys.modules: it waits while another thread is still executing the module
+        # (a study's figure thread runs a rail while its runner imports the kernels)
+        return importlib.import_module("components.rail_kernel")
     except ImportError as exc:  # a numba without what the loops use (e.g. its copy of numpy's ziggurat tables)
         logger.warning("rail: the compiled loops are unavailable (%s); the noise is generated in NumPy", exc)
         COMPILED = False

@@ -211,3 +211,36 @@ def test_the_rail_benchmark_measures_both_paths_alike(kernel):
         assert bench.rail_seconds([0, 1], 0.5, fast) > 0
         assert bench.whole_ride_seconds([0], 0.5, fast, mode="position") > 0
     assert bench._identical("ensemble", [0, 1], 0.5, "time") and bench._identical("whole ride", [3], 0.5, "position")
+
+
+@pytest.mark.slow
+def test_threads_that_reach_for_the_kernels_together_wait_for_their_import():
+    """A study's figure thread runs rails while its runner first imports the kernels: a thread must
+    never get the half-executed module (it did, through sys.modules: AttributeError, 2 runs in 3)."""
+    code = """if True:
+        import threading
+        import numba  # loaded: the rails take the compiled loops
+        import numpy as np
+        from components.rail import TimeRailExcitation, stacked_excitations
+
+        errors, barrier = [], threading.Barrier(4)
+
+        def ride(seed):
+            barrier.wait()
+            try:
+                t = np.arange(5000) * 1e-3
+                stacked_excitations([TimeRailExcitation(seed=seed + k) for k in range(3)], t, 0 * t)
+            except Exception as exc:
+                errors.append(repr(exc))
+
+        threads = [threading.Thread(target=ride, args=(s,)) for s in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        print(errors)
+    """
+    for _ in range(3):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                             cwd=Path(__file__).resolve().parents[1])
+        assert out.stdout.strip() == "[]", out.stdout
