@@ -108,25 +108,25 @@ def _paper_args(p: argparse.ArgumentParser) -> None:
          "runs.csv, summary.csv, report.md with figures", configure=_paper_args)
 def cmd_paper(args: argparse.Namespace) -> int:
     """``paper``: run the ensemble (resumable), then write summary, report and manifest."""
-    from elevator_cosim.engine import Engine
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim.background import BackgroundProcess
+    from elevator_cosim.engine import Engine, RunStore
 
+    seeds = ps.parse_seeds(args.seeds)
+    plan = ps.StudyPlan(args.variant or list(ps.VARIANTS), seeds, args.design, args.stop, args.step)
+    out: Path = args.output
+    out.mkdir(parents=True, exist_ok=True)
+    store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
     engine = Engine(args.workers, args.scheduler)
+    history_args = (out, plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
+    histories = None
+    if not args.no_figures and args.monolithic:
+        # drawn while the runner works, in a child (matplotlib holds the GIL: a thread would slow the
+        # runner's Python), forked before the engine starts a thread; co-simulations: after the runs
+        histories = BackgroundProcess(_time_histories, *history_args, name="paper figures")
     with contextlib.ExitStack() as stack:
         stack.callback(engine.__exit__, None, None, None)  # whatever start() opened, closed on any way out
-        engine.start()  # a cluster's workers start while this process imports the study
-        from elevator_cosim import paper_study as ps
-        from elevator_cosim.background import Background
-        from elevator_cosim.engine import RunStore
-
-        seeds = ps.parse_seeds(args.seeds)
-        plan = ps.StudyPlan(args.variant or list(ps.VARIANTS), seeds, args.design, args.stop, args.step)
-        out: Path = args.output
-        out.mkdir(parents=True, exist_ok=True)
-        store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
-        history_args = (out, plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
-        histories = None
-        if not args.no_figures and args.monolithic:  # drawn while the runner works (co-simulations: after it)
-            histories = Background(_time_histories, *history_args, name="paper figures")
+        engine.start()  # a cluster's workers start while this process sets up the runs
         progress = RunProgress(not args.no_progress and sys.stderr.isatty())
         t0 = time.perf_counter()
         try:

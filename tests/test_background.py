@@ -31,3 +31,32 @@ def test_the_thread_is_a_daemon_so_an_interrupted_study_does_not_wait_for_it():
     assert thread.daemon
     gate.set()
     job.result()
+
+
+def _square(x):
+    return x * x
+
+
+def _fail():
+    raise ValueError("figure: bad data")
+
+
+def _die():
+    import os
+
+    os._exit(7)
+
+
+def test_a_process_returns_its_value_and_raises_its_error():
+    from elevator_cosim.background import BackgroundProcess
+
+    assert BackgroundProcess(_square, 12).result() == 144
+    with pytest.raises(ValueError, match="figure: bad data"):
+        BackgroundProcess(_fail).result()
+
+
+def test_a_process_that_dies_without_a_word_is_a_runtime_error_naming_it():
+    from elevator_cosim.background import BackgroundProcess
+
+    with pytest.raises(RuntimeError, match=r"paper figures: the process ended without a result \(exit code 7\)"):
+        BackgroundProcess(_die, name="paper figures").result()
