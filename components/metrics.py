@@ -347,7 +347,9 @@ def ensemble_summary(values: np.ndarray, confidence: float = 0.95) -> dict[str, 
     (failed runs) are left out and counted in ``n``'s absence. With fewer than
     two values the sd and interval are NaN.
     """
-    from scipy import stats
+    # Student's t quantile from scipy.special (what scipy.stats.t.ppf evaluates): importing scipy.stats
+    # costs ~0.45 s a study's summary need not pay
+    from scipy.special import stdtrit
 
     x = np.asarray(values, dtype=float)
     x = x[np.isfinite(x)]
@@ -356,6 +358,6 @@ def ensemble_summary(values: np.ndarray, confidence: float = 0.95) -> dict[str, 
            "sd": float(x.std(ddof=1)) if n > 1 else np.nan}
     for q in (5, 50, 95):
         out[f"p{q}"] = float(np.percentile(x, q)) if n else np.nan
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * out["sd"] / np.sqrt(n)) if n > 1 else np.nan
+    half = float(stdtrit(n - 1, 0.5 + confidence / 2) * out["sd"] / np.sqrt(n)) if n > 1 else np.nan
     out["ci_low"], out["ci_high"] = out["mean"] - half, out["mean"] + half
     return out

@@ -4,8 +4,8 @@ The batched runner spends most of its time in code that releases the GIL (the co
 step, NumPy's and SciPy's loops), so a second thread computing the ride figures of a finished
 chunk runs on the other core meanwhile (:class:`Background`). Work that holds the GIL most of
 its time, as matplotlib drawing figures does, would slow the runner's own Python down: it goes to
-a forked child instead (:class:`BackgroundProcess`). Both are daemons: an interrupted study exits
-at once instead of waiting for a figure.
+a forked child instead (:class:`ForkedWorker`). Both are daemons: an interrupted study exits at
+once instead of waiting for a figure.
 """
 
 from __future__ import annotations
@@ -52,59 +52,109 @@ class Background(Generic[T]):
         return self._value  # type: ignore[return-value]
 
 
-class BackgroundProcess(Generic[T]):
-    """``fn(*args)`` in a forked daemon child process; :meth:`result` waits for its value.
+class ForkedWorker:
+    """A forked daemon child that runs the calls given to :meth:`submit`, one after the other.
 
-    The child starts with a copy of this process (its imports too) and sends back the value, or
-    the exception it raised, pickled; so ``fn``'s value must pickle. Fork it before any other thread
-    starts (a thread's locks are copied as they are). Without ``fork`` (Windows), the work runs in
-    a :class:`Background` thread instead.
+    The child starts with a copy of this process (its imports too; what it imports later it keeps
+    for the next call) and sends back each call's value, or the exception it raised, pickled: the
+    functions and values must pickle. Fork it before any other thread starts (a thread's locks are
+    copied as they are). Without ``fork`` (Windows) the calls run in one thread of this process.
+    A context manager: leaving it ends the child.
 
     Parameters
     ----------
-    fn : callable
-        The work.
     name : str
-        The child process's name.
+        The child process's name (in errors too).
     """
 
-    def __init__(self, fn: Callable[..., T], *args: Any, name: str = "background") -> None:
+    def __init__(self, name: str = "background") -> None:
         self.name = name
+        self._results: list[tuple[bool, Any]] = []
+        self._sent = 0
+        self._lock = threading.Lock()
         if "fork" not in multiprocessing.get_all_start_methods():
-            self._thread: Background[T] | None = Background(fn, *args, name=name)
-            return
-        self._thread = None
-        ctx = multiprocessing.get_context("fork")
-        self._receive, send = ctx.Pipe(duplex=False)
-        self._process = ctx.Process(target=_child, args=(send, fn, args), name=name, daemon=True)
-        self._process.start()
-        send.close()  # the child's end: EOF here if the child dies without a word
+            from concurrent.futures import ThreadPoolExecutor
 
-    def result(self) -> T:
-        """The work's return value; its exception if it failed, ``RuntimeError`` if the child died."""
-        if self._thread is not None:
-            return self._thread.result()
-        try:
-            ok, value = self._receive.recv()
-        except EOFError:
-            self._process.join()
-            raise RuntimeError(f"{self.name}: the process ended without a result "
-                               f"(exit code {self._process.exitcode})") from None
-        finally:
-            self._receive.close()
-        self._process.join()
+            self._pool: Any = ThreadPoolExecutor(1, thread_name_prefix=name)
+            return
+        self._pool = None
+        ctx = multiprocessing.get_context("fork")
+        self._conn, child_end = ctx.Pipe()
+        self._process = ctx.Process(target=_serve, args=(child_end,), name=name, daemon=True)
+        self._process.start()
+        child_end.close()  # the child's end: EOF here if the child dies without a word
+
+    def submit(self, fn: Callable[..., T], *args: Any) -> "Pending[T]":
+        """Run ``fn(*args)`` in the child after the calls before it; its :class:`Pending` result."""
+        if self._pool is not None:
+            return Pending(self, -1, self._pool.submit(fn, *args))
+        self._conn.send((fn, args))
+        self._sent += 1
+        return Pending(self, self._sent - 1)
+
+    def _result(self, index: int) -> Any:
+        with self._lock:
+            while len(self._results) <= index:
+                try:
+                    self._results.append(self._conn.recv())
+                except EOFError:
+                    self._process.join()
+                    raise RuntimeError(f"{self.name}: the process ended without a result "
+                                       f"(exit code {self._process.exitcode})") from None
+        ok, value = self._results[index]
         if not ok:
             raise value
         return value
 
+    def close(self) -> None:
+        """End the child once its calls are done (or the thread, without fork)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            return
+        try:
+            self._conn.send(None)
+        except OSError:  # the child is gone already
+            pass
+        self._conn.close()
+        self._process.join(timeout=5.0)
+        if self._process.is_alive():
+            self._process.terminate()
 
-def _child(send: Any, fn: Callable[..., Any], args: tuple) -> None:
-    """A :class:`BackgroundProcess`'s child: ``fn(*args)``'s value or exception, sent to the parent."""
-    try:
-        message = (True, fn(*args))
-    except BaseException as exc:  # noqa: BLE001 -- handed to the parent's result()
-        message = (False, exc)
-    try:
-        send.send(message)
-    except Exception as exc:  # noqa: BLE001 -- an unpicklable value or exception: its text instead
-        send.send((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+    def __enter__(self) -> "ForkedWorker":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class Pending(Generic[T]):
+    """A call submitted to a :class:`ForkedWorker`; :meth:`result` waits for its value."""
+
+    def __init__(self, worker: ForkedWorker, index: int, future: Any = None) -> None:
+        self._worker, self._index, self._future = worker, index, future
+
+    def result(self) -> T:
+        """The call's return value; its exception if it failed, ``RuntimeError`` if the child died."""
+        if self._future is not None:
+            return self._future.result()
+        return self._worker._result(self._index)
+
+
+def _serve(conn: Any) -> None:
+    """A :class:`ForkedWorker`'s child: each ``(fn, args)`` received, its value or exception sent back."""
+    while True:
+        try:
+            call = conn.recv()
+        except EOFError:  # the parent is gone
+            return
+        if call is None:
+            return
+        fn, args = call
+        try:
+            message = (True, fn(*args))
+        except BaseException as exc:  # noqa: BLE001 -- handed to the parent's result()
+            message = (False, exc)
+        try:
+            conn.send(message)
+        except Exception as exc:  # noqa: BLE001 -- an unpicklable value or exception: its text instead
+            conn.send((False, RuntimeError(f"{type(exc).__name__}: {exc}")))

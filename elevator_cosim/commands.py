@@ -109,7 +109,7 @@ def _paper_args(p: argparse.ArgumentParser) -> None:
 def cmd_paper(args: argparse.Namespace) -> int:
     """``paper``: run the ensemble (resumable), then write summary, report and manifest."""
     from elevator_cosim import paper_study as ps
-    from elevator_cosim.background import BackgroundProcess
+    from elevator_cosim.background import ForkedWorker
     from elevator_cosim.engine import Engine, RunStore
 
     seeds = ps.parse_seeds(args.seeds)
@@ -119,12 +119,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
     store = RunStore(out / "runs.csv", ps.KEY_COLUMNS, ps.metric_columns(), resume=args.resume)
     engine = Engine(args.workers, args.scheduler)
     history_args = (out, plan.variants[0], seeds[0], args.stop, args.step, args.monolithic)
-    histories = None
-    if not args.no_figures and args.monolithic:
-        # drawn while the runner works, in a child (matplotlib holds the GIL: a thread would slow the
-        # runner's Python), forked before the engine starts a thread; co-simulations: after the runs
-        histories = BackgroundProcess(_time_histories, *history_args, name="paper figures")
     with contextlib.ExitStack() as stack:
+        # the figures are drawn in a child while the runner works (matplotlib holds the GIL: a thread
+        # would slow the runner's Python), forked before the engine starts a thread
+        figures = stack.enter_context(ForkedWorker("paper figures"))
+        histories = None
+        if not args.no_figures and args.monolithic:  # co-simulations: after the runs
+            histories = figures.submit(_time_histories, *history_args)
         stack.callback(engine.__exit__, None, None, None)  # whatever start() opened, closed on any way out
         engine.start()  # a cluster's workers start while this process sets up the runs
         progress = RunProgress(not args.no_progress and sys.stderr.isatty())
@@ -148,20 +149,24 @@ def cmd_paper(args: argparse.Namespace) -> int:
             "variants": list(plan.variants), "t_stop": args.stop, "dt": args.step, "backend": backend,
             "resume": args.resume, "runs_wall_time_s": round(runs_wall, 3),
         }
-        return _paper_outputs(out, plan, store, manifest, time_histories, t0)
+        return _paper_outputs(out, plan, store, manifest, time_histories, t0, figures)
 
 
 def _paper_outputs(out: Path, plan: Any, store: Any, manifest: dict[str, Any], time_histories: list[str] | None,
-                   t0: float) -> int:
-    """``paper``'s files after its runs: runs.parquet, changes.csv, summary.csv, report.md and manifest.json."""
+                   t0: float, figures: Any) -> int:
+    """``paper``'s files after its runs: runs.parquet, changes.csv, summary.csv, report.md and manifest.json
+    (the histograms drawn by the ``figures`` worker meanwhile)."""
     from elevator_cosim import paper_study as ps
     from elevator_cosim.report import write_report
 
     runs = store.frame()
     wanted = {(v, str(s), c) for v, c, s in plan.runs}
     runs = runs[[(v, str(s), c) in wanted for v, s, c in runs[list(ps.KEY_COLUMNS)].itertuples(index=False)]]
-    parquet = write_parquet(runs, out / "runs.parquet")
     changes = ps.pair_changes(runs, plan.seeds, plan.design)
+    (out / "figures").mkdir(exist_ok=True)
+    variants = list(dict.fromkeys(runs["variant"]))
+    drawn = {v: figures.submit(_histogram, changes, v, out / "figures" / f"hist_{v}.png") for v in variants}
+    parquet = write_parquet(runs, out / "runs.parquet")
     changes.to_csv(out / "changes.csv", index=False)
     summary = ps.summarize(changes)
     summary.to_csv(out / "summary.csv", index=False)
@@ -172,7 +177,8 @@ def _paper_outputs(out: Path, plan: Any, store: Any, manifest: dict[str, Any], t
         "files": ["runs.csv"] + (["runs.parquet"] if parquet else [])
         + ["changes.csv", "summary.csv", "report.md", "figures/"], "versions": _versions(),
     }
-    report = write_report(out, manifest, runs, changes, summary, None, time_histories=time_histories)
+    report = write_report(out, manifest, runs, changes, summary, None, time_histories=time_histories,
+                          histograms={v: job.result() for v, job in drawn.items()})
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     _print_summary(summary)
     print(f"{len(runs)} runs ({len(failed)} failed) in {out}: runs.csv, summary.csv, {report.name}, manifest.json")
@@ -185,10 +191,17 @@ def _paper_outputs(out: Path, plan: Any, store: Any, manifest: dict[str, Any], t
 def _time_histories(out: Path, variant: str, seed: int, stop: float, step: float, monolithic: bool) -> list[str]:
     """The report's time-history section of ``variant``'s ride with rail ``seed``, figures drawn into ``out``."""
     from elevator_cosim import paper_study as ps
-    from elevator_cosim.report import time_history_section
+    from elevator_cosim.report_figures import time_history_section
 
     frames = ps.recorded_pair(variant, seed, stop, step, monolithic)
     return time_history_section(frames, out / "figures", f"variant {variant}, seed {seed}")
+
+
+def _histogram(changes: pd.DataFrame, variant: str, path: Path) -> Path:
+    """:func:`elevator_cosim.report_figures.plot_histograms`, imported where it runs (the figures' child)."""
+    from elevator_cosim.report_figures import plot_histograms
+
+    return plot_histograms(changes, variant, path)
 
 
 def _print_summary(summary: pd.DataFrame) -> None:

@@ -47,16 +47,21 @@ def _die():
     os._exit(7)
 
 
-def test_a_process_returns_its_value_and_raises_its_error():
-    from elevator_cosim.background import BackgroundProcess
+def test_a_forked_worker_runs_its_calls_in_order_values_and_errors_handed_back():
+    from elevator_cosim.background import ForkedWorker
 
-    assert BackgroundProcess(_square, 12).result() == 144
-    with pytest.raises(ValueError, match="figure: bad data"):
-        BackgroundProcess(_fail).result()
+    with ForkedWorker("figures") as worker:
+        first, failing, last = worker.submit(_square, 12), worker.submit(_fail), worker.submit(_square, 3)
+        assert last.result() == 9 and first.result() == 144  # any order of asking
+        with pytest.raises(ValueError, match="figure: bad data"):
+            failing.result()
+        process = worker._process
+    assert not process.is_alive() and process.exitcode == 0  # ended by leaving the context
 
 
-def test_a_process_that_dies_without_a_word_is_a_runtime_error_naming_it():
-    from elevator_cosim.background import BackgroundProcess
+def test_a_worker_that_dies_without_a_word_is_a_runtime_error_naming_it():
+    from elevator_cosim.background import ForkedWorker
 
-    with pytest.raises(RuntimeError, match=r"paper figures: the process ended without a result \(exit code 7\)"):
-        BackgroundProcess(_die, name="paper figures").result()
+    with ForkedWorker("paper figures") as worker:
+        with pytest.raises(RuntimeError, match=r"paper figures: the process ended without a result \(exit code 7\)"):
+            worker.submit(_die).result()
