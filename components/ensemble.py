@@ -104,25 +104,26 @@ def _output_index(names: Sequence[str]) -> list[int]:
 
 
 def signal_values(dyn: ElevatorDynamics, index: Sequence[int], X: np.ndarray, e: np.ndarray,
-                  k: np.ndarray) -> np.ndarray:
+                  k: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Dynamics outputs ``OUTPUT_NAMES[index]`` (..., n) of states X (..., 51), excitation e (..., 12), k (..., 12).
 
-    Computes only what is asked (the same formulas as :func:`components.monolithic.linear_outputs`).
+    Computes only what is asked (the same formulas as :func:`components.monolithic.linear_outputs`),
+    into ``out`` (..., n) if given (e.g. a view of a recording: no intermediate array).
     """
-    cols = []
-    for j in index:
+    if out is None:
+        out = np.empty(X.shape[:-1] + (len(index),))
+    for c, j in enumerate(index):
         if j < N_CAR:                      # car accelerations
-            cols.append(X[..., 2 * N_DOF + j])
+            out[..., c] = X[..., 2 * N_DOF + j]
         elif j < 2 * N_CAR:                # car displacements
-            cols.append(X[..., j - N_CAR])
+            out[..., c] = X[..., j - N_CAR]
         elif j < 2 * N_CAR + N_ROLLER:     # contact forces
             r = j - 2 * N_CAR
             comp = dyn.model.facing[r] * (X[..., N_CAR + r] - dyn.model.excitation_signs[r] * e[..., r])
-            cols.append(dyn.contacts.F_pre + np.broadcast_to(k[..., r], comp.shape) * comp)
+            out[..., c] = dyn.contacts.F_pre + np.broadcast_to(k[..., r], comp.shape) * comp
         else:                              # contact stiffnesses
-            r = j - 2 * N_CAR - N_ROLLER
-            cols.append(np.broadcast_to(k[..., r], X.shape[:-1]))
-    return np.stack(cols, axis=-1)
+            out[..., c] = np.broadcast_to(k[..., j - 2 * N_CAR - N_ROLLER], X.shape[:-1])
+    return out
 
 
 class _ChunkExcitation:
@@ -297,11 +298,11 @@ def _run_linear(config: MonolithicConfig, t: np.ndarray, seeds: list[int], modes
             for i, m in enumerate(order):
                 rows = slice(i * S, (i + 1) * S)
                 kb = k[m][n0:n0 + len(Xb), None, :]
-                values = signal_values(dyn[m], index, Xb[:, rows], eb[:, rows], kb)
+                # written straight into the recording (steps first, as the block), else into a new array
+                target = None if series is None else np.swapaxes(series[m][s0:s0 + S, n0:n0 + len(Xb)], 0, 1)
+                values = signal_values(dyn[m], index, Xb[:, rows], eb[:, rows], kb, out=target)
                 if statistics:  # none asked (a caller that takes them from the recorded series): no pass over it
                     acc[m].update(values)
-                if series is not None:
-                    series[m][s0:s0 + S, n0:n0 + len(Xb)] = np.swapaxes(values, 0, 1)
             if n0 > 0:
                 advance(len(Xb) * len(order) * S)
 
