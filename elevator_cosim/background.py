@@ -11,6 +11,7 @@ once instead of waiting for a figure.
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import threading
 from typing import Any, Callable, Generic, TypeVar
 
@@ -106,8 +107,8 @@ class ForkedWorker:
             raise value
         return value
 
-    def close(self) -> None:
-        """End the child once its calls are done (or the thread, without fork)."""
+    def close(self, wait: bool = True) -> None:
+        """End the child: once its calls are done (``wait``), else at once (or the thread, without fork)."""
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
             return
@@ -116,15 +117,16 @@ class ForkedWorker:
         except OSError:  # the child is gone already
             pass
         self._conn.close()
-        self._process.join(timeout=5.0)
+        self._process.join(timeout=5.0 if wait else 0.0)
         if self._process.is_alive():
             self._process.terminate()
+            self._process.join()
 
     def __enter__(self) -> "ForkedWorker":
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        self.close(wait=exc_type is None)  # an interrupted or failed study does not wait for a figure
 
 
 class Pending(Generic[T]):
@@ -141,7 +143,13 @@ class Pending(Generic[T]):
 
 
 def _serve(conn: Any) -> None:
-    """A :class:`ForkedWorker`'s child: each ``(fn, args)`` received, its value or exception sent back."""
+    """A :class:`ForkedWorker`'s child: each ``(fn, args)`` received, its value or exception sent back.
+
+    Ctrl-C reaches the whole process group: the child ignores it (no traceback of its own), the
+    parent ends it; SIGTERM takes its default action (the parent's handler raised an exception).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     while True:
         try:
             call = conn.recv()

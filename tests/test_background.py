@@ -65,3 +65,42 @@ def test_a_worker_that_dies_without_a_word_is_a_runtime_error_naming_it():
     with ForkedWorker("paper figures") as worker:
         with pytest.raises(RuntimeError, match=r"paper figures: the process ended without a result \(exit code 7\)"):
             worker.submit(_die).result()
+
+
+def _sleep(seconds):
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+def test_the_child_ignores_ctrl_c_its_parent_ends_it():
+    import os
+    import signal
+    import time
+
+    from elevator_cosim.background import ForkedWorker
+
+    with ForkedWorker("figures") as worker:
+        job = worker.submit(_sleep, 0.6)
+        time.sleep(0.2)  # the child is in the call
+        os.kill(worker._process.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole process group
+        try:
+            value = job.result()
+        except KeyboardInterrupt:  # as pytest.fail, not as the session's own interrupt
+            value = "interrupted"
+        assert value == 0.6
+
+
+def test_an_interrupted_study_ends_the_child_at_once():
+    import time
+
+    from elevator_cosim.background import ForkedWorker
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        with ForkedWorker("figures") as worker:
+            worker.submit(_sleep, 30)
+            process = worker._process
+            raise KeyboardInterrupt
+    assert time.perf_counter() - t0 < 3 and not process.is_alive()
