@@ -360,9 +360,7 @@ class Engine:
                 starting.result()
             except Exception:  # noqa: BLE001 -- nothing was opened
                 log.debug("the engine's start failed", exc_info=True)
-        client, cluster = self.client, self._cluster
-        self.client = self._cluster = None
-        _close(client, cluster)
+        _close(*self._detach())
 
     def close_in_background(self) -> "Any":
         """Close as leaving ``with`` does, in a daemon thread (a ``Background``; its ``result()`` waits).
@@ -372,9 +370,13 @@ class Engine:
         """
         from elevator_cosim.background import Background
 
+        return Background(_close, *self._detach(), name="dask close")
+
+    def _detach(self) -> tuple[Any, Any]:
+        """``(client, cluster)``, no longer the engine's: whoever takes them closes them."""
         client, cluster = self.client, self._cluster
         self.client = self._cluster = None
-        return Background(_close, client, cluster, name="dask close")
+        return client, cluster
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[Any, Any]]:
         """``(item, fn(item))`` for every item, yielded as each finishes (any order on a cluster).

@@ -244,8 +244,7 @@ def run_monolithic_study(plan: StudyPlan, store: RunStore, progress: Progress | 
     for task, rows in results:
         if isinstance(rows, BaseException):  # the task was lost (a worker died)
             error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
-            rows = [{"variant": task.variant, "seed": s, "case": c, "error": error}
-                    for c in task.cases for s in task.seeds]
+            rows = _error_rows(task.variant, task.cases, task.seeds, error)
         for row in rows:
             store.append(row)
             count += 1
@@ -337,11 +336,16 @@ def _batch(config: MonolithicConfig, variant: str, cases: Sequence[str],
     return result, "", time.perf_counter() - t0
 
 
+def _error_rows(variant: str, cases: Sequence[str], seeds: Sequence[int], error: str) -> list[dict[str, Any]]:
+    """The rows of a batch that failed or was lost: every (case, seed) with the ``error``."""
+    return [{"variant": variant, "seed": s, "case": c, "error": error} for c in cases for s in seeds]
+
+
 def _rows(config: MonolithicConfig, variant: str, cases: Sequence[str], seeds: Sequence[int],
           result: EnsembleResult | None, error: str, wall: float) -> list[dict[str, Any]]:
     """The rows of a :func:`_batch`: statistics and ride figures of every run (or the batch's error)."""
     if result is None:
-        return [{"variant": variant, "seed": s, "case": c, "error": error} for c in cases for s in seeds]
+        return _error_rows(variant, cases, seeds, error)
     t0 = time.perf_counter()
     t = result.time
     _, v, _ = config.profile.evaluate(t)

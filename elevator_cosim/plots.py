@@ -33,6 +33,12 @@ RESPONSES = {
 TREND_WINDOW = 0.5
 
 
+def envelope_columns(width_in: float, dpi: float) -> int:
+    """:func:`line_envelope` columns for a panel at most ``width_in`` inches wide at ``dpi``: two per pixel,
+    so that the drawn band is the full line's."""
+    return int(2 * width_in * dpi)
+
+
 def line_envelope(t: np.ndarray, y: np.ndarray, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
     """The points of a line that a plot ``n_columns`` columns wide shows: per column, min, max, first, last.
 
@@ -273,7 +279,7 @@ def plot_run(df: pd.DataFrame, path: Path, prepared: RunFigure | None = None) ->
     run = prepared if prepared is not None and prepared.columns == list(df.columns) else prepare_run(df.columns)
     if run is None:
         return None
-    n_columns = int(2 * 7.5 * RUN_DPI)  # two envelope columns per pixel of a panel: the band fills as the full line
+    n_columns = envelope_columns(7.5, RUN_DPI)
     t = df["time"].to_numpy()
     for j, panels in enumerate(run.panels):
         for i, (_, cols, smoothed) in enumerate(panels):

@@ -20,7 +20,8 @@ import pandas as pd  # noqa: E402
 from components.metrics import RESPONSE_NAMES, constant_speed_window  # noqa: E402
 from components.model import ROLLER_GROUPS  # noqa: E402
 from elevator_cosim.paper_study import PAPER_MAX_ABS_CHANGE  # noqa: E402
-from elevator_cosim.plots import amplitude_spectrum, line_envelope, moving_mean, save_figure  # noqa: E402
+from elevator_cosim.plots import (amplitude_spectrum, envelope_columns, line_envelope, moving_mean,  # noqa: E402
+                                  save_figure)
 
 LABELS = {"a_cx": "a_cx [m/s²]", "a_cy": "a_cy [m/s²]", "alpha_y": "α_y [rad/s²]", "alpha_z": "α_z [rad/s²]"}
 
@@ -54,18 +55,12 @@ def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
 DPI = 110
 
 
-def _envelope_columns(width_in: float) -> int:
-    """Envelope columns of a panel at most ``width_in`` inches wide: two per pixel, so the drawn band
-    is the full line's (:func:`elevator_cosim.plots.line_envelope`)."""
-    return int(2 * width_in * DPI)
-
-
 def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     """Contact force (0.5 s mean) and k_c of every roller, one column per roller group (Figs. 9-10)."""
     t = varying["time"].to_numpy()
     # one y scale per row: the y-rollers' flat k_c then reads as flat, not as rounding noise
     fig, axes = plt.subplots(2, 3, figsize=(14, 6.5), sharex=True, sharey="row")
-    columns = _envelope_columns(14 / 3)
+    columns = envelope_columns(14 / 3, DPI)
     for j, (group, rollers) in enumerate(ROLLER_GROUPS.items()):
         for i in rollers:
             style = "-" if i <= 6 else "--"  # top shoes solid, bottom dashed
@@ -89,7 +84,7 @@ def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> 
     fig, (ax_t, ax_f) = plt.subplots(2, 1, figsize=(10, 6.5))
     for case, df in frames.items():
         t, x = df["time"].to_numpy(), df[name].to_numpy()
-        ax_t.plot(*line_envelope(t, x, _envelope_columns(10)), lw=0.5, label=f"{case.replace('_', '-')} k_c")
+        ax_t.plot(*line_envelope(t, x, envelope_columns(10, DPI)), lw=0.5, label=f"{case.replace('_', '-')} k_c")
         f, amp = amplitude_spectrum(t, x)
         keep = (f > 0) & (f <= 5.0)
         ax_f.semilogy(f[keep], amp[keep], lw=0.8, label=f"{case.replace('_', '-')} k_c")
