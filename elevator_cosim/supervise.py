@@ -243,7 +243,10 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_
         _LIFELINES.add(life_w)
         helper = _start(meanwhile)
         try:
-            return _Supervisor(pid, box, forwarder, life_w, hang_timeout, term_grace).run(result_r, output_r)
+            supervisor = _Supervisor(pid, box, forwarder, life_w, hang_timeout, term_grace)
+            if already:  # that signal was the first: the next one is the second, an abort (not forwarded)
+                supervisor.first = flag.signum or signal.SIGINT
+            return supervisor.run(result_r, output_r)
         finally:
             _LIFELINES.discard(life_w)
             os.close(life_w)

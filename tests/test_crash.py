@@ -197,6 +197,29 @@ def test_a_signal_deferred_between_fork_and_forwarding_still_reaches_the_child(m
 
 
 @pytest.mark.slow
+def test_a_ctrl_c_after_one_that_came_before_the_fork_is_the_second_an_abort():
+    """The first Ctrl-C set the caller's flag before the fork (the child starts stopped); the next
+    one is the second: the parent aborts the child and says so. It used to forward it as a first,
+    which the stopped child took as its second: it aborted itself, and the parent, not knowing,
+    reported ``crashed (exit status 75)`` (CI, test_signals' random double Ctrl-C)."""
+    from cosim.execution import deferred_interrupts
+
+    def child() -> str:
+        time.sleep(20.0)  # e.g. the FMUs' teardown of a run that stopped at once
+        return "never aborted"
+
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    with deferred_interrupts() as flag:
+        flag.set()
+        timer.start()
+        t0 = time.monotonic()
+        with pytest.raises(supervise.Aborted):
+            supervise.supervised(child)
+    timer.join()
+    assert time.monotonic() - t0 < 10.0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["1", "0"], ids=["kernel", "python-loop"])
 def test_crashing_fmu_fails_the_run_with_one_line_and_the_rows(tmp_path, capsys, builtin_fmus, cfd_fmu,
                                                                monkeypatch, kernel):
