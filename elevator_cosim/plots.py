@@ -101,9 +101,48 @@ def warm_up() -> None:
     canvas.print_png(io.BytesIO())
 
 
-def save_figure(fig: "plt.Figure", path: Path, dpi: int = 120) -> None:
-    """Lay out ``fig``, write it to ``path`` (PNG) and close it (figures are never shown)."""
-    fig.tight_layout()
+@dataclass(frozen=True)
+class Margins:
+    """A figure's subplot layout in inches: the margins and the gaps between panels.
+
+    For the figures drawn on every run or study: ``tight_layout`` measures every tick label to find
+    them, about a third of such a figure's drawing time, and their contents vary too little to need
+    it (``tests/test_plots.py`` checks that no text is clipped or reaches a neighbouring panel).
+
+    Attributes
+    ----------
+    left, right, bottom, top : float
+        Space between the panels and the figure's edges [in].
+    wgap, hgap : float
+        Space between neighbouring panels, across and down [in].
+    """
+
+    left: float
+    right: float
+    bottom: float
+    top: float
+    wgap: float = 0.0
+    hgap: float = 0.0
+
+    def apply(self, fig: Any) -> None:
+        """Set ``fig``'s subplot parameters (its grid from its first axes) to these margins."""
+        width, height = fig.get_size_inches()
+        rows, cols = fig.axes[0].get_gridspec().get_geometry()
+        panel_w = (width - self.left - self.right - (cols - 1) * self.wgap) / cols
+        panel_h = (height - self.bottom - self.top - (rows - 1) * self.hgap) / rows
+        if panel_w <= 0 or panel_h <= 0:
+            raise ValueError(f"margins: {self} leave no room for {rows}x{cols} panels in {width}x{height} in")
+        fig.subplots_adjust(left=self.left / width, right=1.0 - self.right / width, bottom=self.bottom / height,
+                            top=1.0 - self.top / height, wspace=self.wgap / panel_w, hspace=self.hgap / panel_h)
+
+
+def save_figure(fig: "plt.Figure", path: Path, dpi: int = 120, margins: Margins | None = None) -> None:
+    """Lay out ``fig`` (``margins``, else ``tight_layout``), write it to ``path`` (PNG) and close it
+    (figures are never shown)."""
+    if margins is None:
+        fig.tight_layout()
+    else:
+        margins.apply(fig)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
 
@@ -188,6 +227,8 @@ def plot_sweep(frame: pd.DataFrame, path: Path) -> Path:
 RUN_RESPONSES = ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z")
 #: resolution of ``results.png`` [dots per inch]
 RUN_DPI = 110
+#: layout of ``results.png`` (room for 7-character tick labels at its 7 pt)
+RUN_MARGINS = Margins(left=0.75, right=0.15, bottom=0.52, top=0.34, wgap=0.72, hgap=0.62)
 _UNITS = {"a_cx": "m/s²", "a_cy": "m/s²", "alpha_x": "rad/s²", "alpha_y": "rad/s²", "alpha_z": "rad/s²"}
 
 
@@ -290,5 +331,5 @@ def plot_run(df: pd.DataFrame, path: Path, prepared: RunFigure | None = None) ->
                 ax.plot(t_drawn, y_drawn, lw=0.8 if smoothed else 0.5, label=legend or _short(col))
             if len(cols) > 1:
                 ax.legend(fontsize=6, loc="upper left", ncol=len(cols))
-    save_figure(run.figure, path, dpi=RUN_DPI)
+    save_figure(run.figure, path, dpi=RUN_DPI, margins=RUN_MARGINS)
     return Path(path)

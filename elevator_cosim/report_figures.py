@@ -20,10 +20,16 @@ import pandas as pd  # noqa: E402
 from components.metrics import RESPONSE_NAMES, constant_speed_window  # noqa: E402
 from components.model import ROLLER_GROUPS  # noqa: E402
 from elevator_cosim.paper_study import PAPER_MAX_ABS_CHANGE  # noqa: E402
-from elevator_cosim.plots import (amplitude_spectrum, envelope_columns, line_envelope, moving_mean,  # noqa: E402
-                                  save_figure)
+from elevator_cosim.plots import (Margins, amplitude_spectrum, envelope_columns, line_envelope,  # noqa: E402
+                                  moving_mean, save_figure)
 
 LABELS = {"a_cx": "a_cx [m/s²]", "a_cy": "a_cy [m/s²]", "alpha_y": "α_y [rad/s²]", "alpha_z": "α_z [rad/s²]"}
+#: resolution of the report's figures [dots per inch]
+DPI = 110
+#: layouts of the report's figures (room for 7-character tick labels at 10 pt, and the axis labels)
+HISTOGRAM_MARGINS = Margins(left=0.62, right=0.15, bottom=0.6, top=0.72, wgap=0.45)
+CONTACT_MARGINS = Margins(left=1.1, right=0.15, bottom=0.6, top=0.4, wgap=0.22, hgap=0.22)
+RESPONSE_MARGINS = Margins(left=1.05, right=0.2, bottom=0.6, top=0.16, hgap=0.6)
 
 
 def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
@@ -47,12 +53,8 @@ def plot_histograms(changes: pd.DataFrame, variant: str, path: Path) -> Path:
     axes[0].set_ylabel("pairs")
     axes[0].legend(fontsize=7)
     fig.suptitle(f"variant {variant}: % change of the peak response over the ensemble")
-    save_figure(fig, path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI, margins=HISTOGRAM_MARGINS)
     return path
-
-
-#: resolution of the report's figures [dots per inch]
-DPI = 110
 
 
 def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
@@ -75,7 +77,7 @@ def plot_contact_groups(varying: pd.DataFrame, path: Path) -> Path:
     axes[0, 0].set_ylabel("contact force f_c, 0.5 s mean [N]")
     axes[1, 0].set_ylabel("contact stiffness k_c [N/m]")
     axes[1, 0].ticklabel_format(axis="y", useOffset=False)
-    save_figure(fig, path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI, margins=CONTACT_MARGINS)
     return path
 
 
@@ -95,7 +97,7 @@ def plot_response(frames: Mapping[str, pd.DataFrame], name: str, path: Path) -> 
     ax_f.set_ylabel("amplitude (log scale)")
     ax_f.set_xlim(0, 5)
     ax_f.legend(fontsize=8)
-    save_figure(fig, path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI, margins=RESPONSE_MARGINS)
     return path
 
 

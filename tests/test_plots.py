@@ -111,3 +111,95 @@ def test_a_figure_laid_out_ahead_draws_the_same(tmp_path):
     fresh, laid, mismatched = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("fresh", "ahead", "other"))
     assert np.array_equal(fresh, laid) and np.array_equal(fresh, mismatched)
     assert len(ahead.figure.axes[0].lines) == 1 and not other.figure.axes[0].lines  # drawn into ahead, not other
+
+
+# ----------------------------------------------------------------------------- fixed layouts
+
+
+def _drawn_figures(monkeypatch, module) -> list:
+    """The figures ``module``'s save_figure saves from now on (still drawable after their close)."""
+    from elevator_cosim import plots
+
+    saved, save = [], plots.save_figure
+
+    def keep(fig, path, dpi=120, margins=None):
+        save(fig, path, dpi, margins)
+        saved.append(fig)
+
+    monkeypatch.setattr(module, "save_figure", keep)
+    return saved
+
+
+def _check_layout(fig, what: str) -> None:
+    """No text outside the figure, and no panel's labels, ticks, title or legend over another panel."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)  # a closed pyplot figure has lost its own
+    canvas.draw()  # at the figure's own dpi, as its bbox (savefig's renderer had the file's)
+    renderer = canvas.get_renderer()
+    width, height = fig.get_size_inches()
+    drawn = fig.get_tightbbox(renderer)  # [in]: every artist drawn (not the ticks beyond an axis' limits)
+    assert drawn.x0 >= -0.005 and drawn.y0 >= -0.005 and drawn.x1 <= width + 0.005 and drawn.y1 <= height + 0.005, \
+        f"{what}: something is cut at the edge ({drawn} in {width} x {height} in)"
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    for ax in axes:
+        decorated = ax.get_tightbbox(renderer)
+        for other in axes:
+            if other is not ax:
+                panel = other.get_window_extent(renderer)
+                assert not decorated.overlaps(panel), f"{what}: panel {ax.get_title(loc='left') or ax.get_title()!r} " \
+                                                      f"reaches panel {other.get_title(loc='left') or other.get_title()!r}"
+
+
+def _run_frame(scale: float, offset: float) -> "pd.DataFrame":
+    import pandas as pd
+
+    t = np.linspace(0.0, 22.0, 2201)
+    rng = np.random.default_rng(1)
+    columns = {"time": t}
+    for name in ("a_cx", "a_cy", "alpha_x", "alpha_y", "alpha_z"):
+        columns[f"dyn.{name}"] = offset + scale * rng.normal(size=t.size)
+    for i in range(1, 13):
+        columns[f"dyn.f_c{i}"] = -offset + 40.0 * scale + rng.normal(size=t.size)
+        columns[f"dyn.k_c{i}"] = 1.2345e5 * scale + 1e3 * np.sin(t + i)
+    return pd.DataFrame(columns)
+
+
+@pytest.mark.slow  # four run figures (~4 s)
+@pytest.mark.parametrize("scale, offset", [(0.05, 0.0), (1.0, 0.0), (1e-7, 0.0), (2.5e3, -1.7e5)])
+def test_run_figure_margins_clip_nothing_for_any_magnitude(tmp_path, monkeypatch, scale, offset):
+    from elevator_cosim import plots
+
+    saved = _drawn_figures(monkeypatch, plots)
+    plots.plot_run(_run_frame(scale, offset), tmp_path / "results.png")
+    _check_layout(saved[0], f"results.png (scale {scale:g}, offset {offset:g})")
+
+
+@pytest.mark.slow  # a recorded pair of 3 s rides and the report's six figures (~5 s)
+def test_report_figure_margins_clip_nothing(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from elevator_cosim import paper_study as ps
+    from elevator_cosim import report_figures
+
+    saved = _drawn_figures(monkeypatch, report_figures)
+    frames = ps.recorded_pair("ours", 3, 3.0, 1e-3, True)
+    report_figures.time_history_section(frames, tmp_path, "a 3 s ride")
+    rng = np.random.default_rng(2)
+    changes = pd.DataFrame({"variant": "ours", "design": ["paired"] * 300 + ["unpaired"] * 300,
+                            **{f"{n}.max_abs": rng.standard_t(2, 600) * 40.0 for n in report_figures.RESPONSE_NAMES}})
+    report_figures.plot_histograms(changes, "ours", tmp_path / "histograms.png")
+    assert len(saved) == 2 + len(report_figures.RESPONSE_NAMES)
+    for fig in saved:
+        _check_layout(fig, fig.axes[0].get_title() or fig.axes[0].get_ylabel())
+
+
+def test_margins_that_leave_no_room_name_the_field():
+    from matplotlib.figure import Figure
+
+    from elevator_cosim.plots import Margins
+
+    fig = Figure(figsize=(2.0, 2.0))
+    fig.subplots(1, 2)
+    with pytest.raises(ValueError, match="margins"):
+        Margins(left=1.0, right=0.5, bottom=0.2, top=0.2, wgap=1.0).apply(fig)
