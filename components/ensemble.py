@@ -41,7 +41,10 @@ to it (``nonlinear_exact=True``, the default).
 from __future__ import annotations
 
 import logging
+import os
+import threading
 from collections import Counter
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -127,28 +130,78 @@ def signal_values(dyn: ElevatorDynamics, index: Sequence[int], X: np.ndarray, e:
 
 
 class _ChunkExcitation:
-    """Excitation of a chunk of seeds, generated ``_EXCITATION_BLOCK`` steps at a time.
+    """Excitation of a chunk of seeds, generated in aligned blocks of ``_EXCITATION_BLOCK`` steps.
 
     ``(n0, n1) -> ndarray (n1 - n0, repeat * n_seeds, 12)``: the seeds' excitations, repeated
     for each mode of the batch (paired runs). With ``shared`` holding every rail's whole ride,
-    the blocks are slices of it.
+    the blocks are slices of it. Else, while the batch steps through a block (the compiled step
+    releases the GIL), the next block is generated on a thread (``prefetch``): the steps ask for
+    the blocks in order. Each step's excitation is elementwise in time, so the bits do not depend
+    on the blocks.
     """
 
     def __init__(self, rails: list, t: np.ndarray, z: np.ndarray, repeat: int,
-                 shared: "_SharedRide | None" = None) -> None:
+                 shared: "_SharedRide | None" = None, prefetch: bool = True) -> None:
         self.rails, self.t, self.z, self.repeat = rails, t, z, repeat
-        whole = None if shared is None else shared.whole(rails)
-        self._n0 = 0
-        self._e = np.zeros((0, len(rails), N_ROLLER)) if whole is None else whole
+        self._whole = None if shared is None else shared.whole(rails)
+        self._blocks: dict[int, np.ndarray] = {}  # block index -> (steps, n_seeds, 12), the current two at most
+        self._next: tuple[int, Future] | None = None
+        self._prefetch = prefetch and self._whole is None
 
     def __call__(self, n0: int, n1: int) -> np.ndarray:
-        if not (self._n0 <= n0 and n1 <= self._n0 + len(self._e)):
-            m1 = min(len(self.t), max(n1, n0 + _EXCITATION_BLOCK))
-            t, z = self.t[n0:m1], self.z[n0:m1]
-            self._e = stacked_excitations(self.rails, t, z)
-            self._n0 = n0
-        e = self._e[n0 - self._n0:n1 - self._n0]
+        if self._whole is not None:
+            e = self._whole[n0:n1]
+        else:
+            k0, k1 = n0 // _EXCITATION_BLOCK, (n1 - 1) // _EXCITATION_BLOCK
+            parts = [self._block(k)[max(n0 - k * _EXCITATION_BLOCK, 0):n1 - k * _EXCITATION_BLOCK]
+                     for k in range(k0, k1 + 1)]
+            e = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            self._blocks = {k: b for k, b in self._blocks.items() if k >= k1}  # the steps go forward only
+            self._ask(k1 + 1)
         return np.tile(e, (1, self.repeat, 1)) if self.repeat > 1 else e
+
+    def _block(self, k: int) -> np.ndarray:
+        if k not in self._blocks:
+            pending, self._next = self._next, None
+            self._blocks[k] = pending[1].result() if pending is not None and pending[0] == k else self._generate(k)
+        return self._blocks[k]
+
+    def _generate(self, k: int) -> np.ndarray:
+        steps = slice(k * _EXCITATION_BLOCK, min((k + 1) * _EXCITATION_BLOCK, len(self.t)))
+        return stacked_excitations(self.rails, self.t[steps], self.z[steps])
+
+    def _ask(self, k: int) -> None:
+        """Start generating block ``k`` on the prefetch thread (one block at a time, so the rails'
+        noise caches are never used by two threads at once)."""
+        if not self._prefetch or k * _EXCITATION_BLOCK >= len(self.t) or k in self._blocks:
+            return
+        if self._next is not None:
+            if self._next[0] == k:
+                return
+            self._next[1].result()  # another block's, not asked for: let it end before the rails are used again
+        self._next = (k, _prefetcher().submit(self._generate, k))
+
+
+_PREFETCHER: ThreadPoolExecutor | None = None
+_PREFETCHER_LOCK = threading.Lock()
+
+
+def _prefetcher() -> ThreadPoolExecutor:
+    """The thread that generates the next excitation blocks (one per process, made when first needed)."""
+    global _PREFETCHER
+    with _PREFETCHER_LOCK:
+        if _PREFETCHER is None:
+            _PREFETCHER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ensemble-rail")
+        return _PREFETCHER
+
+
+def _forget_prefetcher() -> None:
+    # a forked child has none of its parent's threads: the parent's executor would queue work forever
+    global _PREFETCHER, _PREFETCHER_LOCK
+    _PREFETCHER, _PREFETCHER_LOCK = None, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_prefetcher)
 
 
 class _SharedRide:

@@ -1,5 +1,7 @@
 """Batched ensemble runner: every run equals its single monolithic run; layout; bad input."""
 
+import os
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -115,3 +117,54 @@ def test_two_workers_give_the_same_rows(config, ensemble):
     assert res.stats.seed.tolist() == ensemble.stats.seed.tolist()
     np.testing.assert_allclose(res.stats[cols].to_numpy(), ensemble.stats[cols].to_numpy(), rtol=1e-12)
     np.testing.assert_allclose(res.series, ensemble.series, rtol=0, atol=1e-12 * np.abs(ensemble.series).max())
+
+
+# ----------------------------------------------------------------------------- the prefetched excitation
+
+
+@pytest.mark.parametrize("block", [1, 459, 2047, 2048, 3000])
+def test_prefetched_blocks_are_the_excitation_for_any_integration_block(monkeypatch, block):
+    """Steps ask for ``block`` steps at a time, straddling the excitation's aligned blocks: the same
+    bits as the whole stack of the rails, with the next block generated on the prefetch thread."""
+    import components.ensemble as ens
+    from components.rail import stacked_excitations
+
+    monkeypatch.setattr(ens, "_EXCITATION_BLOCK", 256)  # several blocks in a short grid
+    cfg = MonolithicConfig(t_stop=1.3)
+    t = np.arange(1301) * 1e-3
+    z = cfg.profile.evaluate(t)[0]
+    rails = [cfg.rail.with_seed(s, cache_blocks=3) for s in (4, 5, 6)]
+    want = stacked_excitations([cfg.rail.with_seed(s) for s in (4, 5, 6)], t, z)
+    for prefetch in (True, False):
+        exc = ens._ChunkExcitation(rails, t, z, 2, prefetch=prefetch)
+        got = [exc(0, 1)] + [exc(n0, min(n0 + block, len(t))) for n0 in range(1, len(t), block)]
+        got = np.concatenate(got)
+        assert np.array_equal(got, np.tile(want, (1, 2, 1))), f"prefetch {prefetch}"
+        assert len(exc._blocks) <= 2  # the blocks behind the steps are dropped
+        rails = [cfg.rail.with_seed(s, cache_blocks=3) for s in (4, 5, 6)]
+
+
+def test_a_forked_child_gets_its_own_prefetch_thread(config):
+    """The parent's prefetch thread does not exist in a fork: an ensemble there must not wait for it."""
+    import components.ensemble as ens
+
+    run_ensemble(config, [1], ("fixed",))  # the parent's thread exists from here on
+    parent = ens._PREFETCHER
+    assert parent is not None
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        code = 1
+        try:
+            code = 0 if ens._PREFETCHER is None and len(run_ensemble(config, [1, 2], ("fixed",)).stats) == 2 else 1
+        finally:
+            os._exit(code)
+    deadline = time.monotonic() + 60.0
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            pytest.fail("the forked child's ensemble waited for its parent's prefetch thread")
+        time.sleep(0.05)
+    assert os.waitstatus_to_exitcode(status) == 0
