@@ -31,6 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -66,6 +67,11 @@ def import_seconds(modules: tuple[str, ...] = PAPER_IMPORTS) -> float:
         return time.perf_counter() - t0
 
     return wall("; ".join(f"import {m}" for m in modules)) - wall("pass")
+
+
+def least(repeat: int, args: Callable[[int], list[str]]) -> float:
+    """The least wall time [s] of ``repeat`` runs of ``elevator-cosim args(k)`` (k: 0, 1, ...: a folder each)."""
+    return min(process_seconds(args(k)) for k in range(max(1, repeat)))
 
 
 def paper_args(seeds: str, stop: float, out: Path, workers: int = 0) -> list[str]:
@@ -118,17 +124,20 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     p.add_argument("--sweep", action="store_true", help="also a classic monolithic sweep of C_hx")
     p.add_argument("--sensitivity", action="store_true", help="also a small monolithic sensitivity study")
     p.add_argument("--quick", action="store_true", help="8 seeds of a 1 s ride")
+    p.add_argument("--repeat", type=int, default=1, help="process walls: the least of this many runs")
     args = p.parse_args(argv)
     if args.quick:
         args.seeds, args.stop = "0:8", 1.0
     rows: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        ride = straightforward_seconds(args.stop)
-        rows["paper, in-process"] = process_seconds(paper_args(args.seeds, args.stop, tmp / "p1"))
+        # the yardstick before, between and after the processes (a shared machine's load comes and goes)
+        rides = [straightforward_seconds(args.stop)]
+        rows["paper, in-process"] = least(args.repeat, lambda k: paper_args(args.seeds, args.stop, tmp / f"p1-{k}"))
+        rides.append(straightforward_seconds(args.stop))
         if args.workers:
-            rows[f"paper, --workers {args.workers}"] = process_seconds(
-                paper_args(args.seeds, args.stop, tmp / "pw", args.workers))
+            rows[f"paper, --workers {args.workers}"] = least(
+                args.repeat, lambda k: paper_args(args.seeds, args.stop, tmp / f"pw-{k}", args.workers))
         rows["  imports"] = import_seconds()
         rows.update({f"  {k}": v for k, v in in_process_split(args.seeds, args.stop, tmp / "split").items()})
         if args.sweep:
@@ -138,7 +147,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         if args.sensitivity:
             rows.update(study_rows("sensitivity (N 16)", ["sensitivity", "--monolithic", "--samples", "16", "--stop",
                                                           repr(args.stop), "--no-progress"], args.workers, tmp))
-    print(f"seeds {args.seeds}, {args.stop:g} s ride at 1 ms; yardstick: one straightforward NumPy ride {ride:.2f} s")
+        rides.append(straightforward_seconds(args.stop))
+    ride = min(rides)
+    print(f"seeds {args.seeds}, {args.stop:g} s ride at 1 ms; yardstick: one straightforward NumPy ride {ride:.2f} s "
+          f"(the least of {', '.join(f'{r:.2f}' for r in rides)})")
     print(f"{'':50s} {'wall [s]':>9s} {'x ride':>8s}")
     for name, seconds in rows.items():
         print(f"{name:50s} {seconds:9.2f} {seconds / ride:8.2f}")
