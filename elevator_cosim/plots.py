@@ -137,13 +137,14 @@ class Margins:
 
 
 def save_figure(fig: "plt.Figure", path: Path, dpi: int = 120, margins: Margins | None = None) -> None:
-    """Lay out ``fig`` (``margins``, else ``tight_layout``), write it to ``path`` (PNG) and close it
-    (figures are never shown)."""
+    """Lay out ``fig`` (``margins``, else ``tight_layout``), write it to ``path`` (PNG, quickly
+    compressed) and close it (figures are never shown)."""
     if margins is None:
         fig.tight_layout()
     else:
         margins.apply(fig)
-    fig.savefig(path, dpi=dpi)
+    # zlib level 1: a fifth of the encoding time of the default 6 for ~15 % more bytes
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
 
@@ -301,7 +302,21 @@ def prepare_run(columns: Sequence[str]) -> RunFigure | None:
         last = min(len(panels), rows) - 1
         axes[last, j].set_xlabel("time [s]", fontsize=8)
         axes[last, j].xaxis.set_tick_params(labelbottom=True)
+    _make_ticks(fig)
     return RunFigure(list(columns), fig, axes, panel_columns)
+
+
+#: tick marks made ahead per axis (a linear axis' locator asks for at most ~11, two beyond its ends)
+_TICKS_AHEAD = 12
+
+
+def _make_ticks(fig: Figure) -> None:
+    """Make the tick marks of ``fig``'s visible panels now, with their final properties, instead of in
+    its first draw (~0.2 s of the ten panels of :func:`plot_run`); the draw uses as many as it needs."""
+    for ax in fig.axes:
+        if ax.get_visible():
+            ax.xaxis.get_major_ticks(_TICKS_AHEAD)
+            ax.yaxis.get_major_ticks(_TICKS_AHEAD)
 
 
 def plot_run(df: pd.DataFrame, path: Path, prepared: RunFigure | None = None) -> Path | None:

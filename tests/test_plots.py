@@ -203,3 +203,17 @@ def test_margins_that_leave_no_room_name_the_field():
     fig.subplots(1, 2)
     with pytest.raises(ValueError, match="margins"):
         Margins(left=1.0, right=0.5, bottom=0.2, top=0.2, wgap=1.0).apply(fig)
+
+
+@pytest.mark.slow  # two run figures (~2 s)
+def test_ticks_made_ahead_draw_the_same_pixels(tmp_path, monkeypatch):
+    import matplotlib.image
+
+    from elevator_cosim import plots
+
+    frame = _run_frame(0.05, 0.0)
+    plots.plot_run(frame, tmp_path / "ahead.png")
+    monkeypatch.setattr(plots, "_make_ticks", lambda fig: None)
+    plots.plot_run(frame, tmp_path / "in_draw.png")
+    ahead, in_draw = (matplotlib.image.imread(tmp_path / f"{n}.png") for n in ("ahead", "in_draw"))
+    assert ahead.shape == in_draw.shape and np.array_equal(ahead, in_draw)
