@@ -32,6 +32,7 @@ rows swapped).
 from __future__ import annotations
 
 import importlib.util
+import threading
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
@@ -230,8 +231,10 @@ class NewmarkTransition:
         return X
 
 
-#: nesting depth of single_threaded_blas (process-wide, as the limit it sets)
-_BLAS_LIMIT_DEPTH = 0
+#: single_threaded_blas uses now active in this process (any thread), and the limit they share
+_BLAS_USERS = 0
+_BLAS_LIMITER = None
+_BLAS_LOCK = threading.Lock()
 
 
 @contextmanager
@@ -241,26 +244,30 @@ def single_threaded_blas() -> Iterator[None]:
     The matrix products of the stepping are small (at most ~512 x 68 x 63): threads
     gain little on them and, on a loaded machine, spin-wait: OpenBLAS with 2 threads
     ran the ensemble 8x slower than with 1 on our shared 2-core machine. Parallelism
-    across cores belongs to processes (one ensemble chunk each).
+    across cores belongs to processes or to threads of runs (one ensemble chunk each).
 
-    Nested uses cost nothing: only the outermost asks threadpoolctl (~5 ms a time: it scans the
-    process's loaded libraries), so a runner may limit every parameter set it runs.
+    The limit is process-wide: the first use asks threadpoolctl (~5 ms: it scans the process's
+    loaded libraries) and the last one to end, in whatever thread, lifts it; uses nested in it or
+    overlapping it on other threads cost nothing, so a runner may limit every parameter set it runs.
     """
-    global _BLAS_LIMIT_DEPTH
+    global _BLAS_USERS, _BLAS_LIMITER
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # optional: the FMUs bundle components/ and need only numpy and scipy
         yield
         return
-    _BLAS_LIMIT_DEPTH += 1
+    with _BLAS_LOCK:
+        if _BLAS_USERS == 0:
+            _BLAS_LIMITER = threadpool_limits(limits=1, user_api="blas")
+        _BLAS_USERS += 1
     try:
-        if _BLAS_LIMIT_DEPTH > 1:
-            yield
-        else:
-            with threadpool_limits(limits=1, user_api="blas"):
-                yield
+        yield
     finally:
-        _BLAS_LIMIT_DEPTH -= 1
+        with _BLAS_LOCK:
+            _BLAS_USERS -= 1
+            if _BLAS_USERS == 0:
+                limiter, _BLAS_LIMITER = _BLAS_LIMITER, None
+                limiter.restore_original_limits()
 
 
 def integrate(tr: NewmarkTransition, X0: np.ndarray, aero: np.ndarray,

@@ -34,6 +34,7 @@ pool is rebuilt after a failed run.
 from __future__ import annotations
 
 import atexit
+import concurrent.futures
 import csv
 import functools
 import logging
@@ -291,14 +292,22 @@ class Engine:
         Start a ``LocalCluster`` of that many single-threaded worker processes.
     scheduler : str, optional
         Address of a running Dask scheduler (``tcp://host:8786``).
+    threads : int
+        In-process only: map on this many threads of this process (1: in the caller's thread).
+        For functions that are thread-safe and spend their time with the GIL released (the
+        batched runner's compiled step); not for FMUs.
     """
 
-    def __init__(self, workers: int | None = None, scheduler: str | None = None) -> None:
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, threads: int = 1) -> None:
         if workers is not None and scheduler is not None:
             raise ValueError("give either workers or scheduler, not both")
         if workers is not None and workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self.workers, self.scheduler = workers, scheduler
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        if threads > 1 and (workers is not None or scheduler is not None):
+            raise ValueError("threads: only in-process (a Dask worker runs one task at a time)")
+        self.workers, self.scheduler, self.threads = workers, scheduler, threads
         self.client: Any = None
         self._cluster: Any = None
         self._starting: Any = None  # Background of start()
@@ -310,7 +319,7 @@ class Engine:
             return f"dask scheduler {self.scheduler}"
         if self.workers:
             return f"dask LocalCluster, {self.workers} worker processes"
-        return "in-process"
+        return f"in-process, {self.threads} threads" if self.threads > 1 else "in-process"
 
     def start(self) -> "Engine":
         """Begin connecting (starting the cluster) in a daemon thread; ``with`` waits for it.
@@ -385,6 +394,9 @@ class Engine:
         the result is the exception instead, so the other items go on.
         """
         items = list(items)
+        if self.client is None and self.threads > 1:
+            yield from _threaded_map(fn, items, self.threads)
+            return
         if self.client is None:
             for item in items:
                 yield item, fn(item)
@@ -402,6 +414,19 @@ class Engine:
                 yield items[index[future.key]], result
         finally:
             self.client.cancel(futures)
+
+
+def _threaded_map(fn: Callable[[Any], Any], items: list[Any], threads: int) -> Iterator[tuple[Any, Any]]:
+    """``(item, fn(item))`` from ``threads`` threads, as each finishes; an item's exception is raised
+    here, as in the caller's thread. Leaving early (an error, Ctrl-C) cancels the items not begun;
+    those running end with their item."""
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix="engine")
+    try:
+        futures = {pool.submit(fn, item): item for item in items}
+        for future in concurrent.futures.as_completed(futures):
+            yield futures[future], future.result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _close(client: Any, cluster: Any) -> None:

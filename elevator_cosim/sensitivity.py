@@ -422,22 +422,26 @@ def open_store(plan: SensitivityPlan, out: Path, resume: bool) -> RunStore:
 def run_study(plan: SensitivityPlan, store: RunStore, engine: Engine, monolithic: bool,
               progress: Progress | None = None) -> int:
     """Run the plan's missing samples on ``engine``, appending rows to ``store``; the number run now."""
+    from components.transition import single_threaded_blas
+
     done = {int(k[0]) for k in store.done_keys()}
     todo = [i for i in range(len(plan.samples)) if i not in done]
-    workers = max(1, worker_count(engine))
+    workers = max(1, worker_count(engine), engine.threads)
     tasks = chunks(plan, todo, monolithic, chunk_size(plan, monolithic, workers))
     count = 0
     if progress is not None:
         progress(0, len(todo))
-    for task, rows in engine.map(run_chunk, tasks):
-        if isinstance(rows, BaseException):  # the task was lost (a worker died)
-            error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
-            rows = [{"sample": i, **s, "error": error} for i, s in task.samples]
-        for row in rows:
-            store.append(row)
-        count += len(rows)
-        if progress is not None:
-            progress(count, len(todo))
+    # held here, so the chunks' own limits on engine threads nest in it (set and lifted in this thread)
+    with single_threaded_blas() if engine.threads > 1 else contextlib.nullcontext():
+        for task, rows in engine.map(run_chunk, tasks):
+            if isinstance(rows, BaseException):  # the task was lost (a worker died)
+                error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
+                rows = [{"sample": i, **s, "error": error} for i, s in task.samples]
+            for row in rows:
+                store.append(row)
+            count += len(rows)
+            if progress is not None:
+                progress(count, len(todo))
     return len(todo)
 
 
@@ -596,7 +600,9 @@ def plot_indices(indices: pd.DataFrame, path: Path) -> Path:
     cols = 4
     rows = math.ceil(len(outputs) / cols)
     names = list(dict.fromkeys(indices["parameter"]))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 0.22 * len(names) * rows + 1.5 * rows), squeeze=False)
+    # one parameter axis for all: its names beside the first column only (a quarter of the texts to draw)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 0.22 * len(names) * rows + 1.5 * rows), squeeze=False,
+                             sharey=True)
     y = np.arange(len(names))
     for ax, out in zip(axes.flat, outputs):
         sub = indices[indices["output"] == out].set_index("parameter").reindex(names)
@@ -604,12 +610,14 @@ def plot_indices(indices: pd.DataFrame, path: Path) -> Path:
         width = 0.8 / len(bars)
         for j, (column, label) in enumerate(bars):
             ax.barh(y - 0.4 + width * (j + 0.5), sub[column], width, xerr=sub[f"{column}_conf"], label=label)
-        ax.set_yticks(y, [n.split(".", 1)[1] for n in names], fontsize=7)
-        ax.invert_yaxis()
         ax.set_title(out, fontsize=8)
         ax.set_xlim(-0.05, 1.05)
         if sub[bars[0][0]].isna().all():
             ax.text(0.5, 0.5, "constant output", transform=ax.transAxes, ha="center")
+    axes.flat[0].set_yticks(y, [n.split(".", 1)[1] for n in names])
+    axes.flat[0].invert_yaxis()  # the first parameter on top, in every panel (shared)
+    for ax in axes.flat:
+        ax.tick_params(axis="y", labelsize=7)
     for ax in list(axes.flat)[len(outputs):]:
         ax.set_axis_off()
     axes.flat[0].legend(fontsize=7, loc="lower right")
@@ -709,11 +717,17 @@ def index_table(indices: pd.DataFrame, plan: SensitivityPlan) -> list[str]:
 
 
 def write_report(out: Path, plan: SensitivityPlan, samples: pd.DataFrame, indices: pd.DataFrame,
-                 manifest: Mapping[str, Any], reasons: Mapping[str, str]) -> Path:
-    """``report.md`` with the answers, the parameter table, the indices and the figures."""
+                 manifest: Mapping[str, Any], reasons: Mapping[str, str], worker: Any = None) -> Path:
+    """``report.md`` with the answers, the parameter table, the indices and the figures.
+
+    ``worker``: an :class:`elevator_cosim.background.ForkedWorker` that draws the indices figure while
+    this process draws the scatter and writes the text (else both are drawn here).
+    """
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
-    plot_indices(indices, figures / "indices.png")
+    drawn = None if worker is None else worker.submit(plot_indices, indices, figures / "indices.png")
+    if drawn is None:
+        plot_indices(indices, figures / "indices.png")
     plot_scatter(samples.dropna(subset=[f"{CHANGE}.a_cx.{PEAK}"]), indices, figures / "scatter.png")
     lines = ["# Sensitivity of the paper comparison (Sobol and delta indices)", "",
              f"{len(plan.names)} parameters, N = {plan.n} ({len(plan.samples)} parameter sets, Saltelli design), "
@@ -729,4 +743,6 @@ def write_report(out: Path, plan: SensitivityPlan, samples: pd.DataFrame, indice
               "![% change against the leading parameters](figures/scatter.png)", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines), encoding="utf-8")
+    if drawn is not None:
+        drawn.result()
     return path

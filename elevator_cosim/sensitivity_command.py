@@ -12,6 +12,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from elevator_cosim.cli import command
 from elevator_cosim.commands import EXIT_OK, EXIT_RUN_FAILED, RunProgress, _add_engine_options, _versions
@@ -35,7 +36,51 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", action="append", choices=["sobol", "delta"], default=None,
                    help="sensitivity measure, repeatable: sobol (S1, ST: variance-based) and/or delta "
                         "(Borgonovo's moment-independent index, SALib; holds for heavy tails); default both")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="with --monolithic in-process: run the chunks on N threads (the compiled step releases "
+                        "the GIL; default: the cores this process may use, at most 4)")
     _add_engine_options(p)
+
+
+def _threads(args: argparse.Namespace) -> int:
+    """Threads of the in-process monolithic runs: ``--threads``, else the usable cores (at most 4)."""
+    import os
+
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads: expected at least 1, got {args.threads}")
+        if args.threads > 1 and not args.monolithic:
+            raise ValueError("--threads: only with --monolithic (co-simulations run their FMUs in one thread)")
+        if args.threads > 1 and (args.workers is not None or args.scheduler is not None):
+            raise ValueError("--threads: only in-process, not with --workers or --scheduler")
+        return args.threads
+    if not args.monolithic or args.workers is not None or args.scheduler is not None:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(4, cores))
+
+
+def _warm_figures() -> None:
+    """matplotlib imported and a first figure drawn (in the figures' child, while the sets run)."""
+    from elevator_cosim.plots import warm_up
+
+    warm_up()
+
+
+def _run_sets(args: argparse.Namespace, plan: Any, store: Any, sa: Any) -> tuple[int, float, str]:
+    """Run the plan's missing sets on the engine of ``args``: (sets run now, their wall time [s], backend)."""
+    from elevator_cosim.engine import Engine
+
+    engine = Engine(args.workers, args.scheduler, _threads(args))
+    backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
+    progress = RunProgress(not args.no_progress and sys.stderr.isatty(), unit="set")
+    t0 = time.perf_counter()
+    try:
+        with engine:
+            ran = sa.run_study(plan, store, engine, args.monolithic, progress)
+    finally:
+        progress.close()
+    return ran, time.perf_counter() - t0, backend
 
 
 @command("sensitivity", "Sobol and delta indices of the paper comparison over the assumed parameters: samples.csv, "
@@ -43,9 +88,10 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
 def cmd_sensitivity(args: argparse.Namespace) -> int:
     """``sensitivity``: run the Saltelli design (resumable), then indices, report and manifest."""
     from elevator_cosim import sensitivity as sa
-    from elevator_cosim.engine import Engine
+    from elevator_cosim.background import ForkedWorker
     from elevator_cosim.paper_study import parse_seeds
 
+    t0 = time.perf_counter()
     if args.param:
         parsed = [sa.parse_param(p) for p in args.param]
         bounds = {name: (lo, hi) for name, lo, hi in parsed}
@@ -56,30 +102,27 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     out: Path = args.output
     out.mkdir(parents=True, exist_ok=True)
     store = sa.open_store(plan, out, args.resume)
-    engine = Engine(args.workers, args.scheduler)
-    backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
-    progress = RunProgress(not args.no_progress and sys.stderr.isatty(), unit="set")
-    t0 = time.perf_counter()
-    try:
-        with engine:
-            ran = sa.run_study(plan, store, engine, args.monolithic, progress)
-    finally:
-        progress.close()
-    runs_wall = time.perf_counter() - t0
-    frame = store.frame()
-    samples = sa.ordered_samples(plan, frame)
-    failed = int(samples[sa.output_columns()[0]].isna().sum())
-    methods = tuple(dict.fromkeys(args.method or sa.METHODS))
-    indices = sa.analyze(plan, samples, methods)
-    indices.to_csv(out / "indices.csv", index=False)
-    manifest = {"command": "sensitivity", "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                **plan.describe(), "methods": list(methods), "backend": backend, "resume": args.resume, "ran_now": ran, "failed": failed,
-                "runs_wall_time_s": round(runs_wall, 3), "wall_time_s": round(time.perf_counter() - t0, 3),
-                "runs_per_s": round(2 * len(plan.seeds) * ran / runs_wall, 3) if ran else None,
-                "files": ["samples.csv", "indices.csv", "report.md", "figures/", "plan.json"],
-                "versions": _versions()}
-    reasons = {k: r for k, (_, _, r) in sa.DEFAULT_RANGES.items()}
-    report = sa.write_report(out, plan, samples, indices, manifest, reasons)
+    # the indices figure is drawn in a child while this process draws the scatter and writes the text,
+    # forked before the engine starts a thread; its matplotlib is imported while the sets run
+    with ForkedWorker("sensitivity figures") as figures:
+        figures.submit(_warm_figures)
+        ran, runs_wall, backend = _run_sets(args, plan, store, sa)
+        frame = store.frame()
+        samples = sa.ordered_samples(plan, frame)
+        failed = int(samples[sa.output_columns()[0]].isna().sum())
+        methods = tuple(dict.fromkeys(args.method or sa.METHODS))
+        indices = sa.analyze(plan, samples, methods)
+        indices.to_csv(out / "indices.csv", index=False)
+        manifest = {"command": "sensitivity",
+                    "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                    **plan.describe(), "methods": list(methods), "backend": backend, "resume": args.resume,
+                    "ran_now": ran, "failed": failed, "runs_wall_time_s": round(runs_wall, 3),
+                    "wall_time_s": round(time.perf_counter() - t0, 3),
+                    "runs_per_s": round(2 * len(plan.seeds) * ran / runs_wall, 3) if ran else None,
+                    "files": ["samples.csv", "indices.csv", "report.md", "figures/", "plan.json"],
+                    "versions": _versions()}
+        reasons = {k: r for k, (_, _, r) in sa.DEFAULT_RANGES.items()}
+        report = sa.write_report(out, plan, samples, indices, manifest, reasons, figures)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     for line in sa.answers(plan, samples, indices):
         print(line)

@@ -192,3 +192,30 @@ def test_lost_task_becomes_an_error_row(monkeypatch):
     rows = [r.row for r in run_specs(specs, FakeEngine())]
     assert rows[1] == {"seed": 1, "error": "task lost: RuntimeError: worker died"}
     assert "missing.toml" in rows[0]["error"]
+
+
+def test_threads_map_every_item_concurrently_and_raise_an_items_error():
+    """Engine(threads=2): both items run at once (each waits for the other), results as each finishes."""
+    import threading
+
+    barrier = threading.Barrier(2, timeout=10)
+
+    def meet(x: int) -> int:
+        barrier.wait()  # sequentially this would time out
+        return x * x
+
+    with Engine(threads=2) as engine:
+        assert sorted(engine.map(meet, [3, 4])) == [(3, 9), (4, 16)]
+        assert engine.description == "in-process, 2 threads"
+
+    def fail(x: int) -> int:
+        if x == 2:
+            raise RuntimeError("item 2")
+        return x
+
+    with Engine(threads=2) as engine, pytest.raises(RuntimeError, match="item 2"):
+        list(engine.map(fail, [1, 2, 3]))
+    with pytest.raises(ValueError, match="threads"):
+        Engine(threads=0)
+    with pytest.raises(ValueError, match="threads"):
+        Engine(workers=2, threads=2)

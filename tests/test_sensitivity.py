@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pandas as pd
@@ -287,6 +288,26 @@ def test_resume_runs_only_the_missing_samples_and_refuses_another_plan(tmp_path)
         sa.open_store(_plan(n=4, seeds=(0,), stop=0.2), tmp_path, resume=True)
 
 
+def test_threads_give_the_sequential_samples_bit_for_bit(tmp_path):
+    """sensitivity --threads: the chunks on engine threads (any order) give the same rows."""
+    plan = _plan(seeds=(0, 1), stop=0.3)
+    frames = {}
+    for threads in (1, 3):
+        store = sa.open_store(plan, tmp_path / str(threads), resume=False)
+        with Engine(threads=threads) as engine:
+            assert sa.run_study(plan, store, engine, True) == len(plan.samples)
+        frames[threads] = sa.ordered_samples(plan, store.frame()).drop(columns="wall_time_s")
+    pd.testing.assert_frame_equal(frames[3], frames[1], check_exact=True)
+
+
+def test_cli_refuses_threads_where_they_do_not_apply(capsys, tmp_path):
+    for extra in (["--threads", "0", "--monolithic"], ["--threads", "2"],
+                  ["--threads", "2", "--monolithic", "--workers", "2"]):
+        assert main(["sensitivity", *extra, "-o", str(tmp_path / "x")]) == 2, extra
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("elevator-cosim: error: --threads"), (extra, err)
+
+
 def test_cli_refuses_bad_input_in_one_line(capsys, tmp_path):
     assert main(["sensitivity", "--param", "dyn.k_s=3:1", "--monolithic", "-o", str(tmp_path / "x")]) == 2
     assert main(["sensitivity", "--samples", "6", "--monolithic", "-o", str(tmp_path / "y")]) == 2
@@ -319,7 +340,10 @@ def test_small_study_end_to_end(tmp_path, capsys):
         assert by.loc[(peak, "aero.C_hx"), "ST"] < 1e-3, peak
         assert max(by.loc[(peak, "dyn.k_s"), "ST"], by.loc[(peak, "dyn.E_r"), "ST"]) > 0.2, peak
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["backend"] == "monolithic (batched runner), in-process" and manifest["sets"] == 160
+    threads = min(4, len(os.sched_getaffinity(0)))  # the default --threads
+    assert manifest["backend"] == "monolithic (batched runner), in-process" + (f", {threads} threads" if threads > 1
+                                                                               else "")
+    assert manifest["sets"] == 160
     report = (out / "report.md").read_text()
     assert "figures/indices.png" in report and (out / "figures" / "scatter.png").stat().st_size > 0
     # --resume with everything done runs nothing and reproduces the indices

@@ -105,4 +105,42 @@ def test_nested_single_threaded_blas_asks_threadpoolctl_once(monkeypatch):
     with pytest.raises(RuntimeError):
         with transition.single_threaded_blas():
             raise RuntimeError("a failing run")
-    assert transition._BLAS_LIMIT_DEPTH == 0 and len(calls) == 2
+    assert transition._BLAS_USERS == 0 and len(calls) == 2
+
+
+def test_single_threaded_blas_holds_while_any_thread_is_inside():
+    """Threads of runs (sensitivity's in-process threads, the caller holding the limit too, as
+    run_study does): the first thread to leave must not lift the other's limit."""
+    import threading
+
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from components import transition
+
+    def blas_threads() -> set[int]:
+        return {i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"}
+
+    before = blas_threads()
+    first_in, first_out, second_in, seen = threading.Event(), threading.Event(), threading.Event(), []
+
+    def first() -> None:
+        with transition.single_threaded_blas():
+            first_in.set()
+            second_in.wait(10)
+        first_out.set()
+
+    def second() -> None:
+        first_in.wait(10)
+        with transition.single_threaded_blas():
+            second_in.set()
+            first_out.wait(10)
+            seen.append(blas_threads())  # the first has left
+
+    with transition.single_threaded_blas():
+        threads = [threading.Thread(target=first), threading.Thread(target=second)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(20)
+        assert transition._BLAS_USERS == 1
+    assert seen == [{1}] or not before  # (no BLAS library loaded: nothing to limit)
+    assert transition._BLAS_USERS == 0 and blas_threads() == before
