@@ -13,6 +13,7 @@ import contextlib
 import datetime as _dt
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -57,6 +58,30 @@ def _add_engine_options(p: argparse.ArgumentParser) -> None:
                        help="run on a running Dask cluster, e.g. tcp://host:8786")
     p.add_argument("--resume", action="store_true", help="keep finished runs of runs.csv, run only what is missing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_threads_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="with --monolithic in-process: run the batches on N threads (the compiled step releases "
+                        "the GIL; default: the cores this process may use, at most 4)")
+
+
+def in_process_threads(args: argparse.Namespace, monolithic: bool) -> int:
+    """Threads of a study's in-process batched runs: ``--threads``, else the usable cores (at most 4);
+    1 for co-simulations (FMUs) and on Dask. ``ValueError`` naming ``--threads`` where it does not apply."""
+    on_dask = args.workers is not None or args.scheduler is not None
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads: expected at least 1, got {args.threads}")
+        if args.threads > 1 and not monolithic:
+            raise ValueError("--threads: only with --monolithic (co-simulations run their FMUs in one thread)")
+        if args.threads > 1 and on_dask:
+            raise ValueError("--threads: only in-process, not with --workers or --scheduler")
+        return args.threads
+    if not monolithic or on_dask:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(4, cores))
 
 
 def _versions() -> dict[str, Any]:
@@ -223,6 +248,7 @@ def _sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step", type=float, default=1e-3, help="time step [s] (classic form)")
     p.add_argument("--monolithic", action="store_true",
                    help="classic form: batched in-process runs (run_ensemble_sets) instead of co-simulations")
+    _add_threads_option(p)
     _add_engine_options(p)
 
 
@@ -252,7 +278,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     todo = pending(specs, store)
     progress = RunProgress(not args.no_progress and sys.stderr.isatty())
     t0 = time.perf_counter()
-    engine = Engine(args.workers, args.scheduler)
+    engine = Engine(args.workers, args.scheduler, in_process_threads(args, args.monolithic))
     try:
         with engine:
             if args.monolithic:

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from elevator_cosim.cli import command
-from elevator_cosim.commands import EXIT_OK, EXIT_RUN_FAILED, RunProgress, _add_engine_options, _versions
+from elevator_cosim.commands import (EXIT_OK, EXIT_RUN_FAILED, RunProgress, _add_engine_options,
+                                     _add_threads_option, _versions, in_process_threads)
 
 
 def _sensitivity_args(p: argparse.ArgumentParser) -> None:
@@ -36,28 +37,8 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", action="append", choices=["sobol", "delta"], default=None,
                    help="sensitivity measure, repeatable: sobol (S1, ST: variance-based) and/or delta "
                         "(Borgonovo's moment-independent index, SALib; holds for heavy tails); default both")
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="with --monolithic in-process: run the chunks on N threads (the compiled step releases "
-                        "the GIL; default: the cores this process may use, at most 4)")
+    _add_threads_option(p)
     _add_engine_options(p)
-
-
-def _threads(args: argparse.Namespace) -> int:
-    """Threads of the in-process monolithic runs: ``--threads``, else the usable cores (at most 4)."""
-    import os
-
-    if args.threads is not None:
-        if args.threads < 1:
-            raise ValueError(f"--threads: expected at least 1, got {args.threads}")
-        if args.threads > 1 and not args.monolithic:
-            raise ValueError("--threads: only with --monolithic (co-simulations run their FMUs in one thread)")
-        if args.threads > 1 and (args.workers is not None or args.scheduler is not None):
-            raise ValueError("--threads: only in-process, not with --workers or --scheduler")
-        return args.threads
-    if not args.monolithic or args.workers is not None or args.scheduler is not None:
-        return 1
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(4, cores))
 
 
 def _warm_figures() -> None:
@@ -71,7 +52,7 @@ def _run_sets(args: argparse.Namespace, plan: Any, store: Any, sa: Any) -> tuple
     """Run the plan's missing sets on the engine of ``args``: (sets run now, their wall time [s], backend)."""
     from elevator_cosim.engine import Engine
 
-    engine = Engine(args.workers, args.scheduler, _threads(args))
+    engine = Engine(args.workers, args.scheduler, in_process_threads(args, args.monolithic))
     backend = f"{'monolithic (batched runner)' if args.monolithic else 'co-simulation'}, {engine.description}"
     progress = RunProgress(not args.no_progress and sys.stderr.isatty(), unit="set")
     t0 = time.perf_counter()

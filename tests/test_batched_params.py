@@ -108,8 +108,12 @@ def test_classic_sweep_monolithic_equals_cosimulation_and_workers(tmp_path):
 
     import pandas as pd
 
-    mono, out = _sweep_rows(tmp_path, "mono", "--monolithic")
+    mono, out = _sweep_rows(tmp_path, "mono", "--monolithic", "--threads", "2")
+    assert json.loads((out / "manifest.json").read_text())["engine"] == \
+        "monolithic (batched runner), in-process, 2 threads"
+    one, out = _sweep_rows(tmp_path, "one", "--monolithic", "--threads", "1")
     assert json.loads((out / "manifest.json").read_text())["engine"] == "monolithic (batched runner), in-process"
+    pd.testing.assert_frame_equal(one, mono, check_exact=True)  # batches on threads: the same bits
     cosim, _ = _sweep_rows(tmp_path, "cosim")
     numeric = [c for c in mono.columns if c != "error"]
     pd.testing.assert_frame_equal(mono[numeric], cosim[numeric], check_exact=False, rtol=1e-9, atol=1e-12)
