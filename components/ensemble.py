@@ -163,7 +163,12 @@ class _ChunkExcitation:
     def _block(self, k: int) -> np.ndarray:
         if k not in self._blocks:
             pending, self._next = self._next, None
-            self._blocks[k] = pending[1].result() if pending is not None and pending[0] == k else self._generate(k)
+            if pending is not None and pending[0] == k:
+                self._blocks[k] = pending[1].result()
+            else:
+                if pending is not None:
+                    pending[1].result()  # another block's: it ends before the rails are used in this thread
+                self._blocks[k] = self._generate(k)
         return self._blocks[k]
 
     def _generate(self, k: int) -> np.ndarray:

@@ -168,3 +168,34 @@ def test_a_forked_child_gets_its_own_prefetch_thread(config):
             pytest.fail("the forked child's ensemble waited for its parent's prefetch thread")
         time.sleep(0.05)
     assert os.waitstatus_to_exitcode(status) == 0
+
+
+def test_a_request_past_the_prefetched_block_waits_for_it_before_using_the_rails(monkeypatch):
+    """Steps never skip a block, but if one did, the prefetch thread must be done with the rails first."""
+    import threading
+
+    import components.ensemble as ens
+
+    monkeypatch.setattr(ens, "_EXCITATION_BLOCK", 64)
+    cfg = MonolithicConfig(t_stop=0.5)
+    t = np.arange(501) * 1e-3
+    z = cfg.profile.evaluate(t)[0]
+    exc = ens._ChunkExcitation([cfg.rail.with_seed(7, cache_blocks=3)], t, z, 1)
+    inside, overlapped = threading.Lock(), []
+    generate = exc._generate
+
+    def exclusive(k):
+        if not inside.acquire(blocking=False):
+            overlapped.append(k)
+            inside.acquire()
+        try:
+            time.sleep(0.05)
+            return generate(k)
+        finally:
+            inside.release()
+
+    monkeypatch.setattr(exc, "_generate", exclusive)
+    exc(0, 10)          # block 0 here, block 1 asked of the prefetch thread
+    got = exc(300, 310)  # block 4: skips 1-3
+    want = ens.stacked_excitations([cfg.rail.with_seed(7)], t[300:310], z[300:310])
+    assert np.array_equal(got, want) and not overlapped
