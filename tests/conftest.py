@@ -1,11 +1,13 @@
 """Shared pytest configuration.
 
 * Makes the checkout importable without installing it.
+* Gives SIGINT its default back when the suite inherited it ignored.
 * Session fixtures building the FMUs once.
 """
 
 import importlib.util
 import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -14,6 +16,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+# A suite started as a background job of a non-interactive shell (`cmd &`) inherits SIGINT ignored, and
+# so would every process it starts: the Ctrl-C tests need Python's own handler (the children then
+# start with the default disposition, a caught signal not surviving exec).
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
