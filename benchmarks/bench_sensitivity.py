@@ -33,9 +33,7 @@ def cpu_timed_chunk(chunk: sa.SampleChunk) -> tuple[list, float]:
 def timed_sets(plan: sa.SensitivityPlan, todo: list[int], workers: int | None,
                threads: int = 1) -> tuple[float, float, float]:
     """(wall time of the runs, cluster start-up, CPU time of the chunks) [s] of the samples ``todo``."""
-    from components.transition import single_threaded_blas
-
-    with tempfile.TemporaryDirectory() as tmp, single_threaded_blas():  # held as run_study holds it
+    with tempfile.TemporaryDirectory() as tmp:
         store = sa.RunStore(Path(tmp) / "samples.csv", ("sample",), sa.sample_columns(plan.names))
         t0 = time.perf_counter()
         with Engine(workers, threads=threads) as engine:

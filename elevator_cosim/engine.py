@@ -419,12 +419,19 @@ class Engine:
 def _threaded_map(fn: Callable[[Any], Any], items: list[Any], threads: int) -> Iterator[tuple[Any, Any]]:
     """``(item, fn(item))`` from ``threads`` threads, as each finishes; an item's exception is raised
     here, as in the caller's thread. Leaving early (an error, Ctrl-C) cancels the items not begun;
-    those running end with their item."""
+    those running end with their item.
+
+    BLAS stays single-threaded meanwhile, the limit held here: the items' own limits nest in it, so
+    it is set and lifted in this thread, not by whichever item ends last.
+    """
+    from components.transition import single_threaded_blas
+
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix="engine")
     try:
-        futures = {pool.submit(fn, item): item for item in items}
-        for future in concurrent.futures.as_completed(futures):
-            yield futures[future], future.result()
+        with single_threaded_blas():
+            futures = {pool.submit(fn, item): item for item in items}
+            for future in concurrent.futures.as_completed(futures):
+                yield futures[future], future.result()
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
 
@@ -527,3 +534,9 @@ def pending(specs: Iterable[RunSpec], store: RunStore) -> list[RunSpec]:
 def worker_count(engine: Engine) -> int:
     """Dask workers behind ``engine`` (0 in-process): how many chunks a batched study should make."""
     return len(engine.client.scheduler_info()["workers"]) if engine.client is not None else 0
+
+
+def parallel_lanes(engine: Engine) -> int:
+    """What runs ``engine``'s items at once: its Dask workers, else its threads when more than one
+    (0: in the caller's thread); how many chunks a batched study should share out."""
+    return worker_count(engine) or (engine.threads if engine.threads > 1 else 0)

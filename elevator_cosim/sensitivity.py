@@ -43,7 +43,7 @@ import pandas as pd
 
 from components.metrics import RESPONSE_NAMES
 from elevator_cosim import paper_study as ps
-from elevator_cosim.engine import STATISTICS, Engine, RunStore, worker_count
+from elevator_cosim.engine import STATISTICS, Engine, RunStore, parallel_lanes
 
 log = logging.getLogger(__name__)
 
@@ -422,26 +422,22 @@ def open_store(plan: SensitivityPlan, out: Path, resume: bool) -> RunStore:
 def run_study(plan: SensitivityPlan, store: RunStore, engine: Engine, monolithic: bool,
               progress: Progress | None = None) -> int:
     """Run the plan's missing samples on ``engine``, appending rows to ``store``; the number run now."""
-    from components.transition import single_threaded_blas
-
     done = {int(k[0]) for k in store.done_keys()}
     todo = [i for i in range(len(plan.samples)) if i not in done]
-    workers = max(1, worker_count(engine), engine.threads)
+    workers = max(1, parallel_lanes(engine))
     tasks = chunks(plan, todo, monolithic, chunk_size(plan, monolithic, workers))
     count = 0
     if progress is not None:
         progress(0, len(todo))
-    # held here, so the chunks' own limits on engine threads nest in it (set and lifted in this thread)
-    with single_threaded_blas() if engine.threads > 1 else contextlib.nullcontext():
-        for task, rows in engine.map(run_chunk, tasks):
-            if isinstance(rows, BaseException):  # the task was lost (a worker died)
-                error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
-                rows = [{"sample": i, **s, "error": error} for i, s in task.samples]
-            for row in rows:
-                store.append(row)
-            count += len(rows)
-            if progress is not None:
-                progress(count, len(todo))
+    for task, rows in engine.map(run_chunk, tasks):
+        if isinstance(rows, BaseException):  # the task was lost (a worker died)
+            error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
+            rows = [{"sample": i, **s, "error": error} for i, s in task.samples]
+        for row in rows:
+            store.append(row)
+        count += len(rows)
+        if progress is not None:
+            progress(count, len(todo))
     return len(todo)
 
 

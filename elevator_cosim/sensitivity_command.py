@@ -72,7 +72,6 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     from elevator_cosim.background import ForkedWorker
     from elevator_cosim.paper_study import parse_seeds
 
-    t0 = time.perf_counter()
     if args.param:
         parsed = [sa.parse_param(p) for p in args.param]
         bounds = {name: (lo, hi) for name, lo, hi in parsed}
@@ -87,6 +86,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     # forked before the engine starts a thread; its matplotlib is imported while the sets run
     with ForkedWorker("sensitivity figures") as figures:
         figures.submit(_warm_figures)
+        t0 = time.perf_counter()
         ran, runs_wall, backend = _run_sets(args, plan, store, sa)
         frame = store.frame()
         samples = sa.ordered_samples(plan, frame)

@@ -243,10 +243,9 @@ def supervised(target: Callable[[], T], hang_timeout: float | None = None, term_
         _LIFELINES.add(life_w)
         helper = _start(meanwhile)
         try:
-            supervisor = _Supervisor(pid, box, forwarder, life_w, hang_timeout, term_grace)
-            if already:  # that signal was the first: the next one is the second, an abort (not forwarded)
-                supervisor.first = flag.signum or signal.SIGINT
-            return supervisor.run(result_r, output_r)
+            # a child that starts stopped had its first signal: the next one is the second, an abort
+            first = flag.signum if already else None
+            return _Supervisor(pid, box, forwarder, life_w, hang_timeout, term_grace, first).run(result_r, output_r)
         finally:
             _LIFELINES.discard(life_w)
             os.close(life_w)
@@ -537,11 +536,11 @@ class _Supervisor:
     """The parent's loop over one child: output, result, signals, grace, hang and kill."""
 
     def __init__(self, pid: int, box: blackbox.BlackBox, forwarder: _Forwarder, life_w: int,
-                 hang_timeout: float | None, term_grace: float) -> None:
+                 hang_timeout: float | None, term_grace: float, first: int | None = None) -> None:
         self.pid, self.box, self.forwarder, self.life_w = pid, box, forwarder, life_w
         self.hang_timeout, self.term_grace = hang_timeout, term_grace
         self.handled = 0  # signals acted on
-        self.first: int | None = None
+        self.first = first  # the first signal (forwarded, or had before the fork)
         self.grace_ends: float | None = None
         self.aborted: tuple[float, blackbox.Record, float | None] | None = None  # when, what, grace
         self.killed: tuple[str, float | None] | None = None

@@ -26,7 +26,6 @@ only what is missing; a failed run is a row with its ``error``).
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,25 +222,21 @@ def run_monolithic_sweep(sweep: Sweep, store: Any, engine: Any, progress: Any = 
     done = store.done_keys()
     todo = [float(v) for v in sweep.varied[parameter]
             if not {(str(float(v)), "0"), (str(float(v)), "1")} <= done]
-    from components.transition import single_threaded_blas
-    from elevator_cosim.engine import worker_count
+    from elevator_cosim.engine import parallel_lanes
 
-    threads = engine.threads
-    tasks = monolithic_tasks(sweep, todo, max(worker_count(engine), threads if threads > 1 else 0))
+    tasks = monolithic_tasks(sweep, todo, parallel_lanes(engine))
     count = 0
     if progress is not None:
         progress(0, 2 * len(todo))
-    # held here, so the batches' own limits on engine threads nest in it (set and lifted in this thread)
-    with single_threaded_blas() if threads > 1 else contextlib.nullcontext():
-        for task, rows in engine.map(run_monolithic_task, tasks):
-            if isinstance(rows, BaseException):  # the task was lost (a worker died)
-                error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
-                rows = [{parameter: v, "dyn.stiffness_mode": m, "error": error} for v in task.values for m in (0, 1)]
-            for row in rows:
-                store.append(row)
-            count += len(rows)
-            if progress is not None:
-                progress(count, 2 * len(todo))
+    for task, rows in engine.map(run_monolithic_task, tasks):
+        if isinstance(rows, BaseException):  # the task was lost (a worker died)
+            error = f"task lost: {type(rows).__name__}: {' '.join(str(rows).split())}"
+            rows = [{parameter: v, "dyn.stiffness_mode": m, "error": error} for v in task.values for m in (0, 1)]
+        for row in rows:
+            store.append(row)
+        count += len(rows)
+        if progress is not None:
+            progress(count, 2 * len(todo))
     return len(todo)
 
 

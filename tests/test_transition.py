@@ -109,8 +109,8 @@ def test_nested_single_threaded_blas_asks_threadpoolctl_once(monkeypatch):
 
 
 def test_single_threaded_blas_holds_while_any_thread_is_inside():
-    """Threads of runs (sensitivity's in-process threads, the caller holding the limit too, as
-    run_study does): the first thread to leave must not lift the other's limit."""
+    """Threads of runs (Engine's in-process threads, the caller holding the limit too, as its
+    threaded map does): the first thread to leave must not lift the other's limit."""
     import threading
 
     threadpoolctl = pytest.importorskip("threadpoolctl")
